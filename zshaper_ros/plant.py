@@ -1,0 +1,227 @@
+"""The simulated plant: a base following the command, a payload on a spring
+(pure numpy/scipy, no ROS).
+
+The paper's Fig. 12 two-mass model, one copy per channel: the base position
+``x1`` follows the commanded position (a position-controlled actuator), the
+payload ``x2`` of mass ``m`` hangs on a spring ``k`` with an optional damper
+``c``::
+
+    m x2'' = k (x1 - x2) + c (x1' - x2')
+
+Between two ticks the base moves linearly from its position to the new
+command (a first-order hold), so its velocity, which the damper sees, is well
+defined.  The step is exact: the matrix exponential of the system augmented
+with the base position and its (constant) velocity over the interval, never
+Euler.  All channels share one set of parameters and advance together
+(vectorized).
+
+:class:`SimClock` is the time base of the simulation mode (integer
+nanoseconds, one controller period per step, no float drift);
+:func:`residual_amplitude` measures what the demo reports.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from scipy.linalg import expm
+
+__all__ = [
+    "PARAMETER_RANGES", "check_parameter", "SpringParams", "discretize", "TwoMassPlant", "SimClock",
+    "residual_amplitude",
+]
+
+#: The one table of admissible parameter values (inclusive), shared by the
+#: validation here and the ROS parameter descriptors of the plant node.
+PARAMETER_RANGES: dict[str, tuple[float, float]] = {
+    "mass": (1e-6, 1e6),          # kg
+    "stiffness": (1e-6, 1e9),     # N/m
+    "damping": (0.0, 1e6),        # N s/m
+    "rate_hz": (1.0, 100000.0),   # Hz
+}
+
+
+def check_parameter(name: str, value) -> float:
+    """``value`` as a float if it is finite and inside ``PARAMETER_RANGES[name]``,
+    else ValueError naming the parameter and its range."""
+    lo, hi = PARAMETER_RANGES[name]
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        v = math.nan
+    if not (math.isfinite(v) and lo <= v <= hi):
+        raise ValueError(f"{name} must be a finite number in [{lo:g}, {hi:g}], got {value!r}")
+    return v
+
+
+@dataclass(frozen=True)
+class SpringParams:
+    """Mass (kg), stiffness (N/m) and damping (N s/m) of the payload's spring,
+    validated on construction."""
+
+    mass: float = 1.0
+    stiffness: float = 632.0
+    damping: float = 0.0
+
+    def __post_init__(self):
+        for name in ("mass", "stiffness", "damping"):
+            object.__setattr__(self, name, check_parameter(name, getattr(self, name)))
+
+    @property
+    def omega_n(self) -> float:
+        """Natural frequency sqrt(k/m), rad/s."""
+        return math.sqrt(self.stiffness / self.mass)
+
+    @property
+    def frequency_hz(self) -> float:
+        return self.omega_n / (2.0 * math.pi)
+
+    @property
+    def zeta(self) -> float:
+        """Damping ratio c / (2 sqrt(k m))."""
+        return self.damping / (2.0 * math.sqrt(self.stiffness * self.mass))
+
+
+@lru_cache(maxsize=64)
+def discretize(params: SpringParams, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Exact one-step map of the payload under a first-order hold of the base.
+
+    Returns ``(Phi, G0, G1)`` such that with the base moving linearly from
+    ``b0`` to ``b1`` over ``dt`` seconds, the payload state ``s = (x2, v2)``
+    becomes ``Phi @ s + G0 * b0 + G1 * b1`` (``G0``, ``G1`` of shape (2,)).
+
+    Derived from ``expm(M dt)`` of the augmented state ``(x2, v2, x1, r)``
+    with ``x1' = r`` and ``r' = 0`` (``r = (b1 - b0) / dt``).
+    """
+    if not (math.isfinite(dt) and dt > 0.0):
+        raise ValueError(f"dt must be a finite number > 0, got {dt!r}")
+    k_m = params.stiffness / params.mass
+    c_m = params.damping / params.mass
+    M = np.array([[0.0, 1.0, 0.0, 0.0],
+                  [-k_m, -c_m, k_m, c_m],
+                  [0.0, 0.0, 0.0, 1.0],
+                  [0.0, 0.0, 0.0, 0.0]])
+    E = expm(M * dt)
+    Phi = E[:2, :2].copy()
+    G1 = E[:2, 3] / dt
+    G0 = E[:2, 2] - G1
+    for a in (Phi, G0, G1):
+        a.setflags(write=False)
+    return Phi, G0, G1
+
+
+class TwoMassPlant:
+    """Channels of base + spring payload, advanced exactly tick by tick.
+
+    The state is empty until :meth:`reset` (or the first :meth:`step`, which
+    starts every channel at rest at its first command: no jump from zero).
+    A change in the number of channels keeps the common ones and starts new
+    ones at rest at their command.
+    """
+
+    def __init__(self, params: SpringParams | None = None):
+        self.params = params if params is not None else SpringParams()
+        self.base = np.zeros(0)
+        self.position = np.zeros(0)
+        self.velocity = np.zeros(0)
+
+    @property
+    def n_channels(self) -> int:
+        return len(self.base)
+
+    def set_params(self, **changes) -> SpringParams:
+        """Change mass/stiffness/damping; the state (positions, velocities)
+        is kept, so the motion continues smoothly with the new spring."""
+        p = self.params
+        self.params = SpringParams(**{**p.__dict__, **changes})
+        return self.params
+
+    def reset(self, position) -> None:
+        """Every channel at rest: base and payload at ``position``."""
+        x = np.array(position, dtype=float, ndmin=1)
+        self.base, self.position, self.velocity = x.copy(), x.copy(), np.zeros_like(x)
+
+    def _resize(self, n: int, command: np.ndarray) -> None:
+        m = min(n, self.n_channels)
+        base, pos, vel = command.copy(), command.copy(), np.zeros(n)
+        base[:m], pos[:m], vel[:m] = self.base[:m], self.position[:m], self.velocity[:m]
+        self.base, self.position, self.velocity = base, pos, vel
+
+    def step(self, command, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """Advance ``dt`` seconds with the base moving linearly to ``command``.
+
+        Returns copies of the payload positions and velocities at the end.
+        """
+        u = np.array(command, dtype=float, ndmin=1)
+        if not np.all(np.isfinite(u)):
+            raise ValueError("command must be finite in every channel")
+        if len(u) != self.n_channels:
+            self._resize(len(u), u)
+        Phi, G0, G1 = discretize(self.params, float(dt))
+        x, v, b = self.position, self.velocity, self.base
+        # elementwise (not a matrix product), so each channel's result is
+        # bit for bit the same whatever the number of channels
+        self.position = Phi[0, 0] * x + Phi[0, 1] * v + G0[0] * b + G1[0] * u
+        self.velocity = Phi[1, 0] * x + Phi[1, 1] * v + G0[1] * b + G1[1] * u
+        self.base = u
+        return self.position.copy(), self.velocity.copy()
+
+    def simulate(self, commands, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """Step through ``commands`` (ticks x channels, or a 1-D sequence of
+        one channel); returns positions and velocities after each step, with
+        the same shape."""
+        cmd = np.asarray(commands, dtype=float)
+        flat = cmd.ndim == 1
+        cmd = cmd.reshape(len(cmd), -1)
+        pos, vel = np.empty_like(cmd), np.empty_like(cmd)
+        for i, u in enumerate(cmd):
+            pos[i], vel[i] = self.step(u, dt)
+        return (pos[:, 0], vel[:, 0]) if flat else (pos, vel)
+
+
+class SimClock:
+    """Simulated time for the plant's simulation mode: whole controller
+    periods counted from a base time, in integer nanoseconds (no drift).
+
+    Changing the rate starts the count again from the current time.
+    """
+
+    def __init__(self, rate_hz: float, start_ns: int = 0):
+        self._base_ns = int(start_ns)
+        self._ticks = 0
+        self.rate_hz = check_parameter("rate_hz", rate_hz)
+
+    @property
+    def now_ns(self) -> int:
+        return self._base_ns + round(self._ticks * 1e9 / self.rate_hz)
+
+    @property
+    def period(self) -> float:
+        return 1.0 / self.rate_hz
+
+    def set_rate(self, rate_hz: float) -> None:
+        rate = check_parameter("rate_hz", rate_hz)
+        self._base_ns, self._ticks = self.now_ns, 0
+        self.rate_hz = rate
+
+    def advance(self) -> tuple[int, float]:
+        """One period on; returns the new time (ns) and the step length (s)."""
+        before = self.now_ns
+        self._ticks += 1
+        return self.now_ns, (self.now_ns - before) * 1e-9
+
+
+def residual_amplitude(position, final: float) -> float:
+    """Amplitude of the residual vibration in a window of payload positions:
+    the largest deviation from the ``final`` rest position.
+
+    Over a window of at least one period, sampled at the controller rate,
+    this misses the true amplitude by at most a factor cos(omega dt / 2)
+    (the same factor for shaped and unshaped runs).
+    """
+    x = np.asarray(position, dtype=float)
+    if x.size == 0:
+        raise ValueError("position window is empty")
+    return float(np.max(np.abs(x - final)))
