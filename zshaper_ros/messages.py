@@ -1,0 +1,405 @@
+"""Message adapters: ROS messages <-> channel vectors.
+
+The streaming core (:mod:`zshaper_ros.stream`) and the plant simulation work
+on plain float vectors, one entry per *channel*.  An adapter turns a message of
+one ROS type into channel values and a channel vector back into a message of
+the same type.  Both the shaper node and the plant node use them.
+
+Usage::
+
+    adapter = make_adapter("sensor_msgs/msg/JointState")
+    sub = node.create_subscription(adapter.msg_class, "input", cb, qos)
+    ...
+    index, values = adapter.decode(msg)   # raises BadMessage (a ValueError)
+    held = stream.apply_update(held, index, values, adapter.n_channels)
+    ...
+    pub.publish(adapter.encode(held, stamp))  # stamp: builtin_interfaces Time
+
+``decode`` returns ``index`` = None when the message sets every channel (in
+channel order), else an int array of the channel indices ``values`` apply to
+(JointState: only the joints named in the message).  Channels are only ever
+appended, never renumbered, so ``adapter.n_channels`` can grow between two
+messages (a joint appears).  ``encode`` fills and returns a message the
+adapter preallocated and reuses: publish it before the next ``encode``.
+
+Channel layout per type (``adapter.channel_names`` spells it out):
+
+* ``std_msgs/msg/Float64``: ``data``.
+* ``std_msgs/msg/Float64MultiArray``: ``data[0..n-1]``; n is fixed by the
+  first message (a message of another length is rejected); the output copies
+  the first message's ``layout``.
+* ``sensor_msgs/msg/JointState``: ``<joint>.position|velocity|effort`` per
+  joint, matched by name in any order; joints may appear later; the output
+  lists joints in the order they first appeared.  An empty field in a message
+  leaves that field's channels held; the output carries a field only when
+  every known joint has had a value for it.  Arrays whose length is neither 0
+  nor ``len(name)``, repeated or empty names are rejected.
+* ``geometry_msgs/msg/Twist`` and ``TwistStamped``: ``linear.x..z``,
+  ``angular.x..z``.
+* ``geometry_msgs/msg/PointStamped``: ``point.x..z``.
+* ``geometry_msgs/msg/PoseStamped``: ``position.x..z``,
+  ``orientation.x..w``.  Each input quaternion is normalized and sign-aligned
+  to the previous input (same hemisphere), so shaping its four components
+  linearly moves along the shortest arc; the output quaternion is normalized.
+  A zero or non-finite quaternion is rejected.
+
+Stamped outputs carry the stamp given to ``encode`` (the tick time) and the
+``frame_id`` of the latest accepted input.  Every adapter rejects NaN/Inf.
+``reset()`` forgets everything learned from earlier messages (length,
+joints, previous quaternion, frame).
+"""
+from __future__ import annotations
+
+import array
+from typing import Optional
+
+import numpy as np
+
+__all__ = ["BadMessage", "Adapter", "ADAPTERS", "MESSAGE_TYPES", "make_adapter",
+           "normalize_type_name"]
+
+
+class BadMessage(ValueError):
+    """A message that cannot be shaped; ``str()`` says why."""
+
+
+def normalize_type_name(name: str) -> str:
+    """``pkg/msg/Name`` for ``pkg/msg/Name`` or ``pkg/Name``."""
+    parts = str(name).strip().split("/")
+    if len(parts) == 2:
+        parts = [parts[0], "msg", parts[1]]
+    return "/".join(parts)
+
+
+def _float_field(msg, field: str, n: int) -> np.ndarray:
+    """Set the float64[] ``field`` of ``msg`` to n zeros and return a writable
+    numpy view onto the array the message stores (rclpy keeps float64[]
+    fields as ``array.array('d')``), so encoding writes in place."""
+    setattr(msg, field, array.array("d", bytes(8 * n)))
+    stored = getattr(msg, field)
+    return np.frombuffer(stored, dtype=np.float64) if n else np.zeros(0)
+
+
+def _check_finite(values: np.ndarray) -> np.ndarray:
+    if not np.isfinite(values).all():
+        raise BadMessage("non-finite value (NaN or Inf) in message")
+    return values
+
+
+class Adapter:
+    """Base adapter: a fixed number of channels read by ``_read`` and written
+    by ``_write``.  Subclasses define :attr:`type_name`, :attr:`msg_class`,
+    :attr:`channel_names` and the two hooks."""
+
+    type_name: str = ""
+    msg_class: type = type(None)
+    stamped: bool = False
+
+    def __init__(self) -> None:
+        self._out = self.msg_class()
+        self.reset()
+
+    # -- what every adapter offers -----------------------------------------
+    @property
+    def n_channels(self) -> int:
+        return len(self.channel_names)
+
+    def reset(self) -> None:
+        """Forget what earlier messages taught (frame_id and subclass state)."""
+        self.frame_id = ""
+
+    def decode(self, msg) -> tuple[Optional[np.ndarray], np.ndarray]:
+        """``(index, values)`` of a message; raises :class:`BadMessage`."""
+        values = _check_finite(self._read(msg))
+        if self.stamped:
+            self.frame_id = msg.header.frame_id
+        return None, values
+
+    def encode(self, values: np.ndarray, stamp=None):
+        """The preallocated output message filled from channel ``values``
+        (length ``n_channels``); ``stamp`` goes into the header if stamped."""
+        self._write(self._out, values)
+        if self.stamped:
+            if stamp is not None:
+                self._out.header.stamp = stamp
+            self._out.header.frame_id = self.frame_id
+        return self._out
+
+    # -- hooks ---------------------------------------------------------------
+    channel_names: list = []
+
+    def _read(self, msg) -> np.ndarray:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _write(self, out, values: np.ndarray) -> None:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+
+# --------------------------------------------------------------------------
+# fixed layouts: a list of (object path, attribute) pairs
+
+class _FixedAdapter(Adapter):
+    """Adapter for a message whose channels are named float fields."""
+
+    #: (sub-object, attribute) pairs relative to :meth:`_root`
+    fields: list[tuple[str, str]] = []
+
+    @staticmethod
+    def _root(msg):
+        return msg
+
+    @property
+    def channel_names(self) -> list[str]:  # type: ignore[override]
+        return [f"{p}.{a}" if p else a for p, a in self.fields]
+
+    def _read(self, msg) -> np.ndarray:
+        base = self._root(msg)
+        return np.array([getattr(getattr(base, p) if p else base, a) for p, a in self.fields],
+                        dtype=np.float64)
+
+    def _write(self, out, values: np.ndarray) -> None:
+        base = self._root(out)
+        for (p, a), v in zip(self.fields, values.tolist()):
+            setattr(getattr(base, p) if p else base, a, v)
+
+
+def _xyz(prefix: str) -> list[tuple[str, str]]:
+    return [(prefix, c) for c in "xyz"]
+
+
+class Float64Adapter(_FixedAdapter):
+    from std_msgs.msg import Float64 as msg_class
+    type_name = "std_msgs/msg/Float64"
+    fields = [("", "data")]
+
+
+class TwistAdapter(_FixedAdapter):
+    from geometry_msgs.msg import Twist as msg_class
+    type_name = "geometry_msgs/msg/Twist"
+    fields = _xyz("linear") + _xyz("angular")
+
+
+class TwistStampedAdapter(TwistAdapter):
+    from geometry_msgs.msg import TwistStamped as msg_class
+    type_name = "geometry_msgs/msg/TwistStamped"
+    stamped = True
+
+    @staticmethod
+    def _root(msg):
+        return msg.twist
+
+
+class PointStampedAdapter(_FixedAdapter):
+    from geometry_msgs.msg import PointStamped as msg_class
+    type_name = "geometry_msgs/msg/PointStamped"
+    fields = [("point", c) for c in "xyz"]
+    stamped = True
+
+
+class PoseStampedAdapter(_FixedAdapter):
+    """Position linearly; orientation normalized, sign-aligned to the previous
+    input quaternion, shaped linearly, normalized on output."""
+
+    from geometry_msgs.msg import PoseStamped as msg_class
+    type_name = "geometry_msgs/msg/PoseStamped"
+    fields = _xyz("position") + [("orientation", c) for c in "xyzw"]
+    stamped = True
+
+    @staticmethod
+    def _root(msg):
+        return msg.pose
+
+    def reset(self) -> None:
+        super().reset()
+        self._prev_q: Optional[np.ndarray] = None
+
+    def decode(self, msg):
+        values = _check_finite(self._read(msg))
+        q = values[3:]
+        norm = float(np.linalg.norm(q))
+        if not norm > 1e-9:
+            raise BadMessage("zero quaternion in pose.orientation")
+        q /= norm
+        if self._prev_q is not None and float(np.dot(q, self._prev_q)) < 0.0:
+            q *= -1.0
+        self._prev_q = q.copy()
+        self.frame_id = msg.header.frame_id
+        return None, values
+
+    def _write(self, out, values: np.ndarray) -> None:
+        v = values.copy()
+        norm = float(np.linalg.norm(v[3:]))
+        if norm > 0.0:
+            v[3:] /= norm
+        else:  # cannot happen with nonnegative taps over same-hemisphere inputs
+            v[3:] = (0.0, 0.0, 0.0, 1.0)
+        super()._write(out, v)
+
+
+# --------------------------------------------------------------------------
+# variable layouts
+
+class Float64MultiArrayAdapter(Adapter):
+    """``data[i]`` is channel i; the first message fixes the length."""
+
+    from std_msgs.msg import Float64MultiArray as msg_class
+    type_name = "std_msgs/msg/Float64MultiArray"
+
+    def reset(self) -> None:
+        super().reset()
+        self._n: Optional[int] = None
+        self._view = np.zeros(0)
+
+    @property
+    def channel_names(self) -> list[str]:  # type: ignore[override]
+        return [f"data[{i}]" for i in range(self._n or 0)]
+
+    @property
+    def n_channels(self) -> int:
+        return self._n or 0
+
+    def decode(self, msg):
+        values = np.array(msg.data, dtype=np.float64)
+        n = len(values)
+        if n == 0:
+            raise BadMessage("empty Float64MultiArray")
+        if self._n is not None and n != self._n:
+            raise BadMessage(f"Float64MultiArray length changed from {self._n} to {n}")
+        _check_finite(values)
+        if self._n is None:
+            self._n = n
+            self._out.layout = msg.layout
+            self._view = _float_field(self._out, "data", n)
+        return None, values
+
+    def encode(self, values: np.ndarray, stamp=None):
+        np.copyto(self._view, values)
+        return self._out
+
+
+class JointStateAdapter(Adapter):
+    """Channels ``<joint>.<field>``, allocated as (joint, field) pairs first
+    appear; output joints in order of first appearance."""
+
+    from sensor_msgs.msg import JointState as msg_class
+    type_name = "sensor_msgs/msg/JointState"
+    stamped = True
+    FIELDS = ("position", "velocity", "effort")
+
+    def reset(self) -> None:
+        super().reset()
+        self._joints: list[str] = []
+        self._joint_index: dict[str, int] = {}
+        #: per field: joint index -> channel index
+        self._channels: dict[str, dict[int, int]] = {f: {} for f in self.FIELDS}
+        self._names: list[str] = []
+        self._cache_key = None
+        self._cache_index = None
+        self._layout_dirty = True
+
+    @property
+    def channel_names(self) -> list[str]:  # type: ignore[override]
+        return list(self._names)
+
+    @property
+    def joints(self) -> list[str]:
+        """Known joints, in output order."""
+        return list(self._joints)
+
+    def decode(self, msg):
+        names = tuple(msg.name)
+        n = len(names)
+        if n == 0:
+            raise BadMessage("JointState with no joint names")
+        present = []
+        parts = []
+        for f in self.FIELDS:
+            arr = getattr(msg, f)
+            if len(arr) == 0:
+                continue
+            if len(arr) != n:
+                raise BadMessage(f"JointState {f} has {len(arr)} values for {n} names")
+            present.append(f)
+            parts.append(np.frombuffer(arr, dtype=np.float64) if isinstance(arr, array.array)
+                         else np.asarray(arr, dtype=np.float64))
+        if not present:
+            raise BadMessage("JointState with no position, velocity or effort")
+        key = (names, tuple(present))
+        if key != self._cache_key:
+            if len(set(names)) != n:
+                raise BadMessage("JointState with repeated joint names")
+            if any(not name for name in names):
+                raise BadMessage("JointState with an empty joint name")
+        values = _check_finite(np.concatenate(parts))
+        if key != self._cache_key:
+            self._cache_index = self._allocate(names, present)
+            self._cache_key = key
+        self.frame_id = msg.header.frame_id
+        return self._cache_index, values
+
+    def _allocate(self, names, present) -> np.ndarray:
+        """Channel indices for the fields ``present`` of joints ``names``
+        (field-major, as decode concatenates), creating missing channels."""
+        index = []
+        for f in present:
+            table = self._channels[f]
+            for name in names:
+                j = self._joint_index.get(name)
+                if j is None:
+                    j = self._joint_index[name] = len(self._joints)
+                    self._joints.append(name)
+                    self._layout_dirty = True
+                c = table.get(j)
+                if c is None:
+                    c = table[j] = len(self._names)
+                    self._names.append(f"{name}.{f}")
+                    self._layout_dirty = True
+                index.append(c)
+        return np.asarray(index, dtype=np.intp)
+
+    def _relayout(self) -> None:
+        """Preallocate the output: names and, per complete field, a buffer and
+        the channel indices it gathers."""
+        out = self._out
+        out.name = list(self._joints)
+        nj = len(self._joints)
+        self._gather = []
+        for f in self.FIELDS:
+            table = self._channels[f]
+            if len(table) == nj:
+                view = _float_field(out, f, nj)
+                idx = np.asarray([table[j] for j in range(nj)], dtype=np.intp)
+                self._gather.append((view, idx))
+            else:
+                _float_field(out, f, 0)
+        self._layout_dirty = False
+
+    def encode(self, values: np.ndarray, stamp=None):
+        if self._layout_dirty:
+            self._relayout()
+        for view, idx in self._gather:
+            np.take(values, idx, out=view)
+        if stamp is not None:
+            self._out.header.stamp = stamp
+        self._out.header.frame_id = self.frame_id
+        return self._out
+
+
+#: type name -> adapter class
+ADAPTERS: dict[str, type[Adapter]] = {
+    cls.type_name: cls for cls in (
+        Float64Adapter, Float64MultiArrayAdapter, JointStateAdapter, TwistAdapter,
+        TwistStampedAdapter, PointStampedAdapter, PoseStampedAdapter)
+}
+MESSAGE_TYPES = tuple(ADAPTERS)
+
+
+def make_adapter(type_name: str) -> Adapter:
+    """A fresh adapter for ``type_name`` (``pkg/msg/Name``); ValueError naming
+    the supported types otherwise."""
+    name = normalize_type_name(type_name)
+    try:
+        return ADAPTERS[name]()
+    except KeyError:
+        raise ValueError(f"message_type must be one of {', '.join(MESSAGE_TYPES)}, "
+                         f"got {type_name!r}") from None
