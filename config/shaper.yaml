@@ -1,0 +1,29 @@
+# Parameters of the shaper node (ros2 run zshaper_ros shaper_node --ros-args
+# --params-file shaper.yaml).  Defaults: the paper's setup, a 2-hump EI shaper
+# (V = 5 %) for an undamped 4 Hz mode, at a 500 Hz controller rate.
+zshaper:
+  ros__parameters:
+    shaper: ei                  # none | zv | zvd | ei
+    omega_n: 25.132741228718345 # rad/s (2 pi 4 Hz), primary mode
+    zeta: 0.0                   # damping ratio of the primary mode, [0, 0.99]
+    vtol: 0.05                  # EI vibration tolerance V (fraction)
+    humps: 2                    # EI hump count
+    derivatives: 1              # ZVD order (1 ZVD, 2 ZVDD, ...)
+    rate_hz: 500.0              # controller (output) rate, Hz
+    enabled: true               # false: pass-through
+    # Further modes: parallel arrays, one shaper per mode, convolved.
+    # extra_zeta is empty (all undamped) or has one entry per extra_omega_n.
+    # extra_omega_n: [62.83]
+    # extra_zeta: [0.02]
+    # Read-only (set at start only):
+    message_type: std_msgs/msg/Float64MultiArray  # type of the default stream
+    qos_depth: 10               # reliable, keep-last depth of every topic
+    diagnostics_period: 1.0     # s between /diagnostics messages
+    # Several streams instead of the default input -> output: list the names;
+    # each has <name>.message_type (default message_type), <name>.input
+    # (default <name>/input) and <name>.output (default <name>/output).
+    # streams: [arm, base]
+    # arm.message_type: sensor_msgs/msg/JointState
+    # arm.input: arm/joint_command_raw
+    # arm.output: arm/joint_command
+    # base.message_type: geometry_msgs/msg/Twist
