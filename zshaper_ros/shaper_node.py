@@ -39,8 +39,9 @@ Setting any design parameter re-designs and switches every stream
 bumplessly (:class:`zshaper_ros.stream.ShaperStream.retune`), also while the
 input moves; ``set_parameters_atomically`` with several values is one
 re-design.  An invalid value or combination (out of range, extra arrays of
-different lengths, a rate at or below twice the highest zero frequency of
-the design, a shaper too long for the rate) is refused with the reason in
+different lengths, a rate too low for the design as
+:func:`zshaper_ros.realize.realize` decides it, a shaper too long for the
+rate) is refused with the reason in
 the SetParameters result and changes nothing.
 
 Timing: a timer at ``rate_hz`` on the node clock (``use_sim_time`` works).
@@ -141,11 +142,6 @@ def plan_design(config: dict) -> Plan:
                           [float(c["zeta"])] + (extra_z or [0.0] * len(extra_w)),
                           vtol=float(c["vtol"]), humps=int(c["humps"]),
                           derivatives=int(c["derivatives"]))
-    zeros = shaper.zero_frequencies_hz
-    if zeros and rate <= 2.0 * max(zeros):
-        raise ValueError(f"rate_hz {rate:g} Hz is too low for this design: its highest zero "
-                         f"is at {max(zeros):.4g} Hz, the rate must exceed "
-                         f"{2.0 * max(zeros):.4g} Hz")
     n_taps = int(math.floor(shaper.duration * rate)) + 2
     if n_taps > MAX_TAPS:
         raise ValueError(f"the shaper lasts {shaper.duration:.4g} s, {n_taps} taps at rate_hz "
@@ -298,8 +294,8 @@ class ShaperNode(Node):
             "extra_zeta": rc.array_param(
                 "double", d["extra_zeta"], "damping ratios of the further modes",
                 "empty (undamped) or one entry per extra_omega_n, each in [0, 0.99]"),
-            "rate_hz": rc.float_param(d["rate_hz"], "controller (output) rate, Hz; must "
-                                      "exceed twice the highest zero frequency", *RATE_RANGE),
+            "rate_hz": rc.float_param(d["rate_hz"], "controller (output) rate, Hz; must be "
+                                      "high enough to realize the design", *RATE_RANGE),
             "enabled": rc.bool_param(d["enabled"], "shape (true) or pass through (false)"),
             "message_type": rc.string_param("std_msgs/msg/Float64MultiArray",
                                             "message type of the default stream",

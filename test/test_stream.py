@@ -1,0 +1,236 @@
+"""The streaming core against an independent reference: plain numpy
+convolution of the held input with each design's taps, superposed as
+DESIGN.md section 4 states it (never by calling stream.py)."""
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from zshaper_ros.design import design
+from zshaper_ros.realize import realize
+from zshaper_ros.stream import ShaperStream, SparseTaps, apply_update
+
+
+def fir(h, u, u0):
+    """y[n] = sum_k h[k] u[n-k], with u[n] = u0 for n < 0 (history initialized
+    to the first input).  u: (N, C)."""
+    h = np.asarray(h, float)
+    u = np.atleast_2d(np.asarray(u, float).T).T
+    pad = np.repeat(np.atleast_2d(u0), len(h), axis=0)
+    x = np.vstack([pad, u])
+    return np.stack([np.convolve(x[:, c], h)[len(h):len(h) + len(u)]
+                     for c in range(u.shape[1])], axis=1)
+
+
+def frozen(u, n):
+    """u_a: u up to tick n-1, held at u[n-1] from tick n on."""
+    ua = np.array(u, float)
+    ua[n:] = ua[n - 1]
+    return ua
+
+
+def superposed(u, u0, taps0, changes):
+    """Output with retunes ``changes`` = [(tick, taps), ...] (tick ascending):
+    y = H_0 * u_a1 + H_1 * (u_a2 - u_a1) + ... + H_J * (u - u_aJ)."""
+    u = np.atleast_2d(np.asarray(u, float).T).T
+    u0 = np.atleast_1d(np.asarray(u0, float))
+    hs = [taps0] + [h for _, h in changes]
+    parts = [frozen(u, n) for n, _ in changes] + [u]
+    y = fir(hs[0], parts[0], u0)
+    for h, lo, hi in zip(hs[1:], parts[:-1], parts[1:]):
+        y += fir(h, hi - lo, np.zeros_like(u0))
+    return y
+
+
+def run(stream, u, changes=()):
+    changes = dict(changes)
+    out = []
+    for n, x in enumerate(u):
+        if n in changes:
+            stream.retune(changes[n])
+        stream.set_input(np.atleast_1d(x))
+        out.append(stream.tick().copy())
+    return np.array(out)
+
+
+H1 = np.array([0.25, 0.0, 0.5, 0.0, 0.25])
+H2 = np.array([0.1, 0.2, 0.0, 0.0, 0.3, 0.0, 0.0, 0.4])
+H3 = np.array([0.5, 0.5])
+
+
+def ramp_step(N=60, C=2):
+    n = np.arange(N, dtype=float)
+    return np.stack([np.where(n >= 5, 1.0, 0.0), 0.1 * np.clip(n - 3, 0, 30)][:C], axis=1)
+
+
+def test_step_and_ramp_equal_convolution():
+    u = ramp_step()
+    s = ShaperStream(H1)
+    s.set_input(u[0])
+    np.testing.assert_allclose(run(s, u), fir(H1, u, u[0]), atol=1e-12)
+
+
+def test_realized_design_taps_and_end_at_input():
+    taps = realize(design("ei", humps=2), 500.0)
+    u = np.concatenate([np.zeros(10), np.ones(300)])[:, None]
+    s = ShaperStream(taps)
+    s.set_input(u[0])
+    y = run(s, u)
+    np.testing.assert_allclose(y, fir(taps.taps, u, u[0]), atol=1e-12)
+    assert y[-1, 0] == pytest.approx(1.0, abs=1e-12)
+    assert np.all(np.diff(y[:, 0]) >= -1e-15)  # nonnegative taps: monotone step
+
+
+def test_first_input_initializes_history_no_jump_from_zero():
+    s = ShaperStream(H2)
+    assert not s.initialized
+    with pytest.raises(RuntimeError):
+        s.tick()
+    s.set_input([3.0, -2.0])
+    assert s.initialized
+    np.testing.assert_allclose(s.tick(), [3.0, -2.0])
+
+
+def test_late_tick_advances_all_elapsed_ticks():
+    """tick(k) equals k single ticks with the input held: time is not stretched."""
+    u = ramp_step()
+    spans = (1, 3, 1, 2, 10, 1, 20)
+    s = ShaperStream(H2)
+    s.set_input(u[0])
+    out, held = [], []
+    for k, x in zip(spans, u[::7]):
+        s.set_input(x)
+        out.append(s.tick(k).copy())
+        held.extend([x] * k)
+    ends = np.cumsum(spans) - 1
+    np.testing.assert_allclose(np.array(out), fir(H2, np.array(held), u[0])[ends], atol=1e-12)
+    with pytest.raises(ValueError):
+        s.tick(0)
+
+
+def test_retune_mid_ramp_is_the_superposition_and_continuous():
+    u = ramp_step(80)
+    s = ShaperStream(H1)
+    s.set_input(u[0])
+    y = run(s, u, [(12, H2)])
+    ref = superposed(u, u[0], H1, [(12, H2)])
+    np.testing.assert_allclose(y, ref, atol=1e-12)
+    # continuous: no step bigger than the input's own rate of change allows
+    assert np.max(np.abs(np.diff(y, axis=0))) <= np.max(np.abs(np.diff(u, axis=0))) + 1e-12
+    np.testing.assert_allclose(y[-1], u[-1], atol=1e-12)
+    assert s.frozen_segments == 0
+
+
+def test_several_quick_changes_and_enable_toggles():
+    u = ramp_step(100)
+    ident = np.array([1.0])
+    changes = [(10, H2), (12, ident), (13, H3), (15, H1), (40, ident), (41, H2)]
+    s = ShaperStream(H1)
+    s.set_input(u[0])
+    y = run(s, u, changes)
+    np.testing.assert_allclose(y, superposed(u, u[0], H1, changes), atol=1e-12)
+    np.testing.assert_allclose(y[-1], u[-1], atol=1e-12)
+    assert s.frozen_segments == 0
+
+
+def test_frozen_segments_are_dropped_after_their_duration():
+    s = ShaperStream(H2)
+    s.set_input([1.0])
+    s.tick()
+    s.retune(H1)
+    s.set_input([2.0])
+    assert s.frozen_segments == 1
+    for _ in range(len(H2) - 1):  # the oldest tap still sees the old history
+        s.tick()
+    assert s.frozen_segments == 1
+    s.tick()  # the L-th tick after the change: the whole ring holds the constant
+    assert s.frozen_segments == 0
+
+
+def test_channels_added_later_initialize_to_their_first_value():
+    s = ShaperStream(H2)
+    s.set_input([1.0])
+    ys, u0s = [], []
+    for n in range(30):
+        if n < 8:
+            s.set_input([1.0 + n], index=np.array([0]))
+        else:
+            s.set_input([1.0 + n, 5.0 - n], index=np.array([0, 1]))
+        ys.append(s.tick().copy())
+    assert s.n_channels == 2
+    ch0 = np.array([1.0 + n for n in range(30)])
+    np.testing.assert_allclose([y[0] for y in ys], fir(H2, ch0[:, None], [1.0])[:, 0], atol=1e-12)
+    ch1 = np.array([5.0 - n for n in range(8, 30)])
+    np.testing.assert_allclose([y[1] for y in ys[8:]], fir(H2, ch1[:, None], [5.0 - 8])[:, 0],
+                               atol=1e-12)
+
+
+def test_channel_added_during_retuning():
+    s = ShaperStream(H1)
+    s.set_input([0.0])
+    for _ in range(3):
+        s.tick()
+    s.set_input([1.0])
+    s.tick()
+    s.retune(H2)
+    s.set_input([1.0, 7.0])
+    np.testing.assert_allclose(s.tick()[1], 7.0)
+    for _ in range(20):
+        y = s.tick()
+    np.testing.assert_allclose(y, [1.0, 7.0], atol=1e-12)
+
+
+def test_reset_forgets_state():
+    s = ShaperStream(H1)
+    s.set_input([1.0, 2.0])
+    s.tick()
+    s.reset()
+    assert not s.initialized and s.n_channels == 0
+    s.set_input([5.0])
+    np.testing.assert_allclose(s.tick(), [5.0])
+
+
+def test_retune_before_first_input_just_replaces_taps():
+    s = ShaperStream(H1)
+    s.retune(H3)
+    s.set_input([0.0])
+    s.tick()
+    s.set_input([1.0])
+    np.testing.assert_allclose(s.tick(), [0.5])
+    assert s.frozen_segments == 0
+
+
+def test_sparse_taps():
+    t = SparseTaps([0.0, 0.5, 0.0, 0.5, 0.0, 0.0])
+    assert t.length == 4
+    np.testing.assert_array_equal(t.indices, [1, 3])
+    np.testing.assert_array_equal(t.dense(), [0.0, 0.5, 0.0, 0.5])
+    for bad in ([], [0.0, 0.0], [np.nan, 1.0]):
+        with pytest.raises(ValueError):
+            SparseTaps(bad)
+
+
+def test_apply_update_grows():
+    h = apply_update(np.zeros(0), None, np.array([1.0, 2.0]), 2)
+    np.testing.assert_array_equal(h, [1.0, 2.0])
+    h2 = apply_update(h, np.array([3, 0]), np.array([9.0, 8.0]), 4)
+    np.testing.assert_array_equal(h2, [8.0, 2.0, 0.0, 9.0])
+    assert apply_update(h2, np.array([1]), np.array([5.0]), 4) is h2
+
+
+taps_st = st.lists(st.floats(0.0, 1.0), min_size=1, max_size=12).filter(
+    lambda v: sum(v) > 1e-3).map(lambda v: np.array(v) / sum(v))
+
+
+@settings(max_examples=60, deadline=None)
+@given(h0=taps_st, hs=st.lists(taps_st, max_size=4),
+       gaps=st.lists(st.integers(1, 15), min_size=4, max_size=4),
+       seed=st.integers(0, 2 ** 31))
+def test_property_any_retune_sequence_is_the_superposition(h0, hs, gaps, seed):
+    rng = np.random.default_rng(seed)
+    u = np.cumsum(rng.normal(size=(70, 3)), axis=0)
+    ticks = np.cumsum(gaps)[:len(hs)] + 1
+    changes = [(int(n), h) for n, h in zip(ticks, hs)]
+    s = ShaperStream(h0)
+    s.set_input(u[0])
+    y = run(s, u, changes)
+    np.testing.assert_allclose(y, superposed(u, u[0], h0, changes), atol=1e-9)
