@@ -1,0 +1,11 @@
+# Parameters of plant_node, the simulated two-mass spring (the paper's Fig. 12):
+#   ros2 run zshaper_ros plant_node --ros-args --params-file config/plant.yaml
+# mass, stiffness, damping and rate_hz can also be changed live (ros2 param set).
+/**:
+  ros__parameters:
+    mass: 1.0              # kg
+    stiffness: 632.0       # N/m: sqrt(k/m) = 25.14 rad/s = 4.00 Hz
+    damping: 0.0           # N s/m
+    rate_hz: 500.0         # integration rate (simulation mode: one period per command)
+    simulate_clock: false  # true: publish /clock, advance one period per command
+    message_type: std_msgs/msg/Float64MultiArray

@@ -1,0 +1,338 @@
+"""plant_node through real topics and parameter services.
+
+Expectations come from the pure model (zshaper_ros.plant, itself tested
+against the analytic solution): the node must publish exactly what
+TwoMassPlant computes for the commands it received.  Time is always
+simulated - either the test publishes /clock (real-time mode with
+use_sim_time) or the plant is the clock (simulation mode) and the test
+answers every new time with one command, as a shaper with use_sim_time does.
+"""
+import math
+import os
+
+import numpy as np
+import pytest
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from std_srvs.srv import Trigger
+
+from rostest_util import (Collector, ParamClient, RosHarness, SimClock, reliable_qos,
+                          start_executable, stop_process)
+from zshaper_ros.messages import MESSAGE_TYPES, make_adapter
+from zshaper_ros.plant import SpringParams, TwoMassPlant
+from zshaper_ros.plant_node import PlantNode
+
+RATE = 500.0
+DT_NS = 2_000_000
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+@pytest.fixture(scope="module")
+def ros():
+    h = RosHarness("plant_node_test")
+    yield h
+    h.shutdown()
+
+
+def make_plant(ros, ns, **params):
+    overrides = [Parameter(k, value=v) for k, v in params.items()]
+    return ros.add(PlantNode(namespace=ns, context=ros.context, parameter_overrides=overrides))
+
+
+# -- messages of every type from channel values -------------------------------
+
+PROTOTYPES = {
+    "std_msgs/msg/Float64MultiArray": lambda m: setattr(m, "data", [0.0, 0.0]),
+    "sensor_msgs/msg/JointState": lambda m: (setattr(m, "name", ["a", "b"]),
+                                              setattr(m, "position", [0.0, 0.0])),
+}
+
+
+class Encoder:
+    """Messages of ``type_name`` from channel vectors, via the adapters."""
+
+    def __init__(self, type_name):
+        self.adapter = make_adapter(type_name)
+        proto = self.adapter.msg_class()
+        PROTOTYPES.get(type_name, lambda m: None)(proto)
+        if type_name.endswith("PoseStamped"):
+            proto.pose.orientation.w = 1.0
+        self.adapter.decode(proto)
+        self.n = self.adapter.n_channels
+
+    def __call__(self, values, t_ns=0):
+        msg = self.adapter.encode(np.asarray(values, float), stamp(t_ns))
+        return _copy(msg)        # encode reuses one message: keep a copy
+
+
+def _copy(msg):
+    from rclpy.serialization import deserialize_message, serialize_message
+    return deserialize_message(serialize_message(msg), type(msg))
+
+
+def stamp(ns):
+    from builtin_interfaces.msg import Time
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def move(n_channels, n_ticks, type_name=""):
+    """Commands: channel 0 moves 0 -> 0.1 over 20 ticks, channel 1 (if any)
+    steps to -0.05; a quaternion (PoseStamped) stays the identity."""
+    cmd = np.zeros((n_ticks, n_channels))
+    cmd[:, 0] = 0.1 * np.clip(np.arange(n_ticks) / 20.0, 0.0, 1.0)
+    if n_channels > 1:
+        cmd[5:, 1] = -0.05
+    if type_name.endswith("PoseStamped"):
+        cmd[:, 1] = 0.0
+        cmd[:, 3:] = (0.0, 0.0, 0.0, 1.0)
+    return cmd
+
+
+def expected(cmd, params=SpringParams(), dt=1 / RATE):
+    return TwoMassPlant(params).simulate(cmd, dt)
+
+
+class Responder:
+    """Stands in for a shaper with use_sim_time: one command per new /clock
+    time, in order; ``pause_at`` holds back command i until resumed."""
+
+    def __init__(self, ros, topic, msgs, stamped=None):
+        self.msgs, self.i, self.last, self.active = list(msgs), 0, -1, False
+        self.pause_at = None
+        self.stamped = stamped
+        self.pub = ros.node.create_publisher(type(self.msgs[0]), topic, reliable_qos())
+        self.sub = ros.node.create_subscription(Clock, "/clock", self._on_clock,
+                                                reliable_qos(10))
+
+    def _on_clock(self, msg):
+        t = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
+        if (not self.active or t <= self.last or self.i >= len(self.msgs)
+                or self.i == self.pause_at):
+            return
+        self.last = t
+        m = self.msgs[self.i]
+        if self.stamped:
+            m.header.stamp = msg.clock
+        self.pub.publish(m)
+        self.i += 1
+
+    def close(self, ros):
+        ros.node.destroy_subscription(self.sub)
+        ros.node.destroy_publisher(self.pub)
+
+
+def run_lockstep(ros, plant, ns, msgs, stamped=False, pause=None):
+    """Drive a simulation-mode plant with ``msgs``; returns the payloads."""
+    payload = Collector(ros, plant.adapter.msg_class, f"{ns}/payload", depth=5000)
+    resp = Responder(ros, f"{ns}/command", msgs, stamped)
+    ros.wait_for_subscribers(resp.pub)
+    ros.spin_until(lambda: payload.sub.get_publisher_count() >= 1, 10, "payload publisher")
+    if pause is not None:
+        resp.pause_at = pause[0]
+    resp.active = True
+    if pause is not None:
+        ros.spin_until(lambda: resp.i == pause[0], 30, "commands before the pause")
+        ros.spin_until(lambda: plant.steps == pause[0], 30, "steps before the pause")
+        pause[1]()
+        resp.pause_at = None
+    ros.spin_until(lambda: len(payload) >= len(msgs), 60, "all payloads")
+    resp.close(ros)
+    ros.node.destroy_subscription(payload.sub)
+    return payload.messages[:len(msgs)]
+
+
+def values_of(type_name, msgs):
+    dec = make_adapter(type_name)
+    return np.array([dec.decode(m)[1] for m in msgs])
+
+
+# -- tests --------------------------------------------------------------------
+
+def test_lockstep_payload_is_the_model(ros):
+    ns = "/lock"
+    plant = make_plant(ros, ns, simulate_clock=True, rate_hz=RATE)
+    enc = Encoder("std_msgs/msg/Float64MultiArray")
+    cmd = move(2, 300)
+    try:
+        got = run_lockstep(ros, plant, ns, [enc(u) for u in cmd])
+    finally:
+        ros.remove(plant)
+    pos, _ = expected(cmd)
+    np.testing.assert_array_equal(values_of("std_msgs/msg/Float64MultiArray", got), pos)
+
+
+def test_live_stiffness_change_through_set_parameters(ros):
+    ns = "/live"
+    plant = make_plant(ros, ns, simulate_clock=True, rate_hz=RATE, lockstep_timeout=600.0)
+    params = ParamClient(ros, f"{ns}/plant")
+    enc = Encoder("std_msgs/msg/Float64MultiArray")
+    cmd = move(2, 200)
+
+    def change():
+        res = params.set({"stiffness": 1068.0, "damping": 1.5})
+        assert all(r.successful for r in res), [r.reason for r in res]
+
+    try:
+        got = run_lockstep(ros, plant, ns, [enc(u) for u in cmd], pause=(80, change))
+        assert params.get(["stiffness", "damping"]) == {"stiffness": 1068.0, "damping": 1.5}
+    finally:
+        ros.remove(plant)
+    model = TwoMassPlant()
+    first, _ = model.simulate(cmd[:80], 1 / RATE)
+    model.set_params(stiffness=1068.0, damping=1.5)
+    rest, _ = model.simulate(cmd[80:], 1 / RATE)
+    np.testing.assert_array_equal(values_of("std_msgs/msg/Float64MultiArray", got),
+                                  np.vstack((first, rest)))
+
+
+def test_nan_command_is_rejected_counted_and_the_loop_goes_on(ros):
+    ns = "/nan"
+    plant = make_plant(ros, ns, simulate_clock=True, rate_hz=RATE)
+    diags = Collector(ros, DiagnosticArray, "/diagnostics")
+    enc = Encoder("std_msgs/msg/Float64MultiArray")
+    cmd = move(2, 120)
+    msgs = [enc(u) for u in cmd]
+    msgs[40].data[1] = math.nan
+    msgs[41].data[0] = math.inf
+    try:
+        got = run_lockstep(ros, plant, ns, msgs)
+        assert plant.rejected == 2 and plant.accepted == len(msgs) - 2
+
+        def warned():
+            return any(s.level == DiagnosticStatus.WARN and
+                       {kv.key: kv.value for kv in s.values}.get("rejected") == "2"
+                       for a in diags.messages for s in a.status if s.name.startswith(ns))
+        ros.spin_until(warned, 10, "a WARN diagnostics status counting 2 rejections")
+    finally:
+        ros.node.destroy_subscription(diags.sub)
+        ros.remove(plant)
+    held = cmd.copy()
+    held[40:42] = cmd[39]                 # the rejected ticks keep the held command
+    pos, _ = expected(held)
+    np.testing.assert_array_equal(values_of("std_msgs/msg/Float64MultiArray", got), pos)
+
+
+def test_stale_stamped_command_does_not_advance(ros):
+    ns = "/stale"
+    plant = make_plant(ros, ns, simulate_clock=True, rate_hz=RATE,
+                       message_type="sensor_msgs/msg/JointState", lockstep_timeout=600.0)
+    enc = Encoder("sensor_msgs/msg/JointState")
+    cmd = move(2, 30)
+    try:
+        got = run_lockstep(ros, plant, ns, [enc(u) for u in cmd], stamped=True)
+        steps, now = plant.steps, plant.sim.now_ns
+        late = enc(cmd[-1], now - DT_NS)       # answers the previous tick
+        pub = ros.node.create_publisher(type(late), f"{ns}/command", reliable_qos())
+        ros.wait_for_subscribers(pub)
+        accepted = plant.accepted
+        pub.publish(late)
+        ros.spin_until(lambda: plant.accepted == accepted + 1, 10, "the late command")
+        assert plant.steps == steps and plant.sim.now_ns == now
+        ros.node.destroy_publisher(pub)
+    finally:
+        ros.remove(plant)
+    pos, vel = expected(cmd)
+    assert [list(m.name) for m in got] == [["a", "b"]] * len(cmd)
+    np.testing.assert_array_equal([m.position for m in got], pos)
+    np.testing.assert_array_equal([m.velocity for m in got], vel)
+    stamps = [m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec for m in got]
+    assert np.all(np.diff(stamps) == DT_NS)
+
+
+@pytest.mark.parametrize("type_name", MESSAGE_TYPES)
+def test_every_message_type_passes_through(ros, type_name):
+    """Real-time mode on a simulated clock the test publishes."""
+    ns = "/t_" + type_name.split("/")[-1].lower()
+    plant = make_plant(ros, ns, message_type=type_name, use_sim_time=True, rate_hz=RATE)
+    enc = Encoder(type_name)
+    cmd = move(enc.n, 40, type_name)
+    clock = SimClock(ros)
+    payload = Collector(ros, plant.adapter.msg_class, f"{ns}/payload")
+    pub = ros.node.create_publisher(plant.adapter.msg_class, f"{ns}/command", reliable_qos())
+    try:
+        ros.wait_for_subscribers(pub)
+        clock.publish()
+        ros.spin_until(lambda: plant.last_tick_ns == clock.now_ns, 10, "the first tick")
+        for i, u in enumerate(cmd):
+            pub.publish(enc(u, clock.now_ns))
+            ros.spin_until(lambda: plant.accepted == i + 1, 10, f"command {i}")
+            clock.advance(DT_NS)
+            ros.spin_until(lambda: len(payload) == i + 1, 10, f"payload {i}")
+    finally:
+        ros.node.destroy_publisher(clock.pub)
+        ros.node.destroy_publisher(pub)
+        ros.node.destroy_subscription(payload.sub)
+        ros.remove(plant)
+    pos, vel = expected(cmd)
+    msgs = payload.messages
+    assert all(type(m) is plant.adapter.msg_class for m in msgs)
+    if type_name == "sensor_msgs/msg/JointState":
+        np.testing.assert_array_equal([m.position for m in msgs], pos)
+        np.testing.assert_array_equal([m.velocity for m in msgs], vel)
+    else:
+        np.testing.assert_array_equal(values_of(type_name, msgs), pos)
+    if enc.adapter.stamped:
+        t = [m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec for m in msgs]
+        assert t == [clock.now_ns - DT_NS * (len(msgs) - 1 - i) for i in range(len(msgs))]
+
+
+def test_parameters_descriptors_ranges_and_reset(ros):
+    ns = "/params"
+    plant = make_plant(ros, ns, use_sim_time=True)
+    params = ParamClient(ros, f"{ns}/plant")
+    try:
+        d = params.describe(["mass", "stiffness", "damping", "message_type", "simulate_clock"])
+        assert d["stiffness"].floating_point_range[0].from_value > 0
+        assert d["damping"].floating_point_range[0].from_value == 0.0
+        assert d["message_type"].read_only and d["simulate_clock"].read_only
+        assert "N/m" in d["stiffness"].description
+        assert params.get(["mass", "stiffness", "damping", "message_type"]) == {
+            "mass": 1.0, "stiffness": 632.0, "damping": 0.0,
+            "message_type": "std_msgs/msg/Float64MultiArray"}
+        for bad in ({"stiffness": -1.0}, {"mass": 0.0}, {"damping": -0.1},
+                    {"message_type": "sensor_msgs/msg/JointState"}):
+            res = params.set(bad)
+            assert not res[0].successful and res[0].reason, bad
+        assert plant.plant.params == SpringParams()
+        # ~/reset: payload at rest at the base
+        plant.plant.reset([1.0])
+        plant.plant.position = np.array([1.2])
+        plant.plant.velocity = np.array([3.0])
+        cli = ros.node.create_client(Trigger, f"{ns}/plant/reset")
+        res = ros.call(cli, Trigger.Request())
+        assert res.success
+        assert plant.plant.position.tolist() == [1.0] and plant.plant.velocity.tolist() == [0.0]
+        ros.node.destroy_client(cli)
+    finally:
+        ros.remove(plant)
+
+
+def test_plant_node_as_ros2_run_starts_it(ros):
+    """The installed entry point with a params file and remapped topics."""
+    ns = "/proc"
+    proc = start_executable("plant_node", ros_args=[
+        "--params-file", os.path.join(ROOT, "config", "plant.yaml"),
+        "-p", "simulate_clock:=true", "-p", "stiffness:=1068.0",
+        "-r", f"command:={ns}/cmd", "-r", f"payload:={ns}/out"])
+    enc = Encoder("std_msgs/msg/Float64MultiArray")
+    cmd = move(2, 100)
+    try:
+        params = ParamClient(ros, "/plant")
+        got_params = params.get(["stiffness", "mass", "rate_hz", "simulate_clock"])
+        payload = Collector(ros, enc.adapter.msg_class, f"{ns}/out", depth=5000)
+        resp = Responder(ros, f"{ns}/cmd", [enc(u) for u in cmd])
+        ros.wait_for_subscribers(resp.pub, timeout=30)
+        ros.spin_until(lambda: payload.sub.get_publisher_count() >= 1, 30, "payload publisher")
+        resp.active = True
+        ros.spin_until(lambda: len(payload) >= len(cmd), 60, "all payloads")
+        resp.close(ros)
+        ros.node.destroy_subscription(payload.sub)
+    finally:
+        code, out, err = stop_process(proc)
+    assert got_params == {"stiffness": 1068.0, "mass": 1.0, "rate_hz": 500.0,
+                          "simulate_clock": True}
+    assert code == 0, err
+    pos, _ = expected(cmd, SpringParams(stiffness=1068.0))
+    np.testing.assert_array_equal(values_of(enc.adapter.type_name, payload.messages[:len(cmd)]),
+                                  pos)
