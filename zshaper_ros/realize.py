@@ -45,7 +45,7 @@ from .design import Mode, Shaper
 
 __all__ = [
     "Taps", "realize", "lowest_rate", "RateTooLowError", "split_taps", "rounded_taps",
-    "shortfall", "RESIDUAL_BOUND", "PROMISE_FACTOR", "PROMISE_FRACTION", "SAFE_RATIO",
+    "shortfall", "design_tolerance", "RESIDUAL_BOUND", "PROMISE_FACTOR", "PROMISE_FRACTION", "SAFE_RATIO",
 ]
 
 #: Largest residual vibration the taps may leave at a designed zero.
@@ -271,7 +271,7 @@ def _project(shaper: Shaper, rate_hz: float) -> np.ndarray:
 # --------------------------------------------------------------------------
 # judging a realization
 
-def _tolerance(shaper: Shaper) -> float:
+def design_tolerance(shaper: Shaper) -> float:
     """The vibration tolerance the design promises (``vtol`` of its request,
     or of any of its parts; :data:`DEFAULT_VTOL` if it names none)."""
     spec = shaper.spec
@@ -294,7 +294,7 @@ class _Promise:
 
     @classmethod
     def of(cls, shaper: Shaper) -> "_Promise":
-        vtol = _tolerance(shaper)
+        vtol = design_tolerance(shaper)
         bands = []
         r = np.arange(_BAND_STEP, _BAND_SPAN + _BAND_STEP / 2, _BAND_STEP)
         for mode in shaper.modes:
