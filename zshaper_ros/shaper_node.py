@@ -53,7 +53,7 @@ messages.  Topics are reliable, keep-last ``qos_depth``, volatile.
 
 Services: ``~/describe`` (std_srvs/Trigger) answers the design as JSON in
 ``message`` (the keys of ``zshaper design --json``, ``taps`` at the node's
-rate, plus ``rate_hz``, ``enabled`` and ``insensitivity``); ``~/reset``
+rate, plus ``enabled``); ``~/reset``
 forgets every stream's state.  Diagnostics on ``/diagnostics``.  Bad input
 (see :mod:`zshaper_ros.messages`) is rejected, counted and logged
 (throttled); it never reaches the output.
@@ -75,10 +75,10 @@ from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 
 from . import ros_common as rc
-from .analysis import insensitivity
 from .design import SHAPER_NAMES, Shaper, design_modes
 from .messages import MESSAGE_TYPES, BadMessage, make_adapter
 from .realize import Taps, realize
+from .report import design_report
 from .stream import ShaperStream, SparseTaps
 
 __all__ = ["ShaperNode", "Plan", "plan_design", "design_json", "DESIGN_PARAMETERS",
@@ -113,7 +113,8 @@ class Plan:
     taps: Taps
     #: what the streams apply: the realized taps, or [1] when disabled/none
     effective: SparseTaps
-    insensitivity: float
+    #: :func:`zshaper_ros.report.design_report` of the design and its taps
+    report: dict
 
 
 def _float_list(name: str, values, lo: float, hi: float) -> list[float]:
@@ -150,46 +151,14 @@ def plan_design(config: dict) -> Plan:
     sparse = SparseTaps(taps)
     active = bool(c["enabled"]) and c["shaper"] != "none"
     effective = sparse if active else SparseTaps.identity()
-    iv = insensitivity(sparse.values, sparse.indices / rate, float(c["omega_n"]),
-                       float(c["zeta"]), float(c["vtol"])) if c["shaper"] != "none" else 0.0
     c.update(extra_omega_n=extra_w, extra_zeta=extra_z, rate_hz=rate)
-    return Plan(c, shaper, taps, effective, float(iv))
-
-
-def _local_design_report(shaper: Shaper, taps: Taps) -> dict:
-    """The keys of ``zshaper design --json`` (fallback while no shared
-    report builder exists)."""
-    return {
-        "spec": shaper.spec,
-        "amplitudes": shaper.amplitudes.tolist(),
-        "times": shaper.times.tolist(),
-        "duration": shaper.duration,
-        "zero_frequencies_hz": shaper.zero_frequencies_hz,
-        "rate_hz": taps.rate_hz,
-        "taps": taps.taps.tolist(),
-    }
-
-
-def _report_builder():
-    """The shared ``design_report(shaper, taps)`` if the package has one."""
-    for module in ("report", "cli"):
-        try:
-            mod = __import__(f"zshaper_ros.{module}", fromlist=["design_report"])
-        except ImportError:
-            continue
-        fn = getattr(mod, "design_report", None)
-        if fn is not None:
-            return fn
-    return _local_design_report
+    return Plan(c, shaper, taps, effective, design_report(shaper, taps))
 
 
 def design_json(plan: Plan) -> str:
-    """``~/describe``'s answer: the design report plus the node's state."""
-    report = dict(_report_builder()(plan.shaper, plan.taps))
-    report.setdefault("taps", plan.taps.taps.tolist())
-    report.update(rate_hz=plan.config["rate_hz"], enabled=bool(plan.config["enabled"]),
-                  insensitivity=plan.insensitivity)
-    return json.dumps(report, default=float)
+    """``~/describe``'s answer: the design report (the keys of ``zshaper
+    design --json``, taps at the node's rate) plus ``enabled``."""
+    return json.dumps(dict(plan.report, enabled=bool(plan.config["enabled"])))
 
 
 # --------------------------------------------------------------------------
@@ -423,8 +392,10 @@ class ShaperNode(Node):
         frozen = max((s.core.frozen_segments for s in self.streams), default=0)
         statuses = [rc.status(
             f"{self.get_name()}: design", hw, "ok", self._summary(plan),
-            {"type": c["shaper"], "enabled": c["enabled"], "delay_s": float(plan.taps.duration),
-             "insensitivity": plan.insensitivity, "vtol": float(c["vtol"]),
+            {"type": c["shaper"], "enabled": c["enabled"],
+             "duration_s": float(plan.taps.duration),
+             "delay_s": float(plan.report.get("taps_delay_s", 0.0)),
+             "insensitivity": plan.report.get("insensitivity"), "vtol": float(c["vtol"]),
              "rate_hz": float(c["rate_hz"]), "nonzero_taps": len(plan.effective.indices),
              "tick_overruns": self.overruns, "ticks": self.ticks,
              "retuning_segments": frozen})]

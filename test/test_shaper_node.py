@@ -1,0 +1,409 @@
+"""The shaper node in-process, over real topics (DDS on loopback), ticked by
+a test-published /clock so every tick is exact.
+
+Expectations are computed independently of stream.py: plain numpy
+convolution of the recorded input with the taps the node reports on
+``~/describe``, superposed at retunes as DESIGN.md section 4 says.
+"""
+import json
+import math
+
+import numpy as np
+import pytest
+from rcl_interfaces.msg import ParameterType
+from rclpy.parameter import Parameter
+from geometry_msgs.msg import PointStamped, PoseStamped, Twist, TwistStamped
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64, Float64MultiArray
+from std_srvs.srv import Trigger
+from diagnostic_msgs.msg import DiagnosticArray
+
+from rostest_util import Collector, ParamClient, RosHarness, SimClock, reliable_qos
+from test_stream import fir, superposed
+from zshaper_ros.shaper_node import ShaperNode
+
+RATE = 200.0
+PERIOD_NS = int(1e9 / RATE)
+
+
+@pytest.fixture(scope="module")
+def ros():
+    h = RosHarness("shaper_node_test")
+    h.clock = SimClock(h)
+    yield h
+    h.shutdown()
+
+
+class Rig:
+    """A ShaperNode in namespace ``ns`` with sim time, an input publisher per
+    stream, an output collector per stream, and a parameter client."""
+
+    def __init__(self, ros, ns, params=None, streams=None):
+        self.ros, self.ns = ros, ns
+        overrides = [Parameter("use_sim_time", value=True), Parameter("rate_hz", value=RATE)]
+        overrides += [Parameter(k, value=v) for k, v in (params or {}).items()]
+        streams = streams or {"default": ("std_msgs/msg/Float64MultiArray", "input", "output")}
+        if list(streams) != ["default"]:
+            overrides.append(Parameter("streams", value=list(streams)))
+            for name, (t, _, _) in streams.items():
+                overrides.append(Parameter(f"{name}.message_type", value=t))
+        self.node = ros.add(ShaperNode(namespace=ns, context=ros.context,
+                                       parameter_overrides=overrides))
+        self.by_name = {s.name: s for s in self.node.streams}
+        self.pubs, self.outs = {}, {}
+        for s in self.node.streams:
+            cls = s.adapter.msg_class
+            self.pubs[s.name] = ros.node.create_publisher(cls, s.sub.topic_name, reliable_qos())
+            self.outs[s.name] = Collector(ros, cls, s.pub.topic_name)
+        for s in self.node.streams:
+            ros.wait_for_subscribers(self.pubs[s.name])
+            ros.wait_for_publishers(s.pub.topic_name)
+        self.params = ParamClient(ros, f"{ns}/zshaper")
+        self.describe_client = ros.node.create_client(Trigger, f"{ns}/zshaper/describe")
+        self.reset_client = ros.node.create_client(Trigger, f"{ns}/zshaper/reset")
+        ros.clock.publish()
+        ros.spin_for(0.05)
+
+    def send(self, msg, stream="default", accepted=True):
+        """Publish and spin until the node has accepted (or rejected) it."""
+        s = self.by_name[stream]
+        count = (lambda: s.received) if accepted else (lambda: s.rejected)
+        before = count()
+        self.pubs[stream].publish(msg)
+        self.ros.spin_until(lambda: count() > before,
+                            what="input accepted" if accepted else "input rejected")
+
+    def tick(self, ticks=1, expect_output=True):
+        """Advance the clock; spin until every initialized stream published."""
+        want = {n: len(c) + (1 if self.by_name[n].core.initialized and expect_output else 0)
+                for n, c in self.outs.items()}
+        ticks_before = self.node.ticks
+        self.ros.clock.advance(ticks * PERIOD_NS)
+        self.ros.spin_until(lambda: self.node.ticks >= ticks_before + ticks, what="tick")
+        self.ros.spin_until(lambda: all(len(self.outs[n]) >= w for n, w in want.items()),
+                            what="output")
+
+    def describe(self):
+        res = self.ros.call(self.describe_client, Trigger.Request())
+        assert res.success
+        return json.loads(res.message)
+
+    def taps(self):
+        return np.array(self.describe()["taps"])
+
+    def close(self):
+        self.ros.remove(self.node)
+
+
+def arr(values):
+    return Float64MultiArray(data=[float(v) for v in values])
+
+
+def data(collector):
+    return np.array([list(m.data) for m in collector.messages])
+
+
+def drive(rig, u, changes=None):
+    """Feed u[i] before tick i (u[0] also initializes); ``changes`` maps a tick
+    index to a parameter dict set just before it.  Returns the outputs."""
+    changes = changes or {}
+    rig.send(arr(u[0]))
+    for i, x in enumerate(u):
+        if i in changes:
+            results = rig.params.set(changes[i])
+            assert all(r.successful for r in results), [r.reason for r in results]
+        if i == 0 or np.any(x != u[i - 1]):
+            rig.send(arr(x))
+        rig.tick()
+    return data(rig.outs["default"])
+
+
+def step_ramp(N):
+    n = np.arange(N, dtype=float)
+    return np.stack([np.where(n >= 3, 1.0, 0.0), 0.02 * np.clip(n - 5, 0, 40)], axis=1)
+
+
+def test_step_and_ramp_sample_for_sample(ros):
+    rig = Rig(ros, "/t_step")
+    try:
+        assert len(rig.outs["default"]) == 0  # nothing before the first input
+        h = rig.taps()
+        assert h.sum() == pytest.approx(1.0) and len(h) > 20
+        u = step_ramp(len(h) + 60)
+        y = drive(rig, u)
+        np.testing.assert_allclose(y, fir(h, u, u[0]), atol=1e-12)
+        np.testing.assert_allclose(y[-1], u[-1], atol=1e-12)
+    finally:
+        rig.close()
+
+
+def test_retune_and_enable_mid_motion_is_the_superposition(ros):
+    rig = Rig(ros, "/t_retune")
+    try:
+        h0 = rig.taps()
+        u = step_ramp(len(h0) + 80)
+        changes = {12: {"omega_n": 2 * math.pi * 5.0}, 20: {"enabled": False},
+                   23: {"enabled": True}, 30: {"shaper": "zvd", "derivatives": 2}}
+        applied = []  # (tick, taps in force from it on), as the node reports them
+        rig.send(arr(u[0]))
+        for i, x in enumerate(u):
+            if i in changes:
+                results = rig.params.set(changes[i])
+                assert all(r.successful for r in results), [r.reason for r in results]
+                enabled = rig.params.get(["enabled"])["enabled"]
+                applied.append((i, rig.taps() if enabled else np.array([1.0])))
+            if i == 0 or np.any(x != u[i - 1]):
+                rig.send(arr(x))
+            rig.tick()
+        y = data(rig.outs["default"])
+        np.testing.assert_allclose(y, superposed(u, u[0], h0, applied), atol=1e-12)
+        # continuous: no output step larger than the input's own
+        assert np.max(np.abs(np.diff(y, axis=0))) <= np.max(np.abs(np.diff(u, axis=0))) + 1e-12
+        np.testing.assert_allclose(y[-1], u[-1], atol=1e-12)
+        assert rig.node.streams[0].core.frozen_segments == 0
+    finally:
+        rig.close()
+
+
+def test_atomic_set_is_one_redesign(ros):
+    rig = Rig(ros, "/t_atomic")
+    try:
+        segs = []
+        u = step_ramp(30)
+        rig.send(arr(u[0]))
+        for i, x in enumerate(u):
+            if i == 10:
+                r = rig.params.set_atomically({"omega_n": 20.0, "zeta": 0.05, "humps": 3})
+                assert r.successful, r.reason
+                segs.append(rig.node.streams[0].core.frozen_segments)
+            rig.send(arr(x))
+            rig.tick()
+        assert segs == [1]  # one freeze for three values
+        d = rig.describe()
+        assert d["spec"]["omega_n"] == 20.0 and d["spec"]["humps"] == 3
+    finally:
+        rig.close()
+
+
+REFUSED = [
+    ({"rate_hz": 5.0}, "too low"),
+    ({"omega_n": -1.0}, ""),
+    ({"zeta": 1.5}, ""),
+    ({"shaper": "magic"}, "shaper must be one of"),
+    ({"extra_omega_n": [30.0, 40.0], "extra_zeta": [0.1]}, "extra_zeta"),
+    ({"message_type": "std_msgs/msg/Float64"}, "read-only"),
+]
+
+
+def test_refused_values_change_nothing_and_ranges_are_described(ros):
+    rig = Rig(ros, "/t_refuse")
+    try:
+        before = rig.describe()
+        for values, why in REFUSED:
+            r = rig.params.set_atomically(values)
+            assert not r.successful, values
+            assert why.lower() in r.reason.lower(), (values, r.reason)
+            assert rig.describe() == before
+        results = rig.params.set({"rate_hz": 5.0})
+        assert not results[0].successful and "lowest rate" in results[0].reason
+        assert rig.params.get(["rate_hz"])["rate_hz"] == RATE
+        d = rig.params.describe(["omega_n", "zeta", "humps", "rate_hz", "message_type",
+                                 "streams", "extra_omega_n"])
+        assert d["omega_n"].floating_point_range[0].from_value > 0
+        assert "rad/s" in d["omega_n"].description
+        assert d["zeta"].floating_point_range[0].to_value < 1.0
+        assert d["humps"].integer_range[0].from_value == 1
+        assert d["message_type"].read_only and d["streams"].read_only
+        assert d["extra_omega_n"].type == ParameterType.PARAMETER_DOUBLE_ARRAY
+        # extra modes that are valid: the design lasts the sum of both
+        ok = rig.params.set_atomically({"extra_omega_n": [60.0], "extra_zeta": [0.02]})
+        assert ok.successful, ok.reason
+        assert len(rig.describe()["modes"]) == 2
+    finally:
+        rig.close()
+
+
+def test_late_tick_advances_every_elapsed_tick(ros):
+    rig = Rig(ros, "/t_late")
+    try:
+        h = rig.taps()
+        rig.send(arr([0.0]))
+        rig.tick()
+        rig.send(arr([1.0]))
+        rig.tick(ticks=5)  # one callback for five ticks
+        y = data(rig.outs["default"])[:, 0]
+        held = np.array([0.0] + [1.0] * 5)[:, None]
+        assert y[-1] == pytest.approx(fir(h, held, [0.0])[-1, 0], abs=1e-12)
+        assert rig.node.overruns == 4
+    finally:
+        rig.close()
+
+
+def test_reset_forgets_and_next_input_initializes(ros):
+    rig = Rig(ros, "/t_reset")
+    try:
+        rig.send(arr([0.0, 0.0]))
+        rig.tick()
+        rig.send(arr([1.0, 1.0]))
+        for _ in range(3):
+            rig.tick()
+        assert ros.call(rig.reset_client, Trigger.Request()).success
+        n = len(rig.outs["default"])
+        rig.tick(expect_output=False)
+        assert len(rig.outs["default"]) == n  # nothing before the next first input
+        rig.send(arr([5.0, 6.0, 7.0]))  # a new length is fine after a reset
+        rig.tick()
+        assert list(rig.outs["default"].messages[-1].data) == [5.0, 6.0, 7.0]
+    finally:
+        rig.close()
+
+
+def test_bad_input_rejected_counted_and_shaping_goes_on(ros):
+    rig = Rig(ros, "/t_bad", params={"diagnostics_period": 0.05})
+    diags = Collector(ros, DiagnosticArray, "/diagnostics")
+    try:
+        h = rig.taps()
+        s = rig.node.streams[0]
+        u = [[0.0, 0.0]] * 2 + [[1.0, 2.0]] * 10
+        rig.send(arr(u[0]))
+        bad = [arr([math.nan, 1.0]), arr([1.0, 2.0, 3.0]), arr([math.inf, 0.0])]
+        for i, x in enumerate(u):
+            rig.send(arr(x))
+            if i in (3, 5, 7):
+                rig.send(bad[(i - 3) // 2], accepted=False)
+            rig.tick()
+        assert s.rejected == 3
+        y = data(rig.outs["default"])
+        np.testing.assert_allclose(y, fir(h, np.array(u), u[0]), atol=1e-12)
+
+        def stream_status():
+            for m in diags.messages:
+                for st in m.status:
+                    if st.hardware_id.startswith("/t_bad") and "stream" in st.name:
+                        return st
+            return None
+        st = ros.spin_until(stream_status, what="diagnostics")
+        values = {kv.key: kv.value for kv in st.values}
+        assert values["rejected"] == "3" and int(values["messages"]) >= 2
+        assert "input_age_s" in values and st.level != 0
+    finally:
+        ros.node.destroy_subscription(diags.sub)
+        rig.close()
+
+
+STREAMS = {
+    "f": ("std_msgs/msg/Float64", "f/input", "f/output"),
+    "a": ("std_msgs/msg/Float64MultiArray", "a/input", "a/output"),
+    "j": ("sensor_msgs/msg/JointState", "j/input", "j/output"),
+    "t": ("geometry_msgs/msg/Twist", "t/input", "t/output"),
+    "ts": ("geometry_msgs/msg/TwistStamped", "ts/input", "ts/output"),
+    "p": ("geometry_msgs/msg/PointStamped", "p/input", "p/output"),
+    "q": ("geometry_msgs/msg/PoseStamped", "q/input", "q/output"),
+}
+
+
+def twist(cls, vx):
+    m = cls()
+    (m.twist if cls is TwistStamped else m).linear.x = float(vx)
+    if cls is TwistStamped:
+        m.header.frame_id = "base"
+    return m
+
+
+def point(x):
+    m = PointStamped()
+    m.header.frame_id = "map"
+    m.point.x = float(x)
+    return m
+
+
+def pose(x, yaw, sign=1.0):
+    m = PoseStamped()
+    m.header.frame_id = "odom"
+    m.pose.position.x = float(x)
+    m.pose.orientation.z = sign * math.sin(yaw / 2)
+    m.pose.orientation.w = sign * math.cos(yaw / 2)
+    return m
+
+
+def test_every_message_type_end_to_end(ros):
+    rig = Rig(ros, "/t_types", streams=STREAMS)
+    try:
+        assert rig.params.get(["j.message_type"])["j.message_type"] == "sensor_msgs/msg/JointState"
+        h = rig.taps()
+        first = {
+            "f": Float64(data=0.0), "a": arr([0.0, 0.0]),
+            "j": JointState(name=["b", "a"], position=[0.0, 0.0]),
+            "t": twist(Twist, 0.0), "ts": twist(TwistStamped, 0.0), "p": point(0.0),
+            "q": pose(0.0, 0.0),
+        }
+        after = {
+            "f": Float64(data=1.0), "a": arr([1.0, -1.0]),
+            "j": JointState(name=["c", "a", "b"], position=[3.0, 1.0, 2.0],
+                            velocity=[0.3, 0.1, 0.2]),
+            "t": twist(Twist, 1.0), "ts": twist(TwistStamped, 1.0), "p": point(1.0),
+            "q": pose(1.0, 1.0, sign=-1.0),  # a flipped-sign quaternion: same rotation
+        }
+        for name, msg in first.items():
+            rig.send(msg, name)
+        rig.tick()
+        for name, msg in after.items():
+            rig.send(msg, name)
+        N = len(h) + 5
+        for _ in range(N):
+            rig.tick()
+        step = fir(h, np.array([0.0] + [1.0] * N)[:, None], [0.0])[:, 0]
+        out = {n: c.messages for n, c in rig.outs.items()}
+        assert all(len(m) == N + 1 for m in out.values())
+        np.testing.assert_allclose([m.data for m in out["f"]], step, atol=1e-12)
+        np.testing.assert_allclose([m.data[1] for m in out["a"]], -step, atol=1e-12)
+        for n in ("t", "ts"):
+            lin = [(m.twist if n == "ts" else m).linear.x for m in out[n]]
+            np.testing.assert_allclose(lin, step, atol=1e-12)
+        assert out["ts"][-1].header.frame_id == "base"
+        np.testing.assert_allclose([m.point.x for m in out["p"]], step, atol=1e-12)
+        assert out["p"][-1].header.frame_id == "map"
+        # stamps are the tick times
+        stamps = [m.point.x for m in out["p"]]
+        t_ns = [m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec for m in out["p"]]
+        assert np.all(np.diff(t_ns) == PERIOD_NS) and len(stamps) == len(t_ns)
+        # JointState: a, b in their first order, c appended; c started at 3
+        last = out["j"][-1]
+        assert last.name == ["b", "a", "c"]
+        np.testing.assert_allclose(last.position, [2.0, 1.0, 3.0], atol=1e-12)
+        np.testing.assert_allclose([m.position[1] for m in out["j"]], step, atol=1e-12)
+        # velocity: none before the second message; then every joint has one,
+        # each channel's history initialized to its first value (no ramp from 0)
+        assert list(out["j"][0].velocity) == []
+        for m in out["j"][1:]:
+            np.testing.assert_allclose(m.velocity, [0.2, 0.1, 0.3], atol=1e-12)
+        # Pose: unit quaternion along the shortest arc, ending at the target
+        for m in out["q"]:
+            o = m.pose.orientation
+            assert math.isclose(math.hypot(o.x, o.y, o.z, o.w), 1.0, rel_tol=1e-12)
+            assert o.w > 0  # stayed in the first input's hemisphere
+        o = out["q"][-1].pose.orientation
+        assert o.z == pytest.approx(math.sin(0.5)) and o.w == pytest.approx(math.cos(0.5))
+        assert out["q"][-1].header.frame_id == "odom"
+        np.testing.assert_allclose([m.pose.position.x for m in out["q"]], step, atol=1e-12)
+    finally:
+        rig.close()
+
+
+def test_bad_joint_state_and_quaternion_rejected(ros):
+    rig = Rig(ros, "/t_badtypes", streams={k: STREAMS[k] for k in ("j", "q")})
+    try:
+        rig.send(JointState(name=["a"], position=[1.0]), "j")
+        rig.send(pose(0.0, 0.0), "q")
+        rig.tick()
+        rig.send(JointState(name=["a", "b"], position=[1.0]), "j", accepted=False)
+        rig.send(JointState(name=["a"], position=[math.nan]), "j", accepted=False)
+        zero = pose(5.0, 0.0)
+        zero.pose.orientation.w = 0.0
+        rig.send(zero, "q", accepted=False)
+        rig.tick()
+        assert rig.by_name["j"].rejected == 2 and rig.by_name["q"].rejected == 1
+        assert list(rig.outs["j"].messages[-1].position) == [1.0]
+        assert rig.outs["q"].messages[-1].pose.position.x == 0.0
+    finally:
+        rig.close()
