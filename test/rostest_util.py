@@ -246,7 +246,11 @@ def start_executable(name: str, ros_args: Iterable[str] = (), args: Iterable[str
 
 
 def stop_process(proc: subprocess.Popen, timeout: float = 10.0) -> tuple[int, str, str]:
-    """SIGINT (as Ctrl-C), then SIGTERM, then kill; ``(returncode, out, err)``."""
+    """SIGINT (as Ctrl-C), then SIGTERM, then kill; ``(returncode, out, err)``.
+    A process that already ended is just collected."""
+    if proc.poll() is not None:
+        out, err = proc.communicate()
+        return proc.returncode, out, err
     for sig in (signal.SIGINT, signal.SIGTERM):
         if proc.poll() is None:
             proc.send_signal(sig)

@@ -123,6 +123,8 @@ def run(make_node: Callable[[], Any], args=None) -> int:
     Ctrl-C (SIGINT) or SIGTERM; returns the exit code (0 on a clean stop,
     1 if the node could not be created)."""
     import rclpy
+    from rclpy.exceptions import (InvalidParameterTypeException,
+                                  InvalidParameterValueException)
     from rclpy.executors import ExternalShutdownException
 
     rclpy.init(args=args)
@@ -133,7 +135,8 @@ def run(make_node: Callable[[], Any], args=None) -> int:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except ValueError as exc:  # invalid configuration: say why, exit nonzero
+    except (ValueError, InvalidParameterValueException,
+            InvalidParameterTypeException) as exc:  # bad configuration: say why, exit 1
         if node is None:
             rclpy.logging.get_logger("zshaper_ros").fatal(str(exc))
             code = 1

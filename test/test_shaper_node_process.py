@@ -1,0 +1,133 @@
+"""The shaper node as ``ros2 run`` starts it: the installed executable
+``shaper_node --ros-args --params-file config/shaper.yaml -r input:=...
+-r output:=...``, a separate process, driven over real topics with a
+test-published /clock; expectations from plain numpy convolution of the
+input with the taps the node reports.
+
+That an input message has reached the node is read from its /diagnostics
+("messages" count), so the test never relies on delivery timing.
+"""
+import json
+import math
+import os
+import signal
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
+
+from rostest_util import (Collector, ParamClient, RosHarness, SimClock, reliable_qos,
+                          start_executable, stop_process)
+from test_stream import superposed
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+PARAMS = os.path.join(HERE, "..", "config", "shaper.yaml")
+NS = "/proc"
+
+
+@pytest.fixture(scope="module")
+def ros():
+    h = RosHarness("shaper_process_test")
+    yield h
+    h.shutdown()
+
+
+def start(extra=()):
+    return start_executable("shaper_node", ros_args=[
+        "--params-file", PARAMS, "-p", "use_sim_time:=true", "-p", "diagnostics_period:=0.05",
+        "-r", f"__ns:={NS}", "-r", "input:=raw_setpoint", "-r", "output:=shaped_setpoint",
+        *extra])
+
+
+class Remote:
+    def __init__(self, ros, proc):
+        self.ros, self.proc = ros, proc
+        self.clock = SimClock(ros)
+        self.pub = ros.node.create_publisher(Float64MultiArray, f"{NS}/raw_setpoint",
+                                             reliable_qos())
+        self.out = Collector(ros, Float64MultiArray, f"{NS}/shaped_setpoint")
+        self.diag = Collector(ros, DiagnosticArray, "/diagnostics")
+        self.params = ParamClient(ros, f"{NS}/zshaper")
+        self.describe_client = ros.node.create_client(Trigger, f"{NS}/zshaper/describe")
+        ros.wait_for_subscribers(self.pub, timeout=30)
+        ros.wait_for_publishers(f"{NS}/shaped_setpoint", timeout=30)
+        self.period_ns = int(round(1e9 / self.params.get(["rate_hz"])["rate_hz"]))
+        self.sent = 0
+
+    def received(self):
+        for m in reversed(self.diag.messages):
+            for st in m.status:
+                if st.hardware_id == f"{NS}/zshaper" and "stream" in st.name:
+                    return int({kv.key: kv.value for kv in st.values}["messages"])
+        return 0
+
+    def send(self, values):
+        self.pub.publish(Float64MultiArray(data=[float(v) for v in values]))
+        self.sent += 1
+        self.ros.spin_until(lambda: self.received() >= self.sent, timeout=20,
+                            what="input seen in the node's diagnostics")
+
+    def tick(self):
+        n = len(self.out)
+        self.clock.advance(self.period_ns)
+        self.ros.spin_until(lambda: len(self.out) > n, timeout=20, what="output")
+
+    def taps(self):
+        res = self.ros.call(self.describe_client, Trigger.Request())
+        return np.array(json.loads(res.message)["taps"])
+
+    def close(self):
+        for c in (self.out, self.diag):
+            self.ros.node.destroy_subscription(c.sub)
+        self.ros.node.destroy_publisher(self.pub)
+        self.ros.node.destroy_publisher(self.clock.pub)
+        return stop_process(self.proc)
+
+
+def test_installed_executable_shapes_retunes_and_stops_cleanly(ros):
+    r = Remote(ros, start())
+    try:
+        d = json.loads(ros.call(r.describe_client, Trigger.Request()).message)
+        assert d["shaper"] == "ei" and d["spec"]["humps"] == 2 and d["rate_hz"] == 500.0
+        assert d["modes"][0]["frequency_hz"] == pytest.approx(4.0)
+        h0 = np.array(d["taps"])
+        r.clock.publish()
+        # the input: 0, a step to (1, -2) at tick 5, a retune at tick 40,
+        # a second step at tick 60, held to the end
+        N = len(h0) + 120
+        u = np.zeros((N, 2))
+        u[5:] = (1.0, -2.0)
+        u[60:] = (0.5, 3.0)
+        applied = []
+        r.send(u[0])
+        for i in range(N):
+            if i == 40:
+                res = r.params.set({"omega_n": 2 * math.pi * 6.0, "humps": 1})
+                assert all(x.successful for x in res)
+                applied.append((i, r.taps()))
+            if i in (5, 60):
+                r.send(u[i])
+            r.tick()
+        y = np.array([list(m.data) for m in r.out.messages])
+        np.testing.assert_allclose(y, superposed(u, u[0], h0, applied), atol=1e-12)
+        np.testing.assert_allclose(y[-1], u[-1], atol=1e-12)
+        refused = r.params.set({"rate_hz": 3.0})[0]
+        assert not refused.successful and "too low" in refused.reason
+    finally:
+        code, out, err = r.close()
+    assert code == 0, err
+
+
+def test_sigterm_stops_cleanly_and_bad_configuration_exits_nonzero(ros):
+    r = Remote(ros, start())
+    r.proc.send_signal(signal.SIGTERM)
+    r.proc.wait(timeout=30)
+    code, out, err = r.close()
+    assert code == 0, err
+    bad = start(["-p", "shaper:=magic"])
+    bad.wait(timeout=60)
+    code, out, err = stop_process(bad)
+    assert code != 0
+    assert "shaper must be one of" in out + err
