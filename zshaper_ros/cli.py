@@ -102,15 +102,16 @@ def build_parser() -> argparse.ArgumentParser:
                    help="lowest frequency in Hz (default: %(default)s)")
     c.add_argument("--f-max", type=float, metavar="HZ",
                    help="highest frequency in Hz (default: twice the highest mode)")
-    c.add_argument("--points", type=int, default=401, help="number of points (default: %(default)s)")
+    c.add_argument("--points", type=int, default=401,
+                   help="number of points (default: %(default)s)")
     c.add_argument("--format", choices=("csv", "json"), default="csv",
                    help="output format (default: %(default)s)")
     s.set_defaults(handler=_cmd_sensitivity)
 
     m = sub.add_parser("demo", add_help=False, help="run the shaper and the simulated plant "
                        "end to end (ROS 2); 'zshaper demo --help' for its options")
-    m.add_argument("demo_args", nargs=argparse.REMAINDER)
-    m.set_defaults(handler=_cmd_demo)
+    m.add_argument("demo_args", nargs=argparse.REMAINDER)  # main() hands them to the demo
+    m.set_defaults(handler=lambda args, out: _cmd_demo(args.demo_args))
     return top
 
 
@@ -231,7 +232,7 @@ def _cmd_sensitivity(args, out) -> int:
     return 0
 
 
-def _cmd_demo(args, out) -> int:
+def _cmd_demo(argv) -> int:
     try:
         demo = importlib.import_module(f"{__package__}.demo")
     except ModuleNotFoundError as e:
@@ -242,7 +243,7 @@ def _cmd_demo(args, out) -> int:
     p = _Parser(prog=f"{PROG} demo", description="Run the shaper and the simulated plant "
                 "end to end.")
     demo.add_arguments(p)
-    return int(demo.run(p.parse_args(args.demo_args)) or 0)
+    return int(demo.run(p.parse_args(argv)) or 0)
 
 
 def main(argv=None) -> int:
@@ -250,6 +251,8 @@ def main(argv=None) -> int:
     returns the exit status (0, or 2 after a one-line error on stderr)."""
     argv = sys.argv[1:] if argv is None else list(argv)
     try:
+        if argv[:1] == ["demo"]:  # everything after it is the demo's own
+            return _cmd_demo(argv[1:])
         args = build_parser().parse_args(argv)
         return args.handler(args, sys.stdout)
     except SystemExit as e:  # --help, or a subcommand that exits
@@ -259,6 +262,8 @@ def main(argv=None) -> int:
         return 2
     except BrokenPipeError:  # e.g. piped into head
         return 0
+    except KeyboardInterrupt:
+        return 130
 
 
 if __name__ == "__main__":

@@ -21,9 +21,10 @@ the split taps makes them cancel every designed zero exactly
 
 **When a rate is refused.**  A rate *works* for a shaper when its Nyquist
 frequency lies above every mode and designed zero (below it the taps would
-cancel only an alias), and the projection yields nonnegative taps summing to 1 whose residual vibration at every
-designed zero is at most :data:`RESIDUAL_BOUND`, and whose own sensitivity
-keeps the design's promise: for each mode, V stays under
+cancel only an alias), and the projection yields nonnegative taps summing to
+1 whose residual vibration at every designed zero is at most
+:data:`RESIDUAL_BOUND`, and whose own sensitivity keeps the design's
+promise: for each mode, V stays under
 :data:`PROMISE_FACTOR` times the design's tolerance over at least
 :data:`PROMISE_FRACTION` of the band where the continuous design has V at or
 under the tolerance.  :func:`realize` refuses a rate that does not work with a
@@ -45,7 +46,8 @@ from .design import Mode, Shaper
 
 __all__ = [
     "Taps", "realize", "lowest_rate", "RateTooLowError", "split_taps", "rounded_taps",
-    "shortfall", "design_tolerance", "RESIDUAL_BOUND", "PROMISE_FACTOR", "PROMISE_FRACTION", "SAFE_RATIO",
+    "shortfall", "design_tolerance",
+    "RESIDUAL_BOUND", "PROMISE_FACTOR", "PROMISE_FRACTION", "SAFE_RATIO",
 ]
 
 #: Largest residual vibration the taps may leave at a designed zero.
@@ -353,13 +355,14 @@ def _highest_mode_hz(shaper: Shaper) -> float:
     return max((m.frequency_hz for m in shaper.modes), default=0.0)
 
 
-def lowest_rate(shaper: Shaper, above: float = 0.0, _promise: _Promise | None = None) -> float | None:
+def lowest_rate(shaper: Shaper, above: float = 0.0,
+                _promise: _Promise | None = None) -> float | None:
     """The lowest whole-Hz rate above ``above`` from which every whole-Hz rate
     up to :data:`SAFE_RATIO` x the highest mode frequency works.
 
     Searches down from that ceiling, one Hz at a time, to the first rate that
     fails (or to ``above``); if the ceiling itself fails, searches up from it
-    to 8 x the ceiling.  None if no rate there works."""
+    (in steps of 1 %) to 8 times the ceiling.  None if no rate there works."""
     promise = _promise or _Promise.of(shaper)
     top = max(math.ceil(SAFE_RATIO * _highest_mode_hz(shaper)), math.floor(above) + 1, 1)
     limit = 8 * top
@@ -393,6 +396,6 @@ def realize(shaper: Shaper, rate_hz: float) -> Taps:
         return taps
     low = lowest_rate(shaper, above=rate, _promise=promise)
     where = (f"the lowest rate that works is {low:g} Hz" if low is not None
-             else "no rate up to 64x the mode frequency works")
+             else "no rate up to 64 times its highest mode frequency works")
     raise RateTooLowError(f"rate_hz {rate:g} is too low for this design ({_describe(shaper)}): "
                           f"{where} ({problem})", rate, low)
