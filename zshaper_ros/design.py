@@ -7,8 +7,13 @@ t = 0, sum of amplitudes 1).  On the grid of half a damped period,
 with ``p`` the mode's pole on that grid.  Placing zeros of ``H`` designs the
 shaper:
 
-* ZV: one zero on the pole; ZVD^n: the same zero repeated ``n + 1`` times;
-* EI with H humps: zeros beside the pole, equal-ripple (Dolph-Chebyshev).
+* ZV: one zero on the pole; ZVD^n: the same zero repeated ``n + 1`` times
+  (exact for any damping);
+* EI with H humps: zeros beside the pole, equal-ripple (Dolph-Chebyshev),
+  exact undamped.  Damped, the placement (every zero at the pole's radius)
+  seeds a few Newton steps on the time-domain EI constraints, so that the
+  zeros are exact for the mode's damping and every hump equals the
+  tolerance; the placement alone is the fallback where that solve fails.
 
 Each shaper is a small function returning a :class:`Shaper`; :data:`SHAPERS`
 is the one table of them, :func:`design` validates and dispatches.  Analysis
@@ -24,9 +29,12 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from .analysis import residual_vibration
+
 __all__ = [
     "Mode", "Zero", "Shaper", "SHAPERS", "SHAPER_NAMES",
     "zv", "zvd", "ei", "identity", "convolve", "design", "design_modes",
+    "half_period", "ei_zero_ratios", "ei_hump_ratios",
 ]
 
 
@@ -66,9 +74,12 @@ class Shaper:
 
     ``amplitudes`` and ``times`` (s) are float arrays of equal length,
     ``times[0] == 0``, increasing, amplitudes nonnegative and summing to 1.
-    ``zeros`` are the zeros placed (used by realization to keep them exact);
-    ``modes`` the modes designed for; ``spec`` the request (shaper name and
-    parameters), for reports.
+    ``zeros`` are modes for which the train's residual vibration is exactly
+    nil (used by realization to keep them exact); ``modes`` the modes
+    designed for; ``spec`` the request (shaper name and parameters), for
+    reports; ``method`` how the train was obtained: "closed form",
+    "refined" (damped EI, Newton-refined), "placement" (damped EI, the
+    z-domain placement alone), "product" (several modes), "identity".
     """
 
     amplitudes: np.ndarray
@@ -76,6 +87,7 @@ class Shaper:
     zeros: tuple[Zero, ...]
     modes: tuple[Mode, ...]
     spec: dict = field(default_factory=dict)
+    method: str = "closed form"
 
     @property
     def duration(self) -> float:
@@ -145,17 +157,37 @@ def _pole_radius(zeta: float) -> float:
     return math.exp(-zeta * math.pi / math.sqrt(1.0 - zeta ** 2))
 
 
-def _from_z_zeros(z_zeros: Sequence[complex], T: float) -> tuple[np.ndarray, np.ndarray]:
-    """Impulse train of H(z) = prod (1 - q z^-1), normalized to unity DC gain."""
-    coeffs = np.real(np.poly(np.asarray(z_zeros, dtype=complex))) if len(z_zeros) else np.ones(1)
-    amps = coeffs / coeffs.sum()
-    return amps, T * np.arange(len(amps), dtype=float)
+def _symmetric_train(ratios: np.ndarray, R: float) -> np.ndarray:
+    """Impulse amplitudes (unity DC gain) of H(z) with zeros R e^{j pi r}
+    for ``ratios`` r symmetric about 1 (r and 2 - r form a conjugate pair;
+    a lone r = 1 is the real zero -R).
+
+    Each pair is the real quadratic 1 - 2 R cos(pi r) z^-1 + R^2 z^-2 of the
+    paper's eq. (13); multiplying them out needs no root finding."""
+    coeffs = np.ones(1)
+    m = len(ratios)
+    for r in ratios[: m // 2]:
+        coeffs = np.convolve(coeffs, (1.0, -2.0 * R * math.cos(math.pi * r), R * R))
+    if m % 2:
+        coeffs = np.convolve(coeffs, (1.0, R))
+    return coeffs / coeffs.sum()
 
 
-def _shaper(amps, times, zeros, mode, spec) -> Shaper:
+def _shaper(amps, times, zeros, mode, spec, method) -> Shaper:
     amps = np.asarray(amps, dtype=float)
     amps = np.where(np.abs(amps) < 1e-15, 0.0, amps)
-    return Shaper(amps, np.asarray(times, dtype=float), tuple(zeros), (mode,), dict(spec))
+    return Shaper(amps, np.asarray(times, dtype=float), tuple(zeros), (mode,), dict(spec),
+                  method)
+
+
+def _grid_zero(ratio: float, omega_n: float, zeta: float) -> Zero:
+    """The zero R e^{j pi ratio} of the half-period grid as a mode.
+
+    Its continuous pole is s = -zeta omega_n + j ratio omega_n sqrt(1-zeta^2),
+    so it cancels the mode of frequency |s| and damping zeta omega_n / |s|
+    (the design mode itself for ratio = 1, exactly ratio * omega_n undamped)."""
+    w = omega_n * math.sqrt(zeta ** 2 + ratio ** 2 * (1.0 - zeta ** 2))
+    return Zero(w, zeta * omega_n / w)
 
 
 # --------------------------------------------------------------------------
@@ -163,28 +195,38 @@ def _shaper(amps, times, zeros, mode, spec) -> Shaper:
 
 def identity() -> Shaper:
     """No shaping: one impulse of 1 at t = 0."""
-    return Shaper(np.ones(1), np.zeros(1), (), (), {"shaper": "none"})
+    return Shaper(np.ones(1), np.zeros(1), (), (), {"shaper": "none"}, "identity")
+
+
+def _zero_repeated(omega_n: float, zeta: float, n: int) -> Shaper:
+    """n + 1 zeros on the mode's pole -R: A_i = C(n+1, i) K^i / (1 + K)^(n+1)."""
+    T = half_period(omega_n, zeta)
+    K = _pole_radius(zeta)
+    m = n + 1
+    amps = np.array([math.comb(m, i) * K ** i for i in range(m + 1)]) / (1.0 + K) ** m
+    spec = {"shaper": "zvd" if n else "zv", "omega_n": omega_n, "zeta": zeta}
+    if n:
+        spec["derivatives"] = n
+    return _shaper(amps, T * np.arange(m + 1.0), [Zero(omega_n, zeta, m)],
+                   Mode(omega_n, zeta), spec, "closed form")
 
 
 def zv(omega_n: float, zeta: float = 0.0) -> Shaper:
     """Zero Vibration: one zero on the mode's pole (eq. 9-10)."""
-    return zvd(omega_n, zeta, derivatives=0)
+    return _zero_repeated(_check_positive_finite("omega_n", omega_n), _check_zeta(zeta), 0)
 
 
 def zvd(omega_n: float, zeta: float = 0.0, derivatives: int = 1) -> Shaper:
     """ZV with the zero repeated: ``derivatives`` = 1 is ZVD, 2 ZVDD, ...
-    (``derivatives`` = 0 is ZV)."""
-    omega_n = _check_positive_finite("omega_n", omega_n)
-    zeta = _check_zeta(zeta)
-    n = int(derivatives)
-    T = half_period(omega_n, zeta)
-    p = -_pole_radius(zeta)  # the pole on the half-period grid: R e^{j pi}
-    amps, times = _from_z_zeros([p] * (n + 1), T)
-    name = "zv" if n == 0 else "zvd"
-    spec = {"shaper": name, "omega_n": omega_n, "zeta": zeta}
-    if n:
-        spec["derivatives"] = n
-    return _shaper(amps, times, [Zero(omega_n, zeta, n + 1)], Mode(omega_n, zeta), spec)
+
+    The zero of multiplicity n + 1 makes V and its first n derivatives in
+    omega vanish at omega_n, for any damping; duration (n + 1) T."""
+    return _zero_repeated(_check_positive_finite("omega_n", omega_n), _check_zeta(zeta),
+                          _check_count("derivatives", derivatives))
+
+
+def _chebyshev_x0(vtol: float, humps: int) -> float:
+    return math.cosh(math.acosh(1.0 / vtol) / (humps + 1))
 
 
 def ei_zero_ratios(vtol: float, humps: int) -> np.ndarray:
@@ -196,31 +238,246 @@ def ei_zero_ratios(vtol: float, humps: int) -> np.ndarray:
     cos(theta/2) = cos((2k-1) pi / (2N)) / x0, theta = pi omega / omega_n.
     """
     N = humps + 1
-    x0 = math.cosh(math.acosh(1.0 / vtol) / N)
     k = np.arange(1, N + 1)
-    theta = 2.0 * np.arccos(np.cos((2 * k - 1) * np.pi / (2 * N)) / x0)
-    return np.sort(theta / np.pi)
+    return 2.0 / math.pi * np.arccos(np.cos((2 * k - 1) * (math.pi / (2 * N)))
+                                     / _chebyshev_x0(vtol, humps))
+
+
+def ei_hump_ratios(vtol: float, humps: int) -> np.ndarray:
+    """Where the undamped EI shaper's humps peak (at exactly ``vtol``), as
+    omega/omega_n: the Chebyshev extrema cos(theta/2) = cos(k pi / N) / x0."""
+    N = humps + 1
+    k = np.arange(1, N)
+    return 2.0 / math.pi * np.arccos(np.cos(k * (math.pi / N)) / _chebyshev_x0(vtol, humps))
 
 
 def ei(omega_n: float, zeta: float = 0.0, vtol: float = 0.05, humps: int = 1) -> Shaper:
-    """Extra-Insensitive shaper with ``humps`` equal humps of height ``vtol``.
+    """Extra-Insensitive shaper: ``humps`` + 2 impulses, ``humps`` + 1 zeros
+    around omega_n, ``humps`` humps of height ``vtol`` between them.
 
-    Undamped: the closed form of :func:`ei_zero_ratios`, exact.  Damped: the
-    z-domain placement (both zeros of a pair at the pole's radius) as the
-    starting point; see :func:`zshaper_ros.design.ei` refinement.
+    Undamped: the closed form of :func:`ei_zero_ratios` on the half-period
+    grid, exact (``method`` "closed form").
+
+    Damped: the z-domain placement (every zero at the pole's radius R, the
+    paper's eq. 13) is the seed of a Newton solve of the time-domain EI
+    constraints (:func:`_refine_ei`): zero vibration of the mode's damping at
+    each zero frequency, every hump equal to ``vtol`` with zero slope, the
+    middle hump (odd ``humps``) or the middle zero (even) at omega_n.  The
+    refined shaper (``method`` "refined") is accepted only if it is valid:
+    nonnegative amplitudes, increasing times, zeros and humps interleaved and
+    no point between the outer zeros above ``vtol``.  Otherwise the
+    placement is returned (``method`` "placement"), whose zeros are reported
+    as the modes they truly cancel (:func:`_grid_zero`).
     """
     omega_n = _check_positive_finite("omega_n", omega_n)
     zeta = _check_zeta(zeta)
     vtol = _check_vtol(vtol)
     humps = _check_count("humps", humps)
-    T = half_period(omega_n, zeta)
-    R = _pole_radius(zeta)
-    ratios = ei_zero_ratios(vtol, humps)
-    z_zeros = R * np.exp(1j * np.pi * ratios)
-    amps, times = _from_z_zeros(z_zeros, T)
-    zeros = [Zero(r * omega_n, zeta) for r in ratios]
     spec = {"shaper": "ei", "omega_n": omega_n, "zeta": zeta, "vtol": vtol, "humps": humps}
-    return _shaper(amps, times, zeros, Mode(omega_n, zeta), spec)
+    mode = Mode(omega_n, zeta)
+    ratios = ei_zero_ratios(vtol, humps)
+    T = half_period(omega_n, zeta)
+    times = T * np.arange(humps + 2, dtype=float)
+    if zeta == 0.0:
+        zeros = [Zero(r * omega_n) for r in ratios]
+        return _shaper(_symmetric_train(ratios, 1.0), times, zeros, mode, spec, "closed form")
+    refined = _refine_ei(_symmetric_train(ratios, 1.0), ratios, ei_hump_ratios(vtol, humps),
+                         zeta, vtol)
+    if refined is not None:
+        A, t, z = refined
+        return _shaper(A, t / omega_n, [Zero(r * omega_n, zeta) for r in z], mode, spec,
+                       "refined")
+    zeros = [_grid_zero(r, omega_n, zeta) for r in ratios]
+    return _shaper(_symmetric_train(ratios, _pole_radius(zeta)), times, zeros, mode, spec,
+                   "placement")
+
+
+# --------------------------------------------------------------------------
+# damped EI: Newton refinement of the placement
+
+class _EIConstraints:
+    """The time-domain EI constraints for omega_n = 1 (Singhose's, as in the
+    paper's eq. 11-12 generalized to any hump count).
+
+    With u_i = t_i - t_n and S(w) = sum A_i exp(c w u_i), c = zeta + j
+    sqrt(1 - zeta^2), the residual vibration is V(w) = |S(w)| (eq. 1).
+    Equations: sum A = 1; Re S = Im S = 0 at each of the H + 1 zero
+    frequencies; |S|^2 = vtol^2 and d|S|^2/dw = 0 at each of the H humps; the
+    middle hump (odd H) or the middle zero (even H) pinned at omega_n.
+
+    Unknowns, as one flat vector: the amplitudes, the times t_1..t_n, the
+    reciprocals of the free zero frequencies and the free hump frequencies.
+    (The top zero runs off to infinity as zeta nears the limit where the
+    shaper ceases to exist, about 0.32 for three humps; its reciprocal stays
+    smooth.)"""
+
+    def __init__(self, humps: int, zeta: float, vtol: float):
+        self.humps, self.zeta, self.vtol = humps, zeta, vtol
+        N = self.N = humps + 2
+        self.c = complex(zeta, math.sqrt(1.0 - zeta ** 2))
+        self.zi = np.array([k for k in range(humps + 1) if 2 * k != humps], dtype=int)
+        self.hi = np.array([k for k in range(humps) if 2 * k + 1 != humps], dtype=int)
+        nzf = len(self.zi)
+        self.n_par = 2 * N - 1
+        self.size = self.n_par + nzf + len(self.hi)
+        self.x_z = slice(self.n_par, self.n_par + nzf)     # where 1/z sits in x
+        self.x_h = slice(self.n_par + nzf, self.size)       # where h sits in x
+        o = 3 + 2 * humps                                   # first hump row
+        self.rows_zq = (1 + 2 * self.zi, 2 + 2 * self.zi, np.arange(self.x_z.start, self.x_z.stop))
+        self.rows_h = (o + 2 * self.hi, o + 1 + 2 * self.hi, np.arange(self.x_h.start, self.size))
+
+    def pack(self, A, t, z, h) -> np.ndarray:
+        return np.concatenate((A, t[1:], 1.0 / z[self.zi], h[self.hi]))
+
+    def unpack(self, x: np.ndarray):
+        z, h = np.ones(self.humps + 1), np.ones(self.humps)
+        z[self.zi] = 1.0 / x[self.x_z]
+        h[self.hi] = x[self.x_h]
+        return x[:self.N], np.concatenate(((0.0,), x[self.N:self.n_par])), z, h
+
+    def system(self, x: np.ndarray):
+        """Residuals r(x) and Jacobian dr/dx."""
+        A, t, z, h = self.unpack(x)
+        N, c, n_par, nz = self.N, self.c, self.n_par, self.humps + 1
+        w = np.concatenate((z, h))
+        cu = c * (t - t[-1])
+        E = np.exp(np.multiply.outer(w, cu))
+        EA = E * A
+        EAu = EA * cu
+        S, S1 = EA.sum(axis=1), EAu.sum(axis=1)          # S1 = dS/dw
+        cw = c * w
+        # dS/d(A, t_1..t_n) for every frequency
+        dS = np.empty((len(w), n_par), complex)
+        dS[:, :N] = E
+        dS[:, N:] = cw[:, None] * EA[:, 1:]
+        dS[:, -1] -= cw * S
+        # the humps: dS1/d(A, t_1..t_n) and d2S/dw2
+        Sh, S1h, EAh, EAuh = S[nz:], S1[nz:], EA[nz:], EAu[nz:]
+        dS1 = np.empty((len(h), n_par), complex)
+        dS1[:, :N] = E[nz:] * cu
+        dS1[:, N:] = c * EAh[:, 1:] + cw[nz:, None] * EAuh[:, 1:]
+        dS1[:, -1] -= c * Sh + cw[nz:] * S1h
+        S2h = EAuh @ cu
+        r = np.empty(self.size)
+        J = np.zeros((self.size, self.size))
+        r[0] = A.sum() - 1.0
+        J[0, :N] = 1.0
+        o = 1 + 2 * nz
+        r[1:o:2], r[2:o:2] = S[:nz].real, S[:nz].imag
+        J[1:o:2, :n_par], J[2:o:2, :n_par] = dS[:nz].real, dS[:nz].imag
+        re, im, cols = self.rows_zq
+        dq = S1[self.zi] * -(z[self.zi] ** 2)             # d/d(1/z) = -z^2 d/dz
+        J[re, cols], J[im, cols] = dq.real, dq.imag
+        Shc = Sh.conj()
+        slope = (Shc * S1h).real
+        r[o::2] = (Sh * Shc).real - self.vtol ** 2
+        r[o + 1::2] = slope
+        J[o::2, :n_par] = 2.0 * (Shc[:, None] * dS[nz:]).real
+        J[o + 1::2, :n_par] = (dS[nz:].conj() * S1h[:, None] + Shc[:, None] * dS1).real
+        hv, hs, cols = self.rows_h
+        J[hv, cols] = 2.0 * slope[self.hi]
+        J[hs, cols] = (S1h * S1h.conj() + Shc * S2h).real[self.hi]
+        return r, J
+
+    def newton(self, x: np.ndarray, budget: int, tol: float = 1e-13):
+        """Newton iterations from ``x``, halving steps that do not reduce the
+        residual, using at most ``budget`` evaluations of :meth:`system`.
+        Returns (solution or None, evaluations used)."""
+        r, J = self.system(x)
+        used = 1
+        norm = float(np.linalg.norm(r))
+        while norm >= tol:
+            try:
+                dx = np.linalg.solve(J, -r)
+            except np.linalg.LinAlgError:
+                return None, used
+            for lam in (1.0, 0.5, 0.25, 0.125):
+                if used >= budget:
+                    return None, used
+                trial = x + lam * dx
+                r2, J2 = self.system(trial)
+                used += 1
+                norm2 = float(np.linalg.norm(r2))
+                if norm2 < norm:
+                    break
+            else:
+                return None, used
+            x, r, J, norm = trial, r2, J2, norm2
+        return x, used
+
+
+def _damp(A: np.ndarray, t: np.ndarray, zeta_from: float, zeta_to: float):
+    """The z-domain placement as a map between dampings (omega_n = 1):
+    stretch the times to the new half damped period and weight each impulse
+    by exp(-(zeta_to - zeta_from) t_i), i.e. move every zero radially with
+    the pole.  Applied to the undamped closed form it gives the placement."""
+    t = t * math.sqrt((1.0 - zeta_from ** 2) / (1.0 - zeta_to ** 2))
+    A = A * np.exp(-(zeta_to - zeta_from) * t)
+    return A / A.sum(), t
+
+
+def _refine_ei(amps, zero_ratios, hump_ratios, zeta, vtol, first_step=0.1, min_step=0.02,
+               budget=45):
+    """Solve the damped EI constraints for omega_n = 1, seeded by the z-domain
+    design.
+
+    The undamped closed form (``amps`` at t_i = i pi, exact at zeta = 0) is
+    carried to the first damping by the placement map :func:`_damp` and
+    Newton-corrected; further steps in zeta start from the secant through the
+    last two solutions, and a step that fails is halved (down to
+    ``min_step``); at most ``budget`` evaluations of the constraints in all
+    (a few milliseconds).  Returns (amplitudes, times, zero frequencies), or
+    None if it does not converge to a valid shaper."""
+    humps = len(hump_ratios)
+    A = np.asarray(amps, float)
+    t = math.pi * np.arange(len(A), dtype=float)
+    z, h = np.array(zero_ratios, float), np.array(hump_ratios, float)
+    (z if humps % 2 == 0 else h)[humps // 2] = 1.0  # the centred one, exactly
+    # the path in "undamped coordinates": each solution with _damp undone,
+    # so that the secant only has to predict what the placement map misses
+    path = [(0.0, _EIConstraints(humps, 0.0, vtol).pack(A, t, z, h))]
+    step = min(first_step, zeta)
+    with np.errstate(all="ignore"):
+        while path[-1][0] < zeta:
+            z0, y0 = path[-1]
+            target = min(zeta, z0 + step)
+            if zeta - target < 0.25 * step:
+                target = zeta
+            problem = _EIConstraints(humps, target, vtol)
+            if len(path) > 1:
+                z1, y1 = path[-2]
+                y0 = y0 + (y0 - y1) * ((target - z0) / (z0 - z1))
+            A0, t0, zf, hf = problem.unpack(y0)
+            x, used = problem.newton(problem.pack(*_damp(A0, t0, 0.0, target), zf, hf),
+                                     budget)
+            budget -= used
+            if x is None:
+                step *= 0.5
+                if step < min_step or budget <= 0:
+                    return None
+                continue
+            A1, t1, zf, hf = problem.unpack(x)
+            path.append((target, problem.pack(*_damp(A1, t1, target, 0.0), zf, hf)))
+            final = x
+        A, t, z, h = _EIConstraints(humps, zeta, vtol).unpack(final)
+        if not _valid_ei(A, t, z, h, zeta, vtol):
+            return None
+    A = np.where(A < 0.0, 0.0, A)
+    return A / A.sum(), t, z
+
+
+def _valid_ei(A, t, z, h, zeta, vtol) -> bool:
+    """A converged EI solution is a shaper we accept: nonnegative amplitudes,
+    increasing times, zeros and humps interleaved, and no point of V between
+    the outer zeros above ``vtol`` (checked on a grid of 64 points per gap)."""
+    if np.any(A < -1e-14) or np.any(np.diff(t) <= 0.0):
+        return False
+    inter = np.empty(len(z) + len(h))
+    inter[0::2], inter[1::2] = z, h
+    if inter[0] <= 0.0 or np.any(np.diff(inter) <= 0.0):
+        return False
+    grid = np.linspace(z[0], z[-1], 64 * (len(z) - 1) + 1)
+    return bool(np.max(residual_vibration(A, t, grid, zeta)) <= vtol * (1.0 + 1e-9))
 
 
 #: The one table of shapers: name -> (function, the keyword arguments it takes).
@@ -250,7 +507,7 @@ def convolve(a: Shaper, b: Shaper) -> Shaper:
     A = np.bincount(groups, weights=A)
     t = t[keep]
     spec = {"shaper": "product", "parts": [a.spec, b.spec]}
-    return Shaper(A, t, a.zeros + b.zeros, a.modes + b.modes, spec)
+    return Shaper(A, t, a.zeros + b.zeros, a.modes + b.modes, spec, "product")
 
 
 def design(shaper: str = "ei", omega_n: float = 2 * math.pi * 4.0, zeta: float = 0.0,
@@ -292,5 +549,6 @@ def design_modes(shaper: str, omegas: Sequence[float], zetas: Sequence[float] | 
     if len(omegas) > 1:
         result = Shaper(result.amplitudes, result.times, result.zeros, result.modes,
                         {"shaper": shaper, "modes": [{"omega_n": float(w), "zeta": float(z)}
-                                                     for w, z in zip(omegas, zetas)], **kwargs})
+                                                     for w, z in zip(omegas, zetas)], **kwargs},
+                        "product")
     return result
