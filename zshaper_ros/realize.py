@@ -14,10 +14,11 @@ the split taps makes them cancel every designed zero exactly
 * constraints: ``sum h_k = 1`` and, for every :class:`~.design.Zero` of
   multiplicity ``m``, ``sum h_k t_k^j exp(-s t_k) = 0`` for ``j < m``
   (real and imaginary parts), so ZVD-type zeros stay flat;
-* objective: the smallest change of the split taps, measured relative to
-  their size (a weighted least-norm correction); nonnegativity is kept by a
-  small bounded least-squares solve when the plain correction would make a
-  tap negative.
+* objective: the taps' complex response follows the continuous shaper's
+  over 0.25-1.75 omega_n of every mode (least squares), with a light pull
+  toward the split taps measured relative to their size; nonnegativity is
+  kept by a small bounded least-squares solve (scipy nnls) when the plain
+  solution would make a tap negative.
 
 **When a rate is refused.**  A rate *works* for a shaper when its Nyquist
 frequency lies above every mode and designed zero (below it the taps would
@@ -152,8 +153,8 @@ def split_taps(shaper: Shaper, rate_hz: float) -> np.ndarray:
 
 
 def _mode_rows(s: np.ndarray, t: np.ndarray, t_ref: float) -> np.ndarray:
-    """exp(-s (t - t_ref)) scaled by exp(-Re(s) t_ref): rows (one per pole
-    in ``s``) of the residual-vibration sum at a common reference time."""
+    """exp(-s t + Re(s) t_ref), one row per pole in ``s``: the terms of
+    eq. (1) observed at ``t_ref`` (of order one for t <= t_ref, damped or not)."""
     return np.exp(-np.outer(s, t) + (s.real * t_ref)[:, None])
 
 
