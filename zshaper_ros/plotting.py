@@ -49,10 +49,14 @@ def _draw(ax, shaper: Shaper, curve: dict, taps: Taps | None, vtol: float) -> No
     for i, m in enumerate(shaper.modes):
         ax.axvline(m.frequency_hz, color="C2", lw=1.0,
                    label="design frequency" if i == 0 else None)
-    zf = [z.frequency_hz for z in shaper.zeros if f[0] <= z.frequency_hz <= f[-1]]
-    if zf:
-        ax.plot(zf, [0.0] * len(zf), "o", ms=6, mfc="white", mec="k", mew=1.2,
-                zorder=5, clip_on=False, label="zeros")
+    zeros = [z for z in shaper.zeros if f[0] <= z.frequency_hz <= f[-1]]
+    if zeros:
+        ax.plot([z.frequency_hz for z in zeros], [0.0] * len(zeros), "o", ms=6, mfc="white",
+                mec="k", mew=1.2, zorder=5, clip_on=False, label="zeros")
+    for z in zeros:
+        if z.multiplicity > 1:
+            ax.annotate(f"×{z.multiplicity}", (z.frequency_hz, 0.0), xytext=(6, 5),
+                        textcoords="offset points", fontsize="small")
     ax.set_xlim(f[0], f[-1])
     ax.grid(True, color="0.9")
 
