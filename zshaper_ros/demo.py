@@ -1,0 +1,656 @@
+"""``zshaper demo``: the shaper node and the simulated plant, end to end.
+
+One process, one executor, real topics: a :class:`~zshaper_ros.shaper_node.ShaperNode`
+with ``use_sim_time``, a :class:`~zshaper_ros.plant_node.PlantNode` that is the
+clock (``simulate_clock``: one controller period per shaped command, so the
+two run in lockstep, deterministically and faster than real time) and a
+driver node that publishes the raw point-to-point move, changes parameters
+through the SetParameters services (as ``ros2 param set`` does) and records
+the shaped command and the payload.
+
+For every stiffness of the sweep (the paper's Fig. 13: k from 632 to
+1068 N/m, the mode from 4.0 to 5.2 Hz) the same nodes move the payload twice:
+unshaped (the shaper's ``enabled`` false) and shaped.  The residual vibration
+is the largest deviation of the payload from the target over a window that
+starts when each command has reached the target; the table reports the
+unshaped one in % of the move and the shaped one in % of the unshaped one,
+next to what the taps predict (``taps_vibration`` at the mode), and the
+shaper's delay (how much later the shaped command arrives).
+
+:func:`add_arguments` and :func:`run` are what ``zshaper demo`` calls;
+:class:`LockstepRig` is the rig itself (also used by the tests).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Callable, Optional
+
+import numpy as np
+
+from .analysis import residual_vibration, taps_vibration
+from .design import SHAPER_NAMES
+from .messages import MESSAGE_TYPES, make_adapter
+from .plant import SpringParams, residual_amplitude
+
+__all__ = ["add_arguments", "run", "DemoConfig", "LockstepRig", "MoveRecord", "Row",
+           "sweep", "ensure_loopback_env", "command_encoder", "PAPER_STIFFNESS"]
+
+#: The paper's sweep, 632 ... 1068 N/m (4.0 ... 5.2 Hz with m = 1 kg).
+PAPER_STIFFNESS = tuple(float(k) for k in np.linspace(632.0, 1068.0, 5))
+NAMESPACE = "/zshaper_demo"
+JOINT = "payload_joint"
+
+
+# --------------------------------------------------------------------------
+# configuration
+
+@dataclass
+class DemoConfig:
+    """What the demo runs: the shaper's parameters, the plant and the moves."""
+
+    shaper: str = "ei"
+    omega_n: float = 2.0 * math.pi * 4.0
+    zeta: float = 0.0
+    vtol: float = 0.05
+    humps: int = 2
+    derivatives: int = 1
+    rate_hz: float = 500.0
+    stiffness: tuple = PAPER_STIFFNESS
+    mass: float = 1.0
+    damping: float = 0.0
+    distance: float = 0.1
+    window_s: Optional[float] = None
+    message_type: str = "sensor_msgs/msg/JointState"
+
+    def shaper_params(self, enabled: bool = True) -> dict:
+        """The shaper node's parameters for this configuration."""
+        return {"shaper": self.shaper, "omega_n": float(self.omega_n),
+                "zeta": float(self.zeta), "vtol": float(self.vtol), "humps": int(self.humps),
+                "derivatives": int(self.derivatives), "rate_hz": float(self.rate_hz),
+                "enabled": bool(enabled)}
+
+    def window(self) -> float:
+        """Residual window: the given one, else two periods of the slowest
+        mode of the sweep (one period holds the amplitude of a sinusoid)."""
+        if self.window_s is not None:
+            return float(self.window_s)
+        slowest = min(SpringParams(self.mass, k, self.damping).frequency_hz
+                      for k in self.stiffness)
+        return 2.0 / slowest
+
+    def validate(self) -> None:
+        """ValueError naming what is wrong, before anything starts."""
+        from .shaper_node import DEFAULTS, plan_design
+        plan_design({**DEFAULTS, **self.shaper_params()})
+        if not self.stiffness:
+            raise ValueError("stiffness: give at least one value")
+        for k in self.stiffness:
+            SpringParams(self.mass, k, self.damping)
+        if not (math.isfinite(self.distance) and self.distance != 0.0):
+            raise ValueError(f"distance must be a finite nonzero number, got {self.distance!r}")
+        if self.window_s is not None and not (0.0 < self.window_s <= 600.0):
+            raise ValueError(f"window must be in (0, 600] s, got {self.window_s!r}")
+        make_adapter(self.message_type)
+
+
+def ensure_loopback_env(environ=os.environ) -> None:
+    """Keep DDS on this machine unless the user configured it: discovery on
+    localhost and a ROS_DOMAIN_ID of this run's own (must precede rclpy.init)."""
+    environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    environ.setdefault("ROS_DOMAIN_ID", str(100 + os.getpid() % 100))
+
+
+def command_encoder(type_name: str, joint: str = JOINT) -> Callable:
+    """``encode(position) -> msg``: a message of ``type_name`` whose first
+    channel (the joint's position, ``data[0]``, ``point.x``, ...) is
+    ``position`` and the other channels 0 (a PoseStamped keeps the identity
+    orientation).  Each call returns a new message."""
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    adapter = make_adapter(type_name)
+    proto = adapter.msg_class()
+    if type_name.endswith("JointState"):
+        proto.name, proto.position = [joint], [0.0]
+    elif type_name.endswith("Float64MultiArray"):
+        proto.data = [0.0]
+    elif type_name.endswith("PoseStamped"):
+        proto.pose.orientation.w = 1.0
+    _, base = adapter.decode(proto)
+
+    def encode(position: float):
+        values = np.array(base, dtype=float)
+        values[0] = position
+        msg = adapter.encode(values)
+        return deserialize_message(serialize_message(msg), type(msg))
+
+    return encode
+
+
+# --------------------------------------------------------------------------
+# one move and what it shows
+
+@dataclass
+class MoveRecord:
+    """The shaped command and the payload position of one move, one sample
+    per controller tick: ``payload[i]`` is the payload one period after
+    ``command[i]`` was applied.  ``start``: the first tick the command left
+    ``origin``; ``end``: the first tick from which it stays at ``target``."""
+
+    command: np.ndarray
+    payload: np.ndarray
+    origin: float
+    target: float
+    rate_hz: float
+    start: int
+    end: int
+
+    @property
+    def distance(self) -> float:
+        return abs(self.target - self.origin)
+
+    @property
+    def transition_s(self) -> float:
+        """Time the command takes from leaving the origin to the target."""
+        return (self.end - self.start) / self.rate_hz
+
+    def residual(self, window_s: float) -> float:
+        """Largest payload deviation from the target over ``window_s``
+        seconds from the tick the command reached the target."""
+        n = max(1, int(round(window_s * self.rate_hz)))
+        return residual_amplitude(self.payload[self.end:self.end + n], self.target)
+
+    def times(self) -> np.ndarray:
+        """Time of every payload sample, from the command's start (s)."""
+        return (np.arange(len(self.payload)) - self.start + 1) / self.rate_hz
+
+    def progress(self) -> np.ndarray:
+        """Payload position along the move: 0 at the origin, ``distance`` at
+        the target (moves in either direction look alike)."""
+        return (self.payload - self.origin) * math.copysign(1.0, self.target - self.origin)
+
+
+def segment(command, payload, origin: float, target: float, rate_hz: float
+            ) -> Optional[MoveRecord]:
+    """The :class:`MoveRecord` in recorded samples, or None while the
+    command has not yet reached the target."""
+    c = np.asarray(command, dtype=float)
+    tol = 1e-9 * max(1.0, abs(origin), abs(target))
+    moved = np.flatnonzero(np.abs(c - origin) > tol)
+    if len(moved) == 0:
+        return None
+    off = np.flatnonzero(np.abs(c - target) > tol)
+    end = int(off[-1]) + 1 if len(off) else 0
+    if end >= len(c):
+        return None
+    n = min(len(c), len(payload))
+    return MoveRecord(c[:n], np.asarray(payload[:n], dtype=float), origin, target,
+                      rate_hz, int(moved[0]), end)
+
+
+# --------------------------------------------------------------------------
+# the rig: shaper node + plant node + driver, lockstep on the plant's clock
+
+class LockstepRig:
+    """The two nodes and a driver in one executor, connected by real topics
+    (``<ns>/input`` -> shaper -> ``<ns>/command`` -> plant -> ``<ns>/payload``).
+
+    Use as a context manager.  ``shaper``/``plant`` are parameter dicts for
+    the nodes' overrides.  All parameter changes afterwards go through the
+    nodes' SetParameters services.
+    """
+
+    def __init__(self, shaper: dict, plant: dict, message_type: str,
+                 namespace: str = NAMESPACE, qos_depth: int = 10):
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.logging import LoggingSeverity, set_logger_level
+        from rclpy.node import Node
+        from rclpy.parameter import Parameter
+        from rcl_interfaces.srv import SetParameters
+        from std_srvs.srv import Trigger
+
+        from .plant_node import PlantNode
+        from .ros_common import reliable_qos
+        from .shaper_node import ShaperNode
+
+        self.rate_hz = float(plant.get("rate_hz", shaper.get("rate_hz", 500.0)))
+        self.message_type = message_type
+        self.context = Context()
+        rclpy.init(context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+
+        def overrides(d):
+            return [Parameter(k, value=v) for k, v in d.items()]
+
+        for name in ("plant", "zshaper"):   # their info lines would drown the table
+            set_logger_level(f"{namespace.strip('/').replace('/', '.')}.{name}",
+                             LoggingSeverity.WARN)
+        try:
+            self.plant = PlantNode(namespace=namespace, context=self.context,
+                                   parameter_overrides=overrides(
+                                       {**plant, "simulate_clock": True,
+                                        "message_type": message_type}))
+            self.shaper = ShaperNode(namespace=namespace, context=self.context,
+                                     cli_args=["--ros-args", "-r", "output:=command"],
+                                     parameter_overrides=overrides(
+                                         {**shaper, "use_sim_time": True,
+                                          "message_type": message_type,
+                                          "qos_depth": qos_depth}))
+            self.driver = Node("zshaper_demo_driver", namespace=namespace,
+                               context=self.context)
+        except Exception:
+            self.executor.shutdown()
+            rclpy.try_shutdown(context=self.context)
+            raise
+        for n in (self.plant, self.shaper, self.driver):
+            self.executor.add_node(n)
+        cls = make_adapter(message_type).msg_class
+        self._cmd_adapter = make_adapter(message_type)
+        self._pay_adapter = make_adapter(message_type)
+        self.commands: list[float] = []
+        self.payloads: list[float] = []
+        self.encode = command_encoder(message_type)
+        d = self.driver
+        self.input_pub = d.create_publisher(cls, "input", reliable_qos(qos_depth))
+        deep = reliable_qos(100000)
+        self._subs = [d.create_subscription(cls, "command", self._on_command, deep),
+                      d.create_subscription(cls, "payload", self._on_payload, deep)]
+        self._param_clients = {
+            "plant": d.create_client(SetParameters, f"{self.plant.get_name()}/set_parameters"),
+            "shaper": d.create_client(SetParameters,
+                                      f"{self.shaper.get_name()}/set_parameters")}
+        self._reset = d.create_client(Trigger, f"{self.plant.get_name()}/reset")
+        self._describe = d.create_client(Trigger, f"{self.shaper.get_name()}/describe")
+        self._Parameter = Parameter
+        self._Trigger = Trigger
+        self._SetParameters = SetParameters
+        self.position: Optional[float] = None
+
+    # -- plumbing -------------------------------------------------------------
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def close(self) -> None:
+        import rclpy
+        for n in (self.driver, self.shaper, self.plant):
+            try:
+                self.executor.remove_node(n)
+                n.destroy_node()
+            except Exception:  # noqa: BLE001 - best effort at teardown
+                pass
+        self.executor.shutdown()
+        rclpy.try_shutdown(context=self.context)
+
+    def _on_command(self, msg) -> None:
+        self.commands.append(float(self._cmd_adapter.decode(msg)[1][0]))
+
+    def _on_payload(self, msg) -> None:
+        self.payloads.append(float(self._pay_adapter.decode(msg)[1][0]))
+
+    def spin_until(self, predicate, timeout: float = 30.0, what: str = "condition"):
+        end = time.monotonic() + timeout
+        while not predicate():
+            if time.monotonic() > end:
+                raise RuntimeError(f"demo: timed out after {timeout:g} s waiting for {what}")
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def _call(self, client, request, timeout: float = 30.0):
+        self.spin_until(client.service_is_ready, timeout, f"service {client.srv_name}")
+        future = client.call_async(request)
+        self.spin_until(future.done, timeout, f"answer of {client.srv_name}")
+        return future.result()
+
+    # -- what the driver does -------------------------------------------------
+    def start(self, position: float = 0.0, timeout: float = 30.0) -> None:
+        """Wait for the topics to connect, then hold ``position`` until the
+        loop runs (payload samples flow)."""
+        self.spin_until(lambda: self.input_pub.get_subscription_count() >= 1, timeout,
+                        "the shaper's input subscription")
+        self.spin_until(lambda: all(s.get_publisher_count() >= 1 for s in self._subs),
+                        timeout, "the command and payload publishers")
+        self.spin_until(lambda: self.shaper_output_subscribers() >= 2, timeout,
+                        "the plant's command subscription")
+        self.input_pub.publish(self.encode(position))
+        self.position = float(position)
+        self.spin_until(lambda: len(self.payloads) >= 3, timeout, "the lockstep loop")
+
+    def shaper_output_subscribers(self) -> int:
+        return self.driver.count_subscribers(self._subs[0].topic_name)
+
+    def set_parameters(self, node: str, **values) -> None:
+        """SetParameters on ``node`` (``plant`` or ``shaper``); ValueError
+        with the node's reason if it refuses."""
+        req = self._SetParameters.Request(parameters=[
+            self._Parameter(k, value=v).to_parameter_msg() for k, v in values.items()])
+        res = self._call(self._param_clients[node], req)
+        bad = [f"{k}: {r.reason}" for k, r in zip(values, res.results) if not r.successful]
+        if bad:
+            raise ValueError(f"{node} refused " + "; ".join(bad))
+
+    def reset_plant(self) -> None:
+        """Every payload at rest at its base (``~/reset``)."""
+        if not self._call(self._reset, self._Trigger.Request()).success:
+            raise RuntimeError("plant refused ~/reset")
+
+    def describe(self) -> dict:
+        """The shaper's design as its ``~/describe`` answers it."""
+        return json.loads(self._call(self._describe, self._Trigger.Request()).message)
+
+    def wait_ticks(self, n: int, timeout: float = 60.0) -> None:
+        goal = len(self.payloads) + int(n)
+        self.spin_until(lambda: len(self.payloads) >= goal, timeout, f"{n} ticks")
+
+    def move(self, target: float, window_s: float, timeout: float = 120.0) -> MoveRecord:
+        """Command ``target`` and record until the shaped command has reached
+        it and ``window_s`` more seconds have been simulated."""
+        origin = self.position
+        n0 = len(self.payloads)
+        self.input_pub.publish(self.encode(target))
+        self.position = float(target)
+        window = int(round(window_s * self.rate_hz))
+        deadline = time.monotonic() + timeout
+        rec = None
+        while rec is None or len(self.payloads) < n0 + rec.end + window:
+            chunk = max(window // 4, 16)
+            self.wait_ticks(chunk, max(1.0, deadline - time.monotonic()))
+            if rec is None:
+                rec = segment(self.commands[n0:], self.payloads[n0:], origin, target,
+                              self.rate_hz)
+        rec = segment(self.commands[n0:n0 + rec.end + window],
+                      self.payloads[n0:n0 + rec.end + window], origin, target, self.rate_hz)
+        return rec
+
+
+# --------------------------------------------------------------------------
+# the sweep
+
+@dataclass
+class Row:
+    """One stiffness of the sweep (percentages of residual vibration)."""
+
+    stiffness: float
+    frequency_hz: float
+    unshaped_percent: float
+    shaped_percent: float
+    predicted_percent: float
+    delay_s: float
+    records: dict = field(default_factory=dict, repr=False)
+
+    def as_dict(self) -> dict:
+        d = asdict(self)
+        d.pop("records")
+        return d
+
+
+def sweep(rig: LockstepRig, config: DemoConfig,
+          progress: Callable[[str], None] = lambda s: None) -> tuple[list[Row], dict]:
+    """Unshaped and shaped move at every stiffness of ``config``; returns
+    the rows and the shaper's ``~/describe`` answer."""
+    window = config.window()
+    rig.set_parameters("shaper", **config.shaper_params(enabled=True))
+    design = rig.describe()
+    taps = np.asarray(design["taps"], dtype=float)
+    rows = []
+    n = len(config.stiffness)
+    for i, k in enumerate(config.stiffness):
+        p = SpringParams(config.mass, k, config.damping)
+        rig.set_parameters("plant", stiffness=float(k))
+        recs = {}
+        for enabled in (False, True):
+            label = "shaped" if enabled else "unshaped"
+            progress(f"[{i + 1}/{n}] k = {k:g} N/m ({p.frequency_hz:.2f} Hz): {label} move")
+            rig.set_parameters("shaper", enabled=enabled)
+            rig.reset_plant()
+            rig.wait_ticks(2)
+            target = config.distance if rig.position == 0.0 else 0.0
+            recs[label] = rig.move(target, window)
+        u, s = recs["unshaped"], recs["shaped"]
+        amp_u = u.residual(window)
+        rows.append(Row(
+            stiffness=float(k), frequency_hz=p.frequency_hz,
+            unshaped_percent=100.0 * amp_u / u.distance,
+            shaped_percent=100.0 * s.residual(window) / amp_u,
+            predicted_percent=100.0 * float(taps_vibration(taps, rig.rate_hz, p.omega_n,
+                                                           p.zeta)),
+            delay_s=s.transition_s - u.transition_s, records=recs))
+    return rows, design
+
+
+# --------------------------------------------------------------------------
+# output
+
+def format_table(rows: list[Row], title: str) -> str:
+    head = (f"{'k (N/m)':>8}  {'mode (Hz)':>9}  {'unshaped %':>10}  {'shaped %':>8}  "
+            f"{'taps predict %':>14}  {'delay (s)':>9}")
+    lines = [title, head, "-" * len(head)]
+    for r in rows:
+        lines.append(f"{r.stiffness:8.1f}  {r.frequency_hz:9.3f}  {r.unshaped_percent:10.2f}  "
+                     f"{r.shaped_percent:8.3f}  {r.predicted_percent:14.3f}  {r.delay_s:9.4f}")
+    return "\n".join(lines)
+
+
+def plot(rows: list[Row], design: dict, config: DemoConfig, title: str, path: str) -> None:
+    """Three panels: payload position against time for every stiffness (as
+    the paper's Fig. 13), the residual after the command's arrival in % of
+    the move, and the taps' sensitivity curve with the measured points."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax, rx, bx) = plt.subplots(1, 3, figsize=(15.5, 4.9),
+                                     gridspec_kw={"width_ratios": [1.35, 1.0, 1.0]})
+    cmap = plt.get_cmap("viridis")
+    colors = [cmap(0.88 * i / max(1, len(rows) - 1)) for i in range(len(rows))]
+    D = abs(config.distance)
+    window = config.window()
+    vt = float(design.get("vtol") or config.vtol)
+
+    # (a) the moves
+    first = rows[0].records
+    u, s = first["unshaped"], first["shaped"]
+    ax.plot(u.times(), 1000 * u.progress(), color="0.6", lw=1.0, zorder=1,
+            label=f"unshaped, k = {rows[0].stiffness:g} N/m (swings off scale)")
+    t_end = 0.0
+    for r, c in zip(rows, colors):
+        rec = r.records["shaped"]
+        t_end = max(t_end, rec.transition_s)
+        ax.plot(rec.times(), 1000 * rec.progress(), color=c, lw=1.6, zorder=3,
+                label=f"k = {r.stiffness:g} N/m ({r.frequency_hz:.2f} Hz)")
+    base = (s.command - s.origin) * math.copysign(1.0, s.target - s.origin)
+    ax.step(s.times() - 1.0 / s.rate_hz, 1000 * base, where="post", color="k", lw=0.9,
+            ls="--", zorder=2, label="shaped command (the base follows it linearly)")
+    ax.axhspan(1000 * D * (1 - vt), 1000 * D * (1 + vt), color="C2", alpha=0.13, lw=0,
+               label=f"target ± {100 * vt:g} % of the move")
+    ax.set_xlim(-0.05, t_end + min(window, 2.5 * t_end + 0.2))
+    ax.set_ylim(-0.12 * 1000 * D, 1.4 * 1000 * D)
+    ax.set_xlabel("time from the start of the move (s)")
+    ax.set_ylabel("payload position x2 (mm)")
+    ax.set_title("(a) point-to-point move, shaped, across the stiffness sweep", fontsize=10)
+    ax.grid(True, color="0.9")
+    ax.legend(fontsize=7.2, loc="lower right", framealpha=0.92)
+
+    # (b) the residual vibration, from the command's arrival
+    for r, c in zip(rows, colors):
+        rec = r.records["shaped"]
+        t = (np.arange(len(rec.payload)) - rec.end + 1) / rec.rate_hz
+        keep = t >= -0.02
+        rx.plot(t[keep], 100 * (rec.progress()[keep] - rec.distance) / rec.distance, color=c,
+                lw=1.4, label=f"k = {r.stiffness:g}: {r.shaped_percent:.2f} % "
+                              f"(taps predict {r.predicted_percent:.2f} %)")
+    rx.axhspan(-100 * vt, 100 * vt, color="C2", alpha=0.13, lw=0)
+    for y in (-100 * vt, 100 * vt):
+        rx.axhline(y, color="0.3", lw=0.9, ls=":")
+    rx.set_xlim(-0.02, window)
+    rx.set_ylim(-2.2 * 100 * vt, 2.2 * 100 * vt)
+    rx.set_xlabel("time after the shaped command reached the target (s)")
+    rx.set_ylabel("payload residual (% of the move)")
+    rx.set_title("(b) residual vibration, measured", fontsize=10)
+    rx.grid(True, color="0.9")
+    rx.legend(fontsize=7.2, loc="upper right", framealpha=0.92, ncol=1)
+
+    # (c) the sensitivity of the taps the node applies
+    taps = np.asarray(design["taps"], dtype=float)
+    f_design = design["modes"][0]["frequency_hz"] if design.get("modes") else rows[0].frequency_hz
+    f_hi = max(2.0 * f_design, 1.15 * max(r.frequency_hz for r in rows))
+    f = np.linspace(0.0, f_hi, 1200)
+    zeta = SpringParams(config.mass, min(config.stiffness), config.damping).zeta
+    bx.plot(f, 100 * taps_vibration(taps, config.rate_hz, 2 * math.pi * f, zeta), color="C0",
+            lw=1.8, label=f"taps at {config.rate_hz:g} Hz")
+    bx.plot(f, 100 * residual_vibration(design["amplitudes"], design["times"],
+                                        2 * math.pi * f, zeta),
+            color="C3", lw=0.9, ls="--", label="impulses")
+    bx.axhline(100 * vt, color="0.3", lw=0.9, ls=":", label=f"V = {100 * vt:g} %")
+    bx.axvline(f_design, color="C2", lw=1.0, label=f"designed at {f_design:.2f} Hz")
+    lo, hi = min(r.frequency_hz for r in rows), max(r.frequency_hz for r in rows)
+    bx.axvspan(lo, hi, color="C2", alpha=0.10, lw=0, label="swept band")
+    for r, c in zip(rows, colors):
+        bx.plot([r.frequency_hz], [r.shaped_percent], "o", color=c, mec="k", mew=0.6, ms=7,
+                zorder=5)
+    bx.plot([], [], "o", color="0.6", mec="k", mew=0.6, label="measured on the plant")
+    bx.set_xlim(0, f_hi)
+    bx.set_ylim(0, max(20.0, 3 * 100 * vt))
+    bx.set_xlabel("mode frequency (Hz)")
+    bx.set_ylabel("residual vibration (% of unshaped)")
+    bx.set_title("(c) sensitivity of the shaper", fontsize=10)
+    bx.grid(True, color="0.9")
+    bx.legend(fontsize=7.2, loc="upper right", framealpha=0.92)
+    fig.suptitle(title, fontsize=11)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+# --------------------------------------------------------------------------
+# the command line
+
+def _positive(text: str) -> float:
+    v = float(text)
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
+    return v
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of ``zshaper demo``."""
+    g = parser.add_argument_group("shaper (the shaper node's parameters)")
+    g.add_argument("--shaper", choices=SHAPER_NAMES, default="ei", help="default: ei")
+    g.add_argument("--humps", type=int, default=2, help="EI hump count (default 2)")
+    g.add_argument("--vtol", type=float, default=0.05,
+                   help="EI vibration tolerance V, a fraction (default 0.05)")
+    g.add_argument("--zeta", type=float, default=0.0, help="design damping ratio (default 0)")
+    g.add_argument("--derivatives", type=int, default=1, help="ZVD order (default 1)")
+    f = g.add_mutually_exclusive_group()
+    f.add_argument("--frequency", type=_positive, metavar="HZ",
+                   help="design frequency in Hz (default 4)")
+    f.add_argument("--omega-n", type=_positive, metavar="RAD_S",
+                   help="design frequency in rad/s")
+    g.add_argument("--rate-hz", type=_positive, default=500.0,
+                   help="controller rate of the shaper and the plant (default 500)")
+    p = parser.add_argument_group("plant and moves")
+    p.add_argument("--stiffness", type=_positive, nargs="+", metavar="K",
+                   default=list(PAPER_STIFFNESS),
+                   help="spring stiffness values, N/m (default: 632 ... 1068, five values)")
+    p.add_argument("--mass", type=_positive, default=1.0, help="payload mass, kg (default 1)")
+    p.add_argument("--damping", type=float, default=0.0,
+                   help="damper, N s/m (default 0)")
+    p.add_argument("--distance", type=float, default=0.1, help="move, m (default 0.1)")
+    p.add_argument("--window", type=_positive, metavar="S",
+                   help="residual window after the command arrives, s "
+                        "(default: two periods of the slowest mode)")
+    p.add_argument("--message-type", choices=MESSAGE_TYPES, default="sensor_msgs/msg/JointState",
+                   help="message type of the topics (default sensor_msgs/msg/JointState)")
+    o = parser.add_argument_group("output")
+    o.add_argument("--json", action="store_true",
+                   help="print one JSON object (rows, design) instead of the table")
+    o.add_argument("--plot", metavar="FILE.png",
+                   help="draw the payload responses and the sensitivity curve")
+    o.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+
+
+def config_from_args(args) -> DemoConfig:
+    omega = (args.omega_n if args.omega_n is not None
+             else 2.0 * math.pi * (args.frequency if args.frequency is not None else 4.0))
+    return DemoConfig(shaper=args.shaper, omega_n=omega, zeta=args.zeta, vtol=args.vtol,
+                      humps=args.humps, derivatives=args.derivatives, rate_hz=args.rate_hz,
+                      stiffness=tuple(args.stiffness), mass=args.mass, damping=args.damping,
+                      distance=args.distance, window_s=args.window,
+                      message_type=args.message_type)
+
+
+def _title(config: DemoConfig) -> str:
+    from .plotting import title_of
+    from .shaper_node import DEFAULTS, plan_design
+    plan = plan_design({**DEFAULTS, **config.shaper_params()})
+    return (f"zshaper demo: {title_of(plan.shaper)}, {config.rate_hz:g} Hz, "
+            f"m = {config.mass:g} kg, c = {config.damping:g} N s/m")
+
+
+def _progress(quiet: bool) -> Callable[[str], None]:
+    if quiet:
+        return lambda s: None
+    tty = sys.stderr.isatty()
+
+    def show(text: str) -> None:
+        if tty:
+            sys.stderr.write("\r\033[K" + text)
+        else:
+            sys.stderr.write(text + "\n")
+        sys.stderr.flush()
+    return show
+
+
+def run_demo(config: DemoConfig, progress: Callable[[str], None] = lambda s: None
+             ) -> tuple[list[Row], dict]:
+    """Validate, start the rig, sweep, stop; returns rows and the design."""
+    config.validate()
+    ensure_loopback_env()
+    plant = {"mass": float(config.mass), "stiffness": float(config.stiffness[0]),
+             "damping": float(config.damping), "rate_hz": float(config.rate_hz)}
+    progress("starting the shaper and plant nodes ...")
+    with LockstepRig(config.shaper_params(), plant, config.message_type) as rig:
+        rig.start(0.0)
+        return sweep(rig, config, progress)
+
+
+def run(args) -> int:
+    """``zshaper demo``: print the sweep's table (or JSON); 0 on success."""
+    config = config_from_args(args)
+    title = _title(config)
+    progress = _progress(args.quiet)
+    t0 = time.monotonic()
+    rows, design = run_demo(config, progress)
+    wall = time.monotonic() - t0
+    simulated = sum(len(r.records[k].payload) for r in rows for k in r.records) / config.rate_hz
+    progress(f"done: {simulated:.1f} s simulated in {wall:.1f} s")
+    if not args.quiet and sys.stderr.isatty():
+        sys.stderr.write("\n")
+    if args.plot:
+        plot(rows, design, config, title, args.plot)
+    if args.json:
+        out = {"title": title, "config": {**asdict(config), "stiffness": list(config.stiffness),
+                                          "window_s": config.window()},
+               "rows": [r.as_dict() for r in rows],
+               "max_shaped_percent": max(r.shaped_percent for r in rows),
+               "design": {k: design.get(k) for k in ("shaper", "spec", "duration", "delay_s",
+                                                     "taps_duration", "zero_frequencies_hz",
+                                                     "insensitivity")},
+               "simulated_s": simulated, "wall_s": wall}
+        print(json.dumps(out))
+    else:
+        print(format_table(rows, title))
+        print(f"(residual: largest payload deviation over {config.window():.3g} s after the "
+              f"command reached the target; unshaped in % of the move, shaped in % of the "
+              f"unshaped; delay: how much later the shaped command arrives)")
+        if args.plot:
+            print(f"picture: {args.plot}")
+    return 0
