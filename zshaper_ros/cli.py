@@ -26,7 +26,7 @@ from .design import SHAPER_NAMES, Shaper, design, design_modes
 from .realize import Taps, realize
 from .report import design_report, sensitivity_curve
 
-__all__ = ["main", "build_parser", "shaper_from_args"]
+__all__ = ["main", "build_parser", "shaper_from_args", "format_table"]
 
 PROG = "zshaper"
 
