@@ -1,0 +1,162 @@
+"""``zshaper demo``: the shaper node and the plant node in lockstep, through
+real topics and parameter services.
+
+Expectations from first principles:
+
+* the plant's residual after a tap-shaped step, relative to the unshaped
+  step's, is exactly the taps' residual vibration ``taps_vibration`` at the
+  mode (test_plant proves it for the pure model: the first-order hold is a
+  common factor);
+* the demo measures each residual as the largest *sampled* deviation over a
+  window of at least one period; a sampled maximum of a sinusoid misses its
+  amplitude by at most a factor cos(w dt / 2) >= 1 - (w dt)^2 / 8, so the
+  measured ratio is within a relative (w dt)^2 / 4 of the taps' value (2x
+  headroom);
+* the unshaped step is the base moving over one tick: amplitude
+  D sin(x) / x with x = w dt / 2 (test_plant), sampled as above.
+
+The paper's claim (V <= 5 % over 632 ... 1068 N/m) is checked on the
+measurement with that margin plus the one realization at the controller
+rate may add to the continuous design: splitting an impulse between two
+ticks changes its contribution to V by at most (w dt)^2 / 8 (absolute), so
+the bound is 5 % * (1 + (w dt)^2 / 4) + (w dt)^2 / 8, about 5.06 % for the
+highest mode, 5.2 Hz, at 500 Hz.
+"""
+import json
+import math
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from rostest_util import executable_path
+from zshaper_ros.analysis import taps_vibration
+from zshaper_ros.demo import (PAPER_STIFFNESS, DemoConfig, LockstepRig, ensure_loopback_env,
+                              run_demo, segment, sweep)
+from zshaper_ros.plant import SpringParams
+
+
+def margin(k, rate_hz, mass=1.0):
+    """(w dt)^2 for the mode of stiffness k."""
+    return (SpringParams(mass, k).omega_n / rate_hz) ** 2
+
+
+def check_row(row, design, rate_hz):
+    m = margin(row.stiffness, rate_hz)
+    taps = np.asarray(design["taps"])
+    predicted = 100 * float(taps_vibration(taps, rate_hz, SpringParams(1.0, row.stiffness).omega_n))
+    assert row.predicted_percent == pytest.approx(predicted, rel=1e-12)
+    assert row.shaped_percent == pytest.approx(predicted, rel=m / 4, abs=1e-6)
+    x = SpringParams(1.0, row.stiffness).omega_n / rate_hz / 2
+    ideal = 100 * math.sin(x) / x
+    assert ideal * (1 - m / 8) - 1e-9 <= row.unshaped_percent <= ideal + 1e-9
+    nonzero = np.flatnonzero(taps)
+    assert row.delay_s == pytest.approx(nonzero[-1] / rate_hz, abs=1e-12)
+
+
+def test_paper_sweep_through_the_nodes():
+    cfg = DemoConfig()                       # the paper's: 2-hump EI, V = 5 %, 4 Hz, 500 Hz
+    assert len(cfg.stiffness) >= 5 and min(cfg.stiffness) == 632 and max(cfg.stiffness) == 1068
+    rows, design = run_demo(cfg)
+    assert [r.stiffness for r in rows] == list(PAPER_STIFFNESS)
+    for r in rows:
+        check_row(r, design, cfg.rate_hz)
+        m = margin(r.stiffness, cfg.rate_hz)
+        assert r.shaped_percent <= 5.0 * (1 + m / 4) + 100 * m / 8, r
+        assert r.unshaped_percent > 99.0, r
+        assert r.frequency_hz == pytest.approx(math.sqrt(r.stiffness) / (2 * math.pi))
+    # the sweep spans +30 % in frequency
+    assert rows[-1].frequency_hz / rows[0].frequency_hz == pytest.approx(1.3, abs=0.005)
+
+
+def _moves(rows):
+    """Command and payload of every move from its first tick of motion."""
+    out = []
+    for r in rows:
+        for name in ("unshaped", "shaped"):
+            rec = r.records[name]
+            out.append((rec.end - rec.start, rec.command[rec.start:], rec.payload[rec.start:]))
+    return out
+
+
+def test_lockstep_simulation_is_deterministic():
+    cfg = DemoConfig(stiffness=(850.0,), window_s=0.3, message_type="std_msgs/msg/Float64MultiArray")
+    first, _ = run_demo(cfg)
+    second, _ = run_demo(cfg)
+    for (n1, c1, p1), (n2, c2, p2) in zip(_moves(first), _moves(second)):
+        assert n1 == n2
+        np.testing.assert_array_equal(c1, c2)
+        np.testing.assert_array_equal(p1, p2)
+    assert [r.as_dict() for r in first] == [r.as_dict() for r in second]
+
+
+def test_live_changes_of_shaper_and_stiffness_during_a_run():
+    """One rig; the shaper is re-designed and the stiffness changed through
+    SetParameters between moves; every move matches its own taps."""
+    ensure_loopback_env()
+    ei = DemoConfig(stiffness=(741.0,), window_s=0.3)
+    plant = {"stiffness": 632.0, "rate_hz": ei.rate_hz}
+    with LockstepRig(ei.shaper_params(), plant, ei.message_type, namespace="/live_demo") as rig:
+        rig.start(0.0)
+        rows_ei, design_ei = sweep(rig, ei)
+        zv = DemoConfig(shaper="zv", stiffness=(741.0, 959.0), window_s=0.3)
+        rows_zv, design_zv = sweep(rig, zv)
+        zvd = DemoConfig(shaper="zvd", omega_n=2 * math.pi * 4.6, stiffness=(850.0,),
+                         window_s=0.3)
+        rows_zvd, design_zvd = sweep(rig, zvd)
+        assert rig.plant.plant.params.stiffness == 850.0
+        assert rig.shaper.plan.config["shaper"] == "zvd"
+    for rows, design in ((rows_ei, design_ei), (rows_zv, design_zv), (rows_zvd, design_zvd)):
+        for r in rows:
+            check_row(r, design, ei.rate_hz)
+    assert design_zv["shaper"] == "zv" and design_zvd["shaper"] == "zvd"
+    # at 741 N/m (4.33 Hz) ZV, designed at 4 Hz, leaves far more than the EI
+    assert rows_zv[0].shaped_percent > 3 * rows_ei[0].shaped_percent
+    assert rows_zv[1].shaped_percent > rows_zv[0].shaped_percent
+
+
+def test_cli_demo_json_and_plot(tmp_path):
+    png = tmp_path / "demo.png"
+    res = subprocess.run([executable_path("zshaper"), "demo", "--json", "--stiffness", "632",
+                          "1068", "--window", "0.3", "--plot", str(png)],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    out = json.loads(res.stdout)
+    rows = out["rows"]
+    assert [r["stiffness"] for r in rows] == [632.0, 1068.0]
+    for r in rows:
+        assert set(r) >= {"stiffness", "frequency_hz", "unshaped_percent", "shaped_percent",
+                          "delay_s"}
+        assert r["shaped_percent"] < 5.0 and r["unshaped_percent"] > 99.0
+    assert "k = 1068 N/m" in res.stderr             # the progress lines
+    assert png.stat().st_size > 10_000
+
+
+def test_cli_demo_refuses_bad_options():
+    res = subprocess.run([executable_path("zshaper"), "demo", "--humps", "0"],
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2 and "humps" in res.stderr
+
+
+def test_loopback_environment_defaults():
+    env = {}
+    ensure_loopback_env(env)
+    assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+    assert 0 <= int(env["ROS_DOMAIN_ID"]) <= 232
+    env = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET", "ROS_DOMAIN_ID": "7"}
+    ensure_loopback_env(env)
+    assert env == {"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET", "ROS_DOMAIN_ID": "7"}
+
+
+def test_segment_finds_start_and_end():
+    cmd = [0, 0, 0.2, 0.5, 0.5, 1.0, 1.0, 1.0, 1.0]
+    pay = np.arange(len(cmd), dtype=float)
+    rec = segment(cmd, pay, 0.0, 1.0, 100.0)
+    assert (rec.start, rec.end) == (2, 5) and rec.transition_s == pytest.approx(0.03)
+    assert rec.times()[2] == pytest.approx(0.01)
+    assert segment(cmd[:5], pay[:5], 0.0, 1.0, 100.0) is None      # not there yet
+    assert segment([0, 0], [0, 0], 0.0, 1.0, 100.0) is None          # not started
+    back = segment([1.0, 0.4, 0.0, 0.0], [1.0, 0.9, 0.2, 0.1], 1.0, 0.0, 100.0)
+    np.testing.assert_allclose(back.progress(), [0.0, 0.1, 0.8, 0.9])
