@@ -73,12 +73,12 @@ class Rig:
         self.ros.spin_until(lambda: count() > before,
                             what="input accepted" if accepted else "input rejected")
 
-    def tick(self, ticks=1, expect_output=True):
+    def tick(self, ticks=1, expect_output=True, period_ns=PERIOD_NS):
         """Advance the clock; spin until every initialized stream published."""
         want = {n: len(c) + (1 if self.by_name[n].core.initialized and expect_output else 0)
                 for n, c in self.outs.items()}
         ticks_before = self.node.ticks
-        self.ros.clock.advance(ticks * PERIOD_NS)
+        self.ros.clock.advance(ticks * period_ns)
         self.ros.spin_until(lambda: self.node.ticks >= ticks_before + ticks, what="tick")
         self.ros.spin_until(lambda: all(len(self.outs[n]) >= w for n, w in want.items()),
                             what="output")
@@ -127,7 +127,11 @@ def test_step_and_ramp_sample_for_sample(ros):
     rig = Rig(ros, "/t_step")
     try:
         assert len(rig.outs["default"]) == 0  # nothing before the first input
-        h = rig.taps()
+        d = rig.describe()
+        for key in ("amplitudes", "times", "duration", "zero_frequencies_hz", "taps"):
+            assert key in d
+        assert d["rate_hz"] == RATE and d["enabled"] is True
+        h = np.array(d["taps"])
         assert h.sum() == pytest.approx(1.0) and len(h) > 20
         u = step_ramp(len(h) + 60)
         y = drive(rig, u)
@@ -161,6 +165,29 @@ def test_retune_and_enable_mid_motion_is_the_superposition(ros):
         assert np.max(np.abs(np.diff(y, axis=0))) <= np.max(np.abs(np.diff(u, axis=0))) + 1e-12
         np.testing.assert_allclose(y[-1], u[-1], atol=1e-12)
         assert rig.node.streams[0].core.frozen_segments == 0
+    finally:
+        rig.close()
+
+
+def test_rate_change_retimes_and_retunes_bumplessly(ros):
+    rig = Rig(ros, "/t_rate")
+    try:
+        h0 = rig.taps()
+        u = step_ramp(len(h0) + 40)
+        period, applied = PERIOD_NS, []
+        rig.send(arr(u[0]))
+        for i, x in enumerate(u):
+            if i == 15:
+                assert rig.params.set({"rate_hz": RATE / 2})[0].successful
+                period = 2 * PERIOD_NS
+                applied.append((i, rig.taps()))
+            if i == 0 or np.any(x != u[i - 1]):
+                rig.send(arr(x))
+            rig.tick(period_ns=period)
+        y = data(rig.outs["default"])
+        assert len(applied[0][1]) < len(h0)  # the same design has fewer taps at half the rate
+        np.testing.assert_allclose(y, superposed(u, u[0], h0, applied), atol=1e-12)
+        assert rig.node.overruns == 0  # one tick per new period: the timer was retimed
     finally:
         rig.close()
 
@@ -276,13 +303,19 @@ def test_bad_input_rejected_counted_and_shaping_goes_on(ros):
         y = data(rig.outs["default"])
         np.testing.assert_allclose(y, fir(h, np.array(u), u[0]), atol=1e-12)
 
-        def stream_status():
+        def stream_status():  # the first status published after the last rejection
             for m in diags.messages:
                 for st in m.status:
-                    if st.hardware_id.startswith("/t_bad") and "stream" in st.name:
+                    if st.hardware_id.startswith("/t_bad") and "stream" in st.name and \
+                            {kv.key: kv.value for kv in st.values}["rejected"] == "3":
                         return st
             return None
-        st = ros.spin_until(stream_status, what="diagnostics")
+        st = ros.spin_until(stream_status, what="diagnostics counting 3 rejections")
+        design = [x for m in diags.messages for x in m.status
+                  if x.hardware_id.startswith("/t_bad") and "design" in x.name][-1]
+        dv = {kv.key: kv.value for kv in design.values}
+        assert dv["type"] == "ei" and float(dv["delay_s"]) > 0
+        assert 0.5 < float(dv["insensitivity"]) < 1.0 and "tick_overruns" in dv
         values = {kv.key: kv.value for kv in st.values}
         assert values["rejected"] == "3" and int(values["messages"]) >= 2
         assert "input_age_s" in values and st.level != 0
