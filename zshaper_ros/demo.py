@@ -397,6 +397,9 @@ def sweep(rig: LockstepRig, config: DemoConfig,
     """Unshaped and shaped move at every stiffness of ``config``; returns
     the rows and the shaper's ``~/describe`` answer."""
     window = config.window()
+    if config.rate_hz != rig.rate_hz:           # one controller period per command
+        rig.set_parameters("plant", rate_hz=float(config.rate_hz))
+        rig.rate_hz = float(config.rate_hz)
     rig.set_parameters("shaper", **config.shaper_params(enabled=True))
     design = rig.describe()
     taps = np.asarray(design["taps"], dtype=float)
@@ -471,6 +474,8 @@ def plot(rows: list[Row], design: dict, config: DemoConfig, title: str, path: st
             ls="--", zorder=2, label="shaped command (the base follows it linearly)")
     ax.axhspan(1000 * D * (1 - vt), 1000 * D * (1 + vt), color="C2", alpha=0.13, lw=0,
                label=f"target ± {100 * vt:g} % of the move")
+    ax.axvline(rows[0].delay_s, color="0.35", lw=0.9, ls=":",
+               label=f"shaped command arrives: delay {rows[0].delay_s:.3f} s")
     ax.set_xlim(-0.05, t_end + min(window, 2.5 * t_end + 0.2))
     ax.set_ylim(-0.12 * 1000 * D, 1.4 * 1000 * D)
     ax.set_xlabel("time from the start of the move (s)")
