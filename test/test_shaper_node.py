@@ -434,8 +434,11 @@ def test_bad_joint_state_and_quaternion_rejected(ros):
         zero = pose(5.0, 0.0)
         zero.pose.orientation.w = 0.0
         rig.send(zero, "q", accepted=False)
+        nan = pose(5.0, 0.0)
+        nan.pose.orientation.x = math.nan
+        rig.send(nan, "q", accepted=False)
         rig.tick()
-        assert rig.by_name["j"].rejected == 2 and rig.by_name["q"].rejected == 1
+        assert rig.by_name["j"].rejected == 2 and rig.by_name["q"].rejected == 2
         assert list(rig.outs["j"].messages[-1].position) == [1.0]
         assert rig.outs["q"].messages[-1].pose.position.x == 0.0
     finally:

@@ -365,7 +365,9 @@ class ShaperNode(Node):
             self.overruns += k - 1
         self._n_last = n
         self.ticks += k
-        stamp = rc.stamp(now) if self._any_stamped else None
+        # stamped outputs carry the time of tick n (the callback may be late)
+        stamp = (rc.stamp(self._t0 + round(n * 1e9 / self._rate)) if self._any_stamped
+                 else None)
         for s in self.streams:
             s.tick(k, stamp)
 
