@@ -187,3 +187,10 @@ def test_residual_amplitude():
     assert residual_amplitude(2.0 + 0.03 * np.sin(2 * np.pi * 4 * t), 2.0) == pytest.approx(0.03, rel=1e-3)
     with pytest.raises(ValueError):
         residual_amplitude([], 0.0)
+
+
+def test_rest_is_exact():
+    """A payload at rest on a resting base stays exactly there, for ever."""
+    plant = TwoMassPlant(SpringParams(1.0, 632.0, 0.7))
+    pos, vel = plant.simulate(np.tile([0.1, -3.3, 1e6], (5000, 1)), 1 / 1000)
+    assert np.all(pos == [0.1, -3.3, 1e6]) and np.all(vel == 0.0)

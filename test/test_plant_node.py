@@ -336,3 +336,70 @@ def test_plant_node_as_ros2_run_starts_it(ros):
     pos, _ = expected(cmd, SpringParams(stiffness=1068.0))
     np.testing.assert_array_equal(values_of(enc.adapter.type_name, payload.messages[:len(cmd)]),
                                   pos)
+
+
+def _clock_ns(msg):
+    return msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
+
+
+def test_simulated_clock_runs_idle_then_waits_then_times_out(ros):
+    """Before any command the clock advances by whole periods (nothing is
+    published on payload); once commands flow it waits for them, repeating
+    the current time (a lost /clock cannot stall the loop); without commands
+    for lockstep_timeout it advances with the held command."""
+    ns = "/idle"
+    clocks = Collector(ros, Clock, "/clock")
+    plant = make_plant(ros, ns, simulate_clock=True, rate_hz=RATE, idle_period=0.005,
+                       lockstep_timeout=0.25)
+    payload = Collector(ros, plant.adapter.msg_class, f"{ns}/payload")
+    enc = Encoder("std_msgs/msg/Float64MultiArray")
+    try:
+        ros.spin_until(lambda: len(clocks) >= 5, 10, "idle clock advances")
+        t = [_clock_ns(m) for m in clocks.messages]
+        assert np.all(np.diff(t) == DT_NS) and len(payload) == 0
+        resp = Responder(ros, f"{ns}/command", [enc([0.0, 0.0]), enc([0.05, -0.02])])
+        ros.wait_for_subscribers(resp.pub)
+        resp.active = True
+        ros.spin_until(lambda: resp.i == 2 and plant.steps == 2, 10, "two commands")
+        clocks.clear()
+        # waiting: the same time again and again, until the timeout advances it
+        ros.spin_until(lambda: len({_clock_ns(m) for m in clocks.messages}) >= 2, 10,
+                       "an advance after lockstep_timeout")
+        t = [_clock_ns(m) for m in clocks.messages]
+        assert t.count(t[0]) >= 2 and t[-1] == t[0] + DT_NS
+        ros.spin_until(lambda: len(payload) >= 4, 10, "payloads with the held command")
+        resp.close(ros)
+    finally:
+        ros.node.destroy_subscription(clocks.sub)
+        ros.node.destroy_subscription(payload.sub)
+        ros.remove(plant)
+    cmd = np.array([[0.0, 0.0]] + [[0.05, -0.02]] * 3)
+    pos, _ = expected(cmd)
+    np.testing.assert_array_equal(values_of("std_msgs/msg/Float64MultiArray",
+                                            payload.messages[:4]), pos)
+
+
+def test_real_time_mode_on_the_wall_clock(ros):
+    """Default mode, no sim time: integrates on its own timer, publishes
+    nothing before the first command, then one payload per tick."""
+    ns = "/wall"
+    plant = make_plant(ros, ns, rate_hz=200.0)
+    payload = Collector(ros, plant.adapter.msg_class, f"{ns}/payload")
+    pub = ros.node.create_publisher(plant.adapter.msg_class, f"{ns}/command", reliable_qos())
+    enc = Encoder("std_msgs/msg/Float64MultiArray")
+    try:
+        ros.wait_for_subscribers(pub)
+        ros.spin_until(lambda: plant.last_tick_ns is not None, 10, "the timer")
+        assert len(payload) == 0
+        pub.publish(enc([0.0, 1.0]))
+        ros.spin_until(lambda: plant.accepted == 1, 10, "the first command")
+        pub.publish(enc([0.1, 1.0]))
+        ros.spin_until(lambda: len(payload) >= 20, 20, "payloads")
+    finally:
+        ros.node.destroy_publisher(pub)
+        ros.node.destroy_subscription(payload.sub)
+        ros.remove(plant)
+    x = values_of("std_msgs/msg/Float64MultiArray", payload.messages)
+    assert np.all(np.isfinite(x))
+    assert np.all(x[:, 1] == 1.0)                       # at rest where it started
+    assert np.all((x[:, 0] >= -1e-12) & (x[:, 0] <= 0.2 + 1e-12))   # within the step's swing

@@ -10,9 +10,9 @@ payload ``x2`` of mass ``m`` hangs on a spring ``k`` with an optional damper
 
 Between two ticks the base moves linearly from its position to the new
 command (a first-order hold), so its velocity, which the damper sees, is well
-defined.  The step is exact: the matrix exponential of the system augmented
-with the base position and its (constant) velocity over the interval, never
-Euler.  All channels share one set of parameters and advance together
+defined.  The step is exact, never Euler: under a linear base motion the
+payload's deviation from the base moves freely, so one step is the matrix
+exponential of the free two-mass dynamics (:func:`discretize`).  All channels share one set of parameters and advance together
 (vectorized).
 
 :class:`SimClock` is the time base of the simulation mode (integer
@@ -85,31 +85,23 @@ class SpringParams:
 
 
 @lru_cache(maxsize=64)
-def discretize(params: SpringParams, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Exact one-step map of the payload under a first-order hold of the base.
+def discretize(params: SpringParams, dt: float) -> np.ndarray:
+    """Exact one-step map of the payload's motion relative to the base.
 
-    Returns ``(Phi, G0, G1)`` such that with the base moving linearly from
-    ``b0`` to ``b1`` over ``dt`` seconds, the payload state ``s = (x2, v2)``
-    becomes ``Phi @ s + G0 * b0 + G1 * b1`` (``G0``, ``G1`` of shape (2,)).
-
-    Derived from ``expm(M dt)`` of the augmented state ``(x2, v2, x1, r)``
-    with ``x1' = r`` and ``r' = 0`` (``r = (b1 - b0) / dt``).
+    While the base moves linearly (first-order hold), ``x2 = x1`` is a
+    particular solution: the spring and the damper stay unloaded and
+    ``x1'' = 0``.  So the deviation ``e = x2 - x1`` moves freely,
+    ``e'' = -(k/m) e - (c/m) e'``, and one step of ``dt`` seconds is
+    ``(e, e') <- Phi (e, e')`` with ``Phi = expm(A dt)``, exactly.
+    Returns ``Phi`` (2 x 2, read-only).
     """
     if not (math.isfinite(dt) and dt > 0.0):
         raise ValueError(f"dt must be a finite number > 0, got {dt!r}")
-    k_m = params.stiffness / params.mass
-    c_m = params.damping / params.mass
-    M = np.array([[0.0, 1.0, 0.0, 0.0],
-                  [-k_m, -c_m, k_m, c_m],
-                  [0.0, 0.0, 0.0, 1.0],
-                  [0.0, 0.0, 0.0, 0.0]])
-    E = expm(M * dt)
-    Phi = E[:2, :2].copy()
-    G1 = E[:2, 3] / dt
-    G0 = E[:2, 2] - G1
-    for a in (Phi, G0, G1):
-        a.setflags(write=False)
-    return Phi, G0, G1
+    A = np.array([[0.0, 1.0],
+                  [-params.stiffness / params.mass, -params.damping / params.mass]])
+    Phi = expm(A * dt)
+    Phi.setflags(write=False)
+    return Phi
 
 
 class TwoMassPlant:
@@ -159,12 +151,15 @@ class TwoMassPlant:
             raise ValueError("command must be finite in every channel")
         if len(u) != self.n_channels:
             self._resize(len(u), u)
-        Phi, G0, G1 = discretize(self.params, float(dt))
-        x, v, b = self.position, self.velocity, self.base
+        dt = float(dt)
+        Phi = discretize(self.params, dt)
+        r = (u - self.base) / dt                  # base velocity over the step
+        e, w = self.position - self.base, self.velocity - r   # relative to the base
         # elementwise (not a matrix product), so each channel's result is
-        # bit for bit the same whatever the number of channels
-        self.position = Phi[0, 0] * x + Phi[0, 1] * v + G0[0] * b + G1[0] * u
-        self.velocity = Phi[1, 0] * x + Phi[1, 1] * v + G0[1] * b + G1[1] * u
+        # bit for bit the same whatever the number of channels; a payload at
+        # rest on a resting base stays exactly there
+        self.position = u + (Phi[0, 0] * e + Phi[0, 1] * w)
+        self.velocity = r + (Phi[1, 0] * e + Phi[1, 1] * w)
         self.base = u
         return self.position.copy(), self.velocity.copy()
 
