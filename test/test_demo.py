@@ -108,6 +108,10 @@ def test_live_changes_of_shaper_and_stiffness_during_a_run():
         rows_zvd, design_zvd = sweep(rig, zvd)
         assert rig.plant.plant.params.stiffness == 850.0
         assert rig.shaper.plan.config["shaper"] == "zvd"
+        # lockstep: the shaper's timer saw every simulated tick exactly once
+        # (one command per period), none skipped
+        assert rig.shaper.overruns == 0
+        assert rig.plant.steps == len(rig.payloads) and rig.plant.rejected == 0
     for rows, design in ((rows_ei, design_ei), (rows_zv, design_zv), (rows_zvd, design_zvd)):
         for r in rows:
             check_row(r, design, ei.rate_hz)

@@ -198,7 +198,7 @@ class PlantNode(Node):
                 self.timer.cancel()
                 self.destroy_timer(self.timer)
                 self.timer = self.create_timer(1.0 / rate, self._on_timer)
-        if "idle_period" in changes and self.simulate:
+        if self.simulate and ("idle_period" in changes or "lockstep_timeout" in changes):
             self.timer.cancel()
             self.destroy_timer(self.timer)
             self.timer = self.create_timer(self._idle_check_period(), self._on_idle,
