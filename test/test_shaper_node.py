@@ -246,6 +246,12 @@ def test_refused_values_change_nothing_and_ranges_are_described(ros):
         ok = rig.params.set_atomically({"extra_omega_n": [60.0], "extra_zeta": [0.02]})
         assert ok.successful, ok.reason
         assert len(rig.describe()["modes"]) == 2
+        cleared = rig.params.set_atomically(
+            {"extra_omega_n": [], "extra_zeta": []},
+            types={"extra_omega_n": Parameter.Type.DOUBLE_ARRAY,
+                   "extra_zeta": Parameter.Type.DOUBLE_ARRAY})
+        assert cleared.successful, cleared.reason
+        assert rig.describe() == before
     finally:
         rig.close()
 
