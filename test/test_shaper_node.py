@@ -449,3 +449,33 @@ def test_bad_joint_state_and_quaternion_rejected(ros):
         assert rig.outs["q"].messages[-1].pose.position.x == 0.0
     finally:
         rig.close()
+
+
+# --------------------------------------------------------------------------
+# the parameter set -> design step, without ROS
+
+def test_plan_design_refusals_name_the_parameter():
+    from zshaper_ros.shaper_node import DEFAULTS, MAX_TAPS, plan_design
+    cases = [({"extra_omega_n": [30.0], "extra_zeta": [0.1, 0.2]}, "extra_zeta"),
+             ({"extra_omega_n": [0.0]}, "extra_omega_n"),
+             ({"rate_hz": math.nan}, "rate_hz"),
+             ({"rate_hz": 8.0}, "lowest rate that works"),
+             ({"omega_n": 0.1, "humps": 3, "rate_hz": 20000.0}, f"at most {MAX_TAPS}"),
+             ({"humps": 0}, "humps")]
+    for change, why in cases:
+        with pytest.raises(ValueError, match=why):
+            plan_design(dict(DEFAULTS, **change))
+
+
+def test_plan_design_effective_taps():
+    from zshaper_ros.shaper_node import DEFAULTS, plan_design
+    on = plan_design(DEFAULTS)
+    assert on.effective.length == len(on.taps.taps) and on.report["taps"] == on.taps.taps.tolist()
+    for change in ({"enabled": False}, {"shaper": "none"}):
+        off = plan_design(dict(DEFAULTS, **change))
+        assert off.effective.dense().tolist() == [1.0]
+    # two modes: the product of both shapers, lasting the sum of their durations
+    two = plan_design(dict(DEFAULTS, extra_omega_n=[60.0]))
+    other = plan_design(dict(DEFAULTS, omega_n=60.0))
+    assert two.shaper.duration == pytest.approx(on.shaper.duration + other.shaper.duration)
+    assert len(two.shaper.modes) == 2
