@@ -123,13 +123,13 @@ def _ei_solve(x0, zeta, vtol, humps):
     return sol.x, float(np.max(np.abs(_ei_residuals(sol.x, zeta, vtol, humps))))
 
 
-def _generic_seed(vtol, humps):
+def _generic_seed(vtol, humps, widen=1.0):
     """A crude undamped start: zeros and humps spread evenly over a guessed
     band, the half-period grid, and the amplitudes of the train whose
     undamped sum vanishes at those evenly spread zeros (not equal-ripple:
     the solve has to find the ripple)."""
     N = humps + 2
-    half = min(0.8, 0.15 * humps * (vtol / 0.05) ** 0.25)
+    half = min(0.9, widen * 0.15 * humps ** 0.8 * (vtol / 0.05) ** 0.25)
     freqs = np.linspace(1.0 - half, 1.0 + half, 2 * humps + 1)
     A = np.real(np.poly(np.exp(1j * math.pi * freqs[0::2])))
     A = A / A.sum()
@@ -160,10 +160,14 @@ def ei_timedomain(zeta: float, vtol: float, humps: int, seed: dict | None = None
                              np.asarray(seed["zeros"])[zi], np.asarray(seed["humps"])[hi]))
         path = [zeta]
     else:
-        x0 = _generic_seed(vtol, humps)
+        # the undamped solve, from a few crude starts until one converges
+        for widen in (1.0, 0.8, 1.25, 0.65, 1.5):
+            x0, res = _ei_solve(_generic_seed(vtol, humps, widen), 0.0, vtol, humps)
+            if _ok(x0, res, humps):
+                break
         steps = steps if steps is not None else max(1, math.ceil(zeta / 0.05))
-        path = [0.0] + ([zeta * (k + 1) / steps for k in range(steps)] if zeta > 0 else [])
-    x, res = x0, math.inf
+        path = [zeta * (k + 1) / steps for k in range(steps)] if zeta > 0 else []
+    x, res = x0, (res if seed is None else math.inf)
     for z in path:
         x, res = _ei_solve(x, z, vtol, humps)
     A, t, zf, hf = _ei_unpack(x, humps)

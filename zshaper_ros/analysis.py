@@ -9,21 +9,28 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["residual_vibration", "taps_vibration", "sensitivity", "insensitivity"]
+__all__ = ["residual_vibration", "taps_vibration", "sensitivity", "insensitivity",
+           "insensitivity_band"]
 
 
 def residual_vibration(amplitudes, times, omega, zeta: float = 0.0) -> np.ndarray:
-    """V(omega, zeta) of impulses ``amplitudes`` at ``times`` (s), eq. (1).
+    """V(omega, zeta) of impulses ``amplitudes`` at ``times`` (s), eq. (1):
+
+        V = |sum_i A_i exp(-zeta omega (t_n - t_i)) exp(j omega sqrt(1-zeta^2) t_i)|
 
     ``omega`` may be a scalar or an array (rad/s); the result has its shape.
     """
     A = np.asarray(amplitudes, dtype=float)
     t = np.asarray(times, dtype=float)
+    if A.ndim != 1 or A.shape != t.shape or A.size == 0:
+        raise ValueError(f"amplitudes and times must be 1-D of equal nonzero length, "
+                         f"got {A.shape} and {t.shape}")
+    if not 0.0 <= zeta < 1.0:
+        raise ValueError(f"zeta must be in [0, 1), got {zeta!r}")
     w = np.asarray(omega, dtype=float)
     wd = w * np.sqrt(1.0 - zeta ** 2)
-    tn = t[-1]
     # e^{-zeta w (tn - ti)} keeps the exponent bounded
-    decay = np.exp(-zeta * w[..., None] * (tn - t))
+    decay = np.exp(-zeta * w[..., None] * (t[-1] - t))
     phase = np.exp(1j * wd[..., None] * t)
     return np.abs(np.sum(A * decay * phase, axis=-1))
 
@@ -37,43 +44,90 @@ def taps_vibration(taps, rate_hz: float, omega, zeta: float = 0.0) -> np.ndarray
 def sensitivity(amplitudes, times, omega_n: float, zeta: float = 0.0,
                 lo: float = 0.0, hi: float = 2.0, n: int = 801):
     """Sensitivity curve: (omega / omega_n ratios, V) over [lo, hi] * omega_n."""
-    r = np.linspace(lo, hi, n)
+    if not (0.0 <= lo < hi) or int(n) < 2:
+        raise ValueError(f"need 0 <= lo < hi and n >= 2, got lo={lo!r}, hi={hi!r}, n={n!r}")
+    r = np.linspace(lo, hi, int(n))
     return r, residual_vibration(amplitudes, times, r * omega_n, zeta)
 
 
-def insensitivity(amplitudes, times, omega_n: float, zeta: float = 0.0,
-                  vtol: float = 0.05, strict: bool = True, resolution: float = 1e-4) -> float:
-    """I(V): width, as a fraction of omega_n, of the contiguous band around
-    omega_n where V(omega) <= vtol (strictly: no point of the band above it;
-    a relative 1e-9 allows for rounding of humps designed to equal vtol).
+def _bisect(V, a: float, b: float, level: float) -> float:
+    """The crossing of ``level`` between a (V <= level) and b (V > level),
+    to 1e-12; returns the inside end."""
+    while abs(b - a) > 1e-12:
+        m = 0.5 * (a + b)
+        if V(m) > level:
+            b = m
+        else:
+            a = m
+    return float(a)
 
-    The band edges are found on a grid of ``resolution`` and refined by
-    bisection.  Returns 0 if V(omega_n) > vtol.
-    """
+
+def _band_edge(V, start: float, stop: float, level: float, resolution: float) -> float:
+    """Scanning from ``start`` (inside: V <= level) towards ``stop``, the last
+    point of the contiguous stretch where V <= level, or ``stop`` if V never
+    exceeds ``level`` on the way."""
+    span = abs(stop - start)
+    r = start + np.sign(stop - start) * np.arange(0.0, span + resolution, resolution)
+    r = r[(r > 0) & (np.abs(r - start) <= span)]
+    above = np.flatnonzero(V(r) > level)
+    if len(above) == 0:
+        return float(r[-1])
+    return _bisect(V, r[above[0] - 1], r[above[0]], level)
+
+
+def insensitivity_band(amplitudes, times, omega_n: float, zeta: float = 0.0,
+                       vtol: float = 0.05, strict: bool = True, resolution: float = 1e-4,
+                       max_ratio: float = 5.0) -> tuple[float, float] | None:
+    """The band (lo, hi), as omega / omega_n, whose width is
+    :func:`insensitivity`; None if there is none."""
     A, t = np.asarray(amplitudes, float), np.asarray(times, float)
     vtol = vtol * (1.0 + 1e-9)  # a hump designed to equal vtol counts as inside
 
     def V(r):
         return residual_vibration(A, t, np.asarray(r) * omega_n, zeta)
 
-    if V(1.0) > vtol:
-        return 0.0
-    edges = []
-    for direction in (-1.0, 1.0):
-        span = 1.0 if direction < 0 else 4.0
-        r = 1.0 + direction * np.arange(0.0, span, resolution)
-        r = r[r > 0]
-        above = np.nonzero(V(r) > vtol)[0]
-        if len(above) == 0:
-            edges.append(r[-1])
-            continue
-        i = above[0]
-        a, b = r[i - 1], r[i]  # inside, outside
-        for _ in range(60):
-            m = 0.5 * (a + b)
-            if V(m) > vtol:
-                b = m
-            else:
-                a = m
-        edges.append(a)
-    return float(edges[1] - edges[0])
+    if strict:
+        if V(1.0) > vtol:
+            return None
+        return (_band_edge(V, 1.0, 0.0, vtol, resolution),
+                _band_edge(V, 1.0, max_ratio, vtol, resolution))
+    # not strict: the outermost points with V <= vtol inside the contiguous
+    # band around omega_n where V <= 2 vtol
+    ceiling = 2.0 * vtol
+    if V(1.0) > ceiling:
+        return None
+    outer = (_band_edge(V, 1.0, 0.0, ceiling, resolution),
+             _band_edge(V, 1.0, max_ratio, ceiling, resolution))
+    r = np.arange(outer[0], outer[1], resolution)
+    inside = r[V(r) <= vtol]
+    if len(inside) == 0:
+        return None
+    lo, hi = float(inside[0]), float(inside[-1])
+    if lo - resolution > outer[0]:
+        lo = _bisect(V, lo, lo - resolution, vtol)
+    if hi + resolution < outer[1]:
+        hi = _bisect(V, hi, hi + resolution, vtol)
+    return lo, hi
+
+
+def insensitivity(amplitudes, times, omega_n: float, zeta: float = 0.0,
+                  vtol: float = 0.05, strict: bool = True, resolution: float = 1e-4,
+                  max_ratio: float = 5.0) -> float:
+    """I(V): width, as a fraction of omega_n, of the band around omega_n
+    where the residual vibration stays at or below ``vtol``.
+
+    Strict (the default): the contiguous band around omega_n where no point
+    has V above ``vtol`` (a relative 1e-9 allows for rounding of humps
+    designed to equal ``vtol``); 0 if V(omega_n) > vtol.  Not strict: the
+    span between the outermost frequencies with V <= vtol inside the
+    contiguous band where V <= 2 vtol, i.e. in-band humps that overshoot the
+    tolerance by less than a factor 2 are not counted against it.
+
+    Edges are found on a grid of ``resolution`` and bisected; the band is
+    searched within (0, ``max_ratio``] * omega_n (a heavily damped mode can
+    keep V below the tolerance at every higher frequency: the upper edge is
+    then ``max_ratio``).
+    """
+    band = insensitivity_band(amplitudes, times, omega_n, zeta, vtol, strict, resolution,
+                              max_ratio)
+    return 0.0 if band is None else float(band[1] - band[0])

@@ -139,7 +139,11 @@ def _check_vtol(vtol: float) -> float:
 
 
 def _check_count(name: str, value: int) -> int:
-    if isinstance(value, bool) or not float(value).is_integer() or int(value) < 1:
+    try:
+        ok = not isinstance(value, bool) and float(value).is_integer() and int(value) >= 1
+    except (TypeError, ValueError, OverflowError):
+        ok = False
+    if not ok:
         raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
     return int(value)
 
@@ -533,15 +537,22 @@ def design_modes(shaper: str, omegas: Sequence[float], zetas: Sequence[float] | 
                  **kwargs) -> Shaper:
     """One shaper for several modes: the convolution of per-mode designs.
 
-    ``omegas`` and ``zetas`` are parallel lists (``zetas`` defaults to zeros);
-    other keyword arguments as :func:`design`."""
-    omegas = list(omegas)
-    zetas = [0.0] * len(omegas) if zetas is None else list(zetas)
+    ``omegas`` (rad/s) and ``zetas`` are parallel lists, one entry per mode
+    (``zetas`` defaults to zeros; a single number applies to every mode);
+    other keyword arguments as :func:`design`.  Its zeros are those of every
+    part, its duration the sum of theirs."""
+    omegas = np.atleast_1d(np.asarray(omegas, dtype=object)).tolist()
+    if zetas is None:
+        zetas = [0.0] * len(omegas)
+    elif np.ndim(zetas) == 0:
+        zetas = [zetas] * len(omegas)
+    else:
+        zetas = list(zetas)
     if not omegas:
-        raise ValueError("at least one mode (omega_n) is required")
+        raise ValueError("omegas must list at least one mode (omega_n > 0, rad/s)")
     if len(zetas) != len(omegas):
-        raise ValueError(f"zeta list must match omega_n list in length "
-                         f"({len(zetas)} != {len(omegas)})")
+        raise ValueError(f"zetas must have one entry per mode in omegas "
+                         f"(got {len(zetas)} for {len(omegas)} modes)")
     result = None
     for w, z in zip(omegas, zetas):
         s = design(shaper, w, z, **kwargs)
