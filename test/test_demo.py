@@ -7,20 +7,20 @@ Expectations from first principles:
   step's, is exactly the taps' residual vibration ``taps_vibration`` at the
   mode (test_plant proves it for the pure model: the first-order hold is a
   common factor);
-* the demo measures each residual as the largest *sampled* deviation over a
-  window of at least one period; a sampled maximum of a sinusoid misses its
-  amplitude by at most a factor cos(w dt / 2) >= 1 - (w dt)^2 / 8, so the
-  measured ratio is within a relative (w dt)^2 / 4 of the taps' value (2x
-  headroom);
+* the demo's residual is the mode's amplitude fitted over the window, exact
+  for a free oscillation (test_plant), so measured and predicted agree to
+  rounding; the largest sampled deviation (``shaped_peak_percent``) misses
+  each amplitude by at most a factor cos(w dt / 2) >= 1 - (w dt)^2 / 8, so
+  that ratio is within a relative (w dt)^2 / 4 of the prediction (undamped);
 * the unshaped step is the base moving over one tick: amplitude
-  D sin(x) / x with x = w dt / 2 (test_plant), sampled as above.
+  D sin(x) / x with x = w dt / 2 (test_plant).
 
 The paper's claim (V <= 5 % over 632 ... 1068 N/m) is checked on the
-measurement with that margin plus the one realization at the controller
-rate may add to the continuous design: splitting an impulse between two
-ticks changes its contribution to V by at most (w dt)^2 / 8 (absolute), so
-the bound is 5 % * (1 + (w dt)^2 / 4) + (w dt)^2 / 8, about 5.06 % for the
-highest mode, 5.2 Hz, at 500 Hz.
+measurement with the margin that realization at the controller rate may add
+to the continuous design: splitting an impulse between two ticks changes its
+contribution to V by at most (w dt)^2 / 8 (absolute; the amplitudes sum to
+1), about 0.05 percentage points for the highest mode, 5.2 Hz, at 500 Hz.
+The measurement itself adds nothing beyond rounding (1e-6 relative allowed).
 """
 import json
 import math
@@ -43,15 +43,17 @@ def margin(k, rate_hz, mass=1.0):
     return (SpringParams(mass, k).omega_n / rate_hz) ** 2
 
 
-def check_row(row, design, rate_hz):
+def check_row(row, design, rate_hz, damping=0.0):
     m = margin(row.stiffness, rate_hz)
     taps = np.asarray(design["taps"])
-    predicted = 100 * float(taps_vibration(taps, rate_hz, SpringParams(1.0, row.stiffness).omega_n))
+    mode = SpringParams(1.0, row.stiffness, damping)
+    predicted = 100 * float(taps_vibration(taps, rate_hz, mode.omega_n, mode.zeta))
     assert row.predicted_percent == pytest.approx(predicted, rel=1e-12)
-    assert row.shaped_percent == pytest.approx(predicted, rel=m / 4, abs=1e-6)
-    x = SpringParams(1.0, row.stiffness).omega_n / rate_hz / 2
-    ideal = 100 * math.sin(x) / x
-    assert ideal * (1 - m / 8) - 1e-9 <= row.unshaped_percent <= ideal + 1e-9
+    assert row.shaped_percent == pytest.approx(predicted, rel=1e-6, abs=1e-9)
+    if damping == 0.0:
+        assert row.shaped_peak_percent == pytest.approx(predicted, rel=m / 4, abs=1e-6)
+        x = mode.omega_n / rate_hz / 2
+        assert row.unshaped_percent == pytest.approx(100 * math.sin(x) / x, rel=1e-9)
     nonzero = np.flatnonzero(taps)
     assert row.delay_s == pytest.approx(nonzero[-1] / rate_hz, abs=1e-12)
 
@@ -64,7 +66,7 @@ def test_paper_sweep_through_the_nodes():
     for r in rows:
         check_row(r, design, cfg.rate_hz)
         m = margin(r.stiffness, cfg.rate_hz)
-        assert r.shaped_percent <= 5.0 * (1 + m / 4) + 100 * m / 8, r
+        assert r.shaped_percent <= 5.0 * (1 + 1e-6) + 100 * m / 8, r
         assert r.unshaped_percent > 99.0, r
         assert r.frequency_hz == pytest.approx(math.sqrt(r.stiffness) / (2 * math.pi))
     # the sweep spans +30 % in frequency
@@ -108,6 +110,9 @@ def test_live_changes_of_shaper_and_stiffness_during_a_run():
         rows_zvd, design_zvd = sweep(rig, zvd)
         assert rig.plant.plant.params.stiffness == 850.0
         assert rig.shaper.plan.config["shaper"] == "zvd"
+        damped = DemoConfig(zeta=0.04, damping=2.5, stiffness=(741.0, 959.0), window_s=0.3)
+        rows_damped, design_damped = sweep(rig, damped)
+        assert rig.plant.plant.params.damping == 2.5
         # lockstep: the shaper's timer saw every simulated tick exactly once
         # (one command per period), none skipped
         assert rig.shaper.overruns == 0
@@ -115,6 +120,8 @@ def test_live_changes_of_shaper_and_stiffness_during_a_run():
     for rows, design in ((rows_ei, design_ei), (rows_zv, design_zv), (rows_zvd, design_zvd)):
         for r in rows:
             check_row(r, design, ei.rate_hz)
+    for r in rows_damped:
+        check_row(r, design_damped, ei.rate_hz, damping=2.5)
     assert design_zv["shaper"] == "zv" and design_zvd["shaper"] == "zvd"
     # at 741 N/m (4.33 Hz) ZV, designed at 4 Hz, leaves far more than the EI
     assert rows_zv[0].shaped_percent > 3 * rows_ei[0].shaped_percent

@@ -17,7 +17,8 @@ from hypothesis import given, settings, strategies as st
 
 from zshaper_ros.analysis import taps_vibration
 from zshaper_ros.plant import (
-    PARAMETER_RANGES, SimClock, SpringParams, TwoMassPlant, discretize, residual_amplitude,
+    PARAMETER_RANGES, SimClock, SpringParams, TwoMassPlant, discretize, mode_amplitude,
+    residual_amplitude,
 )
 
 
@@ -194,3 +195,17 @@ def test_rest_is_exact():
     plant = TwoMassPlant(SpringParams(1.0, 632.0, 0.7))
     pos, vel = plant.simulate(np.tile([0.1, -3.3, 1e6], (5000, 1)), 1 / 1000)
     assert np.all(pos == [0.1, -3.3, 1e6]) and np.all(vel == 0.0)
+
+
+@pytest.mark.parametrize("zeta", [0.0, 0.05, 0.3])
+def test_mode_amplitude_of_a_free_response(zeta):
+    w, dt = 2 * math.pi * 4.6, 1 / 500
+    t = dt * np.arange(200)
+    e, _ = free_response(t, 0.003, -0.2, w, zeta)
+    wd = w * math.sqrt(1 - zeta ** 2)
+    amp = math.hypot(0.003, (-0.2 + zeta * w * 0.003) / wd)
+    assert mode_amplitude(e, dt, w, zeta) == pytest.approx(amp, rel=1e-9)
+    assert mode_amplitude(e[50:], dt, w, zeta) == pytest.approx(
+        amp * math.exp(-zeta * w * 50 * dt), rel=1e-9)
+    with pytest.raises(ValueError):
+        mode_amplitude([1.0], dt, w, zeta)

@@ -11,11 +11,13 @@ the shaped command and the payload.
 For every stiffness of the sweep (the paper's Fig. 13: k from 632 to
 1068 N/m, the mode from 4.0 to 5.2 Hz) the same nodes move the payload twice:
 unshaped (the shaper's ``enabled`` false) and shaped.  The residual vibration
-is the largest deviation of the payload from the target over a window that
-starts when each command has reached the target; the table reports the
-unshaped one in % of the move and the shaped one in % of the unshaped one,
-next to what the taps predict (``taps_vibration`` at the mode), and the
-shaper's delay (how much later the shaped command arrives).
+is the amplitude of the payload's oscillation about the target when the
+command has reached it: the plant's mode fitted (least squares) to the
+payload over a window from that tick (:func:`~zshaper_ros.plant.mode_amplitude`;
+the largest deviation in the window is reported too, as ``shaped_peak_percent``).
+The table gives the unshaped one in % of the move and the shaped one in % of
+the unshaped one, next to what the taps predict (``taps_vibration`` at the
+mode), and the shaper's delay (how much later the shaped command arrives).
 
 :func:`add_arguments` and :func:`run` are what ``zshaper demo`` calls;
 :class:`LockstepRig` is the rig itself (also used by the tests).
@@ -36,7 +38,7 @@ import numpy as np
 from .analysis import residual_vibration, taps_vibration
 from .design import SHAPER_NAMES
 from .messages import MESSAGE_TYPES, make_adapter
-from .plant import SpringParams, residual_amplitude
+from .plant import SpringParams, mode_amplitude, residual_amplitude
 
 __all__ = ["add_arguments", "run", "DemoConfig", "LockstepRig", "MoveRecord", "Row",
            "sweep", "ensure_loopback_env", "command_encoder", "PAPER_STIFFNESS"]
@@ -159,11 +161,21 @@ class MoveRecord:
         """Time the command takes from leaving the origin to the target."""
         return (self.end - self.start) / self.rate_hz
 
-    def residual(self, window_s: float) -> float:
-        """Largest payload deviation from the target over ``window_s``
-        seconds from the tick the command reached the target."""
-        n = max(1, int(round(window_s * self.rate_hz)))
-        return residual_amplitude(self.payload[self.end:self.end + n], self.target)
+    def window(self, window_s: float) -> np.ndarray:
+        """Payload samples over ``window_s`` seconds from the tick the
+        command reached the target."""
+        n = max(2, int(round(window_s * self.rate_hz)))
+        return self.payload[self.end:self.end + n]
+
+    def residual(self, window_s: float, mode: SpringParams) -> float:
+        """Amplitude of the payload's residual oscillation when the command
+        reached the target: the plant's mode fitted over the window."""
+        return mode_amplitude(self.window(window_s) - self.target, 1.0 / self.rate_hz,
+                              mode.omega_n, mode.zeta)
+
+    def peak(self, window_s: float) -> float:
+        """Largest payload deviation from the target over the window."""
+        return residual_amplitude(self.window(window_s), self.target)
 
     def times(self) -> np.ndarray:
         """Time of every payload sample, from the command's start (s)."""
@@ -384,6 +396,7 @@ class Row:
     shaped_percent: float
     predicted_percent: float
     delay_s: float
+    shaped_peak_percent: float
     records: dict = field(default_factory=dict, repr=False)
 
     def as_dict(self) -> dict:
@@ -400,6 +413,7 @@ def sweep(rig: LockstepRig, config: DemoConfig,
     if config.rate_hz != rig.rate_hz:           # one controller period per command
         rig.set_parameters("plant", rate_hz=float(config.rate_hz))
         rig.rate_hz = float(config.rate_hz)
+    rig.set_parameters("plant", mass=float(config.mass), damping=float(config.damping))
     rig.set_parameters("shaper", **config.shaper_params(enabled=True))
     design = rig.describe()
     taps = np.asarray(design["taps"], dtype=float)
@@ -418,14 +432,15 @@ def sweep(rig: LockstepRig, config: DemoConfig,
             target = config.distance if rig.position == 0.0 else 0.0
             recs[label] = rig.move(target, window)
         u, s = recs["unshaped"], recs["shaped"]
-        amp_u = u.residual(window)
+        amp_u = u.residual(window, p)
         rows.append(Row(
             stiffness=float(k), frequency_hz=p.frequency_hz,
             unshaped_percent=100.0 * amp_u / u.distance,
-            shaped_percent=100.0 * s.residual(window) / amp_u,
+            shaped_percent=100.0 * s.residual(window, p) / amp_u,
             predicted_percent=100.0 * float(taps_vibration(taps, rig.rate_hz, p.omega_n,
                                                            p.zeta)),
-            delay_s=s.transition_s - u.transition_s, records=recs))
+            delay_s=s.transition_s - u.transition_s,
+            shaped_peak_percent=100.0 * s.peak(window) / u.peak(window), records=recs))
     return rows, design
 
 
@@ -653,9 +668,10 @@ def run(args) -> int:
         print(json.dumps(out))
     else:
         print(format_table(rows, title))
-        print(f"(residual: largest payload deviation over {config.window():.3g} s after the "
-              f"command reached the target; unshaped in % of the move, shaped in % of the "
-              f"unshaped; delay: how much later the shaped command arrives)")
+        print(f"(residual: amplitude of the payload's oscillation when the command reached "
+              f"the target, the mode fitted over {config.window():.3g} s; unshaped in % of "
+              f"the move, shaped in % of the unshaped; delay: how much later the shaped "
+              f"command arrives)")
         if args.plot:
             print(f"picture: {args.plot}")
     return 0

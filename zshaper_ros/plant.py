@@ -17,7 +17,8 @@ exponential of the free two-mass dynamics (:func:`discretize`).  All channels sh
 
 :class:`SimClock` is the time base of the simulation mode (integer
 nanoseconds, one controller period per step, no float drift);
-:func:`residual_amplitude` measures what the demo reports.
+:func:`mode_amplitude` and :func:`residual_amplitude` measure residual vibration
+in a recorded window.
 """
 from __future__ import annotations
 
@@ -30,7 +31,7 @@ from scipy.linalg import expm
 
 __all__ = [
     "PARAMETER_RANGES", "check_parameter", "SpringParams", "discretize", "TwoMassPlant", "SimClock",
-    "residual_amplitude",
+    "residual_amplitude", "mode_amplitude",
 ]
 
 #: The one table of admissible parameter values (inclusive), shared by the
@@ -220,3 +221,26 @@ def residual_amplitude(position, final: float) -> float:
     if x.size == 0:
         raise ValueError("position window is empty")
     return float(np.max(np.abs(x - final)))
+
+
+def mode_amplitude(deviation, dt: float, omega_n: float, zeta: float = 0.0) -> float:
+    """Amplitude, at the first sample, of the free oscillation of a mode
+    (``omega_n`` rad/s, ``zeta``) in ``deviation`` (samples ``dt`` apart).
+
+    Least squares of ``deviation[i] = exp(-s t_i) (a cos(wd t_i) + b sin(wd t_i))``
+    with ``t_i = i dt``, ``s = zeta omega_n``, ``wd = omega_n sqrt(1 - zeta^2)``;
+    returns ``hypot(a, b)``.  Exact for a window of the mode's free response
+    (no sampling loss as with the largest sample), and it compares windows
+    that start at different times of a damped oscillation as eq. (1) does.
+    """
+    x = np.asarray(deviation, dtype=float)
+    if x.size < 2:
+        raise ValueError("deviation window needs at least 2 samples")
+    if not (0.0 <= zeta < 1.0):
+        raise ValueError(f"zeta must be in [0, 1), got {zeta!r}")
+    t = dt * np.arange(x.size)
+    wd = omega_n * math.sqrt(1.0 - zeta ** 2)
+    decay = np.exp(-zeta * omega_n * t)
+    basis = np.column_stack((decay * np.cos(wd * t), decay * np.sin(wd * t)))
+    (a, b), *_ = np.linalg.lstsq(basis, x, rcond=None)
+    return float(math.hypot(a, b))
