@@ -24,9 +24,7 @@ The measurement itself adds nothing beyond rounding (1e-6 relative allowed).
 """
 import json
 import math
-import os
 import subprocess
-import sys
 
 import numpy as np
 import pytest

@@ -19,6 +19,7 @@ from std_srvs.srv import Trigger
 
 from rostest_util import (Collector, ParamClient, RosHarness, SimClock, reliable_qos,
                           start_executable, stop_process)
+from zshaper_ros.demo import MessageEncoder
 from zshaper_ros.messages import MESSAGE_TYPES, make_adapter
 from zshaper_ros.plant import SpringParams, TwoMassPlant
 from zshaper_ros.plant_node import PlantNode
@@ -40,40 +41,9 @@ def make_plant(ros, ns, **params):
     return ros.add(PlantNode(namespace=ns, context=ros.context, parameter_overrides=overrides))
 
 
-# -- messages of every type from channel values -------------------------------
-
-PROTOTYPES = {
-    "std_msgs/msg/Float64MultiArray": lambda m: setattr(m, "data", [0.0, 0.0]),
-    "sensor_msgs/msg/JointState": lambda m: (setattr(m, "name", ["a", "b"]),
-                                              setattr(m, "position", [0.0, 0.0])),
-}
-
-
-class Encoder:
-    """Messages of ``type_name`` from channel vectors, via the adapters."""
-
-    def __init__(self, type_name):
-        self.adapter = make_adapter(type_name)
-        proto = self.adapter.msg_class()
-        PROTOTYPES.get(type_name, lambda m: None)(proto)
-        if type_name.endswith("PoseStamped"):
-            proto.pose.orientation.w = 1.0
-        self.adapter.decode(proto)
-        self.n = self.adapter.n_channels
-
-    def __call__(self, values, t_ns=0):
-        msg = self.adapter.encode(np.asarray(values, float), stamp(t_ns))
-        return _copy(msg)        # encode reuses one message: keep a copy
-
-
-def _copy(msg):
-    from rclpy.serialization import deserialize_message, serialize_message
-    return deserialize_message(serialize_message(msg), type(msg))
-
-
-def stamp(ns):
-    from builtin_interfaces.msg import Time
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+def Encoder(type_name):
+    """Two channels where the type allows (JointState joints a and b)."""
+    return MessageEncoder(type_name, channels=2, joints=("a", "b"))
 
 
 def move(n_channels, n_ticks, type_name=""):
@@ -246,7 +216,7 @@ def test_every_message_type_passes_through(ros, type_name):
     ns = "/t_" + type_name.split("/")[-1].lower()
     plant = make_plant(ros, ns, message_type=type_name, use_sim_time=True, rate_hz=RATE)
     enc = Encoder(type_name)
-    cmd = move(enc.n, 40, type_name)
+    cmd = move(enc.n_channels, 40, type_name)
     clock = SimClock(ros)
     payload = Collector(ros, plant.adapter.msg_class, f"{ns}/payload")
     pub = ros.node.create_publisher(plant.adapter.msg_class, f"{ns}/command", reliable_qos())

@@ -41,7 +41,7 @@ from .messages import MESSAGE_TYPES, make_adapter
 from .plant import SpringParams, mode_amplitude, residual_amplitude
 
 __all__ = ["add_arguments", "run", "DemoConfig", "LockstepRig", "MoveRecord", "Row",
-           "sweep", "ensure_loopback_env", "command_encoder", "PAPER_STIFFNESS"]
+           "sweep", "ensure_loopback_env", "MessageEncoder", "PAPER_STIFFNESS"]
 
 #: The paper's sweep, 632 ... 1068 N/m (4.0 ... 5.2 Hz with m = 1 kg).
 PAPER_STIFFNESS = tuple(float(k) for k in np.linspace(632.0, 1068.0, 5))
@@ -108,30 +108,46 @@ def ensure_loopback_env(environ=os.environ) -> None:
     environ.setdefault("ROS_DOMAIN_ID", str(100 + os.getpid() % 100))
 
 
-def command_encoder(type_name: str, joint: str = JOINT) -> Callable:
-    """``encode(position) -> msg``: a message of ``type_name`` whose first
-    channel (the joint's position, ``data[0]``, ``point.x``, ...) is
-    ``position`` and the other channels 0 (a PoseStamped keeps the identity
-    orientation).  Each call returns a new message."""
-    from rclpy.serialization import deserialize_message, serialize_message
+class MessageEncoder:
+    """Messages of ``type_name`` from channel vectors (through the adapters
+    of :mod:`zshaper_ros.messages`): ``channels`` joints' positions for
+    JointState (named ``joints``), ``channels`` entries for
+    Float64MultiArray, every field of the fixed types (a PoseStamped at
+    rest has the identity orientation).  Each call returns a new message."""
 
-    adapter = make_adapter(type_name)
-    proto = adapter.msg_class()
-    if type_name.endswith("JointState"):
-        proto.name, proto.position = [joint], [0.0]
-    elif type_name.endswith("Float64MultiArray"):
-        proto.data = [0.0]
-    elif type_name.endswith("PoseStamped"):
-        proto.pose.orientation.w = 1.0
-    _, base = adapter.decode(proto)
+    def __init__(self, type_name: str, channels: int = 1, joints=None):
+        self.adapter = make_adapter(type_name)
+        proto = self.adapter.msg_class()
+        name = self.adapter.type_name
+        if name == "sensor_msgs/msg/JointState":
+            proto.name = list(joints) if joints else (
+                [JOINT] if channels == 1 else [f"joint{i}" for i in range(channels)])
+            proto.position = [0.0] * len(proto.name)
+        elif name == "std_msgs/msg/Float64MultiArray":
+            proto.data = [0.0] * channels
+        elif name == "geometry_msgs/msg/PoseStamped":
+            proto.pose.orientation.w = 1.0
+        _, rest = self.adapter.decode(proto)
+        #: the channel values of a message at rest at zero
+        self.rest = np.array(rest, dtype=float)
 
-    def encode(position: float):
-        values = np.array(base, dtype=float)
-        values[0] = position
-        msg = adapter.encode(values)
-        return deserialize_message(serialize_message(msg), type(msg))
+    @property
+    def n_channels(self) -> int:
+        return self.adapter.n_channels
 
-    return encode
+    def __call__(self, values, stamp_ns: Optional[int] = None):
+        from rclpy.serialization import deserialize_message, serialize_message
+
+        from .ros_common import stamp
+        msg = self.adapter.encode(np.asarray(values, dtype=float),
+                                  None if stamp_ns is None else stamp(stamp_ns))
+        return deserialize_message(serialize_message(msg), type(msg))   # encode reuses one
+
+    def position(self, x: float):
+        """A message with the first channel at ``x``, the others at rest."""
+        values = self.rest.copy()
+        values[0] = x
+        return self(values)
 
 
 # --------------------------------------------------------------------------
@@ -268,7 +284,7 @@ class LockstepRig:
         self._pay_adapter = make_adapter(message_type)
         self.commands: list[float] = []
         self.payloads: list[float] = []
-        self.encode = command_encoder(message_type)
+        self.encode = MessageEncoder(message_type).position
         d = self.driver
         self.input_pub = d.create_publisher(cls, "input", reliable_qos(qos_depth))
         deep = reliable_qos(100000)
