@@ -8,4 +8,7 @@
     damping: 0.0           # N s/m
     rate_hz: 500.0         # integration rate (simulation mode: one period per command)
     simulate_clock: false  # true: publish /clock, advance one period per command
+    idle_period: 0.05      # simulation mode: wall s between clock advances before the first
+                           # command, and before re-publishing the time while waiting
+    lockstep_timeout: 1.0  # simulation mode: wall s without a command before advancing anyway
     message_type: std_msgs/msg/Float64MultiArray

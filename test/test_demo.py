@@ -72,7 +72,9 @@ def test_paper_sweep_through_the_nodes():
 
 
 def _moves(rows):
-    """Command and payload of every move from its first tick of motion."""
+    """Command and payload of every move from its first tick of motion (when
+    the driver publishes a move depends on wall time - service calls while
+    the loop runs - so absolute simulated times are not compared)."""
     out = []
     for r in rows:
         for name in ("unshaped", "shaped"):
@@ -82,7 +84,7 @@ def _moves(rows):
 
 
 def test_lockstep_simulation_is_deterministic():
-    cfg = DemoConfig(stiffness=(850.0,), window_s=0.3, message_type="std_msgs/msg/Float64MultiArray")
+    cfg = DemoConfig(stiffness=(850.0,), window_s=0.3)    # JointState, the demo's default
     first, _ = run_demo(cfg)
     second, _ = run_demo(cfg)
     for (n1, c1, p1), (n2, c2, p2) in zip(_moves(first), _moves(second)):

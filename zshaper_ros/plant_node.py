@@ -22,7 +22,10 @@ selects the time base:
   lost /clock message cannot stall the loop) and advancing with the held
   command only after ``lockstep_timeout`` seconds without one.  A stamped
   command older than the current time answers a tick already simulated: it is
-  held, not advanced on, so the loop never carries two ticks at once.
+  held, not advanced on, so the loop never carries two ticks at once.  (An
+  unstamped type cannot tell: there the hand-over from idle to lockstep is
+  clean as long as the shaper answers its first tick within
+  ``idle_period``; a stamped type, such as JointState, is always clean.)
 
 Commands with NaN/Inf (or otherwise malformed) are rejected, counted
 (:attr:`PlantNode.rejected`, also in the node's ``/diagnostics`` status) and
@@ -123,7 +126,7 @@ class PlantNode(Node):
             False, "publish /clock and advance one period per command (lockstep)",
             read_only=True))
         declare("idle_period", *float_param(
-            0.02, "simulation mode: wall seconds between clock advances before the first "
+            0.05, "simulation mode: wall seconds between clock advances before the first "
             "command, and before re-publishing the time while waiting for one", 1e-4, 10.0))
         declare("lockstep_timeout", *float_param(
             1.0, "simulation mode: wall seconds without a command before the clock advances "
