@@ -507,7 +507,7 @@ def plot(rows: list[Row], design: dict, config: DemoConfig, title: str, path: st
                label=f"target ± {100 * vt:g} % of the move")
     ax.axvline(rows[0].delay_s, color="0.35", lw=0.9, ls=":",
                label=f"shaped command arrives: delay {rows[0].delay_s:.3f} s")
-    ax.set_xlim(-0.05, t_end + min(window, 2.5 * t_end + 0.2))
+    ax.set_xlim(-0.05, t_end + window)
     ax.set_ylim(-0.12 * 1000 * D, 1.4 * 1000 * D)
     ax.set_xlabel("time from the start of the move (s)")
     ax.set_ylabel("payload position x2 (mm)")
@@ -527,7 +527,8 @@ def plot(rows: list[Row], design: dict, config: DemoConfig, title: str, path: st
     for y in (-100 * vt, 100 * vt):
         rx.axhline(y, color="0.3", lw=0.9, ls=":")
     rx.set_xlim(-0.02, window)
-    rx.set_ylim(-2.2 * 100 * vt, 2.2 * 100 * vt)
+    lim = max(2.2 * 100 * vt, 1.15 * max(r.shaped_peak_percent for r in rows))
+    rx.set_ylim(-lim, lim)
     rx.set_xlabel("time after the shaped command reached the target (s)")
     rx.set_ylabel("payload residual (% of the move)")
     rx.set_title("(b) residual vibration, measured", fontsize=10)
@@ -536,7 +537,8 @@ def plot(rows: list[Row], design: dict, config: DemoConfig, title: str, path: st
 
     # (c) the sensitivity of the taps the node applies
     taps = np.asarray(design["taps"], dtype=float)
-    f_design = design["modes"][0]["frequency_hz"] if design.get("modes") else rows[0].frequency_hz
+    modes = design.get("modes") or []
+    f_design = modes[0]["frequency_hz"] if modes else rows[0].frequency_hz
     f_hi = max(2.0 * f_design, 1.15 * max(r.frequency_hz for r in rows))
     f = np.linspace(0.0, f_hi, 1200)
     zeta = SpringParams(config.mass, min(config.stiffness), config.damping).zeta
@@ -546,7 +548,10 @@ def plot(rows: list[Row], design: dict, config: DemoConfig, title: str, path: st
                                         2 * math.pi * f, zeta),
             color="C3", lw=0.9, ls="--", label="impulses")
     bx.axhline(100 * vt, color="0.3", lw=0.9, ls=":", label=f"V = {100 * vt:g} %")
-    bx.axvline(f_design, color="C2", lw=1.0, label=f"designed at {f_design:.2f} Hz")
+    for i, m in enumerate(modes):
+        bx.axvline(m["frequency_hz"], color="C2", lw=1.0,
+                   label="designed at " + ", ".join(f"{x['frequency_hz']:.2f}" for x in modes)
+                   + " Hz" if i == 0 else None)
     lo, hi = min(r.frequency_hz for r in rows), max(r.frequency_hz for r in rows)
     bx.axvspan(lo, hi, color="C2", alpha=0.10, lw=0, label="swept band")
     for r, c in zip(rows, colors):
@@ -554,7 +559,7 @@ def plot(rows: list[Row], design: dict, config: DemoConfig, title: str, path: st
                 zorder=5)
     bx.plot([], [], "o", color="0.6", mec="k", mew=0.6, label="measured on the plant")
     bx.set_xlim(0, f_hi)
-    bx.set_ylim(0, max(20.0, 3 * 100 * vt))
+    bx.set_ylim(0, max(20.0, 3 * 100 * vt, 1.15 * max(r.shaped_percent for r in rows)))
     bx.set_xlabel("mode frequency (Hz)")
     bx.set_ylabel("residual vibration (% of unshaped)")
     bx.set_title("(c) sensitivity of the shaper", fontsize=10)
