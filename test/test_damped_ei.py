@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize_scalar
 
-from timedomain_ei import ei_timedomain, vibration
+from timedomain_ei import ei_timedomain, placement_seed, vibration
 from zshaper_ros.analysis import insensitivity, insensitivity_band, residual_vibration
-from zshaper_ros.design import ei, ei_zero_ratios, half_period
+from zshaper_ros.design import ei
 
 VTOL = 0.05
 GRID = [(z, h) for h in (1, 2, 3) for z in (0.05, 0.1, 0.2, 0.3)]
@@ -29,12 +29,10 @@ def reference(zeta, humps, vtol=VTOL):
 
 
 def placement(zeta, humps, vtol=VTOL):
-    """The z-domain placement alone, built here from the paper's eq. (13):
-    every zero R e^{j pi r} at the pole's radius R, on the half-period grid
-    (omega_n = 1)."""
-    R = math.exp(-zeta * math.pi / math.sqrt(1 - zeta ** 2))
-    A = np.real(np.poly(R * np.exp(1j * math.pi * ei_zero_ratios(vtol, humps))))
-    return A / A.sum(), half_period(1.0, zeta) * np.arange(len(A))
+    """The z-domain placement alone (omega_n = 1), built from the paper's
+    eq. (13) in ``timedomain_ei``."""
+    seed = placement_seed(zeta, vtol, humps)
+    return seed["amplitudes"], seed["times"]
 
 
 CAP = 10.0  # highest omega / omega_n searched for a band edge

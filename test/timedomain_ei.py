@@ -146,6 +146,21 @@ def _ok(x, res, humps):
             and np.all(np.diff(inter) > 0) and inter[0] > 0)
 
 
+def placement_seed(zeta: float, vtol: float, humps: int) -> dict:
+    """The paper's z-domain placement (eq. 13 for every pair: each zero
+    R e^{j pi r} at the pole's radius R, on the half-period grid), built
+    here from the undamped zero ratios, as a ``seed`` for
+    :func:`ei_timedomain` (omega_n = 1).  The humps are started at the
+    undamped Chebyshev extrema."""
+    from zshaper_ros.design import ei_hump_ratios, ei_zero_ratios
+    zeros = ei_zero_ratios(vtol, humps)
+    R = math.exp(-zeta * math.pi / math.sqrt(1.0 - zeta ** 2))
+    A = np.real(np.poly(R * np.exp(1j * math.pi * zeros)))
+    return {"amplitudes": A / A.sum(),
+            "times": math.pi / math.sqrt(1.0 - zeta ** 2) * np.arange(len(A)),
+            "zeros": zeros, "humps": ei_hump_ratios(vtol, humps)}
+
+
 def ei_timedomain(zeta: float, vtol: float, humps: int, seed: dict | None = None,
                   steps: int | None = None) -> Solution:
     """Singhose's EI constraints solved to convergence for (zeta, vtol, humps).

@@ -204,15 +204,15 @@ def identity() -> Shaper:
 
 def _zero_repeated(omega_n: float, zeta: float, n: int) -> Shaper:
     """n + 1 zeros on the mode's pole -R: A_i = C(n+1, i) K^i / (1 + K)^(n+1)."""
-    T = half_period(omega_n, zeta)
     K = _pole_radius(zeta)
     m = n + 1
-    amps = np.array([math.comb(m, i) * K ** i for i in range(m + 1)]) / (1.0 + K) ** m
+    scale = (1.0 + K) ** -m
+    amps = np.array([math.comb(m, i) * K ** i * scale for i in range(m + 1)])
     spec = {"shaper": "zvd" if n else "zv", "omega_n": omega_n, "zeta": zeta}
     if n:
         spec["derivatives"] = n
-    return _shaper(amps, T * np.arange(m + 1.0), [Zero(omega_n, zeta, m)],
-                   Mode(omega_n, zeta), spec, "closed form")
+    return Shaper(amps, half_period(omega_n, zeta) * np.arange(m + 1.0),
+                  (Zero(omega_n, zeta, m),), (Mode(omega_n, zeta),), spec, "closed form")
 
 
 def zv(omega_n: float, zeta: float = 0.0) -> Shaper:
