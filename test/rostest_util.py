@@ -204,6 +204,22 @@ class SimClock:
         self.now_ns += int(ns)
         self.publish()
 
+    def advance_until(self, ns: int, predicate: Callable[[], Any], timeout: float = 10.0,
+                      what: str = "condition", republish: float = 0.2) -> Any:
+        """Advance by ``ns``, then spin until ``predicate()``; the same time is
+        republished every ``republish`` s meanwhile (idempotent for the nodes),
+        so a /clock message lost before discovery completed cannot stall a test."""
+        self.advance(ns)
+        end = time.monotonic() + timeout
+        while True:
+            try:
+                return self.h.spin_until(predicate, min(republish, max(0.0, end - time.monotonic())),
+                                         what)
+            except AssertionError:
+                if time.monotonic() > end:
+                    raise
+                self.publish()
+
 
 class Collector:
     """Subscribes ``topic`` and keeps every message in ``messages``."""

@@ -61,8 +61,7 @@ class Rig:
         self.params = ParamClient(ros, f"{ns}/zshaper")
         self.describe_client = ros.node.create_client(Trigger, f"{ns}/zshaper/describe")
         self.reset_client = ros.node.create_client(Trigger, f"{ns}/zshaper/reset")
-        ros.clock.publish()
-        ros.spin_for(0.05)
+        # the node's time stays 0 until the first tick's /clock: that tick sets t0
 
     def send(self, msg, stream="default", accepted=True):
         """Publish and spin until the node has accepted (or rejected) it."""
@@ -78,8 +77,9 @@ class Rig:
         want = {n: len(c) + (1 if self.by_name[n].core.initialized and expect_output else 0)
                 for n, c in self.outs.items()}
         ticks_before = self.node.ticks
-        self.ros.clock.advance(ticks * period_ns)
-        self.ros.spin_until(lambda: self.node.ticks >= ticks_before + ticks, what="tick")
+        self.ros.clock.advance_until(ticks * period_ns,
+                                     lambda: self.node.ticks >= ticks_before + ticks,
+                                     what="tick")
         self.ros.spin_until(lambda: all(len(self.outs[n]) >= w for n, w in want.items()),
                             what="output")
 

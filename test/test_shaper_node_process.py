@@ -24,7 +24,6 @@ from test_stream import superposed
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 PARAMS = os.path.join(HERE, "..", "config", "shaper.yaml")
-NS = "/proc"
 
 
 @pytest.fixture(scope="module")
@@ -34,32 +33,35 @@ def ros():
     h.shutdown()
 
 
-def start(extra=()):
+def start(ns, extra=()):
+    """The executable in namespace ``ns``; every test uses its own, so a new
+    process is not confused with the stale discovery data of a stopped one."""
     return start_executable("shaper_node", ros_args=[
         "--params-file", PARAMS, "-p", "use_sim_time:=true", "-p", "diagnostics_period:=0.05",
-        "-r", f"__ns:={NS}", "-r", "input:=raw_setpoint", "-r", "output:=shaped_setpoint",
+        "-r", f"__ns:={ns}", "-r", "input:=raw_setpoint", "-r", "output:=shaped_setpoint",
         *extra])
 
 
 class Remote:
-    def __init__(self, ros, proc):
-        self.ros, self.proc = ros, proc
+    def __init__(self, ros, ns):
+        self.ros, self.ns = ros, ns
+        self.proc = start(ns)
         self.clock = SimClock(ros)
-        self.pub = ros.node.create_publisher(Float64MultiArray, f"{NS}/raw_setpoint",
+        self.pub = ros.node.create_publisher(Float64MultiArray, f"{ns}/raw_setpoint",
                                              reliable_qos())
-        self.out = Collector(ros, Float64MultiArray, f"{NS}/shaped_setpoint")
+        self.out = Collector(ros, Float64MultiArray, f"{ns}/shaped_setpoint")
         self.diag = Collector(ros, DiagnosticArray, "/diagnostics")
-        self.params = ParamClient(ros, f"{NS}/zshaper")
-        self.describe_client = ros.node.create_client(Trigger, f"{NS}/zshaper/describe")
+        self.params = ParamClient(ros, f"{ns}/zshaper")
+        self.describe_client = ros.node.create_client(Trigger, f"{ns}/zshaper/describe")
         ros.wait_for_subscribers(self.pub, timeout=30)
-        ros.wait_for_publishers(f"{NS}/shaped_setpoint", timeout=30)
+        ros.wait_for_publishers(f"{ns}/shaped_setpoint", timeout=30)
         self.period_ns = int(round(1e9 / self.params.get(["rate_hz"])["rate_hz"]))
         self.sent = 0
 
     def received(self):
         for m in reversed(self.diag.messages):
             for st in m.status:
-                if st.hardware_id == f"{NS}/zshaper" and "stream" in st.name:
+                if st.hardware_id == f"{self.ns}/zshaper" and "stream" in st.name:
                     return int({kv.key: kv.value for kv in st.values}["messages"])
         return 0
 
@@ -71,8 +73,8 @@ class Remote:
 
     def tick(self):
         n = len(self.out)
-        self.clock.advance(self.period_ns)
-        self.ros.spin_until(lambda: len(self.out) > n, timeout=20, what="output")
+        self.clock.advance_until(self.period_ns, lambda: len(self.out) > n, timeout=20,
+                                 what="output")
 
     def taps(self):
         res = self.ros.call(self.describe_client, Trigger.Request())
@@ -87,13 +89,14 @@ class Remote:
 
 
 def test_installed_executable_shapes_retunes_and_stops_cleanly(ros):
-    r = Remote(ros, start())
+    r = Remote(ros, "/proc1")
     try:
         d = json.loads(ros.call(r.describe_client, Trigger.Request()).message)
         assert d["shaper"] == "ei" and d["spec"]["humps"] == 2 and d["rate_hz"] == 500.0
         assert d["modes"][0]["frequency_hz"] == pytest.approx(4.0)
         h0 = np.array(d["taps"])
-        r.clock.publish()
+        # no /clock before the first input: the first tick (which sets t0)
+        # is the first advance, after the node has seen u[0]
         # the input: 0, a step to (1, -2) at tick 5, a retune at tick 40,
         # a second step at tick 60, held to the end
         N = len(h0) + 120
@@ -121,12 +124,12 @@ def test_installed_executable_shapes_retunes_and_stops_cleanly(ros):
 
 
 def test_sigterm_stops_cleanly_and_bad_configuration_exits_nonzero(ros):
-    r = Remote(ros, start())
+    r = Remote(ros, "/proc2")
     r.proc.send_signal(signal.SIGTERM)
     r.proc.wait(timeout=30)
     code, out, err = r.close()
     assert code == 0, err
-    bad = start(["-p", "shaper:=magic"])
+    bad = start("/proc3", ["-p", "shaper:=magic"])
     bad.wait(timeout=60)
     code, out, err = stop_process(bad)
     assert code != 0

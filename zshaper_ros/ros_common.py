@@ -126,6 +126,7 @@ def run(make_node: Callable[[], Any], args=None) -> int:
     from rclpy.exceptions import (InvalidParameterTypeException,
                                   InvalidParameterValueException)
     from rclpy.executors import ExternalShutdownException
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
     rclpy.init(args=args)
     node = None
@@ -135,6 +136,11 @@ def run(make_node: Callable[[], Any], args=None) -> int:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except _rclpy.RCLError:
+        # a signal shut the context down while the executor was building its
+        # wait set: the same clean stop, reported less politely by rclpy
+        if rclpy.ok():
+            raise
     except (ValueError, InvalidParameterValueException,
             InvalidParameterTypeException) as exc:  # bad configuration: say why, exit 1
         if node is None:
