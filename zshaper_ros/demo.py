@@ -34,11 +34,23 @@ from dataclasses import asdict, dataclass, field
 from typing import Callable, Optional
 
 import numpy as np
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.logging import LoggingSeverity, set_logger_level
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message, serialize_message
+from rcl_interfaces.srv import SetParameters
+from std_srvs.srv import Trigger
 
 from .analysis import residual_vibration, taps_vibration
 from .design import SHAPER_NAMES
 from .messages import MESSAGE_TYPES, make_adapter
 from .plant import SpringParams, mode_amplitude, residual_amplitude
+from .plant_node import PlantNode
+from .ros_common import reliable_qos, stamp
+from .shaper_node import DEFAULTS, ShaperNode, plan_design
 
 __all__ = ["add_arguments", "run", "DemoConfig", "LockstepRig", "MoveRecord", "Row",
            "sweep", "ensure_loopback_env", "MessageEncoder", "PAPER_STIFFNESS"]
@@ -88,7 +100,6 @@ class DemoConfig:
 
     def validate(self) -> None:
         """ValueError naming what is wrong, before anything starts."""
-        from .shaper_node import DEFAULTS, plan_design
         plan_design({**DEFAULTS, **self.shaper_params()})
         if not self.stiffness:
             raise ValueError("stiffness: give at least one value")
@@ -136,9 +147,6 @@ class MessageEncoder:
         return self.adapter.n_channels
 
     def __call__(self, values, stamp_ns: Optional[int] = None):
-        from rclpy.serialization import deserialize_message, serialize_message
-
-        from .ros_common import stamp
         msg = self.adapter.encode(np.asarray(values, dtype=float),
                                   None if stamp_ns is None else stamp(stamp_ns))
         return deserialize_message(serialize_message(msg), type(msg))   # encode reuses one
@@ -235,19 +243,6 @@ class LockstepRig:
 
     def __init__(self, shaper: dict, plant: dict, message_type: str,
                  namespace: str = NAMESPACE, qos_depth: int = 10):
-        import rclpy
-        from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
-        from rclpy.logging import LoggingSeverity, set_logger_level
-        from rclpy.node import Node
-        from rclpy.parameter import Parameter
-        from rcl_interfaces.srv import SetParameters
-        from std_srvs.srv import Trigger
-
-        from .plant_node import PlantNode
-        from .ros_common import reliable_qos
-        from .shaper_node import ShaperNode
-
         self.rate_hz = float(plant.get("rate_hz", shaper.get("rate_hz", 500.0)))
         self.message_type = message_type
         self.context = Context()
@@ -296,9 +291,6 @@ class LockstepRig:
                                       f"{self.shaper.get_name()}/set_parameters")}
         self._reset = d.create_client(Trigger, f"{self.plant.get_name()}/reset")
         self._describe = d.create_client(Trigger, f"{self.shaper.get_name()}/describe")
-        self._Parameter = Parameter
-        self._Trigger = Trigger
-        self._SetParameters = SetParameters
         self.position: Optional[float] = None
 
     # -- plumbing -------------------------------------------------------------
@@ -309,7 +301,6 @@ class LockstepRig:
         self.close()
 
     def close(self) -> None:
-        import rclpy
         for n in (self.driver, self.shaper, self.plant):
             try:
                 self.executor.remove_node(n)
@@ -358,8 +349,8 @@ class LockstepRig:
     def set_parameters(self, node: str, **values) -> None:
         """SetParameters on ``node`` (``plant`` or ``shaper``); ValueError
         with the node's reason if it refuses."""
-        req = self._SetParameters.Request(parameters=[
-            self._Parameter(k, value=v).to_parameter_msg() for k, v in values.items()])
+        req = SetParameters.Request(parameters=[
+            Parameter(k, value=v).to_parameter_msg() for k, v in values.items()])
         res = self._call(self._param_clients[node], req)
         bad = [f"{k}: {r.reason}" for k, r in zip(values, res.results) if not r.successful]
         if bad:
@@ -367,12 +358,12 @@ class LockstepRig:
 
     def reset_plant(self) -> None:
         """Every payload at rest at its base (``~/reset``)."""
-        if not self._call(self._reset, self._Trigger.Request()).success:
+        if not self._call(self._reset, Trigger.Request()).success:
             raise RuntimeError("plant refused ~/reset")
 
     def describe(self) -> dict:
         """The shaper's design as its ``~/describe`` answers it."""
-        return json.loads(self._call(self._describe, self._Trigger.Request()).message)
+        return json.loads(self._call(self._describe, Trigger.Request()).message)
 
     def wait_ticks(self, n: int, timeout: float = 60.0) -> None:
         goal = len(self.payloads) + int(n)
@@ -630,7 +621,6 @@ def config_from_args(args) -> DemoConfig:
 
 def _title(config: DemoConfig) -> str:
     from .plotting import title_of
-    from .shaper_node import DEFAULTS, plan_design
     plan = plan_design({**DEFAULTS, **config.shaper_params()})
     return (f"zshaper demo: {title_of(plan.shaper)}, {config.rate_hz:g} Hz, "
             f"m = {config.mass:g} kg, c = {config.damping:g} N s/m")
