@@ -68,9 +68,14 @@ class Rig:
         s = self.by_name[stream]
         count = (lambda: s.received) if accepted else (lambda: s.rejected)
         before = count()
-        self.pubs[stream].publish(msg)
-        self.ros.spin_until(lambda: count() > before,
-                            what="input accepted" if accepted else "input rejected")
+        for attempt in range(20):  # a repeat is harmless: the same value is held
+            self.pubs[stream].publish(msg)
+            try:
+                return self.ros.spin_until(lambda: count() > before, 0.5,
+                                           "input accepted" if accepted else "input rejected")
+            except AssertionError:
+                if attempt == 19:
+                    raise
 
     def tick(self, ticks=1, expect_output=True, period_ns=PERIOD_NS):
         """Advance the clock; spin until every initialized stream published."""

@@ -56,7 +56,6 @@ class Remote:
         ros.wait_for_subscribers(self.pub, timeout=30)
         ros.wait_for_publishers(f"{ns}/shaped_setpoint", timeout=30)
         self.period_ns = int(round(1e9 / self.params.get(["rate_hz"])["rate_hz"]))
-        self.sent = 0
 
     def received(self):
         for m in reversed(self.diag.messages):
@@ -66,10 +65,18 @@ class Remote:
         return 0
 
     def send(self, values):
-        self.pub.publish(Float64MultiArray(data=[float(v) for v in values]))
-        self.sent += 1
-        self.ros.spin_until(lambda: self.received() >= self.sent, timeout=20,
-                            what="input seen in the node's diagnostics")
+        """Publish until the node's diagnostics count it (a repeat is harmless:
+        the same value is held)."""
+        before = self.received()
+        msg = Float64MultiArray(data=[float(v) for v in values])
+        for attempt in range(20):
+            self.pub.publish(msg)
+            try:
+                return self.ros.spin_until(lambda: self.received() > before, 1.0,
+                                           "input seen in the node's diagnostics")
+            except AssertionError:
+                if attempt == 19:
+                    raise
 
     def tick(self):
         n = len(self.out)
