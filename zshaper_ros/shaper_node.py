@@ -249,7 +249,7 @@ class ShaperNode(Node):
             "shaper": rc.string_param(d["shaper"], "shaper type", SHAPER_NAMES),
             "omega_n": rc.float_param(d["omega_n"], "natural frequency of the primary mode, "
                                       "rad/s", *OMEGA_RANGE),
-            "zeta": rc.float_param(d["zeta"], "damping ratio of the primary mode (1)",
+            "zeta": rc.float_param(d["zeta"], "damping ratio of the primary mode (dimensionless)",
                                    *ZETA_RANGE),
             "vtol": rc.float_param(d["vtol"], "vibration tolerance V of EI shapers, fraction "
                                    "of the unshaped residual vibration (0.05 = 5 %)",
