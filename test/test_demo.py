@@ -29,11 +29,13 @@ import subprocess
 import numpy as np
 import pytest
 
+from rcl_interfaces.msg import SetParametersResult
+
 from rostest_util import executable_path
 from zshaper_ros.analysis import taps_vibration
 from zshaper_ros.demo import (PAPER_STIFFNESS, DemoConfig, LockstepRig, ensure_loopback_env,
                               run_demo, segment, sweep)
-from zshaper_ros.plant import SpringParams
+from zshaper_ros.plant import SpringParams, TwoMassPlant
 
 
 def margin(k, rate_hz, mass=1.0):
@@ -171,3 +173,33 @@ def test_segment_finds_start_and_end():
     assert segment([0, 0], [0, 0], 0.0, 1.0, 100.0) is None          # not started
     back = segment([1.0, 0.4, 0.0, 0.0], [1.0, 0.9, 0.2, 0.1], 1.0, 0.0, 100.0)
     np.testing.assert_allclose(back.progress(), [0.0, 0.1, 0.8, 0.9])
+
+
+def test_stiffness_change_in_the_middle_of_a_move_is_exact():
+    """Through the real shaper and plant: the payload is exactly the pure
+    model's for the recorded commands, the spring changing at the step the
+    SetParameters call landed on."""
+    ensure_loopback_env()
+    cfg = DemoConfig(stiffness=(632.0,))
+    plant = {"stiffness": 632.0, "rate_hz": cfg.rate_hz}
+    with LockstepRig(cfg.shaper_params(), plant, cfg.message_type, namespace="/mid") as rig:
+        seen = []                      # the plant's step count when the change lands
+
+        def spy(params):
+            seen.append(rig.plant.steps)
+            return SetParametersResult(successful=True)
+        rig.plant.add_on_set_parameters_callback(spy)
+        rig.start(0.0)
+        n0, origin = rig.command(0.1)
+        rig.wait_ticks(80)
+        rig.set_parameters("plant", stiffness=1068.0)
+        changed_at, = seen
+        rec = rig.collect(n0, origin, 0.1, 0.3)
+        n = min(len(rig.commands), len(rig.payloads))
+        commands, payloads = np.array(rig.commands[:n]), np.array(rig.payloads[:n])
+    assert n0 < changed_at < n0 + rec.end           # during the shaped transition
+    model = TwoMassPlant()
+    first, _ = model.simulate(commands[:changed_at], 1 / cfg.rate_hz)
+    model.set_params(stiffness=1068.0)
+    rest, _ = model.simulate(commands[changed_at:], 1 / cfg.rate_hz)
+    np.testing.assert_array_equal(payloads, np.concatenate((first, rest)))

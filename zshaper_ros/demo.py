@@ -369,25 +369,33 @@ class LockstepRig:
         goal = len(self.payloads) + int(n)
         self.spin_until(lambda: len(self.payloads) >= goal, timeout, f"{n} ticks")
 
-    def move(self, target: float, window_s: float, timeout: float = 120.0) -> MoveRecord:
-        """Command ``target`` and record until the shaped command has reached
-        it and ``window_s`` more seconds have been simulated."""
-        origin = self.position
-        n0 = len(self.payloads)
+    def command(self, target: float) -> tuple[int, float]:
+        """Publish the raw ``target``; returns the payload sample count at
+        that moment and the origin, for :meth:`collect`."""
+        origin, n0 = self.position, len(self.payloads)
         self.input_pub.publish(self.encode(target))
         self.position = float(target)
+        return n0, origin
+
+    def collect(self, n0: int, origin: float, target: float, window_s: float,
+                timeout: float = 120.0) -> MoveRecord:
+        """Record from sample ``n0`` until the shaped command has reached
+        ``target`` and ``window_s`` more seconds have been simulated."""
         window = int(round(window_s * self.rate_hz))
         deadline = time.monotonic() + timeout
         rec = None
         while rec is None or len(self.payloads) < n0 + rec.end + window:
-            chunk = max(window // 4, 16)
-            self.wait_ticks(chunk, max(1.0, deadline - time.monotonic()))
+            self.wait_ticks(max(window // 4, 16), max(1.0, deadline - time.monotonic()))
             if rec is None:
                 rec = segment(self.commands[n0:], self.payloads[n0:], origin, target,
                               self.rate_hz)
-        rec = segment(self.commands[n0:n0 + rec.end + window],
-                      self.payloads[n0:n0 + rec.end + window], origin, target, self.rate_hz)
-        return rec
+        n = n0 + rec.end + window
+        return segment(self.commands[n0:n], self.payloads[n0:n], origin, target, self.rate_hz)
+
+    def move(self, target: float, window_s: float, timeout: float = 120.0) -> MoveRecord:
+        """Command ``target`` and :meth:`collect` the move."""
+        n0, origin = self.command(target)
+        return self.collect(n0, origin, target, window_s, timeout)
 
 
 # --------------------------------------------------------------------------
