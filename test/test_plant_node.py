@@ -373,3 +373,22 @@ def test_real_time_mode_on_the_wall_clock(ros):
     assert np.all(np.isfinite(x))
     assert np.all(x[:, 1] == 1.0)                       # at rest where it started
     assert np.all((x[:, 0] >= -1e-12) & (x[:, 0] <= 0.2 + 1e-12))   # within the step's swing
+
+
+def test_joint_appearing_later_joins_at_rest(ros):
+    ns = "/joints"
+    plant = make_plant(ros, ns, simulate_clock=True, rate_hz=RATE,
+                       message_type="sensor_msgs/msg/JointState")
+    one = MessageEncoder("sensor_msgs/msg/JointState", joints=("a",))
+    two = MessageEncoder("sensor_msgs/msg/JointState", joints=("b", "a"))   # any order
+    a = 0.1 * np.clip(np.arange(60) / 20.0, 0.0, 1.0)
+    msgs = [one([x]) for x in a[:25]] + [two([-0.3, x]) for x in a[25:]]
+    try:
+        got = run_lockstep(ros, plant, ns, msgs, stamped=True)
+    finally:
+        ros.remove(plant)
+    pos_a, vel_a = expected(a)
+    assert [list(m.name) for m in got] == [["a"]] * 25 + [["a", "b"]] * 35
+    np.testing.assert_array_equal([m.position[0] for m in got], pos_a)
+    np.testing.assert_array_equal([m.velocity[0] for m in got], vel_a)
+    assert all(m.position[1] == -0.3 and m.velocity[1] == 0.0 for m in got[25:])
