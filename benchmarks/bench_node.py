@@ -179,7 +179,9 @@ def main(argv=None) -> int:
               f"core), {outs} outputs, rate achieved {100 * achieved[role]:.2f} %")
     ratio = total("shaper", "cpu_s") / total("bare", "cpu_s")
     print(f"CPU ratio shaper / bare: {ratio:.3f} (target <= 1.5)")
-    print(f"shaper rate kept: {100 * achieved['shaper']:.2f} % (target >= 99 %)")
+    print(f"shaper rate kept: {100 * achieved['shaper']:.2f} % (target >= 99 %); "
+          f"relative to the bare node's: {100 * achieved['shaper'] / achieved['bare']:.1f} % "
+          "(below 100 % for both means the machine, not the node, dropped timer periods)")
     return 0
 
 
