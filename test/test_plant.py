@@ -111,7 +111,7 @@ def test_residual_of_shaped_commands_is_the_taps_vibration(taps, k, zeta):
         pos, vel = plant.simulate(cmd, 1 / rate)
         runs.append(phasor_amplitude(pos - 1.0, vel, p.omega_n, p.zeta))
     shaped_env, unshaped_env = runs
-    last = len(h) - 1                                    # ticks after which the shaped step is final
+    last = len(h) - 1                    # ticks after which the shaped step is final
     ratio = shaped_env[n - 1] / unshaped_env[n - 1 - last]
     expected = taps_vibration(h, rate, p.omega_n, p.zeta)
     assert ratio == pytest.approx(float(expected), rel=1e-7, abs=1e-11)
@@ -185,7 +185,8 @@ def test_sim_clock_counts_whole_periods_without_drift():
 
 def test_residual_amplitude():
     t = np.linspace(0, 1, 1001)
-    assert residual_amplitude(2.0 + 0.03 * np.sin(2 * np.pi * 4 * t), 2.0) == pytest.approx(0.03, rel=1e-3)
+    x = 2.0 + 0.03 * np.sin(2 * np.pi * 4 * t)
+    assert residual_amplitude(x, 2.0) == pytest.approx(0.03, rel=1e-3)
     with pytest.raises(ValueError):
         residual_amplitude([], 0.0)
 

@@ -12,8 +12,8 @@ Between two ticks the base moves linearly from its position to the new
 command (a first-order hold), so its velocity, which the damper sees, is well
 defined.  The step is exact, never Euler: under a linear base motion the
 payload's deviation from the base moves freely, so one step is the matrix
-exponential of the free two-mass dynamics (:func:`discretize`).  All channels share one set of parameters and advance together
-(vectorized).
+exponential of the free two-mass dynamics (:func:`discretize`).  All
+channels share one set of parameters and advance together (vectorized).
 
 :class:`SimClock` is the time base of the simulation mode (integer
 nanoseconds, one controller period per step, no float drift);
@@ -30,8 +30,8 @@ import numpy as np
 from scipy.linalg import expm
 
 __all__ = [
-    "PARAMETER_RANGES", "check_parameter", "SpringParams", "discretize", "TwoMassPlant", "SimClock",
-    "residual_amplitude", "mode_amplitude",
+    "PARAMETER_RANGES", "check_parameter", "SpringParams", "discretize", "TwoMassPlant",
+    "SimClock", "residual_amplitude", "mode_amplitude",
 ]
 
 #: The one table of admissible parameter values (inclusive), shared by the
