@@ -33,12 +33,17 @@ Parameters (all declared with a descriptor: description with units, ranges):
 
 Several modes: the shaper is the product (convolution) of one shaper of
 type ``shaper`` per mode, ``(omega_n, zeta)`` followed by the pairs of
-``extra_omega_n``/``extra_zeta``; its duration is the sum.
+``extra_omega_n``/``extra_zeta``; its duration is the sum.  The array
+parameters are declared by type only while empty (ROS cannot type ``[]``),
+so GetParameters reports them as not set until a value is given; set them
+to an empty double array to remove the extra modes again.
 
 Setting any design parameter re-designs and switches every stream
 bumplessly (:class:`zshaper_ros.stream.ShaperStream.retune`), also while the
 input moves; ``set_parameters_atomically`` with several values is one
-re-design.  An invalid value or combination (out of range, extra arrays of
+re-design.  A change of ``rate_hz`` restarts the timer at the new rate and
+retunes to the taps at that rate the same way (the superposition holds tick
+by tick).  An invalid value or combination (out of range, extra arrays of
 different lengths, a rate too low for the design as
 :func:`zshaper_ros.realize.realize` decides it, a shaper too long for the
 rate) is refused with the reason in
