@@ -159,7 +159,7 @@ class PlantNode(Node):
 
         if self.simulate:
             self.sim = SimClock(self.rate_hz)
-            self.clock_pub = self.create_publisher(ClockMsg, "/clock", reliable_qos(1))
+            self.clock_pub = self.create_publisher(ClockMsg, "/clock", reliable_qos(10))
             self._last_advance = time.monotonic()
             self._last_publish = self._last_advance
             self._steady = steady_clock()
