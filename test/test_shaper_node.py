@@ -146,6 +146,22 @@ def test_step_and_ramp_sample_for_sample(ros):
         rig.close()
 
 
+def test_describe_is_the_cli_json_of_the_same_design(ros):
+    import subprocess
+    from rostest_util import executable_path
+    rig = Rig(ros, "/t_cli", params={"omega_n": 30.0, "zeta": 0.02, "humps": 3})
+    try:
+        d = rig.describe()
+        cli = subprocess.run([executable_path("zshaper"), "design", "--shaper", "ei",
+                              "--omega-n", "30.0", "--zeta", "0.02", "--humps", "3",
+                              "--rate-hz", str(RATE), "--json"],
+                             check=True, capture_output=True, text=True).stdout
+        assert d.pop("enabled") is True
+        assert d == json.loads(cli)
+    finally:
+        rig.close()
+
+
 def test_retune_and_enable_mid_motion_is_the_superposition(ros):
     rig = Rig(ros, "/t_retune")
     try:
