@@ -26,7 +26,6 @@ import statistics
 import sys
 import time
 
-import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "test"))
 
@@ -70,6 +69,11 @@ def cases():
                     z, 0.05, h, seed=placement_seed(z, 0.05, h))
             out.append((f"ei H={h} zeta={zeta}", {"shaper": "ei", "zeta": zeta,
                                                  "vtol": 0.05, "humps": h}, solvers))
+    # where the exact EI no longer exists the refinement gives up within its
+    # budget and the placement is returned (scipy would only fail, slowly)
+    for zeta, h in ((0.5, 3), (0.9, 1)):
+        out.append((f"ei H={h} zeta={zeta}", {"shaper": "ei", "zeta": zeta, "vtol": 0.05,
+                                             "humps": h}, {}))
     return out
 
 
@@ -94,7 +98,7 @@ def main(argv=None) -> int:
             ok[name] = bool(solve().converged)
             t_ref[name] = per_call(lambda k: solve(), 1, max(2, rep // 2))[0]
         base = "seeded" if ok.get("seeded") else "scipy"
-        ratio = t_ref[base] / t_design
+        ratio = t_ref[base] / t_design if base in t_ref else math.nan
         goal_t = DAMPED_GOAL_S if damped else UNDAMPED_GOAL_S
         met = t_design < goal_t and (damped or ratio >= RATIO_GOAL)
         if not met:
@@ -105,8 +109,9 @@ def main(argv=None) -> int:
                 return "-"
             return f"{t_ref[name] * 1e3:.2f} ms" + ("" if ok[name] else " (x)")
         timing = f"{t_design * 1e6:.1f} ({t_best * 1e6:.1f}) us"
+        ratio_text = "-" if math.isnan(ratio) else f"{ratio:.0f}x"
         print(f"{label:<20} {method:<12} {timing:>19} {cell('seeded'):>13} "
-              f"{cell('scipy'):>12} {ratio:>6.0f}x  {'ok' if met else 'MISSED'}")
+              f"{cell('scipy'):>12} {ratio_text:>7}  {'ok' if met else 'MISSED'}")
     print("-" * len(header))
     print("design: one design() call, median over batches (best batch); scipy seeded: one least-squares solve started from the "
           "z-domain placement\n(x = did not converge); scipy crude: from a crude undamped start, "

@@ -243,8 +243,11 @@ def ei_zero_ratios(vtol: float, humps: int) -> np.ndarray:
     """
     N = humps + 1
     k = np.arange(1, N + 1)
-    return 2.0 / math.pi * np.arccos(np.cos((2 * k - 1) * (math.pi / (2 * N)))
-                                     / _chebyshev_x0(vtol, humps))
+    r = 2.0 / math.pi * np.arccos(np.cos((2 * k - 1) * (math.pi / (2 * N)))
+                                  / _chebyshev_x0(vtol, humps))
+    if N % 2:
+        r[N // 2] = 1.0  # even hump count: the zero on the pole, exactly
+    return r
 
 
 def ei_hump_ratios(vtol: float, humps: int) -> np.ndarray:
@@ -252,7 +255,10 @@ def ei_hump_ratios(vtol: float, humps: int) -> np.ndarray:
     omega/omega_n: the Chebyshev extrema cos(theta/2) = cos(k pi / N) / x0."""
     N = humps + 1
     k = np.arange(1, N)
-    return 2.0 / math.pi * np.arccos(np.cos(k * (math.pi / N)) / _chebyshev_x0(vtol, humps))
+    r = 2.0 / math.pi * np.arccos(np.cos(k * (math.pi / N)) / _chebyshev_x0(vtol, humps))
+    if N % 2 == 0:
+        r[N // 2 - 1] = 1.0  # odd hump count: the middle hump at omega_n, exactly
+    return r
 
 
 def ei(omega_n: float, zeta: float = 0.0, vtol: float = 0.05, humps: int = 1) -> Shaper:
@@ -421,15 +427,15 @@ def _damp(A: np.ndarray, t: np.ndarray, zeta_from: float, zeta_to: float):
 
 
 def _refine_ei(amps, zero_ratios, hump_ratios, zeta, vtol, first_step=0.1, min_step=0.02,
-               budget=45):
+               budget=40):
     """Solve the damped EI constraints for omega_n = 1, seeded by the z-domain
     design.
 
     The undamped closed form (``amps`` at t_i = i pi, exact at zeta = 0) is
     carried to the first damping by the placement map :func:`_damp` and
     Newton-corrected; further steps in zeta start from the secant through the
-    last two solutions, and a step that fails is halved (down to
-    ``min_step``); at most ``budget`` evaluations of the constraints in all
+    last two solutions; a step that fails is halved (down to ``min_step``),
+    one that converged easily lengthened; at most ``budget`` evaluations of the constraints in all
     (a few milliseconds).  Returns (amplitudes, times, zero frequencies), or
     None if it does not converge to a valid shaper."""
     humps = len(hump_ratios)
@@ -463,6 +469,8 @@ def _refine_ei(amps, zero_ratios, hump_ratios, zeta, vtol, first_step=0.1, min_s
             A1, t1, zf, hf = problem.unpack(x)
             path.append((target, problem.pack(*_damp(A1, t1, target, 0.0), zf, hf)))
             final = x
+            if used <= 5:          # an easy step: take a longer one next
+                step = min(2.0 * first_step, 1.5 * step)
         A, t, z, h = _EIConstraints(humps, zeta, vtol).unpack(final)
         if not _valid_ei(A, t, z, h, zeta, vtol):
             return None
