@@ -16,7 +16,7 @@ from scipy.optimize import minimize_scalar
 
 from timedomain_ei import ei_timedomain, placement_seed, vibration
 from zshaper_ros.analysis import insensitivity, insensitivity_band, residual_vibration
-from zshaper_ros.design import ei
+from zshaper_ros.design import ei, ei_zero_ratios
 
 VTOL = 0.05
 GRID = [(z, h) for h in (1, 2, 3) for z in (0.05, 0.1, 0.2, 0.3)]
@@ -100,11 +100,15 @@ def test_damped_ei_against_the_exact_time_domain_ei(zeta, humps):
 
 @pytest.mark.parametrize("zeta, humps", [g for g in GRID if g[0] >= 0.1])
 def test_placement_alone_falls_short(zeta, humps):
-    """The half-period placement keeps every zero at the pole's radius; at
-    zeta >= 0.1 its strict band is more than 1 % narrower than the exact
-    EI's, and it is longer."""
+    """The half-period placement keeps every zero at the pole's radius; its
+    zeros then cancel modes damped differently from the design mode, and
+    normalized to unity DC gain its humps stay below the tolerance (it
+    under-uses it).  At zeta >= 0.1 its strict band is more than 1 %
+    narrower than the exact EI's, and it is longer."""
     ref = reference(zeta, humps)
     A, t = placement(zeta, humps)
+    zs = ei_zero_ratios(VTOL, humps)
+    assert max_between(A, t, zeta, zs[0], zs[-1]) < 0.9 * VTOL
     I_place = insensitivity(A, t, 1.0, zeta, VTOL)
     I_ref = insensitivity(ref.amplitudes, ref.times, 1.0, zeta, VTOL)
     assert I_place < 0.99 * I_ref

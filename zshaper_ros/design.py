@@ -278,6 +278,14 @@ def ei(omega_n: float, zeta: float = 0.0, vtol: float = 0.05, humps: int = 1) ->
     no point between the outer zeros above ``vtol``.  Otherwise the
     placement is returned (``method`` "placement"), whose zeros are reported
     as the modes they truly cancel (:func:`_grid_zero`).
+
+    Why the centring: every other constraint is invariant under scaling the
+    times, which moves the band along omega and widens it as the shaper
+    shortens.  A "wider" band at the same hump count is the same shaper
+    moved off-centre; the centred solution is the one whose band is around
+    omega_n.  The placement alone is longer and, normalized to unity DC
+    gain, leaves its humps below ``vtol`` (V(omega_n) = 4.2 % for a 5 %
+    one-hump EI at zeta = 0.05, 2.4 % at 0.2), so its band is narrower.
     """
     omega_n = _check_positive_finite("omega_n", omega_n)
     zeta = _check_zeta(zeta)
