@@ -108,7 +108,8 @@ class Shaper:
 # --------------------------------------------------------------------------
 # validation
 
-def _check_positive_finite(name: str, value: float) -> float:
+def check_positive_finite(name: str, value: float) -> float:
+    """``value`` as a float, or ValueError naming ``name`` if not finite and > 0."""
     try:
         v = float(value)
     except (TypeError, ValueError):
@@ -217,7 +218,7 @@ def _zero_repeated(omega_n: float, zeta: float, n: int) -> Shaper:
 
 def zv(omega_n: float, zeta: float = 0.0) -> Shaper:
     """Zero Vibration: one zero on the mode's pole (eq. 9-10)."""
-    return _zero_repeated(_check_positive_finite("omega_n", omega_n), _check_zeta(zeta), 0)
+    return _zero_repeated(check_positive_finite("omega_n", omega_n), _check_zeta(zeta), 0)
 
 
 def zvd(omega_n: float, zeta: float = 0.0, derivatives: int = 1) -> Shaper:
@@ -225,7 +226,7 @@ def zvd(omega_n: float, zeta: float = 0.0, derivatives: int = 1) -> Shaper:
 
     The zero of multiplicity n + 1 makes V and its first n derivatives in
     omega vanish at omega_n, for any damping; duration (n + 1) T."""
-    return _zero_repeated(_check_positive_finite("omega_n", omega_n), _check_zeta(zeta),
+    return _zero_repeated(check_positive_finite("omega_n", omega_n), _check_zeta(zeta),
                           _check_count("derivatives", derivatives))
 
 
@@ -287,7 +288,7 @@ def ei(omega_n: float, zeta: float = 0.0, vtol: float = 0.05, humps: int = 1) ->
     gain, leaves its humps below ``vtol`` (V(omega_n) = 4.2 % for a 5 %
     one-hump EI at zeta = 0.05, 2.4 % at 0.2), so its band is narrower.
     """
-    omega_n = _check_positive_finite("omega_n", omega_n)
+    omega_n = check_positive_finite("omega_n", omega_n)
     zeta = _check_zeta(zeta)
     vtol = _check_vtol(vtol)
     humps = _check_count("humps", humps)
@@ -536,7 +537,7 @@ def design(shaper: str = "ei", omega_n: float = 2 * math.pi * 4.0, zeta: float =
     validating every parameter (ValueError naming it and its range)."""
     if shaper not in SHAPER_NAMES:
         raise ValueError(f"shaper must be one of {', '.join(SHAPER_NAMES)}, got {shaper!r}")
-    omega_n = _check_positive_finite("omega_n", omega_n)
+    omega_n = check_positive_finite("omega_n", omega_n)
     zeta = _check_zeta(zeta)
     vtol = _check_vtol(vtol)
     humps = _check_count("humps", humps)

@@ -43,7 +43,7 @@ import numpy as np
 from scipy.optimize import nnls
 
 from .analysis import residual_vibration
-from .design import Mode, Shaper
+from .design import Mode, Shaper, check_positive_finite
 
 __all__ = [
     "Taps", "realize", "lowest_rate", "RateTooLowError", "split_taps", "rounded_taps",
@@ -115,16 +115,6 @@ class RateTooLowError(ValueError):
 # --------------------------------------------------------------------------
 # the pieces of a realization
 
-def _check_rate(rate_hz: float) -> float:
-    try:
-        r = float(rate_hz)
-    except (TypeError, ValueError):
-        raise ValueError(f"rate_hz must be a finite number > 0, got {rate_hz!r}") from None
-    if not math.isfinite(r) or r <= 0.0:
-        raise ValueError(f"rate_hz must be a finite number > 0, got {rate_hz!r}")
-    return r
-
-
 def _positions(shaper: Shaper, rate_hz: float) -> tuple[np.ndarray, np.ndarray]:
     """Tick index below each impulse and the fraction of a tick past it."""
     pos = shaper.times * rate_hz
@@ -140,14 +130,14 @@ def _dense(indices: np.ndarray, values: np.ndarray) -> np.ndarray:
 
 def rounded_taps(shaper: Shaper, rate_hz: float) -> np.ndarray:
     """Each impulse on its nearest tick: the naive realization (a baseline)."""
-    rate = _check_rate(rate_hz)
+    rate = check_positive_finite("rate_hz", rate_hz)
     return _dense(np.rint(shaper.times * rate).astype(int), shaper.amplitudes)
 
 
 def split_taps(shaper: Shaper, rate_hz: float) -> np.ndarray:
     """Each impulse split linearly between its two neighbouring ticks
     (the starting point of the projection)."""
-    k, f = _positions(shaper, _check_rate(rate_hz))
+    k, f = _positions(shaper, check_positive_finite("rate_hz", rate_hz))
     A = shaper.amplitudes
     return _dense(np.concatenate((k, k + 1)), np.concatenate((A * (1 - f), A * f)))
 
@@ -390,7 +380,7 @@ def realize(shaper: Shaper, rate_hz: float) -> Taps:
     Raises :class:`RateTooLowError` (a ValueError) naming the lowest rate
     that works when ``rate_hz`` does not, and ValueError for a rate that is
     not a finite positive number."""
-    rate = _check_rate(rate_hz)
+    rate = check_positive_finite("rate_hz", rate_hz)
     promise = _Promise.of(shaper)
     taps, problem = _attempt(shaper, rate, promise)
     if problem is None:
