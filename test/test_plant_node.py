@@ -320,7 +320,7 @@ def test_simulated_clock_runs_idle_then_waits_then_times_out(ros):
     ns = "/idle"
     clocks = Collector(ros, Clock, "/clock")
     plant = make_plant(ros, ns, simulate_clock=True, rate_hz=RATE, idle_period=0.005,
-                       lockstep_timeout=0.25)
+                       lockstep_timeout=0.5)
     payload = Collector(ros, plant.adapter.msg_class, f"{ns}/payload")
     enc = Encoder("std_msgs/msg/Float64MultiArray")
     try:
@@ -336,7 +336,9 @@ def test_simulated_clock_runs_idle_then_waits_then_times_out(ros):
         ros.spin_until(lambda: len({_clock_ns(m) for m in clocks.messages}) >= 2, 10,
                        "an advance after lockstep_timeout")
         t = [_clock_ns(m) for m in clocks.messages]
-        assert t.count(t[0]) >= 2 and t[-1] == t[0] + DT_NS
+        held = t[:t.index(t[-1])]                 # the times before the advance
+        assert len(held) >= 2 and len(set(held)) == 1    # repeated while waiting
+        assert t[-1] == held[0] + DT_NS                  # then one period on
         ros.spin_until(lambda: len(payload) >= 4, 10, "payloads with the held command")
         resp.close(ros)
     finally:
