@@ -277,7 +277,7 @@ def test_convolve_merges_coincident_impulses():
 
 
 def test_design_modes_one_mode_and_broadcast_zeta():
-    assert design_modes("zv", [W4]).spec == zv(W4).spec
+    assert design_modes("zv", [W4]).spec == design("zv", W4).spec
     s = design_modes("zv", [W4, 2 * W4], 0.1)
     assert [m.zeta for m in s.modes] == [0.1, 0.1]
 

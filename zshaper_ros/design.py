@@ -24,7 +24,7 @@ is the one table of them, :func:`design` validates and dispatches.  Analysis
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable, Sequence
 
 import numpy as np
@@ -534,7 +534,10 @@ def convolve(a: Shaper, b: Shaper) -> Shaper:
 def design(shaper: str = "ei", omega_n: float = 2 * math.pi * 4.0, zeta: float = 0.0,
            vtol: float = 0.05, humps: int = 1, derivatives: int = 1) -> Shaper:
     """Design one shaper by name (``none``, ``zv``, ``zvd``, ``ei``),
-    validating every parameter (ValueError naming it and its range)."""
+    validating every parameter (ValueError naming it and its range).
+
+    ``vtol`` shapes EI; for every type it is recorded in ``spec`` as the
+    tolerance at which the insensitivity I(V) is reported."""
     if shaper not in SHAPER_NAMES:
         raise ValueError(f"shaper must be one of {', '.join(SHAPER_NAMES)}, got {shaper!r}")
     omega_n = check_positive_finite("omega_n", omega_n)
@@ -547,7 +550,12 @@ def design(shaper: str = "ei", omega_n: float = 2 * math.pi * 4.0, zeta: float =
     fn, keys = SHAPERS[shaper]
     given = {"omega_n": omega_n, "zeta": zeta, "vtol": vtol, "humps": humps,
              "derivatives": derivatives}
-    return fn(**{k: given[k] for k in keys})
+    result = fn(**{k: given[k] for k in keys})
+    if "vtol" not in result.spec:
+        # ZV/ZVD take no tolerance; record the one asked for, at which I(V)
+        # is reported and a realization's promise is judged
+        result = replace(result, spec={**result.spec, "vtol": vtol})
+    return result
 
 
 def design_modes(shaper: str, omegas: Sequence[float], zetas: Sequence[float] | None = None,
