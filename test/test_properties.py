@@ -17,6 +17,7 @@ from hypothesis import strategies as st
 from mode_response import step_peak, step_response
 from zshaper_ros.analysis import residual_vibration
 from zshaper_ros.design import design, design_modes, ei
+from zshaper_ros.realize import RateTooLowError, realize
 
 omega_n = st.floats(0.1, 5000.0).map(float)
 zeta_any = st.floats(0.0, 0.95)
@@ -117,3 +118,22 @@ def test_heavily_damped_placement_overshoots_during_the_shaping():
     assert unshaped - 1 == pytest.approx(math.exp(-zeta * math.pi / math.sqrt(1 - zeta ** 2)),
                                          abs=1e-9)
     assert peak - 1 < 0.1 * (unshaped - 1)
+
+
+@settings(max_examples=150, deadline=None)
+@given(designs(zeta=zeta_ei, max_humps=4), st.floats(8.0, 120.0))
+def test_shaped_step_command_never_overshoots_its_target(case, ratio):
+    """The shaped command itself -- impulses or the controller-rate taps the
+    node applies -- rises monotonically from 0 to the target and never passes
+    it: every amplitude and tap is nonnegative and they sum to one."""
+    name, kw, s = case
+    for command in (np.cumsum(s.amplitudes), None):
+        if command is None:
+            try:
+                taps = realize(s, ratio * kw["omega_n"] / (2 * math.pi))
+            except RateTooLowError:
+                continue
+            command = np.cumsum(taps.taps)
+        assert np.all(np.diff(command) >= -1e-15)
+        assert command.max() <= 1.0 + 1e-12
+        assert command[-1] == pytest.approx(1.0, abs=1e-12)
