@@ -316,11 +316,12 @@ def test_simulated_clock_runs_idle_then_waits_then_times_out(ros):
     """Before any command the clock advances by whole periods (nothing is
     published on payload); once commands flow it waits for them, repeating
     the current time (a lost /clock cannot stall the loop); without commands
-    for lockstep_timeout it advances with the held command."""
+    for lockstep_timeout (set live here) it advances with the held command."""
     ns = "/idle"
     clocks = Collector(ros, Clock, "/clock")
     plant = make_plant(ros, ns, simulate_clock=True, rate_hz=RATE, idle_period=0.005,
-                       lockstep_timeout=0.5)
+                       lockstep_timeout=600.0)
+    params = ParamClient(ros, f"{ns}/plant")
     payload = Collector(ros, plant.adapter.msg_class, f"{ns}/payload")
     enc = Encoder("std_msgs/msg/Float64MultiArray")
     try:
@@ -331,15 +332,15 @@ def test_simulated_clock_runs_idle_then_waits_then_times_out(ros):
         ros.wait_for_subscribers(resp.pub)
         resp.active = True
         ros.spin_until(lambda: resp.i == 2 and plant.steps == 2, 10, "two commands")
-        clocks.clear()
-        # waiting: the same time again and again, until the timeout advances it
-        ros.spin_until(lambda: len({_clock_ns(m) for m in clocks.messages}) >= 2, 10,
-                       "an advance after lockstep_timeout")
-        t = [_clock_ns(m) for m in clocks.messages]
-        held = t[:t.index(t[-1])]                 # the times before the advance
-        assert len(held) >= 2 and len(set(held)) == 1    # repeated while waiting
-        assert t[-1] == held[0] + DT_NS                  # then one period on
+        now = plant.sim.now_ns
+
+        def repeats():
+            return [_clock_ns(m) for m in clocks.messages].count(now)
+        ros.spin_until(lambda: repeats() >= 3, 10, "the time repeated while waiting")
+        assert max(_clock_ns(m) for m in clocks.messages) == now and plant.steps == 2
+        assert all(r.successful for r in params.set({"lockstep_timeout": 0.05}))
         ros.spin_until(lambda: len(payload) >= 4, 10, "payloads with the held command")
+        assert plant.sim.now_ns > now
         resp.close(ros)
     finally:
         ros.node.destroy_subscription(clocks.sub)
