@@ -680,9 +680,10 @@ def run(args) -> int:
                                           "window_s": config.window()},
                "rows": [r.as_dict() for r in rows],
                "max_shaped_percent": max(r.shaped_percent for r in rows),
-               "design": {k: design.get(k) for k in ("shaper", "spec", "duration", "delay_s",
-                                                     "taps_duration", "zero_frequencies_hz",
-                                                     "insensitivity")},
+               "design": {**{k: design.get(k) for k in ("shaper", "spec", "duration",
+                                                        "taps_duration", "zero_frequencies_hz",
+                                                        "insensitivity")},
+                          "mean_delay_s": design.get("delay_s")},
                "simulated_s": simulated, "wall_s": wall}
         print(json.dumps(out))
     else:
