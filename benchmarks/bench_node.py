@@ -1,7 +1,8 @@
 """CPU cost of the shaper node against a bare republisher, in one run.
 
     bash scripts/loopback.sh .venv/bin/python benchmarks/bench_node.py \
-        [--seconds 5] [--rate 1000] [--channels 64] [--input-hz 100] [--repeat 1]
+        [--seconds 5] [--rate 1000] [--channels 64] [--input-hz 100] [--repeat 1] \
+        [--catch-up S] [--executor single|events]
 
 A driver (this process) publishes a ramp of ``--channels`` values on
 ``input`` (std_msgs/Float64MultiArray) at ``--input-hz``.  Each node runs for
@@ -9,7 +10,11 @@ A driver (this process) publishes a ramp of ``--channels`` values on
 
 * ``bare``: subscribes ``input`` and republishes its latest message on
   ``output`` from a timer at ``--rate`` (the least a rate-keeping node does);
-* ``shaper``: the ShaperNode (paper defaults: 2-hump EI for 4 Hz) at ``--rate``.
+* ``shaper``: the ShaperNode (paper defaults: 2-hump EI for 4 Hz) at ``--rate``;
+* ``machine``: no ROS, a loop sleeping to each period boundary: the share of
+  periods in which this machine wakes a process at all, the ceiling for a
+  node that does not publish the ticks it missed (shared virtual machines
+  stall for tens of milliseconds now and then).
 
 Each node process measures its own CPU time (``time.process_time``) and the
 outputs it published over the window after a warm-up second, and reports
@@ -27,6 +32,7 @@ import threading
 import time
 
 WARMUP_S = 1.0
+ROLES = ("machine", "bare", "shaper")
 
 
 def _executor(kind: str):
@@ -83,20 +89,40 @@ def _bare_node(rate: float):
     return node, lambda: node.published
 
 
-def _shaper_node(rate: float):
+def _shaper_node(rate: float, catch_up: float):
     from rclpy.parameter import Parameter
     from zshaper_ros.shaper_node import ShaperNode
 
-    node = ShaperNode(parameter_overrides=[Parameter("rate_hz", value=float(rate))])
+    overrides = [Parameter("rate_hz", value=float(rate))]
+    if catch_up >= 0:
+        overrides.append(Parameter("catch_up", value=float(catch_up)))
+    node = ShaperNode(parameter_overrides=overrides)
     return node, lambda: sum(s.published for s in node.streams)
 
 
-def run_role(role: str, rate: float, seconds: float, executor: str) -> None:
+def _machine(rate: float, seconds: float) -> dict:
+    """No ROS at all: sleep to every period boundary for ``seconds`` and count
+    the periods in which the process woke up -- the most any timer-driven
+    node can publish on this machine without catching up on missed ticks."""
+    period = 1.0 / rate
+    start = time.monotonic()
+    hit, c0 = set(), time.process_time()
+    while (now := time.monotonic()) < start + seconds:
+        hit.add(int((now - start) / period))
+        time.sleep(max(0.0, period - (now - start) % period))
+    return {"cpu_s": time.process_time() - c0, "wall_s": time.monotonic() - start,
+            "outputs": len(hit)}
+
+
+def run_role(role: str, rate: float, seconds: float, executor: str, catch_up: float) -> None:
     """Child process: build one node, measure it, print a JSON line."""
+    if role == "machine":
+        print(json.dumps(_machine(rate, seconds)), flush=True)
+        return
     import rclpy
 
     rclpy.init()
-    node, count = (_bare_node if role == "bare" else _shaper_node)(rate)
+    node, count = (_bare_node(rate) if role == "bare" else _shaper_node(rate, catch_up))
     print(json.dumps(_measure(node, count, seconds, executor)), flush=True)
 
 
@@ -131,7 +157,8 @@ def _driver(channels: int, input_hz: float, stop: threading.Event) -> None:
 
 def _child(role: str, args) -> dict:
     cmd = [sys.executable, __file__, "--role", role, "--rate", str(args.rate),
-           "--seconds", str(args.seconds), "--executor", args.executor]
+           "--seconds", str(args.seconds), "--executor", args.executor,
+           "--catch-up", str(args.catch_up)]
     out = subprocess.run(cmd, check=True, capture_output=True, text=True,
                          timeout=args.seconds + 60).stdout
     return json.loads(out.strip().splitlines()[-1])
@@ -146,10 +173,12 @@ def main(argv=None) -> int:
     p.add_argument("--repeat", type=int, default=1)
     p.add_argument("--executor", choices=("single", "events"), default="single",
                    help="rclpy executor of both nodes (default: single, as rclpy.spin)")
-    p.add_argument("--role", choices=("bare", "shaper"), help=argparse.SUPPRESS)
+    p.add_argument("--catch-up", type=float, default=-1.0, metavar="S",
+                   help="the shaper's catch_up parameter, s (default: the node's default)")
+    p.add_argument("--role", choices=ROLES, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.role:
-        run_role(args.role, args.rate, args.seconds, args.executor)
+        run_role(args.role, args.rate, args.seconds, args.executor, args.catch_up)
         return 0
 
     stop = threading.Event()
@@ -157,10 +186,10 @@ def main(argv=None) -> int:
                               daemon=True)
     driver.start()
     time.sleep(1.0)
-    results = {"bare": [], "shaper": []}
+    results = {role: [] for role in ROLES}
     try:
         for _ in range(args.repeat):
-            for role in ("bare", "shaper"):
+            for role in ROLES:
                 results[role].append(_child(role, args))
     finally:
         stop.set()
@@ -172,7 +201,7 @@ def main(argv=None) -> int:
     print(f"{args.channels} channels at {args.rate:g} Hz, input at {args.input_hz:g} Hz, "
           f"{args.repeat} x {args.seconds:g} s per node, {args.executor} executor")
     achieved = {}
-    for role in ("bare", "shaper"):
+    for role in ROLES:
         cpu, wall, outs = total(role, "cpu_s"), total(role, "wall_s"), total(role, "outputs")
         achieved[role] = outs / (wall * args.rate)
         print(f"  {role:6s}: CPU {cpu:.3f} s over {wall:.2f} s ({100 * cpu / wall:.1f} % of a "
@@ -180,8 +209,9 @@ def main(argv=None) -> int:
     ratio = total("shaper", "cpu_s") / total("bare", "cpu_s")
     print(f"CPU ratio shaper / bare: {ratio:.3f} (target <= 1.5)")
     print(f"shaper rate kept: {100 * achieved['shaper']:.2f} % (target >= 99 %); "
-          f"relative to the bare node's: {100 * achieved['shaper'] / achieved['bare']:.1f} % "
-          "(below 100 % for both means the machine, not the node, dropped timer periods)")
+          f"relative to the bare node's: {100 * achieved['shaper'] / achieved['bare']:.1f} %; "
+          f"the machine itself woke up in {100 * achieved['machine']:.2f} % of the periods "
+          "(a bare loop sleeping to each period boundary)")
     return 0
 
 

@@ -16,6 +16,7 @@ zshaper:
     # extra_omega_n: [62.83]
     # extra_zeta: [0.02]
     # Read-only (set at start only):
+    catch_up: 0.25              # s: a late timer callback still publishes the ticks it missed
     message_type: std_msgs/msg/Float64MultiArray  # type of the default stream
     qos_depth: 10               # reliable, keep-last depth of every topic
     diagnostics_period: 1.0     # s between /diagnostics messages

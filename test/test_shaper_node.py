@@ -277,18 +277,43 @@ def test_refused_values_change_nothing_and_ranges_are_described(ros):
         rig.close()
 
 
-def test_late_tick_advances_every_elapsed_tick(ros):
-    rig = Rig(ros, "/t_late")
+def _late_callback(ros, ns, params, late):
+    """Feed 0 then 1, let one callback come ``late`` ticks late; the rig and
+    the FIR of the held input over those ticks."""
+    rig = Rig(ros, ns, params)
     try:
         h = rig.taps()
         rig.send(arr([0.0]))
         rig.tick()
         rig.send(arr([1.0]))
-        rig.tick(ticks=5)  # one callback for five ticks
+        rig.tick(ticks=late)  # one callback for `late` ticks
+        held = np.array([0.0] + [1.0] * late)[:, None]
+        return rig, fir(h, held, [0.0])[:, 0]
+    except BaseException:
+        rig.close()
+        raise
+
+
+def test_late_callback_publishes_every_missed_tick(ros):
+    rig, expected = _late_callback(ros, "/t_late", {}, 5)
+    try:
+        ros.spin_until(lambda: len(rig.outs["default"]) >= 6, what="caught-up outputs")
         y = data(rig.outs["default"])[:, 0]
-        held = np.array([0.0] + [1.0] * 5)[:, None]
-        assert y[-1] == pytest.approx(fir(h, held, [0.0])[-1, 0], abs=1e-12)
         assert rig.node.overruns == 4
+        np.testing.assert_allclose(y, expected, atol=1e-12)  # sample for sample
+    finally:
+        rig.close()
+
+
+def test_long_stall_publishes_only_up_to_catch_up_ticks(ros):
+    rig, expected = _late_callback(ros, "/t_stall", {"catch_up": 2.0 / RATE}, 6)
+    try:
+        ros.spin_until(lambda: len(rig.outs["default"]) >= 4, what="caught-up outputs")
+        ros.spin_for(0.2)
+        y = data(rig.outs["default"])[:, 0]
+        assert rig.node.overruns == 5
+        # the first tick, then the last three of the six: time is not stretched
+        np.testing.assert_allclose(y, np.concatenate([expected[:1], expected[-3:]]), atol=1e-12)
     finally:
         rig.close()
 

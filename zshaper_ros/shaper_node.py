@@ -27,6 +27,9 @@ Parameters (all declared with a descriptor: description with units, ranges):
                    ``<name>.output`` (default ``<name>/output``)
 ``qos_depth``      read-only; depth of the reliable keep-last QoS of every
                    input and output topic (default 10)
+``catch_up``       read-only; how far back (s) a late timer callback still
+                   publishes the ticks it missed (default 0.25; 0: only the
+                   latest)
 ``diagnostics_period``  read-only; seconds between /diagnostics messages
                    (steady clock, also under sim time)
 =================  =========================================================
@@ -51,8 +54,11 @@ the SetParameters result and changes nothing.
 
 Timing: a timer at ``rate_hz`` on the node clock (``use_sim_time`` works).
 The output is indexed by time, ``n = round((now - t0) * rate_hz)``: a late
-callback advances the filter by every elapsed tick and publishes the latest
-(counted as tick overruns).  A stream publishes nothing before its first
+callback advances the filter by every elapsed tick (counted as tick
+overruns) and publishes the ticks it missed too, oldest first, each with its
+own stamp, those of the last ``catch_up`` seconds (older ones of a longer
+stall are skipped), so downstream sees every tick of the controller-rate
+sequence.  A stream publishes nothing before its first
 input; the first input initializes its history; inputs are held between
 messages.  Topics are reliable, keep-last ``qos_depth``, volatile.
 
@@ -203,6 +209,7 @@ class _Stream:
         self.last_input_ns = self.node.get_clock().now().nanoseconds
 
     def tick(self, k: int, stamp) -> None:
+        """Advance ``k`` ticks; publish the output of the last one."""
         if self.core.initialized:
             self.pub.publish(self.adapter.encode(self.core.tick(k), stamp))
             self.published += 1
@@ -226,6 +233,7 @@ class ShaperNode(Node):
         self._any_stamped = any(s.adapter.stamped for s in self.streams)
         self.overruns = 0
         self.ticks = 0
+        self._catch_up_s = float(self._param("catch_up"))
         self._timer = None
         self._start_timer()
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
@@ -278,6 +286,9 @@ class ShaperNode(Node):
                                       "stream input -> output", read_only=True),
             "qos_depth": rc.int_param(10, "depth of the reliable keep-last QoS of the "
                                       "topics (messages)", 1, 10000, read_only=True),
+            "catch_up": rc.float_param(0.25, "how far back, s, a late timer callback still "
+                                       "publishes the ticks it missed, oldest first "
+                                       "(0: only the latest)", 0.0, 10.0, read_only=True),
             "diagnostics_period": rc.float_param(1.0, "period of /diagnostics, s (steady "
                                                  "clock)", 0.01, 3600.0, read_only=True),
         }
@@ -370,11 +381,18 @@ class ShaperNode(Node):
             self.overruns += k - 1
         self._n_last = n
         self.ticks += k
-        # stamped outputs carry the time of tick n (the callback may be late)
-        stamp = (rc.stamp(self._t0 + round(n * 1e9 / self._rate)) if self._any_stamped
-                 else None)
-        for s in self.streams:
-            s.tick(k, stamp)
+        # A late callback publishes the ticks it missed too, oldest first,
+        # those of the last catch_up seconds (a longer stall advances past
+        # the older ones silently): downstream sees every tick of the
+        # controller-rate sequence, each stamped with its own tick time.
+        published = min(k, int(self._catch_up_s * self._rate + 1e-9) + 1)
+        first = n - published + 1
+        for j in range(first, n + 1):
+            stamp = (rc.stamp(self._t0 + round(j * 1e9 / self._rate)) if self._any_stamped
+                     else None)
+            advance = k - published + 1 if j == first else 1
+            for s in self.streams:
+                s.tick(advance, stamp)
 
     # -- services ----------------------------------------------------------------
     def _on_describe(self, request, response):
