@@ -110,17 +110,23 @@ def data(collector):
 
 def drive(rig, u, changes=None):
     """Feed u[i] before tick i (u[0] also initializes); ``changes`` maps a tick
-    index to a parameter dict set just before it.  Returns the outputs."""
+    index to a parameter dict set just before it.  Returns the outputs and,
+    for every change, (tick, taps in force from it on) as the node reports
+    them; the clock follows the node's rate_hz."""
     changes = changes or {}
+    period, applied = PERIOD_NS, []
     rig.send(arr(u[0]))
     for i, x in enumerate(u):
         if i in changes:
             results = rig.params.set(changes[i])
             assert all(r.successful for r in results), [r.reason for r in results]
+            now = rig.params.get(["enabled", "rate_hz"])
+            period = int(round(1e9 / now["rate_hz"]))
+            applied.append((i, rig.taps() if now["enabled"] else np.array([1.0])))
         if i == 0 or np.any(x != u[i - 1]):
             rig.send(arr(x))
-        rig.tick()
-    return data(rig.outs["default"])
+        rig.tick(period_ns=period)
+    return data(rig.outs["default"]), applied
 
 
 def step_ramp(N):
@@ -139,7 +145,7 @@ def test_step_and_ramp_sample_for_sample(ros):
         h = np.array(d["taps"])
         assert h.sum() == pytest.approx(1.0) and len(h) > 20
         u = step_ramp(len(h) + 60)
-        y = drive(rig, u)
+        y, _ = drive(rig, u)
         np.testing.assert_allclose(y, fir(h, u, u[0]), atol=1e-12)
         np.testing.assert_allclose(y[-1], u[-1], atol=1e-12)
     finally:
@@ -169,18 +175,7 @@ def test_retune_and_enable_mid_motion_is_the_superposition(ros):
         u = step_ramp(len(h0) + 80)
         changes = {12: {"omega_n": 2 * math.pi * 5.0}, 20: {"enabled": False},
                    23: {"enabled": True}, 30: {"shaper": "zvd", "derivatives": 2}}
-        applied = []  # (tick, taps in force from it on), as the node reports them
-        rig.send(arr(u[0]))
-        for i, x in enumerate(u):
-            if i in changes:
-                results = rig.params.set(changes[i])
-                assert all(r.successful for r in results), [r.reason for r in results]
-                enabled = rig.params.get(["enabled"])["enabled"]
-                applied.append((i, rig.taps() if enabled else np.array([1.0])))
-            if i == 0 or np.any(x != u[i - 1]):
-                rig.send(arr(x))
-            rig.tick()
-        y = data(rig.outs["default"])
+        y, applied = drive(rig, u, changes)
         np.testing.assert_allclose(y, superposed(u, u[0], h0, applied), atol=1e-12)
         # continuous: no output step larger than the input's own
         assert np.max(np.abs(np.diff(y, axis=0))) <= np.max(np.abs(np.diff(u, axis=0))) + 1e-12
@@ -195,17 +190,7 @@ def test_rate_change_retimes_and_retunes_bumplessly(ros):
     try:
         h0 = rig.taps()
         u = step_ramp(len(h0) + 40)
-        period, applied = PERIOD_NS, []
-        rig.send(arr(u[0]))
-        for i, x in enumerate(u):
-            if i == 15:
-                assert rig.params.set({"rate_hz": RATE / 2})[0].successful
-                period = 2 * PERIOD_NS
-                applied.append((i, rig.taps()))
-            if i == 0 or np.any(x != u[i - 1]):
-                rig.send(arr(x))
-            rig.tick(period_ns=period)
-        y = data(rig.outs["default"])
+        y, applied = drive(rig, u, {15: {"rate_hz": RATE / 2}})
         assert len(applied[0][1]) < len(h0)  # the same design has fewer taps at half the rate
         np.testing.assert_allclose(y, superposed(u, u[0], h0, applied), atol=1e-12)
         assert rig.node.overruns == 0  # one tick per new period: the timer was retimed
