@@ -209,6 +209,7 @@ def test_sensitivity_json(capsys):
     (["design", "--frequency", "4", "--rate-hz", "9", "--shaper", "ei", "--humps", "2"],
      "the lowest rate that works is"),
     (["design", "--omega-n", "-3"], "omega_n"),
+    (["design", "--frequency", "-1"], "--frequency (Hz) must be a finite number > 0"),
     (["design", "--omega-n", "fast"], "--omega-n"),
     (["design", "--frequency", "4", "--zeta", "1.5"], "zeta"),
     (["design", "--frequency", "4", "--vtol", "0"], "vtol"),

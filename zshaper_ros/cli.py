@@ -22,7 +22,7 @@ import json
 import math
 import sys
 
-from .design import SHAPER_NAMES, Shaper, design, design_modes
+from .design import SHAPER_NAMES, Shaper, check_positive_finite, design, design_modes
 from .realize import Taps, realize
 from .report import design_report, sensitivity_curve
 
@@ -123,7 +123,8 @@ def shaper_from_args(args) -> Shaper:
     if args.omega_n:
         omegas = list(args.omega_n)
     else:
-        omegas = [2.0 * math.pi * f for f in args.frequency]
+        omegas = [2.0 * math.pi * check_positive_finite("--frequency (Hz)", f)
+                  for f in args.frequency]
     zetas = list(args.zeta) if args.zeta else [0.0]
     if len(zetas) == 1:
         zetas = zetas * len(omegas)
