@@ -16,8 +16,8 @@ echo "setting up $venv (ROS 2 Jazzy wheels, numpy, scipy, test tools) ..." >&2
 "$venv/bin/python" -m pip install --quiet --disable-pip-version-check --upgrade pip >&2 2>/dev/null || true
 "$venv/bin/python" -m pip install --quiet --disable-pip-version-check \
   -r "$here/scripts/requirements.txt" 2>&1 | grep -v "is ignored: it is neither a file nor a directory" >&2 || true
-"$venv/bin/python" -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation \
-  -e "$here" 2>&1 | grep -v "is ignored: it is neither a file nor a directory" >&2 || true
+PYTHONWARNINGS=ignore "$venv/bin/python" -m pip install --quiet --disable-pip-version-check \
+  --no-deps --no-build-isolation -e "$here" 2>&1 | grep -v "is ignored: it is neither a file nor a directory" >&2 || true
 "$venv/bin/python" -c "import rclpy, numpy, scipy, pytest, hypothesis, zshaper_ros" \
   || { echo "bootstrap: .venv is incomplete (see pip output above)" >&2; exit 1; }
 echo "$want" > "$stamp"
