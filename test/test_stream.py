@@ -149,7 +149,7 @@ def test_frozen_segments_are_dropped_after_their_duration():
 def test_channels_added_later_initialize_to_their_first_value():
     s = ShaperStream(H2)
     s.set_input([1.0])
-    ys, u0s = [], []
+    ys = []
     for n in range(30):
         if n < 8:
             s.set_input([1.0 + n], index=np.array([0]))

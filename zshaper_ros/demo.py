@@ -44,7 +44,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 from rcl_interfaces.srv import SetParameters
 from std_srvs.srv import Trigger
 
-from .analysis import residual_vibration, taps_vibration
+from .analysis import taps_vibration
 from .design import SHAPER_NAMES
 from .messages import MESSAGE_TYPES, make_adapter
 from .plant import SpringParams, mode_amplitude, residual_amplitude
@@ -472,104 +472,6 @@ def format_table(rows: list[Row], title: str) -> str:
     return "\n".join(lines)
 
 
-def plot(rows: list[Row], design: dict, config: DemoConfig, title: str, path: str) -> None:
-    """Three panels: payload position against time for every stiffness (as
-    the paper's Fig. 13), the residual after the command's arrival in % of
-    the move, and the taps' sensitivity curve with the measured points."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, (ax, rx, bx) = plt.subplots(1, 3, figsize=(15.5, 4.9),
-                                     gridspec_kw={"width_ratios": [1.35, 1.0, 1.0]})
-    cmap = plt.get_cmap("viridis")
-    colors = [cmap(0.88 * i / max(1, len(rows) - 1)) for i in range(len(rows))]
-    D = abs(config.distance)
-    window = config.window()
-    vt = float(design.get("vtol") or config.vtol)
-
-    # (a) the moves
-    first = rows[0].records
-    u, s = first["unshaped"], first["shaped"]
-    ax.plot(u.times(), 1000 * u.progress(), color="0.6", lw=1.0, zorder=1,
-            label=f"unshaped, k = {rows[0].stiffness:g} N/m (swings off scale)")
-    t_end = 0.0
-    for r, c in zip(rows, colors):
-        rec = r.records["shaped"]
-        t_end = max(t_end, rec.transition_s)
-        ax.plot(rec.times(), 1000 * rec.progress(), color=c, lw=1.6, zorder=3,
-                label=f"k = {r.stiffness:g} N/m ({r.frequency_hz:.2f} Hz)")
-    base = (s.command - s.origin) * math.copysign(1.0, s.target - s.origin)
-    ax.step(s.times() - 1.0 / s.rate_hz, 1000 * base, where="post", color="k", lw=0.9,
-            ls="--", zorder=2, label="shaped command (the base follows it linearly)")
-    ax.axhspan(1000 * D * (1 - vt), 1000 * D * (1 + vt), color="C2", alpha=0.13, lw=0,
-               label=f"target ± {100 * vt:g} % of the move")
-    ax.axvline(rows[0].delay_s, color="0.35", lw=0.9, ls=":",
-               label=f"shaped command arrives: delay {rows[0].delay_s:.3f} s")
-    ax.set_xlim(-0.05, t_end + window)
-    ax.set_ylim(-0.12 * 1000 * D, 1.4 * 1000 * D)
-    ax.set_xlabel("time from the start of the move (s)")
-    ax.set_ylabel("payload position x2 (mm)")
-    ax.set_title("(a) point-to-point move, shaped, across the stiffness sweep", fontsize=10)
-    ax.grid(True, color="0.9")
-    ax.legend(fontsize=7.2, loc="lower right", framealpha=0.92)
-
-    # (b) the residual vibration, from the command's arrival
-    for r, c in zip(rows, colors):
-        rec = r.records["shaped"]
-        t = (np.arange(len(rec.payload)) - rec.end + 1) / rec.rate_hz
-        keep = t >= -0.02
-        rx.plot(t[keep], 100 * (rec.progress()[keep] - rec.distance) / rec.distance, color=c,
-                lw=1.4, label=f"k = {r.stiffness:g}: {r.shaped_percent:.2f} % "
-                              f"(taps predict {r.predicted_percent:.2f} %)")
-    rx.axhspan(-100 * vt, 100 * vt, color="C2", alpha=0.13, lw=0)
-    for y in (-100 * vt, 100 * vt):
-        rx.axhline(y, color="0.3", lw=0.9, ls=":")
-    rx.set_xlim(-0.02, window)
-    lim = max(2.2 * 100 * vt, 1.15 * max(r.shaped_peak_percent for r in rows))
-    rx.set_ylim(-lim, lim)
-    rx.set_xlabel("time after the shaped command reached the target (s)")
-    rx.set_ylabel("payload residual (% of the move)")
-    rx.set_title("(b) residual vibration, measured", fontsize=10)
-    rx.grid(True, color="0.9")
-    rx.legend(fontsize=7.2, loc="upper right", framealpha=0.92, ncol=1)
-
-    # (c) the sensitivity of the taps the node applies
-    taps = np.asarray(design["taps"], dtype=float)
-    modes = design.get("modes") or []
-    f_design = modes[0]["frequency_hz"] if modes else rows[0].frequency_hz
-    f_hi = max(2.0 * f_design, 1.15 * max(r.frequency_hz for r in rows))
-    f = np.linspace(0.0, f_hi, 1200)
-    zeta = SpringParams(config.mass, min(config.stiffness), config.damping).zeta
-    bx.plot(f, 100 * taps_vibration(taps, config.rate_hz, 2 * math.pi * f, zeta), color="C0",
-            lw=1.8, label=f"taps at {config.rate_hz:g} Hz")
-    bx.plot(f, 100 * residual_vibration(design["amplitudes"], design["times"],
-                                        2 * math.pi * f, zeta),
-            color="C3", lw=0.9, ls="--", label="impulses")
-    bx.axhline(100 * vt, color="0.3", lw=0.9, ls=":", label=f"V = {100 * vt:g} %")
-    for i, m in enumerate(modes):
-        bx.axvline(m["frequency_hz"], color="C2", lw=1.0,
-                   label="designed at " + ", ".join(f"{x['frequency_hz']:.2f}" for x in modes)
-                   + " Hz" if i == 0 else None)
-    lo, hi = min(r.frequency_hz for r in rows), max(r.frequency_hz for r in rows)
-    bx.axvspan(lo, hi, color="C2", alpha=0.10, lw=0, label="swept band")
-    for r, c in zip(rows, colors):
-        bx.plot([r.frequency_hz], [r.shaped_percent], "o", color=c, mec="k", mew=0.6, ms=7,
-                zorder=5)
-    bx.plot([], [], "o", color="0.6", mec="k", mew=0.6, label="measured on the plant")
-    bx.set_xlim(0, f_hi)
-    bx.set_ylim(0, max(20.0, 3 * 100 * vt, 1.15 * max(r.shaped_percent for r in rows)))
-    bx.set_xlabel("mode frequency (Hz)")
-    bx.set_ylabel("residual vibration (% of unshaped)")
-    bx.set_title("(c) sensitivity of the shaper", fontsize=10)
-    bx.grid(True, color="0.9")
-    bx.legend(fontsize=7.2, loc="upper right", framealpha=0.92)
-    fig.suptitle(title, fontsize=11)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-
-
 # --------------------------------------------------------------------------
 # the command line
 
@@ -674,7 +576,8 @@ def run(args) -> int:
     if not args.quiet and sys.stderr.isatty():
         sys.stderr.write("\n")
     if args.plot:
-        plot(rows, design, config, title, args.plot)
+        from .plotting import plot_demo  # matplotlib, the optional extra
+        plot_demo(rows, design, config, title, args.plot)
     if args.json:
         out = {"title": title, "config": {**asdict(config), "stiffness": list(config.stiffness),
                                           "window_s": config.window()},

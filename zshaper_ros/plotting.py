@@ -4,15 +4,22 @@ and this module only when a picture is asked for).
 :func:`plot_sensitivity` draws the sensitivity curve as the paper's
 Fig. 4, 7 and 9-11 do: residual vibration V in % against frequency in Hz,
 with the tolerance, the design frequencies and the zeros marked, and the
-controller-rate taps' own curve when there are taps.
+controller-rate taps' own curve when there are taps.  :func:`plot_demo`
+draws ``zshaper demo``'s sweep as the paper's Fig. 13 does.
 """
 from __future__ import annotations
 
+import math
+
+import numpy as np
+
+from .analysis import residual_vibration, taps_vibration
 from .design import Shaper
+from .plant import SpringParams
 from .realize import Taps, design_tolerance
 from .report import design_report, sensitivity_curve
 
-__all__ = ["plot_sensitivity", "title_of"]
+__all__ = ["plot_sensitivity", "plot_demo", "title_of"]
 
 
 def title_of(shaper: Shaper) -> str:
@@ -92,3 +99,102 @@ def plot_sensitivity(shaper: Shaper, path, taps: Taps | None = None,
         near.text(0.01, 0.95, f"I({100 * vtol:g} %) = {text}", transform=near.transAxes,
                   va="top", fontsize="small", bbox={"fc": "white", "ec": "0.8"})
     fig.savefig(path)
+
+
+def plot_demo(rows, design: dict, config, title: str, path) -> None:
+    """Three panels: payload position against time for every stiffness (as
+    the paper's Fig. 13), the residual after the command's arrival in % of
+    the move, and the taps' sensitivity curve with the measured points.
+
+    ``rows`` are :class:`zshaper_ros.demo.Row`, ``design`` the shaper node's
+    ``~/describe`` report, ``config`` the :class:`zshaper_ros.demo.DemoConfig`."""
+    from matplotlib import colormaps
+    from matplotlib.figure import Figure  # the optional extra, only when drawing
+
+    fig = Figure(figsize=(15.5, 4.9))
+    ax, rx, bx = fig.subplots(1, 3, gridspec_kw={"width_ratios": [1.35, 1.0, 1.0]})
+    cmap = colormaps["viridis"]
+    colors = [cmap(0.88 * i / max(1, len(rows) - 1)) for i in range(len(rows))]
+    D = abs(config.distance)
+    window = config.window()
+    vt = float(design.get("vtol") or config.vtol)
+
+    # (a) the moves
+    first = rows[0].records
+    u, s = first["unshaped"], first["shaped"]
+    ax.plot(u.times(), 1000 * u.progress(), color="0.6", lw=1.0, zorder=1,
+            label=f"unshaped, k = {rows[0].stiffness:g} N/m (swings off scale)")
+    t_end = 0.0
+    for r, c in zip(rows, colors):
+        rec = r.records["shaped"]
+        t_end = max(t_end, rec.transition_s)
+        ax.plot(rec.times(), 1000 * rec.progress(), color=c, lw=1.6, zorder=3,
+                label=f"k = {r.stiffness:g} N/m ({r.frequency_hz:.2f} Hz)")
+    base = (s.command - s.origin) * math.copysign(1.0, s.target - s.origin)
+    ax.step(s.times() - 1.0 / s.rate_hz, 1000 * base, where="post", color="k", lw=0.9,
+            ls="--", zorder=2, label="shaped command (the base follows it linearly)")
+    ax.axhspan(1000 * D * (1 - vt), 1000 * D * (1 + vt), color="C2", alpha=0.13, lw=0,
+               label=f"target ± {100 * vt:g} % of the move")
+    ax.axvline(rows[0].delay_s, color="0.35", lw=0.9, ls=":",
+               label=f"shaped command arrives: delay {rows[0].delay_s:.3f} s")
+    ax.set_xlim(-0.05, t_end + window)
+    ax.set_ylim(-0.12 * 1000 * D, 1.4 * 1000 * D)
+    ax.set_xlabel("time from the start of the move (s)")
+    ax.set_ylabel("payload position x2 (mm)")
+    ax.set_title("(a) point-to-point move, shaped, across the stiffness sweep", fontsize=10)
+    ax.grid(True, color="0.9")
+    ax.legend(fontsize=7.2, loc="lower right", framealpha=0.92)
+
+    # (b) the residual vibration, from the command's arrival
+    for r, c in zip(rows, colors):
+        rec = r.records["shaped"]
+        t = (np.arange(len(rec.payload)) - rec.end + 1) / rec.rate_hz
+        keep = t >= -0.02
+        rx.plot(t[keep], 100 * (rec.progress()[keep] - rec.distance) / rec.distance, color=c,
+                lw=1.4, label=f"k = {r.stiffness:g}: {r.shaped_percent:.2f} % "
+                              f"(taps predict {r.predicted_percent:.2f} %)")
+    rx.axhspan(-100 * vt, 100 * vt, color="C2", alpha=0.13, lw=0)
+    for y in (-100 * vt, 100 * vt):
+        rx.axhline(y, color="0.3", lw=0.9, ls=":")
+    rx.set_xlim(-0.02, window)
+    lim = max(2.2 * 100 * vt, 1.15 * max(r.shaped_peak_percent for r in rows))
+    rx.set_ylim(-lim, lim)
+    rx.set_xlabel("time after the shaped command reached the target (s)")
+    rx.set_ylabel("payload residual (% of the move)")
+    rx.set_title("(b) residual vibration, measured", fontsize=10)
+    rx.grid(True, color="0.9")
+    rx.legend(fontsize=7.2, loc="upper right", framealpha=0.92, ncol=1)
+
+    # (c) the sensitivity of the taps the node applies
+    taps = np.asarray(design["taps"], dtype=float)
+    modes = design.get("modes") or []
+    f_design = modes[0]["frequency_hz"] if modes else rows[0].frequency_hz
+    f_hi = max(2.0 * f_design, 1.15 * max(r.frequency_hz for r in rows))
+    f = np.linspace(0.0, f_hi, 1200)
+    zeta = SpringParams(config.mass, min(config.stiffness), config.damping).zeta
+    bx.plot(f, 100 * taps_vibration(taps, config.rate_hz, 2 * math.pi * f, zeta), color="C0",
+            lw=1.8, label=f"taps at {config.rate_hz:g} Hz")
+    bx.plot(f, 100 * residual_vibration(design["amplitudes"], design["times"],
+                                        2 * math.pi * f, zeta),
+            color="C3", lw=0.9, ls="--", label="impulses")
+    bx.axhline(100 * vt, color="0.3", lw=0.9, ls=":", label=f"V = {100 * vt:g} %")
+    for i, m in enumerate(modes):
+        bx.axvline(m["frequency_hz"], color="C2", lw=1.0,
+                   label="designed at " + ", ".join(f"{x['frequency_hz']:.2f}" for x in modes)
+                   + " Hz" if i == 0 else None)
+    lo, hi = min(r.frequency_hz for r in rows), max(r.frequency_hz for r in rows)
+    bx.axvspan(lo, hi, color="C2", alpha=0.10, lw=0, label="swept band")
+    for r, c in zip(rows, colors):
+        bx.plot([r.frequency_hz], [r.shaped_percent], "o", color=c, mec="k", mew=0.6, ms=7,
+                zorder=5)
+    bx.plot([], [], "o", color="0.6", mec="k", mew=0.6, label="measured on the plant")
+    bx.set_xlim(0, f_hi)
+    bx.set_ylim(0, max(20.0, 3 * 100 * vt, 1.15 * max(r.shaped_percent for r in rows)))
+    bx.set_xlabel("mode frequency (Hz)")
+    bx.set_ylabel("residual vibration (% of unshaped)")
+    bx.set_title("(c) sensitivity of the shaper", fontsize=10)
+    bx.grid(True, color="0.9")
+    bx.legend(fontsize=7.2, loc="upper right", framealpha=0.92)
+    fig.suptitle(title, fontsize=11)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
