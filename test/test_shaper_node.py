@@ -16,7 +16,7 @@ from geometry_msgs.msg import PointStamped, PoseStamped, Twist, TwistStamped
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 
 from rostest_util import Collector, ParamClient, RosHarness, SimClock, reliable_qos
 from test_stream import fir, superposed
@@ -355,7 +355,14 @@ def test_bad_input_rejected_counted_and_shaping_goes_on(ros):
         assert 0.5 < float(dv["insensitivity"]) < 1.0 and "tick_overruns" in dv
         values = {kv.key: kv.value for kv in st.values}
         assert values["rejected"] == "3" and int(values["messages"]) >= 2
-        assert "input_age_s" in values and st.level != 0
+        assert "input_age_s" in values and st.level == DiagnosticStatus.WARN
+
+        def recovered():  # a later report with no new rejection is OK again
+            return any(x.level == DiagnosticStatus.OK
+                       and {kv.key: kv.value for kv in x.values}["rejected"] == "3"
+                       for m in diags.messages for x in m.status
+                       if x.hardware_id.startswith("/t_bad") and "stream" in x.name)
+        ros.spin_until(recovered, what="diagnostics OK once rejections stop")
     finally:
         ros.node.destroy_subscription(diags.sub)
         rig.close()

@@ -187,6 +187,7 @@ class _Stream:
         self.core = ShaperStream(taps)
         self.received = 0
         self.rejected = 0
+        self.rejected_reported = 0  # rejections already counted in a diagnostics report
         self.published = 0
         self.last_reason = ""
         self.last_input_ns: Optional[int] = None
@@ -430,8 +431,11 @@ class ShaperNode(Node):
             level, message = "ok", "shaping"
             if not s.core.initialized:
                 level, message = "warn", "no input yet"
-            if s.rejected:
-                level, message = "warn", f"{s.rejected} rejected input(s): {s.last_reason}"
+            recent = s.rejected - s.rejected_reported
+            s.rejected_reported = s.rejected
+            if recent:  # warn while rejections go on, not forever after one
+                level, message = "warn", (f"{recent} rejected input(s) since the last report "
+                                          f"({s.rejected} in all): {s.last_reason}")
             statuses.append(rc.status(
                 f"{self.get_name()}: stream {s.name}", hw, level, message,
                 {"message_type": s.type_name, "input": s.sub.topic_name,
