@@ -345,18 +345,18 @@ class LockstepRig:
     def start(self, position: float = 0.0, timeout: float = 30.0) -> None:
         """Wait for the topics to connect, then hold ``position`` until the
         loop runs (payload samples flow)."""
+        # matched on the writers' side (not just seen in the graph), so that
+        # every command and payload from the first on reaches the recorders
         self.spin_until(lambda: self.input_pub.get_subscription_count() >= 1, timeout,
                         "the shaper's input subscription")
-        self.spin_until(lambda: all(s.get_publisher_count() >= 1 for s in self._subs),
-                        timeout, "the command and payload publishers")
-        self.spin_until(lambda: self.shaper_output_subscribers() >= 2, timeout,
-                        "the plant's command subscription")
+        self.spin_until(lambda: all(s.pub.get_subscription_count() >= 2
+                                    for s in self.shaper.streams), timeout,
+                        "the plant's and the recorder's command subscriptions")
+        self.spin_until(lambda: self.plant.pub.get_subscription_count() >= 1, timeout,
+                        "the recorder's payload subscription")
         self.input_pub.publish(self.encode(position))
         self.position = float(position)
         self.spin_until(lambda: len(self.payloads) >= 3, timeout, "the lockstep loop")
-
-    def shaper_output_subscribers(self) -> int:
-        return self.driver.count_subscribers(self._subs[0].topic_name)
 
     def set_parameters(self, node: str, **values) -> None:
         """SetParameters on ``node`` (``plant`` or ``shaper``); ValueError
