@@ -50,6 +50,8 @@ from rcl_interfaces.srv import (DescribeParameters, GetParameters, ListParameter
                                 SetParameters, SetParametersAtomically)
 from rosgraph_msgs.msg import Clock
 
+from zshaper_ros.ros_common import call_service
+
 __all__ = ["RosHarness", "ParamClient", "SimClock", "Collector", "reliable_qos",
            "param_msg", "start_executable", "stop_process", "executable_path"]
 
@@ -105,28 +107,16 @@ class RosHarness:
                 raise AssertionError(f"timed out after {timeout} s waiting for {what}")
             self.executor.spin_once(timeout_sec=0.01)
 
-    def call(self, client, request, timeout: float = 20.0, attempt_s: float = 2.0):
-        """Call a service and spin until the answer arrives.
-
-        Right after discovery a server may already take requests while its
-        response writer has not yet matched this client, so the first answer
-        can be lost: the request is sent again every ``attempt_s`` seconds
-        (every service the tests call is idempotent: the nodes do not
-        re-design for a value they already have)."""
-        end = time.monotonic() + timeout
-        self.spin_until(lambda: client.service_is_ready(), timeout,
-                        f"service {client.srv_name}")
-        while True:
-            future = client.call_async(request)
-            try:
-                self.spin_until(future.done, min(attempt_s, max(0.0, end - time.monotonic())),
-                                f"answer from {client.srv_name}")
-                return future.result()
-            except AssertionError:
-                client.remove_pending_request(future)
-                if time.monotonic() >= end:
-                    raise AssertionError(f"timed out after {timeout} s waiting for an answer "
-                                         f"from {client.srv_name}") from None
+    def call(self, client, request, timeout: float = 20.0):
+        """Call a service and spin until the answer arrives (resent while
+        none comes: :func:`zshaper_ros.ros_common.call_service`; every
+        service the tests call is idempotent, the nodes do not re-design for
+        a value they already have)."""
+        try:
+            return call_service(client, request, lambda t: self.executor.spin_once(timeout_sec=t),
+                                timeout)
+        except TimeoutError as exc:
+            raise AssertionError(str(exc)) from None
 
     def wait_for_publishers(self, topic: str, count: int = 1, timeout: float = 10.0) -> None:
         self.spin_until(lambda: self.node.count_publishers(topic) >= count, timeout,

@@ -49,7 +49,7 @@ from .design import SHAPER_NAMES
 from .messages import MESSAGE_TYPES, make_adapter
 from .plant import SpringParams, mode_amplitude, residual_amplitude
 from .plant_node import PlantNode
-from .ros_common import reliable_qos, stamp
+from .ros_common import call_service, reliable_qos, stamp
 from .shaper_node import DEFAULTS, ShaperNode, plan_design
 
 __all__ = ["add_arguments", "run", "DemoConfig", "LockstepRig", "MoveRecord", "Row",
@@ -323,23 +323,12 @@ class LockstepRig:
                 raise RuntimeError(f"demo: timed out after {timeout:g} s waiting for {what}")
             self.executor.spin_once(timeout_sec=0.05)
 
-    def _call(self, client, request, timeout: float = 30.0, attempt_s: float = 2.0):
-        """Call a service; resend every ``attempt_s`` seconds while no answer
-        comes (right after discovery a server may take a request before its
-        answer can reach us; the calls here are idempotent)."""
-        end = time.monotonic() + timeout
-        self.spin_until(client.service_is_ready, timeout, f"service {client.srv_name}")
-        while True:
-            future = client.call_async(request)
-            try:
-                self.spin_until(future.done, min(attempt_s, max(0.0, end - time.monotonic())),
-                                f"answer of {client.srv_name}")
-                return future.result()
-            except RuntimeError:
-                client.remove_pending_request(future)
-                if time.monotonic() >= end:
-                    raise RuntimeError(f"demo: timed out after {timeout:g} s waiting for the "
-                                       f"answer of {client.srv_name}") from None
+    def _call(self, client, request, timeout: float = 30.0):
+        try:
+            return call_service(client, request,
+                                lambda t: self.executor.spin_once(timeout_sec=t), timeout)
+        except TimeoutError as exc:
+            raise RuntimeError(f"demo: {exc}") from None
 
     # -- what the driver does -------------------------------------------------
     def start(self, position: float = 0.0, timeout: float = 30.0) -> None:

@@ -9,11 +9,14 @@
 * :func:`status`: a ``diagnostic_msgs/DiagnosticStatus`` from a dict;
 * :func:`steady_clock`: a clock for timers that must run under sim time too
   (diagnostics);
+* :func:`call_service`: a service call that survives the first answer being
+  lost right after discovery;
 * :func:`run`: the ``main()`` body of a node: init, spin, clean shutdown on
   Ctrl-C (SIGINT) and SIGTERM.
 """
 from __future__ import annotations
 
+import time
 from typing import Any, Callable, Iterable, Optional, Sequence
 
 from builtin_interfaces.msg import Time
@@ -25,7 +28,8 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 __all__ = ["float_param", "int_param", "string_param", "bool_param", "array_param",
-           "reliable_qos", "stamp", "status", "steady_clock", "run", "LEVELS"]
+           "reliable_qos", "stamp", "status", "steady_clock", "call_service", "run",
+           "LEVELS"]
 
 
 def float_param(default: float, description: str, lo: Optional[float] = None,
@@ -116,6 +120,34 @@ def status(name: str, hardware_id: str, level: str, message: str,
 def steady_clock() -> Clock:
     """A steady (monotonic wall) clock, for timers independent of sim time."""
     return Clock(clock_type=ClockType.STEADY_TIME)
+
+
+def call_service(client, request, spin_once: Callable[[float], None],
+                 timeout: float = 20.0, attempt_s: float = 2.0):
+    """Call a service with ``client``, spinning its node with ``spin_once``
+    (``spin_once(timeout_sec)``), and return the answer.
+
+    Right after discovery a server may take a request before its answer can
+    reach the client, so the request is sent again every ``attempt_s``
+    seconds while no answer comes: use it for idempotent calls only.
+    TimeoutError after ``timeout`` seconds."""
+    end = time.monotonic() + timeout
+    while not client.service_is_ready():
+        if time.monotonic() > end:
+            raise TimeoutError(f"timed out after {timeout:g} s waiting for service "
+                               f"{client.srv_name}")
+        spin_once(0.01)
+    while True:
+        future = client.call_async(request)
+        resend = min(end, time.monotonic() + attempt_s)
+        while not future.done() and time.monotonic() < resend:
+            spin_once(0.01)
+        if future.done():
+            return future.result()
+        client.remove_pending_request(future)
+        if time.monotonic() >= end:
+            raise TimeoutError(f"timed out after {timeout:g} s waiting for the answer of "
+                               f"{client.srv_name}")
 
 
 def run(make_node: Callable[[], Any], args=None) -> int:
