@@ -364,6 +364,7 @@ class ShaperNode(Node):
             self.destroy_timer(self._timer)
         rate = self._plan.config["rate_hz"]
         self._rate = rate
+        self._catch_up_ticks = int(self._catch_up_s * rate + 1e-9)
         self._t0: Optional[int] = None
         self._n_last = -1
         self._timer = self.create_timer(1.0 / rate, self._on_tick)
@@ -386,7 +387,7 @@ class ShaperNode(Node):
         # those of the last catch_up seconds (a longer stall advances past
         # the older ones silently): downstream sees every tick of the
         # controller-rate sequence, each stamped with its own tick time.
-        published = min(k, int(self._catch_up_s * self._rate + 1e-9) + 1)
+        published = min(k, self._catch_up_ticks + 1)
         first = n - published + 1
         for j in range(first, n + 1):
             stamp = (rc.stamp(self._t0 + round(j * 1e9 / self._rate)) if self._any_stamped
