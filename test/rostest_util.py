@@ -50,7 +50,7 @@ from rcl_interfaces.srv import (DescribeParameters, GetParameters, ListParameter
                                 SetParameters, SetParametersAtomically)
 from rosgraph_msgs.msg import Clock
 
-from zshaper_ros.ros_common import call_service
+from zshaper_ros.ros_common import call_service, shutdown_context
 
 __all__ = ["RosHarness", "ParamClient", "SimClock", "Collector", "reliable_qos",
            "param_msg", "start_executable", "stop_process", "executable_path"]
@@ -127,15 +127,8 @@ class RosHarness:
                         f"{count} subscriber(s) on {publisher.topic_name}")
 
     def shutdown(self) -> None:
-        for node in list(self._nodes):
-            try:
-                self.executor.remove_node(node)
-                node.destroy_node()
-            except Exception:  # noqa: BLE001 - best effort at teardown
-                pass
+        shutdown_context(self.executor, self._nodes, self.context)
         self._nodes.clear()
-        self.executor.shutdown()
-        rclpy.shutdown(context=self.context)
 
 
 def param_msg(name: str, value: Any, type_: Optional[Parameter.Type] = None):

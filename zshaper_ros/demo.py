@@ -49,7 +49,7 @@ from .design import SHAPER_NAMES
 from .messages import MESSAGE_TYPES, make_adapter
 from .plant import SpringParams, mode_amplitude, residual_amplitude
 from .plant_node import PlantNode
-from .ros_common import call_service, reliable_qos, stamp
+from .ros_common import call_service, reliable_qos, shutdown_context, stamp
 from .shaper_node import DEFAULTS, ShaperNode, plan_design
 
 __all__ = ["add_arguments", "run", "DemoConfig", "LockstepRig", "MoveRecord", "Row",
@@ -301,14 +301,7 @@ class LockstepRig:
         self.close()
 
     def close(self) -> None:
-        for n in (self.driver, self.shaper, self.plant):
-            try:
-                self.executor.remove_node(n)
-                n.destroy_node()
-            except Exception:  # noqa: BLE001 - best effort at teardown
-                pass
-        self.executor.shutdown()
-        rclpy.try_shutdown(context=self.context)
+        shutdown_context(self.executor, (self.driver, self.shaper, self.plant), self.context)
 
     def _on_command(self, msg) -> None:
         self.commands.append(float(self._cmd_adapter.decode(msg)[1][0]))

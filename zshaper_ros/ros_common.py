@@ -11,6 +11,7 @@
   (diagnostics);
 * :func:`call_service`: a service call that survives the first answer being
   lost right after discovery;
+* :func:`shutdown_context`: tear down an executor's nodes and its context;
 * :func:`run`: the ``main()`` body of a node: init, spin, clean shutdown on
   Ctrl-C (SIGINT) and SIGTERM.
 """
@@ -23,12 +24,14 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType)
+import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 __all__ = ["float_param", "int_param", "string_param", "bool_param", "array_param",
-           "reliable_qos", "stamp", "status", "steady_clock", "call_service", "run",
+           "reliable_qos", "stamp", "status", "steady_clock", "call_service",
+           "shutdown_context", "run",
            "LEVELS"]
 
 
@@ -150,11 +153,23 @@ def call_service(client, request, spin_once: Callable[[float], None],
                                f"{client.srv_name}")
 
 
+def shutdown_context(executor, nodes, context) -> None:
+    """Tear down nodes spun by ``executor`` in ``context`` (best effort:
+    teardown must not mask the error that led to it), then the context."""
+    for node in list(nodes):
+        try:
+            executor.remove_node(node)
+            node.destroy_node()
+        except Exception:  # noqa: BLE001 - best effort at teardown
+            pass
+    executor.shutdown()
+    rclpy.try_shutdown(context=context)
+
+
 def run(make_node: Callable[[], Any], args=None) -> int:
     """Init rclpy, spin the node ``make_node()`` builds, shut down cleanly on
     Ctrl-C (SIGINT) or SIGTERM; returns the exit code (0 on a clean stop,
     1 if the node could not be created)."""
-    import rclpy
     from rclpy.exceptions import (InvalidParameterTypeException,
                                   InvalidParameterValueException)
     from rclpy.executors import ExternalShutdownException
