@@ -1,0 +1,18 @@
+"""A 30-second soak of the installed shaper node (benchmarks/soak.py: 1 kHz,
+32 channels, moving inputs): memory stays bounded and every output is
+finite.  No timing assertion: the figures it prints are for the record."""
+import os
+import sys
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+
+from benchmarks import soak  # noqa: E402
+
+
+def test_soak_30_s_bounded_memory_finite_output():
+    r = soak.soak(minutes=0.5)
+    assert r["outputs"] > 0 and r["inputs"] > 0
+    assert r["non_finite_outputs"] == 0
+    # the resident set once the stream runs and at the end: no growth beyond
+    # allocator noise (a per-tick leak of 200 bytes would add 6 MB)
+    assert r["rss_end_kib"] - r["rss_start_kib"] < 4096, r
