@@ -241,6 +241,29 @@ def test_too_low_a_rate_is_refused_naming_one_that_works(name, rate):
     assert not _works(s, low - 1) or low - 1 <= rate
 
 
+@pytest.mark.parametrize("name,rate", [("ei2", 9.0), ("zvd-2mode", 30.0)])
+def test_refusal_without_the_search_is_one_realization(name, rate, monkeypatch):
+    """find_lowest=False: the same refusal and reason at this rate, no
+    lowest rate, and exactly one realization attempted (a node answers a
+    parameter request between two ticks)."""
+    import zshaper_ros.realize as realize_module
+    s = DESIGNS[name]()
+    with pytest.raises(RateTooLowError) as full:
+        realize(s, rate)
+    attempts = []
+    original = realize_module._attempt
+    monkeypatch.setattr(realize_module, "_attempt",
+                        lambda *a: attempts.append(a[1]) or original(*a))
+    with pytest.raises(RateTooLowError) as quick:
+        realize(s, rate, find_lowest=False)
+    assert attempts == [rate]
+    assert quick.value.lowest_rate_hz is None and quick.value.rate_hz == rate
+    msg = str(quick.value)
+    assert msg.startswith(f"rate_hz {rate:g} is too low for this design")
+    assert "lowest rate" not in msg
+    assert msg.split("): ", 1)[1] in str(full.value)   # the same problem named
+
+
 def test_refused_rate_is_a_value_error():
     with pytest.raises(ValueError, match="rate_hz"):
         realize(design("ei", W4), 5)

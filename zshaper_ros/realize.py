@@ -373,18 +373,26 @@ def _describe(shaper: Shaper) -> str:
     return f"{name}, {modes}" if modes else name
 
 
-def realize(shaper: Shaper, rate_hz: float) -> Taps:
+def realize(shaper: Shaper, rate_hz: float, find_lowest: bool = True) -> Taps:
     """Taps at ``rate_hz`` for ``shaper``: nonnegative, summing to 1, first
     tap at t = 0, cancelling every designed zero (see the module docstring).
 
     Raises :class:`RateTooLowError` (a ValueError) naming the lowest rate
     that works when ``rate_hz`` does not, and ValueError for a rate that is
-    not a finite positive number."""
+    not a finite positive number.  Finding that lowest rate realizes the
+    shaper at every whole-Hz rate down from the ceiling of
+    :func:`lowest_rate` (seconds for a shaper of a high mode); with
+    ``find_lowest=False`` the error says what fails at ``rate_hz`` only
+    (``lowest_rate_hz`` None) and costs no more than one realization: what a
+    node answering a parameter request between two ticks needs."""
     rate = check_positive_finite("rate_hz", rate_hz)
     promise = _Promise.of(shaper)
     taps, problem = _attempt(shaper, rate, promise)
     if problem is None:
         return taps
+    if not find_lowest:
+        raise RateTooLowError(f"rate_hz {rate:g} is too low for this design "
+                              f"({_describe(shaper)}): {problem}", rate, None)
     low = lowest_rate(shaper, above=rate, _promise=promise)
     where = (f"the lowest rate that works is {low:g} Hz" if low is not None
              else "no rate up to 64 times its highest mode frequency works")
