@@ -20,6 +20,7 @@ import pytest
 from zshaper_ros import cli
 from zshaper_ros.analysis import insensitivity, residual_vibration, taps_vibration
 from zshaper_ros.design import design, design_modes
+from zshaper_ros.params import SHAPER_DEFAULTS
 from zshaper_ros.realize import realize
 from zshaper_ros.report import design_report
 
@@ -100,7 +101,8 @@ def test_frequency_is_omega_n_in_hz(capsys):
 def test_several_modes_and_zetas(capsys):
     rep = run_json(["design", "--shaper", "ei", "--frequency", "4", "--frequency", "10",
                     "--zeta", "0.05", "--zeta", "0.02"], capsys)
-    s = design_modes("ei", [W4, 2 * math.pi * 10], [0.05, 0.02])
+    s = design_modes("ei", [W4, 2 * math.pi * 10], [0.05, 0.02],
+                     humps=SHAPER_DEFAULTS["humps"])   # the shaper node's default
     np.testing.assert_allclose(rep["amplitudes"], s.amplitudes, atol=1e-15)
     assert [m["frequency_hz"] for m in rep["modes"]] == pytest.approx([4.0, 10.0])
     assert [m["zeta"] for m in rep["modes"]] == pytest.approx([0.05, 0.02])
@@ -185,7 +187,7 @@ def test_sensitivity_csv_is_eq1(capsys):
     V = np.array([float(r["V"]) for r in rows])
     Vt = np.array([float(r["V_taps"]) for r in rows])
     np.testing.assert_allclose(f, np.linspace(1, 7, 61))
-    s = design("ei", W4)
+    s = design("ei", W4, humps=SHAPER_DEFAULTS["humps"])
     np.testing.assert_allclose(V, residual_vibration(s.amplitudes, s.times, 2 * math.pi * f),
                                rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(Vt, taps_vibration(realize(s, 200).taps, 200, 2 * math.pi * f),
@@ -300,3 +302,10 @@ def test_design_imports_neither_rclpy_nor_matplotlib():
             "sys.exit(10 if bad else rc)")
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr
+
+
+def test_design_defaults_are_the_shaper_nodes():
+    """The command line's design options default to the node's parameters."""
+    args = cli.build_parser().parse_args(["design", "--frequency", "4"])
+    for name in ("shaper", "vtol", "humps", "derivatives"):
+        assert getattr(args, name) == SHAPER_DEFAULTS[name], name

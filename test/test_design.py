@@ -299,7 +299,8 @@ def test_design_modes_one_mode_and_broadcast_zeta():
 def test_bad_parameters_raise_naming_parameter_and_range(shaper, kw, name):
     with pytest.raises(ValueError, match=name) as info:
         design(shaper, **kw)
-    assert any(word in str(info.value) for word in ("> 0", "[0, 1)", "(0, 1)", ">= 1"))
+    assert any(word in str(info.value) for word in ("> 0", "must be a finite number in [",
+                                                   "must be an integer in ["))
 
 
 @pytest.mark.parametrize("call, name", [

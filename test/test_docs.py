@@ -1,16 +1,17 @@
-"""The documentation tells the truth: every parameter the nodes declare is in
-the README's tables and in the shipped parameters files, with the declared
-default and read-only flag, and nothing documented is missing from the
-nodes."""
+"""The documentation tells the truth: the nodes declare exactly the
+parameters of their tables (:mod:`zshaper_ros.params`), with the tables'
+defaults, types, ranges and read-only flags; the README's tables and the
+shipped parameters files say the same."""
 import math
 import re
 from pathlib import Path
 
 import pytest
 import yaml
-from rclpy.exceptions import ParameterUninitializedException
+from rcl_interfaces.msg import ParameterType
 
 from rostest_util import RosHarness
+from zshaper_ros.params import PLANT, SHAPER
 from zshaper_ros.plant_node import PlantNode
 from zshaper_ros.shaper_node import ShaperNode
 
@@ -18,6 +19,10 @@ ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()
 #: declared by every rclpy node, not ours to document
 ROS_OWN = {"use_sim_time", "start_type_description_service"}
+ROS_TYPE = {"string": ParameterType.PARAMETER_STRING, "double": ParameterType.PARAMETER_DOUBLE,
+            "integer": ParameterType.PARAMETER_INTEGER, "bool": ParameterType.PARAMETER_BOOL,
+            "double_array": ParameterType.PARAMETER_DOUBLE_ARRAY,
+            "string_array": ParameterType.PARAMETER_STRING_ARRAY}
 
 
 @pytest.fixture(scope="module")
@@ -27,67 +32,76 @@ def ros():
     h.shutdown()
 
 
-def declared(node):
-    """name -> (default value, read-only) of every parameter ``node`` declares
-    (an empty array, which ROS cannot type, is declared by type only)."""
-    out = {}
-    for name in node.list_parameters([], 0).names:
-        if name in ROS_OWN:
-            continue
-        try:
-            value = node.get_parameter(name).value
-        except ParameterUninitializedException:
-            value = []
-        out[name] = (value, node.describe_parameter(name).read_only)
-    return out
-
-
 def readme_table(heading: str) -> dict:
-    """``| `name` | unit | range | default | meaning |`` rows under a heading."""
+    """name -> [unit, range, default, meaning] of the ``| `name` | ... |``
+    rows under a heading."""
     section = README.split(heading, 1)[1].split("\n## ", 1)[0]
     rows = re.findall(r"^\| `([a-z_.]+)` \|([^\n]*)$", section, flags=re.M)
-    return {name: rest for name, rest in rows}
+    return {name: [c.strip() for c in rest.split("|")][:4] for name, rest in rows}
 
 
-def test_shaper_node_parameters_are_the_readme_table(ros):
-    node = ros.add(ShaperNode(namespace="/t_docs", context=ros.context))
-    params = declared(node)
-    table = readme_table("## The shaper node")
-    assert set(params) == set(table)
-    for name, (value, read_only) in params.items():
-        assert ("read-only" in table[name]) == read_only, name
-        cells = [c.strip() for c in table[name].split("|")]
-        default = cells[2]
-        if isinstance(value, bool):
-            assert default == str(value).lower(), name
-        elif isinstance(value, (int, float)):
-            shown = float(default.split()[0])
-            assert math.isclose(shown, value, rel_tol=1e-3), (name, default, value)
-        elif isinstance(value, str):
-            assert default.strip("`") == value, name
+def numbers(text: str) -> list[float]:
+    """The two bounds of the first ``[lo, hi]`` in ``text``."""
+    m = re.search(r"\[([^,\]]+), ([^\]]+)\]", text)
+    return [float(m.group(1)), float(m.group(2))] if m else []
+
+
+@pytest.mark.parametrize("make, table", [(ShaperNode, SHAPER), (PlantNode, PLANT)],
+                         ids=["shaper", "plant"])
+def test_nodes_declare_their_table(ros, make, table):
+    node = ros.add(make(namespace=f"/t_docs_{make.__name__}", context=ros.context))
+    names = set(node.list_parameters([], 0).names) - ROS_OWN
+    assert names == {p.name for p in table}
+    for p in table:
+        value = node.get_parameter(p.name).value   # every one has a value
+        d = node.describe_parameter(p.name)
+        assert d.type == ROS_TYPE[p.type] and d.read_only == p.read_only, p.name
+        if p.is_array:
+            assert list(value) == list(p.default), p.name
+        else:
+            assert value == p.default and type(value) is type(p.default), p.name
+        assert p.description in d.description and p.unit in d.description, p.name
+        if p.range is not None and p.type == "double":
+            r = d.floating_point_range[0]
+            assert (r.from_value, r.to_value) == tuple(map(float, p.range)), p.name
+        elif p.range is not None and p.type == "integer":
+            r = d.integer_range[0]
+            assert (r.from_value, r.to_value) == tuple(p.range), p.name
+        for choice in p.allowed or ():
+            assert choice in d.additional_constraints, p.name
+
+
+@pytest.mark.parametrize("heading, table", [("## The shaper node", SHAPER),
+                                            ("## The plant node", PLANT)],
+                         ids=["shaper", "plant"])
+def test_readme_tables_are_the_parameter_tables(heading, table):
+    rows = readme_table(heading)
+    assert set(rows) == {p.name for p in table}
+    for p in table:
+        unit, limits, default, meaning = rows[p.name]
+        assert unit.replace("·", " ") == p.unit, p.name
+        assert ("read-only" in limits) == p.read_only, p.name
+        if p.range is not None:
+            assert numbers(limits) == pytest.approx(list(p.range), rel=1e-12), (p.name, limits)
+        if p.name == "shaper":
+            assert all(f"`{c}`" in limits for c in p.allowed)
+        if p.type == "bool":
+            assert default == str(p.default).lower(), p.name
+        elif p.type in ("double", "integer"):
+            assert math.isclose(float(default.split()[0]), p.default, rel_tol=1e-3), p.name
+        elif p.type == "string":
+            assert default.strip("`") == p.default, p.name
         else:  # arrays: empty by default
-            assert default == "`[]`" and not value, name
+            assert default == "`[]`" and not p.default, p.name
+        assert meaning, p.name
 
 
-def test_shaper_yaml_sets_declared_parameters_to_the_defaults(ros):
-    node = ros.add(ShaperNode(namespace="/t_docs2", context=ros.context))
-    params = declared(node)
-    shipped = yaml.safe_load((ROOT / "config" / "shaper.yaml").read_text())
-    values = shipped["zshaper"]["ros__parameters"]
-    assert set(values) <= set(params)
+@pytest.mark.parametrize("path, key, table", [("shaper.yaml", "zshaper", SHAPER),
+                                              ("plant.yaml", "/**", PLANT)],
+                         ids=["shaper", "plant"])
+def test_shipped_parameters_files_set_table_parameters_to_their_defaults(path, key, table):
+    values = yaml.safe_load((ROOT / "config" / path).read_text())[key]["ros__parameters"]
+    defaults = {p.name: p.default for p in table}
+    assert set(values) <= set(defaults)
     for name, value in values.items():
-        assert value == pytest.approx(params[name][0]) if isinstance(value, float) \
-            else value == params[name][0], name
-
-
-def test_plant_node_parameters_are_documented(ros):
-    node = ros.add(PlantNode(namespace="/t_docs3", context=ros.context))
-    params = declared(node)
-    section = README.split("## The plant node", 1)[1].split("\n## ", 1)[0]
-    for name in params:
-        assert f"`{name}`" in section, name
-    shipped = yaml.safe_load((ROOT / "config" / "plant.yaml").read_text())
-    values = shipped["/**"]["ros__parameters"]
-    assert set(values) <= set(params)
-    for name, value in values.items():
-        assert value == params[name][0], name
+        assert value == pytest.approx(defaults[name]), name

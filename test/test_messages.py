@@ -8,9 +8,10 @@ from geometry_msgs.msg import PointStamped, PoseStamped, Twist, TwistStamped
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
 
-from zshaper_ros.messages import (ADAPTERS, MESSAGE_TYPES, BadMessage, make_adapter,
+from zshaper_ros.messages import (ADAPTERS, MESSAGE_TYPES, BadMessage, MessageEncoder,
+                                  PayloadView, make_adapter,
                                   normalize_type_name)
-from zshaper_ros.stream import apply_update
+from zshaper_ros.messages import apply_update
 
 
 def test_registry_and_names():
@@ -153,3 +154,49 @@ def test_pose_bad_quaternion_rejected(q, why):
         a.decode(pose(q))
     # the reference for sign alignment is unchanged
     assert a.decode(pose((0, 0, 0, -1)))[1][6] == 1.0
+
+
+def test_joint_state_output_names_and_values_stay_paired_in_unsorted_order():
+    """Joints first seen in an unsorted order (z, b, m): the output lists
+    them in that order, and every value stays with its joint's name."""
+    a = make_adapter("sensor_msgs/msg/JointState")
+    held = np.zeros(0)
+    for msg in (js("zb", position=[26, 2]), js("m", position=[13]),
+                js("bmz", position=[2.5, 13.5, 26.5])):
+        index, values = a.decode(msg)
+        held = apply_update(held, index, values, a.n_channels)
+    out = a.encode(held)
+    assert out.name == ["z", "b", "m"]
+    assert dict(zip(out.name, out.position)) == {"z": 26.5, "b": 2.5, "m": 13.5}
+
+
+def test_message_encoder_makes_new_messages_of_the_adapters_layout():
+    enc = MessageEncoder("sensor_msgs/msg/JointState", joints=("b", "a"))
+    first, second = enc([1.0, 2.0], stamp_ns=3_000_000_001), enc([5.0, 6.0])
+    assert first is not second and list(first.position) == [1.0, 2.0]
+    assert first.name == ["b", "a"] and first.header.stamp.sec == 3
+    assert first.header.stamp.nanosec == 1
+    assert enc.position(0.5).position.tolist() == [0.5, 0.0]
+    pose = MessageEncoder("geometry_msgs/msg/PoseStamped")
+    assert pose.rest.tolist() == [0, 0, 0, 0, 0, 0, 1.0]     # at rest: unit quaternion
+    arr = MessageEncoder("std_msgs/msg/Float64MultiArray", channels=3)
+    assert arr.n_channels == 3 and list(arr([1.0, 2.0, 3.0]).data) == [1.0, 2.0, 3.0]
+
+
+def test_payload_view_follows_joint_positions_and_returns_position_and_velocity():
+    cmd = make_adapter("sensor_msgs/msg/JointState")
+    view = PayloadView(cmd)
+    msg = js("ba", position=[2, 1], velocity=[0, 0])
+    cmd.decode(msg)
+    view.update(msg)
+    assert [cmd.channel_names[i] for i in view.positions] == ["b.position", "a.position"]
+    out = view.encode(np.array([2.0, 1.0]), np.array([0.2, 0.1]))
+    assert out.name == ["b", "a"] and list(out.position) == [2.0, 1.0]
+    assert list(out.velocity) == [0.2, 0.1]
+    flat = make_adapter("std_msgs/msg/Float64MultiArray")
+    fview = PayloadView(flat)
+    m = Float64MultiArray(data=[1.0, 2.0])
+    flat.decode(m)
+    fview.update(m)
+    assert fview.positions.tolist() == [0, 1]
+    assert list(fview.encode(np.array([3.0, 4.0]), np.zeros(2)).data) == [3.0, 4.0]

@@ -19,8 +19,7 @@ from std_srvs.srv import Trigger
 
 from rostest_util import (Collector, ParamClient, RosHarness, SimClock, reliable_qos,
                           start_executable, stop_process)
-from zshaper_ros.demo import MessageEncoder
-from zshaper_ros.messages import MESSAGE_TYPES, make_adapter
+from zshaper_ros.messages import MESSAGE_TYPES, MessageEncoder, make_adapter
 from zshaper_ros.plant import SpringParams, TwoMassPlant
 from zshaper_ros.plant_node import PlantNode
 
@@ -395,3 +394,43 @@ def test_joint_appearing_later_joins_at_rest(ros):
     np.testing.assert_array_equal([m.position[0] for m in got], pos_a)
     np.testing.assert_array_equal([m.velocity[0] for m in got], vel_a)
     assert all(m.position[1] == -0.3 and m.velocity[1] == 0.0 for m in got[25:])
+
+
+def test_a_change_refused_after_validation_changes_nothing(ros):
+    """The plant validates in its on-set callback and applies only after the
+    set: when a later on-set callback refuses the change, nothing moved."""
+    from rcl_interfaces.msg import SetParametersResult
+    plant = make_plant(ros, "/veto", simulate_clock=True, rate_hz=RATE)
+    try:
+        plant.add_on_set_parameters_callback(
+            lambda ps: SetParametersResult(successful=False, reason="vetoed"))
+        timer, rate = plant.timer, plant.rate_hz
+        r = plant.set_parameters_atomically([Parameter("stiffness", value=700.0),
+                                             Parameter("rate_hz", value=250.0),
+                                             Parameter("idle_period", value=0.2)])
+        assert not r.successful and r.reason == "vetoed"
+        assert plant.plant.params.stiffness == 632.0 and plant.rate_hz == rate
+        assert plant.sim.rate_hz == rate and plant.watchdog.idle_period == 0.05
+        assert plant.timer is timer
+    finally:
+        ros.remove(plant)
+
+
+def test_changes_apply_after_the_set_with_one_timer_restart(ros):
+    for simulate in (False, True):
+        plant = make_plant(ros, f"/apply{int(simulate)}", simulate_clock=simulate,
+                           rate_hz=RATE)
+        try:
+            timer = plant.timer
+            r = plant.set_parameters_atomically([Parameter("stiffness", value=700.0),
+                                                 Parameter("rate_hz", value=250.0),
+                                                 Parameter("lockstep_timeout", value=2)])
+            assert r.successful, r.reason
+            assert plant.plant.params.stiffness == 700.0 and plant.rate_hz == 250.0
+            assert plant.sim.rate_hz == 250.0 and plant.watchdog.lockstep_timeout == 2.0
+            assert plant.get_parameter("lockstep_timeout").value == 2.0   # an int taken as
+            assert plant.timer is not timer                               # the double
+            period = plant.timer.timer_period_ns
+            assert period == (plant.watchdog.check_period() * 1e9 if simulate else 4_000_000)
+        finally:
+            ros.remove(plant)

@@ -19,7 +19,7 @@ from zshaper_ros.analysis import residual_vibration
 from zshaper_ros.design import design, design_modes, ei
 from zshaper_ros.realize import RateTooLowError, realize
 
-omega_n = st.floats(0.1, 5000.0).map(float)
+omega_n = st.floats(0.5, 5000.0).map(float)   # times 0.2 ... 5 stays in range
 zeta_any = st.floats(0.0, 0.95)
 zeta_ei = st.floats(0.0, 0.3)
 vtol = st.floats(0.005, 0.3)

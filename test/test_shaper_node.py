@@ -303,6 +303,42 @@ def test_long_stall_publishes_only_up_to_catch_up_ticks(ros):
         rig.close()
 
 
+def test_jittered_callbacks_publish_one_output_per_tick(ros):
+    """The first callback 1 us late (it starts the node's timeline), the next
+    ones on time, so 1 us early on that timeline: still exactly one output
+    per tick, no overrun, sample for sample."""
+    rig = Rig(ros, "/t_jitter")
+    try:
+        h = rig.taps()
+        rig.send(arr([0.0]))
+        rig.tick(period_ns=PERIOD_NS + 1_000)
+        rig.send(arr([1.0]))
+        rig.tick(period_ns=PERIOD_NS - 1_000)
+        for _ in range(4):
+            rig.tick()
+        y = data(rig.outs["default"])[:, 0]
+        assert len(y) == 6 and rig.node.overruns == 0 and rig.node.ticks == 6
+        held = np.array([0.0] + [1.0] * 5)[:, None]
+        np.testing.assert_allclose(y, fir(h, held, [0.0])[:, 0], atol=1e-12)
+    finally:
+        rig.close()
+
+
+def test_diagnostics_is_a_query_and_publishing_marks_rejections_reported(ros):
+    rig = Rig(ros, "/t_diagq", params={"diagnostics_period": 3600.0})
+    try:
+        rig.send(arr([0.0]))
+        rig.send(arr([math.nan]), accepted=False)
+        stream = lambda m: [x for x in m.status if "stream" in x.name][0]  # noqa: E731
+        first, again = rig.node.diagnostics(), rig.node.diagnostics()
+        assert stream(first).level == stream(again).level == DiagnosticStatus.WARN
+        assert stream(first).message == stream(again).message
+        rig.node.publish_diagnostics()
+        assert stream(rig.node.diagnostics()).level == DiagnosticStatus.OK
+    finally:
+        rig.close()
+
+
 def test_reset_forgets_and_next_input_initializes(ros):
     rig = Rig(ros, "/t_reset")
     try:
@@ -493,7 +529,8 @@ def test_bad_joint_state_and_quaternion_rejected(ros):
 # the parameter set -> design step, without ROS
 
 def test_plan_design_refusals_name_the_parameter():
-    from zshaper_ros.shaper_node import DEFAULTS, MAX_TAPS, plan_design
+    from zshaper_ros.params import SHAPER_DEFAULTS as DEFAULTS
+    from zshaper_ros.plan import MAX_TAPS, plan_design
     cases = [({"extra_omega_n": [30.0], "extra_zeta": [0.1, 0.2]}, "extra_zeta"),
              ({"extra_omega_n": [0.0]}, "extra_omega_n"),
              ({"rate_hz": math.nan}, "rate_hz"),
@@ -506,7 +543,8 @@ def test_plan_design_refusals_name_the_parameter():
 
 
 def test_plan_design_effective_taps():
-    from zshaper_ros.shaper_node import DEFAULTS, plan_design
+    from zshaper_ros.params import SHAPER_DEFAULTS as DEFAULTS
+    from zshaper_ros.plan import plan_design
     on = plan_design(DEFAULTS)
     assert on.effective.length == len(on.taps.taps) and on.report["taps"] == on.taps.taps.tolist()
     for change in ({"enabled": False}, {"shaper": "none"}):

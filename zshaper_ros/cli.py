@@ -10,7 +10,8 @@
 
 ``--frequency HZ`` may replace ``--omega-n``; either may be repeated for
 several modes (with ``--zeta`` once per mode, or once for all).  Errors are
-one line on stderr (``zshaper: error: ...``) and exit status 2.  The JSON of
+one line on stderr (``zshaper: error: ...``) and exit status 2.  The defaults
+are the shaper node's (:data:`zshaper_ros.params.SHAPER`).  The JSON of
 a design is :func:`zshaper_ros.report.design_report`.  Nothing here imports
 rclpy, except ``zshaper demo``, which loads :mod:`zshaper_ros.demo` when run.
 """
@@ -23,6 +24,8 @@ import math
 import sys
 
 from .design import SHAPER_NAMES, Shaper, check_positive_finite, design, design_modes
+from .limits import ZETA
+from .params import SHAPER_DEFAULTS as NODE
 from .realize import Taps, realize
 from .report import design_report, sensitivity_curve
 
@@ -47,7 +50,7 @@ class _Parser(argparse.ArgumentParser):
 
 def _add_design_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("design")
-    g.add_argument("--shaper", choices=SHAPER_NAMES, default="ei",
+    g.add_argument("--shaper", choices=SHAPER_NAMES, default=NODE["shaper"],
                    help="shaper type (default: %(default)s)")
     modes = g.add_mutually_exclusive_group(required=True)
     modes.add_argument("--omega-n", type=float, action="append", metavar="RAD_S",
@@ -55,12 +58,13 @@ def _add_design_options(p: argparse.ArgumentParser) -> None:
     modes.add_argument("--frequency", type=float, action="append", metavar="HZ",
                        help="natural frequency in Hz, instead of --omega-n; repeat for several")
     g.add_argument("--zeta", type=float, action="append", metavar="ZETA",
-                   help="damping ratio in [0, 1): once for all modes or once per mode "
-                        "(default: 0)")
-    g.add_argument("--vtol", type=float, default=0.05,
-                   help="vibration tolerance V, a fraction (default: %(default)s = 5 %%)")
-    g.add_argument("--humps", type=int, default=1, help="EI hump count (default: %(default)s)")
-    g.add_argument("--derivatives", type=int, default=1, metavar="N",
+                   help=f"damping ratio in [{ZETA[0]:g}, {ZETA[1]:g}]: once for all modes "
+                        f"or once per mode (default: {NODE['zeta']:g})")
+    g.add_argument("--vtol", type=float, default=NODE["vtol"],
+                   help="vibration tolerance V, a fraction (default: %(default)s)")
+    g.add_argument("--humps", type=int, default=NODE["humps"],
+                   help="EI hump count (default: %(default)s)")
+    g.add_argument("--derivatives", type=int, default=NODE["derivatives"], metavar="N",
                    help="ZVD order: 1 ZVD, 2 ZVDD, ... (default: %(default)s)")
     g.add_argument("--rate-hz", type=float, metavar="HZ",
                    help="controller rate: also realize the shaper as FIR taps at this rate")
@@ -125,7 +129,7 @@ def shaper_from_args(args) -> Shaper:
     else:
         omegas = [2.0 * math.pi * check_positive_finite("--frequency (Hz)", f)
                   for f in args.frequency]
-    zetas = list(args.zeta) if args.zeta else [0.0]
+    zetas = list(args.zeta) if args.zeta else [NODE["zeta"]]
     if len(zetas) == 1:
         zetas = zetas * len(omegas)
     elif len(zetas) != len(omegas):

@@ -40,17 +40,18 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.logging import LoggingSeverity, set_logger_level
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.serialization import deserialize_message, serialize_message
 from rcl_interfaces.srv import SetParameters
 from std_srvs.srv import Trigger
 
 from .analysis import taps_vibration
 from .design import SHAPER_NAMES
-from .messages import MESSAGE_TYPES, make_adapter
+from .messages import MESSAGE_TYPES, MessageEncoder, make_adapter
+from .params import PLANT_DEFAULTS as PLANT, SHAPER_DEFAULTS as SHAPER
+from .plan import plan_design
 from .plant import SpringParams, mode_amplitude, residual_amplitude
 from .plant_node import PlantNode
-from .ros_common import call_service, reliable_qos, shutdown_context, stamp
-from .shaper_node import DEFAULTS, ShaperNode, plan_design
+from .ros_common import call_service, reliable_qos, shutdown_context
+from .shaper_node import ShaperNode
 
 __all__ = ["add_arguments", "run", "DemoConfig", "LockstepRig", "MoveRecord", "Row",
            "sweep", "ensure_loopback_env", "MessageEncoder", "PAPER_STIFFNESS"]
@@ -58,7 +59,6 @@ __all__ = ["add_arguments", "run", "DemoConfig", "LockstepRig", "MoveRecord", "R
 #: The paper's sweep, 632 ... 1068 N/m (4.0 ... 5.2 Hz with m = 1 kg).
 PAPER_STIFFNESS = tuple(float(k) for k in np.linspace(632.0, 1068.0, 5))
 NAMESPACE = "/zshaper_demo"
-JOINT = "payload_joint"
 
 
 # --------------------------------------------------------------------------
@@ -68,16 +68,16 @@ JOINT = "payload_joint"
 class DemoConfig:
     """What the demo runs: the shaper's parameters, the plant and the moves."""
 
-    shaper: str = "ei"
-    omega_n: float = 2.0 * math.pi * 4.0
-    zeta: float = 0.0
-    vtol: float = 0.05
-    humps: int = 2
-    derivatives: int = 1
-    rate_hz: float = 500.0
+    shaper: str = SHAPER["shaper"]
+    omega_n: float = SHAPER["omega_n"]
+    zeta: float = SHAPER["zeta"]
+    vtol: float = SHAPER["vtol"]
+    humps: int = SHAPER["humps"]
+    derivatives: int = SHAPER["derivatives"]
+    rate_hz: float = SHAPER["rate_hz"]
     stiffness: tuple = PAPER_STIFFNESS
-    mass: float = 1.0
-    damping: float = 0.0
+    mass: float = PLANT["mass"]
+    damping: float = PLANT["damping"]
     distance: float = 0.1
     window_s: Optional[float] = None
     message_type: str = "sensor_msgs/msg/JointState"
@@ -100,7 +100,7 @@ class DemoConfig:
 
     def validate(self) -> None:
         """ValueError naming what is wrong, before anything starts."""
-        plan_design({**DEFAULTS, **self.shaper_params()})
+        plan_design({**SHAPER, **self.shaper_params()})
         if not self.stiffness:
             raise ValueError("stiffness: give at least one value")
         for k in self.stiffness:
@@ -117,45 +117,6 @@ def ensure_loopback_env(environ=os.environ) -> None:
     localhost and a ROS_DOMAIN_ID of this run's own (must precede rclpy.init)."""
     environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     environ.setdefault("ROS_DOMAIN_ID", str(100 + os.getpid() % 100))
-
-
-class MessageEncoder:
-    """Messages of ``type_name`` from channel vectors (through the adapters
-    of :mod:`zshaper_ros.messages`): ``channels`` joints' positions for
-    JointState (named ``joints``), ``channels`` entries for
-    Float64MultiArray, every field of the fixed types (a PoseStamped at
-    rest has the identity orientation).  Each call returns a new message."""
-
-    def __init__(self, type_name: str, channels: int = 1, joints=None):
-        self.adapter = make_adapter(type_name)
-        proto = self.adapter.msg_class()
-        name = self.adapter.type_name
-        if name == "sensor_msgs/msg/JointState":
-            proto.name = list(joints) if joints else (
-                [JOINT] if channels == 1 else [f"joint{i}" for i in range(channels)])
-            proto.position = [0.0] * len(proto.name)
-        elif name == "std_msgs/msg/Float64MultiArray":
-            proto.data = [0.0] * channels
-        elif name == "geometry_msgs/msg/PoseStamped":
-            proto.pose.orientation.w = 1.0
-        _, rest = self.adapter.decode(proto)
-        #: the channel values of a message at rest at zero
-        self.rest = np.array(rest, dtype=float)
-
-    @property
-    def n_channels(self) -> int:
-        return self.adapter.n_channels
-
-    def __call__(self, values, stamp_ns: Optional[int] = None):
-        msg = self.adapter.encode(np.asarray(values, dtype=float),
-                                  None if stamp_ns is None else stamp(stamp_ns))
-        return deserialize_message(serialize_message(msg), type(msg))   # encode reuses one
-
-    def position(self, x: float):
-        """A message with the first channel at ``x``, the others at rest."""
-        values = self.rest.copy()
-        values[0] = x
-        return self(values)
 
 
 # --------------------------------------------------------------------------
@@ -478,27 +439,33 @@ def _positive(text: str) -> float:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of ``zshaper demo``."""
+    d = DemoConfig()   # the defaults: the shaper node's and the plant node's
     g = parser.add_argument_group("shaper (the shaper node's parameters)")
-    g.add_argument("--shaper", choices=SHAPER_NAMES, default="ei", help="default: ei")
-    g.add_argument("--humps", type=int, default=2, help="EI hump count (default 2)")
-    g.add_argument("--vtol", type=float, default=0.05,
-                   help="EI vibration tolerance V, a fraction (default 0.05)")
-    g.add_argument("--zeta", type=float, default=0.0, help="design damping ratio (default 0)")
-    g.add_argument("--derivatives", type=int, default=1, help="ZVD order (default 1)")
+    g.add_argument("--shaper", choices=SHAPER_NAMES, default=d.shaper,
+                   help="default: %(default)s")
+    g.add_argument("--humps", type=int, default=d.humps,
+                   help="EI hump count (default %(default)s)")
+    g.add_argument("--vtol", type=float, default=d.vtol,
+                   help="EI vibration tolerance V, a fraction (default %(default)s)")
+    g.add_argument("--zeta", type=float, default=d.zeta,
+                   help="design damping ratio (default %(default)s)")
+    g.add_argument("--derivatives", type=int, default=d.derivatives,
+                   help="ZVD order (default %(default)s)")
     f = g.add_mutually_exclusive_group()
     f.add_argument("--frequency", type=_positive, metavar="HZ",
-                   help="design frequency in Hz (default 4)")
+                   help=f"design frequency in Hz (default {d.omega_n / (2 * math.pi):g})")
     f.add_argument("--omega-n", type=_positive, metavar="RAD_S",
                    help="design frequency in rad/s")
-    g.add_argument("--rate-hz", type=_positive, default=500.0,
-                   help="controller rate of the shaper and the plant (default 500)")
+    g.add_argument("--rate-hz", type=_positive, default=d.rate_hz,
+                   help="controller rate of the shaper and the plant (default %(default)g)")
     p = parser.add_argument_group("plant and moves")
     p.add_argument("--stiffness", type=_positive, nargs="+", metavar="K",
                    default=list(PAPER_STIFFNESS),
                    help="spring stiffness values, N/m (default: 632 ... 1068, five values)")
-    p.add_argument("--mass", type=_positive, default=1.0, help="payload mass, kg (default 1)")
-    p.add_argument("--damping", type=float, default=0.0,
-                   help="damper, N s/m (default 0)")
+    p.add_argument("--mass", type=_positive, default=d.mass,
+                   help="payload mass, kg (default %(default)g)")
+    p.add_argument("--damping", type=float, default=d.damping,
+                   help="damper, N s/m (default %(default)g)")
     p.add_argument("--distance", type=float, default=0.1, help="move, m (default 0.1)")
     p.add_argument("--window", type=_positive, metavar="S",
                    help="residual window after the command arrives, s "
@@ -515,7 +482,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def config_from_args(args) -> DemoConfig:
     omega = (args.omega_n if args.omega_n is not None
-             else 2.0 * math.pi * (args.frequency if args.frequency is not None else 4.0))
+             else 2.0 * math.pi * args.frequency if args.frequency is not None
+             else DemoConfig.omega_n)
     return DemoConfig(shaper=args.shaper, omega_n=omega, zeta=args.zeta, vtol=args.vtol,
                       humps=args.humps, derivatives=args.derivatives, rate_hz=args.rate_hz,
                       stiffness=tuple(args.stiffness), mass=args.mass, damping=args.damping,
@@ -525,7 +493,7 @@ def config_from_args(args) -> DemoConfig:
 
 def _title(config: DemoConfig) -> str:
     from .plotting import title_of
-    plan = plan_design({**DEFAULTS, **config.shaper_params()})
+    plan = plan_design({**SHAPER, **config.shaper_params()})
     return (f"zshaper demo: {title_of(plan.shaper)}, {config.rate_hz:g} Hz, "
             f"m = {config.mass:g} kg, c = {config.damping:g} N s/m")
 

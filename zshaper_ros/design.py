@@ -30,6 +30,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from .analysis import residual_vibration
+from . import limits
 
 __all__ = [
     "Mode", "Zero", "Shaper", "SHAPERS", "SHAPER_NAMES",
@@ -119,34 +120,20 @@ def check_positive_finite(name: str, value: float) -> float:
     return v
 
 
+def _check_omega(omega_n: float) -> float:
+    return limits.check_float("omega_n", omega_n, limits.OMEGA_N)
+
+
 def _check_zeta(zeta: float) -> float:
-    try:
-        z = float(zeta)
-    except (TypeError, ValueError):
-        raise ValueError(f"zeta must be in [0, 1), got {zeta!r}") from None
-    if not (0.0 <= z < 1.0):
-        raise ValueError(f"zeta must be in [0, 1), got {zeta!r}")
-    return z
+    return limits.check_float("zeta", zeta, limits.ZETA)
 
 
 def _check_vtol(vtol: float) -> float:
-    try:
-        v = float(vtol)
-    except (TypeError, ValueError):
-        raise ValueError(f"vtol must be in (0, 1), got {vtol!r}") from None
-    if not (0.0 < v < 1.0):
-        raise ValueError(f"vtol must be in (0, 1), got {vtol!r}")
-    return v
+    return limits.check_float("vtol", vtol, limits.VTOL)
 
 
 def _check_count(name: str, value: int) -> int:
-    try:
-        ok = not isinstance(value, bool) and float(value).is_integer() and int(value) >= 1
-    except (TypeError, ValueError, OverflowError):
-        ok = False
-    if not ok:
-        raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
-    return int(value)
+    return limits.check_int(name, value, getattr(limits, name.upper()))
 
 
 # --------------------------------------------------------------------------
@@ -218,7 +205,7 @@ def _zero_repeated(omega_n: float, zeta: float, n: int) -> Shaper:
 
 def zv(omega_n: float, zeta: float = 0.0) -> Shaper:
     """Zero Vibration: one zero on the mode's pole (eq. 9-10)."""
-    return _zero_repeated(check_positive_finite("omega_n", omega_n), _check_zeta(zeta), 0)
+    return _zero_repeated(_check_omega(omega_n), _check_zeta(zeta), 0)
 
 
 def zvd(omega_n: float, zeta: float = 0.0, derivatives: int = 1) -> Shaper:
@@ -226,7 +213,7 @@ def zvd(omega_n: float, zeta: float = 0.0, derivatives: int = 1) -> Shaper:
 
     The zero of multiplicity n + 1 makes V and its first n derivatives in
     omega vanish at omega_n, for any damping; duration (n + 1) T."""
-    return _zero_repeated(check_positive_finite("omega_n", omega_n), _check_zeta(zeta),
+    return _zero_repeated(_check_omega(omega_n), _check_zeta(zeta),
                           _check_count("derivatives", derivatives))
 
 
@@ -288,7 +275,7 @@ def ei(omega_n: float, zeta: float = 0.0, vtol: float = 0.05, humps: int = 1) ->
     gain, leaves its humps below ``vtol`` (V(omega_n) = 4.2 % for a 5 %
     one-hump EI at zeta = 0.05, 2.4 % at 0.2), so its band is narrower.
     """
-    omega_n = check_positive_finite("omega_n", omega_n)
+    omega_n = _check_omega(omega_n)
     zeta = _check_zeta(zeta)
     vtol = _check_vtol(vtol)
     humps = _check_count("humps", humps)
@@ -540,7 +527,7 @@ def design(shaper: str = "ei", omega_n: float = 2 * math.pi * 4.0, zeta: float =
     tolerance at which the insensitivity I(V) is reported."""
     if shaper not in SHAPER_NAMES:
         raise ValueError(f"shaper must be one of {', '.join(SHAPER_NAMES)}, got {shaper!r}")
-    omega_n = check_positive_finite("omega_n", omega_n)
+    omega_n = _check_omega(omega_n)
     zeta = _check_zeta(zeta)
     vtol = _check_vtol(vtol)
     humps = _check_count("humps", humps)

@@ -11,7 +11,7 @@ Usage::
     sub = node.create_subscription(adapter.msg_class, "input", cb, qos)
     ...
     index, values = adapter.decode(msg)   # raises BadMessage (a ValueError)
-    held = stream.apply_update(held, index, values, adapter.n_channels)
+    held = apply_update(held, index, values, adapter.n_channels)
     ...
     pub.publish(adapter.encode(held, stamp))  # stamp: builtin_interfaces Time
 
@@ -46,17 +46,26 @@ Channel layout per type (``adapter.channel_names`` spells it out):
 Stamped outputs carry the stamp given to ``encode`` (the tick time) and the
 ``frame_id`` of the latest accepted input.  Every adapter rejects NaN/Inf.
 ``reset()`` forgets everything learned from earlier messages (length,
-joints, previous quaternion, frame).
+joints, previous quaternion, frame).  ``adapter.prototype(...)`` is a
+message at rest at zero (a unit quaternion for a pose).
+
+Built on the adapters: :class:`MessageEncoder` makes new messages of a type
+from channel vectors (the demo's and the tests' publishers);
+:class:`PayloadView` is the plant's view of a command type: which channels
+are positions to follow, and the payload message back (for JointState,
+position and velocity per joint).
 """
 from __future__ import annotations
 
 import array
-from typing import Optional
+import copy
+from typing import Optional, Sequence
 
 import numpy as np
+from builtin_interfaces.msg import Time
 
 __all__ = ["BadMessage", "Adapter", "ADAPTERS", "MESSAGE_TYPES", "make_adapter",
-           "normalize_type_name"]
+           "normalize_type_name", "apply_update", "stamp", "MessageEncoder", "PayloadView"]
 
 
 class BadMessage(ValueError):
@@ -69,6 +78,30 @@ def normalize_type_name(name: str) -> str:
     if len(parts) == 2:
         parts = [parts[0], "msg", parts[1]]
     return "/".join(parts)
+
+
+def stamp(nanoseconds: int) -> Time:
+    """``builtin_interfaces/Time`` of integer nanoseconds."""
+    sec, nsec = divmod(int(nanoseconds), 1_000_000_000)
+    return Time(sec=sec, nanosec=nsec)
+
+
+def apply_update(held: np.ndarray, index: Optional[np.ndarray], values: np.ndarray,
+                 n_channels: int) -> np.ndarray:
+    """``held`` with ``values`` written at ``index`` (None: all channels), as
+    an adapter's ``decode`` returns them.
+
+    ``held`` grows to ``n_channels`` first if needed (new channels are the
+    ones this update sets).  Returns ``held`` itself when it did not grow."""
+    if len(held) < n_channels:
+        grown = np.zeros(n_channels)
+        grown[:len(held)] = held
+        held = grown
+    if index is None:
+        held[:len(values)] = values
+    else:
+        held[index] = values
+    return held
 
 
 def _float_field(msg, field: str, n: int) -> np.ndarray:
@@ -124,6 +157,11 @@ class Adapter:
                 self._out.header.stamp = stamp
             self._out.header.frame_id = self.frame_id
         return self._out
+
+    def prototype(self, channels: int = 1, joints: Optional[Sequence[str]] = None):
+        """A new message of this type at rest at zero (``channels`` entries
+        for a variable layout; the joints named ``joints`` for JointState)."""
+        return self.msg_class()
 
     # -- hooks ---------------------------------------------------------------
     channel_names: list = []
@@ -226,6 +264,11 @@ class PoseStampedAdapter(_FixedAdapter):
         self.frame_id = msg.header.frame_id
         return None, values
 
+    def prototype(self, channels: int = 1, joints=None):
+        msg = self.msg_class()
+        msg.pose.orientation.w = 1.0
+        return msg
+
     def _write(self, out, values: np.ndarray) -> None:
         v = values.copy()
         norm = float(np.linalg.norm(v[3:]))
@@ -257,6 +300,9 @@ class Float64MultiArrayAdapter(Adapter):
     @property
     def n_channels(self) -> int:
         return self._n or 0
+
+    def prototype(self, channels: int = 1, joints=None):
+        return self.msg_class(data=[0.0] * int(channels))
 
     def decode(self, msg):
         values = np.array(msg.data, dtype=np.float64)
@@ -305,6 +351,14 @@ class JointStateAdapter(Adapter):
     def joints(self) -> list[str]:
         """Known joints, in output order."""
         return list(self._joints)
+
+    #: the joint of a one-channel prototype without names
+    DEFAULT_JOINT = "payload_joint"
+
+    def prototype(self, channels: int = 1, joints=None):
+        names = list(joints) if joints else (
+            [self.DEFAULT_JOINT] if channels == 1 else [f"joint{i}" for i in range(channels)])
+        return self.msg_class(name=names, position=[0.0] * len(names))
 
     def decode(self, msg):
         names = tuple(msg.name)
@@ -403,3 +457,90 @@ def make_adapter(type_name: str) -> Adapter:
     except KeyError:
         raise ValueError(f"message_type must be one of {', '.join(MESSAGE_TYPES)}, "
                          f"got {type_name!r}") from None
+
+
+# --------------------------------------------------------------------------
+# built on the adapters
+
+class MessageEncoder:
+    """New messages of ``type_name`` from channel vectors: the layout of
+    ``adapter.prototype(channels, joints)`` (JointState: the positions of
+    ``joints``; Float64MultiArray: ``channels`` entries; the fixed types:
+    every field).  Each call returns a new message."""
+
+    def __init__(self, type_name: str, channels: int = 1,
+                 joints: Optional[Sequence[str]] = None):
+        self.adapter = make_adapter(type_name)
+        _, rest = self.adapter.decode(self.adapter.prototype(channels, joints))
+        #: the channel values of a message at rest at zero
+        self.rest = np.array(rest, dtype=float)
+
+    @property
+    def n_channels(self) -> int:
+        return self.adapter.n_channels
+
+    def __call__(self, values, stamp_ns: Optional[int] = None):
+        """A message of channel ``values``; a stamped type's header gets
+        ``stamp_ns`` (integer nanoseconds)."""
+        msg = self.adapter.encode(np.asarray(values, dtype=float),
+                                  None if stamp_ns is None else stamp(stamp_ns))
+        return copy.deepcopy(msg)   # encode fills one preallocated message
+
+    def position(self, x: float):
+        """A message with the first channel at ``x``, the others at rest."""
+        values = self.rest.copy()
+        values[0] = x
+        return self(values)
+
+
+_POSITION = ".position"
+
+
+class PayloadView:
+    """Which command channels are positions to follow, and how the payload
+    goes back into a message of the command's type.
+
+    Every channel is a position, and the payload message has the command's
+    layout - except for JointState, where the ``<joint>.position`` channels
+    are followed and the payload carries position and velocity per joint.
+    """
+
+    def __init__(self, command_adapter: Adapter):
+        self.cmd = command_adapter
+        self.out = make_adapter(command_adapter.type_name)
+        self.joint_state = isinstance(command_adapter, JointStateAdapter)
+        self._key = None
+        #: command channel indices of the positions followed
+        self.positions = np.zeros(0, dtype=np.intp)
+
+    def update(self, msg) -> None:
+        """Learn the layout from an accepted command ``msg``."""
+        if not self.joint_state:
+            if self._key != self.cmd.n_channels:
+                self.out.reset()
+                self.out.decode(msg)          # same layout, frame and length
+                self._key = self.cmd.n_channels
+                self.positions = np.arange(self.cmd.n_channels, dtype=np.intp)
+            self.out.frame_id = self.cmd.frame_id
+            return
+        names = self.cmd.channel_names
+        if self._key != len(names):
+            followed = [(i, n[:-len(_POSITION)]) for i, n in enumerate(names)
+                        if n.endswith(_POSITION)]
+            self.positions = np.array([i for i, _ in followed], dtype=np.intp)
+            joints = [j for _, j in followed]
+            proto = self.out.msg_class(name=joints, position=[0.0] * len(joints),
+                                       velocity=[0.0] * len(joints))
+            self.out.reset()
+            self._out_index, _ = self.out.decode(proto)
+            self._key = len(names)
+        self.out.frame_id = self.cmd.frame_id
+
+    def encode(self, position: np.ndarray, velocity: np.ndarray, stamp=None):
+        """The payload message of the followed channels' ``position`` and
+        ``velocity`` (preallocated and reused, as ``Adapter.encode``)."""
+        if not self.joint_state:
+            return self.out.encode(position, stamp)
+        values = np.empty(self.out.n_channels)
+        values[self._out_index] = np.concatenate((position, velocity))
+        return self.out.encode(values, stamp)

@@ -29,6 +29,8 @@ from functools import lru_cache
 import numpy as np
 from scipy.linalg import expm
 
+from . import limits
+
 __all__ = [
     "PARAMETER_RANGES", "check_parameter", "SpringParams", "discretize", "TwoMassPlant",
     "SimClock", "residual_amplitude", "mode_amplitude",
@@ -40,7 +42,7 @@ PARAMETER_RANGES: dict[str, tuple[float, float]] = {
     "mass": (1e-6, 1e6),          # kg
     "stiffness": (1e-6, 1e9),     # N/m
     "damping": (0.0, 1e6),        # N s/m
-    "rate_hz": (1.0, 100000.0),   # Hz
+    "rate_hz": limits.RATE_HZ,    # Hz
 }
 
 

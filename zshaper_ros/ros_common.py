@@ -1,11 +1,12 @@
 """Small helpers shared by the ROS nodes (the thin shell around the pure core).
 
-* parameter descriptors with units and ranges: :func:`float_param`,
-  :func:`int_param`, :func:`string_param`, :func:`bool_param`,
-  :func:`array_param` (each returns ``(default, ParameterDescriptor)`` for
-  ``node.declare_parameter(name, *spec)``);
+* the parameters of a node's table (:mod:`zshaper_ros.params`):
+  :func:`declare_table` declares them with their descriptors (units, ranges,
+  read-only), every one with a value, and takes a value written in another
+  type for the same number (:func:`coerce`: ``30`` for ``30.0``);
 * :func:`reliable_qos`: the nodes' QoS (reliable, keep-last, volatile);
-* :func:`stamp`: a ``builtin_interfaces/Time`` from integer nanoseconds;
+* :func:`stamp`: a ``builtin_interfaces/Time`` from integer nanoseconds (from
+  :mod:`zshaper_ros.messages`);
 * :func:`status`: a ``diagnostic_msgs/DiagnosticStatus`` from a dict;
 * :func:`steady_clock`: a clock for timers that must run under sim time too
   (diagnostics);
@@ -18,91 +19,121 @@
 from __future__ import annotations
 
 import time
-from typing import Any, Callable, Iterable, Optional, Sequence
+from typing import Any, Callable, Iterable, Optional
 
-from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                ParameterType)
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-__all__ = ["float_param", "int_param", "string_param", "bool_param", "array_param",
-           "reliable_qos", "stamp", "status", "steady_clock", "call_service",
-           "shutdown_context", "run",
-           "LEVELS"]
+from .messages import stamp
+from .params import Param
+
+__all__ = ["descriptor", "coerce", "declare", "declare_table", "reliable_qos", "stamp",
+           "status", "steady_clock", "call_service", "shutdown_context", "run", "LEVELS"]
 
 
-def float_param(default: float, description: str, lo: Optional[float] = None,
-                hi: Optional[float] = None, read_only: bool = False):
-    """A double parameter; ``lo``/``hi`` give a FloatingPointRange (inclusive)."""
-    d = ParameterDescriptor(description=description, type=ParameterType.PARAMETER_DOUBLE,
-                            read_only=read_only)
-    if lo is not None or hi is not None:
-        d.floating_point_range = [FloatingPointRange(
-            from_value=float(-1e308 if lo is None else lo),
-            to_value=float(1e308 if hi is None else hi), step=0.0)]
-    return float(default), d
-
-
-def int_param(default: int, description: str, lo: Optional[int] = None,
-              hi: Optional[int] = None, read_only: bool = False):
-    """An integer parameter; ``lo``/``hi`` give an IntegerRange (step 1)."""
-    d = ParameterDescriptor(description=description, type=ParameterType.PARAMETER_INTEGER,
-                            read_only=read_only)
-    if lo is not None or hi is not None:
-        d.integer_range = [IntegerRange(from_value=int(-2 ** 62 if lo is None else lo),
-                                        to_value=int(2 ** 62 if hi is None else hi), step=1)]
-    return int(default), d
-
-
-def string_param(default: str, description: str, choices: Optional[Sequence[str]] = None,
-                 read_only: bool = False):
-    """A string parameter; ``choices`` go into ``additional_constraints``."""
-    d = ParameterDescriptor(description=description, type=ParameterType.PARAMETER_STRING,
-                            read_only=read_only)
-    if choices:
-        d.additional_constraints = "one of: " + ", ".join(choices)
-    return str(default), d
-
-
-def bool_param(default: bool, description: str, read_only: bool = False):
-    d = ParameterDescriptor(description=description, type=ParameterType.PARAMETER_BOOL,
-                            read_only=read_only)
-    return bool(default), d
-
-
-_ARRAY_TYPES = {
-    "double": (Parameter.Type.DOUBLE_ARRAY, ParameterType.PARAMETER_DOUBLE_ARRAY),
-    "string": (Parameter.Type.STRING_ARRAY, ParameterType.PARAMETER_STRING_ARRAY),
-    "integer": (Parameter.Type.INTEGER_ARRAY, ParameterType.PARAMETER_INTEGER_ARRAY),
+_ROS_TYPES = {
+    "string": Parameter.Type.STRING, "double": Parameter.Type.DOUBLE,
+    "integer": Parameter.Type.INTEGER, "bool": Parameter.Type.BOOL,
+    "double_array": Parameter.Type.DOUBLE_ARRAY, "string_array": Parameter.Type.STRING_ARRAY,
 }
+_ARRAYS = (Parameter.Type.BYTE_ARRAY, Parameter.Type.BOOL_ARRAY, Parameter.Type.INTEGER_ARRAY,
+           Parameter.Type.DOUBLE_ARRAY, Parameter.Type.STRING_ARRAY)
 
 
-def array_param(kind: str, default: Optional[Iterable] = None, description: str = "",
-                constraints: str = "", read_only: bool = False):
-    """An array parameter (``kind``: double, string, integer).  An empty
-    default declares the type only (ROS cannot infer it from ``[]``); read
-    such a parameter with ``node.get_parameter(name).value or []``."""
-    ptype, msg_type = _ARRAY_TYPES[kind]
-    d = ParameterDescriptor(description=description, type=msg_type, read_only=read_only,
-                            additional_constraints=constraints)
-    default = list(default or [])
-    return (default if default else ptype), d
+def descriptor(spec: Param, read_only: Optional[bool] = None) -> ParameterDescriptor:
+    """The ROS descriptor of a parameter of the table: type, description
+    with unit, inclusive range, allowed values, read-only flag."""
+    d = ParameterDescriptor(description=spec.text(), type=_ROS_TYPES[spec.type].value,
+                            read_only=spec.read_only if read_only is None else read_only,
+                            additional_constraints=spec.constraint_text())
+    if spec.range is not None and spec.type == "double":
+        d.floating_point_range = [FloatingPointRange(
+            from_value=float(spec.range[0]), to_value=float(spec.range[1]), step=0.0)]
+    elif spec.range is not None and spec.type == "integer":
+        d.integer_range = [IntegerRange(from_value=int(spec.range[0]),
+                                        to_value=int(spec.range[1]), step=1)]
+    return d
+
+
+def coerce(param: Parameter, spec: Optional[Param]) -> Parameter:
+    """``param`` in the type of ``spec`` when it is the same value written in
+    another type: an integer for a double (``30`` for ``30.0``), integers for
+    a double array, an empty array of any type (or, from a parameters file,
+    no value) for an empty array.  Anything else is returned unchanged, so
+    that rclpy refuses a wrong type (a string or a bool for a number) with
+    its reason."""
+    if spec is None:
+        return param
+    want = _ROS_TYPES[spec.type]
+    have = param.type_
+    if have == want:
+        return param
+    if want == Parameter.Type.DOUBLE and have == Parameter.Type.INTEGER:
+        return Parameter(param.name, want, float(param.value))
+    if spec.is_array and have in _ARRAYS + (Parameter.Type.NOT_SET,) and not param.value:
+        return Parameter(param.name, want, [])
+    if want == Parameter.Type.DOUBLE_ARRAY and have == Parameter.Type.INTEGER_ARRAY:
+        return Parameter(param.name, want, [float(v) for v in param.value])
+    return param
+
+
+def declare(node, spec: Param, name: Optional[str] = None, default: Any = None):
+    """Declare one parameter of the table on ``node`` (``name`` and
+    ``default`` replace the table's, for the per-stream parameters) and
+    return its value.
+
+    The value always exists from the declaration on, also for an empty array
+    (declared as an empty array of its type), so GetParameters and
+    ``ros2 param dump`` see every parameter.  An override (parameters file,
+    ``parameter_overrides``) written in another type for the same value is
+    taken as :func:`coerce` says."""
+    name = name or spec.name
+    value = spec.default if default is None else default
+    overrides = node._parameter_overrides   # rclpy reads them before any declaration
+    if name in overrides:
+        overrides[name] = coerce(overrides[name], spec)
+    if not spec.is_array:
+        return node.declare_parameter(name, value, descriptor(spec)).value
+    if name in overrides and overrides[name].type_ == _ROS_TYPES[spec.type]:
+        value = overrides[name].value
+    value = list(value or [])
+    if value:
+        return list(node.declare_parameter(name, value, descriptor(spec),
+                                           ignore_override=True).value)
+    # rclpy infers a type from a value and cannot type [] (it takes a byte
+    # array): declare the type, set the typed empty array, then make it
+    # read-only if it is
+    node.declare_parameter(name, _ROS_TYPES[spec.type], descriptor(spec, read_only=False),
+                           ignore_override=True)
+    result = node.set_parameters([Parameter(name, _ROS_TYPES[spec.type], [])])[0]
+    if not result.successful:  # pragma: no cover - an empty array is always valid here
+        raise ValueError(f"{name}: {result.reason}")
+    if spec.read_only:
+        node.set_descriptor(name, descriptor(spec))
+    return []
+
+
+def declare_table(node, table: Iterable[Param]) -> dict:
+    """Declare every parameter of ``table`` (see :func:`declare`) and make
+    ``node`` take every later value of such a parameter in its type as
+    :func:`coerce` says (SetParameters, SetParametersAtomically, ``ros2 param
+    set/load``); returns name -> value.  Call it once per node (rclpy joins
+    the lists its pre-set callbacks return)."""
+    specs = {p.name: p for p in table}
+    values = {name: declare(node, p) for name, p in specs.items()}
+    node.add_pre_set_parameters_callback(
+        lambda params: [coerce(p, specs.get(p.name)) for p in params])
+    return values
 
 
 def reliable_qos(depth: int = 10) -> QoSProfile:
     """Reliable, keep-last ``depth``, volatile: the topics of the nodes."""
     return QoSProfile(depth=int(depth), reliability=ReliabilityPolicy.RELIABLE,
                       history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.VOLATILE)
-
-
-def stamp(nanoseconds: int) -> Time:
-    """``builtin_interfaces/Time`` of integer nanoseconds."""
-    sec, nsec = divmod(int(nanoseconds), 1_000_000_000)
-    return Time(sec=sec, nanosec=nsec)
 
 
 LEVELS = {"ok": DiagnosticStatus.OK, "warn": DiagnosticStatus.WARN,

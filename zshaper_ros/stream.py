@@ -35,24 +35,9 @@ from typing import Optional
 
 import numpy as np
 
-__all__ = ["SparseTaps", "ShaperStream", "apply_update"]
+from .messages import apply_update
 
-
-def apply_update(held: np.ndarray, index: Optional[np.ndarray], values: np.ndarray,
-                 n_channels: int) -> np.ndarray:
-    """``held`` with ``values`` written at ``index`` (None: all channels).
-
-    ``held`` grows to ``n_channels`` first if needed (new channels are the
-    ones this update sets).  Returns ``held`` itself when it did not grow."""
-    if len(held) < n_channels:
-        grown = np.zeros(n_channels)
-        grown[:len(held)] = held
-        held = grown
-    if index is None:
-        held[:len(values)] = values
-    else:
-        held[index] = values
-    return held
+__all__ = ["SparseTaps", "ShaperStream"]
 
 
 class SparseTaps:

@@ -1,0 +1,76 @@
+"""The design a parameter set stands for (pure, no ROS).
+
+:func:`plan_design` takes the shaper node's design parameters (the keys of
+:data:`zshaper_ros.params.DESIGN_PARAMETERS`), validates every one against
+the parameter table (:mod:`zshaper_ros.params`) and the combination (extra
+arrays of matching lengths, a rate that realizes the design, a shaper not too
+long for the rate), designs the shaper, realizes it at ``rate_hz`` and
+returns a :class:`Plan`: what the streams apply and what ``~/describe``
+reports.  The shaper node validates a parameter change by planning it and
+applies the plan after the set.
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+
+from .design import Shaper, design_modes
+from .params import DESIGN_PARAMETERS, SHAPER, table_by_name
+from .realize import Taps, realize
+from .report import design_report
+from .stream import SparseTaps
+
+__all__ = ["Plan", "plan_design", "design_json", "MAX_TAPS"]
+
+#: Longest tap sequence accepted (ring buffer rows).
+MAX_TAPS = 1 << 20
+
+_TABLE = table_by_name(SHAPER)
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A validated parameter set and the design it stands for."""
+
+    config: dict
+    shaper: Shaper
+    taps: Taps
+    #: what the streams apply: the realized taps, or [1] when disabled/none
+    effective: SparseTaps
+    #: :func:`zshaper_ros.report.design_report` of the design and its taps
+    report: dict
+
+
+def plan_design(config: dict) -> Plan:
+    """Validate a full set of design parameters and design it.
+
+    ``config`` holds every name of :data:`~zshaper_ros.params.DESIGN_PARAMETERS`
+    (other keys are ignored).  ValueError naming the parameter and the
+    reason otherwise."""
+    missing = [n for n in DESIGN_PARAMETERS if n not in config]
+    if missing:
+        raise ValueError(f"missing design parameters: {', '.join(missing)}")
+    c = {n: _TABLE[n].check(config[n]) for n in DESIGN_PARAMETERS}
+    extra_w, extra_z = c["extra_omega_n"], c["extra_zeta"]
+    if extra_z and len(extra_z) != len(extra_w):
+        raise ValueError(f"extra_zeta must be empty or have one entry per extra_omega_n "
+                         f"({len(extra_z)} != {len(extra_w)})")
+    rate = c["rate_hz"]
+    shaper = design_modes(c["shaper"], [c["omega_n"]] + extra_w,
+                          [c["zeta"]] + (extra_z or [0.0] * len(extra_w)),
+                          vtol=c["vtol"], humps=c["humps"], derivatives=c["derivatives"])
+    n_taps = int(math.floor(shaper.duration * rate)) + 2
+    if n_taps > MAX_TAPS:
+        raise ValueError(f"the shaper lasts {shaper.duration:.4g} s, {n_taps} taps at rate_hz "
+                         f"{rate:g} Hz (at most {MAX_TAPS}): raise omega_n or lower rate_hz")
+    taps = realize(shaper, rate)
+    active = c["enabled"] and c["shaper"] != "none"
+    effective = SparseTaps(taps) if active else SparseTaps.identity()
+    return Plan(c, shaper, taps, effective, design_report(shaper, taps))
+
+
+def design_json(plan: Plan) -> str:
+    """``~/describe``'s answer: the design report (the keys of ``zshaper
+    design --json``, taps at the node's rate) plus ``enabled``."""
+    return json.dumps(dict(plan.report, enabled=bool(plan.config["enabled"])))
