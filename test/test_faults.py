@@ -388,13 +388,15 @@ def test_sim_time_jumping_back_resumes_on_the_new_timeline(ros, reset_to_ns):
         u[M + 20:] = (-0.5, 2.0, 0.0)  # a new move on the new timeline
         sh.send(point(*u[0]))
         for i in range(N):
-            if i == M:                 # the simulator restarts its clock
-                clock.now_ns = reset_to_ns
-                clock.publish()
-                reset_index = len(sh.out)
             if i in (5, M + 20):
                 sh.send(point(*u[i]))
-            drive_ticks(ros, clock, sh.out, period)
+            if i == M:   # the simulator restarts its clock: that time is tick 0 of its timeline
+                reset_index = len(sh.out)
+                clock.now_ns = reset_to_ns
+                clock.advance_until(0, lambda: len(sh.out) > reset_index, timeout=20,
+                                    what="the first tick on the new timeline")
+            else:
+                drive_ticks(ros, clock, sh.out, period)
         y = values(sh.out)
         assert np.isfinite(y).all()
         lo, hi = u.min(axis=0), u.max(axis=0)
@@ -403,7 +405,7 @@ def test_sim_time_jumping_back_resumes_on_the_new_timeline(ros, reset_to_ns):
         stamps = [stamp_ns(m) for m in sh.out.messages]
         assert np.all(tick_gaps(stamps[:reset_index], period) == 1)
         assert np.all(tick_gaps(stamps[reset_index:], period) == 1)
-        assert reset_to_ns < stamps[reset_index] <= reset_to_ns + 2 * period
+        assert stamps[reset_index] == reset_to_ns and len(y) == N
         # the filter went on through the reset: one tick per period of either timeline
         np.testing.assert_allclose(y, fir(h, u, u[0]), atol=1e-12)
         np.testing.assert_allclose(y[-1], u[-1], atol=1e-12)
@@ -429,7 +431,7 @@ def _rss_bounded(samples: list[int], what: str) -> None:
     """The resident set late in the run is no larger than early in it plus a
     margin well below what a per-event leak would add."""
     early, late = samples[0], samples[-1]
-    assert late - early < 16 * 1024, f"{what}: RSS grew from {early} to {late} kB ({samples})"
+    assert late - early < 8 * 1024, f"{what}: RSS grew from {early} to {late} kB ({samples})"
 
 
 def test_retune_flood_every_request_answered_rate_kept_memory_bounded(ros):
@@ -448,7 +450,7 @@ def test_retune_flood_every_request_answered_rate_kept_memory_bounded(ros):
         sent = answered = accepted = refused = 0
         last_accepted = {"omega_n": 25.13, "humps": 2}
         rss, lat = [], []
-        next_input = 0.0
+        next_input, next_rss = 0.0, t0 + 1.0
         while time.monotonic() - t0 < seconds:
             # every fifth request asks for something impossible: refused
             if sent % 5 == 4:
@@ -478,12 +480,13 @@ def test_retune_flood_every_request_answered_rate_kept_memory_bounded(ros):
                 assert not any(r.successful for r in results)
                 assert all(r.reason for r in results)
                 refused += 1
-            if sent % 200 == 0:
+            if time.monotonic() >= next_rss:        # once a second
                 rss.append(sh.rss())
+                next_rss += 1.0
         rss.append(sh.rss())
         ros.spin_for(0.5)
         print(f"retune flood: {sent} requests in {seconds:g} s, {answered} answered, "
-              f"{accepted} accepted, {refused} refused; RSS kB {rss[0]} -> {rss[-1]}; "
+              f"{accepted} accepted, {refused} refused; RSS kB {rss}; "
               f"answer ms median {np.median(lat)*1e3:.1f} max {max(lat)*1e3:.1f}")
         assert answered == sent and refused > 0 and accepted > 0
         # the design in force is the last accepted one
@@ -516,7 +519,7 @@ def test_input_flood_at_20x_the_rate_latest_value_wins(ros):
         sh.send(point(0.0))
         start_rss = sh.rss()
         t0 = time.monotonic()
-        sent, rss = 0, []
+        sent, rss, next_rss = 0, [], t0 + 1.0
         while True:
             t = time.monotonic() - t0
             if t >= seconds:
@@ -525,8 +528,9 @@ def test_input_flood_at_20x_the_rate_latest_value_wins(ros):
             while sent < due:                       # catch up with the 20x schedule
                 sent += 1
                 sh.pub.publish(point(sent * 1e-4, -sent * 1e-4, 1.0))
-            if sent % 2000 == 0:
+            if time.monotonic() >= next_rss:        # once a second
                 rss.append(sh.rss())
+                next_rss += 1.0
             ros.spin_once(0.0)
         last = sent * 1e-4
         sh.pub.publish(point(last, -last, 1.0))     # the last value, repeated
@@ -537,7 +541,7 @@ def test_input_flood_at_20x_the_rate_latest_value_wins(ros):
         received = sh.received()
         print(f"input flood: {sent + 1} inputs in {seconds:g} s at {rate} Hz ticks "
               f"({(sent + 1) / (seconds * rate):.1f} per tick), {received} counted by the "
-              f"node; RSS kB {start_rss} -> {rss[-1]}")
+              f"node; RSS kB {start_rss} before, {rss}")
         y = values(sh.out)
         assert np.isfinite(y).all()
         assert np.all(np.diff(y[:, 0]) >= -1e-12) and np.all(y[:, 0] <= last + 1e-12)
@@ -545,7 +549,7 @@ def test_input_flood_at_20x_the_rate_latest_value_wins(ros):
         np.testing.assert_allclose(y[-1], (last, -last, 1.0), rtol=0, atol=1e-12)
         gaps = tick_gaps([stamp_ns(m) for m in sh.out.messages], period)
         assert gaps.max() <= catch_up * rate, f"ticks lost: a gap of {gaps.max()} ticks"
-        _rss_bounded([start_rss] + rss, "input flood")
+        _rss_bounded(rss, "input flood")
     finally:
         code, _, err = sh.close()
     assert code == 0, err

@@ -1,7 +1,7 @@
 """The tick schedule and the plant's lockstep watchdog, without ROS."""
 import pytest
 
-from zshaper_ros.schedule import LockstepWatchdog, TickSchedule
+from zshaper_ros.schedule import InputWatch, LockstepWatchdog, TickSchedule
 
 RATE = 500.0
 P = 2_000_000  # one period, ns
@@ -64,13 +64,19 @@ def test_an_early_callback_publishes_nothing():
     assert s.overruns == 0
 
 
-def test_the_clock_going_back_rebases_the_timeline():
-    s = TickSchedule(RATE)
+@pytest.mark.parametrize("back_to", [1_000, 0, T0 + P])
+def test_the_clock_going_back_rebases_the_timeline(back_to):
+    """A simulator restarted (to 0, to any time, or a few ticks back): the
+    callback at the new time is tick 0 of a new timeline and publishes; the
+    next ones are its ticks 1, 2, ...: one tick per period on either timeline."""
+    s = TickSchedule(RATE, catch_up_s=0.25)
     for i in range(4):
         s.on_time(T0 + i * P)
-    assert s.on_time(1_000) == []                    # a simulator restarted
-    assert s.on_time(1_000 + P) == [(1, 1_000 + P)]  # its tick 1 on the new timeline
-    assert s.overruns == 0
+    assert s.on_time(back_to) == [(1, back_to)]
+    assert [s.on_time(back_to + i * P) for i in (1, 2)] == [[(1, back_to + P)],
+                                                           [(1, back_to + 2 * P)]]
+    assert s.overruns == 0 and s.ticks == 7 and s.clock_resets == 1
+    assert s.on_time(back_to + 2 * P) == []          # the same time again: nothing due
 
 
 def test_start_begins_a_new_timeline_at_the_new_rate_and_keeps_the_counts():
@@ -108,3 +114,24 @@ def test_watchdog_with_commands_republishes_then_advances_after_the_timeout():
 def test_watchdog_check_period_follows_the_shorter_time_and_has_a_floor():
     assert LockstepWatchdog(0.2, 0.04, 0.0).check_period() == pytest.approx(0.02)
     assert LockstepWatchdog(1e-4, 1e-3, 0.0).check_period() == pytest.approx(1e-4)
+
+
+def test_input_watch_age_and_staleness_on_the_node_clock():
+    w = InputWatch(timeout_s=0.5)
+    assert w.age_s(T0) != w.age_s(T0) and not w.stale(T0)       # NaN before any input
+    w.seen(T0)
+    assert w.age_s(T0 + 500_000_000) == pytest.approx(0.5) and not w.stale(T0 + 500_000_000)
+    assert w.stale(T0 + 500_000_001)
+    w.seen(T0 + 600_000_000)
+    assert not w.stale(T0 + 700_000_000)
+    assert not InputWatch(0.0).stale(T0) and InputWatch(0.0).age_s(T0) != 0.0
+
+
+def test_input_watch_age_restarts_when_the_clock_goes_back():
+    """A simulator reset to before the input's time: the age restarts from
+    there (never negative) and grows on the new timeline."""
+    w = InputWatch(timeout_s=0.5)
+    w.seen(T0)
+    assert w.age_s(1_000) == 0.0
+    assert w.age_s(1_000 + 300_000_000) == pytest.approx(0.3)
+    assert w.stale(1_000 + 600_000_000)

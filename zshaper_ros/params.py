@@ -165,6 +165,9 @@ SHAPER: tuple[Param, ...] = (
           read_only=True),
     Param("diagnostics_period", "double", 1.0, "period of /diagnostics (steady clock, also "
           "under sim time)", "s", (0.01, 3600.0), read_only=True),
+    Param("input_timeout", "double", 1.0, "a stream's /diagnostics status warns (input "
+          "stale) once its latest input is older than this on the node clock; the output "
+          "holds that input meanwhile (0: never warn)", "s", (0.0, 3600.0), read_only=True),
 )
 
 #: The read-only parameters of every stream named in ``streams``: the name

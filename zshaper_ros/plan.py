@@ -42,12 +42,15 @@ class Plan:
     report: dict
 
 
-def plan_design(config: dict) -> Plan:
+def plan_design(config: dict, find_lowest: bool = True) -> Plan:
     """Validate a full set of design parameters and design it.
 
     ``config`` holds every name of :data:`~zshaper_ros.params.DESIGN_PARAMETERS`
     (other keys are ignored).  ValueError naming the parameter and the
-    reason otherwise."""
+    reason otherwise.  ``find_lowest``: a rate too low for the design is
+    refused naming the lowest rate that works (a search that can take
+    seconds); False names only what fails at this rate
+    (:func:`zshaper_ros.realize.realize`), for a node between two ticks."""
     missing = [n for n in DESIGN_PARAMETERS if n not in config]
     if missing:
         raise ValueError(f"missing design parameters: {', '.join(missing)}")
@@ -64,7 +67,7 @@ def plan_design(config: dict) -> Plan:
     if n_taps > MAX_TAPS:
         raise ValueError(f"the shaper lasts {shaper.duration:.4g} s, {n_taps} taps at rate_hz "
                          f"{rate:g} Hz (at most {MAX_TAPS}): raise omega_n or lower rate_hz")
-    taps = realize(shaper, rate)
+    taps = realize(shaper, rate, find_lowest=find_lowest)
     active = c["enabled"] and c["shaper"] != "none"
     effective = SparseTaps(taps) if active else SparseTaps.identity()
     return Plan(c, shaper, taps, effective, design_report(shaper, taps))

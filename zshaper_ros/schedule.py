@@ -10,7 +10,13 @@ own tick, and a late callback advances by every tick elapsed (the ticks
 skipped count as overruns).  The ticks it missed are published too, oldest
 first, each with its own stamp, those of the last ``catch_up`` seconds (the
 older ones of a longer stall are advanced past silently).  A clock that goes
-back (a simulator restarted) re-bases the timeline.
+back (a simulator restarted) re-bases the timeline: that callback is tick 0
+of the new one and publishes (the filter goes on, one tick per period of
+either timeline; stamps are on the new one).
+
+:class:`InputWatch` is the age of a stream's latest input on the same clock,
+and whether it is stale (older than ``input_timeout``); a clock that went
+back past the input's time restarts the age from then.
 
 :class:`LockstepWatchdog` decides, on the wall clock, when the plant's
 simulated clock moves without a command: before the first command every
@@ -22,7 +28,7 @@ from __future__ import annotations
 
 from typing import Optional
 
-__all__ = ["TickSchedule", "LockstepWatchdog"]
+__all__ = ["TickSchedule", "InputWatch", "LockstepWatchdog"]
 
 
 class TickSchedule:
@@ -39,6 +45,8 @@ class TickSchedule:
         self.overruns = 0
         #: ticks advanced in all
         self.ticks = 0
+        #: times the clock went back (re-based timelines)
+        self.clock_resets = 0
         self.start(rate_hz)
 
     def start(self, rate_hz: float) -> None:
@@ -58,14 +66,19 @@ class TickSchedule:
         each as ``(advance, stamp_ns)``, where ``advance`` is how many ticks
         the filter moves before that output (more than one only for the
         first, when older missed ticks are skipped).  Empty when no tick is
-        due (an early callback, or the clock went back)."""
+        due (an early callback).  A time before the last tick's (the clock
+        went back: a simulator restarted) starts a new timeline whose tick 0
+        this callback is: one tick, stamped ``now_ns``."""
         if self.t0 is None:
             self.t0 = now_ns
         n = round((now_ns - self.t0) * self.rate_hz * 1e-9)
         k = n - self.n_last
-        if k <= 0:
-            if k < 0:  # the clock went back (sim time restarted): re-base
-                self.t0, self.n_last = now_ns, 0
+        if k < 0:  # the clock went back: re-base, this callback is tick 0
+            self.clock_resets += 1
+            self.t0, self.n_last = now_ns, 0
+            self.ticks += 1
+            return [(1, now_ns)]
+        if k == 0:
             return []
         if k > 1:
             self.overruns += k - 1
@@ -75,6 +88,35 @@ class TickSchedule:
         first = n - published + 1
         return [(k - published + 1 if j == first else 1, self.stamp_ns(j))
                 for j in range(first, n + 1)]
+
+
+class InputWatch:
+    """When a stream's latest input came, on the node clock (integer ns), and
+    whether it is stale: older than ``timeout_s`` (0: never stale)."""
+
+    def __init__(self, timeout_s: float = 0.0) -> None:
+        self.timeout_s = float(timeout_s)
+        #: node-clock time of the latest input (None before the first)
+        self.last_ns: Optional[int] = None
+
+    def seen(self, now_ns: int) -> None:
+        """An input arrived at ``now_ns``."""
+        self.last_ns = int(now_ns)
+
+    def age_s(self, now_ns: int) -> float:
+        """Seconds since the latest input (NaN before the first).  If the
+        clock went back past it, the input counts as received at ``now_ns``
+        (the age restarts on the new timeline, never negative)."""
+        if self.last_ns is None:
+            return float("nan")
+        if now_ns < self.last_ns:
+            self.last_ns = int(now_ns)
+        return (now_ns - self.last_ns) * 1e-9
+
+    def stale(self, now_ns: int) -> bool:
+        """An input came once and is older than the timeout (if any)."""
+        return self.timeout_s > 0 and self.last_ns is not None and \
+            self.age_s(now_ns) > self.timeout_s
 
 
 class LockstepWatchdog:

@@ -40,8 +40,13 @@ Timing: a timer at ``rate_hz`` on the node clock (``use_sim_time`` works);
 the output sequence: indexed by time, a late callback advances the filter by
 every elapsed tick (counted as tick overruns) and publishes the ticks it
 missed too, oldest first, each with its own stamp, those of the last
-``catch_up`` seconds.  A stream publishes nothing before its first input; the
-first input initializes its history; inputs are held between messages.
+``catch_up`` seconds.  A clock that goes back (a simulator reset under
+``use_sim_time``) starts a new timeline: the filter goes on without a jump,
+one tick per period, stamped on the new timeline.  A stream publishes
+nothing before its first input; the first input initializes its history;
+inputs are held between messages, however long none comes: the stream's
+diagnostics report the input's age (node clock) and warn "input stale" once
+it exceeds ``input_timeout``.
 Topics are reliable, keep-last ``qos_depth``, volatile.
 
 Services: ``~/describe`` (std_srvs/Trigger) answers the design as JSON in
@@ -58,6 +63,8 @@ from typing import Optional
 
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import JumpThreshold
+from rclpy.duration import Duration
 from rclpy.node import Node
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -68,7 +75,8 @@ from . import ros_common as rc
 from .messages import BadMessage, make_adapter
 from .params import DESIGN_PARAMETERS, SHAPER, STREAM
 from .plan import Plan, design_json, plan_design
-from .schedule import TickSchedule
+from .realize import RateTooLowError
+from .schedule import InputWatch, TickSchedule
 from .stream import ShaperStream, SparseTaps
 
 __all__ = ["ShaperNode", "main"]
@@ -89,7 +97,7 @@ class _Stream:
         self.rejected_reported = 0  # rejections already counted in a diagnostics report
         self.published = 0
         self.last_reason = ""
-        self.last_input_ns: Optional[int] = None
+        self.input = InputWatch(node._params["input_timeout"])
         cls = self.adapter.msg_class
         self.pub = node.create_publisher(cls, output_topic, qos)
         self.sub = node.create_subscription(cls, input_topic, self.on_input, qos)
@@ -106,7 +114,7 @@ class _Stream:
             return
         self.core.set_input(values, index)
         self.received += 1
-        self.last_input_ns = self.node.get_clock().now().nanoseconds
+        self.input.seen(self.node.get_clock().now().nanoseconds)
 
     def tick(self, k: int, stamp) -> None:
         """Advance ``k`` ticks; publish the output of the last one."""
@@ -133,6 +141,12 @@ class ShaperNode(Node):
         self._any_stamped = any(s.adapter.stamped for s in self.streams)
         self.schedule = TickSchedule(self._plan.config["rate_hz"], self._params["catch_up"])
         self._timer = self.create_timer(1.0 / self.schedule.rate_hz, self._on_tick)
+        # a clock going back (a simulator reset): its tick 0 is published at
+        # once, whenever rcl's timer fires next
+        self._jump_handle = self.get_clock().create_jump_callback(
+            JumpThreshold(min_forward=None, min_backward=Duration(nanoseconds=-1),
+                          on_clock_change=False),
+            post_callback=lambda jump: self._on_tick())
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._diag_timer = self.create_timer(self._params["diagnostics_period"],
                                              self.publish_diagnostics,
@@ -178,7 +192,15 @@ class ShaperNode(Node):
         config = dict(self._plan.config)
         config.update(changed)
         try:
-            self._pending = plan_design(config)
+            # between two ticks: a too-low rate is refused after one
+            # realization, without the search for the lowest rate that works
+            self._pending = plan_design(config, find_lowest=False)
+        except RateTooLowError as exc:
+            self._pending = None
+            reason = (f"{exc}; `zshaper design` with --rate-hz names the lowest rate that "
+                      f"works")
+            self.get_logger().warning(f"refused parameters {sorted(changed)}: {reason}")
+            return SetParametersResult(successful=False, reason=reason)
         except (ValueError, TypeError) as exc:
             self._pending = None
             self.get_logger().warning(f"refused parameters {sorted(changed)}: {exc}")
@@ -214,7 +236,12 @@ class ShaperNode(Node):
 
     # -- time ------------------------------------------------------------------
     def _on_tick(self) -> None:
-        for advance, t_ns in self.schedule.on_time(self.get_clock().now().nanoseconds):
+        resets = self.schedule.clock_resets
+        ticks = self.schedule.on_time(self.get_clock().now().nanoseconds)
+        if self.schedule.clock_resets != resets:
+            self.get_logger().warning("the clock went back (a simulator reset?): ticks go on "
+                                      "on the new timeline", throttle_duration_sec=1.0)
+        for advance, t_ns in ticks:
             stamp = rc.stamp(t_ns) if self._any_stamped else None
             for s in self.streams:
                 s.tick(advance, stamp)
@@ -249,13 +276,16 @@ class ShaperNode(Node):
              "insensitivity": plan.report.get("insensitivity"), "vtol": float(c["vtol"]),
              "rate_hz": float(c["rate_hz"]), "nonzero_taps": len(plan.effective.indices),
              "tick_overruns": self.overruns, "ticks": self.ticks,
+             "clock_resets": self.schedule.clock_resets,
              "retuning_segments": frozen})]
         for s in self.streams:
-            age = ((now.nanoseconds - s.last_input_ns) * 1e-9
-                   if s.last_input_ns is not None else float("nan"))
+            age = s.input.age_s(now.nanoseconds)
             level, message = "ok", "shaping"
             if not s.core.initialized:
                 level, message = "warn", "no input yet"
+            elif s.input.stale(now.nanoseconds):
+                level, message = "warn", (f"input stale: none for {age:.3g} s (input_timeout "
+                                          f"{s.input.timeout_s:g} s); holding the last input")
             recent = s.rejected - s.rejected_reported
             if recent:  # warn while rejections go on, not forever after one
                 level, message = "warn", (f"{recent} rejected input(s) since the last report "
@@ -265,6 +295,7 @@ class ShaperNode(Node):
                 {"message_type": s.type_name, "input": s.sub.topic_name,
                  "output": s.pub.topic_name, "messages": s.received, "rejected": s.rejected,
                  "published": s.published, "input_age_s": age,
+                 "input_timeout_s": s.input.timeout_s,
                  "channels": s.core.n_channels}))
         return DiagnosticArray(header=Header(stamp=now.to_msg()), status=statuses)
 
