@@ -17,10 +17,13 @@ amplitude every few seconds), and subscribes the shaped output and
 * the node's resident set size (VmRSS of /proc/<pid>/status) once the
   stream runs and at the end, and the largest seen in between;
 * tick overruns (ticks a late timer callback had to catch up, from the
-  node's diagnostics) against its ticks;
-* the worst gap between published ticks: in ticks, from the output stamps
-  (the tick times; 1 = every tick published), and in milliseconds of
-  arrival time here;
+  node's diagnostics) against its ticks, and the ticks it never published
+  (advanced over after a stall longer than ``catch_up``);
+* the worst gap between published ticks as received here: in ticks, from
+  the output stamps (the tick times; 1 = every tick arrived), and in
+  milliseconds of arrival time, beside the longest stall of this driver's
+  own loop (a gap here with no tick skipped by the node is the receiver's or
+  the transport's: a stalled reader loses what overflows its queue);
 * the largest output step (between consecutive ticks) against the largest
   input step (between consecutive inputs): the shaper, a convex combination
   of past inputs, never steps further than its input did;
@@ -124,7 +127,7 @@ def soak(minutes: float = DEFAULT_MINUTES, rate_hz: float = 1000.0, channels: in
     hw = f"{NAMESPACE}/zshaper"
     st = {"outputs": 0, "non_finite": 0, "last_stamp": None, "worst_gap_ticks": 0,
           "last_arrival": None, "worst_gap_ms": 0.0, "last_y": None, "max_output_step": 0.0,
-          "overruns": 0, "ticks": 0, "retuning": 0}
+          "overruns": 0, "ticks": 0, "skipped": 0}
 
     def on_output(msg) -> None:
         y = np.asarray(msg.position, dtype=np.float64)
@@ -146,6 +149,7 @@ def soak(minutes: float = DEFAULT_MINUTES, rate_hz: float = 1000.0, channels: in
             if status.hardware_id == hw and status.name.endswith(": design"):
                 v = {kv.key: kv.value for kv in status.values}
                 st["overruns"] = int(v.get("tick_overruns", 0))
+                st["skipped"] = int(v.get("ticks_skipped", 0))
                 st["ticks"] = int(v.get("ticks", 0))
 
     pub = node.create_publisher(JointState, f"{NAMESPACE}/raw", qos)
@@ -166,8 +170,10 @@ def soak(minutes: float = DEFAULT_MINUTES, rate_hz: float = 1000.0, channels: in
         sent, last_u, max_input_step = 0, None, 0.0
         rss_peak = 0
         next_rss = t0
+        driver_stall, last_loop = 0.0, t0
         while True:
             now = time.monotonic()
+            driver_stall, last_loop = max(driver_stall, now - last_loop), now
             t = now - t0
             if t >= seconds:
                 break
@@ -207,7 +213,8 @@ def soak(minutes: float = DEFAULT_MINUTES, rate_hz: float = 1000.0, channels: in
         "input_hz": float(input_hz), "inputs": sent, "outputs": st["outputs"],
         "rss_start_kib": rss["start"], "rss_end_kib": rss["end"],
         "rss_peak_kib": max(rss_peak, rss["end"]),
-        "tick_overruns": st["overruns"], "ticks": st["ticks"],
+        "tick_overruns": st["overruns"], "ticks": st["ticks"], "ticks_skipped": st["skipped"],
+        "driver_worst_stall_ms": driver_stall * 1e3,
         "worst_gap_ticks": st["worst_gap_ticks"], "worst_arrival_gap_ms": st["worst_gap_ms"],
         "max_output_step": st["max_output_step"], "max_input_step": max_input_step,
         "step_ratio": (st["max_output_step"] / max_input_step if max_input_step else
@@ -226,9 +233,11 @@ def report(r: dict) -> str:
         f"channels (JointState), inputs at {r['input_hz']:g} Hz",
         f"  RSS (kB)            start {r['rss_start_kib']}  end {r['rss_end_kib']}  "
         f"peak {r['rss_peak_kib']}  (end - start {r['rss_end_kib'] - r['rss_start_kib']:+d})",
-        f"  tick overruns       {r['tick_overruns']} of {r['ticks']} ticks",
-        f"  worst gap           {r['worst_gap_ticks']} tick(s) between published stamps; "
-        f"{r['worst_arrival_gap_ms']:.1f} ms between arrivals",
+        f"  tick overruns       {r['tick_overruns']} of {r['ticks']} ticks (late callbacks; "
+        f"{r['ticks_skipped']} ticks never published: stalls beyond catch-up)",
+        f"  worst gap           {r['worst_gap_ticks']} tick(s) between received stamps; "
+        f"{r['worst_arrival_gap_ms']:.1f} ms between arrivals (this driver stalled up to "
+        f"{r['driver_worst_stall_ms']:.0f} ms)",
         f"  largest step        output {r['max_output_step']:.4g}, input "
         f"{r['max_input_step']:.4g} (ratio {r['step_ratio']:.3f})",
         f"  outputs             {r['outputs']} ({r['non_finite_outputs']} non-finite), "

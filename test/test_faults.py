@@ -197,6 +197,10 @@ def drive_ticks(ros, clock: SimClock, out: Collector, period_ns: int, count: int
         clock.advance_until(period_ns, lambda: len(out) > n, timeout=20, what="output")
 
 
+def first_payload(collector) -> str:
+    return "(%.6f, %.6f, %.6f)" % xyz(collector.messages[0]) if collector.messages else "none"
+
+
 def values(out: Collector) -> np.ndarray:
     if out.messages and isinstance(out.messages[0], PointStamped):
         return np.array([xyz(m) for m in out.messages])
@@ -250,6 +254,9 @@ def test_plant_killed_and_restarted_mid_move(ros):
         # the shaper went on at rate: every tick from before the kill to the end
         gaps = tick_gaps([stamp_ns(m) for m in sh.out.messages], period)
         catch_up_ticks = 2.0 * rate
+        print(f"plant killed: {restarted_at - killed_at} shaper ticks published while it was "
+              f"dead, {len(sh.out)} in all, worst gap {gaps.max()} tick(s); new plant's first "
+              f"payload {first_payload(payload)}")
         assert gaps.max() <= catch_up_ticks, f"ticks lost: a gap of {gaps.max()} ticks"
         assert len(sh.out) - killed_at > 0.5 * rate  # it published while the plant was dead
         y = values(sh.out)
@@ -498,6 +505,7 @@ def test_retune_flood_every_request_answered_rate_kept_memory_bounded(ros):
         assert d["spec"]["humps"] == last_accepted["humps"]
         # every tick published (with catch-up), none lost beyond it
         gaps = tick_gaps([stamp_ns(m) for m in sh.out.messages], period)
+        print(f"retune flood: {len(sh.out)} outputs, worst gap {gaps.max()} tick(s)")
         assert gaps.max() <= catch_up * rate, f"ticks lost: a gap of {gaps.max()} ticks"
         assert np.isfinite(values(sh.out)).all()
         _rss_bounded(rss, "retune flood")
@@ -548,6 +556,7 @@ def test_input_flood_at_20x_the_rate_latest_value_wins(ros):
         assert np.all(np.diff(y[:, 1]) <= 1e-12) and np.all(y[:, 1] >= -last - 1e-12)
         np.testing.assert_allclose(y[-1], (last, -last, 1.0), rtol=0, atol=1e-12)
         gaps = tick_gaps([stamp_ns(m) for m in sh.out.messages], period)
+        print(f"input flood: {len(sh.out)} outputs, worst gap {gaps.max()} tick(s)")
         assert gaps.max() <= catch_up * rate, f"ticks lost: a gap of {gaps.max()} ticks"
         _rss_bounded(rss, "input flood")
     finally:

@@ -36,7 +36,7 @@ def test_a_late_callback_publishes_the_ticks_it_missed_oldest_first():
     s = TickSchedule(RATE, catch_up_s=0.25)
     s.on_time(T0)
     assert s.on_time(T0 + 4 * P) == [(1, T0 + j * P) for j in (1, 2, 3, 4)]
-    assert s.overruns == 3 and s.ticks == 5
+    assert s.overruns == 3 and s.ticks == 5 and s.skipped == 0
 
 
 def test_a_stall_longer_than_catch_up_skips_the_oldest_ticks():
@@ -48,6 +48,7 @@ def test_a_stall_longer_than_catch_up_skips_the_oldest_ticks():
     assert [a for a, _ in out] == [15, 1, 1, 1, 1, 1]
     assert [t for _, t in out] == [T0 + j * P for j in range(15, 21)]
     assert sum(a for a, _ in out) == 20 and s.overruns == 19
+    assert s.skipped == 14                           # advanced over, never published
 
 
 def test_no_catch_up_publishes_only_the_latest():

@@ -47,6 +47,9 @@ class TickSchedule:
         self.ticks = 0
         #: times the clock went back (re-based timelines)
         self.clock_resets = 0
+        #: ticks advanced over without being published (stalls longer than
+        #: the catch-up span)
+        self.skipped = 0
         self.start(rate_hz)
 
     def start(self, rate_hz: float) -> None:
@@ -85,6 +88,7 @@ class TickSchedule:
         self.n_last = n
         self.ticks += k
         published = min(k, self.catch_up_ticks + 1)
+        self.skipped += k - published
         first = n - published + 1
         return [(k - published + 1 if j == first else 1, self.stamp_ns(j))
                 for j in range(first, n + 1)]

@@ -276,6 +276,7 @@ class ShaperNode(Node):
              "insensitivity": plan.report.get("insensitivity"), "vtol": float(c["vtol"]),
              "rate_hz": float(c["rate_hz"]), "nonzero_taps": len(plan.effective.indices),
              "tick_overruns": self.overruns, "ticks": self.ticks,
+             "ticks_skipped": self.schedule.skipped,
              "clock_resets": self.schedule.clock_resets,
              "retuning_segments": frozen})]
         for s in self.streams:
