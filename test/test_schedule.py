@@ -133,6 +133,11 @@ def test_input_watch_age_restarts_when_the_clock_goes_back():
     there (never negative) and grows on the new timeline."""
     w = InputWatch(timeout_s=0.5)
     w.seen(T0)
+    assert w.age_s(1_000) == 0.0                     # never negative, even before it is told
+    w.clock_went_back(1_000)
     assert w.age_s(1_000) == 0.0
     assert w.age_s(1_000 + 300_000_000) == pytest.approx(0.3)
     assert w.stale(1_000 + 600_000_000)
+    fresh = InputWatch(0.5)
+    fresh.clock_went_back(1_000)                      # no input yet: still none
+    assert fresh.last_ns is None

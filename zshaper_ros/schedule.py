@@ -15,8 +15,8 @@ of the new one and publishes (the filter goes on, one tick per period of
 either timeline; stamps are on the new one).
 
 :class:`InputWatch` is the age of a stream's latest input on the same clock,
-and whether it is stale (older than ``input_timeout``); a clock that went
-back past the input's time restarts the age from then.
+and whether it is stale (older than ``input_timeout``); after the clock went
+back, the age restarts from the new time.
 
 :class:`LockstepWatchdog` decides, on the wall clock, when the plant's
 simulated clock moves without a command: before the first command every
@@ -107,15 +107,19 @@ class InputWatch:
         """An input arrived at ``now_ns``."""
         self.last_ns = int(now_ns)
 
+    def clock_went_back(self, now_ns: int) -> None:
+        """The clock went back to ``now_ns`` (a new timeline): the latest
+        input counts as received then, so its age restarts on the new
+        timeline."""
+        if self.last_ns is not None:
+            self.last_ns = int(now_ns)
+
     def age_s(self, now_ns: int) -> float:
-        """Seconds since the latest input (NaN before the first).  If the
-        clock went back past it, the input counts as received at ``now_ns``
-        (the age restarts on the new timeline, never negative)."""
+        """Seconds since the latest input (NaN before the first; never
+        negative)."""
         if self.last_ns is None:
             return float("nan")
-        if now_ns < self.last_ns:
-            self.last_ns = int(now_ns)
-        return (now_ns - self.last_ns) * 1e-9
+        return max(0, now_ns - self.last_ns) * 1e-9
 
     def stale(self, now_ns: int) -> bool:
         """An input came once and is older than the timeout (if any)."""

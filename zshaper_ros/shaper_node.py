@@ -237,8 +237,11 @@ class ShaperNode(Node):
     # -- time ------------------------------------------------------------------
     def _on_tick(self) -> None:
         resets = self.schedule.clock_resets
-        ticks = self.schedule.on_time(self.get_clock().now().nanoseconds)
+        now_ns = self.get_clock().now().nanoseconds
+        ticks = self.schedule.on_time(now_ns)
         if self.schedule.clock_resets != resets:
+            for s in self.streams:
+                s.input.clock_went_back(now_ns)
             self.get_logger().warning("the clock went back (a simulator reset?): ticks go on "
                                       "on the new timeline", throttle_duration_sec=1.0)
         for advance, t_ns in ticks:
