@@ -1,0 +1,722 @@
+"""Shaping whole joint trajectories (pure numpy, no ROS).
+
+A joint trajectory (``trajectory_msgs/msg/JointTrajectory``) is a list of
+points, each with a ``time_from_start``, positions and optionally velocities
+and accelerations.  ros2_controllers' joint_trajectory_controller (JTC)
+executes it by interpolating every segment with the fields present at *both*
+of its ends: positions only -> linear, positions and velocities -> cubic,
+positions, velocities and accelerations -> quintic; after the last point it
+holds the last position.  This module reads a trajectory the same way and
+shapes the resulting curve ``x(t)`` exactly with an impulse train
+(:class:`~zshaper_ros.design.Shaper`, any number of modes)::
+
+    y(t) = sum_i A_i x(t - t_i)        (x held at its first point before it)
+
+and the same for velocity and acceleration.  The shaped curve is sampled
+every ``dt`` seconds (``trajectory_dt``) with positions, velocities and
+accelerations taken from ``y`` itself, so that JTC's quintic interpolation of
+the output follows ``y`` between the samples.  The input's curve is
+piecewise polynomial of degree <= 5, so ``y`` is too: inside a sample
+interval a quintic reproduces it exactly except for the jumps of its
+derivatives at the breakpoints ``b + t_i`` (``b`` a point of the input).  An
+interval where those jumps could move the interpolation by more than a
+quarter of the tolerance (``tolerance`` times the joint's move, 1e-4 by
+default; the bound is the sum of each jump times the largest error of a
+quintic across such a jump, computed once at import) is bisected until it
+cannot, so a linear input (kinks) gets extra points around its kinks and a
+cubic or quintic input none at the default spacing.  The output's first point
+is the input's first point, at the same ``time_from_start``; the last point
+is the input's last, ``duration`` of the shaper after the input's last.
+
+**Replacement.**  JTC forgets the trajectory it is executing when a new one
+arrives.  :class:`TrajectoryShaper` remembers the input of the previous
+shaped trajectory; a new trajectory starting (at ``start_ns``) while that one
+is still executing is shaped as the continuation of the old input: the input
+is the old one until ``start_ns``, then (if the new trajectory's first point
+is later than its start) JTC's own interpolation from the old input's state
+at ``start_ns`` to the first point, then the new trajectory.  The published
+trajectory begins at ``start_ns`` exactly where the previous shaped output is
+then (position, velocity, acceleration; a continuation that starts where the
+old input was is continuous in all three).  A shaper that changed in
+between (a retune) applies by the superposition of the stream's bumpless
+retune: ``H_old * u_a + H_new * (u - u_a)``, ``u_a`` the old input until
+``start_ns``, brought to rest from there by a quintic over the longer of the
+two shapers' durations (rather than stopped dead, so that velocity and
+acceleration stay continuous too).
+
+**Validation** (:func:`make_trajectory`) refuses, with a reason, everything
+JTC refuses in its default configuration -- no joint names, joints other
+than the expected ones, no points, ``time_from_start`` not strictly
+increasing, a field whose size is neither 0 nor the number of joints
+(positions are required), a last point with nonzero velocity, efforts (only
+meaningful for an effort interface; not shaped here) -- and also NaN/Inf,
+repeated joint names, a negative ``time_from_start`` and accelerations without
+velocities at a point (JTC's interpolation has no branch for that and outputs
+zeros).
+
+Times are integer nanoseconds where they are message times (``time_from_start``,
+stamps) and float seconds inside.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Optional, Sequence
+
+import numpy as np
+
+from .design import Shaper
+
+__all__ = [
+    "TrajectoryError", "Trajectory", "ShapedTrajectory", "TrajectoryShaper",
+    "make_trajectory", "shape_trajectory", "interpolate", "to_ns",
+    "DEFAULT_DT", "DEFAULT_TOLERANCE",
+]
+
+NS = 1_000_000_000
+DEFAULT_DT = 0.01           # s, output spacing (the `trajectory_dt` parameter's default)
+DEFAULT_TOLERANCE = 1e-4    # of each joint's move
+#: JTC refuses a last point whose velocity exceeds float's epsilon
+#: (``allow_nonzero_velocity_at_trajectory_end`` false, its default)
+END_VELOCITY_EPS = float(np.finfo(np.float32).eps)
+#: intervals are never bisected below this (ns)
+MIN_INTERVAL_NS = 2_000
+
+
+class TrajectoryError(ValueError):
+    """A trajectory that is refused; the message says why."""
+
+
+def to_ns(seconds) -> np.ndarray:
+    """Seconds to integer nanoseconds (rounded), as int64."""
+    return np.round(np.asarray(seconds, dtype=float) * NS).astype(np.int64)
+
+
+# --------------------------------------------------------------------------
+# the input
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """A validated trajectory: ``times_ns`` (time_from_start, int64, strictly
+    increasing, >= 0), ``positions``/``velocities``/``accelerations`` (points x
+    joints; zeros where a point has no such field) and which points have
+    velocities and accelerations."""
+
+    joint_names: tuple
+    times_ns: np.ndarray
+    positions: np.ndarray
+    velocities: np.ndarray
+    accelerations: np.ndarray
+    has_velocities: np.ndarray
+    has_accelerations: np.ndarray
+
+    @property
+    def n_points(self) -> int:
+        return len(self.times_ns)
+
+    @property
+    def n_joints(self) -> int:
+        return len(self.joint_names)
+
+    def reordered(self, names: Sequence[str]) -> "Trajectory":
+        """The same trajectory with its joints in the order ``names``."""
+        idx = [self.joint_names.index(n) for n in names]
+        return Trajectory(tuple(names), self.times_ns, self.positions[:, idx],
+                          self.velocities[:, idx], self.accelerations[:, idx],
+                          self.has_velocities, self.has_accelerations)
+
+
+def _field(name: str, values, n_points: int, n_joints: int, required: bool):
+    """(array points x joints with zeros where absent, mask of points that have it)."""
+    out = np.zeros((n_points, n_joints))
+    has = np.zeros(n_points, dtype=bool)
+    if values is None:
+        if required:
+            raise TrajectoryError(f"{name} are required at every point")
+        return out, has
+    if len(values) != n_points:
+        raise TrajectoryError(f"{name} given for {len(values)} points, the trajectory has "
+                              f"{n_points}")
+    for i, v in enumerate(values):
+        n = 0 if v is None else len(v)
+        if n == 0 and not required:
+            continue
+        if n != n_joints:
+            raise TrajectoryError(f"point {i}: {n} {name} for {n_joints} joint names")
+        try:
+            row = np.asarray(v, dtype=float)
+        except (TypeError, ValueError):
+            raise TrajectoryError(f"point {i}: {name} are not numbers") from None
+        if not np.all(np.isfinite(row)):
+            raise TrajectoryError(f"point {i}: {name} must be finite (NaN or Inf given)")
+        out[i], has[i] = row, True
+    return out, has
+
+
+def make_trajectory(joint_names: Sequence[str], times_ns, positions, velocities=None,
+                    accelerations=None, effort=None,
+                    joints: Optional[Sequence[str]] = None) -> Trajectory:
+    """Validate a trajectory given as a message carries it and return it.
+
+    ``times_ns``: time_from_start of each point (integer nanoseconds);
+    ``positions``: one sequence per point; ``velocities``, ``accelerations``,
+    ``effort``: None or one sequence per point, each empty or one value per
+    joint.  ``joints``: the joints expected (any order), or None for any.
+    Raises :class:`TrajectoryError` with the reason (see the module doc).
+    """
+    names = tuple(str(n) for n in joint_names)
+    if not names:
+        raise TrajectoryError("no joint names")
+    if any(not n for n in names):
+        raise TrajectoryError("empty joint name")
+    if len(set(names)) != len(names):
+        repeated = sorted({n for n in names if names.count(n) > 1})
+        raise TrajectoryError(f"repeated joint names: {', '.join(repeated)}")
+    if joints is not None and set(names) != set(joints):
+        raise TrajectoryError(f"joints {list(names)} do not match the expected joints "
+                              f"{list(joints)}")
+    times = np.asarray(times_ns, dtype=np.int64).reshape(-1)
+    n = len(times)
+    if n == 0:
+        raise TrajectoryError("no points")
+    if times[0] < 0:
+        raise TrajectoryError(f"time_from_start of point 0 is negative ({times[0] / NS:g} s)")
+    steps = np.diff(times)
+    if np.any(steps <= 0):
+        i = int(np.argmax(steps <= 0))
+        raise TrajectoryError(f"time_from_start is not strictly increasing between points "
+                              f"{i} and {i + 1} ({times[i] / NS:.9g} s, {times[i + 1] / NS:.9g} s)")
+    J = len(names)
+    P, _ = _field("positions", positions, n, J, required=True)
+    V, hv = _field("velocities", velocities, n, J, required=False)
+    A, ha = _field("accelerations", accelerations, n, J, required=False)
+    if effort is not None and any(e is not None and len(e) for e in effort):
+        raise TrajectoryError("effort is given: it is not shaped (JTC accepts it only for an "
+                              "effort command interface)")
+    if np.any(ha & ~hv):
+        i = int(np.argmax(ha & ~hv))
+        raise TrajectoryError(f"point {i}: accelerations without velocities")
+    if hv[-1] and np.any(np.abs(V[-1]) > END_VELOCITY_EPS):
+        j = int(np.argmax(np.abs(V[-1]) > END_VELOCITY_EPS))
+        raise TrajectoryError(f"last point: velocity of joint {names[j]} is not zero "
+                              f"({V[-1, j]:g})")
+    for arr in (times, P, V, A, hv, ha):
+        arr.setflags(write=False)
+    return Trajectory(names, times, P, V, A, hv, ha)
+
+
+# --------------------------------------------------------------------------
+# piecewise polynomials (what JTC interpolates)
+
+
+def _segment_coeffs(P0, V0, A0, P1, V1, A1, T, has_vel, has_acc) -> np.ndarray:
+    """Power-basis coefficients (segments x 6 x joints) in the local time of
+    each segment of length ``T`` (s): quintic where ``has_acc`` (both ends
+    have velocities and accelerations), cubic where only ``has_vel``, linear
+    elsewhere -- each matching the ends' given fields."""
+    m, J = P0.shape
+    C = np.zeros((m, 6, J))
+    T1 = T[:, None]
+    T2, T3, T4, T5 = T1 ** 2, T1 ** 3, T1 ** 4, T1 ** 5
+    d = P1 - P0
+    C[:, 0] = P0
+    lin = ~has_vel
+    cub = has_vel & ~has_acc
+    qui = has_acc
+    if lin.any():
+        C[lin, 1] = (d / T1)[lin]
+    if cub.any():
+        C[cub, 1] = V0[cub]
+        C[cub, 2] = ((3.0 * d - (2.0 * V0 + V1) * T1) / T2)[cub]
+        C[cub, 3] = ((-2.0 * d + (V0 + V1) * T1) / T3)[cub]
+    if qui.any():
+        C[qui, 1] = V0[qui]
+        C[qui, 2] = 0.5 * A0[qui]
+        C[qui, 3] = ((20.0 * d - (12.0 * V0 + 8.0 * V1) * T1 - (3.0 * A0 - A1) * T2)
+                     / (2.0 * T3))[qui]
+        C[qui, 4] = ((-30.0 * d + (16.0 * V0 + 14.0 * V1) * T1 + (3.0 * A0 - 2.0 * A1) * T2)
+                     / (2.0 * T4))[qui]
+        C[qui, 5] = ((12.0 * d - 6.0 * (V0 + V1) * T1 - (A0 - A1) * T2) / (2.0 * T5))[qui]
+    return C
+
+
+def _derivative_coeffs() -> np.ndarray:
+    """D[r, m]: coefficient of s^(m - r) in the r-th derivative of s^m."""
+    D = np.zeros((6, 6))
+    for r in range(6):
+        for m in range(r, 6):
+            D[r, m] = math.factorial(m) / math.factorial(m - r)
+    return D
+
+
+_DERIV = _derivative_coeffs()
+
+
+class _Signal:
+    """A vector (one entry per joint) piecewise polynomial of time (s):
+    ``coeffs[k]`` on ``[knots[k], knots[k+1])`` in the local time
+    ``t - knots[k]``; ``before`` is held before the first knot, ``after``
+    from the last knot on (derivatives zero there)."""
+
+    def __init__(self, knots, coeffs, before, after):
+        self.knots = np.asarray(knots, dtype=float)
+        self.coeffs = np.asarray(coeffs, dtype=float).reshape(-1, 6, len(before))
+        self.before = np.asarray(before, dtype=float)
+        self.after = np.asarray(after, dtype=float)
+
+    @property
+    def n_joints(self) -> int:
+        return len(self.before)
+
+    @classmethod
+    def from_trajectory(cls, traj: Trajectory, offset: float = 0.0) -> "_Signal":
+        t = offset + traj.times_ns * 1e-9
+        P, V, A = traj.positions, traj.velocities, traj.accelerations
+        hv = traj.has_velocities[:-1] & traj.has_velocities[1:]
+        ha = traj.has_accelerations[:-1] & traj.has_accelerations[1:]
+        C = _segment_coeffs(P[:-1], V[:-1], A[:-1], P[1:], V[1:], A[1:], np.diff(t), hv, ha)
+        return cls(t, C, P[0], P[-1])
+
+    def permuted(self, idx) -> "_Signal":
+        return _Signal(self.knots, self.coeffs[:, :, idx], self.before[idx], self.after[idx])
+
+    def evaluate(self, x, left: bool = False):
+        """Position, velocity, acceleration (len(x) x joints) at times ``x``;
+        right-continuous, or left limits with ``left``."""
+        x = np.asarray(x, dtype=float).reshape(-1)
+        J = self.n_joints
+        n = len(x)
+        p = np.empty((n, J))
+        v = np.zeros((n, J))
+        a = np.zeros((n, J))
+        k = self.knots
+        if len(k) < 2:
+            first = k[0] if len(k) else np.inf
+            below = (x <= first) if left else (x < first)
+            p[:] = np.where(below[:, None], self.before, self.after)
+            return p, v, a
+        idx = np.searchsorted(k, x, side="left" if left else "right") - 1
+        if left:
+            inside = (idx >= 0) & (x <= k[-1])
+            below = idx < 0
+        else:
+            inside = (idx >= 0) & (x < k[-1])
+            below = idx < 0
+        ii = np.flatnonzero(inside)
+        p[below] = self.before
+        p[~inside & ~below] = self.after
+        if len(ii):
+            seg = np.minimum(idx[ii], len(k) - 2)
+            c = self.coeffs[seg]                    # (m, 6, J)
+            s = (x[ii] - k[seg])[:, None]
+            p[ii] = ((((c[:, 5] * s + c[:, 4]) * s + c[:, 3]) * s + c[:, 2]) * s + c[:, 1]) * s \
+                + c[:, 0]
+            v[ii] = (((5.0 * c[:, 5] * s + 4.0 * c[:, 4]) * s + 3.0 * c[:, 3]) * s
+                     + 2.0 * c[:, 2]) * s + c[:, 1]
+            a[ii] = ((20.0 * c[:, 5] * s + 12.0 * c[:, 4]) * s + 6.0 * c[:, 3]) * s \
+                + 2.0 * c[:, 2]
+        return p, v, a
+
+    def derivatives(self, x, left: bool = False) -> np.ndarray:
+        """Every derivative order 0..5 (len(x) x 6 x joints) at times ``x``;
+        right-continuous, or left limits with ``left``."""
+        x = np.asarray(x, dtype=float).reshape(-1)
+        J = self.n_joints
+        out = np.zeros((len(x), 6, J))
+        k = self.knots
+        first = k[0] if len(k) else np.inf
+        last = k[-1] if len(k) else np.inf
+        below = (x <= first) if left else (x < first)
+        above = ~below & ((x > last) if left else (x >= last))
+        out[below, 0] = self.before
+        out[above, 0] = self.after
+        ii = np.flatnonzero(~below & ~above)
+        if len(ii) and len(k) >= 2:
+            seg = np.searchsorted(k, x[ii], side="left" if left else "right") - 1
+            seg = np.clip(seg, 0, len(k) - 2)
+            c = self.coeffs[seg]                                   # (m, 6, J)
+            s = x[ii] - k[seg]
+            powers = s[:, None] ** np.arange(6)[None, :]           # (m, 6)
+            for r in range(6):
+                w = _DERIV[r, r:][None, :] * powers[:, : 6 - r]
+                out[ii, r] = np.einsum("mq,mqj->mj", w, c[:, r:, :])
+        return out
+
+    def jumps(self) -> tuple[np.ndarray, np.ndarray]:
+        """(knots, jumps knots x 6 x joints): the jump of every derivative
+        order 0..5 across each knot (holds before and after included)."""
+        k = self.knots
+        return k.copy(), self.derivatives(k) - self.derivatives(k, left=True)
+
+    def truncated(self, t: float) -> "_Signal":
+        """The signal up to ``t`` (the part from ``t`` on is dropped; the
+        knots end at ``t``; a hold of the end value is appended if it ended
+        before ``t``)."""
+        k, C = self.knots, self.coeffs
+        if len(k) == 0 or t <= k[0]:
+            return _Signal(np.zeros(0), np.zeros((0, 6, self.n_joints)), self.before,
+                           self.before)
+        if len(k) >= 2 and t <= k[-1]:
+            m = int(np.searchsorted(k, t, side="left"))     # knots[m-1] < t <= knots[m]
+            knots = np.concatenate((k[:m], [t]))
+            return _Signal(knots, C[: m], self.before, self.after)
+        # ends at or before t: hold the end value up to t
+        hold = np.zeros((1, 6, self.n_joints))
+        hold[0, 0] = self.after
+        if t > k[-1]:
+            return _Signal(np.concatenate((k, [t])), np.concatenate((C, hold)), self.before,
+                           self.after)
+        return _Signal(k, C, self.before, self.after)
+
+    def appended(self, other: "_Signal") -> "_Signal":
+        """This signal (ending where ``other`` starts) followed by ``other``."""
+        if len(self.knots) == 0:
+            return _Signal(other.knots, other.coeffs, self.before, other.after)
+        if len(other.knots) == 0:
+            return self
+        assert other.knots[0] == self.knots[-1]
+        return _Signal(np.concatenate((self.knots, other.knots[1:])),
+                       np.concatenate((self.coeffs, other.coeffs)), self.before, other.after)
+
+    def pruned(self, t: float) -> "_Signal":
+        """Without the segments that end at or before ``t`` (never evaluated
+        before ``t`` again)."""
+        k = self.knots
+        if len(k) < 2 or k[1] > t:
+            return self
+        m = int(np.searchsorted(k, t, side="right")) - 1    # knots[m] <= t
+        m = min(m, len(k) - 1)
+        if m >= len(k) - 1:
+            return _Signal(k[-1:], np.zeros((0, 6, self.n_joints)), self.after, self.after)
+        return _Signal(k[m:], self.coeffs[m:], self.coeffs[m, 0], self.after)
+
+
+def interpolate(traj: Trajectory, t_ns) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """JTC's interpolation of ``traj`` at ``t_ns`` (time_from_start, ns):
+    positions, velocities, accelerations (len(t) x joints); the first point
+    held before it, the last after it."""
+    sig = _Signal.from_trajectory(traj)
+    return sig.evaluate(np.asarray(t_ns, dtype=float) * 1e-9)
+
+
+# --------------------------------------------------------------------------
+# quintic interpolation across a jump
+
+
+def _hermite_error_bounds(n: int = 400) -> np.ndarray:
+    """G[r], r = 0..5: the largest error of the quintic that matches value,
+    slope and curvature at both ends of [0, 1] when interpolating
+    ``(s - b)_+^r / r!`` (a unit jump of the r-th derivative at b), over b
+    and s in [0, 1]."""
+    s = np.linspace(0.0, 1.0, n + 1)
+    b = np.linspace(0.0, 1.0, n + 1)[1:-1]
+    # quintic Hermite basis on [0, 1] for (f0, f0', f0'', f1, f1', f1'')
+    M = np.array([[1, 0, 0, 0, 0, 0],
+                  [0, 1, 0, 0, 0, 0],
+                  [0, 0, 2, 0, 0, 0],
+                  [1, 1, 1, 1, 1, 1],
+                  [0, 1, 2, 3, 4, 5],
+                  [0, 0, 2, 6, 12, 20]], dtype=float)
+    Minv = np.linalg.inv(M)
+    S = s[:, None] ** np.arange(6)[None, :]
+    G = np.zeros(6)
+    for r in range(6):
+        fr = math.factorial(r)
+        one = 1.0 - b                                         # (nb,)
+        # values at 0 are 0 (b > 0); at 1: (1-b)^r/r!, ((1-b)^(r-1)/(r-1)!), ...
+        ends = np.zeros((len(b), 6))
+        for d in range(3):
+            if r - d >= 0:
+                ends[:, 3 + d] = one ** (r - d) / math.factorial(r - d)
+        coef = ends @ Minv.T                                  # (nb, 6)
+        interp = coef @ S.T                                   # (nb, ns)
+        f = np.where(s[None, :] > b[:, None], (s[None, :] - b[:, None]), 0.0) ** r / fr
+        if r == 0:
+            f = (s[None, :] > b[:, None]).astype(float)
+        G[r] = float(np.max(np.abs(interp - f)))
+    return G
+
+
+#: largest quintic interpolation error per unit jump of derivative 0..5 (times h^r)
+HERMITE_JUMP_ERROR = _hermite_error_bounds()
+
+
+# --------------------------------------------------------------------------
+# shaping
+
+
+@dataclass
+class _Epoch:
+    """One design in force and the input it shapes: the whole input for the
+    newest design; for an older one, the input as it was when the design
+    changed, brought to rest from there (:func:`_brought_to_rest`)."""
+
+    amplitudes: np.ndarray
+    times: np.ndarray
+    signal: Optional[_Signal] = None
+
+    @property
+    def duration(self) -> float:
+        return float(self.times[-1])
+
+    def same_design(self, other: "_Epoch") -> bool:
+        return (np.array_equal(self.amplitudes, other.amplitudes)
+                and np.array_equal(self.times, other.times))
+
+    def moved(self, shift: float, idx) -> "_Epoch":
+        s = self.signal.permuted(idx)
+        return _Epoch(self.amplitudes, self.times,
+                      _Signal(s.knots - shift, s.coeffs, s.before, s.after))
+
+
+def _brought_to_rest(u: _Signal, at: float, state, over: float) -> _Signal:
+    """``u`` until ``at``, then the quintic from its state there (position,
+    velocity, acceleration) to rest over ``over`` seconds, then held.
+
+    The superposition ``H_old * u_a + H_new * (u - u_a)`` is exact for any
+    ``u_a`` that equals ``u`` until the switch and comes to rest; stopping it
+    smoothly instead of dead keeps the output's velocity and acceleration
+    continuous at the switch (``u - u_a`` starts with zero value, slope and
+    curvature), and each part stays vibration-free for its own design."""
+    p, v, a = state
+    end = p + v * over / 2.0 + a * over ** 2 / 12.0
+    zero = np.zeros((1, len(p)))
+    C = _segment_coeffs(p[None], v[None], a[None], end[None], zero, zero, np.array([over]),
+                        np.array([True]), np.array([True]))
+    head = u.truncated(at)
+    if len(head.knots) == 0:
+        head = _Signal([at], np.zeros((0, 6, len(p))), u.before, u.before)
+    return head.appended(_Signal([at, at + over], C, p, end))
+
+
+def _evaluate(epochs: list, t: np.ndarray):
+    """The shaped curve sum_k H_k * (u_k - u_(k-1)) at times ``t`` (s):
+    positions, velocities, accelerations (``u_k`` the input of epoch k)."""
+    t = np.asarray(t, dtype=float)
+    J = epochs[-1].signal.n_joints
+    n = len(t)
+    P, V, A = np.zeros((n, J)), np.zeros((n, J)), np.zeros((n, J))
+    below = None
+    for ep in epochs:
+        I = len(ep.times)
+        args = (t[None, :] - ep.times[:, None]).ravel()       # (I n)
+        p, v, a = ep.signal.evaluate(args)
+        if below is not None:
+            q, w, b = below.evaluate(args)
+            p, v, a = p - q, v - w, a - b
+        P += np.tensordot(ep.amplitudes, p.reshape(I, n, J), axes=1)
+        V += np.tensordot(ep.amplitudes, v.reshape(I, n, J), axes=1)
+        A += np.tensordot(ep.amplitudes, a.reshape(I, n, J), axes=1)
+        below = ep.signal
+    return P, V, A
+
+
+def _refine(nodes_ns: np.ndarray, epochs: list, tol: np.ndarray, rounds: int = 40) -> np.ndarray:
+    """Bisect the intervals between ``nodes_ns`` where the jumps of the
+    shaped curve's derivatives could move a quintic through exact samples by
+    more than ``tol`` (per joint); returns the refined nodes."""
+    J = epochs[-1].signal.n_joints
+    bps, weights = [], []
+    jumps = {}
+    below = None
+    for ep in epochs:
+        w = np.abs(ep.amplitudes)
+        for sig in (ep.signal, below):
+            if sig is None:
+                continue
+            if id(sig) not in jumps:
+                knots, jmp = sig.jumps()
+                mag = np.abs(jmp)
+                mag[:, 0] = 0.0   # a step of the input stays a step (refining cannot help)
+                jumps[id(sig)] = (knots, mag)
+            knots, mag = jumps[id(sig)]
+            bps.append((knots[None, :] + ep.times[:, None]).ravel())
+            weights.append((w[:, None, None, None] * mag[None]).reshape(-1, 6 * J))
+        below = ep.signal
+    bp = np.concatenate(bps) * NS                              # ns, float
+    wt = np.concatenate(weights)                               # (B, 6 J)
+    keep = wt.max(axis=1, initial=0.0) > 0.0
+    bp, wt = bp[keep], wt[keep]
+    if len(bp) == 0:
+        return nodes_ns
+    order = np.argsort(bp, kind="stable")
+    bp = bp[order]
+    cs = np.vstack((np.zeros((1, wt.shape[1])), np.cumsum(wt[order], axis=0)))
+    G = HERMITE_JUMP_ERROR
+    nodes = nodes_ns
+    for _ in range(rounds):
+        # a jump at a node belongs to the interval that ends there (the
+        # node's samples are right limits); one within a nanosecond of a
+        # node, to both
+        lo = np.searchsorted(bp, nodes[:-1] - 1.0, side="right")
+        hi = np.searchsorted(bp, nodes[1:] + 1.0, side="right")
+        S = (cs[hi] - cs[lo]).reshape(-1, 6, J)
+        h = np.diff(nodes) * 1e-9
+        hp = h[:, None] ** np.arange(6)[None, :]               # (m, 6)
+        bound = np.einsum("mr,r,mrj->mj", hp, G, S)
+        bad = np.flatnonzero(np.any(bound > tol[None, :], axis=1)
+                             & (np.diff(nodes) >= 2 * MIN_INTERVAL_NS))
+        if len(bad) == 0:
+            break
+        mid = (nodes[bad] + nodes[bad + 1]) // 2
+        nodes = np.insert(nodes, bad + 1, mid)
+    return nodes
+
+
+@dataclass(frozen=True)
+class ShapedTrajectory:
+    """A shaped trajectory, ready to be a message: ``times_ns`` are
+    time_from_start relative to ``start_ns`` (the stamp; 0 = start at
+    receipt), every point has positions, velocities and accelerations.
+    ``replaced`` tells whether it continues a trajectory that was still
+    executing; ``end_ns`` is when it ends (on the same clock as
+    ``start_ns``)."""
+
+    joint_names: tuple
+    times_ns: np.ndarray
+    positions: np.ndarray
+    velocities: np.ndarray
+    accelerations: np.ndarray
+    start_ns: int
+    replaced: bool = False
+
+    @property
+    def end_ns(self) -> int:
+        return int(self.start_ns + self.times_ns[-1])
+
+    @property
+    def n_points(self) -> int:
+        return len(self.times_ns)
+
+
+@dataclass
+class _History:
+    origin_ns: int
+    joint_names: tuple
+    epochs: list
+    end_ns: int
+
+
+class TrajectoryShaper:
+    """Shapes trajectories one after the other, remembering the last one's
+    input so that a trajectory arriving while the previous shaped one still
+    executes continues it (module doc, "Replacement").
+
+    ``dt``: output spacing (s); ``tolerance``: how closely (relative to each
+    joint's move) JTC's quintic interpolation of the output follows the
+    exact shaped curve.
+    """
+
+    def __init__(self, dt: float = DEFAULT_DT, tolerance: float = DEFAULT_TOLERANCE):
+        dt = float(dt)
+        if not (math.isfinite(dt) and dt > 0.0):
+            raise ValueError(f"dt must be a finite number > 0, got {dt!r}")
+        if not (math.isfinite(tolerance) and tolerance > 0.0):
+            raise ValueError(f"tolerance must be a finite number > 0, got {tolerance!r}")
+        self.dt_ns = max(int(round(dt * NS)), MIN_INTERVAL_NS)
+        self.tolerance = float(tolerance)
+        self._last: Optional[_History] = None
+
+    def reset(self) -> None:
+        """Forget the previous trajectory (the next one starts afresh)."""
+        self._last = None
+
+    @property
+    def executing_until_ns(self) -> Optional[int]:
+        """When the last shaped trajectory ends (None before the first)."""
+        return None if self._last is None else self._last.end_ns
+
+    @property
+    def joint_names(self) -> Optional[tuple]:
+        return None if self._last is None else self._last.joint_names
+
+    def check(self, traj: Trajectory, start_ns: int) -> None:
+        """Raise TrajectoryError if ``traj`` cannot follow the trajectory
+        still executing at ``start_ns`` (other joints)."""
+        last = self._last
+        if last is not None and start_ns < last.end_ns \
+                and set(traj.joint_names) != set(last.joint_names):
+            raise TrajectoryError(f"joints {list(traj.joint_names)} differ from those of the "
+                                  f"trajectory still executing {list(last.joint_names)}")
+
+    def shape(self, traj: Trajectory, shaper: Shaper, start_ns: int = 0) -> ShapedTrajectory:
+        """Shape ``traj`` starting at ``start_ns`` (its stamp, or the time of
+        receipt for a zero stamp; any clock, ns).  A trajectory that starts
+        before the previous shaped one ended replaces it (see the module doc)."""
+        start_ns = int(start_ns)
+        self.check(traj, start_ns)
+        last = self._last
+        new = _Epoch(np.asarray(shaper.amplitudes, dtype=float),
+                     np.asarray(shaper.times, dtype=float))
+        replaced = last is not None and start_ns < last.end_ns
+        if not replaced:
+            new.signal = _Signal.from_trajectory(traj)
+            epochs = [new]
+            first_ns = int(traj.times_ns[0])
+        else:
+            epochs = self._continue(last, traj, new, start_ns)
+            first_ns = 0
+        u = epochs[-1].signal
+        end = max(sig.knots[-1] + ep.duration
+                  for k, ep in enumerate(epochs)
+                  for sig in (ep.signal, epochs[k - 1].signal if k else ep.signal))
+        end_ns = max(int(math.ceil(end * NS - 1e-3)), int(traj.times_ns[-1]))
+        nodes = np.arange(first_ns, end_ns, self.dt_ns, dtype=np.int64)
+        if nodes[-1] < end_ns:
+            nodes = np.append(nodes, np.int64(end_ns))
+        move = np.ptp(np.vstack((traj.positions, u.evaluate(u.knots)[0])), axis=0)
+        scale = 1.0 + float(np.max(np.abs(traj.positions)))
+        tol = 0.25 * self.tolerance * move + 1e-12 * scale
+        nodes = _refine(nodes, epochs, tol)
+        P, V, A = _evaluate(epochs, nodes * 1e-9)
+        if not replaced:
+            P[0] = traj.positions[0]
+        P[-1] = traj.positions[-1]
+        V[-1] = 0.0
+        A[-1] = 0.0
+        self._last = _History(start_ns, traj.joint_names, epochs, start_ns + end_ns)
+        for arr in (nodes, P, V, A):
+            arr.setflags(write=False)
+        return ShapedTrajectory(traj.joint_names, nodes, P, V, A, start_ns, replaced)
+
+    def _continue(self, last: _History, traj: Trajectory, new: _Epoch, start_ns: int) -> list:
+        """The designs and inputs of a replacement, on a time axis whose
+        origin is ``start_ns``."""
+        idx = [last.joint_names.index(n) for n in traj.joint_names]
+        shift = (start_ns - last.origin_ns) * 1e-9
+        epochs = [e.moved(shift, idx) for e in last.epochs]
+        old = epochs[-1].signal
+        state = tuple(x[0] for x in old.evaluate([0.0], left=True))
+        u = old.truncated(0.0)
+        J = traj.n_joints
+        if len(u.knots) == 0:
+            u = _Signal([0.0], np.zeros((0, 6, J)), u.before, u.before)
+        if not epochs[-1].same_design(new):
+            over = max(epochs[-1].duration, new.duration, 1e-3)
+            epochs[-1].signal = _brought_to_rest(old, 0.0, state, over)
+            epochs.append(new)
+        tau0 = traj.times_ns[0] * 1e-9
+        if tau0 > 0.0:
+            # JTC's interpolation from the state at the start to the first point
+            p0, v0, a0 = state
+            C = _segment_coeffs(p0[None], v0[None], a0[None], traj.positions[:1],
+                                traj.velocities[:1], traj.accelerations[:1],
+                                np.array([tau0]), traj.has_velocities[:1],
+                                traj.has_accelerations[:1])
+            u = u.appended(_Signal([0.0, tau0], C, p0, traj.positions[0]))
+        epochs[-1].signal = u.appended(_Signal.from_trajectory(traj))
+        # merge designs whose difference has settled by now
+        while len(epochs) >= 2 and epochs[0].signal.knots[-1] + \
+                max(epochs[0].duration, epochs[1].duration) <= 0.0:
+            epochs.pop(0)
+        horizon = -max(e.duration for e in epochs) - 1e-6
+        for e in epochs:
+            e.signal = e.signal.pruned(horizon)
+        return epochs
+
+
+def shape_trajectory(traj: Trajectory, shaper: Shaper, dt: float = DEFAULT_DT,
+                     tolerance: float = DEFAULT_TOLERANCE) -> ShapedTrajectory:
+    """Shape one trajectory on its own (no replacement); see the module doc."""
+    return TrajectoryShaper(dt, tolerance).shape(traj, shaper, 0)
