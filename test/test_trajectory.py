@@ -275,7 +275,10 @@ def test_each_joint_keeps_the_residual_the_sensitivity_curve_promises():
         r1 = _residual(shaped_cmd[:, j], dt, mode, settle)
         promised = float(residual_vibration(shaper.amplitudes, shaper.times, mode.omega_n))
         assert r0 > 1e-3 * np.ptp(P[:, j])        # the move does excite the mode
-        assert r1 <= promised * r0 * 1.02 + 2e-4 * np.ptp(P[:, j]), (hz, r1, promised * r0)
+        # a linear mode's residual is the unshaped one times V(omega): the
+        # curve's promise, up to the plant's 1 kHz sampling
+        assert r1 <= promised * r0 * 1.01 + 1e-5 * np.ptp(P[:, j]), (hz, r1, promised * r0)
+        assert r1 >= promised * r0 * 0.99 - 1e-5 * np.ptp(P[:, j]), (hz, r1, promised * r0)
 
 
 # --------------------------------------------------------------------------

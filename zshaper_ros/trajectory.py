@@ -251,6 +251,7 @@ def _derivative_coeffs() -> np.ndarray:
 
 
 _DERIV = _derivative_coeffs()
+_ORDER = np.arange(6, dtype=float)
 
 
 class _Signal:
@@ -264,6 +265,7 @@ class _Signal:
         self.coeffs = np.asarray(coeffs, dtype=float).reshape(-1, 6, len(before))
         self.before = np.asarray(before, dtype=float)
         self.after = np.asarray(after, dtype=float)
+        self._by_joint = np.ascontiguousarray(self.coeffs.transpose(0, 2, 1))
 
     @property
     def n_joints(self) -> int:
@@ -291,31 +293,28 @@ class _Signal:
         v = np.zeros((n, J))
         a = np.zeros((n, J))
         k = self.knots
-        if len(k) < 2:
-            first = k[0] if len(k) else np.inf
-            below = (x <= first) if left else (x < first)
-            p[:] = np.where(below[:, None], self.before, self.after)
-            return p, v, a
-        idx = np.searchsorted(k, x, side="left" if left else "right") - 1
-        if left:
-            inside = (idx >= 0) & (x <= k[-1])
-            below = idx < 0
-        else:
-            inside = (idx >= 0) & (x < k[-1])
-            below = idx < 0
-        ii = np.flatnonzero(inside)
+        first = k[0] if len(k) else np.inf
+        last = k[-1] if len(k) else np.inf
+        below = (x <= first) if left else (x < first)
+        above = ~below & ((x > last) if left else (x >= last))
         p[below] = self.before
-        p[~inside & ~below] = self.after
-        if len(ii):
-            seg = np.minimum(idx[ii], len(k) - 2)
-            c = self.coeffs[seg]                    # (m, 6, J)
-            s = (x[ii] - k[seg])[:, None]
-            p[ii] = ((((c[:, 5] * s + c[:, 4]) * s + c[:, 3]) * s + c[:, 2]) * s + c[:, 1]) * s \
-                + c[:, 0]
-            v[ii] = (((5.0 * c[:, 5] * s + 4.0 * c[:, 4]) * s + 3.0 * c[:, 3]) * s
-                     + 2.0 * c[:, 2]) * s + c[:, 1]
-            a[ii] = ((20.0 * c[:, 5] * s + 12.0 * c[:, 4]) * s + 6.0 * c[:, 3]) * s \
-                + 2.0 * c[:, 2]
+        p[above] = self.after
+        ii = np.flatnonzero(~below & ~above)
+        if len(ii) and len(k) >= 2:
+            seg = np.searchsorted(k, x[ii], side="left" if left else "right") - 1
+            seg = np.clip(seg, 0, len(k) - 2)
+            s = x[ii] - k[seg]
+            # basis (m, 6, 3): s^q and its first two derivatives, then one
+            # product per point with the segment's (joints x 6) coefficients
+            S = np.zeros((len(ii), 6, 3))
+            S[:, 0, 0] = 1.0
+            S[:, 1, 0] = s
+            for q in range(2, 6):
+                S[:, q, 0] = S[:, q - 1, 0] * s
+            S[:, 1:, 1] = S[:, :5, 0] * _ORDER[1:]
+            S[:, 2:, 2] = S[:, :4, 0] * (_ORDER[2:] * (_ORDER[2:] - 1.0))
+            out = np.matmul(self._by_joint[seg], S)           # (m, J, 3)
+            p[ii], v[ii], a[ii] = out[:, :, 0], out[:, :, 1], out[:, :, 2]
         return p, v, a
 
     def derivatives(self, x, left: bool = False) -> np.ndarray:
@@ -517,34 +516,54 @@ def _refine(nodes_ns: np.ndarray, epochs: list, tol: np.ndarray, rounds: int = 4
     shaped curve's derivatives could move a quintic through exact samples by
     more than ``tol`` (per joint); returns the refined nodes."""
     J = epochs[-1].signal.n_joints
-    bps, weights = [], []
-    jumps = {}
+    G = HERMITE_JUMP_ERROR
+    nodes = nodes_ns
+    h_max = float(np.max(np.diff(nodes))) * 1e-9
+    g_max = G * h_max ** np.arange(6)
+    # every breakpoint: a knot of an epoch's input (or of the one below it)
+    # delayed by one of the epoch's impulses, weighted by its amplitude
+    mags, bps, amps, which = [], [], [], []
+    base = 0
+    seen = {}
     below = None
     for ep in epochs:
-        w = np.abs(ep.amplitudes)
         for sig in (ep.signal, below):
             if sig is None:
                 continue
-            if id(sig) not in jumps:
+            if id(sig) not in seen:
                 knots, jmp = sig.jumps()
                 mag = np.abs(jmp)
                 mag[:, 0] = 0.0   # a step of the input stays a step (refining cannot help)
-                jumps[id(sig)] = (knots, mag)
-            knots, mag = jumps[id(sig)]
+                seen[id(sig)] = (knots, base)
+                mags.append(mag)
+                base += len(knots)
+            knots, first = seen[id(sig)]
             bps.append((knots[None, :] + ep.times[:, None]).ravel())
-            weights.append((w[:, None, None, None] * mag[None]).reshape(-1, 6 * J))
+            amps.append(np.repeat(np.abs(ep.amplitudes), len(knots)))
+            which.append(np.tile(first + np.arange(len(knots)), len(ep.times)))
         below = ep.signal
+    mag = np.concatenate(mags)                                 # (K, 6, J)
     bp = np.concatenate(bps) * NS                              # ns, float
-    wt = np.concatenate(weights)                               # (B, 6 J)
-    keep = wt.max(axis=1, initial=0.0) > 0.0
-    bp, wt = bp[keep], wt[keep]
-    if len(bp) == 0:
-        return nodes_ns
+    amp = np.concatenate(amps)
+    which = np.concatenate(which)
+    # first, per breakpoint, the bound for the longest interval: most
+    # intervals pass it (any cubic or quintic input at the usual spacing)
+    wide = amp[:, None] * np.einsum("krj,r->kj", mag, g_max)[which]     # (B, J)
     order = np.argsort(bp, kind="stable")
-    bp = bp[order]
-    cs = np.vstack((np.zeros((1, wt.shape[1])), np.cumsum(wt[order], axis=0)))
-    G = HERMITE_JUMP_ERROR
-    nodes = nodes_ns
+    bp, amp, which, wide = bp[order], amp[order], which[order], wide[order]
+    cs = np.vstack((np.zeros((1, J)), np.cumsum(wide, axis=0)))
+    lo = np.searchsorted(bp, nodes[:-1] - 1.0, side="right")
+    hi = np.searchsorted(bp, nodes[1:] + 1.0, side="right")
+    doubtful = np.any(cs[hi] - cs[lo] > tol[None, :], axis=1)
+    if not doubtful.any():
+        return nodes
+    near = np.zeros(len(bp) + 1, dtype=int)
+    np.add.at(near, lo[doubtful], 1)
+    np.add.at(near, hi[doubtful], -1)
+    sel = np.cumsum(near)[:-1] > 0
+    bp = bp[sel]
+    wt = (amp[sel, None, None] * mag[which[sel]]).reshape(len(bp), 6 * J)
+    cs = np.vstack((np.zeros((1, wt.shape[1])), np.cumsum(wt, axis=0)))
     for _ in range(rounds):
         # a jump at a node belongs to the interval that ends there (the
         # node's samples are right limits); one within a nanosecond of a
