@@ -505,6 +505,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "(default: two periods of the slowest mode)")
     p.add_argument("--message-type", choices=MESSAGE_TYPES, default="sensor_msgs/msg/JointState",
                    help="message type of the topics (default sensor_msgs/msg/JointState)")
+    p.add_argument("--trajectory", action="store_true",
+                   help="instead of the sweep: a planner-like joint trajectory (cubic, six "
+                        "joints) through the node's trajectory stream into the plant at the "
+                        "first stiffness, unshaped vs shaped residual per joint")
     o = parser.add_argument_group("output")
     o.add_argument("--json", action="store_true",
                    help="print one JSON object (rows, design) instead of the table")
@@ -562,6 +566,11 @@ def run(args) -> int:
     config = config_from_args(args)
     title = _title(config)
     progress = _progress(args.quiet)
+    if args.trajectory:
+        config.validate()
+        ensure_loopback_env()
+        from .demo_trajectory import run as run_trajectory
+        return run_trajectory(args, config, title, progress)
     t0 = time.monotonic()
     rows, design = run_demo(config, progress)
     wall = time.monotonic() - t0

@@ -198,3 +198,52 @@ def plot_demo(rows, design: dict, config, title: str, path) -> None:
     fig.suptitle(title, fontsize=11)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
+
+
+def plot_trajectory_demo(rows, info: dict, raw, shaped, title: str, path) -> None:
+    """``zshaper demo --trajectory``: for every joint, the payload's
+    deviation from the end position against time, unshaped and shaped
+    (upper row: the commands; lower row: the residual once they stopped).
+
+    ``rows`` are :class:`zshaper_ros.demo_trajectory.JointRow` (their
+    ``records`` hold times, commands and payloads), ``info`` the demo's
+    design summary, ``raw``/``shaped`` the trajectories."""
+    from matplotlib.figure import Figure  # the optional extra, only when drawing
+
+    n = len(rows)
+    fig = Figure(figsize=(max(9.0, 2.6 * n), 6.2))
+    axes = fig.subplots(2, n, sharex="row", squeeze=False)
+    for j, r in enumerate(rows):
+        tu, cu, pu = r.records["unshaped"]
+        ts, cs, ps = r.records["shaped"]
+        k = r.records["joint"]
+        final = raw.positions[-1, k]
+        top, bottom = axes[0, j], axes[1, j]
+        top.plot(tu, cu[:, k], color="0.55", lw=1.0, ls="--", label="raw command")
+        top.plot(ts, cs[:, k], color="C0", lw=1.2, ls="--", label="shaped command")
+        top.plot(tu, pu[:, k], color="0.4", lw=1.0, label="payload, raw")
+        top.plot(ts, ps[:, k], color="C3", lw=1.2, label="payload, shaped")
+        top.set_title(f"{r.joint}: move {r.move:.3f}", fontsize=9)
+        top.grid(True, color="0.9")
+        scale = 1000.0 / r.move
+        bottom.plot(tu, scale * (pu[:, k] - final), color="0.4", lw=1.0,
+                    label=f"raw: {r.unshaped_percent:.2f} % of the move")
+        bottom.plot(ts, scale * (ps[:, k] - final), color="C3", lw=1.2,
+                    label=f"shaped: {r.shaped_percent:.2f} % of raw")
+        bottom.axvline(info["raw_end_s"], color="0.4", lw=0.8, ls=":")
+        bottom.axvline(info["shaped_end_s"], color="C3", lw=0.8, ls=":")
+        bottom.set_xlim(0.5 * info["raw_end_s"], info["shaped_end_s"] + info["window_s"])
+        lim = 1.2 * scale * max(np.max(np.abs(pu[tu >= info["raw_end_s"], k] - final)), 1e-12)
+        bottom.set_ylim(-lim, lim)
+        bottom.set_xlabel("time (s)")
+        bottom.grid(True, color="0.9")
+        bottom.legend(fontsize=7, loc="upper right")
+        if j == 0:
+            top.set_ylabel("position")
+            bottom.set_ylabel("payload - end (per mille of the move)")
+            top.legend(fontsize=7, loc="lower right")
+    fig.suptitle(f"{title}\nshaper duration {info['duration_s']:.3f} s; "
+                 f"plant {info['plant_frequency_hz']:.2f} Hz; promised "
+                 f"{rows[0].predicted_percent:.2f} % of raw", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)

@@ -1,0 +1,286 @@
+"""``zshaper demo --trajectory``: a planner's trajectory through the shaper
+node into the simulated plant.
+
+One process, one executor, real topics.  A driver node publishes a joint
+trajectory such as a planner sends one (MoveIt's time parameterization:
+positions and velocities at every waypoint, which joint_trajectory_controller
+interpolates with cubics) on the shaper node's ``input``; the shaper node
+(its stream's ``message_type`` is ``trajectory_msgs/msg/JointTrajectory``)
+publishes the shaped trajectory once on ``output``.  The driver then plays
+the controller's part: it samples a trajectory at the controller rate the
+way joint_trajectory_controller does (:func:`zshaper_ros.trajectory.interpolate`)
+and commands the plant node (one payload on a spring per joint, the plant as
+the clock: one period per command), first the raw trajectory, then the
+shaped one, from rest at the start both times.
+
+The residual vibration of each joint is the amplitude of its payload's
+oscillation about the end position once the command has stopped (the mode
+fitted over two periods, :func:`~zshaper_ros.plant.mode_amplitude`): the
+unshaped one in % of the joint's move, the shaped one in % of the unshaped,
+next to what the shaper promises at the plant's mode (its sensitivity curve,
+V of the impulses: the trajectory is shaped exactly, not at controller
+ticks).
+"""
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.logging import LoggingSeverity, set_logger_level
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
+
+from .analysis import residual_vibration
+from .messages import trajectory_from_msg, trajectory_to_msg
+from .plant import SpringParams, mode_amplitude
+from .plant_node import PlantNode
+from .ros_common import call_service, reliable_qos, shutdown_context
+from .shaper_node import ShaperNode
+from .trajectory import ShapedTrajectory, interpolate, make_trajectory, to_ns
+
+__all__ = ["planner_trajectory", "TrajectoryRig", "JointRow", "run_trajectory_demo", "run",
+           "format_table"]
+
+NAMESPACE = "/zshaper_trajectory_demo"
+TRAJECTORY_TYPE = "trajectory_msgs/msg/JointTrajectory"
+
+
+def planner_trajectory(n_joints: int = 6, duration: float = 1.2, accel_time: float = 0.3,
+                       spacing: float = 0.1, scale: float = 0.1):
+    """A synchronized point-to-point move of ``n_joints`` joints as a
+    planner's time parameterization gives it: a trapezoidal velocity
+    profile (``accel_time`` s of constant acceleration at each end) sampled
+    every ``spacing`` s, positions and velocities only (the controller
+    interpolates it with cubics).  Joint j moves ``scale * (1 + j/2)``
+    (alternating sign) from ``0.05 j``.  Returns a validated
+    :class:`~zshaper_ros.trajectory.Trajectory`."""
+    n = max(2, int(round(duration / spacing)) + 1)
+    t = np.linspace(0.0, duration, n)
+    ta, T = accel_time, duration
+    vmax = 1.0 / (T - ta)                       # unit move: area of the trapezoid is 1
+    s = np.where(t < ta, 0.5 * vmax / ta * t ** 2,
+                 np.where(t <= T - ta, vmax * (t - ta / 2),
+                          1.0 - 0.5 * vmax / ta * (T - t) ** 2))
+    ds = np.where(t < ta, vmax / ta * t, np.where(t <= T - ta, vmax, vmax / ta * (T - t)))
+    ds[-1] = 0.0
+    dist = np.array([scale * (1 + j / 2) * (-1) ** j for j in range(n_joints)])
+    start = 0.05 * np.arange(n_joints)
+    names = [f"joint_{j + 1}" for j in range(n_joints)]
+    return make_trajectory(names, to_ns(t), start + s[:, None] * dist, ds[:, None] * dist)
+
+
+class TrajectoryRig:
+    """Shaper node (trajectory stream) + plant node (simulation clock) + a
+    driver, one executor, real topics: ``<ns>/input`` -> shaper ->
+    ``<ns>/output`` -> driver; driver -> ``<ns>/command`` -> plant ->
+    ``<ns>/payload`` -> driver."""
+
+    def __init__(self, shaper: dict, plant: dict, namespace: str = NAMESPACE):
+        self.rate_hz = float(plant.get("rate_hz", 500.0))
+        self.context = Context()
+        rclpy.init(context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        for name in ("plant", "zshaper"):
+            set_logger_level(f"{namespace.strip('/')}.{name}", LoggingSeverity.WARN)
+
+        def overrides(d):
+            return [Parameter(k, value=v) for k, v in d.items()]
+        try:
+            self.plant = PlantNode(namespace=namespace, context=self.context,
+                                   parameter_overrides=overrides(
+                                       {**plant, "simulate_clock": True,
+                                        "message_type": "std_msgs/msg/Float64MultiArray"}))
+            self.shaper = ShaperNode(namespace=namespace, context=self.context,
+                                     parameter_overrides=overrides(
+                                         {**shaper, "message_type": TRAJECTORY_TYPE}))
+            self.driver = Node("zshaper_trajectory_demo_driver", namespace=namespace,
+                               context=self.context)
+        except Exception:
+            self.executor.shutdown()
+            rclpy.try_shutdown(context=self.context)
+            raise
+        for n in (self.plant, self.shaper, self.driver):
+            self.executor.add_node(n)
+        d = self.driver
+        self.input_pub = d.create_publisher(JointTrajectory, "input", reliable_qos(10))
+        self.command_pub = d.create_publisher(Float64MultiArray, "command", reliable_qos(10))
+        self.shaped: list = []
+        self.payloads: list = []
+        self._subs = [
+            d.create_subscription(JointTrajectory, "output", self.shaped.append,
+                                  reliable_qos(10)),
+            d.create_subscription(Float64MultiArray, "payload",
+                                  lambda m: self.payloads.append(np.array(m.data)),
+                                  reliable_qos(100000))]
+        self._reset = d.create_client(Trigger, f"{self.plant.get_name()}/reset")
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def close(self) -> None:
+        shutdown_context(self.executor, (self.driver, self.shaper, self.plant), self.context)
+
+    def spin_until(self, predicate, timeout: float = 30.0, what: str = "condition") -> None:
+        end = time.monotonic() + timeout
+        while not predicate():
+            if time.monotonic() > end:
+                raise RuntimeError(f"demo: timed out after {timeout:g} s waiting for {what}")
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def connect(self, timeout: float = 30.0) -> None:
+        self.spin_until(lambda: self.input_pub.get_subscription_count() >= 1, timeout,
+                        "the shaper's input subscription")
+        self.spin_until(lambda: all(s.pub.get_subscription_count() >= 1
+                                    for s in self.shaper.streams), timeout,
+                        "the driver's subscription to the shaped trajectory")
+        self.spin_until(lambda: self.command_pub.get_subscription_count() >= 1, timeout,
+                        "the plant's command subscription")
+        self.spin_until(lambda: self.plant.pub.get_subscription_count() >= 1, timeout,
+                        "the driver's payload subscription")
+
+    def shape(self, msg, timeout: float = 30.0):
+        """Publish a raw trajectory; returns the shaped message the node sent."""
+        n = len(self.shaped)
+        self.input_pub.publish(msg)
+        self.spin_until(lambda: len(self.shaped) > n, timeout, "the shaped trajectory")
+        return self.shaped[n]
+
+    def _tick(self, command: np.ndarray, timeout: float = 30.0) -> np.ndarray:
+        n = len(self.payloads)
+        self.command_pub.publish(Float64MultiArray(data=[float(x) for x in command]))
+        self.spin_until(lambda: len(self.payloads) > n, timeout, "the plant's tick")
+        return self.payloads[n]
+
+    def play(self, traj, seconds: float, settle_ticks: int = 20):
+        """Command the plant as the controller would execute ``traj`` (a
+        :class:`~zshaper_ros.trajectory.Trajectory`), from rest at its first
+        point, for ``seconds``; returns (times, commands, payloads)."""
+        start = traj.positions[0]
+        for _ in range(settle_ticks):
+            self._tick(start)
+        res = call_service(self._reset, Trigger.Request(),
+                           lambda t: self.executor.spin_once(timeout_sec=t), 30.0)
+        if not res.success:
+            raise RuntimeError("plant refused ~/reset")
+        n = int(math.ceil(seconds * self.rate_hz))
+        t_ns = np.round(np.arange(1, n + 1) * 1e9 / self.rate_hz).astype(np.int64)
+        commands = interpolate(traj, t_ns)[0]
+        payloads = np.array([self._tick(c) for c in commands])
+        return t_ns * 1e-9, commands, payloads
+
+
+@dataclass
+class JointRow:
+    """One joint: its move and residual vibration (percentages)."""
+
+    joint: str
+    move: float
+    unshaped_percent: float
+    shaped_percent: float
+    predicted_percent: float
+    records: dict = field(default_factory=dict, repr=False)
+
+    def as_dict(self) -> dict:
+        return {k: getattr(self, k) for k in ("joint", "move", "unshaped_percent",
+                                              "shaped_percent", "predicted_percent")}
+
+
+def _residual(times, payload, end_s, final, window_s, mode: SpringParams) -> float:
+    keep = times >= end_s
+    w = payload[keep][: max(2, int(round(window_s / (times[1] - times[0]))))]
+    return mode_amplitude(w - final, float(times[1] - times[0]), mode.omega_n, mode.zeta)
+
+
+def run_trajectory_demo(shaper: dict, plant: dict, n_joints: int = 6,
+                        progress: Callable[[str], None] = lambda s: None):
+    """Shape a planner-like trajectory through the node, play raw and shaped
+    into the plant; returns (rows, shaped ShapedTrajectory-like message
+    decoded, design dict, raw trajectory)."""
+    mode = SpringParams(plant.get("mass", 1.0), plant.get("stiffness", 632.0),
+                        plant.get("damping", 0.0))
+    window = 2.0 / mode.frequency_hz
+    raw = planner_trajectory(n_joints)
+    progress("starting the shaper and plant nodes ...")
+    with TrajectoryRig(shaper, plant) as rig:
+        rig.connect()
+        progress("shaping the trajectory through the node ...")
+        out_msg = rig.shape(trajectory_to_msg(raw))
+        shaped, _ = trajectory_from_msg(out_msg)
+        design = rig.shaper.plan().shaper
+        end_raw = raw.times_ns[-1] * 1e-9
+        end_shaped = shaped.times_ns[-1] * 1e-9
+        total = end_shaped + window + 0.1
+        progress("playing the raw trajectory into the plant ...")
+        rec_u = rig.play(raw, total)
+        progress("playing the shaped trajectory into the plant ...")
+        rec_s = rig.play(shaped, total)
+    predicted = float(residual_vibration(design.amplitudes, design.times, mode.omega_n,
+                                         mode.zeta))
+    rows = []
+    for j, name in enumerate(raw.joint_names):
+        final = raw.positions[-1, j]
+        move = float(abs(raw.positions[-1, j] - raw.positions[0, j]))
+        ru = _residual(rec_u[0], rec_u[2][:, j], end_raw, final, window, mode)
+        rs = _residual(rec_s[0], rec_s[2][:, j], end_shaped, final, window, mode)
+        rows.append(JointRow(name, move, 100.0 * ru / move, 100.0 * rs / ru, 100.0 * predicted,
+                             {"unshaped": rec_u, "shaped": rec_s, "joint": j}))
+    info = {"shaper": design.spec, "duration_s": design.duration,
+            "amplitudes": design.amplitudes.tolist(), "times": design.times.tolist(),
+            "raw_end_s": end_raw, "shaped_end_s": end_shaped, "shaped_points": shaped.n_points,
+            "raw_points": raw.n_points, "plant_frequency_hz": mode.frequency_hz,
+            "window_s": window}
+    return rows, info, raw, shaped
+
+
+def format_table(rows, title: str) -> str:
+    head = (f"{'joint':<9} {'move':>7}  {'unshaped % of move':>18}  {'shaped % of unshaped':>20}"
+            f"  {'promised %':>10}")
+    lines = [title, head, "-" * len(head)]
+    for r in rows:
+        lines.append(f"{r.joint:<9} {r.move:7.3f}  {r.unshaped_percent:18.3f}  "
+                     f"{r.shaped_percent:20.3f}  {r.predicted_percent:10.3f}")
+    return "\n".join(lines)
+
+
+def run(args, config, title: str, progress) -> int:
+    """``zshaper demo --trajectory`` (``config``: the demo's DemoConfig)."""
+    shaper = {k: v for k, v in config.shaper_params().items() if k != "rate_hz"}
+    shaper["rate_hz"] = float(config.rate_hz)
+    plant = {"mass": float(config.mass), "stiffness": float(config.stiffness[0]),
+             "damping": float(config.damping), "rate_hz": float(config.rate_hz)}
+    t0 = time.monotonic()
+    rows, info, raw, shaped = run_trajectory_demo(shaper, plant, progress=progress)
+    info["wall_s"] = time.monotonic() - t0
+    progress(f"done in {info['wall_s']:.1f} s")
+    if not args.quiet and sys.stderr.isatty():
+        sys.stderr.write("\n")
+    title = f"{title} -- trajectory: {raw.n_joints} joints, {raw.n_points} points (cubic)"
+    if args.plot:
+        from .plotting import plot_trajectory_demo  # matplotlib, the optional extra
+        plot_trajectory_demo(rows, info, raw, shaped, title, args.plot)
+    if args.json:
+        print(json.dumps({"title": title, "rows": [r.as_dict() for r in rows], "design": info,
+                          "max_shaped_percent": max(r.shaped_percent for r in rows)}))
+    else:
+        print(format_table(rows, title))
+        print(f"(plant mode {info['plant_frequency_hz']:.3f} Hz; residual: the mode fitted over "
+              f"{info['window_s']:.3g} s once the command stopped; the shaped trajectory has "
+              f"{info['shaped_points']} points and ends {info['duration_s']:.3f} s later; "
+              "promised: the shaper's sensitivity at the plant's mode)")
+        if args.plot:
+            print(f"picture: {args.plot}")
+    return 0
