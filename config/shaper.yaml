@@ -11,6 +11,9 @@ zshaper:
     derivatives: 1              # ZVD order (1 ZVD, 2 ZVDD, ...)
     rate_hz: 500.0              # controller (output) rate, Hz
     enabled: true               # false: pass-through
+    # Trajectory streams (message type trajectory_msgs/msg/JointTrajectory):
+    trajectory_dt: 0.01         # s between the points of a shaped trajectory
+    # trajectory_joints: [shoulder_pan_joint, elbow_joint]  # the controller's joints (empty: any)
     # Further modes: parallel arrays, one shaper per mode, convolved.
     # extra_zeta is empty (all undamped) or has one entry per extra_omega_n.
     # extra_omega_n: [62.83]

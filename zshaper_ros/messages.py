@@ -49,6 +49,13 @@ Stamped outputs carry the stamp given to ``encode`` (the tick time) and the
 joints, previous quaternion, frame).  ``adapter.prototype(...)`` is a
 message at rest at zero (a unit quaternion for a pose).
 
+``trajectory_msgs/msg/JointTrajectory`` has no adapter: a trajectory is
+shaped as a whole.  :func:`trajectory_from_msg` reads one into a validated
+:class:`zshaper_ros.trajectory.Trajectory` (and its stamp), raising
+BadMessage with the reason; :func:`trajectory_to_msg` writes a trajectory or
+a shaped one back (every point of a shaped one has positions, velocities and
+accelerations).
+
 Built on the adapters: :class:`MessageEncoder` makes new messages of a type
 from channel vectors (the demo's and the tests' publishers);
 :class:`PayloadView` is the plant's view of a command type: which channels
@@ -65,7 +72,9 @@ import numpy as np
 from builtin_interfaces.msg import Time
 
 __all__ = ["BadMessage", "Adapter", "ADAPTERS", "MESSAGE_TYPES", "make_adapter",
-           "normalize_type_name", "apply_update", "stamp", "MessageEncoder", "PayloadView"]
+           "normalize_type_name", "apply_update", "stamp", "MessageEncoder", "PayloadView",
+           "TRAJECTORY_TYPE", "STREAM_TYPES", "trajectory_from_msg", "trajectory_to_msg",
+           "time_ns"]
 
 
 class BadMessage(ValueError):
@@ -446,6 +455,11 @@ ADAPTERS: dict[str, type[Adapter]] = {
         TwistStampedAdapter, PointStampedAdapter, PoseStampedAdapter)
 }
 MESSAGE_TYPES = tuple(ADAPTERS)
+#: joint trajectories are shaped whole (:mod:`zshaper_ros.trajectory`), not
+#: channel by channel: a shaper stream of this type has no adapter
+TRAJECTORY_TYPE = "trajectory_msgs/msg/JointTrajectory"
+#: every type a shaper node's stream takes
+STREAM_TYPES = MESSAGE_TYPES + (TRAJECTORY_TYPE,)
 
 
 def make_adapter(type_name: str) -> Adapter:
@@ -544,3 +558,57 @@ class PayloadView:
         values = np.empty(self.out.n_channels)
         values[self._out_index] = np.concatenate((position, velocity))
         return self.out.encode(values, stamp)
+
+
+# --------------------------------------------------------------------------
+# joint trajectories (shaped whole, no adapter)
+
+def time_ns(t) -> int:
+    """Integer nanoseconds of a ``builtin_interfaces`` Time or Duration."""
+    return int(t.sec) * 1_000_000_000 + int(t.nanosec)
+
+
+def trajectory_from_msg(msg, joints: Optional[Sequence[str]] = None):
+    """(validated :class:`~zshaper_ros.trajectory.Trajectory`, stamp in ns)
+    of a ``trajectory_msgs/msg/JointTrajectory``; ``joints``: the joints
+    expected (any order) or None.  BadMessage with the reason otherwise."""
+    from .trajectory import TrajectoryError, make_trajectory
+    points = msg.points
+    try:
+        traj = make_trajectory(msg.joint_names, [time_ns(p.time_from_start) for p in points],
+                               [p.positions for p in points], [p.velocities for p in points],
+                               [p.accelerations for p in points], [p.effort for p in points],
+                               joints)
+    except TrajectoryError as exc:
+        raise BadMessage(str(exc)) from None
+    return traj, time_ns(msg.header.stamp)
+
+
+def trajectory_to_msg(traj, stamp_ns: int = 0, frame_id: str = ""):
+    """A ``trajectory_msgs/msg/JointTrajectory`` of a
+    :class:`~zshaper_ros.trajectory.Trajectory` (the fields each point has)
+    or a :class:`~zshaper_ros.trajectory.ShapedTrajectory` (all three)."""
+    from builtin_interfaces.msg import Duration
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+    msg = JointTrajectory()
+    msg.header.stamp = stamp(stamp_ns)
+    msg.header.frame_id = frame_id
+    msg.joint_names = list(traj.joint_names)
+    n = len(traj.times_ns)
+    has_v = getattr(traj, "has_velocities", np.ones(n, dtype=bool))
+    has_a = getattr(traj, "has_accelerations", np.ones(n, dtype=bool))
+    P = np.ascontiguousarray(traj.positions, dtype=np.float64)
+    V = np.ascontiguousarray(traj.velocities, dtype=np.float64)
+    A = np.ascontiguousarray(traj.accelerations, dtype=np.float64)
+    points = []
+    for i, t in enumerate(traj.times_ns.tolist()):
+        sec, nsec = divmod(int(t), 1_000_000_000)
+        pt = JointTrajectoryPoint(time_from_start=Duration(sec=sec, nanosec=nsec))
+        pt.positions = array.array("d", P[i].tobytes())
+        if has_v[i]:
+            pt.velocities = array.array("d", V[i].tobytes())
+        if has_a[i]:
+            pt.accelerations = array.array("d", A[i].tobytes())
+        points.append(pt)
+    msg.points = points
+    return msg

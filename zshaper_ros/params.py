@@ -42,6 +42,11 @@ def _message_types() -> tuple[str, ...]:
     return MESSAGE_TYPES
 
 
+def _stream_types() -> tuple[str, ...]:
+    from .messages import STREAM_TYPES   # a shaper stream also takes joint trajectories
+    return STREAM_TYPES
+
+
 @dataclass(frozen=True)
 class Param:
     """One parameter of a node."""
@@ -155,7 +160,7 @@ SHAPER: tuple[Param, ...] = (
     Param("enabled", "bool", True, "shape (true) or pass the input through (false); "
           "switching is bumpless"),
     Param("message_type", "string", DEFAULT_MESSAGE_TYPE, "message type of the default "
-          "stream", choices=_message_types, read_only=True),
+          "stream", choices=_stream_types, read_only=True),
     Param("streams", "string_array", (), "names of the streams; empty: one stream "
           "input -> output of message_type", read_only=True),
     Param("qos_depth", "integer", 10, "depth of the reliable keep-last QoS of every topic",
@@ -165,6 +170,11 @@ SHAPER: tuple[Param, ...] = (
           read_only=True),
     Param("diagnostics_period", "double", 1.0, "period of /diagnostics (steady clock, also "
           "under sim time)", "s", (0.01, 3600.0), read_only=True),
+    Param("trajectory_dt", "double", 0.01, "spacing of the points of a shaped joint "
+          "trajectory (streams of trajectory_msgs/msg/JointTrajectory); applies from the next "
+          "trajectory", "s", (1e-4, 10.0)),
+    Param("trajectory_joints", "string_array", (), "joints a trajectory must name (any "
+          "order), as the controller's joints; empty: any"),
 )
 
 #: The read-only parameters of every stream named in ``streams``: the name
@@ -172,7 +182,7 @@ SHAPER: tuple[Param, ...] = (
 #: ``message_type``, a string default is formatted with ``stream``.
 STREAM: tuple[Param, ...] = (
     Param("message_type", "string", None, "message type of the stream",
-          choices=_message_types, read_only=True),
+          choices=_stream_types, read_only=True),
     Param("input", "string", "{stream}/input", "input topic of the stream", read_only=True),
     Param("output", "string", "{stream}/output", "output topic of the stream",
           read_only=True),

@@ -65,11 +65,14 @@ from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 
 from . import ros_common as rc
-from .messages import BadMessage, make_adapter
+from .design import identity
+from .messages import (TRAJECTORY_TYPE, BadMessage, make_adapter, normalize_type_name,
+                       trajectory_from_msg, trajectory_to_msg)
 from .params import DESIGN_PARAMETERS, SHAPER, STREAM
 from .plan import Plan, design_json, plan_design
 from .schedule import TickSchedule
 from .stream import ShaperStream, SparseTaps
+from .trajectory import TrajectoryError, TrajectoryShaper
 
 __all__ = ["ShaperNode", "main"]
 
@@ -108,15 +111,106 @@ class _Stream:
         self.received += 1
         self.last_input_ns = self.node.get_clock().now().nanoseconds
 
+    @property
+    def stamped(self) -> bool:
+        return self.adapter.stamped
+
     def tick(self, k: int, stamp) -> None:
         """Advance ``k`` ticks; publish the output of the last one."""
         if self.core.initialized:
             self.pub.publish(self.adapter.encode(self.core.tick(k), stamp))
             self.published += 1
 
+    def retune(self, plan: Plan) -> None:
+        self.core.retune(plan.effective)
+
     def reset(self) -> None:
         self.core.reset()
         self.adapter.reset()
+
+    def status_values(self) -> dict:
+        return {"channels": self.core.n_channels}
+
+
+class _TrajectoryStream:
+    """One input topic -> one output topic of joint trajectories: each
+    trajectory is shaped whole on arrival (:class:`zshaper_ros.trajectory.TrajectoryShaper`,
+    with the node's design in force, its impulses, and ``trajectory_dt``)
+    and published once; nothing happens at the ticks.  The stamp is kept; a
+    zero stamp starts at the node's clock at receipt, which is when a
+    replacement of a trajectory still executing takes over."""
+
+    stamped = False
+
+    def __init__(self, node: "ShaperNode", name: str, type_name: str, input_topic: str,
+                 output_topic: str, qos) -> None:
+        from trajectory_msgs.msg import JointTrajectory
+        self.node = node
+        self.name = name
+        self.type_name = TRAJECTORY_TYPE
+        self.msg_class = JointTrajectory
+        self.core = TrajectoryShaper(node.get_parameter("trajectory_dt").value)
+        self.received = 0
+        self.rejected = 0
+        self.rejected_reported = 0
+        self.published = 0
+        self.replaced = 0
+        self.last_reason = ""
+        self.last_input_ns: Optional[int] = None
+        self.pub = node.create_publisher(JointTrajectory, output_topic, qos)
+        self.sub = node.create_subscription(JointTrajectory, input_topic, self.on_input, qos)
+
+    def shaper(self):
+        """The impulses in force (none: a single one, the input unchanged)."""
+        plan = self.node.plan
+        active = plan.config["enabled"] and plan.config["shaper"] != "none"
+        return plan.shaper if active else identity()
+
+    def on_input(self, msg) -> None:
+        now = self.node.get_clock().now().nanoseconds
+        try:
+            joints = self.node.get_parameter("trajectory_joints").value or None
+            traj, stamp_ns = trajectory_from_msg(msg, joints)
+            if stamp_ns and stamp_ns + int(traj.times_ns[-1]) < now:
+                raise BadMessage(f"stamped {stamp_ns * 1e-9:.9f} s, it ends "
+                                 f"{(now - stamp_ns - traj.times_ns[-1]) * 1e-9:.3f} s in "
+                                 "the past")
+            self.core.dt = self.node.get_parameter("trajectory_dt").value
+            shaped = self.core.shape(traj, self.shaper(), stamp_ns or now)
+        except (BadMessage, TrajectoryError) as exc:
+            self.rejected += 1
+            self.last_reason = str(exc)
+            self.node.get_logger().warning(
+                f"stream {self.name}: rejected trajectory ({exc}); {self.rejected} so far",
+                throttle_duration_sec=1.0)
+            return
+        self.received += 1
+        self.replaced += int(shaped.replaced)
+        self.last_input_ns = now
+        self.pub.publish(trajectory_to_msg(shaped, stamp_ns, msg.header.frame_id))
+        self.published += 1
+
+    def tick(self, k: int, stamp) -> None:
+        pass
+
+    def retune(self, plan: Plan) -> None:
+        pass    # the next trajectory is shaped with the design in force then
+
+    def reset(self) -> None:
+        self.core.reset()
+
+    def status_values(self) -> dict:
+        names = self.core.joint_names or ()
+        until = self.core.executing_until_ns
+        return {"joints": len(names), "replacements": self.replaced,
+                "executing_until_s": float("nan") if until is None else until * 1e-9,
+                "trajectory_dt_s": self.core.dt}
+
+
+def _make_stream(node, name, type_name, input_topic, output_topic, qos, taps):
+    if normalize_type_name(type_name) == TRAJECTORY_TYPE:
+        return _TrajectoryStream(node, name, type_name, input_topic, output_topic, qos)
+    return _Stream(node, name, type_name, input_topic, output_topic, qos, taps)
 
 
 class ShaperNode(Node):
@@ -128,9 +222,9 @@ class ShaperNode(Node):
         self._plan = plan_design(self._params)
         self._pending: Optional[Plan] = None
         qos = rc.reliable_qos(self._params["qos_depth"])
-        self.streams = [_Stream(self, *spec, qos, self._plan.effective)
+        self.streams = [_make_stream(self, *spec, qos, self._plan.effective)
                         for spec in self._stream_specs()]
-        self._any_stamped = any(s.adapter.stamped for s in self.streams)
+        self._any_stamped = any(s.stamped for s in self.streams)
         self.schedule = TickSchedule(self._plan.config["rate_hz"], self._params["catch_up"])
         self._timer = self.create_timer(1.0 / self.schedule.rate_hz, self._on_tick)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
@@ -192,7 +286,7 @@ class ShaperNode(Node):
         old, self._plan = self._plan, plan
         if not np.array_equal(old.effective.dense(), plan.effective.dense()):
             for s in self.streams:
-                s.core.retune(plan.effective)
+                s.retune(plan)
         if old.config["rate_hz"] != plan.config["rate_hz"]:
             self.destroy_timer(self._timer)
             self.schedule.start(plan.config["rate_hz"])
@@ -240,7 +334,8 @@ class ShaperNode(Node):
         now = self.get_clock().now()
         plan, c = self._plan, self._plan.config
         hw = self.get_fully_qualified_name()
-        frozen = max((s.core.frozen_segments for s in self.streams), default=0)
+        frozen = max((s.core.frozen_segments for s in self.streams
+                      if isinstance(s, _Stream)), default=0)
         statuses = [rc.status(
             f"{self.get_name()}: design", hw, "ok", self._summary(plan),
             {"type": c["shaper"], "enabled": c["enabled"],
@@ -254,7 +349,7 @@ class ShaperNode(Node):
             age = ((now.nanoseconds - s.last_input_ns) * 1e-9
                    if s.last_input_ns is not None else float("nan"))
             level, message = "ok", "shaping"
-            if not s.core.initialized:
+            if not (s.core.initialized if isinstance(s, _Stream) else s.received):
                 level, message = "warn", "no input yet"
             recent = s.rejected - s.rejected_reported
             if recent:  # warn while rejections go on, not forever after one
@@ -264,8 +359,7 @@ class ShaperNode(Node):
                 f"{self.get_name()}: stream {s.name}", hw, level, message,
                 {"message_type": s.type_name, "input": s.sub.topic_name,
                  "output": s.pub.topic_name, "messages": s.received, "rejected": s.rejected,
-                 "published": s.published, "input_age_s": age,
-                 "channels": s.core.n_channels}))
+                 "published": s.published, "input_age_s": age, **s.status_values()}))
         return DiagnosticArray(header=Header(stamp=now.to_msg()), status=statuses)
 
     def publish_diagnostics(self) -> None:

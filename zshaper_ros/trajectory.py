@@ -633,9 +633,21 @@ class TrajectoryShaper:
             raise ValueError(f"dt must be a finite number > 0, got {dt!r}")
         if not (math.isfinite(tolerance) and tolerance > 0.0):
             raise ValueError(f"tolerance must be a finite number > 0, got {tolerance!r}")
-        self.dt_ns = max(int(round(dt * NS)), MIN_INTERVAL_NS)
+        self.dt = dt
         self.tolerance = float(tolerance)
         self._last: Optional[_History] = None
+
+    @property
+    def dt(self) -> float:
+        """Output spacing (s); a change applies from the next trajectory."""
+        return self.dt_ns * 1e-9
+
+    @dt.setter
+    def dt(self, value: float) -> None:
+        value = float(value)
+        if not (math.isfinite(value) and value > 0.0):
+            raise ValueError(f"dt must be a finite number > 0, got {value!r}")
+        self.dt_ns = max(int(round(value * NS)), MIN_INTERVAL_NS)
 
     def reset(self) -> None:
         """Forget the previous trajectory (the next one starts afresh)."""
@@ -649,6 +661,12 @@ class TrajectoryShaper:
     @property
     def joint_names(self) -> Optional[tuple]:
         return None if self._last is None else self._last.joint_names
+
+    @property
+    def designs_in_force(self) -> int:
+        """Designs the last shaped trajectory superposes (1 unless the
+        shaper changed while it was replacing one still executing)."""
+        return 0 if self._last is None else len(self._last.epochs)
 
     def check(self, traj: Trajectory, start_ns: int) -> None:
         """Raise TrajectoryError if ``traj`` cannot follow the trajectory
