@@ -56,28 +56,34 @@ NAMESPACE = "/zshaper_trajectory_demo"
 TRAJECTORY_TYPE = "trajectory_msgs/msg/JointTrajectory"
 
 
-def planner_trajectory(n_joints: int = 6, duration: float = 1.2, accel_time: float = 0.3,
+def planner_trajectory(n_joints: int = 6, duration: float = 1.1, accel_time: float = 0.2,
                        spacing: float = 0.1, scale: float = 0.1):
-    """A synchronized point-to-point move of ``n_joints`` joints as a
-    planner's time parameterization gives it: a trapezoidal velocity
-    profile (``accel_time`` s of constant acceleration at each end) sampled
-    every ``spacing`` s, positions and velocities only (the controller
-    interpolates it with cubics).  Joint j moves ``scale * (1 + j/2)``
-    (alternating sign) from ``0.05 j``.  Returns a validated
+    """A synchronized move of ``n_joints`` joints along a curved path, as a
+    planner's time parameterization gives it: the path parameter follows a
+    trapezoidal velocity profile (``accel_time`` s of constant acceleration
+    at each end), sampled every ``spacing`` s, positions and velocities only
+    (the controller interpolates it with cubics).  Joint j moves
+    ``scale * (1 + j/2)`` (alternating sign) from ``0.05 j`` and bulges off
+    the straight line by ``scale * (j % 3 - 1) / 2`` on the way, so the
+    joints' profiles differ.  Returns a validated
     :class:`~zshaper_ros.trajectory.Trajectory`."""
     n = max(2, int(round(duration / spacing)) + 1)
     t = np.linspace(0.0, duration, n)
     ta, T = accel_time, duration
-    vmax = 1.0 / (T - ta)                       # unit move: area of the trapezoid is 1
+    vmax = 1.0 / (T - ta)                       # unit path: area of the trapezoid is 1
     s = np.where(t < ta, 0.5 * vmax / ta * t ** 2,
                  np.where(t <= T - ta, vmax * (t - ta / 2),
                           1.0 - 0.5 * vmax / ta * (T - t) ** 2))
     ds = np.where(t < ta, vmax / ta * t, np.where(t <= T - ta, vmax, vmax / ta * (T - t)))
     ds[-1] = 0.0
-    dist = np.array([scale * (1 + j / 2) * (-1) ** j for j in range(n_joints)])
-    start = 0.05 * np.arange(n_joints)
-    names = [f"joint_{j + 1}" for j in range(n_joints)]
-    return make_trajectory(names, to_ns(t), start + s[:, None] * dist, ds[:, None] * dist)
+    j = np.arange(n_joints)
+    dist = scale * (1 + j / 2) * (-1.0) ** j
+    bulge = scale * ((j % 3) - 1) / 2.0
+    start = 0.05 * j
+    q = start + s[:, None] * dist + np.sin(np.pi * s)[:, None] * bulge
+    dq = (dist + np.pi * np.cos(np.pi * s)[:, None] * bulge) * ds[:, None]
+    names = [f"joint_{k + 1}" for k in j]
+    return make_trajectory(names, to_ns(t), q, dq)
 
 
 class TrajectoryRig:
@@ -192,11 +198,13 @@ class JointRow:
     unshaped_percent: float
     shaped_percent: float
     predicted_percent: float
+    shaped_of_move_percent: float
     records: dict = field(default_factory=dict, repr=False)
 
     def as_dict(self) -> dict:
         return {k: getattr(self, k) for k in ("joint", "move", "unshaped_percent",
-                                              "shaped_percent", "predicted_percent")}
+                                              "shaped_percent", "predicted_percent",
+                                              "shaped_of_move_percent")}
 
 
 def _residual(times, payload, end_s, final, window_s, mode: SpringParams) -> float:
@@ -220,7 +228,7 @@ def run_trajectory_demo(shaper: dict, plant: dict, n_joints: int = 6,
         progress("shaping the trajectory through the node ...")
         out_msg = rig.shape(trajectory_to_msg(raw))
         shaped, _ = trajectory_from_msg(out_msg)
-        design = rig.shaper.plan().shaper
+        design = rig.shaper.streams[0].shaper()
         end_raw = raw.times_ns[-1] * 1e-9
         end_shaped = shaped.times_ns[-1] * 1e-9
         total = end_shaped + window + 0.1
@@ -237,7 +245,7 @@ def run_trajectory_demo(shaper: dict, plant: dict, n_joints: int = 6,
         ru = _residual(rec_u[0], rec_u[2][:, j], end_raw, final, window, mode)
         rs = _residual(rec_s[0], rec_s[2][:, j], end_shaped, final, window, mode)
         rows.append(JointRow(name, move, 100.0 * ru / move, 100.0 * rs / ru, 100.0 * predicted,
-                             {"unshaped": rec_u, "shaped": rec_s, "joint": j}))
+                             100.0 * rs / move, {"unshaped": rec_u, "shaped": rec_s, "joint": j}))
     info = {"shaper": design.spec, "duration_s": design.duration,
             "amplitudes": design.amplitudes.tolist(), "times": design.times.tolist(),
             "raw_end_s": end_raw, "shaped_end_s": end_shaped, "shaped_points": shaped.n_points,
@@ -247,12 +255,13 @@ def run_trajectory_demo(shaper: dict, plant: dict, n_joints: int = 6,
 
 
 def format_table(rows, title: str) -> str:
-    head = (f"{'joint':<9} {'move':>7}  {'unshaped % of move':>18}  {'shaped % of unshaped':>20}"
-            f"  {'promised %':>10}")
+    head = (f"{'joint':<9} {'move':>7}  {'unshaped % of move':>18}  {'shaped % of move':>16}  "
+            f"{'shaped % of unshaped':>20}  {'promised %':>10}")
     lines = [title, head, "-" * len(head)]
     for r in rows:
         lines.append(f"{r.joint:<9} {r.move:7.3f}  {r.unshaped_percent:18.3f}  "
-                     f"{r.shaped_percent:20.3f}  {r.predicted_percent:10.3f}")
+                     f"{r.shaped_of_move_percent:16.4f}  {r.shaped_percent:20.3f}  "
+                     f"{r.predicted_percent:10.3f}")
     return "\n".join(lines)
 
 
