@@ -588,7 +588,6 @@ def trajectory_to_msg(traj, stamp_ns: int = 0, frame_id: str = ""):
     """A ``trajectory_msgs/msg/JointTrajectory`` of a
     :class:`~zshaper_ros.trajectory.Trajectory` (the fields each point has)
     or a :class:`~zshaper_ros.trajectory.ShapedTrajectory` (all three)."""
-    from builtin_interfaces.msg import Duration
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
     msg = JointTrajectory()
     msg.header.stamp = stamp(stamp_ns)
@@ -601,14 +600,18 @@ def trajectory_to_msg(traj, stamp_ns: int = 0, frame_id: str = ""):
     V = np.ascontiguousarray(traj.velocities, dtype=np.float64)
     A = np.ascontiguousarray(traj.accelerations, dtype=np.float64)
     points = []
-    for i, t in enumerate(traj.times_ns.tolist()):
-        sec, nsec = divmod(int(t), 1_000_000_000)
-        pt = JointTrajectoryPoint(time_from_start=Duration(sec=sec, nanosec=nsec))
-        pt.positions = array.array("d", P[i].tobytes())
-        if has_v[i]:
-            pt.velocities = array.array("d", V[i].tobytes())
-        if has_a[i]:
-            pt.accelerations = array.array("d", A[i].tobytes())
+    Pb, Vb, Ab = P.tobytes(), V.tobytes(), A.tobytes()
+    row = 8 * P.shape[1]
+    for i, (t, hv, ha) in enumerate(zip(traj.times_ns.tolist(), has_v.tolist(),
+                                        has_a.tolist())):
+        pt = JointTrajectoryPoint()
+        d = pt.time_from_start
+        d.sec, d.nanosec = divmod(int(t), 1_000_000_000)
+        pt.positions = array.array("d", Pb[i * row:(i + 1) * row])
+        if hv:
+            pt.velocities = array.array("d", Vb[i * row:(i + 1) * row])
+        if ha:
+            pt.accelerations = array.array("d", Ab[i * row:(i + 1) * row])
         points.append(pt)
     msg.points = points
     return msg

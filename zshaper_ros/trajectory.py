@@ -135,22 +135,28 @@ def _field(name: str, values, n_points: int, n_joints: int, required: bool):
         if required:
             raise TrajectoryError(f"{name} are required at every point")
         return out, has
+    if isinstance(values, np.ndarray) and values.ndim == 2:
+        values = list(values)
     if len(values) != n_points:
         raise TrajectoryError(f"{name} given for {len(values)} points, the trajectory has "
                               f"{n_points}")
-    for i, v in enumerate(values):
-        n = 0 if v is None else len(v)
-        if n == 0 and not required:
-            continue
-        if n != n_joints:
-            raise TrajectoryError(f"point {i}: {n} {name} for {n_joints} joint names")
-        try:
-            row = np.asarray(v, dtype=float)
-        except (TypeError, ValueError):
-            raise TrajectoryError(f"point {i}: {name} are not numbers") from None
-        if not np.all(np.isfinite(row)):
-            raise TrajectoryError(f"point {i}: {name} must be finite (NaN or Inf given)")
-        out[i], has[i] = row, True
+    sizes = np.array([0 if v is None else len(v) for v in values], dtype=np.int64)
+    wrong = (sizes != n_joints) & ((sizes != 0) | required)
+    if wrong.any():
+        i = int(np.argmax(wrong))
+        raise TrajectoryError(f"point {i}: {sizes[i]} {name} for {n_joints} joint names")
+    has = sizes == n_joints
+    if not has.any():
+        return out, has
+    try:
+        rows = np.array([v for v, h in zip(values, has) if h], dtype=float)
+    except (TypeError, ValueError):
+        raise TrajectoryError(f"{name} are not numbers") from None
+    finite = np.isfinite(rows).all(axis=1)
+    if not finite.all():
+        i = int(np.flatnonzero(has)[np.argmin(finite)])
+        raise TrajectoryError(f"point {i}: {name} must be finite (NaN or Inf given)")
+    out[has] = rows
     return out, has
 
 
