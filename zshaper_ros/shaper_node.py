@@ -44,6 +44,20 @@ missed too, oldest first, each with its own stamp, those of the last
 first input initializes its history; inputs are held between messages.
 Topics are reliable, keep-last ``qos_depth``, volatile.
 
+Joint trajectories: a stream whose type is
+``trajectory_msgs/msg/JointTrajectory`` does not tick.  Each trajectory is
+validated, shaped as a whole with the impulses in force
+(:class:`zshaper_ros.trajectory.TrajectoryShaper`: the controller's
+interpolation convolved exactly, a point every ``trajectory_dt``) and
+published once, with the input's stamp and frame.  A zero stamp starts at
+the node clock at receipt; a trajectory starting while the previous shaped
+one still executes continues it (the replacement starts where the previous
+output is then).  A retune applies from the next trajectory.  Refusals
+(:func:`zshaper_ros.messages.trajectory_from_msg`, joints other than
+``trajectory_joints`` when it is set or than those of the trajectory still
+executing, a stamped trajectory that ends in the past) are counted, logged
+(throttled) and reported in ``/diagnostics``.
+
 Services: ``~/describe`` (std_srvs/Trigger) answers the design as JSON in
 ``message`` (:func:`zshaper_ros.plan.design_json`: the keys of ``zshaper
 design --json``, ``taps`` at the node's rate, plus ``enabled``); ``~/reset``

@@ -258,6 +258,7 @@ def _derivative_coeffs() -> np.ndarray:
 
 _DERIV = _derivative_coeffs()
 _ORDER = np.arange(6, dtype=float)
+_CHUNK = 2048
 
 
 class _Signal:
@@ -289,39 +290,56 @@ class _Signal:
     def permuted(self, idx) -> "_Signal":
         return _Signal(self.knots, self.coeffs[:, :, idx], self.before[idx], self.after[idx])
 
-    def evaluate(self, x, left: bool = False):
-        """Position, velocity, acceleration (len(x) x joints) at times ``x``;
-        right-continuous, or left limits with ``left``."""
+    def state(self, x, left: bool = False, out: Optional[np.ndarray] = None) -> np.ndarray:
+        """Position, velocity, acceleration (len(x) x joints x 3) at times
+        ``x``; right-continuous, or left limits with ``left``.  Worked in
+        chunks: small temporaries are reused by the allocator, large ones
+        cost a page fault per page every call."""
         x = np.asarray(x, dtype=float).reshape(-1)
         J = self.n_joints
         n = len(x)
-        p = np.empty((n, J))
-        v = np.zeros((n, J))
-        a = np.zeros((n, J))
+        if out is None:
+            out = np.empty((n, J, 3))
         k = self.knots
-        first = k[0] if len(k) else np.inf
-        last = k[-1] if len(k) else np.inf
-        below = (x <= first) if left else (x < first)
-        above = ~below & ((x > last) if left else (x >= last))
-        p[below] = self.before
-        p[above] = self.after
-        ii = np.flatnonzero(~below & ~above)
-        if len(ii) and len(k) >= 2:
-            seg = np.searchsorted(k, x[ii], side="left" if left else "right") - 1
-            seg = np.clip(seg, 0, len(k) - 2)
-            s = x[ii] - k[seg]
+        if len(k) < 2:
+            first = k[0] if len(k) else np.inf
+            below = (x <= first) if left else (x < first)
+            out[:] = 0.0
+            out[:, :, 0] = np.where(below[:, None], self.before, self.after)
+            return out
+        side = "left" if left else "right"
+        for lo in range(0, n, _CHUNK):
+            xx = x[lo:lo + _CHUNK]
+            o = out[lo:lo + _CHUNK]
+            seg = np.searchsorted(k, xx, side=side) - 1
+            below = seg < 0
+            above = (xx > k[-1]) if left else (xx >= k[-1])
+            np.clip(seg, 0, len(k) - 2, out=seg)
+            s = xx - k[seg]
             # basis (m, 6, 3): s^q and its first two derivatives, then one
             # product per point with the segment's (joints x 6) coefficients
-            S = np.zeros((len(ii), 6, 3))
-            S[:, 0, 0] = 1.0
-            S[:, 1, 0] = s
-            for q in range(2, 6):
-                S[:, q, 0] = S[:, q - 1, 0] * s
-            S[:, 1:, 1] = S[:, :5, 0] * _ORDER[1:]
-            S[:, 2:, 2] = S[:, :4, 0] * (_ORDER[2:] * (_ORDER[2:] - 1.0))
-            out = np.matmul(self._by_joint[seg], S)           # (m, J, 3)
-            p[ii], v[ii], a[ii] = out[:, :, 0], out[:, :, 1], out[:, :, 2]
-        return p, v, a
+            pw = np.empty((len(xx), 6))
+            pw[:, 0] = 1.0
+            pw[:, 1:] = s[:, None]
+            np.cumprod(pw, axis=1, out=pw)
+            S = np.zeros((len(xx), 6, 3))
+            S[:, :, 0] = pw
+            S[:, 1:, 1] = pw[:, :5] * _ORDER[1:]
+            S[:, 2:, 2] = pw[:, :4] * (_ORDER[2:] * (_ORDER[2:] - 1.0))
+            np.matmul(self._by_joint[seg], S, out=o)
+            if below.any():
+                o[below] = 0.0
+                o[below, :, 0] = self.before
+            if above.any():
+                o[above] = 0.0
+                o[above, :, 0] = self.after
+        return out
+
+    def evaluate(self, x, left: bool = False):
+        """Position, velocity, acceleration (each len(x) x joints) at times
+        ``x``; right-continuous, or left limits with ``left``."""
+        st = self.state(x, left)
+        return st[:, :, 0], st[:, :, 1], st[:, :, 2]
 
     def derivatives(self, x, left: bool = False) -> np.ndarray:
         """Every derivative order 0..5 (len(x) x 6 x joints) at times ``x``;
@@ -501,20 +519,20 @@ def _evaluate(epochs: list, t: np.ndarray):
     t = np.asarray(t, dtype=float)
     J = epochs[-1].signal.n_joints
     n = len(t)
-    P, V, A = np.zeros((n, J)), np.zeros((n, J)), np.zeros((n, J))
+    total = np.zeros((n, J, 3))
+    part = np.empty((n, J, 3))
+    lower = np.empty((n, J, 3))
     below = None
     for ep in epochs:
-        I = len(ep.times)
-        args = (t[None, :] - ep.times[:, None]).ravel()       # (I n)
-        p, v, a = ep.signal.evaluate(args)
-        if below is not None:
-            q, w, b = below.evaluate(args)
-            p, v, a = p - q, v - w, a - b
-        P += np.tensordot(ep.amplitudes, p.reshape(I, n, J), axes=1)
-        V += np.tensordot(ep.amplitudes, v.reshape(I, n, J), axes=1)
-        A += np.tensordot(ep.amplitudes, a.reshape(I, n, J), axes=1)
+        for A, ti in zip(ep.amplitudes.tolist(), ep.times.tolist()):
+            args = t - ti
+            ep.signal.state(args, out=part)
+            if below is not None:
+                part -= below.state(args, out=lower)
+            part *= A
+            total += part
         below = ep.signal
-    return P, V, A
+    return total[:, :, 0].copy(), total[:, :, 1].copy(), total[:, :, 2].copy()
 
 
 def _refine(nodes_ns: np.ndarray, epochs: list, tol: np.ndarray, rounds: int = 40) -> np.ndarray:
@@ -549,12 +567,24 @@ def _refine(nodes_ns: np.ndarray, epochs: list, tol: np.ndarray, rounds: int = 4
             which.append(np.tile(first + np.arange(len(knots)), len(ep.times)))
         below = ep.signal
     mag = np.concatenate(mags)                                 # (K, 6, J)
+    per_knot = np.einsum("krj,r->kj", mag, g_max)              # bound per unit amplitude
+    # at once, if possible: no interval of the longest length holds more
+    # knots of one input than `crowd`, and all impulses of all epochs weigh
+    # at most `weight` in all
+    crowd = 0
+    for knots, _ in seen.values():
+        if len(knots):
+            ends = np.searchsorted(knots, knots + h_max + 2e-9, side="right")
+            crowd = max(crowd, int(np.max(ends - np.arange(len(knots)))))
+    weight = 2.0 * sum(float(np.sum(np.abs(ep.amplitudes))) for ep in epochs)
+    if np.all(crowd * weight * np.max(per_knot, axis=0, initial=0.0) <= tol):
+        return nodes
     bp = np.concatenate(bps) * NS                              # ns, float
     amp = np.concatenate(amps)
     which = np.concatenate(which)
     # first, per breakpoint, the bound for the longest interval: most
     # intervals pass it (any cubic or quintic input at the usual spacing)
-    wide = amp[:, None] * np.einsum("krj,r->kj", mag, g_max)[which]     # (B, J)
+    wide = amp[:, None] * per_knot[which]                      # (B, J)
     order = np.argsort(bp, kind="stable")
     bp, amp, which, wide = bp[order], amp[order], which[order], wide[order]
     cs = np.vstack((np.zeros((1, J)), np.cumsum(wide, axis=0)))
