@@ -16,7 +16,8 @@ from scipy.optimize import minimize_scalar
 
 from timedomain_ei import ei_timedomain, placement_seed, vibration
 from zshaper_ros.analysis import insensitivity, insensitivity_band, residual_vibration
-from zshaper_ros.design import ei, ei_zero_ratios
+from zshaper_ros import damped_ei
+from zshaper_ros.design import ei, ei_hump_ratios, ei_zero_ratios
 
 VTOL = 0.05
 GRID = [(z, h) for h in (1, 2, 3) for z in (0.05, 0.1, 0.2, 0.3)]
@@ -139,13 +140,20 @@ def test_refined_zeros_are_exact_for_the_modes_damping_and_humps_equal(zeta, hum
     np.testing.assert_allclose(s.times * W, s1.times, rtol=1e-12)
 
 
+#: where Newton converges, but to no shaper: negative amplitudes or times
+#: out of order, and V well above zero at a frequency it would claim to cancel
+CONVERGES_TO_NO_SHAPER = [(0.42, 2, 0.05), (0.62, 1, 0.1), (0.32, 4, 0.02)]
+
+
 @pytest.mark.parametrize("zeta, humps, vtol", [
     (0.5, 3, 0.05), (0.9, 1, 0.05), (0.45, 2, 0.2), (0.6, 4, 0.02), (0.3, 5, 0.3),
-])
+] + CONVERGES_TO_NO_SHAPER)
 def test_where_the_exact_ei_does_not_exist_the_placement_is_returned(zeta, humps, vtol):
     """Beyond zeta ~ 0.32 (three humps, 5 %) the top zero of the exact EI has
     run off to infinity; the design falls back to the placement, still a
-    valid shaper with truthful zeros."""
+    valid shaper with truthful zeros.  In the cases of
+    ``CONVERGES_TO_NO_SHAPER`` the Newton solve does converge, to a solution
+    the validity check must refuse."""
     s = ei(W, zeta, vtol, humps)
     assert s.method == "placement"
     A, t = placement(zeta, humps, vtol)
@@ -153,8 +161,51 @@ def test_where_the_exact_ei_does_not_exist_the_placement_is_returned(zeta, humps
     np.testing.assert_allclose(s.times * W, t, rtol=1e-14)
     assert np.all(s.amplitudes >= 0) and s.amplitudes.sum() == pytest.approx(1, abs=1e-14)
     assert residual_vibration(s.amplitudes, s.times, W, zeta) <= vtol
+    assert np.all(np.diff(s.times) > 0)
     for z in s.zeros:   # each zero cancels the mode it names (its own damping)
         assert residual_vibration(s.amplitudes, s.times, z.omega, z.zeta) < 1e-12
+
+
+@pytest.mark.parametrize("zeta, humps, vtol", CONVERGES_TO_NO_SHAPER)
+def test_the_refinement_refuses_what_it_converged_to(zeta, humps, vtol, monkeypatch):
+    """Newton converges here (the validity check is reached), to a point that
+    is no shaper, judged independently: some amplitude negative or some time
+    out of order, or V above the tolerance somewhere between the outer zeros.
+    The refinement returns None for it, and :func:`ei` the placement."""
+    seen = []
+    check = damped_ei.is_valid
+
+    def spy(A, t, zeros, humps_at, zeta_, vtol_):
+        seen.append((np.array(A), np.array(t), np.array(zeros)))
+        return check(A, t, zeros, humps_at, zeta_, vtol_)
+    monkeypatch.setattr(damped_ei, "is_valid", spy)
+    ratios = ei_zero_ratios(vtol, humps)
+    undamped = placement(0.0, humps, vtol)[0]
+    assert damped_ei.refine(undamped, ratios, ei_hump_ratios(vtol, humps), zeta, vtol) is None
+    (A, t, zeros), = seen
+    no_train = bool(np.any(A < 0) or np.any(np.diff(t) <= 0))
+    finite = zeros[np.isfinite(zeros) & (zeros > 0)]
+    w = np.linspace(finite.min(), finite.max(), 2001)
+    too_high = max(vibration(A, t, float(x), zeta) for x in w) > vtol * (1 + 1e-6)
+    assert no_train or too_high
+    monkeypatch.undo()
+    assert ei(W, zeta, vtol, humps).method == "placement"
+
+
+def test_the_validity_check_refuses_each_kind_of_non_shaper():
+    """Each condition of the check on its own, from a valid undamped
+    one-hump EI (closed form): a negative amplitude, times out of order,
+    zeros and humps not interleaved, a hump above the tolerance."""
+    s = ei(1.0, 0.0, VTOL, 1)
+    A, t = s.amplitudes, s.times
+    zs, hs = np.array(sorted(z.omega for z in s.zeros)), np.array([1.0])
+    assert damped_ei.is_valid(A, t, zs, hs, 0.0, VTOL)
+    assert not damped_ei.is_valid(A * [1.0, -0.01, 1.0] / (A * [1.0, -0.01, 1.0]).sum(),
+                                  t, zs, hs, 0.0, VTOL)
+    assert not damped_ei.is_valid(A, t[[0, 2, 1]], zs, hs, 0.0, VTOL)
+    assert not damped_ei.is_valid(A, t, zs, np.array([zs[1] + 0.1]), 0.0, VTOL)
+    assert not damped_ei.is_valid(A, t, zs[::-1], hs, 0.0, VTOL)
+    assert not damped_ei.is_valid(A, t, zs, hs, 0.0, 0.9 * VTOL)   # its hump is VTOL
 
 
 def test_the_three_hump_top_zero_runs_away_near_zeta_0_3():

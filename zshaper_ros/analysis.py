@@ -14,11 +14,36 @@ __all__ = ["residual_vibration", "taps_vibration", "sensitivity", "insensitivity
 
 
 def residual_vibration(amplitudes, times, omega, zeta: float = 0.0) -> np.ndarray:
-    """V(omega, zeta) of impulses ``amplitudes`` at ``times`` (s), eq. (1):
+    """V(omega, zeta) of an impulse train, the paper's eq. (1).
 
         V = |sum_i A_i exp(-zeta omega (t_n - t_i)) exp(j omega sqrt(1-zeta^2) t_i)|
 
-    ``omega`` may be a scalar or an array (rad/s); the result has its shape.
+    Parameters
+    ----------
+    amplitudes, times : array_like
+        The impulses: amplitudes (summing to 1 for a shaper) at times (s),
+        1-D, of equal nonzero length, the last the latest.
+    omega : float or array_like
+        Frequency of the mode, rad/s.
+    zeta : float
+        Damping ratio of the mode, in [0, 1).
+
+    Returns
+    -------
+    numpy.ndarray
+        V, of the shape of ``omega``: the amplitude of the residual
+        oscillation relative to that of an unshaped step (1: no reduction).
+
+    Examples
+    --------
+    Two halves half a period apart (ZV) cancel the mode; at twice its
+    frequency they add up.
+
+    >>> import math
+    >>> w = 2 * math.pi * 4.0
+    >>> V = residual_vibration([0.5, 0.5], [0.0, 0.125], [w, 2 * w])
+    >>> [round(float(v), 12) for v in V]
+    [0.0, 1.0]
     """
     A = np.asarray(amplitudes, dtype=float)
     t = np.asarray(times, dtype=float)
@@ -36,14 +61,63 @@ def residual_vibration(amplitudes, times, omega, zeta: float = 0.0) -> np.ndarra
 
 
 def taps_vibration(taps, rate_hz: float, omega, zeta: float = 0.0) -> np.ndarray:
-    """V(omega, zeta) of a controller-rate FIR (tap k at t = k / rate_hz)."""
+    """V(omega, zeta) of a controller-rate FIR (tap k at t = k / rate_hz).
+
+    Parameters
+    ----------
+    taps : array_like
+        The FIR taps, first at t = 0.
+    rate_hz : float
+        The controller rate, Hz.
+    omega, zeta
+        The mode, as in :func:`residual_vibration`.
+
+    Returns
+    -------
+    numpy.ndarray
+        V, of the shape of ``omega``.
+
+    Examples
+    --------
+    >>> import math
+    >>> round(float(taps_vibration([0.5, 0.0, 0.5], 8.0, 2 * math.pi * 2.0)), 12)
+    0.0
+    """
     h = np.asarray(taps, dtype=float)
     return residual_vibration(h, np.arange(len(h)) / float(rate_hz), omega, zeta)
 
 
 def sensitivity(amplitudes, times, omega_n: float, zeta: float = 0.0,
                 lo: float = 0.0, hi: float = 2.0, n: int = 801):
-    """Sensitivity curve: (omega / omega_n ratios, V) over [lo, hi] * omega_n."""
+    """Sensitivity curve: V over a range of frequencies around omega_n.
+
+    Parameters
+    ----------
+    amplitudes, times : array_like
+        The impulses, as in :func:`residual_vibration`.
+    omega_n : float
+        The design frequency, rad/s: the curve's unit of frequency.
+    zeta : float
+        Damping ratio of the modes evaluated.
+    lo, hi : float
+        The range, as omega / omega_n (0 <= lo < hi).
+    n : int
+        Number of points (>= 2).
+
+    Returns
+    -------
+    ratios : numpy.ndarray
+        omega / omega_n, ``n`` evenly spaced points over [lo, hi].
+    V : numpy.ndarray
+        The residual vibration at each.
+
+    Examples
+    --------
+    >>> import math
+    >>> r, V = sensitivity([0.5, 0.5], [0.0, 0.125], 2 * math.pi * 4.0, n=5)
+    >>> r.tolist(), [round(float(v), 6) for v in V]
+    ([0.0, 0.5, 1.0, 1.5, 2.0], [1.0, 0.707107, 0.0, 0.707107, 1.0])
+    """
     if not (0.0 <= lo < hi) or int(n) < 2:
         raise ValueError(f"need 0 <= lo < hi and n >= 2, got lo={lo!r}, hi={hi!r}, n={n!r}")
     r = np.linspace(lo, hi, int(n))
@@ -78,8 +152,32 @@ def _band_edge(V, start: float, stop: float, level: float, resolution: float) ->
 def insensitivity_band(amplitudes, times, omega_n: float, zeta: float = 0.0,
                        vtol: float = 0.05, strict: bool = True, resolution: float = 1e-4,
                        max_ratio: float = 5.0) -> tuple[float, float] | None:
-    """The band (lo, hi), as omega / omega_n, whose width is
-    :func:`insensitivity`; None if there is none."""
+    """The band (lo, hi) around omega_n, as omega / omega_n, whose width is
+    :func:`insensitivity`.
+
+    Parameters
+    ----------
+    amplitudes, times, omega_n, zeta, vtol, strict, resolution, max_ratio
+        As in :func:`insensitivity`.
+
+    Returns
+    -------
+    tuple of float or None
+        ``(lo, hi)``; None if there is no band (V(omega_n) above the
+        tolerance).
+
+    Examples
+    --------
+    ZV keeps V under 5 % within about +-3.2 % of omega_n (undamped, V at
+    ratio r is |cos(pi r / 2)|).
+
+    >>> import math
+    >>> lo, hi = insensitivity_band([0.5, 0.5], [0.0, 0.125], 2 * math.pi * 4.0)
+    >>> round(lo, 6), round(hi, 6)
+    (0.968156, 1.031844)
+    >>> round(math.cos(math.pi * lo / 2), 9)
+    0.05
+    """
     A, t = np.asarray(amplitudes, float), np.asarray(times, float)
     vtol = vtol * (1.0 + 1e-9)  # a hump designed to equal vtol counts as inside
 
@@ -116,17 +214,46 @@ def insensitivity(amplitudes, times, omega_n: float, zeta: float = 0.0,
     """I(V): width, as a fraction of omega_n, of the band around omega_n
     where the residual vibration stays at or below ``vtol``.
 
-    Strict (the default): the contiguous band around omega_n where no point
-    has V above ``vtol`` (a relative 1e-9 allows for rounding of humps
-    designed to equal ``vtol``); 0 if V(omega_n) > vtol.  Not strict: the
-    span between the outermost frequencies with V <= vtol inside the
-    contiguous band where V <= 2 vtol, i.e. in-band humps that overshoot the
-    tolerance by less than a factor 2 are not counted against it.
+    Parameters
+    ----------
+    amplitudes, times : array_like
+        The impulses, as in :func:`residual_vibration`.
+    omega_n : float
+        The design frequency, rad/s.
+    zeta : float
+        Damping ratio of the modes evaluated.
+    vtol : float
+        The tolerance V.
+    strict : bool
+        True (the default): the contiguous band around omega_n where no
+        point has V above ``vtol`` (a relative 1e-9 allows for rounding of
+        humps designed to equal ``vtol``); 0 if V(omega_n) > vtol.  False:
+        the span between the outermost frequencies with V <= vtol inside the
+        contiguous band where V <= 2 vtol, i.e. in-band humps that overshoot
+        the tolerance by less than a factor 2 are not counted against it.
+    resolution : float
+        Grid step of the edge search, as a fraction of omega_n; edges are
+        then bisected.
+    max_ratio : float
+        The band is searched within (0, ``max_ratio``] * omega_n (a heavily
+        damped mode can keep V below the tolerance at every higher
+        frequency: the upper edge is then ``max_ratio``).
 
-    Edges are found on a grid of ``resolution`` and bisected; the band is
-    searched within (0, ``max_ratio``] * omega_n (a heavily damped mode can
-    keep V below the tolerance at every higher frequency: the upper edge is
-    then ``max_ratio``).
+    Returns
+    -------
+    float
+        hi - lo of :func:`insensitivity_band`, 0 if there is no band.
+
+    Examples
+    --------
+    ZVD's curve is cos(pi r / 2)^2, flat at omega_n: a wider band than ZV's.
+
+    >>> import math
+    >>> w = 2 * math.pi * 4.0
+    >>> round(insensitivity([0.5, 0.5], [0.0, 0.125], w), 4)
+    0.0637
+    >>> round(insensitivity([0.25, 0.5, 0.25], [0.0, 0.125, 0.25], w), 4)
+    0.2871
     """
     band = insensitivity_band(amplitudes, times, omega_n, zeta, vtol, strict, resolution,
                               max_ratio)

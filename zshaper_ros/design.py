@@ -29,7 +29,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from .analysis import residual_vibration
+from . import damped_ei
 
 __all__ = [
     "Mode", "Zero", "Shaper", "SHAPERS", "SHAPER_NAMES",
@@ -271,12 +271,13 @@ def ei(omega_n: float, zeta: float = 0.0, vtol: float = 0.05, humps: int = 1) ->
 
     Damped: the z-domain placement (every zero at the pole's radius R, the
     paper's eq. 13) is the seed of a Newton solve of the time-domain EI
-    constraints (:func:`_refine_ei`): zero vibration of the mode's damping at
-    each zero frequency, every hump equal to ``vtol`` with zero slope, the
+    constraints (:func:`zshaper_ros.damped_ei.refine`): zero vibration of
+    the mode's damping at each zero frequency, every hump equal to ``vtol`` with zero slope, the
     middle hump (odd ``humps``) or the middle zero (even) at omega_n.  The
     refined shaper (``method`` "refined") is accepted only if it is valid:
     nonnegative amplitudes, increasing times, zeros and humps interleaved and
-    no point between the outer zeros above ``vtol``.  Otherwise the
+    no point between the outer zeros above ``vtol``
+    (:func:`zshaper_ros.damped_ei.is_valid`).  Otherwise the
     placement is returned (``method`` "placement"), whose zeros are reported
     as the modes they truly cancel (:func:`_grid_zero`).
 
@@ -300,206 +301,19 @@ def ei(omega_n: float, zeta: float = 0.0, vtol: float = 0.05, humps: int = 1) ->
     if zeta == 0.0:
         zeros = [Zero(r * omega_n) for r in ratios]
         return _shaper(_symmetric_train(ratios, 1.0), times, zeros, mode, spec, "closed form")
-    refined = _refine_ei(_symmetric_train(ratios, 1.0), ratios, ei_hump_ratios(vtol, humps),
-                         zeta, vtol)
+    refined = damped_ei.refine(_symmetric_train(ratios, 1.0), ratios,
+                               ei_hump_ratios(vtol, humps), zeta, vtol)
     if refined is not None:
-        A, t, z = refined
-        return _shaper(A, t / omega_n, [Zero(r * omega_n, zeta) for r in z], mode, spec,
-                       "refined")
+        A, t, zero_ratios = refined
+        zeros = [Zero(r * omega_n, zeta) for r in zero_ratios]
+        return _shaper(A, t / omega_n, zeros, mode, spec, "refined")
     zeros = [_grid_zero(r, omega_n, zeta) for r in ratios]
     return _shaper(_symmetric_train(ratios, _pole_radius(zeta)), times, zeros, mode, spec,
                    "placement")
 
 
 # --------------------------------------------------------------------------
-# damped EI: Newton refinement of the placement
-
-class _EIConstraints:
-    """The time-domain EI constraints for omega_n = 1 (Singhose's, as in the
-    paper's eq. 11-12 generalized to any hump count).
-
-    With u_i = t_i - t_n and S(w) = sum A_i exp(c w u_i), c = zeta + j
-    sqrt(1 - zeta^2), the residual vibration is V(w) = |S(w)| (eq. 1).
-    Equations: sum A = 1; Re S = Im S = 0 at each of the H + 1 zero
-    frequencies; |S|^2 = vtol^2 and d|S|^2/dw = 0 at each of the H humps; the
-    middle hump (odd H) or the middle zero (even H) pinned at omega_n.
-
-    Unknowns, as one flat vector: the amplitudes, the times t_1..t_n, the
-    reciprocals of the free zero frequencies and the free hump frequencies.
-    (The top zero runs off to infinity as zeta nears the limit where the
-    shaper ceases to exist, about 0.32 for three humps; its reciprocal stays
-    smooth.)"""
-
-    def __init__(self, humps: int, zeta: float, vtol: float):
-        self.humps, self.zeta, self.vtol = humps, zeta, vtol
-        N = self.N = humps + 2
-        self.c = complex(zeta, math.sqrt(1.0 - zeta ** 2))
-        self.zi = np.array([k for k in range(humps + 1) if 2 * k != humps], dtype=int)
-        self.hi = np.array([k for k in range(humps) if 2 * k + 1 != humps], dtype=int)
-        nzf = len(self.zi)
-        self.n_par = 2 * N - 1
-        self.size = self.n_par + nzf + len(self.hi)
-        self.x_z = slice(self.n_par, self.n_par + nzf)     # where 1/z sits in x
-        self.x_h = slice(self.n_par + nzf, self.size)       # where h sits in x
-        o = 3 + 2 * humps                                   # first hump row
-        self.rows_zq = (1 + 2 * self.zi, 2 + 2 * self.zi, np.arange(self.x_z.start, self.x_z.stop))
-        self.rows_h = (o + 2 * self.hi, o + 1 + 2 * self.hi, np.arange(self.x_h.start, self.size))
-
-    def pack(self, A, t, z, h) -> np.ndarray:
-        return np.concatenate((A, t[1:], 1.0 / z[self.zi], h[self.hi]))
-
-    def unpack(self, x: np.ndarray):
-        z, h = np.ones(self.humps + 1), np.ones(self.humps)
-        z[self.zi] = 1.0 / x[self.x_z]
-        h[self.hi] = x[self.x_h]
-        return x[:self.N], np.concatenate(((0.0,), x[self.N:self.n_par])), z, h
-
-    def system(self, x: np.ndarray):
-        """Residuals r(x) and Jacobian dr/dx."""
-        A, t, z, h = self.unpack(x)
-        N, c, n_par, nz = self.N, self.c, self.n_par, self.humps + 1
-        w = np.concatenate((z, h))
-        cu = c * (t - t[-1])
-        E = np.exp(np.multiply.outer(w, cu))
-        EA = E * A
-        EAu = EA * cu
-        S, S1 = EA.sum(axis=1), EAu.sum(axis=1)          # S1 = dS/dw
-        cw = c * w
-        # dS/d(A, t_1..t_n) for every frequency
-        dS = np.empty((len(w), n_par), complex)
-        dS[:, :N] = E
-        dS[:, N:] = cw[:, None] * EA[:, 1:]
-        dS[:, -1] -= cw * S
-        # the humps: dS1/d(A, t_1..t_n) and d2S/dw2
-        Sh, S1h, EAh, EAuh = S[nz:], S1[nz:], EA[nz:], EAu[nz:]
-        dS1 = np.empty((len(h), n_par), complex)
-        dS1[:, :N] = E[nz:] * cu
-        dS1[:, N:] = c * EAh[:, 1:] + cw[nz:, None] * EAuh[:, 1:]
-        dS1[:, -1] -= c * Sh + cw[nz:] * S1h
-        S2h = EAuh @ cu
-        r = np.empty(self.size)
-        J = np.zeros((self.size, self.size))
-        r[0] = A.sum() - 1.0
-        J[0, :N] = 1.0
-        o = 1 + 2 * nz
-        r[1:o:2], r[2:o:2] = S[:nz].real, S[:nz].imag
-        J[1:o:2, :n_par], J[2:o:2, :n_par] = dS[:nz].real, dS[:nz].imag
-        re, im, cols = self.rows_zq
-        dq = S1[self.zi] * -(z[self.zi] ** 2)             # d/d(1/z) = -z^2 d/dz
-        J[re, cols], J[im, cols] = dq.real, dq.imag
-        Shc = Sh.conj()
-        slope = (Shc * S1h).real
-        r[o::2] = (Sh * Shc).real - self.vtol ** 2
-        r[o + 1::2] = slope
-        J[o::2, :n_par] = 2.0 * (Shc[:, None] * dS[nz:]).real
-        J[o + 1::2, :n_par] = (dS[nz:].conj() * S1h[:, None] + Shc[:, None] * dS1).real
-        hv, hs, cols = self.rows_h
-        J[hv, cols] = 2.0 * slope[self.hi]
-        J[hs, cols] = (S1h * S1h.conj() + Shc * S2h).real[self.hi]
-        return r, J
-
-    def newton(self, x: np.ndarray, budget: int, tol: float = 1e-13):
-        """Newton iterations from ``x``, halving steps that do not reduce the
-        residual, using at most ``budget`` evaluations of :meth:`system`.
-        Returns (solution or None, evaluations used)."""
-        r, J = self.system(x)
-        used = 1
-        norm = float(np.linalg.norm(r))
-        while norm >= tol:
-            try:
-                dx = np.linalg.solve(J, -r)
-            except np.linalg.LinAlgError:
-                return None, used
-            for lam in (1.0, 0.5, 0.25, 0.125):
-                if used >= budget:
-                    return None, used
-                trial = x + lam * dx
-                r2, J2 = self.system(trial)
-                used += 1
-                norm2 = float(np.linalg.norm(r2))
-                if norm2 < norm:
-                    break
-            else:
-                return None, used
-            x, r, J, norm = trial, r2, J2, norm2
-        return x, used
-
-
-def _damp(A: np.ndarray, t: np.ndarray, zeta_from: float, zeta_to: float):
-    """The z-domain placement as a map between dampings (omega_n = 1):
-    stretch the times to the new half damped period and weight each impulse
-    by exp(-(zeta_to - zeta_from) t_i), i.e. move every zero radially with
-    the pole.  Applied to the undamped closed form it gives the placement."""
-    t = t * math.sqrt((1.0 - zeta_from ** 2) / (1.0 - zeta_to ** 2))
-    A = A * np.exp(-(zeta_to - zeta_from) * t)
-    return A / A.sum(), t
-
-
-def _refine_ei(amps, zero_ratios, hump_ratios, zeta, vtol, first_step=0.1, min_step=0.02,
-               budget=40):
-    """Solve the damped EI constraints for omega_n = 1, seeded by the z-domain
-    design.
-
-    The undamped closed form (``amps`` at t_i = i pi, exact at zeta = 0) is
-    carried to the first damping by the placement map :func:`_damp` and
-    Newton-corrected; further steps in zeta start from the secant through the
-    last two solutions; a step that fails is halved (down to ``min_step``),
-    one that converged easily lengthened; at most ``budget`` evaluations of the constraints in all
-    (a few milliseconds).  Returns (amplitudes, times, zero frequencies), or
-    None if it does not converge to a valid shaper."""
-    humps = len(hump_ratios)
-    A = np.asarray(amps, float)
-    t = math.pi * np.arange(len(A), dtype=float)
-    z, h = np.array(zero_ratios, float), np.array(hump_ratios, float)
-    (z if humps % 2 == 0 else h)[humps // 2] = 1.0  # the centred one, exactly
-    # the path in "undamped coordinates": each solution with _damp undone,
-    # so that the secant only has to predict what the placement map misses
-    path = [(0.0, _EIConstraints(humps, 0.0, vtol).pack(A, t, z, h))]
-    step = min(first_step, zeta)
-    with np.errstate(all="ignore"):
-        while path[-1][0] < zeta:
-            z0, y0 = path[-1]
-            target = min(zeta, z0 + step)
-            if zeta - target < 0.25 * step:
-                target = zeta
-            problem = _EIConstraints(humps, target, vtol)
-            if len(path) > 1:
-                z1, y1 = path[-2]
-                y0 = y0 + (y0 - y1) * ((target - z0) / (z0 - z1))
-            A0, t0, zf, hf = problem.unpack(y0)
-            x, used = problem.newton(problem.pack(*_damp(A0, t0, 0.0, target), zf, hf),
-                                     budget)
-            budget -= used
-            if x is None:
-                step *= 0.5
-                if step < min_step or budget <= 0:
-                    return None
-                continue
-            A1, t1, zf, hf = problem.unpack(x)
-            path.append((target, problem.pack(*_damp(A1, t1, target, 0.0), zf, hf)))
-            final = x
-            if used <= 5:          # an easy step: take a longer one next
-                step = min(2.0 * first_step, 1.5 * step)
-        A, t, z, h = _EIConstraints(humps, zeta, vtol).unpack(final)
-        if not _valid_ei(A, t, z, h, zeta, vtol):
-            return None
-    A = np.where(A < 0.0, 0.0, A)
-    return A / A.sum(), t, z
-
-
-def _valid_ei(A, t, z, h, zeta, vtol) -> bool:
-    """A converged EI solution is a shaper we accept: nonnegative amplitudes,
-    increasing times, zeros and humps interleaved, and no point of V between
-    the outer zeros above ``vtol`` (checked on a grid of 64 points per gap)."""
-    if np.any(A < -1e-14) or np.any(np.diff(t) <= 0.0):
-        return False
-    inter = np.empty(len(z) + len(h))
-    inter[0::2], inter[1::2] = z, h
-    if inter[0] <= 0.0 or np.any(np.diff(inter) <= 0.0):
-        return False
-    grid = np.linspace(z[0], z[-1], 64 * (len(z) - 1) + 1)
-    return bool(np.max(residual_vibration(A, t, grid, zeta)) <= vtol * (1.0 + 1e-9))
-
+# the table
 
 #: The one table of shapers: name -> (function, the keyword arguments it takes).
 SHAPERS: dict[str, tuple[Callable[..., Shaper], tuple[str, ...]]] = {
@@ -533,11 +347,58 @@ def convolve(a: Shaper, b: Shaper) -> Shaper:
 
 def design(shaper: str = "ei", omega_n: float = 2 * math.pi * 4.0, zeta: float = 0.0,
            vtol: float = 0.05, humps: int = 1, derivatives: int = 1) -> Shaper:
-    """Design one shaper by name (``none``, ``zv``, ``zvd``, ``ei``),
-    validating every parameter (ValueError naming it and its range).
+    """Design one shaper by name, validating every parameter.
 
-    ``vtol`` shapes EI; for every type it is recorded in ``spec`` as the
-    tolerance at which the insensitivity I(V) is reported."""
+    Parameters
+    ----------
+    shaper : str
+        ``"none"``, ``"zv"``, ``"zvd"`` or ``"ei"`` (:data:`SHAPER_NAMES`).
+    omega_n : float
+        Natural frequency of the mode, rad/s (> 0).
+    zeta : float
+        Damping ratio of the mode, in [0, 1).
+    vtol : float
+        Vibration tolerance V, a fraction in (0, 1): the height of every EI
+        hump.  For every type it is recorded in ``spec`` as the tolerance at
+        which the insensitivity I(V) is reported.
+    humps : int
+        EI hump count (>= 1).
+    derivatives : int
+        ZVD order (>= 1): 1 ZVD, 2 ZVDD, ...
+
+    Returns
+    -------
+    Shaper
+        The impulse train, the zeros it places, the mode, the request
+        (``spec``) and how it was obtained (``method``).
+
+    Raises
+    ------
+    ValueError
+        Naming the parameter that is out of range, and its range.
+
+    Examples
+    --------
+    A ZV shaper for an undamped 4 Hz mode: two halves, half a period apart.
+
+    >>> s = design("zv", omega_n=2 * math.pi * 4.0)
+    >>> s.amplitudes.tolist(), s.times.tolist()
+    ([0.5, 0.5], [0.0, 0.125])
+
+    The two-hump EI shaper places three zeros around omega_n, one on it;
+    the residual vibration vanishes at each.
+
+    >>> from zshaper_ros.analysis import residual_vibration
+    >>> s = design("ei", omega_n=2 * math.pi * 4.0, humps=2)
+    >>> len(s), s.method, [round(float(f), 3) for f in s.zero_frequencies_hz]
+    (4, 'closed form', [2.764, 4.0, 5.236])
+    >>> [round(float(residual_vibration(s.amplitudes, s.times, z.omega)), 12) for z in s.zeros]
+    [0.0, 0.0, 0.0]
+    >>> design("ei", humps=0)
+    Traceback (most recent call last):
+    ...
+    ValueError: humps must be an integer >= 1, got 0
+    """
     if shaper not in SHAPER_NAMES:
         raise ValueError(f"shaper must be one of {', '.join(SHAPER_NAMES)}, got {shaper!r}")
     omega_n = check_positive_finite("omega_n", omega_n)
@@ -562,10 +423,34 @@ def design_modes(shaper: str, omegas: Sequence[float], zetas: Sequence[float] | 
                  **kwargs) -> Shaper:
     """One shaper for several modes: the convolution of per-mode designs.
 
-    ``omegas`` (rad/s) and ``zetas`` are parallel lists, one entry per mode
-    (``zetas`` defaults to zeros; a single number applies to every mode);
-    other keyword arguments as :func:`design`.  Its zeros are those of every
-    part, its duration the sum of theirs."""
+    Parameters
+    ----------
+    shaper : str
+        The shaper type of every mode, as in :func:`design`.
+    omegas : sequence of float
+        Natural frequency of each mode, rad/s (at least one).
+    zetas : sequence of float or float, optional
+        Damping ratio of each mode, parallel to ``omegas``; a single number
+        applies to every mode; default: all 0.
+    **kwargs
+        ``vtol``, ``humps``, ``derivatives`` as in :func:`design`.
+
+    Returns
+    -------
+    Shaper
+        Its zeros are those of every part, its duration the sum of theirs;
+        for one mode it is ``design(shaper, omegas[0], zetas[0], **kwargs)``.
+
+    Examples
+    --------
+    ZV for 2 Hz and 5 Hz: four impulses, 0.25 s + 0.1 s long.
+
+    >>> s = design_modes("zv", [2 * math.pi * 2.0, 2 * math.pi * 5.0])
+    >>> len(s), round(s.duration, 12), s.zero_frequencies_hz
+    (4, 0.35, [2.0, 5.0])
+    >>> s.amplitudes.tolist()
+    [0.25, 0.25, 0.25, 0.25]
+    """
     omegas = np.atleast_1d(np.asarray(omegas, dtype=object)).tolist()
     if zetas is None:
         zetas = [0.0] * len(omegas)

@@ -7,7 +7,7 @@ leaves a fraction of a percent.  The residual vibration of taps ``h_k`` on a
 mode with continuous pole ``s`` is ``|sum h_k exp(-s k dt)|`` whatever hold
 the downstream controller uses, so a small equality-constrained projection of
 the split taps makes them cancel every designed zero exactly
-(DESIGN.md section 3):
+(doc/design.md, "Realization at the controller rate"):
 
 * unknowns: the taps on a *support* of ticks, first the two neighbours of
   each impulse, widened by one tick on each side when needed;
@@ -374,12 +374,50 @@ def _describe(shaper: Shaper) -> str:
 
 
 def realize(shaper: Shaper, rate_hz: float) -> Taps:
-    """Taps at ``rate_hz`` for ``shaper``: nonnegative, summing to 1, first
-    tap at t = 0, cancelling every designed zero (see the module docstring).
+    """Taps at ``rate_hz`` for ``shaper`` (see the module docstring).
 
-    Raises :class:`RateTooLowError` (a ValueError) naming the lowest rate
-    that works when ``rate_hz`` does not, and ValueError for a rate that is
-    not a finite positive number."""
+    Parameters
+    ----------
+    shaper : Shaper
+        What to realize (one mode or several; its ``zeros`` are kept exact).
+    rate_hz : float
+        The controller rate, Hz (> 0).
+
+    Returns
+    -------
+    Taps
+        Nonnegative taps summing to 1, first tap at t = 0, whose residual
+        vibration at every designed zero is at most :data:`RESIDUAL_BOUND`.
+
+    Raises
+    ------
+    RateTooLowError
+        (a ValueError) naming the lowest rate that works, when ``rate_hz``
+        does not.
+    ValueError
+        For a rate that is not a finite positive number.
+
+    Examples
+    --------
+    A 4 Hz ZV shaper at 100 Hz: rounding its second impulse (at 0.125 s) to
+    a tick would leave 6 %; the realized taps cancel the mode exactly.
+
+    >>> import math
+    >>> from zshaper_ros.design import design
+    >>> from zshaper_ros.analysis import taps_vibration
+    >>> w = 2 * math.pi * 4.0
+    >>> taps = realize(design("zv", omega_n=w), 100.0)
+    >>> round(float(taps.taps.sum()), 12), bool(taps.taps.min() >= 0.0)
+    (1.0, True)
+    >>> round(float(taps_vibration(rounded_taps(design("zv", omega_n=w), 100.0), 100.0, w)), 3)
+    0.063
+    >>> float(taps.vibration(w)) < RESIDUAL_BOUND
+    True
+    >>> realize(design("zv", omega_n=w), 5.0)
+    Traceback (most recent call last):
+    ...
+    zshaper_ros.realize.RateTooLowError: rate_hz 5 is too low ...
+    """
     rate = check_positive_finite("rate_hz", rate_hz)
     promise = _Promise.of(shaper)
     taps, problem = _attempt(shaper, rate, promise)
