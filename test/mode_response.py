@@ -39,7 +39,7 @@ def simulate(amplitudes, times, w, zeta, t_eval):
     return out
 
 
-def residual_amplitude(amplitudes, times, w, zeta):
+def simulated_residual(amplitudes, times, w, zeta):
     """The residual vibration simulated: the amplitude of the free
     oscillation about the target once the last impulse is in, relative to
     that of the unshaped step (1 / sqrt(1 - zeta^2) at its start)."""

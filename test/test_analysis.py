@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from mode_response import residual_amplitude, simulate, step_response
+from mode_response import simulated_residual, simulate, step_response
 from zshaper_ros.analysis import (insensitivity, insensitivity_band, residual_vibration,
                                   sensitivity, taps_vibration)
 from zshaper_ros.design import ei, zv, zvd
@@ -29,7 +29,7 @@ def test_residual_vibration_is_the_simulated_residual_amplitude(zeta, n):
     A, t = random_train(n)
     for w in (3.0, 17.0, 40.0):
         assert residual_vibration(A, t, w, zeta) == pytest.approx(
-            residual_amplitude(A, t, w, zeta), rel=1e-9, abs=1e-13)
+            simulated_residual(A, t, w, zeta), rel=1e-9, abs=1e-13)
 
 
 def test_unshaped_step_has_residual_one_and_shapes_follow_omega():
@@ -60,7 +60,7 @@ def test_taps_vibration_is_the_tap_sequence_as_impulses(rate):
         assert taps_vibration(h, rate, w, zeta) == pytest.approx(
             residual_vibration(h, t, w, zeta), rel=1e-14)
         assert taps_vibration(h, rate, w, zeta) == pytest.approx(
-            residual_amplitude(h, t, w, zeta), rel=1e-8)
+            simulated_residual(h, t, w, zeta), rel=1e-8)
 
 
 def test_bad_trains_raise():

@@ -33,8 +33,8 @@ from rcl_interfaces.msg import SetParametersResult
 
 from rostest_util import executable_path
 from zshaper_ros.analysis import taps_vibration
-from zshaper_ros.demo import (PAPER_STIFFNESS, DemoConfig, LockstepRig, ensure_loopback_env,
-                              run_demo, segment, sweep)
+from zshaper_ros.demo import PAPER_STIFFNESS, DemoConfig, LockstepRig, run_demo, segment, sweep
+from zshaper_ros.loopback import ensure_loopback_env
 from zshaper_ros.plant import SpringParams, TwoMassPlant
 
 
@@ -151,16 +151,6 @@ def test_cli_demo_refuses_bad_options():
     res = subprocess.run([executable_path("zshaper"), "demo", "--humps", "0"],
                          capture_output=True, text=True, timeout=60)
     assert res.returncode == 2 and "humps" in res.stderr
-
-
-def test_loopback_environment_defaults():
-    env = {}
-    ensure_loopback_env(env)
-    assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
-    assert 0 <= int(env["ROS_DOMAIN_ID"]) <= 232
-    env = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET", "ROS_DOMAIN_ID": "7"}
-    ensure_loopback_env(env)
-    assert env == {"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET", "ROS_DOMAIN_ID": "7"}
 
 
 def test_segment_finds_start_and_end():

@@ -17,8 +17,9 @@ from rosgraph_msgs.msg import Clock
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from std_srvs.srv import Trigger
 
-from rostest_util import (Collector, ParamClient, RosHarness, SimClock, reliable_qos,
+from rostest_util import (TEST_DEPTH, ClockPublisher, Collector, ParamClient, RosHarness,
                           start_executable, stop_process)
+from zshaper_ros.ros_common import reliable_qos
 from zshaper_ros.demo import MessageEncoder
 from zshaper_ros.messages import MESSAGE_TYPES, make_adapter
 from zshaper_ros.plant import SpringParams, TwoMassPlant
@@ -71,7 +72,7 @@ class Responder:
         self.msgs, self.i, self.last, self.active = list(msgs), 0, -1, False
         self.pause_at = None
         self.stamped = stamped
-        self.pub = ros.node.create_publisher(type(self.msgs[0]), topic, reliable_qos())
+        self.pub = ros.node.create_publisher(type(self.msgs[0]), topic, reliable_qos(TEST_DEPTH))
         self.sub = ros.node.create_subscription(Clock, "/clock", self._on_clock,
                                                 reliable_qos(10))
 
@@ -193,7 +194,7 @@ def test_stale_stamped_command_does_not_advance(ros):
         got = run_lockstep(ros, plant, ns, [enc(u) for u in cmd], stamped=True)
         steps, now = plant.steps, plant.sim.now_ns
         late = enc(cmd[-1], now - DT_NS)       # answers the previous tick
-        pub = ros.node.create_publisher(type(late), f"{ns}/command", reliable_qos())
+        pub = ros.node.create_publisher(type(late), f"{ns}/command", reliable_qos(TEST_DEPTH))
         ros.wait_for_subscribers(pub)
         accepted = plant.accepted
         pub.publish(late)
@@ -217,9 +218,9 @@ def test_every_message_type_passes_through(ros, type_name):
     plant = make_plant(ros, ns, message_type=type_name, use_sim_time=True, rate_hz=RATE)
     enc = Encoder(type_name)
     cmd = move(enc.n_channels, 40, type_name)
-    clock = SimClock(ros)
+    clock = ClockPublisher(ros)
     payload = Collector(ros, plant.adapter.msg_class, f"{ns}/payload")
-    pub = ros.node.create_publisher(plant.adapter.msg_class, f"{ns}/command", reliable_qos())
+    pub = ros.node.create_publisher(plant.adapter.msg_class, f"{ns}/command", reliable_qos(TEST_DEPTH))
     try:
         ros.wait_for_subscribers(pub)
         clock.publish()
@@ -358,7 +359,7 @@ def test_real_time_mode_on_the_wall_clock(ros):
     ns = "/wall"
     plant = make_plant(ros, ns, rate_hz=200.0)
     payload = Collector(ros, plant.adapter.msg_class, f"{ns}/payload")
-    pub = ros.node.create_publisher(plant.adapter.msg_class, f"{ns}/command", reliable_qos())
+    pub = ros.node.create_publisher(plant.adapter.msg_class, f"{ns}/command", reliable_qos(TEST_DEPTH))
     enc = Encoder("std_msgs/msg/Float64MultiArray")
     try:
         ros.wait_for_subscribers(pub)

@@ -18,7 +18,8 @@ from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 
-from rostest_util import Collector, ParamClient, RosHarness, SimClock, reliable_qos
+from rostest_util import TEST_DEPTH, ClockPublisher, Collector, ParamClient, RosHarness
+from zshaper_ros.ros_common import reliable_qos
 from test_stream import fir, superposed
 from zshaper_ros.shaper_node import ShaperNode
 
@@ -29,7 +30,7 @@ PERIOD_NS = int(1e9 / RATE)
 @pytest.fixture(scope="module")
 def ros():
     h = RosHarness("shaper_node_test")
-    h.clock = SimClock(h)
+    h.clock = ClockPublisher(h)
     yield h
     h.shutdown()
 
@@ -53,7 +54,7 @@ class Rig:
         self.pubs, self.outs = {}, {}
         for s in self.node.streams:
             cls = s.adapter.msg_class
-            self.pubs[s.name] = ros.node.create_publisher(cls, s.sub.topic_name, reliable_qos())
+            self.pubs[s.name] = ros.node.create_publisher(cls, s.sub.topic_name, reliable_qos(TEST_DEPTH))
             self.outs[s.name] = Collector(ros, cls, s.pub.topic_name)
         for s in self.node.streams:
             ros.wait_for_subscribers(self.pubs[s.name])
@@ -73,7 +74,7 @@ class Rig:
             try:
                 return self.ros.spin_until(lambda: count() > before, 0.5,
                                            "input accepted" if accepted else "input rejected")
-            except AssertionError:
+            except TimeoutError:
                 if attempt == 19:
                     raise
 

@@ -18,8 +18,9 @@ from diagnostic_msgs.msg import DiagnosticArray
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from rostest_util import (Collector, ParamClient, RosHarness, SimClock, reliable_qos,
+from rostest_util import (TEST_DEPTH, ClockPublisher, Collector, ParamClient, RosHarness,
                           start_executable, stop_process)
+from zshaper_ros.ros_common import reliable_qos
 from test_stream import superposed
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -46,9 +47,9 @@ class Remote:
     def __init__(self, ros, ns):
         self.ros, self.ns = ros, ns
         self.proc = start(ns)
-        self.clock = SimClock(ros)
+        self.clock = ClockPublisher(ros)
         self.pub = ros.node.create_publisher(Float64MultiArray, f"{ns}/raw_setpoint",
-                                             reliable_qos())
+                                             reliable_qos(TEST_DEPTH))
         self.out = Collector(ros, Float64MultiArray, f"{ns}/shaped_setpoint")
         self.diag = Collector(ros, DiagnosticArray, "/diagnostics")
         self.params = ParamClient(ros, f"{ns}/zshaper")
@@ -74,7 +75,7 @@ class Remote:
             try:
                 return self.ros.spin_until(lambda: self.received() > before, 1.0,
                                            "input seen in the node's diagnostics")
-            except AssertionError:
+            except TimeoutError:
                 if attempt == 19:
                     raise
 

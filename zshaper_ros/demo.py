@@ -27,29 +27,25 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import sys
 import time
 from dataclasses import asdict, dataclass, field
 from typing import Callable, Optional
 
 import numpy as np
-import rclpy
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.logging import LoggingSeverity, set_logger_level
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message, serialize_message
-from rcl_interfaces.srv import SetParameters
 from std_srvs.srv import Trigger
 
 from .analysis import taps_vibration
 from .design import SHAPER_NAMES
+from .harness import ParamClient, RosHarness
+from .loopback import ensure_loopback_env
 from .messages import MESSAGE_TYPES, make_adapter
 from .plant import SpringParams, mode_amplitude, residual_amplitude
 from .plant_node import PlantNode
-from .ros_common import call_service, reliable_qos, shutdown_context, stamp
+from .ros_common import reliable_qos, stamp
 from .shaper_node import DEFAULTS, ShaperNode, plan_design
 
 __all__ = ["add_arguments", "run", "DemoConfig", "LockstepRig", "MoveRecord", "Row",
@@ -110,13 +106,6 @@ class DemoConfig:
         if self.window_s is not None and not (0.0 < self.window_s <= 600.0):
             raise ValueError(f"window must be in (0, 600] s, got {self.window_s!r}")
         make_adapter(self.message_type)
-
-
-def ensure_loopback_env(environ=os.environ) -> None:
-    """Keep DDS on this machine unless the user configured it: discovery on
-    localhost and a ROS_DOMAIN_ID of this run's own (must precede rclpy.init)."""
-    environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    environ.setdefault("ROS_DOMAIN_ID", str(100 + os.getpid() % 100))
 
 
 class MessageEncoder:
@@ -238,16 +227,15 @@ class LockstepRig:
 
     Use as a context manager.  ``shaper``/``plant`` are parameter dicts for
     the nodes' overrides.  All parameter changes afterwards go through the
-    nodes' SetParameters services.
+    nodes' SetParameters services.  ``ros`` is the
+    :class:`~zshaper_ros.harness.RosHarness` that spins them; its helper
+    node is the driver.
     """
 
     def __init__(self, shaper: dict, plant: dict, message_type: str,
                  namespace: str = NAMESPACE, qos_depth: int = 10):
         self.rate_hz = float(plant.get("rate_hz", shaper.get("rate_hz", 500.0)))
         self.message_type = message_type
-        self.context = Context()
-        rclpy.init(context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
 
         def overrides(d):
             return [Parameter(k, value=v) for k, v in d.items()]
@@ -255,25 +243,22 @@ class LockstepRig:
         for name in ("plant", "zshaper"):   # their info lines would drown the table
             set_logger_level(f"{namespace.strip('/').replace('/', '.')}.{name}",
                              LoggingSeverity.WARN)
+        self.ros = RosHarness("zshaper_demo_driver", namespace=namespace)
+        self.driver = self.ros.node
         try:
-            self.plant = PlantNode(namespace=namespace, context=self.context,
-                                   parameter_overrides=overrides(
-                                       {**plant, "simulate_clock": True,
-                                        "message_type": message_type}))
-            self.shaper = ShaperNode(namespace=namespace, context=self.context,
-                                     cli_args=["--ros-args", "-r", "output:=command"],
-                                     parameter_overrides=overrides(
-                                         {**shaper, "use_sim_time": True,
-                                          "message_type": message_type,
-                                          "qos_depth": qos_depth}))
-            self.driver = Node("zshaper_demo_driver", namespace=namespace,
-                               context=self.context)
+            self.plant = self.ros.add(PlantNode(
+                namespace=namespace, context=self.ros.context,
+                parameter_overrides=overrides({**plant, "simulate_clock": True,
+                                               "message_type": message_type})))
+            self.shaper = self.ros.add(ShaperNode(
+                namespace=namespace, context=self.ros.context,
+                cli_args=["--ros-args", "-r", "output:=command"],
+                parameter_overrides=overrides({**shaper, "use_sim_time": True,
+                                               "message_type": message_type,
+                                               "qos_depth": qos_depth})))
         except Exception:
-            self.executor.shutdown()
-            rclpy.try_shutdown(context=self.context)
+            self.ros.shutdown()
             raise
-        for n in (self.plant, self.shaper, self.driver):
-            self.executor.add_node(n)
         cls = make_adapter(message_type).msg_class
         self._cmd_adapter = make_adapter(message_type)
         self._pay_adapter = make_adapter(message_type)
@@ -285,10 +270,8 @@ class LockstepRig:
         deep = reliable_qos(100000)
         self._subs = [d.create_subscription(cls, "command", self._on_command, deep),
                       d.create_subscription(cls, "payload", self._on_payload, deep)]
-        self._param_clients = {
-            "plant": d.create_client(SetParameters, f"{self.plant.get_name()}/set_parameters"),
-            "shaper": d.create_client(SetParameters,
-                                      f"{self.shaper.get_name()}/set_parameters")}
+        self._params = {"plant": ParamClient(self.ros, self.plant.get_fully_qualified_name()),
+                        "shaper": ParamClient(self.ros, self.shaper.get_fully_qualified_name())}
         self._reset = d.create_client(Trigger, f"{self.plant.get_name()}/reset")
         self._describe = d.create_client(Trigger, f"{self.shaper.get_name()}/describe")
         self.position: Optional[float] = None
@@ -301,7 +284,7 @@ class LockstepRig:
         self.close()
 
     def close(self) -> None:
-        shutdown_context(self.executor, (self.driver, self.shaper, self.plant), self.context)
+        self.ros.shutdown()
 
     def _on_command(self, msg) -> None:
         self.commands.append(float(self._cmd_adapter.decode(msg)[1][0]))
@@ -309,59 +292,37 @@ class LockstepRig:
     def _on_payload(self, msg) -> None:
         self.payloads.append(float(self._pay_adapter.decode(msg)[1][0]))
 
-    def spin_until(self, predicate, timeout: float = 30.0, what: str = "condition"):
-        end = time.monotonic() + timeout
-        while not predicate():
-            if time.monotonic() > end:
-                raise RuntimeError(f"demo: timed out after {timeout:g} s waiting for {what}")
-            self.executor.spin_once(timeout_sec=0.05)
-
-    def _call(self, client, request, timeout: float = 30.0):
-        try:
-            return call_service(client, request,
-                                lambda t: self.executor.spin_once(timeout_sec=t), timeout)
-        except TimeoutError as exc:
-            raise RuntimeError(f"demo: {exc}") from None
-
     # -- what the driver does -------------------------------------------------
     def start(self, position: float = 0.0, timeout: float = 30.0) -> None:
         """Wait for the topics to connect, then hold ``position`` until the
         loop runs (payload samples flow)."""
         # matched on the writers' side (not just seen in the graph), so that
         # every command and payload from the first on reaches the recorders
-        self.spin_until(lambda: self.input_pub.get_subscription_count() >= 1, timeout,
-                        "the shaper's input subscription")
-        self.spin_until(lambda: all(s.pub.get_subscription_count() >= 2
-                                    for s in self.shaper.streams), timeout,
-                        "the plant's and the recorder's command subscriptions")
-        self.spin_until(lambda: self.plant.pub.get_subscription_count() >= 1, timeout,
-                        "the recorder's payload subscription")
+        self.ros.wait_for_subscribers(self.input_pub, 1, timeout)
+        for stream in self.shaper.streams:      # the plant and the recorder
+            self.ros.wait_for_subscribers(stream.pub, 2, timeout)
+        self.ros.wait_for_subscribers(self.plant.pub, 1, timeout)
         self.input_pub.publish(self.encode(position))
         self.position = float(position)
-        self.spin_until(lambda: len(self.payloads) >= 3, timeout, "the lockstep loop")
+        self.ros.spin_until(lambda: len(self.payloads) >= 3, timeout, "the lockstep loop")
 
     def set_parameters(self, node: str, **values) -> None:
         """SetParameters on ``node`` (``plant`` or ``shaper``); ValueError
         with the node's reason if it refuses."""
-        req = SetParameters.Request(parameters=[
-            Parameter(k, value=v).to_parameter_msg() for k, v in values.items()])
-        res = self._call(self._param_clients[node], req)
-        bad = [f"{k}: {r.reason}" for k, r in zip(values, res.results) if not r.successful]
-        if bad:
-            raise ValueError(f"{node} refused " + "; ".join(bad))
+        self._params[node].set_or_raise(values, timeout=30.0)
 
     def reset_plant(self) -> None:
         """Every payload at rest at its base (``~/reset``)."""
-        if not self._call(self._reset, Trigger.Request()).success:
+        if not self.ros.call(self._reset, Trigger.Request(), 30.0).success:
             raise RuntimeError("plant refused ~/reset")
 
     def describe(self) -> dict:
         """The shaper's design as its ``~/describe`` answers it."""
-        return json.loads(self._call(self._describe, Trigger.Request()).message)
+        return json.loads(self.ros.call(self._describe, Trigger.Request(), 30.0).message)
 
     def wait_ticks(self, n: int, timeout: float = 60.0) -> None:
         goal = len(self.payloads) + int(n)
-        self.spin_until(lambda: len(self.payloads) >= goal, timeout, f"{n} ticks")
+        self.ros.spin_until(lambda: len(self.payloads) >= goal, timeout, f"{n} ticks")
 
     def command(self, target: float) -> tuple[int, float]:
         """Publish the raw ``target``; returns the payload sample count at
