@@ -1,4 +1,4 @@
-"""The ``zshaper`` command line (DESIGN.md section 6, issue #2 item 8).
+"""The ``zshaper`` command line (doc/design.md, "Contracts").
 
 Run in-process through ``main(argv)`` and, for the contract that users see,
 as the installed executable in a subprocess.  The numbers it prints are

@@ -1,4 +1,4 @@
-"""Controller-rate realization (DESIGN.md section 3, issue #2 item 6).
+"""Controller-rate realization (doc/design.md, "Realization at the controller rate").
 
 Every expectation is derived here from first principles: residual vibration
 by eq. (1) of the taps (analysis.taps_vibration), the continuous design's

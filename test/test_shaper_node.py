@@ -3,7 +3,8 @@ a test-published /clock so every tick is exact.
 
 Expectations are computed independently of stream.py: plain numpy
 convolution of the recorded input with the taps the node reports on
-``~/describe``, superposed at retunes as DESIGN.md section 4 says.
+``~/describe``, superposed at retunes as doc/design.md says ("Streaming and
+bumpless retuning").
 """
 import json
 import math

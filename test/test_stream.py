@@ -1,6 +1,7 @@
 """The streaming core against an independent reference: plain numpy
 convolution of the held input with each design's taps, superposed as
-DESIGN.md section 4 states it (never by calling stream.py)."""
+doc/design.md states it ("Streaming and bumpless retuning"; never by
+calling stream.py)."""
 import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st

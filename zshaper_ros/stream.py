@@ -1,7 +1,8 @@
 """Streaming input shaper with bumpless retuning (pure numpy, no ROS).
 
-DESIGN.md section 4.  A :class:`ShaperStream` shapes a vector of channels at
-the controller rate:
+The scheme is explained in doc/design.md ("Streaming and bumpless
+retuning").  A :class:`ShaperStream` shapes a vector of channels at the
+controller rate:
 
 * the latest input of each channel is sampled and held at every tick
   (:meth:`ShaperStream.set_input` stores it, :meth:`ShaperStream.tick` uses it);
