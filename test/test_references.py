@@ -21,6 +21,11 @@ BARE = re.compile(r"(?<![\w/.-])([A-Za-z_][\w-]*\.(?:" + NAMED + r"))\b(?![\w/(]
 ISSUE = re.compile(r"(?<![\w&#/])#\d+\b|\b(?:[Ii]ssues?|PR|pull request)\s+#?\d+\b")
 #: a machine's own directories
 MACHINE = re.compile(r"(?<![\w.])/(?:work|home|root|Users|tmp/bash_jobs)/")
+#: a section of the design document named next to it
+SECTION = re.compile(r'doc/design\.md[^"\n]{0,4}"([^"]+)"')
+DESIGN_SECTIONS = {" ".join(line.lstrip("#").split())
+                   for line in (ROOT / "doc" / "design.md").read_text().splitlines()
+                   if line.startswith("#")}
 #: where a built or installed tree puts the package's files (README, colcon)
 GENERATED = ("install/", "build/", "log/", "~/", "src/zshaper_ros/")
 
@@ -56,6 +61,8 @@ def dead_references(text: str, where: Path, names: set) -> list:
     for m in BARE.finditer(text):
         if m.group(1) not in names:
             bad.append(m.group(1))
+    bad += [m.group(1) for m in SECTION.finditer(text)
+            if " ".join(m.group(1).split()) not in DESIGN_SECTIONS]
     bad += [m.group(0) for m in ISSUE.finditer(text)]
     bad += [m.group(0) for m in MACHINE.finditer(text)]
     return bad
@@ -70,14 +77,18 @@ def test_the_scanner_finds_each_kind_of_dead_reference():
     brief, missing, paper = j(("DESIGN", ".md")), j(("doc/missing", ".md")), j(("paper/z", ".md"))
     issue, hashed, word = j(("issue #", "2")), j(("#", "12")), j(("Issue ", "7"))
     machine = j(("/wo", "rk/shared/x", ".md"))
-    text = f"see {brief} section 4; {issue} item 8; ({hashed}); {word}; {missing}; {paper}; {machine}"
+    section = j(("doc/design", '.md ("No such', ' section")'))
+    text = (f"see {brief} section 4; {issue} item 8; ({hashed}); {word}; {missing}; {paper}; "
+            f"{machine}; {section}")
     found = dead_references(text, here, names)
     for ref in (brief, issue, hashed, word, missing, paper):
         assert ref in found, ref
     assert any(f.startswith("/wo") for f in found)
+    assert "No such section" in found
     fine = ("README.md, doc/design.md, ../README.md, conftest.py, [x](#the-plant), "
             "--plot FILE.png, install/zshaper_ros/share/zshaper_ros/config/shaper.yaml, "
-            "rclpy.node, zshaper_ros.design, '#' + comment, colour #1f77b4, 2.5 s")
+            "rclpy.node, zshaper_ros.design, '#' + comment, colour #1f77b4, 2.5 s, "
+            'doc/design.md ("Streaming and bumpless retuning")')
     assert dead_references(fine, here, names) == []
 
 
