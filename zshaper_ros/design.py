@@ -108,35 +108,29 @@ class Shaper:
 # --------------------------------------------------------------------------
 # validation
 
-def check_positive_finite(name: str, value: float) -> float:
-    """``value`` as a float, or ValueError naming ``name`` if not finite and > 0."""
+def _check_number(name: str, value, inside: Callable[[float], bool], what: str) -> float:
+    """``value`` as a float, or ValueError naming ``name`` and ``what`` it
+    must be if it is no number or ``inside`` refuses it."""
     try:
         v = float(value)
     except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a finite number > 0, got {value!r}") from None
-    if not math.isfinite(v) or v <= 0.0:
-        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+        v = math.nan
+    if not (math.isfinite(v) and inside(v)):
+        raise ValueError(f"{name} must be {what}, got {value!r}")
     return v
+
+
+def check_positive_finite(name: str, value: float) -> float:
+    """``value`` as a float, or ValueError naming ``name`` if not finite and > 0."""
+    return _check_number(name, value, lambda v: v > 0.0, "a finite number > 0")
 
 
 def _check_zeta(zeta: float) -> float:
-    try:
-        z = float(zeta)
-    except (TypeError, ValueError):
-        raise ValueError(f"zeta must be in [0, 1), got {zeta!r}") from None
-    if not (0.0 <= z < 1.0):
-        raise ValueError(f"zeta must be in [0, 1), got {zeta!r}")
-    return z
+    return _check_number("zeta", zeta, lambda v: 0.0 <= v < 1.0, "in [0, 1)")
 
 
 def _check_vtol(vtol: float) -> float:
-    try:
-        v = float(vtol)
-    except (TypeError, ValueError):
-        raise ValueError(f"vtol must be in (0, 1), got {vtol!r}") from None
-    if not (0.0 < v < 1.0):
-        raise ValueError(f"vtol must be in (0, 1), got {vtol!r}")
-    return v
+    return _check_number("vtol", vtol, lambda v: 0.0 < v < 1.0, "in (0, 1)")
 
 
 def _check_count(name: str, value: int) -> int:
