@@ -21,13 +21,8 @@ test publishers and recorders ask for a deeper history
 (:data:`TEST_DEPTH`), so that a burst published before the other side
 spins is kept.
 
-Example::
-
-    @pytest.fixture(scope="module")
-    def ros():
-        h = RosHarness()
-        yield h
-        h.shutdown()
+Example (``ros`` a module-scoped fixture yielding a ``RosHarness()`` and
+calling its ``shutdown()`` afterwards)::
 
     def test_x(ros):
         node = ros.add(ShaperNode(context=ros.context, parameter_overrides=[...]))
