@@ -11,15 +11,16 @@ shaper:
   (exact for any damping);
 * EI with H humps: zeros beside the pole, equal-ripple (Dolph-Chebyshev),
   exact undamped.  Damped, the placement (every zero at the pole's radius)
-  seeds a few Newton steps on the time-domain EI constraints, so that the
-  zeros are exact for the mode's damping and every hump equals the
-  tolerance; the placement alone is the fallback where that solve fails.
+  seeds a few Newton steps on the time-domain EI constraints
+  (:mod:`zshaper_ros.damped_ei`), so that the zeros are exact for the mode's
+  damping and every hump equals the tolerance; the placement alone is the
+  fallback where that solve fails or ends at no valid shaper.
 
 Each shaper is a small function returning a :class:`Shaper`; :data:`SHAPERS`
 is the one table of them, :func:`design` validates and dispatches.  Analysis
 (residual vibration, sensitivity, insensitivity) lives in
 :mod:`zshaper_ros.analysis`; realization at a controller rate in
-:mod:`zshaper_ros.realize`.
+:mod:`zshaper_ros.realize`.  doc/design.md explains the mathematics.
 """
 from __future__ import annotations
 
