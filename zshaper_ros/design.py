@@ -30,7 +30,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from . import damped_ei
+from . import damped_ei, limits
 
 __all__ = [
     "Mode", "Zero", "Shaper", "SHAPERS", "SHAPER_NAMES",
@@ -109,39 +109,31 @@ class Shaper:
 # --------------------------------------------------------------------------
 # validation
 
-def _check_number(name: str, value, inside: Callable[[float], bool], what: str) -> float:
-    """``value`` as a float, or ValueError naming ``name`` and ``what`` it
-    must be if it is no number or ``inside`` refuses it."""
+def check_positive_finite(name: str, value: float) -> float:
+    """``value`` as a float, or ValueError naming ``name`` if not finite and > 0."""
     try:
         v = float(value)
     except (TypeError, ValueError):
-        v = math.nan
-    if not (math.isfinite(v) and inside(v)):
-        raise ValueError(f"{name} must be {what}, got {value!r}")
+        raise ValueError(f"{name} must be a finite number > 0, got {value!r}") from None
+    if not math.isfinite(v) or v <= 0.0:
+        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
     return v
 
 
-def check_positive_finite(name: str, value: float) -> float:
-    """``value`` as a float, or ValueError naming ``name`` if not finite and > 0."""
-    return _check_number(name, value, lambda v: v > 0.0, "a finite number > 0")
+def _check_omega(omega_n: float) -> float:
+    return limits.check_float("omega_n", omega_n, limits.OMEGA_N)
 
 
 def _check_zeta(zeta: float) -> float:
-    return _check_number("zeta", zeta, lambda v: 0.0 <= v < 1.0, "in [0, 1)")
+    return limits.check_float("zeta", zeta, limits.ZETA)
 
 
 def _check_vtol(vtol: float) -> float:
-    return _check_number("vtol", vtol, lambda v: 0.0 < v < 1.0, "in (0, 1)")
+    return limits.check_float("vtol", vtol, limits.VTOL)
 
 
 def _check_count(name: str, value: int) -> int:
-    try:
-        ok = not isinstance(value, bool) and float(value).is_integer() and int(value) >= 1
-    except (TypeError, ValueError, OverflowError):
-        ok = False
-    if not ok:
-        raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
-    return int(value)
+    return limits.check_int(name, value, getattr(limits, name.upper()))
 
 
 # --------------------------------------------------------------------------
@@ -213,7 +205,7 @@ def _zero_repeated(omega_n: float, zeta: float, n: int) -> Shaper:
 
 def zv(omega_n: float, zeta: float = 0.0) -> Shaper:
     """Zero Vibration: one zero on the mode's pole (eq. 9-10)."""
-    return _zero_repeated(check_positive_finite("omega_n", omega_n), _check_zeta(zeta), 0)
+    return _zero_repeated(_check_omega(omega_n), _check_zeta(zeta), 0)
 
 
 def zvd(omega_n: float, zeta: float = 0.0, derivatives: int = 1) -> Shaper:
@@ -221,7 +213,7 @@ def zvd(omega_n: float, zeta: float = 0.0, derivatives: int = 1) -> Shaper:
 
     The zero of multiplicity n + 1 makes V and its first n derivatives in
     omega vanish at omega_n, for any damping; duration (n + 1) T."""
-    return _zero_repeated(check_positive_finite("omega_n", omega_n), _check_zeta(zeta),
+    return _zero_repeated(_check_omega(omega_n), _check_zeta(zeta),
                           _check_count("derivatives", derivatives))
 
 
@@ -284,7 +276,7 @@ def ei(omega_n: float, zeta: float = 0.0, vtol: float = 0.05, humps: int = 1) ->
     gain, leaves its humps below ``vtol`` (V(omega_n) = 4.2 % for a 5 %
     one-hump EI at zeta = 0.05, 2.4 % at 0.2), so its band is narrower.
     """
-    omega_n = check_positive_finite("omega_n", omega_n)
+    omega_n = _check_omega(omega_n)
     zeta = _check_zeta(zeta)
     vtol = _check_vtol(vtol)
     humps = _check_count("humps", humps)
@@ -349,17 +341,17 @@ def design(shaper: str = "ei", omega_n: float = 2 * math.pi * 4.0, zeta: float =
     shaper : str
         ``"none"``, ``"zv"``, ``"zvd"`` or ``"ei"`` (:data:`SHAPER_NAMES`).
     omega_n : float
-        Natural frequency of the mode, rad/s (> 0).
+        Natural frequency of the mode, rad/s, in ``limits.OMEGA_N``.
     zeta : float
-        Damping ratio of the mode, in [0, 1).
+        Damping ratio of the mode, in ``limits.ZETA``.
     vtol : float
-        Vibration tolerance V, a fraction in (0, 1): the height of every EI
-        hump.  For every type it is recorded in ``spec`` as the tolerance at
+        Vibration tolerance V, a fraction in ``limits.VTOL``: the height of
+        every EI hump.  For every type it is recorded in ``spec`` as the tolerance at
         which the insensitivity I(V) is reported.
     humps : int
-        EI hump count (>= 1).
+        EI hump count, in ``limits.HUMPS``.
     derivatives : int
-        ZVD order (>= 1): 1 ZVD, 2 ZVDD, ...
+        ZVD order, in ``limits.DERIVATIVES``: 1 ZVD, 2 ZVDD, ...
 
     Returns
     -------
@@ -392,11 +384,11 @@ def design(shaper: str = "ei", omega_n: float = 2 * math.pi * 4.0, zeta: float =
     >>> design("ei", humps=0)
     Traceback (most recent call last):
     ...
-    ValueError: humps must be an integer >= 1, got 0
+    ValueError: humps must be an integer in [1, 16], got 0
     """
     if shaper not in SHAPER_NAMES:
         raise ValueError(f"shaper must be one of {', '.join(SHAPER_NAMES)}, got {shaper!r}")
-    omega_n = check_positive_finite("omega_n", omega_n)
+    omega_n = _check_omega(omega_n)
     zeta = _check_zeta(zeta)
     vtol = _check_vtol(vtol)
     humps = _check_count("humps", humps)
