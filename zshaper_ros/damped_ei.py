@@ -14,9 +14,9 @@ not.
 
 Everything here is for omega_n = 1 (rad/s): frequencies are ratios
 omega / omega_n, times are in units of 1 / omega_n.  Names: ``amplitudes``
-and ``times`` of the impulses; ``zero_ratios`` the frequencies V vanishes
-at; ``hump_ratios`` where V peaks between them; ``zeta`` always a damping
-ratio.
+(``A``) and ``times`` (``t``) of the impulses; ``zero_ratios`` (``zeros``)
+the frequencies V vanishes at; ``hump_ratios`` (``peaks``) where V peaks
+between them; ``humps`` their count; ``zeta`` always a damping ratio.
 """
 from __future__ import annotations
 
@@ -80,9 +80,9 @@ class EIConstraints:
 
     def system(self, x: np.ndarray):
         """Residuals r(x) and Jacobian dr/dx."""
-        A, t, zeros, humps = self.unpack(x)
+        A, t, zeros, peaks = self.unpack(x)
         N, c, n_train, nz = self.n_impulses, self.c, self.n_train, self.humps + 1
-        w = np.concatenate((zeros, humps))
+        w = np.concatenate((zeros, peaks))
         cu = c * (t - t[-1])
         E = np.exp(np.multiply.outer(w, cu))
         EA = E * A
@@ -96,7 +96,7 @@ class EIConstraints:
         dS[:, -1] -= cw * S
         # the humps: dS1/d(A, t_1..t_n) and d2S/dw2
         Sh, S1h, EAh, EAuh = S[nz:], S1[nz:], EA[nz:], EAu[nz:]
-        dS1 = np.empty((len(humps), n_train), complex)
+        dS1 = np.empty((len(peaks), n_train), complex)
         dS1[:, :N] = E[nz:] * cu
         dS1[:, N:] = c * EAh[:, 1:] + cw[nz:, None] * EAuh[:, 1:]
         dS1[:, -1] -= c * Sh + cw[nz:] * S1h
