@@ -18,7 +18,7 @@ from rcl_interfaces.msg import ParameterType
 from rclpy.parameter import Parameter
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from rostest_util import (Collector, ParamClient, RosHarness, SimClock, reliable_qos,
+from rostest_util import (ClockPublisher, Collector, ParamClient, RosHarness, reliable_qos,
                           start_executable, stop_process)
 from test_trajectory import Curve, curves_of, shaped
 from zshaper_ros.design import design
@@ -32,7 +32,7 @@ PARAMS = os.path.join(HERE, "..", "config", "shaper.yaml")
 @pytest.fixture(scope="module")
 def ros():
     h = RosHarness("trajectory_node_test")
-    h.clock = SimClock(h, start_ns=100_000_000_000)
+    h.clock = ClockPublisher(h, start_ns=100_000_000_000)
     h.clock.publish()
     yield h
     h.shutdown()
@@ -261,7 +261,7 @@ def test_the_executable_sits_between_a_planner_and_a_controller(ros):
             try:
                 ros.spin_until(lambda: len(out) > 0, 1.0, "the shaped trajectory")
                 break
-            except AssertionError:
+            except TimeoutError:
                 if attempt == 19:
                     raise
         got = out.messages[0]

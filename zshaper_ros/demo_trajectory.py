@@ -31,21 +31,18 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
-import rclpy
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.logging import LoggingSeverity, set_logger_level
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from .analysis import residual_vibration
-from .messages import trajectory_from_msg, trajectory_to_msg
+from .harness import RosHarness
+from .messages import TRAJECTORY_TYPE, trajectory_from_msg, trajectory_to_msg
 from .plant import SpringParams, mode_amplitude
 from .plant_node import PlantNode
-from .ros_common import call_service, reliable_qos, shutdown_context
+from .ros_common import reliable_qos
 from .shaper_node import ShaperNode
 from .trajectory import ShapedTrajectory, interpolate, make_trajectory, to_ns
 
@@ -53,7 +50,7 @@ __all__ = ["planner_trajectory", "TrajectoryRig", "JointRow", "run_trajectory_de
            "format_table"]
 
 NAMESPACE = "/zshaper_trajectory_demo"
-TRAJECTORY_TYPE = "trajectory_msgs/msg/JointTrajectory"
+FLOATS = "std_msgs/msg/Float64MultiArray"
 
 
 def planner_trajectory(n_joints: int = 6, duration: float = 1.1, accel_time: float = 0.2,
@@ -88,37 +85,30 @@ def planner_trajectory(n_joints: int = 6, duration: float = 1.1, accel_time: flo
 
 class TrajectoryRig:
     """Shaper node (trajectory stream) + plant node (simulation clock) + a
-    driver, one executor, real topics: ``<ns>/input`` -> shaper ->
-    ``<ns>/output`` -> driver; driver -> ``<ns>/command`` -> plant ->
-    ``<ns>/payload`` -> driver."""
+    driver, one :class:`~zshaper_ros.harness.RosHarness` (its helper node is
+    the driver), real topics: ``<ns>/input`` -> shaper -> ``<ns>/output`` ->
+    driver; driver -> ``<ns>/command`` -> plant -> ``<ns>/payload`` -> driver."""
 
     def __init__(self, shaper: dict, plant: dict, namespace: str = NAMESPACE):
         self.rate_hz = float(plant.get("rate_hz", 500.0))
-        self.context = Context()
-        rclpy.init(context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        for name in ("plant", "zshaper"):
+        for name in ("plant", "zshaper"):   # their info lines would drown the table
             set_logger_level(f"{namespace.strip('/')}.{name}", LoggingSeverity.WARN)
 
         def overrides(d):
             return [Parameter(k, value=v) for k, v in d.items()]
+        self.ros = RosHarness("zshaper_trajectory_demo_driver", namespace=namespace)
         try:
-            self.plant = PlantNode(namespace=namespace, context=self.context,
-                                   parameter_overrides=overrides(
-                                       {**plant, "simulate_clock": True,
-                                        "message_type": "std_msgs/msg/Float64MultiArray"}))
-            self.shaper = ShaperNode(namespace=namespace, context=self.context,
-                                     parameter_overrides=overrides(
-                                         {**shaper, "message_type": TRAJECTORY_TYPE}))
-            self.driver = Node("zshaper_trajectory_demo_driver", namespace=namespace,
-                               context=self.context)
+            self.plant = self.ros.add(PlantNode(
+                namespace=namespace, context=self.ros.context,
+                parameter_overrides=overrides({**plant, "simulate_clock": True,
+                                               "message_type": FLOATS})))
+            self.shaper = self.ros.add(ShaperNode(
+                namespace=namespace, context=self.ros.context,
+                parameter_overrides=overrides({**shaper, "message_type": TRAJECTORY_TYPE})))
         except Exception:
-            self.executor.shutdown()
-            rclpy.try_shutdown(context=self.context)
+            self.ros.shutdown()
             raise
-        for n in (self.plant, self.shaper, self.driver):
-            self.executor.add_node(n)
-        d = self.driver
+        d = self.ros.node
         self.input_pub = d.create_publisher(JointTrajectory, "input", reliable_qos(10))
         self.command_pub = d.create_publisher(Float64MultiArray, "command", reliable_qos(10))
         self.shaped: list = []
@@ -138,37 +128,27 @@ class TrajectoryRig:
         self.close()
 
     def close(self) -> None:
-        shutdown_context(self.executor, (self.driver, self.shaper, self.plant), self.context)
-
-    def spin_until(self, predicate, timeout: float = 30.0, what: str = "condition") -> None:
-        end = time.monotonic() + timeout
-        while not predicate():
-            if time.monotonic() > end:
-                raise RuntimeError(f"demo: timed out after {timeout:g} s waiting for {what}")
-            self.executor.spin_once(timeout_sec=0.05)
+        self.ros.shutdown()
 
     def connect(self, timeout: float = 30.0) -> None:
-        self.spin_until(lambda: self.input_pub.get_subscription_count() >= 1, timeout,
-                        "the shaper's input subscription")
-        self.spin_until(lambda: all(s.pub.get_subscription_count() >= 1
-                                    for s in self.shaper.streams), timeout,
-                        "the driver's subscription to the shaped trajectory")
-        self.spin_until(lambda: self.command_pub.get_subscription_count() >= 1, timeout,
-                        "the plant's command subscription")
-        self.spin_until(lambda: self.plant.pub.get_subscription_count() >= 1, timeout,
-                        "the driver's payload subscription")
+        """Until every writer has matched its reader."""
+        self.ros.wait_for_subscribers(self.input_pub, 1, timeout)
+        for stream in self.shaper.streams:
+            self.ros.wait_for_subscribers(stream.pub, 1, timeout)
+        self.ros.wait_for_subscribers(self.command_pub, 1, timeout)
+        self.ros.wait_for_subscribers(self.plant.pub, 1, timeout)
 
     def shape(self, msg, timeout: float = 30.0):
         """Publish a raw trajectory; returns the shaped message the node sent."""
         n = len(self.shaped)
         self.input_pub.publish(msg)
-        self.spin_until(lambda: len(self.shaped) > n, timeout, "the shaped trajectory")
+        self.ros.spin_until(lambda: len(self.shaped) > n, timeout, "the shaped trajectory")
         return self.shaped[n]
 
     def _tick(self, command: np.ndarray, timeout: float = 30.0) -> np.ndarray:
         n = len(self.payloads)
         self.command_pub.publish(Float64MultiArray(data=[float(x) for x in command]))
-        self.spin_until(lambda: len(self.payloads) > n, timeout, "the plant's tick")
+        self.ros.spin_until(lambda: len(self.payloads) > n, timeout, "the plant's tick")
         return self.payloads[n]
 
     def play(self, traj, seconds: float, settle_ticks: int = 20):
@@ -178,9 +158,7 @@ class TrajectoryRig:
         start = traj.positions[0]
         for _ in range(settle_ticks):
             self._tick(start)
-        res = call_service(self._reset, Trigger.Request(),
-                           lambda t: self.executor.spin_once(timeout_sec=t), 30.0)
-        if not res.success:
+        if not self.ros.call(self._reset, Trigger.Request(), 30.0).success:
             raise RuntimeError("plant refused ~/reset")
         n = int(math.ceil(seconds * self.rate_hz))
         t_ns = np.round(np.arange(1, n + 1) * 1e9 / self.rate_hz).astype(np.int64)
