@@ -791,5 +791,19 @@ class TrajectoryShaper:
 
 def shape_trajectory(traj: Trajectory, shaper: Shaper, dt: float = DEFAULT_DT,
                      tolerance: float = DEFAULT_TOLERANCE) -> ShapedTrajectory:
-    """Shape one trajectory on its own (no replacement); see the module doc."""
+    """Shape one trajectory on its own (no replacement); see the module doc.
+
+    Examples
+    --------
+    A 1 s rest-to-rest cubic move through a ZV shaper for 4 Hz (half a
+    period, 0.125 s, long):
+
+    >>> from zshaper_ros.design import design
+    >>> traj = make_trajectory(["j1"], [0, 1_000_000_000], [[0.0], [1.0]], [[0.0], [0.0]])
+    >>> out = shape_trajectory(traj, design("zv", 2 * math.pi * 4.0))
+    >>> int(out.times_ns[-1]) / 1e9
+    1.125
+    >>> float(out.positions[0, 0]), float(out.positions[-1, 0]), out.n_points
+    (0.0, 1.0, 114)
+    """
     return TrajectoryShaper(dt, tolerance).shape(traj, shaper, 0)
