@@ -454,3 +454,21 @@ def test_a_replacement_with_other_joints_is_refused():
         shaper.shape(other, SHAPERS["zv"], 100_000_000)
     # once it has ended, other joints are fine
     shaper.shape(other, SHAPERS["zv"], 10_000_000_000)
+
+
+def test_a_replacement_that_starts_elsewhere_jumps_by_the_first_impulses_share():
+    H = SHAPERS["ei2_damped"]
+    t, P, V, A = planner_like(n_joints=1, n_points=6, duration=1.0, fields="pva", seed=5)
+    shaper = TrajectoryShaper()
+    shaper.shape(build(t, P, V, A), H, 0)
+    old = curves_of(t, P, V, A)[0]
+    s_new = 0.5
+    p, _, _ = old.state(s_new)
+    t2, P2 = np.array([0.0, 0.4]), np.array([[p + 0.2], [p + 0.5]])
+    second = shaper.shape(build(t2, P2, np.zeros((2, 1)), np.zeros((2, 1))), H, to_ns(s_new))
+    before = shaped(old, H, s_new - 1e-9)
+    assert second.positions[0, 0] == pytest.approx(before + H.amplitudes[0] * 0.2, abs=1e-6)
+    u = old.then(s_new, curves_of(t2, P2, np.zeros((2, 1)), np.zeros((2, 1)), offset=s_new)[0])
+    T = s_new + second.times_ns * 1e-9
+    np.testing.assert_allclose(second.positions[:, 0], [shaped(u, H, tk) for tk in T],
+                               rtol=0, atol=1e-9)
