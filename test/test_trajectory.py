@@ -472,3 +472,36 @@ def test_a_replacement_that_starts_elsewhere_jumps_by_the_first_impulses_share()
     T = s_new + second.times_ns * 1e-9
     np.testing.assert_allclose(second.positions[:, 0], [shaped(u, H, tk) for tk in T],
                                rtol=0, atol=1e-9)
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 10_000), switch=st.floats(0.05, 1.4), bridge=st.booleans(),
+       retune=st.booleans())
+def test_random_replacements_are_continuous(seed, switch, bridge, retune):
+    H1 = SHAPERS["ei2_damped"]
+    H2 = SHAPERS["zv"] if retune else H1
+    t, P, V, A = planner_like(n_joints=2, n_points=6, duration=1.0, fields="pva", seed=seed)
+    shaper = TrajectoryShaper()
+    shaper.shape(build(t, P, V, A), H1, 0)
+    old = curves_of(t, P, V, A)
+    s_new = to_ns(switch) * 1e-9
+    rng = np.random.default_rng(seed)
+    if bridge:      # any first point, reached by the controller-style bridge
+        t2 = np.array([0.15, 0.5])
+        P2 = rng.uniform(-1, 1, (2, 2))
+        V2 = np.vstack((rng.uniform(-1, 1, 2), np.zeros(2)))
+    else:           # continuing the old input
+        t2 = np.array([0.0, 0.5])
+        states = [c.state(s_new) for c in old]
+        P2 = np.array([[s[0] for s in states], rng.uniform(-1, 1, 2)])
+        V2 = np.array([[s[1] for s in states], [0.0, 0.0]])
+    A2 = np.zeros((2, 2))
+    if not bridge:
+        A2[0] = [s[2] for s in states]
+    second = shaper.shape(build(t2, P2, V2, A2), H2, to_ns(s_new))
+    assert second.replaced
+    for j in range(2):
+        for d, got in enumerate((second.positions, second.velocities, second.accelerations)):
+            before = shaped(old[j], H1, s_new - 1e-9, d)
+            assert abs(got[0, j] - before) <= 1e-5 * max(1.0, abs(before)), (j, d)
+    np.testing.assert_array_equal(second.positions[-1], P2[-1])
