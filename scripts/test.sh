@@ -1,8 +1,17 @@
 #!/usr/bin/env bash
-# The test command: set up .venv (idempotent) and run the whole test suite
-# with DDS on loopback.  Extra arguments go to pytest.
+# The test command: set up .venv (idempotent) and run the test suite with DDS
+# on loopback.  Extra arguments go to pytest; when they name test files or
+# folders, only those run, otherwise the whole suite under test/.
 set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 bash "$here/scripts/bootstrap.sh"
 cd "$here"
-exec bash "$here/scripts/loopback.sh" "$here/.venv/bin/python" -m pytest "$here/test" "$@"
+paths=()
+for arg in "$@"; do
+  case "$arg" in
+    -*) ;;
+    *) if [ -e "${arg%%::*}" ]; then paths+=("$arg"); fi ;;
+  esac
+done
+[ "${#paths[@]}" -gt 0 ] || set -- "$here/test" "$@"
+exec bash "$here/scripts/loopback.sh" "$here/.venv/bin/python" -m pytest "$@"
