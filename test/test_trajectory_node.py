@@ -274,3 +274,43 @@ def test_the_executable_sits_between_a_planner_and_a_controller(ros):
     finally:
         code, _, err = stop_process(proc)
     assert code == 0, err
+
+
+def test_a_trajectory_stream_next_to_a_setpoint_stream(ros):
+    """Named streams of both kinds in one node: the setpoint stream ticks,
+    the trajectory stream publishes once per trajectory, a retune reaches
+    both, /diagnostics reports both."""
+    from std_msgs.msg import Float64MultiArray
+    ns = "/t_traj_mixed"
+    node = ros.add(ShaperNode(namespace=ns, context=ros.context, parameter_overrides=[
+        Parameter("use_sim_time", value=True), Parameter("rate_hz", value=100.0),
+        Parameter("streams", value=["arm", "gripper"]),
+        Parameter("arm.message_type", value=TYPE),
+        Parameter("gripper.message_type", value="std_msgs/msg/Float64MultiArray")]))
+    arm_pub = ros.node.create_publisher(JointTrajectory, f"{ns}/arm/input", reliable_qos())
+    grip_pub = ros.node.create_publisher(Float64MultiArray, f"{ns}/gripper/input",
+                                         reliable_qos())
+    arm_out = Collector(ros, JointTrajectory, f"{ns}/arm/output")
+    grip_out = Collector(ros, Float64MultiArray, f"{ns}/gripper/output")
+    for p in (arm_pub, grip_pub):
+        ros.wait_for_subscribers(p)
+    ros.clock.advance_until(0, lambda: node.get_clock().now().nanoseconds == ros.clock.now_ns)
+    grip_pub.publish(Float64MultiArray(data=[0.5]))
+    ros.spin_until(lambda: node.streams[1].received == 1, 10.0, "the gripper setpoint")
+    for _ in range(5):
+        ros.clock.advance_until(10_000_000, lambda: True)
+    ros.spin_until(lambda: len(grip_out) >= 3, 10.0, "ticks of the setpoint stream")
+    arm_pub.publish(msg_of(T1, P1, V1))
+    ros.spin_until(lambda: len(arm_out) == 1, 10.0, "the shaped trajectory")
+    params = ParamClient(ros, f"{ns}/zshaper")
+    assert params.set({"humps": 1})[0].successful
+    ros.clock.advance_until(5_000_000_000, lambda: node.get_clock().now().nanoseconds
+                            == ros.clock.now_ns)
+    arm_pub.publish(msg_of(T1, P1, V1))
+    ros.spin_until(lambda: len(arm_out) == 2, 10.0, "the second shaped trajectory")
+    assert arrays(arm_out.messages[1])[0][-1] == pytest.approx(
+        1.0 + design("ei", 2 * math.pi * 4.0, humps=1).duration)
+    status = {st.name.split("stream ")[-1]: {kv.key: kv.value for kv in st.values}
+              for st in node.diagnostics().status if "stream" in st.name}
+    assert status["arm"]["message_type"] == TYPE and status["arm"]["published"] == "2"
+    assert status["gripper"]["channels"] == "1"
