@@ -14,6 +14,7 @@ zshaper:
     # Trajectory streams (message type trajectory_msgs/msg/JointTrajectory):
     trajectory_dt: 0.01         # s between the points of a shaped trajectory
     # trajectory_joints: [shoulder_pan_joint, elbow_joint]  # the controller's joints (empty: any)
+    allow_nonzero_velocity_at_trajectory_end: false  # as the controller's parameter
     # Further modes: parallel arrays, one shaper per mode, convolved.
     # extra_zeta is empty (all undamped) or has one entry per extra_omega_n.
     # extra_omega_n: [62.83]

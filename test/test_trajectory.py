@@ -505,3 +505,35 @@ def test_random_replacements_are_continuous(seed, switch, bridge, retune):
             before = shaped(old[j], H1, s_new - 1e-9, d)
             assert abs(got[0, j] - before) <= 1e-5 * max(1.0, abs(before)), (j, d)
     np.testing.assert_array_equal(second.positions[-1], P2[-1])
+
+
+def test_a_stream_of_short_trajectories_like_servo_sends_is_shaped_as_one_motion():
+    # every 20 ms a two-point trajectory on a smooth reference r(t), ending
+    # 50 ms later while still moving; each replaces the one before
+    H = SHAPERS["ei2_damped"]
+
+    def r(t, d=0):
+        return [0.3 * np.sin(2 * t), 0.6 * np.cos(2 * t), -1.2 * np.sin(2 * t)][d]
+    shaper = TrajectoryShaper()
+    with pytest.raises(TrajectoryError, match="not zero"):
+        make_trajectory(["a"], [0, 50_000_000], [[0.0], [0.1]], [[0.0], [1.0]])
+    u, outs = None, []
+    for k in range(25):
+        t0 = 0.02 * k
+        tt = np.array([0.0, 0.05])
+        P = np.array([[r(t0)], [r(t0 + 0.05)]])
+        V = np.array([[r(t0, 1)], [r(t0 + 0.05, 1)]])
+        A = np.array([[r(t0, 2)], [r(t0 + 0.05, 2)]])
+        traj = make_trajectory(["a"], to_ns(tt), P, V, A, allow_end_velocity=True)
+        out = shaper.shape(traj, H, to_ns(t0))
+        assert out.replaced == (k > 0)
+        piece = curves_of(tt, P, V, A, offset=t0)[0]
+        if k:
+            prev = u
+            for d, got in enumerate((out.positions, out.velocities, out.accelerations)):
+                assert got[0, 0] == pytest.approx(shaped(prev, H, t0 - 1e-9, d), abs=1e-6), d
+        u = piece if u is None else u.then(t0, piece)
+        outs.append(out)
+    last = outs[-1]
+    T = last.start_ns * 1e-9 + last.times_ns * 1e-9
+    np.testing.assert_allclose(last.positions[:, 0], [shaped(u, H, tk) for tk in T], atol=1e-9)

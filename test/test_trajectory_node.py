@@ -314,3 +314,14 @@ def test_a_trajectory_stream_next_to_a_setpoint_stream(ros):
               for st in node.diagnostics().status if "stream" in st.name}
     assert status["arm"]["message_type"] == TYPE and status["arm"]["published"] == "2"
     assert status["gripper"]["channels"] == "1"
+
+
+def test_a_moving_last_point_is_taken_when_allowed(ros):
+    rig = Rig(ros, "/t_traj_moving_end")
+    moving = msg_of([0.0, 0.5], [[0, 0], [0.2, 0.1]], [[0, 0], [0.5, 0.2]])
+    rig.send(moving, accepted=False)
+    assert "is not zero" in rig.stream.last_reason
+    assert rig.params.set({"allow_nonzero_velocity_at_trajectory_end": True})[0].successful
+    out = rig.send(moving)
+    T, P, _, _ = arrays(out)
+    np.testing.assert_array_equal(P[-1], [0.2, 0.1])     # held there after the end

@@ -568,17 +568,19 @@ def time_ns(t) -> int:
     return int(t.sec) * 1_000_000_000 + int(t.nanosec)
 
 
-def trajectory_from_msg(msg, joints: Optional[Sequence[str]] = None):
+def trajectory_from_msg(msg, joints: Optional[Sequence[str]] = None,
+                        allow_end_velocity: bool = False):
     """(validated :class:`~zshaper_ros.trajectory.Trajectory`, stamp in ns)
     of a ``trajectory_msgs/msg/JointTrajectory``; ``joints``: the joints
-    expected (any order) or None.  BadMessage with the reason otherwise."""
+    expected (any order) or None; ``allow_end_velocity``: accept a moving
+    last point.  BadMessage with the reason otherwise."""
     from .trajectory import TrajectoryError, make_trajectory
     points = msg.points
     try:
         traj = make_trajectory(msg.joint_names, [time_ns(p.time_from_start) for p in points],
                                [p.positions for p in points], [p.velocities for p in points],
                                [p.accelerations for p in points], [p.effort for p in points],
-                               joints)
+                               joints, allow_end_velocity)
     except TrajectoryError as exc:
         raise BadMessage(str(exc)) from None
     return traj, time_ns(msg.header.stamp)

@@ -175,6 +175,9 @@ SHAPER: tuple[Param, ...] = (
           "trajectory", "s", (1e-4, 10.0)),
     Param("trajectory_joints", "string_array", (), "joints a trajectory must name (any "
           "order), as the controller's joints; empty: any"),
+    Param("allow_nonzero_velocity_at_trajectory_end", "bool", False, "accept a trajectory "
+          "whose last point still moves, as the controller's parameter of that name does "
+          "(streaming senders such as MoveIt Servo need it)"),
 )
 
 #: The read-only parameters of every stream named in ``streams``: the name

@@ -55,7 +55,8 @@ one still executes continues it (the replacement starts where the previous
 output is then).  A retune applies from the next trajectory.  Refusals
 (:func:`zshaper_ros.messages.trajectory_from_msg`, joints other than
 ``trajectory_joints`` when it is set or than those of the trajectory still
-executing, a stamped trajectory that ends in the past) are counted, logged
+executing, a stamped trajectory that ends in the past, a moving last point
+unless ``allow_nonzero_velocity_at_trajectory_end``) are counted, logged
 (throttled) and reported in ``/diagnostics``.
 
 Services: ``~/describe`` (std_srvs/Trigger) answers the design as JSON in
@@ -183,8 +184,10 @@ class _TrajectoryStream:
     def on_input(self, msg) -> None:
         now = self.node.get_clock().now().nanoseconds
         try:
-            joints = self.node.get_parameter("trajectory_joints").value or None
-            traj, stamp_ns = trajectory_from_msg(msg, joints)
+            get = self.node.get_parameter
+            traj, stamp_ns = trajectory_from_msg(
+                msg, get("trajectory_joints").value or None,
+                get("allow_nonzero_velocity_at_trajectory_end").value)
             if stamp_ns and stamp_ns + int(traj.times_ns[-1]) < now:
                 raise BadMessage(f"stamped {stamp_ns * 1e-9:.9f} s, it ends "
                                  f"{(now - stamp_ns - traj.times_ns[-1]) * 1e-9:.3f} s in "

@@ -49,7 +49,8 @@ JTC refuses in its default configuration -- no joint names, joints other
 than the expected ones, no points, ``time_from_start`` not strictly
 increasing, a field whose size is neither 0 nor the number of joints
 (positions are required), a last point with nonzero velocity, efforts (only
-meaningful for an effort interface; not shaped here) -- and also NaN/Inf,
+meaningful for an effort interface; not shaped here; a moving last point
+may be allowed, as JTC allows it) -- and also NaN/Inf,
 repeated joint names, a negative ``time_from_start`` and accelerations without
 velocities at a point (JTC's interpolation has no branch for that and outputs
 zeros).
@@ -162,13 +163,17 @@ def _field(name: str, values, n_points: int, n_joints: int, required: bool):
 
 def make_trajectory(joint_names: Sequence[str], times_ns, positions, velocities=None,
                     accelerations=None, effort=None,
-                    joints: Optional[Sequence[str]] = None) -> Trajectory:
+                    joints: Optional[Sequence[str]] = None,
+                    allow_end_velocity: bool = False) -> Trajectory:
     """Validate a trajectory given as a message carries it and return it.
 
     ``times_ns``: time_from_start of each point (integer nanoseconds);
     ``positions``: one sequence per point; ``velocities``, ``accelerations``,
     ``effort``: None or one sequence per point, each empty or one value per
     joint.  ``joints``: the joints expected (any order), or None for any.
+    ``allow_end_velocity``: accept a last point that still moves (JTC's
+    ``allow_nonzero_velocity_at_trajectory_end``, which streaming senders
+    such as MoveIt Servo need; the position is held after it all the same).
     Raises :class:`TrajectoryError` with the reason (see the module doc).
     """
     names = tuple(str(n) for n in joint_names)
@@ -203,7 +208,7 @@ def make_trajectory(joint_names: Sequence[str], times_ns, positions, velocities=
     if np.any(ha & ~hv):
         i = int(np.argmax(ha & ~hv))
         raise TrajectoryError(f"point {i}: accelerations without velocities")
-    if hv[-1] and np.any(np.abs(V[-1]) > END_VELOCITY_EPS):
+    if not allow_end_velocity and hv[-1] and np.any(np.abs(V[-1]) > END_VELOCITY_EPS):
         j = int(np.argmax(np.abs(V[-1]) > END_VELOCITY_EPS))
         raise TrajectoryError(f"last point: velocity of joint {names[j]} is not zero "
                               f"({V[-1, j]:g})")
