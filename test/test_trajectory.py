@@ -537,3 +537,13 @@ def test_a_stream_of_short_trajectories_like_servo_sends_is_shaped_as_one_motion
     last = outs[-1]
     T = last.start_ns * 1e-9 + last.times_ns * 1e-9
     np.testing.assert_allclose(last.positions[:, 0], [shaped(u, H, tk) for tk in T], atol=1e-9)
+
+
+def test_a_trajectory_too_long_for_the_spacing_is_refused_and_forgets_nothing():
+    shaper = TrajectoryShaper(dt=1e-4)
+    first = shaper.shape(build(np.array([0.0, 1.0]), np.array([[0.0], [1.0]])),
+                         SHAPERS["zv"], 0)
+    hours = build(np.array([0.0, 7200.0]), np.array([[0.0], [1.0]]))
+    with pytest.raises(TrajectoryError, match="raise trajectory_dt"):
+        shaper.shape(hours, SHAPERS["zv"], 0)
+    assert shaper.executing_until_ns == first.end_ns

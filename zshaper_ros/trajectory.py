@@ -82,6 +82,8 @@ DEFAULT_TOLERANCE = 1e-4    # of each joint's move
 END_VELOCITY_EPS = float(np.finfo(np.float32).eps)
 #: intervals are never bisected below this (ns)
 MIN_INTERVAL_NS = 2_000
+#: the most points a shaped trajectory may have (at trajectory_dt)
+MAX_POINTS = 1_000_000
 
 
 class TrajectoryError(ValueError):
@@ -740,6 +742,10 @@ class TrajectoryShaper:
                   for k, ep in enumerate(epochs)
                   for sig in (ep.signal, epochs[k - 1].signal if k else ep.signal))
         end_ns = max(int(math.ceil(end * NS - 1e-3)), int(traj.times_ns[-1]))
+        count = (end_ns - first_ns) // self.dt_ns + 2
+        if count > MAX_POINTS:
+            raise TrajectoryError(f"the shaped trajectory would have {count} points at "
+                                  f"{self.dt:g} s (at most {MAX_POINTS}): raise trajectory_dt")
         nodes = np.arange(first_ns, end_ns, self.dt_ns, dtype=np.int64)
         if nodes[-1] < end_ns:
             nodes = np.append(nodes, np.int64(end_ns))
