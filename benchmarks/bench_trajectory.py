@@ -86,7 +86,20 @@ def run(quick: bool = False) -> dict:
                 "baseline_ms": t_base * 1e3, "ratio": t_shape / t_base,
                 "goal_met": kind == "linear" or t_shape <= GOAL_S,
             })
-    return {"goal_ms": GOAL_S * 1e3, "points": N_POINTS, "joints": N_JOINTS, "rows": rows}
+    # what the node does per trajectory: read the message, shape, write the shaped one
+    from zshaper_ros.messages import trajectory_from_msg, trajectory_to_msg
+    traj = planner_trajectory("pv")
+    msg = trajectory_to_msg(traj)
+    label, shaper = shapers()[2]
+
+    def node_path():
+        t, stamp_ns = trajectory_from_msg(msg)
+        return trajectory_to_msg(TrajectoryShaper().shape(t, shaper, 0), stamp_ns)
+    t_node, best_node = _time(node_path, repeats)
+    messages = {"input": "cubic", "shaper": label, "median_ms": t_node * 1e3,
+                "best_ms": best_node * 1e3}
+    return {"goal_ms": GOAL_S * 1e3, "points": N_POINTS, "joints": N_JOINTS, "rows": rows,
+            "with_messages": messages}
 
 
 def main(argv=None) -> int:
@@ -110,6 +123,9 @@ def main(argv=None) -> int:
           "interpolation\nof the input at the same output times; ratio = shape / baseline.  "
           f"Goal: <= {result['goal_ms']:g} ms for cubic and quintic input\n(linear input gets "
           "extra points around its kinks and has no goal).")
+    m = result["with_messages"]
+    print(f"with the messages (read JointTrajectory, shape, write the shaped one; {m['input']}, "
+          f"{m['shaper']}): {m['median_ms']:.2f} ({m['best_ms']:.2f}) ms")
     missed = [f"{r['input']} {r['shaper']}" for r in result["rows"] if not r["goal_met"]]
     print("all goals met" if not missed else f"goals missed: {', '.join(missed)}")
     return 0
