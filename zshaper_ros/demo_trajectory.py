@@ -44,7 +44,7 @@ from .plant import SpringParams, mode_amplitude
 from .plant_node import PlantNode
 from .ros_common import reliable_qos
 from .shaper_node import ShaperNode
-from .trajectory import ShapedTrajectory, interpolate, make_trajectory, to_ns
+from .trajectory import interpolate, make_trajectory, to_ns
 
 __all__ = ["planner_trajectory", "TrajectoryRig", "JointRow", "run_trajectory_demo", "run",
            "format_table"]
@@ -194,8 +194,8 @@ def _residual(times, payload, end_s, final, window_s, mode: SpringParams) -> flo
 def run_trajectory_demo(shaper: dict, plant: dict, n_joints: int = 6,
                         progress: Callable[[str], None] = lambda s: None):
     """Shape a planner-like trajectory through the node, play raw and shaped
-    into the plant; returns (rows, shaped ShapedTrajectory-like message
-    decoded, design dict, raw trajectory)."""
+    into the plant; returns (rows, a summary of the design and the run, the
+    raw trajectory, the shaped one as the node published it)."""
     mode = SpringParams(plant.get("mass", 1.0), plant.get("stiffness", 632.0),
                         plant.get("damping", 0.0))
     window = 2.0 / mode.frequency_hz
