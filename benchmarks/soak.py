@@ -70,13 +70,6 @@ def _shaper_executable() -> str:
     return found
 
 
-def _loopback_env() -> None:
-    """Discovery on localhost and a ROS_DOMAIN_ID of this run, unless the
-    caller (scripts/loopback.sh, the test suite) chose them already."""
-    os.environ.setdefault("ROS_DOMAIN_ID", str(os.getpid() % 100 + 1))
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-
-
 def _inputs(channels: int, amplitude: float = 1.0):
     """Joint positions at time t: two sines per joint, and a step of a tenth
     of the amplitude every 3 s (a new setpoint), different per joint."""
@@ -104,7 +97,8 @@ def soak(minutes: float = DEFAULT_MINUTES, rate_hz: float = 1000.0, channels: in
     from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import JointState
 
-    _loopback_env()
+    from zshaper_ros.loopback import ensure_loopback_env
+    ensure_loopback_env(force=True)   # DDS on this machine, a ROS_DOMAIN_ID of this run
     seconds = float(minutes) * 60.0
     if not seconds > 0:
         raise ValueError(f"minutes must be positive, got {minutes!r}")

@@ -45,8 +45,9 @@ from rcl_interfaces.srv import SetParameters
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from rostest_util import (Collector, ParamClient, RosHarness, SimClock, param_msg,
-                          reliable_qos, start_executable, stop_process)
+from rostest_util import (TEST_DEPTH, ClockPublisher, Collector, ParamClient, RosHarness,
+                          param_msg, start_executable, stop_process)
+from zshaper_ros.ros_common import reliable_qos
 
 POINT = "geometry_msgs/msg/PointStamped"
 
@@ -137,7 +138,7 @@ class Shaper:
         self.hw = f"{ns}/zshaper"
         self.msg_type = msg_type
         self.start()
-        self.pub = ros.node.create_publisher(msg_type, f"{ns}/raw", reliable_qos())
+        self.pub = ros.node.create_publisher(msg_type, f"{ns}/raw", reliable_qos(TEST_DEPTH))
         self.out = Collector(ros, msg_type, f"{ns}/shaped", depth=depth)
         self.diag = Collector(ros, DiagnosticArray, "/diagnostics")
         self.describe_client = ros.node.create_client(Trigger, f"{ns}/zshaper/describe")
@@ -172,7 +173,7 @@ class Shaper:
             try:
                 self.ros.spin_until(lambda: self.received() > before, 1.0, "input counted")
                 return
-            except AssertionError:
+            except TimeoutError:
                 if attempt == 19:
                     raise
 
@@ -190,7 +191,8 @@ class Shaper:
         return stop_process(self.proc)
 
 
-def drive_ticks(ros, clock: SimClock, out: Collector, period_ns: int, count: int = 1) -> None:
+def drive_ticks(ros, clock: ClockPublisher, out: Collector, period_ns: int,
+                count: int = 1) -> None:
     """Advance a test-driven /clock ``count`` periods, one output each."""
     for _ in range(count):
         n = len(out)
@@ -284,7 +286,7 @@ def test_plant_killed_and_restarted_mid_move(ros):
 def test_shaper_killed_and_restarted_starts_from_the_first_new_input(ros):
     ns, rate = "/f_kill", 500
     period = 1_000_000_000 // rate
-    clock = SimClock(ros, start_ns=5_000_000_000)
+    clock = ClockPublisher(ros, start_ns=5_000_000_000)
     sh = Shaper(ros, ns, {"use_sim_time": "true", "diagnostics_period": 0.05},
                 msg_type=Float64MultiArray)
     try:
@@ -334,7 +336,7 @@ def test_shaper_killed_and_restarted_starts_from_the_first_new_input(ros):
 def test_input_gone_holds_the_last_value_and_diagnostics_warn_after_input_timeout(ros):
     ns, rate, timeout_s = "/f_gone", 500, 0.5
     period = 1_000_000_000 // rate
-    clock = SimClock(ros, start_ns=2_000_000_000)
+    clock = ClockPublisher(ros, start_ns=2_000_000_000)
     sh = Shaper(ros, ns, {"use_sim_time": "true", "diagnostics_period": 0.05,
                           "input_timeout": timeout_s}, msg_type=Float64MultiArray)
     try:
@@ -382,7 +384,7 @@ def test_input_gone_holds_the_last_value_and_diagnostics_warn_after_input_timeou
 def test_sim_time_jumping_back_resumes_on_the_new_timeline(ros, reset_to_ns):
     ns, rate = f"/f_back{reset_to_ns // 1_000_000_000}", 500
     period = 1_000_000_000 // rate
-    clock = SimClock(ros, start_ns=100_000_000_000)
+    clock = ClockPublisher(ros, start_ns=100_000_000_000)
     sh = Shaper(ros, ns, {"use_sim_time": "true", "message_type": POINT,
                           "diagnostics_period": 0.05})
     try:

@@ -7,7 +7,7 @@ leaves a fraction of a percent.  The residual vibration of taps ``h_k`` on a
 mode with continuous pole ``s`` is ``|sum h_k exp(-s k dt)|`` whatever hold
 the downstream controller uses, so a small equality-constrained projection of
 the split taps makes them cancel every designed zero exactly
-(DESIGN.md section 3):
+(doc/design.md, "Realization at the controller rate"):
 
 * unknowns: the taps on a *support* of ticks, first the two neighbours of
   each impulse, widened by one tick on each side when needed;
@@ -374,17 +374,57 @@ def _describe(shaper: Shaper) -> str:
 
 
 def realize(shaper: Shaper, rate_hz: float, find_lowest: bool = True) -> Taps:
-    """Taps at ``rate_hz`` for ``shaper``: nonnegative, summing to 1, first
-    tap at t = 0, cancelling every designed zero (see the module docstring).
+    """Taps at ``rate_hz`` for ``shaper`` (see the module docstring).
 
-    Raises :class:`RateTooLowError` (a ValueError) naming the lowest rate
-    that works when ``rate_hz`` does not, and ValueError for a rate that is
-    not a finite positive number.  Finding that lowest rate realizes the
-    shaper at every whole-Hz rate down from the ceiling of
-    :func:`lowest_rate` (seconds for a shaper of a high mode); with
-    ``find_lowest=False`` the error says what fails at ``rate_hz`` only
-    (``lowest_rate_hz`` None) and costs no more than one realization: what a
-    node answering a parameter request between two ticks needs."""
+    Parameters
+    ----------
+    shaper : Shaper
+        What to realize (one mode or several; its ``zeros`` are kept exact).
+    rate_hz : float
+        The controller rate, Hz (> 0).
+    find_lowest : bool
+        When ``rate_hz`` does not work, search for the lowest rate that
+        does (it realizes the shaper at every whole-Hz rate down from the
+        ceiling of :func:`lowest_rate`: seconds for a shaper of a high mode).
+        False: the error says only what fails at ``rate_hz``
+        (``lowest_rate_hz`` None), after one realization, what a node
+        answering a parameter request between two ticks needs.
+
+    Returns
+    -------
+    Taps
+        Nonnegative taps summing to 1, first tap at t = 0, whose residual
+        vibration at every designed zero is at most :data:`RESIDUAL_BOUND`.
+
+    Raises
+    ------
+    RateTooLowError
+        (a ValueError) naming the lowest rate that works (with
+        ``find_lowest``), when ``rate_hz`` does not.
+    ValueError
+        For a rate that is not a finite positive number.
+
+    Examples
+    --------
+    A 4 Hz ZV shaper at 100 Hz: rounding its second impulse (at 0.125 s) to
+    a tick would leave 6 %; the realized taps cancel the mode exactly.
+
+    >>> import math
+    >>> from zshaper_ros.design import design
+    >>> from zshaper_ros.analysis import taps_vibration
+    >>> w = 2 * math.pi * 4.0
+    >>> taps = realize(design("zv", omega_n=w), 100.0)
+    >>> round(float(taps.taps.sum()), 12), bool(taps.taps.min() >= 0.0)
+    (1.0, True)
+    >>> round(float(taps_vibration(rounded_taps(design("zv", omega_n=w), 100.0), 100.0, w)), 3)
+    0.063
+    >>> float(taps.vibration(w)) < RESIDUAL_BOUND
+    True
+    >>> realize(design("zv", omega_n=w), 5.0)
+    Traceback (most recent call last):
+    ...
+    zshaper_ros.realize.RateTooLowError: rate_hz 5 is too low ...
+    """
     rate = check_positive_finite("rate_hz", rate_hz)
     promise = _Promise.of(shaper)
     taps, problem = _attempt(shaper, rate, promise)
