@@ -248,7 +248,7 @@ def test_plant_killed_and_restarted_mid_move(ros):
                 restarted_at = len(sh.out)
                 plant2 = start_executable("plant_node", plant_args)
                 phase = "restarted"
-            if phase == "restarted" and len(payload) > 0 and t > 2.8:
+            if phase == "restarted" and len(payload) > 100 and t > 2.8:
                 break
             assert t < 60, "the restarted plant published nothing"
             ros.spin_for(0.02)
@@ -257,20 +257,26 @@ def test_plant_killed_and_restarted_mid_move(ros):
         gaps = tick_gaps([stamp_ns(m) for m in sh.out.messages], period)
         catch_up_ticks = 2.0 * rate
         print(f"plant killed: {restarted_at - killed_at} shaper ticks published while it was "
-              f"dead, {len(sh.out)} in all, worst gap {gaps.max()} tick(s); new plant's first "
-              f"payload {first_payload(payload)}")
+              f"dead, {len(sh.out)} in all, worst gap {gaps.max()} tick(s); the new plant's "
+              f"first payload received {first_payload(payload)}, the command at the restart "
+              f"{restart_x:.6f}")
         assert gaps.max() <= catch_up_ticks, f"ticks lost: a gap of {gaps.max()} ticks"
         assert len(sh.out) - killed_at > 0.5 * rate  # it published while the plant was dead
         y = values(sh.out)
         assert np.isfinite(y).all()
-        # the new plant: its first payload is a command it received, at rest
-        # (exactly that command), and one the shaper published after the restart
-        first = xyz(payload.messages[0])
-        later = {xyz(m) for m in sh.out.messages[restarted_at - 1:]}
-        assert first in later, f"first payload {first} is no command after the restart"
-        assert first[0] >= restart_x > 0.0
+        # the new plant started at rest at its first command (a shaped command
+        # of after the restart), not at zero: its payload stays with the
+        # commands it got.  An undamped payload started at zero under a base
+        # at restart_x >= 0.25 would swing by that much for ever (first
+        # samples published before this recorder matched can be missed, the
+        # swing cannot).
         p = np.array([xyz(m) for m in payload.messages])
-        assert np.isfinite(p).all() and np.all(np.abs(p) <= 2.5)
+        assert np.isfinite(p).all()
+        assert restart_x >= 0.25
+        assert np.all(p[:, 0] >= restart_x - 0.05) and np.all(p[:, 0] <= 1.05), \
+            (p[:, 0].min(), p[:, 0].max(), restart_x)
+        np.testing.assert_allclose(p[:, 1], 2 * p[:, 0], atol=1e-12)
+        np.testing.assert_allclose(p[:, 2], -p[:, 0], atol=1e-12)
     finally:
         code2 = stop_process(plant2)[0] if plant2 is not None else 0
         stop_process(plant)
