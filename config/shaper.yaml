@@ -1,6 +1,8 @@
 # Parameters of the shaper node (ros2 run zshaper_ros shaper_node --ros-args
 # --params-file shaper.yaml).  Defaults: the paper's setup, a 2-hump EI shaper
-# (V = 5 %) for an undamped 4 Hz mode, at a 500 Hz controller rate.
+# (V = 5 %) for an undamped 4 Hz mode, at a 500 Hz controller rate.  Every
+# parameter of the node is listed; `ros2 param dump /zshaper` writes a file of
+# this form (plus ROS's own use_sim_time), which --params-file takes back.
 zshaper:
   ros__parameters:
     shaper: ei                  # none | zv | zvd | ei
@@ -12,9 +14,10 @@ zshaper:
     rate_hz: 500.0              # controller (output) rate, Hz
     enabled: true               # false: pass-through
     # Further modes: parallel arrays, one shaper per mode, convolved.
-    # extra_zeta is empty (all undamped) or has one entry per extra_omega_n.
-    # extra_omega_n: [62.83]
-    # extra_zeta: [0.02]
+    # extra_zeta is empty (all undamped) or has one entry per extra_omega_n,
+    # e.g. extra_omega_n: [62.83] and extra_zeta: [0.02].
+    extra_omega_n: []
+    extra_zeta: []
     # Read-only (set at start only):
     catch_up: 0.25              # s: a late timer callback still publishes the ticks it missed
     message_type: std_msgs/msg/Float64MultiArray  # type of the default stream
@@ -23,6 +26,7 @@ zshaper:
     # Several streams instead of the default input -> output: list the names;
     # each has <name>.message_type (default message_type), <name>.input
     # (default <name>/input) and <name>.output (default <name>/output).
+    streams: []
     # streams: [arm, base]
     # arm.message_type: sensor_msgs/msg/JointState
     # arm.input: arm/joint_command_raw
