@@ -148,7 +148,7 @@ def test_strings_and_bools_for_numbers_are_refused_with_a_reason(ros, kind):
 
 
 def test_parameters_file_with_integer_literals(ros, tmp_path):
-    f = tmp_path / "ints.yaml"
+    f = tmp_path / "ints.params"
     f.write_text(yaml.safe_dump({
         "/np_file/zshaper": {"ros__parameters": {
             "omega_n": 30, "rate_hz": 1000, "zeta": 0, "catch_up": 1, "diagnostics_period": 2,
@@ -197,7 +197,7 @@ def test_all_parameters_saved_and_given_back_reproduce_the_design(ros, tmp_path)
         ros.remove(node)
     assert saved["arm.message_type"] == "sensor_msgs/msg/JointState"
     assert saved["base.output"] == "base/cmd_vel" and saved["extra_zeta"] == [0.02]
-    f = tmp_path / "saved.yaml"
+    f = tmp_path / "saved.params"
     f.write_text(yaml.safe_dump({"/np_rt_b/zshaper": {"ros__parameters": saved}}))
     b, bc = start(ros, "shaper", "/np_rt_b", f)
     try:
@@ -212,9 +212,10 @@ def test_all_parameters_saved_and_given_back_reproduce_the_design(ros, tmp_path)
     try:
         names = sorted(set(saved) & set(cc.list()))   # a dump's order
         described = cc.describe(names)
-        writable = {n: saved[n] for n in names if not described[n].read_only}
-        results = cc.set(writable)
-        assert all(r.successful for r in results), [r.reason for r in results]
+        for n in names:   # one at a time, in order, as ros2 param load sets them
+            if not described[n].read_only:
+                r = cc.set({n: saved[n]})[0]
+                assert r.successful, (n, r.reason)
         assert describe(ros, "/np_rt_c") == want
     finally:
         ros.remove(c)

@@ -107,7 +107,7 @@ def test_shaper_dump_then_params_file_or_load_reproduce_the_design(ros, tmp_path
               "-p", "extra_zeta:=[0.02]", "-p", "rate_hz:=800"])
     try:
         assert a.params.set_atomically({"omega_n": 31.0, "humps": 3, "vtol": 0.08}).successful
-        saved = a.dump(tmp_path / "zshaper.yaml")
+        saved = a.dump(tmp_path / "zshaper.params")
         want = a.describe()
     finally:
         a.stop()
@@ -124,16 +124,16 @@ def test_shaper_dump_then_params_file_or_load_reproduce_the_design(ros, tmp_path
     assert flat["omega_n"] == 31.0 and flat["extra_zeta"] == [0.02] and flat["humps"] == 3
     # the same node again, from the dumped file
     b = Node(ros, "shaper_node", "/cli_rt", "zshaper",
-             ["--params-file", str(tmp_path / "zshaper.yaml")])
+             ["--params-file", str(tmp_path / "zshaper.params")])
     try:
         assert b.describe() == want
-        assert b.dump(tmp_path / "again.yaml") == saved
+        assert b.dump(tmp_path / "again.params") == saved
     finally:
         b.stop()
     # a node with the defaults, then ros2 param load (read-only ones are refused)
     c = Node(ros, "shaper_node", "/cli_load", "zshaper")
     try:
-        r = ros2("param", "load", c.fqn, str(tmp_path / "zshaper.yaml"))
+        r = ros2("param", "load", c.fqn, str(tmp_path / "zshaper.params"))
         for name in ("omega_n", "humps", "extra_omega_n", "extra_zeta", "rate_hz"):
             assert f"Set parameter {name} successful" in r.stdout, r.stdout + r.stderr
         assert c.describe() == want
@@ -146,14 +146,14 @@ def test_plant_dump_then_params_file_reproduces_it(ros, tmp_path):
              ["-p", "mass:=2", "-p", "rate_hz:=1000", "-p", "lockstep_timeout:=3"])
     try:
         assert "successful" in ros2("param", "set", a.fqn, "stiffness", "700").stdout
-        saved = a.dump(tmp_path / "plant.yaml")
+        saved = a.dump(tmp_path / "plant.params")
     finally:
         a.stop()
     assert set(saved) == {p.name for p in PLANT} | ROS_OWN
     assert saved["stiffness"] == 700.0 and saved["rate_hz"] == 1000.0 and saved["mass"] == 2.0
     b = Node(ros, "plant_node", "/cli_plant", "plant",
-             ["--params-file", str(tmp_path / "plant.yaml")])
+             ["--params-file", str(tmp_path / "plant.params")])
     try:
-        assert b.dump(tmp_path / "again.yaml") == saved
+        assert b.dump(tmp_path / "again.params") == saved
     finally:
         b.stop()

@@ -66,12 +66,14 @@ from std_srvs.srv import Trigger
 
 from . import ros_common as rc
 from .messages import BadMessage, make_adapter
-from .params import DESIGN_PARAMETERS, SHAPER, STREAM
+from .params import DESIGN_PARAMETERS, SHAPER, STREAM, table_by_name
 from .plan import Plan, design_json, plan_design
 from .schedule import TickSchedule
 from .stream import ShaperStream, SparseTaps
 
 __all__ = ["ShaperNode", "main"]
+
+_TABLE = table_by_name(SHAPER)
 
 
 class _Stream:
@@ -172,12 +174,18 @@ class ShaperNode(Node):
         return specs
 
     def _validate(self, params) -> SetParametersResult:
+        """Plan the design the change stands for (applied by :meth:`_apply`
+        once the set succeeded); values the design already has plan nothing
+        (loading a saved file into a node that has it is cheap)."""
+        self._pending = None
         changed = {p.name: p.value for p in params if p.name in DESIGN_PARAMETERS}
         if not changed:
             return SetParametersResult(successful=True)
         config = dict(self._plan.config)
-        config.update(changed)
         try:
+            config.update({n: _TABLE[n].check(v) for n, v in changed.items()})
+            if config == self._plan.config:
+                return SetParametersResult(successful=True)
             self._pending = plan_design(config)
         except (ValueError, TypeError) as exc:
             self._pending = None
