@@ -11,6 +11,7 @@ with the real command line is in test_ros2_cli.py):
   double parameter of both nodes; a string or a bool is refused with the
   reason, and the descriptors still say double with the range.
 """
+import contextlib
 import json
 import math
 
@@ -42,6 +43,16 @@ def start(ros, kind, ns, params_file=None, overrides=()):
     return node, ParamClient(ros, f"{ns}/{name}")
 
 
+@contextlib.contextmanager
+def running(ros, kind, ns, params_file=None, overrides=()):
+    """:func:`start`, then remove the node again."""
+    node, client = start(ros, kind, ns, params_file, overrides)
+    try:
+        yield node, client
+    finally:
+        ros.remove(node)
+
+
 def dump(client) -> dict:
     """All parameters at once, as ``ros2 param dump`` reads them."""
     names = client.list()
@@ -69,8 +80,7 @@ def int_in_range(p):
 
 @pytest.mark.parametrize("kind", list(NODES))
 def test_get_parameters_of_all_names_answers_every_one(ros, kind, tmp_path):
-    node, client = start(ros, kind, f"/np_all_{kind}")
-    try:
+    with running(ros, kind, f"/np_all_{kind}") as (node, client):
         values = dump(client)
         table = NODES[kind][1]
         for p in table:
@@ -82,14 +92,11 @@ def test_get_parameters_of_all_names_answers_every_one(ros, kind, tmp_path):
                                   ParameterType.PARAMETER_STRING_ARRAY)
             else:
                 assert values[p.name] == p.default, p.name
-    finally:
-        ros.remove(node)
 
 
 @pytest.mark.parametrize("kind", list(NODES))
 def test_integer_literals_are_the_doubles_they_mean(ros, kind):
-    node, client = start(ros, kind, f"/np_int_{kind}")
-    try:
+    with running(ros, kind, f"/np_int_{kind}") as (node, client):
         doubles = [p for p in NODES[kind][1] if p.type == "double" and not p.read_only]
         assert doubles
         for p in doubles:
@@ -119,14 +126,11 @@ def test_integer_literals_are_the_doubles_they_mean(ros, kind):
             assert client.set({"extra_zeta": []})[0].successful   # [] of any type
             assert client.set({"extra_omega_n": []})[0].successful
             assert len(describe(ros, f"/np_int_{kind}")["modes"]) == 1
-    finally:
-        ros.remove(node)
 
 
 @pytest.mark.parametrize("kind", list(NODES))
 def test_strings_and_bools_for_numbers_are_refused_with_a_reason(ros, kind):
-    node, client = start(ros, kind, f"/np_bad_{kind}")
-    try:
+    with running(ros, kind, f"/np_bad_{kind}") as (node, client):
         before = dump(client)
         for p in NODES[kind][1]:
             if p.type not in ("double", "integer") or p.read_only:
@@ -143,8 +147,6 @@ def test_strings_and_bools_for_numbers_are_refused_with_a_reason(ros, kind):
             bounds = d.floating_point_range if p.type == "double" else d.integer_range
             assert (bounds[0].from_value, bounds[0].to_value) == tuple(p.range), p.name
         assert dump(client) == before
-    finally:
-        ros.remove(node)
 
 
 def test_parameters_file_with_integer_literals(ros, tmp_path):
