@@ -134,7 +134,8 @@ class ShaperNode(Node):
                         for spec in self._stream_specs()]
         self._any_stamped = any(s.adapter.stamped for s in self.streams)
         self.schedule = TickSchedule(self._plan.config["rate_hz"], self._params["catch_up"])
-        self._timer = self.create_timer(1.0 / self.schedule.rate_hz, self._on_tick)
+        self._timer = None
+        self._start_timer()
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._diag_timer = self.create_timer(self._params["diagnostics_period"],
                                              self.publish_diagnostics,
@@ -202,9 +203,7 @@ class ShaperNode(Node):
             for s in self.streams:
                 s.core.retune(plan.effective)
         if old.config["rate_hz"] != plan.config["rate_hz"]:
-            self.destroy_timer(self._timer)
-            self.schedule.start(plan.config["rate_hz"])
-            self._timer = self.create_timer(1.0 / self.schedule.rate_hz, self._on_tick)
+            self._start_timer()
         self.get_logger().info(f"re-designed: {self._summary(plan)}")
 
     @staticmethod
@@ -221,6 +220,13 @@ class ShaperNode(Node):
         return self._plan
 
     # -- time ------------------------------------------------------------------
+    def _start_timer(self) -> None:
+        """The timer at the planned rate, on a new timeline of the schedule."""
+        if self._timer is not None:
+            self.destroy_timer(self._timer)
+        self.schedule.start(self._plan.config["rate_hz"])
+        self._timer = self.create_timer(1.0 / self.schedule.rate_hz, self._on_tick)
+
     def _on_tick(self) -> None:
         for advance, t_ns in self.schedule.on_time(self.get_clock().now().nanoseconds):
             stamp = rc.stamp(t_ns) if self._any_stamped else None
