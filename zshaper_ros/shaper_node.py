@@ -90,7 +90,7 @@ from . import ros_common as rc
 from .design import identity
 from .messages import (TRAJECTORY_TYPE, BadMessage, make_adapter, normalize_type_name,
                        trajectory_from_msg, trajectory_to_msg)
-from .params import DESIGN_PARAMETERS, SHAPER, STREAM
+from .params import DESIGN_PARAMETERS, SHAPER, STREAM, table_by_name
 from .plan import Plan, design_json, plan_design
 from .realize import RateTooLowError
 from .schedule import InputWatch, TickSchedule
@@ -98,6 +98,8 @@ from .stream import ShaperStream, SparseTaps
 from .trajectory import TrajectoryError, TrajectoryShaper
 
 __all__ = ["ShaperNode", "main"]
+
+_TABLE = table_by_name(SHAPER)
 
 
 class _Stream:
@@ -252,7 +254,8 @@ class ShaperNode(Node):
                         for spec in self._stream_specs()]
         self._any_stamped = any(s.stamped for s in self.streams)
         self.schedule = TickSchedule(self._plan.config["rate_hz"], self._params["catch_up"])
-        self._timer = self.create_timer(1.0 / self.schedule.rate_hz, self._on_tick)
+        self._timer = None
+        self._start_timer()
         # a clock going back (a simulator reset): its tick 0 is published at
         # once, whenever rcl's timer fires next
         self._jump_handle = self.get_clock().create_jump_callback(
@@ -298,12 +301,18 @@ class ShaperNode(Node):
         return specs
 
     def _validate(self, params) -> SetParametersResult:
+        """Plan the design the change stands for (applied by :meth:`_apply`
+        once the set succeeded); values the design already has plan nothing
+        (loading a saved file into a node that has it is cheap)."""
+        self._pending = None
         changed = {p.name: p.value for p in params if p.name in DESIGN_PARAMETERS}
         if not changed:
             return SetParametersResult(successful=True)
         config = dict(self._plan.config)
-        config.update(changed)
         try:
+            config.update({n: _TABLE[n].check(v) for n, v in changed.items()})
+            if config == self._plan.config:
+                return SetParametersResult(successful=True)
             # between two ticks: a too-low rate is refused after one
             # realization, without the search for the lowest rate that works
             self._pending = plan_design(config, find_lowest=False)
@@ -328,9 +337,7 @@ class ShaperNode(Node):
             for s in self.streams:
                 s.retune(plan)
         if old.config["rate_hz"] != plan.config["rate_hz"]:
-            self.destroy_timer(self._timer)
-            self.schedule.start(plan.config["rate_hz"])
-            self._timer = self.create_timer(1.0 / self.schedule.rate_hz, self._on_tick)
+            self._start_timer()
         self.get_logger().info(f"re-designed: {self._summary(plan)}")
 
     @staticmethod
@@ -347,6 +354,13 @@ class ShaperNode(Node):
         return self._plan
 
     # -- time ------------------------------------------------------------------
+    def _start_timer(self) -> None:
+        """The timer at the planned rate, on a new timeline of the schedule."""
+        if self._timer is not None:
+            self.destroy_timer(self._timer)
+        self.schedule.start(self._plan.config["rate_hz"])
+        self._timer = self.create_timer(1.0 / self.schedule.rate_hz, self._on_tick)
+
     def _on_tick(self) -> None:
         resets = self.schedule.clock_resets
         now_ns = self.get_clock().now().nanoseconds
