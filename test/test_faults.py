@@ -460,7 +460,12 @@ def test_retune_flood_every_request_answered_rate_kept_memory_bounded(ros):
     try:
         sh.wait_ready()
         sh.send(point(*_sine(0.0)))
-        params.get(["omega_n"])                     # the parameter services answer
+        # the flood's own client, once with resends (right after discovery a
+        # server may take a request before its answer can reach the client):
+        # the value in force again, which changes nothing
+        omega = params.get(["omega_n"])["omega_n"]
+        warm = ros.call(client, SetParameters.Request(parameters=[param_msg("omega_n", omega)]))
+        assert warm.results[0].successful
         t0 = time.monotonic()
         sent = answered = accepted = refused = 0
         last_accepted = {"omega_n": 25.13, "humps": 2}
