@@ -234,3 +234,70 @@ def test_property_any_retune_sequence_is_the_superposition(h0, hs, gaps, seed):
     s.set_input(u[0])
     y = run(s, u, changes)
     np.testing.assert_allclose(y, superposed(u, u[0], h0, changes), atol=1e-9)
+
+
+def _ramp_taps(n_changes, rate=200.0):
+    """Realized 2-hump EI taps for a mode gliding from 4 to 6 Hz: one design
+    per tick, as a scheduler would send them."""
+    f = np.linspace(4.0, 6.0, n_changes + 1)
+    return [realize(design("ei", 2 * np.pi * fk, humps=2), rate).taps for fk in f]
+
+
+def test_a_retune_on_every_tick_is_the_superposition_sample_for_sample():
+    """Every tick a new design, each frozen at its tick: the output equals the
+    superposition reference to 1e-12, and the memory stays one ring."""
+    N = 260
+    hs = _ramp_taps(N - 1)
+    rng = np.random.default_rng(7)
+    u = np.cumsum(rng.normal(size=(N, 3)), axis=0)
+    u[:40] = u[0]               # the move starts from rest ...
+    u[200:] = u[199]            # ... and ends at rest
+    changes = [(n, hs[n]) for n in range(1, N)]
+    s = ShaperStream(hs[0])
+    s.set_input(u[0])
+    y = run(s, u, changes)
+    np.testing.assert_allclose(y, superposed(u, u[0], hs[0], changes), atol=1e-12, rtol=0)
+    longest = max(len(h) for h in hs)
+    assert s.pending_ticks <= 2 * longest
+    assert s.frozen_segments <= longest
+
+
+def test_retunes_with_late_ticks_and_old_segments_are_the_superposition():
+    """Retunes after long stretches (old segments), two between the same two
+    ticks, a change right after a late tick (tick(k)): still the
+    superposition."""
+    hs = _ramp_taps(6)
+    rng = np.random.default_rng(3)
+    u = np.cumsum(rng.normal(size=(400, 2)), axis=0)
+    at = {5: [hs[1]], 6: [hs[2]], 150: [hs[3], hs[4]], 151: [hs[5]], 300: [hs[6]]}
+    s = ShaperStream(hs[0])
+    s.set_input(u[0])
+    out, held, changes, marks = [], [], [], []
+    spans = [1, 1, 3, 1, 7]
+    for n, x in enumerate(u):
+        for h in at.get(n, []):
+            s.retune(h)
+            changes.append((len(held), h))
+        k = spans[n % len(spans)]
+        s.set_input(x)
+        out.append(s.tick(k).copy())
+        held.extend([x] * k)
+        marks.append(len(held) - 1)
+    ref = superposed(np.array(held), u[0], hs[0], changes)
+    np.testing.assert_allclose(np.array(out), ref[marks], atol=1e-11, rtol=0)
+    assert s.frozen_segments == 0
+
+
+@settings(max_examples=40, deadline=None)
+@given(h0=taps_st, hs=st.lists(taps_st, min_size=1, max_size=30),
+       seed=st.integers(0, 2 ** 31))
+def test_property_bursts_of_retunes_are_the_superposition(h0, hs, seed):
+    """A retune on every tick of a burst, taps of any length."""
+    rng = np.random.default_rng(seed)
+    u = np.cumsum(rng.normal(size=(len(hs) + 30, 2)), axis=0)
+    changes = [(n + 1, h) for n, h in enumerate(hs)]
+    s = ShaperStream(h0)
+    s.set_input(u[0])
+    y = run(s, u, changes)
+    np.testing.assert_allclose(y, superposed(u, u[0], h0, changes), atol=1e-9)
+    assert s.frozen_segments == 0

@@ -18,22 +18,29 @@ the controller rate:
 
 Bumpless retuning by superposition: at a change between ticks, the input
 history is frozen as ``u_a`` (held at its last value from then on) and the
-output becomes ``H_old * u_a + H_new * (u - u_a)``.  Each design in force is a
-*segment*: a ring buffer and its taps.  At a change the active segment is
-frozen (fed its last input value as a constant from then on) and a new
-active segment starts from zero, fed ``u - base`` where ``base`` is the input
-at the change.  After several quick changes there are several frozen
-segments, each fed its own constant.  Once a frozen segment has been fed its
-constant for its whole length its output is that constant (taps sum to 1):
-it is dropped and the constant added to an offset; when no frozen segment
-is left, offset and base cancel and are folded back into the active ring.
+output becomes ``H_old * u_a + H_new * (u - u_a)``.  The design in force is
+the *active segment*: a ring buffer of its input and its taps, fed
+``u - base`` where ``base`` is the input at the last change.  At a change the
+active segment is frozen: fed its last input ``c`` from then on, its output
+is ``c * sum(h)`` plus a transient that depends only on its frozen history
+and lasts one tap sequence minus one tick.  That transient is computed once,
+at the change, and added into one *pending-output ring* (``c * sum(h)`` into
+a constant offset); a new active segment starts from zero.  Each tick then
+costs one FIR of the active taps plus one row of the pending ring, however
+many changes are still settling, and the memory is one ring as long as the
+longest tap sequence in flight.  Computing a transient costs one outer
+product per change when the frozen segment is young (a change on every
+tick), at most one pass over its nonzero taps when it is old.  Once nothing
+is pending, base and offset are folded back into the active ring.
 Switching shaping off/on is the same with the taps ``[1]``.
 """
 from __future__ import annotations
 
+import heapq
 from typing import Optional
 
 import numpy as np
+from scipy.linalg.blas import dger as _ger
 
 __all__ = ["SparseTaps", "ShaperStream", "apply_update"]
 
@@ -59,7 +66,7 @@ class SparseTaps:
     """The nonzero taps of a controller-rate FIR: ``taps[k]`` applies to the
     input k ticks ago.  ``length`` is the dense length (ring buffer size)."""
 
-    __slots__ = ("indices", "values", "length")
+    __slots__ = ("indices", "values", "length", "total", "_dense", "_tail")
 
     def __init__(self, taps) -> None:
         dense = np.asarray(getattr(taps, "taps", taps), dtype=np.float64).ravel()
@@ -71,6 +78,9 @@ class SparseTaps:
         self.indices = np.flatnonzero(dense).astype(np.intp)
         self.values = dense[self.indices].copy()
         self.length = int(dense.size)
+        self.total = float(self.values.sum())
+        self._dense: Optional[np.ndarray] = None
+        self._tail: Optional[np.ndarray] = None
 
     @classmethod
     def identity(cls) -> "SparseTaps":
@@ -81,53 +91,180 @@ class SparseTaps:
         out[self.indices] = self.values
         return out
 
+    def _dense_cached(self) -> np.ndarray:
+        if self._dense is None:
+            self._dense = self.dense()
+        return self._dense
+
+    def tail(self) -> np.ndarray:
+        """``tail[q] = sum(taps[q:])`` for q = 0..length, then zeros up to
+        twice the length (so that any slice ``tail[q:q + length]`` exists)."""
+        if self._tail is None:
+            t = np.zeros(2 * self.length + 1)
+            t[:self.length] = np.cumsum(self._dense_cached()[::-1])[::-1]
+            self._tail = t
+        return self._tail
+
 
 class _Segment:
-    """One design in force: taps, a ring of its input, preallocated scratch."""
+    """The design in force: taps, a ring of its input, preallocated scratch.
 
-    __slots__ = ("taps", "ring", "rows", "gathered", "constant", "frozen_at")
+    Its input before tick ``start`` is the constant ``pre`` (per channel);
+    the ring holds it there too, so the ring always holds the last
+    ``length`` inputs."""
 
-    def __init__(self, taps: SparseTaps, n_channels: int) -> None:
+    __slots__ = ("taps", "ring", "cap", "rows", "gathered", "pre", "start")
+
+    def __init__(self, taps: SparseTaps, n_channels: int, start: int,
+                 spare: Optional[np.ndarray] = None) -> None:
         self.taps = taps
-        self.ring = np.zeros((taps.length, n_channels))
+        if spare is not None and len(spare) >= taps.length and spare.shape[1] == n_channels:
+            spare.fill(0.0)      # reuse a frozen segment's ring (no allocation)
+            self.ring = spare
+        else:                    # a little spare room, for longer taps later
+            self.ring = np.zeros((taps.length + taps.length // 8, n_channels))
+        self.cap = len(self.ring)
         self.rows = np.empty(len(taps.indices), dtype=np.intp)
         self.gathered = np.empty((len(taps.indices), n_channels))
-        self.constant: Optional[np.ndarray] = None   # set when frozen
-        self.frozen_at = 0                           # first tick fed the constant
+        self.pre = np.zeros(n_channels)
+        self.start = start
 
-    def grow(self, n_channels: int, fill: Optional[np.ndarray]) -> None:
-        """Add channels; their history is ``fill`` (or zero)."""
+    def grow(self, n_channels: int, fill: np.ndarray) -> None:
+        """Add channels; their history (and ``pre``) is ``fill``."""
         old = self.ring.shape[1]
-        ring = np.zeros((self.taps.length, n_channels))
+        ring = np.empty((self.cap, n_channels))
         ring[:, :old] = self.ring
-        if fill is not None:
-            ring[:, old:] = fill
+        ring[:, old:] = fill
         self.ring = ring
         self.gathered = np.empty((len(self.taps.indices), n_channels))
-        if self.constant is not None:
-            self.constant = np.concatenate([self.constant, np.zeros(n_channels - old)])
+        self.pre = np.concatenate([self.pre, fill])
 
     def write(self, n_from: int, n_to: int, value: np.ndarray) -> None:
         """Write ``value`` at ticks ``n_from..n_to`` (inclusive)."""
-        L = self.taps.length
+        cap = self.cap
         count = n_to - n_from + 1
-        if count >= L:
+        if count >= cap:
             self.ring[:] = value
         elif count == 1:
-            self.ring[n_to % L] = value
+            self.ring[n_to % cap] = value
         else:
-            self.ring[np.arange(n_from, n_to + 1) % L] = value
+            self.ring[np.arange(n_from, n_to + 1) % cap] = value
 
     def output(self, n: int, out: np.ndarray) -> np.ndarray:
         """FIR output at tick ``n`` into ``out``."""
         rows = self.rows
         np.subtract(n, self.taps.indices, out=rows)
-        np.mod(rows, self.taps.length, out=rows)
+        np.mod(rows, self.cap, out=rows)
         np.take(self.ring, rows, axis=0, out=self.gathered)
         return np.dot(self.taps.values, self.gathered, out=out)
 
-    def last_input(self, n: int) -> np.ndarray:
-        return self.ring[n % self.taps.length].copy()
+    def freeze(self, n: int, c: np.ndarray, pending: "_Pending") -> None:
+        """Frozen after tick ``n`` (fed ``c`` from tick n + 1 on), its output
+        at tick n + j is ``c * sum(h) + d[j]``; adds ``d`` for j = 1..length-1
+        into ``pending`` (it is zero from j = length on):
+        ``d[j] = sum_{k >= j} h_k (x[n + j - k] - c)``."""
+        taps, L = self.taps, self.taps.length
+        if L == 1:
+            return
+        age = n - self.start + 1          # inputs recorded since the start
+        nnz = len(taps.indices)
+        if 0 <= age < L and age - 1 <= max(1, nnz // 2):
+            # young: the constant before the start, then age - 1 samples
+            # (x[n] - c is zero), each a shifted copy of the taps
+            pending.add_outer(n, taps.tail()[1 + age:L + age], self.pre - c)
+            h = taps._dense_cached()
+            for i in range(max(self.start, n - L + 2), n):
+                back = n - i
+                pending.add_outer(n, h[back + 1:L], self.ring[i % self.cap] - c)
+            return
+        # any age: one pass over the nonzero taps, k >= 1 sees x[n+1-k..n]
+        d = np.zeros((L - 1, self.ring.shape[1]))
+        rows = np.arange(n - L + 2, n + 1) % self.cap  # x[n-L+2 .. n], oldest first
+        e = self.ring[rows] - c                     # (L-1, C)
+        for k, v in zip(taps.indices, taps.values):
+            if k >= 1:
+                d[:k] += v * e[L - 1 - k:]
+        pending.add(n, d)
+
+
+#: Elements per BLAS rank-one update (larger ones may be threaded: slower here).
+_GER_CHUNK = 8192
+
+
+class _Pending:
+    """The pending-output ring: row ``m % len`` holds what frozen segments
+    still add to the output of tick ``m``, for ticks up to :attr:`until`."""
+
+    __slots__ = ("ring", "until")
+
+    def __init__(self, n_channels: int) -> None:
+        self.ring = np.zeros((1, n_channels))
+        self.until = 0
+
+    def grow_channels(self, n_channels: int) -> None:
+        ring = np.zeros((len(self.ring), n_channels))
+        ring[:, :self.ring.shape[1]] = self.ring
+        self.ring = ring
+
+    def _reserve(self, n: int, rows: int) -> None:
+        """Room for ticks n+1..n+rows, keeping every pending tick at its place."""
+        R = len(self.ring)
+        if rows + 1 <= R:
+            return
+        R_new = max(rows + 1, 2 * R)
+        grown = np.zeros((R_new, self.ring.shape[1]))
+        for m in range(n + 1, self.until + 1):
+            grown[m % R_new] = self.ring[m % R]
+        self.ring = grown
+
+    def _blocks(self, n: int, rows: int):
+        """(ring rows, source rows) slices covering ticks n+1..n+rows."""
+        R = len(self.ring)
+        a = (n + 1) % R
+        first = min(rows, R - a)
+        yield slice(a, a + first), slice(0, first)
+        if first < rows:
+            yield slice(0, rows - first), slice(first, rows)
+
+    def add(self, n: int, d: np.ndarray) -> None:
+        """Add ``d`` (rows for ticks n+1, n+2, ...)."""
+        rows = len(d)
+        if rows == 0:
+            return
+        self._reserve(n, rows)
+        for dst, src in self._blocks(n, rows):
+            self.ring[dst] += d[src]
+        self.until = max(self.until, n + rows)
+
+    def add_outer(self, n: int, t: np.ndarray, v: np.ndarray) -> None:
+        """Add the outer product of ``t`` (rows for ticks n+1, ...) and ``v``
+        (channels), in place (a BLAS rank-one update)."""
+        rows = len(t)
+        if rows == 0 or not v.any():
+            return
+        self._reserve(n, rows)
+        step = max(1, _GER_CHUNK // max(1, len(v)))
+        for dst, src in self._blocks(n, rows):
+            # Fortran-ordered views, updated in place; in chunks small enough
+            # that BLAS does not hand them to threads (slower than the work)
+            for lo in range(0, dst.stop - dst.start, step):
+                hi = min(lo + step, dst.stop - dst.start)
+                block = self.ring[dst.start + lo:dst.start + hi].T
+                _ger(1.0, v, t[src.start + lo:src.start + hi], a=block, overwrite_a=1)
+        self.until = max(self.until, n + rows)
+
+    def take(self, n0: int, n: int, out: np.ndarray) -> None:
+        """Add tick ``n``'s row to ``out`` and clear ticks n0..n."""
+        R = len(self.ring)
+        if n <= self.until:
+            out += self.ring[n % R]
+        last = min(n, self.until)
+        if last - n0 + 1 >= R:
+            self.ring[:] = 0.0
+        elif last == n0:
+            self.ring[n0 % R] = 0.0
+        elif last > n0:
+            self.ring[np.arange(n0, last + 1) % R] = 0.0
 
 
 class ShaperStream:
@@ -145,11 +282,11 @@ class ShaperStream:
         """Forget all input: the next :meth:`set_input` initializes afresh."""
         self._held = np.zeros(0)
         self._active: Optional[_Segment] = None
-        self._frozen: list[_Segment] = []
+        self._pending = _Pending(0)       # transients of frozen segments, by tick
+        self._settling: list[int] = []    # heap: first tick each freeze no longer adds to
         self._base = np.zeros(0)
         self._offset = np.zeros(0)
         self._out = np.zeros(0)
-        self._scratch = np.zeros(0)
         self._input = np.zeros(0)
         self._n = 0
 
@@ -170,7 +307,13 @@ class ShaperStream:
     @property
     def frozen_segments(self) -> int:
         """How many earlier designs still contribute (0 in steady state)."""
-        return len(self._frozen)
+        self._prune()
+        return len(self._settling)
+
+    @property
+    def pending_ticks(self) -> int:
+        """Rows of the pending-output ring (its memory, in ticks)."""
+        return len(self._pending.ring)
 
     @property
     def held(self) -> np.ndarray:
@@ -199,17 +342,15 @@ class ShaperStream:
             apply_update(self._held, index, values, old)
 
     def _add_channels(self, old: int, new: int) -> None:
-        first = self._held[old:new]
+        first = self._held[old:new].copy()
         if self._active is None:
-            self._active = _Segment(self._taps, 0)
+            self._active = _Segment(self._taps, 0, self._n + 1)
         self._active.grow(new, first)
-        for seg in self._frozen:
-            seg.grow(new, None)
+        self._pending.grow_channels(new)
         pad = np.zeros(new - old)
         self._base = np.concatenate([self._base, pad])
         self._offset = np.concatenate([self._offset, pad])
         self._out = np.zeros(new)
-        self._scratch = np.zeros(new)
         self._input = np.zeros(new)
 
     # -- time ------------------------------------------------------------------
@@ -223,33 +364,37 @@ class ShaperStream:
         n0, n = self._n + 1, self._n + k
         self._n = n
         active = self._active
-        if self._frozen:
-            np.subtract(self._held, self._base, out=self._input)
-            active.write(n0, n, self._input)
-            out = active.output(n, self._out)
-            for seg in self._frozen:
-                seg.write(n0, n, seg.constant)
-                out += seg.output(n, self._scratch)
-            out += self._offset
-            self._drop_settled(n)
-            return out
-        active.write(n0, n, self._held)
-        return active.output(n, self._out)
+        pending = self._pending
+        if n0 > pending.until and not self._base.any() and not self._offset.any():
+            active.write(n0, n, self._held)
+            return active.output(n, self._out)
+        np.subtract(self._held, self._base, out=self._input)
+        active.write(n0, n, self._input)
+        out = active.output(n, self._out)
+        out += self._offset
+        if n0 <= pending.until:
+            pending.take(n0, n, out)
+        if n >= pending.until:
+            self._fold()
+        return out
 
-    def _drop_settled(self, n: int) -> None:
-        """Fold frozen segments whose whole ring holds their constant."""
-        keep = []
-        for seg in self._frozen:
-            if n - (seg.taps.length - 1) >= seg.frozen_at:
-                self._offset += seg.constant
-            else:
-                keep.append(seg)
-        self._frozen = keep
-        if not keep:
-            # offset == base: y = base + H*(u - base) = H*u
-            self._active.ring += self._base
-            self._base[:] = 0.0
-            self._offset[:] = 0.0
+    def _fold(self) -> None:
+        """Nothing pending: y = H (x + base) - sum(h) base + offset; move
+        base into the ring so that steady state is the plain FIR again."""
+        if not self._base.any() and not self._offset.any():
+            return
+        active = self._active
+        active.ring += self._base
+        active.pre += self._base
+        self._offset -= active.taps.total * self._base
+        self._base[:] = 0.0
+        # what is left is rounding of sum(h) c against c (taps sum to 1)
+        big = max(1.0, float(np.abs(self._held).max(initial=0.0)))
+        self._offset[np.abs(self._offset) <= 1e-13 * big] = 0.0
+
+    def _prune(self) -> None:
+        while self._settling and self._settling[0] <= self._n:
+            heapq.heappop(self._settling)
 
     # -- retuning ----------------------------------------------------------------
     def retune(self, taps) -> None:
@@ -259,9 +404,11 @@ class ShaperStream:
         old = self._active
         if old is None:
             return
-        c = old.last_input(self._n)
-        old.constant = c
-        old.frozen_at = self._n + 1
-        self._frozen.append(old)
-        self._base = self._base + c
-        self._active = _Segment(new, self.n_channels)
+        n = self._n
+        c = old.ring[n % old.cap].copy()
+        self._prune()
+        heapq.heappush(self._settling, n + old.taps.length)
+        old.freeze(n, c, self._pending)
+        self._offset += old.taps.total * c
+        self._base += c
+        self._active = _Segment(new, self.n_channels, n + 1, spare=old.ring)
