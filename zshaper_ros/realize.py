@@ -40,6 +40,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg import LinAlgError, cho_factor, cho_solve
 from scipy.optimize import nnls
 
 from .analysis import residual_vibration
@@ -47,7 +48,7 @@ from .design import Mode, Shaper, check_positive_finite
 
 __all__ = [
     "Taps", "realize", "lowest_rate", "RateTooLowError", "split_taps", "rounded_taps",
-    "shortfall", "design_tolerance",
+    "shortfall", "design_tolerance", "realize_from", "Warm",
     "RESIDUAL_BOUND", "PROMISE_FACTOR", "PROMISE_FRACTION", "SAFE_RATIO",
 ]
 
@@ -67,6 +68,9 @@ _BAND_SPAN = 4.0    # the band check looks at (0, 4] omega_n
 _SUM_TOL = 1e-12
 _FIT_RATIOS = np.linspace(0.25, 1.75, 41)  # where the taps follow the design
 _PRIOR_WEIGHT = 0.1  # pull toward the split taps, relative to the fit
+_GRID_BLOCK = 64     # grid points per block of :func:`_grid_vibration`
+_SCAN_CHUNK = 128    # grid points per step of the outward band scan
+_DIRECT_KKT = 64     # projections up to this many unknowns solve the KKT system directly
 
 
 @dataclass(frozen=True)
@@ -123,9 +127,36 @@ def _positions(shaper: Shaper, rate_hz: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _dense(indices: np.ndarray, values: np.ndarray) -> np.ndarray:
-    h = np.zeros(int(indices.max()) + 1 if len(indices) else 1)
-    np.add.at(h, indices, values)
-    return np.trim_zeros(h, "b")
+    if len(indices) == 0:
+        return np.zeros(1)
+    h = np.bincount(indices, weights=values)
+    nz = np.flatnonzero(h)
+    return h[:nz[-1] + 1] if len(nz) else h[:0]
+
+
+def _grid_vibration(amplitudes: np.ndarray, times: np.ndarray, omega0: float, step: float,
+                    count: int, zeta: float) -> np.ndarray:
+    """eq. (1) on the uniform grid omega0 + m step, m < count (the same
+    numbers as :func:`~.analysis.residual_vibration`, to rounding).
+
+    exp(c w t) with c = zeta + j sqrt(1 - zeta^2) is exp(c w_b t) times
+    exp(c step t)^m inside a block of the grid, so the whole grid is one
+    complex matrix product of a (block x impulses) table of powers with
+    the amplitudes weighted at each block's start: a few exponentials per
+    impulse instead of one per impulse and grid point."""
+    A = np.asarray(amplitudes, float)
+    t = np.asarray(times, float)
+    if count <= 0:
+        return np.zeros(0)
+    c = complex(zeta, math.sqrt(1.0 - zeta * zeta))
+    block = min(count, _GRID_BLOCK)
+    n_blocks = -(-count // block)
+    powers = np.exp(np.multiply.outer(np.arange(block) * (c * step), t))      # (block, n)
+    starts = omega0 + np.arange(n_blocks) * (block * step)
+    weights = A[:, None] * np.exp(np.multiply.outer(c * t, starts))           # (n, blocks)
+    S = (powers @ weights).T.ravel()[:count]
+    w = omega0 + np.arange(count) * step
+    return np.abs(S) * np.exp(-zeta * w * t[-1])
 
 
 def rounded_taps(shaper: Shaper, rate_hz: float) -> np.ndarray:
@@ -154,16 +185,19 @@ def _constraints(shaper: Shaper, t: np.ndarray, t_ref: float) -> tuple[np.ndarra
     parts of sum h_k p_j(t_k) exp(-s t_k) for j < m, with p_j a polynomial of
     degree j (centred and scaled, for conditioning; any basis of degree < m
     spans the same conditions)."""
-    rows = [np.ones_like(t)]
-    half = max(0.5 * t_ref, 1e-12)
-    u = (t - half) / half
-    for z in shaper.zeros:
-        base = _mode_rows(np.array([z.pole()]), t, t_ref)[0]
-        for j in range(z.multiplicity):
-            r = base * u ** j
-            rows.append(r.real)
-            rows.append(r.imag)
-    C = np.vstack(rows)
+    zeros = shaper.zeros
+    poles = np.array([z.pole() for z in zeros])
+    mult = [z.multiplicity for z in zeros]
+    base = _mode_rows(poles, t, t_ref)                     # one row per zero
+    if max(mult, default=1) > 1:
+        half = max(0.5 * t_ref, 1e-12)
+        u = (t - half) / half
+        rows = [base[i] * u ** j for i, m in enumerate(mult) for j in range(m)]
+        base = np.vstack(rows)
+    C = np.empty((1 + 2 * len(base), len(t)))
+    C[0] = 1.0
+    C[1::2] = base.real
+    C[2::2] = base.imag
     b = np.zeros(len(C))
     b[0] = 1.0
     return C, b
@@ -173,15 +207,14 @@ def _fit_rows(shaper: Shaper, t: np.ndarray, t_ref: float) -> tuple[np.ndarray, 
     """Rows F and targets y of F h ~ y: the taps' complex response equal to
     the continuous shaper's at every mode over 0.25-1.75 omega_n (both at the
     reference time ``t_ref``), real and imaginary parts."""
-    F, y = [], []
-    for mode in shaper.modes:
-        w = mode.omega_n * _FIT_RATIOS
-        s = -mode.zeta * w + 1j * w * math.sqrt(1.0 - mode.zeta ** 2)
-        Ft = _mode_rows(s, t, t_ref)
-        yt = _mode_rows(s, shaper.times, t_ref) @ shaper.amplitudes
-        F += [Ft.real, Ft.imag]
-        y += [yt.real, yt.imag]
-    return np.vstack(F), np.concatenate(y)
+    s = np.concatenate([mode.omega_n * _FIT_RATIOS
+                        * complex(-mode.zeta, math.sqrt(1.0 - mode.zeta ** 2))
+                        for mode in shaper.modes])
+    Ft = _mode_rows(s, t, t_ref)
+    yt = _mode_rows(s, shaper.times, t_ref) @ shaper.amplitudes
+    F = np.vstack((Ft.real, Ft.imag))       # the order of the rows does not matter
+    y = np.concatenate((yt.real, yt.imag))
+    return F, y
 
 
 def _lsq_equality(G, y, C, b):
@@ -224,17 +257,98 @@ def _support(k: np.ndarray, widen: int) -> np.ndarray:
     return s[s >= 0]
 
 
-def _project(shaper: Shaper, rate_hz: float) -> np.ndarray:
+def _equality_solve(M, r, C, b):
+    """x, lam minimizing x'Mx/2 - r'x subject to C x = b (M positive
+    definite): the KKT system directly when small, else a Cholesky factor
+    of M and the small Schur complement of the equalities; the equalities
+    are then met to rounding by a minimum-norm correction.  None where M or
+    the equalities are degenerate."""
+    n, p = len(r), len(b)
+    try:
+        if n <= _DIRECT_KKT:
+            K = np.zeros((n + p, n + p))
+            K[:n, :n] = M
+            K[:n, n:] = C.T
+            K[n:, :n] = C
+            sol = np.linalg.solve(K, np.concatenate((r, b)))
+            x, lam = sol[:n], sol[n:]
+        else:
+            cf = cho_factor(M, check_finite=False)
+            Y = cho_solve(cf, C.T, check_finite=False)
+            z = cho_solve(cf, r, check_finite=False)
+            lam = np.linalg.solve(C @ Y, C @ z - b)
+            x = z - Y @ lam
+        x = x + C.T @ np.linalg.solve(C @ C.T, b - C @ x)
+    except (LinAlgError, np.linalg.LinAlgError):
+        return None
+    if not np.isfinite(x).all():
+        return None
+    return x, lam
+
+
+def _nonneg_qp(M, r, C, b, free=None):
+    """The unique minimizer of x'Mx/2 - r'x subject to C x = b, x >= 0 (M
+    positive definite), by an active set: solve on the free taps, drop the
+    ones that turn negative, free the bound tap whose multiplier is most
+    negative, until the optimality conditions hold.  ``free`` (a boolean
+    mask) is where to start: any start ends at the same optimum, a good one
+    (the previous realization's) in one solve.  Returns (x, free) or None
+    (degenerate, or no convergence: the caller falls back)."""
+    n = len(r)
+    free = np.ones(n, bool) if free is None or len(free) != n else free.copy()
+    tol = 1e-9 * max(1.0, float(np.abs(r).max()))
+    for _ in range(2 * n + 4):
+        idx = np.flatnonzero(free)
+        if len(idx) == 0:
+            return None
+        sol = _equality_solve(M[np.ix_(idx, idx)], r[idx], C[:, idx], b)
+        if sol is None:
+            return None
+        xf, lam = sol
+        negative = xf < -1e-13 * max(1.0, float(xf.max()))   # beyond rounding
+        if negative.any():
+            free[idx[negative]] = False
+            continue
+        xf = np.maximum(xf, 0.0)
+        x = np.zeros(n)
+        x[idx] = xf
+        bound = np.flatnonzero(~free)
+        if len(bound) == 0:
+            return x, free
+        mu = M[bound] @ x - r[bound] + C[:, bound].T @ lam
+        j = int(np.argmin(mu))
+        if mu[j] >= -tol:
+            return x, free
+        free[bound[j]] = True
+    return None
+
+
+@dataclass(frozen=True)
+class Warm:
+    """Where the last realization's projection ended (its support widening
+    and which taps were free): the start of the next one's active set."""
+
+    widen: int
+    free: np.ndarray
+
+
+def _project(shaper: Shaper, rate_hz: float, warm: Warm | None = None):
     """Split taps projected so that they cancel every designed zero (see the
-    module docstring).  The result is dense; its quality is judged by
-    :func:`shortfall`."""
+    module docstring), and the :class:`Warm` start for the next projection.
+    The result is dense; its quality is judged by :func:`shortfall`.
+
+    The projection minimizes the fit and the pull toward the split taps
+    subject to the equalities and x >= 0: a strictly convex problem with one
+    solution, found by :func:`_nonneg_qp` (from ``warm``'s active set where
+    the support has the same size); where that fails, by the null space of
+    the equalities and bounded least squares (scipy nnls)."""
     h0 = split_taps(shaper, rate_hz)
     if not shaper.zeros:
-        return h0
+        return h0, None
     k, _ = _positions(shaper, rate_hz)
     dt = 1.0 / rate_hz
     floor = 1e-2 * float(h0.max())
-    best = h0
+    best, best_warm = h0, None
     for widen in range(3):
         S = _support(k, widen)
         x0 = np.zeros(len(S))
@@ -245,20 +359,29 @@ def _project(shaper: Shaper, rate_hz: float) -> np.ndarray:
         C, b = _constraints(shaper, t, t_ref)
         F, y = _fit_rows(shaper, t, t_ref)
         d = _PRIOR_WEIGHT / np.sqrt(np.maximum(x0, floor))
-        G = np.vstack((F, np.diag(d)))
-        y = np.concatenate((y, d * x0))
-        x = _lsq_equality(G, y, C, b)
-        if x.min() < 0.0:
-            x = _lsq_equality_nonneg(G, y, C, b)
-            if x is None:
-                continue
+        M = F.T @ F
+        M.flat[::len(M) + 1] += d * d
+        r = F.T @ y + d * (d * x0)
+        start = warm.free if warm is not None and warm.widen == widen else None
+        sol = _nonneg_qp(M, r, C, b, start)
+        if sol is not None:
+            x, free = sol
+        else:
+            G = np.vstack((F, np.diag(d)))
+            yy = np.concatenate((y, d * x0))
+            x = _lsq_equality(G, yy, C, b)
+            if x.min() < 0.0:
+                x = _lsq_equality_nonneg(G, yy, C, b)
+                if x is None:
+                    continue
+            free = x > 0.0
         x[x < 1e-14 * x.max()] = 0.0  # rounding dust would only lengthen the taps
         h = _dense(S, x)
         h = h / h.sum()
-        best = h
+        best, best_warm = h, Warm(widen, free)
         if np.abs(C @ x - b).max() <= 1e-3 * RESIDUAL_BOUND:
-            return h
-    return best
+            return h, best_warm
+    return best, best_warm
 
 
 # --------------------------------------------------------------------------
@@ -277,33 +400,75 @@ def design_tolerance(shaper: Shaper) -> float:
     return DEFAULT_VTOL
 
 
+def _band_index(V, count: int, centre: int, level: float) -> tuple[int, int] | None:
+    """(lo, hi): the contiguous run of grid indices around ``centre`` where
+    ``V(first, n)`` (V at indices first..first+n-1) stays at or under
+    ``level``, scanned outward in chunks; None if V(centre) is above it."""
+    if V(centre, 1)[0] > level:
+        return None
+    hi = centre
+    while hi + 1 < count:
+        n = min(_SCAN_CHUNK, count - hi - 1)
+        out = np.flatnonzero(V(hi + 1, n) > level)
+        if len(out):
+            hi += int(out[0])
+            break
+        hi += n
+    lo = centre
+    while lo > 0:
+        n = min(_SCAN_CHUNK, lo)
+        out = np.flatnonzero(V(lo - n, n)[::-1] > level)
+        if len(out):
+            lo -= int(out[0])
+            break
+        lo -= n
+    return lo, hi
+
+
 @dataclass(frozen=True)
 class _Promise:
     """What the continuous design promises, precomputed once per shaper:
-    for each mode, the grid of its band (rad/s) where V <= vtol."""
+    for each mode, the grid of its band where V <= vtol, as
+    (first omega, step, points, mode): omega_n times the ratios
+    k * :data:`_BAND_STEP` of the grid (0, :data:`_BAND_SPAN`]."""
 
     vtol: float
-    bands: tuple[tuple[np.ndarray, Mode], ...]  # (omega grid inside the band, mode)
+    bands: tuple[tuple[float, float, int, Mode], ...]
 
     @classmethod
-    def of(cls, shaper: Shaper) -> "_Promise":
+    def of(cls, shaper: Shaper, parts: "tuple[Shaper, ...] | None" = None) -> "_Promise":
+        """The promise of ``shaper``; ``parts`` (shapers whose convolution it
+        is) give the same V as the product of theirs, at less cost."""
         vtol = design_tolerance(shaper)
+        trains = [(p.amplitudes, p.times) for p in (parts or (shaper,))]
+        count = int(round(_BAND_SPAN / _BAND_STEP))
+        centre = int(round(1.0 / _BAND_STEP)) - 1            # the ratio 1
         bands = []
-        r = np.arange(_BAND_STEP, _BAND_SPAN + _BAND_STEP / 2, _BAND_STEP)
         for mode in shaper.modes:
-            V = residual_vibration(shaper.amplitudes, shaper.times, r * mode.omega_n, mode.zeta)
-            inside = V <= vtol * (1.0 + 1e-9)
-            i = int(np.argmin(np.abs(r - 1.0)))
-            if not inside[i]:
+            step = _BAND_STEP * mode.omega_n
+
+            def V(first, n, mode=mode, step=step):
+                out = np.ones(n)
+                for A, t in trains:
+                    out *= _grid_vibration(A, t, (first + 1) * step, step, n, mode.zeta)
+                return out
+
+            idx = _band_index(V, count, centre, vtol * (1.0 + 1e-9))
+            if idx is None:
                 continue  # nothing promised at this mode
-            lo = i
-            while lo > 0 and inside[lo - 1]:
-                lo -= 1
-            hi = i
-            while hi + 1 < len(r) and inside[hi + 1]:
-                hi += 1
-            bands.append((r[lo:hi + 1] * mode.omega_n, mode))
+            lo, hi = idx
+            bands.append(((lo + 1) * step, step, hi - lo + 1, mode))
         return cls(vtol, tuple(bands))
+
+    def rescaled(self, shaper: Shaper) -> "_Promise":
+        """This promise for ``shaper``, the same one-mode design at another
+        omega_n (every band scales with it)."""
+        (mode,) = shaper.modes
+        out = []
+        for w0, step, n, old in self.bands:
+            f = mode.omega_n / old.omega_n
+            out.append((w0 * f, step * f, n, mode))
+        return _Promise(self.vtol, tuple(out))
 
 
 def shortfall(taps: Taps, promise: _Promise | None = None) -> str | None:
@@ -329,17 +494,20 @@ def shortfall(taps: Taps, promise: _Promise | None = None) -> str | None:
                     f"exceeds {RESIDUAL_BOUND:g}")
     promise = promise or _Promise.of(taps.shaper)
     limit = PROMISE_FACTOR * promise.vtol
-    for omegas, mode in promise.bands:
-        kept = float(np.mean(taps.vibration(omegas, mode.zeta) <= limit))
+    for w0, step, n, mode in promise.bands:
+        V = _grid_vibration(taps.values, taps.times, w0, step, n, mode.zeta)
+        kept = float(np.mean(V <= limit))
         if kept < PROMISE_FRACTION:
             return (f"V stays under {100 * limit:.3g} % over only {100 * kept:.1f} % "
                     f"of the design's band around {mode.frequency_hz:.4g} Hz")
     return None
 
 
-def _attempt(shaper: Shaper, rate_hz: float, promise: _Promise) -> tuple[Taps, str | None]:
-    taps = Taps(_project(shaper, rate_hz), float(rate_hz), shaper)
-    return taps, shortfall(taps, promise)
+def _attempt(shaper: Shaper, rate_hz: float, promise: _Promise,
+             warm: Warm | None = None) -> tuple[Taps, str | None, Warm | None]:
+    h, warm = _project(shaper, rate_hz, warm)
+    taps = Taps(h, float(rate_hz), shaper)
+    return taps, shortfall(taps, promise), warm
 
 
 def _highest_mode_hz(shaper: Shaper) -> float:
@@ -380,11 +548,21 @@ def realize(shaper: Shaper, rate_hz: float) -> Taps:
     Raises :class:`RateTooLowError` (a ValueError) naming the lowest rate
     that works when ``rate_hz`` does not, and ValueError for a rate that is
     not a finite positive number."""
+    return realize_from(shaper, rate_hz)[0]
+
+
+def realize_from(shaper: Shaper, rate_hz: float, warm: Warm | None = None,
+                 promise: _Promise | None = None) -> tuple[Taps, Warm | None]:
+    """:func:`realize`, started from ``warm`` (the :class:`Warm` a previous
+    realization returned) and judged against ``promise`` (precomputed by
+    the caller, e.g. rescaled from a design of the same family); returns
+    the taps and the warm start for the next call.  The taps are the same
+    whatever the start (the projection has one solution)."""
     rate = check_positive_finite("rate_hz", rate_hz)
-    promise = _Promise.of(shaper)
-    taps, problem = _attempt(shaper, rate, promise)
+    promise = promise or _Promise.of(shaper)
+    taps, problem, warm = _attempt(shaper, rate, promise, warm)
     if problem is None:
-        return taps
+        return taps, warm
     low = lowest_rate(shaper, above=rate, _promise=promise)
     where = (f"the lowest rate that works is {low:g} Hz" if low is not None
              else "no rate up to 64 times its highest mode frequency works")
