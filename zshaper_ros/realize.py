@@ -69,7 +69,7 @@ _SUM_TOL = 1e-12
 _FIT_RATIOS = np.linspace(0.25, 1.75, 41)  # where the taps follow the design
 _PRIOR_WEIGHT = 0.1  # pull toward the split taps, relative to the fit
 _GRID_BLOCK = 64     # grid points per block of :func:`_grid_vibration`
-_SCAN_CHUNK = 128    # grid points per step of the outward band scan
+_SCAN_CHUNK = 256    # grid points of the first step of the outward band scan (doubling)
 _DIRECT_KKT = 64     # projections up to this many unknowns solve the KKT system directly
 
 
@@ -207,13 +207,26 @@ def _fit_rows(shaper: Shaper, t: np.ndarray, t_ref: float) -> tuple[np.ndarray, 
     """Rows F and targets y of F h ~ y: the taps' complex response equal to
     the continuous shaper's at every mode over 0.25-1.75 omega_n (both at the
     reference time ``t_ref``), real and imaginary parts."""
-    s = np.concatenate([mode.omega_n * _FIT_RATIOS
-                        * complex(-mode.zeta, math.sqrt(1.0 - mode.zeta ** 2))
-                        for mode in shaper.modes])
-    Ft = _mode_rows(s, t, t_ref)
-    yt = _mode_rows(s, shaper.times, t_ref) @ shaper.amplitudes
-    F = np.vstack((Ft.real, Ft.imag))       # the order of the rows does not matter
-    y = np.concatenate((yt.real, yt.imag))
+    # the ratios are a uniform grid: row m is row 0 times (row 1 / row 0)^m,
+    # one cumulative product instead of an exponential per ratio and tap
+    r0, dr = float(_FIT_RATIOS[0]), float(_FIT_RATIOS[1] - _FIT_RATIOS[0])
+    count = len(_FIT_RATIOS)
+    Fr, Fi, yr, yi = [], [], [], []
+    for mode in shaper.modes:
+        s = mode.omega_n * complex(-mode.zeta, math.sqrt(1.0 - mode.zeta ** 2))
+        first = _mode_rows(np.array([s * r0]), t, t_ref)[0]
+        step = np.exp(-(s * dr) * t + (s.real * dr) * t_ref)
+        Ft = np.empty((count, len(t)), complex)
+        Ft[0] = first
+        Ft[1:] = step
+        np.cumprod(Ft, axis=0, out=Ft)
+        yt = _mode_rows(s * _FIT_RATIOS, shaper.times, t_ref) @ shaper.amplitudes
+        Fr.append(Ft.real)
+        Fi.append(Ft.imag)
+        yr.append(yt.real)
+        yi.append(yt.imag)
+    F = np.vstack(Fr + Fi)               # the order of the rows does not matter
+    y = np.concatenate(yr + yi)
     return F, y
 
 
@@ -406,22 +419,22 @@ def _band_index(V, count: int, centre: int, level: float) -> tuple[int, int] | N
     ``level``, scanned outward in chunks; None if V(centre) is above it."""
     if V(centre, 1)[0] > level:
         return None
-    hi = centre
+    hi, chunk = centre, _SCAN_CHUNK
     while hi + 1 < count:
-        n = min(_SCAN_CHUNK, count - hi - 1)
+        n = min(chunk, count - hi - 1)
         out = np.flatnonzero(V(hi + 1, n) > level)
         if len(out):
             hi += int(out[0])
             break
-        hi += n
-    lo = centre
+        hi, chunk = hi + n, 2 * chunk
+    lo, chunk = centre, _SCAN_CHUNK
     while lo > 0:
-        n = min(_SCAN_CHUNK, lo)
+        n = min(chunk, lo)
         out = np.flatnonzero(V(lo - n, n)[::-1] > level)
         if len(out):
             lo -= int(out[0])
             break
-        lo -= n
+        lo, chunk = lo - n, 2 * chunk
     return lo, hi
 
 
@@ -487,11 +500,16 @@ def shortfall(taps: Taps, promise: _Promise | None = None) -> str | None:
         return f"a tap is negative ({h.min():.3g})"
     if abs(h.sum() - 1.0) > _SUM_TOL:
         return f"taps sum to {h.sum():.15g}, not 1"
-    for z in taps.shaper.zeros:
-        v = float(taps.vibration(z.omega, z.zeta))
-        if not v <= RESIDUAL_BOUND:
-            return (f"residual vibration {v:.2g} at the zero {z.frequency_hz:.4g} Hz "
-                    f"exceeds {RESIDUAL_BOUND:g}")
+    zeros = taps.shaper.zeros
+    if zeros:
+        t = taps.times
+        poles = np.array([z.pole() for z in zeros])
+        # eq. (1) at every zero at once: |sum h_k exp(-s t_k)| exp(Re(s) t_last)
+        vib = np.abs(_mode_rows(poles, t, float(t[-1])) @ taps.values)
+        for z, v in zip(zeros, vib):
+            if not v <= RESIDUAL_BOUND:
+                return (f"residual vibration {v:.2g} at the zero {z.frequency_hz:.4g} Hz "
+                        f"exceeds {RESIDUAL_BOUND:g}")
     promise = promise or _Promise.of(taps.shaper)
     limit = PROMISE_FACTOR * promise.vtol
     for w0, step, n, mode in promise.bands:

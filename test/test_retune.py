@@ -1,0 +1,131 @@
+"""Cheap retunes (zshaper_ros.retune) against designs and realizations made
+from scratch: the rescaled and continued designs are the same shapers, the
+warm-started realizations the same taps, and every one meets the bounds of a
+realization (checked here from eq. (1) of the taps, not by calling the
+realization's own check)."""
+import math
+
+import numpy as np
+import pytest
+
+from zshaper_ros.analysis import residual_vibration, taps_vibration
+from zshaper_ros.design import design, design_modes
+from zshaper_ros.realize import RESIDUAL_BOUND, RateTooLowError, _Promise, realize
+from zshaper_ros.retune import DesignCache, Family, Retuner, parse_modes
+
+W = 2 * math.pi
+
+
+def _same_shaper(a, b, tol=1e-10):
+    assert a.method == b.method
+    np.testing.assert_allclose(a.amplitudes, b.amplitudes, atol=tol, rtol=0)
+    np.testing.assert_allclose(a.times, b.times, atol=tol * max(1.0, b.duration), rtol=0)
+    assert len(a.zeros) == len(b.zeros)
+    for za, zb in zip(a.zeros, b.zeros):
+        assert za.omega == pytest.approx(zb.omega, rel=tol)
+        assert za.zeta == pytest.approx(zb.zeta, abs=tol)
+        assert za.multiplicity == zb.multiplicity
+    assert len(a.modes) == len(b.modes)
+    for ma, mb in zip(a.modes, b.modes):
+        assert (ma.omega_n, ma.zeta) == pytest.approx((mb.omega_n, mb.zeta), rel=1e-12)
+
+
+def _meets_bounds(shaper, taps, rate):
+    h = taps.taps
+    assert h.min() >= 0.0 and h.sum() == pytest.approx(1.0, abs=1e-12)
+    for z in shaper.zeros:
+        assert taps_vibration(h, rate, z.omega, z.zeta) <= RESIDUAL_BOUND
+
+
+FAMILIES = [("zv", 1, 1), ("zvd", 1, 2), ("ei", 1, 1), ("ei", 2, 1), ("ei", 3, 1)]
+
+
+@pytest.mark.parametrize("shaper,humps,derivatives", FAMILIES)
+@pytest.mark.parametrize("zeta", [0.0, 0.03, 0.1])
+def test_an_omega_only_change_is_the_design_rescaled(shaper, humps, derivatives, zeta):
+    r = Retuner(Family(shaper, 0.05, humps, derivatives, 1000.0))
+    for f in (4.0, 4.37, 5.9):
+        got, parts, _ = r.design([(f * W, zeta)])
+        want = design(shaper, f * W, zeta, vtol=0.05, humps=humps, derivatives=derivatives)
+        _same_shaper(got, want)
+    assert len(r.designs) == 1  # one normalized design served all three
+
+
+@pytest.mark.parametrize("humps", [1, 2, 3])
+def test_a_zeta_change_continues_from_the_nearest_design(humps):
+    cache = DesignCache()
+    r = Retuner(Family("ei", 0.05, humps, 1, 1000.0), cache)
+    zetas = np.round(np.arange(0.01, 0.2, 0.01), 4)
+    for z in zetas:
+        got, _, _ = r.design([(25.0, float(z))])
+        _same_shaper(got, design("ei", 25.0, float(z), vtol=0.05, humps=humps))
+    assert cache.continued >= len(zetas) - 2  # all but the first ones by continuation
+
+
+def test_the_design_cache_is_bounded():
+    cache = DesignCache(size=5)
+    r = Retuner(Family("ei", 0.05, 2, 1, 1000.0), cache)
+    for z in np.linspace(0.0, 0.1, 30):
+        r.design([(25.0, float(z))])
+    assert len(cache) == 5
+
+
+@pytest.mark.parametrize("zeta", [0.0, 0.05])
+def test_warm_started_taps_are_the_taps_from_scratch(zeta):
+    rate = 1000.0
+    r = Retuner(Family("ei", 0.05, 2, 1, rate))
+    for f in np.linspace(4.0, 6.0, 23):
+        shaper, taps = r.retune([(f * W, zeta)])
+        cold = realize(design("ei", f * W, zeta, humps=2), rate)
+        assert len(taps.taps) == len(cold.taps)
+        np.testing.assert_allclose(taps.taps, cold.taps, atol=1e-9, rtol=0)
+        _meets_bounds(shaper, taps, rate)
+
+
+def test_three_damped_modes_are_the_product_and_meet_the_bounds():
+    rate = 1000.0
+    r = Retuner(Family("ei", 0.05, 2, 1, rate))
+    for scale in (1.0, 1.03, 1.1):
+        modes = [(4 * W * scale, 0.02), (11 * W * scale, 0.05), (23 * W * scale, 0.1)]
+        shaper, taps = r.retune(modes)
+        want = design_modes("ei", [w for w, _ in modes], [z for _, z in modes], vtol=0.05,
+                            humps=2, derivatives=1)
+        np.testing.assert_allclose(shaper.amplitudes, want.amplitudes, atol=1e-12)
+        np.testing.assert_allclose(shaper.times, want.times, atol=1e-12)
+        assert shaper.spec == want.spec
+        _meets_bounds(shaper, taps, rate)
+        # V of the product is the product of the parts' V: the promise agrees
+        _, parts, promise = r.design(modes)
+        assert promise == _Promise.of(want) or all(
+            a[2] == b[2] and a[0] == pytest.approx(b[0]) for a, b in
+            zip(promise.bands, _Promise.of(want).bands))
+        w = np.linspace(0.2, 3.0, 300) * modes[0][0]
+        prod = np.prod([residual_vibration(p.amplitudes, p.times, w, 0.02) for p in parts], axis=0)
+        np.testing.assert_allclose(prod, residual_vibration(want.amplitudes, want.times, w, 0.02),
+                                   atol=1e-13)
+
+
+def test_repeated_modes_come_from_the_taps_cache():
+    r = Retuner(Family("ei", 0.05, 2, 1, 500.0))
+    shaper, taps = r.retune([(25.0, 0.0)])
+    r.retune([(26.0, 0.0)])
+    again = r.retune([(25.0, 0.0)])
+    assert again[0] is shaper and again[1] is taps
+
+
+def test_a_rate_too_low_is_refused_and_changes_nothing():
+    r = Retuner(Family("ei", 0.05, 2, 1, 50.0))
+    shaper, taps = r.retune([(25.0, 0.0)])
+    with pytest.raises(RateTooLowError, match="too low"):
+        r.retune([(2 * math.pi * 30.0, 0.0)])
+    again = r.retune([(25.0, 0.0)])
+    assert again[0] is shaper and again[1] is taps
+
+
+def test_parse_modes():
+    assert parse_modes([25.0, 0.0, 70.0, 0.05]) == [(25.0, 0.0), (70.0, 0.05)]
+    for bad, why in [([], "at least one"), ([25.0], "pairs"), ([float("nan"), 0.0], "omega_n"),
+                     ([25.0, float("inf")], "zeta"), ([-1.0, 0.0], "omega_n"),
+                     ([25.0, 1.5], "zeta"), ([25.0, 0.0] * 17, "at most")]:
+        with pytest.raises(ValueError, match=why):
+            parse_modes(bad)

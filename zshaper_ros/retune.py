@@ -1,0 +1,289 @@
+"""Cheap retunes: designs and realizations for modes that change while the
+robot moves (pure numpy/scipy, no ROS).
+
+A scheduler (a pose-dependent model, an estimator) sends new modes as often
+as every controller tick; designing and realizing each from scratch costs
+milliseconds.  :class:`Retuner` keeps the family fixed (shaper type,
+tolerance V, hump count, ZVD order, controller rate) and makes a retune cheap:
+
+* **Design.**  For a fixed (type, zeta, V, humps, derivatives) the amplitudes
+  do not depend on omega_n and the times scale as 1 / omega_n, so every
+  one-mode design is a *normalized* design (omega_n = 1) rescaled.
+  Normalized designs are cached (bounded LRU, :class:`DesignCache`).  A
+  damped EI at a damping ratio not yet cached starts from the nearest cached
+  damping ratio of the same (V, humps): its solution, moved to the new
+  damping by the z-domain placement map, seeds a few Newton steps on the EI
+  constraints (continuation), instead of the whole path from zeta = 0.  It is
+  accepted under the same validity check as a design from scratch
+  (:func:`zshaper_ros.design.design`); if it fails, the design is made from
+  scratch.
+* **Promise.**  What the continuous design promises (the band where its V
+  is at or under V, which the realization must keep) scales with omega_n
+  for one mode and is cached with the normalized design; for several modes
+  it is evaluated from the per-mode parts (V of a product is the product of
+  the parts' V).
+* **Realization.**  The projection of the split taps starts from the active
+  set of the previous realization (:class:`zshaper_ros.realize.Warm`); it has
+  one solution, so the taps do not depend on that start.  Repeated mode
+  sets are served from a small cache of realized taps.
+
+A retune that fails (a rate too low for the modes, a shaper too long)
+raises ValueError with the reason and leaves the retuner as it was.
+:func:`parse_modes` validates a ``modes`` message's data.
+"""
+from __future__ import annotations
+
+import math
+from collections import OrderedDict
+from dataclasses import dataclass, replace
+from typing import Iterable, Sequence
+
+import numpy as np
+
+from .design import (Mode, Shaper, Zero, convolve, design, ei_hump_ratios, identity)
+from .realize import (RateTooLowError, Taps, Warm, _Promise, realize_from)
+
+try:  # the damped-EI refinement's pieces (their own module, or still in design)
+    from .damped_ei import EIConstraints, is_valid, move_with_damping
+except ImportError:  # pragma: no cover - older layout
+    from .design import (_EIConstraints as EIConstraints, _valid_ei as is_valid,  # noqa
+                         _damp as move_with_damping)
+
+__all__ = ["Retuner", "DesignCache", "Family", "parse_modes", "MAX_MODES"]
+
+#: Most modes a ``modes`` message may name.
+MAX_MODES = 16
+#: Farthest damping ratio a continuation starts from.
+CONTINUATION_REACH = 0.05
+#: Newton evaluations a continuation may use.
+CONTINUATION_BUDGET = 12
+
+
+@dataclass(frozen=True)
+class Family:
+    """What stays fixed across retunes: the shaper type and its parameters
+    other than the modes, and the controller rate."""
+
+    shaper: str
+    vtol: float = 0.05
+    humps: int = 1
+    derivatives: int = 1
+    rate_hz: float = 500.0
+
+
+def parse_modes(data: Iterable[float], omega_range=(0.1, 1.0e5),
+                zeta_range=(0.0, 0.99), max_modes: int = MAX_MODES) -> list[tuple[float, float]]:
+    """``[omega_n_1, zeta_1, omega_n_2, zeta_2, ...]`` (rad/s) as a list of
+    (omega_n, zeta); ValueError with the reason if it is empty, of odd
+    length, longer than ``max_modes`` pairs, not finite or out of range."""
+    values = [float(v) for v in data]
+    if not values:
+        raise ValueError("modes must name at least one mode (data = [omega_n, zeta, ...])")
+    if len(values) % 2:
+        raise ValueError(f"modes must be pairs [omega_n, zeta, ...], got {len(values)} numbers")
+    if len(values) > 2 * max_modes:
+        raise ValueError(f"modes may name at most {max_modes} modes, got {len(values) // 2}")
+    out = []
+    for i in range(0, len(values), 2):
+        w, z = values[i], values[i + 1]
+        n = i // 2 + 1
+        if not (math.isfinite(w) and omega_range[0] <= w <= omega_range[1]):
+            raise ValueError(f"mode {n}: omega_n must be in [{omega_range[0]:g}, "
+                             f"{omega_range[1]:g}] rad/s, got {w!r}")
+        if not (math.isfinite(z) and zeta_range[0] <= z <= zeta_range[1]):
+            raise ValueError(f"mode {n}: zeta must be in [{zeta_range[0]:g}, "
+                             f"{zeta_range[1]:g}], got {z!r}")
+        out.append((w, z))
+    return out
+
+
+# --------------------------------------------------------------------------
+# normalized designs
+
+@dataclass(frozen=True)
+class _Normalized:
+    """A one-mode design at omega_n = 1, its promise, and (damped EI,
+    refined) the solution of the EI constraints in the placement map's
+    undamped coordinates, where a continuation starts."""
+
+    shaper: Shaper
+    promise: _Promise
+    seed: np.ndarray | None = None
+
+
+class DesignCache:
+    """Normalized one-mode designs by (type, zeta, V, humps, derivatives),
+    least recently used dropped beyond ``size``."""
+
+    def __init__(self, size: int = 256) -> None:
+        self.size = int(size)
+        self._items: OrderedDict[tuple, _Normalized] = OrderedDict()
+        self.hits = self.misses = self.continued = 0
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+    def get(self, shaper: str, zeta: float, vtol: float, humps: int,
+            derivatives: int) -> _Normalized:
+        key = (shaper, float(zeta), float(vtol), int(humps), int(derivatives))
+        hit = self._items.get(key)
+        if hit is not None:
+            self._items.move_to_end(key)
+            self.hits += 1
+            return hit
+        self.misses += 1
+        made = None
+        if shaper == "ei" and zeta > 0.0:
+            made = self._continue(key)
+        if made is None:
+            made = self._from_scratch(key)
+        self._items[key] = made
+        while len(self._items) > self.size:
+            self._items.popitem(last=False)
+        return made
+
+    def _from_scratch(self, key) -> _Normalized:
+        shaper, zeta, vtol, humps, derivatives = key
+        s = design(shaper, 1.0, zeta, vtol=vtol, humps=humps, derivatives=derivatives)
+        seed = None
+        if s.method == "refined":
+            problem = EIConstraints(humps, zeta, vtol)
+            z = np.array([zz.omega for zz in s.zeros])
+            x = problem.pack(s.amplitudes, s.times, z, _peaks(humps, vtol))
+            x, _ = problem.newton(x, CONTINUATION_BUDGET)
+            if x is not None:
+                seed = self._undamped(problem, x, zeta)
+        return _Normalized(s, _Promise.of(s), seed)
+
+    @staticmethod
+    def _undamped(problem, x, zeta):
+        A, t, z, h = problem.unpack(x)
+        return problem.pack(*move_with_damping(A, t, zeta, 0.0), z, h)
+
+    def _continue(self, key) -> _Normalized | None:
+        """Newton from the nearest cached damping ratio of the same EI."""
+        shaper, zeta, vtol, humps, derivatives = key
+        near = [(abs(k[1] - zeta), v) for k, v in self._items.items()
+                if k[0] == shaper and k[2:] == key[2:] and v.seed is not None]
+        if not near:
+            return None
+        gap, start = min(near, key=lambda p: p[0])
+        if gap > CONTINUATION_REACH:
+            return None
+        problem = EIConstraints(humps, zeta, vtol)
+        A0, t0, z0, h0 = problem.unpack(start.seed)
+        with np.errstate(all="ignore"):
+            x, _ = problem.newton(problem.pack(*move_with_damping(A0, t0, 0.0, zeta), z0, h0),
+                                  CONTINUATION_BUDGET)
+            if x is None:
+                return None
+            A, t, z, h = problem.unpack(x)
+            if not is_valid(A, t, z, h, zeta, vtol):
+                return None
+        A = np.where(A < 0.0, 0.0, A)
+        A = A / A.sum()
+        A = np.where(np.abs(A) < 1e-15, 0.0, A)
+        spec = {"shaper": "ei", "omega_n": 1.0, "zeta": zeta, "vtol": vtol, "humps": humps}
+        s = Shaper(A, t, tuple(Zero(r, zeta) for r in z), (Mode(1.0, zeta),), spec, "refined")
+        self.continued += 1
+        return _Normalized(s, _Promise.of(s), self._undamped(problem, x, zeta))
+
+
+def _peaks(humps: int, vtol: float) -> np.ndarray:
+    h = np.array(ei_hump_ratios(vtol, humps), float)
+    if humps % 2:
+        h[humps // 2] = 1.0
+    return h
+
+
+def _scaled(norm: Shaper, omega_n: float) -> Shaper:
+    """The normalized design at ``omega_n``: the same amplitudes, times
+    divided by omega_n, zeros and mode multiplied by it."""
+    zeros = tuple(Zero(z.omega * omega_n, z.zeta, z.multiplicity) for z in norm.zeros)
+    modes = tuple(Mode(m.omega_n * omega_n, m.zeta) for m in norm.modes)
+    spec = dict(norm.spec)
+    if "omega_n" in spec:
+        spec["omega_n"] = omega_n
+    return Shaper(norm.amplitudes, norm.times / omega_n, zeros, modes, spec, norm.method)
+
+
+# --------------------------------------------------------------------------
+# the retuner
+
+class Retuner:
+    """Designs and realizes one :class:`Family` for any list of modes,
+    cheaply when the modes change a little (see the module docstring).
+
+    :meth:`retune` returns ``(shaper, taps)`` for a list of (omega_n, zeta)
+    pairs, the same design :func:`zshaper_ros.design.design_modes` makes
+    (to rounding) and taps meeting every bound of
+    :func:`zshaper_ros.realize.realize`."""
+
+    def __init__(self, family: Family, cache: DesignCache | None = None,
+                 taps_cache: int = 64, max_taps: int = 1 << 20) -> None:
+        self.family = family
+        self.designs = cache if cache is not None else DesignCache()
+        self.max_taps = int(max_taps)
+        self._warm: dict[int, Warm | None] = {}
+        self._taps: OrderedDict[tuple, tuple[Shaper, Taps]] = OrderedDict()
+        self._taps_size = int(taps_cache)
+
+    def design(self, modes: Sequence[tuple[float, float]]) -> tuple[Shaper, tuple, _Promise]:
+        """(shaper, its per-mode parts, its promise) for ``modes``."""
+        f = self.family
+        if f.shaper == "none":
+            s = identity()
+            return s, (s,), _Promise.of(s)
+        parts, promises = [], []
+        for w, z in modes:
+            norm = self.designs.get(f.shaper, z, f.vtol, f.humps, f.derivatives)
+            parts.append(_scaled(norm.shaper, w))
+            promises.append(norm.promise)
+        if len(parts) == 1:
+            return parts[0], tuple(parts), promises[0].rescaled(parts[0])
+        result = parts[0]
+        for p in parts[1:]:
+            result = convolve(result, p)
+        kwargs = {"vtol": f.vtol, "humps": f.humps, "derivatives": f.derivatives}
+        spec = {"shaper": f.shaper, "modes": [{"omega_n": float(w), "zeta": float(z)}
+                                              for w, z in modes], **kwargs}
+        result = replace(result, spec=spec)
+        return result, tuple(parts), _Promise.of(result, parts=tuple(parts))
+
+    def retune(self, modes: Sequence[tuple[float, float]],
+               name_lowest_rate: bool = False) -> tuple[Shaper, Taps]:
+        """The design and its taps for ``modes`` at the family's rate.
+
+        ValueError (:class:`zshaper_ros.realize.RateTooLowError` for a rate
+        too low) with the reason if they cannot be realized; the lowest rate
+        that works is searched for only with ``name_lowest_rate`` (it takes
+        many realizations)."""
+        modes = tuple((float(w), float(z)) for w, z in modes)
+        rate = float(self.family.rate_hz)
+        hit = self._taps.get(modes)
+        if hit is not None:
+            self._taps.move_to_end(modes)
+            return hit
+        shaper, _parts, promise = self.design(modes)
+        n_taps = int(math.floor(shaper.duration * rate)) + 2
+        if n_taps > self.max_taps:
+            raise ValueError(f"the shaper lasts {shaper.duration:.4g} s, {n_taps} taps at "
+                             f"rate_hz {rate:g} Hz (at most {self.max_taps}): raise omega_n "
+                             f"or lower rate_hz")
+        if name_lowest_rate:
+            taps, warm = realize_from(shaper, rate, self._warm.get(len(modes)), promise)
+        else:
+            taps, warm = self._realize_quick(shaper, rate, promise, len(modes))
+        self._warm[len(modes)] = warm
+        self._taps[modes] = (shaper, taps)
+        while len(self._taps) > self._taps_size:
+            self._taps.popitem(last=False)
+        return shaper, taps
+
+    def _realize_quick(self, shaper, rate, promise, n_modes):
+        from .realize import _attempt, _describe
+        taps, problem, warm = _attempt(shaper, rate, promise, self._warm.get(n_modes))
+        if problem is not None:
+            raise RateTooLowError(f"rate_hz {rate:g} is too low for this design "
+                                  f"({_describe(shaper)}): {problem}", rate, None)
+        return taps, warm
