@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from scipy.linalg import LinAlgError, cho_factor, cho_solve
@@ -83,15 +84,15 @@ class Taps:
     rate_hz: float
     shaper: Shaper
 
-    @property
+    @cached_property
     def indices(self) -> np.ndarray:
         return np.flatnonzero(self.taps)
 
-    @property
+    @cached_property
     def values(self) -> np.ndarray:
         return self.taps[self.indices]
 
-    @property
+    @cached_property
     def times(self) -> np.ndarray:
         """Times (s) of the nonzero taps."""
         return self.indices / self.rate_hz
