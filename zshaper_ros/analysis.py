@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["residual_vibration", "taps_vibration", "sensitivity", "insensitivity",
-           "insensitivity_band"]
+__all__ = ["residual_vibration", "uniform_vibration", "taps_vibration", "sensitivity",
+           "insensitivity", "insensitivity_band"]
 
 
 def residual_vibration(amplitudes, times, omega, zeta: float = 0.0) -> np.ndarray:
@@ -33,6 +33,31 @@ def residual_vibration(amplitudes, times, omega, zeta: float = 0.0) -> np.ndarra
     decay = np.exp(-zeta * w[..., None] * (t[-1] - t))
     phase = np.exp(1j * wd[..., None] * t)
     return np.abs(np.sum(A * decay * phase, axis=-1))
+
+
+def uniform_vibration(amplitudes, times, omega0: float, step: float, count: int,
+                      zeta: float = 0.0) -> np.ndarray:
+    """:func:`residual_vibration` on the uniform grid ``omega0 + m step``,
+    m < ``count`` (the same numbers, to rounding), at a fraction of the cost.
+
+    exp(c w t) with c = zeta + j sqrt(1 - zeta^2) is exp(c w_b t) times
+    exp(c step t)^m inside a block of the grid, so the whole grid is one
+    complex matrix product of a (block x impulses) table of powers with the
+    amplitudes weighted at each block's start: a few exponentials per
+    impulse instead of one per impulse and grid point."""
+    A = np.asarray(amplitudes, dtype=float)
+    t = np.asarray(times, dtype=float)
+    if count <= 0:
+        return np.zeros(0)
+    c = complex(zeta, np.sqrt(1.0 - zeta * zeta))
+    block = min(int(count), 64)
+    n_blocks = -(-int(count) // block)
+    powers = np.exp(np.multiply.outer(np.arange(block) * (c * step), t))      # (block, n)
+    starts = omega0 + np.arange(n_blocks) * (block * step)
+    weights = A[:, None] * np.exp(np.multiply.outer(c * t, starts))           # (n, blocks)
+    S = (powers @ weights).T.ravel()[:count]
+    w = omega0 + np.arange(count) * step
+    return np.abs(S) * np.exp(-zeta * w * t[-1])
 
 
 def taps_vibration(taps, rate_hz: float, omega, zeta: float = 0.0) -> np.ndarray:
@@ -62,17 +87,28 @@ def _bisect(V, a: float, b: float, level: float) -> float:
     return float(a)
 
 
-def _band_edge(V, start: float, stop: float, level: float, resolution: float) -> float:
+def _band_edge(V, start: float, stop: float, level: float, resolution: float,
+               grid=None) -> float:
     """Scanning from ``start`` (inside: V <= level) towards ``stop``, the last
     point of the contiguous stretch where V <= level, or ``stop`` if V never
-    exceeds ``level`` on the way."""
+    exceeds ``level`` on the way.  ``grid(first, step, n)``, if given, is V
+    on a uniform run of ratios (faster than ``V`` on the same points)."""
     span = abs(stop - start)
     r = start + np.sign(stop - start) * np.arange(0.0, span + resolution, resolution)
     r = r[(r > 0) & (np.abs(r - start) <= span)]
-    above = np.flatnonzero(V(r) > level)
-    if len(above) == 0:
-        return float(r[-1])
-    return _bisect(V, r[above[0] - 1], r[above[0]], level)
+    # scanned outward in growing chunks: the first point above the level is
+    # the same, without evaluating the far side of a narrow band
+    step = float(np.sign(stop - start) * resolution)
+    i, chunk = 0, 1024
+    while i < len(r):
+        n = min(chunk, len(r) - i)
+        values = V(r[i:i + n]) if grid is None else grid(float(r[i]), step, n)
+        above = np.flatnonzero(values > level)
+        if len(above):
+            j = i + int(above[0])
+            return _bisect(V, r[j - 1], r[j], level)
+        i, chunk = i + chunk, 2 * chunk
+    return float(r[-1])
 
 
 def insensitivity_band(amplitudes, times, omega_n: float, zeta: float = 0.0,
@@ -86,18 +122,21 @@ def insensitivity_band(amplitudes, times, omega_n: float, zeta: float = 0.0,
     def V(r):
         return residual_vibration(A, t, np.asarray(r) * omega_n, zeta)
 
+    def grid(r0, dr, n):
+        return uniform_vibration(A, t, r0 * omega_n, dr * omega_n, n, zeta)
+
     if strict:
         if V(1.0) > vtol:
             return None
-        return (_band_edge(V, 1.0, 0.0, vtol, resolution),
-                _band_edge(V, 1.0, max_ratio, vtol, resolution))
+        return (_band_edge(V, 1.0, 0.0, vtol, resolution, grid),
+                _band_edge(V, 1.0, max_ratio, vtol, resolution, grid))
     # not strict: the outermost points with V <= vtol inside the contiguous
     # band around omega_n where V <= 2 vtol
     ceiling = 2.0 * vtol
     if V(1.0) > ceiling:
         return None
-    outer = (_band_edge(V, 1.0, 0.0, ceiling, resolution),
-             _band_edge(V, 1.0, max_ratio, ceiling, resolution))
+    outer = (_band_edge(V, 1.0, 0.0, ceiling, resolution, grid),
+             _band_edge(V, 1.0, max_ratio, ceiling, resolution, grid))
     r = np.arange(outer[0], outer[1], resolution)
     inside = r[V(r) <= vtol]
     if len(inside) == 0:

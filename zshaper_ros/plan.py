@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 from .design import Shaper, design_modes
 from .params import DESIGN_PARAMETERS, SHAPER, table_by_name
@@ -21,7 +22,7 @@ from .realize import Taps, realize
 from .report import design_report
 from .stream import SparseTaps
 
-__all__ = ["Plan", "plan_design", "design_json", "MAX_TAPS"]
+__all__ = ["Plan", "plan_design", "design_json", "with_design", "MAX_TAPS"]
 
 #: Longest tap sequence accepted (ring buffer rows).
 MAX_TAPS = 1 << 20
@@ -38,8 +39,17 @@ class Plan:
     taps: Taps
     #: what the streams apply: the realized taps, or [1] when disabled/none
     effective: SparseTaps
-    #: :func:`zshaper_ros.report.design_report` of the design and its taps
-    report: dict
+
+    @cached_property
+    def report(self) -> dict:
+        """:func:`zshaper_ros.report.design_report` of the design and its
+        taps, made when first asked for (not on the way to the streams)."""
+        return design_report(self.shaper, self.taps)
+
+    @property
+    def report_if_made(self) -> dict | None:
+        """:attr:`report` if it was made already, else None (never makes it)."""
+        return self.__dict__.get("report")
 
 
 def plan_design(config: dict) -> Plan:
@@ -67,7 +77,16 @@ def plan_design(config: dict) -> Plan:
     taps = realize(shaper, rate)
     active = c["enabled"] and c["shaper"] != "none"
     effective = SparseTaps(taps) if active else SparseTaps.identity()
-    return Plan(c, shaper, taps, effective, design_report(shaper, taps))
+    return Plan(c, shaper, taps, effective)
+
+
+def with_design(plan: Plan, shaper: Shaper, taps: Taps) -> Plan:
+    """``plan``'s parameters with another design in force (a scheduled one:
+    the same family, other modes); ``enabled`` still decides what the
+    streams apply."""
+    c = plan.config
+    active = c["enabled"] and c["shaper"] != "none"
+    return Plan(c, shaper, taps, SparseTaps(taps) if active else SparseTaps.identity())
 
 
 def design_json(plan: Plan) -> str:

@@ -44,7 +44,7 @@ import numpy as np
 from scipy.linalg import LinAlgError, cho_factor, cho_solve
 from scipy.optimize import nnls
 
-from .analysis import residual_vibration
+from .analysis import residual_vibration, uniform_vibration
 from .design import Mode, Shaper, check_positive_finite
 
 __all__ = [
@@ -69,7 +69,6 @@ _BAND_SPAN = 4.0    # the band check looks at (0, 4] omega_n
 _SUM_TOL = 1e-12
 _FIT_RATIOS = np.linspace(0.25, 1.75, 41)  # where the taps follow the design
 _PRIOR_WEIGHT = 0.1  # pull toward the split taps, relative to the fit
-_GRID_BLOCK = 64     # grid points per block of :func:`_grid_vibration`
 _SCAN_CHUNK = 256    # grid points of the first step of the outward band scan (doubling)
 _DIRECT_KKT = 64     # projections up to this many unknowns solve the KKT system directly
 
@@ -133,31 +132,6 @@ def _dense(indices: np.ndarray, values: np.ndarray) -> np.ndarray:
     h = np.bincount(indices, weights=values)
     nz = np.flatnonzero(h)
     return h[:nz[-1] + 1] if len(nz) else h[:0]
-
-
-def _grid_vibration(amplitudes: np.ndarray, times: np.ndarray, omega0: float, step: float,
-                    count: int, zeta: float) -> np.ndarray:
-    """eq. (1) on the uniform grid omega0 + m step, m < count (the same
-    numbers as :func:`~.analysis.residual_vibration`, to rounding).
-
-    exp(c w t) with c = zeta + j sqrt(1 - zeta^2) is exp(c w_b t) times
-    exp(c step t)^m inside a block of the grid, so the whole grid is one
-    complex matrix product of a (block x impulses) table of powers with
-    the amplitudes weighted at each block's start: a few exponentials per
-    impulse instead of one per impulse and grid point."""
-    A = np.asarray(amplitudes, float)
-    t = np.asarray(times, float)
-    if count <= 0:
-        return np.zeros(0)
-    c = complex(zeta, math.sqrt(1.0 - zeta * zeta))
-    block = min(count, _GRID_BLOCK)
-    n_blocks = -(-count // block)
-    powers = np.exp(np.multiply.outer(np.arange(block) * (c * step), t))      # (block, n)
-    starts = omega0 + np.arange(n_blocks) * (block * step)
-    weights = A[:, None] * np.exp(np.multiply.outer(c * t, starts))           # (n, blocks)
-    S = (powers @ weights).T.ravel()[:count]
-    w = omega0 + np.arange(count) * step
-    return np.abs(S) * np.exp(-zeta * w * t[-1])
 
 
 def rounded_taps(shaper: Shaper, rate_hz: float) -> np.ndarray:
@@ -464,7 +438,7 @@ class _Promise:
             def V(first, n, mode=mode, step=step):
                 out = np.ones(n)
                 for A, t in trains:
-                    out *= _grid_vibration(A, t, (first + 1) * step, step, n, mode.zeta)
+                    out *= uniform_vibration(A, t, (first + 1) * step, step, n, mode.zeta)
                 return out
 
             idx = _band_index(V, count, centre, vtol * (1.0 + 1e-9))
@@ -514,7 +488,7 @@ def shortfall(taps: Taps, promise: _Promise | None = None) -> str | None:
     promise = promise or _Promise.of(taps.shaper)
     limit = PROMISE_FACTOR * promise.vtol
     for w0, step, n, mode in promise.bands:
-        V = _grid_vibration(taps.values, taps.times, w0, step, n, mode.zeta)
+        V = uniform_vibration(taps.values, taps.times, w0, step, n, mode.zeta)
         kept = float(np.mean(V <= limit))
         if kept < PROMISE_FRACTION:
             return (f"V stays under {100 * limit:.3g} % over only {100 * kept:.1f} % "
