@@ -129,3 +129,32 @@ def test_parse_modes():
                      ([25.0, 1.5], "zeta"), ([25.0, 0.0] * 17, "at most")]:
         with pytest.raises(ValueError, match=why):
             parse_modes(bad)
+
+
+def test_background_retuner_newest_wins_and_reports_failures():
+    from zshaper_ros.retune import BackgroundRetuner
+    bg = BackgroundRetuner(Family("ei", 0.05, 2, 1, 100.0))
+    try:
+        assert bg.poll() == [] and bg.idle()
+        for f in np.linspace(4.0, 6.0, 50):
+            bg.submit([(f * W, 0.0)])
+        assert bg.wait_idle()
+        done = bg.poll()
+        assert done and done[-1].modes == ((6.0 * W, 0.0),) and done[-1].error is None
+        assert len(done) + bg.superseded == 50 or len(done) == 1
+        want = realize(design("ei", 6.0 * W, humps=2), 100.0)
+        np.testing.assert_allclose(done[-1].taps.taps, want.taps, atol=1e-9)
+        bg.submit([(2 * math.pi * 40.0, 0.0)])   # 40 Hz at 100 Hz: above Nyquist
+        assert bg.wait_idle()
+        (bad,) = bg.poll()
+        assert bad.error and "too low" in bad.error and bad.taps is None
+        bg.submit([(25.0, 0.0)])
+        bg.reset(Family("zv", 0.05, 1, 1, 100.0))   # discards what was in flight
+        assert bg.wait_idle()
+        assert bg.poll() == []
+        bg.submit([(25.0, 0.0)])
+        assert bg.wait_idle()
+        (ok,) = bg.poll()
+        assert ok.shaper.spec["shaper"] == "zv"
+    finally:
+        bg.close()

@@ -163,6 +163,10 @@ def test_describe_is_the_cli_json_of_the_same_design(ros):
                               "--rate-hz", str(RATE), "--json"],
                              check=True, capture_output=True, text=True).stdout
         assert d.pop("enabled") is True
+        assert d.pop("design_source") == "parameters"
+        assert d.pop("modes_in_force") == [{"omega_n": 30.0, "frequency_hz": 30.0 / (2 * math.pi),
+                                            "zeta": 0.02}]
+        assert d.pop("modes_topic")["received"] == 0
         assert d == json.loads(cli)
     finally:
         rig.close()

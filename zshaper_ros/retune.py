@@ -30,10 +30,13 @@ tolerance V, hump count, ZVD order, controller rate) and makes a retune cheap:
 A retune that fails (a rate too low for the modes, a shaper too long)
 raises ValueError with the reason and leaves the retuner as it was.
 :func:`parse_modes` validates a ``modes`` message's data.
+:class:`BackgroundRetuner` runs retunes on a thread of its own, newest
+first, so that a caller with a deadline (a controller tick) never waits.
 """
 from __future__ import annotations
 
 import math
+import threading
 from collections import OrderedDict
 from dataclasses import dataclass, replace
 from typing import Iterable, Sequence
@@ -49,7 +52,8 @@ except ImportError:  # pragma: no cover - older layout
     from .design import (_EIConstraints as EIConstraints, _valid_ei as is_valid,  # noqa
                          _damp as move_with_damping)
 
-__all__ = ["Retuner", "DesignCache", "Family", "parse_modes", "MAX_MODES"]
+__all__ = ["Retuner", "BackgroundRetuner", "Outcome", "DesignCache", "Family", "parse_modes",
+           "MAX_MODES"]
 
 #: Most modes a ``modes`` message may name.
 MAX_MODES = 16
@@ -287,3 +291,119 @@ class Retuner:
             raise RateTooLowError(f"rate_hz {rate:g} is too low for this design "
                                   f"({_describe(shaper)}): {problem}", rate, None)
         return taps, warm
+
+
+# --------------------------------------------------------------------------
+# off the caller's thread
+
+@dataclass(frozen=True)
+class Outcome:
+    """A finished retune: the modes asked for and either the design and
+    its taps or the reason it failed."""
+
+    modes: tuple
+    shaper: Shaper | None = None
+    taps: Taps | None = None
+    error: str | None = None
+
+
+class BackgroundRetuner:
+    """A :class:`Retuner` on a thread of its own: :meth:`submit` hands it
+    modes and returns at once, :meth:`poll` collects what finished.
+
+    Newest wins: modes submitted while earlier ones wait are replaced
+    (counted in :attr:`superseded`), so the thread always works on the
+    latest and its cost is bounded however fast modes arrive.
+    :meth:`reset` (a new family, or modes that no longer apply) discards
+    what is waiting or in flight.  The thread starts with the first
+    :meth:`submit`."""
+
+    def __init__(self, family: Family, cache: DesignCache | None = None) -> None:
+        self._cond = threading.Condition()
+        self._family = family
+        self._cache = cache if cache is not None else DesignCache()
+        self._generation = 0
+        self._request: tuple | None = None      # (generation, family, modes)
+        self._busy = False
+        self._done: list[tuple[int, Outcome]] = []
+        self._stop = False
+        self._thread: threading.Thread | None = None
+        self.superseded = 0
+
+    @property
+    def family(self) -> Family:
+        return self._family
+
+    def submit(self, modes: Sequence[tuple[float, float]]) -> None:
+        """Retune to ``modes`` (already validated by :func:`parse_modes`)."""
+        with self._cond:
+            if self._request is not None:
+                self.superseded += 1
+            self._request = (self._generation, self._family, tuple(modes))
+            if self._thread is None:
+                self._thread = threading.Thread(target=self._run, name="zshaper-retune",
+                                                daemon=True)
+                self._thread.start()
+            self._cond.notify()
+
+    def poll(self) -> list[Outcome]:
+        """The retunes finished since the last call, oldest first (only
+        those submitted since the last :meth:`reset`)."""
+        with self._cond:
+            done, self._done = self._done, []
+            return [o for g, o in done if g == self._generation]
+
+    def reset(self, family: Family | None = None) -> None:
+        """Forget what waits or runs; later submissions use ``family``."""
+        with self._cond:
+            self._generation += 1
+            self._request = None
+            self._done = []
+            if family is not None:
+                self._family = family
+
+    def idle(self) -> bool:
+        """Nothing waiting and nothing running."""
+        with self._cond:
+            return self._request is None and not self._busy
+
+    def wait_idle(self, timeout: float = 10.0) -> bool:
+        """Block until :meth:`idle` (True) or ``timeout`` s passed (False)."""
+        with self._cond:
+            return self._cond.wait_for(lambda: self._request is None and not self._busy,
+                                       timeout)
+
+    def close(self) -> None:
+        with self._cond:
+            self._stop = True
+            self._request = None
+            self._cond.notify_all()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+
+    def _run(self) -> None:
+        retuner: Retuner | None = None
+        while True:
+            with self._cond:
+                self._cond.wait_for(lambda: self._stop or self._request is not None)
+                if self._stop:
+                    return
+                generation, family, modes = self._request
+                self._request = None
+                self._busy = True
+            if retuner is None or retuner.family != family:
+                retuner = Retuner(family, self._cache)
+            try:
+                shaper, taps = retuner.retune(modes)
+                outcome = Outcome(modes, shaper, taps)
+            except (ValueError, ArithmeticError) as exc:
+                outcome = Outcome(modes, error=str(exc))
+            with self._cond:
+                self._busy = False
+                if generation == self._generation:
+                    # keep every failure (each is counted), only the newest success
+                    if outcome.error is None:
+                        self._done = [d for d in self._done if d[1].error is not None]
+                    self._done.append((generation, outcome))
+                    del self._done[:-64]
+                self._cond.notify_all()

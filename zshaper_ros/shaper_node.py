@@ -35,6 +35,23 @@ lengths, a rate too low for the design as :func:`zshaper_ros.realize.realize`
 decides it, a shaper too long for the rate) is refused with the reason in
 the SetParameters result and changes nothing.
 
+Scheduled modes: the node subscribes ``modes`` (std_msgs/msg/Float64MultiArray,
+relative, remappable), ``data = [omega_n_1, zeta_1, omega_n_2, zeta_2, ...]``
+(rad/s).  Each message retunes every stream bumplessly to those modes (the
+same ``shaper``, ``vtol``, ``humps``, ``derivatives``, ``rate_hz``): the
+design and its taps are prepared on a thread of its own
+(:class:`zshaper_ros.retune.BackgroundRetuner`, cheap for modes that change
+a little, newest message first) and switched in at the next tick after they
+are ready, so a message never delays a tick.  Until the first message, and
+after a change of ``omega_n``, ``zeta``, ``extra_omega_n`` or ``extra_zeta``,
+the parameters are the design; a change of the other design parameters while
+modes are scheduled re-designs the scheduled modes with them (refused, with
+the reason, if they cannot be realized).  ``~/describe`` (``design_source``:
+"parameters" or "scheduled", ``modes_in_force``, ``modes_topic`` counts) and
+``/diagnostics`` say which is in force.  A bad message (NaN, odd length, out of range, a rate too
+low for the design) is rejected with the reason (logged, throttled; in
+``/diagnostics``), counted, and changes nothing.
+
 Timing: a timer at ``rate_hz`` on the node clock (``use_sim_time`` works);
 :class:`zshaper_ros.schedule.TickSchedule` turns its callbacks into ticks of
 the output sequence: indexed by time, a late callback advances the filter by
@@ -54,6 +71,8 @@ never reaches the output.
 """
 from __future__ import annotations
 
+import json
+import sys
 from typing import Optional
 
 import numpy as np
@@ -61,17 +80,33 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 
 from diagnostic_msgs.msg import DiagnosticArray
-from std_msgs.msg import Header
+from std_msgs.msg import Float64MultiArray, Header
 from std_srvs.srv import Trigger
 
 from . import ros_common as rc
 from .messages import BadMessage, make_adapter
 from .params import DESIGN_PARAMETERS, SHAPER, STREAM
-from .plan import Plan, design_json, plan_design
+from .limits import OMEGA_N, ZETA
+from .plan import Plan, design_json, plan_design, with_design
+from .retune import BackgroundRetuner, Family, Retuner, parse_modes
 from .schedule import TickSchedule
 from .stream import ShaperStream, SparseTaps
 
-__all__ = ["ShaperNode", "main"]
+__all__ = ["ShaperNode", "MODE_PARAMETERS", "main"]
+
+#: Parameters whose change makes the parameters the design again.
+MODE_PARAMETERS = ("omega_n", "zeta", "extra_omega_n", "extra_zeta")
+
+
+def _family(config: dict) -> Family:
+    return Family(config["shaper"], float(config["vtol"]), int(config["humps"]),
+                  int(config["derivatives"]), float(config["rate_hz"]))
+
+
+def _parameter_modes(config: dict) -> list[tuple[float, float]]:
+    extra_w, extra_z = list(config["extra_omega_n"]), list(config["extra_zeta"])
+    return [(float(config["omega_n"]), float(config["zeta"]))] + [
+        (float(w), float(z)) for w, z in zip(extra_w, extra_z or [0.0] * len(extra_w))]
 
 
 class _Stream:
@@ -131,6 +166,7 @@ class ShaperNode(Node):
         self.streams = [_Stream(self, *spec, qos, self._plan.effective)
                         for spec in self._stream_specs()]
         self._any_stamped = any(s.adapter.stamped for s in self.streams)
+        self._init_modes(qos)
         self.schedule = TickSchedule(self._plan.config["rate_hz"], self._params["catch_up"])
         self._timer = self.create_timer(1.0 / self.schedule.rate_hz, self._on_tick)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
@@ -175,29 +211,120 @@ class ShaperNode(Node):
         changed = {p.name: p.value for p in params if p.name in DESIGN_PARAMETERS}
         if not changed:
             return SetParametersResult(successful=True)
-        config = dict(self._plan.config)
+        config = dict(self._param_plan.config)
         config.update(changed)
         try:
-            self._pending = plan_design(config)
+            param_plan = plan_design(config)
+            in_force, source = param_plan, "parameters"
+            if self._source == "scheduled" and not set(changed) & set(MODE_PARAMETERS):
+                # the scheduled modes stay in force, designed with the new family
+                in_force = self._scheduled_plan(param_plan, self._modes_in_force)
+                source = "scheduled"
         except (ValueError, TypeError) as exc:
             self._pending = None
             self.get_logger().warning(f"refused parameters {sorted(changed)}: {exc}")
             return SetParametersResult(successful=False, reason=str(exc))
+        self._pending = (param_plan, in_force, source)
         return SetParametersResult(successful=True)
 
     def _apply(self, params) -> None:
-        plan, self._pending = self._pending, None
-        if plan is None:
+        pending, self._pending = self._pending, None
+        if pending is None:
             return
-        old, self._plan = self._plan, plan
-        if not np.array_equal(old.effective.dense(), plan.effective.dense()):
-            for s in self.streams:
-                s.core.retune(plan.effective)
+        self._param_plan, plan, source = pending
+        old = self._plan
+        self._switch(plan)
+        self._source = source
+        if source == "parameters":
+            self._modes_in_force = _parameter_modes(plan.config)
+        if source == "parameters" or _family(plan.config) != self._retuner.family:
+            self._retuner.reset(_family(plan.config))
         if old.config["rate_hz"] != plan.config["rate_hz"]:
             self.destroy_timer(self._timer)
             self.schedule.start(plan.config["rate_hz"])
             self._timer = self.create_timer(1.0 / self.schedule.rate_hz, self._on_tick)
         self.get_logger().info(f"re-designed: {self._summary(plan)}")
+
+    def _switch(self, plan: Plan) -> None:
+        """Make ``plan`` the design in force; streams retune from the next tick."""
+        old, self._plan = self._plan, plan
+        if not np.array_equal(old.effective.dense(), plan.effective.dense()):
+            for s in self.streams:
+                s.core.retune(plan.effective)
+
+    # -- scheduled modes ---------------------------------------------------------
+    def _init_modes(self, qos) -> None:
+        self._param_plan = self._plan
+        self._source = "parameters"
+        self._modes_in_force = _parameter_modes(self._plan.config)
+        self.modes_received = 0
+        self.modes_rejected = 0
+        self.modes_applied = 0
+        self._modes_rejected_reported = 0
+        self._modes_reason = ""
+        self._retuner = BackgroundRetuner(_family(self._plan.config))
+        self.modes_sub = self.create_subscription(Float64MultiArray, "modes", self._on_modes,
+                                                  qos)
+
+    def _scheduled_plan(self, param_plan: Plan, modes) -> Plan:
+        shaper, taps = Retuner(_family(param_plan.config)).retune(modes)
+        return with_design(param_plan, shaper, taps)
+
+    def _reject_modes(self, reason: str) -> None:
+        self.modes_rejected += 1
+        self._modes_reason = reason
+        self.get_logger().warning(f"rejected modes ({reason}); {self.modes_rejected} so far",
+                                  throttle_duration_sec=1.0)
+
+    def _on_modes(self, msg) -> None:
+        try:
+            modes = parse_modes(msg.data, OMEGA_N, ZETA)
+            nyquist = 0.5 * self._plan.config["rate_hz"]
+            top = max(w for w, _ in modes) / (2 * np.pi)
+            if top >= nyquist:
+                raise ValueError(f"rate_hz {2 * nyquist:g} is too low for these modes: "
+                                 f"{top:.4g} Hz is at or above the Nyquist frequency "
+                                 f"{nyquist:g} Hz")
+        except (ValueError, TypeError) as exc:
+            self._reject_modes(str(exc))
+            return
+        self.modes_received += 1
+        # the preparing thread must not hold the interpreter for a whole
+        # tick: switch threads at least four times per tick
+        rate = float(self._plan.config["rate_hz"])
+        sys.setswitchinterval(min(sys.getswitchinterval(), max(1e-4, 0.25 / rate)))
+        self._retuner.submit(modes)
+
+    def _take_scheduled(self) -> None:
+        """Switch in the newest scheduled design that is ready (at a tick)."""
+        latest = None
+        for outcome in self._retuner.poll():
+            if outcome.error is not None:
+                self._reject_modes(outcome.error)
+            else:
+                latest = outcome
+        if latest is None:
+            return
+        self._switch(with_design(self._param_plan, latest.shaper, latest.taps))
+        self._source = "scheduled"
+        self._modes_in_force = [tuple(m) for m in latest.modes]
+        self.modes_applied += 1
+
+    def _modes_report(self) -> dict:
+        """``~/describe``'s keys beyond the design's: which design is in force
+        (``design_source``), its modes, and the ``modes`` topic's counts."""
+        return {"design_source": self._source,
+                "modes_in_force": [{"omega_n": w, "frequency_hz": w / (2 * np.pi), "zeta": z}
+                                   for w, z in self._modes_in_force],
+                "modes_topic": {"received": self.modes_received,
+                                "rejected": self.modes_rejected,
+                                "applied": self.modes_applied,
+                                "superseded": self._retuner.superseded,
+                                "last_rejection": self._modes_reason}}
+
+    def destroy_node(self):
+        self._retuner.close()
+        return super().destroy_node()
 
     @staticmethod
     def _summary(plan: Plan) -> str:
@@ -214,6 +341,7 @@ class ShaperNode(Node):
 
     # -- time ------------------------------------------------------------------
     def _on_tick(self) -> None:
+        self._take_scheduled()
         for advance, t_ns in self.schedule.on_time(self.get_clock().now().nanoseconds):
             stamp = rc.stamp(t_ns) if self._any_stamped else None
             for s in self.streams:
@@ -222,7 +350,8 @@ class ShaperNode(Node):
     # -- services ----------------------------------------------------------------
     def _on_describe(self, request, response):
         response.success = True
-        response.message = design_json(self._plan)
+        response.message = json.dumps(dict(json.loads(design_json(self._plan)),
+                                           **self._modes_report()))
         return response
 
     def _on_reset(self, request, response):
@@ -241,15 +370,27 @@ class ShaperNode(Node):
         plan, c = self._plan, self._plan.config
         hw = self.get_fully_qualified_name()
         frozen = max((s.core.frozen_segments for s in self.streams), default=0)
+        report = plan.report_if_made or {}
+        level, message = "ok", self._summary(plan)
+        recent = self.modes_rejected - self._modes_rejected_reported
+        if recent:  # warn while rejections go on
+            level, message = "warn", (f"{recent} rejected modes message(s) since the last "
+                                      f"report ({self.modes_rejected} in all): "
+                                      f"{self._modes_reason}")
+        modes = ", ".join(f"{w / (2 * np.pi):.4g} Hz zeta {z:.4g}"
+                          for w, z in self._modes_in_force)
         statuses = [rc.status(
-            f"{self.get_name()}: design", hw, "ok", self._summary(plan),
+            f"{self.get_name()}: design", hw, level, message,
             {"type": c["shaper"], "enabled": c["enabled"],
+             "design_source": self._source, "modes": modes,
              "duration_s": float(plan.taps.duration),
-             "delay_s": float(plan.report.get("taps_delay_s", 0.0)),
-             "insensitivity": plan.report.get("insensitivity"), "vtol": float(c["vtol"]),
+             "delay_s": float(np.dot(plan.taps.values, plan.taps.times)),
+             "insensitivity": report.get("insensitivity"), "vtol": float(c["vtol"]),
              "rate_hz": float(c["rate_hz"]), "nonzero_taps": len(plan.effective.indices),
              "tick_overruns": self.overruns, "ticks": self.ticks,
-             "retuning_segments": frozen})]
+             "retuning_segments": frozen, "modes_received": self.modes_received,
+             "modes_rejected": self.modes_rejected, "modes_applied": self.modes_applied,
+             "modes_superseded": self._retuner.superseded})]
         for s in self.streams:
             age = ((now.nanoseconds - s.last_input_ns) * 1e-9
                    if s.last_input_ns is not None else float("nan"))
@@ -272,9 +413,11 @@ class ShaperNode(Node):
         """Publish :meth:`diagnostics`; the rejections it reported count as
         reported from now on (a stream warns while rejections go on)."""
         counts = [s.rejected for s in self.streams]
+        modes_rejected = self.modes_rejected
         self._diag_pub.publish(self.diagnostics())
         for s, n in zip(self.streams, counts):
             s.rejected_reported = n
+        self._modes_rejected_reported = modes_rejected
 
 
 def main(args=None) -> int:

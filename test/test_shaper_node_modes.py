@@ -1,0 +1,156 @@
+"""The shaper node's ``modes`` topic in-process, over real topics, ticked by
+a test-published /clock.  Expectations from first principles: the outputs
+are the superposition of plain numpy convolutions (test_stream's reference)
+with the taps the node reports on ``~/describe`` for each retune; the taps
+of a scheduled design are those realize() makes for those modes."""
+import math
+
+import numpy as np
+import pytest
+from std_msgs.msg import Float64MultiArray
+
+from rostest_util import RosHarness, SimClock, reliable_qos
+from test_shaper_node import RATE, Rig, arr, data
+from test_stream import superposed
+from zshaper_ros.design import design_modes
+from zshaper_ros.realize import realize
+
+W = 2 * math.pi
+
+
+@pytest.fixture(scope="module")
+def ros():
+    h = RosHarness("shaper_node_modes_test")
+    h.clock = SimClock(h)
+    yield h
+    h.shutdown()
+
+
+class ModesRig(Rig):
+    """The test rig plus a publisher on the node's ``modes`` topic."""
+
+    def __init__(self, ros, ns, params=None):
+        super().__init__(ros, ns, params)
+        self.modes_pub = ros.node.create_publisher(Float64MultiArray, self.node.modes_sub.topic_name,
+                                                   reliable_qos())
+        ros.wait_for_subscribers(self.modes_pub)
+
+    def schedule(self, modes, accepted=True):
+        """Publish ``modes`` [(omega_n, zeta), ...]; spin until the node took it
+        (accepted: its design is prepared and waits for the next tick) or
+        rejected it."""
+        node = self.node
+        before = (node.modes_received, node.modes_rejected)
+        self.modes_pub.publish(Float64MultiArray(data=[float(v) for m in modes for v in m]))
+        if accepted:
+            self.ros.spin_until(lambda: node.modes_received > before[0]
+                                and node._retuner.idle(), what="modes prepared")
+        else:
+            self.ros.spin_until(lambda: node.modes_rejected > before[1]
+                                or (node.modes_received > before[0] and node._retuner.idle()),
+                                what="modes taken")
+
+
+def ramp(N):
+    n = np.arange(N, dtype=float)
+    return np.stack([np.where(n >= 3, 1.0, 0.0), 0.02 * np.clip(n - 5, 0, 60)], axis=1)
+
+
+def test_each_modes_message_retunes_bumplessly_from_the_next_tick(ros):
+    rig = ModesRig(ros, "/m_bumpless")
+    try:
+        h0 = rig.taps()
+        assert rig.describe()["design_source"] == "parameters"
+        u = ramp(len(h0) + 120)
+        schedule = {10: [(W * 4.5, 0.0)], 11: [(W * 4.7, 0.02)], 25: [(W * 5.0, 0.0)],
+                    26: [(W * 5.2, 0.0), (W * 11.0, 0.05)], 60: [(W * 6.0, 0.0)]}
+        applied = []
+        rig.send(arr(u[0]))
+        for i, x in enumerate(u):
+            if i in schedule:
+                rig.schedule(schedule[i])
+            if i == 0 or np.any(x != u[i - 1]):
+                rig.send(arr(x))
+            rig.tick()
+            if i in schedule:
+                d = rig.describe()
+                assert d["design_source"] == "scheduled"
+                assert [(m["omega_n"], m["zeta"]) for m in d["modes_in_force"]] == schedule[i]
+                applied.append((i, np.array(d["taps"])))
+                want = realize(design_modes("ei", [w for w, _ in schedule[i]],
+                                            [z for _, z in schedule[i]], vtol=0.05, humps=2,
+                                            derivatives=1), RATE)
+                np.testing.assert_allclose(applied[-1][1], want.taps, atol=1e-9)
+        y = data(rig.outs["default"])
+        np.testing.assert_allclose(y, superposed(u, u[0], h0, applied), atol=1e-12)
+        assert np.max(np.abs(np.diff(y, axis=0))) <= np.max(np.abs(np.diff(u, axis=0))) + 1e-12
+        assert rig.node.modes_applied == len(schedule)
+    finally:
+        rig.close()
+
+
+def test_a_change_of_the_mode_parameters_makes_them_the_design_again(ros):
+    rig = ModesRig(ros, "/m_params")
+    try:
+        rig.send(arr([0.0]))
+        rig.tick()
+        rig.schedule([(W * 5.0, 0.0)])
+        rig.tick()
+        assert rig.describe()["design_source"] == "scheduled"
+        # another design parameter: the scheduled modes stay, with 3 humps
+        assert all(r.successful for r in rig.params.set({"humps": 3}))
+        d = rig.describe()
+        assert d["design_source"] == "scheduled" and d["spec"]["humps"] == 3
+        assert d["spec"]["omega_n"] == pytest.approx(W * 5.0)
+        # a mode parameter: the parameters are the design again
+        assert all(r.successful for r in rig.params.set({"omega_n": 30.0}))
+        d = rig.describe()
+        assert d["design_source"] == "parameters"
+        assert d["modes_in_force"] == [{"omega_n": 30.0, "frequency_hz": 30.0 / W, "zeta": 0.0}]
+        assert d["spec"]["omega_n"] == 30.0 and d["spec"]["humps"] == 3
+    finally:
+        rig.close()
+
+
+BAD = [([float("nan"), 0.0], "omega_n"),
+       ([25.0], "pairs"),
+       ([25.0, 0.0, 30.0], "pairs"),
+       ([], "at least one"),
+       ([-3.0, 0.0], "omega_n"),
+       ([25.0, 1.5], "zeta"),
+       ([W * 150.0, 0.0], "Nyquist"),          # above Nyquist at 200 Hz
+       ([W * 90.0, 0.0], "too low")]           # below Nyquist, its upper zero is not
+
+
+def test_a_bad_modes_message_is_rejected_with_a_reason_and_changes_nothing(ros):
+    rig = ModesRig(ros, "/m_bad", params={"diagnostics_period": 3600.0})
+    try:
+        rig.send(arr([1.0]))
+        rig.tick()
+        rig.schedule([(W * 5.0, 0.0)])
+        rig.tick()
+        before = rig.describe()
+        for i, (values, why) in enumerate(BAD, start=1):
+            # rejected on receipt, or (a rate too low for the design) when
+            # its preparation fails, reported at the next tick
+            received = rig.node.modes_received
+            rig.modes_pub.publish(Float64MultiArray(data=values))
+            ros.spin_until(lambda: rig.node.modes_rejected >= i or (
+                rig.node.modes_received > received and rig.node._retuner.idle()),
+                what=f"{values} taken")
+            rig.tick()
+            d = rig.describe()
+            assert d["modes_topic"]["rejected"] == i
+            assert why in d["modes_topic"]["last_rejection"], d["modes_topic"]
+            assert d["taps"] == before["taps"] and d["design_source"] == "scheduled"
+        status = rig.node.diagnostics().status[0]
+        values = {kv.key: kv.value for kv in status.values}
+        assert status.level == status.WARN and "rejected modes" in status.message
+        assert values["design_source"] == "scheduled" and values["modes_rejected"] == str(len(BAD))
+        assert "5 Hz" in values["modes"]
+        # the good data goes on: a good message after the bad ones is taken
+        rig.schedule([(W * 5.5, 0.0)])
+        rig.tick()
+        assert rig.describe()["modes_in_force"][0]["omega_n"] == pytest.approx(W * 5.5)
+    finally:
+        rig.close()
