@@ -472,6 +472,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "(default: two periods of the slowest mode)")
     p.add_argument("--message-type", choices=MESSAGE_TYPES, default="sensor_msgs/msg/JointState",
                    help="message type of the topics (default sensor_msgs/msg/JointState)")
+    s = parser.add_argument_group("schedule (a payload whose mode ramps up; the modes topic)")
+    s.add_argument("--schedule", action="store_true",
+                   help="ramp the plant's mode from the design frequency to --schedule-end-hz "
+                        "and shape it with a fixed design and with the modes topic")
+    s.add_argument("--schedule-end-hz", type=_positive, default=6.0, metavar="HZ",
+                   help="the ramp's end (default %(default)g)")
+    s.add_argument("--schedule-points", type=int, default=9, metavar="N",
+                   help="points of the ramp (default %(default)s)")
     o = parser.add_argument_group("output")
     o.add_argument("--json", action="store_true",
                    help="print one JSON object (rows, design) instead of the table")
@@ -527,6 +535,9 @@ def run_demo(config: DemoConfig, progress: Callable[[str], None] = lambda s: Non
 
 def run(args) -> int:
     """``zshaper demo``: print the sweep's table (or JSON); 0 on success."""
+    if getattr(args, "schedule", False):
+        from .demo_schedule import run as run_schedule
+        return run_schedule(args)
     config = config_from_args(args)
     title = _title(config)
     progress = _progress(args.quiet)
