@@ -15,13 +15,20 @@ Cases (each retune goes through :class:`zshaper_ros.retune.Retuner` and
 * ``three``: 2-hump EI for three damped modes (4, 11 and 23 Hz, zeta 0.02,
   0.05, 0.1), all of them moving a little each time (goal: every retune,
   the worst included, <= 5 ms);
-* ``every tick``: 64 channels paced at 1 kHz in real time for 10 s (2 s
-  with --quick), a retune on every tick (the mode gliding 4 -> 6 Hz and
-  back, so every tick a new design, and its realization) against the same run
-  without retunes: CPU time of this process (goal: ratio <= 1.5) and ticks
-  served before the next one was due (the output rate kept).  Also the same
-  run with the designs made before (only the stream's own cost of a
-  retune on every tick).
+* ``every tick`` (the stream alone): 64 channels paced at 1 kHz in real
+  time for 10 s (2 s with --quick), a retune on every tick (the mode gliding
+  4 -> 6 Hz and back, so every tick a new design, and its realization)
+  against the same run without retunes: CPU time of this process and ticks
+  served before the next one was due.  Also the same run with the designs
+  made before (only the stream's own cost of a retune on every tick).
+* ``node`` (the goal's setting): the shaper node at 1 kHz in a process of
+  its own, 64 channels of input at 100 Hz, for 10 s (3 s with --quick),
+  with a ``modes`` message on every tick (published at 1 kHz by this
+  process, the mode gliding 4 -> 6 Hz and back) against the same node
+  without them: the node process's CPU time (goal: ratio <= 1.5) and its
+  outputs per second (the output rate kept).  Needs ROS; run it where DDS
+  stays on loopback (``python -m benchmarks retune`` does, or
+  ``bash scripts/loopback.sh .venv/bin/python benchmarks/bench_retune.py``).
 
 The machine is shared and noisy: the ratios come from runs made one after
 the other in the same process.  Linear algebra runs on one thread (the
@@ -142,10 +149,124 @@ def every_tick(quick: bool, channels: int = 64) -> dict:
             "met": bool(runs["full"]["cpu_s"] / base <= GOALS["cpu_ratio"])}
 
 
-def run(quick: bool = False) -> dict:
-    """All cases; a JSON-ready dict with ``rows`` (the retune cases) and
-    ``every_tick`` (the paced runs)."""
-    return {"rows": retune_cases(quick), "every_tick": every_tick(quick)}
+WARMUP_S = 1.0
+
+
+def _node_role(seconds: float) -> dict:
+    """Child process: the shaper node at 1 kHz; CPU and outputs over ``seconds``
+    after a warm-up, and what its modes topic saw."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    from zshaper_ros.shaper_node import ShaperNode
+
+    rclpy.init()
+    node = ShaperNode(parameter_overrides=[Parameter("rate_hz", value=RATE)])
+    ex = SingleThreadedExecutor()
+    ex.add_node(node)
+
+    def outputs():
+        return sum(s.published for s in node.streams)
+
+    end = time.monotonic() + WARMUP_S
+    while time.monotonic() < end:
+        ex.spin_once(timeout_sec=0.01)
+    n0, a0, c0, w0 = outputs(), node.modes_applied, time.process_time(), time.monotonic()
+    end = w0 + seconds
+    while time.monotonic() < end:
+        ex.spin_once(timeout_sec=0.01)
+    n1, a1, c1, w1 = outputs(), node.modes_applied, time.process_time(), time.monotonic()
+    out = {"cpu_s": c1 - c0, "wall_s": w1 - w0, "outputs": n1 - n0, "modes_applied": a1 - a0,
+           "modes_received": node.modes_received, "modes_rejected": node.modes_rejected,
+           "superseded": node._retuner.superseded, "overruns": node.overruns}
+    ex.shutdown()
+    node.destroy_node()
+    rclpy.shutdown()
+    return out
+
+
+def _driver(channels: int, stop, send_modes) -> None:
+    """Publish 64 channels on ``input`` at 100 Hz and, while ``send_modes`` is
+    set, a mode gliding 4 -> 6 -> 4 Hz on ``modes`` at 1 kHz."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from std_msgs.msg import Float64MultiArray
+    from zshaper_ros.ros_common import reliable_qos
+
+    ctx = Context()
+    rclpy.init(context=ctx)
+    node = Node("bench_retune_driver", context=ctx)
+    inp = node.create_publisher(Float64MultiArray, "input", reliable_qos())
+    modes = node.create_publisher(Float64MultiArray, "modes", reliable_qos())
+    k = {"input": 0, "modes": 0}
+
+    def publish_input():
+        k["input"] += 1
+        inp.publish(Float64MultiArray(data=[0.001 * k["input"] + i for i in range(channels)]))
+
+    def publish_modes():
+        if send_modes.is_set():
+            k["modes"] += 1
+            f = 4.0 + 2.0 * abs(math.sin(k["modes"] * 1e-3))
+            modes.publish(Float64MultiArray(data=[f * W, 0.0]))
+
+    node.create_timer(0.01, publish_input)
+    node.create_timer(1.0 / RATE, publish_modes)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    while not stop.is_set():
+        ex.spin_once(timeout_sec=0.05)
+    ex.shutdown()
+    node.destroy_node()
+    rclpy.shutdown(context=ctx)
+
+
+def through_the_node(quick: bool, channels: int = 64) -> dict:
+    """The shaper node with a modes message on every tick against without."""
+    import subprocess
+    import sys
+    import threading
+
+    seconds = 3.0 if quick else 10.0
+    stop, send_modes = threading.Event(), threading.Event()
+    driver = threading.Thread(target=_driver, args=(channels, stop, send_modes), daemon=True)
+    driver.start()
+    time.sleep(1.0)
+    runs = {}
+    try:
+        for label in ("none", "every tick"):
+            if label == "every tick":
+                send_modes.set()
+            out = subprocess.run([sys.executable, __file__, "--role", "node", "--seconds",
+                                  str(seconds)], check=True, capture_output=True, text=True,
+                                 timeout=seconds + 60).stdout
+            runs[label] = dict(json.loads(out.strip().splitlines()[-1]), modes=label)
+            send_modes.clear()
+    finally:
+        stop.set()
+        driver.join(timeout=5)
+    for r in runs.values():
+        r["rate_kept"] = r["outputs"] / (r["wall_s"] * RATE)
+    ratio = runs["every tick"]["cpu_s"] / runs["none"]["cpu_s"]
+    return {"channels": channels, "seconds": seconds, "runs": list(runs.values()),
+            "cpu_ratio": ratio, "goal_ratio": GOALS["cpu_ratio"],
+            "met": bool(ratio <= GOALS["cpu_ratio"])}
+
+
+def run(quick: bool = False, node: bool = True) -> dict:
+    """All cases; a JSON-ready dict with ``rows`` (the retune cases),
+    ``every_tick`` (the paced stream runs) and ``node`` (through the shaper
+    node; None when ``node`` is false or ROS is missing)."""
+    result = {"rows": retune_cases(quick), "every_tick": every_tick(quick), "node": None}
+    if node:
+        try:
+            import rclpy  # noqa: F401
+        except ImportError:
+            return result
+        result["node"] = through_the_node(quick)
+    return result
 
 
 def _print(result: dict) -> None:
@@ -164,14 +285,32 @@ def _print(result: dict) -> None:
           f"{e['cpu_ratio_full']:.2f} (goal <= {e['goal_ratio']:g}: {e['met']})")
     print(f"CPU ratio, a retune every tick (designs made before) / none: "
           f"{e['cpu_ratio_designed']:.2f}")
+    n = result.get("node")
+    if n:
+        print(f"\nthe shaper node at 1 kHz, {n['channels']} channels, {n['seconds']:g} s, "
+              f"modes messages at 1 kHz or none:")
+        print(f"{'modes':10s} {'CPU s':>7s} {'% core':>7s} {'rate kept':>9s} {'applied':>8s} "
+              f"{'superseded':>10s} {'overruns':>8s}")
+        for r in n["runs"]:
+            print(f"{r['modes']:10s} {r['cpu_s']:7.3f} {100 * r['cpu_s'] / r['wall_s']:7.1f} "
+                  f"{100 * r['rate_kept']:8.2f}% {r['modes_applied']:8d} {r['superseded']:10d} "
+                  f"{r['overruns']:8d}")
+        print(f"CPU ratio through the node, modes every tick / none: {n['cpu_ratio']:.2f} "
+              f"(goal <= {n['goal_ratio']:g}: {n['met']})")
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--quick", action="store_true", help="fewer retunes, 2 s paced runs")
     p.add_argument("--json", metavar="FILE", help="also write the result as JSON")
+    p.add_argument("--no-node", action="store_true", help="skip the run through the node")
+    p.add_argument("--role", choices=("node",), help=argparse.SUPPRESS)
+    p.add_argument("--seconds", type=float, default=10.0, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
-    result = run(args.quick)
+    if args.role == "node":
+        print(json.dumps(_node_role(args.seconds)), flush=True)
+        return 0
+    result = run(args.quick, node=not args.no_node)
     _print(result)
     if args.json:
         with open(args.json, "w") as f:
