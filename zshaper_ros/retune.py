@@ -46,11 +46,7 @@ import numpy as np
 from .design import (Mode, Shaper, Zero, convolve, design, ei_hump_ratios, identity)
 from .realize import (RateTooLowError, Taps, Warm, _Promise, realize_from)
 
-try:  # the damped-EI refinement's pieces (their own module, or still in design)
-    from .damped_ei import EIConstraints, is_valid, move_with_damping
-except ImportError:  # pragma: no cover - older layout
-    from .design import (_EIConstraints as EIConstraints, _valid_ei as is_valid,  # noqa
-                         _damp as move_with_damping)
+from .damped_ei import EIConstraints, is_valid, move_with_damping
 
 __all__ = ["Retuner", "BackgroundRetuner", "Outcome", "DesignCache", "Family", "parse_modes",
            "MAX_MODES"]
