@@ -14,7 +14,8 @@ import zshaper_ros
 
 #: the thin ROS shell: nodes, message adapters, their helpers, the harness
 #: and the demo that drives them; every other module is core
-ROS_MODULES = {"shaper_node", "plant_node", "messages", "ros_common", "harness", "demo"}
+ROS_MODULES = {"shaper_node", "plant_node", "messages", "ros_common", "harness", "demo",
+               "demo_schedule"}
 MODULES = sorted(m.name for m in pkgutil.iter_modules(zshaper_ros.__path__))
 CORE_MODULES = [m for m in MODULES if m not in ROS_MODULES]
 #: the public functions of these carry examples (numpydoc "Examples")
