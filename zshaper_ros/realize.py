@@ -388,13 +388,15 @@ def design_tolerance(shaper: Shaper) -> float:
     return DEFAULT_VTOL
 
 
-def _band_index(V, count: int, centre: int, level: float) -> tuple[int, int] | None:
+def _band_index(V, count: int, centre: int, level: float,
+                chunk: int = _SCAN_CHUNK) -> tuple[int, int] | None:
     """(lo, hi): the contiguous run of grid indices around ``centre`` where
     ``V(first, n)`` (V at indices first..first+n-1) stays at or under
     ``level``, scanned outward in chunks; None if V(centre) is above it."""
     if V(centre, 1)[0] > level:
         return None
-    hi, chunk = centre, _SCAN_CHUNK
+    first = chunk
+    hi = centre
     while hi + 1 < count:
         n = min(chunk, count - hi - 1)
         out = np.flatnonzero(V(hi + 1, n) > level)
@@ -402,7 +404,7 @@ def _band_index(V, count: int, centre: int, level: float) -> tuple[int, int] | N
             hi += int(out[0])
             break
         hi, chunk = hi + n, 2 * chunk
-    lo, chunk = centre, _SCAN_CHUNK
+    lo, chunk = centre, first
     while lo > 0:
         n = min(chunk, lo)
         out = np.flatnonzero(V(lo - n, n)[::-1] > level)
@@ -429,6 +431,8 @@ class _Promise:
         is) give the same V as the product of theirs, at less cost."""
         vtol = design_tolerance(shaper)
         trains = [(p.amplitudes, p.times) for p in (parts or (shaper,))]
+        # short trains are cheap per point: scan in long chunks (fewer calls)
+        chunk = max(_SCAN_CHUNK, 8192 // max(len(A) for A, _ in trains))
         count = int(round(_BAND_SPAN / _BAND_STEP))
         centre = int(round(1.0 / _BAND_STEP)) - 1            # the ratio 1
         bands = []
@@ -441,7 +445,7 @@ class _Promise:
                     out *= uniform_vibration(A, t, (first + 1) * step, step, n, mode.zeta)
                 return out
 
-            idx = _band_index(V, count, centre, vtol * (1.0 + 1e-9))
+            idx = _band_index(V, count, centre, vtol * (1.0 + 1e-9), chunk)
             if idx is None:
                 continue  # nothing promised at this mode
             lo, hi = idx
