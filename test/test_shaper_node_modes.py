@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 from std_msgs.msg import Float64MultiArray
 
-from rostest_util import RosHarness, SimClock, reliable_qos
+from rostest_util import ClockPublisher, RosHarness
+from zshaper_ros.ros_common import reliable_qos
 from test_shaper_node import RATE, Rig, arr, data
 from test_stream import superposed
 from zshaper_ros.design import design_modes
@@ -21,7 +22,7 @@ W = 2 * math.pi
 @pytest.fixture(scope="module")
 def ros():
     h = RosHarness("shaper_node_modes_test")
-    h.clock = SimClock(h)
+    h.clock = ClockPublisher(h)
     yield h
     h.shutdown()
 

@@ -112,8 +112,7 @@ def ramp(rig: LockstepRig, config: ScheduleConfig,
     """The three moves at every point of the ramp; one row per point."""
     window = config.window()
     pub = rig.driver.create_publisher(Float64MultiArray, "modes", reliable_qos())
-    rig.spin_until(lambda: pub.get_subscription_count() >= 1, 30.0,
-                   "the shaper's modes subscription")
+    rig.ros.wait_for_subscribers(pub, 1, 30.0)
     rows = []
     freqs = config.frequencies()
     for i, f in enumerate(freqs):
