@@ -143,9 +143,14 @@ def rounded_taps(shaper: Shaper, rate_hz: float) -> np.ndarray:
 def split_taps(shaper: Shaper, rate_hz: float) -> np.ndarray:
     """Each impulse split linearly between its two neighbouring ticks
     (the starting point of the projection)."""
-    k, f = _positions(shaper, check_positive_finite("rate_hz", rate_hz))
+    return _split(shaper, check_positive_finite("rate_hz", rate_hz))[0]
+
+
+def _split(shaper: Shaper, rate_hz: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`split_taps` and the tick below each impulse."""
+    k, f = _positions(shaper, rate_hz)
     A = shaper.amplitudes
-    return _dense(np.concatenate((k, k + 1)), np.concatenate((A * (1 - f), A * f)))
+    return _dense(np.concatenate((k, k + 1)), np.concatenate((A * (1 - f), A * f))), k
 
 
 def _mode_rows(s: np.ndarray, t: np.ndarray, t_ref: float) -> np.ndarray:
@@ -266,7 +271,9 @@ def _equality_solve(M, r, C, b):
             z = cho_solve(cf, r, check_finite=False)
             lam = np.linalg.solve(C @ Y, C @ z - b)
             x = z - Y @ lam
-        x = x + C.T @ np.linalg.solve(C @ C.T, b - C @ x)
+        miss = b - C @ x
+        if np.abs(miss).max() > 1e-15:   # meet the equalities to rounding
+            x = x + C.T @ np.linalg.solve(C @ C.T, miss)
     except (LinAlgError, np.linalg.LinAlgError):
         return None
     if not np.isfinite(x).all():
@@ -289,7 +296,10 @@ def _nonneg_qp(M, r, C, b, free=None):
         idx = np.flatnonzero(free)
         if len(idx) == 0:
             return None
-        sol = _equality_solve(M[np.ix_(idx, idx)], r[idx], C[:, idx], b)
+        if len(idx) == n:
+            sol = _equality_solve(M, r, C, b)
+        else:
+            sol = _equality_solve(M[np.ix_(idx, idx)], r[idx], C[:, idx], b)
         if sol is None:
             return None
         xf, lam = sol
@@ -330,10 +340,9 @@ def _project(shaper: Shaper, rate_hz: float, warm: Warm | None = None):
     solution, found by :func:`_nonneg_qp` (from ``warm``'s active set where
     the support has the same size); where that fails, by the null space of
     the equalities and bounded least squares (scipy nnls)."""
-    h0 = split_taps(shaper, rate_hz)
+    h0, k = _split(shaper, rate_hz)
     if not shaper.zeros:
         return h0, None
-    k, _ = _positions(shaper, rate_hz)
     dt = 1.0 / rate_hz
     floor = 1e-2 * float(h0.max())
     best, best_warm = h0, None
