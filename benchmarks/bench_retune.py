@@ -10,8 +10,9 @@ Cases (each retune goes through :class:`zshaper_ros.retune.Retuner` and
 
 * ``omega``: 2-hump EI, the mode gliding 4 -> 6 Hz, a new omega_n each time
   (goal: median <= 0.3 ms);
-* ``zeta``: 2-hump EI at 5 Hz, the damping ratio stepping by 0.01 and back
-  (every value new, goal: median <= 1 ms);
+* ``zeta``: 2-hump EI at 5 Hz, the damping ratio stepping by 0.01 up to 0.3
+  and back down by 0.01 between the values of the way up (every value new,
+  goal: median <= 1 ms);
 * ``three``: 2-hump EI for three damped modes (4, 11 and 23 Hz, zeta 0.02,
   0.05, 0.1), all of them moving a little each time (goal: every retune,
   the worst included, <= 5 ms);
@@ -78,7 +79,8 @@ def _summary(name: str, times: list[float], goal: float, worst: bool = False) ->
     med = statistics.median(times)
     p99 = float(np.percentile(times, 99))
     judged = max(times) if worst else med
-    return {"case": name, "retunes": len(times), "median_ms": 1e3 * med, "p99_ms": 1e3 * p99,
+    return {"case": name, "retunes": len(times), "min_ms": 1e3 * min(times),
+            "median_ms": 1e3 * med, "p99_ms": 1e3 * p99,
             "max_ms": 1e3 * max(times), "goal_ms": 1e3 * goal,
             "judged": "max" if worst else "median", "met": bool(judged <= goal)}
 
@@ -87,7 +89,8 @@ def retune_cases(quick: bool) -> list[dict]:
     n = 200 if quick else 1000
     omega = [[(f * W, 0.0)] for f in np.linspace(4.0, 6.0, n + 1)]
     up = np.round(np.arange(0.0, 0.3001, 0.01), 4)
-    zs = np.concatenate([up, up[::-1][1:]])
+    down = np.round(np.arange(0.295, 0.0, -0.01), 4)     # new values on the way back
+    zs = np.concatenate([up, down])
     zeta = [[(5.0 * W * (1.0 + 1e-4 * i), float(z))] for i, z in enumerate(zs)]
     m = 30 if quick else 100
     three = []
@@ -270,10 +273,11 @@ def run(quick: bool = False, node: bool = True) -> dict:
 
 
 def _print(result: dict) -> None:
-    print(f"{'case':8s} {'retunes':>8s} {'median ms':>10s} {'p99 ms':>8s} {'max ms':>8s} "
-          f"{'goal ms':>8s}  judged  met")
+    print(f"{'case':8s} {'retunes':>8s} {'min ms':>7s} {'median ms':>10s} {'p99 ms':>8s} "
+          f"{'max ms':>8s} {'goal ms':>8s}  judged  met")
     for r in result["rows"]:
-        print(f"{r['case']:8s} {r['retunes']:8d} {r['median_ms']:10.3f} {r['p99_ms']:8.3f} "
+        print(f"{r['case']:8s} {r['retunes']:8d} {r['min_ms']:7.3f} {r['median_ms']:10.3f} "
+              f"{r['p99_ms']:8.3f} "
               f"{r['max_ms']:8.3f} {r['goal_ms']:8.3f}  {r['judged']:6s}  {r['met']}")
     e = result["every_tick"]
     print(f"\n{e['channels']} channels at 1 kHz for {e['seconds']:g} s, paced in real time:")

@@ -141,7 +141,7 @@ def test_background_retuner_newest_wins_and_reports_failures():
         assert bg.wait_idle()
         done = bg.poll()
         assert done and done[-1].modes == ((6.0 * W, 0.0),) and done[-1].error is None
-        assert len(done) + bg.superseded == 50 or len(done) == 1
+        assert len(done) == 1   # only the newest success is kept
         want = realize(design("ei", 6.0 * W, humps=2), 100.0)
         np.testing.assert_allclose(done[-1].taps.taps, want.taps, atol=1e-9)
         bg.submit([(2 * math.pi * 40.0, 0.0)])   # 40 Hz at 100 Hz: above Nyquist

@@ -44,9 +44,9 @@ def start(ns, extra=()):
 
 
 class Remote:
-    def __init__(self, ros, ns):
+    def __init__(self, ros, ns, extra=()):
         self.ros, self.ns = ros, ns
-        self.proc = start(ns)
+        self.proc = start(ns, extra)
         self.clock = ClockPublisher(ros)
         self.pub = ros.node.create_publisher(Float64MultiArray, f"{ns}/raw_setpoint",
                                              reliable_qos(TEST_DEPTH))
@@ -142,3 +142,56 @@ def test_sigterm_stops_cleanly_and_bad_configuration_exits_nonzero(ros):
     code, out, err = stop_process(bad)
     assert code != 0
     assert "shaper must be one of" in out + err
+
+
+def test_installed_executable_follows_a_remapped_modes_topic(ros):
+    """``-r modes:=...``: a scheduled mode retunes the process bumplessly (the
+    superposition, switched at the first tick its design was ready for); a
+    bad message is rejected with its reason and changes nothing."""
+    from zshaper_ros.design import design
+    from zshaper_ros.realize import realize
+    ns = "/proc_modes"
+    r = Remote(ros, ns, ["-r", "modes:=payload_modes"])
+    modes_pub = ros.node.create_publisher(Float64MultiArray, f"{ns}/payload_modes",
+                                          reliable_qos(TEST_DEPTH))
+    try:
+        ros.wait_for_subscribers(modes_pub, timeout=30)
+
+        def describe():
+            return json.loads(ros.call(r.describe_client, Trigger.Request()).message)
+
+        h0 = r.taps()
+        w = 2 * math.pi * 5.5
+        N = len(h0) + 200
+        u = np.zeros((N, 1))
+        u[5:] = 1.0
+        u[30:] = 0.2
+        applied = []
+        r.send(u[0])
+        for i in range(N):
+            if i in (5, 30):
+                r.send(u[i])
+            if i == 20:
+                modes_pub.publish(Float64MultiArray(data=[w, 0.0]))
+            r.tick()
+            if i >= 20 and not applied:
+                d = describe()
+                if d["design_source"] == "scheduled":
+                    applied.append((i, np.array(d["taps"])))
+            if i == 20 + N // 4:
+                assert applied, "the scheduled mode was never switched in"
+        i, taps = applied[0]
+        np.testing.assert_allclose(taps, realize(design("ei", w, humps=2), 500.0).taps,
+                                   atol=1e-9)
+        y = np.array([list(m.data) for m in r.out.messages])
+        np.testing.assert_allclose(y, superposed(u, u[0], h0, applied), atol=1e-12)
+        modes_pub.publish(Float64MultiArray(data=[w, float("nan")]))
+        ros.spin_until(lambda: describe()["modes_topic"]["rejected"] == 1, 20,
+                       "the bad modes message rejected")
+        d = describe()
+        assert "zeta" in d["modes_topic"]["last_rejection"]
+        assert d["taps"] == taps.tolist() and d["modes_in_force"][0]["omega_n"] == w
+    finally:
+        ros.node.destroy_publisher(modes_pub)
+        code, out, err = r.close()
+    assert code == 0, err
