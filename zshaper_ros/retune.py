@@ -394,6 +394,8 @@ class BackgroundRetuner:
                 outcome = Outcome(modes, shaper, taps)
             except (ValueError, ArithmeticError) as exc:
                 outcome = Outcome(modes, error=str(exc))
+            except Exception as exc:  # never let the thread die: report it as a failure
+                outcome = Outcome(modes, error=f"could not design these modes: {exc!r}")
             with self._cond:
                 self._busy = False
                 if generation == self._generation:
