@@ -433,6 +433,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "(default: two periods of the slowest mode)")
     p.add_argument("--message-type", choices=MESSAGE_TYPES, default="sensor_msgs/msg/JointState",
                    help="message type of the topics (default sensor_msgs/msg/JointState)")
+    p.add_argument("--trajectory", action="store_true",
+                   help="instead of the sweep: a planner-like joint trajectory (cubic, six "
+                        "joints) through the node's trajectory stream into the plant at the "
+                        "first stiffness, unshaped vs shaped residual per joint")
     s = parser.add_argument_group("schedule (a payload whose mode ramps up; the modes topic)")
     s.add_argument("--schedule", action="store_true",
                    help="ramp the plant's mode from the design frequency to --schedule-end-hz "
@@ -502,6 +506,11 @@ def run(args) -> int:
     config = config_from_args(args)
     title = _title(config)
     progress = _progress(args.quiet)
+    if args.trajectory:
+        config.validate()
+        ensure_loopback_env()
+        from .demo_trajectory import run as run_trajectory
+        return run_trajectory(args, config, title, progress)
     t0 = time.monotonic()
     rows, design = run_demo(config, progress)
     wall = time.monotonic() - t0
