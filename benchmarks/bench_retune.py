@@ -63,25 +63,28 @@ def _retune_times(modes_seq, channels: int = 6) -> list[float]:
     u = np.zeros(channels)
     stream.set_input(u)
     stream.tick()
-    out = []
+    out, cpu = [], []
     for modes in modes_seq[1:]:
-        t0 = time.perf_counter()
+        c0, t0 = time.thread_time(), time.perf_counter()
         _, taps = retuner.retune(modes)
         stream.retune(SparseTaps(taps))
         out.append(time.perf_counter() - t0)
+        cpu.append(time.thread_time() - c0)
         u += 1e-3
         stream.set_input(u)
         stream.tick()
-    return out
+    return out, cpu
 
 
-def _summary(name: str, times: list[float], goal: float, worst: bool = False) -> dict:
+def _summary(name: str, measured, goal: float, worst: bool = False) -> dict:
+    times, cpu = measured
     med = statistics.median(times)
     p99 = float(np.percentile(times, 99))
     judged = max(times) if worst else med
     return {"case": name, "retunes": len(times), "min_ms": 1e3 * min(times),
             "median_ms": 1e3 * med, "p99_ms": 1e3 * p99,
-            "max_ms": 1e3 * max(times), "goal_ms": 1e3 * goal,
+            "max_ms": 1e3 * max(times), "cpu_median_ms": 1e3 * statistics.median(cpu),
+            "cpu_max_ms": 1e3 * max(cpu), "goal_ms": 1e3 * goal,
             "judged": "max" if worst else "median", "met": bool(judged <= goal)}
 
 
@@ -273,12 +276,14 @@ def run(quick: bool = False, node: bool = True) -> dict:
 
 
 def _print(result: dict) -> None:
+    print("wall time of each retune (CPU time of the thread in the last two columns):")
     print(f"{'case':8s} {'retunes':>8s} {'min ms':>7s} {'median ms':>10s} {'p99 ms':>8s} "
-          f"{'max ms':>8s} {'goal ms':>8s}  judged  met")
+          f"{'max ms':>8s} {'goal ms':>8s}  judged  met    {'CPU med':>8s} {'CPU max':>8s}")
     for r in result["rows"]:
         print(f"{r['case']:8s} {r['retunes']:8d} {r['min_ms']:7.3f} {r['median_ms']:10.3f} "
               f"{r['p99_ms']:8.3f} "
-              f"{r['max_ms']:8.3f} {r['goal_ms']:8.3f}  {r['judged']:6s}  {r['met']}")
+              f"{r['max_ms']:8.3f} {r['goal_ms']:8.3f}  {r['judged']:6s}  {str(r['met']):5s}  "
+              f"{r['cpu_median_ms']:8.3f} {r['cpu_max_ms']:8.3f}")
     e = result["every_tick"]
     print(f"\n{e['channels']} channels at 1 kHz for {e['seconds']:g} s, paced in real time:")
     print(f"{'retunes':10s} {'CPU s':>7s} {'us/tick':>8s} {'late ticks':>10s} {'kept':>7s}")

@@ -35,6 +35,7 @@ first, so that a caller with a deadline (a controller tick) never waits.
 """
 from __future__ import annotations
 
+import bisect
 import math
 import threading
 from collections import OrderedDict
@@ -118,6 +119,8 @@ class DesignCache:
     def __init__(self, size: int = 256) -> None:
         self.size = int(size)
         self._items: OrderedDict[tuple, _Normalized] = OrderedDict()
+        # continuation seeds by family (type, V, humps, derivatives): sorted zetas
+        self._seeds: dict[tuple, list[float]] = {}
         self.hits = self.misses = self.continued = 0
 
     def __len__(self) -> int:
@@ -138,8 +141,12 @@ class DesignCache:
         if made is None:
             made = self._from_scratch(key)
         self._items[key] = made
+        if made.seed is not None:
+            bisect.insort(self._seeds.setdefault((key[0],) + key[2:], []), key[1])
         while len(self._items) > self.size:
-            self._items.popitem(last=False)
+            old, gone = self._items.popitem(last=False)
+            if gone.seed is not None:
+                self._seeds[(old[0],) + old[2:]].remove(old[1])
         return made
 
     def _from_scratch(self, key) -> _Normalized:
@@ -163,15 +170,18 @@ class DesignCache:
     def _continue(self, key) -> _Normalized | None:
         """Newton from the nearest cached damping ratio of the same EI."""
         shaper, zeta, vtol, humps, derivatives = key
-        near = [(abs(k[1] - zeta), v) for k, v in self._items.items()
-                if k[0] == shaper and k[2:] == key[2:] and v.seed is not None]
-        if not near:
+        zetas = self._seeds.get((shaper,) + key[2:], [])
+        i = bisect.bisect_left(zetas, zeta)
+        near = sorted(zetas[max(0, i - 2):i + 2], key=lambda z: abs(z - zeta))[:2]
+        if not near or abs(near[0] - zeta) > CONTINUATION_REACH:
             return None
-        gap, start = min(near, key=lambda p: p[0])
-        if gap > CONTINUATION_REACH:
-            return None
+        seed_of = [self._items[(shaper, z) + key[2:]].seed for z in near]
+        y = seed_of[0]
+        if len(near) == 2 and abs(near[1] - zeta) <= CONTINUATION_REACH:
+            # the secant through the two nearest solutions predicts better
+            y = y + (y - seed_of[1]) * ((zeta - near[0]) / (near[0] - near[1]))
         problem = EIConstraints(humps, zeta, vtol)
-        A0, t0, z0, h0 = problem.unpack(start.seed)
+        A0, t0, z0, h0 = problem.unpack(y)
         with np.errstate(all="ignore"):
             x, _ = problem.newton(problem.pack(*move_with_damping(A0, t0, 0.0, zeta), z0, h0),
                                   CONTINUATION_BUDGET)
