@@ -55,6 +55,16 @@ class SparseTaps:
     __slots__ = ("indices", "values", "length", "total", "_dense", "_tail")
 
     def __init__(self, taps) -> None:
+        if hasattr(taps, "indices") and hasattr(taps, "values") and hasattr(taps, "taps"):
+            # a realization already knows its nonzero taps
+            idx = np.asarray(taps.indices, dtype=np.intp)
+            vals = np.asarray(taps.values, dtype=np.float64)
+            if len(idx) and np.isfinite(vals).all():
+                self.indices, self.values = idx, vals.copy()
+                self.length = int(idx[-1]) + 1
+                self.total = float(vals.sum())
+                self._dense = self._tail = None
+                return
         dense = np.asarray(getattr(taps, "taps", taps), dtype=np.float64).ravel()
         if dense.size == 0 or not np.isfinite(dense).all():
             raise ValueError("taps must be a nonempty finite sequence")
