@@ -158,3 +158,22 @@ def test_background_retuner_newest_wins_and_reports_failures():
         assert ok.shaper.spec["shaper"] == "zv"
     finally:
         bg.close()
+
+
+def test_a_refused_parameter_rate_answers_at_once_with_a_bracket():
+    """A mode far above the rate: finding the lowest rate that works would
+    take thousands of realizations, so the plan brackets it (above twice the
+    highest zero, at most the 8x ceiling, which works) instead of searching."""
+    from zshaper_ros.params import SHAPER_DEFAULTS
+    from zshaper_ros.plan import plan_design
+    with pytest.raises(RateTooLowError) as err:
+        plan_design({**SHAPER_DEFAULTS, "omega_n": 5.0e3, "rate_hz": 500.0})
+    msg = str(err.value)
+    assert "lowest rate that works is above" in msg and err.value.lowest_rate_hz is None
+    s = design("ei", 5.0e3, humps=2)
+    top_zero = max(z.frequency_hz for z in s.zeros)
+    ceiling = math.ceil(8 * 5.0e3 / (2 * math.pi))
+    assert f"{2 * top_zero:.6g} Hz" in msg and f"at most {ceiling:g} Hz" in msg
+    realize(s, float(ceiling))                 # the ceiling named works
+    with pytest.raises(RateTooLowError):      # and below the floor named nothing can
+        realize(s, math.floor(2 * top_zero))

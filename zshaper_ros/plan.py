@@ -18,7 +18,7 @@ from functools import cached_property
 
 from .design import Shaper, design_modes
 from .params import DESIGN_PARAMETERS, SHAPER, table_by_name
-from .realize import Taps, realize
+from .realize import Taps, realize_from
 from .report import design_report
 from .stream import SparseTaps
 
@@ -26,6 +26,8 @@ __all__ = ["Plan", "plan_design", "design_json", "with_design", "MAX_TAPS"]
 
 #: Longest tap sequence accepted (ring buffer rows).
 MAX_TAPS = 1 << 20
+#: Most realizations a refused rate may take to name the lowest rate that works.
+LOWEST_RATE_SEARCH = 200
 
 _TABLE = table_by_name(SHAPER)
 
@@ -74,7 +76,9 @@ def plan_design(config: dict) -> Plan:
     if n_taps > MAX_TAPS:
         raise ValueError(f"the shaper lasts {shaper.duration:.4g} s, {n_taps} taps at rate_hz "
                          f"{rate:g} Hz (at most {MAX_TAPS}): raise omega_n or lower rate_hz")
-    taps = realize(shaper, rate)
+    # a refusal answers at once: the lowest rate is searched for only where
+    # that takes few realizations, else bracketed
+    taps = realize_from(shaper, rate, search_limit=LOWEST_RATE_SEARCH)[0]
     active = c["enabled"] and c["shaper"] != "none"
     effective = SparseTaps(taps) if active else SparseTaps.identity()
     return Plan(c, shaper, taps, effective)

@@ -596,17 +596,34 @@ def realize(shaper: Shaper, rate_hz: float) -> Taps:
 
 
 def realize_from(shaper: Shaper, rate_hz: float, warm: Warm | None = None,
-                 promise: _Promise | None = None) -> tuple[Taps, Warm | None]:
+                 promise: _Promise | None = None,
+                 search_limit: int | None = None) -> tuple[Taps, Warm | None]:
     """:func:`realize`, started from ``warm`` (the :class:`Warm` a previous
     realization returned) and judged against ``promise`` (precomputed by
     the caller, e.g. rescaled from a design of the same family); returns
     the taps and the warm start for the next call.  The taps are the same
-    whatever the start (the projection has one solution)."""
+    whatever the start (the projection has one solution).
+
+    ``search_limit``: when the rate is refused and finding the lowest rate
+    that works would take more than this many realizations (one per whole
+    Hz between the rate and :data:`SAFE_RATIO` times the highest mode), the
+    error brackets it instead (above twice the highest zero, at most the
+    ceiling if that works) and its ``lowest_rate_hz`` is None: a caller with
+    a deadline answers at once."""
     rate = check_positive_finite("rate_hz", rate_hz)
     promise = promise or _Promise.of(shaper)
     taps, problem, warm = _attempt(shaper, rate, promise, warm)
     if problem is None:
         return taps, warm
+    top = max(math.ceil(SAFE_RATIO * _highest_mode_hz(shaper)), math.floor(rate) + 1, 1)
+    if search_limit is not None and top - rate > search_limit:
+        floor_hz = 2.0 * max([z.frequency_hz for z in shaper.zeros]
+                             + [_highest_mode_hz(shaper)])
+        where = f"the lowest rate that works is above {floor_hz:.6g} Hz (twice its highest zero)"
+        if _attempt(shaper, top, promise)[1] is None:
+            where += f" and at most {top:g} Hz"
+        raise RateTooLowError(f"rate_hz {rate:g} is too low for this design "
+                              f"({_describe(shaper)}): {where} ({problem})", rate, None)
     low = lowest_rate(shaper, above=rate, _promise=promise)
     where = (f"the lowest rate that works is {low:g} Hz" if low is not None
              else "no rate up to 64 times its highest mode frequency works")
