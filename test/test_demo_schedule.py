@@ -16,7 +16,6 @@ import json
 import math
 import subprocess
 
-import numpy as np
 import pytest
 
 from rostest_util import executable_path
