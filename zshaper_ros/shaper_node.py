@@ -102,8 +102,8 @@ from . import ros_common as rc
 from .design import identity
 from .messages import (TRAJECTORY_TYPE, BadMessage, make_adapter, normalize_type_name,
                        trajectory_from_msg, trajectory_to_msg)
-from .params import DESIGN_PARAMETERS, SHAPER, STREAM
 from .limits import OMEGA_N, ZETA
+from .params import DESIGN_PARAMETERS, SHAPER, STREAM, table_by_name
 from .plan import Plan, design_json, plan_design, with_design
 from .retune import BackgroundRetuner, Family, Retuner, parse_modes
 from .schedule import TickSchedule
@@ -125,6 +125,8 @@ def _parameter_modes(config: dict) -> list[tuple[float, float]]:
     extra_w, extra_z = list(config["extra_omega_n"]), list(config["extra_zeta"])
     return [(float(config["omega_n"]), float(config["zeta"]))] + [
         (float(w), float(z)) for w, z in zip(extra_w, extra_z or [0.0] * len(extra_w))]
+
+_TABLE = table_by_name(SHAPER)
 
 
 class _Stream:
@@ -279,7 +281,8 @@ class ShaperNode(Node):
         self._any_stamped = any(s.stamped for s in self.streams)
         self._init_modes(qos)
         self.schedule = TickSchedule(self._plan.config["rate_hz"], self._params["catch_up"])
-        self._timer = self.create_timer(1.0 / self.schedule.rate_hz, self._on_tick)
+        self._timer = None
+        self._start_timer()
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._diag_timer = self.create_timer(self._params["diagnostics_period"],
                                              self.publish_diagnostics,
@@ -319,15 +322,28 @@ class ShaperNode(Node):
         return specs
 
     def _validate(self, params) -> SetParametersResult:
+        """Plan the design the change stands for (applied by :meth:`_apply`
+        once the set succeeded); values the design already has plan nothing
+        (loading a saved file into a node that has it is cheap), except that
+        a mode parameter given while modes are scheduled makes the
+        parameters the design again."""
+        self._pending = None
         changed = {p.name: p.value for p in params if p.name in DESIGN_PARAMETERS}
         if not changed:
             return SetParametersResult(successful=True)
         config = dict(self._param_plan.config)
-        config.update(changed)
         try:
+            config.update({n: _TABLE[n].check(v) for n, v in changed.items()})
+            back = self._source == "scheduled" and bool(set(changed) & set(MODE_PARAMETERS))
+            if config == self._param_plan.config:
+                if not back:
+                    return SetParametersResult(successful=True)
+                # the mode parameters given again: they are the design again
+                self._pending = (self._param_plan, self._param_plan, "parameters")
+                return SetParametersResult(successful=True)
             param_plan = plan_design(config)
             in_force, source = param_plan, "parameters"
-            if self._source == "scheduled" and not set(changed) & set(MODE_PARAMETERS):
+            if self._source == "scheduled" and not back:
                 # the scheduled modes stay in force, designed with the new family
                 in_force = self._scheduled_plan(param_plan, self._modes_in_force)
                 source = "scheduled"
@@ -351,9 +367,7 @@ class ShaperNode(Node):
         if source == "parameters" or _family(plan.config) != self._retuner.family:
             self._retuner.reset(_family(plan.config))
         if old.config["rate_hz"] != plan.config["rate_hz"]:
-            self.destroy_timer(self._timer)
-            self.schedule.start(plan.config["rate_hz"])
-            self._timer = self.create_timer(1.0 / self.schedule.rate_hz, self._on_tick)
+            self._start_timer()
         self.get_logger().info(f"re-designed: {self._summary(plan)}")
 
     def _switch(self, plan: Plan) -> None:
@@ -451,6 +465,13 @@ class ShaperNode(Node):
         return self._plan
 
     # -- time ------------------------------------------------------------------
+    def _start_timer(self) -> None:
+        """The timer at the planned rate, on a new timeline of the schedule."""
+        if self._timer is not None:
+            self.destroy_timer(self._timer)
+        self.schedule.start(self._plan.config["rate_hz"])
+        self._timer = self.create_timer(1.0 / self.schedule.rate_hz, self._on_tick)
+
     def _on_tick(self) -> None:
         self._take_scheduled()
         for advance, t_ns in self.schedule.on_time(self.get_clock().now().nanoseconds):
