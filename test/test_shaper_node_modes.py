@@ -109,6 +109,14 @@ def test_a_change_of_the_mode_parameters_makes_them_the_design_again(ros):
         assert d["design_source"] == "parameters"
         assert d["modes_in_force"] == [{"omega_n": 30.0, "frequency_hz": 30.0 / W, "zeta": 0.0}]
         assert d["spec"]["omega_n"] == 30.0 and d["spec"]["humps"] == 3
+        # scheduled again, then the same omega_n given again: the parameters are
+        # the design again (a set of unchanged values otherwise plans nothing)
+        rig.schedule([(W * 5.0, 0.0)])
+        rig.tick()
+        assert rig.describe()["design_source"] == "scheduled"
+        assert all(r.successful for r in rig.params.set({"omega_n": 30.0}))
+        d = rig.describe()
+        assert d["design_source"] == "parameters" and d["spec"]["omega_n"] == 30.0
     finally:
         rig.close()
 
