@@ -48,9 +48,9 @@ the parameters are the design; a change of the other design parameters while
 modes are scheduled re-designs the scheduled modes with them (refused, with
 the reason, if they cannot be realized).  ``~/describe`` (``design_source``:
 "parameters" or "scheduled", ``modes_in_force``, ``modes_topic`` counts) and
-``/diagnostics`` say which is in force.  A bad message (NaN, odd length, out of range, a rate too
-low for the design) is rejected with the reason (logged, throttled; in
-``/diagnostics``), counted, and changes nothing.
+``/diagnostics`` say which is in force.  A bad message (NaN, odd length, out
+of range, a rate too low for the design) is rejected with the reason
+(logged, throttled; in ``/diagnostics``), counted, and changes nothing.
 
 Timing: a timer at ``rate_hz`` on the node clock (``use_sim_time`` works);
 :class:`zshaper_ros.schedule.TickSchedule` turns its callbacks into ticks of
