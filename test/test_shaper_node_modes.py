@@ -32,8 +32,8 @@ class ModesRig(Rig):
 
     def __init__(self, ros, ns, params=None):
         super().__init__(ros, ns, params)
-        self.modes_pub = ros.node.create_publisher(Float64MultiArray, self.node.modes_sub.topic_name,
-                                                   reliable_qos())
+        self.modes_pub = ros.node.create_publisher(
+            Float64MultiArray, self.node.modes_sub.topic_name, reliable_qos())
         ros.wait_for_subscribers(self.modes_pub)
 
     def schedule(self, modes, accepted=True):
