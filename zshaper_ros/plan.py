@@ -14,17 +14,20 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 from .design import Shaper, design_modes
 from .params import DESIGN_PARAMETERS, SHAPER, table_by_name
-from .realize import Taps, realize
+from .realize import Taps, realize_from
 from .report import design_report
 from .stream import SparseTaps
 
-__all__ = ["Plan", "plan_design", "design_json", "MAX_TAPS"]
+__all__ = ["Plan", "plan_design", "design_json", "with_design", "MAX_TAPS"]
 
 #: Longest tap sequence accepted (ring buffer rows).
 MAX_TAPS = 1 << 20
+#: Most realizations a refused rate may take to name the lowest rate that works.
+LOWEST_RATE_SEARCH = 200
 
 _TABLE = table_by_name(SHAPER)
 
@@ -38,19 +41,25 @@ class Plan:
     taps: Taps
     #: what the streams apply: the realized taps, or [1] when disabled/none
     effective: SparseTaps
-    #: :func:`zshaper_ros.report.design_report` of the design and its taps
-    report: dict
+
+    @cached_property
+    def report(self) -> dict:
+        """:func:`zshaper_ros.report.design_report` of the design and its
+        taps, made when first asked for (not on the way to the streams)."""
+        return design_report(self.shaper, self.taps)
+
+    @property
+    def report_if_made(self) -> dict | None:
+        """:attr:`report` if it was made already, else None (never makes it)."""
+        return self.__dict__.get("report")
 
 
-def plan_design(config: dict, find_lowest: bool = True) -> Plan:
+def plan_design(config: dict) -> Plan:
     """Validate a full set of design parameters and design it.
 
     ``config`` holds every name of :data:`~zshaper_ros.params.DESIGN_PARAMETERS`
     (other keys are ignored).  ValueError naming the parameter and the
-    reason otherwise.  ``find_lowest``: a rate too low for the design is
-    refused naming the lowest rate that works (a search that can take
-    seconds); False names only what fails at this rate
-    (:func:`zshaper_ros.realize.realize`), for a node between two ticks."""
+    reason otherwise."""
     missing = [n for n in DESIGN_PARAMETERS if n not in config]
     if missing:
         raise ValueError(f"missing design parameters: {', '.join(missing)}")
@@ -67,10 +76,21 @@ def plan_design(config: dict, find_lowest: bool = True) -> Plan:
     if n_taps > MAX_TAPS:
         raise ValueError(f"the shaper lasts {shaper.duration:.4g} s, {n_taps} taps at rate_hz "
                          f"{rate:g} Hz (at most {MAX_TAPS}): raise omega_n or lower rate_hz")
-    taps = realize(shaper, rate, find_lowest=find_lowest)
+    # a refusal answers at once: the lowest rate is searched for only where
+    # that takes few realizations, else bracketed
+    taps = realize_from(shaper, rate, search_limit=LOWEST_RATE_SEARCH)[0]
     active = c["enabled"] and c["shaper"] != "none"
     effective = SparseTaps(taps) if active else SparseTaps.identity()
-    return Plan(c, shaper, taps, effective, design_report(shaper, taps))
+    return Plan(c, shaper, taps, effective)
+
+
+def with_design(plan: Plan, shaper: Shaper, taps: Taps) -> Plan:
+    """``plan``'s parameters with another design in force (a scheduled one:
+    the same family, other modes); ``enabled`` still decides what the
+    streams apply."""
+    c = plan.config
+    active = c["enabled"] and c["shaper"] != "none"
+    return Plan(c, shaper, taps, SparseTaps(taps) if active else SparseTaps.identity())
 
 
 def design_json(plan: Plan) -> str:

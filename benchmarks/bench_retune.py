@@ -1,0 +1,331 @@
+"""Cost of retunes at 1 kHz: design + realization + switch, and a stream of
+64 channels retuned on every tick against the same stream without retunes.
+
+Run:  .venv/bin/python benchmarks/bench_retune.py [--quick] [--json FILE]
+(or ``python -m benchmarks retune``).
+
+Cases (each retune goes through :class:`zshaper_ros.retune.Retuner` and
+:meth:`zshaper_ros.stream.ShaperStream.retune`, as the shaper node's
+``modes`` topic does; a stream of 6 channels):
+
+* ``omega``: 2-hump EI, the mode gliding 4 -> 6 Hz, a new omega_n each time
+  (goal: median <= 0.3 ms);
+* ``zeta``: 2-hump EI at 5 Hz, the damping ratio stepping by 0.01 up to 0.3
+  and back down by 0.01 between the values of the way up (every value new,
+  goal: median <= 1 ms);
+* ``three``: 2-hump EI for three damped modes (4, 11 and 23 Hz, zeta 0.02,
+  0.05, 0.1), all of them moving a little each time (goal: every retune,
+  the worst included, <= 5 ms);
+* ``every tick`` (the stream alone): 64 channels paced at 1 kHz in real
+  time for 10 s (2 s with --quick), a retune on every tick (the mode gliding
+  4 -> 6 Hz and back, so every tick a new design, and its realization)
+  against the same run without retunes: CPU time of this process and ticks
+  served before the next one was due.  Also the same run with the designs
+  made before (only the stream's own cost of a retune on every tick).
+* ``node`` (the goal's setting): the shaper node at 1 kHz in a process of
+  its own, 64 channels of input at 100 Hz, for 10 s (3 s with --quick),
+  with a ``modes`` message on every tick (published at 1 kHz by this
+  process, the mode gliding 4 -> 6 Hz and back) against the same node
+  without them: the node process's CPU time (goal: ratio <= 1.5) and its
+  outputs per second (the output rate kept).  Needs ROS; run it where DDS
+  stays on loopback (``python -m benchmarks retune`` does, or
+  ``bash scripts/loopback.sh .venv/bin/python benchmarks/bench_retune.py``).
+
+The machine is shared and noisy: the ratios come from runs made one after
+the other in the same process.  Linear algebra runs on one thread (the
+package sets ``OPENBLAS_NUM_THREADS=1`` unless set: on a loaded 2-core
+machine, threaded small solves were 5-10 times slower).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import statistics
+import time
+
+import zshaper_ros  # noqa: F401  (first: its BLAS thread setting precedes numpy)
+import numpy as np  # noqa: E402
+
+from zshaper_ros.retune import Family, Retuner  # noqa: E402
+from zshaper_ros.stream import ShaperStream, SparseTaps  # noqa: E402
+
+RATE = 1000.0
+W = 2.0 * math.pi
+GOALS = {"omega": 0.3e-3, "zeta": 1.0e-3, "three": 5.0e-3, "cpu_ratio": 1.5}
+
+
+def _retune_times(modes_seq, channels: int = 6) -> list[float]:
+    """Seconds of each retune (design + realization + switch) along ``modes_seq``."""
+    retuner = Retuner(Family("ei", 0.05, 2, 1, RATE))
+    shaper, taps = retuner.retune(modes_seq[0])
+    stream = ShaperStream(SparseTaps(taps))
+    u = np.zeros(channels)
+    stream.set_input(u)
+    stream.tick()
+    out, cpu = [], []
+    for modes in modes_seq[1:]:
+        c0, t0 = time.thread_time(), time.perf_counter()
+        _, taps = retuner.retune(modes)
+        stream.retune(SparseTaps(taps))
+        out.append(time.perf_counter() - t0)
+        cpu.append(time.thread_time() - c0)
+        u += 1e-3
+        stream.set_input(u)
+        stream.tick()
+    return out, cpu
+
+
+def _summary(name: str, measured, goal: float, worst: bool = False) -> dict:
+    times, cpu = measured
+    med = statistics.median(times)
+    p99 = float(np.percentile(times, 99))
+    judged = max(times) if worst else med
+    return {"case": name, "retunes": len(times), "min_ms": 1e3 * min(times),
+            "median_ms": 1e3 * med, "p99_ms": 1e3 * p99,
+            "max_ms": 1e3 * max(times), "cpu_median_ms": 1e3 * statistics.median(cpu),
+            "cpu_max_ms": 1e3 * max(cpu), "goal_ms": 1e3 * goal,
+            "judged": "max" if worst else "median", "met": bool(judged <= goal)}
+
+
+def retune_cases(quick: bool) -> list[dict]:
+    n = 200 if quick else 1000
+    omega = [[(f * W, 0.0)] for f in np.linspace(4.0, 6.0, n + 1)]
+    up = np.round(np.arange(0.0, 0.3001, 0.01), 4)
+    down = np.round(np.arange(0.295, 0.0, -0.01), 4)     # new values on the way back
+    zs = np.concatenate([up, down])
+    zeta = [[(5.0 * W * (1.0 + 1e-4 * i), float(z))] for i, z in enumerate(zs)]
+    m = 30 if quick else 100
+    three = []
+    for i in range(m + 1):
+        s = 1.0 + 0.2 * i / m
+        three.append([(4 * W * s, 0.02 + 0.0001 * i), (11 * W * s, 0.05 + 0.0001 * i),
+                      (23 * W * s, 0.1 - 0.0001 * i)])
+    return [_summary("omega", _retune_times(omega), GOALS["omega"]),
+            _summary("zeta", _retune_times(zeta), GOALS["zeta"]),
+            _summary("three", _retune_times(three), GOALS["three"], worst=True)]
+
+
+def _paced(seconds: float, channels: int, mode: str) -> dict:
+    """Run a stream of ``channels`` at 1 kHz in real time for ``seconds``;
+    ``mode``: "none" (no retunes), "designed" (a retune every tick, designs
+    made before), "full" (a retune every tick, designed and realized then)."""
+    ticks = int(seconds * RATE)
+    period = 1.0 / RATE
+    freq = 4.0 + 2.0 * np.abs(np.sin(np.linspace(0.0, 2 * math.pi, ticks)))
+    retuner = Retuner(Family("ei", 0.05, 2, 1, RATE))
+    pre = None
+    if mode == "designed":
+        pre = [SparseTaps(retuner.retune([(f * W, 0.0)])[1]) for f in freq]
+    _, taps = retuner.retune([(freq[0] * W, 0.0)])
+    stream = ShaperStream(SparseTaps(taps))
+    u = np.zeros(channels)
+    stream.set_input(u)
+    late = 0
+    c0 = time.process_time()
+    start = time.perf_counter()
+    for n in range(ticks):
+        due = start + n * period
+        now = time.perf_counter()
+        if now < due:
+            time.sleep(due - now)
+        if mode == "full":
+            stream.retune(SparseTaps(retuner.retune([(freq[n] * W, 0.0)])[1]))
+        elif mode == "designed":
+            stream.retune(pre[n])
+        u[:] = math.sin(n * 1e-3)
+        stream.set_input(u)
+        stream.tick()
+        if time.perf_counter() > due + period:
+            late += 1
+    cpu = time.process_time() - c0
+    return {"mode": mode, "ticks": ticks, "cpu_s": cpu, "cpu_per_tick_us": 1e6 * cpu / ticks,
+            "late_ticks": late, "kept": 1.0 - late / ticks,
+            "pending_ticks": stream.pending_ticks}
+
+
+def every_tick(quick: bool, channels: int = 64) -> dict:
+    seconds = 2.0 if quick else 10.0
+    runs = {m: _paced(seconds, channels, m) for m in ("none", "designed", "full")}
+    base = runs["none"]["cpu_s"]
+    return {"channels": channels, "seconds": seconds, "runs": list(runs.values()),
+            "cpu_ratio_full": runs["full"]["cpu_s"] / base,
+            "cpu_ratio_designed": runs["designed"]["cpu_s"] / base,
+            "goal_ratio": GOALS["cpu_ratio"],
+            "met": bool(runs["full"]["cpu_s"] / base <= GOALS["cpu_ratio"])}
+
+
+WARMUP_S = 1.0
+
+
+def _node_role(seconds: float) -> dict:
+    """Child process: the shaper node at 1 kHz; CPU and outputs over ``seconds``
+    after a warm-up, and what its modes topic saw."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    from zshaper_ros.shaper_node import ShaperNode
+
+    rclpy.init()
+    node = ShaperNode(parameter_overrides=[Parameter("rate_hz", value=RATE)])
+    ex = SingleThreadedExecutor()
+    ex.add_node(node)
+
+    def outputs():
+        return sum(s.published for s in node.streams)
+
+    end = time.monotonic() + WARMUP_S
+    while time.monotonic() < end:
+        ex.spin_once(timeout_sec=0.01)
+    n0, a0, c0, w0 = outputs(), node.modes_applied, time.process_time(), time.monotonic()
+    end = w0 + seconds
+    while time.monotonic() < end:
+        ex.spin_once(timeout_sec=0.01)
+    n1, a1, c1, w1 = outputs(), node.modes_applied, time.process_time(), time.monotonic()
+    out = {"cpu_s": c1 - c0, "wall_s": w1 - w0, "outputs": n1 - n0, "modes_applied": a1 - a0,
+           "modes_received": node.modes_received, "modes_rejected": node.modes_rejected,
+           "superseded": node._retuner.superseded, "overruns": node.overruns}
+    ex.shutdown()
+    node.destroy_node()
+    rclpy.shutdown()
+    return out
+
+
+def _driver(channels: int, stop, send_modes) -> None:
+    """Publish 64 channels on ``input`` at 100 Hz and, while ``send_modes`` is
+    set, a mode gliding 4 -> 6 -> 4 Hz on ``modes`` at 1 kHz."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from std_msgs.msg import Float64MultiArray
+    from zshaper_ros.ros_common import reliable_qos
+
+    ctx = Context()
+    rclpy.init(context=ctx)
+    node = Node("bench_retune_driver", context=ctx)
+    inp = node.create_publisher(Float64MultiArray, "input", reliable_qos())
+    modes = node.create_publisher(Float64MultiArray, "modes", reliable_qos())
+    k = {"input": 0, "modes": 0}
+
+    def publish_input():
+        k["input"] += 1
+        inp.publish(Float64MultiArray(data=[0.001 * k["input"] + i for i in range(channels)]))
+
+    def publish_modes():
+        if send_modes.is_set():
+            k["modes"] += 1
+            f = 4.0 + 2.0 * abs(math.sin(k["modes"] * 1e-3))
+            modes.publish(Float64MultiArray(data=[f * W, 0.0]))
+
+    node.create_timer(0.01, publish_input)
+    node.create_timer(1.0 / RATE, publish_modes)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    while not stop.is_set():
+        ex.spin_once(timeout_sec=0.05)
+    ex.shutdown()
+    node.destroy_node()
+    rclpy.shutdown(context=ctx)
+
+
+def through_the_node(quick: bool, channels: int = 64) -> dict:
+    """The shaper node with a modes message on every tick against without."""
+    import subprocess
+    import sys
+    import threading
+
+    seconds = 3.0 if quick else 10.0
+    stop, send_modes = threading.Event(), threading.Event()
+    driver = threading.Thread(target=_driver, args=(channels, stop, send_modes), daemon=True)
+    driver.start()
+    time.sleep(1.0)
+    runs = {}
+    try:
+        for label in ("none", "every tick"):
+            if label == "every tick":
+                send_modes.set()
+            out = subprocess.run([sys.executable, __file__, "--role", "node", "--seconds",
+                                  str(seconds)], check=True, capture_output=True, text=True,
+                                 timeout=seconds + 60).stdout
+            runs[label] = dict(json.loads(out.strip().splitlines()[-1]), modes=label)
+            send_modes.clear()
+    finally:
+        stop.set()
+        driver.join(timeout=5)
+    for r in runs.values():
+        r["rate_kept"] = r["outputs"] / (r["wall_s"] * RATE)
+    ratio = runs["every tick"]["cpu_s"] / runs["none"]["cpu_s"]
+    return {"channels": channels, "seconds": seconds, "runs": list(runs.values()),
+            "cpu_ratio": ratio, "goal_ratio": GOALS["cpu_ratio"],
+            "met": bool(ratio <= GOALS["cpu_ratio"])}
+
+
+def run(quick: bool = False, node: bool = True) -> dict:
+    """All cases; a JSON-ready dict with ``rows`` (the retune cases),
+    ``every_tick`` (the paced stream runs) and ``node`` (through the shaper
+    node; None when ``node`` is false or ROS is missing)."""
+    result = {"rows": retune_cases(quick), "every_tick": every_tick(quick), "node": None}
+    if node:
+        try:
+            import rclpy  # noqa: F401
+        except ImportError:
+            return result
+        result["node"] = through_the_node(quick)
+    return result
+
+
+def _print(result: dict) -> None:
+    print("wall time of each retune (CPU time of the thread in the last two columns):")
+    print(f"{'case':8s} {'retunes':>8s} {'min ms':>7s} {'median ms':>10s} {'p99 ms':>8s} "
+          f"{'max ms':>8s} {'goal ms':>8s}  judged  met    {'CPU med':>8s} {'CPU max':>8s}")
+    for r in result["rows"]:
+        print(f"{r['case']:8s} {r['retunes']:8d} {r['min_ms']:7.3f} {r['median_ms']:10.3f} "
+              f"{r['p99_ms']:8.3f} "
+              f"{r['max_ms']:8.3f} {r['goal_ms']:8.3f}  {r['judged']:6s}  {str(r['met']):5s}  "
+              f"{r['cpu_median_ms']:8.3f} {r['cpu_max_ms']:8.3f}")
+    e = result["every_tick"]
+    print(f"\n{e['channels']} channels at 1 kHz for {e['seconds']:g} s, paced in real time:")
+    print(f"{'retunes':10s} {'CPU s':>7s} {'us/tick':>8s} {'late ticks':>10s} {'kept':>7s}")
+    for r in e["runs"]:
+        print(f"{r['mode']:10s} {r['cpu_s']:7.3f} {r['cpu_per_tick_us']:8.1f} "
+              f"{r['late_ticks']:10d} {100 * r['kept']:6.2f}%")
+    print(f"CPU ratio, a retune every tick (designed and realized then) / none: "
+          f"{e['cpu_ratio_full']:.2f} (goal <= {e['goal_ratio']:g}: {e['met']})")
+    print(f"CPU ratio, a retune every tick (designs made before) / none: "
+          f"{e['cpu_ratio_designed']:.2f}")
+    n = result.get("node")
+    if n:
+        print(f"\nthe shaper node at 1 kHz, {n['channels']} channels, {n['seconds']:g} s, "
+              f"modes messages at 1 kHz or none:")
+        print(f"{'modes':10s} {'CPU s':>7s} {'% core':>7s} {'rate kept':>9s} {'applied':>8s} "
+              f"{'superseded':>10s} {'overruns':>8s}")
+        for r in n["runs"]:
+            print(f"{r['modes']:10s} {r['cpu_s']:7.3f} {100 * r['cpu_s'] / r['wall_s']:7.1f} "
+                  f"{100 * r['rate_kept']:8.2f}% {r['modes_applied']:8d} {r['superseded']:10d} "
+                  f"{r['overruns']:8d}")
+        print(f"CPU ratio through the node, modes every tick / none: {n['cpu_ratio']:.2f} "
+              f"(goal <= {n['goal_ratio']:g}: {n['met']})")
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--quick", action="store_true", help="fewer retunes, 2 s paced runs")
+    p.add_argument("--json", metavar="FILE", help="also write the result as JSON")
+    p.add_argument("--no-node", action="store_true", help="skip the run through the node")
+    p.add_argument("--role", choices=("node",), help=argparse.SUPPRESS)
+    p.add_argument("--seconds", type=float, default=10.0, help=argparse.SUPPRESS)
+    args = p.parse_args(argv)
+    if args.role == "node":
+        print(json.dumps(_node_role(args.seconds)), flush=True)
+        return 0
+    result = run(args.quick, node=not args.no_node)
+    _print(result)
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(result, f, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
