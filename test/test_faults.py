@@ -35,6 +35,8 @@ import json
 import math
 import os
 import signal
+import subprocess
+import tempfile
 import time
 
 import numpy as np
@@ -46,7 +48,7 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 from rostest_util import (TEST_DEPTH, ClockPublisher, Collector, ParamClient, RosHarness,
-                          param_msg, start_executable, stop_process)
+                          executable_path, param_msg, start_executable, stop_process)
 from zshaper_ros.ros_common import reliable_qos
 
 POINT = "geometry_msgs/msg/PointStamped"
@@ -144,8 +146,18 @@ class Shaper:
         self.describe_client = ros.node.create_client(Trigger, f"{ns}/zshaper/describe")
 
     def start(self) -> None:
-        self.proc = start_executable("shaper_node", ros_args(
-            self.ns, self.params, {"input": "raw", "output": "shaped"}))
+        """As ``ros2 run`` starts it, its log into a file (a pipe nobody
+        reads while the node runs would fill up and block its logger)."""
+        self.log = tempfile.TemporaryFile(mode="w+")
+        args = ros_args(self.ns, self.params, {"input": "raw", "output": "shaped"})
+        self.proc = subprocess.Popen([executable_path("shaper_node"), "--ros-args", *args],
+                                     stdout=self.log, stderr=subprocess.STDOUT, text=True,
+                                     env=dict(os.environ, PYTHONUNBUFFERED="1"))
+
+    def log_tail(self, chars: int = 3000) -> str:
+        self.log.flush()
+        self.log.seek(0)
+        return self.log.read()[-chars:]
 
     def wait_ready(self) -> None:
         """Until this process's /diagnostics arrive (discovery is complete
@@ -184,11 +196,13 @@ class Shaper:
         return rss_kib(self.proc.pid)
 
     def close(self):
+        """Stop the process: ``(exit code, its log)``."""
         for c in (self.out, self.diag):
             self.ros.node.destroy_subscription(c.sub)
         if self.pub is not None:
             self.ros.node.destroy_publisher(self.pub)
-        return stop_process(self.proc)
+        code = stop_process(self.proc)[0]
+        return code, self.log_tail()
 
 
 def drive_ticks(ros, clock: ClockPublisher, out: Collector, period_ns: int,
@@ -281,8 +295,8 @@ def test_plant_killed_and_restarted_mid_move(ros):
         code2 = stop_process(plant2)[0] if plant2 is not None else 0
         stop_process(plant)
         ros.node.destroy_subscription(payload.sub)
-        code, _, err = sh.close()
-    assert code == 0, err
+        code, log = sh.close()
+    assert code == 0, log
     assert code2 == 0
 
 
@@ -332,8 +346,8 @@ def test_shaper_killed_and_restarted_starts_from_the_first_new_input(ros):
         np.testing.assert_allclose(y[-1], u[-1], atol=1e-12)
     finally:
         ros.node.destroy_publisher(clock.pub)
-        code, _, err = sh.close()
-    assert code == 0, err
+        code, log = sh.close()
+    assert code == 0, log
 
 
 # --------------------------------------------------------------------------
@@ -379,8 +393,8 @@ def test_input_gone_holds_the_last_value_and_diagnostics_warn_after_input_timeou
         np.testing.assert_allclose(settled, 2.5, rtol=0, atol=1e-14)   # held
     finally:
         ros.node.destroy_publisher(clock.pub)
-        code, _, err = sh.close()
-    assert code == 0, err
+        code, log = sh.close()
+    assert code == 0, log
 
 
 # --------------------------------------------------------------------------
@@ -431,8 +445,8 @@ def test_sim_time_jumping_back_resumes_on_the_new_timeline(ros, reset_to_ns):
         assert 0.0 <= float(st[3]["input_age_s"]) < 1.0
     finally:
         ros.node.destroy_publisher(clock.pub)
-        code, _, err = sh.close()
-    assert code == 0, err
+        code, log = sh.close()
+    assert code == 0, log
 
 
 # --------------------------------------------------------------------------
@@ -484,7 +498,9 @@ def test_retune_flood_every_request_answered_rate_kept_memory_bounded(ros):
             sent += 1
             deadline = time.monotonic() + 20.0
             while not future.done():
-                assert time.monotonic() < deadline, f"request {sent} not answered"
+                if time.monotonic() > deadline:
+                    raise AssertionError(f"request {sent} ({change}) not answered in 20 s; "
+                                         f"the node's log ends: {sh.log_tail()}")
                 ros.spin_once(0.001)
                 t = time.monotonic() - t0
                 if t >= next_input:                 # the input keeps moving, 50 Hz
@@ -524,8 +540,8 @@ def test_retune_flood_every_request_answered_rate_kept_memory_bounded(ros):
         _rss_bounded(rss, "retune flood")
     finally:
         ros.node.destroy_client(client)
-        code, _, err = sh.close()
-    assert code == 0, err
+        code, log = sh.close()
+    assert code == 0, log
 
 
 def test_input_flood_at_20x_the_rate_latest_value_wins(ros):
@@ -573,5 +589,5 @@ def test_input_flood_at_20x_the_rate_latest_value_wins(ros):
         assert gaps.max() <= catch_up * rate, f"ticks lost: a gap of {gaps.max()} ticks"
         _rss_bounded(rss, "input flood")
     finally:
-        code, _, err = sh.close()
-    assert code == 0, err
+        code, log = sh.close()
+    assert code == 0, log
