@@ -1,7 +1,8 @@
 """Design speed: z-domain design vs a time-domain solve of the same
 constraints with scipy.optimize, measured in the same run.
 
-Run:  .venv/bin/python benchmarks/bench_design.py [--quick]
+Run:  .venv/bin/python -m benchmarks design [--quick] [--json FILE]
+      (or .venv/bin/python benchmarks/bench_design.py [--quick])
 
 For every shaper type it times one design call (``zshaper_ros.design``) and
 the time-domain solve of the same constraint equations (the test suite's
@@ -77,11 +78,10 @@ def cases():
     return out
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="fewer repetitions")
-    args = ap.parse_args(argv)
-    rep = 3 if args.quick else 7
+def run(quick: bool = False) -> dict:
+    """Time every case, print the table; returns ``{"rows": [...], "goals_met"}``."""
+    rep = 3 if quick else 7
+    rows = []
     header = (f"{'case':<20} {'method':<12} {'design (best)':>19} {'scipy seeded':>13} "
               f"{'scipy crude':>12} {'ratio':>7}  goal")
     print(header)
@@ -112,6 +112,11 @@ def main(argv=None) -> int:
         ratio_text = "-" if math.isnan(ratio) else f"{ratio:.0f}x"
         print(f"{label:<20} {method:<12} {timing:>19} {cell('seeded'):>13} "
               f"{cell('scipy'):>12} {ratio_text:>7}  {'ok' if met else 'MISSED'}")
+        rows.append({"case": label, "method": method, "design_s": t_design,
+                     "design_best_s": t_best,
+                     "scipy_seeded_s": t_ref.get("seeded"), "scipy_s": t_ref.get("scipy"),
+                     "scipy_converged": ok, "ratio": None if math.isnan(ratio) else ratio,
+                     "goal_met": met})
     print("-" * len(header))
     print("design: one design() call, median over batches (best batch); scipy seeded: one least-squares solve started from the "
           "z-domain placement\n(x = did not converge); scipy crude: from a crude undamped start, "
@@ -119,6 +124,16 @@ def main(argv=None) -> int:
           f"undamped < {UNDAMPED_GOAL_S * 1e3:g} ms and >= {RATIO_GOAL:g}x, damped < "
           f"{DAMPED_GOAL_S * 1e3:g} ms.")
     print("all goals met" if not failures else f"goals missed: {', '.join(failures)}")
+    return {"rows": rows, "goals_met": not failures,
+            "goals": {"undamped_s": UNDAMPED_GOAL_S, "damped_s": DAMPED_GOAL_S,
+                      "ratio": RATIO_GOAL}}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="fewer repetitions")
+    args = ap.parse_args(argv)
+    run(args.quick)
     return 0
 
 

@@ -1,0 +1,8 @@
+"""Benchmarks of zshaper_ros: ``python -m benchmarks [NAME ...] [--quick] [--json FILE]``
+from the repository root (see ``python -m benchmarks --help`` and BENCHMARKS.md).
+
+Each benchmark is a module here with ``run(quick: bool) -> dict`` (it prints
+its own tables and returns its results) and ``main()`` (its own command line).
+Speed is always reported as ratios against a baseline measured in the same
+run; ROS benchmarks keep DDS on loopback.
+"""

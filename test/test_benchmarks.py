@@ -1,0 +1,146 @@
+"""The benchmarks' entry point in --quick mode: the JSON it writes has the
+documented shape, and its suppression figures agree with first principles.
+No timing is asserted (speed is the benchmarks' business, not the tests')."""
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+REPO = os.path.abspath(os.path.join(os.path.dirname(__file__), ".."))
+
+
+def run_benchmarks(tmp_path, *args, timeout=300) -> dict:
+    out = tmp_path / "results.json"
+    proc = subprocess.run([sys.executable, "-m", "benchmarks", *args, "--quick",
+                           "--json", str(out)], cwd=REPO, capture_output=True, text=True,
+                          timeout=timeout)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return json.loads(out.read_text()), proc.stdout
+
+
+@pytest.fixture(scope="module")
+def suppression(tmp_path_factory):
+    return run_benchmarks(tmp_path_factory.mktemp("suppression"), "suppression")
+
+
+def test_suppression_json_shape(suppression):
+    data, stdout = suppression
+    assert data["rows"] and "machine" in data and data["command"].startswith(
+        "python -m benchmarks suppression")
+    for row in data["rows"]:
+        assert isinstance(row["method"], str)
+        assert row["duration_s"] > 0
+        assert row["band_5pct"] is None or (len(row["band_5pct"]) == 2
+                                            and row["band_5pct"][0] < 1 < row["band_5pct"][1])
+        assert 0 <= row["worst_percent_30"]
+        assert len(row["curve_percent"]) == len(data["curve_ratios"])
+    methods = {r["method"] for r in data["rows"]}
+    for m in ("step", "trapezoid", "trapezoid tuned", "S-curve", "step > ZV", "step > ZVD",
+              "step > ZVDD", "step > EI", "step > 2-hump EI", "step > 3-hump EI"):
+        assert m in methods
+    assert ("ruckig" in methods) == data["ruckig"]
+    if not data["ruckig"]:
+        assert "ruckig not installed" in stdout
+
+
+def test_equal_duration_groups(suppression):
+    """Within a group every command reaches the target at the same time (to
+    one tick), shaped ones included (base profile + shaper)."""
+    data, _ = suppression
+    groups = {}
+    for row in data["rows"]:
+        groups.setdefault(row["group_periods"], []).append(row["duration_s"])
+    for g, durations in groups.items():
+        if g > 0:
+            assert max(durations) - min(durations) <= 1e-3 + 1e-9, (g, durations)
+
+
+def test_ei_shaped_steps_beat_the_step(suppression):
+    """A step leaves 100 % at every frequency (it is the reference); an EI
+    shaper designed for V = 5 % keeps the residual at or under 5 % at
+    omega_n and within its band, so the shaped step beats the step
+    everywhere over +-30 %."""
+    data, _ = suppression
+    rows = {r["method"]: r for r in data["rows"] if r["zeta"] == 0}
+    step = rows["step"]
+    assert step["band_5pct"] is None
+    assert np.allclose(step["curve_percent"], 100.0)
+    for name in ("step > EI", "step > 2-hump EI", "step > 3-hump EI"):
+        r = rows[name]
+        assert r["at_omega_n_percent"] <= 5.0 + 1e-6
+        assert r["worst_percent_30"] < step["worst_percent_30"]
+        assert max(r["curve_percent"]) < 100.0
+        lo, hi = r["band_5pct"]
+        assert lo < 1.0 < hi
+    # wider with more humps, and the 2-hump EI covers +-30 % (the paper's claim)
+    bands = [rows[n]["band_5pct"] for n in ("step > EI", "step > 2-hump EI", "step > 3-hump EI")]
+    widths = [b[1] - b[0] for b in bands]
+    assert widths == sorted(widths)
+    assert bands[1][0] <= 0.7 and bands[1][1] >= 1.3
+
+
+def test_trapezoid_residual_from_first_principles(suppression):
+    """A trapezoidal velocity profile is a step through two uniform (box)
+    kernels, accel time Ta and D - Ta; a box of width W multiplies the
+    residual by |sin(omega W / 2) / (omega W / 2)| (undamped).  The
+    benchmark's curve (1 kHz samples, exact residual) matches that
+    continuous formula closely."""
+    data, _ = suppression
+    omega_n = data["setup"]["omega_n"]
+    r = np.asarray(data["curve_ratios"])
+    for row in data["rows"]:
+        if row["method"] != "trapezoid" or row["zeta"] != 0:
+            continue
+        D = row["duration_s"]
+        Ta = D / 3.0
+        w = r * omega_n
+
+        def box(W):
+            return np.abs(np.sin(w * W / 2) / (w * W / 2))
+        expected = 100 * box(Ta) * box(D - Ta)
+        assert np.allclose(row["curve_percent"], expected, atol=0.3), (D, row["curve_percent"])
+
+
+def test_simulation_agrees_with_the_formula(suppression):
+    data, _ = suppression
+    for check in data["check"]:
+        assert check["max_abs_difference_percent"] < 1e-6
+
+
+def test_unknown_benchmark_is_refused(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "benchmarks", "nonesuch"], cwd=REPO,
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and "unknown benchmark" in proc.stderr
+
+
+def test_absent_benchmark_is_reported(tmp_path):
+    """A benchmark module that is not in the checkout is named, not fatal."""
+    names = [n for n in ("identify", "retune", "trajectory")
+             if not os.path.exists(os.path.join(REPO, "benchmarks", f"bench_{n}.py"))]
+    if not names:
+        pytest.skip("every optional benchmark is present")
+    data, stdout = run_benchmarks(tmp_path, names[0])
+    assert data["available"] is False and "not available" in stdout
+
+
+def test_box_profile_is_the_convolution():
+    """The closed form of a step through boxes equals numerical convolution."""
+    sys.path.insert(0, REPO)
+    from benchmarks.bench_suppression import box_profile
+
+    dt = 1e-4
+    t = np.arange(0, 1.2, dt)
+    widths = [0.5, 0.3, 0.1]
+    u = (t >= 0).astype(float)
+    for W in widths:
+        k = np.ones(int(round(W / dt))) / round(W / dt)
+        u = np.convolve(u, k)[:len(t)]
+    assert np.max(np.abs(box_profile(widths, t) - u)) < 1e-3
+    assert box_profile(widths, [0.0, sum(widths), 2.0]).tolist() == [0.0, 1.0, 1.0]
+    assert math.isclose(float(box_profile(widths, [sum(widths) / 2])[0]), 0.5, abs_tol=1e-12)
