@@ -1,217 +1,182 @@
-"""CPU cost of the shaper node against a bare republisher, in one run.
+"""Node throughput: the shaper node against a bare republisher, cell by
+cell over rates x channels x message types, in one run.
 
-    bash scripts/loopback.sh .venv/bin/python benchmarks/bench_node.py \
-        [--seconds 5] [--rate 1000] [--channels 64] [--input-hz 100] [--repeat 1] \
-        [--catch-up S] [--executor single|events]
+    .venv/bin/python -m benchmarks node [--quick] [--json FILE]
+    .venv/bin/python -m benchmarks.bench_node [--rates 1000] [--channels 64] \
+        [--types Float64MultiArray] [--seconds 3] [--profile DIR]
 
-A driver (this process) publishes a ramp of ``--channels`` values on
-``input`` (std_msgs/Float64MultiArray) at ``--input-hz``.  Each node runs for
-``--seconds`` in its own process, one after the other:
+(the second form runs chosen cells; both keep DDS on loopback.)
 
-* ``bare``: subscribes ``input`` and republishes its latest message on
-  ``output`` from a timer at ``--rate`` (the least a rate-keeping node does);
-* ``shaper``: the ShaperNode (paper defaults: 2-hump EI for 4 Hz) at ``--rate``;
-* ``machine``: no ROS, a loop sleeping to each period boundary: the share of
-  periods in which this machine wakes a process at all, the ceiling for a
-  node that does not publish the ticks it missed (shared virtual machines
-  stall for tens of milliseconds now and then).
+Per cell (rate, channel count, message type) a driver publishes a ramp of
+that many channels on ``input`` at 100 Hz and timestamps every ``output``
+message it receives.  Then, one after the other, each in its own process
+(see :mod:`benchmarks._ros`), for a warm-up second and a measured window:
 
-Each node process measures its own CPU time (``time.process_time``) and the
-outputs it published over the window after a warm-up second, and reports
-them as JSON.  Printed: CPU per node, the rate each achieved (outputs per
-second / rate), and the ratio shaper CPU / bare CPU (target <= 1.5 with the
-shaper keeping >= 99 % of its rate).
+* ``bare``: keeps the latest input and republishes it from a timer at the
+  rate (the least a rate-keeping node does), SingleThreadedExecutor;
+* ``shaper``: the shaper node (2-hump EI for 4 Hz) at the rate, same executor;
+* ``shaper events``: the shaper node spun by rclpy's EventsExecutor
+  (experimental in Jazzy; the node's opt-in ``executor: events``).
+
+Per role: CPU per published message (process CPU time / messages), the rate
+achieved (published / (window x rate)) and the p50 / p99 / max period
+between messages as the driver receives them, each also as a ratio to the
+bare republisher's in the same cell.  Goals: shaper CPU per message <= 1.2x
+bare, p99 period <= bare's; with the EventsExecutor <= 0.7x bare CPU per
+message.  The machine may be shared and noisy: compare the ratios.
 """
 from __future__ import annotations
 
 import argparse
 import json
-import subprocess
+import os
 import sys
-import threading
 import time
 
-WARMUP_S = 1.0
-ROLES = ("machine", "bare", "shaper")
+import numpy as np
+
+if __package__ in (None, ""):  # run as a script
+    sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+    __package__ = "benchmarks"  # noqa: A001
+
+from benchmarks import _common  # noqa: E402
+
+RATES = (250.0, 500.0, 1000.0)
+CHANNELS = (1, 8, 64, 256)
+TYPES = ("Float64MultiArray", "JointState")
+INPUT_HZ = 100.0
+ROLES = (("bare", "bare", "single"), ("shaper", "shaper", "single"),
+         ("shaper events", "shaper", "events"))
+GOAL_CPU, GOAL_EVENTS_CPU = 1.2, 0.7
 
 
-def _executor(kind: str):
-    if kind == "events":
-        from rclpy.experimental import EventsExecutor
-        return EventsExecutor()
-    from rclpy.executors import SingleThreadedExecutor
-    return SingleThreadedExecutor()
+def _role_stats(res: dict, received: list[int], rate: float) -> dict:
+    periods_ms = np.diff(np.asarray(received, dtype=np.int64)) * 1e-6
+    pub = max(res["published"], 1)
+    return {"cpu_s": res["cpu_s"], "wall_s": res["wall_s"], "published": res["published"],
+            "received": len(received),
+            "cpu_per_msg_us": 1e6 * res["cpu_s"] / pub,
+            "cpu_percent": 100.0 * res["cpu_s"] / res["wall_s"],
+            "achieved": res["published"] / (res["wall_s"] * rate),
+            "period_ms": _common.percentiles(periods_ms)}
 
 
-def _measure(node, count, seconds: float, executor: str) -> dict:
-    """Spin ``node`` for a warm-up, then ``seconds``; CPU and outputs."""
-    import rclpy
+def measure_cell(rate: float, channels: int, type_key: str, seconds: float, warmup: float,
+                 roles=ROLES, profile_dir: str | None = None) -> dict:
+    """One cell: every role against the same driver, on a fresh domain."""
+    from benchmarks import _ros
 
-    ex = _executor(executor)
-    ex.add_node(node)
-    end = time.monotonic() + WARMUP_S
-    while time.monotonic() < end:
-        ex.spin_once(timeout_sec=0.01)
-    n0, c0, w0 = count(), time.process_time(), time.monotonic()
-    end = w0 + seconds
-    while time.monotonic() < end:
-        ex.spin_once(timeout_sec=0.01)
-    n1, c1, w1 = count(), time.process_time(), time.monotonic()
-    ex.shutdown()
-    node.destroy_node()
-    rclpy.shutdown()
-    return {"cpu_s": c1 - c0, "wall_s": w1 - w0, "outputs": n1 - n0}
-
-
-def _bare_node(rate: float):
-    from rclpy.node import Node
-    from std_msgs.msg import Float64MultiArray
-    from zshaper_ros.ros_common import reliable_qos
-
-    class Bare(Node):
-        def __init__(self):
-            super().__init__("bare")
-            self.latest = None
-            self.published = 0
-            self.pub = self.create_publisher(Float64MultiArray, "output", reliable_qos())
-            self.create_subscription(Float64MultiArray, "input", self._on_input, reliable_qos())
-            self.create_timer(1.0 / rate, self._on_tick)
-
-        def _on_input(self, msg):
-            self.latest = msg
-
-        def _on_tick(self):
-            if self.latest is not None:
-                self.pub.publish(self.latest)
-                self.published += 1
-
-    node = Bare()
-    return node, lambda: node.published
+    type_name = _ros.TYPES[type_key]
+    domain = _ros.fresh_domain()
+    driver = _ros.Driver(type_name, channels, INPUT_HZ, domain)
+    out = {"rate_hz": rate, "channels": channels, "type": type_key, "roles": {}}
+    try:
+        time.sleep(0.5)
+        for label, role, executor in roles:
+            args = ["--role", role, "--type", type_name, "--rate", str(rate),
+                    "--seconds", str(seconds), "--warmup", str(warmup),
+                    "--executor", executor]
+            if profile_dir:
+                args += ["--profile", os.path.join(
+                    profile_dir, f"{label.replace(' ', '_')}_{rate:g}_{channels}_{type_key}.prof")]
+            res, received = _ros.run_child(driver, domain, args, timeout=seconds + warmup + 60)
+            out["roles"][label] = _role_stats(res, received, rate)
+    finally:
+        driver.close()
+    bare = out["roles"]["bare"]
+    for label, s in out["roles"].items():
+        s["ratio"] = {
+            "cpu_per_msg": _common.ratio(s["cpu_per_msg_us"], bare["cpu_per_msg_us"]),
+            "achieved": _common.ratio(s["achieved"], bare["achieved"]),
+            "p50": _common.ratio(s["period_ms"]["p50"], bare["period_ms"]["p50"]),
+            "p99": _common.ratio(s["period_ms"]["p99"], bare["period_ms"]["p99"]),
+            "max": _common.ratio(s["period_ms"]["max"], bare["period_ms"]["max"]),
+        }
+    return out
 
 
-def _shaper_node(rate: float, catch_up: float):
-    from rclpy.parameter import Parameter
-    from zshaper_ros.shaper_node import ShaperNode
-
-    overrides = [Parameter("rate_hz", value=float(rate))]
-    if catch_up >= 0:
-        overrides.append(Parameter("catch_up", value=float(catch_up)))
-    node = ShaperNode(parameter_overrides=overrides)
-    return node, lambda: sum(s.published for s in node.streams)
+HEADER = (f"{'rate':>5} {'ch':>4} {'type':<18} {'role':<14} {'CPU/msg us':>10} {'x bare':>7} "
+          f"{'rate %':>7} {'p50 ms':>7} {'p99 ms':>7} {'x bare':>7} {'max ms':>7}")
 
 
-def _machine(rate: float, seconds: float) -> dict:
-    """No ROS at all: sleep to every period boundary for ``seconds`` and count
-    the periods in which the process woke up -- the most any timer-driven
-    node can publish on this machine without catching up on missed ticks."""
-    period = 1.0 / rate
-    start = time.monotonic()
-    hit, c0 = set(), time.process_time()
-    while (now := time.monotonic()) < start + seconds:
-        hit.add(int((now - start) / period))
-        time.sleep(max(0.0, period - (now - start) % period))
-    return {"cpu_s": time.process_time() - c0, "wall_s": time.monotonic() - start,
-            "outputs": len(hit)}
+def print_cell(cell: dict) -> None:
+    for label, s in cell["roles"].items():
+        pm, r = s["period_ms"], s["ratio"]
+        print(f"{cell['rate_hz']:>5g} {cell['channels']:>4} {cell['type']:<18} {label:<14} "
+              f"{s['cpu_per_msg_us']:>10.1f} {r['cpu_per_msg']:>7.2f} "
+              f"{100 * s['achieved']:>7.2f} {pm['p50']:>7.3f} {pm['p99']:>7.3f} "
+              f"{r['p99']:>7.2f} {pm['max']:>7.2f}", flush=True)
 
 
-def run_role(role: str, rate: float, seconds: float, executor: str, catch_up: float) -> None:
-    """Child process: build one node, measure it, print a JSON line."""
-    if role == "machine":
-        print(json.dumps(_machine(rate, seconds)), flush=True)
-        return
-    import rclpy
-
-    rclpy.init()
-    node, count = (_bare_node(rate) if role == "bare" else _shaper_node(rate, catch_up))
-    print(json.dumps(_measure(node, count, seconds, executor)), flush=True)
-
-
-def _driver(channels: int, input_hz: float, stop: threading.Event) -> None:
-    """Publish a ramp on ``input`` until ``stop`` is set."""
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
-    from std_msgs.msg import Float64MultiArray
-    from zshaper_ros.ros_common import reliable_qos
-
-    ctx = Context()
-    rclpy.init(context=ctx)
-    node = Node("bench_driver", context=ctx)
-    pub = node.create_publisher(Float64MultiArray, "input", reliable_qos())
-    state = {"k": 0}
-
-    def publish():
-        k = state["k"] = state["k"] + 1
-        pub.publish(Float64MultiArray(data=[0.001 * k + i for i in range(channels)]))
-
-    node.create_timer(1.0 / input_hz, publish)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-    while not stop.is_set():
-        ex.spin_once(timeout_sec=0.05)
-    ex.shutdown()
-    node.destroy_node()
-    rclpy.shutdown(context=ctx)
+def summarize(cells: list[dict]) -> dict:
+    def worst(role, key):
+        v = [c["roles"][role]["ratio"][key] for c in cells if role in c["roles"]]
+        return max(v) if v else float("nan")
+    s = {"shaper_cpu_ratio_max": worst("shaper", "cpu_per_msg"),
+         "shaper_p99_ratio_max": worst("shaper", "p99"),
+         "events_cpu_ratio_max": worst("shaper events", "cpu_per_msg"),
+         "events_p99_ratio_max": worst("shaper events", "p99")}
+    s["goals"] = {
+        "shaper_cpu_le_1.2": s["shaper_cpu_ratio_max"] <= GOAL_CPU,
+        "shaper_p99_le_bare": s["shaper_p99_ratio_max"] <= 1.0,
+        "events_cpu_le_0.7": s["events_cpu_ratio_max"] <= GOAL_EVENTS_CPU,
+    }
+    return s
 
 
-def _child(role: str, args) -> dict:
-    cmd = [sys.executable, __file__, "--role", role, "--rate", str(args.rate),
-           "--seconds", str(args.seconds), "--executor", args.executor,
-           "--catch-up", str(args.catch_up)]
-    out = subprocess.run(cmd, check=True, capture_output=True, text=True,
-                         timeout=args.seconds + 60).stdout
-    return json.loads(out.strip().splitlines()[-1])
+def run(quick: bool = False, rates=None, channels=None, types=None, seconds=None,
+        warmup=None, profile_dir=None) -> dict:
+    """The grid (``quick``: one tiny cell, short windows); prints a row per
+    role and cell as it goes."""
+    rates = rates or ((250.0,) if quick else RATES)
+    channels = channels or ((1,) if quick else CHANNELS)
+    types = types or (("Float64MultiArray",) if quick else TYPES)
+    seconds = seconds or (0.5 if quick else 3.0)
+    warmup = warmup or (0.5 if quick else 1.0)
+    print(f"input at {INPUT_HZ:g} Hz; {seconds:g} s measured per node after {warmup:g} s of "
+          "warm-up; ratios to the bare republisher in the same cell")
+    print(HEADER)
+    print("-" * len(HEADER))
+    cells = []
+    for t in types:
+        for r in rates:
+            for c in channels:
+                cell = measure_cell(float(r), int(c), t, seconds, warmup,
+                                    profile_dir=profile_dir)
+                print_cell(cell)
+                cells.append(cell)
+    summary = summarize(cells)
+    print("-" * len(HEADER))
+    print(f"worst over the grid: shaper CPU/msg {summary['shaper_cpu_ratio_max']:.2f}x bare "
+          f"(goal <= {GOAL_CPU}), shaper p99 period {summary['shaper_p99_ratio_max']:.2f}x bare "
+          f"(goal <= 1); EventsExecutor CPU/msg {summary['events_cpu_ratio_max']:.2f}x bare "
+          f"(goal <= {GOAL_EVENTS_CPU})")
+    return {"cells": cells, "summary": summary, "seconds": seconds, "warmup": warmup,
+            "input_hz": INPUT_HZ}
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--seconds", type=float, default=5.0)
-    p.add_argument("--rate", type=float, default=1000.0)
-    p.add_argument("--channels", type=int, default=64)
-    p.add_argument("--input-hz", type=float, default=100.0)
-    p.add_argument("--repeat", type=int, default=1)
-    p.add_argument("--executor", choices=("single", "events"), default="single",
-                   help="rclpy executor of both nodes (default: single, as rclpy.spin)")
-    p.add_argument("--catch-up", type=float, default=-1.0, metavar="S",
-                   help="the shaper's catch_up parameter, s (default: the node's default)")
-    p.add_argument("--role", choices=ROLES, help=argparse.SUPPRESS)
-    args = p.parse_args(argv)
-    if args.role:
-        run_role(args.role, args.rate, args.seconds, args.executor, args.catch_up)
-        return 0
-
-    stop = threading.Event()
-    driver = threading.Thread(target=_driver, args=(args.channels, args.input_hz, stop),
-                              daemon=True)
-    driver.start()
-    time.sleep(1.0)
-    results = {role: [] for role in ROLES}
-    try:
-        for _ in range(args.repeat):
-            for role in ROLES:
-                results[role].append(_child(role, args))
-    finally:
-        stop.set()
-        driver.join(timeout=5)
-
-    def total(role, key):
-        return sum(r[key] for r in results[role])
-
-    print(f"{args.channels} channels at {args.rate:g} Hz, input at {args.input_hz:g} Hz, "
-          f"{args.repeat} x {args.seconds:g} s per node, {args.executor} executor")
-    achieved = {}
-    for role in ROLES:
-        cpu, wall, outs = total(role, "cpu_s"), total(role, "wall_s"), total(role, "outputs")
-        achieved[role] = outs / (wall * args.rate)
-        print(f"  {role:6s}: CPU {cpu:.3f} s over {wall:.2f} s ({100 * cpu / wall:.1f} % of a "
-              f"core), {outs} outputs, rate achieved {100 * achieved[role]:.2f} %")
-    ratio = total("shaper", "cpu_s") / total("bare", "cpu_s")
-    print(f"CPU ratio shaper / bare: {ratio:.3f} (target <= 1.5)")
-    print(f"shaper rate kept: {100 * achieved['shaper']:.2f} % (target >= 99 %); "
-          f"relative to the bare node's: {100 * achieved['shaper'] / achieved['bare']:.1f} %; "
-          f"the machine itself woke up in {100 * achieved['machine']:.2f} % of the periods "
-          "(a bare loop sleeping to each period boundary)")
+    p.add_argument("--quick", action="store_true")
+    p.add_argument("--rates", type=float, nargs="+")
+    p.add_argument("--channels", type=int, nargs="+")
+    p.add_argument("--types", nargs="+", choices=TYPES)
+    p.add_argument("--seconds", type=float)
+    p.add_argument("--profile", metavar="DIR", help="cProfile every measured window into DIR")
+    p.add_argument("--json", metavar="FILE")
+    a = p.parse_args(argv)
+    if not _common.on_loopback():
+        env = dict(os.environ, **{_common.ON_LOOPBACK: "1"})
+        cmd = _common.loopback_argv([sys.executable, "-m", "benchmarks.bench_node",
+                                     *(sys.argv[1:] if argv is None else argv)])
+        os.chdir(_common.REPO)
+        os.execvpe(cmd[0], cmd, env)
+    if a.profile:
+        os.makedirs(a.profile, exist_ok=True)
+    res = run(a.quick, a.rates, a.channels, a.types, a.seconds, profile_dir=a.profile)
+    if a.json:
+        with open(a.json, "w") as f:
+            json.dump({**res, "machine": _common.machine()}, f, indent=1)
     return 0
 
 
