@@ -1,0 +1,173 @@
+"""Latency: from an input message to the first output that reflects it,
+against a relay and a bare republisher in the same run.
+
+    .venv/bin/python -m benchmarks latency [--quick] [--json FILE]
+
+A driver holds the input at a level (re-sent at 50 Hz) and, trial after
+trial, steps the level and publishes it at once; it timestamps the first
+``output`` message whose value differs from the old level (the clocks are
+one process's monotonic clock, so nothing needs synchronizing).  Between
+trials it waits until the shaper has settled (its duration and a random
+fraction of a period more, so trials fall at every phase of the tick).
+Roles, one process each, 8 channels of Float64MultiArray:
+
+* ``relay``: republishes every input as it arrives (no timer): the
+  transport baseline, driver -> node -> driver;
+* ``bare``: republishes the latest input from a timer at the rate;
+* ``shaper``: the shaper node at the rate (2-hump EI for 10 Hz, V = 5 %,
+  duration 0.15 s, so trials can follow each other quickly); and
+  ``shaper events`` on the EventsExecutor.
+
+The shaper's own delay to its first reflecting output is its first nonzero
+tap's, which is at t = 0 for every design here (the first impulse is at
+t = 0): the output moves at the first tick after the input arrives, by the
+first tap's share of the step.  So the latency beyond the shaper's own
+delay is the measured latency itself.  Goal: shaper <= relay + one
+controller period (p50 and p99).
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import random
+import sys
+import threading
+import time
+
+import numpy as np
+
+if __package__ in (None, ""):  # run as a script
+    sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+    __package__ = "benchmarks"  # noqa: A001
+
+from benchmarks import _common  # noqa: E402
+
+RATES = (250.0, 500.0, 1000.0)
+CHANNELS = 8
+MODE_HZ = 10.0
+ROLES = (("relay", "relay", "single"), ("bare", "bare", "single"),
+         ("shaper", "shaper", "single"), ("shaper events", "shaper", "events"))
+
+
+class _Trials:
+    """The driver's side of the trials: the level, the pending step, the
+    latencies measured."""
+
+    def __init__(self):
+        self.level = 0.0
+        self.old = 0.0
+        self.t_send = None
+        self.hit = threading.Event()
+        self.latencies_ms: list[float] = []
+
+    def on_output(self, msg, now_ns):
+        if self.t_send is None or self.hit.is_set():
+            return
+        if abs(msg.data[0] - self.old) > 1e-9:
+            self.latencies_ms.append((now_ns - self.t_send) * 1e-6)
+            self.hit.set()
+
+
+def _trial_loop(driver, trials: _Trials, n: int, settle_s: float, period_s: float):
+    from std_msgs.msg import Float64MultiArray
+
+    def send():
+        driver.pub.publish(Float64MultiArray(data=[trials.level] * CHANNELS))
+
+    for i in range(n):
+        trials.old = trials.level
+        trials.hit.clear()
+        trials.level = 1.0 - trials.level
+        trials.t_send = time.monotonic_ns()
+        send()
+        trials.hit.wait(timeout=2.0)
+        time.sleep(settle_s + random.random() * period_s)
+    trials.t_send = None
+
+
+def measure_rate(rate: float, trials_n: int, roles=ROLES) -> dict:
+    from benchmarks import _ros
+
+    out = {"rate_hz": rate, "roles": {}}
+    settle = 0.15 + 0.03
+    seconds = trials_n * (settle + 1.0 / rate + 0.01) + 1.0
+    params = {"omega_n": 2.0 * math.pi * MODE_HZ}
+    for label, role, executor in roles:
+        domain = _ros.fresh_domain()
+        trials = _Trials()
+        driver = _ros.Driver(_ros.FLOAT64_MULTI_ARRAY, 0, 0.0, domain, raw=False,
+                             on_output=trials.on_output)
+
+        def hold():
+            from std_msgs.msg import Float64MultiArray
+            driver.pub.publish(Float64MultiArray(data=[trials.level] * CHANNELS))
+        driver.node.create_timer(1.0 / 50.0, hold)
+        try:
+            args = ["--role", role, "--type", _ros.FLOAT64_MULTI_ARRAY, "--rate", str(rate),
+                    "--seconds", str(seconds), "--warmup", "0.5", "--executor", executor,
+                    "--params", json.dumps(params)]
+            _ros.run_child(driver, domain, args, timeout=seconds + 60,
+                           during=lambda: _trial_loop(driver, trials, trials_n, settle,
+                                                      1.0 / rate))
+        finally:
+            driver.close()
+        lat = _common.percentiles(trials.latencies_ms)
+        lat["mean"] = float(np.mean(trials.latencies_ms)) if trials.latencies_ms else math.nan
+        lat["missed"] = trials_n - len(trials.latencies_ms)
+        out["roles"][label] = lat
+    relay = out["roles"]["relay"]
+    period_ms = 1000.0 / rate
+    for label in ("shaper", "shaper events"):
+        s = out["roles"].get(label)
+        if s is None:
+            continue
+        s["minus_bare_p50_ms"] = s["p50"] - out["roles"]["bare"]["p50"]
+        s["goal_met"] = bool(s["p50"] <= relay["p50"] + period_ms
+                             and s["p99"] <= relay["p99"] + period_ms)
+    return out
+
+
+def run(quick: bool = False) -> dict:
+    rates = (250.0,) if quick else RATES
+    n = 3 if quick else 40
+    print(f"latency, input step -> first output reflecting it (ms), {CHANNELS} channels, "
+          f"{n} trials per role; goal: shaper <= relay + one period")
+    header = (f"{'rate':>5} {'role':<14} {'p50':>7} {'p99':>7} {'max':>7} {'mean':>7} "
+              f"{'- bare p50':>10}  goal")
+    print(header)
+    print("-" * len(header))
+    results = []
+    for r in rates:
+        res = measure_rate(r, n)
+        results.append(res)
+        for label, s in res["roles"].items():
+            extra = (f"{s['minus_bare_p50_ms']:>10.3f}  {'met' if s['goal_met'] else 'MISSED'}"
+                     if "goal_met" in s else f"{'':>10}")
+            print(f"{r:>5g} {label:<14} {s['p50']:>7.3f} {s['p99']:>7.3f} {s['max']:>7.3f} "
+                  f"{s['mean']:>7.3f} {extra}", flush=True)
+    return {"rates": results, "channels": CHANNELS, "trials": n, "mode_hz": MODE_HZ}
+
+
+def main(argv=None) -> int:
+    import argparse
+
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--quick", action="store_true")
+    p.add_argument("--json", metavar="FILE")
+    a = p.parse_args(argv)
+    if not _common.on_loopback():
+        env = dict(os.environ, **{_common.ON_LOOPBACK: "1"})
+        cmd = _common.loopback_argv([sys.executable, "-m", "benchmarks.bench_latency",
+                                     *(sys.argv[1:] if argv is None else argv)])
+        os.chdir(_common.REPO)
+        os.execvpe(cmd[0], cmd, env)
+    res = run(a.quick)
+    if a.json:
+        with open(a.json, "w") as f:
+            json.dump({**res, "machine": _common.machine()}, f, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
