@@ -46,11 +46,10 @@ def make_message(type_name: str, channels: int, k: int):
 
 
 def make_executor(kind: str, context=None):
-    if kind == "events":
-        from rclpy.experimental import EventsExecutor
-        return EventsExecutor(context=context)
-    from rclpy.executors import SingleThreadedExecutor
-    return SingleThreadedExecutor(context=context)
+    """``single`` (SingleThreadedExecutor) or ``events`` (EventsExecutor), as
+    the nodes' own ``executor`` parameter selects them."""
+    from zshaper_ros.ros_common import make_executor as make
+    return make("single_threaded" if kind == "single" else kind, context=context)
 
 
 # --------------------------------------------------------------------------
@@ -120,10 +119,14 @@ def child(argv=None) -> int:
     import rclpy
     rclpy.init()
     if a.role == "shaper":
-        node, count = shaper_node(a.type, a.rate, json.loads(a.params))
+        # the shaper node's own read-only parameter selects its executor
+        params = {**json.loads(a.params),
+                  "executor": "single_threaded" if a.executor == "single" else a.executor}
+        node, count = shaper_node(a.type, a.rate, params)
+        ex = make_executor(node.get_parameter("executor").value)
     else:
         node, count = bare_node(a.type, a.rate, relay=a.role == "relay")
-    ex = make_executor(a.executor)
+        ex = make_executor(a.executor)
     ex.add_node(node)
     marks = {}
     prof = None

@@ -20,6 +20,7 @@ zshaper:
     message_type: std_msgs/msg/Float64MultiArray  # type of the default stream
     qos_depth: 10               # reliable, keep-last depth of every topic
     diagnostics_period: 1.0     # s between /diagnostics messages
+    executor: single_threaded   # or events: rclpy's EventsExecutor (experimental in Jazzy)
     # Several streams instead of the default input -> output: list the names;
     # each has <name>.message_type (default message_type), <name>.input
     # (default <name>/input) and <name>.output (default <name>/output).

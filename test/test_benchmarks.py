@@ -144,3 +144,48 @@ def test_box_profile_is_the_convolution():
     assert np.max(np.abs(box_profile(widths, t) - u)) < 1e-3
     assert box_profile(widths, [0.0, sum(widths), 2.0]).tolist() == [0.0, 1.0, 1.0]
     assert math.isclose(float(box_profile(widths, [sum(widths) / 2])[0]), 0.5, abs_tol=1e-12)
+
+
+def test_node_grid_quick_cell(tmp_path):
+    """One tiny cell of the node grid (bare, shaper, shaper on the
+    EventsExecutor, each its own process): the JSON has every role with its
+    measures and ratios (values not asserted: timing is the benchmark's)."""
+    data, _ = run_benchmarks(tmp_path, "node", timeout=240)
+    (cell,) = data["cells"]
+    assert set(cell["roles"]) == {"bare", "shaper", "shaper events"}
+    for role in cell["roles"].values():
+        assert role["published"] > 0
+        for key in ("cpu_per_msg_us", "achieved", "period_ms", "ratio"):
+            assert key in role
+        assert set(role["ratio"]) == {"cpu_per_msg", "achieved", "p50", "p99", "max"}
+    assert cell["roles"]["bare"]["ratio"]["cpu_per_msg"] == 1.0
+    assert set(data["summary"]["goals"]) == {"shaper_cpu_le_1.2", "shaper_p99_le_bare",
+                                             "events_cpu_le_0.7"}
+
+
+def test_shaper_executable_on_the_events_executor():
+    """``executor: events``: the executable spins on rclpy's EventsExecutor,
+    shapes (a held input comes out unchanged once the shaper has settled)
+    and stops cleanly on SIGINT."""
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    from std_msgs.msg import Float64MultiArray
+    from rostest_util import Collector, RosHarness, reliable_qos, start_executable, stop_process
+
+    ros = RosHarness("events_executor_test")
+    ns = "/events_exec"
+    proc = start_executable("shaper_node", ros_args=[
+        "-p", "executor:=events", "-p", "rate_hz:=200.0", "-r", f"__ns:={ns}"])
+    try:
+        pub = ros.node.create_publisher(Float64MultiArray, f"{ns}/input", reliable_qos())
+        out = Collector(ros, Float64MultiArray, f"{ns}/output")
+        ros.wait_for_subscribers(pub, timeout=30)
+        ros.wait_for_publishers(f"{ns}/output", timeout=30)
+
+        def settled():
+            pub.publish(Float64MultiArray(data=[2.5, -1.0]))
+            return len(out) > 100 and list(out.messages[-1].data) == [2.5, -1.0]
+        ros.spin_until(settled, timeout=30)
+    finally:
+        code, _, err = stop_process(proc)
+        ros.shutdown()
+    assert code == 0, err[-2000:]

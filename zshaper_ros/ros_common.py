@@ -197,8 +197,26 @@ def shutdown_context(executor, nodes, context) -> None:
     rclpy.try_shutdown(context=context)
 
 
+EXECUTORS = ("single_threaded", "events")
+
+
+def make_executor(kind: str = "single_threaded", context=None):
+    """The executor a node's ``executor`` parameter names: ``single_threaded``
+    (rclpy's SingleThreadedExecutor, what ``rclpy.spin`` uses) or ``events``
+    (rclpy's EventsExecutor, experimental in Jazzy: callbacks dispatched
+    from C++, less CPU per message)."""
+    if kind == "events":
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor(context=context)
+    if kind != "single_threaded":
+        raise ValueError(f"executor must be one of {', '.join(EXECUTORS)}, got {kind!r}")
+    from rclpy.executors import SingleThreadedExecutor
+    return SingleThreadedExecutor(context=context)
+
+
 def run(make_node: Callable[[], Any], args=None) -> int:
-    """Init rclpy, spin the node ``make_node()`` builds, shut down cleanly on
+    """Init rclpy, spin the node ``make_node()`` builds (with the executor its
+    read-only ``executor`` parameter names, if it has one), shut down cleanly on
     Ctrl-C (SIGINT) or SIGTERM; returns the exit code (0 on a clean stop,
     1 if the node could not be created)."""
     from rclpy.exceptions import (InvalidParameterTypeException,
@@ -211,7 +229,19 @@ def run(make_node: Callable[[], Any], args=None) -> int:
     code = 0
     try:
         node = make_node()
-        rclpy.spin(node)
+        kind = (node.get_parameter("executor").value if node.has_parameter("executor")
+                else "single_threaded")
+        executor = make_executor(kind)
+        executor.add_node(node)
+        if kind == "events":
+            # the EventsExecutor's spin() does not return when a signal shuts
+            # the context down; a spin with a timeout does, checked in a loop
+            from rclpy.task import Future
+            never = Future()
+            while rclpy.ok():
+                executor.spin_until_future_complete(never, timeout_sec=0.2)
+        else:
+            executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except _rclpy.RCLError:
