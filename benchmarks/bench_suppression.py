@@ -15,8 +15,10 @@ shaped command D is the base profile's duration plus the shaper's (the
 convolution of the base samples with the realized taps ends there); a shaped
 step has the shaper's duration (plus the step's one tick).  The methods are
 compared in groups of one D each: the durations of the shaped steps (½, 1,
-1½ and 2 periods of the mode); in each group every smooth profile is
-stretched to exactly that D.
+1½ and 2 periods of the mode); in each group D is the longest shaped
+step's, every smooth profile is stretched to exactly that D, and a shaped
+step of the group that is a little shorter (a damped EI against ZVDD: 2 ms
+of 377) reaches the target that much earlier.
 
 Methods (each at the group's D):
 
@@ -25,7 +27,9 @@ Methods (each at the group's D):
   decel in equal thirds; untuned);
 * ``trapezoid tuned``: acceleration time = one damped period of the mode (a
   uniform acceleration pulse one period long has a zero at omega_n: the
-  profile is itself a shaper); needs D >= 2 periods (a triangle at 2);
+  profile is itself a shaper); needs D >= 2 periods (a triangle at 2; in a
+  group slightly shorter, the damped 3-hump EI's 1.99 periods, the triangle
+  Ta = D/2);
 * ``S-curve``: jerk-limited (double-S), acceleration phase D/3 of which a
   third on each jerk ramp;
 * ``ruckig``: ruckig's time-optimal profile for limits v = 1, a = 4, j = 40
@@ -82,8 +86,8 @@ VTOL = 0.05
 ERROR = 0.30                    # frequency error swept: +-30 %
 BAND_MAX_RATIO = 2.0            # the band is searched within (0, 2] omega_n
 RUCKIG_LIMITS = (1.0, 4.0, 40.0)  # v, a, j of the unit move before stretching
-PLOT_PATH = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "doc",
-                         "suppression.png")
+PLOT_PATH = os.path.normpath(os.path.join(os.path.dirname(os.path.abspath(__file__)), "..",
+                                          "doc", "suppression.png"))
 
 #: The shaped steps: label, design keyword arguments, group (periods).
 SHAPERS = (
@@ -245,8 +249,10 @@ def methods(zeta: float) -> list[dict]:
         D = n * dt
         t = np.arange(n + 1) * dt
         rows = [("trapezoid", "smooth", trapezoid(D, D / 3.0, t))]
-        if D >= 2.0 * period - 1e-9:
-            rows.append(("trapezoid tuned", "smooth", trapezoid(D, period, t)))
+        if D >= 1.9 * period:
+            # one period of acceleration needs D >= 2 periods; a group a
+            # little shorter (damped EI) gets the triangle Ta = D / 2
+            rows.append(("trapezoid tuned", "smooth", trapezoid(D, min(period, D / 2.0), t)))
         rows.append(("S-curve", "smooth", scurve(D, D / 3.0, D / 9.0, t)))
         rk = ruckig_profile(D, t)
         if rk is not None:
@@ -355,9 +361,9 @@ def plot(rows: list[dict], ratios: list[float], path: str) -> str:
         for j, g in enumerate(groups):
             ax = axes[i][j]
             sel = [r for r in rows if r["zeta"] == zeta and r["group_periods"] == g]
-            for r in sel:
+            for k, r in enumerate(sel):
                 ax.plot(err, r["curve_percent"], ls=styles.get(r["family"], "-"), lw=1.5,
-                        label=r["method"])
+                        color=f"C{k % 10}", label=r["method"])
             ax.axhline(100 * VTOL, color="0.3", lw=0.8, ls=":")
             ax.set_ylim(0, 40)
             ax.set_xlim(err[0], err[-1])
@@ -403,7 +409,8 @@ def run(quick: bool = False, plot_path: str | None = None) -> dict:
         print("ruckig not installed: its rows are left out (pip install ruckig)")
     if plot_path:
         try:
-            print(f"picture: {plot(rows, ratios, plot_path)}")
+            plot(rows, ratios, plot_path)
+            print(f"picture: {os.path.relpath(plot_path)}")
         except ImportError:
             print("matplotlib not installed: no picture")
     return result

@@ -51,14 +51,14 @@ def test_suppression_json_shape(suppression):
 
 def test_equal_duration_groups(suppression):
     """Within a group every command reaches the target at the same time (to
-    one tick), shaped ones included (base profile + shaper)."""
+    1 % of it), shaped ones included (base profile + shaper)."""
     data, _ = suppression
     groups = {}
     for row in data["rows"]:
         groups.setdefault(row["group_periods"], []).append(row["duration_s"])
     for g, durations in groups.items():
         if g > 0:
-            assert max(durations) - min(durations) <= 1e-3 + 1e-9, (g, durations)
+            assert max(durations) - min(durations) <= 0.01 * max(durations), (g, durations)
 
 
 def test_ei_shaped_steps_beat_the_step(suppression):
