@@ -15,6 +15,15 @@ payload's deviation from the base moves freely, so one step is the matrix
 exponential of the free two-mass dynamics (:func:`discretize`).  All
 channels share one set of parameters and advance together (vectorized).
 
+Further modes (:class:`ExtraMode`, for identification and several-mode
+tests): each adds its own deviation ``e_i`` from the base,
+``e_i'' + 2 zeta_i w_i e_i' + w_i^2 e_i = -g_i x1''`` (the primary mode is
+the case ``g = 1``), and the payload is the base plus every mode's
+deviation.  Under the first-order hold ``x1''`` is an impulse at each tick
+(the base velocity changes), so each mode's velocity jumps by ``-g_i`` times
+the change and then moves freely: exact with its own matrix exponential.
+:class:`MeasurementNoise` is seeded Gaussian noise for the published payload.
+
 :class:`SimClock` is the time base of the simulation mode (integer
 nanoseconds, one controller period per step, no float drift);
 :func:`mode_amplitude` and :func:`residual_amplitude` measure residual vibration
@@ -25,13 +34,15 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import Sequence
 
 import numpy as np
 from scipy.linalg import expm
 
 __all__ = [
     "PARAMETER_RANGES", "check_parameter", "SpringParams", "discretize", "TwoMassPlant",
-    "SimClock", "residual_amplitude", "mode_amplitude",
+    "SimClock", "residual_amplitude", "mode_amplitude", "ExtraMode", "extra_modes",
+    "mode_transition", "MeasurementNoise",
 ]
 
 #: The one table of admissible parameter values (inclusive), shared by the
@@ -41,6 +52,10 @@ PARAMETER_RANGES: dict[str, tuple[float, float]] = {
     "stiffness": (1e-6, 1e9),     # N/m
     "damping": (0.0, 1e6),        # N s/m
     "rate_hz": (1.0, 100000.0),   # Hz
+    "extra_frequency_hz": (1e-6, 1e5),   # Hz, each entry
+    "extra_zeta": (0.0, 0.99),           # each entry
+    "extra_gain": (-1e6, 1e6),           # each entry
+    "noise_std": (0.0, 1e6),             # payload units
 }
 
 
@@ -86,6 +101,68 @@ class SpringParams:
 
 
 @lru_cache(maxsize=64)
+def mode_transition(omega_n: float, zeta: float, dt: float) -> np.ndarray:
+    """``expm(A dt)`` of the free oscillator ``e'' = -omega_n^2 e - 2 zeta
+    omega_n e'`` (2 x 2, read-only): one exact step of a mode's deviation."""
+    if not (math.isfinite(dt) and dt > 0.0):
+        raise ValueError(f"dt must be a finite number > 0, got {dt!r}")
+    A = np.array([[0.0, 1.0], [-omega_n ** 2, -2.0 * zeta * omega_n]])
+    Phi = expm(A * dt)
+    Phi.setflags(write=False)
+    return Phi
+
+
+@dataclass(frozen=True)
+class ExtraMode:
+    """A further mode of the payload: frequency (Hz), damping ratio and gain
+    (its deviation's response to the base acceleration, the primary mode's
+    being 1), validated on construction."""
+
+    frequency_hz: float
+    zeta: float = 0.0
+    gain: float = 1.0
+
+    def __post_init__(self):
+        for name in ("frequency_hz", "zeta", "gain"):
+            object.__setattr__(self, name, check_parameter(f"extra_{name}", getattr(self, name)))
+
+    @property
+    def omega_n(self) -> float:
+        return 2.0 * math.pi * self.frequency_hz
+
+
+def extra_modes(frequency_hz, zeta=(), gain=()) -> tuple[ExtraMode, ...]:
+    """Extra modes from parallel arrays (the plant node's parameters).
+
+    ``zeta`` and ``gain`` are empty (undamped, gain 1) or have one entry per
+    frequency; ValueError naming the array otherwise."""
+    f, z, g = list(frequency_hz or []), list(zeta or []), list(gain or [])
+    for name, arr in (("extra_zeta", z), ("extra_gain", g)):
+        if arr and len(arr) != len(f):
+            raise ValueError(f"{name} must be empty or have one entry per extra_frequency_hz "
+                             f"({len(arr)} != {len(f)})")
+    z = z or [0.0] * len(f)
+    g = g or [1.0] * len(f)
+    return tuple(ExtraMode(*m) for m in zip(f, z, g))
+
+
+class MeasurementNoise:
+    """Gaussian noise of standard deviation ``std`` added to a measurement,
+    reproducible from ``seed``."""
+
+    def __init__(self, std: float = 0.0, seed: int = 0):
+        self.std = check_parameter("noise_std", std)
+        self.seed = int(seed)
+        self._rng = np.random.default_rng(self.seed)
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        x = np.asarray(x, dtype=float)
+        if self.std == 0.0:
+            return x
+        return x + self.std * self._rng.standard_normal(x.shape)
+
+
+@lru_cache(maxsize=64)
 def discretize(params: SpringParams, dt: float) -> np.ndarray:
     """Exact one-step map of the payload's motion relative to the base.
 
@@ -114,11 +191,37 @@ class TwoMassPlant:
     ones at rest at their command.
     """
 
-    def __init__(self, params: SpringParams | None = None):
+    def __init__(self, params: SpringParams | None = None, extra: Sequence[ExtraMode] = ()):
         self.params = params if params is not None else SpringParams()
         self.base = np.zeros(0)
+        #: the primary payload (mass/stiffness/damping); without extra modes
+        #: this is the payload
         self.position = np.zeros(0)
         self.velocity = np.zeros(0)
+        self.extra: tuple[ExtraMode, ...] = tuple(extra)
+        #: deviations and their rates, one row per extra mode
+        self.extra_position = np.zeros((len(self.extra), 0))
+        self.extra_velocity = np.zeros((len(self.extra), 0))
+        self.base_rate = np.zeros(0)
+
+    def set_extra_modes(self, modes: Sequence[ExtraMode]) -> None:
+        """Replace the extra modes.  The first ones, as many as both lists
+        have, keep their motion; added modes start at rest (a removed mode's
+        deviation leaves the payload at once)."""
+        modes = tuple(modes)
+        n, m = self.n_channels, min(len(modes), len(self.extra))
+        pos, vel = np.zeros((len(modes), n)), np.zeros((len(modes), n))
+        pos[:m], vel[:m] = self.extra_position[:m], self.extra_velocity[:m]
+        self.extra, self.extra_position, self.extra_velocity = modes, pos, vel
+
+    @property
+    def payload_position(self) -> np.ndarray:
+        """The payload: primary position plus every extra mode's deviation."""
+        return self.position + self.extra_position.sum(axis=0) if self.extra else self.position
+
+    @property
+    def payload_velocity(self) -> np.ndarray:
+        return self.velocity + self.extra_velocity.sum(axis=0) if self.extra else self.velocity
 
     @property
     def n_channels(self) -> int:
@@ -135,12 +238,19 @@ class TwoMassPlant:
         """Every channel at rest: base and payload at ``position``."""
         x = np.array(position, dtype=float, ndmin=1)
         self.base, self.position, self.velocity = x.copy(), x.copy(), np.zeros_like(x)
+        self.base_rate = np.zeros_like(x)
+        self.extra_position = np.zeros((len(self.extra), len(x)))
+        self.extra_velocity = np.zeros((len(self.extra), len(x)))
 
     def _resize(self, n: int, command: np.ndarray) -> None:
         m = min(n, self.n_channels)
         base, pos, vel = command.copy(), command.copy(), np.zeros(n)
         base[:m], pos[:m], vel[:m] = self.base[:m], self.position[:m], self.velocity[:m]
         self.base, self.position, self.velocity = base, pos, vel
+        rate, xp, xv = np.zeros(n), np.zeros((len(self.extra), n)), np.zeros((len(self.extra), n))
+        rate[:m] = self.base_rate[:m]
+        xp[:, :m], xv[:, :m] = self.extra_position[:, :m], self.extra_velocity[:, :m]
+        self.base_rate, self.extra_position, self.extra_velocity = rate, xp, xv
 
     def step(self, command, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """Advance ``dt`` seconds with the base moving linearly to ``command``.
@@ -162,7 +272,16 @@ class TwoMassPlant:
         self.position = u + (Phi[0, 0] * e + Phi[0, 1] * w)
         self.velocity = r + (Phi[1, 0] * e + Phi[1, 1] * w)
         self.base = u
-        return self.position.copy(), self.velocity.copy()
+        jump = r - self.base_rate                 # the base acceleration's impulse
+        self.base_rate = r
+        if not self.extra:
+            return self.position.copy(), self.velocity.copy()
+        for i, mode in enumerate(self.extra):
+            P = mode_transition(mode.omega_n, mode.zeta, dt)
+            e, w = self.extra_position[i], self.extra_velocity[i] - mode.gain * jump
+            self.extra_position[i], self.extra_velocity[i] = (P[0, 0] * e + P[0, 1] * w,
+                                                              P[1, 0] * e + P[1, 1] * w)
+        return self.payload_position.copy(), self.payload_velocity.copy()
 
     def simulate(self, commands, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """Step through ``commands`` (ticks x channels, or a 1-D sequence of

@@ -1,0 +1,886 @@
+"""Modal identification and shaper recommendation (pure numpy/scipy, no ROS).
+
+The pieces of ``zshaper identify``, usable on their own:
+
+* **Excitation** (:func:`chirp`, :func:`step`, :func:`ramp`): offsets from a
+  hold position, bounded by the amplitude, that start and end without a jump
+  (a chirp ramps its amplitude in and out with raised cosines; a step rises
+  along a raised cosine of ``rise_s`` and the way back is a slow ramp).
+* **Measurement** (:func:`resample`): time-stamped samples onto a uniform
+  grid, non-finite samples dropped and counted.
+* **Identification** (:func:`identify`), for an excitation ``u`` and a
+  response ``y`` on one grid:
+
+  1. the transfer-function estimate ``H1 = P_uy / P_uu`` with its coherence
+     (:func:`frf_estimate`, Welch averages); a chirp whose response has a low
+     mean coherence over the excited band identifies nothing;
+  2. the model: a sum of second-order modes plus a polynomial baseline,
+     delayed by ``tau``::
+
+         H(s) = exp(-s tau) (d0 + d1 s + d2 s^2 + sum_i (b_i + c_i s) / (s^2 + 2 zeta_i w_i s + w_i^2))
+
+     (position, velocity or acceleration responses of any such system).  The
+     coefficients are linear, so only ``w_i``, ``zeta_i`` and ``tau`` are
+     searched (variable projection): modes are added one at a time, each
+     started from a grid search on the complex FRF (chirp) or from a matrix
+     pencil of the free decay (step), fitted on the FRF with
+     :func:`scipy.optimize.least_squares`, then refined on the samples
+     themselves (output error: the model driven by the recorded excitation,
+     each mode discretized exactly for a first-order hold);
+  3. the mode count (0 to ``max_modes``) is the one with the lowest Bayesian
+     information criterion of the time-domain fit, among fits whose modes
+     all lie inside the excited band and explain at least half of what the
+     baseline alone leaves; standard deviations of ``w_i`` and ``zeta_i``
+     from the fit's Jacobian (``s^2 (J^T J)^-1``).
+
+* **Recommendation** (:func:`recommend`): the shortest shaper of the design
+  library (ZV, ZVD^n, EI with H humps) for all identified modes whose worst
+  residual vibration, over each mode's band ``+-max(band, 3 sigma)`` and its
+  damping ratio's 3 sigma range, stays at or below ``vtol``; its parameters
+  named as the shaper node's.  Every candidate is in the alternatives table.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Optional, Sequence
+
+import numpy as np
+from scipy import linalg, optimize, signal
+
+from .analysis import residual_vibration
+from .design import design_modes
+
+__all__ = [
+    "chirp", "step", "ramp", "resample", "FRF", "frf_estimate", "ModeEstimate",
+    "Identification", "identify", "NoModeIdentified", "matrix_pencil", "Candidate",
+    "Recommendation", "recommend", "CANDIDATES", "model_frf", "report",
+]
+
+
+# --------------------------------------------------------------------------
+# excitation
+
+def _raised_cosine(x: np.ndarray) -> np.ndarray:
+    """0 at x <= 0, 1 at x >= 1, a raised cosine between."""
+    return 0.5 - 0.5 * np.cos(np.pi * np.clip(x, 0.0, 1.0))
+
+
+def _check(name: str, value, lo: float = 0.0, strict: bool = True) -> float:
+    v = float(value)
+    if not math.isfinite(v) or (v <= lo if strict else v < lo):
+        raise ValueError(f"{name} must be a finite number {'>' if strict else '>='} {lo:g}, "
+                         f"got {value!r}")
+    return v
+
+
+def chirp(duration: float, rate_hz: float, f_min: float, f_max: float, amplitude: float,
+          method: str = "logarithmic", ramp_s: Optional[float] = None) -> np.ndarray:
+    """Chirp offsets at ``rate_hz`` for ``duration`` s: the instantaneous
+    frequency sweeps ``f_min`` -> ``f_max`` Hz (``linear`` or
+    ``logarithmic``), the envelope ramps from 0 to ``amplitude`` and back
+    over ``ramp_s`` at each end (default: 10 % of the duration, at most 2 s),
+    so the first and last samples are 0 and ``|u| <= amplitude``."""
+    duration, rate_hz = _check("duration", duration), _check("rate_hz", rate_hz)
+    f_min, f_max = _check("f_min", f_min), _check("f_max", f_max)
+    amplitude = _check("amplitude", amplitude)
+    if f_max <= f_min:
+        raise ValueError(f"f_max must be above f_min, got {f_min:g} and {f_max:g} Hz")
+    if f_max >= rate_hz / 2:
+        raise ValueError(f"f_max must be below half the rate ({rate_hz / 2:g} Hz), "
+                         f"got {f_max:g} Hz")
+    if method not in ("linear", "logarithmic"):
+        raise ValueError(f"method must be linear or logarithmic, got {method!r}")
+    n = int(round(duration * rate_hz)) + 1
+    t = np.arange(n) / rate_hz
+    ramp_s = min(0.1 * duration, 2.0) if ramp_s is None else _check("ramp_s", ramp_s, strict=False)
+    ramp_s = min(ramp_s, duration / 2)
+    envelope = np.ones(n) if ramp_s == 0 else (_raised_cosine(t / ramp_s)
+                                               * _raised_cosine((duration - t) / ramp_s))
+    u = amplitude * envelope * np.sin(_chirp_phase(t, f_min, f_max, duration, method))
+    u[0] = u[-1] = 0.0
+    return u
+
+
+def _chirp_phase(t, f0, f1, T, method):
+    if method == "linear":
+        return 2 * np.pi * (f0 * t + 0.5 * (f1 - f0) / T * t ** 2)
+    k = math.log(f1 / f0) / T
+    return 2 * np.pi * f0 * (np.exp(k * t) - 1.0) / k
+
+
+def step(duration: float, rate_hz: float, amplitude: float, rise_s: float = 0.0) -> np.ndarray:
+    """Step offsets: 0 -> ``amplitude`` along a raised cosine of ``rise_s``
+    (0: at the first tick), then held until ``duration`` s."""
+    duration, rate_hz = _check("duration", duration), _check("rate_hz", rate_hz)
+    amplitude = float(amplitude)
+    if not math.isfinite(amplitude) or amplitude == 0:
+        raise ValueError(f"amplitude must be a finite nonzero number, got {amplitude!r}")
+    rise_s = _check("rise_s", rise_s, strict=False)
+    n = int(round(duration * rate_hz)) + 1
+    t = np.arange(n) / rate_hz
+    if rise_s == 0:
+        u = np.full(n, amplitude)
+        u[0] = 0.0
+        return u
+    return amplitude * _raised_cosine(t / rise_s)
+
+
+def ramp(start: float, stop: float, duration: float, rate_hz: float) -> np.ndarray:
+    """A raised-cosine move from ``start`` to ``stop`` over ``duration`` s
+    (both ends included; a single sample if the duration is 0)."""
+    n = max(1, int(round(max(0.0, duration) * rate_hz)) + 1)
+    if n == 1:
+        return np.array([float(stop)])
+    return start + (stop - start) * _raised_cosine(np.linspace(0.0, 1.0, n))
+
+
+# --------------------------------------------------------------------------
+# measurement
+
+def resample(t, x, rate_hz: float, start: Optional[float] = None,
+             stop: Optional[float] = None) -> tuple[np.ndarray, np.ndarray, int]:
+    """``(grid, values, dropped)``: samples ``x`` at times ``t`` (s)
+    interpolated linearly onto a uniform grid at ``rate_hz`` from ``start``
+    to ``stop`` (default: the first and last finite sample).  Samples whose
+    time or value is not finite are dropped (``dropped`` counts them), as are
+    repeated times (the later kept)."""
+    t = np.asarray(t, dtype=float).ravel()
+    x = np.asarray(x, dtype=float).ravel()
+    if t.shape != x.shape:
+        raise ValueError(f"times and values must have the same length ({t.size} != {x.size})")
+    ok = np.isfinite(t) & np.isfinite(x)
+    dropped = int(t.size - ok.sum())
+    t, x = t[ok], x[ok]
+    if t.size < 2:
+        raise ValueError(f"need at least 2 finite samples, got {t.size}")
+    order = np.argsort(t, kind="stable")
+    t, x = t[order], x[order]
+    last = np.concatenate((np.diff(t) > 0, [True]))
+    t, x = t[last], x[last]
+    start = t[0] if start is None else float(start)
+    stop = t[-1] if stop is None else float(stop)
+    n = int(math.floor((stop - start) * rate_hz + 1e-6)) + 1
+    if n < 2:
+        raise ValueError("the samples span less than two periods of the rate")
+    grid = start + np.arange(n) / rate_hz
+    return grid, np.interp(grid, t, x), dropped
+
+
+# --------------------------------------------------------------------------
+# transfer-function estimate
+
+@dataclass
+class FRF:
+    """A transfer-function estimate: frequencies (Hz), complex ``H`` and the
+    magnitude-squared coherence."""
+
+    frequency_hz: np.ndarray
+    H: np.ndarray
+    coherence: np.ndarray
+
+
+def frf_estimate(u, y, rate_hz: float, segment_s: Optional[float] = None) -> FRF:
+    """``H1 = P_uy / P_uu`` and the coherence of ``u`` (excitation) and ``y``
+    (response), both at ``rate_hz``: Welch averages of Hann-windowed
+    segments of ``segment_s`` (default: an eighth of the record, at least
+    1 s), half overlapping."""
+    u, y = np.asarray(u, float), np.asarray(y, float)
+    n = len(u)
+    seg = int(round((segment_s or max(1.0, n / rate_hz / 8.0)) * rate_hz))
+    seg = max(16, min(n, seg))
+    u0, y0 = u - u.mean(), y - y.mean()
+    f, Puu = signal.welch(u0, rate_hz, nperseg=seg)
+    _, Pyy = signal.welch(y0, rate_hz, nperseg=seg)
+    _, Puy = signal.csd(u0, y0, rate_hz, nperseg=seg)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        H = Puy / Puu
+        coh = np.abs(Puy) ** 2 / (Puu * Pyy)
+    H = np.where(np.isfinite(H), H, 0.0)
+    coh = np.clip(np.where(np.isfinite(coh), coh, 0.0), 0.0, 1.0)
+    return FRF(f, H, coh)
+
+
+# --------------------------------------------------------------------------
+# the model
+
+def _den(s: np.ndarray, w: float, z: float) -> np.ndarray:
+    return s * s + 2.0 * z * w * s + w * w
+
+
+def _frf_columns(s: np.ndarray, omegas, zetas, tau: float, order: int = 0) -> np.ndarray:
+    """Complex columns of the model's linear coefficients at ``s = j 2 pi f``:
+    d0 .. d_order, then (b_i, c_i) per mode, all delayed by tau."""
+    cols = [s ** j for j in range(order + 1)]
+    for w, z in zip(omegas, zetas):
+        d = _den(s, w, z)
+        cols += [w * w / d, w * s / d]   # scaled so coefficients are O(gain)
+    return np.exp(-s * tau)[:, None] * np.column_stack(cols)
+
+
+def model_frf(frequency_hz, params: dict) -> np.ndarray:
+    """The fitted model's complex FRF at ``frequency_hz`` (``params`` as in
+    :attr:`Identification.model`)."""
+    s = 2j * np.pi * np.asarray(frequency_hz, float)
+    cols = _frf_columns(s, params["omegas"], params["zetas"], params["tau"], params["order"])
+    return cols @ np.asarray(params["coefficients"], float)
+
+
+def _shift(u: np.ndarray, dt: float, tau: float) -> np.ndarray:
+    """``u(t - tau)`` on the same grid (linear interpolation, the first
+    value held before the start)."""
+    if tau == 0.0:
+        return u
+    t = dt * np.arange(len(u))
+    return np.interp(t - tau, t, u)
+
+
+def _mode_columns(u: np.ndarray, dt: float, w: float, z: float) -> tuple[np.ndarray, np.ndarray]:
+    """Responses of ``w^2/den`` and ``w s/den`` to ``u`` under a first-order
+    hold, exact, from rest at ``u[0]``.
+
+    Both share the pole ``p``: with ``x' = p x + u`` and ``u`` linear between
+    samples, ``x[k+1] = a x[k] + b0 u[k] + b1 u[k+1]``, ``a = exp(p dt)``,
+    ``b1 = -1/p + (a - 1) / (p^2 dt)``, ``b0 = (a - 1)/p - b1``; each
+    response is ``2 Re(r x)`` with ``r`` its residue at ``p``."""
+    p = complex(-z * w, w * math.sqrt(max(0.0, 1.0 - z * z)))
+    a = complex(np.exp(p * dt))
+    b1 = -1.0 / p + (a - 1.0) / (p * p * dt)
+    b0 = (a - 1.0) / p - b1
+    u0 = float(u[0])
+    x = signal.lfilter([b1, b0], [1.0, -a], u - u0)
+    d = p - p.conjugate()
+    r1, r2 = w * w / d, w * p / d
+    # plus the steady state for u0: w^2/den -> u0, w s/den -> 0
+    return 2.0 * (r1 * x).real + u0, 2.0 * (r2 * x).real
+
+
+def _time_columns(u: np.ndarray, dt: float, omegas, zetas, tau: float,
+                  order: int = 0) -> np.ndarray:
+    """Columns of the time-domain model: an offset, the delayed excitation
+    and its first ``order`` derivatives, two per mode."""
+    us = _shift(u, dt, tau)
+    cols = [np.ones_like(us), us]
+    for _ in range(order):
+        cols.append(np.gradient(cols[-1], dt))
+    for w, z in zip(omegas, zetas):
+        cols.extend(_mode_columns(us, dt, w, z))
+    return np.column_stack(cols)
+
+
+def _project(A: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Least-squares coefficients and residual of ``y ~ A c`` (columns
+    scaled for conditioning)."""
+    scale = np.sqrt(np.einsum("ij,ij->j", A, A))
+    scale[scale == 0] = 1.0
+    As = A / scale
+    # normal equations of unit columns: orders of magnitude faster than an
+    # SVD of a tall matrix where BLAS threads compete, and accurate enough
+    # for these well-scaled columns; least squares if they are degenerate
+    G = As.T @ As
+    try:
+        c = np.linalg.solve(G + 1e-13 * np.eye(len(G)), As.T @ y)
+    except np.linalg.LinAlgError:
+        c, *_ = np.linalg.lstsq(As, y, rcond=None)
+    c = c / scale
+    return c, y - A @ c
+
+
+class _Fit:
+    """A fit of a given mode count: nonlinear parameters and what follows."""
+
+    def __init__(self, omegas, zetas, tau, rss, coefficients, n, jac=None, n_linear=0):
+        self.omegas = np.asarray(omegas, float)
+        self.zetas = np.asarray(zetas, float)
+        self.tau = float(tau)
+        self.rss = float(rss)
+        self.coefficients = np.asarray(coefficients, float)
+        self.n = n
+        self.jac = jac
+        self.n_params = 2 * len(self.omegas) + 1 + n_linear
+        self.converged = True
+
+    @property
+    def k(self) -> int:
+        return len(self.omegas)
+
+    @property
+    def bic(self) -> float:
+        return self.n * math.log(max(self.rss, 1e-300) / self.n) + self.n_params * math.log(self.n)
+
+
+def _unpack(x: np.ndarray, k: int):
+    return x[0:2 * k:2], x[1:2 * k:2], x[2 * k]
+
+
+def _pack(omegas, zetas, tau) -> np.ndarray:
+    x = np.empty(2 * len(omegas) + 1)
+    x[0:2 * len(omegas):2], x[1:2 * len(omegas):2], x[-1] = omegas, zetas, tau
+    return x
+
+
+ZETA_MAX = 0.9
+
+
+def _to_free(omegas, zetas, tau) -> np.ndarray:
+    """Unbounded coordinates of (omegas, zetas, tau): log omega,
+    sqrt(zeta), tau (so that MINPACK's Levenberg-Marquardt, which takes no
+    bounds, keeps omega > 0 and zeta >= 0)."""
+    return _pack(np.log(omegas), np.sqrt(np.clip(zetas, 0.0, ZETA_MAX)), tau)
+
+
+def _from_free(x: np.ndarray, k: int, tau_lo: float, tau_hi: float):
+    a, b, t = _unpack(x, k)
+    return np.exp(a), np.minimum(b * b, ZETA_MAX), float(np.clip(t, tau_lo, tau_hi))
+
+
+def _minimize(residual, omegas, zetas, tau, tau_lo, tau_hi, max_nfev):
+    """Levenberg-Marquardt on the free coordinates; returns (omegas, zetas,
+    tau, converged)."""
+    k = len(omegas)
+
+    def res(x):
+        return residual(*_from_free(x, k, tau_lo, tau_hi))
+    x0 = _to_free(omegas, zetas, tau)
+    sol = optimize.least_squares(res, x0, method="lm", x_scale="jac", diff_step=1e-7,
+                                 max_nfev=max_nfev)
+    return (*_from_free(sol.x, k, tau_lo, tau_hi), sol.status > 0)
+
+
+def _jacobian(residual, omegas, zetas, tau, r0) -> np.ndarray:
+    """Forward-difference Jacobian of ``residual`` in (omega_i, zeta_i, tau)
+    (columns in :func:`_pack` order), for the covariance."""
+    x = _pack(omegas, zetas, tau)
+    k = len(omegas)
+    cols = []
+    for j in range(len(x)):
+        h = 1e-6 * max(abs(x[j]), 1e-2)
+        xp = x.copy()
+        xp[j] += h
+        cols.append((residual(*_unpack(xp, k)) - r0) / h)
+    return np.column_stack(cols)
+
+
+class _Problem:
+    """The data and both residuals (FRF and time domain) of one record."""
+
+    def __init__(self, u, y, rate_hz, f_min, f_max, frf: FRF, order: int):
+        self.u, self.y, self.rate_hz, self.dt = u, y, rate_hz, 1.0 / rate_hz
+        self.order = order
+        self.f_min, self.f_max = f_min, f_max
+        self.frf = frf
+        f = frf.frequency_hz
+        band = (f >= f_min) & (f <= f_max) & (f > 0)
+        self.band = band
+        self.s = 2j * np.pi * f[band]
+        coh = frf.coherence[band]
+        # H1's variance goes as (1 - coh) / coh: weight by its inverse root
+        self.weight = np.sqrt(np.clip(coh, 1e-3, None) / np.clip(1.0 - coh, 1e-2, None))
+        self.H = frf.H[band]
+        self.w_lo = 2 * np.pi * 0.5 * f_min
+        self.w_hi = 2 * np.pi * min(2.0 * f_max, 0.45 * rate_hz)
+        self.tau_max = 0.5
+        self.taus = np.arange(0.0, self.tau_max, 1.0 / (8.0 * f_max))
+
+    # -- frequency domain ---------------------------------------------------
+    def frf_residual(self, omegas, zetas, tau):
+        A = _frf_columns(self.s, omegas, zetas, tau, self.order) * self.weight[:, None]
+        b = self.H * self.weight
+        Ar = np.vstack((A.real, A.imag))
+        br = np.concatenate((b.real, b.imag))
+        c, r = _project(Ar, br)
+        return c, r
+
+    def grid_search(self, omegas, zetas, taus) -> tuple[float, float, float]:
+        """The (w, zeta) of one more mode, and the delay among ``taus``,
+        that fit the FRF best (given the modes so far, all (w, zeta, tau)
+        of a grid at once: the new pair of columns against the residual of
+        the others)."""
+        freqs = np.geomspace(self.f_min, self.f_max, 200)
+        ws = (2 * np.pi * freqs)[:, None] * np.ones(3)[None, :]
+        zs = np.ones(len(freqs))[:, None] * np.array([0.01, 0.05, 0.2])[None, :]
+        ws, zs = ws.ravel(), zs.ravel()
+        far = np.ones(len(ws), bool)
+        for w0 in omegas:
+            far &= np.abs(ws / w0 - 1.0) >= 0.02
+        ws, zs = ws[far], zs[far]
+        if len(ws) == 0:
+            return None, None, None
+        best = (math.inf, None, None, None)
+        s = self.s[None, :]
+        d = s * s + 2.0 * (zs * ws)[:, None] * s + (ws * ws)[:, None]
+        for tau in taus:
+            wgt = (self.weight * np.exp(-self.s * tau))[None, :]
+            n1, n2 = wgt * (ws * ws)[:, None] / d, wgt * ws[:, None] * s / d
+            A = _frf_columns(self.s, omegas, zetas, tau, self.order) * self.weight[:, None]
+            Ar = np.vstack((A.real, A.imag))
+            b = self.H * self.weight
+            br = np.concatenate((b.real, b.imag))
+            Q, _ = np.linalg.qr(Ar / np.linalg.norm(Ar, axis=0))
+            r0 = br - Q @ (Q.T @ br)
+            N1 = np.concatenate((n1.real, n1.imag), axis=1)
+            N2 = np.concatenate((n2.real, n2.imag), axis=1)
+            N1 = N1 - (N1 @ Q) @ Q.T
+            N2 = N2 - (N2 @ Q) @ Q.T
+            g11, g12, g22 = (N1 * N1).sum(1), (N1 * N2).sum(1), (N2 * N2).sum(1)
+            h1, h2 = N1 @ r0, N2 @ r0
+            det = g11 * g22 - g12 * g12
+            with np.errstate(divide="ignore", invalid="ignore"):
+                gain = (g22 * h1 * h1 - 2 * g12 * h1 * h2 + g11 * h2 * h2) / det
+            gain = np.where(np.isfinite(gain), gain, -math.inf)
+            i = int(np.argmax(gain))
+            rss = float(r0 @ r0) - float(gain[i])
+            if rss < best[0]:
+                best = (rss, float(ws[i]), float(zs[i]), float(tau))
+        return best[1], best[2], best[3]
+
+    def fit_frf(self, omegas, zetas, tau):
+        """Refine on the FRF; returns (omegas, zetas, tau, rss)."""
+        def res(w, z, t):
+            return self.frf_residual(w, z, t)[1]
+        w, z, t, _ = _minimize(res, omegas, zetas, tau, -0.05, self.tau_max, 200)
+        r = res(w, z, t)
+        return w, z, t, float(r @ r)
+
+    # -- time domain -----------------------------------------------------------
+    def time_residual(self, omegas, zetas, tau):
+        A = _time_columns(self.u, self.dt, omegas, zetas, tau, self.order)
+        return _project(A, self.y)
+
+    def fit_time(self, omegas, zetas, tau, max_nfev: int = 60) -> _Fit:
+        """Output-error refinement from (omegas, zetas, tau); ``converged``
+        is False when ``max_nfev`` evaluations did not suffice."""
+        def res(w, z, t):
+            return self.time_residual(w, z, t)[1]
+        w, z, t, converged = _minimize(res, omegas, zetas, tau, -0.05, self.tau_max, max_nfev)
+        c, r = self.time_residual(w, z, t)
+        fit = _Fit(w, z, t, r @ r, c, len(self.y), None, n_linear=len(c))
+        fit.converged = converged
+        fit.residual_fn = res
+        return fit
+
+    def baseline(self) -> _Fit:
+        """No mode: the polynomial baseline alone (the delay fitted)."""
+        sol = optimize.minimize_scalar(lambda t: float(np.sum(self.time_residual([], [], t)[1] ** 2)),
+                                       bounds=(-0.05, self.tau_max), method="bounded",
+                                       options={"xatol": 1e-5})
+        c, r = self.time_residual([], [], sol.x)
+        return _Fit([], [], sol.x, r @ r, c, len(self.y), None, n_linear=len(c))
+
+
+def matrix_pencil(x, dt: float, order: int) -> np.ndarray:
+    """Continuous-time poles ``s`` (1/s) of the damped exponentials in
+    ``x`` (samples ``dt`` apart), by the matrix-pencil method keeping
+    ``order`` singular values; also returns what is not a mode (real poles)."""
+    x = np.asarray(x, float)
+    n = len(x)
+    L = max(order + 1, n // 3)
+    Y = linalg.hankel(x[:n - L], x[n - L - 1:])
+    _, _, Vh = linalg.svd(Y, full_matrices=False)
+    V = Vh[:order].T
+    z = linalg.eigvals(np.linalg.pinv(V[:-1]) @ V[1:])
+    z = z[np.abs(z) > 1e-12]
+    return np.log(z.astype(complex)) / dt
+
+
+def _pencil_candidates(u, y, rate_hz, f_min, f_max, max_modes) -> list[tuple[float, float]]:
+    """(w, zeta) of the oscillations in the longest stretch where the
+    command holds still after it has moved (a step's free decay), strongest
+    first."""
+    du = np.abs(np.diff(u))
+    scale = max(float(np.ptp(u)), 1e-300)
+    still = np.concatenate(([False], du <= 1e-9 * scale))
+    moved = np.cumsum(np.concatenate(([0.0], du))) > 1e-9 * scale
+    still &= moved
+    # longest run of still samples
+    best, start, run_start = (0, 0), None, None
+    for i, s in enumerate(np.concatenate((still, [False]))):
+        if s and run_start is None:
+            run_start = i
+        elif not s and run_start is not None:
+            if i - run_start > best[1] - best[0]:
+                best = (run_start, i)
+            run_start = None
+    seg = y[best[0]:best[1]]
+    if len(seg) < 16:
+        return []
+    q = max(1, int(rate_hz / (8.0 * f_max)))
+    seg = seg[::q][:1500]
+    seg = seg - seg[-len(seg) // 4:].mean()
+    dt = q / rate_hz
+    s = matrix_pencil(seg, dt, min(2 * max_modes + 2, len(seg) // 3))
+    s = s[s.imag > 0]
+    w = np.abs(s)
+    zeta = -s.real / np.where(w > 0, w, 1.0)
+    keep = (w >= 2 * np.pi * 0.5 * f_min) & (w <= 2 * np.pi * 2 * f_max) & (zeta < 0.6)
+    s, w, zeta = s[keep], w[keep], np.clip(zeta[keep], 0.0, 0.9)
+    if len(s) == 0:
+        return []
+    t = dt * np.arange(len(seg))
+    basis = np.column_stack([np.exp(si * t) for si in s])
+    amp, *_ = np.linalg.lstsq(np.column_stack((basis, basis.conj(), np.ones(len(t)))),
+                              seg.astype(complex), rcond=None)
+    order = np.argsort(-np.abs(amp[:len(s)]))
+    return [(float(w[i]), float(zeta[i])) for i in order]
+
+
+# --------------------------------------------------------------------------
+# the result
+
+@dataclass
+class ModeEstimate:
+    """One identified mode: natural frequency, damping and their standard
+    deviations; ``peak_gain`` is the mode term's |H| at its frequency,
+    ``coherence`` the FRF coherence there."""
+
+    omega_n: float
+    zeta: float
+    omega_std: float
+    zeta_std: float
+    peak_gain: float = math.nan
+    coherence: float = math.nan
+
+    @property
+    def frequency_hz(self) -> float:
+        return self.omega_n / (2 * math.pi)
+
+    @property
+    def frequency_std_hz(self) -> float:
+        return self.omega_std / (2 * math.pi)
+
+    def as_dict(self) -> dict:
+        return {"frequency_hz": self.frequency_hz, "omega_n": self.omega_n, "zeta": self.zeta,
+                "frequency_std_hz": self.frequency_std_hz, "omega_std": self.omega_std,
+                "zeta_std": self.zeta_std, "peak_gain": self.peak_gain,
+                "coherence": self.coherence}
+
+
+class NoModeIdentified(ValueError):
+    """Nothing to identify (the reason is the message)."""
+
+
+@dataclass
+class Identification:
+    """What :func:`identify` found.  ``modes`` sorted by frequency (empty
+    when ``reason`` says why nothing was identified); ``fit_percent`` is
+    100 (1 - |residual| / |y - mean y|) of the time-domain fit;
+    ``model`` the fitted model (for :func:`model_frf`); ``frf`` the
+    estimate; ``candidates`` the mode counts tried with their BIC."""
+
+    modes: list[ModeEstimate]
+    method: str
+    rate_hz: float
+    samples: int
+    duration_s: float
+    dropped: dict
+    coherence_mean: float
+    fit_percent: float
+    delay_s: float
+    frf: FRF
+    model: dict
+    noise_std: float
+    candidates: list = field(default_factory=list)
+    reason: str = ""
+
+    @property
+    def identified(self) -> bool:
+        return bool(self.modes)
+
+    def as_dict(self) -> dict:
+        return {"identified": self.identified, "reason": self.reason or None,
+                "modes": [m.as_dict() for m in self.modes], "method": self.method,
+                "rate_hz": self.rate_hz, "samples": self.samples,
+                "duration_s": self.duration_s, "dropped": dict(self.dropped),
+                "coherence_mean": self.coherence_mean, "fit_percent": self.fit_percent,
+                "delay_s": self.delay_s, "noise_std": self.noise_std,
+                "mode_counts": self.candidates}
+
+
+def identify(t_command, command, t_response, response, rate_hz: Optional[float] = None,
+             method: str = "chirp", f_min: float = 1.0, f_max: float = 30.0,
+             max_modes: int = 4, coherence_min: float = 0.5,
+             measures: str = "position") -> Identification:
+    """Identify the modes from an excitation (``command`` at times
+    ``t_command``, s) and the response it caused (``response`` at
+    ``t_response``).  ``method`` is ``chirp`` or ``step`` (how the modes are
+    first found); ``f_min``..``f_max`` (Hz) the excited band; ``rate_hz``
+    the analysis rate (default: the command's median rate); ``measures``
+    what the response is of the commanded quantity: ``position`` (the same
+    quantity: the model's baseline is a gain), ``velocity`` or
+    ``acceleration`` (its first or second derivative: the baseline also has
+    terms in s, s^2).
+
+    Both series are resampled onto one grid over the span they share
+    (:func:`resample`; dropped samples are counted in ``dropped``).  See the
+    module docstring for the model and the choice of the mode count.
+    Returns an :class:`Identification` (with no modes and a ``reason`` when
+    nothing is identified); ValueError for unusable input."""
+    if method not in ("chirp", "step"):
+        raise ValueError(f"method must be chirp or step, got {method!r}")
+    orders = {"position": 0, "velocity": 1, "acceleration": 2}
+    if measures not in orders:
+        raise ValueError(f"measures must be one of {', '.join(orders)}, got {measures!r}")
+    if not 1 <= int(max_modes) <= 8:
+        raise ValueError(f"max_modes must be in 1..8, got {max_modes!r}")
+    f_min, f_max = _check("f_min", f_min), _check("f_max", f_max)
+    if f_max <= f_min:
+        raise ValueError(f"f_max must be above f_min, got {f_min:g} and {f_max:g} Hz")
+    tc = np.asarray(t_command, float)
+    tr = np.asarray(t_response, float)
+    if rate_hz is None:
+        d = np.diff(tc[np.isfinite(tc)])
+        d = d[d > 0]
+        if d.size == 0:
+            raise ValueError("cannot tell the rate from the command times")
+        rate_hz = 1.0 / float(np.median(d))
+    rate_hz = _check("rate_hz", rate_hz)
+    if f_max >= 0.5 * rate_hz:
+        raise ValueError(f"f_max ({f_max:g} Hz) must be below half the rate ({rate_hz:g} Hz)")
+    finite_r = np.isfinite(tr) & np.isfinite(np.asarray(response, float))
+    if finite_r.sum() < 2:
+        raise NoModeIdentified(f"the response has {int(finite_r.sum())} finite sample(s)")
+    start = max(np.nanmin(tc), np.min(tr[finite_r]))
+    stop = min(np.nanmax(tc), np.max(tr[finite_r]))
+    if stop - start < 10.0 / f_min and stop - start < 2.0:
+        raise ValueError(f"command and response overlap for {max(0.0, stop - start):.3g} s only")
+    _, u, drop_u = resample(tc, command, rate_hz, start, stop)
+    _, y, drop_y = resample(tr, response, rate_hz, start, stop)
+    dropped = {"command": drop_u, "response": drop_y}
+    frf = frf_estimate(u, y, rate_hz)
+    prob = _Problem(u, y, rate_hz, f_min, f_max, frf, orders[measures])
+    band_coh = frf.coherence[prob.band]
+    coherence_mean = float(band_coh.mean()) if band_coh.size else 0.0
+    base = prob.baseline()
+    ny = float(np.linalg.norm(y - y.mean())) or 1.0
+
+    def result(fit: _Fit, modes, reason=""):
+        return Identification(
+            modes=modes, method=method, rate_hz=rate_hz, samples=len(y),
+            duration_s=len(y) / rate_hz, dropped=dropped, coherence_mean=coherence_mean,
+            fit_percent=100.0 * (1.0 - math.sqrt(fit.rss) / ny), delay_s=fit.tau, frf=frf,
+            model={"omegas": fit.omegas.tolist(), "zetas": fit.zetas.tolist(), "tau": fit.tau,
+                   "coefficients": fit.coefficients[1:].tolist(), "order": prob.order},
+            noise_std=math.sqrt(fit.rss / max(1, fit.n - fit.n_params)),
+            candidates=tried, reason=reason)
+
+    tried = [{"modes": 0, "bic": base.bic, "rss": base.rss}]
+    if method == "chirp" and coherence_mean < coherence_min:
+        return result(base, [], f"low coherence: the response is not correlated with the "
+                      f"excitation (mean {coherence_mean:.2f} < {coherence_min:g} over "
+                      f"{f_min:g}-{f_max:g} Hz)")
+    pencil = (_pencil_candidates(u, y, rate_hz, f_min, f_max, max_modes)
+              if method == "step" else [])
+    best, current = base, base
+    for k in range(1, int(max_modes) + 1):
+        omegas, zetas, tau = list(current.omegas), list(current.zetas), current.tau
+        if k == 1:
+            tau = 0.0
+        if method == "chirp":
+            # each new mode also picks the delay from a grid (its phase
+            # wraps, and a fit with a mode missing may have bent it)
+            w, z, tau_grid = prob.grid_search(omegas, zetas, prob.taus)
+            if w is None:
+                break
+            starts = [tau_grid] if k == 1 else [tau_grid, tau]
+            omegas, zetas, tau = min((prob.fit_frf(omegas + [w], zetas + [z], t0)
+                                      for t0 in starts), key=lambda x: x[3])[:3]
+        else:
+            fresh = [(w, z) for w, z in pencil
+                     if all(abs(w / w0 - 1) > 0.02 for w0 in omegas)]
+            if not fresh:
+                break
+            omegas, zetas = omegas + [fresh[0][0]], zetas + [fresh[0][1]]
+        # the delay that suits these modes best in the time domain, as start
+        taus = np.concatenate(([tau], prob.taus))
+        rss = [float(np.sum(prob.time_residual(omegas, zetas, t)[1] ** 2)) for t in taus]
+        fit = prob.fit_time(omegas, zetas, float(taus[int(np.argmin(rss))]))
+        valid = _valid(fit, base, f_min, f_max)
+        tried.append({"modes": k, "bic": fit.bic, "rss": fit.rss, "valid": valid})
+        if not valid:
+            break
+        if fit.bic < best.bic - 10.0:
+            if not fit.converged:  # finish it before it is the one to beat
+                fit = prob.fit_time(fit.omegas, fit.zetas, fit.tau, max_nfev=400)
+            best = current = fit
+        else:
+            break
+    if best.k == 0:
+        return result(base, [], "no mode: no fit with a mode explains the response better "
+                      "than a baseline without one")
+    return result(best, _estimates(best, prob))
+
+
+def _valid(fit: _Fit, base: _Fit, f_min: float, f_max: float) -> bool:
+    f = fit.omegas / (2 * np.pi)
+    inside = bool(np.all((f >= 0.9 * f_min) & (f <= 1.1 * f_max)))
+    separated = fit.k < 2 or bool(np.min(np.diff(np.sort(fit.omegas)) / np.sort(fit.omegas)[1:])
+                                  > 0.01)
+    explains = fit.rss <= 0.5 * base.rss
+    return inside and separated and explains and bool(np.all(fit.zetas < 0.85))
+
+
+def _estimates(fit: _Fit, prob: _Problem) -> list[ModeEstimate]:
+    k = fit.k
+    dof = max(1, fit.n - fit.n_params)
+    s2 = fit.rss / dof
+    J = _jacobian(fit.residual_fn, fit.omegas, fit.zetas, fit.tau,
+                  fit.residual_fn(fit.omegas, fit.zetas, fit.tau))
+    try:
+        cov = s2 * np.linalg.pinv(J.T @ J)
+        std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    except (np.linalg.LinAlgError, ValueError):
+        std = np.full(2 * k + 1, math.nan)
+    w_std, z_std, _ = _unpack(std, k)
+    coef = fit.coefficients[1:]  # drop the offset column
+    out = []
+    f = prob.frf.frequency_hz
+    for i in range(k):
+        w, z = float(fit.omegas[i]), float(fit.zetas[i])
+        s = 1j * w
+        b, c = coef[prob.order + 1 + 2 * i], coef[prob.order + 2 + 2 * i]
+        gain = abs((b * w * w + c * w * s) / _den(s, w, z)) if z > 0 else math.inf
+        coh = float(np.interp(w / (2 * np.pi), f, prob.frf.coherence))
+        out.append(ModeEstimate(w, z, float(w_std[i]), float(z_std[i]), float(gain), coh))
+    return sorted(out, key=lambda m: m.omega_n)
+
+
+# --------------------------------------------------------------------------
+# recommendation
+
+#: candidate designs, shortest first within a type: (shaper, humps,
+#: derivatives, design tolerance as a fraction of vtol)
+CANDIDATES: tuple[tuple[str, int, int, float], ...] = (
+    ("zv", 1, 1, 1.0),
+    ("zvd", 1, 1, 1.0), ("zvd", 1, 2, 1.0), ("zvd", 1, 3, 1.0),
+    ("ei", 1, 1, 1.0), ("ei", 1, 1, 0.5),
+    ("ei", 2, 1, 1.0), ("ei", 2, 1, 0.5),
+    ("ei", 3, 1, 1.0), ("ei", 3, 1, 0.5),
+    ("ei", 4, 1, 1.0), ("ei", 4, 1, 0.5),
+)
+
+
+@dataclass
+class Candidate:
+    """One shaper considered: its node parameters, duration (s), the worst
+    residual vibration over every mode's band and damping range, and per
+    mode."""
+
+    parameters: dict
+    duration_s: float
+    worst_residual: float
+    per_mode: list[float]
+    meets_target: bool
+
+    def as_dict(self) -> dict:
+        p = self.parameters
+        name = p["shaper"]
+        label = {"zv": "ZV", "zvd": "ZV" + "D" * p["derivatives"],
+                 "ei": f"EI{p['humps']}"}[name]
+        if name == "ei":
+            label += f" (V {100 * p['vtol']:g} %)"
+        return {"type": label, "shaper": name, "humps": p["humps"],
+                "derivatives": p["derivatives"], "design_vtol": p["vtol"],
+                "duration_s": self.duration_s, "worst_residual": self.worst_residual,
+                "worst_residual_per_mode": list(self.per_mode),
+                "meets_target": self.meets_target}
+
+
+@dataclass
+class Recommendation:
+    """The recommended node parameters (None when no mode was given or no
+    candidate meets the target: then ``best`` is the closest), the
+    alternatives (every candidate, by duration) and the bands used."""
+
+    recommended: Optional[dict]
+    alternatives: list[Candidate]
+    bands: list[dict]
+    vtol: float
+    best: Optional[Candidate] = None
+    reason: str = ""
+
+    def as_dict(self) -> dict:
+        return {"recommended": self.recommended, "vtol": self.vtol, "bands": self.bands,
+                "alternatives": [c.as_dict() for c in self.alternatives],
+                "recommendation_note": self.reason or None}
+
+
+def _bands(modes: Sequence[ModeEstimate], band: float, sigmas: float) -> list[dict]:
+    out = []
+    for m in modes:
+        rel = band
+        if math.isfinite(m.omega_std):
+            rel = max(band, sigmas * m.omega_std / m.omega_n)
+        dz = sigmas * m.zeta_std if math.isfinite(m.zeta_std) else 0.0
+        out.append({"frequency_hz": m.frequency_hz, "relative": rel,
+                    "omega_lo": m.omega_n * (1 - rel), "omega_hi": m.omega_n * (1 + rel),
+                    "zeta_lo": max(0.0, m.zeta - dz), "zeta_hi": min(0.99, m.zeta + dz)})
+    return out
+
+
+def worst_residual(amplitudes, times, bands: Sequence[dict], points: int = 161,
+                   zeta_points: int = 5) -> list[float]:
+    """Worst residual vibration of an impulse train over each band (omega
+    and zeta ranges as :func:`recommend` builds them)."""
+    out = []
+    for b in bands:
+        w = np.linspace(b["omega_lo"], b["omega_hi"], points)
+        worst = 0.0
+        for z in np.unique(np.linspace(b["zeta_lo"], b["zeta_hi"], zeta_points)):
+            worst = max(worst, float(np.max(residual_vibration(amplitudes, times, w, z))))
+        out.append(worst)
+    return out
+
+
+def recommend(modes: Sequence[ModeEstimate], vtol: float = 0.05, band: float = 0.10,
+              sigmas: float = 3.0,
+              candidates: Sequence[tuple[str, int, int, float]] = CANDIDATES) -> Recommendation:
+    """The shortest candidate shaper for all ``modes`` whose residual
+    vibration stays at or below ``vtol`` over every mode's band
+    ``+-max(band, sigmas * omega_std / omega_n)`` and damping range
+    ``zeta +- sigmas * zeta_std`` (see :class:`Recommendation`).
+
+    Each candidate is designed with :func:`zshaper_ros.design.design_modes`
+    at the identified frequencies and damping ratios (the first mode is the
+    node's ``omega_n``/``zeta``, the others ``extra_omega_n``/``extra_zeta``).
+    """
+    vtol = float(vtol)
+    if not 0 < vtol < 1:
+        raise ValueError(f"vtol must be in (0, 1), got {vtol!r}")
+    if not 0 <= band < 1:
+        raise ValueError(f"band must be in [0, 1), got {band!r}")
+    if not modes:
+        return Recommendation(None, [], [], vtol, reason="no mode identified: nothing to shape")
+    modes = sorted(modes, key=lambda m: m.omega_n)
+    bands = _bands(modes, band, sigmas)
+    omegas = [m.omega_n for m in modes]
+    zetas = [min(0.99, max(0.0, m.zeta)) for m in modes]
+    rows = []
+    for name, humps, derivatives, frac in candidates:
+        design_vtol = vtol * frac
+        shaper = design_modes(name, omegas, zetas, vtol=design_vtol, humps=humps,
+                              derivatives=derivatives)
+        per_mode = worst_residual(shaper.amplitudes, shaper.times, bands)
+        params = {"shaper": name, "omega_n": float(omegas[0]), "zeta": float(zetas[0]),
+                  "vtol": float(design_vtol), "humps": int(humps),
+                  "derivatives": int(derivatives),
+                  "extra_omega_n": [float(w) for w in omegas[1:]],
+                  "extra_zeta": [float(z) for z in zetas[1:]]}
+        worst = max(per_mode)
+        rows.append(Candidate(params, shaper.duration, worst, per_mode, worst <= vtol))
+    rows.sort(key=lambda c: (round(c.duration_s, 9), c.worst_residual))
+    passing = [c for c in rows if c.meets_target]
+    if passing:
+        return Recommendation(dict(passing[0].parameters), rows, bands, vtol, passing[0])
+    closest = min(rows, key=lambda c: c.worst_residual)
+    return Recommendation(None, rows, bands, vtol, closest,
+                          reason=f"no candidate keeps the residual vibration within "
+                          f"{100 * vtol:g} % over the bands (closest: {closest.as_dict()['type']}, "
+                          f"{100 * closest.worst_residual:.1f} %); widen --vtol or "
+                          f"narrow --band")
+
+
+def report(ident: Identification, rec: Recommendation) -> dict:
+    """The one JSON object of ``zshaper identify --json``."""
+    out = ident.as_dict()
+    out.update(rec.as_dict())
+    return out
