@@ -29,8 +29,7 @@ The pieces of ``zshaper identify``, usable on their own:
      each mode discretized exactly for a first-order hold);
   3. the mode count (0 to ``max_modes``) is the one with the lowest Bayesian
      information criterion of the time-domain fit, among fits whose modes
-     all lie inside the excited band and explain at least half of what the
-     baseline alone leaves; standard deviations of ``w_i`` and ``zeta_i``
+     all lie inside the excited band (and are at least 1 % apart); standard deviations of ``w_i`` and ``zeta_i``
      from the fit's Jacobian (``s^2 (J^T J)^-1``).
 
 * **Recommendation** (:func:`recommend`): the shortest shaper of the design
@@ -715,8 +714,7 @@ def _valid(fit: _Fit, base: _Fit, f_min: float, f_max: float) -> bool:
     inside = bool(np.all((f >= 0.9 * f_min) & (f <= 1.1 * f_max)))
     separated = fit.k < 2 or bool(np.min(np.diff(np.sort(fit.omegas)) / np.sort(fit.omegas)[1:])
                                   > 0.01)
-    explains = fit.rss <= 0.5 * base.rss
-    return inside and separated and explains and bool(np.all(fit.zetas < 0.85))
+    return inside and separated and bool(np.all(fit.zetas < 0.85))
 
 
 def _estimates(fit: _Fit, prob: _Problem) -> list[ModeEstimate]:

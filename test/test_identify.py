@@ -1,0 +1,264 @@
+"""Identification core and the plant's extra modes, on simulated data.
+
+The data come from the plant model (exact discretization) driven by the
+excitation, with seeded measurement noise; the expectations are the modes the
+plant was built with.  The extra modes are checked against scipy's own
+linear simulation of their transfer functions (linear interpolation of the
+input between samples is the first-order hold), which shares no code with
+the plant's matrix exponentials.
+"""
+import math
+
+import numpy as np
+import pytest
+from scipy import signal
+
+from zshaper_ros import identify as ident
+from zshaper_ros.analysis import residual_vibration
+from zshaper_ros.design import design_modes
+from zshaper_ros.plant import (ExtraMode, MeasurementNoise, SpringParams, TwoMassPlant,
+                               extra_modes)
+
+RATE = 500.0
+
+
+def plant_for(modes):
+    """A plant whose primary mode is modes[0] = (f, zeta) and whose extra
+    modes are modes[1:] = (f, zeta, gain)."""
+    (f0, z0), *extra = modes
+    w = 2 * math.pi * f0
+    params = SpringParams(1.0, w * w, 2 * z0 * w)
+    return TwoMassPlant(params, extra_modes([m[0] for m in extra], [m[1] for m in extra],
+                                            [m[2] for m in extra]))
+
+
+def record(modes, offsets, noise=1e-3, seed=0, lead_s=0.5, tail_s=2.0):
+    """Command and noisy payload samples as the CLI records them in
+    lockstep: command k at t_k, the payload it leads to at t_{k+1}."""
+    u = np.concatenate((np.zeros(int(lead_s * RATE)), offsets, np.zeros(int(tail_s * RATE))))
+    plant = plant_for(modes)
+    plant.reset([0.0])
+    pos, _ = plant.simulate(u, 1 / RATE)
+    y = MeasurementNoise(noise, seed)(pos)
+    t = np.arange(len(u)) / RATE
+    return t, u, t + 1 / RATE, y
+
+
+def assert_modes_match(found, truth):
+    assert len(found) == len(truth), (found, truth)
+    for m, (f, z, *_) in zip(found, sorted(truth)):
+        assert abs(m.frequency_hz / f - 1) <= 0.005, (m, f)
+        assert abs(m.zeta - z) <= 0.005 + 0.1 * z, (m, z)
+        assert m.frequency_std_hz > 0 and m.zeta_std >= 0
+
+
+# --------------------------------------------------------------------------
+# the plant's extra modes
+
+def test_extra_modes_match_an_independent_linear_simulation():
+    dt = 1 / RATE
+    t = dt * np.arange(4001)
+    u = 0.2 + 0.1 * np.sin(2 * np.pi * 3 * t) * (t > 0.2) + 0.05 * (t > 2)
+    p = SpringParams(1.0, 632.0, 2.0)
+    extra = extra_modes([9.0, 13.5], [0.03, 0.0], [0.3, -0.2])
+    plant = TwoMassPlant(p, extra)
+    plant.reset([u[0]])
+    pos, vel = plant.simulate(u[1:], dt)
+    w, z = p.omega_n, p.zeta
+    u0 = u - u[0]   # lsim starts from a zero state: work around the resting start
+    _, y, _ = signal.lsim(([2 * z * w, w * w], [1, 2 * z * w, w * w]), u0, t)
+    for m in extra:
+        W = m.omega_n
+        _, ym, _ = signal.lsim(([-m.gain, 0, 0], [1, 2 * m.zeta * W, W * W]), u0, t)
+        y = y + ym
+    np.testing.assert_allclose(pos, u[0] + y[1:], rtol=0, atol=1e-12)
+
+
+def test_no_extra_modes_is_the_plant_as_before_bit_for_bit():
+    u = np.sin(np.linspace(0, 20, 3000))[:, None] * [1.0, -0.5]
+    a, b = TwoMassPlant(SpringParams(1.0, 632.0, 1.0)), TwoMassPlant(SpringParams(1.0, 632.0, 1.0), ())
+    pa, _ = a.simulate(u, 0.002)
+    b.set_extra_modes([ExtraMode(7.0, 0.01, 0.5)])
+    b.set_extra_modes([])
+    pb, _ = b.simulate(u, 0.002)
+    assert np.array_equal(pa, pb)
+
+
+@pytest.mark.parametrize("bad", [dict(frequency_hz=0.0), dict(frequency_hz=math.nan),
+                                 dict(frequency_hz=5.0, zeta=1.5),
+                                 dict(frequency_hz=5.0, gain=math.inf)])
+def test_extra_mode_rejects_bad_values(bad):
+    with pytest.raises(ValueError, match="extra_"):
+        ExtraMode(**bad)
+
+
+def test_extra_mode_arrays_must_be_parallel():
+    with pytest.raises(ValueError, match="extra_zeta"):
+        extra_modes([5.0, 6.0], [0.1])
+    assert extra_modes([5.0], [], []) == (ExtraMode(5.0, 0.0, 1.0),)
+
+
+def test_noise_is_reproducible_from_its_seed():
+    x = np.zeros(1000)
+    a, b, c = MeasurementNoise(0.01, 3)(x), MeasurementNoise(0.01, 3)(x), MeasurementNoise(0.01, 4)(x)
+    assert np.array_equal(a, b) and not np.array_equal(a, c)
+    assert 0.008 < np.std(a) < 0.012
+    assert np.array_equal(MeasurementNoise(0.0, 1)(x + 1), x + 1)
+    with pytest.raises(ValueError, match="noise_std"):
+        MeasurementNoise(-1.0)
+
+
+# --------------------------------------------------------------------------
+# excitation and resampling
+
+@pytest.mark.parametrize("method", ["linear", "logarithmic"])
+def test_chirp_is_bounded_starts_and_ends_at_rest_and_sweeps_the_band(method):
+    u = ident.chirp(10.0, RATE, 2.0, 20.0, 0.05, method)
+    assert u[0] == 0 and u[-1] == 0 and np.max(np.abs(u)) <= 0.05
+    assert np.max(np.abs(np.diff(u))) < 0.05 * 2 * math.pi * 20 / RATE * 1.1
+    # instantaneous frequency from the zero crossings: from 2 to 20 Hz
+    z = np.flatnonzero(np.diff(np.signbit(u[1:-1])))
+    f = RATE / (2 * np.diff(z))
+    assert 1.8 < f[0] < 3.0 and 18 < f[-1] < 21
+
+
+def test_step_rises_smoothly_and_ramp_ends_where_asked():
+    s = ident.step(2.0, RATE, 0.1, rise_s=0.05)
+    assert s[0] == 0 and np.all(np.diff(s) >= 0) and s[-1] == pytest.approx(0.1)
+    assert np.max(np.diff(s)) <= 0.1 * math.pi / 2 / (0.05 * RATE) * 1.01
+    r = ident.ramp(0.3, -0.2, 1.0, RATE)
+    assert r[0] == pytest.approx(0.3) and r[-1] == pytest.approx(-0.2)
+    assert np.all(np.diff(r) <= 0)
+
+
+def test_resample_drops_and_counts_non_finite_samples():
+    t = np.arange(100) / 100.0
+    x = np.sin(t)
+    x[[3, 50]] = np.nan
+    t2 = t.copy()
+    t2[7] = np.inf
+    grid, v, dropped = ident.resample(t2, x, 100.0)
+    assert dropped == 3
+    np.testing.assert_allclose(np.diff(grid), 0.01)
+    np.testing.assert_allclose(v, np.sin(grid), atol=1e-4)
+
+
+def test_matrix_pencil_finds_damped_sinusoids():
+    dt = 0.01
+    t = dt * np.arange(600)
+    s_true = [complex(-0.5, 2 * np.pi * 3), complex(-1.0, 2 * np.pi * 7)]
+    x = sum(np.exp(s.real * t) * np.cos(s.imag * t + 0.3 * i) for i, s in enumerate(s_true))
+    s = ident.matrix_pencil(x, dt, 4)
+    s = sorted(s[s.imag > 0], key=lambda v: v.imag)
+    np.testing.assert_allclose(s, s_true, rtol=1e-6)
+
+
+# --------------------------------------------------------------------------
+# identification
+
+def random_modes(rng, count):
+    while True:
+        f = np.sort(rng.uniform(2.0, 20.0, count))
+        if count == 1 or np.min(f[1:] / f[:-1]) > 1.15:
+            break
+    z = rng.uniform(0.0, 0.2, count)
+    modes = [(float(f[0]), float(z[0]))]
+    for fi, zi in zip(f[1:], z[1:]):
+        modes.append((float(fi), float(zi), float(rng.choice([-1, 1]) * rng.uniform(0.2, 0.6))))
+    return modes
+
+
+@pytest.mark.parametrize("seed,count", [(11, 1), (12, 1), (13, 1), (21, 2), (22, 2), (23, 2)])
+def test_chirp_identifies_random_modes(seed, count):
+    rng = np.random.default_rng(seed)
+    modes = random_modes(rng, count)
+    chirp = ident.chirp(20.0, RATE, 1.0, 30.0, 0.01)
+    t, u, tr, y = record(modes, chirp, noise=1e-3, seed=seed)
+    found = ident.identify(t, u, tr, y, rate_hz=RATE, f_min=1.0, f_max=30.0)
+    assert found.identified, found.reason
+    assert_modes_match(found.modes, modes)
+
+
+def test_undamped_mode_is_identified():
+    modes = [(6.3, 0.0)]
+    t, u, tr, y = record(modes, ident.chirp(20.0, RATE, 1.0, 30.0, 0.01), noise=1e-3)
+    found = ident.identify(t, u, tr, y, rate_hz=RATE)
+    assert_modes_match(found.modes, modes)
+
+
+def test_step_free_decay_identifies_a_mode():
+    modes = [(5.5, 0.05)]
+    t, u, tr, y = record(modes, ident.step(8.0, RATE, 0.05, rise_s=1 / 60), noise=1e-3,
+                         tail_s=0.0)
+    found = ident.identify(t, u, tr, y, rate_hz=RATE, method="step")
+    assert_modes_match(found.modes, modes)
+
+
+def test_uncorrelated_response_identifies_nothing_and_recommends_nothing():
+    t, u, tr, _ = record([(8.0, 0.05)], ident.chirp(15.0, RATE, 1.0, 30.0, 0.01))
+    rng = np.random.default_rng(5)
+    y = 0.01 * rng.standard_normal(len(tr)) + 0.003 * np.sin(2 * np.pi * 8.0 * tr)
+    found = ident.identify(t, u, tr, y, rate_hz=RATE)
+    assert not found.identified and "coherence" in found.reason
+    rec = ident.recommend(found.modes)
+    assert rec.recommended is None and rec.alternatives == []
+    out = ident.report(found, rec)
+    assert out["modes"] == [] and out["recommended"] is None
+
+
+def test_nan_samples_are_dropped_and_counted():
+    modes = [(9.0, 0.03)]
+    t, u, tr, y = record(modes, ident.chirp(15.0, RATE, 1.0, 30.0, 0.01))
+    y[::37] = np.nan
+    found = ident.identify(t, u, tr, y, rate_hz=RATE)
+    assert found.dropped == {"command": 0, "response": len(y[::37])}
+    assert_modes_match(found.modes, modes)
+
+
+# --------------------------------------------------------------------------
+# recommendation
+
+def test_recommendation_is_the_shortest_candidate_within_the_target():
+    m = [ident.ModeEstimate(2 * math.pi * 5.0, 0.05, 2 * math.pi * 0.01, 0.002),
+         ident.ModeEstimate(2 * math.pi * 12.0, 0.1, 2 * math.pi * 0.05, 0.004)]
+    rec = ident.recommend(m, vtol=0.05, band=0.1)
+    p = rec.recommended
+    assert set(p) == {"shaper", "omega_n", "zeta", "vtol", "humps", "derivatives",
+                      "extra_omega_n", "extra_zeta"}
+    assert isinstance(p["humps"], int) and isinstance(p["derivatives"], int)
+    assert p["omega_n"] == pytest.approx(2 * math.pi * 5.0)
+    assert p["extra_omega_n"] == [pytest.approx(2 * math.pi * 12.0)]
+    # evaluated independently: the recommended design, worst over +-10 % and
+    # zeta +- 3 sigma at both modes, within 5 %
+    s = design_modes(p["shaper"], [p["omega_n"]] + p["extra_omega_n"],
+                     [p["zeta"]] + p["extra_zeta"], vtol=p["vtol"], humps=p["humps"],
+                     derivatives=p["derivatives"])
+    for mode in m:
+        w = np.linspace(0.9, 1.1, 401) * mode.omega_n
+        for z in (mode.zeta - 3 * mode.zeta_std, mode.zeta, mode.zeta + 3 * mode.zeta_std):
+            assert np.max(residual_vibration(s.amplitudes, s.times, w, z)) <= 0.05
+    # and nothing shorter in the table meets it
+    shorter = [c for c in rec.alternatives if c.duration_s < s.duration - 1e-9]
+    assert shorter and not any(c.meets_target for c in shorter)
+
+
+def test_band_widens_to_three_sigma():
+    m = [ident.ModeEstimate(2 * math.pi * 5.0, 0.05, 2 * math.pi * 0.5, 0.0)]  # 10 % sigma
+    rec = ident.recommend(m, band=0.1)
+    assert rec.bands[0]["relative"] == pytest.approx(0.3)
+
+
+def test_recommended_shaper_leaves_at_most_the_target_on_the_true_plant():
+    """Identify from a noisy chirp, design what is recommended and evaluate
+    its residual vibration (eq. 1) at the plant's true modes."""
+    rng = np.random.default_rng(31)
+    modes = random_modes(rng, 2)
+    t, u, tr, y = record(modes, ident.chirp(20.0, RATE, 1.0, 30.0, 0.01), noise=1e-3, seed=3)
+    found = ident.identify(t, u, tr, y, rate_hz=RATE)
+    p = ident.recommend(found.modes, vtol=0.05).recommended
+    s = design_modes(p["shaper"], [p["omega_n"]] + p["extra_omega_n"],
+                     [p["zeta"]] + p["extra_zeta"], vtol=p["vtol"], humps=p["humps"],
+                     derivatives=p["derivatives"])
+    for f, z, *_ in modes:
+        # residual vibration formula at the true mode
+        assert residual_vibration(s.amplitudes, s.times, 2 * math.pi * f, z) <= 0.05
