@@ -12,3 +12,10 @@
                            # command, and before re-publishing the time while waiting
     lockstep_timeout: 1.0  # simulation mode: wall s without a command before advancing anyway
     message_type: std_msgs/msg/Float64MultiArray
+    # further payload modes (parallel arrays; extra_zeta/extra_gain empty: 0 / 1 each), e.g.
+    # extra_frequency_hz: [11.0], extra_zeta: [0.02], extra_gain: [0.3]
+    extra_frequency_hz: []
+    extra_zeta: []
+    extra_gain: []
+    noise_std: 0.0         # Gaussian measurement noise on the published payload position
+    noise_seed: 0

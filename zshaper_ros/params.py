@@ -204,6 +204,20 @@ PLANT: tuple[Param, ...] = (
           "before the clock advances with the held command", "s", (1e-3, 3600.0)),
     Param("message_type", "string", DEFAULT_MESSAGE_TYPE, "ROS type of command and payload",
           choices=_message_types, read_only=True),
+    Param("extra_frequency_hz", "double_array", (), "natural frequencies of further payload "
+          "modes (the payload is the base plus every mode's deviation)", "Hz",
+          PLANT_RANGES["extra_frequency_hz"]),
+    Param("extra_zeta", "double_array", (), "damping ratios of the further modes: empty "
+          "(all undamped) or one per extra_frequency_hz entry", "",
+          PLANT_RANGES["extra_zeta"]),
+    Param("extra_gain", "double_array", (), "gains of the further modes (their response to "
+          "the base acceleration; the primary mode's is 1): empty (all 1) or one per "
+          "extra_frequency_hz entry", "", PLANT_RANGES["extra_gain"]),
+    Param("noise_std", "double", 0.0, "standard deviation of the Gaussian measurement noise "
+          "added to the published payload position", "payload units",
+          PLANT_RANGES["noise_std"]),
+    Param("noise_seed", "integer", 0, "seed of the measurement noise (a change restarts "
+          "the noise from it)", "", (0, 2 ** 31 - 1)),
 )
 
 PLANT_DEFAULTS = defaults(PLANT)

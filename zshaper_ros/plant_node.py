@@ -12,7 +12,11 @@ unit, range, read-only, description), declared from it, each with a value
 from its declaration on; an integer for a double parameter is taken as the
 double it means.  A change is validated in the on-set callback and applied
 after the set: ``mass``, ``stiffness``, ``damping`` change the spring live
-(the state carries over); ``rate_hz`` is the integration rate;
+(the state carries over); ``extra_frequency_hz``/``extra_zeta``/``extra_gain``
+(parallel arrays) add further payload modes (the payload is the base plus
+every mode's deviation; modes kept keep their motion, added ones start at
+rest); ``noise_std``/``noise_seed`` add seeded Gaussian noise to the
+published payload position; ``rate_hz`` is the integration rate;
 ``simulate_clock`` (read-only) selects the time base:
 
 * real time (default): a timer at ``rate_hz`` on the node clock integrates
@@ -54,7 +58,7 @@ from std_srvs.srv import Trigger
 
 from .messages import BadMessage, PayloadView, apply_update, make_adapter
 from .params import PLANT, table_by_name
-from .plant import SimClock, SpringParams, TwoMassPlant
+from .plant import MeasurementNoise, SimClock, SpringParams, TwoMassPlant, extra_modes
 from .ros_common import declare_table, reliable_qos, run, stamp, status, steady_clock
 from .schedule import LockstepWatchdog
 
@@ -62,6 +66,8 @@ __all__ = ["PlantNode", "main"]
 
 _TABLE = table_by_name(PLANT)
 _SPRING = ("mass", "stiffness", "damping")
+_EXTRA = ("extra_frequency_hz", "extra_zeta", "extra_gain")
+_NOISE = ("noise_std", "noise_seed")
 
 
 class PlantNode(Node):
@@ -73,7 +79,10 @@ class PlantNode(Node):
         self.message_type = str(p["message_type"])
         self.adapter = make_adapter(self.message_type)          # ValueError if unknown
         self.view = PayloadView(self.adapter)
-        self.plant = TwoMassPlant(SpringParams(*(p[n] for n in _SPRING)))
+        self.plant = TwoMassPlant(SpringParams(*(p[n] for n in _SPRING)),
+                                  extra_modes(*(p[n] for n in _EXTRA)))
+        self._extra = {n: list(p[n]) for n in _EXTRA}
+        self.noise = MeasurementNoise(p["noise_std"], p["noise_seed"])
         self.rate_hz = float(p["rate_hz"])
         self.simulate = bool(p["simulate_clock"])
         #: simulated time (advanced only in simulation mode)
@@ -123,6 +132,7 @@ class PlantNode(Node):
                        if q.name in _TABLE}
             SpringParams(**{**self.plant.params.__dict__,
                             **{k: v for k, v in changes.items() if k in _SPRING}})
+            extra_modes(*(changes.get(n, self._extra[n]) for n in _EXTRA))
         except (ValueError, TypeError) as e:
             self._pending = {}
             return SetParametersResult(successful=False, reason=str(e))
@@ -134,6 +144,12 @@ class PlantNode(Node):
         spring = {k: v for k, v in changes.items() if k in _SPRING}
         if spring:
             self.plant.set_params(**spring)   # the state carries over
+        if any(n in changes for n in _EXTRA):
+            self._extra.update({n: list(changes[n]) for n in _EXTRA if n in changes})
+            self.plant.set_extra_modes(extra_modes(*(self._extra[n] for n in _EXTRA)))
+        if any(n in changes for n in _NOISE):
+            self.noise = MeasurementNoise(changes.get("noise_std", self.noise.std),
+                                          changes.get("noise_seed", self.noise.seed))
         retime = False
         if "rate_hz" in changes and changes["rate_hz"] != self.rate_hz:
             self.rate_hz = changes["rate_hz"]
@@ -191,6 +207,7 @@ class PlantNode(Node):
     def _step(self, dt: float, when: Time) -> None:
         """Integrate ``dt`` seconds towards the held command and publish."""
         pos, vel = self.plant.step(self.held[self.view.positions], dt)
+        pos = self.noise(pos)
         self.steps += 1
         self.pub.publish(self.view.encode(pos, vel, when))
 
