@@ -7,13 +7,15 @@
     zshaper sensitivity (the same design options) [--f-min HZ] [--f-max HZ]
                    [--points N] [--format csv|json]
     zshaper demo ...
+    zshaper identify --command-topic T --response-topic T ... (see its --help)
 
 ``--frequency HZ`` may replace ``--omega-n``; either may be repeated for
 several modes (with ``--zeta`` once per mode, or once for all).  Errors are
 one line on stderr (``zshaper: error: ...``) and exit status 2.  The defaults
 are the shaper node's (:data:`zshaper_ros.params.SHAPER`).  The JSON of
 a design is :func:`zshaper_ros.report.design_report`.  Nothing here imports
-rclpy, except ``zshaper demo``, which loads :mod:`zshaper_ros.demo` when run.
+rclpy, except ``zshaper demo`` and ``zshaper identify``, which load
+:mod:`zshaper_ros.demo` and :mod:`zshaper_ros.identify_cli` when run.
 """
 from __future__ import annotations
 
@@ -116,6 +118,12 @@ def build_parser() -> argparse.ArgumentParser:
                        "end to end (ROS 2); 'zshaper demo --help' for its options")
     m.add_argument("demo_args", nargs=argparse.REMAINDER)  # main() hands them to the demo
     m.set_defaults(handler=lambda args, out: _cmd_demo(args.demo_args))
+
+    i = sub.add_parser("identify", add_help=False, help="excite the robot over ROS 2, identify "
+                       "every mode and recommend (or --apply) a shaper; 'zshaper identify "
+                       "--help' for its options")
+    i.add_argument("identify_args", nargs=argparse.REMAINDER)
+    i.set_defaults(handler=lambda args, out: _cmd_identify(args.identify_args))
     return top
 
 
@@ -251,6 +259,33 @@ def _cmd_demo(argv) -> int:
     return int(demo.run(p.parse_args(argv)) or 0)
 
 
+def _cmd_identify(argv) -> int:
+    """``zshaper identify`` (:mod:`zshaper_ros.identify_cli`): failures are
+    one line, exit status 1 (2 for a bad command line, 130 interrupted)."""
+    from . import identify_cli
+    p = _Parser(prog=f"{PROG} identify", description="Excite a robot over ROS 2 (chirp or "
+                "step), measure its response, identify every mode (frequency and damping "
+                "with their uncertainty) and recommend the shortest shaper that keeps the "
+                "residual vibration within --vtol over each mode's band.",
+                epilog="example (the simulated plant, in simulation mode):\n"
+                "  zshaper identify --command-topic /command --response-topic /payload "
+                "--hold 0 --use-sim-time --apply /zshaper",
+                formatter_class=argparse.RawDescriptionHelpFormatter)
+    identify_cli.add_arguments(p)
+    args = p.parse_args(argv)
+    try:
+        return identify_cli.run(args)
+    except identify_cli.IdentifyError as e:
+        print(f"{PROG} identify: {' '.join(str(e).split())}", file=sys.stderr)
+        return 1
+    except (UsageError, ValueError, KeyboardInterrupt):
+        raise
+    except Exception as e:  # noqa: BLE001 - one line, never a traceback
+        print(f"{PROG} identify: {type(e).__name__}: {' '.join(str(e).split())}",
+              file=sys.stderr)
+        return 1
+
+
 def main(argv=None) -> int:
     """Run ``zshaper`` with ``argv`` (default: the process arguments);
     returns the exit status (0, or 2 after a one-line error on stderr)."""
@@ -258,6 +293,8 @@ def main(argv=None) -> int:
     try:
         if argv[:1] == ["demo"]:  # everything after it is the demo's own
             return _cmd_demo(argv[1:])
+        if argv[:1] == ["identify"]:
+            return _cmd_identify(argv[1:])
         args = build_parser().parse_args(argv)
         return args.handler(args, sys.stdout)
     except SystemExit as e:  # --help, or a subcommand that exits
