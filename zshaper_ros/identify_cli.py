@@ -396,7 +396,8 @@ def apply_parameters(node, executor, target: str, params: dict, timeout: float =
     req = SetParametersAtomically.Request(
         parameters=[_param_msg(k, v) for k, v in params.items()])
     try:
-        return call_service(client, req, lambda t: executor.spin_once(timeout_sec=t), timeout)
+        return call_service(client, req, lambda t: executor.spin_once(timeout_sec=t),
+                            timeout).result
     except TimeoutError:
         raise IdentifyError(f"--apply: no answer from {target} within {timeout:g} s "
                             f"(is the shaper node running?)") from None
