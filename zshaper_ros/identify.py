@@ -12,8 +12,9 @@ The pieces of ``zshaper identify``, usable on their own:
   response ``y`` on one grid:
 
   1. the transfer-function estimate ``H1 = P_uy / P_uu`` with its coherence
-     (:func:`frf_estimate`, Welch averages); a chirp whose response has a low
-     mean coherence over the excited band identifies nothing;
+     (:func:`frf_estimate`, Welch averages); a chirp whose response is
+     coherent (``coherence_min``, 0.5) in less than 10 % of the excited band
+     identifies nothing;
   2. the model: a sum of second-order modes plus a polynomial baseline,
      delayed by ``tau``::
 
@@ -663,10 +664,15 @@ def identify(t_command, command, t_response, response, rate_hz: Optional[float] 
             candidates=tried, reason=reason)
 
     tried = [{"modes": 0, "bic": base.bic, "rss": base.rss}]
-    if method == "chirp" and coherence_mean < coherence_min:
+    # a response unrelated to the excitation has a coherence near 1/K (K
+    # averages) everywhere; a real one is coherent at least where the modes
+    # respond (not necessarily over the whole band: the response may roll off
+    # into the noise above them)
+    coherent = float(np.mean(band_coh >= coherence_min)) if band_coh.size else 0.0
+    if method == "chirp" and coherent < 0.1:
         return result(base, [], f"low coherence: the response is not correlated with the "
-                      f"excitation (mean {coherence_mean:.2f} < {coherence_min:g} over "
-                      f"{f_min:g}-{f_max:g} Hz)")
+                      f"excitation (coherence >= {coherence_min:g} in {100 * coherent:.0f} % "
+                      f"of {f_min:g}-{f_max:g} Hz, mean {coherence_mean:.2f})")
     pencil = (_pencil_candidates(u, y, rate_hz, f_min, f_max, max_modes)
               if method == "step" else [])
     best, current = base, base
