@@ -44,6 +44,21 @@ missed too, oldest first, each with its own stamp, those of the last
 first input initializes its history; inputs are held between messages.
 Topics are reliable, keep-last ``qos_depth``, volatile.
 
+Joint trajectories: a stream whose type is
+``trajectory_msgs/msg/JointTrajectory`` does not tick.  Each trajectory is
+validated, shaped as a whole with the impulses in force
+(:class:`zshaper_ros.trajectory.TrajectoryShaper`: the controller's
+interpolation convolved exactly, a point every ``trajectory_dt``) and
+published once, with the input's stamp and frame.  A zero stamp starts at
+the node clock at receipt; a trajectory starting while the previous shaped
+one still executes continues it (the replacement starts where the previous
+output is then).  A retune applies from the next trajectory.  Refusals
+(:func:`zshaper_ros.messages.trajectory_from_msg`, joints other than
+``trajectory_joints`` when it is set or than those of the trajectory still
+executing, a stamped trajectory that ends in the past, a moving last point
+unless ``allow_nonzero_velocity_at_trajectory_end``) are counted, logged
+(throttled) and reported in ``/diagnostics``.
+
 Services: ``~/describe`` (std_srvs/Trigger) answers the design as JSON in
 ``message`` (:func:`zshaper_ros.plan.design_json`: the keys of ``zshaper
 design --json``, ``taps`` at the node's rate, plus ``enabled``); ``~/reset``
@@ -65,13 +80,18 @@ from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 
 from . import ros_common as rc
-from .messages import BadMessage, make_adapter
-from .params import DESIGN_PARAMETERS, SHAPER, STREAM
+from .design import identity
+from .messages import (TRAJECTORY_TYPE, BadMessage, make_adapter, normalize_type_name,
+                       trajectory_from_msg, trajectory_to_msg)
+from .params import DESIGN_PARAMETERS, SHAPER, STREAM, table_by_name
 from .plan import Plan, design_json, plan_design
 from .schedule import TickSchedule
 from .stream import ShaperStream, SparseTaps
+from .trajectory import TrajectoryError, TrajectoryShaper
 
 __all__ = ["ShaperNode", "main"]
+
+_TABLE = table_by_name(SHAPER)
 
 
 class _Stream:
@@ -108,15 +128,108 @@ class _Stream:
         self.received += 1
         self.last_input_ns = self.node.get_clock().now().nanoseconds
 
+    @property
+    def stamped(self) -> bool:
+        return self.adapter.stamped
+
     def tick(self, k: int, stamp) -> None:
         """Advance ``k`` ticks; publish the output of the last one."""
         if self.core.initialized:
             self.pub.publish(self.adapter.encode(self.core.tick(k), stamp))
             self.published += 1
 
+    def retune(self, plan: Plan) -> None:
+        self.core.retune(plan.effective)
+
     def reset(self) -> None:
         self.core.reset()
         self.adapter.reset()
+
+    def status_values(self) -> dict:
+        return {"channels": self.core.n_channels}
+
+
+class _TrajectoryStream:
+    """One input topic -> one output topic of joint trajectories: each
+    trajectory is shaped whole on arrival (:class:`zshaper_ros.trajectory.TrajectoryShaper`,
+    with the node's design in force, its impulses, and ``trajectory_dt``)
+    and published once; nothing happens at the ticks.  The stamp is kept; a
+    zero stamp starts at the node's clock at receipt, which is when a
+    replacement of a trajectory still executing takes over."""
+
+    stamped = False
+
+    def __init__(self, node: "ShaperNode", name: str, type_name: str, input_topic: str,
+                 output_topic: str, qos) -> None:
+        from trajectory_msgs.msg import JointTrajectory
+        self.node = node
+        self.name = name
+        self.type_name = TRAJECTORY_TYPE
+        self.msg_class = JointTrajectory
+        self.core = TrajectoryShaper(node.get_parameter("trajectory_dt").value)
+        self.received = 0
+        self.rejected = 0
+        self.rejected_reported = 0
+        self.published = 0
+        self.replaced = 0
+        self.last_reason = ""
+        self.last_input_ns: Optional[int] = None
+        self.pub = node.create_publisher(JointTrajectory, output_topic, qos)
+        self.sub = node.create_subscription(JointTrajectory, input_topic, self.on_input, qos)
+
+    def shaper(self):
+        """The impulses in force (none: a single one, the input unchanged)."""
+        plan = self.node.plan
+        active = plan.config["enabled"] and plan.config["shaper"] != "none"
+        return plan.shaper if active else identity()
+
+    def on_input(self, msg) -> None:
+        now = self.node.get_clock().now().nanoseconds
+        try:
+            get = self.node.get_parameter
+            traj, stamp_ns = trajectory_from_msg(
+                msg, get("trajectory_joints").value or None,
+                get("allow_nonzero_velocity_at_trajectory_end").value)
+            if stamp_ns and stamp_ns + int(traj.times_ns[-1]) < now:
+                raise BadMessage(f"stamped {stamp_ns * 1e-9:.9f} s, it ends "
+                                 f"{(now - stamp_ns - traj.times_ns[-1]) * 1e-9:.3f} s in "
+                                 "the past")
+            self.core.dt = self.node.get_parameter("trajectory_dt").value
+            shaped = self.core.shape(traj, self.shaper(), stamp_ns or now)
+        except (BadMessage, TrajectoryError) as exc:
+            self.rejected += 1
+            self.last_reason = str(exc)
+            self.node.get_logger().warning(
+                f"stream {self.name}: rejected trajectory ({exc}); {self.rejected} so far",
+                throttle_duration_sec=1.0)
+            return
+        self.received += 1
+        self.replaced += int(shaped.replaced)
+        self.last_input_ns = now
+        self.pub.publish(trajectory_to_msg(shaped, stamp_ns, msg.header.frame_id))
+        self.published += 1
+
+    def tick(self, k: int, stamp) -> None:
+        pass
+
+    def retune(self, plan: Plan) -> None:
+        pass    # the next trajectory is shaped with the design in force then
+
+    def reset(self) -> None:
+        self.core.reset()
+
+    def status_values(self) -> dict:
+        names = self.core.joint_names or ()
+        until = self.core.executing_until_ns
+        return {"joints": len(names), "replacements": self.replaced,
+                "executing_until_s": float("nan") if until is None else until * 1e-9,
+                "trajectory_dt_s": self.core.dt}
+
+
+def _make_stream(node, name, type_name, input_topic, output_topic, qos, taps):
+    if normalize_type_name(type_name) == TRAJECTORY_TYPE:
+        return _TrajectoryStream(node, name, type_name, input_topic, output_topic, qos)
+    return _Stream(node, name, type_name, input_topic, output_topic, qos, taps)
 
 
 class ShaperNode(Node):
@@ -128,11 +241,12 @@ class ShaperNode(Node):
         self._plan = plan_design(self._params)
         self._pending: Optional[Plan] = None
         qos = rc.reliable_qos(self._params["qos_depth"])
-        self.streams = [_Stream(self, *spec, qos, self._plan.effective)
+        self.streams = [_make_stream(self, *spec, qos, self._plan.effective)
                         for spec in self._stream_specs()]
-        self._any_stamped = any(s.adapter.stamped for s in self.streams)
+        self._any_stamped = any(s.stamped for s in self.streams)
         self.schedule = TickSchedule(self._plan.config["rate_hz"], self._params["catch_up"])
-        self._timer = self.create_timer(1.0 / self.schedule.rate_hz, self._on_tick)
+        self._timer = None
+        self._start_timer()
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._diag_timer = self.create_timer(self._params["diagnostics_period"],
                                              self.publish_diagnostics,
@@ -172,12 +286,18 @@ class ShaperNode(Node):
         return specs
 
     def _validate(self, params) -> SetParametersResult:
+        """Plan the design the change stands for (applied by :meth:`_apply`
+        once the set succeeded); values the design already has plan nothing
+        (loading a saved file into a node that has it is cheap)."""
+        self._pending = None
         changed = {p.name: p.value for p in params if p.name in DESIGN_PARAMETERS}
         if not changed:
             return SetParametersResult(successful=True)
         config = dict(self._plan.config)
-        config.update(changed)
         try:
+            config.update({n: _TABLE[n].check(v) for n, v in changed.items()})
+            if config == self._plan.config:
+                return SetParametersResult(successful=True)
             self._pending = plan_design(config)
         except (ValueError, TypeError) as exc:
             self._pending = None
@@ -192,11 +312,9 @@ class ShaperNode(Node):
         old, self._plan = self._plan, plan
         if not np.array_equal(old.effective.dense(), plan.effective.dense()):
             for s in self.streams:
-                s.core.retune(plan.effective)
+                s.retune(plan)
         if old.config["rate_hz"] != plan.config["rate_hz"]:
-            self.destroy_timer(self._timer)
-            self.schedule.start(plan.config["rate_hz"])
-            self._timer = self.create_timer(1.0 / self.schedule.rate_hz, self._on_tick)
+            self._start_timer()
         self.get_logger().info(f"re-designed: {self._summary(plan)}")
 
     @staticmethod
@@ -213,6 +331,13 @@ class ShaperNode(Node):
         return self._plan
 
     # -- time ------------------------------------------------------------------
+    def _start_timer(self) -> None:
+        """The timer at the planned rate, on a new timeline of the schedule."""
+        if self._timer is not None:
+            self.destroy_timer(self._timer)
+        self.schedule.start(self._plan.config["rate_hz"])
+        self._timer = self.create_timer(1.0 / self.schedule.rate_hz, self._on_tick)
+
     def _on_tick(self) -> None:
         for advance, t_ns in self.schedule.on_time(self.get_clock().now().nanoseconds):
             stamp = rc.stamp(t_ns) if self._any_stamped else None
@@ -240,7 +365,8 @@ class ShaperNode(Node):
         now = self.get_clock().now()
         plan, c = self._plan, self._plan.config
         hw = self.get_fully_qualified_name()
-        frozen = max((s.core.frozen_segments for s in self.streams), default=0)
+        frozen = max((s.core.frozen_segments for s in self.streams
+                      if isinstance(s, _Stream)), default=0)
         statuses = [rc.status(
             f"{self.get_name()}: design", hw, "ok", self._summary(plan),
             {"type": c["shaper"], "enabled": c["enabled"],
@@ -254,7 +380,7 @@ class ShaperNode(Node):
             age = ((now.nanoseconds - s.last_input_ns) * 1e-9
                    if s.last_input_ns is not None else float("nan"))
             level, message = "ok", "shaping"
-            if not s.core.initialized:
+            if not (s.core.initialized if isinstance(s, _Stream) else s.received):
                 level, message = "warn", "no input yet"
             recent = s.rejected - s.rejected_reported
             if recent:  # warn while rejections go on, not forever after one
@@ -264,8 +390,7 @@ class ShaperNode(Node):
                 f"{self.get_name()}: stream {s.name}", hw, level, message,
                 {"message_type": s.type_name, "input": s.sub.topic_name,
                  "output": s.pub.topic_name, "messages": s.received, "rejected": s.rejected,
-                 "published": s.published, "input_age_s": age,
-                 "channels": s.core.n_channels}))
+                 "published": s.published, "input_age_s": age, **s.status_values()}))
         return DiagnosticArray(header=Header(stamp=now.to_msg()), status=statuses)
 
     def publish_diagnostics(self) -> None:
