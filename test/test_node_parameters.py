@@ -171,7 +171,7 @@ def test_parameters_file_with_integer_literals(ros, tmp_path):
         assert shaper.schedule.catch_up_ticks == 1000
         got = pc.get([p.name for p in PLANT if p.type == "double"])
         assert got == {"mass": 2.0, "stiffness": 700.0, "damping": 1.0, "rate_hz": 1000.0,
-                       "idle_period": 1.0, "lockstep_timeout": 3.0}
+                       "idle_period": 1.0, "lockstep_timeout": 3.0, "noise_std": 0.0}
         assert all(isinstance(v, float) for v in got.values())
         assert plant.plant.params.stiffness == 700.0 and plant.rate_hz == 1000.0
     finally:
