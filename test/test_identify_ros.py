@@ -12,6 +12,7 @@ samples.
 import json
 import math
 import os
+import signal
 import subprocess
 
 import numpy as np
@@ -223,3 +224,25 @@ def test_bad_options_are_one_line():
                              capture_output=True, text=True, timeout=60)
         assert out.returncode == 2 and len(out.stderr.strip().splitlines()) == 1, out.stderr
         assert text in out.stderr and "Traceback" not in out.stderr
+
+
+def test_ctrl_c_returns_the_command_to_its_start(ros):
+    cmd = Collector(ros, Float64MultiArray, "/intr/command")
+    # a response that keeps coming (so no timeout), unrelated to the command
+    pub = ros.node.create_publisher(Float64MultiArray, "/intr/payload", reliable_qos())
+    timer = ros.node.create_timer(0.01, lambda: pub.publish(Float64MultiArray(data=[0.0])))
+    try:
+        proc = zshaper("--command-topic", "/intr/command", "--response-topic", "/intr/payload",
+                       "--hold", "-0.2", "--duration", "30", "--amplitude", "0.05", "--quiet")
+        ros.spin_until(lambda: len(cmd) > 300, 60, "the excitation under way")
+        proc.send_signal(signal.SIGINT)
+        code, _, err = finish(ros, proc, 30)
+        ros.spin_for(0.3)
+    finally:
+        ros.node.destroy_timer(timer)
+        ros.node.destroy_publisher(pub)
+        ros.node.destroy_subscription(cmd.sub)
+    assert code == 130 and "returned to its start" in err and "Traceback" not in err, err
+    values = np.array([m.data[0] for m in cmd.messages])
+    assert values[-1] == -0.2
+    assert np.max(np.abs(np.diff(values))) < 0.05 * 2 * math.pi * 30 / RATE * 1.5  # no jump

@@ -278,7 +278,11 @@ def _cmd_identify(argv) -> int:
     except identify_cli.IdentifyError as e:
         print(f"{PROG} identify: {' '.join(str(e).split())}", file=sys.stderr)
         return 1
-    except (UsageError, ValueError, KeyboardInterrupt):
+    except KeyboardInterrupt:
+        print(f"{PROG} identify: interrupted; the command was returned to its start",
+              file=sys.stderr)
+        return 130
+    except (UsageError, ValueError):
         raise
     except Exception as e:  # noqa: BLE001 - one line, never a traceback
         print(f"{PROG} identify: {type(e).__name__}: {' '.join(str(e).split())}",

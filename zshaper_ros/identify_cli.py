@@ -90,8 +90,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     t.add_argument("--use-sim-time", action="store_true",
                    help="run on /clock (a simulated plant, a bag)")
     e = p.add_argument_group("excitation")
-    e.add_argument("--method", choices=("chirp", "step"), default="chirp",
-                   help="chirp (transfer function) or step (free decay); default %(default)s")
+    e.add_argument("--method", choices=("chirp", "step"), default=None,
+                   help="chirp (transfer function) or step (free decay); default chirp (with "
+                   "--from: the file's)")
     e.add_argument("--sweep", choices=("logarithmic", "linear"), default="logarithmic",
                    help="chirp sweep (default: %(default)s)")
     e.add_argument("--f-min", type=float, default=None, metavar="HZ",
@@ -408,7 +409,7 @@ def apply_parameters(node, executor, target: str, params: dict, timeout: float =
 class _Run:
     """The excitation node and its bookkeeping (rclpy is imported here)."""
 
-    def __init__(self, args, offsets: np.ndarray, rate_hz: float, measures_field: str):
+    def __init__(self, args, offsets: np.ndarray, rate_hz: float):
         import rclpy
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
@@ -596,10 +597,8 @@ class _Run:
             pass
 
     def close(self) -> None:
-        import rclpy
         from .ros_common import shutdown_context
         shutdown_context(self.executor, [self.node], self.context)
-        del rclpy
 
 
 def _progress(quiet: bool, total: float) -> Callable[[float, int], None]:
@@ -619,7 +618,7 @@ def _progress(quiet: bool, total: float) -> Callable[[float, int], None]:
 
 
 def _excitation(args, rate_hz: float, f_min: float, f_max: float) -> np.ndarray:
-    if args.method == "chirp":
+    if args.method in (None, "chirp"):
         core = ident.chirp(args.duration, rate_hz, f_min, f_max, args.amplitude, args.sweep)
         tail = np.zeros(int(round(args.tail * rate_hz)))
     else:
@@ -644,13 +643,13 @@ def run(args) -> int:
     field = args.field or ("linear_acceleration" if normalize_type_name(
         args.response_type or args.command_type) == "sensor_msgs/msg/Imu" else "position")
     measures = MEASURES.get(field, "position") if args.measures == "auto" else args.measures
-    method = args.method
+    method = args.method or "chirp"
     if args.from_file:
         samples, meta = read_samples(args.from_file)
         f_min = float(meta.get("f_min", f_min)) if args.f_min is None else f_min
         f_max = float(meta.get("f_max", f_max)) if args.f_max is None else f_max
         rate_hz = float(meta.get("rate_hz", rate_hz)) if args.rate_hz is None else rate_hz
-        if "method" in meta and "--method" not in sys.argv:
+        if args.method is None and meta.get("method") in ("chirp", "step"):
             method = meta["method"]
         if args.measures == "auto" and "measures" in meta:
             measures = meta["measures"]
@@ -662,7 +661,7 @@ def run(args) -> int:
         if args.timeout <= 0:
             raise ValueError(f"--timeout must be > 0, got {args.timeout}")
         offsets = _excitation(args, rate_hz, f_min, f_max)
-        samples = _measure(args, offsets, rate_hz, field)
+        samples = _measure(args, offsets, rate_hz)
         if args.save:
             write_samples(args.save, samples, {"method": method, "f_min": f_min,
                                                "f_max": f_max, "rate_hz": rate_hz,
@@ -711,8 +710,8 @@ def _plain(x):
     return x
 
 
-def _measure(args, offsets, rate_hz, field) -> dict:
-    r = _Run(args, offsets, rate_hz, field)
+def _measure(args, offsets, rate_hz) -> dict:
+    r = _Run(args, offsets, rate_hz)
     stop = {"sig": None}
 
     def on_signal(signum, frame):
