@@ -262,3 +262,31 @@ def test_recommended_shaper_leaves_at_most_the_target_on_the_true_plant():
     for f, z, *_ in modes:
         # residual vibration formula at the true mode
         assert residual_vibration(s.amplitudes, s.times, 2 * math.pi * f, z) <= 0.05
+
+
+def test_samples_file_round_trip_and_response_readers(tmp_path):
+    from sensor_msgs.msg import Imu, JointState
+    from zshaper_ros.identify_cli import make_reader, read_samples, write_samples
+    t = np.arange(5) / RATE
+    x = np.array([0.0, 1.5, np.nan, -2.0, 1e-300])
+    path = tmp_path / "s.csv"
+    write_samples(str(path), {"command": (t, x), "response": (t + 0.002, -x)},
+                  {"method": "step", "f_min": 2.0})
+    samples, meta = read_samples(str(path))
+    assert meta == {"method": "step", "f_min": "2.0"}
+    np.testing.assert_array_equal(samples["command"][1], x)
+    np.testing.assert_array_equal(samples["response"][0], t + 0.002)
+    with pytest.raises(ValueError, match="not a samples file"):
+        (tmp_path / "bad.csv").write_text("a,b\n1,2\n")
+        read_samples(str(tmp_path / "bad.csv"))
+    _, read, _ = make_reader("sensor_msgs/msg/JointState", joint="b", field="velocity")
+    msg = JointState(name=["a", "b"], position=[1.0, 2.0], velocity=[3.0, 4.0])
+    msg.header.stamp.sec = 2
+    assert read(msg) == (2_000_000_000, 4.0)
+    assert math.isnan(read(JointState(name=["a"], velocity=[1.0]))[1])   # joint missing
+    _, read, _ = make_reader("sensor_msgs/msg/Imu", axis="z")
+    imu = Imu()
+    imu.linear_acceleration.z = 9.81
+    assert read(imu) == (None, 9.81)                                      # no stamp
+    with pytest.raises(ValueError, match="--response-type"):
+        make_reader("geometry_msgs/msg/Twist")

@@ -870,7 +870,9 @@ def recommend(modes: Sequence[ModeEstimate], vtol: float = 0.05, band: float = 0
                   "extra_omega_n": [float(w) for w in omegas[1:]],
                   "extra_zeta": [float(z) for z in zetas[1:]]}
         worst = max(per_mode)
-        rows.append(Candidate(params, shaper.duration, worst, per_mode, worst <= vtol))
+        # a hump designed to equal vtol counts as within it (rounding)
+        rows.append(Candidate(params, shaper.duration, worst, per_mode,
+                              worst <= vtol * (1 + 1e-6)))
     rows.sort(key=lambda c: (round(c.duration_s, 9), c.worst_residual))
     passing = [c for c in rows if c.meets_target]
     if passing:

@@ -623,7 +623,7 @@ def _excitation(args, rate_hz: float, f_min: float, f_max: float) -> np.ndarray:
         tail = np.zeros(int(round(args.tail * rate_hz)))
     else:
         core = ident.step(args.duration, rate_hz, args.amplitude, rise_s=1.0 / (2.0 * f_max))
-        back = ident.ramp(args.amplitude, 0.0, max(1.0, 10.0 / f_min), rate_hz)
+        back = ident.ramp(args.amplitude, 0.0, max(1.0, 2.0 / f_min), rate_hz)
         tail = np.concatenate((back, np.zeros(int(round(args.tail * rate_hz)))))
     lead = np.zeros(int(round(args.settle * rate_hz)))
     return np.concatenate((lead, core, tail))
