@@ -23,7 +23,8 @@ Responses: ``std_msgs/msg/Float64MultiArray`` (``data[--channel]``),
 velocity or effort of ``--joint``), ``sensor_msgs/msg/Imu`` (``--field``
 linear_acceleration or angular_velocity, ``--axis``).  Samples are timed by
 their header stamp where the type has one (and it is set), else by the
-receipt time on the node clock; NaN samples are kept in ``--save`` and
+receipt time on the node clock (on a simulated clock, at least one period
+after the latest command: a lockstep plant's answer to it); NaN samples are kept in ``--save`` and
 dropped (and counted) by the identification.
 
 Failures (no response within ``--timeout``, nothing identified, a refused
@@ -458,7 +459,14 @@ class _Run:
 
     def _on_response(self, msg) -> None:
         stamp, value = self.read(msg)
-        t = (stamp if stamp is not None else self._now_ns()) * 1e-9
+        if stamp is None:
+            stamp = self._now_ns()
+            if self.args.use_sim_time and self.cmd_t:
+                # on a simulated clock the arrival is quantized to the clock's
+                # ticks and races the /clock message: a lockstep plant answers
+                # the latest command one period later, never earlier
+                stamp = max(stamp, int(round((self.cmd_t[-1] + 1.0 / self.rate_hz) * 1e9)))
+        t = stamp * 1e-9
         if self.first_response is None:
             self.first_response = msg
         self.resp_t.append(t)
