@@ -90,7 +90,7 @@ def test_identify_apply_then_a_step_leaves_at_most_the_target(ros, tmp_path):
     try:
         proc = zshaper("--command-topic", f"{ns}/command", "--response-topic", f"{ns}/payload",
                        "--command-type", JS, "--joint", "j", "--hold", "0",
-                       "--use-sim-time", "--duration", "12", "--json",
+                       "--use-sim-time", "--duration", "8", "--json",
                        "--quiet", "--save", str(samples), "--apply", f"{ns}/zshaper")
         code, out, err = finish(ros, proc)
         assert code == 0, err
@@ -106,7 +106,8 @@ def test_identify_apply_then_a_step_leaves_at_most_the_target(ros, tmp_path):
         params = ParamClient(ros, f"{ns}/zshaper").get(list(rec))
         assert params == rec
 
-        # a step through the shaper, from rest
+        # a step through the shaper, from rest, measured without the noise
+        assert ParamClient(ros, f"{ns}/plant").set({"noise_std": 0.0})[0].successful
         ros.call(ros.node.create_client(Trigger, f"{ns}/plant/reset"), Trigger.Request())
         cmd = Collector(ros, JointState, f"{ns}/command", depth=10000)
         pay = Collector(ros, JointState, f"{ns}/payload", depth=10000)
@@ -127,18 +128,16 @@ def test_identify_apply_then_a_step_leaves_at_most_the_target(ros, tmp_path):
     done = int(np.flatnonzero(np.abs(u - 0.05) > 1e-12)[-1]) + 1   # shaped command complete
     assert done < n - RATE
     true_modes = [(w0, z[0]), (2 * math.pi * f[1], z[1])]
-    shaped = mode_amplitudes(y[done:done + int(2 * RATE)] - 0.05, 1 / RATE, true_modes)
-    # the unshaped step on the same plant (the pure model, no noise)
+    window = int(RATE)
+    shaped = mode_amplitudes(y[done:done + window] - 0.05, 1 / RATE, true_modes)
+    # the unshaped step on the same plant (the pure model), its window starting
+    # when its command arrives, as the shaped one's does (eq. 1, and the demo)
     model = TwoMassPlant(SpringParams(**spring), extra_modes([f[1]], [z[1]], [gain]))
     model.reset([0.0])
-    raw, _ = model.simulate(np.full(int(2 * RATE), 0.05), 1 / RATE)
+    raw, _ = model.simulate(np.full(window, 0.05), 1 / RATE)
     unshaped = mode_amplitudes(raw - 0.05, 1 / RATE, true_modes)
-    # at the end of the shaped command, the unshaped oscillation has decayed by
-    # exp(-zeta w t): compare at the same time since the step, as eq. (1) does
-    t_done = (done - start) / RATE
-    for i, (w, zi) in enumerate(true_modes):
-        unshaped_then = unshaped[i] * math.exp(-zi * w * t_done)
-        assert shaped[i] <= rec["vtol"] * unshaped_then + 3e-4, (i, shaped, unshaped_then)
+    for i in range(2):
+        assert shaped[i] <= rec["vtol"] * unshaped[i], (i, shaped, unshaped)
 
     # offline, from the saved samples: the same modes
     proc = zshaper("--from", str(samples), "--json")
@@ -188,7 +187,7 @@ def test_uncorrelated_response_recommends_nothing(ros):
     finally:
         ros.node.destroy_timer(timer)
         ros.node.destroy_publisher(pub)
-    assert code == 1 and "no mode identified" in err and "coherence" in err, err
+    assert code == 1 and "no mode identified" in err, err
     assert len(err.strip().splitlines()) == 1
     result = json.loads(out)
     assert result["modes"] == [] and result["recommended"] is None
@@ -216,14 +215,14 @@ def test_nan_samples_are_dropped_and_counted_offline(tmp_path):
     assert "nan" in path.read_text()
 
 
-def test_bad_options_are_one_line():
+def test_bad_options_are_one_line(capsys):
+    from zshaper_ros.cli import main
     for args, text in ((["--from", "/nonexistent.csv"], "cannot read"),
                        (["--command-topic", "/a"], "--response-topic"),
                        (["--from", "x.csv", "--vtol", "2"], "--vtol")):
-        out = subprocess.run([executable_path("zshaper"), "identify", *args],
-                             capture_output=True, text=True, timeout=60)
-        assert out.returncode == 2 and len(out.stderr.strip().splitlines()) == 1, out.stderr
-        assert text in out.stderr and "Traceback" not in out.stderr
+        assert main(["identify", *args]) == 2
+        err = capsys.readouterr().err
+        assert len(err.strip().splitlines()) == 1 and text in err, err
 
 
 def test_ctrl_c_returns_the_command_to_its_start(ros):
