@@ -29,7 +29,7 @@ import json
 import math
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from typing import Callable, Optional
 
 import numpy as np
@@ -182,7 +182,46 @@ def segment(command, payload, origin: float, target: float, rate_hz: float
 # --------------------------------------------------------------------------
 # the rig: shaper node + plant node + driver, lockstep on the plant's clock
 
-class LockstepRig:
+def _overrides(values: dict) -> list:
+    return [Parameter(k, value=v) for k, v in values.items()]
+
+
+class NodeRig:
+    """A plant node on its own simulation clock, a shaper node and a driver
+    (the helper node of one :class:`~zshaper_ros.harness.RosHarness` that
+    spins them all), in ``namespace``.  A context manager: leaving it shuts
+    the nodes and their context down.  The demos' rigs build on it."""
+
+    def __init__(self, driver_name: str, namespace: str, shaper: dict, plant: dict,
+                 shaper_args=()):
+        for name in ("plant", "zshaper"):   # their info lines would drown the table
+            set_logger_level(f"{namespace.strip('/').replace('/', '.')}.{name}",
+                             LoggingSeverity.WARN)
+        self.ros = RosHarness(driver_name, namespace=namespace)
+        self.driver = self.ros.node
+        try:
+            self.plant = self.ros.add(PlantNode(
+                namespace=namespace, context=self.ros.context,
+                parameter_overrides=_overrides({**plant, "simulate_clock": True})))
+            self.shaper = self.ros.add(ShaperNode(
+                namespace=namespace, context=self.ros.context,
+                cli_args=["--ros-args", *shaper_args] if shaper_args else None,
+                parameter_overrides=_overrides(shaper)))
+        except Exception:
+            self.ros.shutdown()
+            raise
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def close(self) -> None:
+        self.ros.shutdown()
+
+
+class LockstepRig(NodeRig):
     """The two nodes and a driver in one executor, connected by real topics
     (``<ns>/input`` -> shaper -> ``<ns>/command`` -> plant -> ``<ns>/payload``).
 
@@ -197,29 +236,10 @@ class LockstepRig:
                  namespace: str = NAMESPACE, qos_depth: int = 10):
         self.rate_hz = float(plant.get("rate_hz", shaper.get("rate_hz", 500.0)))
         self.message_type = message_type
-
-        def overrides(d):
-            return [Parameter(k, value=v) for k, v in d.items()]
-
-        for name in ("plant", "zshaper"):   # their info lines would drown the table
-            set_logger_level(f"{namespace.strip('/').replace('/', '.')}.{name}",
-                             LoggingSeverity.WARN)
-        self.ros = RosHarness("zshaper_demo_driver", namespace=namespace)
-        self.driver = self.ros.node
-        try:
-            self.plant = self.ros.add(PlantNode(
-                namespace=namespace, context=self.ros.context,
-                parameter_overrides=overrides({**plant, "simulate_clock": True,
-                                               "message_type": message_type})))
-            self.shaper = self.ros.add(ShaperNode(
-                namespace=namespace, context=self.ros.context,
-                cli_args=["--ros-args", "-r", "output:=command"],
-                parameter_overrides=overrides({**shaper, "use_sim_time": True,
-                                               "message_type": message_type,
-                                               "qos_depth": qos_depth})))
-        except Exception:
-            self.ros.shutdown()
-            raise
+        super().__init__("zshaper_demo_driver", namespace,
+                         {**shaper, "use_sim_time": True, "message_type": message_type,
+                          "qos_depth": qos_depth},
+                         {**plant, "message_type": message_type}, ["-r", "output:=command"])
         cls = make_adapter(message_type).msg_class
         self._cmd_adapter = make_adapter(message_type)
         self._pay_adapter = make_adapter(message_type)
@@ -238,15 +258,6 @@ class LockstepRig:
         self.position: Optional[float] = None
 
     # -- plumbing -------------------------------------------------------------
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
-
-    def close(self) -> None:
-        self.ros.shutdown()
-
     def _on_command(self, msg) -> None:
         self.commands.append(float(self._cmd_adapter.decode(msg)[1][0]))
 
@@ -318,7 +329,18 @@ class LockstepRig:
 # the sweep
 
 @dataclass
-class Row:
+class TableRow:
+    """A row of a demo's table.  ``records``, the samples behind it, stay out
+    of :meth:`as_dict` (the row's JSON)."""
+
+    records: dict = field(default_factory=dict, repr=False, kw_only=True)
+
+    def as_dict(self) -> dict:
+        return {f.name: getattr(self, f.name) for f in fields(self) if f.name != "records"}
+
+
+@dataclass
+class Row(TableRow):
     """One stiffness of the sweep (percentages of residual vibration)."""
 
     stiffness: float
@@ -328,12 +350,6 @@ class Row:
     predicted_percent: float
     delay_s: float
     shaped_peak_percent: float
-    records: dict = field(default_factory=dict, repr=False)
-
-    def as_dict(self) -> dict:
-        d = asdict(self)
-        d.pop("records")
-        return d
 
 
 def sweep(rig: LockstepRig, config: DemoConfig,
@@ -378,14 +394,33 @@ def sweep(rig: LockstepRig, config: DemoConfig,
 # --------------------------------------------------------------------------
 # output
 
+def format_rows(title: str, columns, rows, footer=()) -> str:
+    """A table: the title, the column heads, a rule, one line per row, then
+    the ``footer`` lines.  ``columns`` are ``(heading, format spec, field)``:
+    the spec's width (and ``<`` for left alignment) places the heading too;
+    ``field`` is the row's attribute, or its key for a dict row."""
+    def cell(row, key):
+        return row[key] if isinstance(row, dict) else getattr(row, key)
+
+    def align(spec):
+        return "<" if spec.startswith("<") else ">"
+
+    head = "  ".join(f"{h:{align(spec)}{int(spec.lstrip('<>').split('.')[0])}}"
+                     for h, spec, _ in columns)
+    lines = ["  ".join(f"{cell(r, key):{spec}}" for _, spec, key in columns) for r in rows]
+    return "\n".join([title, head, "-" * len(head), *lines, *footer])
+
+
+#: The sweep's table: heading, format, Row field.
+SWEEP_COLUMNS = (("k (N/m)", "8.1f", "stiffness"), ("mode (Hz)", "9.3f", "frequency_hz"),
+                 ("unshaped %", "10.2f", "unshaped_percent"),
+                 ("shaped %", "8.3f", "shaped_percent"),
+                 ("taps predict %", "14.3f", "predicted_percent"),
+                 ("delay (s)", "9.4f", "delay_s"))
+
+
 def format_table(rows: list[Row], title: str) -> str:
-    head = (f"{'k (N/m)':>8}  {'mode (Hz)':>9}  {'unshaped %':>10}  {'shaped %':>8}  "
-            f"{'taps predict %':>14}  {'delay (s)':>9}")
-    lines = [title, head, "-" * len(head)]
-    for r in rows:
-        lines.append(f"{r.stiffness:8.1f}  {r.frequency_hz:9.3f}  {r.unshaped_percent:10.2f}  "
-                     f"{r.shaped_percent:8.3f}  {r.predicted_percent:14.3f}  {r.delay_s:9.4f}")
-    return "\n".join(lines)
+    return format_rows(title, SWEEP_COLUMNS, rows)
 
 
 # --------------------------------------------------------------------------

@@ -33,7 +33,7 @@ import numpy as np
 from std_msgs.msg import Float64MultiArray
 
 from .analysis import taps_vibration
-from .demo import LockstepRig, ensure_loopback_env
+from .demo import LockstepRig, ensure_loopback_env, format_rows
 from .params import SHAPER_DEFAULTS as SHAPER
 from .plant import SpringParams
 from .ros_common import reliable_qos
@@ -159,23 +159,23 @@ def run_schedule(config: ScheduleConfig, progress: Callable[[str], None] = lambd
         return ramp(rig, config, progress)
 
 
+#: The table: heading, format, row key.
+COLUMNS = (("mode (Hz)", "9.3f", "frequency_hz"), ("k (N/m)", "8.1f", "stiffness"),
+           ("unshaped %", "10.2f", "unshaped_percent"), ("fixed %", "8.3f", "fixed_percent"),
+           ("(taps)", "7.3f", "fixed_predicted_percent"),
+           ("scheduled %", "11.3f", "scheduled_percent"),
+           ("(taps)", "7.3f", "scheduled_predicted_percent"))
+
+
 def format_table(rows: list[dict], config: ScheduleConfig) -> str:
     title = (f"zshaper demo --schedule: {config.shaper} (humps {config.humps}, V "
              f"{100 * config.vtol:g} %), {config.rate_hz:g} Hz; fixed design at "
              f"{config.start_hz:g} Hz against the modes topic following the plant")
-    head = (f"{'mode (Hz)':>9}  {'k (N/m)':>8}  {'unshaped %':>10}  {'fixed %':>8}  "
-            f"{'(taps)':>7}  {'scheduled %':>11}  {'(taps)':>7}")
-    lines = [title, head, "-" * len(head)]
-    for r in rows:
-        lines.append(f"{r['frequency_hz']:9.3f}  {r['stiffness']:8.1f}  "
-                     f"{r['unshaped_percent']:10.2f}  {r['fixed_percent']:8.3f}  "
-                     f"{r['fixed_predicted_percent']:7.3f}  {r['scheduled_percent']:11.3f}  "
-                     f"{r['scheduled_predicted_percent']:7.3f}")
     worst_fixed = max(r["fixed_percent"] for r in rows)
     worst_sched = max(r["scheduled_percent"] for r in rows)
-    lines.append(f"worst over the ramp: fixed {worst_fixed:.3f} %, scheduled {worst_sched:.3f} % "
-                 f"(V = {100 * config.vtol:g} %)")
-    return "\n".join(lines)
+    return format_rows(title, COLUMNS, rows, [
+        f"worst over the ramp: fixed {worst_fixed:.3f} %, scheduled {worst_sched:.3f} % "
+        f"(V = {100 * config.vtol:g} %)"])
 
 
 def plot_schedule(rows: list[dict], config: ScheduleConfig, path: str) -> None:

@@ -27,23 +27,19 @@ import json
 import math
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
-from rclpy.logging import LoggingSeverity, set_logger_level
-from rclpy.parameter import Parameter
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from .analysis import residual_vibration
-from .harness import RosHarness
+from .demo import NodeRig, TableRow, format_rows
 from .messages import TRAJECTORY_TYPE, trajectory_from_msg, trajectory_to_msg
 from .plant import SpringParams, mode_amplitude
-from .plant_node import PlantNode
 from .ros_common import reliable_qos
-from .shaper_node import ShaperNode
 from .trajectory import interpolate, make_trajectory, to_ns
 
 __all__ = ["planner_trajectory", "TrajectoryRig", "JointRow", "run_trajectory_demo", "run",
@@ -83,7 +79,7 @@ def planner_trajectory(n_joints: int = 6, duration: float = 1.1, accel_time: flo
     return make_trajectory(names, to_ns(t), q, dq)
 
 
-class TrajectoryRig:
+class TrajectoryRig(NodeRig):
     """Shaper node (trajectory stream) + plant node (simulation clock) + a
     driver, one :class:`~zshaper_ros.harness.RosHarness` (its helper node is
     the driver), real topics: ``<ns>/input`` -> shaper -> ``<ns>/output`` ->
@@ -91,23 +87,9 @@ class TrajectoryRig:
 
     def __init__(self, shaper: dict, plant: dict, namespace: str = NAMESPACE):
         self.rate_hz = float(plant.get("rate_hz", 500.0))
-        for name in ("plant", "zshaper"):   # their info lines would drown the table
-            set_logger_level(f"{namespace.strip('/')}.{name}", LoggingSeverity.WARN)
-
-        def overrides(d):
-            return [Parameter(k, value=v) for k, v in d.items()]
-        self.ros = RosHarness("zshaper_trajectory_demo_driver", namespace=namespace)
-        try:
-            self.plant = self.ros.add(PlantNode(
-                namespace=namespace, context=self.ros.context,
-                parameter_overrides=overrides({**plant, "simulate_clock": True,
-                                               "message_type": FLOATS})))
-            self.shaper = self.ros.add(ShaperNode(
-                namespace=namespace, context=self.ros.context,
-                parameter_overrides=overrides({**shaper, "message_type": TRAJECTORY_TYPE})))
-        except Exception:
-            self.ros.shutdown()
-            raise
+        super().__init__("zshaper_trajectory_demo_driver", namespace,
+                         {**shaper, "message_type": TRAJECTORY_TYPE},
+                         {**plant, "message_type": FLOATS})
         d = self.ros.node
         self.input_pub = d.create_publisher(JointTrajectory, "input", reliable_qos(10))
         self.command_pub = d.create_publisher(Float64MultiArray, "command", reliable_qos(10))
@@ -120,15 +102,6 @@ class TrajectoryRig:
                                   lambda m: self.payloads.append(np.array(m.data)),
                                   reliable_qos(100000))]
         self._reset = d.create_client(Trigger, f"{self.plant.get_name()}/reset")
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
-
-    def close(self) -> None:
-        self.ros.shutdown()
 
     def connect(self, timeout: float = 30.0) -> None:
         """Until every writer has matched its reader."""
@@ -168,7 +141,7 @@ class TrajectoryRig:
 
 
 @dataclass
-class JointRow:
+class JointRow(TableRow):
     """One joint: its move and residual vibration (percentages)."""
 
     joint: str
@@ -177,12 +150,6 @@ class JointRow:
     shaped_percent: float
     predicted_percent: float
     shaped_of_move_percent: float
-    records: dict = field(default_factory=dict, repr=False)
-
-    def as_dict(self) -> dict:
-        return {k: getattr(self, k) for k in ("joint", "move", "unshaped_percent",
-                                              "shaped_percent", "predicted_percent",
-                                              "shaped_of_move_percent")}
 
 
 def _residual(times, payload, end_s, final, window_s, mode: SpringParams) -> float:
@@ -223,7 +190,8 @@ def run_trajectory_demo(shaper: dict, plant: dict, n_joints: int = 6,
         ru = _residual(rec_u[0], rec_u[2][:, j], end_raw, final, window, mode)
         rs = _residual(rec_s[0], rec_s[2][:, j], end_shaped, final, window, mode)
         rows.append(JointRow(name, move, 100.0 * ru / move, 100.0 * rs / ru, 100.0 * predicted,
-                             100.0 * rs / move, {"unshaped": rec_u, "shaped": rec_s, "joint": j}))
+                             100.0 * rs / move,
+                             records={"unshaped": rec_u, "shaped": rec_s, "joint": j}))
     info = {"shaper": design.spec, "duration_s": design.duration,
             "amplitudes": design.amplitudes.tolist(), "times": design.times.tolist(),
             "raw_end_s": end_raw, "shaped_end_s": end_shaped, "shaped_points": shaped.n_points,
@@ -232,15 +200,16 @@ def run_trajectory_demo(shaper: dict, plant: dict, n_joints: int = 6,
     return rows, info, raw, shaped
 
 
+#: The table: heading, format, JointRow field.
+COLUMNS = (("joint", "<8", "joint"), ("move", "7.3f", "move"),
+           ("unshaped % of move", "18.3f", "unshaped_percent"),
+           ("shaped % of move", "16.4f", "shaped_of_move_percent"),
+           ("shaped % of unshaped", "20.3f", "shaped_percent"),
+           ("promised %", "10.3f", "predicted_percent"))
+
+
 def format_table(rows, title: str) -> str:
-    head = (f"{'joint':<9} {'move':>7}  {'unshaped % of move':>18}  {'shaped % of move':>16}  "
-            f"{'shaped % of unshaped':>20}  {'promised %':>10}")
-    lines = [title, head, "-" * len(head)]
-    for r in rows:
-        lines.append(f"{r.joint:<9} {r.move:7.3f}  {r.unshaped_percent:18.3f}  "
-                     f"{r.shaped_of_move_percent:16.4f}  {r.shaped_percent:20.3f}  "
-                     f"{r.predicted_percent:10.3f}")
-    return "\n".join(lines)
+    return format_rows(title, COLUMNS, rows)
 
 
 def run(args, config, title: str, progress) -> int:
