@@ -36,6 +36,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from typing import Any, Callable, Iterable, Optional
 
@@ -113,7 +114,9 @@ def executable_path(name: str) -> str:
 def start_executable(name: str, ros_args: Iterable[str] = (), args: Iterable[str] = (),
                      env: Optional[dict] = None) -> subprocess.Popen:
     """Start ``name [args] --ros-args ros_args`` like ``ros2 run`` does;
-    stdout/stderr are captured (read them after :func:`stop_process`)."""
+    stdout/stderr go to temporary files (read them with :func:`stop_process`):
+    a pipe that nobody reads while the process runs fills up and blocks a
+    chatty node's logger."""
     cmd = [executable_path(name), *args]
     ros_args = list(ros_args)
     if ros_args:
@@ -121,24 +124,34 @@ def start_executable(name: str, ros_args: Iterable[str] = (), args: Iterable[str
     full_env = dict(os.environ)
     full_env.update(env or {})
     full_env.setdefault("PYTHONUNBUFFERED", "1")
-    return subprocess.Popen(cmd, env=full_env, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    out, err = tempfile.TemporaryFile("w+"), tempfile.TemporaryFile("w+")
+    proc = subprocess.Popen(cmd, env=full_env, stdout=out, stderr=err, text=True)
+    proc.captured = (out, err)
+    return proc
+
+
+def _collect(proc: subprocess.Popen) -> tuple[int, str, str]:
+    proc.wait()
+    texts = []
+    for f in getattr(proc, "captured", ()):
+        f.seek(0)
+        texts.append(f.read())
+        f.close()
+    if not texts:
+        texts = list(proc.communicate())
+    return proc.returncode, texts[0] or "", texts[1] or ""
 
 
 def stop_process(proc: subprocess.Popen, timeout: float = 10.0) -> tuple[int, str, str]:
     """SIGINT (as Ctrl-C), then SIGTERM, then kill; ``(returncode, out, err)``.
     A process that already ended is just collected."""
-    if proc.poll() is not None:
-        out, err = proc.communicate()
-        return proc.returncode, out, err
     for sig in (signal.SIGINT, signal.SIGTERM):
         if proc.poll() is None:
             proc.send_signal(sig)
             try:
-                out, err = proc.communicate(timeout=timeout)
-                return proc.returncode, out, err
+                proc.wait(timeout=timeout)
             except subprocess.TimeoutExpired:
                 continue
-    proc.kill()
-    out, err = proc.communicate()
-    return proc.returncode, out, err
+    if proc.poll() is None:
+        proc.kill()
+    return _collect(proc)

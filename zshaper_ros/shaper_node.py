@@ -133,25 +133,41 @@ def _parameter_modes(config: dict) -> list[tuple[float, float]]:
     return [(float(config["omega_n"]), float(config["zeta"]))] + [
         (float(w), float(z)) for w, z in zip(extra_w, extra_z or [0.0] * len(extra_w))]
 
+
 _TABLE = table_by_name(SHAPER)
 
 
-class _Stream:
-    """One input topic -> one output topic, with its adapter and core."""
+class _StreamBase:
+    """What every stream counts for /diagnostics, and how it refuses a
+    message: counted, the reason kept, a throttled warning."""
 
-    def __init__(self, node: "ShaperNode", name: str, type_name: str, input_topic: str,
-                 output_topic: str, qos, taps: SparseTaps) -> None:
+    def __init__(self, node: "ShaperNode", name: str, input_timeout: float) -> None:
         self.node = node
         self.name = name
-        self.adapter = make_adapter(type_name)
-        self.type_name = self.adapter.type_name
-        self.core = ShaperStream(taps)
         self.received = 0
         self.rejected = 0
         self.rejected_reported = 0  # rejections already counted in a diagnostics report
         self.published = 0
         self.last_reason = ""
-        self.input = InputWatch(node._params["input_timeout"])
+        self.input = InputWatch(input_timeout)
+
+    def reject(self, what: str, exc: Exception) -> None:
+        self.rejected += 1
+        self.last_reason = str(exc)
+        self.node.get_logger().warning(
+            f"stream {self.name}: rejected {what} ({exc}); {self.rejected} so far",
+            throttle_duration_sec=1.0)
+
+
+class _Stream(_StreamBase):
+    """One input topic -> one output topic, with its adapter and core."""
+
+    def __init__(self, node: "ShaperNode", name: str, type_name: str, input_topic: str,
+                 output_topic: str, qos, taps: SparseTaps) -> None:
+        super().__init__(node, name, node._params["input_timeout"])
+        self.adapter = make_adapter(type_name)
+        self.type_name = self.adapter.type_name
+        self.core = ShaperStream(taps)
         cls = self.adapter.msg_class
         self.pub = node.create_publisher(cls, output_topic, qos)
         self.sub = node.create_subscription(cls, input_topic, self.on_input, qos)
@@ -160,11 +176,7 @@ class _Stream:
         try:
             index, values = self.adapter.decode(msg)
         except BadMessage as exc:
-            self.rejected += 1
-            self.last_reason = str(exc)
-            self.node.get_logger().warning(
-                f"stream {self.name}: rejected input ({exc}); {self.rejected} so far",
-                throttle_duration_sec=1.0)
+            self.reject("input", exc)
             return
         self.core.set_input(values, index)
         self.received += 1
@@ -191,7 +203,7 @@ class _Stream:
         return {"channels": self.core.n_channels}
 
 
-class _TrajectoryStream:
+class _TrajectoryStream(_StreamBase):
     """One input topic -> one output topic of joint trajectories: each
     trajectory is shaped whole on arrival (:class:`zshaper_ros.trajectory.TrajectoryShaper`,
     with the node's design in force, its impulses, and ``trajectory_dt``)
@@ -204,19 +216,12 @@ class _TrajectoryStream:
     def __init__(self, node: "ShaperNode", name: str, type_name: str, input_topic: str,
                  output_topic: str, qos) -> None:
         from trajectory_msgs.msg import JointTrajectory
-        self.node = node
-        self.name = name
+        # trajectories come one at a time, when there is a move: never stale
+        super().__init__(node, name, 0.0)
         self.type_name = TRAJECTORY_TYPE
         self.msg_class = JointTrajectory
         self.core = TrajectoryShaper(node.get_parameter("trajectory_dt").value)
-        self.received = 0
-        self.rejected = 0
-        self.rejected_reported = 0
-        self.published = 0
         self.replaced = 0
-        self.last_reason = ""
-        # trajectories come one at a time, when there is a move: never stale
-        self.input = InputWatch(0.0)
         self.pub = node.create_publisher(JointTrajectory, output_topic, qos)
         self.sub = node.create_subscription(JointTrajectory, input_topic, self.on_input, qos)
 
@@ -240,11 +245,7 @@ class _TrajectoryStream:
             self.core.dt = self.node.get_parameter("trajectory_dt").value
             shaped = self.core.shape(traj, self.shaper(), stamp_ns or now)
         except (BadMessage, TrajectoryError) as exc:
-            self.rejected += 1
-            self.last_reason = str(exc)
-            self.node.get_logger().warning(
-                f"stream {self.name}: rejected trajectory ({exc}); {self.rejected} so far",
-                throttle_duration_sec=1.0)
+            self.reject("trajectory", exc)
             return
         self.received += 1
         self.replaced += int(shaped.replaced)
