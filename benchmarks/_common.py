@@ -3,6 +3,7 @@ ROS_DOMAIN_IDs of their own, percentiles and tables (no rclpy import)."""
 from __future__ import annotations
 
 import itertools
+import json
 import os
 import platform
 import subprocess
@@ -33,6 +34,14 @@ def machine() -> dict:
             "numpy": np.__version__, "system": f"{platform.system()} {platform.machine()}"}
 
 
+def write_json(path, result: dict) -> None:
+    """``result`` and the machine it was measured on, as JSON in ``path``
+    (nothing without a path)."""
+    if path:
+        with open(path, "w") as f:
+            json.dump({**result, "machine": machine()}, f, indent=1, default=float)
+
+
 def on_loopback() -> bool:
     return os.environ.get(ON_LOOPBACK) == "1"
 
@@ -41,6 +50,17 @@ def loopback_argv(argv: list[str]) -> list[str]:
     """``argv`` run through scripts/loopback.sh (a private network namespace
     with only ``lo`` where allowed, else discovery restricted to localhost)."""
     return ["bash", LOOPBACK, *argv]
+
+
+def reexec_on_loopback(module: str, argv=None) -> None:
+    """Unless already there, replace this process by ``python -m module
+    argv`` run through scripts/loopback.sh, in the repository root."""
+    if on_loopback():
+        return
+    env = dict(os.environ, **{ON_LOOPBACK: "1"})
+    cmd = loopback_argv([sys.executable, "-m", module, *(sys.argv[1:] if argv is None else argv)])
+    os.chdir(REPO)
+    os.execvpe(cmd[0], cmd, env)
 
 
 def domain_env(**extra) -> dict:

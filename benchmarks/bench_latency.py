@@ -156,16 +156,9 @@ def main(argv=None) -> int:
     p.add_argument("--quick", action="store_true")
     p.add_argument("--json", metavar="FILE")
     a = p.parse_args(argv)
-    if not _common.on_loopback():
-        env = dict(os.environ, **{_common.ON_LOOPBACK: "1"})
-        cmd = _common.loopback_argv([sys.executable, "-m", "benchmarks.bench_latency",
-                                     *(sys.argv[1:] if argv is None else argv)])
-        os.chdir(_common.REPO)
-        os.execvpe(cmd[0], cmd, env)
+    _common.reexec_on_loopback("benchmarks.bench_latency", argv)
     res = run(a.quick)
-    if a.json:
-        with open(a.json, "w") as f:
-            json.dump({**res, "machine": _common.machine()}, f, indent=1)
+    _common.write_json(a.json, res)
     return 0
 
 

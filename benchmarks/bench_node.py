@@ -28,7 +28,6 @@ message.  The machine may be shared and noisy: compare the ratios.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -165,18 +164,11 @@ def main(argv=None) -> int:
     p.add_argument("--profile", metavar="DIR", help="cProfile every measured window into DIR")
     p.add_argument("--json", metavar="FILE")
     a = p.parse_args(argv)
-    if not _common.on_loopback():
-        env = dict(os.environ, **{_common.ON_LOOPBACK: "1"})
-        cmd = _common.loopback_argv([sys.executable, "-m", "benchmarks.bench_node",
-                                     *(sys.argv[1:] if argv is None else argv)])
-        os.chdir(_common.REPO)
-        os.execvpe(cmd[0], cmd, env)
+    _common.reexec_on_loopback("benchmarks.bench_node", argv)
     if a.profile:
         os.makedirs(a.profile, exist_ok=True)
     res = run(a.quick, a.rates, a.channels, a.types, a.seconds, profile_dir=a.profile)
-    if a.json:
-        with open(a.json, "w") as f:
-            json.dump({**res, "machine": _common.machine()}, f, indent=1)
+    _common.write_json(a.json, res)
     return 0
 
 

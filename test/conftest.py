@@ -1,5 +1,22 @@
 """Test-wide settings: DDS on loopback and a ROS_DOMAIN_ID of this run's own,
-even when pytest is started directly rather than through scripts/test.sh."""
+even when pytest is started directly rather than through scripts/test.sh; the
+repository root on the import path, so tests can use the benchmarks' helpers."""
+import os
+import sys
+
+import pytest
+
 from zshaper_ros.loopback import ensure_loopback_env
 
 ensure_loopback_env(force=True)
+sys.path.insert(0, os.path.abspath(os.path.join(os.path.dirname(__file__), "..")))
+
+
+@pytest.fixture(scope="module")
+def ros(request):
+    """One ROS harness per test module (its own context, executor and helper
+    node, named after the module), shut down after the module's last test."""
+    from rostest_util import RosHarness
+    harness = RosHarness(request.module.__name__.rpartition(".")[2])
+    yield harness
+    harness.shutdown()

@@ -21,8 +21,7 @@ test publishers and recorders ask for a deeper history
 (:data:`TEST_DEPTH`), so that a burst published before the other side
 spins is kept.
 
-Example (``ros`` a module-scoped fixture yielding a ``RosHarness()`` and
-calling its ``shutdown()`` afterwards)::
+Example (``ros`` is the module-scoped harness fixture of test/conftest.py)::
 
     def test_x(ros):
         node = ros.add(ShaperNode(context=ros.context, parameter_overrides=[...]))

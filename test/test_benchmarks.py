@@ -131,7 +131,6 @@ def test_absent_benchmark_is_reported(tmp_path):
 
 def test_box_profile_is_the_convolution():
     """The closed form of a step through boxes equals numerical convolution."""
-    sys.path.insert(0, REPO)
     from benchmarks.bench_suppression import box_profile
 
     dt = 1e-4

@@ -10,7 +10,6 @@ import pytest
 import yaml
 from rcl_interfaces.msg import ParameterType
 
-from rostest_util import RosHarness
 from zshaper_ros.params import PLANT, SHAPER
 from zshaper_ros.plant_node import PlantNode
 from zshaper_ros.shaper_node import ShaperNode
@@ -23,13 +22,6 @@ ROS_TYPE = {"string": ParameterType.PARAMETER_STRING, "double": ParameterType.PA
             "integer": ParameterType.PARAMETER_INTEGER, "bool": ParameterType.PARAMETER_BOOL,
             "double_array": ParameterType.PARAMETER_DOUBLE_ARRAY,
             "string_array": ParameterType.PARAMETER_STRING_ARRAY}
-
-
-@pytest.fixture(scope="module")
-def ros():
-    h = RosHarness()
-    yield h
-    h.shutdown()
 
 
 def readme_table(heading: str) -> dict:

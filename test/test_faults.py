@@ -47,31 +47,16 @@ from rcl_interfaces.srv import SetParameters
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from rostest_util import (TEST_DEPTH, ClockPublisher, Collector, ParamClient, RosHarness,
-                          executable_path, param_msg, start_executable, stop_process)
+from rostest_util import (TEST_DEPTH, ClockPublisher, Collector, ParamClient, executable_path,
+                          param_msg, start_executable, stop_process)
+from benchmarks.soak import rss_kib
 from zshaper_ros.ros_common import reliable_qos
 
 POINT = "geometry_msgs/msg/PointStamped"
 
 
-@pytest.fixture(scope="module")
-def ros():
-    h = RosHarness("faults_test")
-    yield h
-    h.shutdown()
-
-
 # --------------------------------------------------------------------------
 # helpers
-
-def rss_kib(pid: int) -> int:
-    """Resident set size of process ``pid`` (kB), from /proc."""
-    with open(f"/proc/{pid}/status") as f:
-        for line in f:
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1])
-    raise RuntimeError(f"no VmRSS for process {pid}")
-
 
 def ros_args(ns: str, params: dict, remaps: dict) -> list[str]:
     args = ["-r", f"__ns:={ns}"]

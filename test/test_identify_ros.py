@@ -22,20 +22,13 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from rostest_util import Collector, ParamClient, RosHarness, executable_path, reliable_qos
+from rostest_util import Collector, ParamClient, executable_path, reliable_qos
 from zshaper_ros.plant import SpringParams, TwoMassPlant, extra_modes
 from zshaper_ros.plant_node import PlantNode
 from zshaper_ros.shaper_node import ShaperNode
 
 RATE = 500.0
 JS = "sensor_msgs/msg/JointState"
-
-
-@pytest.fixture(scope="module")
-def ros():
-    h = RosHarness("identify_test")
-    yield h
-    h.shutdown()
 
 
 def zshaper(*args) -> subprocess.Popen:

@@ -20,19 +20,12 @@ import yaml
 from rcl_interfaces.msg import ParameterType
 from std_srvs.srv import Trigger
 
-from rostest_util import ParamClient, RosHarness
+from rostest_util import ParamClient
 from zshaper_ros.params import PLANT, SHAPER
 from zshaper_ros.plant_node import PlantNode
 from zshaper_ros.shaper_node import ShaperNode
 
 NODES = {"shaper": (ShaperNode, SHAPER, "zshaper"), "plant": (PlantNode, PLANT, "plant")}
-
-
-@pytest.fixture(scope="module")
-def ros():
-    h = RosHarness("node_parameters_test")
-    yield h
-    h.shutdown()
 
 
 def start(ros, kind, ns, params_file=None, overrides=()):

@@ -17,8 +17,8 @@ from rosgraph_msgs.msg import Clock
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from std_srvs.srv import Trigger
 
-from rostest_util import (TEST_DEPTH, ClockPublisher, Collector, ParamClient, RosHarness,
-                          start_executable, stop_process)
+from rostest_util import (TEST_DEPTH, ClockPublisher, Collector, ParamClient, start_executable,
+                          stop_process)
 from zshaper_ros.ros_common import reliable_qos
 from zshaper_ros.messages import MESSAGE_TYPES, MessageEncoder, make_adapter
 from zshaper_ros.plant import SpringParams, TwoMassPlant
@@ -27,13 +27,6 @@ from zshaper_ros.plant_node import PlantNode
 RATE = 500.0
 DT_NS = 2_000_000
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-
-
-@pytest.fixture(scope="module")
-def ros():
-    h = RosHarness("plant_node_test")
-    yield h
-    h.shutdown()
 
 
 def make_plant(ros, ns, **params):

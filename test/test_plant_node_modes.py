@@ -3,22 +3,13 @@ the parameter services: the node publishes what the pure model
 (zshaper_ros.plant, itself checked against an independent simulation)
 computes for the same commands, modes and noise seed."""
 import numpy as np
-import pytest
-from rclpy.parameter import Parameter
 
-from rostest_util import ParamClient, RosHarness
+from rostest_util import ParamClient
 from test_plant_node import Encoder, make_plant, move, run_lockstep, values_of
 from zshaper_ros.plant import MeasurementNoise, SpringParams, TwoMassPlant, extra_modes
 
 RATE = 500.0
 F64 = "std_msgs/msg/Float64MultiArray"
-
-
-@pytest.fixture(scope="module")
-def ros():
-    h = RosHarness("plant_modes_test")
-    yield h
-    h.shutdown()
 
 
 def test_extra_modes_and_noise_are_the_model(ros):

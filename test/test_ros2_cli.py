@@ -24,7 +24,7 @@ import pytest
 import yaml
 from std_srvs.srv import Trigger
 
-from rostest_util import ParamClient, RosHarness, start_executable, stop_process
+from rostest_util import ParamClient, start_executable, stop_process
 from zshaper_ros.params import PLANT, SHAPER
 
 ROS2 = shutil.which("ros2") or (str(Path(sys.executable).parent / "ros2")
@@ -32,13 +32,6 @@ ROS2 = shutil.which("ros2") or (str(Path(sys.executable).parent / "ros2")
 pytestmark = pytest.mark.skipif(ROS2 is None, reason="the ros2 command line is not installed")
 #: declared by every rclpy node
 ROS_OWN = {"use_sim_time", "start_type_description_service"}
-
-
-@pytest.fixture(scope="module")
-def ros():
-    h = RosHarness("ros2_cli_test")
-    yield h
-    h.shutdown()
 
 
 def ros2(*args, check=True, timeout=60):

@@ -18,20 +18,13 @@ from diagnostic_msgs.msg import DiagnosticArray
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from rostest_util import (TEST_DEPTH, ClockPublisher, Collector, ParamClient, RosHarness,
-                          start_executable, stop_process)
+from rostest_util import (TEST_DEPTH, ClockPublisher, Collector, ParamClient, start_executable,
+                          stop_process)
 from zshaper_ros.ros_common import reliable_qos
 from test_stream import superposed
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 PARAMS = os.path.join(HERE, "..", "config", "shaper.yaml")
-
-
-@pytest.fixture(scope="module")
-def ros():
-    h = RosHarness("shaper_process_test")
-    yield h
-    h.shutdown()
 
 
 def start(ns, extra=()):

@@ -1,12 +1,7 @@
 """A 30-second soak of the installed shaper node (benchmarks/soak.py: 1 kHz,
 32 channels, moving inputs): memory stays bounded and every output is
 finite.  No timing assertion: the figures it prints are for the record."""
-import os
-import sys
-
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
-
-from benchmarks import soak  # noqa: E402
+from benchmarks import soak
 
 
 def test_soak_30_s_bounded_memory_finite_output():

@@ -244,9 +244,10 @@ def run(make_node: Callable[[], Any], args=None) -> int:
             executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except _rclpy.RCLError:
+    except (_rclpy.RCLError, RuntimeError):
         # a signal shut the context down while the executor was building its
-        # wait set: the same clean stop, reported less politely by rclpy
+        # wait set (or, for the EventsExecutor, while pybind11 was converting a
+        # call's arguments): the same clean stop, reported less politely
         if rclpy.ok():
             raise
     except (ValueError, InvalidParameterValueException,
