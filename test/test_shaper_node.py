@@ -29,8 +29,9 @@ PERIOD_NS = int(1e9 / RATE)
 
 
 @pytest.fixture(scope="module")
-def ros():
-    h = RosHarness("shaper_node_test")
+def ros(request):
+    """The module's harness with a test-driven /clock (``ros.clock``)."""
+    h = RosHarness(request.module.__name__.rpartition(".")[2])
     h.clock = ClockPublisher(h)
     yield h
     h.shutdown()
@@ -131,9 +132,11 @@ def drive(rig, u, changes=None):
     return data(rig.outs["default"]), applied
 
 
-def step_ramp(N):
+def step_ramp(N, ramp_ticks=40):
+    """Two channels: a unit step at tick 3, and a ramp of 0.02 a tick from
+    tick 5 for ``ramp_ticks`` ticks."""
     n = np.arange(N, dtype=float)
-    return np.stack([np.where(n >= 3, 1.0, 0.0), 0.02 * np.clip(n - 5, 0, 40)], axis=1)
+    return np.stack([np.where(n >= 3, 1.0, 0.0), 0.02 * np.clip(n - 5, 0, ramp_ticks)], axis=1)
 
 
 def test_step_and_ramp_sample_for_sample(ros):

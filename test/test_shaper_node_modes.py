@@ -9,22 +9,13 @@ import numpy as np
 import pytest
 from std_msgs.msg import Float64MultiArray
 
-from rostest_util import ClockPublisher, RosHarness
 from zshaper_ros.ros_common import reliable_qos
-from test_shaper_node import RATE, Rig, arr, data
+from test_shaper_node import RATE, Rig, arr, data, ros, step_ramp  # noqa: F401 (ros, a fixture)
 from test_stream import superposed
 from zshaper_ros.design import design_modes
 from zshaper_ros.realize import realize
 
 W = 2 * math.pi
-
-
-@pytest.fixture(scope="module")
-def ros():
-    h = RosHarness("shaper_node_modes_test")
-    h.clock = ClockPublisher(h)
-    yield h
-    h.shutdown()
 
 
 class ModesRig(Rig):
@@ -52,17 +43,12 @@ class ModesRig(Rig):
                                 what="modes taken")
 
 
-def ramp(N):
-    n = np.arange(N, dtype=float)
-    return np.stack([np.where(n >= 3, 1.0, 0.0), 0.02 * np.clip(n - 5, 0, 60)], axis=1)
-
-
 def test_each_modes_message_retunes_bumplessly_from_the_next_tick(ros):
     rig = ModesRig(ros, "/m_bumpless")
     try:
         h0 = rig.taps()
         assert rig.describe()["design_source"] == "parameters"
-        u = ramp(len(h0) + 120)
+        u = step_ramp(len(h0) + 120, ramp_ticks=60)
         schedule = {10: [(W * 4.5, 0.0)], 11: [(W * 4.7, 0.02)], 25: [(W * 5.0, 0.0)],
                     26: [(W * 5.2, 0.0), (W * 11.0, 0.05)], 60: [(W * 6.0, 0.0)]}
         applied = []

@@ -493,7 +493,7 @@ def _pencil_candidates(u, y, rate_hz, f_min, f_max, max_modes) -> list[tuple[flo
     moved = np.cumsum(np.concatenate(([0.0], du))) > 1e-9 * scale
     still &= moved
     # longest run of still samples
-    best, start, run_start = (0, 0), None, None
+    best, run_start = (0, 0), None
     for i, s in enumerate(np.concatenate((still, [False]))):
         if s and run_start is None:
             run_start = i

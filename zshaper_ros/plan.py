@@ -93,7 +93,7 @@ def with_design(plan: Plan, shaper: Shaper, taps: Taps) -> Plan:
     return Plan(c, shaper, taps, SparseTaps(taps) if active else SparseTaps.identity())
 
 
-def design_json(plan: Plan) -> str:
+def design_json(plan: Plan, **extra) -> str:
     """``~/describe``'s answer: the design report (the keys of ``zshaper
-    design --json``, taps at the node's rate) plus ``enabled``."""
-    return json.dumps(dict(plan.report, enabled=bool(plan.config["enabled"])))
+    design --json``, taps at the node's rate) plus ``enabled`` and ``extra``."""
+    return json.dumps(dict(plan.report, enabled=bool(plan.config["enabled"]), **extra))

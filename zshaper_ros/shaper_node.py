@@ -91,7 +91,6 @@ never reaches the output.
 """
 from __future__ import annotations
 
-import json
 import sys
 from typing import Optional
 
@@ -505,8 +504,7 @@ class ShaperNode(Node):
     # -- services ----------------------------------------------------------------
     def _on_describe(self, request, response):
         response.success = True
-        response.message = json.dumps(dict(json.loads(design_json(self._plan)),
-                                           **self._modes_report()))
+        response.message = design_json(self._plan, **self._modes_report())
         return response
 
     def _on_reset(self, request, response):
