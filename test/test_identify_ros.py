@@ -144,7 +144,7 @@ def test_identify_apply_then_a_step_leaves_at_most_the_target(ros, tmp_path):
 def test_response_that_never_comes_is_one_line_and_the_command_returns(ros):
     cmd = Collector(ros, Float64MultiArray, "/silent/command")
     proc = zshaper("--command-topic", "/silent/command", "--response-topic", "/silent/none",
-                   "--hold", "0.3", "--timeout", "1.5", "--quiet")
+                   "--hold", "0.3", "--timeout", "3", "--quiet")   # discovery has time
     code, out, err = finish(ros, proc, 60)
     ros.spin_for(0.2)
     ros.node.destroy_subscription(cmd.sub)

@@ -601,6 +601,9 @@ class _Run:
             for _ in range(3):   # the hold itself, whatever the clock did
                 self.publish(0.0, self._now_ns())
                 self.executor.spin_once(timeout_sec=0.01)
+            # reliable: the readers have the hold before this process ends
+            from rclpy.duration import Duration
+            self.pub.wait_for_all_acked(Duration(seconds=1.0))
         except Exception:  # noqa: BLE001 - best effort while shutting down
             pass
 
