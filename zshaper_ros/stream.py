@@ -41,7 +41,6 @@ import heapq
 from typing import Optional
 
 import numpy as np
-from scipy.linalg.blas import dger as _ger
 
 from .messages import apply_update
 
@@ -52,9 +51,10 @@ class SparseTaps:
     """The nonzero taps of a controller-rate FIR: ``taps[k]`` applies to the
     input k ticks ago.  ``length`` is the dense length (ring buffer size)."""
 
-    __slots__ = ("indices", "values", "length", "total", "_dense", "_tail")
+    __slots__ = ("indices", "values", "length", "total", "_steps")
 
     def __init__(self, taps) -> None:
+        self._steps: dict = {}
         if hasattr(taps, "indices") and hasattr(taps, "values") and hasattr(taps, "taps"):
             # a realization already knows its nonzero taps
             idx = np.asarray(taps.indices, dtype=np.intp)
@@ -63,7 +63,6 @@ class SparseTaps:
                 self.indices, self.values = idx, vals.copy()
                 self.length = int(idx[-1]) + 1
                 self.total = float(vals.sum())
-                self._dense = self._tail = None
                 return
         dense = np.asarray(getattr(taps, "taps", taps), dtype=np.float64).ravel()
         if dense.size == 0 or not np.isfinite(dense).all():
@@ -75,8 +74,6 @@ class SparseTaps:
         self.values = dense[self.indices].copy()
         self.length = int(dense.size)
         self.total = float(self.values.sum())
-        self._dense: Optional[np.ndarray] = None
-        self._tail: Optional[np.ndarray] = None
 
     @classmethod
     def identity(cls) -> "SparseTaps":
@@ -87,19 +84,30 @@ class SparseTaps:
         out[self.indices] = self.values
         return out
 
-    def _dense_cached(self) -> np.ndarray:
-        if self._dense is None:
-            self._dense = self.dense()
-        return self._dense
+    def steps(self, age: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """How the output of these taps steps once their input, ``pre``
+        before the last ``age`` ticks, is held at ``c`` (0 <= age < length):
+        at tick ``n + rel[i]`` (n the last tick fed) by
+        ``c * wc[i] + pre * wp[i]``, what the later inputs add left out.
 
-    def tail(self) -> np.ndarray:
-        """``tail[q] = sum(taps[q:])`` for q = 0..length, then zeros up to
-        twice the length (so that any slice ``tail[q:q + length]`` exists)."""
-        if self._tail is None:
-            t = np.zeros(2 * self.length + 1)
-            t[:self.length] = np.cumsum(self._dense_cached()[::-1])[::-1]
-            self._tail = t
-        return self._tail
+        From n + 1 on the output is ``c * S[age + j - 1] + pre * T[age + j]``
+        (S the running sums of the taps, T their tail sums) plus the later
+        inputs' share: ``c * S[age] + pre * T[age + 1]`` at n + 1, then a
+        step of ``(c - pre) * taps[k]`` at n + 1 + k - age for every nonzero
+        tap k > age.  Cached by age (the retune on every tick asks for
+        age 1 each time)."""
+        hit = self._steps.get(age)
+        if hit is not None:
+            return hit
+        m = int(np.searchsorted(self.indices, age, side="right"))   # taps k <= age
+        later = self.values[m:]
+        rel = np.empty(len(later) + 1, dtype=np.intp)
+        rel[0] = 1
+        rel[1:] = self.indices[m:] + (1 - age)
+        wc = np.concatenate(([self.values[:m].sum()], later))
+        wp = np.concatenate(([later.sum()], -later))
+        hit = self._steps[age] = (rel, wc, wp)
+        return hit
 
 
 class _Segment:
@@ -107,23 +115,22 @@ class _Segment:
 
     Its input before tick ``start`` is the constant ``pre`` (per channel);
     the ring holds it there too, so the ring always holds the last
-    ``length`` inputs."""
+    ``length`` inputs.  ``clean``: ``pre`` is zero and the ring is zero
+    wherever no tick from ``start`` on wrote it (what a restart needs to
+    clear is then only the rows written since the start)."""
 
-    __slots__ = ("taps", "ring", "cap", "rows", "gathered", "pre", "start")
+    __slots__ = ("taps", "ring", "cap", "rows", "gathered", "pre", "start", "clean")
 
-    def __init__(self, taps: SparseTaps, n_channels: int, start: int,
-                 spare: Optional[np.ndarray] = None) -> None:
+    def __init__(self, taps: SparseTaps, n_channels: int, start: int) -> None:
         self.taps = taps
-        if spare is not None and len(spare) >= taps.length and spare.shape[1] == n_channels:
-            spare.fill(0.0)      # reuse a frozen segment's ring (no allocation)
-            self.ring = spare
-        else:                    # a little spare room, for longer taps later
-            self.ring = np.zeros((taps.length + taps.length // 8, n_channels))
+        # a little spare room, for longer taps later
+        self.ring = np.zeros((taps.length + taps.length // 4, n_channels))
         self.cap = len(self.ring)
         self.rows = np.empty(len(taps.indices), dtype=np.intp)
         self.gathered = np.empty((len(taps.indices), n_channels))
         self.pre = np.zeros(n_channels)
         self.start = start
+        self.clean = True
 
     def grow(self, n_channels: int, fill: np.ndarray) -> None:
         """Add channels; their history (and ``pre``) is ``fill``."""
@@ -134,16 +141,41 @@ class _Segment:
         self.ring = ring
         self.gathered = np.empty((len(self.taps.indices), n_channels))
         self.pre = np.concatenate([self.pre, fill])
+        self.clean = self.clean and not fill.any()
 
-    def write(self, n_from: int, n_to: int, value: np.ndarray) -> None:
-        """Write ``value`` at ticks ``n_from..n_to`` (inclusive)."""
+    def restart(self, taps: SparseTaps, start: int) -> "_Segment":
+        """Become the segment of ``taps`` from tick ``start`` on, input zero
+        before it, reusing this ring (after :meth:`freeze`): only the rows
+        written since the old start are cleared when the ring is clean."""
+        C = self.ring.shape[1]
+        if taps.length > self.cap:
+            self.ring = np.zeros((taps.length + taps.length // 4, C))
+            self.cap = len(self.ring)
+        elif self.clean and start - self.start < self.cap:
+            self.write(self.start, start - 1, 0.0)
+        else:
+            self.ring.fill(0.0)
+        if not self.clean:
+            self.pre.fill(0.0)
+            self.clean = True
+        nnz = len(taps.indices)
+        if nnz != len(self.rows):
+            self.rows = np.empty(nnz, dtype=np.intp)
+            self.gathered = np.empty((nnz, C))
+        self.taps = taps
+        self.start = start
+        return self
+
+    def write(self, n_from: int, n_to: int, value) -> None:
+        """Write ``value`` at ticks ``n_from..n_to`` (inclusive; none if
+        ``n_to < n_from``)."""
         cap = self.cap
         count = n_to - n_from + 1
         if count >= cap:
             self.ring[:] = value
         elif count == 1:
             self.ring[n_to % cap] = value
-        else:
+        elif count > 1:
             self.ring[np.arange(n_from, n_to + 1) % cap] = value
 
     def output(self, n: int, out: np.ndarray) -> np.ndarray:
@@ -151,27 +183,34 @@ class _Segment:
         rows = self.rows
         np.subtract(n, self.taps.indices, out=rows)
         np.mod(rows, self.cap, out=rows)
-        np.take(self.ring, rows, axis=0, out=self.gathered)
+        self.ring.take(rows, axis=0, out=self.gathered)
         return np.dot(self.taps.values, self.gathered, out=out)
 
     def freeze(self, n: int, c: np.ndarray, pending: "_Pending") -> None:
-        """Frozen after tick ``n`` (fed ``c`` from tick n + 1 on), its output
-        at tick n + j is ``c * sum(h) + d[j]``; adds ``d`` for j = 1..length-1
-        into ``pending`` (it is zero from j = length on):
-        ``d[j] = sum_{k >= j} h_k (x[n + j - k] - c)``."""
+        """Frozen after tick ``n`` (fed ``c`` from tick n + 1 on): adds its
+        whole output from tick n + 1 on into ``pending``, which is
+        ``c * sum(h)`` from tick n + length on.
+
+        Young (a change on every tick): the constant before the start gives
+        a few steps (:meth:`SparseTaps.steps`), each later sample ``x[i]``
+        (``x[n] - c`` is zero) one shifted copy of the nonzero taps.  Old:
+        ``c * sum(h)`` plus ``d[j] = sum_{k >= j} h_k (x[n + j - k] - c)``,
+        one pass over the nonzero taps."""
         taps, L = self.taps, self.taps.length
-        if L == 1:
-            return
         age = n - self.start + 1          # inputs recorded since the start
         nnz = len(taps.indices)
         if 0 <= age < L and age - 1 <= max(1, nnz // 2):
-            # young: the constant before the start, then age - 1 samples
-            # (x[n] - c is zero), each a shifted copy of the taps
-            pending.add_outer(n, taps.tail()[1 + age:L + age], self.pre - c)
-            h = taps._dense_cached()
-            for i in range(max(self.start, n - L + 2), n):
-                back = n - i
-                pending.add_outer(n, h[back + 1:L], self.ring[i % self.cap] - c)
+            pending.reserve(n, L - 1)
+            rel, wc, wp = taps.steps(age)
+            pending.add_steps(n, rel, wc, c, wp, None if self.clean else self.pre)
+            idx, vals = taps.indices, taps.values
+            for i in range(self.start, n):
+                later = idx > n - i          # taps that reach past tick n
+                pending.add_rows(i + idx[later], vals[later], self.ring[i % self.cap] - c)
+            return
+        pending.reserve(n, L - 1)
+        pending.add_steps(n, _ONE, np.array([taps.total]), c)
+        if L == 1:
             return
         # any age: one pass over the nonzero taps, k >= 1 sees x[n+1-k..n]
         d = np.zeros((L - 1, self.ring.shape[1]))
@@ -183,84 +222,115 @@ class _Segment:
         pending.add(n, d)
 
 
-#: Elements per BLAS rank-one update (larger ones may be threaded: slower here).
-_GER_CHUNK = 8192
+_ONE = np.ones(1, dtype=np.intp)
 
 
 class _Pending:
-    """The pending-output ring: row ``m % len`` holds what frozen segments
-    still add to the output of tick ``m``, for ticks up to :attr:`until`."""
+    """What frozen segments still add to the output, by tick, in two rings
+    of the same length: ``steps`` (row ``m % len`` is how much ``level``,
+    added to every output, changes at tick ``m``) up to tick
+    :attr:`until_steps`, and ``direct`` (row ``m % len`` is added to the
+    output of tick ``m`` only) up to tick :attr:`until_direct`.  ``level``
+    holds the frozen segments' settled outputs (``c * sum(h)``) once their
+    steps are taken."""
 
-    __slots__ = ("ring", "until")
+    __slots__ = ("steps", "direct", "level", "until_steps", "until_direct")
 
     def __init__(self, n_channels: int) -> None:
-        self.ring = np.zeros((1, n_channels))
-        self.until = 0
+        self.steps = np.zeros((1, n_channels))
+        self.direct = np.zeros((1, n_channels))
+        self.level = np.zeros(n_channels)
+        self.until_steps = self.until_direct = 0
+
+    @property
+    def until(self) -> int:
+        """The last tick anything is pending for."""
+        return max(self.until_steps, self.until_direct)
 
     def grow_channels(self, n_channels: int) -> None:
-        ring = np.zeros((len(self.ring), n_channels))
-        ring[:, :self.ring.shape[1]] = self.ring
-        self.ring = ring
+        for name in ("steps", "direct"):
+            old = getattr(self, name)
+            ring = np.zeros((len(old), n_channels))
+            ring[:, :old.shape[1]] = old
+            setattr(self, name, ring)
+        self.level = np.concatenate([self.level, np.zeros(n_channels - len(self.level))])
 
-    def _reserve(self, n: int, rows: int) -> None:
+    def reserve(self, n: int, rows: int) -> None:
         """Room for ticks n+1..n+rows, keeping every pending tick at its place."""
-        R = len(self.ring)
+        R = len(self.steps)
         if rows + 1 <= R:
             return
         R_new = max(rows + 1, 2 * R)
-        grown = np.zeros((R_new, self.ring.shape[1]))
-        for m in range(n + 1, self.until + 1):
-            grown[m % R_new] = self.ring[m % R]
-        self.ring = grown
+        for name, until in (("steps", self.until_steps), ("direct", self.until_direct)):
+            old = getattr(self, name)
+            grown = np.zeros((R_new, old.shape[1]))
+            if until > n:
+                m = np.arange(n + 1, until + 1)
+                grown[m % R_new] = old[m % R]
+            setattr(self, name, grown)
 
-    def _blocks(self, n: int, rows: int):
-        """(ring rows, source rows) slices covering ticks n+1..n+rows."""
-        R = len(self.ring)
-        a = (n + 1) % R
-        first = min(rows, R - a)
-        yield slice(a, a + first), slice(0, first)
-        if first < rows:
-            yield slice(0, rows - first), slice(first, rows)
+    def add_steps(self, n: int, rel: np.ndarray, wc: np.ndarray, c: np.ndarray,
+                  wp: Optional[np.ndarray] = None, pre: Optional[np.ndarray] = None) -> None:
+        """Steps of ``wc[i] * c (+ wp[i] * pre)`` at ticks ``n + rel[i]``
+        (``rel`` ascending, distinct, within the reserved room)."""
+        x = np.multiply.outer(wc, c)
+        if pre is not None:
+            x += np.multiply.outer(wp, pre)
+        self.steps[(rel + n) % len(self.steps)] += x
+        last = n + int(rel[-1])
+        if last > self.until_steps:
+            self.until_steps = last
+
+    def add_rows(self, ticks: np.ndarray, w: np.ndarray, v: np.ndarray) -> None:
+        """Add ``w[i] * v`` to the output of tick ``ticks[i]`` (ascending,
+        distinct, within the reserved room)."""
+        if len(ticks) == 0:
+            return
+        self.direct[ticks % len(self.direct)] += np.multiply.outer(w, v)
+        last = int(ticks[-1])
+        if last > self.until_direct:
+            self.until_direct = last
 
     def add(self, n: int, d: np.ndarray) -> None:
-        """Add ``d`` (rows for ticks n+1, n+2, ...)."""
+        """Add ``d`` to the outputs of ticks n+1, n+2, ... (within the
+        reserved room)."""
         rows = len(d)
-        if rows == 0:
-            return
-        self._reserve(n, rows)
-        for dst, src in self._blocks(n, rows):
-            self.ring[dst] += d[src]
-        self.until = max(self.until, n + rows)
-
-    def add_outer(self, n: int, t: np.ndarray, v: np.ndarray) -> None:
-        """Add the outer product of ``t`` (rows for ticks n+1, ...) and ``v``
-        (channels), in place (a BLAS rank-one update)."""
-        rows = len(t)
-        if rows == 0 or not v.any():
-            return
-        self._reserve(n, rows)
-        step = max(1, _GER_CHUNK // max(1, len(v)))
-        for dst, src in self._blocks(n, rows):
-            # Fortran-ordered views, updated in place; in chunks small enough
-            # that BLAS does not hand them to threads (slower than the work)
-            for lo in range(0, dst.stop - dst.start, step):
-                hi = min(lo + step, dst.stop - dst.start)
-                block = self.ring[dst.start + lo:dst.start + hi].T
-                _ger(1.0, v, t[src.start + lo:src.start + hi], a=block, overwrite_a=1)
-        self.until = max(self.until, n + rows)
+        R = len(self.direct)
+        a = (n + 1) % R
+        first = min(rows, R - a)
+        self.direct[a:a + first] += d[:first]
+        if first < rows:
+            self.direct[:rows - first] += d[first:]
+        self.until_direct = max(self.until_direct, n + rows)
 
     def take(self, n0: int, n: int, out: np.ndarray) -> None:
-        """Add tick ``n``'s row to ``out`` and clear ticks n0..n."""
-        R = len(self.ring)
-        if n <= self.until:
-            out += self.ring[n % R]
-        last = min(n, self.until)
-        if last - n0 + 1 >= R:
-            self.ring[:] = 0.0
-        elif last == n0:
-            self.ring[n0 % R] = 0.0
-        elif last > n0:
-            self.ring[np.arange(n0, last + 1) % R] = 0.0
+        """Ticks n0..n: their steps into ``level``, then ``level`` and tick
+        ``n``'s direct row into ``out``; their rows cleared."""
+        R = len(self.steps)
+        if n0 <= self.until_steps:
+            last = min(n, self.until_steps)
+            if last == n0:
+                r = n0 % R
+                self.level += self.steps[r]
+                self.steps[r] = 0.0
+            elif last - n0 + 1 >= R:
+                self.level += self.steps.sum(axis=0)
+                self.steps[:] = 0.0
+            else:
+                rows = np.arange(n0, last + 1) % R
+                self.level += self.steps[rows].sum(axis=0)
+                self.steps[rows] = 0.0
+        out += self.level
+        if n0 <= self.until_direct:
+            if n <= self.until_direct:
+                out += self.direct[n % R]
+            last = min(n, self.until_direct)
+            if last == n0:
+                self.direct[n0 % R] = 0.0
+            elif last - n0 + 1 >= R:
+                self.direct[:] = 0.0
+            else:
+                self.direct[np.arange(n0, last + 1) % R] = 0.0
 
 
 class ShaperStream:
@@ -278,13 +348,14 @@ class ShaperStream:
         """Forget all input: the next :meth:`set_input` initializes afresh."""
         self._held = np.zeros(0)
         self._active: Optional[_Segment] = None
-        self._pending = _Pending(0)       # transients of frozen segments, by tick
+        self._pending = _Pending(0)       # what frozen segments still add, by tick
         self._settling: list[int] = []    # heap: first tick each freeze no longer adds to
         self._base = np.zeros(0)
-        self._offset = np.zeros(0)
         self._out = np.zeros(0)
         self._input = np.zeros(0)
         self._n = 0
+        self._plain = True                # nothing pending, no base: the plain FIR
+        self._settled = True              # folded since the last retune
 
     @property
     def initialized(self) -> bool:
@@ -308,8 +379,8 @@ class ShaperStream:
 
     @property
     def pending_ticks(self) -> int:
-        """Rows of the pending-output ring (its memory, in ticks)."""
-        return len(self._pending.ring)
+        """Rows of the pending-output rings (their memory, in ticks)."""
+        return len(self._pending.steps)
 
     @property
     def held(self) -> np.ndarray:
@@ -343,9 +414,7 @@ class ShaperStream:
             self._active = _Segment(self._taps, 0, self._n + 1)
         self._active.grow(new, first)
         self._pending.grow_channels(new)
-        pad = np.zeros(new - old)
-        self._base = np.concatenate([self._base, pad])
-        self._offset = np.concatenate([self._offset, pad])
+        self._base = np.concatenate([self._base, np.zeros(new - old)])
         self._out = np.zeros(new)
         self._input = np.zeros(new)
 
@@ -360,33 +429,33 @@ class ShaperStream:
         n0, n = self._n + 1, self._n + k
         self._n = n
         active = self._active
-        pending = self._pending
-        if n0 > pending.until and not self._base.any() and not self._offset.any():
+        if self._plain:
             active.write(n0, n, self._held)
             return active.output(n, self._out)
         np.subtract(self._held, self._base, out=self._input)
         active.write(n0, n, self._input)
         out = active.output(n, self._out)
-        out += self._offset
-        if n0 <= pending.until:
-            pending.take(n0, n, out)
-        if n >= pending.until:
+        pending = self._pending
+        pending.take(n0, n, out)
+        if not self._settled and n >= pending.until_steps and n >= pending.until_direct:
             self._fold()
         return out
 
     def _fold(self) -> None:
-        """Nothing pending: y = H (x + base) - sum(h) base + offset; move
+        """Nothing pending: y = H (x + base) - sum(h) base + level; move
         base into the ring so that steady state is the plain FIR again."""
-        if not self._base.any() and not self._offset.any():
-            return
-        active = self._active
-        active.ring += self._base
-        active.pre += self._base
-        self._offset -= active.taps.total * self._base
-        self._base[:] = 0.0
+        self._settled = True
+        active, level = self._active, self._pending.level
+        if self._base.any():
+            active.ring += self._base
+            active.pre += self._base
+            active.clean = False
+            level -= active.taps.total * self._base
+            self._base[:] = 0.0
         # what is left is rounding of sum(h) c against c (taps sum to 1)
         big = max(1.0, float(np.abs(self._held).max(initial=0.0)))
-        self._offset[np.abs(self._offset) <= 1e-13 * big] = 0.0
+        level[np.abs(level) <= 1e-13 * big] = 0.0
+        self._plain = not level.any()
 
     def _prune(self) -> None:
         while self._settling and self._settling[0] <= self._n:
@@ -402,9 +471,11 @@ class ShaperStream:
             return
         n = self._n
         c = old.ring[n % old.cap].copy()
-        self._prune()
-        heapq.heappush(self._settling, n + old.taps.length)
+        settling = self._settling
+        while settling and settling[0] <= n:
+            heapq.heappop(settling)
+        heapq.heappush(settling, n + old.taps.length)
         old.freeze(n, c, self._pending)
-        self._offset += old.taps.total * c
         self._base += c
-        self._active = _Segment(new, self.n_channels, n + 1, spare=old.ring)
+        self._plain = self._settled = False
+        self._active = old.restart(new, n + 1)
