@@ -302,3 +302,114 @@ def test_property_bursts_of_retunes_are_the_superposition(h0, hs, seed):
     y = run(s, u, changes)
     np.testing.assert_allclose(y, superposed(u, u[0], h0, changes), atol=1e-9)
     assert s.frozen_segments == 0
+
+
+def _long_run(s, u, changes, spans=None):
+    """Drive ``s`` over ``u`` with retunes ``changes`` {index: [taps, ...]}
+    and tick spans; (outputs, held sequence, changes in held ticks, marks)."""
+    out, held, done, marks = [], [], [], []
+    for n, x in enumerate(u):
+        for h in changes.get(n, []):
+            s.retune(h)
+            done.append((len(held), h))
+        k = 1 if spans is None else spans[n % len(spans)]
+        s.set_input(x)
+        out.append(s.tick(k).copy())
+        held.extend([x] * k)
+        marks.append(len(held) - 1)
+    return np.array(out), np.array(held), done, marks
+
+
+def test_retunes_on_every_tick_for_many_tap_lengths_with_late_ticks():
+    """A retune on every tick for far longer than the pending buffers (they
+    move their rows to the front many times), taps growing past the input
+    ring's room (it is reallocated while retunes are in flight), ticks of
+    several at once, then quiet (back to the plain FIR) and retunes again
+    right after that switch: the superposition throughout."""
+    rng = np.random.default_rng(11)
+    lengths = list(range(3, 40)) + list(range(40, 3, -3)) + [60, 90, 5, 130]
+    hs = [rng.random(L) for L in lengths]
+    hs = [h / h.sum() for h in hs]
+    N = 700
+    u = np.cumsum(rng.normal(size=(N, 3)), axis=0)
+    changes = {n + 1: [hs[n % len(hs)]] for n in range(300)}
+    quiet = 300 + 2 * 130 + 5                     # more than the longest taps later
+    changes[quiet] = [hs[3]]
+    changes[quiet + 1] = [hs[7], hs[9]]             # two between the same ticks
+    s = ShaperStream(hs[0])
+    s.set_input(u[0])
+    out, held, done, marks = _long_run(s, u, changes, spans=[1, 1, 2, 1, 1, 3])
+    ref = superposed(held, u[0], hs[0], done)
+    np.testing.assert_allclose(out, ref[marks], atol=1e-11, rtol=0)
+    assert s.frozen_segments == 0
+
+
+def test_plain_fir_after_retunes_stop():
+    """Once retunes stop for longer than the taps, the output is the plain
+    FIR of the input again (to rounding) and no earlier design is left."""
+    hs = _ramp_taps(30)
+    rng = np.random.default_rng(5)
+    u = np.cumsum(rng.normal(size=(400, 2)), axis=0)
+    s = ShaperStream(hs[0])
+    s.set_input(u[0])
+    out, held, done, marks = _long_run(s, u, {n + 1: [hs[n + 1]] for n in range(30)})
+    np.testing.assert_allclose(out, superposed(held, u[0], hs[0], done), atol=1e-12, rtol=0)
+    tail = slice(31 + len(hs[-1]), None)
+    np.testing.assert_allclose(out[tail], fir(hs[-1], held, u[0])[tail], atol=1e-12, rtol=0)
+    assert s.frozen_segments == 0
+
+
+def test_channels_added_while_retuning_on_every_tick():
+    """A channel that appears during retunes on every tick starts at its
+    first value (its history), and then follows the superposition of its
+    own input from that value."""
+    hs = _ramp_taps(40)
+    rng = np.random.default_rng(9)
+    a = np.cumsum(rng.normal(size=80))
+    b = 3.0 + np.cumsum(rng.normal(size=80))
+    s = ShaperStream(hs[0])
+    s.set_input([a[0]])
+    ys = []
+    for n in range(80):
+        if 1 <= n <= 40:
+            s.retune(hs[n])
+        if n < 15:
+            s.set_input([a[n]])
+        else:
+            s.set_input([a[n], b[n]])
+        ys.append(s.tick().copy())
+    changes = [(n, hs[n]) for n in range(1, 41)]
+    ref_a = superposed(a[:, None], [a[0]], hs[0], changes)[:, 0]
+    np.testing.assert_allclose([y[0] for y in ys], ref_a, atol=1e-12, rtol=0)
+    later = [(n - 15, h) for n, h in changes if n > 15]
+    h_at_15 = hs[15]
+    ref_b = superposed(b[15:, None], [b[15]], h_at_15, later)[:, 0]
+    np.testing.assert_allclose([y[1] for y in ys[15:]], ref_b, atol=1e-12, rtol=0)
+
+
+def test_taps_not_summing_to_one_keep_their_gain_through_retunes():
+    """Taps of any gain: the frozen parts keep their own gain (what is left
+    after the switch back to the plain FIR is no rounding, and it stays)."""
+    h0, h1, h2 = np.array([0.5, 0.0, 0.5]), np.array([2.0, 1.0]), np.array([0.1, 0.1, 0.1, 0.2])
+    rng = np.random.default_rng(2)
+    u = np.cumsum(rng.normal(size=(60, 2)), axis=0)
+    changes = {5: [h1], 6: [h2], 7: [h1], 30: [h2]}
+    s = ShaperStream(h0)
+    s.set_input(u[0])
+    out, held, done, marks = _long_run(s, u, changes)
+    np.testing.assert_allclose(out, superposed(held, u[0], h0, done), atol=1e-12, rtol=0)
+
+
+def test_the_output_is_a_read_only_view():
+    s = ShaperStream(H1)
+    s.set_input([1.0])
+    outputs = [s.tick()]
+    s.retune(H2)                     # the FIR frozen: its rows pending
+    s.set_input([2.0])
+    outputs.append(s.tick())
+    for _ in range(len(H1)):         # then the scattered form alone
+        s.retune(H3)
+        outputs.append(s.tick())
+    for y in outputs:
+        with pytest.raises(ValueError):
+            y[0] = 5.0

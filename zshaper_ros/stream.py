@@ -19,25 +19,33 @@ controller rate:
 
 Bumpless retuning by superposition: at a change between ticks, the input
 history is frozen as ``u_a`` (held at its last value from then on) and the
-output becomes ``H_old * u_a + H_new * (u - u_a)``.  The design in force is
-the *active segment*: a ring buffer of its input and its taps, fed
-``u - base`` where ``base`` is the input at the last change.  At a change the
-active segment is frozen: fed its last input ``c`` from then on, its output
-is ``c * sum(h)`` plus a transient that depends only on its frozen history
-and lasts one tap sequence minus one tick.  That transient is computed once,
-at the change, and added into one *pending-output ring* (``c * sum(h)`` into
-a constant offset); a new active segment starts from zero.  Each tick then
-costs one FIR of the active taps plus one row of the pending ring, however
-many changes are still settling, and the memory is one ring as long as the
-longest tap sequence in flight.  Computing a transient costs one outer
-product per change when the frozen segment is young (a change on every
-tick), at most one pass over its nonzero taps when it is old.  Once nothing
-is pending, base and offset are folded back into the active ring.
-Switching shaping off/on is the same with the taps ``[1]``.
+output becomes ``H_old * u_a + H_new * (u - u_a)``.  Written with the input's
+changes ``du[i] = u[i] - u[i - 1]``, a change at every tick included, that is
+``y[m] = sum_i du[i] S_i[m - i]`` where ``S_i`` is the step response (running
+sum) of the taps in force at tick ``i``: every change of the input is shaped
+by the taps in force when it arrived.
+
+So the stream runs in one of two forms over the same ring of input history:
+
+* *direct* (no retune for a tap sequence): the FIR of the ring;
+* *scattered* (after a retune): each tick's change ``du`` is scattered once,
+  as ``h_k du`` into row ``n + k`` of a ring of *steps*, one row per nonzero
+  tap, and the output is a *level* that takes each tick's row of steps.  A
+  retune only switches the taps used for the next changes: it costs nothing
+  however often it comes, and the memory is one ring as long as the longest
+  taps in flight.
+
+At the first retune in the direct form, the frozen FIR's remaining output
+(``c sum(h)`` plus a transient that depends only on its history and lasts one
+tap sequence minus one tick) is computed once, in one pass over its nonzero
+taps, into the steps and a ring of *direct* rows.  Once the taps have stayed
+the same for a tap sequence (nothing of earlier taps left in flight), the
+FIR of the ring equals the scattered output up to rounding: the stream goes
+back to the direct form (the difference, rounding, dropped).  Switching
+shaping off/on is the same with the taps ``[1]``.
 """
 from __future__ import annotations
 
-import heapq
 from typing import Optional
 
 import numpy as np
@@ -110,109 +118,164 @@ class SparseTaps:
         return hit
 
 
-class _Segment:
-    """The design in force: taps, a ring of its input, preallocated scratch.
+class _Pending:
+    """What is still to come, by tick, in two buffers of the same length,
+    row ``m - origin`` for tick ``m``: ``steps`` (how much ``level``, the
+    output of the scattered form, changes at tick ``m``) up to tick
+    :attr:`until_steps`, and ``direct`` (added to the output of tick ``m``
+    only) up to tick :attr:`until_direct`.  Rows of ticks already taken are
+    left as they are (no clearing per tick); when the rows run out, the rows
+    still to come move to the front and the rest is cleared at once."""
 
-    Its input before tick ``start`` is the constant ``pre`` (per channel);
-    the ring holds it there too, so the ring always holds the last
-    ``length`` inputs.  ``clean``: ``pre`` is zero and the ring is zero
-    wherever no tick from ``start`` on wrote it (what a restart needs to
-    clear is then only the rows written since the start)."""
+    __slots__ = ("steps", "direct", "level", "shown", "origin", "until_steps", "until_direct")
 
-    __slots__ = ("taps", "ring", "cap", "rows", "gathered", "pre", "start", "clean")
+    def __init__(self, n_channels: int) -> None:
+        self.steps = np.zeros((1, n_channels))
+        self.direct = np.zeros((1, n_channels))
+        self._set_level(np.zeros(n_channels))
+        self.origin = 0
+        self.until_steps = self.until_direct = 0
 
-    def __init__(self, taps: SparseTaps, n_channels: int, start: int) -> None:
-        self.taps = taps
+    def grow_channels(self, n_channels: int, level: np.ndarray) -> None:
+        """Add channels, their ``level`` given."""
+        for name in ("steps", "direct"):
+            old = getattr(self, name)
+            buf = np.zeros((len(old), n_channels))
+            buf[:, :old.shape[1]] = old
+            setattr(self, name, buf)
+        self._set_level(np.concatenate([self.level, level]))
+
+    def _set_level(self, level: np.ndarray) -> None:
+        self.level = level
+        self.shown = level.view()          # what take() returns: read-only
+        self.shown.flags.writeable = False
+
+    def room(self, n0: int, rows: int) -> None:
+        """Rows for ticks n0..n0+rows (ticks before n0 are taken)."""
+        B = len(self.steps)
+        if n0 + rows - self.origin < B and 2 * rows <= B:
+            return
+        first = n0 - self.origin
+        live = max(self.until_steps, self.until_direct) - n0 + 1   # rows still to come
+        if 2 * rows > B:
+            B = max(2 * rows, 16)  # a shift at most every ``rows`` ticks
+        for name in ("steps", "direct"):
+            old = getattr(self, name)
+            buf = old if B == len(old) else np.zeros((B, old.shape[1]))
+            if live > 0:
+                buf[:live] = old[first:first + live]   # (overlapping: numpy copies)
+                buf[live:] = 0.0
+            else:
+                buf[:] = 0.0
+            setattr(self, name, buf)
+        self.origin = n0
+
+    def scatter(self, n: int, ticks: np.ndarray, w: np.ndarray, v: np.ndarray) -> None:
+        """Steps of ``w[i] * v`` at ticks ``n + ticks[i]`` (``ticks``
+        ascending, distinct, within :meth:`room`)."""
+        self.steps[n - self.origin:][ticks] += np.multiply.outer(w, v)
+        last = n + int(ticks[-1])
+        if last > self.until_steps:
+            self.until_steps = last
+
+    def add(self, n: int, d: np.ndarray) -> None:
+        """Add ``d`` to the outputs of ticks n+1, n+2, ... (within
+        :meth:`room`)."""
+        if len(d):
+            a = n + 1 - self.origin
+            self.direct[a:a + len(d)] += d
+            self.until_direct = max(self.until_direct, n + len(d))
+
+    def take(self, n0: int, n: int, out: np.ndarray, steps: bool = True) -> np.ndarray:
+        """Ticks n0..n (within :meth:`room`): their steps into ``level``
+        (unless ``steps`` is false: already taken); the output of tick
+        ``n``: ``level`` (a read-only view) or, while direct rows are
+        pending, ``out`` = ``level`` plus tick ``n``'s."""
+        level = self.level
+        if not steps:
+            pass
+        elif n == n0:
+            level += self.steps[n0 - self.origin]
+        elif n0 <= self.until_steps:
+            level += self.steps[n0 - self.origin:min(n, self.until_steps) + 1 - self.origin].sum(0)
+        if n > self.until_direct:
+            return self.shown
+        np.copyto(out, level)
+        out += self.direct[n - self.origin]
+        return out
+
+    def drop_steps(self, n: int) -> None:
+        """Forget the steps after tick ``n``."""
+        if self.until_steps > n:
+            self.steps[n + 1 - self.origin:self.until_steps + 1 - self.origin] = 0.0
+        self.until_steps = n
+
+
+class _History:
+    """The ring of the input's last ``cap`` ticks (row ``m % cap`` holds
+    tick ``m``), and the FIR of it."""
+
+    __slots__ = ("ring", "cap", "rows", "gathered")
+
+    def __init__(self, length: int, n_channels: int) -> None:
         # a little spare room, for longer taps later
-        self.ring = np.zeros((taps.length + taps.length // 4, n_channels))
-        self.cap = len(self.ring)
-        self.rows = np.empty(len(taps.indices), dtype=np.intp)
-        self.gathered = np.empty((len(taps.indices), n_channels))
-        self.pre = np.zeros(n_channels)
-        self.start = start
-        self.clean = True
+        self.cap = length + length // 4
+        self.ring = np.zeros((self.cap, n_channels))
+        self.rows = np.empty(0, dtype=np.intp)
+        self.gathered = np.empty((0, n_channels))
 
     def grow(self, n_channels: int, fill: np.ndarray) -> None:
-        """Add channels; their history (and ``pre``) is ``fill``."""
+        """Add channels; their whole history is ``fill``."""
         old = self.ring.shape[1]
         ring = np.empty((self.cap, n_channels))
         ring[:, :old] = self.ring
         ring[:, old:] = fill
         self.ring = ring
-        self.gathered = np.empty((len(self.taps.indices), n_channels))
-        self.pre = np.concatenate([self.pre, fill])
-        self.clean = self.clean and not fill.any()
+        self.gathered = np.empty((len(self.rows), n_channels))
 
-    def restart(self, taps: SparseTaps, start: int) -> "_Segment":
-        """Become the segment of ``taps`` from tick ``start`` on, input zero
-        before it, reusing this ring (after :meth:`freeze`): only the rows
-        written since the old start are cleared when the ring is clean."""
-        C = self.ring.shape[1]
-        if taps.length > self.cap:
-            self.ring = np.zeros((taps.length + taps.length // 4, C))
-            self.cap = len(self.ring)
-        elif self.clean and start - self.start < self.cap:
-            self.write(self.start, start - 1, 0.0)
-        else:
-            self.ring.fill(0.0)
-        if not self.clean:
-            self.pre.fill(0.0)
-            self.clean = True
-        nnz = len(taps.indices)
-        if nnz != len(self.rows):
-            self.rows = np.empty(nnz, dtype=np.intp)
-            self.gathered = np.empty((nnz, C))
-        self.taps = taps
-        self.start = start
-        return self
+    def resize(self, length: int, n: int) -> None:
+        """Room for ``length`` ticks, keeping ticks up to ``n`` that fit."""
+        if length <= self.cap:
+            return
+        cap = length + length // 4
+        ring = np.zeros((cap, self.ring.shape[1]))
+        m = np.arange(max(0, n - self.cap + 1), n + 1)
+        ring[m % cap] = self.ring[m % self.cap]
+        self.ring, self.cap = ring, cap
 
-    def write(self, n_from: int, n_to: int, value) -> None:
-        """Write ``value`` at ticks ``n_from..n_to`` (inclusive; none if
-        ``n_to < n_from``)."""
+    def write(self, n_from: int, n_to: int, value: np.ndarray) -> None:
+        """Write ``value`` at ticks ``n_from..n_to`` (inclusive)."""
         cap = self.cap
         count = n_to - n_from + 1
         if count >= cap:
             self.ring[:] = value
         elif count == 1:
             self.ring[n_to % cap] = value
-        elif count > 1:
+        else:
             self.ring[np.arange(n_from, n_to + 1) % cap] = value
 
-    def output(self, n: int, out: np.ndarray) -> np.ndarray:
-        """FIR output at tick ``n`` into ``out``."""
+    def output(self, taps: SparseTaps, n: int, out: np.ndarray) -> np.ndarray:
+        """The FIR of ``taps`` at tick ``n`` into ``out``."""
         rows = self.rows
-        np.subtract(n, self.taps.indices, out=rows)
+        if len(rows) != len(taps.indices):
+            rows = self.rows = np.empty(len(taps.indices), dtype=np.intp)
+            self.gathered = np.empty((len(rows), self.ring.shape[1]))
+        np.subtract(n, taps.indices, out=rows)
         np.mod(rows, self.cap, out=rows)
         self.ring.take(rows, axis=0, out=self.gathered)
-        return np.dot(self.taps.values, self.gathered, out=out)
+        return np.dot(taps.values, self.gathered, out=out)
 
-    def freeze(self, n: int, c: np.ndarray, pending: "_Pending") -> None:
-        """Frozen after tick ``n`` (fed ``c`` from tick n + 1 on): adds its
-        whole output from tick n + 1 on into ``pending``, which is
-        ``c * sum(h)`` from tick n + length on.
-
-        Young (a change on every tick): the constant before the start gives
-        a few steps (:meth:`SparseTaps.steps`), each later sample ``x[i]``
-        (``x[n] - c`` is zero) one shifted copy of the nonzero taps.  Old:
-        ``c * sum(h)`` plus ``d[j] = sum_{k >= j} h_k (x[n + j - k] - c)``,
-        one pass over the nonzero taps."""
-        taps, L = self.taps, self.taps.length
-        age = n - self.start + 1          # inputs recorded since the start
-        nnz = len(taps.indices)
-        if 0 <= age < L and age - 1 <= max(1, nnz // 2):
-            pending.reserve(n, L - 1)
-            rel, wc, wp = taps.steps(age)
-            pending.add_steps(n, rel, wc, c, wp, None if self.clean else self.pre)
-            idx, vals = taps.indices, taps.values
-            for i in range(self.start, n):
-                later = idx > n - i          # taps that reach past tick n
-                pending.add_rows(i + idx[later], vals[later], self.ring[i % self.cap] - c)
-            return
-        pending.reserve(n, L - 1)
-        pending.add_steps(n, _ONE, np.array([taps.total]), c)
+    def freeze(self, taps: SparseTaps, n: int, pending: _Pending) -> None:
+        """The FIR of ``taps`` frozen after tick ``n`` (fed its last input
+        ``c`` from then on): its output from tick n + 1 on, ``c * sum(h)``
+        (a step) plus ``d[j] = sum_{k >= j} h_k (x[n + j - k] - c)`` (direct
+        rows), one pass over the nonzero taps."""
+        L = taps.length
+        c = self.ring[n % self.cap]
+        pending.room(n, L)
+        pending.scatter(n, _ONE, np.array([taps.total]), c)
         if L == 1:
             return
-        # any age: one pass over the nonzero taps, k >= 1 sees x[n+1-k..n]
         d = np.zeros((L - 1, self.ring.shape[1]))
         rows = np.arange(n - L + 2, n + 1) % self.cap  # x[n-L+2 .. n], oldest first
         e = self.ring[rows] - c                     # (L-1, C)
@@ -223,114 +286,6 @@ class _Segment:
 
 
 _ONE = np.ones(1, dtype=np.intp)
-
-
-class _Pending:
-    """What frozen segments still add to the output, by tick, in two rings
-    of the same length: ``steps`` (row ``m % len`` is how much ``level``,
-    added to every output, changes at tick ``m``) up to tick
-    :attr:`until_steps`, and ``direct`` (row ``m % len`` is added to the
-    output of tick ``m`` only) up to tick :attr:`until_direct`.  ``level``
-    holds the frozen segments' settled outputs (``c * sum(h)``) once their
-    steps are taken."""
-
-    __slots__ = ("steps", "direct", "level", "until_steps", "until_direct")
-
-    def __init__(self, n_channels: int) -> None:
-        self.steps = np.zeros((1, n_channels))
-        self.direct = np.zeros((1, n_channels))
-        self.level = np.zeros(n_channels)
-        self.until_steps = self.until_direct = 0
-
-    @property
-    def until(self) -> int:
-        """The last tick anything is pending for."""
-        return max(self.until_steps, self.until_direct)
-
-    def grow_channels(self, n_channels: int) -> None:
-        for name in ("steps", "direct"):
-            old = getattr(self, name)
-            ring = np.zeros((len(old), n_channels))
-            ring[:, :old.shape[1]] = old
-            setattr(self, name, ring)
-        self.level = np.concatenate([self.level, np.zeros(n_channels - len(self.level))])
-
-    def reserve(self, n: int, rows: int) -> None:
-        """Room for ticks n+1..n+rows, keeping every pending tick at its place."""
-        R = len(self.steps)
-        if rows + 1 <= R:
-            return
-        R_new = max(rows + 1, 2 * R)
-        for name, until in (("steps", self.until_steps), ("direct", self.until_direct)):
-            old = getattr(self, name)
-            grown = np.zeros((R_new, old.shape[1]))
-            if until > n:
-                m = np.arange(n + 1, until + 1)
-                grown[m % R_new] = old[m % R]
-            setattr(self, name, grown)
-
-    def add_steps(self, n: int, rel: np.ndarray, wc: np.ndarray, c: np.ndarray,
-                  wp: Optional[np.ndarray] = None, pre: Optional[np.ndarray] = None) -> None:
-        """Steps of ``wc[i] * c (+ wp[i] * pre)`` at ticks ``n + rel[i]``
-        (``rel`` ascending, distinct, within the reserved room)."""
-        x = np.multiply.outer(wc, c)
-        if pre is not None:
-            x += np.multiply.outer(wp, pre)
-        self.steps[(rel + n) % len(self.steps)] += x
-        last = n + int(rel[-1])
-        if last > self.until_steps:
-            self.until_steps = last
-
-    def add_rows(self, ticks: np.ndarray, w: np.ndarray, v: np.ndarray) -> None:
-        """Add ``w[i] * v`` to the output of tick ``ticks[i]`` (ascending,
-        distinct, within the reserved room)."""
-        if len(ticks) == 0:
-            return
-        self.direct[ticks % len(self.direct)] += np.multiply.outer(w, v)
-        last = int(ticks[-1])
-        if last > self.until_direct:
-            self.until_direct = last
-
-    def add(self, n: int, d: np.ndarray) -> None:
-        """Add ``d`` to the outputs of ticks n+1, n+2, ... (within the
-        reserved room)."""
-        rows = len(d)
-        R = len(self.direct)
-        a = (n + 1) % R
-        first = min(rows, R - a)
-        self.direct[a:a + first] += d[:first]
-        if first < rows:
-            self.direct[:rows - first] += d[first:]
-        self.until_direct = max(self.until_direct, n + rows)
-
-    def take(self, n0: int, n: int, out: np.ndarray) -> None:
-        """Ticks n0..n: their steps into ``level``, then ``level`` and tick
-        ``n``'s direct row into ``out``; their rows cleared."""
-        R = len(self.steps)
-        if n0 <= self.until_steps:
-            last = min(n, self.until_steps)
-            if last == n0:
-                r = n0 % R
-                self.level += self.steps[r]
-                self.steps[r] = 0.0
-            elif last - n0 + 1 >= R:
-                self.level += self.steps.sum(axis=0)
-                self.steps[:] = 0.0
-            else:
-                rows = np.arange(n0, last + 1) % R
-                self.level += self.steps[rows].sum(axis=0)
-                self.steps[rows] = 0.0
-        out += self.level
-        if n0 <= self.until_direct:
-            if n <= self.until_direct:
-                out += self.direct[n % R]
-            last = min(n, self.until_direct)
-            if last == n0:
-                self.direct[n0 % R] = 0.0
-            elif last - n0 + 1 >= R:
-                self.direct[:] = 0.0
-            else:
-                self.direct[np.arange(n0, last + 1) % R] = 0.0
 
 
 class ShaperStream:
@@ -347,20 +302,22 @@ class ShaperStream:
     def reset(self) -> None:
         """Forget all input: the next :meth:`set_input` initializes afresh."""
         self._held = np.zeros(0)
-        self._active: Optional[_Segment] = None
-        self._pending = _Pending(0)       # what frozen segments still add, by tick
-        self._settling: list[int] = []    # heap: first tick each freeze no longer adds to
-        self._base = np.zeros(0)
-        self._out = np.zeros(0)
-        self._input = np.zeros(0)
+        self._history: Optional[_History] = None
+        self._pending = _Pending(0)       # what is still to come, by tick
+        self._settling: list[int] = []    # first tick each retune's old taps no longer add to
+        self._prune_at = 64
+        self._set_out(np.zeros(0))
+        self._delta = np.zeros(0)
         self._n = 0
-        self._plain = True                # nothing pending, no base: the plain FIR
-        self._settled = True              # folded since the last retune
+        self._scattered = False           # the scattered form (after a retune)
+        self._mixed_until = 0             # last tick earlier taps may still add to
+        self._level_on = False            # the direct form adds a (nonzero) level
+        self._changed = False             # set_input since the last tick
 
     @property
     def initialized(self) -> bool:
         """True once the first input arrived (output exists)."""
-        return self._active is not None
+        return self._history is not None
 
     @property
     def n_channels(self) -> int:
@@ -368,7 +325,7 @@ class ShaperStream:
 
     @property
     def taps(self) -> SparseTaps:
-        """The design in force (the active segment's taps)."""
+        """The design in force."""
         return self._taps
 
     @property
@@ -377,9 +334,14 @@ class ShaperStream:
         self._prune()
         return len(self._settling)
 
+    def _prune(self) -> None:
+        n = self._n
+        self._settling = [m for m in self._settling if m > n]
+        self._prune_at = 2 * len(self._settling) + 64   # amortized: a few per retune
+
     @property
     def pending_ticks(self) -> int:
-        """Rows of the pending-output rings (their memory, in ticks)."""
+        """Rows of the pending buffers (their memory, in ticks)."""
         return len(self._pending.steps)
 
     @property
@@ -402,6 +364,7 @@ class ShaperStream:
             index = np.asarray(index, dtype=np.intp)
             n_new = int(index.max()) + 1 if index.size else 0
         old = len(self._held)
+        self._changed = True
         if n_new > old:
             self._held = apply_update(self._held, index, values, n_new)
             self._add_channels(old, n_new)
@@ -410,72 +373,110 @@ class ShaperStream:
 
     def _add_channels(self, old: int, new: int) -> None:
         first = self._held[old:new].copy()
-        if self._active is None:
-            self._active = _Segment(self._taps, 0, self._n + 1)
-        self._active.grow(new, first)
-        self._pending.grow_channels(new)
-        self._base = np.concatenate([self._base, np.zeros(new - old)])
-        self._out = np.zeros(new)
-        self._input = np.zeros(new)
+        if self._history is None:
+            self._history = _History(self._taps.length, 0)
+        self._history.grow(new, first)
+        # the scattered form's output of a constant history: sum(h) times it
+        self._pending.grow_channels(new, self._taps.total * first if self._scattered
+                                    else np.zeros(new - old))
+        self._set_out(np.zeros(new))
+        self._delta = np.zeros(new)
 
     # -- time ------------------------------------------------------------------
     def tick(self, k: int = 1) -> np.ndarray:
         """Advance ``k`` >= 1 ticks with the held input; the output of the
-        last one (a view, valid until the next call)."""
-        if self._active is None:
+        last one (a read-only view, valid until the next call)."""
+        history = self._history
+        if history is None:
             raise RuntimeError("tick() before the first input")
         if k < 1:
             raise ValueError(f"k must be >= 1, got {k}")
         n0, n = self._n + 1, self._n + k
         self._n = n
-        active = self._active
-        if self._plain:
-            active.write(n0, n, self._held)
-            return active.output(n, self._out)
-        np.subtract(self._held, self._base, out=self._input)
-        active.write(n0, n, self._input)
-        out = active.output(n, self._out)
-        pending = self._pending
-        pending.take(n0, n, out)
-        if not self._settled and n >= pending.until_steps and n >= pending.until_direct:
-            self._fold()
-        return out
+        if not self._scattered:
+            history.write(n0, n, self._held)
+            out = history.output(self._taps, n, self._out)
+            if self._level_on:
+                out += self._pending.level
+            return self._shown
+        # scattered: this tick's change, shaped by the taps in force now
+        # (pending.scatter and pending.take written out: the hot path)
+        ring, held, pending, taps = history.ring, self._held, self._pending, self._taps
+        changed = self._changed           # (else held is the ring's last row)
+        if changed:
+            self._changed = False
+            delta = np.subtract(held, ring[(n0 - 1) % history.cap], out=self._delta)
+        if k == 1:
+            ring[n % history.cap] = held
+        else:
+            history.write(n0, n, held)
+        p = n0 - pending.origin
+        if p + taps.length > len(pending.steps):
+            pending.room(n0, taps.length)
+            p = 0
+        steps = pending.steps
+        if changed:
+            steps[p:][taps.indices] += np.multiply.outer(taps.values, delta)
+            if n0 + taps.length - 1 > pending.until_steps:
+                pending.until_steps = n0 + taps.length - 1
+        if k == 1:
+            pending.level += steps[p]
+            out = pending.shown if n > pending.until_direct else pending.take(n0, n, self._out, 0)
+        else:
+            out = pending.take(n0, n, self._out)
+        if n >= self._mixed_until and n >= pending.until_direct:
+            return self._to_direct(n, out)
+        return self._shown if out is self._out else out
 
-    def _fold(self) -> None:
-        """Nothing pending: y = H (x + base) - sum(h) base + level; move
-        base into the ring so that steady state is the plain FIR again."""
-        self._settled = True
-        active, level = self._active, self._pending.level
-        if self._base.any():
-            active.ring += self._base
-            active.pre += self._base
-            active.clean = False
-            level -= active.taps.total * self._base
-            self._base[:] = 0.0
-        # what is left is rounding of sum(h) c against c (taps sum to 1)
+    def _to_direct(self, n: int, out: np.ndarray) -> np.ndarray:
+        """Only the taps in force are in flight and the ring holds their
+        whole history: their FIR is the output up to rounding (and up to
+        what taps not summing to 1 left in ``level``); go back to it.
+        Returns tick ``n``'s output."""
+        pending = self._pending
+        y = np.array(out)                 # (out may be a view of the level)
+        fir = self._history.output(self._taps, n, self._out)
+        level = pending.level
+        np.subtract(y, fir, out=level)
+        pending.drop_steps(n)
+        # what is left is rounding (taps sum to 1)
         big = max(1.0, float(np.abs(self._held).max(initial=0.0)))
         level[np.abs(level) <= 1e-13 * big] = 0.0
-        self._plain = not level.any()
+        self._level_on = bool(level.any())
+        self._scattered = False
+        np.copyto(self._out, y)
+        return self._shown
 
-    def _prune(self) -> None:
-        while self._settling and self._settling[0] <= self._n:
-            heapq.heappop(self._settling)
+    def _set_out(self, out: np.ndarray) -> None:
+        self._out = out
+        self._shown = out.view()          # what tick() returns: read-only
+        self._shown.flags.writeable = False
 
     # -- retuning ----------------------------------------------------------------
     def retune(self, taps) -> None:
         """Switch to ``taps`` bumplessly from the next tick on."""
         new = taps if isinstance(taps, SparseTaps) else SparseTaps(taps)
+        old = self._taps
         self._taps = new
-        old = self._active
-        if old is None:
+        history = self._history
+        if history is None:
             return
         n = self._n
-        c = old.ring[n % old.cap].copy()
         settling = self._settling
-        while settling and settling[0] <= n:
-            heapq.heappop(settling)
-        heapq.heappush(settling, n + old.taps.length)
-        old.freeze(n, c, self._pending)
-        self._base += c
-        self._plain = self._settled = False
-        self._active = old.restart(new, n + 1)
+        settling.append(n + old.length)
+        if len(settling) > self._prune_at:
+            self._prune()
+        pending = self._pending
+        if not self._scattered:
+            history.freeze(old, n, pending)
+            self._scattered = True
+            self._level_on = False
+        # the old taps' last changes reach n + old.length - 1; the ring must
+        # hold the new taps' whole history before the FIR can take over
+        L = new.length
+        if n + L > self._mixed_until or old.length > L:
+            self._mixed_until = max(self._mixed_until, n + old.length - 1, n + L)
+        if L > history.cap:
+            history.resize(L, n)
+        if n + L - pending.origin >= len(pending.steps) or 2 * L > len(pending.steps):
+            pending.room(n, L)
