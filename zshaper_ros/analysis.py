@@ -68,8 +68,9 @@ def uniform_vibration(amplitudes, times, omega0: float, step: float, count: int,
     exp(c w t) with c = zeta + j sqrt(1 - zeta^2) is exp(c w_b t) times
     exp(c step t)^m inside a block of the grid, so the whole grid is one
     complex matrix product of a (block x impulses) table of powers with the
-    amplitudes weighted at each block's start: a few exponentials per
-    impulse instead of one per impulse and grid point."""
+    amplitudes weighted at each block's start; both tables are running
+    products of one row of exponentials (one exponential per impulse and
+    table, instead of one per impulse and grid point)."""
     A = np.asarray(amplitudes, dtype=float)
     t = np.asarray(times, dtype=float)
     if count <= 0:
@@ -77,10 +78,16 @@ def uniform_vibration(amplitudes, times, omega0: float, step: float, count: int,
     c = complex(zeta, np.sqrt(1.0 - zeta * zeta))
     block = min(int(count), 64)
     n_blocks = -(-int(count) // block)
-    powers = np.exp(np.multiply.outer(np.arange(block) * (c * step), t))      # (block, n)
-    starts = omega0 + np.arange(n_blocks) * (block * step)
-    weights = A[:, None] * np.exp(np.multiply.outer(c * t, starts))           # (n, blocks)
-    S = (powers @ weights).T.ravel()[:count]
+    powers = np.empty((block, len(t)), complex)                  # exp(c m step t)
+    powers[0] = 1.0
+    powers[1:] = np.exp((c * step) * t)
+    np.cumprod(powers, axis=0, out=powers)
+    weights = np.empty((n_blocks, len(t)), complex)              # A exp(c w_b t)
+    weights[0] = A * np.exp((c * omega0) * t)
+    if n_blocks > 1:
+        weights[1:] = np.exp((c * (block * step)) * t)
+        np.cumprod(weights, axis=0, out=weights)
+    S = (powers @ weights.T).T.ravel()[:count]
     w = omega0 + np.arange(count) * step
     return np.abs(S) * np.exp(-zeta * w * t[-1])
 

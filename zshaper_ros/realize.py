@@ -424,6 +424,17 @@ def _band_index(V, count: int, centre: int, level: float,
     return lo, hi
 
 
+def _band_around(V: np.ndarray, centre: int, level: float) -> tuple[int, int] | None:
+    """:func:`_band_index` on values ``V`` of the whole grid."""
+    if V[centre] > level:
+        return None
+    out = np.flatnonzero(V > level)
+    above = out[out > centre]
+    below = out[out < centre]
+    return (int(below[-1]) + 1 if len(below) else 0,
+            int(above[0]) - 1 if len(above) else len(V) - 1)
+
+
 @dataclass(frozen=True)
 class _Promise:
     """What the continuous design promises, precomputed once per shaper:
@@ -454,7 +465,11 @@ class _Promise:
                     out *= uniform_vibration(A, t, (first + 1) * step, step, n, mode.zeta)
                 return out
 
-            idx = _band_index(V, count, centre, vtol * (1.0 + 1e-9), chunk)
+            level = vtol * (1.0 + 1e-9)
+            if chunk >= count:   # short trains: the whole grid in one evaluation
+                idx = _band_around(V(0, count), centre, level)
+            else:
+                idx = _band_index(V, count, centre, level, chunk)
             if idx is None:
                 continue  # nothing promised at this mode
             lo, hi = idx
