@@ -24,7 +24,7 @@ import math
 
 import numpy as np
 
-from .analysis import residual_vibration
+from .analysis import uniform_vibration
 
 __all__ = ["EIConstraints", "refine", "is_valid", "move_with_damping"]
 
@@ -251,5 +251,6 @@ def is_valid(amplitudes, times, zero_ratios, hump_ratios, zeta: float, vtol: flo
     interleaved[0::2], interleaved[1::2] = zeros, peaks
     if interleaved[0] <= 0.0 or np.any(np.diff(interleaved) <= 0.0):
         return False
-    grid = np.linspace(zeros[0], zeros[-1], 64 * (len(zeros) - 1) + 1)
-    return bool(np.max(residual_vibration(A, t, grid, zeta)) <= vtol * (1.0 + 1e-9))
+    count = 64 * (len(zeros) - 1) + 1          # the grid from the first zero to the last
+    V = uniform_vibration(A, t, zeros[0], (zeros[-1] - zeros[0]) / (count - 1), count, zeta)
+    return bool(np.max(V) <= vtol * (1.0 + 1e-9))

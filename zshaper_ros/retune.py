@@ -101,15 +101,22 @@ def parse_modes(data: Iterable[float], omega_range=(0.1, 1.0e5),
 # --------------------------------------------------------------------------
 # normalized designs
 
-@dataclass(frozen=True)
 class _Normalized:
-    """A one-mode design at omega_n = 1, its promise, and (damped EI,
-    refined) the solution of the EI constraints in the placement map's
-    undamped coordinates, where a continuation starts."""
+    """A one-mode design at omega_n = 1, its promise (made when first
+    asked for: a design of several modes has a promise of its own), and
+    (damped EI, refined) the solution of the EI constraints in the placement
+    map's undamped coordinates, where a continuation starts."""
 
-    shaper: Shaper
-    promise: _Promise
-    seed: np.ndarray | None = None
+    __slots__ = ("shaper", "seed", "_promise")
+
+    def __init__(self, shaper: Shaper, seed: np.ndarray | None = None) -> None:
+        self.shaper, self.seed, self._promise = shaper, seed, None
+
+    @property
+    def promise(self) -> _Promise:
+        if self._promise is None:
+            self._promise = _Promise.of(self.shaper)
+        return self._promise
 
 
 class DesignCache:
@@ -160,7 +167,7 @@ class DesignCache:
             x, _ = problem.newton(x, CONTINUATION_BUDGET)
             if x is not None:
                 seed = self._undamped(problem, x, zeta)
-        return _Normalized(s, _Promise.of(s), seed)
+        return _Normalized(s, seed)
 
     @staticmethod
     def _undamped(problem, x, zeta):
@@ -196,7 +203,7 @@ class DesignCache:
         spec = {"shaper": "ei", "omega_n": 1.0, "zeta": zeta, "vtol": vtol, "humps": humps}
         s = Shaper(A, t, tuple(Zero(r, zeta) for r in z), (Mode(1.0, zeta),), spec, "refined")
         self.continued += 1
-        return _Normalized(s, _Promise.of(s), self._undamped(problem, x, zeta))
+        return _Normalized(s, self._undamped(problem, x, zeta))
 
 
 def _peaks(humps: int, vtol: float) -> np.ndarray:
@@ -244,13 +251,13 @@ class Retuner:
         if f.shaper == "none":
             s = identity()
             return s, (s,), _Promise.of(s)
-        parts, promises = [], []
+        parts, norms = [], []
         for w, z in modes:
             norm = self.designs.get(f.shaper, z, f.vtol, f.humps, f.derivatives)
             parts.append(_scaled(norm.shaper, w))
-            promises.append(norm.promise)
+            norms.append(norm)
         if len(parts) == 1:
-            return parts[0], tuple(parts), promises[0].rescaled(parts[0])
+            return parts[0], tuple(parts), norms[0].promise.rescaled(parts[0])
         result = parts[0]
         for p in parts[1:]:
             result = convolve(result, p)
