@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["residual_vibration", "uniform_vibration", "taps_vibration", "sensitivity",
-           "insensitivity", "insensitivity_band"]
+__all__ = ["residual_vibration", "uniform_vibration", "product_vibration", "taps_vibration",
+           "sensitivity", "insensitivity", "insensitivity_band"]
 
 
 def residual_vibration(amplitudes, times, omega, zeta: float = 0.0) -> np.ndarray:
@@ -71,10 +71,20 @@ def uniform_vibration(amplitudes, times, omega0: float, step: float, count: int,
     amplitudes weighted at each block's start; both tables are running
     products of one row of exponentials (one exponential per impulse and
     table, instead of one per impulse and grid point)."""
-    A = np.asarray(amplitudes, dtype=float)
-    t = np.asarray(times, dtype=float)
+    return product_vibration([(amplitudes, times)], omega0, step, count, zeta)
+
+
+def product_vibration(trains, omega0: float, step: float, count: int,
+                      zeta: float = 0.0) -> np.ndarray:
+    """The product of :func:`uniform_vibration` of several impulse trains
+    ``[(amplitudes, times), ...]`` on the same grid: V of their convolution
+    (V of a product is the product of the parts' V), with the tables of all
+    trains made at once."""
+    trains = [(np.asarray(A, dtype=float), np.asarray(t, dtype=float)) for A, t in trains]
     if count <= 0:
         return np.zeros(0)
+    A = np.concatenate([a for a, _ in trains]) if len(trains) > 1 else trains[0][0]
+    t = np.concatenate([tt for _, tt in trains]) if len(trains) > 1 else trains[0][1]
     c = complex(zeta, np.sqrt(1.0 - zeta * zeta))
     block = min(int(count), 64)
     n_blocks = -(-int(count) // block)
@@ -87,9 +97,16 @@ def uniform_vibration(amplitudes, times, omega0: float, step: float, count: int,
     if n_blocks > 1:
         weights[1:] = np.exp((c * (block * step)) * t)
         np.cumprod(weights, axis=0, out=weights)
-    S = (powers @ weights.T).T.ravel()[:count]
     w = omega0 + np.arange(count) * step
-    return np.abs(S) * np.exp(-zeta * w * t[-1])
+    out = None
+    lo = 0
+    for _, tt in trains:
+        hi = lo + len(tt)
+        S = (powers[:, lo:hi] @ weights[:, lo:hi].T).T.ravel()[:count]
+        V = np.abs(S) * np.exp(-zeta * w * tt[-1])
+        out = V if out is None else out * V
+        lo = hi
+    return out
 
 
 def taps_vibration(taps, rate_hz: float, omega, zeta: float = 0.0) -> np.ndarray:

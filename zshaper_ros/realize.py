@@ -44,7 +44,7 @@ import numpy as np
 from scipy.linalg import LinAlgError, cho_factor, cho_solve
 from scipy.optimize import nnls
 
-from .analysis import residual_vibration, uniform_vibration
+from .analysis import product_vibration, residual_vibration, uniform_vibration
 from .design import Mode, Shaper, check_positive_finite
 
 __all__ = [
@@ -183,6 +183,19 @@ def _constraints(shaper: Shaper, t: np.ndarray, t_ref: float) -> tuple[np.ndarra
     return C, b
 
 
+def _uniform_rows(s0: complex, ds: complex, count: int, t: np.ndarray,
+                  t_ref: float) -> np.ndarray:
+    """:func:`_mode_rows` for the poles ``s0 + m ds``, m < ``count``: row 0
+    times (row 1 / row 0)^m, one running product instead of an exponential
+    per pole and time."""
+    rows = np.empty((count, len(t)), complex)
+    rows[0] = np.exp(-s0 * t + s0.real * t_ref)
+    if count > 1:
+        rows[1:] = np.exp(-ds * t + ds.real * t_ref)
+        np.cumprod(rows, axis=0, out=rows)
+    return rows
+
+
 def _fit_rows(shaper: Shaper, t: np.ndarray, t_ref: float) -> tuple[np.ndarray, np.ndarray]:
     """Rows F and targets y of F h ~ y: the taps' complex response equal to
     the continuous shaper's at every mode over 0.25-1.75 omega_n (both at the
@@ -194,13 +207,8 @@ def _fit_rows(shaper: Shaper, t: np.ndarray, t_ref: float) -> tuple[np.ndarray, 
     Fr, Fi, yr, yi = [], [], [], []
     for mode in shaper.modes:
         s = mode.omega_n * complex(-mode.zeta, math.sqrt(1.0 - mode.zeta ** 2))
-        first = _mode_rows(np.array([s * r0]), t, t_ref)[0]
-        step = np.exp(-(s * dr) * t + (s.real * dr) * t_ref)
-        Ft = np.empty((count, len(t)), complex)
-        Ft[0] = first
-        Ft[1:] = step
-        np.cumprod(Ft, axis=0, out=Ft)
-        yt = _mode_rows(s * _FIT_RATIOS, shaper.times, t_ref) @ shaper.amplitudes
+        Ft = _uniform_rows(s * r0, s * dr, count, t, t_ref)
+        yt = _uniform_rows(s * r0, s * dr, count, shaper.times, t_ref) @ shaper.amplitudes
         Fr.append(Ft.real)
         Fi.append(Ft.imag)
         yr.append(yt.real)
@@ -460,10 +468,7 @@ class _Promise:
             step = _BAND_STEP * mode.omega_n
 
             def V(first, n, mode=mode, step=step):
-                out = np.ones(n)
-                for A, t in trains:
-                    out *= uniform_vibration(A, t, (first + 1) * step, step, n, mode.zeta)
-                return out
+                return product_vibration(trains, (first + 1) * step, step, n, mode.zeta)
 
             level = vtol * (1.0 + 1e-9)
             if chunk >= count:   # short trains: the whole grid in one evaluation
