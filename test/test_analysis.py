@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 
 from mode_response import simulated_residual, simulate, step_response
-from zshaper_ros.analysis import (insensitivity, insensitivity_band, residual_vibration,
-                                  sensitivity, taps_vibration)
+from zshaper_ros.analysis import (insensitivity, insensitivity_band, product_vibration,
+                                  residual_vibration, sensitivity, taps_vibration,
+                                  uniform_vibration)
 from zshaper_ros.design import ei, zv, zvd
 
 RNG = np.random.default_rng(20260512)
@@ -160,3 +161,28 @@ def test_band_edge_capped_at_max_ratio():
     for cap in (5.0, 8.0):
         lo, hi = insensitivity_band(s.amplitudes, s.times, 1.0, 0.3, 0.05, max_ratio=cap)
         assert hi == pytest.approx(cap, abs=1e-3) and 0.3 < lo < 0.45
+
+
+@pytest.mark.parametrize("zeta", [0.0, 0.05, 0.3])
+@pytest.mark.parametrize("count", [1, 63, 64, 65, 2000])
+def test_uniform_vibration_is_eq1_on_the_grid(zeta, count):
+    """Long grids too (many blocks of running products): the same numbers as
+    eq. (1) point by point."""
+    A, t = random_train(40)
+    w = 0.3 + 0.05 * np.arange(count)
+    np.testing.assert_allclose(uniform_vibration(A, t, 0.3, 0.05, count, zeta),
+                               residual_vibration(A, t, w, zeta), atol=1e-12, rtol=1e-10)
+
+
+def test_product_vibration_is_v_of_the_convolution():
+    """V of a convolution of trains is the product of their V (eq. (1) of
+    the convolved train, computed here by brute force)."""
+    trains = [random_train(n) for n in (3, 5, 4)]
+    A, t = np.array([1.0]), np.array([0.0])
+    for a, tt in trains:
+        A = np.multiply.outer(A, a).ravel()
+        t = np.add.outer(t, tt).ravel()
+    w = 0.2 + 0.01 * np.arange(700)
+    for zeta in (0.0, 0.1):
+        np.testing.assert_allclose(product_vibration(trains, 0.2, 0.01, 700, zeta),
+                                   residual_vibration(A, t, w, zeta), atol=1e-12, rtol=1e-9)

@@ -177,3 +177,38 @@ def test_a_refused_parameter_rate_answers_at_once_with_a_bracket():
     realize(s, float(ceiling))                 # the ceiling named works
     with pytest.raises(RateTooLowError):      # and below the floor named nothing can
         realize(s, math.floor(2 * top_zero))
+
+
+def _band_from_eq1(trains, mode, vtol, step_ratio=2e-3, span=4.0):
+    """(first omega, points) of the run of the grid k * step_ratio * omega_n,
+    k = 1 .. span / step_ratio, around omega_n where the product of the
+    trains' V (eq. (1), point by point) is at or under vtol."""
+    count = int(round(span / step_ratio))
+    w = mode.omega_n * step_ratio * np.arange(1, count + 1)
+    V = np.ones(count)
+    for A, t in trains:
+        V *= residual_vibration(A, t, w, mode.zeta)
+    ok = V <= vtol * (1.0 + 1e-9)
+    centre = int(round(1.0 / step_ratio)) - 1
+    lo = hi = centre
+    while lo > 0 and ok[lo - 1]:
+        lo -= 1
+    while hi + 1 < count and ok[hi + 1]:
+        hi += 1
+    return w[lo], hi - lo + 1
+
+
+@pytest.mark.parametrize("modes", [[(4 * W, 0.0)], [(5 * W, 0.2)],
+                                   [(4 * W, 0.02), (11 * W, 0.05), (23 * W, 0.1)]])
+def test_the_promise_is_the_band_of_eq1(modes):
+    """The bands the retuner's promise names (one evaluation of the whole
+    grid for short trains) are the runs where V, from eq. (1) of the parts,
+    stays under the tolerance."""
+    retuner = Retuner(Family("ei", 0.05, 2, 1, 1000.0))
+    shaper, parts, promise = retuner.design(modes)
+    assert len(promise.bands) == len(modes)
+    for (w0, step, n, mode), (w, z) in zip(promise.bands, modes):
+        first, points = _band_from_eq1([(p.amplitudes, p.times) for p in parts], mode, 0.05)
+        assert (mode.omega_n, mode.zeta) == pytest.approx((w, z))
+        assert w0 == pytest.approx(first, rel=1e-12)
+        assert n == points
