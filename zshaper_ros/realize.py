@@ -208,7 +208,7 @@ def _fit_rows(shaper: Shaper, t: np.ndarray, t_ref: float) -> tuple[np.ndarray, 
     for mode in shaper.modes:
         s = mode.omega_n * complex(-mode.zeta, math.sqrt(1.0 - mode.zeta ** 2))
         Ft = _uniform_rows(s * r0, s * dr, count, t, t_ref)
-        yt = _uniform_rows(s * r0, s * dr, count, shaper.times, t_ref) @ shaper.amplitudes
+        yt = _mode_rows(s * _FIT_RATIOS, shaper.times, t_ref) @ shaper.amplitudes
         Fr.append(Ft.real)
         Fi.append(Ft.imag)
         yr.append(yt.real)
