@@ -71,6 +71,7 @@ _FIT_RATIOS = np.linspace(0.25, 1.75, 41)  # where the taps follow the design
 _PRIOR_WEIGHT = 0.1  # pull toward the split taps, relative to the fit
 _SCAN_CHUNK = 256    # grid points of the first step of the outward band scan (doubling)
 _DIRECT_KKT = 64     # projections up to this many unknowns solve the KKT system directly
+_DIRECT_TARGETS = 16  # fit targets of trains up to this many impulses by their exponentials
 
 
 @dataclass(frozen=True)
@@ -208,7 +209,10 @@ def _fit_rows(shaper: Shaper, t: np.ndarray, t_ref: float) -> tuple[np.ndarray, 
     for mode in shaper.modes:
         s = mode.omega_n * complex(-mode.zeta, math.sqrt(1.0 - mode.zeta ** 2))
         Ft = _uniform_rows(s * r0, s * dr, count, t, t_ref)
-        yt = _mode_rows(s * _FIT_RATIOS, shaper.times, t_ref) @ shaper.amplitudes
+        if len(shaper.times) > _DIRECT_TARGETS:   # long trains (several modes): running products
+            yt = _uniform_rows(s * r0, s * dr, count, shaper.times, t_ref) @ shaper.amplitudes
+        else:
+            yt = _mode_rows(s * _FIT_RATIOS, shaper.times, t_ref) @ shaper.amplitudes
         Fr.append(Ft.real)
         Fi.append(Ft.imag)
         yr.append(yt.real)
