@@ -13,7 +13,9 @@ tolerance V, hump count, ZVD order, controller rate) and makes a retune cheap:
   damped EI at a damping ratio not yet cached starts from the nearest cached
   damping ratio of the same (V, humps): its solution, moved to the new
   damping by the z-domain placement map, seeds a few Newton steps on the EI
-  constraints (continuation), instead of the whole path from zeta = 0.  It is
+  constraints (continuation), instead of the whole path from zeta = 0 (from
+  the two nearest, the line through both moved solutions: one Newton step
+  when the damping moved by 1e-4).  It is
   accepted under the same validity check as a design from scratch
   (:func:`zshaper_ros.design.design`); if it fails, the design is made from
   scratch.
@@ -104,8 +106,9 @@ def parse_modes(data: Iterable[float], omega_range=(0.1, 1.0e5),
 class _Normalized:
     """A one-mode design at omega_n = 1, its promise (made when first
     asked for: a design of several modes has a promise of its own), and
-    (damped EI, refined) the solution of the EI constraints in the placement
-    map's undamped coordinates, where a continuation starts."""
+    (damped EI, refined) the solution of the EI constraints
+    (:class:`zshaper_ros.damped_ei.EIConstraints`), where a continuation
+    starts."""
 
     __slots__ = ("shaper", "seed", "_promise")
 
@@ -165,14 +168,8 @@ class DesignCache:
             z = np.array([zz.omega for zz in s.zeros])
             x = problem.pack(s.amplitudes, s.times, z, _peaks(humps, vtol))
             x, _ = problem.newton(x, CONTINUATION_BUDGET)
-            if x is not None:
-                seed = self._undamped(problem, x, zeta)
+            seed = x
         return _Normalized(s, seed)
-
-    @staticmethod
-    def _undamped(problem, x, zeta):
-        A, t, z, h = problem.unpack(x)
-        return problem.pack(*move_with_damping(A, t, zeta, 0.0), z, h)
 
     def _continue(self, key) -> _Normalized | None:
         """Newton from the nearest cached damping ratio of the same EI."""
@@ -182,16 +179,21 @@ class DesignCache:
         near = sorted(zetas[max(0, i - 2):i + 2], key=lambda z: abs(z - zeta))[:2]
         if not near or abs(near[0] - zeta) > CONTINUATION_REACH:
             return None
-        seed_of = [self._items[(shaper, z) + key[2:]].seed for z in near]
-        y = seed_of[0]
-        if len(near) == 2 and abs(near[1] - zeta) <= CONTINUATION_REACH:
-            # the secant through the two nearest solutions predicts better
-            y = y + (y - seed_of[1]) * ((zeta - near[0]) / (near[0] - near[1]))
+        if len(near) == 2 and abs(near[1] - zeta) > CONTINUATION_REACH:
+            near = near[:1]
         problem = EIConstraints(humps, zeta, vtol)
-        A0, t0, z0, h0 = problem.unpack(y)
+        # each near solution moved to this damping by the placement map ...
+        moved = []
+        for z_near in near:
+            A0, t0, z0, h0 = problem.unpack(self._items[(shaper, z_near) + key[2:]].seed)
+            moved.append(problem.pack(*move_with_damping(A0, t0, z_near, zeta), z0, h0))
+        y = moved[0]
+        if len(moved) == 2:
+            # ... misses by about a constant times the distance moved: the
+            # line through the two cancels that (a miss of second order)
+            y = y + (y - moved[1]) * ((zeta - near[0]) / (near[0] - near[1]))
         with np.errstate(all="ignore"):
-            x, _ = problem.newton(problem.pack(*move_with_damping(A0, t0, 0.0, zeta), z0, h0),
-                                  CONTINUATION_BUDGET)
+            x, _ = problem.newton(y, CONTINUATION_BUDGET)
             if x is None:
                 return None
             A, t, z, h = problem.unpack(x)
@@ -203,7 +205,7 @@ class DesignCache:
         spec = {"shaper": "ei", "omega_n": 1.0, "zeta": zeta, "vtol": vtol, "humps": humps}
         s = Shaper(A, t, tuple(Zero(r, zeta) for r in z), (Mode(1.0, zeta),), spec, "refined")
         self.continued += 1
-        return _Normalized(s, self._undamped(problem, x, zeta))
+        return _Normalized(s, x)
 
 
 def _peaks(humps: int, vtol: float) -> np.ndarray:
