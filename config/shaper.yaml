@@ -29,6 +29,7 @@ zshaper:
     diagnostics_period: 1.0     # s between /diagnostics messages
     input_timeout: 1.0          # s without input before a stream's status warns "input stale"
     executor: single_threaded   # or events: rclpy's EventsExecutor (experimental in Jazzy)
+    tick_thread: true           # ticks from a thread on the steady clock (timer: false; sim time: timer)
     # Several streams instead of the default input -> output: list the names;
     # each has <name>.message_type (default message_type), <name>.input
     # (default <name>/input) and <name>.output (default <name>/output).

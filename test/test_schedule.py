@@ -1,7 +1,11 @@
-"""The tick schedule and the plant's lockstep watchdog, without ROS."""
+"""The tick schedule, the tick thread and the plant's lockstep watchdog,
+without ROS."""
+import threading
+import time
+
 import pytest
 
-from zshaper_ros.schedule import InputWatch, LockstepWatchdog, TickSchedule
+from zshaper_ros.schedule import InputWatch, LockstepWatchdog, TickSchedule, TickThread
 
 RATE = 500.0
 P = 2_000_000  # one period, ns
@@ -141,3 +145,79 @@ def test_input_watch_age_restarts_when_the_clock_goes_back():
     fresh = InputWatch(0.5)
     fresh.clock_went_back(1_000)                      # no input yet: still none
     assert fresh.last_ns is None
+
+
+# -- the tick thread ------------------------------------------------------------
+
+def _calls(n, rate=1000.0, tick=None, **kw):
+    """A TickThread at ``rate``; returns it and the late_ns of its calls,
+    once there are ``n`` (waiting up to 20 s, however loaded the machine)."""
+    seen, done = [], threading.Event()
+
+    def record(late_ns):
+        seen.append(late_ns)
+        if len(seen) >= n:
+            done.set()
+        if tick is not None:
+            tick(late_ns)
+    t = TickThread(record, rate, **kw)
+    t.start()
+    assert done.wait(20.0), f"only {len(seen)} calls"
+    return t, seen
+
+
+def test_tick_thread_calls_with_how_late_it_is_and_stops():
+    t, seen = _calls(20)
+    t.stop()
+    assert not t.alive
+    count = len(seen)
+    assert all(isinstance(x, int) and x >= 0 for x in seen)
+    time.sleep(0.02)
+    assert len(seen) == count        # no call after stop()
+    t.stop()                          # stopping twice is harmless
+
+
+def test_tick_thread_deadlines_are_absolute_and_a_stall_skips_to_the_next():
+    """A call that stalls three periods: the next one comes at the next
+    deadline still ahead (late by less than a period), not three at once."""
+    period_ns = 10_000_000
+    stalled = []
+
+    def tick(late_ns):
+        if not stalled:
+            stalled.append(True)
+            time.sleep(3.5 * period_ns * 1e-9)
+    t, seen = _calls(3, rate=1e9 / period_ns, tick=tick)
+    t.stop()
+    assert t.late >= 1                # the stall was seen
+    # the call after the stall waited for its own deadline: much less late
+    # than the stall itself (a loaded machine may add a little)
+    assert seen[1] < 3 * period_ns
+
+
+def test_tick_thread_exceptions_go_to_on_error_and_ticks_go_on():
+    errors = []
+
+    def tick(late_ns):
+        raise RuntimeError("boom")
+    t, seen = _calls(5, tick=tick, on_error=errors.append)
+    t.stop()
+    assert len(errors) >= 5 and all(str(e) == "boom" for e in errors)
+
+
+def test_tick_thread_new_rate_applies_and_bad_rates_are_refused():
+    t, seen = _calls(3, rate=1000.0)
+    t.set_rate(250.0)
+    assert t.rate_hz == pytest.approx(250.0)
+    n = len(seen)
+    deadline = time.monotonic() + 20.0
+    while len(seen) < n + 3 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    t.stop()
+    assert len(seen) >= n + 3
+    for bad in (0.0, -1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError):
+            t.set_rate(bad)
+    never = TickThread(lambda late: None, 100.0)
+    never.stop()                      # never started: nothing to join
+    assert not never.alive

@@ -564,3 +564,70 @@ def test_plan_design_effective_taps():
     other = plan_design(dict(DEFAULTS, omega_n=60.0))
     assert two.shaper.duration == pytest.approx(on.shaper.duration + other.shaper.duration)
     assert len(two.shaper.modes) == 2
+
+
+def _system_time_node(ros, ns, **params):
+    overrides = [Parameter("rate_hz", value=RATE)]
+    overrides += [Parameter(k, value=v) for k, v in params.items()]
+    return ros.add(ShaperNode(namespace=ns, context=ros.context, parameter_overrides=overrides))
+
+
+def test_tick_thread_output_is_the_fir_sample_for_sample(ros):
+    """On the system clock the tick thread ticks (the default): after a step
+    of the held input the outputs are the step through the taps, one per
+    tick, none missing (a stall is caught up: catch_up 10 s)."""
+    node = _system_time_node(ros, "/t_thread", catch_up=10.0)
+    try:
+        assert node.tick_source == "thread"
+        stream = node.streams[0]
+        pub = ros.node.create_publisher(Float64MultiArray, stream.sub.topic_name,
+                                        reliable_qos(TEST_DEPTH))
+        out = Collector(ros, Float64MultiArray, stream.pub.topic_name, depth=TEST_DEPTH)
+        ros.wait_for_subscribers(pub)
+        ros.wait_for_publishers(stream.pub.topic_name)
+        h = np.asarray(node.plan.effective.dense())
+        pub.publish(arr([1.0, -2.0]))
+        ros.spin_until(lambda: len(out) >= 5, what="outputs of the first input")
+        pub.publish(arr([3.0, 2.0]))
+        ros.spin_until(lambda: stream.received >= 2, what="the step")
+        ros.spin_until(lambda: len(out) >= stream.published and
+                       np.allclose(data(out)[-1], [3.0, 2.0], atol=1e-12) and
+                       stream.published > 0 and len(out) > 2 * len(h),
+                       timeout=20.0, what="the step through the taps")
+        y = data(out)
+        moved = np.flatnonzero(np.any(np.abs(y - [1.0, -2.0]) > 1e-12, axis=1))
+        j0 = int(moved[0])
+        assert np.allclose(y[:j0], [1.0, -2.0], atol=1e-12)
+        step = np.cumsum(h)[:, None] * np.array([2.0, 4.0]) + [1.0, -2.0]
+        n = min(len(step), len(y) - j0)
+        assert n == len(step)
+        np.testing.assert_allclose(y[j0:j0 + n], step, atol=1e-12)
+        diag = {kv.key: kv.value for kv in node.diagnostics().status[0].values}
+        assert diag["tick_source"] == "thread"
+    finally:
+        ros.remove(node)
+
+
+def test_sim_time_or_tick_thread_false_tick_from_a_timer(ros):
+    """use_sim_time (also set later) and tick_thread false tick from a timer
+    on the node clock: with /clock stopped, nothing ticks."""
+    off = _system_time_node(ros, "/t_timer", tick_thread=False)
+    node = _system_time_node(ros, "/t_later")
+    try:
+        assert off.tick_source == "timer" and node.tick_source == "thread"
+        client = ParamClient(ros, "/t_later/zshaper")
+        client.set_or_raise({"use_sim_time": True})
+        ros.spin_until(lambda: node.tick_source == "timer", what="timer ticks")
+        ros.clock.advance(PERIOD_NS)
+        ros.spin_for(0.1)
+        before = node.ticks
+        ros.spin_for(0.2)                        # /clock stands still: no ticks
+        assert node.ticks == before
+        ros.clock.advance_until(5 * PERIOD_NS, lambda: node.ticks >= before + 1, what="tick")
+        client.set_or_raise({"use_sim_time": False})
+        ros.spin_until(lambda: node.tick_source == "thread", what="thread ticks")
+        n = node.ticks
+        ros.spin_until(lambda: node.ticks >= n + 5, what="ticks on the system clock")
+    finally:
+        ros.remove(off)
+        ros.remove(node)

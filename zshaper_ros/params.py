@@ -177,6 +177,9 @@ SHAPER: tuple[Param, ...] = (
           "runs as its executable: single_threaded (rclpy.spin) or events (rclpy's "
           "EventsExecutor, experimental in Jazzy; less CPU per message)",
           choices=("single_threaded", "events"), read_only=True),
+    Param("tick_thread", "bool", True, "tick from a thread of the node's own, sleeping to "
+          "deadlines on the steady clock (precise periods, no executor wake-up per tick); "
+          "false, or under use_sim_time: an rclpy timer on the node clock", read_only=True),
     Param("trajectory_dt", "double", 0.01, "spacing of the points of a shaped joint "
           "trajectory (streams of trajectory_msgs/msg/JointTrajectory); applies from the next "
           "trajectory", "s", (1e-4, 10.0)),

@@ -26,9 +26,12 @@ simulated clock moves without a command: before the first command every
 """
 from __future__ import annotations
 
-from typing import Optional
+import math
+import threading
+import time
+from typing import Callable, Optional
 
-__all__ = ["TickSchedule", "InputWatch", "LockstepWatchdog"]
+__all__ = ["TickSchedule", "TickThread", "InputWatch", "LockstepWatchdog"]
 
 
 class TickSchedule:
@@ -92,6 +95,85 @@ class TickSchedule:
         first = n - published + 1
         return [(k - published + 1 if j == first else 1, self.stamp_ns(j))
                 for j in range(first, n + 1)]
+
+
+class TickThread:
+    """Calls ``tick(late_ns)`` from a thread of its own at ``rate_hz``, at
+    absolute deadlines ``start + n / rate_hz`` on the monotonic clock (no
+    drift: a late wake-up does not move the deadlines after it);
+    ``late_ns`` is how long after its deadline the call came, so the caller
+    can index the tick by the deadline's time (``now - late_ns``) rather than
+    by when the thread got to run.  After a stall longer than a period it
+    calls once, at the next deadline in the future (the caller's
+    :class:`TickSchedule` counts and publishes what was missed).
+
+    ``tick`` runs on that thread: it must take whatever lock the state it
+    touches needs.  An exception it raises is handed to ``on_error`` (if
+    given) and the ticks go on.  :meth:`stop` ends the thread (also safe
+    when it never started); the thread is a daemon, so it never keeps the
+    interpreter alive."""
+
+    def __init__(self, tick: Callable[[int], None], rate_hz: float, name: str = "zshaper-tick",
+                 on_error: Optional[Callable[[BaseException], None]] = None) -> None:
+        self._tick = tick
+        self._on_error = on_error
+        self._wake = threading.Event()
+        self._stopping = False
+        self._generation = 0
+        self._period_ns = 0
+        self.set_rate(rate_hz)
+        #: wake-ups more than a period after their deadline
+        self.late = 0
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+
+    @property
+    def rate_hz(self) -> float:
+        return 1e9 / self._period_ns
+
+    @property
+    def alive(self) -> bool:
+        return self._thread.is_alive()
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def set_rate(self, rate_hz: float) -> None:
+        """From now on, one call per ``1 / rate_hz``; the first a period from now."""
+        rate = float(rate_hz)
+        if not (math.isfinite(rate) and rate > 0.0):
+            raise ValueError(f"rate_hz must be a finite positive number, got {rate_hz!r}")
+        self._period_ns = max(1, round(1e9 / rate))
+        self._generation += 1
+        self._wake.set()
+
+    def stop(self, timeout: float = 5.0) -> None:
+        self._stopping = True
+        self._wake.set()
+        if self._thread.is_alive() and self._thread is not threading.current_thread():
+            self._thread.join(timeout)
+
+    def _run(self) -> None:
+        generation = None
+        deadline = period = 0
+        while not self._stopping:
+            if generation != self._generation:
+                generation, period = self._generation, self._period_ns
+                self._wake.clear()
+                deadline = time.monotonic_ns() + period
+            delay = deadline - time.monotonic_ns()
+            if delay > 0 and self._wake.wait(delay * 1e-9):
+                continue            # stopped, or a new rate: deadlines start again
+            try:
+                self._tick(max(0, time.monotonic_ns() - deadline))
+            except BaseException as exc:  # noqa: BLE001 - the ticks must go on
+                if self._on_error is not None:
+                    self._on_error(exc)
+            now = time.monotonic_ns()
+            deadline += period
+            if now >= deadline:     # a stall: the next deadline still to come
+                behind = (now - deadline) // period + 1
+                self.late += 1
+                deadline += behind * period
 
 
 class InputWatch:

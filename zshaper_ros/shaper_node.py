@@ -52,8 +52,16 @@ the reason, if they cannot be realized).  ``~/describe`` (``design_source``:
 of range, a rate too low for the design) is rejected with the reason
 (logged, throttled; in ``/diagnostics``), counted, and changes nothing.
 
-Timing: a timer at ``rate_hz`` on the node clock (``use_sim_time`` works);
-:class:`zshaper_ros.schedule.TickSchedule` turns its callbacks into ticks of
+Timing: ticks at ``rate_hz`` come from a thread of the node's own
+(:class:`zshaper_ros.schedule.TickThread`, read-only ``tick_thread``, the
+default), which sleeps to absolute deadlines on the steady clock, so a tick
+costs no wake-up of the executor and keeps its period whatever else the
+node does (inputs, services, a re-design); the streams, the design in force
+and the schedule are shared with the executor's callbacks under one lock.
+With ``tick_thread`` false, or under ``use_sim_time`` (also when it is set
+later), a timer at ``rate_hz`` on the node clock ticks instead, on the
+executor.  :class:`zshaper_ros.schedule.TickSchedule` turns either's calls
+into ticks of
 the output sequence: indexed by time, a late callback advances the filter by
 every elapsed tick (counted as tick overruns) and publishes the ticks it
 missed too, oldest first, each with its own stamp, those of the last
@@ -92,6 +100,7 @@ never reaches the output.
 from __future__ import annotations
 
 import sys
+import threading
 from typing import Optional
 
 import numpy as np
@@ -112,7 +121,7 @@ from .limits import OMEGA_N, ZETA
 from .params import DESIGN_PARAMETERS, SHAPER, STREAM, table_by_name
 from .plan import Plan, design_json, plan_design, with_design
 from .retune import BackgroundRetuner, Family, Retuner, parse_modes
-from .schedule import InputWatch, TickSchedule
+from .schedule import InputWatch, TickSchedule, TickThread
 from .stream import ShaperStream, SparseTaps
 from .trajectory import TrajectoryError, TrajectoryShaper
 
@@ -177,7 +186,8 @@ class _Stream(_StreamBase):
         except BadMessage as exc:
             self.reject("input", exc)
             return
-        self.core.set_input(values, index)
+        with self.node.lock:
+            self.core.set_input(values, index)
         self.received += 1
         self.input.seen(self.node.get_clock().now().nanoseconds)
 
@@ -280,6 +290,9 @@ class ShaperNode(Node):
 
     def __init__(self, node_name: str = "zshaper", **kwargs) -> None:
         super().__init__(node_name, **kwargs)
+        #: what the ticks share with the executor's callbacks: the streams'
+        #: state, the design in force and the schedule
+        self.lock = threading.Lock()
         self._params = rc.declare_table(self, SHAPER)
         self._plan = plan_design(self._params)
         self._pending: Optional[Plan] = None
@@ -290,13 +303,14 @@ class ShaperNode(Node):
         self._init_modes(qos)
         self.schedule = TickSchedule(self._plan.config["rate_hz"], self._params["catch_up"])
         self._timer = None
+        self._thread: Optional[TickThread] = None
         self._start_timer()
         # a clock going back (a simulator reset): its tick 0 is published at
         # once, whenever rcl's timer fires next
         self._jump_handle = self.get_clock().create_jump_callback(
             JumpThreshold(min_forward=None, min_backward=Duration(nanoseconds=-1),
                           on_clock_change=False),
-            post_callback=lambda jump: self._on_tick())
+            post_callback=lambda jump: self._locked_tick())
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._diag_timer = self.create_timer(self._params["diagnostics_period"],
                                              self.publish_diagnostics,
@@ -305,6 +319,7 @@ class ShaperNode(Node):
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._apply)
+        self.add_post_set_parameters_callback(self._on_sim_time)
         self.get_logger().info(
             f"shaping {len(self.streams)} stream(s) with {self._summary(self._plan)}")
 
@@ -373,16 +388,23 @@ class ShaperNode(Node):
         if pending is None:
             return
         self._param_plan, plan, source = pending
-        old = self._plan
-        self._switch(plan)
-        self._source = source
-        if source == "parameters":
-            self._modes_in_force = _parameter_modes(plan.config)
-        if source == "parameters" or _family(plan.config) != self._retuner.family:
-            self._retuner.reset(_family(plan.config))
-        if old.config["rate_hz"] != plan.config["rate_hz"]:
-            self._start_timer()
+        with self.lock:
+            old = self._plan
+            self._switch(plan)
+            self._source = source
+            if source == "parameters":
+                self._modes_in_force = _parameter_modes(plan.config)
+            if source == "parameters" or _family(plan.config) != self._retuner.family:
+                self._retuner.reset(_family(plan.config))
+            if old.config["rate_hz"] != plan.config["rate_hz"]:
+                self._start_timer()
         self.get_logger().info(f"re-designed: {self._summary(plan)}")
+
+    def _on_sim_time(self, params) -> None:
+        """``use_sim_time`` set: the ticks follow the clock it selects."""
+        if any(p.name == "use_sim_time" for p in params):
+            with self.lock:
+                self._start_timer()
 
     def _switch(self, plan: Plan) -> None:
         """Make ``plan`` the design in force; streams retune from the next tick."""
@@ -462,6 +484,8 @@ class ShaperNode(Node):
                                 "last_rejection": self._modes_reason}}
 
     def destroy_node(self):
+        if self._thread is not None:
+            self._thread.stop()
         self._retuner.close()
         return super().destroy_node()
 
@@ -479,17 +503,58 @@ class ShaperNode(Node):
         return self._plan
 
     # -- time ------------------------------------------------------------------
+    @property
+    def tick_source(self) -> str:
+        """What calls the ticks: "thread" (:class:`TickThread`) or "timer"."""
+        return "thread" if self._timer is None else "timer"
+
     def _start_timer(self) -> None:
-        """The timer at the planned rate, on a new timeline of the schedule."""
+        """Ticks at the planned rate, on a new timeline of the schedule: from
+        the tick thread on the system clock, else from a timer on the node
+        clock (``tick_thread`` false, or ``use_sim_time``).  Called with
+        :attr:`lock` held once the node is running."""
+        self.schedule.start(self._plan.config["rate_hz"])
+        rate = self.schedule.rate_hz
+        thread = (self._params["tick_thread"]
+                  and not self.get_parameter("use_sim_time").value)
         if self._timer is not None:
             self.destroy_timer(self._timer)
-        self.schedule.start(self._plan.config["rate_hz"])
-        self._timer = self.create_timer(1.0 / self.schedule.rate_hz, self._on_tick)
+            self._timer = None
+        if not thread:
+            if self._thread is not None:
+                self._thread.stop()
+                self._thread = None
+            self._timer = self.create_timer(1.0 / rate, self._locked_tick)
+            return
+        if self._thread is not None:
+            self._thread.set_rate(rate)
+            return
+        # a thread wanting the interpreter must get it within a fraction of a
+        # tick, also while the executor's thread computes (a re-design)
+        sys.setswitchinterval(min(sys.getswitchinterval(), max(1e-4, 0.25 / rate)))
+        self._thread = TickThread(self._thread_tick, rate, name=f"{self.get_name()}-tick",
+                                  on_error=self._tick_failed)
+        self._thread.start()
 
-    def _on_tick(self) -> None:
+    def _thread_tick(self, late_ns: int) -> None:
+        if not self.context.ok():
+            self._thread.stop()
+            return
+        # indexed by its deadline: a wake-up a little late is still its tick
+        self._locked_tick(late_ns)
+
+    def _tick_failed(self, exc: BaseException) -> None:
+        if self.context.ok():
+            self.get_logger().error(f"tick failed: {exc!r}", throttle_duration_sec=1.0)
+
+    def _locked_tick(self, late_ns: int = 0) -> None:
+        with self.lock:
+            self._on_tick(late_ns)
+
+    def _on_tick(self, late_ns: int = 0) -> None:
         self._take_scheduled()
         resets = self.schedule.clock_resets
-        now_ns = self.get_clock().now().nanoseconds
+        now_ns = self.get_clock().now().nanoseconds - late_ns
         ticks = self.schedule.on_time(now_ns)
         if self.schedule.clock_resets != resets:
             for s in self.streams:
@@ -508,8 +573,9 @@ class ShaperNode(Node):
         return response
 
     def _on_reset(self, request, response):
-        for s in self.streams:
-            s.reset()
+        with self.lock:
+            for s in self.streams:
+                s.reset()
         response.success = True
         response.message = f"reset {len(self.streams)} stream(s)"
         self.get_logger().info("reset: every stream waits for its first input")
@@ -519,6 +585,10 @@ class ShaperNode(Node):
     def diagnostics(self) -> DiagnosticArray:
         """The /diagnostics message: the design, then one status per stream
         (a query: it changes nothing)."""
+        with self.lock:
+            return self._diagnostics()
+
+    def _diagnostics(self) -> DiagnosticArray:
         now = self.get_clock().now()
         plan, c = self._plan, self._plan.config
         hw = self.get_fully_qualified_name()
@@ -541,6 +611,7 @@ class ShaperNode(Node):
              "delay_s": float(np.dot(plan.taps.values, plan.taps.times)),
              "insensitivity": report.get("insensitivity"), "vtol": float(c["vtol"]),
              "rate_hz": float(c["rate_hz"]), "nonzero_taps": len(plan.effective.indices),
+             "tick_source": self.tick_source,
              "tick_overruns": self.overruns, "ticks": self.ticks,
              "ticks_skipped": self.schedule.skipped,
              "clock_resets": self.schedule.clock_resets,
