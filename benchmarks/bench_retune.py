@@ -184,7 +184,7 @@ def _node_role(seconds: float) -> dict:
     n1, a1, c1, w1 = outputs(), node.modes_applied, time.process_time(), time.monotonic()
     out = {"cpu_s": c1 - c0, "wall_s": w1 - w0, "outputs": n1 - n0, "modes_applied": a1 - a0,
            "modes_received": node.modes_received, "modes_rejected": node.modes_rejected,
-           "superseded": node._retuner.superseded, "overruns": node.overruns}
+           "superseded": node.modes_superseded, "overruns": node.overruns}
     ex.shutdown()
     node.destroy_node()
     rclpy.shutdown()

@@ -160,6 +160,37 @@ def test_background_retuner_newest_wins_and_reports_failures():
         bg.close()
 
 
+def test_retune_here_shares_the_designs_and_measures_each_kind():
+    """retune_here makes on the caller's thread what the thread would, only
+    while the thread idles, and not through poll(); cost_s is the CPU time
+    of the latest retune of a kind (family, mode count, designs made)."""
+    from zshaper_ros.retune import BackgroundRetuner
+    bg = BackgroundRetuner(Family("ei", 0.05, 2, 1, 100.0))
+    try:
+        assert bg.cost_s([(4.0 * W, 0.0)]) is None       # nothing measured yet
+        bg.submit([(4.0 * W, 0.0)])                        # designs zeta 0
+        assert bg.wait_idle() and len(bg.poll()) == 1
+        assert bg.cost_s([(4.0 * W, 0.0)]) is None        # a rescale: not measured yet
+        designed = bg.cost_s([(4.0 * W, 0.01)])            # a design: measured
+        assert designed is not None and designed > 0.0
+        here = bg.retune_here([(5.0 * W, 0.0)])
+        assert here is not None and here.error is None and bg.poll() == []
+        want = realize(design("ei", 5.0 * W, humps=2), 100.0)
+        np.testing.assert_allclose(here.taps.taps, want.taps, atol=1e-9)
+        assert bg.cost_s([(4.5 * W, 0.0)]) > 0.0          # any omega_n: the same kind
+        assert bg.cost_s([(4.5 * W, 0.01)]) == designed   # a new damping: a design
+        assert bg.cost_s([(4.5 * W, 0.0), (9.0 * W, 0.0)]) is None
+        bad = bg.retune_here([(2 * math.pi * 40.0, 0.0)])  # above Nyquist: refused
+        assert bad.error and "too low" in bad.error
+        with bg._cond:                                     # the thread is busy
+            bg._busy = True
+        assert bg.retune_here([(5.0 * W, 0.0)]) is None
+        with bg._cond:
+            bg._busy = False
+    finally:
+        bg.close()
+
+
 def test_a_refused_parameter_rate_answers_at_once_with_a_bracket():
     """A mode far above the rate: finding the lowest rate that works would
     take thousands of realizations, so the plan brackets it (above twice the

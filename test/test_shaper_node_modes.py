@@ -149,3 +149,63 @@ def test_a_bad_modes_message_is_rejected_with_a_reason_and_changes_nothing(ros):
         assert rig.describe()["modes_in_force"][0]["omega_n"] == pytest.approx(W * 5.5)
     finally:
         rig.close()
+
+
+def test_on_the_tick_thread_modes_messages_are_taken_at_the_ticks(ros):
+    """On the system clock the tick thread takes the modes messages (the
+    executors leave the subscription out of their wait sets): good ones are
+    applied, a bad one is rejected with its reason, and after use_sim_time
+    the executor takes them again."""
+    from rclpy.parameter import Parameter
+    from test_shaper_node import _system_time_node
+    node = _system_time_node(ros, "/m_thread")
+    try:
+        assert node.tick_source == "thread" and node._modes_group.by_ticks
+        assert not node._modes_group.can_execute(node.modes_sub)
+        pub = ros.node.create_publisher(Float64MultiArray, node.modes_sub.topic_name,
+                                        reliable_qos())
+        ros.wait_for_subscribers(pub)
+        inp = ros.node.create_publisher(Float64MultiArray, node.streams[0].sub.topic_name,
+                                        reliable_qos())
+        ros.wait_for_subscribers(inp)
+        inp.publish(arr([0.5]))
+        pub.publish(Float64MultiArray(data=[W * 5.0, 0.01]))
+        ros.spin_until(lambda: node.modes_applied >= 1, what="modes applied")
+        assert node._modes_report()["design_source"] == "scheduled"
+        assert node._modes_report()["modes_in_force"][0]["omega_n"] == W * 5.0
+        pub.publish(Float64MultiArray(data=[W * 5.0]))          # odd length
+        ros.spin_until(lambda: node.modes_rejected >= 1, what="modes rejected")
+        assert "pairs" in node._modes_report()["modes_topic"]["last_rejection"]
+        node.set_parameters([Parameter("use_sim_time", value=True)])
+        assert node.tick_source == "timer" and not node._modes_group.by_ticks
+        received = node.modes_received
+        pub.publish(Float64MultiArray(data=[W * 5.5, 0.0]))
+        ros.spin_until(lambda: node.modes_received > received,
+                       what="modes taken by the executor")
+    finally:
+        ros.remove(node)
+
+
+def test_cheap_retunes_are_made_on_the_tick_thread_after_the_first_of_their_kind(ros):
+    """At 50 Hz an omega-only retune fits in half a period.  The first retune
+    designs (a damping ratio not designed yet) and the second is the first
+    rescale: both of kinds whose cost is not known yet, made on the
+    retuner's thread; the next ones after a tick on the tick thread.  Either
+    gives the taps realize() makes for those modes."""
+    from test_shaper_node import _system_time_node
+    node = _system_time_node(ros, "/m_inline", rate_hz=50.0)
+    try:
+        pub = ros.node.create_publisher(Float64MultiArray, node.modes_sub.topic_name,
+                                        reliable_qos())
+        ros.wait_for_subscribers(pub)
+        for i, f in enumerate((3.0, 3.2, 3.4, 3.6)):
+            pub.publish(Float64MultiArray(data=[W * f, 0.0]))
+            ros.spin_until(lambda: node.modes_applied >= i + 1, what=f"modes {f} Hz applied")
+            want = realize(design_modes("ei", [W * f], [0.0], vtol=0.05, humps=2,
+                                        derivatives=1), 50.0)
+            np.testing.assert_allclose(node.plan.taps.taps, want.taps, atol=1e-9)
+        report = node._modes_report()["modes_topic"]
+        assert report["retuned_on_tick_thread"] == 2
+        assert report["applied"] == 4 and report["received"] == 4
+    finally:
+        ros.remove(node)

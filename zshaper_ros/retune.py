@@ -38,6 +38,7 @@ from __future__ import annotations
 import bisect
 import math
 import threading
+import time
 from collections import OrderedDict
 from dataclasses import dataclass, replace
 from typing import Iterable, Sequence
@@ -125,6 +126,10 @@ class DesignCache:
 
     def __len__(self) -> int:
         return len(self._items)
+
+    def has(self, shaper: str, zeta: float, vtol: float, humps: int, derivatives: int) -> bool:
+        """Whether that normalized design is made (a retune needs no design)."""
+        return (shaper, float(zeta), float(vtol), int(humps), int(derivatives)) in self._items
 
     def get(self, shaper: str, zeta: float, vtol: float, humps: int,
             derivatives: int) -> _Normalized:
@@ -328,6 +333,9 @@ class BackgroundRetuner:
         self._cond = threading.Condition()
         self._family = family
         self._cache = cache if cache is not None else DesignCache()
+        self._here: Retuner | None = None        # the caller's, for retune_here
+        # seconds of the latest retune of each kind (see _kind), on either thread
+        self._cost: dict[tuple, float] = {}
         self._generation = 0
         self._request: tuple | None = None      # (generation, family, modes)
         self._busy = False
@@ -351,6 +359,54 @@ class BackgroundRetuner:
                                                 daemon=True)
                 self._thread.start()
             self._cond.notify()
+
+    def _kind(self, family: Family, modes) -> tuple:
+        """What a retune's cost depends on: the family, how many modes, and
+        whether each mode's normalized design is made (else it is designed)."""
+        return (family, len(modes), all(self._cache.has(family.shaper, z, family.vtol,
+                                                        family.humps, family.derivatives)
+                                        for _, z in modes))
+
+    def cost_s(self, modes: Sequence[tuple[float, float]]) -> float | None:
+        """CPU seconds the latest retune of the same kind as ``modes`` took
+        (None: none measured yet); a caller with a deadline decides from it
+        whether :meth:`retune_here` fits."""
+        with self._cond:
+            return self._cost.get(self._kind(self._family, modes))
+
+    def retune_here(self, modes: Sequence[tuple[float, float]]) -> Outcome | None:
+        """The retune of ``modes`` on the caller's thread, sharing the
+        thread's designs; None (nothing done) unless :meth:`idle`.  What
+        waits or runs on the thread is not affected by it, and it is not
+        returned by :meth:`poll`."""
+        with self._cond:
+            if self._request is not None or self._busy:
+                return None
+            family = self._family
+            if self._here is None or self._here.family != family:
+                self._here = Retuner(family, self._cache)
+            self._busy = True        # the thread does not start while the cache is in use
+        try:
+            return self._timed(self._here, family, tuple(modes))
+        finally:
+            with self._cond:
+                self._busy = False
+                self._cond.notify_all()
+
+    def _timed(self, retuner: "Retuner", family: Family, modes: tuple) -> Outcome:
+        kind = self._kind(family, modes)
+        t0 = time.thread_time()    # CPU of this thread: not what waiting for others took
+        try:
+            shaper, taps = retuner.retune(modes)
+            outcome = Outcome(modes, shaper, taps)
+        except (ValueError, ArithmeticError) as exc:
+            outcome = Outcome(modes, error=str(exc))
+        except Exception as exc:  # never let the thread die: report it as a failure
+            outcome = Outcome(modes, error=f"could not design these modes: {exc!r}")
+        cost = time.thread_time() - t0
+        with self._cond:
+            self._cost[kind] = cost
+        return outcome
 
     def poll(self) -> list[Outcome]:
         """The retunes finished since the last call, oldest first (only
@@ -391,7 +447,8 @@ class BackgroundRetuner:
         retuner: Retuner | None = None
         while True:
             with self._cond:
-                self._cond.wait_for(lambda: self._stop or self._request is not None)
+                self._cond.wait_for(lambda: self._stop or (self._request is not None
+                                                           and not self._busy))
                 if self._stop:
                     return
                 generation, family, modes = self._request
@@ -399,13 +456,7 @@ class BackgroundRetuner:
                 self._busy = True
             if retuner is None or retuner.family != family:
                 retuner = Retuner(family, self._cache)
-            try:
-                shaper, taps = retuner.retune(modes)
-                outcome = Outcome(modes, shaper, taps)
-            except (ValueError, ArithmeticError) as exc:
-                outcome = Outcome(modes, error=str(exc))
-            except Exception as exc:  # never let the thread die: report it as a failure
-                outcome = Outcome(modes, error=f"could not design these modes: {exc!r}")
+            outcome = self._timed(retuner, family, modes)
             with self._cond:
                 self._busy = False
                 if generation == self._generation:

@@ -105,9 +105,11 @@ from typing import Optional
 
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.callback_groups import CallbackGroup
 from rclpy.clock import JumpThreshold
 from rclpy.duration import Duration
 from rclpy.node import Node
+from rclpy.subscription import Subscription
 
 from diagnostic_msgs.msg import DiagnosticArray
 from std_msgs.msg import Float64MultiArray, Header
@@ -127,6 +129,13 @@ from .trajectory import TrajectoryError, TrajectoryShaper
 
 __all__ = ["ShaperNode", "MODE_PARAMETERS", "main"]
 
+#: How soon a thread holding the interpreter is asked to let the tick thread run (s).
+_SWITCH_INTERVAL_S = 1e-4
+
+#: A retune is made on the tick thread, after a tick, when one of its kind
+#: took at most this share of a period (else on the retuner's thread).
+_INLINE_SHARE = 0.5
+
 #: Parameters whose change makes the parameters the design again.
 MODE_PARAMETERS = ("omega_n", "zeta", "extra_omega_n", "extra_zeta")
 
@@ -143,6 +152,27 @@ def _parameter_modes(config: dict) -> list[tuple[float, float]]:
 
 
 _TABLE = table_by_name(SHAPER)
+
+
+class _TakenAtTicks(CallbackGroup):
+    """The group of the ``modes`` subscription: while :attr:`by_ticks`, the
+    executors leave the subscription out of their wait sets (its QoS events
+    stay in) and the tick thread takes its messages at each tick instead,
+    so a modes message on every tick costs no executor wake-up; otherwise
+    its callback runs on the executor like any other (a reentrant group)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.by_ticks = False
+
+    def can_execute(self, entity) -> bool:
+        return not (self.by_ticks and isinstance(entity, Subscription))
+
+    def beginning_execution(self, entity) -> bool:
+        return self.can_execute(entity)
+
+    def ending_execution(self, entity) -> None:
+        pass
 
 
 class _StreamBase:
@@ -396,6 +426,7 @@ class ShaperNode(Node):
                 self._modes_in_force = _parameter_modes(plan.config)
             if source == "parameters" or _family(plan.config) != self._retuner.family:
                 self._retuner.reset(_family(plan.config))
+                self._modes_waiting = self._ready_here = None
             if old.config["rate_hz"] != plan.config["rate_hz"]:
                 self._start_timer()
         self.get_logger().info(f"re-designed: {self._summary(plan)}")
@@ -424,8 +455,14 @@ class ShaperNode(Node):
         self._modes_rejected_reported = 0
         self._modes_reason = ""
         self._retuner = BackgroundRetuner(_family(self._plan.config))
+        self._modes_waiting = None       # the newest modes taken at this tick
+        self._ready_here = None          # a retune made on the tick thread
+        self._superseded_here = 0
+        #: retunes made on the tick thread (the others on the retuner's)
+        self.modes_retuned_on_tick = 0
+        self._modes_group = _TakenAtTicks()
         self.modes_sub = self.create_subscription(Float64MultiArray, "modes", self._on_modes,
-                                                  qos)
+                                                  qos, callback_group=self._modes_group)
 
     def _scheduled_plan(self, param_plan: Plan, modes) -> Plan:
         shaper, taps = Retuner(_family(param_plan.config)).retune(modes)
@@ -450,16 +487,52 @@ class ShaperNode(Node):
             self._reject_modes(str(exc))
             return
         self.modes_received += 1
-        # the preparing thread must not hold the interpreter for a whole
-        # tick: switch threads at least four times per tick
+        if self._modes_group.by_ticks:
+            # taken at a tick: the newest is retuned after the tick's outputs
+            self._superseded_here += self._modes_waiting is not None
+            self._modes_waiting = modes
+            return
+        # ticks from the executor: the preparing thread must not hold the
+        # interpreter for a whole tick: switch at least four times a tick
         rate = float(self._plan.config["rate_hz"])
         sys.setswitchinterval(min(sys.getswitchinterval(), max(1e-4, 0.25 / rate)))
         self._retuner.submit(modes)
 
+    def _take_modes(self) -> None:
+        """Every ``modes`` message waiting (the tick thread takes them)."""
+        sub = self.modes_sub
+        with sub.handle:
+            while True:
+                taken = sub.handle.take_message(sub.msg_type, sub.raw)
+                if taken is None:
+                    return
+                self._on_modes(taken[0])
+
+    def _retune_waiting(self) -> None:
+        """After a tick's outputs (tick thread): retune to the newest modes
+        taken, here if one of its kind fitted in :data:`_INLINE_SHARE` of a
+        period and the retuner's thread is idle, else on that thread; either
+        is switched in at the next tick."""
+        modes, self._modes_waiting = self._modes_waiting, None
+        if modes is None:
+            return
+        cost = self._retuner.cost_s(modes)
+        outcome = None
+        if cost is not None and cost <= _INLINE_SHARE / self.schedule.rate_hz:
+            outcome = self._retuner.retune_here(modes)
+        if outcome is None:
+            self._retuner.submit(modes)
+        else:
+            self.modes_retuned_on_tick += 1
+            self._superseded_here += self._ready_here is not None
+            self._ready_here = outcome
+
     def _take_scheduled(self) -> None:
         """Switch in the newest scheduled design that is ready (at a tick)."""
         latest = None
-        for outcome in self._retuner.poll():
+        here, self._ready_here = self._ready_here, None
+        # one made here is newer than any from the thread (made only while it idles)
+        for outcome in self._retuner.poll() + ([here] if here is not None else []):
             if outcome.error is not None:
                 self._reject_modes(outcome.error)
             else:
@@ -471,6 +544,11 @@ class ShaperNode(Node):
         self._modes_in_force = [tuple(m) for m in latest.modes]
         self.modes_applied += 1
 
+    @property
+    def modes_superseded(self) -> int:
+        """Valid modes messages replaced by a newer one before their retune."""
+        return self._retuner.superseded + self._superseded_here
+
     def _modes_report(self) -> dict:
         """``~/describe``'s keys beyond the design's: which design is in force
         (``design_source``), its modes, and the ``modes`` topic's counts."""
@@ -480,7 +558,8 @@ class ShaperNode(Node):
                 "modes_topic": {"received": self.modes_received,
                                 "rejected": self.modes_rejected,
                                 "applied": self.modes_applied,
-                                "superseded": self._retuner.superseded,
+                                "superseded": self.modes_superseded,
+                                "retuned_on_tick_thread": self.modes_retuned_on_tick,
                                 "last_rejection": self._modes_reason}}
 
     def destroy_node(self):
@@ -520,7 +599,11 @@ class ShaperNode(Node):
         if self._timer is not None:
             self.destroy_timer(self._timer)
             self._timer = None
+        self._modes_group.by_ticks = bool(thread)
         if not thread:
+            if self._modes_waiting is not None:   # taken by the thread, not yet retuned
+                self._retuner.submit(self._modes_waiting)
+                self._modes_waiting = None
             if self._thread is not None:
                 self._thread.stop()
                 self._thread = None
@@ -529,9 +612,11 @@ class ShaperNode(Node):
         if self._thread is not None:
             self._thread.set_rate(rate)
             return
-        # a thread wanting the interpreter must get it within a fraction of a
-        # tick, also while the executor's thread computes (a re-design)
-        sys.setswitchinterval(min(sys.getswitchinterval(), max(1e-4, 0.25 / rate)))
+        # the tick thread must get the interpreter within a small fraction of
+        # a tick whatever the executor's thread is doing (decoding an input,
+        # a re-design): ask the thread holding it to let go after 0.1 ms (the
+        # default is 5 ms; it only matters while both threads want to run)
+        sys.setswitchinterval(min(sys.getswitchinterval(), _SWITCH_INTERVAL_S))
         self._thread = TickThread(self._thread_tick, rate, name=f"{self.get_name()}-tick",
                                   on_error=self._tick_failed)
         self._thread.start()
@@ -552,6 +637,8 @@ class ShaperNode(Node):
             self._on_tick(late_ns)
 
     def _on_tick(self, late_ns: int = 0) -> None:
+        if self._modes_group.by_ticks:
+            self._take_modes()
         self._take_scheduled()
         resets = self.schedule.clock_resets
         now_ns = self.get_clock().now().nanoseconds - late_ns
@@ -565,6 +652,8 @@ class ShaperNode(Node):
             stamp = rc.stamp(t_ns) if self._any_stamped else None
             for s in self.streams:
                 s.tick(advance, stamp)
+        if self._modes_waiting is not None:
+            self._retune_waiting()
 
     # -- services ----------------------------------------------------------------
     def _on_describe(self, request, response):
@@ -617,7 +706,7 @@ class ShaperNode(Node):
              "clock_resets": self.schedule.clock_resets,
              "retuning_segments": frozen, "modes_received": self.modes_received,
              "modes_rejected": self.modes_rejected, "modes_applied": self.modes_applied,
-             "modes_superseded": self._retuner.superseded})]
+             "modes_superseded": self.modes_superseded})]
         for s in self.streams:
             age = s.input.age_s(now.nanoseconds)
             level, message = "ok", "shaping"
