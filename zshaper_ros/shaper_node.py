@@ -159,7 +159,10 @@ class _TakenAtTicks(CallbackGroup):
     executors leave the subscription out of their wait sets (its QoS events
     stay in) and the tick thread takes its messages at each tick instead,
     so a modes message on every tick costs no executor wake-up; otherwise
-    its callback runs on the executor like any other (a reentrant group)."""
+    its callback runs on the executor like any other (a reentrant group).
+    rclpy's EventsExecutor does not ask callback groups: it takes what
+    arrives itself, and the tick thread takes what it left (each message is
+    taken once; the callback takes the node's lock)."""
 
     def __init__(self) -> None:
         super().__init__()
@@ -461,8 +464,9 @@ class ShaperNode(Node):
         #: retunes made on the tick thread (the others on the retuner's)
         self.modes_retuned_on_tick = 0
         self._modes_group = _TakenAtTicks()
-        self.modes_sub = self.create_subscription(Float64MultiArray, "modes", self._on_modes,
-                                                  qos, callback_group=self._modes_group)
+        self.modes_sub = self.create_subscription(Float64MultiArray, "modes",
+                                                  self._on_modes_callback, qos,
+                                                  callback_group=self._modes_group)
 
     def _scheduled_plan(self, param_plan: Plan, modes) -> Plan:
         shaper, taps = Retuner(_family(param_plan.config)).retune(modes)
@@ -473,6 +477,12 @@ class ShaperNode(Node):
         self._modes_reason = reason
         self.get_logger().warning(f"rejected modes ({reason}); {self.modes_rejected} so far",
                                   throttle_duration_sec=1.0)
+
+    def _on_modes_callback(self, msg) -> None:
+        # an executor's callback (the timer's ticks; the EventsExecutor, which
+        # does not ask callback groups, also beside the tick thread)
+        with self.lock:
+            self._on_modes(msg)
 
     def _on_modes(self, msg) -> None:
         try:
