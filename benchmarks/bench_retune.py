@@ -184,7 +184,8 @@ def _node_role(seconds: float) -> dict:
     n1, a1, c1, w1 = outputs(), node.modes_applied, time.process_time(), time.monotonic()
     out = {"cpu_s": c1 - c0, "wall_s": w1 - w0, "outputs": n1 - n0, "modes_applied": a1 - a0,
            "modes_received": node.modes_received, "modes_rejected": node.modes_rejected,
-           "superseded": node.modes_superseded, "overruns": node.overruns}
+           "superseded": node.modes_superseded, "overruns": node.overruns,
+           "on_tick_thread": node.modes_retuned_on_tick, "tick_source": node.tick_source}
     ex.shutdown()
     node.destroy_node()
     rclpy.shutdown()
@@ -299,11 +300,11 @@ def _print(result: dict) -> None:
         print(f"\nthe shaper node at 1 kHz, {n['channels']} channels, {n['seconds']:g} s, "
               f"modes messages at 1 kHz or none:")
         print(f"{'modes':10s} {'CPU s':>7s} {'% core':>7s} {'rate kept':>9s} {'applied':>8s} "
-              f"{'superseded':>10s} {'overruns':>8s}")
+              f"{'on tick':>8s} {'superseded':>10s} {'overruns':>8s}")
         for r in n["runs"]:
             print(f"{r['modes']:10s} {r['cpu_s']:7.3f} {100 * r['cpu_s'] / r['wall_s']:7.1f} "
-                  f"{100 * r['rate_kept']:8.2f}% {r['modes_applied']:8d} {r['superseded']:10d} "
-                  f"{r['overruns']:8d}")
+                  f"{100 * r['rate_kept']:8.2f}% {r['modes_applied']:8d} "
+                  f"{r['on_tick_thread']:8d} {r['superseded']:10d} {r['overruns']:8d}")
         print(f"CPU ratio through the node, modes every tick / none: {n['cpu_ratio']:.2f} "
               f"(goal <= {n['goal_ratio']:g}: {n['met']})")
 

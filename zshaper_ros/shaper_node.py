@@ -38,11 +38,15 @@ the SetParameters result and changes nothing.
 Scheduled modes: the node subscribes ``modes`` (std_msgs/msg/Float64MultiArray,
 relative, remappable), ``data = [omega_n_1, zeta_1, omega_n_2, zeta_2, ...]``
 (rad/s).  Each message retunes every stream bumplessly to those modes (the
-same ``shaper``, ``vtol``, ``humps``, ``derivatives``, ``rate_hz``): the
-design and its taps are prepared on a thread of its own
-(:class:`zshaper_ros.retune.BackgroundRetuner`, cheap for modes that change
-a little, newest message first) and switched in at the next tick after they
-are ready, so a message never delays a tick.  Until the first message, and
+same ``shaper``, ``vtol``, ``humps``, ``derivatives``, ``rate_hz``), newest
+message first, cheaply for modes that change a little
+(:class:`zshaper_ros.retune.BackgroundRetuner`), and the result is switched
+in at the next tick after it is ready, so a message never delays a tick.
+On the tick thread the messages are taken at the ticks (no executor
+wake-up), and a retune whose kind (mode count, designs already made) last
+cost at most half a period is made on the tick thread after the tick's
+outputs; the others, and every retune under a timer, on the retuner's
+thread.  Until the first message, and
 after a change of ``omega_n``, ``zeta``, ``extra_omega_n`` or ``extra_zeta``,
 the parameters are the design; a change of the other design parameters while
 modes are scheduled re-designs the scheduled modes with them (refused, with
