@@ -38,11 +38,15 @@ the SetParameters result and changes nothing.
 Scheduled modes: the node subscribes ``modes`` (std_msgs/msg/Float64MultiArray,
 relative, remappable), ``data = [omega_n_1, zeta_1, omega_n_2, zeta_2, ...]``
 (rad/s).  Each message retunes every stream bumplessly to those modes (the
-same ``shaper``, ``vtol``, ``humps``, ``derivatives``, ``rate_hz``): the
-design and its taps are prepared on a thread of its own
-(:class:`zshaper_ros.retune.BackgroundRetuner`, cheap for modes that change
-a little, newest message first) and switched in at the next tick after they
-are ready, so a message never delays a tick.  Until the first message, and
+same ``shaper``, ``vtol``, ``humps``, ``derivatives``, ``rate_hz``), newest
+message first, cheaply for modes that change a little
+(:class:`zshaper_ros.retune.BackgroundRetuner`), and the result is switched
+in at the next tick after it is ready, so a message never delays a tick.
+On the tick thread the messages are taken at the ticks (no executor
+wake-up), and a retune whose kind (mode count, designs already made) last
+cost at most half a period is made on the tick thread after the tick's
+outputs; the others, and every retune under a timer, on the retuner's
+thread.  Until the first message, and
 after a change of ``omega_n``, ``zeta``, ``extra_omega_n`` or ``extra_zeta``,
 the parameters are the design; a change of the other design parameters while
 modes are scheduled re-designs the scheduled modes with them (refused, with
@@ -52,8 +56,16 @@ the reason, if they cannot be realized).  ``~/describe`` (``design_source``:
 of range, a rate too low for the design) is rejected with the reason
 (logged, throttled; in ``/diagnostics``), counted, and changes nothing.
 
-Timing: a timer at ``rate_hz`` on the node clock (``use_sim_time`` works);
-:class:`zshaper_ros.schedule.TickSchedule` turns its callbacks into ticks of
+Timing: ticks at ``rate_hz`` come from a thread of the node's own
+(:class:`zshaper_ros.schedule.TickThread`, read-only ``tick_thread``, the
+default), which sleeps to absolute deadlines on the steady clock, so a tick
+costs no wake-up of the executor and keeps its period whatever else the
+node does (inputs, services, a re-design); the streams, the design in force
+and the schedule are shared with the executor's callbacks under one lock.
+With ``tick_thread`` false, or under ``use_sim_time`` (also when it is set
+later), a timer at ``rate_hz`` on the node clock ticks instead, on the
+executor.  :class:`zshaper_ros.schedule.TickSchedule` turns either's calls
+into ticks of
 the output sequence: indexed by time, a late callback advances the filter by
 every elapsed tick (counted as tick overruns) and publishes the ticks it
 missed too, oldest first, each with its own stamp, those of the last
@@ -92,13 +104,16 @@ never reaches the output.
 from __future__ import annotations
 
 import sys
+import threading
 from typing import Optional
 
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.callback_groups import CallbackGroup
 from rclpy.clock import JumpThreshold
 from rclpy.duration import Duration
 from rclpy.node import Node
+from rclpy.subscription import Subscription
 
 from diagnostic_msgs.msg import DiagnosticArray
 from std_msgs.msg import Float64MultiArray, Header
@@ -112,11 +127,18 @@ from .limits import OMEGA_N, ZETA
 from .params import DESIGN_PARAMETERS, SHAPER, STREAM, table_by_name
 from .plan import Plan, design_json, plan_design, with_design
 from .retune import BackgroundRetuner, Family, Retuner, parse_modes
-from .schedule import InputWatch, TickSchedule
+from .schedule import InputWatch, TickSchedule, TickThread
 from .stream import ShaperStream, SparseTaps
 from .trajectory import TrajectoryError, TrajectoryShaper
 
 __all__ = ["ShaperNode", "MODE_PARAMETERS", "main"]
+
+#: How soon a thread holding the interpreter is asked to let the tick thread run (s).
+_SWITCH_INTERVAL_S = 1e-4
+
+#: A retune is made on the tick thread, after a tick, when one of its kind
+#: took at most this share of a period (else on the retuner's thread).
+_INLINE_SHARE = 0.5
 
 #: Parameters whose change makes the parameters the design again.
 MODE_PARAMETERS = ("omega_n", "zeta", "extra_omega_n", "extra_zeta")
@@ -134,6 +156,30 @@ def _parameter_modes(config: dict) -> list[tuple[float, float]]:
 
 
 _TABLE = table_by_name(SHAPER)
+
+
+class _TakenAtTicks(CallbackGroup):
+    """The group of the ``modes`` subscription: while :attr:`by_ticks`, the
+    executors leave the subscription out of their wait sets (its QoS events
+    stay in) and the tick thread takes its messages at each tick instead,
+    so a modes message on every tick costs no executor wake-up; otherwise
+    its callback runs on the executor like any other (a reentrant group).
+    rclpy's EventsExecutor does not ask callback groups: it takes what
+    arrives itself, and the tick thread takes what it left (each message is
+    taken once; the callback takes the node's lock)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.by_ticks = False
+
+    def can_execute(self, entity) -> bool:
+        return not (self.by_ticks and isinstance(entity, Subscription))
+
+    def beginning_execution(self, entity) -> bool:
+        return self.can_execute(entity)
+
+    def ending_execution(self, entity) -> None:
+        pass
 
 
 class _StreamBase:
@@ -177,7 +223,8 @@ class _Stream(_StreamBase):
         except BadMessage as exc:
             self.reject("input", exc)
             return
-        self.core.set_input(values, index)
+        with self.node.lock:
+            self.core.set_input(values, index)
         self.received += 1
         self.input.seen(self.node.get_clock().now().nanoseconds)
 
@@ -280,6 +327,9 @@ class ShaperNode(Node):
 
     def __init__(self, node_name: str = "zshaper", **kwargs) -> None:
         super().__init__(node_name, **kwargs)
+        #: what the ticks share with the executor's callbacks: the streams'
+        #: state, the design in force and the schedule
+        self.lock = threading.Lock()
         self._params = rc.declare_table(self, SHAPER)
         self._plan = plan_design(self._params)
         self._pending: Optional[Plan] = None
@@ -290,13 +340,14 @@ class ShaperNode(Node):
         self._init_modes(qos)
         self.schedule = TickSchedule(self._plan.config["rate_hz"], self._params["catch_up"])
         self._timer = None
+        self._thread: Optional[TickThread] = None
         self._start_timer()
         # a clock going back (a simulator reset): its tick 0 is published at
         # once, whenever rcl's timer fires next
         self._jump_handle = self.get_clock().create_jump_callback(
             JumpThreshold(min_forward=None, min_backward=Duration(nanoseconds=-1),
                           on_clock_change=False),
-            post_callback=lambda jump: self._on_tick())
+            post_callback=lambda jump: self._locked_tick())
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._diag_timer = self.create_timer(self._params["diagnostics_period"],
                                              self.publish_diagnostics,
@@ -305,6 +356,7 @@ class ShaperNode(Node):
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._apply)
+        self.add_post_set_parameters_callback(self._on_sim_time)
         self.get_logger().info(
             f"shaping {len(self.streams)} stream(s) with {self._summary(self._plan)}")
 
@@ -373,16 +425,24 @@ class ShaperNode(Node):
         if pending is None:
             return
         self._param_plan, plan, source = pending
-        old = self._plan
-        self._switch(plan)
-        self._source = source
-        if source == "parameters":
-            self._modes_in_force = _parameter_modes(plan.config)
-        if source == "parameters" or _family(plan.config) != self._retuner.family:
-            self._retuner.reset(_family(plan.config))
-        if old.config["rate_hz"] != plan.config["rate_hz"]:
-            self._start_timer()
+        with self.lock:
+            old = self._plan
+            self._switch(plan)
+            self._source = source
+            if source == "parameters":
+                self._modes_in_force = _parameter_modes(plan.config)
+            if source == "parameters" or _family(plan.config) != self._retuner.family:
+                self._retuner.reset(_family(plan.config))
+                self._modes_waiting = self._ready_here = None
+            if old.config["rate_hz"] != plan.config["rate_hz"]:
+                self._start_timer()
         self.get_logger().info(f"re-designed: {self._summary(plan)}")
+
+    def _on_sim_time(self, params) -> None:
+        """``use_sim_time`` set: the ticks follow the clock it selects."""
+        if any(p.name == "use_sim_time" for p in params):
+            with self.lock:
+                self._start_timer()
 
     def _switch(self, plan: Plan) -> None:
         """Make ``plan`` the design in force; streams retune from the next tick."""
@@ -402,8 +462,15 @@ class ShaperNode(Node):
         self._modes_rejected_reported = 0
         self._modes_reason = ""
         self._retuner = BackgroundRetuner(_family(self._plan.config))
-        self.modes_sub = self.create_subscription(Float64MultiArray, "modes", self._on_modes,
-                                                  qos)
+        self._modes_waiting = None       # the newest modes taken at this tick
+        self._ready_here = None          # a retune made on the tick thread
+        self._superseded_here = 0
+        #: retunes made on the tick thread (the others on the retuner's)
+        self.modes_retuned_on_tick = 0
+        self._modes_group = _TakenAtTicks()
+        self.modes_sub = self.create_subscription(Float64MultiArray, "modes",
+                                                  self._on_modes_callback, qos,
+                                                  callback_group=self._modes_group)
 
     def _scheduled_plan(self, param_plan: Plan, modes) -> Plan:
         shaper, taps = Retuner(_family(param_plan.config)).retune(modes)
@@ -414,6 +481,12 @@ class ShaperNode(Node):
         self._modes_reason = reason
         self.get_logger().warning(f"rejected modes ({reason}); {self.modes_rejected} so far",
                                   throttle_duration_sec=1.0)
+
+    def _on_modes_callback(self, msg) -> None:
+        # an executor's callback (the timer's ticks; the EventsExecutor, which
+        # does not ask callback groups, also beside the tick thread)
+        with self.lock:
+            self._on_modes(msg)
 
     def _on_modes(self, msg) -> None:
         try:
@@ -428,16 +501,52 @@ class ShaperNode(Node):
             self._reject_modes(str(exc))
             return
         self.modes_received += 1
-        # the preparing thread must not hold the interpreter for a whole
-        # tick: switch threads at least four times per tick
+        if self._modes_group.by_ticks:
+            # taken at a tick: the newest is retuned after the tick's outputs
+            self._superseded_here += self._modes_waiting is not None
+            self._modes_waiting = modes
+            return
+        # ticks from the executor: the preparing thread must not hold the
+        # interpreter for a whole tick: switch at least four times a tick
         rate = float(self._plan.config["rate_hz"])
         sys.setswitchinterval(min(sys.getswitchinterval(), max(1e-4, 0.25 / rate)))
         self._retuner.submit(modes)
 
+    def _take_modes(self) -> None:
+        """Every ``modes`` message waiting (the tick thread takes them)."""
+        sub = self.modes_sub
+        with sub.handle:
+            while True:
+                taken = sub.handle.take_message(sub.msg_type, sub.raw)
+                if taken is None:
+                    return
+                self._on_modes(taken[0])
+
+    def _retune_waiting(self) -> None:
+        """After a tick's outputs (tick thread): retune to the newest modes
+        taken, here if one of its kind fitted in :data:`_INLINE_SHARE` of a
+        period and the retuner's thread is idle, else on that thread; either
+        is switched in at the next tick."""
+        modes, self._modes_waiting = self._modes_waiting, None
+        if modes is None:
+            return
+        cost = self._retuner.cost_s(modes)
+        outcome = None
+        if cost is not None and cost <= _INLINE_SHARE / self.schedule.rate_hz:
+            outcome = self._retuner.retune_here(modes)
+        if outcome is None:
+            self._retuner.submit(modes)
+        else:
+            self.modes_retuned_on_tick += 1
+            self._superseded_here += self._ready_here is not None
+            self._ready_here = outcome
+
     def _take_scheduled(self) -> None:
         """Switch in the newest scheduled design that is ready (at a tick)."""
         latest = None
-        for outcome in self._retuner.poll():
+        here, self._ready_here = self._ready_here, None
+        # one made here is newer than any from the thread (made only while it idles)
+        for outcome in self._retuner.poll() + ([here] if here is not None else []):
             if outcome.error is not None:
                 self._reject_modes(outcome.error)
             else:
@@ -449,6 +558,11 @@ class ShaperNode(Node):
         self._modes_in_force = [tuple(m) for m in latest.modes]
         self.modes_applied += 1
 
+    @property
+    def modes_superseded(self) -> int:
+        """Valid modes messages replaced by a newer one before their retune."""
+        return self._retuner.superseded + self._superseded_here
+
     def _modes_report(self) -> dict:
         """``~/describe``'s keys beyond the design's: which design is in force
         (``design_source``), its modes, and the ``modes`` topic's counts."""
@@ -458,10 +572,13 @@ class ShaperNode(Node):
                 "modes_topic": {"received": self.modes_received,
                                 "rejected": self.modes_rejected,
                                 "applied": self.modes_applied,
-                                "superseded": self._retuner.superseded,
+                                "superseded": self.modes_superseded,
+                                "retuned_on_tick_thread": self.modes_retuned_on_tick,
                                 "last_rejection": self._modes_reason}}
 
     def destroy_node(self):
+        if self._thread is not None:
+            self._thread.stop()
         self._retuner.close()
         return super().destroy_node()
 
@@ -479,17 +596,66 @@ class ShaperNode(Node):
         return self._plan
 
     # -- time ------------------------------------------------------------------
+    @property
+    def tick_source(self) -> str:
+        """What calls the ticks: "thread" (:class:`TickThread`) or "timer"."""
+        return "thread" if self._timer is None else "timer"
+
     def _start_timer(self) -> None:
-        """The timer at the planned rate, on a new timeline of the schedule."""
+        """Ticks at the planned rate, on a new timeline of the schedule: from
+        the tick thread on the system clock, else from a timer on the node
+        clock (``tick_thread`` false, or ``use_sim_time``).  Called with
+        :attr:`lock` held once the node is running."""
+        self.schedule.start(self._plan.config["rate_hz"])
+        rate = self.schedule.rate_hz
+        thread = (self._params["tick_thread"]
+                  and not self.get_parameter("use_sim_time").value)
         if self._timer is not None:
             self.destroy_timer(self._timer)
-        self.schedule.start(self._plan.config["rate_hz"])
-        self._timer = self.create_timer(1.0 / self.schedule.rate_hz, self._on_tick)
+            self._timer = None
+        self._modes_group.by_ticks = bool(thread)
+        if not thread:
+            if self._modes_waiting is not None:   # taken by the thread, not yet retuned
+                self._retuner.submit(self._modes_waiting)
+                self._modes_waiting = None
+            if self._thread is not None:
+                self._thread.stop()
+                self._thread = None
+            self._timer = self.create_timer(1.0 / rate, self._locked_tick)
+            return
+        if self._thread is not None:
+            self._thread.set_rate(rate)
+            return
+        # the tick thread must get the interpreter within a small fraction of
+        # a tick whatever the executor's thread is doing (decoding an input,
+        # a re-design): ask the thread holding it to let go after 0.1 ms (the
+        # default is 5 ms; it only matters while both threads want to run)
+        sys.setswitchinterval(min(sys.getswitchinterval(), _SWITCH_INTERVAL_S))
+        self._thread = TickThread(self._thread_tick, rate, name=f"{self.get_name()}-tick",
+                                  on_error=self._tick_failed)
+        self._thread.start()
 
-    def _on_tick(self) -> None:
+    def _thread_tick(self, late_ns: int) -> None:
+        if not self.context.ok():
+            self._thread.stop()
+            return
+        # indexed by its deadline: a wake-up a little late is still its tick
+        self._locked_tick(late_ns)
+
+    def _tick_failed(self, exc: BaseException) -> None:
+        if self.context.ok():
+            self.get_logger().error(f"tick failed: {exc!r}", throttle_duration_sec=1.0)
+
+    def _locked_tick(self, late_ns: int = 0) -> None:
+        with self.lock:
+            self._on_tick(late_ns)
+
+    def _on_tick(self, late_ns: int = 0) -> None:
+        if self._modes_group.by_ticks:
+            self._take_modes()
         self._take_scheduled()
         resets = self.schedule.clock_resets
-        now_ns = self.get_clock().now().nanoseconds
+        now_ns = self.get_clock().now().nanoseconds - late_ns
         ticks = self.schedule.on_time(now_ns)
         if self.schedule.clock_resets != resets:
             for s in self.streams:
@@ -500,6 +666,8 @@ class ShaperNode(Node):
             stamp = rc.stamp(t_ns) if self._any_stamped else None
             for s in self.streams:
                 s.tick(advance, stamp)
+        if self._modes_waiting is not None:
+            self._retune_waiting()
 
     # -- services ----------------------------------------------------------------
     def _on_describe(self, request, response):
@@ -508,8 +676,9 @@ class ShaperNode(Node):
         return response
 
     def _on_reset(self, request, response):
-        for s in self.streams:
-            s.reset()
+        with self.lock:
+            for s in self.streams:
+                s.reset()
         response.success = True
         response.message = f"reset {len(self.streams)} stream(s)"
         self.get_logger().info("reset: every stream waits for its first input")
@@ -519,6 +688,10 @@ class ShaperNode(Node):
     def diagnostics(self) -> DiagnosticArray:
         """The /diagnostics message: the design, then one status per stream
         (a query: it changes nothing)."""
+        with self.lock:
+            return self._diagnostics()
+
+    def _diagnostics(self) -> DiagnosticArray:
         now = self.get_clock().now()
         plan, c = self._plan, self._plan.config
         hw = self.get_fully_qualified_name()
@@ -541,12 +714,13 @@ class ShaperNode(Node):
              "delay_s": float(np.dot(plan.taps.values, plan.taps.times)),
              "insensitivity": report.get("insensitivity"), "vtol": float(c["vtol"]),
              "rate_hz": float(c["rate_hz"]), "nonzero_taps": len(plan.effective.indices),
+             "tick_source": self.tick_source,
              "tick_overruns": self.overruns, "ticks": self.ticks,
              "ticks_skipped": self.schedule.skipped,
              "clock_resets": self.schedule.clock_resets,
              "retuning_segments": frozen, "modes_received": self.modes_received,
              "modes_rejected": self.modes_rejected, "modes_applied": self.modes_applied,
-             "modes_superseded": self._retuner.superseded})]
+             "modes_superseded": self.modes_superseded})]
         for s in self.streams:
             age = s.input.age_s(now.nanoseconds)
             level, message = "ok", "shaping"
