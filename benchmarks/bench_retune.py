@@ -174,8 +174,11 @@ def _node_role(seconds: float) -> dict:
     def outputs():
         return sum(s.published for s in node.streams)
 
+    # the window starts once the warm-up is over and the node publishes
+    # (discovery of the driver may take longer than the warm-up)
     end = time.monotonic() + WARMUP_S
-    while time.monotonic() < end:
+    limit = end + 30.0
+    while time.monotonic() < end or (outputs() == 0 and time.monotonic() < limit):
         ex.spin_once(timeout_sec=0.01)
     n0, a0, c0, w0 = outputs(), node.modes_applied, time.process_time(), time.monotonic()
     end = w0 + seconds

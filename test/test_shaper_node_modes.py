@@ -187,7 +187,7 @@ def test_on_the_tick_thread_modes_messages_are_taken_at_the_ticks(ros):
 
 
 def test_cheap_retunes_are_made_on_the_tick_thread_after_the_first_of_their_kind(ros):
-    """At 50 Hz an omega-only retune fits in half a period.  The first retune
+    """At 50 Hz an omega-only retune fits in three quarters of a period.  The first retune
     designs (a damping ratio not designed yet) and the second is the first
     rescale: both of kinds whose cost is not known yet, made on the
     retuner's thread; the next ones after a tick on the tick thread.  Either

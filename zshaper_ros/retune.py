@@ -59,6 +59,8 @@ __all__ = ["Retuner", "BackgroundRetuner", "Outcome", "DesignCache", "Family", "
 MAX_MODES = 16
 #: Farthest damping ratio a continuation starts from.
 CONTINUATION_REACH = 0.05
+#: Longest rest of the retuner's thread between two retunes (s).
+_MAX_REST_S = 0.05
 #: Newton evaluations a continuation may use.
 CONTINUATION_BUDGET = 12
 
@@ -333,7 +335,11 @@ class BackgroundRetuner:
 
     Newest wins: modes submitted while earlier ones wait are replaced
     (counted in :attr:`superseded`), so the thread always works on the
-    latest and its cost is bounded however fast modes arrive.
+    latest and its cost is bounded however fast modes arrive: when a request
+    is already waiting as a retune ends, the thread rests as long as that
+    retune took (at most 50 ms) before it takes the newest, so it never
+    holds the interpreter more than half the time from the caller's
+    deadlines.
     :meth:`reset` (a new family, or modes that no longer apply) discards
     what is waiting or in flight.  The thread starts with the first
     :meth:`submit`."""
@@ -465,7 +471,9 @@ class BackgroundRetuner:
                 self._busy = True
             if retuner is None or retuner.family != family:
                 retuner = Retuner(family, self._cache)
+            started = time.monotonic()
             outcome = self._timed(retuner, family, modes)
+            took = time.monotonic() - started
             with self._cond:
                 self._busy = False
                 if generation == self._generation:
@@ -475,3 +483,9 @@ class BackgroundRetuner:
                     self._done.append((generation, outcome))
                     del self._done[:-64]
                 self._cond.notify_all()
+                # modes arriving faster than they are designed: rest as long
+                # as the retune took before the next (the newest by then), so
+                # the thread takes at most half of the interpreter from the
+                # ticks however fast modes come (a lone request waits for nothing)
+                if self._request is not None:
+                    self._cond.wait_for(lambda: self._stop, timeout=min(took, _MAX_REST_S))

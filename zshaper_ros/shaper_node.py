@@ -44,7 +44,7 @@ message first, cheaply for modes that change a little
 in at the next tick after it is ready, so a message never delays a tick.
 On the tick thread the messages are taken at the ticks (no executor
 wake-up), and a retune whose kind (mode count, designs already made) last
-cost at most half a period is made on the tick thread after the tick's
+cost at most three quarters of a period is made on the tick thread after the tick's
 outputs; the others, and every retune under a timer, on the retuner's
 thread.  Until the first message, and
 after a change of ``omega_n``, ``zeta``, ``extra_omega_n`` or ``extra_zeta``,
@@ -138,7 +138,7 @@ _SWITCH_INTERVAL_S = 1e-4
 
 #: A retune is made on the tick thread, after a tick, when one of its kind
 #: took at most this share of a period (else on the retuner's thread).
-_INLINE_SHARE = 0.5
+_INLINE_SHARE = 0.75
 
 #: Parameters whose change makes the parameters the design again.
 MODE_PARAMETERS = ("omega_n", "zeta", "extra_omega_n", "extra_zeta")
@@ -524,9 +524,10 @@ class ShaperNode(Node):
 
     def _retune_waiting(self) -> None:
         """After a tick's outputs (tick thread): retune to the newest modes
-        taken, here if one of its kind fitted in :data:`_INLINE_SHARE` of a
-        period and the retuner's thread is idle, else on that thread; either
-        is switched in at the next tick."""
+        taken, here if one of its kind last took at most
+        :data:`_INLINE_SHARE` of a period and the retuner's thread idles
+        (cheap retunes do not compete with the ticks for the interpreter),
+        else on that thread; either is switched in at the next tick."""
         modes, self._modes_waiting = self._modes_waiting, None
         if modes is None:
             return
