@@ -133,8 +133,14 @@ from .trajectory import TrajectoryError, TrajectoryShaper
 
 __all__ = ["ShaperNode", "MODE_PARAMETERS", "main"]
 
-#: How soon a thread holding the interpreter is asked to let the tick thread run (s).
-_SWITCH_INTERVAL_S = 1e-4
+
+
+def _quarter_tick_switching(rate_hz: float) -> None:
+    """A thread waiting for the interpreter (the one that ticks) gets it
+    within a quarter tick (at least 0.1 ms; the default is 5 ms) whatever
+    another is doing (decoding an input, designing); it only matters while
+    two threads want to run."""
+    sys.setswitchinterval(min(sys.getswitchinterval(), max(1e-4, 0.25 / float(rate_hz))))
 
 #: A retune is made on the tick thread, after a tick, when one of its kind
 #: took at most this share of a period (else on the retuner's thread).
@@ -506,10 +512,8 @@ class ShaperNode(Node):
             self._superseded_here += self._modes_waiting is not None
             self._modes_waiting = modes
             return
-        # ticks from the executor: the preparing thread must not hold the
-        # interpreter for a whole tick: switch at least four times a tick
-        rate = float(self._plan.config["rate_hz"])
-        sys.setswitchinterval(min(sys.getswitchinterval(), max(1e-4, 0.25 / rate)))
+        # ticks from the executor: the preparing thread must not hold it
+        _quarter_tick_switching(self._plan.config["rate_hz"])
         self._retuner.submit(modes)
 
     def _take_modes(self) -> None:
@@ -624,14 +628,10 @@ class ShaperNode(Node):
                 self._thread = None
             self._timer = self.create_timer(1.0 / rate, self._locked_tick)
             return
+        _quarter_tick_switching(rate)
         if self._thread is not None:
             self._thread.set_rate(rate)
             return
-        # the tick thread must get the interpreter within a small fraction of
-        # a tick whatever the executor's thread is doing (decoding an input,
-        # a re-design): ask the thread holding it to let go after 0.1 ms (the
-        # default is 5 ms; it only matters while both threads want to run)
-        sys.setswitchinterval(min(sys.getswitchinterval(), _SWITCH_INTERVAL_S))
         self._thread = TickThread(self._thread_tick, rate, name=f"{self.get_name()}-tick",
                                   on_error=self._tick_failed)
         self._thread.start()
