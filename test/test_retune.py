@@ -185,8 +185,15 @@ def test_retune_here_shares_the_designs_and_measures_each_kind():
         with bg._cond:                                     # the thread is busy
             bg._busy = True
         assert bg.retune_here([(5.0 * W, 0.0)]) is None
-        with bg._cond:
+        bg.submit([(4.2 * W, 0.0)])                        # waits for the thread
+        with bg._cond:       # (reentrant) the thread cannot start meanwhile
             bg._busy = False
+            before = bg.superseded
+            # the caller takes over: the waiting modes are older than its own
+            here = bg.retune_here([(5.5 * W, 0.0)])
+            assert bg.superseded == before + 1
+        assert here is not None and here.modes == ((5.5 * W, 0.0),)
+        assert bg.wait_idle() and bg.poll() == []
     finally:
         bg.close()
 

@@ -391,12 +391,16 @@ class BackgroundRetuner:
 
     def retune_here(self, modes: Sequence[tuple[float, float]]) -> Outcome | None:
         """The retune of ``modes`` on the caller's thread, sharing the
-        thread's designs; None (nothing done) unless :meth:`idle`.  What
-        waits or runs on the thread is not affected by it, and it is not
-        returned by :meth:`poll`."""
+        thread's designs; None (nothing done) while the thread runs a
+        retune.  Modes waiting for the thread are older: they are dropped
+        (counted in :attr:`superseded`).  The outcome is returned here, not
+        by :meth:`poll`."""
         with self._cond:
-            if self._request is not None or self._busy:
+            if self._busy:
                 return None
+            if self._request is not None:   # older than these: superseded
+                self._request = None
+                self.superseded += 1
             family = self._family
             if self._here is None or self._here.family != family:
                 self._here = Retuner(family, self._cache)

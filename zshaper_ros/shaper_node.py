@@ -529,9 +529,10 @@ class ShaperNode(Node):
     def _retune_waiting(self) -> None:
         """After a tick's outputs (tick thread): retune to the newest modes
         taken, here if one of its kind last took at most
-        :data:`_INLINE_SHARE` of a period and the retuner's thread idles
-        (cheap retunes do not compete with the ticks for the interpreter),
-        else on that thread; either is switched in at the next tick."""
+        :data:`_INLINE_SHARE` of a period and the retuner's thread is not
+        running one (what waits for it is older: dropped), so cheap retunes
+        do not compete with the ticks for the interpreter; else on that
+        thread.  Either is switched in at the next tick."""
         modes, self._modes_waiting = self._modes_waiting, None
         if modes is None:
             return
