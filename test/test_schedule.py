@@ -5,7 +5,8 @@ import time
 
 import pytest
 
-from zshaper_ros.schedule import InputWatch, LockstepWatchdog, TickSchedule, TickThread
+from zshaper_ros.schedule import (InputWatch, LockstepWatchdog, TickSchedule, TickThread,
+                                  next_deadline)
 
 RATE = 500.0
 P = 2_000_000  # one period, ns
@@ -177,9 +178,19 @@ def test_tick_thread_calls_with_how_late_it_is_and_stops():
     t.stop()                          # stopping twice is harmless
 
 
-def test_tick_thread_deadlines_are_absolute_and_a_stall_skips_to_the_next():
-    """A call that stalls three periods: the next one comes at the next
-    deadline still ahead (late by less than a period), not three at once."""
+def test_deadlines_are_absolute_and_a_stall_skips_to_the_next_one_ahead():
+    period = 1_000_000
+    # on time, or late by less than a period: the next deadline, nothing passed over
+    assert next_deadline(5 * period, period, 5 * period + 10) == (6 * period, 0)
+    assert next_deadline(5 * period, period, 6 * period - 1) == (6 * period, 0)
+    # a call that ended exactly on, or after, the next deadline: the one after it
+    assert next_deadline(5 * period, period, 6 * period) == (7 * period, 1)
+    assert next_deadline(5 * period, period, 8 * period + 500) == (9 * period, 3)
+
+
+def test_tick_thread_counts_a_stall():
+    """A call that stalls three and a half periods passes over deadlines:
+    counted, and the ticks go on."""
     period_ns = 10_000_000
     stalled = []
 
@@ -189,10 +200,7 @@ def test_tick_thread_deadlines_are_absolute_and_a_stall_skips_to_the_next():
             time.sleep(3.5 * period_ns * 1e-9)
     t, seen = _calls(3, rate=1e9 / period_ns, tick=tick)
     t.stop()
-    assert t.late >= 1                # the stall was seen
-    # the call after the stall waited for its own deadline: much less late
-    # than the stall itself (a loaded machine may add a little)
-    assert seen[1] < 3 * period_ns
+    assert t.late >= 1
 
 
 def test_tick_thread_exceptions_go_to_on_error_and_ticks_go_on():

@@ -1,5 +1,5 @@
 """The shaper node's ``modes`` topic in-process, over real topics, ticked by
-a test-published /clock.  Expectations from first principles: the outputs
+a test-published /clock (the last tests: by its tick thread).  Expectations from first principles: the outputs
 are the superposition of plain numpy convolutions (test_stream's reference)
 with the taps the node reports on ``~/describe`` for each retune; the taps
 of a scheduled design are those realize() makes for those modes."""
@@ -10,7 +10,9 @@ import pytest
 from std_msgs.msg import Float64MultiArray
 
 from zshaper_ros.ros_common import reliable_qos
-from test_shaper_node import RATE, Rig, arr, data, ros, step_ramp  # noqa: F401 (ros, a fixture)
+from rclpy.parameter import Parameter
+from test_shaper_node import (RATE, Rig, _system_time_node, arr, data, ros,  # noqa: F401
+                              step_ramp)                    # (ros: the module's fixture)
 from test_stream import superposed
 from zshaper_ros.design import design_modes
 from zshaper_ros.realize import realize
@@ -156,8 +158,6 @@ def test_on_the_tick_thread_modes_messages_are_taken_at_the_ticks(ros):
     executors leave the subscription out of their wait sets): good ones are
     applied, a bad one is rejected with its reason, and after use_sim_time
     the executor takes them again."""
-    from rclpy.parameter import Parameter
-    from test_shaper_node import _system_time_node
     node = _system_time_node(ros, "/m_thread")
     try:
         assert node.tick_source == "thread" and node._modes_group.by_ticks
@@ -192,7 +192,6 @@ def test_cheap_retunes_are_made_on_the_tick_thread_after_the_first_of_their_kind
     rescale: both of kinds whose cost is not known yet, made on the
     retuner's thread; the next ones after a tick on the tick thread.  Either
     gives the taps realize() makes for those modes."""
-    from test_shaper_node import _system_time_node
     node = _system_time_node(ros, "/m_inline", rate_hz=50.0)
     try:
         pub = ros.node.create_publisher(Float64MultiArray, node.modes_sub.topic_name,

@@ -31,7 +31,7 @@ import threading
 import time
 from typing import Callable, Optional
 
-__all__ = ["TickSchedule", "TickThread", "InputWatch", "LockstepWatchdog"]
+__all__ = ["TickSchedule", "TickThread", "next_deadline", "InputWatch", "LockstepWatchdog"]
 
 
 class TickSchedule:
@@ -95,6 +95,17 @@ class TickSchedule:
         first = n - published + 1
         return [(k - published + 1 if j == first else 1, self.stamp_ns(j))
                 for j in range(first, n + 1)]
+
+
+def next_deadline(deadline: int, period: int, now: int) -> tuple[int, int]:
+    """The deadline after ``deadline`` still ahead of ``now`` (all in ns) and
+    how many deadlines were passed over to reach it (0: the next one is
+    still to come)."""
+    deadline += period
+    if now < deadline:
+        return deadline, 0
+    skipped = (now - deadline) // period + 1
+    return deadline + skipped * period, skipped
 
 
 class TickThread:
@@ -168,12 +179,8 @@ class TickThread:
             except BaseException as exc:  # noqa: BLE001 - the ticks must go on
                 if self._on_error is not None:
                     self._on_error(exc)
-            now = time.monotonic_ns()
-            deadline += period
-            if now >= deadline:     # a stall: the next deadline still to come
-                behind = (now - deadline) // period + 1
-                self.late += 1
-                deadline += behind * period
+            deadline, skipped = next_deadline(deadline, period, time.monotonic_ns())
+            self.late += skipped > 0
 
 
 class InputWatch:

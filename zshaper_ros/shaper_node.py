@@ -28,7 +28,7 @@ Setting any design parameter plans the new design
 set succeeded, switches every stream to it bumplessly
 (:meth:`zshaper_ros.stream.ShaperStream.retune`), also while the input
 moves; ``set_parameters_atomically`` with several values is one re-design.
-A change of ``rate_hz`` restarts the timer at the new rate and retunes to
+A change of ``rate_hz`` restarts the ticks at the new rate and retunes to
 the taps at that rate the same way (the superposition holds tick by tick).
 An invalid value or combination (out of range, extra arrays of different
 lengths, a rate too low for the design as :func:`zshaper_ros.realize.realize`
@@ -44,9 +44,9 @@ message first, cheaply for modes that change a little
 in at the next tick after it is ready, so a message never delays a tick.
 On the tick thread the messages are taken at the ticks (no executor
 wake-up), and a retune whose kind (mode count, designs already made) last
-cost at most three quarters of a period is made on the tick thread after the tick's
-outputs; the others, and every retune under a timer, on the retuner's
-thread.  Until the first message, and
+cost at most three quarters of a period is made on the tick thread after
+the tick's outputs; the others, and every retune under a timer, on the
+retuner's thread.  Until the first message, and
 after a change of ``omega_n``, ``zeta``, ``extra_omega_n`` or ``extra_zeta``,
 the parameters are the design; a change of the other design parameters while
 modes are scheduled re-designs the scheduled modes with them (refused, with
@@ -134,13 +134,13 @@ from .trajectory import TrajectoryError, TrajectoryShaper
 __all__ = ["ShaperNode", "MODE_PARAMETERS", "main"]
 
 
-
 def _quarter_tick_switching(rate_hz: float) -> None:
     """A thread waiting for the interpreter (the one that ticks) gets it
     within a quarter tick (at least 0.1 ms; the default is 5 ms) whatever
     another is doing (decoding an input, designing); it only matters while
     two threads want to run."""
     sys.setswitchinterval(min(sys.getswitchinterval(), max(1e-4, 0.25 / float(rate_hz))))
+
 
 #: A retune is made on the tick thread, after a tick, when one of its kind
 #: took at most this share of a period (else on the retuner's thread).
