@@ -133,7 +133,7 @@ class TickThread:
         self._generation = 0
         self._period_ns = 0
         self.set_rate(rate_hz)
-        #: wake-ups more than a period after their deadline
+        #: calls that ended past the next deadline (deadlines passed over)
         self.late = 0
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
 
@@ -180,7 +180,7 @@ class TickThread:
                 if self._on_error is not None:
                     self._on_error(exc)
             deadline, skipped = next_deadline(deadline, period, time.monotonic_ns())
-            self.late += skipped > 0
+            self.late += int(skipped > 0)
 
 
 class InputWatch:
