@@ -7,8 +7,9 @@ One node runs per child process (``python -m benchmarks._ros --role ...``),
 one after the other, under the driver's ROS_DOMAIN_ID.  A child spins its
 node with the executor asked for (``single``: rclpy's
 SingleThreadedExecutor, what ``rclpy.spin`` uses; ``events``: the
-EventsExecutor, experimental in Jazzy) in ``spin_until_future_complete``; timers mark the end of the warm-up (it prints ``START``) and of the
-measured window (it prints one JSON line: CPU seconds from
+EventsExecutor, experimental in Jazzy) in ``spin_until_future_complete``;
+a thread of its own marks the end of the warm-up (it prints ``START``) and of
+the measured window (it prints one JSON line: CPU seconds from
 ``time.process_time``, wall seconds, messages published).
 """
 from __future__ import annotations
@@ -129,48 +130,46 @@ def child(argv=None) -> int:
         ex = make_executor(a.executor)
     ex.add_node(node)
     marks = {}
-    prof = None
 
     def mark(name):
         marks[name] = (count(), time.process_time(), time.monotonic())
 
-    def start():
-        nonlocal prof
+    from rclpy.task import Future
+    started, done = Future(), Future()
+
+    def window():
+        # the window starts once the warm-up is over and the node publishes
+        # (discovery of the driver can take longer than the warm-up); this
+        # thread sleeps through the window, so measuring wakes the node's
+        # executor never (a timer would, and compete with the ticks)
+        t_begin = time.monotonic()
+        while time.monotonic() - t_begin < a.warmup or count() == 0:
+            time.sleep(0.02)
+            if time.monotonic() - t_begin > a.warmup + 60.0:
+                return
         mark("start")
         print("START", flush=True)
-        if a.profile:
-            import cProfile
-            prof = cProfile.Profile()
-            prof.enable()
-
-    def stop():
+        started.set_result(True)
+        time.sleep(a.seconds)
         mark("end")
-        if prof is not None:
-            prof.disable()
-            prof.dump_stats(a.profile)
         done.set_result(True)
 
-    from rclpy.task import Future
-    done = Future()
-    # timers on the node's own (system) clock: the EventsExecutor runs those;
+    threading.Thread(target=window, daemon=True).start()
+    limit = time.monotonic() + a.warmup + a.seconds + 60.0
+    prof = None
     # spin_until_future_complete is given a timeout (without one the
     # EventsExecutor of Jazzy's wheels did not return)
-    # the window starts once the warm-up is over and the node publishes
-    # (discovery of the driver can take longer than the warm-up)
-    t_begin = time.monotonic()
-
-    def poll():
-        now = time.monotonic()
-        if "start" not in marks:
-            if now - t_begin >= a.warmup and count() > 0:
-                start()
-        elif "end" not in marks and now - marks["start"][2] >= a.seconds:
-            stop()
-            poller.cancel()
-    poller = node.create_timer(0.02, poll)
-    limit = time.monotonic() + a.warmup + a.seconds + 60.0
+    while not started.done() and time.monotonic() < limit:
+        ex.spin_until_future_complete(started, timeout_sec=1.0)
+    if a.profile:
+        import cProfile
+        prof = cProfile.Profile()   # the executor's thread (the tick thread is not seen)
+        prof.enable()
     while not done.done() and time.monotonic() < limit:
         ex.spin_until_future_complete(done, timeout_sec=1.0)
+    if prof is not None:
+        prof.disable()
+        prof.dump_stats(a.profile)
     if "end" not in marks:
         raise SystemExit("the executor did not reach the end of the window")
     (n0, c0, w0), (n1, c1, w1) = marks["start"], marks["end"]

@@ -3,7 +3,7 @@ cell over rates x channels x message types, in one run.
 
     .venv/bin/python -m benchmarks node [--quick] [--json FILE]
     .venv/bin/python -m benchmarks.bench_node [--rates 1000] [--channels 64] \
-        [--types Float64MultiArray] [--seconds 3] [--profile DIR]
+        [--types Float64MultiArray] [--seconds 5] [--profile DIR]
 
 (the second form runs chosen cells; both keep DDS on loopback.)
 
@@ -16,13 +16,18 @@ message it receives.  Then, one after the other, each in its own process
   rate (the least a rate-keeping node does), SingleThreadedExecutor;
 * ``shaper``: the shaper node (2-hump EI for 4 Hz) at the rate, same executor;
 * ``shaper events``: the shaper node spun by rclpy's EventsExecutor
-  (experimental in Jazzy; the node's opt-in ``executor: events``).
+  (experimental in Jazzy; the node's opt-in ``executor: events``);
+* ``bare again``: the bare republisher once more, last: how much the same
+  node's figures move between two runs of a cell (the noise floor; a
+  period's p99 over a few seconds is set by a few dozen periods).
 
 Per role: CPU per published message (process CPU time / messages), the rate
 achieved (published / (window x rate)) and the p50 / p99 / max period
 between messages as the driver receives them, each also as a ratio to the
 bare republisher's in the same cell.  Goals: shaper CPU per message <= 1.2x
-bare, p99 period <= bare's; with the EventsExecutor <= 0.7x bare CPU per
+bare, p99 period <= bare's (judged strictly, against the first bare run,
+and against the larger of the two bare runs: no worse than the bare node
+measures in that cell); with the EventsExecutor <= 0.7x bare CPU per
 message.  The machine may be shared and noisy: compare the ratios.
 """
 from __future__ import annotations
@@ -45,7 +50,7 @@ CHANNELS = (1, 8, 64, 256)
 TYPES = ("Float64MultiArray", "JointState")
 INPUT_HZ = 100.0
 ROLES = (("bare", "bare", "single"), ("shaper", "shaper", "single"),
-         ("shaper events", "shaper", "events"))
+         ("shaper events", "shaper", "events"), ("bare again", "bare", "single"))
 GOAL_CPU, GOAL_EVENTS_CPU = 1.2, 0.7
 
 
@@ -111,13 +116,24 @@ def summarize(cells: list[dict]) -> dict:
     def worst(role, key):
         v = [c["roles"][role]["ratio"][key] for c in cells if role in c["roles"]]
         return max(v) if v else float("nan")
+    def within_bare(role):
+        # p99 at most the larger of the two bare runs' in the same cell
+        v = [c["roles"][role]["period_ms"]["p99"] / max(
+            c["roles"][b]["period_ms"]["p99"] for b in ("bare", "bare again")
+            if b in c["roles"]) for c in cells if role in c["roles"]]
+        return max(v) if v else float("nan")
+
     s = {"shaper_cpu_ratio_max": worst("shaper", "cpu_per_msg"),
          "shaper_p99_ratio_max": worst("shaper", "p99"),
+         "shaper_p99_to_either_bare_max": within_bare("shaper"),
          "events_cpu_ratio_max": worst("shaper events", "cpu_per_msg"),
-         "events_p99_ratio_max": worst("shaper events", "p99")}
+         "events_p99_ratio_max": worst("shaper events", "p99"),
+         "bare_again_p99_ratio_max": worst("bare again", "p99"),
+         "bare_again_cpu_ratio_max": worst("bare again", "cpu_per_msg")}
     s["goals"] = {
         "shaper_cpu_le_1.2": s["shaper_cpu_ratio_max"] <= GOAL_CPU,
         "shaper_p99_le_bare": s["shaper_p99_ratio_max"] <= 1.0,
+        "shaper_p99_le_either_bare": s["shaper_p99_to_either_bare_max"] <= 1.0,
         "events_cpu_le_0.7": s["events_cpu_ratio_max"] <= GOAL_EVENTS_CPU,
     }
     return s
@@ -130,7 +146,7 @@ def run(quick: bool = False, rates=None, channels=None, types=None, seconds=None
     rates = rates or ((250.0,) if quick else RATES)
     channels = channels or ((1,) if quick else CHANNELS)
     types = types or (("Float64MultiArray",) if quick else TYPES)
-    seconds = seconds or (0.5 if quick else 3.0)
+    seconds = seconds or (0.5 if quick else 5.0)
     warmup = warmup or (0.5 if quick else 1.0)
     print(f"input at {INPUT_HZ:g} Hz; {seconds:g} s measured per node after {warmup:g} s of "
           "warm-up; ratios to the bare republisher in the same cell")
@@ -148,8 +164,11 @@ def run(quick: bool = False, rates=None, channels=None, types=None, seconds=None
     print("-" * len(HEADER))
     print(f"worst over the grid: shaper CPU/msg {summary['shaper_cpu_ratio_max']:.2f}x bare "
           f"(goal <= {GOAL_CPU}), shaper p99 period {summary['shaper_p99_ratio_max']:.2f}x bare "
-          f"(goal <= 1); EventsExecutor CPU/msg {summary['events_cpu_ratio_max']:.2f}x bare "
-          f"(goal <= {GOAL_EVENTS_CPU})")
+          f"(goal <= 1; {summary['shaper_p99_to_either_bare_max']:.2f}x the larger of the two "
+          f"bare runs'); EventsExecutor CPU/msg {summary['events_cpu_ratio_max']:.2f}x bare "
+          f"(goal <= {GOAL_EVENTS_CPU}); the bare node run again: p99 up to "
+          f"{summary['bare_again_p99_ratio_max']:.2f}x, CPU/msg up to "
+          f"{summary['bare_again_cpu_ratio_max']:.2f}x its first run")
     return {"cells": cells, "summary": summary, "seconds": seconds, "warmup": warmup,
             "input_hz": INPUT_HZ}
 

@@ -147,11 +147,11 @@ def test_box_profile_is_the_convolution():
 
 def test_node_grid_quick_cell(tmp_path):
     """One tiny cell of the node grid (bare, shaper, shaper on the
-    EventsExecutor, each its own process): the JSON has every role with its
+    EventsExecutor, bare again, each its own process): the JSON has every role with its
     measures and ratios (values not asserted: timing is the benchmark's)."""
     data, _ = run_benchmarks(tmp_path, "node", timeout=240)
     (cell,) = data["cells"]
-    assert set(cell["roles"]) == {"bare", "shaper", "shaper events"}
+    assert set(cell["roles"]) == {"bare", "shaper", "shaper events", "bare again"}
     for role in cell["roles"].values():
         assert role["published"] > 0
         for key in ("cpu_per_msg_us", "achieved", "period_ms", "ratio"):
@@ -159,7 +159,7 @@ def test_node_grid_quick_cell(tmp_path):
         assert set(role["ratio"]) == {"cpu_per_msg", "achieved", "p50", "p99", "max"}
     assert cell["roles"]["bare"]["ratio"]["cpu_per_msg"] == 1.0
     assert set(data["summary"]["goals"]) == {"shaper_cpu_le_1.2", "shaper_p99_le_bare",
-                                             "events_cpu_le_0.7"}
+                                             "shaper_p99_le_either_bare", "events_cpu_le_0.7"}
 
 
 def test_shaper_executable_on_the_events_executor():

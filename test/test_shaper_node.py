@@ -608,6 +608,37 @@ def test_tick_thread_output_is_the_fir_sample_for_sample(ros):
         ros.remove(node)
 
 
+def test_tick_thread_takes_inputs_and_still_warns_of_an_incompatible_publisher(ros):
+    """On the tick thread the inputs are taken at the ticks: the executors'
+    wait sets leave the input subscription and its QoS events out, and the
+    events are still handled: a best-effort publisher on the (reliable)
+    input gets rclpy's incompatible-QoS warning on /rosout."""
+    from rcl_interfaces.msg import Log
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    node = _system_time_node(ros, "/t_events")
+    try:
+        stream = node.streams[0]
+        assert node.tick_source == "thread"
+        assert not node._ticks_group.can_execute(stream.sub)
+        assert all(not node._ticks_group.can_execute(h) for h in stream.sub.event_handlers)
+        logs = Collector(ros, Log, "/rosout", depth=100)
+        ros.spin_for(0.2)
+        ros.node.create_publisher(Float64MultiArray, stream.sub.topic_name,
+                                  QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+        ros.spin_until(lambda: any("incompatible QoS" in m.msg and m.name.endswith("zshaper")
+                                   for m in logs.messages), timeout=10.0,
+                       what="the incompatible-QoS warning")
+        # a reliable publisher's inputs are taken at the ticks
+        pub = ros.node.create_publisher(Float64MultiArray, stream.sub.topic_name,
+                                        reliable_qos(TEST_DEPTH))
+        ros.wait_for_subscribers(pub)
+        pub.publish(arr([2.0]))
+        ros.spin_until(lambda: stream.received == 1 and stream.published > 0,
+                       what="the input taken at a tick")
+    finally:
+        ros.remove(node)
+
+
 def test_sim_time_or_tick_thread_false_tick_from_a_timer(ros):
     """use_sim_time (also set later) and tick_thread false tick from a timer
     on the node clock: with /clock stopped, nothing ticks."""

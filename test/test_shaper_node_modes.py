@@ -160,8 +160,8 @@ def test_on_the_tick_thread_modes_messages_are_taken_at_the_ticks(ros):
     the executor takes them again."""
     node = _system_time_node(ros, "/m_thread")
     try:
-        assert node.tick_source == "thread" and node._modes_group.by_ticks
-        assert not node._modes_group.can_execute(node.modes_sub)
+        assert node.tick_source == "thread" and node._ticks_group.by_ticks
+        assert not node._ticks_group.can_execute(node.modes_sub)
         pub = ros.node.create_publisher(Float64MultiArray, node.modes_sub.topic_name,
                                         reliable_qos())
         ros.wait_for_subscribers(pub)
@@ -177,7 +177,7 @@ def test_on_the_tick_thread_modes_messages_are_taken_at_the_ticks(ros):
         ros.spin_until(lambda: node.modes_rejected >= 1, what="modes rejected")
         assert "pairs" in node._modes_report()["modes_topic"]["last_rejection"]
         node.set_parameters([Parameter("use_sim_time", value=True)])
-        assert node.tick_source == "timer" and not node._modes_group.by_ticks
+        assert node.tick_source == "timer" and not node._ticks_group.by_ticks
         received = node.modes_received
         pub.publish(Float64MultiArray(data=[W * 5.5, 0.0]))
         ros.spin_until(lambda: node.modes_received > received,

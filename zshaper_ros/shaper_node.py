@@ -60,7 +60,10 @@ Timing: ticks at ``rate_hz`` come from a thread of the node's own
 (:class:`zshaper_ros.schedule.TickThread`, read-only ``tick_thread``, the
 default), which sleeps to absolute deadlines on the steady clock, so a tick
 costs no wake-up of the executor and keeps its period whatever else the
-node does (inputs, services, a re-design); the streams, the design in force
+node does (services, a re-design); it also takes the inputs and the
+``modes`` messages waiting, at each tick before the outputs (their
+subscriptions stay out of the executor's wait sets meanwhile, and a
+one-second timer handles their QoS events); the streams, the design in force
 and the schedule are shared with the executor's callbacks under one lock.
 With ``tick_thread`` false, or under ``use_sim_time`` (also when it is set
 later), a timer at ``rate_hz`` on the node clock ticks instead, on the
@@ -103,6 +106,7 @@ never reaches the output.
 """
 from __future__ import annotations
 
+import contextlib
 import sys
 import threading
 from typing import Optional
@@ -113,7 +117,6 @@ from rclpy.callback_groups import CallbackGroup
 from rclpy.clock import JumpThreshold
 from rclpy.duration import Duration
 from rclpy.node import Node
-from rclpy.subscription import Subscription
 
 from diagnostic_msgs.msg import DiagnosticArray
 from std_msgs.msg import Float64MultiArray, Header
@@ -165,27 +168,64 @@ _TABLE = table_by_name(SHAPER)
 
 
 class _TakenAtTicks(CallbackGroup):
-    """The group of the ``modes`` subscription: while :attr:`by_ticks`, the
-    executors leave the subscription out of their wait sets (its QoS events
-    stay in) and the tick thread takes its messages at each tick instead,
-    so a modes message on every tick costs no executor wake-up; otherwise
-    its callback runs on the executor like any other (a reentrant group).
+    """The group of the subscriptions read at the ticks (the setpoint
+    streams' inputs and ``modes``): while :attr:`by_ticks`, the executors
+    leave these subscriptions out of their wait sets and the tick thread
+    takes their messages at each tick instead, so an input costs no
+    executor wake-up and no tick waits for the interpreter while the
+    executor's thread decodes one; otherwise their callbacks run on the
+    executor like any other (a reentrant group).
+
+    Their QoS event handlers (an incompatible publisher) are left out too:
+    while a subscription holds a message not yet taken, the middleware
+    reports its events' wait as done at once, so the executor would spin
+    through empty waits until the next tick.  :func:`_poll_events` runs them
+    instead, from a timer of the executor (the node's diagnostics).
     rclpy's EventsExecutor does not ask callback groups: it takes what
     arrives itself, and the tick thread takes what it left (each message is
-    taken once; the callback takes the node's lock)."""
+    taken once; the callbacks take the node's lock)."""
 
     def __init__(self) -> None:
         super().__init__()
         self.by_ticks = False
 
     def can_execute(self, entity) -> bool:
-        return not (self.by_ticks and isinstance(entity, Subscription))
+        return not self.by_ticks
 
     def beginning_execution(self, entity) -> bool:
         return self.can_execute(entity)
 
     def ending_execution(self, entity) -> None:
         pass
+
+
+def _asks_groups(executor) -> bool:
+    """Whether ``executor`` builds wait sets from the callback groups
+    (rclpy's Python executors; not the EventsExecutor, which is C++)."""
+    from rclpy.executors import Executor
+    return isinstance(executor, Executor)
+
+
+def _poll_events(handlers, context) -> None:
+    """Run the callbacks of the QoS event handlers in ``handlers`` that have
+    an event (a wait set of their own, no waiting): what an executor does
+    for them while their group keeps them out of its wait sets."""
+    if not handlers:
+        return
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+    with context.handle, contextlib.ExitStack() as held:
+        for h in handlers:
+            held.enter_context(h)
+        wait_set = _rclpy.WaitSet(0, 0, 0, 0, 0, len(handlers), context.handle)
+        wait_set.clear_entities()
+        for h in handlers:
+            h.add_to_wait_set(wait_set)
+        wait_set.wait(0)
+        ready = [h for h in handlers if h.is_ready(wait_set)]
+        taken = [(h, h.take_data()) for h in ready]
+    for h, data in taken:
+        if data:
+            h.callback(data)
 
 
 class _StreamBase:
@@ -221,18 +261,40 @@ class _Stream(_StreamBase):
         self.core = ShaperStream(taps)
         cls = self.adapter.msg_class
         self.pub = node.create_publisher(cls, output_topic, qos)
-        self.sub = node.create_subscription(cls, input_topic, self.on_input, qos)
+        self.sub = node.create_subscription(cls, input_topic, self.on_input, qos,
+                                            callback_group=node._ticks_group)
 
-    def on_input(self, msg) -> None:
+    def _decode(self, msg):
+        """``(index, values)`` of a valid input, else None (refused)."""
         try:
-            index, values = self.adapter.decode(msg)
+            return self.adapter.decode(msg)
         except BadMessage as exc:
             self.reject("input", exc)
+            return None
+
+    def on_input(self, msg) -> None:
+        """An executor's callback (ticks from a timer; the EventsExecutor)."""
+        decoded = self._decode(msg)
+        if decoded is None:
             return
         with self.node.lock:
-            self.core.set_input(values, index)
+            self.core.set_input(decoded[1], decoded[0])
         self.received += 1
         self.input.seen(self.node.get_clock().now().nanoseconds)
+
+    def take_inputs(self, now_ns: int) -> None:
+        """Every input waiting, oldest first (the tick thread, lock held)."""
+        sub = self.sub
+        with sub.handle:
+            while True:
+                taken = sub.handle.take_message(sub.msg_type, sub.raw)
+                if taken is None:
+                    return
+                decoded = self._decode(taken[0])
+                if decoded is not None:
+                    self.core.set_input(decoded[1], decoded[0])
+                    self.received += 1
+                    self.input.seen(now_ns)
 
     @property
     def stamped(self) -> bool:
@@ -340,9 +402,12 @@ class ShaperNode(Node):
         self._plan = plan_design(self._params)
         self._pending: Optional[Plan] = None
         qos = rc.reliable_qos(self._params["qos_depth"])
+        self._ticks_group = _TakenAtTicks()
         self.streams = [_make_stream(self, *spec, qos, self._plan.effective)
                         for spec in self._stream_specs()]
         self._any_stamped = any(s.stamped for s in self.streams)
+        #: the streams whose inputs the tick thread takes at each tick
+        self._tick_streams = [s for s in self.streams if isinstance(s, _Stream)]
         self._init_modes(qos)
         self.schedule = TickSchedule(self._plan.config["rate_hz"], self._params["catch_up"])
         self._timer = None
@@ -358,6 +423,9 @@ class ShaperNode(Node):
         self._diag_timer = self.create_timer(self._params["diagnostics_period"],
                                              self.publish_diagnostics,
                                              clock=rc.steady_clock())
+        # the QoS events of the subscriptions taken at the ticks (see _TakenAtTicks)
+        self._events_timer = self.create_timer(1.0, self._on_events_timer,
+                                               clock=rc.steady_clock())
         self.create_service(Trigger, "~/describe", self._on_describe)
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.add_on_set_parameters_callback(self._validate)
@@ -365,6 +433,15 @@ class ShaperNode(Node):
         self.add_post_set_parameters_callback(self._on_sim_time)
         self.get_logger().info(
             f"shaping {len(self.streams)} stream(s) with {self._summary(self._plan)}")
+
+    def _on_events_timer(self) -> None:
+        """The QoS events (an incompatible publisher: a warning) of the
+        subscriptions the tick thread takes, which the executor's wait sets
+        leave out meanwhile (the EventsExecutor keeps them)."""
+        if not (self._ticks_group.by_ticks and _asks_groups(self.executor)):
+            return
+        subs = [s.sub for s in self._tick_streams] + [self.modes_sub]
+        _poll_events([h for sub in subs for h in sub.event_handlers], self.context)
 
     @property
     def overruns(self) -> int:
@@ -473,10 +550,9 @@ class ShaperNode(Node):
         self._superseded_here = 0
         #: retunes made on the tick thread (the others on the retuner's)
         self.modes_retuned_on_tick = 0
-        self._modes_group = _TakenAtTicks()
         self.modes_sub = self.create_subscription(Float64MultiArray, "modes",
                                                   self._on_modes_callback, qos,
-                                                  callback_group=self._modes_group)
+                                                  callback_group=self._ticks_group)
 
     def _scheduled_plan(self, param_plan: Plan, modes) -> Plan:
         shaper, taps = Retuner(_family(param_plan.config)).retune(modes)
@@ -507,7 +583,7 @@ class ShaperNode(Node):
             self._reject_modes(str(exc))
             return
         self.modes_received += 1
-        if self._modes_group.by_ticks:
+        if self._ticks_group.by_ticks:
             # taken at a tick: the newest is retuned after the tick's outputs
             self._superseded_here += self._modes_waiting is not None
             self._modes_waiting = modes
@@ -619,7 +695,7 @@ class ShaperNode(Node):
         if self._timer is not None:
             self.destroy_timer(self._timer)
             self._timer = None
-        self._modes_group.by_ticks = bool(thread)
+        self._ticks_group.by_ticks = bool(thread)
         if not thread:
             if self._modes_waiting is not None:   # taken by the thread, not yet retuned
                 self._retuner.submit(self._modes_waiting)
@@ -653,11 +729,14 @@ class ShaperNode(Node):
             self._on_tick(late_ns)
 
     def _on_tick(self, late_ns: int = 0) -> None:
-        if self._modes_group.by_ticks:
+        now_ns = self.get_clock().now().nanoseconds
+        if self._ticks_group.by_ticks:
+            for s in self._tick_streams:
+                s.take_inputs(now_ns)
             self._take_modes()
         self._take_scheduled()
         resets = self.schedule.clock_resets
-        now_ns = self.get_clock().now().nanoseconds - late_ns
+        now_ns -= late_ns
         ticks = self.schedule.on_time(now_ns)
         if self.schedule.clock_resets != resets:
             for s in self.streams:
