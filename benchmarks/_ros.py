@@ -148,6 +148,9 @@ def child(argv=None) -> int:
             if time.monotonic() - t_begin > a.warmup + 60.0:
                 return
         mark("start")
+        thread = getattr(node, "_thread", None)     # the shaper's tick thread, if it ticks
+        if thread is not None:
+            thread.lateness.clear()
         print("START", flush=True)
         started.set_result(True)
         time.sleep(a.seconds)
@@ -173,7 +176,11 @@ def child(argv=None) -> int:
     if "end" not in marks:
         raise SystemExit("the executor did not reach the end of the window")
     (n0, c0, w0), (n1, c1, w1) = marks["start"], marks["end"]
-    print(json.dumps({"cpu_s": c1 - c0, "wall_s": w1 - w0, "published": n1 - n0}),
+    res = {"cpu_s": c1 - c0, "wall_s": w1 - w0, "published": n1 - n0}
+    if hasattr(node, "tick_lateness_us"):
+        # how late the tick thread woke after its deadlines over the window
+        res["tick_late_us"] = node.tick_lateness_us()
+    print(json.dumps(res),
           flush=True)
     ex.shutdown()
     node.destroy_node()

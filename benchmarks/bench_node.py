@@ -24,7 +24,10 @@ message it receives.  Then, one after the other, each in its own process
 Per role: CPU per published message (process CPU time / messages), the rate
 achieved (published / (window x rate)) and the p50 / p99 / max period
 between messages as the driver receives them, each also as a ratio to the
-bare republisher's in the same cell.  Goals: shaper CPU per message <= 1.2x
+bare republisher's in the same cell; for the shaper, the p99 of how late its
+tick thread woke after its deadlines ("wake p99": the node's own share of
+the period's jitter, the rest is the operating system, DDS and the
+driver's reception).  Goals: shaper CPU per message <= 1.2x
 bare, p99 period <= bare's (judged strictly, against the first bare run,
 and against the larger of the two bare runs: no worse than the bare node
 measures in that cell); with the EventsExecutor <= 0.7x bare CPU per
@@ -62,7 +65,8 @@ def _role_stats(res: dict, received: list[int], rate: float) -> dict:
             "cpu_per_msg_us": 1e6 * res["cpu_s"] / pub,
             "cpu_percent": 100.0 * res["cpu_s"] / res["wall_s"],
             "achieved": res["published"] / (res["wall_s"] * rate),
-            "period_ms": _common.percentiles(periods_ms)}
+            "period_ms": _common.percentiles(periods_ms),
+            "tick_late_us": res.get("tick_late_us")}
 
 
 def measure_cell(rate: float, channels: int, type_key: str, seconds: float, warmup: float,
@@ -100,7 +104,8 @@ def measure_cell(rate: float, channels: int, type_key: str, seconds: float, warm
 
 
 HEADER = (f"{'rate':>5} {'ch':>4} {'type':<18} {'role':<14} {'CPU/msg us':>10} {'x bare':>7} "
-          f"{'rate %':>7} {'p50 ms':>7} {'p99 ms':>7} {'x bare':>7} {'max ms':>7}")
+          f"{'rate %':>7} {'p50 ms':>7} {'p99 ms':>7} {'x bare':>7} {'max ms':>7} "
+          f"{'wake p99 us':>11}")
 
 
 def print_cell(cell: dict) -> None:
@@ -109,7 +114,12 @@ def print_cell(cell: dict) -> None:
         print(f"{cell['rate_hz']:>5g} {cell['channels']:>4} {cell['type']:<18} {label:<14} "
               f"{s['cpu_per_msg_us']:>10.1f} {r['cpu_per_msg']:>7.2f} "
               f"{100 * s['achieved']:>7.2f} {pm['p50']:>7.3f} {pm['p99']:>7.3f} "
-              f"{r['p99']:>7.2f} {pm['max']:>7.2f}", flush=True)
+              f"{r['p99']:>7.2f} {pm['max']:>7.2f} {_wake(s):>11}", flush=True)
+
+
+def _wake(role: dict) -> str:
+    late = role.get("tick_late_us")
+    return "" if not late or not late.get("calls") else f"{late['p99']:.0f}"
 
 
 def summarize(cells: list[dict]) -> dict:

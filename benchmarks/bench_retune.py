@@ -27,7 +27,9 @@ Cases (each retune goes through :class:`zshaper_ros.retune.Retuner` and
   with a ``modes`` message on every tick (published at 1 kHz by this
   process, the mode gliding 4 -> 6 Hz and back) against the same node
   without them: the node process's CPU time (goal: ratio <= 1.5) and its
-  outputs per second (the output rate kept).  Needs ROS; run it where DDS
+  outputs per second (the output rate kept); and a third run with the same
+  mode (4 Hz) in every message, what receiving and applying a message on
+  every tick costs when no new design is needed.  Needs ROS; run it where DDS
   stays on loopback (``python -m benchmarks retune`` does, or
   ``bash scripts/loopback.sh .venv/bin/python benchmarks/bench_retune.py``).
 
@@ -195,9 +197,10 @@ def _node_role(seconds: float) -> dict:
     return out
 
 
-def _driver(channels: int, stop, send_modes) -> None:
+def _driver(channels: int, stop, send_modes, glide) -> None:
     """Publish 64 channels on ``input`` at 100 Hz and, while ``send_modes`` is
-    set, a mode gliding 4 -> 6 -> 4 Hz on ``modes`` at 1 kHz."""
+    set, a mode on ``modes`` at 1 kHz: gliding 4 -> 6 -> 4 Hz while ``glide``
+    is set, else 4 Hz every time."""
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
@@ -219,7 +222,7 @@ def _driver(channels: int, stop, send_modes) -> None:
     def publish_modes():
         if send_modes.is_set():
             k["modes"] += 1
-            f = 4.0 + 2.0 * abs(math.sin(k["modes"] * 1e-3))
+            f = 4.0 + 2.0 * abs(math.sin(k["modes"] * 1e-3)) if glide.is_set() else 4.0
             modes.publish(Float64MultiArray(data=[f * W, 0.0]))
 
     node.create_timer(0.01, publish_input)
@@ -240,15 +243,20 @@ def through_the_node(quick: bool, channels: int = 64) -> dict:
     import threading
 
     seconds = 3.0 if quick else 10.0
-    stop, send_modes = threading.Event(), threading.Event()
-    driver = threading.Thread(target=_driver, args=(channels, stop, send_modes), daemon=True)
+    stop, send_modes, glide = threading.Event(), threading.Event(), threading.Event()
+    driver = threading.Thread(target=_driver, args=(channels, stop, send_modes, glide),
+                              daemon=True)
     driver.start()
     time.sleep(1.0)
     runs = {}
     try:
-        for label in ("none", "every tick"):
-            if label == "every tick":
+        for label in ("none", "every tick", "same every tick"):
+            if label != "none":
                 send_modes.set()
+            if label == "every tick":
+                glide.set()
+            else:
+                glide.clear()
             out = subprocess.run([sys.executable, __file__, "--role", "node", "--seconds",
                                   str(seconds)], check=True, capture_output=True, text=True,
                                  timeout=seconds + 60).stdout
@@ -262,7 +270,8 @@ def through_the_node(quick: bool, channels: int = 64) -> dict:
     ratio = runs["every tick"]["cpu_s"] / runs["none"]["cpu_s"]
     return {"channels": channels, "seconds": seconds, "runs": list(runs.values()),
             "cpu_ratio": ratio, "goal_ratio": GOALS["cpu_ratio"],
-            "met": bool(ratio <= GOALS["cpu_ratio"])}
+            "met": bool(ratio <= GOALS["cpu_ratio"]),
+            "cpu_ratio_same_modes": runs["same every tick"]["cpu_s"] / runs["none"]["cpu_s"]}
 
 
 def run(quick: bool = False, node: bool = True) -> dict:
@@ -309,7 +318,9 @@ def _print(result: dict) -> None:
                   f"{100 * r['rate_kept']:8.2f}% {r['modes_applied']:8d} "
                   f"{r['on_tick_thread']:8d} {r['superseded']:10d} {r['overruns']:8d}")
         print(f"CPU ratio through the node, modes every tick / none: {n['cpu_ratio']:.2f} "
-              f"(goal <= {n['goal_ratio']:g}: {n['met']})")
+              f"(goal <= {n['goal_ratio']:g}: {n['met']}); the same modes every tick (each "
+              f"message received and applied, its design made once) / none: "
+              f"{n['cpu_ratio_same_modes']:.2f}")
 
 
 def main(argv=None) -> int:

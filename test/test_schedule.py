@@ -5,8 +5,10 @@ import time
 
 import pytest
 
-from zshaper_ros.schedule import (InputWatch, LockstepWatchdog, TickSchedule, TickThread,
-                                  next_deadline)
+import numpy as np
+
+from zshaper_ros.schedule import (LATENESS_KEPT, InputWatch, LockstepWatchdog, TickSchedule,
+                                  TickThread, lateness_us, next_deadline)
 
 RATE = 500.0
 P = 2_000_000  # one period, ns
@@ -176,6 +178,20 @@ def test_tick_thread_calls_with_how_late_it_is_and_stops():
     time.sleep(0.02)
     assert len(seen) == count        # no call after stop()
     t.stop()                          # stopping twice is harmless
+
+
+def test_tick_thread_keeps_the_lateness_it_passed_to_each_call():
+    t, seen = _calls(20)
+    t.stop()
+    assert list(t.lateness) == seen            # the same numbers, in order
+    late = lateness_us(t.lateness)
+    v = np.asarray(seen, float) * 1e-3
+    assert late["calls"] == len(seen)
+    assert late["p50"] == pytest.approx(float(np.percentile(v, 50)))
+    assert late["p99"] == pytest.approx(float(np.percentile(v, 99)))
+    assert late["max"] == pytest.approx(float(v.max()))
+    assert np.isnan(lateness_us(())["p99"]) and lateness_us(())["calls"] == 0
+    assert t.lateness.maxlen == LATENESS_KEPT
 
 
 def test_deadlines_are_absolute_and_a_stall_skips_to_the_next_one_ahead():

@@ -29,9 +29,11 @@ from __future__ import annotations
 import math
 import threading
 import time
+from collections import deque
 from typing import Callable, Optional
 
-__all__ = ["TickSchedule", "TickThread", "next_deadline", "InputWatch", "LockstepWatchdog"]
+__all__ = ["TickSchedule", "TickThread", "next_deadline", "lateness_us", "LATENESS_KEPT",
+           "InputWatch", "LockstepWatchdog"]
 
 
 class TickSchedule:
@@ -108,6 +110,20 @@ def next_deadline(deadline: int, period: int, now: int) -> tuple[int, int]:
     return deadline + skipped * period, skipped
 
 
+#: How many of the latest calls' lateness a :class:`TickThread` keeps.
+LATENESS_KEPT = 10000
+
+
+def lateness_us(samples) -> dict:
+    """p50 / p99 / max (µs) of lateness samples in ns (NaN when there are none)."""
+    import numpy as np
+    v = np.array(tuple(samples), dtype=np.float64) * 1e-3   # tuple(): one step of a deque
+    if len(v) == 0:
+        return {"p50": float("nan"), "p99": float("nan"), "max": float("nan"), "calls": 0}
+    p50, p99 = np.percentile(v, [50, 99])
+    return {"p50": float(p50), "p99": float(p99), "max": float(v.max()), "calls": int(len(v))}
+
+
 class TickThread:
     """Calls ``tick(late_ns)`` from a thread of its own at ``rate_hz``, at
     absolute deadlines ``start + n / rate_hz`` on the monotonic clock (no
@@ -117,6 +133,8 @@ class TickThread:
     by when the thread got to run.  After a stall longer than a period it
     calls once, at the next deadline in the future (the caller's
     :class:`TickSchedule` counts and publishes what was missed).
+    :attr:`lateness` keeps the latest calls' ``late_ns`` (the wake-up's
+    jitter: the sleep's overshoot and the wait for the interpreter).
 
     ``tick`` runs on that thread: it must take whatever lock the state it
     touches needs.  An exception it raises is handed to ``on_error`` (if
@@ -135,6 +153,9 @@ class TickThread:
         self.set_rate(rate_hz)
         #: calls that ended past the next deadline (deadlines passed over)
         self.late = 0
+        #: how late each of the latest calls came after its deadline (ns),
+        #: the newest last (at most :data:`LATENESS_KEPT`)
+        self.lateness: deque[int] = deque(maxlen=LATENESS_KEPT)
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
 
     @property
@@ -174,8 +195,10 @@ class TickThread:
             delay = deadline - time.monotonic_ns()
             if delay > 0 and self._wake.wait(delay * 1e-9):
                 continue            # stopped, or a new rate: deadlines start again
+            late = max(0, time.monotonic_ns() - deadline)
+            self.lateness.append(late)
             try:
-                self._tick(max(0, time.monotonic_ns() - deadline))
+                self._tick(late)
             except BaseException as exc:  # noqa: BLE001 - the ticks must go on
                 if self._on_error is not None:
                     self._on_error(exc)

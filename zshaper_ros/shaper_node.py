@@ -130,7 +130,7 @@ from .limits import OMEGA_N, ZETA
 from .params import DESIGN_PARAMETERS, SHAPER, STREAM, table_by_name
 from .plan import Plan, design_json, plan_design, with_design
 from .retune import BackgroundRetuner, Family, Retuner, parse_modes
-from .schedule import InputWatch, TickSchedule, TickThread
+from .schedule import InputWatch, TickSchedule, TickThread, lateness_us
 from .stream import ShaperStream, SparseTaps
 from .trajectory import TrajectoryError, TrajectoryShaper
 
@@ -750,6 +750,17 @@ class ShaperNode(Node):
         if self._modes_waiting is not None:
             self._retune_waiting()
 
+    def tick_lateness_us(self) -> dict:
+        """p50 / p99 / max µs the tick thread's latest calls (up to
+        :data:`zshaper_ros.schedule.LATENESS_KEPT`) came after their
+        deadlines; NaN under a timer."""
+        return lateness_us(self._thread.lateness if self._thread is not None else ())
+
+    def _lateness_values(self) -> dict:
+        late = self.tick_lateness_us()
+        return {"tick_late_p50_us": late["p50"], "tick_late_p99_us": late["p99"],
+                "tick_late_max_us": late["max"]}
+
     # -- services ----------------------------------------------------------------
     def _on_describe(self, request, response):
         response.success = True
@@ -769,10 +780,11 @@ class ShaperNode(Node):
     def diagnostics(self) -> DiagnosticArray:
         """The /diagnostics message: the design, then one status per stream
         (a query: it changes nothing)."""
+        late = self._lateness_values()      # outside the lock: it sorts 10^4 samples
         with self.lock:
-            return self._diagnostics()
+            return self._diagnostics(late)
 
-    def _diagnostics(self) -> DiagnosticArray:
+    def _diagnostics(self, late: dict) -> DiagnosticArray:
         now = self.get_clock().now()
         plan, c = self._plan, self._plan.config
         hw = self.get_fully_qualified_name()
@@ -796,6 +808,7 @@ class ShaperNode(Node):
              "insensitivity": report.get("insensitivity"), "vtol": float(c["vtol"]),
              "rate_hz": float(c["rate_hz"]), "nonzero_taps": len(plan.effective.indices),
              "tick_source": self.tick_source,
+             **late,
              "tick_overruns": self.overruns, "ticks": self.ticks,
              "ticks_skipped": self.schedule.skipped,
              "clock_resets": self.schedule.clock_resets,
