@@ -42,6 +42,7 @@ from functools import cached_property
 
 import numpy as np
 from scipy.linalg import LinAlgError, cho_factor, cho_solve
+from scipy.linalg.lapack import dgesv as _gesv
 from scipy.optimize import nnls
 
 from .analysis import product_vibration, residual_vibration, uniform_vibration
@@ -124,7 +125,7 @@ def _positions(shaper: Shaper, rate_hz: float) -> tuple[np.ndarray, np.ndarray]:
     """Tick index below each impulse and the fraction of a tick past it."""
     pos = shaper.times * rate_hz
     k = np.floor(pos + 1e-9).astype(int)  # an impulse on a tick (up to rounding) is on it
-    return k, np.clip(pos - k, 0.0, 1.0)
+    return k, np.minimum(np.maximum(pos - k, 0.0), 1.0)
 
 
 def _dense(indices: np.ndarray, values: np.ndarray) -> np.ndarray:
@@ -222,6 +223,26 @@ def _fit_rows(shaper: Shaper, t: np.ndarray, t_ref: float) -> tuple[np.ndarray, 
     return F, y
 
 
+def _normal_equations(shaper: Shaper, t: np.ndarray, t_ref: float) -> tuple[np.ndarray, np.ndarray]:
+    """F'F and F'y of :func:`_fit_rows` (the same sums), from the complex
+    rows: F'F = Re(Fc^H Fc) and F'y = Re(Fc^H yc), where F stacks the real
+    and imaginary parts of Fc."""
+    r0, dr = float(_FIT_RATIOS[0]), float(_FIT_RATIOS[1] - _FIT_RATIOS[0])
+    count = len(_FIT_RATIOS)
+    FF = yF = None
+    for mode in shaper.modes:
+        s = mode.omega_n * complex(-mode.zeta, math.sqrt(1.0 - mode.zeta ** 2))
+        Ft = _uniform_rows(s * r0, s * dr, count, t, t_ref)
+        if len(shaper.times) > _DIRECT_TARGETS:
+            yt = _uniform_rows(s * r0, s * dr, count, shaper.times, t_ref) @ shaper.amplitudes
+        else:
+            yt = _mode_rows(s * _FIT_RATIOS, shaper.times, t_ref) @ shaper.amplitudes
+        Fh = Ft.conj().T
+        a, c = (Fh @ Ft).real, (Fh @ yt).real
+        FF, yF = (a, c) if FF is None else (FF + a, yF + c)
+    return FF, yF
+
+
 def _lsq_equality(G, y, C, b):
     """x minimizing ||G x - y|| subject to C x = b (least-norm where the
     equalities are inconsistent), by the null space of C."""
@@ -257,9 +278,24 @@ def _lsq_equality_nonneg(G, y, C, b):
 
 
 def _support(k: np.ndarray, widen: int) -> np.ndarray:
+    """The ticks from ``widen`` before each impulse's tick ``k`` to
+    ``widen + 1`` after it, each once, ascending, none negative."""
+    span = 2 + 2 * widen
+    if len(k) and k[0] >= widen and (len(k) == 1 or np.diff(k).min() >= span):
+        # ``k`` ascending and the impulses' ticks far enough apart: no overlap
+        return (k[:, None] + np.arange(-widen, 2 + widen)).ravel()
     ticks = [k + d for d in range(-widen, 2 + widen)]
     s = np.unique(np.concatenate(ticks))
     return s[s >= 0]
+
+
+def _solve(A, y):
+    """A x = y for a small square A (LAPACK's gesv without numpy's checks,
+    a third of the overhead); LinAlgError if A is singular."""
+    _, _, x, info = _gesv(A, y)
+    if info != 0:
+        raise LinAlgError(f"singular matrix (gesv info {info})")
+    return x
 
 
 def _equality_solve(M, r, C, b):
@@ -275,17 +311,17 @@ def _equality_solve(M, r, C, b):
             K[:n, :n] = M
             K[:n, n:] = C.T
             K[n:, :n] = C
-            sol = np.linalg.solve(K, np.concatenate((r, b)))
+            sol = _solve(K, np.concatenate((r, b)))
             x, lam = sol[:n], sol[n:]
         else:
             cf = cho_factor(M, check_finite=False)
             Y = cho_solve(cf, C.T, check_finite=False)
             z = cho_solve(cf, r, check_finite=False)
-            lam = np.linalg.solve(C @ Y, C @ z - b)
+            lam = _solve(C @ Y, C @ z - b)
             x = z - Y @ lam
         miss = b - C @ x
         if np.abs(miss).max() > 1e-15:   # meet the equalities to rounding
-            x = x + C.T @ np.linalg.solve(C @ C.T, miss)
+            x = x + C.T @ _solve(C @ C.T, miss)
     except (LinAlgError, np.linalg.LinAlgError):
         return None
     if not np.isfinite(x).all():
@@ -311,7 +347,7 @@ def _nonneg_qp(M, r, C, b, free=None):
         if len(idx) == n:
             sol = _equality_solve(M, r, C, b)
         else:
-            sol = _equality_solve(M[np.ix_(idx, idx)], r[idx], C[:, idx], b)
+            sol = _equality_solve(M[idx][:, idx], r[idx], C[:, idx], b)
         if sol is None:
             return None
         xf, lam = sol
@@ -366,16 +402,16 @@ def _project(shaper: Shaper, rate_hz: float, warm: Warm | None = None):
         t = S * dt
         t_ref = float(t[-1])
         C, b = _constraints(shaper, t, t_ref)
-        F, y = _fit_rows(shaper, t, t_ref)
         d = _PRIOR_WEIGHT / np.sqrt(np.maximum(x0, floor))
-        M = F.T @ F
+        M, r = _normal_equations(shaper, t, t_ref)
         M.flat[::len(M) + 1] += d * d
-        r = F.T @ y + d * (d * x0)
+        r += d * (d * x0)
         start = warm.free if warm is not None and warm.widen == widen else None
         sol = _nonneg_qp(M, r, C, b, start)
         if sol is not None:
             x, free = sol
         else:
+            F, y = _fit_rows(shaper, t, t_ref)
             G = np.vstack((F, np.diag(d)))
             yy = np.concatenate((y, d * x0))
             x = _lsq_equality(G, yy, C, b)
