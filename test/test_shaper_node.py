@@ -639,6 +639,55 @@ def test_tick_thread_takes_inputs_and_still_warns_of_an_incompatible_publisher(r
         ros.remove(node)
 
 
+def test_the_events_executor_is_offered_neither_inputs_nor_modes_on_the_tick_thread(ros):
+    """rclpy's EventsExecutor ignores callback groups; it reads the node's
+    subscriptions and waitables, which leave out those the tick thread takes
+    (the inputs, ``modes`` and their QoS events): the inputs are shaped all
+    the same.  Set ``use_sim_time`` and they are offered again."""
+    import threading
+    from rclpy.experimental import EventsExecutor
+    from rclpy.task import Future
+    node = ShaperNode(namespace="/t_events_ex", context=ros.context,
+                      parameter_overrides=[Parameter("rate_hz", value=RATE)])
+    ex = EventsExecutor(context=ros.context)
+    ex.add_node(node)
+    stop = Future()
+    spinner = threading.Thread(target=lambda: [ex.spin_until_future_complete(stop, 0.1)
+                                               for _ in iter(lambda: stop.done(), True)],
+                               daemon=True)
+    spinner.start()
+    try:
+        stream = node.streams[0]
+        ticked = [stream.sub, node.modes_sub]
+        events = [h for sub in ticked for h in sub.event_handlers]
+        assert node.tick_source == "thread"
+        assert not set(ticked) & set(node.subscriptions)
+        assert not set(events) & set(node.waitables)
+        pub = ros.node.create_publisher(Float64MultiArray, stream.sub.topic_name,
+                                        reliable_qos(TEST_DEPTH))
+        out = Collector(ros, Float64MultiArray, stream.pub.topic_name, depth=TEST_DEPTH)
+        ros.wait_for_subscribers(pub)
+        ros.wait_for_publishers(stream.pub.topic_name)
+        pub.publish(arr([1.5, -0.5]))
+        ros.spin_until(lambda: stream.received == 1 and len(out) > 0, what="the input shaped")
+        assert np.allclose(data(out)[-1], [1.5, -0.5], atol=1e-12)
+        modes = ros.node.create_publisher(Float64MultiArray, node.modes_sub.topic_name,
+                                          reliable_qos(TEST_DEPTH))
+        ros.wait_for_subscribers(modes)
+        modes.publish(arr([2 * math.pi * 5.0, 0.0]))
+        ros.spin_until(lambda: node.modes_applied == 1, what="the modes taken at a tick")
+        node.set_parameters([Parameter("use_sim_time", value=True)])
+        assert node.tick_source == "timer"
+        assert set(ticked) <= set(node.subscriptions)
+        assert set(events) <= set(node.waitables)
+    finally:
+        stop.set_result(True)
+        spinner.join(5.0)
+        ex.remove_node(node)
+        ex.shutdown()
+        node.destroy_node()
+
+
 def test_sim_time_or_tick_thread_false_tick_from_a_timer(ros):
     """use_sim_time (also set later) and tick_thread false tick from a timer
     on the node clock: with /clock stopped, nothing ticks."""

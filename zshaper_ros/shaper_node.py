@@ -180,10 +180,12 @@ class _TakenAtTicks(CallbackGroup):
     while a subscription holds a message not yet taken, the middleware
     reports its events' wait as done at once, so the executor would spin
     through empty waits until the next tick.  :func:`_poll_events` runs them
-    instead, from a timer of the executor (the node's diagnostics).
-    rclpy's EventsExecutor does not ask callback groups: it takes what
-    arrives itself, and the tick thread takes what it left (each message is
-    taken once; the callbacks take the node's lock)."""
+    instead, from a one-second timer of the executor.
+    rclpy's EventsExecutor does not ask callback groups: for it (and for
+    the others alike) :attr:`ShaperNode.subscriptions` and
+    :attr:`ShaperNode.waitables` leave this group's entities out while
+    :attr:`by_ticks`, and a change of it wakes the executor, which reads
+    them again."""
 
     def __init__(self) -> None:
         super().__init__()
@@ -197,13 +199,6 @@ class _TakenAtTicks(CallbackGroup):
 
     def ending_execution(self, entity) -> None:
         pass
-
-
-def _asks_groups(executor) -> bool:
-    """Whether ``executor`` builds wait sets from the callback groups
-    (rclpy's Python executors; not the EventsExecutor, which is C++)."""
-    from rclpy.executors import Executor
-    return isinstance(executor, Executor)
 
 
 def _poll_events(handlers, context) -> None:
@@ -273,7 +268,7 @@ class _Stream(_StreamBase):
             return None
 
     def on_input(self, msg) -> None:
-        """An executor's callback (ticks from a timer; the EventsExecutor)."""
+        """An executor's callback (when a timer ticks)."""
         decoded = self._decode(msg)
         if decoded is None:
             return
@@ -436,12 +431,39 @@ class ShaperNode(Node):
 
     def _on_events_timer(self) -> None:
         """The QoS events (an incompatible publisher: a warning) of the
-        subscriptions the tick thread takes, which the executor's wait sets
-        leave out meanwhile (the EventsExecutor keeps them)."""
-        if not (self._ticks_group.by_ticks and _asks_groups(self.executor)):
+        subscriptions the tick thread takes, which no executor sees meanwhile."""
+        if not self._ticks_group.by_ticks:
             return
         subs = [s.sub for s in self._tick_streams] + [self.modes_sub]
         _poll_events([h for sub in subs for h in sub.event_handlers], self.context)
+
+    def _by_ticks(self, entity) -> bool:
+        group = getattr(self, "_ticks_group", None)   # None while Node.__init__ runs
+        return group is not None and group.by_ticks and entity.callback_group is group
+
+    @property
+    def subscriptions(self):
+        """The node's subscriptions an executor is to serve: while the tick
+        thread takes them, those of the inputs and ``modes`` are left out
+        (see :class:`_TakenAtTicks`; rclpy's EventsExecutor reads this)."""
+        return (sub for sub in super().subscriptions if not self._by_ticks(sub))
+
+    @property
+    def waitables(self):
+        """The node's waitables an executor is to serve: while the tick
+        thread takes the inputs and ``modes``, their QoS event handlers are
+        left out (polled by the node)."""
+        return (w for w in super().waitables if not self._by_ticks(w))
+
+    def _set_by_ticks(self, by_ticks: bool) -> None:
+        """Whether the tick thread takes the inputs and ``modes``; the
+        executor (if any) is woken to read the node's entities again."""
+        if self._ticks_group.by_ticks == by_ticks:
+            return
+        self._ticks_group.by_ticks = by_ticks
+        executor = self.executor
+        if executor is not None:
+            executor.wake()
 
     @property
     def overruns(self) -> int:
@@ -565,8 +587,7 @@ class ShaperNode(Node):
                                   throttle_duration_sec=1.0)
 
     def _on_modes_callback(self, msg) -> None:
-        # an executor's callback (the timer's ticks; the EventsExecutor, which
-        # does not ask callback groups, also beside the tick thread)
+        # an executor's callback (when a timer ticks)
         with self.lock:
             self._on_modes(msg)
 
@@ -695,7 +716,7 @@ class ShaperNode(Node):
         if self._timer is not None:
             self.destroy_timer(self._timer)
             self._timer = None
-        self._ticks_group.by_ticks = bool(thread)
+        self._set_by_ticks(bool(thread))
         if not thread:
             if self._modes_waiting is not None:   # taken by the thread, not yet retuned
                 self._retuner.submit(self._modes_waiting)
