@@ -175,8 +175,8 @@ SHAPER: tuple[Param, ...] = (
           "holds that input meanwhile (0: never warn)", "s", (0.0, 3600.0), read_only=True),
     Param("executor", "string", "single_threaded", "executor that spins the node when it "
           "runs as its executable: single_threaded (rclpy.spin) or events (rclpy's "
-          "EventsExecutor, experimental in Jazzy; it does not ask callback groups, so "
-          "it takes the inputs itself where the tick thread would)",
+          "EventsExecutor, experimental in Jazzy; the tick thread takes the inputs under "
+          "either)",
           choices=("single_threaded", "events"), read_only=True),
     Param("tick_thread", "bool", True, "tick from a thread of the node's own, sleeping to "
           "deadlines on the steady clock (precise periods, no executor wake-up per tick); "

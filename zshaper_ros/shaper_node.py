@@ -201,6 +201,17 @@ class _TakenAtTicks(CallbackGroup):
         pass
 
 
+def _waiting(sub):
+    """The messages waiting on subscription ``sub``, oldest first, each
+    taken as it is yielded (what an executor would hand its callback)."""
+    with sub.handle:
+        while True:
+            taken = sub.handle.take_message(sub.msg_type, sub.raw)
+            if taken is None:
+                return
+            yield taken[0]
+
+
 def _poll_events(handlers, context) -> None:
     """Run the callbacks of the QoS event handlers in ``handlers`` that have
     an event (a wait set of their own, no waiting): what an executor does
@@ -279,17 +290,12 @@ class _Stream(_StreamBase):
 
     def take_inputs(self, now_ns: int) -> None:
         """Every input waiting, oldest first (the tick thread, lock held)."""
-        sub = self.sub
-        with sub.handle:
-            while True:
-                taken = sub.handle.take_message(sub.msg_type, sub.raw)
-                if taken is None:
-                    return
-                decoded = self._decode(taken[0])
-                if decoded is not None:
-                    self.core.set_input(decoded[1], decoded[0])
-                    self.received += 1
-                    self.input.seen(now_ns)
+        for msg in _waiting(self.sub):
+            decoded = self._decode(msg)
+            if decoded is not None:
+                self.core.set_input(decoded[1], decoded[0])
+                self.received += 1
+                self.input.seen(now_ns)
 
     @property
     def stamped(self) -> bool:
@@ -615,13 +621,8 @@ class ShaperNode(Node):
 
     def _take_modes(self) -> None:
         """Every ``modes`` message waiting (the tick thread takes them)."""
-        sub = self.modes_sub
-        with sub.handle:
-            while True:
-                taken = sub.handle.take_message(sub.msg_type, sub.raw)
-                if taken is None:
-                    return
-                self._on_modes(taken[0])
+        for msg in _waiting(self.modes_sub):
+            self._on_modes(msg)
 
     def _retune_waiting(self) -> None:
         """After a tick's outputs (tick thread): retune to the newest modes
