@@ -198,15 +198,14 @@ def _uniform_rows(s0: complex, ds: complex, count: int, t: np.ndarray,
     return rows
 
 
-def _fit_rows(shaper: Shaper, t: np.ndarray, t_ref: float) -> tuple[np.ndarray, np.ndarray]:
-    """Rows F and targets y of F h ~ y: the taps' complex response equal to
-    the continuous shaper's at every mode over 0.25-1.75 omega_n (both at the
-    reference time ``t_ref``), real and imaginary parts."""
+def _complex_fit(shaper: Shaper, t: np.ndarray, t_ref: float):
+    """Per mode, the complex rows Fc (ratio x tap) and targets yc of the fit:
+    the taps' response at 0.25-1.75 omega_n equal to the continuous
+    shaper's (both at the reference time ``t_ref``)."""
     # the ratios are a uniform grid: row m is row 0 times (row 1 / row 0)^m,
     # one cumulative product instead of an exponential per ratio and tap
     r0, dr = float(_FIT_RATIOS[0]), float(_FIT_RATIOS[1] - _FIT_RATIOS[0])
     count = len(_FIT_RATIOS)
-    Fr, Fi, yr, yi = [], [], [], []
     for mode in shaper.modes:
         s = mode.omega_n * complex(-mode.zeta, math.sqrt(1.0 - mode.zeta ** 2))
         Ft = _uniform_rows(s * r0, s * dr, count, t, t_ref)
@@ -214,29 +213,24 @@ def _fit_rows(shaper: Shaper, t: np.ndarray, t_ref: float) -> tuple[np.ndarray, 
             yt = _uniform_rows(s * r0, s * dr, count, shaper.times, t_ref) @ shaper.amplitudes
         else:
             yt = _mode_rows(s * _FIT_RATIOS, shaper.times, t_ref) @ shaper.amplitudes
-        Fr.append(Ft.real)
-        Fi.append(Ft.imag)
-        yr.append(yt.real)
-        yi.append(yt.imag)
-    F = np.vstack(Fr + Fi)               # the order of the rows does not matter
-    y = np.concatenate(yr + yi)
-    return F, y
+        yield Ft, yt
+
+
+def _fit_rows(shaper: Shaper, t: np.ndarray, t_ref: float) -> tuple[np.ndarray, np.ndarray]:
+    """Rows F and targets y of F h ~ y (:func:`_complex_fit`), real and
+    imaginary parts stacked."""
+    parts = list(_complex_fit(shaper, t, t_ref))
+    F = np.vstack([Ft.real for Ft, _ in parts] + [Ft.imag for Ft, _ in parts])
+    y = np.concatenate([yt.real for _, yt in parts] + [yt.imag for _, yt in parts])
+    return F, y                          # the order of the rows does not matter
 
 
 def _normal_equations(shaper: Shaper, t: np.ndarray, t_ref: float) -> tuple[np.ndarray, np.ndarray]:
     """F'F and F'y of :func:`_fit_rows` (the same sums), from the complex
     rows: F'F = Re(Fc^H Fc) and F'y = Re(Fc^H yc), where F stacks the real
     and imaginary parts of Fc."""
-    r0, dr = float(_FIT_RATIOS[0]), float(_FIT_RATIOS[1] - _FIT_RATIOS[0])
-    count = len(_FIT_RATIOS)
     FF = yF = None
-    for mode in shaper.modes:
-        s = mode.omega_n * complex(-mode.zeta, math.sqrt(1.0 - mode.zeta ** 2))
-        Ft = _uniform_rows(s * r0, s * dr, count, t, t_ref)
-        if len(shaper.times) > _DIRECT_TARGETS:
-            yt = _uniform_rows(s * r0, s * dr, count, shaper.times, t_ref) @ shaper.amplitudes
-        else:
-            yt = _mode_rows(s * _FIT_RATIOS, shaper.times, t_ref) @ shaper.amplitudes
+    for Ft, yt in _complex_fit(shaper, t, t_ref):
         Fh = Ft.conj().T
         a, c = (Fh @ Ft).real, (Fh @ yt).real
         FF, yF = (a, c) if FF is None else (FF + a, yF + c)

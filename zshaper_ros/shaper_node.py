@@ -278,24 +278,25 @@ class _Stream(_StreamBase):
             self.reject("input", exc)
             return None
 
+    def _accept(self, decoded, now_ns: int) -> None:
+        """Hold a decoded input from now on (lock held)."""
+        self.core.set_input(decoded[1], decoded[0])
+        self.received += 1
+        self.input.seen(now_ns)
+
     def on_input(self, msg) -> None:
         """An executor's callback (when a timer ticks)."""
         decoded = self._decode(msg)
-        if decoded is None:
-            return
-        with self.node.lock:
-            self.core.set_input(decoded[1], decoded[0])
-        self.received += 1
-        self.input.seen(self.node.get_clock().now().nanoseconds)
+        if decoded is not None:
+            with self.node.lock:
+                self._accept(decoded, self.node.get_clock().now().nanoseconds)
 
     def take_inputs(self, now_ns: int) -> None:
         """Every input waiting, oldest first (the tick thread, lock held)."""
         for msg in _waiting(self.sub):
             decoded = self._decode(msg)
             if decoded is not None:
-                self.core.set_input(decoded[1], decoded[0])
-                self.received += 1
-                self.input.seen(now_ns)
+                self._accept(decoded, now_ns)
 
     @property
     def stamped(self) -> bool:
