@@ -23,14 +23,18 @@ Cases (each retune goes through :class:`zshaper_ros.retune.Retuner` and
   served before the next one was due.  Also the same run with the designs
   made before (only the stream's own cost of a retune on every tick).
 * ``node`` (the goal's setting): the shaper node at 1 kHz in a process of
-  its own, 64 channels of input at 100 Hz, for 10 s (3 s with --quick),
-  with a ``modes`` message on every tick (published at 1 kHz by this
-  process, the mode gliding 4 -> 6 Hz and back) against the same node
-  without them: the node process's CPU time (goal: ratio <= 1.5) and its
-  outputs per second (the output rate kept); and a third run with the same
-  mode (4 Hz) in every message, what receiving and applying a message on
-  every tick costs when no new design is needed.  Needs ROS; run it where DDS
-  stays on loopback (``python -m benchmarks retune`` does, or
+  its own, 64 channels of input at 100 Hz, 10 s (3 s with --quick) with a
+  ``modes`` message on every tick (published at 1 kHz by this process, the
+  mode gliding 4 -> 6 Hz and back) against the same node without them: the
+  node process's CPU time (goal: ratio <= 1.5) and its outputs per second
+  (the output rate kept).  Also the same mode (4 Hz) in every message (what
+  receiving a message on every tick costs when it names nothing new), and
+  both runs with inputs at 1 kHz: the node retunes when an input needs the
+  new modes, so with inputs at 100 Hz it realizes about 100 designs a
+  second, with inputs at every tick one per tick.  The runs go in
+  :data:`NODE_ROUNDS` rounds (a few seconds each, summed), so that slow
+  changes of the machine's load fall on all of them alike.  Needs ROS; run
+  it where DDS stays on loopback (``python -m benchmarks retune`` does, or
   ``bash scripts/loopback.sh .venv/bin/python benchmarks/bench_retune.py``).
 
 The machine is shared and noisy: the ratios come from runs made one after
@@ -163,9 +167,12 @@ WARMUP_S = 1.0
 def _node_role(seconds: float) -> dict:
     """Child process: the shaper node at 1 kHz; CPU and outputs over ``seconds``
     after a warm-up, and what its modes topic saw."""
+    import threading
+
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
+    from rclpy.task import Future
     from zshaper_ros.shaper_node import ShaperNode
 
     rclpy.init()
@@ -176,31 +183,43 @@ def _node_role(seconds: float) -> dict:
     def outputs():
         return sum(s.published for s in node.streams)
 
-    # the window starts once the warm-up is over and the node publishes
-    # (discovery of the driver may take longer than the warm-up)
-    end = time.monotonic() + WARMUP_S
-    limit = end + 30.0
-    while time.monotonic() < end or (outputs() == 0 and time.monotonic() < limit):
-        ex.spin_once(timeout_sec=0.01)
-    n0, a0, c0, w0 = outputs(), node.modes_applied, time.process_time(), time.monotonic()
-    end = w0 + seconds
-    while time.monotonic() < end:
-        ex.spin_once(timeout_sec=0.01)
-    n1, a1, c1, w1 = outputs(), node.modes_applied, time.process_time(), time.monotonic()
-    out = {"cpu_s": c1 - c0, "wall_s": w1 - w0, "outputs": n1 - n0, "modes_applied": a1 - a0,
-           "modes_received": node.modes_received, "modes_rejected": node.modes_rejected,
-           "superseded": node.modes_superseded, "overruns": node.overruns,
-           "on_tick_thread": node.modes_retuned_on_tick, "tick_source": node.tick_source}
+    def counts():
+        return {"outputs": outputs(), "modes_applied": node.modes_applied,
+                "modes_received": node.modes_received, "modes_rejected": node.modes_rejected,
+                "repeated": node.modes_repeated, "superseded": node.modes_superseded,
+                "overruns": node.overruns, "on_tick_thread": node.modes_retuned_on_tick}
+
+    done, marks = Future(), {}
+
+    def window():
+        # the window starts once the warm-up is over and the node publishes
+        # (discovery of the driver may take longer than the warm-up); this
+        # thread sleeps through it, so measuring wakes the executor never
+        t0 = time.monotonic()
+        while (time.monotonic() - t0 < WARMUP_S or outputs() == 0) \
+                and time.monotonic() - t0 < WARMUP_S + 30.0:
+            time.sleep(0.02)
+        marks["start"] = (counts(), time.process_time(), time.monotonic())
+        time.sleep(seconds)
+        marks["end"] = (counts(), time.process_time(), time.monotonic())
+        done.set_result(True)
+
+    threading.Thread(target=window, daemon=True).start()
+    while not done.done():
+        ex.spin_until_future_complete(done, timeout_sec=1.0)
+    (before, c0, w0), (after, c1, w1) = marks["start"], marks["end"]
+    out = {"cpu_s": c1 - c0, "wall_s": w1 - w0, "tick_source": node.tick_source,
+           **{k: after[k] - before[k] for k in after}}
     ex.shutdown()
     node.destroy_node()
     rclpy.shutdown()
     return out
 
 
-def _driver(channels: int, stop, send_modes, glide) -> None:
-    """Publish 64 channels on ``input`` at 100 Hz and, while ``send_modes`` is
-    set, a mode on ``modes`` at 1 kHz: gliding 4 -> 6 -> 4 Hz while ``glide``
-    is set, else 4 Hz every time."""
+def _driver(channels: int, stop, settings: dict) -> None:
+    """Publish ``channels`` on ``input`` at ``settings["input_hz"]`` and, while
+    ``settings["modes"]`` is "glide" or "same", a mode on ``modes`` at 1 kHz:
+    gliding 4 -> 6 -> 4 Hz ("glide") or 4 Hz every time ("same")."""
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
@@ -213,20 +232,22 @@ def _driver(channels: int, stop, send_modes, glide) -> None:
     node = Node("bench_retune_driver", context=ctx)
     inp = node.create_publisher(Float64MultiArray, "input", reliable_qos())
     modes = node.create_publisher(Float64MultiArray, "modes", reliable_qos())
-    k = {"input": 0, "modes": 0}
+    k = {"tick": 0, "input": 0, "modes": 0}
+    base = [float(i) for i in range(channels)]
 
-    def publish_input():
-        k["input"] += 1
-        inp.publish(Float64MultiArray(data=[0.001 * k["input"] + i for i in range(channels)]))
-
-    def publish_modes():
-        if send_modes.is_set():
+    def on_tick():
+        k["tick"] += 1
+        every = max(1, round(RATE / settings["input_hz"]))
+        if k["tick"] % every == 0:
+            k["input"] += 1
+            inp.publish(Float64MultiArray(data=[0.001 * k["input"] + b for b in base]))
+        kind = settings["modes"]
+        if kind != "none":
             k["modes"] += 1
-            f = 4.0 + 2.0 * abs(math.sin(k["modes"] * 1e-3)) if glide.is_set() else 4.0
+            f = 4.0 + 2.0 * abs(math.sin(k["modes"] * 1e-3)) if kind == "glide" else 4.0
             modes.publish(Float64MultiArray(data=[f * W, 0.0]))
 
-    node.create_timer(0.01, publish_input)
-    node.create_timer(1.0 / RATE, publish_modes)
+    node.create_timer(1.0 / RATE, on_tick)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
     while not stop.is_set():
@@ -236,42 +257,67 @@ def _driver(channels: int, stop, send_modes, glide) -> None:
     rclpy.shutdown(context=ctx)
 
 
+#: the node runs: (label, input rate Hz, modes sent); a run without modes
+#: first for each input rate, the baseline of the runs with them
+NODE_RUNS = (("none", 100.0, "none"), ("every tick", 100.0, "glide"),
+             ("same every tick", 100.0, "same"),
+             ("none, 1 kHz input", 1000.0, "none"), ("every tick, 1 kHz input", 1000.0, "glide"))
+#: rounds of all the runs, one after the other (slow drifts of a shared
+#: machine's load fall on every run alike)
+NODE_ROUNDS = 2
+
+
 def through_the_node(quick: bool, channels: int = 64) -> dict:
-    """The shaper node with a modes message on every tick against without."""
+    """The shaper node with a modes message on every tick against without,
+    inputs at 100 Hz and at 1 kHz: :data:`NODE_ROUNDS` rounds of
+    :data:`NODE_RUNS`, each run a node process of its own; CPU and outputs
+    summed over the rounds."""
     import subprocess
     import sys
     import threading
 
     seconds = 3.0 if quick else 10.0
-    stop, send_modes, glide = threading.Event(), threading.Event(), threading.Event()
-    driver = threading.Thread(target=_driver, args=(channels, stop, send_modes, glide),
-                              daemon=True)
+    rounds = 1 if quick else NODE_ROUNDS
+    stop = threading.Event()
+    settings = {"input_hz": 100.0, "modes": "none"}
+    driver = threading.Thread(target=_driver, args=(channels, stop, settings), daemon=True)
     driver.start()
     time.sleep(1.0)
     runs = {}
     try:
-        for label in ("none", "every tick", "same every tick"):
-            if label != "none":
-                send_modes.set()
-            if label == "every tick":
-                glide.set()
-            else:
-                glide.clear()
-            out = subprocess.run([sys.executable, __file__, "--role", "node", "--seconds",
-                                  str(seconds)], check=True, capture_output=True, text=True,
-                                 timeout=seconds + 60).stdout
-            runs[label] = dict(json.loads(out.strip().splitlines()[-1]), modes=label)
-            send_modes.clear()
+        for _ in range(rounds):
+            for label, input_hz, kind in NODE_RUNS:
+                settings.update(input_hz=input_hz, modes="none")
+                time.sleep(0.2)
+                settings["modes"] = kind
+                out = subprocess.run([sys.executable, __file__, "--role", "node", "--seconds",
+                                      str(seconds / rounds)], check=True, capture_output=True,
+                                     text=True, timeout=seconds + 60).stdout
+                r = json.loads(out.strip().splitlines()[-1])
+                if label not in runs:
+                    runs[label] = dict(r, modes=label, input_hz=input_hz)
+                else:
+                    for key in ("cpu_s", "wall_s", "outputs", "modes_applied",
+                                "modes_received", "modes_rejected", "superseded",
+                                "overruns", "on_tick_thread", "repeated"):
+                        runs[label][key] += r[key]
     finally:
+        settings["modes"] = "none"
         stop.set()
         driver.join(timeout=5)
     for r in runs.values():
         r["rate_kept"] = r["outputs"] / (r["wall_s"] * RATE)
-    ratio = runs["every tick"]["cpu_s"] / runs["none"]["cpu_s"]
-    return {"channels": channels, "seconds": seconds, "runs": list(runs.values()),
-            "cpu_ratio": ratio, "goal_ratio": GOALS["cpu_ratio"],
-            "met": bool(ratio <= GOALS["cpu_ratio"]),
-            "cpu_ratio_same_modes": runs["same every tick"]["cpu_s"] / runs["none"]["cpu_s"]}
+
+    def ratio(a, b):
+        return runs[a]["cpu_s"] / runs[b]["cpu_s"]
+
+    r100 = ratio("every tick", "none")
+    return {"channels": channels, "seconds": seconds, "rounds": rounds,
+            "runs": list(runs.values()),
+            "cpu_ratio": r100, "goal_ratio": GOALS["cpu_ratio"],
+            "met": bool(r100 <= GOALS["cpu_ratio"]),
+            "cpu_ratio_same_modes": ratio("same every tick", "none"),
+            "cpu_ratio_input_1khz": ratio("every tick, 1 kHz input", "none, 1 kHz input")}
 
 
 def run(quick: bool = False, node: bool = True) -> dict:
@@ -309,18 +355,22 @@ def _print(result: dict) -> None:
           f"{e['cpu_ratio_designed']:.2f}")
     n = result.get("node")
     if n:
-        print(f"\nthe shaper node at 1 kHz, {n['channels']} channels, {n['seconds']:g} s, "
-              f"modes messages at 1 kHz or none:")
-        print(f"{'modes':10s} {'CPU s':>7s} {'% core':>7s} {'rate kept':>9s} {'applied':>8s} "
-              f"{'on tick':>8s} {'superseded':>10s} {'overruns':>8s}")
+        print(f"\nthe shaper node at 1 kHz, {n['channels']} channels, {n['seconds']:g} s per "
+              f"run in {n['rounds']} round(s), modes messages at 1 kHz or none:")
+        print(f"{'modes':24s} {'input Hz':>8s} {'CPU s':>7s} {'% core':>7s} {'rate kept':>9s} "
+              f"{'applied':>8s} {'on tick':>8s} {'superseded':>10s} {'repeated':>8s} "
+              f"{'overruns':>8s}")
         for r in n["runs"]:
-            print(f"{r['modes']:10s} {r['cpu_s']:7.3f} {100 * r['cpu_s'] / r['wall_s']:7.1f} "
+            print(f"{r['modes']:24s} {r['input_hz']:8g} {r['cpu_s']:7.3f} "
+                  f"{100 * r['cpu_s'] / r['wall_s']:7.1f} "
                   f"{100 * r['rate_kept']:8.2f}% {r['modes_applied']:8d} "
-                  f"{r['on_tick_thread']:8d} {r['superseded']:10d} {r['overruns']:8d}")
-        print(f"CPU ratio through the node, modes every tick / none: {n['cpu_ratio']:.2f} "
-              f"(goal <= {n['goal_ratio']:g}: {n['met']}); the same modes every tick (each "
-              f"message received and applied, its design made once) / none: "
-              f"{n['cpu_ratio_same_modes']:.2f}")
+                  f"{r['on_tick_thread']:8d} {r['superseded']:10d} {r['repeated']:8d} "
+                  f"{r['overruns']:8d}")
+        print(f"CPU ratio through the node, modes every tick / none (inputs at 100 Hz): "
+              f"{n['cpu_ratio']:.2f} (goal <= {n['goal_ratio']:g}: {n['met']})")
+        print(f"  the same mode every tick / none: {n['cpu_ratio_same_modes']:.2f}; "
+              f"inputs at 1 kHz (a retune needed at every tick), modes every tick / none: "
+              f"{n['cpu_ratio_input_1khz']:.2f}")
 
 
 def main(argv=None) -> int:

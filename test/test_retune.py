@@ -198,6 +198,31 @@ def test_retune_here_shares_the_designs_and_measures_each_kind():
         bg.close()
 
 
+def test_a_retune_slow_on_the_thread_once_is_made_here_again_when_cheap_here():
+    """cost_s is the less of the latest costs of a kind on either side: a
+    retune measured slow on the retuner's thread (competing for the
+    interpreter) does not keep every later one of its kind there."""
+    from zshaper_ros.retune import BackgroundRetuner
+    bg = BackgroundRetuner(Family("ei", 0.05, 2, 1, 100.0))
+    try:
+        bg.submit([(4.0 * W, 0.0)])                        # designs zeta 0
+        bg.submit([(4.1 * W, 0.0)])
+        assert bg.wait_idle()
+        bg.submit([(4.2 * W, 0.0)])                        # a rescale, on the thread
+        assert bg.wait_idle()
+        on_thread = bg.cost_s([(4.3 * W, 0.0)])
+        assert on_thread is not None
+        kind = bg._kind(bg.family, [(4.3 * W, 0.0)])
+        with bg._cond:
+            bg._cost[(kind, False)] = 1.0                  # one very slow there
+        assert bg.cost_s([(4.3 * W, 0.0)]) == 1.0
+        assert bg.retune_here([(4.4 * W, 0.0)]).error is None
+        here = bg.cost_s([(4.5 * W, 0.0)])
+        assert here < 1.0 and here == bg._cost[(kind, True)]
+    finally:
+        bg.close()
+
+
 def test_a_refused_parameter_rate_answers_at_once_with_a_bracket():
     """A mode far above the rate: finding the lowest rate that works would
     take thousands of realizations, so the plan brackets it (above twice the

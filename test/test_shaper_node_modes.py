@@ -9,6 +9,8 @@ import numpy as np
 import pytest
 from std_msgs.msg import Float64MultiArray
 
+from rostest_util import TEST_DEPTH, Collector
+from zshaper_ros import shaper_node
 from zshaper_ros.ros_common import reliable_qos
 from rclpy.parameter import Parameter
 from test_shaper_node import (RATE, Rig, _system_time_node, arr, data, ros,  # noqa: F401
@@ -206,5 +208,94 @@ def test_cheap_retunes_are_made_on_the_tick_thread_after_the_first_of_their_kind
         report = node._modes_report()["modes_topic"]
         assert report["retuned_on_tick_thread"] == 2
         assert report["applied"] == 4 and report["received"] == 4
+    finally:
+        ros.remove(node)
+
+
+def test_a_message_naming_the_newest_modes_again_changes_nothing(ros):
+    """Modes sent again (a scheduler publishing at a fixed rate) are counted
+    as repeated: no retune, no segment in flight; the parameters' own modes
+    sent while the parameters are the design make them scheduled."""
+    rig = ModesRig(ros, "/m_repeat")
+    try:
+        rig.send(arr([0.0]))
+        rig.tick()
+        w, z = rig.node._modes_in_force[0]
+        rig.schedule([(w, z)])           # the parameters' modes, now scheduled
+        rig.tick()
+        d = rig.describe()
+        assert d["design_source"] == "scheduled" and d["modes_topic"]["repeated"] == 0
+        rig.schedule([(W * 5.0, 0.0)])
+        rig.tick()
+        applied, taps = rig.node.modes_applied, rig.describe()["taps"]
+        for _ in range(3):
+            rig.schedule([(W * 5.0, 0.0)])
+            rig.tick()
+        d = rig.describe()
+        assert d["modes_topic"]["repeated"] == 3 and rig.node.modes_applied == applied
+        assert d["taps"] == taps and d["modes_topic"]["received"] == 5
+    finally:
+        rig.close()
+
+
+def _tick_until(ros, node, predicate, what, timeout=10.0):
+    """Call the node's ticks (its thread stopped) until ``predicate()``."""
+    import time
+    end = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > end:
+            raise TimeoutError(what)
+        node._locked_tick()
+        ros.spin_once(0.002)
+
+
+def test_on_the_tick_thread_modes_wait_for_the_input_that_needs_them(ros, monkeypatch):
+    """Modes taken at a tick are retuned when an input needs them: while no
+    input comes they wait (``waiting_for_input``), and the tick that takes
+    the next input switches them in before its outputs, so that input is
+    shaped with them: the outputs are the superposition reference with the
+    new taps from that tick on.  The ticks are called by the test (the
+    tick thread stopped, its subscriptions still taken at the ticks)."""
+    monkeypatch.setattr(shaper_node, "_WAIT_FOR_INPUT_S", 3600.0)
+    node = _system_time_node(ros, "/m_wait", rate_hz=50.0, catch_up=10.0)
+    try:
+        node._thread.stop()
+        assert node._ticks_group.by_ticks
+        stream = node.streams[0]
+        modes = ros.node.create_publisher(Float64MultiArray, node.modes_sub.topic_name,
+                                          reliable_qos())
+        inp = ros.node.create_publisher(Float64MultiArray, stream.sub.topic_name,
+                                        reliable_qos(TEST_DEPTH))
+        out = Collector(ros, Float64MultiArray, stream.pub.topic_name, depth=TEST_DEPTH)
+        ros.wait_for_subscribers(modes)
+        ros.wait_for_subscribers(inp)
+        ros.wait_for_publishers(stream.pub.topic_name)
+        h0 = np.asarray(node.plan.effective.dense())
+        # the cost of a retune of this kind known (the first of a kind goes
+        # to the retuner's thread): the one below is made on the tick thread
+        for f in (4.6, 4.8):
+            assert node._retuner.retune_here([(W * f, 0.0)]).error is None
+        inp.publish(arr([1.0]))
+        _tick_until(ros, node, lambda: stream.received == 1, "the first input")
+        modes.publish(Float64MultiArray(data=[W * 5.0, 0.0]))
+        _tick_until(ros, node, lambda: node.modes_received == 1, "the modes")
+        _tick_until(ros, node, lambda: stream.published >= 5, "ticks without input")
+        report = node._modes_report()
+        assert report["modes_topic"]["waiting_for_input"] and node.modes_applied == 0
+        assert report["design_source"] == "parameters"
+        change = stream.published            # the index of the first output with it
+        inp.publish(arr([3.0]))
+        _tick_until(ros, node, lambda: stream.received == 2, "the second input")
+        assert node.modes_applied == 1 and node.modes_retuned_on_tick == 1
+        assert not node._modes_report()["modes_topic"]["waiting_for_input"]
+        want = realize(design_modes("ei", [W * 5.0], [0.0], vtol=0.05, humps=2,
+                                    derivatives=1), 50.0)
+        np.testing.assert_allclose(node.plan.taps.taps, want.taps, atol=1e-9)
+        n = change + len(want.taps) + 5
+        _tick_until(ros, node, lambda: stream.published >= n, "the step through the taps")
+        ros.spin_until(lambda: len(out) >= stream.published, what="every output")
+        u = np.array([1.0] * change + [3.0] * (len(out) - change))
+        np.testing.assert_allclose(data(out)[:, 0], superposed(u, u[0], h0, [
+            (change, node.plan.effective.dense())])[:, 0], atol=1e-12)
     finally:
         ros.remove(node)

@@ -325,3 +325,39 @@ def test_a_moving_last_point_is_taken_when_allowed(ros):
     out = rig.send(moving)
     T, P, _, _ = arrays(out)
     np.testing.assert_array_equal(P[-1], [0.2, 0.1])     # held there after the end
+
+
+def test_modes_waiting_on_the_tick_thread_shape_the_next_trajectory(ros, monkeypatch):
+    """On the system clock the tick thread takes the ``modes`` messages and
+    they wait for an input that needs them: a trajectory arriving is shaped
+    with the newest (switched in first), not with the design before them."""
+    from std_msgs.msg import Float64MultiArray
+    from zshaper_ros import shaper_node
+    monkeypatch.setattr(shaper_node, "_WAIT_FOR_INPUT_S", 3600.0)
+    ns = "/t_traj_modes"
+    node = ros.add(ShaperNode(namespace=ns, context=ros.context, parameter_overrides=[
+        Parameter("message_type", value=TYPE), Parameter("shaper", value="ei"),
+        Parameter("humps", value=2), Parameter("rate_hz", value=100.0)]))
+    try:
+        assert node.tick_source == "thread"
+        w = 2 * math.pi * 6.0
+        # the cost of this kind of retune known: made on the tick thread
+        for f in (5.6, 5.8):
+            assert node._retuner.retune_here([(2 * math.pi * f, 0.0)]).error is None
+        modes = ros.node.create_publisher(Float64MultiArray, f"{ns}/modes", reliable_qos())
+        pub = ros.node.create_publisher(JointTrajectory, f"{ns}/input", reliable_qos())
+        out = Collector(ros, JointTrajectory, f"{ns}/output")
+        ros.wait_for_subscribers(modes)
+        ros.wait_for_subscribers(pub)
+        ros.wait_for_publishers(f"{ns}/output")
+        modes.publish(Float64MultiArray(data=[w, 0.0]))
+        ros.spin_until(lambda: node.modes_received == 1, 10.0, "the modes")
+        assert node._modes_report()["modes_topic"]["waiting_for_input"]
+        assert node.modes_applied == 0
+        pub.publish(msg_of(T1, P1, V1))
+        ros.spin_until(lambda: len(out) == 1, 10.0, "the shaped trajectory")
+        assert node.modes_applied == 1 and node._modes_report()["design_source"] == "scheduled"
+        T, _, _, _ = arrays(out.messages[0])
+        assert T[-1] == pytest.approx(1.0 + design("ei", w, humps=2).duration)
+    finally:
+        ros.remove(node)

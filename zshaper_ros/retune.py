@@ -349,7 +349,8 @@ class BackgroundRetuner:
         self._family = family
         self._cache = cache if cache is not None else DesignCache()
         self._here: Retuner | None = None        # the caller's, for retune_here
-        # seconds of the latest retune of each kind (see _kind), on either thread
+        # CPU seconds of the latest retune of each kind (see _kind) on each
+        # side: (kind, True) on the caller's thread, (kind, False) on this one's
         self._cost: dict[tuple, float] = {}
         self._generation = 0
         self._request: tuple | None = None      # (generation, family, modes)
@@ -384,10 +385,17 @@ class BackgroundRetuner:
 
     def cost_s(self, modes: Sequence[tuple[float, float]]) -> float | None:
         """CPU seconds the latest retune of the same kind as ``modes`` took
-        (None: none measured yet); a caller with a deadline decides from it
-        whether :meth:`retune_here` fits."""
+        (None: none measured yet), the less of the latest on the caller's
+        thread and on the retuner's (a retune competing with the caller's
+        thread for the interpreter costs more CPU: once it went to the
+        retuner's thread, its cost there alone would keep it there); a
+        caller with a deadline decides from it whether :meth:`retune_here`
+        fits."""
         with self._cond:
-            return self._cost.get(self._kind(self._family, modes))
+            kind = self._kind(self._family, modes)
+            costs = [c for c in (self._cost.get((kind, True)), self._cost.get((kind, False)))
+                     if c is not None]
+            return min(costs) if costs else None
 
     def retune_here(self, modes: Sequence[tuple[float, float]]) -> Outcome | None:
         """The retune of ``modes`` on the caller's thread, sharing the
@@ -406,13 +414,14 @@ class BackgroundRetuner:
                 self._here = Retuner(family, self._cache)
             self._busy = True        # the thread does not start while the cache is in use
         try:
-            return self._timed(self._here, family, tuple(modes))
+            return self._timed(self._here, family, tuple(modes), True)
         finally:
             with self._cond:
                 self._busy = False
                 self._cond.notify_all()
 
-    def _timed(self, retuner: "Retuner", family: Family, modes: tuple) -> Outcome:
+    def _timed(self, retuner: "Retuner", family: Family, modes: tuple,
+               here: bool = False) -> Outcome:
         kind = self._kind(family, modes)
         t0 = time.thread_time()    # CPU of this thread: not what waiting for others took
         try:
@@ -424,7 +433,7 @@ class BackgroundRetuner:
             outcome = Outcome(modes, error=f"could not design these modes: {exc!r}")
         cost = time.thread_time() - t0
         with self._cond:
-            self._cost[kind] = cost
+            self._cost[(kind, here)] = cost
         return outcome
 
     def poll(self) -> list[Outcome]:

@@ -149,6 +149,11 @@ def _quarter_tick_switching(rate_hz: float) -> None:
 #: took at most this share of a period (else on the retuner's thread).
 _INLINE_SHARE = 0.75
 
+#: Modes taken on the tick thread wait, while no input comes, for the input
+#: that needs them; after this long (s) they are retuned anyway, so that
+#: ``~/describe`` and ``/diagnostics`` follow a schedule while nothing moves.
+_WAIT_FOR_INPUT_S = 0.1
+
 #: Parameters whose change makes the parameters the design again.
 MODE_PARAMETERS = ("omega_n", "zeta", "extra_omega_n", "extra_zeta")
 
@@ -291,12 +296,16 @@ class _Stream(_StreamBase):
             with self.node.lock:
                 self._accept(decoded, self.node.get_clock().now().nanoseconds)
 
-    def take_inputs(self, now_ns: int) -> None:
-        """Every input waiting, oldest first (the tick thread, lock held)."""
+    def take_inputs(self, now_ns: int) -> int:
+        """Every input waiting, oldest first (the tick thread, lock held);
+        how many were accepted."""
+        accepted = 0
         for msg in _waiting(self.sub):
             decoded = self._decode(msg)
             if decoded is not None:
                 self._accept(decoded, now_ns)
+                accepted += 1
+        return accepted
 
     @property
     def stamped(self) -> bool:
@@ -348,6 +357,8 @@ class _TrajectoryStream(_StreamBase):
         return plan.shaper if active else identity()
 
     def on_input(self, msg) -> None:
+        with self.node.lock:      # modes waiting for an input: this one needs them
+            self.node._retune_for_input()
         now = self.node.get_clock().now().nanoseconds
         try:
             get = self.node.get_parameter
@@ -517,32 +528,39 @@ class ShaperNode(Node):
                 if not back:
                     return SetParametersResult(successful=True)
                 # the mode parameters given again: they are the design again
-                self._pending = (self._param_plan, self._param_plan, "parameters")
+                self._pending = (self._param_plan, self._param_plan, "parameters", None)
                 return SetParametersResult(successful=True)
             param_plan = plan_design(config)
             in_force, source = param_plan, "parameters"
+            modes = None
             if self._source == "scheduled" and not back:
-                # the scheduled modes stay in force, designed with the new family
-                in_force = self._scheduled_plan(param_plan, self._modes_in_force)
+                # the scheduled modes stay in force (the newest taken),
+                # designed with the new family
+                modes = self._modes_newest
+                in_force = self._scheduled_plan(param_plan, modes)
                 source = "scheduled"
         except (ValueError, TypeError) as exc:
             self._pending = None
             self.get_logger().warning(f"refused parameters {sorted(changed)}: {exc}")
             return SetParametersResult(successful=False, reason=str(exc))
-        self._pending = (param_plan, in_force, source)
+        self._pending = (param_plan, in_force, source, modes)
         return SetParametersResult(successful=True)
 
     def _apply(self, params) -> None:
         pending, self._pending = self._pending, None
         if pending is None:
             return
-        self._param_plan, plan, source = pending
+        self._param_plan, plan, source, modes = pending
         with self.lock:
             old = self._plan
             self._switch(plan)
             self._source = source
             if source == "parameters":
                 self._modes_in_force = _parameter_modes(plan.config)
+                self._modes_newest = None
+            elif modes is not None:
+                self._modes_in_force = list(modes)
+                self._modes_newest = tuple(modes)
             if source == "parameters" or _family(plan.config) != self._retuner.family:
                 self._retuner.reset(_family(plan.config))
                 self._modes_waiting = self._ready_here = None
@@ -559,7 +577,9 @@ class ShaperNode(Node):
     def _switch(self, plan: Plan) -> None:
         """Make ``plan`` the design in force; streams retune from the next tick."""
         old, self._plan = self._plan, plan
-        if not np.array_equal(old.effective.dense(), plan.effective.dense()):
+        a, b = old.effective, plan.effective
+        if not (a.length == b.length and np.array_equal(a.indices, b.indices)
+                and np.array_equal(a.values, b.values)):
             for s in self.streams:
                 s.retune(plan)
 
@@ -574,7 +594,17 @@ class ShaperNode(Node):
         self._modes_rejected_reported = 0
         self._modes_reason = ""
         self._retuner = BackgroundRetuner(_family(self._plan.config))
-        self._modes_waiting = None       # the newest modes taken at this tick
+        #: the newest valid modes taken and not retuned yet (on the tick
+        #: thread they wait for an input that needs them), since tick
+        #: ``_waiting_since`` of the schedule
+        self._modes_waiting = None
+        self._waiting_since = 0
+        #: the newest modes taken (waiting, being retuned or in force); None
+        #: while the parameters are the design
+        self._modes_newest = None
+        #: messages naming the newest modes again (nothing to do)
+        self.modes_repeated = 0
+        self._took_input = False         # the last tick took an input
         self._ready_here = None          # a retune made on the tick thread
         self._superseded_here = 0
         #: retunes made on the tick thread (the others on the retuner's)
@@ -611,9 +641,17 @@ class ShaperNode(Node):
             self._reject_modes(str(exc))
             return
         self.modes_received += 1
+        modes = tuple(modes)
+        if modes == self._modes_newest:     # already waiting, being retuned or in force
+            self.modes_repeated += 1
+            return
+        self._modes_newest = modes
         if self._ticks_group.by_ticks:
-            # taken at a tick: the newest is retuned after the tick's outputs
-            self._superseded_here += self._modes_waiting is not None
+            # taken at a tick: retuned when an input needs it (see _on_tick)
+            if self._modes_waiting is None:
+                self._waiting_since = self.schedule.ticks
+            else:
+                self._superseded_here += 1
             self._modes_waiting = modes
             return
         # ticks from the executor: the preparing thread must not hold it
@@ -625,13 +663,32 @@ class ShaperNode(Node):
         for msg in _waiting(self.modes_sub):
             self._on_modes(msg)
 
+    def _retune_for_input(self) -> None:
+        """An input is about to be shaped (lock held): the modes waiting for
+        one are retuned and switched in first."""
+        if self._modes_waiting is not None:
+            self._retune_waiting()
+            self._take_scheduled()
+
+    def _retune_due(self, took_input: bool) -> bool:
+        """After a tick's outputs, whether the modes waiting are retuned now:
+        when inputs come tick after tick (the next tick most likely takes
+        one: ready for it at no cost to its latency), or when they have
+        waited :data:`_WAIT_FOR_INPUT_S`."""
+        if took_input and self._took_input:
+            return True
+        return (self.schedule.ticks - self._waiting_since
+                >= _WAIT_FOR_INPUT_S * self.schedule.rate_hz)
+
     def _retune_waiting(self) -> None:
-        """After a tick's outputs (tick thread): retune to the newest modes
-        taken, here if one of its kind last took at most
-        :data:`_INLINE_SHARE` of a period and the retuner's thread is not
-        running one (what waits for it is older: dropped), so cheap retunes
-        do not compete with the ticks for the interpreter; else on that
-        thread.  Either is switched in at the next tick."""
+        """Retune to the newest modes taken (tick thread; after a tick's
+        outputs, or before them when that tick's input needs them), here if
+        one of its kind last took at most :data:`_INLINE_SHARE` of a period
+        and the retuner's thread is not running one (what waits for it is
+        older: dropped), so cheap retunes do not compete with the ticks for
+        the interpreter; else on that thread.  Made here, it is switched in
+        at the next :meth:`_take_scheduled`; on the thread, at the first
+        tick after it is ready."""
         modes, self._modes_waiting = self._modes_waiting, None
         if modes is None:
             return
@@ -654,6 +711,9 @@ class ShaperNode(Node):
         for outcome in self._retuner.poll() + ([here] if here is not None else []):
             if outcome.error is not None:
                 self._reject_modes(outcome.error)
+                if outcome.modes == self._modes_newest:   # nothing newer taken since
+                    self._modes_newest = (tuple(self._modes_in_force)
+                                          if self._source == "scheduled" else None)
             else:
                 latest = outcome
         if latest is None:
@@ -678,6 +738,8 @@ class ShaperNode(Node):
                                 "rejected": self.modes_rejected,
                                 "applied": self.modes_applied,
                                 "superseded": self.modes_superseded,
+                                "repeated": self.modes_repeated,
+                                "waiting_for_input": self._modes_waiting is not None,
                                 "retuned_on_tick_thread": self.modes_retuned_on_tick,
                                 "last_rejection": self._modes_reason}}
 
@@ -753,9 +815,13 @@ class ShaperNode(Node):
 
     def _on_tick(self, late_ns: int = 0) -> None:
         now_ns = self.get_clock().now().nanoseconds
+        took = 0
         if self._ticks_group.by_ticks:
             for s in self._tick_streams:
-                s.take_inputs(now_ns)
+                took += s.take_inputs(now_ns)
+            if took and self._modes_waiting is not None:
+                # modes of earlier ticks waited for an input: this one needs them
+                self._retune_waiting()
             self._take_modes()
         self._take_scheduled()
         resets = self.schedule.clock_resets
@@ -770,8 +836,9 @@ class ShaperNode(Node):
             stamp = rc.stamp(t_ns) if self._any_stamped else None
             for s in self.streams:
                 s.tick(advance, stamp)
-        if self._modes_waiting is not None:
+        if self._modes_waiting is not None and self._retune_due(took > 0):
             self._retune_waiting()
+        self._took_input = took > 0
 
     def tick_lateness_us(self) -> dict:
         """p50 / p99 / max µs the tick thread's latest calls (up to
@@ -837,7 +904,8 @@ class ShaperNode(Node):
              "clock_resets": self.schedule.clock_resets,
              "retuning_segments": frozen, "modes_received": self.modes_received,
              "modes_rejected": self.modes_rejected, "modes_applied": self.modes_applied,
-             "modes_superseded": self.modes_superseded})]
+             "modes_superseded": self.modes_superseded,
+             "modes_repeated": self.modes_repeated})]
         for s in self.streams:
             age = s.input.age_s(now.nanoseconds)
             level, message = "ok", "shaping"
