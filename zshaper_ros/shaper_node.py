@@ -38,15 +38,22 @@ the SetParameters result and changes nothing.
 Scheduled modes: the node subscribes ``modes`` (std_msgs/msg/Float64MultiArray,
 relative, remappable), ``data = [omega_n_1, zeta_1, omega_n_2, zeta_2, ...]``
 (rad/s).  Each message retunes every stream bumplessly to those modes (the
-same ``shaper``, ``vtol``, ``humps``, ``derivatives``, ``rate_hz``), newest
-message first, cheaply for modes that change a little
-(:class:`zshaper_ros.retune.BackgroundRetuner`), and the result is switched
-in at the next tick after it is ready, so a message never delays a tick.
-On the tick thread the messages are taken at the ticks (no executor
-wake-up), and a retune whose kind (mode count, designs already made) last
-cost at most three quarters of a period is made on the tick thread after
-the tick's outputs; the others, and every retune under a timer, on the
-retuner's thread.  Until the first message, and
+same ``shaper``, ``vtol``, ``humps``, ``derivatives``, ``rate_hz``): every
+input change from the next tick on is shaped with them, cheaply for modes
+that change a little (:class:`zshaper_ros.retune.BackgroundRetuner`).  On
+the tick thread the messages are taken at the ticks (no executor wake-up),
+and since the taps in force matter only at a tick whose input changed,
+the newest modes wait for the input that needs them: the tick that takes it
+retunes and switches them in before its outputs (when inputs come tick after
+tick, right after the previous tick's outputs, at no cost to the next tick's
+latency); modes that waited :data:`_WAIT_FOR_INPUT_S` are retuned anyway, and
+a trajectory arriving switches them in before it is shaped.  A retune whose
+kind (mode count, designs already made) last cost at most three quarters of
+a period is made on the tick thread; the others, and every retune under a
+timer, on the retuner's thread, newest message first, switched in at the
+first tick after it is ready, so a message never stalls the ticks.  A
+message naming the newest modes again is counted (``repeated``) and does
+nothing.  Until the first message, and
 after a change of ``omega_n``, ``zeta``, ``extra_omega_n`` or ``extra_zeta``,
 the parameters are the design; a change of the other design parameters while
 modes are scheduled re-designs the scheduled modes with them (refused, with
