@@ -250,12 +250,12 @@ def _tick_until(ros, node, predicate, what, timeout=10.0):
 
 
 def test_on_the_tick_thread_modes_wait_for_the_input_that_needs_them(ros, monkeypatch):
-    """Modes taken at a tick are retuned when an input needs them: while no
-    input comes they wait (``waiting_for_input``), and the tick that takes
-    the next input switches them in before its outputs, so that input is
-    shaped with them: the outputs are the superposition reference with the
-    new taps from that tick on.  The ticks are called by the test (the
-    tick thread stopped, its subscriptions still taken at the ticks)."""
+    """The newest modes wait in their subscription for the input that needs
+    them: ticks without input leave them there, and the tick that takes the
+    next input takes them and switches them in before its outputs, so that
+    input is shaped with them: the outputs are the superposition reference
+    with the new taps from that tick on.  The ticks are called by the test
+    (the tick thread stopped, its subscriptions still taken at the ticks)."""
     monkeypatch.setattr(shaper_node, "_WAIT_FOR_INPUT_S", 3600.0)
     node = _system_time_node(ros, "/m_wait", rate_hz=50.0, catch_up=10.0)
     try:
@@ -277,17 +277,19 @@ def test_on_the_tick_thread_modes_wait_for_the_input_that_needs_them(ros, monkey
             assert node._retuner.retune_here([(W * f, 0.0)]).error is None
         inp.publish(arr([1.0]))
         _tick_until(ros, node, lambda: stream.received == 1, "the first input")
-        modes.publish(Float64MultiArray(data=[W * 5.0, 0.0]))
-        _tick_until(ros, node, lambda: node.modes_received == 1, "the modes")
-        _tick_until(ros, node, lambda: stream.published >= 5, "ticks without input")
-        report = node._modes_report()
-        assert report["modes_topic"]["waiting_for_input"] and node.modes_applied == 0
-        assert report["design_source"] == "parameters"
+        _tick_until(ros, node, lambda: stream.published >= 3, "ticks after it")
+        modes.publish(Float64MultiArray(data=[W * 4.0, 0.0]))    # replaced by the next,
+        modes.publish(Float64MultiArray(data=[W * 5.0, 0.0]))    # unseen (keep-last 1)
+        ros.spin_for(0.3)                                         # delivered by now
+        _tick_until(ros, node, lambda: stream.published >= 6, "ticks without input")
+        assert node.modes_received == 0 and node.modes_applied == 0
+        assert node._modes_report()["design_source"] == "parameters"
         change = stream.published            # the index of the first output with it
         inp.publish(arr([3.0]))
         _tick_until(ros, node, lambda: stream.received == 2, "the second input")
-        assert node.modes_applied == 1 and node.modes_retuned_on_tick == 1
-        assert not node._modes_report()["modes_topic"]["waiting_for_input"]
+        assert node.modes_received == 1 and node.modes_applied == 1
+        assert node.modes_retuned_on_tick == 1
+        assert node._modes_report()["modes_in_force"][0]["omega_n"] == W * 5.0
         want = realize(design_modes("ei", [W * 5.0], [0.0], vtol=0.05, humps=2,
                                     derivatives=1), 50.0)
         np.testing.assert_allclose(node.plan.taps.taps, want.taps, atol=1e-9)

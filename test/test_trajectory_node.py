@@ -328,9 +328,9 @@ def test_a_moving_last_point_is_taken_when_allowed(ros):
 
 
 def test_modes_waiting_on_the_tick_thread_shape_the_next_trajectory(ros, monkeypatch):
-    """On the system clock the tick thread takes the ``modes`` messages and
-    they wait for an input that needs them: a trajectory arriving is shaped
-    with the newest (switched in first), not with the design before them."""
+    """On the system clock the ``modes`` messages wait in their subscription
+    for an input that needs them: a trajectory arriving is shaped with the
+    newest (taken and switched in first), not with the design before them."""
     from std_msgs.msg import Float64MultiArray
     from zshaper_ros import shaper_node
     monkeypatch.setattr(shaper_node, "_WAIT_FOR_INPUT_S", 3600.0)
@@ -351,9 +351,8 @@ def test_modes_waiting_on_the_tick_thread_shape_the_next_trajectory(ros, monkeyp
         ros.wait_for_subscribers(pub)
         ros.wait_for_publishers(f"{ns}/output")
         modes.publish(Float64MultiArray(data=[w, 0.0]))
-        ros.spin_until(lambda: node.modes_received == 1, 10.0, "the modes")
-        assert node._modes_report()["modes_topic"]["waiting_for_input"]
-        assert node.modes_applied == 0
+        ros.spin_for(0.3)                      # delivered, waiting in the subscription
+        assert node.modes_received == 0 and node.modes_applied == 0
         pub.publish(msg_of(T1, P1, V1))
         ros.spin_until(lambda: len(out) == 1, 10.0, "the shaped trajectory")
         assert node.modes_applied == 1 and node._modes_report()["design_source"] == "scheduled"

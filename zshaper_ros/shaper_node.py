@@ -40,14 +40,16 @@ relative, remappable), ``data = [omega_n_1, zeta_1, omega_n_2, zeta_2, ...]``
 (rad/s).  Each message retunes every stream bumplessly to those modes (the
 same ``shaper``, ``vtol``, ``humps``, ``derivatives``, ``rate_hz``): every
 input change from the next tick on is shaped with them, cheaply for modes
-that change a little (:class:`zshaper_ros.retune.BackgroundRetuner`).  On
-the tick thread the messages are taken at the ticks (no executor wake-up),
-and since the taps in force matter only at a tick whose input changed,
-the newest modes wait for the input that needs them: the tick that takes it
-retunes and switches them in before its outputs (when inputs come tick after
-tick, right after the previous tick's outputs, at no cost to the next tick's
-latency); modes that waited :data:`_WAIT_FOR_INPUT_S` are retuned anyway, and
-a trajectory arriving switches them in before it is shaped.  A retune whose
+that change a little (:class:`zshaper_ros.retune.BackgroundRetuner`).  The
+subscription keeps the newest message (reliable, keep-last 1).  On the tick
+thread the messages are taken at the ticks (no executor wake-up), and since
+the taps in force matter only at a tick whose input changed, the newest
+modes wait in the subscription for the input that needs them: while inputs
+come tick after tick they are taken right after each tick's outputs (ready
+for the next input at no cost to its latency), else the tick that takes an
+input takes them and switches them in before its outputs; while no input
+comes, every :data:`_WAIT_FOR_INPUT_S`; and a
+trajectory arriving switches them in before it is shaped.  A retune whose
 kind (mode count, designs already made) last cost at most three quarters of
 a period is made on the tick thread; the others, and every retune under a
 timer, on the retuner's thread, newest message first, switched in at the
@@ -156,9 +158,10 @@ def _quarter_tick_switching(rate_hz: float) -> None:
 #: took at most this share of a period (else on the retuner's thread).
 _INLINE_SHARE = 0.75
 
-#: Modes taken on the tick thread wait, while no input comes, for the input
-#: that needs them; after this long (s) they are retuned anyway, so that
-#: ``~/describe`` and ``/diagnostics`` follow a schedule while nothing moves.
+#: On the tick thread the ``modes`` messages wait in their subscription
+#: (keep-last 1: the newest) for the input that needs them; while no input
+#: comes they are taken this often (s) anyway, so that ``~/describe`` and
+#: ``/diagnostics`` follow a schedule while nothing moves.
 _WAIT_FOR_INPUT_S = 0.1
 
 #: Parameters whose change makes the parameters the design again.
@@ -601,23 +604,25 @@ class ShaperNode(Node):
         self._modes_rejected_reported = 0
         self._modes_reason = ""
         self._retuner = BackgroundRetuner(_family(self._plan.config))
-        #: the newest valid modes taken and not retuned yet (on the tick
-        #: thread they wait for an input that needs them), since tick
-        #: ``_waiting_since`` of the schedule
+        #: the newest valid modes taken at a tick and not retuned yet
         self._modes_waiting = None
-        self._waiting_since = 0
+        self._modes_taken_at = 0         # the tick the tick thread last took modes at
         #: the newest modes taken (waiting, being retuned or in force); None
         #: while the parameters are the design
         self._modes_newest = None
         #: messages naming the newest modes again (nothing to do)
         self.modes_repeated = 0
         self._took_input = False         # the last tick took an input
+        self._modes_taken_after = False  # and took modes after its outputs
         self._ready_here = None          # a retune made on the tick thread
         self._superseded_here = 0
         #: retunes made on the tick thread (the others on the retuner's)
         self.modes_retuned_on_tick = 0
+        # keep-last 1: the newest modes are what counts (older ones waiting
+        # are replaced by the middleware, unseen)
         self.modes_sub = self.create_subscription(Float64MultiArray, "modes",
-                                                  self._on_modes_callback, qos,
+                                                  self._on_modes_callback,
+                                                  rc.reliable_qos(1),
                                                   callback_group=self._ticks_group)
 
     def _scheduled_plan(self, param_plan: Plan, modes) -> Plan:
@@ -654,11 +659,8 @@ class ShaperNode(Node):
             return
         self._modes_newest = modes
         if self._ticks_group.by_ticks:
-            # taken at a tick: retuned when an input needs it (see _on_tick)
-            if self._modes_waiting is None:
-                self._waiting_since = self.schedule.ticks
-            else:
-                self._superseded_here += 1
+            # taken at a tick: retuned then (see _modes_at_tick)
+            self._superseded_here += self._modes_waiting is not None
             self._modes_waiting = modes
             return
         # ticks from the executor: the preparing thread must not hold it
@@ -671,25 +673,24 @@ class ShaperNode(Node):
             self._on_modes(msg)
 
     def _retune_for_input(self) -> None:
-        """An input is about to be shaped (lock held): the modes waiting for
-        one are retuned and switched in first."""
-        if self._modes_waiting is not None:
-            self._retune_waiting()
+        """An input is about to be shaped off the ticks (a trajectory; lock
+        held): the modes waiting for it are taken, retuned and switched in
+        first."""
+        if self._ticks_group.by_ticks:
+            self._modes_at_tick()
             self._take_scheduled()
 
-    def _retune_due(self, took_input: bool) -> bool:
-        """After a tick's outputs, whether the modes waiting are retuned now:
-        when inputs come tick after tick (the next tick most likely takes
-        one: ready for it at no cost to its latency), or when they have
-        waited :data:`_WAIT_FOR_INPUT_S`."""
-        if took_input and self._took_input:
-            return True
-        return (self.schedule.ticks - self._waiting_since
-                >= _WAIT_FOR_INPUT_S * self.schedule.rate_hz)
+    def _modes_at_tick(self) -> None:
+        """Take the newest ``modes`` message waiting (tick thread) and retune
+        to it (:meth:`_retune_waiting`)."""
+        self._take_modes()
+        self._modes_taken_at = self.schedule.ticks
+        if self._modes_waiting is not None:
+            self._retune_waiting()
 
     def _retune_waiting(self) -> None:
-        """Retune to the newest modes taken (tick thread; after a tick's
-        outputs, or before them when that tick's input needs them), here if
+        """Retune to the newest modes taken (tick thread; before a tick's
+        outputs when its input needs them, else after them), here if
         one of its kind last took at most :data:`_INLINE_SHARE` of a period
         and the retuner's thread is not running one (what waits for it is
         older: dropped), so cheap retunes do not compete with the ticks for
@@ -746,7 +747,6 @@ class ShaperNode(Node):
                                 "applied": self.modes_applied,
                                 "superseded": self.modes_superseded,
                                 "repeated": self.modes_repeated,
-                                "waiting_for_input": self._modes_waiting is not None,
                                 "retuned_on_tick_thread": self.modes_retuned_on_tick,
                                 "last_rejection": self._modes_reason}}
 
@@ -823,13 +823,14 @@ class ShaperNode(Node):
     def _on_tick(self, late_ns: int = 0) -> None:
         now_ns = self.get_clock().now().nanoseconds
         took = 0
-        if self._ticks_group.by_ticks:
+        by_ticks = self._ticks_group.by_ticks
+        if by_ticks:
             for s in self._tick_streams:
                 took += s.take_inputs(now_ns)
-            if took and self._modes_waiting is not None:
-                # modes of earlier ticks waited for an input: this one needs them
-                self._retune_waiting()
-            self._take_modes()
+            if took and not self._modes_taken_after:
+                # an input, modes not taken after the last tick's outputs: the
+                # modes sent since shape it (switched in below, before the outputs)
+                self._modes_at_tick()
         self._take_scheduled()
         resets = self.schedule.clock_resets
         now_ns -= late_ns
@@ -843,8 +844,14 @@ class ShaperNode(Node):
             stamp = rc.stamp(t_ns) if self._any_stamped else None
             for s in self.streams:
                 s.tick(advance, stamp)
-        if self._modes_waiting is not None and self._retune_due(took > 0):
-            self._retune_waiting()
+        # inputs tick after tick: the modes the next tick's input needs are
+        # taken and retuned now, after the outputs (no latency added to the
+        # next tick); while no input comes, every _WAIT_FOR_INPUT_S
+        after = by_ticks and ((took and self._took_input) or self.schedule.ticks
+                              - self._modes_taken_at >= _WAIT_FOR_INPUT_S * self.schedule.rate_hz)
+        if after:
+            self._modes_at_tick()
+        self._modes_taken_after = after
         self._took_input = took > 0
 
     def tick_lateness_us(self) -> dict:
