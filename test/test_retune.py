@@ -198,27 +198,29 @@ def test_retune_here_shares_the_designs_and_measures_each_kind():
         bg.close()
 
 
-def test_a_retune_slow_on_the_thread_once_is_made_here_again_when_cheap_here():
-    """cost_s is the less of the latest costs of a kind on either side: a
-    retune measured slow on the retuner's thread (competing for the
-    interpreter) does not keep every later one of its kind there."""
-    from zshaper_ros.retune import BackgroundRetuner
+def test_a_kind_measured_too_slow_is_tried_on_the_callers_thread_now_and_then():
+    """fits: a kind whose latest retune took at most the budget fits; one
+    measured slower goes to the retuner's thread, except every PROBE_EVERY-th,
+    which is measured on the caller's thread again (and fits from then on
+    if it was cheap there)."""
+    from zshaper_ros.retune import PROBE_EVERY, BackgroundRetuner
     bg = BackgroundRetuner(Family("ei", 0.05, 2, 1, 100.0))
     try:
+        m = [(4.3 * W, 0.0)]
+        assert not bg.fits(m, 1.0)                         # nothing measured yet
         bg.submit([(4.0 * W, 0.0)])                        # designs zeta 0
         bg.submit([(4.1 * W, 0.0)])
         assert bg.wait_idle()
         bg.submit([(4.2 * W, 0.0)])                        # a rescale, on the thread
         assert bg.wait_idle()
-        on_thread = bg.cost_s([(4.3 * W, 0.0)])
-        assert on_thread is not None
-        kind = bg._kind(bg.family, [(4.3 * W, 0.0)])
+        assert bg.fits(m, 1.0)
+        kind = bg._kind(bg.family, m)
         with bg._cond:
-            bg._cost[(kind, False)] = 1.0                  # one very slow there
-        assert bg.cost_s([(4.3 * W, 0.0)]) == 1.0
-        assert bg.retune_here([(4.4 * W, 0.0)]).error is None
-        here = bg.cost_s([(4.5 * W, 0.0)])
-        assert here < 1.0 and here == bg._cost[(kind, True)]
+            bg._cost[kind] = 1.0                           # one very slow
+        judged = [bg.fits(m, 0.5) for _ in range(2 * PROBE_EVERY)]
+        assert judged == ([False] * (PROBE_EVERY - 1) + [True]) * 2
+        assert bg.retune_here([(4.4 * W, 0.0)]).error is None   # the probe: cheap here
+        assert bg.cost_s(m) < 0.5 and bg.fits(m, 0.5)
     finally:
         bg.close()
 

@@ -63,6 +63,9 @@ CONTINUATION_REACH = 0.05
 _MAX_REST_S = 0.05
 #: Newton evaluations a continuation may use.
 CONTINUATION_BUDGET = 12
+#: Of the retunes of a kind judged too long for a caller's thread, every
+#: this many is tried there anyway (:meth:`BackgroundRetuner.fits`).
+PROBE_EVERY = 8
 
 
 @dataclass(frozen=True)
@@ -349,9 +352,11 @@ class BackgroundRetuner:
         self._family = family
         self._cache = cache if cache is not None else DesignCache()
         self._here: Retuner | None = None        # the caller's, for retune_here
-        # CPU seconds of the latest retune of each kind (see _kind) on each
-        # side: (kind, True) on the caller's thread, (kind, False) on this one's
+        # CPU seconds of the latest retune of each kind (see _kind), on either thread
         self._cost: dict[tuple, float] = {}
+        # retunes of each kind judged too long for the caller's thread since
+        # one was last tried there (see fits)
+        self._over: dict[tuple, int] = {}
         self._generation = 0
         self._request: tuple | None = None      # (generation, family, modes)
         self._busy = False
@@ -384,18 +389,31 @@ class BackgroundRetuner:
                                         for _, z in modes))
 
     def cost_s(self, modes: Sequence[tuple[float, float]]) -> float | None:
-        """CPU seconds the latest retune of the same kind as ``modes`` took
-        (None: none measured yet), the less of the latest on the caller's
-        thread and on the retuner's (a retune competing with the caller's
-        thread for the interpreter costs more CPU: once it went to the
-        retuner's thread, its cost there alone would keep it there); a
-        caller with a deadline decides from it whether :meth:`retune_here`
-        fits."""
+        """CPU seconds the latest retune of the same kind as ``modes`` took,
+        on either thread (None: none measured yet)."""
+        with self._cond:
+            return self._cost.get(self._kind(self._family, modes))
+
+    def fits(self, modes: Sequence[tuple[float, float]], budget_s: float) -> bool:
+        """Whether a caller with a deadline should make the retune of
+        ``modes`` itself (:meth:`retune_here`): when the latest of its kind
+        took at most ``budget_s`` of CPU; of those that did not, every
+        :data:`PROBE_EVERY`-th too, so that a kind measured slow once (a slow
+        spell; on the retuner's thread, competing with the caller for the
+        interpreter, a retune costs more) is measured on the caller's thread
+        again.  False while none of its kind was measured."""
         with self._cond:
             kind = self._kind(self._family, modes)
-            costs = [c for c in (self._cost.get((kind, True)), self._cost.get((kind, False)))
-                     if c is not None]
-            return min(costs) if costs else None
+            cost = self._cost.get(kind)
+            if cost is None:
+                return False
+            if cost <= budget_s:
+                return True
+            over = self._over[kind] = self._over.get(kind, 0) + 1
+            if over >= PROBE_EVERY:
+                self._over[kind] = 0
+                return True
+            return False
 
     def retune_here(self, modes: Sequence[tuple[float, float]]) -> Outcome | None:
         """The retune of ``modes`` on the caller's thread, sharing the
@@ -414,14 +432,13 @@ class BackgroundRetuner:
                 self._here = Retuner(family, self._cache)
             self._busy = True        # the thread does not start while the cache is in use
         try:
-            return self._timed(self._here, family, tuple(modes), True)
+            return self._timed(self._here, family, tuple(modes))
         finally:
             with self._cond:
                 self._busy = False
                 self._cond.notify_all()
 
-    def _timed(self, retuner: "Retuner", family: Family, modes: tuple,
-               here: bool = False) -> Outcome:
+    def _timed(self, retuner: "Retuner", family: Family, modes: tuple) -> Outcome:
         kind = self._kind(family, modes)
         t0 = time.thread_time()    # CPU of this thread: not what waiting for others took
         try:
@@ -433,7 +450,7 @@ class BackgroundRetuner:
             outcome = Outcome(modes, error=f"could not design these modes: {exc!r}")
         cost = time.thread_time() - t0
         with self._cond:
-            self._cost[(kind, here)] = cost
+            self._cost[kind] = cost
         return outcome
 
     def poll(self) -> list[Outcome]:

@@ -700,9 +700,8 @@ class ShaperNode(Node):
         modes, self._modes_waiting = self._modes_waiting, None
         if modes is None:
             return
-        cost = self._retuner.cost_s(modes)
         outcome = None
-        if cost is not None and cost <= _INLINE_SHARE / self.schedule.rate_hz:
+        if self._retuner.fits(modes, _INLINE_SHARE / self.schedule.rate_hz):
             outcome = self._retuner.retune_here(modes)
         if outcome is None:
             self._retuner.submit(modes)
