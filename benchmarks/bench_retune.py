@@ -16,6 +16,9 @@ Cases (each retune goes through :class:`zshaper_ros.retune.Retuner` and
 * ``three``: 2-hump EI for three damped modes (4, 11 and 23 Hz, zeta 0.02,
   0.05, 0.1), all of them moving a little each time (goal: every retune,
   the worst included, <= 5 ms);
+* ``apart``: omega-only retunes with 10 ms of idling before each (as in the
+  node when inputs come at 100 Hz) against back to back: a retune after the
+  processor idled finds its caches cold and costs several times more CPU;
 * ``every tick`` (the stream alone): 64 channels paced at 1 kHz in real
   time for 10 s (2 s with --quick), a retune on every tick (the mode gliding
   4 -> 6 Hz and back, so every tick a new design, and its realization)
@@ -61,8 +64,9 @@ W = 2.0 * math.pi
 GOALS = {"omega": 0.3e-3, "zeta": 1.0e-3, "three": 5.0e-3, "cpu_ratio": 1.5}
 
 
-def _retune_times(modes_seq, channels: int = 6) -> list[float]:
-    """Seconds of each retune (design + realization + switch) along ``modes_seq``."""
+def _retune_times(modes_seq, channels: int = 6, gap_s: float = 0.0) -> list[float]:
+    """Seconds of each retune (design + realization + switch) along
+    ``modes_seq`` (wall, and CPU of this thread), ``gap_s`` of sleep before each."""
     retuner = Retuner(Family("ei", 0.05, 2, 1, RATE))
     shaper, taps = retuner.retune(modes_seq[0])
     stream = ShaperStream(SparseTaps(taps))
@@ -71,6 +75,8 @@ def _retune_times(modes_seq, channels: int = 6) -> list[float]:
     stream.tick()
     out, cpu = [], []
     for modes in modes_seq[1:]:
+        if gap_s:
+            time.sleep(gap_s)
         c0, t0 = time.thread_time(), time.perf_counter()
         _, taps = retuner.retune(modes)
         stream.retune(SparseTaps(taps))
@@ -110,6 +116,18 @@ def retune_cases(quick: bool) -> list[dict]:
     return [_summary("omega", _retune_times(omega), GOALS["omega"]),
             _summary("zeta", _retune_times(zeta), GOALS["zeta"]),
             _summary("three", _retune_times(three), GOALS["three"], worst=True)]
+
+
+def apart(quick: bool, gap_s: float = 0.01) -> dict:
+    """omega-only retunes with ``gap_s`` of idling before each (as in the node
+    when inputs come at 100 Hz) against back to back: what a retune costs
+    when the processor's caches went cold meanwhile."""
+    n = 100 if quick else 300
+    seq = [[(f * W, 0.0)] for f in np.linspace(4.0, 6.0, n + 1)]
+    back = statistics.median(_retune_times(seq)[1])
+    idle = statistics.median(_retune_times(seq, gap_s=gap_s)[1])
+    return {"gap_ms": 1e3 * gap_s, "retunes": n, "cpu_median_ms_back_to_back": 1e3 * back,
+            "cpu_median_ms_apart": 1e3 * idle, "ratio": idle / back}
 
 
 def _paced(seconds: float, channels: int, mode: str) -> dict:
@@ -324,7 +342,8 @@ def run(quick: bool = False, node: bool = True) -> dict:
     """All cases; a JSON-ready dict with ``rows`` (the retune cases),
     ``every_tick`` (the paced stream runs) and ``node`` (through the shaper
     node; None when ``node`` is false or ROS is missing)."""
-    result = {"rows": retune_cases(quick), "every_tick": every_tick(quick), "node": None}
+    result = {"rows": retune_cases(quick), "apart": apart(quick),
+              "every_tick": every_tick(quick), "node": None}
     if node:
         try:
             import rclpy  # noqa: F401
@@ -343,6 +362,10 @@ def _print(result: dict) -> None:
               f"{r['p99_ms']:8.3f} "
               f"{r['max_ms']:8.3f} {r['goal_ms']:8.3f}  {r['judged']:6s}  {str(r['met']):5s}  "
               f"{r['cpu_median_ms']:8.3f} {r['cpu_max_ms']:8.3f}")
+    a = result["apart"]
+    print(f"omega-only retunes {a['gap_ms']:g} ms apart (idle between): CPU median "
+          f"{a['cpu_median_ms_apart']:.3f} ms, back to back {a['cpu_median_ms_back_to_back']:.3f} "
+          f"ms ({a['ratio']:.1f}x)")
     e = result["every_tick"]
     print(f"\n{e['channels']} channels at 1 kHz for {e['seconds']:g} s, paced in real time:")
     print(f"{'retunes':10s} {'CPU s':>7s} {'us/tick':>8s} {'late ticks':>10s} {'kept':>7s}")
