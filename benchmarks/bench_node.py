@@ -10,7 +10,10 @@ cell over rates x channels x message types, in one run.
 Per cell (rate, channel count, message type) a driver publishes a ramp of
 that many channels on ``input`` at 100 Hz and timestamps every ``output``
 message it receives.  Then, one after the other, each in its own process
-(see :mod:`benchmarks._ros`), for a warm-up second and a measured window:
+(see :mod:`benchmarks._ros`), for a warm-up second and a measured window,
+in :data:`ROUNDS` rounds of all the roles (each window a share of the
+role's time; a role's rounds are pooled: slow changes of a shared machine's
+load fall on every role alike):
 
 * ``bare``: keeps the latest input and republishes it from a timer at the
   rate (the least a rate-keeping node does), SingleThreadedExecutor;
@@ -55,13 +58,31 @@ INPUT_HZ = 100.0
 ROLES = (("bare", "bare", "single"), ("shaper", "shaper", "single"),
          ("shaper events", "shaper", "events"), ("bare again", "bare", "single"))
 GOAL_CPU, GOAL_EVENTS_CPU = 1.2, 0.7
+#: rounds of all the roles per cell (each role's window split among them)
+ROUNDS = 2
 
 
-def _role_stats(res: dict, received: list[int], rate: float) -> dict:
-    periods_ms = np.diff(np.asarray(received, dtype=np.int64)) * 1e-6
+def _pooled(runs: list[tuple[dict, list[int]]]) -> tuple[dict, np.ndarray]:
+    """One role's rounds as one: CPU, wall time and messages summed, the
+    periods of every round together (none across two rounds), and how late
+    the tick thread woke (the mean of the rounds' p50 and p99, the largest
+    max)."""
+    res = {k: sum(r[k] for r, _ in runs) for k in ("cpu_s", "wall_s", "published")}
+    periods = np.concatenate([np.diff(np.asarray(rec, dtype=np.int64)) for _, rec in runs])
+    late = [r["tick_late_us"] for r, _ in runs if r.get("tick_late_us")]
+    if late:
+        res["tick_late_us"] = {"p50": float(np.mean([x["p50"] for x in late])),
+                               "p99": float(np.mean([x["p99"] for x in late])),
+                               "max": float(max(x["max"] for x in late)),
+                               "calls": int(sum(x.get("calls", 0) for x in late))}
+    return res, periods
+
+
+def _role_stats(res: dict, periods_ns: np.ndarray, received: int, rate: float) -> dict:
+    periods_ms = periods_ns * 1e-6
     pub = max(res["published"], 1)
     return {"cpu_s": res["cpu_s"], "wall_s": res["wall_s"], "published": res["published"],
-            "received": len(received),
+            "received": received,
             "cpu_per_msg_us": 1e6 * res["cpu_s"] / pub,
             "cpu_percent": 100.0 * res["cpu_s"] / res["wall_s"],
             "achieved": res["published"] / (res["wall_s"] * rate),
@@ -70,27 +91,38 @@ def _role_stats(res: dict, received: list[int], rate: float) -> dict:
 
 
 def measure_cell(rate: float, channels: int, type_key: str, seconds: float, warmup: float,
-                 roles=ROLES, profile_dir: str | None = None) -> dict:
-    """One cell: every role against the same driver, on a fresh domain."""
+                 roles=ROLES, profile_dir: str | None = None, rounds: int = 1) -> dict:
+    """One cell: every role against the same driver, on a fresh domain; in
+    ``rounds`` rounds of all the roles one after the other, each window
+    ``seconds / rounds`` (slow changes of a shared machine's load then fall
+    on every role alike), pooled per role."""
     from benchmarks import _ros
 
     type_name = _ros.TYPES[type_key]
     domain = _ros.fresh_domain()
     driver = _ros.Driver(type_name, channels, INPUT_HZ, domain)
-    out = {"rate_hz": rate, "channels": channels, "type": type_key, "roles": {}}
+    out = {"rate_hz": rate, "channels": channels, "type": type_key, "roles": {},
+           "rounds": rounds}
+    window = seconds / rounds
+    runs = {label: [] for label, _, _ in roles}
     try:
         time.sleep(0.5)
-        for label, role, executor in roles:
-            args = ["--role", role, "--type", type_name, "--rate", str(rate),
-                    "--seconds", str(seconds), "--warmup", str(warmup),
-                    "--executor", executor]
-            if profile_dir:
-                args += ["--profile", os.path.join(
-                    profile_dir, f"{label.replace(' ', '_')}_{rate:g}_{channels}_{type_key}.prof")]
-            res, received = _ros.run_child(driver, domain, args, timeout=seconds + warmup + 60)
-            out["roles"][label] = _role_stats(res, received, rate)
+        for k in range(rounds):
+            for label, role, executor in roles:
+                args = ["--role", role, "--type", type_name, "--rate", str(rate),
+                        "--seconds", str(window), "--warmup", str(warmup),
+                        "--executor", executor]
+                if profile_dir:
+                    args += ["--profile", os.path.join(
+                        profile_dir, f"{label.replace(' ', '_')}_{rate:g}_{channels}_{type_key}"
+                        f"_{k}.prof")]
+                runs[label].append(_ros.run_child(driver, domain, args,
+                                                  timeout=window + warmup + 60))
     finally:
         driver.close()
+    for label, role_runs in runs.items():
+        res, periods = _pooled(role_runs)
+        out["roles"][label] = _role_stats(res, periods, sum(len(r) for _, r in role_runs), rate)
     bare = out["roles"]["bare"]
     for label, s in out["roles"].items():
         s["ratio"] = {
@@ -150,16 +182,18 @@ def summarize(cells: list[dict]) -> dict:
 
 
 def run(quick: bool = False, rates=None, channels=None, types=None, seconds=None,
-        warmup=None, profile_dir=None) -> dict:
-    """The grid (``quick``: one tiny cell, short windows); prints a row per
-    role and cell as it goes."""
+        warmup=None, profile_dir=None, rounds=None) -> dict:
+    """The grid (``quick``: one tiny cell, short windows, one round); prints
+    a row per role and cell as it goes."""
     rates = rates or ((250.0,) if quick else RATES)
     channels = channels or ((1,) if quick else CHANNELS)
     types = types or (("Float64MultiArray",) if quick else TYPES)
     seconds = seconds or (0.5 if quick else 5.0)
     warmup = warmup or (0.5 if quick else 1.0)
-    print(f"input at {INPUT_HZ:g} Hz; {seconds:g} s measured per node after {warmup:g} s of "
-          "warm-up; ratios to the bare republisher in the same cell")
+    rounds = rounds or (1 if quick else ROUNDS)
+    print(f"input at {INPUT_HZ:g} Hz; {seconds:g} s measured per node in {rounds} round(s) of "
+          f"the roles, each after {warmup:g} s of warm-up; ratios to the bare republisher in "
+          "the same cell")
     print(HEADER)
     print("-" * len(HEADER))
     cells = []
@@ -167,7 +201,7 @@ def run(quick: bool = False, rates=None, channels=None, types=None, seconds=None
         for r in rates:
             for c in channels:
                 cell = measure_cell(float(r), int(c), t, seconds, warmup,
-                                    profile_dir=profile_dir)
+                                    profile_dir=profile_dir, rounds=rounds)
                 print_cell(cell)
                 cells.append(cell)
     summary = summarize(cells)
@@ -180,7 +214,7 @@ def run(quick: bool = False, rates=None, channels=None, types=None, seconds=None
           f"{summary['bare_again_p99_ratio_max']:.2f}x, CPU/msg up to "
           f"{summary['bare_again_cpu_ratio_max']:.2f}x its first run")
     return {"cells": cells, "summary": summary, "seconds": seconds, "warmup": warmup,
-            "input_hz": INPUT_HZ}
+            "rounds": rounds, "input_hz": INPUT_HZ}
 
 
 def main(argv=None) -> int:
@@ -190,13 +224,15 @@ def main(argv=None) -> int:
     p.add_argument("--channels", type=int, nargs="+")
     p.add_argument("--types", nargs="+", choices=TYPES)
     p.add_argument("--seconds", type=float)
+    p.add_argument("--rounds", type=int, help=f"rounds of the roles per cell (default {ROUNDS})")
     p.add_argument("--profile", metavar="DIR", help="cProfile every measured window into DIR")
     p.add_argument("--json", metavar="FILE")
     a = p.parse_args(argv)
     _common.reexec_on_loopback("benchmarks.bench_node", argv)
     if a.profile:
         os.makedirs(a.profile, exist_ok=True)
-    res = run(a.quick, a.rates, a.channels, a.types, a.seconds, profile_dir=a.profile)
+    res = run(a.quick, a.rates, a.channels, a.types, a.seconds, profile_dir=a.profile,
+              rounds=a.rounds)
     _common.write_json(a.json, res)
     return 0
 

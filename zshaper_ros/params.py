@@ -163,7 +163,8 @@ SHAPER: tuple[Param, ...] = (
           "stream", choices=_stream_types, read_only=True),
     Param("streams", "string_array", (), "names of the streams; empty: one stream "
           "input -> output of message_type", read_only=True),
-    Param("qos_depth", "integer", 10, "depth of the reliable keep-last QoS of every topic",
+    Param("qos_depth", "integer", 10, "depth of the reliable keep-last QoS of every topic "
+          "but modes (which keeps the newest only)",
           "messages", (1, 10000), read_only=True),
     Param("catch_up", "double", 0.25, "how far back a late timer callback still publishes "
           "the ticks it missed, oldest first (0: only the latest)", "s", (0.0, 10.0),
