@@ -25,7 +25,7 @@ zshaper:
     # Read-only (set at start only):
     catch_up: 0.25              # s: a late timer callback still publishes the ticks it missed
     message_type: std_msgs/msg/Float64MultiArray  # type of the default stream
-    qos_depth: 10               # reliable, keep-last depth of every topic
+    qos_depth: 10               # reliable, keep-last depth of every topic but modes (1)
     diagnostics_period: 1.0     # s between /diagnostics messages
     input_timeout: 1.0          # s without input before a stream's status warns "input stale"
     executor: single_threaded   # or events: rclpy's EventsExecutor (experimental in Jazzy)
