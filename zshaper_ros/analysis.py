@@ -97,13 +97,16 @@ def product_vibration(trains, omega0: float, step: float, count: int,
     if n_blocks > 1:
         weights[1:] = np.exp((c * (block * step)) * t)
         np.cumprod(weights, axis=0, out=weights)
-    w = omega0 + np.arange(count) * step
+    decay = zeta != 0.0
+    w = omega0 + np.arange(count) * step if decay else None
     out = None
     lo = 0
     for _, tt in trains:
         hi = lo + len(tt)
         S = (powers[:, lo:hi] @ weights[:, lo:hi].T).T.ravel()[:count]
-        V = np.abs(S) * np.exp(-zeta * w * tt[-1])
+        V = np.abs(S)
+        if decay:
+            V *= np.exp(-zeta * w * tt[-1])
         out = V if out is None else out * V
         lo = hi
     return out

@@ -556,7 +556,7 @@ def shortfall(taps: Taps, promise: _Promise | None = None) -> str | None:
     limit = PROMISE_FACTOR * promise.vtol
     for w0, step, n, mode in promise.bands:
         V = uniform_vibration(taps.values, taps.times, w0, step, n, mode.zeta)
-        kept = float(np.mean(V <= limit))
+        kept = np.count_nonzero(V <= limit) / len(V)
         if kept < PROMISE_FRACTION:
             return (f"V stays under {100 * limit:.3g} % over only {100 * kept:.1f} % "
                     f"of the design's band around {mode.frequency_hz:.4g} Hz")
