@@ -91,12 +91,12 @@ def product_vibration(trains, omega0: float, step: float, count: int,
     powers = np.empty((block, len(t)), complex)                  # exp(c m step t)
     powers[0] = 1.0
     powers[1:] = np.exp((c * step) * t)
-    np.cumprod(powers, axis=0, out=powers)
+    powers.cumprod(axis=0, out=powers)
     weights = np.empty((n_blocks, len(t)), complex)              # A exp(c w_b t)
     weights[0] = A * np.exp((c * omega0) * t)
     if n_blocks > 1:
         weights[1:] = np.exp((c * (block * step)) * t)
-        np.cumprod(weights, axis=0, out=weights)
+        weights.cumprod(axis=0, out=weights)
     decay = zeta != 0.0
     w = omega0 + np.arange(count) * step if decay else None
     out = None

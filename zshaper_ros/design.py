@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 from typing import Callable, Sequence
 
 import numpy as np
@@ -104,6 +105,11 @@ class Shaper:
 
     def __len__(self) -> int:
         return len(self.amplitudes)
+
+    @cached_property
+    def poles(self) -> np.ndarray:
+        """The continuous-time poles of :attr:`zeros` (:meth:`Zero.pole`), one each."""
+        return np.array([z.pole() for z in self.zeros], dtype=complex)
 
 
 # --------------------------------------------------------------------------

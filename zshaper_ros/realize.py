@@ -87,7 +87,7 @@ class Taps:
 
     @cached_property
     def indices(self) -> np.ndarray:
-        return np.flatnonzero(self.taps)
+        return self.taps.nonzero()[0]
 
     @cached_property
     def values(self) -> np.ndarray:
@@ -132,7 +132,7 @@ def _dense(indices: np.ndarray, values: np.ndarray) -> np.ndarray:
     if len(indices) == 0:
         return np.zeros(1)
     h = np.bincount(indices, weights=values)
-    nz = np.flatnonzero(h)
+    nz = h.nonzero()[0]
     return h[:nz[-1] + 1] if len(nz) else h[:0]
 
 
@@ -158,7 +158,7 @@ def _split(shaper: Shaper, rate_hz: float) -> tuple[np.ndarray, np.ndarray]:
 def _mode_rows(s: np.ndarray, t: np.ndarray, t_ref: float) -> np.ndarray:
     """exp(-s t + Re(s) t_ref), one row per pole in ``s``: the terms of
     eq. (1) observed at ``t_ref`` (of order one for t <= t_ref, damped or not)."""
-    return np.exp(-np.outer(s, t) + (s.real * t_ref)[:, None])
+    return np.exp((s.real * t_ref)[:, None] - s[:, None] * t)
 
 
 def _constraints(shaper: Shaper, t: np.ndarray, t_ref: float) -> tuple[np.ndarray, np.ndarray]:
@@ -168,7 +168,7 @@ def _constraints(shaper: Shaper, t: np.ndarray, t_ref: float) -> tuple[np.ndarra
     degree j (centred and scaled, for conditioning; any basis of degree < m
     spans the same conditions)."""
     zeros = shaper.zeros
-    poles = np.array([z.pole() for z in zeros])
+    poles = shaper.poles
     mult = [z.multiplicity for z in zeros]
     base = _mode_rows(poles, t, t_ref)                     # one row per zero
     if max(mult, default=1) > 1:
@@ -194,7 +194,7 @@ def _uniform_rows(s0: complex, ds: complex, count: int, t: np.ndarray,
     rows[0] = np.exp(-s0 * t + s0.real * t_ref)
     if count > 1:
         rows[1:] = np.exp(-ds * t + ds.real * t_ref)
-        np.cumprod(rows, axis=0, out=rows)
+        rows.cumprod(axis=0, out=rows)
     return rows
 
 
@@ -275,7 +275,7 @@ def _support(k: np.ndarray, widen: int) -> np.ndarray:
     """The ticks from ``widen`` before each impulse's tick ``k`` to
     ``widen + 1`` after it, each once, ascending, none negative."""
     span = 2 + 2 * widen
-    if len(k) and k[0] >= widen and (len(k) == 1 or np.diff(k).min() >= span):
+    if len(k) and k[0] >= widen and (len(k) == 1 or (k[1:] - k[:-1]).min() >= span):
         # ``k`` ascending and the impulses' ticks far enough apart: no overlap
         return (k[:, None] + np.arange(-widen, 2 + widen)).ravel()
     ticks = [k + d for d in range(-widen, 2 + widen)]
@@ -335,7 +335,7 @@ def _nonneg_qp(M, r, C, b, free=None):
     free = np.ones(n, bool) if free is None or len(free) != n else free.copy()
     tol = 1e-9 * max(1.0, float(np.abs(r).max()))
     for _ in range(2 * n + 4):
-        idx = np.flatnonzero(free)
+        idx = free.nonzero()[0]
         if len(idx) == 0:
             return None
         if len(idx) == n:
@@ -352,7 +352,7 @@ def _nonneg_qp(M, r, C, b, free=None):
         xf = np.maximum(xf, 0.0)
         x = np.zeros(n)
         x[idx] = xf
-        bound = np.flatnonzero(~free)
+        bound = (~free).nonzero()[0]
         if len(bound) == 0:
             return x, free
         mu = M[bound] @ x - r[bound] + C[:, bound].T @ lam
@@ -545,7 +545,7 @@ def shortfall(taps: Taps, promise: _Promise | None = None) -> str | None:
     zeros = taps.shaper.zeros
     if zeros:
         t = taps.times
-        poles = np.array([z.pole() for z in zeros])
+        poles = taps.shaper.poles
         # eq. (1) at every zero at once: |sum h_k exp(-s t_k)| exp(Re(s) t_last)
         vib = np.abs(_mode_rows(poles, t, float(t[-1])) @ taps.values)
         for z, v in zip(zeros, vib):
