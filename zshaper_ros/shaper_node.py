@@ -69,9 +69,10 @@ Timing: ticks at ``rate_hz`` come from a thread of the node's own
 (:class:`zshaper_ros.schedule.TickThread`, read-only ``tick_thread``, the
 default), which sleeps to absolute deadlines on the steady clock, so a tick
 costs no wake-up of the executor and keeps its period whatever else the
-node does (services, a re-design); it also takes the inputs and the
-``modes`` messages waiting, at each tick before the outputs (their
-subscriptions stay out of the executor's wait sets meanwhile, and a
+node does (services, a re-design); it also takes the inputs waiting, at
+each tick before the outputs, and the ``modes`` messages when an input
+needs them (above; their subscriptions stay out of the executor's wait sets
+meanwhile, and a
 one-second timer handles their QoS events); the streams, the design in force
 and the schedule are shared with the executor's callbacks under one lock.
 With ``tick_thread`` false, or under ``use_sim_time`` (also when it is set
