@@ -104,6 +104,45 @@ def shaper_node(type_name: str, rate: float, params: dict):
     return node, count
 
 
+class Window:
+    """A measured window of a child, timed by a thread of its own: it waits
+    out the warm-up of ``warmup`` s and until ``ready()`` (the node
+    publishes: discovery of the driver can take longer than the warm-up),
+    keeps ``snapshot()`` in :attr:`marks` as "start", runs ``on_start``,
+    sleeps ``seconds`` and keeps ``snapshot()`` as "end".  The thread sleeps
+    through the window, so measuring wakes the node's executor never (a
+    timer would, and compete with the ticks).  :meth:`spin` spins an
+    executor until :attr:`started` or :attr:`done`."""
+
+    def __init__(self, snapshot, ready, warmup: float, seconds: float, on_start=None) -> None:
+        from rclpy.task import Future
+        self.started, self.done = Future(), Future()
+        self.marks: dict = {}
+        self.limit = time.monotonic() + warmup + seconds + 60.0
+
+        def run():
+            t_begin = time.monotonic()
+            while time.monotonic() - t_begin < warmup or not ready():
+                time.sleep(0.02)
+                if time.monotonic() - t_begin > warmup + 60.0:
+                    return
+            self.marks["start"] = snapshot()
+            if on_start is not None:
+                on_start()
+            self.started.set_result(True)
+            time.sleep(seconds)
+            self.marks["end"] = snapshot()
+            self.done.set_result(True)
+
+        threading.Thread(target=run, daemon=True).start()
+
+    def spin(self, ex, future) -> None:
+        # spin_until_future_complete is given a timeout (without one the
+        # EventsExecutor of Jazzy's wheels did not return)
+        while not future.done() and time.monotonic() < self.limit:
+            ex.spin_until_future_complete(future, timeout_sec=1.0)
+
+
 def child(argv=None) -> int:
     """One node in this process: warm up, measure, print START and the JSON."""
     p = argparse.ArgumentParser()
@@ -129,47 +168,22 @@ def child(argv=None) -> int:
         node, count = bare_node(a.type, a.rate, relay=a.role == "relay")
         ex = make_executor(a.executor)
     ex.add_node(node)
-    marks = {}
-
-    def mark(name):
-        marks[name] = (count(), time.process_time(), time.monotonic())
-
-    from rclpy.task import Future
-    started, done = Future(), Future()
-
-    def window():
-        # the window starts once the warm-up is over and the node publishes
-        # (discovery of the driver can take longer than the warm-up); this
-        # thread sleeps through the window, so measuring wakes the node's
-        # executor never (a timer would, and compete with the ticks)
-        t_begin = time.monotonic()
-        while time.monotonic() - t_begin < a.warmup or count() == 0:
-            time.sleep(0.02)
-            if time.monotonic() - t_begin > a.warmup + 60.0:
-                return
-        mark("start")
+    def on_start():
         thread = getattr(node, "_thread", None)     # the shaper's tick thread, if it ticks
         if thread is not None:
             thread.lateness.clear()
         print("START", flush=True)
-        started.set_result(True)
-        time.sleep(a.seconds)
-        mark("end")
-        done.set_result(True)
 
-    threading.Thread(target=window, daemon=True).start()
-    limit = time.monotonic() + a.warmup + a.seconds + 60.0
+    window = Window(lambda: (count(), time.process_time(), time.monotonic()), count,
+                    a.warmup, a.seconds, on_start)
+    marks = window.marks
+    window.spin(ex, window.started)
     prof = None
-    # spin_until_future_complete is given a timeout (without one the
-    # EventsExecutor of Jazzy's wheels did not return)
-    while not started.done() and time.monotonic() < limit:
-        ex.spin_until_future_complete(started, timeout_sec=1.0)
     if a.profile:
         import cProfile
         prof = cProfile.Profile()   # the executor's thread (the tick thread is not seen)
         prof.enable()
-    while not done.done() and time.monotonic() < limit:
-        ex.spin_until_future_complete(done, timeout_sec=1.0)
+    window.spin(ex, window.done)
     if prof is not None:
         prof.disable()
         prof.dump_stats(a.profile)

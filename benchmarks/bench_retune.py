@@ -50,10 +50,16 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import statistics
+import sys
 import time
 
-import zshaper_ros  # noqa: F401  (first: its BLAS thread setting precedes numpy)
+if __package__ in (None, ""):  # run as a script
+    sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+    __package__ = "benchmarks"  # noqa: A001
+
+import zshaper_ros  # noqa: F401,E402  (first: its BLAS thread setting precedes numpy)
 import numpy as np  # noqa: E402
 
 from zshaper_ros.retune import Family, Retuner  # noqa: E402
@@ -185,13 +191,12 @@ WARMUP_S = 1.0
 def _node_role(seconds: float) -> dict:
     """Child process: the shaper node at 1 kHz; CPU and outputs over ``seconds``
     after a warm-up, and what its modes topic saw."""
-    import threading
-
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
-    from rclpy.task import Future
     from zshaper_ros.shaper_node import ShaperNode
+
+    from ._ros import Window
 
     rclpy.init()
     node = ShaperNode(parameter_overrides=[Parameter("rate_hz", value=RATE)])
@@ -207,24 +212,10 @@ def _node_role(seconds: float) -> dict:
                 "repeated": node.modes_repeated, "superseded": node.modes_superseded,
                 "overruns": node.overruns, "on_tick_thread": node.modes_retuned_on_tick}
 
-    done, marks = Future(), {}
-
-    def window():
-        # the window starts once the warm-up is over and the node publishes
-        # (discovery of the driver may take longer than the warm-up); this
-        # thread sleeps through it, so measuring wakes the executor never
-        t0 = time.monotonic()
-        while (time.monotonic() - t0 < WARMUP_S or outputs() == 0) \
-                and time.monotonic() - t0 < WARMUP_S + 30.0:
-            time.sleep(0.02)
-        marks["start"] = (counts(), time.process_time(), time.monotonic())
-        time.sleep(seconds)
-        marks["end"] = (counts(), time.process_time(), time.monotonic())
-        done.set_result(True)
-
-    threading.Thread(target=window, daemon=True).start()
-    while not done.done():
-        ex.spin_until_future_complete(done, timeout_sec=1.0)
+    window = Window(lambda: (counts(), time.process_time(), time.monotonic()), outputs,
+                    WARMUP_S, seconds)
+    window.spin(ex, window.done)
+    marks = window.marks
     (before, c0, w0), (after, c1, w1) = marks["start"], marks["end"]
     out = {"cpu_s": c1 - c0, "wall_s": w1 - w0, "tick_source": node.tick_source,
            **{k: after[k] - before[k] for k in after}}
@@ -291,7 +282,6 @@ def through_the_node(quick: bool, channels: int = 64) -> dict:
     :data:`NODE_RUNS`, each run a node process of its own; CPU and outputs
     summed over the rounds."""
     import subprocess
-    import sys
     import threading
 
     seconds = 3.0 if quick else 10.0
