@@ -46,6 +46,8 @@ from benchmarks import _common  # noqa: E402
 RATES = (250.0, 500.0, 1000.0)
 CHANNELS = 8
 MODE_HZ = 10.0
+#: trials per role and rate: a p99 of that many is about their second largest
+TRIALS = 200
 ROLES = (("relay", "relay", "single"), ("bare", "bare", "single"),
          ("shaper", "shaper", "single"), ("shaper events", "shaper", "events"))
 
@@ -128,9 +130,9 @@ def measure_rate(rate: float, trials_n: int, roles=ROLES) -> dict:
     return out
 
 
-def run(quick: bool = False) -> dict:
+def run(quick: bool = False, trials: int | None = None) -> dict:
     rates = (250.0,) if quick else RATES
-    n = 3 if quick else 40
+    n = trials or (3 if quick else TRIALS)
     print(f"latency, input step -> first output reflecting it (ms), {CHANNELS} channels, "
           f"{n} trials per role; goal: shaper <= relay + one period")
     header = (f"{'rate':>5} {'role':<14} {'p50':>7} {'p99':>7} {'max':>7} {'mean':>7} "
@@ -154,10 +156,11 @@ def main(argv=None) -> int:
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--quick", action="store_true")
+    p.add_argument("--trials", type=int, help=f"trials per role and rate (default {TRIALS})")
     p.add_argument("--json", metavar="FILE")
     a = p.parse_args(argv)
     _common.reexec_on_loopback("benchmarks.bench_latency", argv)
-    res = run(a.quick)
+    res = run(a.quick, a.trials)
     _common.write_json(a.json, res)
     return 0
 

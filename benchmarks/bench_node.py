@@ -39,7 +39,9 @@ message.  The machine may be shared and noisy: compare the ratios.
 from __future__ import annotations
 
 import argparse
+import math
 import os
+import statistics
 import sys
 import time
 
@@ -60,6 +62,9 @@ ROLES = (("bare", "bare", "single"), ("shaper", "shaper", "single"),
 GOAL_CPU, GOAL_EVENTS_CPU = 1.2, 0.7
 #: rounds of all the roles per cell (each role's window split among them)
 ROUNDS = 2
+#: a cell misses a goal beyond the noise where its ratio exceeds the goal by
+#: more than this many standard deviations of the bare node against itself
+NOISE_SIGMAS = 2.0
 
 
 def _pooled(runs: list[tuple[dict, list[int]]]) -> tuple[dict, np.ndarray]:
@@ -154,10 +159,39 @@ def _wake(role: dict) -> str:
     return "" if not late or not late.get("calls") else f"{late['p99']:.0f}"
 
 
+def noise_sigma(cells: list[dict], key: str) -> float:
+    """How much one node's ``key`` ratio moves between two runs of a cell,
+    from the bare node run twice in every cell: a robust standard deviation
+    of log(bare again / bare) over the grid (1.4826 x the median absolute
+    value, so that one hiccup does not set it)."""
+    d = [abs(math.log(c["roles"]["bare again"]["ratio"][key])) for c in cells
+         if "bare again" in c["roles"]]
+    return 1.4826 * statistics.median(d) if d else float("nan")
+
+
+def _judged(ratios: list[float], goal: float, sigma: float) -> dict:
+    """Ratios against a goal, strictly and within the noise: a cell misses
+    beyond the noise where log(ratio / goal) > NOISE_SIGMAS x sigma; over the
+    grid, the geometric mean of the ratios and its NOISE_SIGMAS-sigma
+    upper bound (the cells' noise independent)."""
+    logs = [math.log(r / goal) for r in ratios]
+    n = len(logs)
+    mean = statistics.fmean(logs) if n else float("nan")
+    bound = NOISE_SIGMAS * sigma
+    return {"cells": n, "met_strictly": sum(x <= 0.0 for x in logs),
+            "beyond_noise": sum(x > bound for x in logs),
+            "geomean": goal * math.exp(mean) if n else float("nan"),
+            "geomean_upper": goal * math.exp(mean + bound / math.sqrt(n)) if n else float("nan")}
+
+
 def summarize(cells: list[dict]) -> dict:
+    def ratios(role, key):
+        return [c["roles"][role]["ratio"][key] for c in cells if role in c["roles"]]
+
     def worst(role, key):
-        v = [c["roles"][role]["ratio"][key] for c in cells if role in c["roles"]]
+        v = ratios(role, key)
         return max(v) if v else float("nan")
+
     def within_bare(role):
         # p99 at most the larger of the two bare runs' in the same cell
         v = [c["roles"][role]["period_ms"]["p99"] / max(
@@ -172,13 +206,53 @@ def summarize(cells: list[dict]) -> dict:
          "events_p99_ratio_max": worst("shaper events", "p99"),
          "bare_again_p99_ratio_max": worst("bare again", "p99"),
          "bare_again_cpu_ratio_max": worst("bare again", "cpu_per_msg")}
+    noise = {"p99_sigma": noise_sigma(cells, "p99"), "cpu_sigma": noise_sigma(cells, "cpu_per_msg"),
+             "sigmas": NOISE_SIGMAS}
+    s["noise"] = noise
+    s["judged"] = {
+        "shaper_cpu": _judged(ratios("shaper", "cpu_per_msg"), GOAL_CPU, noise["cpu_sigma"]),
+        "shaper_p99": _judged(ratios("shaper", "p99"), 1.0, noise["p99_sigma"]),
+        "events_cpu": _judged(ratios("shaper events", "cpu_per_msg"), GOAL_EVENTS_CPU,
+                              noise["cpu_sigma"]),
+        "events_p99": _judged(ratios("shaper events", "p99"), 1.0, noise["p99_sigma"]),
+    }
+    j = s["judged"]
     s["goals"] = {
         "shaper_cpu_le_1.2": s["shaper_cpu_ratio_max"] <= GOAL_CPU,
         "shaper_p99_le_bare": s["shaper_p99_ratio_max"] <= 1.0,
         "shaper_p99_le_either_bare": s["shaper_p99_to_either_bare_max"] <= 1.0,
         "events_cpu_le_0.7": s["events_cpu_ratio_max"] <= GOAL_EVENTS_CPU,
+        # no cell beyond the noise, and the grid's geometric mean within the goal
+        "shaper_p99_le_bare_within_noise": (j["shaper_p99"]["beyond_noise"] == 0
+                                            and j["shaper_p99"]["geomean_upper"] <= 1.0),
+        "events_cpu_le_0.7_within_noise": (j["events_cpu"]["beyond_noise"] == 0
+                                           and j["events_cpu"]["geomean_upper"]
+                                           <= GOAL_EVENTS_CPU),
     }
     return s
+
+
+def print_summary(summary: dict, width: int) -> None:
+    s, j, noise = summary, summary["judged"], summary["noise"]
+    print("-" * width)
+    print(f"worst over the grid: shaper CPU/msg {s['shaper_cpu_ratio_max']:.2f}x bare "
+          f"(goal <= {GOAL_CPU}), shaper p99 period {s['shaper_p99_ratio_max']:.2f}x bare "
+          f"(goal <= 1; {s['shaper_p99_to_either_bare_max']:.2f}x the larger of the two "
+          f"bare runs'); EventsExecutor CPU/msg {s['events_cpu_ratio_max']:.2f}x bare "
+          f"(goal <= {GOAL_EVENTS_CPU}); the bare node run again: p99 up to "
+          f"{s['bare_again_p99_ratio_max']:.2f}x, CPU/msg up to "
+          f"{s['bare_again_cpu_ratio_max']:.2f}x its first run")
+    print(f"noise (the bare node against itself, a robust sigma of the log ratio): "
+          f"p99 {100 * noise['p99_sigma']:.1f} %, CPU/msg {100 * noise['cpu_sigma']:.1f} %; "
+          f"a cell misses beyond the noise above the goal x exp({NOISE_SIGMAS:g} sigma)")
+    for key, label, goal in (("shaper_cpu", "shaper CPU/msg", GOAL_CPU),
+                             ("shaper_p99", "shaper p99 period", 1.0),
+                             ("events_cpu", "EventsExecutor CPU/msg", GOAL_EVENTS_CPU),
+                             ("events_p99", "EventsExecutor p99 period", 1.0)):
+        x = j[key]
+        print(f"  {label:<26} goal <= {goal:g}x: met strictly in {x['met_strictly']}/{x['cells']} "
+              f"cells, beyond the noise in {x['beyond_noise']}; over the grid "
+              f"{x['geomean']:.2f}x (geometric mean, at most {x['geomean_upper']:.2f}x)")
 
 
 def run(quick: bool = False, rates=None, channels=None, types=None, seconds=None,
@@ -205,14 +279,7 @@ def run(quick: bool = False, rates=None, channels=None, types=None, seconds=None
                 print_cell(cell)
                 cells.append(cell)
     summary = summarize(cells)
-    print("-" * len(HEADER))
-    print(f"worst over the grid: shaper CPU/msg {summary['shaper_cpu_ratio_max']:.2f}x bare "
-          f"(goal <= {GOAL_CPU}), shaper p99 period {summary['shaper_p99_ratio_max']:.2f}x bare "
-          f"(goal <= 1; {summary['shaper_p99_to_either_bare_max']:.2f}x the larger of the two "
-          f"bare runs'); EventsExecutor CPU/msg {summary['events_cpu_ratio_max']:.2f}x bare "
-          f"(goal <= {GOAL_EVENTS_CPU}); the bare node run again: p99 up to "
-          f"{summary['bare_again_p99_ratio_max']:.2f}x, CPU/msg up to "
-          f"{summary['bare_again_cpu_ratio_max']:.2f}x its first run")
+    print_summary(summary, len(HEADER))
     return {"cells": cells, "summary": summary, "seconds": seconds, "warmup": warmup,
             "rounds": rounds, "input_hz": INPUT_HZ}
 

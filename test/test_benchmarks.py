@@ -158,8 +158,50 @@ def test_node_grid_quick_cell(tmp_path):
             assert key in role
         assert set(role["ratio"]) == {"cpu_per_msg", "achieved", "p50", "p99", "max"}
     assert cell["roles"]["bare"]["ratio"]["cpu_per_msg"] == 1.0
-    assert set(data["summary"]["goals"]) == {"shaper_cpu_le_1.2", "shaper_p99_le_bare",
-                                             "shaper_p99_le_either_bare", "events_cpu_le_0.7"}
+    assert set(data["summary"]["goals"]) == {
+        "shaper_cpu_le_1.2", "shaper_p99_le_bare", "shaper_p99_le_either_bare",
+        "events_cpu_le_0.7", "shaper_p99_le_bare_within_noise", "events_cpu_le_0.7_within_noise"}
+    assert set(data["summary"]["judged"]) == {"shaper_cpu", "shaper_p99", "events_cpu",
+                                              "events_p99"}
+
+
+def _cell(bare_again: float, shaper: float, events_cpu: float) -> dict:
+    def role(p99, cpu):
+        return {"ratio": {"p99": p99, "cpu_per_msg": cpu}, "period_ms": {"p99": p99}}
+    return {"roles": {"bare": role(1.0, 1.0), "bare again": role(bare_again, bare_again),
+                      "shaper": role(shaper, 0.6), "shaper events": role(shaper, events_cpu)}}
+
+
+def test_node_grid_judges_against_its_own_noise():
+    """The bare node against itself sets the noise: with log ratios of
+    +-5 % (and one hiccup, which the robust sigma ignores), a shaper 4 %
+    above the bare in one cell is within the noise, 30 % above is not; the
+    grid's geometric mean and its bound come from the cells' logs."""
+    from benchmarks.bench_node import NOISE_SIGMAS, noise_sigma, summarize
+
+    again = [math.exp(0.05), math.exp(-0.05)] * 5 + [1.6]
+    cells = [_cell(a, 0.95, 0.6) for a in again]
+    sigma = noise_sigma(cells, "p99")
+    assert sigma == pytest.approx(1.4826 * 0.05)
+    s = summarize(cells)
+    assert s["judged"]["shaper_p99"]["beyond_noise"] == 0
+    assert s["judged"]["shaper_p99"]["met_strictly"] == len(cells)
+    assert s["goals"]["shaper_p99_le_bare_within_noise"]
+    cells[0] = _cell(again[0], 1.04, 0.72)
+    s = summarize(cells)
+    assert s["judged"]["shaper_p99"]["met_strictly"] == len(cells) - 1
+    assert s["judged"]["shaper_p99"]["beyond_noise"] == 0
+    assert s["judged"]["events_cpu"]["beyond_noise"] == 0
+    assert not s["goals"]["shaper_p99_le_bare"]
+    logs = [math.log(1.04)] + [math.log(0.95)] * (len(cells) - 1)
+    mean = sum(logs) / len(logs)
+    assert s["judged"]["shaper_p99"]["geomean"] == pytest.approx(math.exp(mean))
+    assert s["judged"]["shaper_p99"]["geomean_upper"] == pytest.approx(
+        math.exp(mean + NOISE_SIGMAS * sigma / math.sqrt(len(cells))))
+    cells[1] = _cell(again[1], 1.3, 0.6)
+    s = summarize(cells)
+    assert s["judged"]["shaper_p99"]["beyond_noise"] == 1
+    assert not s["goals"]["shaper_p99_le_bare_within_noise"]
 
 
 def test_shaper_executable_on_the_events_executor():
