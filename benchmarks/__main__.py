@@ -10,6 +10,7 @@ Names (default ``all``):
   latency      input message -> first output reflecting it, vs a bare republisher
   node         CPU per message, rate and period jitter over rates x channels x message
                types, vs a bare republisher in the same run
+  tick         what the node's tick costs back to back and after a sleep of a period
   identify, retune, trajectory, soak, and any benchmarks/bench_<name>.py with
                ``run(quick) -> dict``: run where present, "not available" otherwise
 
@@ -41,6 +42,7 @@ KNOWN = {
     "design": ("benchmarks.bench_design", False, True),
     "latency": ("benchmarks.bench_latency", True, True),
     "node": ("benchmarks.bench_node", True, True),
+    "tick": ("benchmarks.bench_tick", True, True),
     "identify": ("benchmarks.bench_identify", True, True),
     "retune": ("benchmarks.bench_retune", True, True),
     "trajectory": ("benchmarks.bench_trajectory", True, True),

@@ -230,3 +230,15 @@ def test_shaper_executable_on_the_events_executor():
         code, _, err = stop_process(proc)
         ros.shutdown()
     assert code == 0, err[-2000:]
+
+
+def test_tick_cost_quick(tmp_path):
+    """The tick benchmark times the node's tick back to back and after each
+    sleep, and plain Python the same ways (values not asserted: timing is
+    the benchmark's)."""
+    data, stdout = run_benchmarks(tmp_path, "tick", timeout=120)
+    assert [r["gap_ms"] for r in data["rows"]] == [0.0, 1.0, 2.0, 4.0]
+    for r in data["rows"]:
+        assert r["tick_us"] > 0.0 and r["plain_us"] > 0.0
+    assert data["rows"][0]["tick_ratio"] == 1.0
+    assert "node tick us" in stdout

@@ -194,14 +194,35 @@ def test_tick_thread_keeps_the_lateness_it_passed_to_each_call():
     assert t.lateness.maxlen == LATENESS_KEPT
 
 
-def test_deadlines_are_absolute_and_a_stall_skips_to_the_next_one_ahead():
+def test_deadlines_are_absolute_and_a_stall_skips_to_the_latest_one_passed():
     period = 1_000_000
-    # on time, or late by less than a period: the next deadline, nothing passed over
+    # on time: the next deadline, nothing passed over
     assert next_deadline(5 * period, period, 5 * period + 10) == (6 * period, 0)
     assert next_deadline(5 * period, period, 6 * period - 1) == (6 * period, 0)
-    # a call that ended exactly on, or after, the next deadline: the one after it
-    assert next_deadline(5 * period, period, 6 * period) == (7 * period, 1)
-    assert next_deadline(5 * period, period, 8 * period + 500) == (9 * period, 3)
+    # a call that ended on or after the next deadline, by less than a period:
+    # still that deadline (the next call comes at once, late, nothing missed)
+    assert next_deadline(5 * period, period, 6 * period) == (6 * period, 0)
+    assert next_deadline(5 * period, period, 7 * period - 1) == (6 * period, 0)
+    # a stall of more than a period: the latest deadline passed, the ones
+    # between passed over (the tick schedule catches them up)
+    assert next_deadline(5 * period, period, 7 * period) == (7 * period, 1)
+    assert next_deadline(5 * period, period, 8 * period + 500) == (8 * period, 2)
+
+
+def test_a_call_longer_than_a_period_is_followed_at_once_and_nothing_is_missed():
+    """A call that takes 1.5 periods: the next comes at once for its own
+    deadline (late by about half a period), none is passed over."""
+    period_ns = 50_000_000
+    first = []
+
+    def tick(late_ns):
+        if not first:
+            first.append(True)
+            time.sleep(1.5 * period_ns * 1e-9)
+    t, seen = _calls(4, rate=1e9 / period_ns, tick=tick)
+    t.stop()
+    assert t.late == 0
+    assert seen[1] >= 0.4 * period_ns          # the next call, late, not a period later
 
 
 def test_tick_thread_counts_a_stall():

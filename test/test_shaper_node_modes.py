@@ -301,3 +301,81 @@ def test_on_the_tick_thread_modes_wait_for_the_input_that_needs_them(ros, monkey
             (change, node.plan.effective.dense())])[:, 0], atol=1e-12)
     finally:
         ros.remove(node)
+
+
+def _tick_when_due(ros, node, predicate, what, timeout=10.0):
+    """:func:`_tick_until`, calling the node's tick only when one is due (as
+    its thread does: every call publishes a tick, and takes the inputs
+    waiting then)."""
+    import time
+    end = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > end:
+            raise TimeoutError(what)
+        sched = node.schedule
+        if sched.t0 is not None:
+            wait = (sched.stamp_ns(sched.n_last + 1) - node.get_clock().now().nanoseconds) * 1e-9
+            if wait > 0.0:
+                ros.spin_once(min(wait, 0.002))
+                continue
+        node._locked_tick()
+
+
+def test_a_retune_that_does_not_fit_before_the_outputs_is_made_after_them(ros, monkeypatch):
+    """The tick that takes an input whose modes' retune would make its
+    outputs late (here: every retune "costs" more than the time left before
+    the outputs, and less than what is left after them) publishes first with
+    the taps in force, then retunes on the tick thread; the new taps are in
+    force from the next tick, so that input is shaped with the old ones and
+    the next with the new: the superposition reference with the retune
+    frozen at the tick after the input."""
+    monkeypatch.setattr(shaper_node, "_WAIT_FOR_INPUT_S", 3600.0)
+    node = _system_time_node(ros, "/m_defer", rate_hz=50.0, catch_up=10.0)
+    try:
+        node._thread.stop()
+        stream = node.streams[0]
+        period = 1.0 / 50.0
+        budgets = []
+
+        def fits(modes, budget_s):
+            budgets.append(budget_s)
+            return budget_s > period      # only after a tick's outputs
+        monkeypatch.setattr(node._retuner, "fits", fits)
+        modes = ros.node.create_publisher(Float64MultiArray, node.modes_sub.topic_name,
+                                          reliable_qos())
+        inp = ros.node.create_publisher(Float64MultiArray, stream.sub.topic_name,
+                                        reliable_qos(TEST_DEPTH))
+        out = Collector(ros, Float64MultiArray, stream.pub.topic_name, depth=TEST_DEPTH)
+        ros.wait_for_subscribers(modes)
+        ros.wait_for_subscribers(inp)
+        ros.wait_for_publishers(stream.pub.topic_name)
+        h0 = np.asarray(node.plan.effective.dense())
+        inp.publish(arr([1.0]))
+        _tick_when_due(ros, node, lambda: stream.received == 1, "the first input")
+        _tick_when_due(ros, node, lambda: stream.published >= 3, "ticks after it")
+        modes.publish(Float64MultiArray(data=[W * 5.0, 0.0]))
+        ros.spin_for(0.3)                                         # delivered by now
+        _tick_when_due(ros, node, lambda: stream.published >= 6, "ticks without input")
+        inp.publish(arr([3.0]))
+        _tick_when_due(ros, node, lambda: stream.received == 2, "the second input")
+        change = stream.published - 1        # the output of the tick that took it
+        assert len(budgets) == 2 and budgets[0] < period < budgets[1]
+        assert node.modes_retuned_on_tick == 1 and node.modes_applied == 0
+        _tick_when_due(ros, node, lambda: stream.published >= change + 2, "the next tick")
+        assert node.modes_applied == 1
+        h1 = np.asarray(node.plan.effective.dense())
+        want = realize(design_modes("ei", [W * 5.0], [0.0], vtol=0.05, humps=2,
+                                    derivatives=1), 50.0)
+        np.testing.assert_allclose(node.plan.taps.taps, want.taps, atol=1e-9)
+        _tick_when_due(ros, node, lambda: stream.published >= change + 4, "ticks before the third")
+        inp.publish(arr([4.0]))
+        _tick_when_due(ros, node, lambda: stream.received == 3, "the third input")
+        third = stream.published - 1
+        n = third + len(want.taps) + 5
+        _tick_when_due(ros, node, lambda: stream.published >= n, "the steps through the taps")
+        ros.spin_until(lambda: len(out) >= stream.published, what="every output")
+        u = np.array([1.0] * change + [3.0] * (third - change) + [4.0] * (len(out) - third))
+        np.testing.assert_allclose(data(out)[:, 0], superposed(u, u[0], h0, [
+            (change + 1, h1)])[:, 0], atol=1e-12)
+    finally:
+        ros.remove(node)

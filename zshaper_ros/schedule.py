@@ -100,13 +100,17 @@ class TickSchedule:
 
 
 def next_deadline(deadline: int, period: int, now: int) -> tuple[int, int]:
-    """The deadline after ``deadline`` still ahead of ``now`` (all in ns) and
-    how many deadlines were passed over to reach it (0: the next one is
-    still to come)."""
+    """The deadline of the call after the one due at ``deadline``, at
+    ``now`` (all in ns), and how many deadlines were passed over to reach
+    it: the next deadline, even when ``now`` is past it (a call that ended
+    after it is followed at once, late by less than a period, as an rcl
+    timer's would be); after a stall of more than a period, the latest
+    deadline passed (the ones before it are passed over: the caller's
+    :class:`TickSchedule` catches their ticks up)."""
     deadline += period
-    if now < deadline:
+    if now < deadline + period:
         return deadline, 0
-    skipped = (now - deadline) // period + 1
+    skipped = (now - deadline) // period
     return deadline + skipped * period, skipped
 
 
@@ -130,9 +134,11 @@ class TickThread:
     drift: a late wake-up does not move the deadlines after it);
     ``late_ns`` is how long after its deadline the call came, so the caller
     can index the tick by the deadline's time (``now - late_ns``) rather than
-    by when the thread got to run.  After a stall longer than a period it
-    calls once, at the next deadline in the future (the caller's
-    :class:`TickSchedule` counts and publishes what was missed).
+    by when the thread got to run.  A call that ends after the next
+    deadline is followed at once (late by less than a period: nothing is
+    missed); after a stall of more than a period the next call comes at once
+    for the latest deadline passed (the caller's :class:`TickSchedule` counts
+    and publishes what was missed).
     :attr:`lateness` keeps the latest calls' ``late_ns`` (the wake-up's
     jitter: the sleep's overshoot and the wait for the interpreter).
 
@@ -151,7 +157,8 @@ class TickThread:
         self._generation = 0
         self._period_ns = 0
         self.set_rate(rate_hz)
-        #: calls that ended past the next deadline (deadlines passed over)
+        #: calls that ended more than a period past the next deadline
+        #: (deadlines passed over)
         self.late = 0
         #: how late each of the latest calls came after its deadline (ns),
         #: the newest last (at most :data:`LATENESS_KEPT`)

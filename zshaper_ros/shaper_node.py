@@ -50,10 +50,14 @@ for the next input at no cost to its latency), else the tick that takes an
 input takes them and switches them in before its outputs; while no input
 comes, every :data:`_WAIT_FOR_INPUT_S`; and a
 trajectory arriving switches them in before it is shaped.  A retune whose
-kind (mode count, designs already made) last cost at most three quarters of
-a period is made on the tick thread; the others, and every retune under a
-timer, on the retuner's thread, newest message first, switched in at the
-first tick after it is ready, so a message never stalls the ticks.  A
+kind (mode count, designs already made) last cost at most what is left of
+three quarters of a period since the tick's deadline is made on the tick
+thread before the outputs; one that does not fit there is made right after
+them (that input is shaped with the modes in force, the new ones apply from
+the next tick), if it fits in what is left of the next period; the others,
+and every retune under a timer, on the retuner's thread, newest message
+first, switched in at the first tick after it is ready, so a message never
+stalls the ticks.  A
 message naming the newest modes again is counted (``repeated``) and does
 nothing.  Until the first message, and
 after a change of ``omega_n``, ``zeta``, ``extra_omega_n`` or ``extra_zeta``,
@@ -119,6 +123,7 @@ from __future__ import annotations
 import contextlib
 import sys
 import threading
+import time
 from typing import Optional
 
 import numpy as np
@@ -155,8 +160,12 @@ def _quarter_tick_switching(rate_hz: float) -> None:
     sys.setswitchinterval(min(sys.getswitchinterval(), max(1e-4, 0.25 / float(rate_hz))))
 
 
-#: A retune is made on the tick thread, after a tick, when one of its kind
-#: took at most this share of a period (else on the retuner's thread).
+#: A retune is made on the tick thread when one of its kind took at most
+#: this share of a period less the time since the tick's deadline: before
+#: the tick's outputs, so that they are not late; after them (a retune that
+#: did not fit before them, or one for the next tick's input), one period
+#: more, so that the next tick is late by less than a period (never caught
+#: up).  Else it is made on the retuner's thread.
 _INLINE_SHARE = 0.75
 
 #: On the tick thread the ``modes`` messages wait in their subscription
@@ -615,6 +624,8 @@ class ShaperNode(Node):
         self.modes_repeated = 0
         self._took_input = False         # the last tick took an input
         self._modes_taken_after = False  # and took modes after its outputs
+        #: the monotonic deadline of the tick running (None between ticks)
+        self._deadline_ns = None
         self._ready_here = None          # a retune made on the tick thread
         self._superseded_here = 0
         #: retunes made on the tick thread (the others on the retuner's)
@@ -681,29 +692,40 @@ class ShaperNode(Node):
             self._modes_at_tick()
             self._take_scheduled()
 
-    def _modes_at_tick(self) -> None:
+    def _modes_at_tick(self, before_outputs: bool = False) -> None:
         """Take the newest ``modes`` message waiting (tick thread) and retune
         to it (:meth:`_retune_waiting`)."""
         self._take_modes()
         self._modes_taken_at = self.schedule.ticks
         if self._modes_waiting is not None:
-            self._retune_waiting()
+            self._retune_waiting(before_outputs)
 
-    def _retune_waiting(self) -> None:
-        """Retune to the newest modes taken (tick thread; before a tick's
-        outputs when its input needs them, else after them), here if
-        one of its kind last took at most :data:`_INLINE_SHARE` of a period
+    def _retune_waiting(self, before_outputs: bool = False) -> None:
+        """Retune to the newest modes taken: on the tick thread, before a
+        tick's outputs when its input needs them, else after them; here if
+        one of its kind last took at most the time left (:data:`_INLINE_SHARE`)
         and the retuner's thread is not running one (what waits for it is
         older: dropped), so cheap retunes do not compete with the ticks for
-        the interpreter; else on that thread.  Made here, it is switched in
-        at the next :meth:`_take_scheduled`; on the thread, at the first
-        tick after it is ready."""
-        modes, self._modes_waiting = self._modes_waiting, None
+        the interpreter.  One that does not fit before the outputs waits for
+        the end of the tick (the input is shaped with the modes in force, as
+        when the retune is made on the retuner's thread); one that does not
+        fit after them is made on the retuner's thread.  Made here, it is
+        switched in at the next :meth:`_take_scheduled`; on the thread, at
+        the first tick after it is ready."""
+        modes = self._modes_waiting
         if modes is None:
             return
         outcome = None
-        if self._retuner.fits(modes, _INLINE_SHARE / self.schedule.rate_hz):
+        period = 1.0 / self.schedule.rate_hz
+        budget = _INLINE_SHARE * period
+        if self._deadline_ns is not None:    # at a tick: what is left of it
+            budget += (0.0 if before_outputs else period) \
+                - (time.monotonic_ns() - self._deadline_ns) * 1e-9
+        if budget > 0.0 and self._retuner.fits(modes, budget):
             outcome = self._retuner.retune_here(modes)
+        elif before_outputs and self._deadline_ns is not None:
+            return                           # after the outputs (see _tick)
+        self._modes_waiting = None
         if outcome is None:
             self._retuner.submit(modes)
         else:
@@ -817,10 +839,19 @@ class ShaperNode(Node):
             self.get_logger().error(f"tick failed: {exc!r}", throttle_duration_sec=1.0)
 
     def _locked_tick(self, late_ns: int = 0) -> None:
+        deadline_ns = time.monotonic_ns() - late_ns     # before waiting for the lock
         with self.lock:
-            self._on_tick(late_ns)
+            self._on_tick(late_ns, deadline_ns)
 
-    def _on_tick(self, late_ns: int = 0) -> None:
+    def _on_tick(self, late_ns: int = 0, deadline_ns: Optional[int] = None) -> None:
+        self._deadline_ns = (time.monotonic_ns() - late_ns if deadline_ns is None
+                             else deadline_ns)
+        try:
+            self._tick(late_ns)
+        finally:
+            self._deadline_ns = None
+
+    def _tick(self, late_ns: int) -> None:
         now_ns = self.get_clock().now().nanoseconds
         took = 0
         by_ticks = self._ticks_group.by_ticks
@@ -829,8 +860,9 @@ class ShaperNode(Node):
                 took += s.take_inputs(now_ns)
             if took and not self._modes_taken_after:
                 # an input, modes not taken after the last tick's outputs: the
-                # modes sent since shape it (switched in below, before the outputs)
-                self._modes_at_tick()
+                # modes sent since shape it (switched in below, before the
+                # outputs), if their retune fits before them
+                self._modes_at_tick(before_outputs=True)
         self._take_scheduled()
         resets = self.schedule.clock_resets
         now_ns -= late_ns
@@ -846,9 +878,11 @@ class ShaperNode(Node):
                 s.tick(advance, stamp)
         # inputs tick after tick: the modes the next tick's input needs are
         # taken and retuned now, after the outputs (no latency added to the
-        # next tick); while no input comes, every _WAIT_FOR_INPUT_S
-        after = by_ticks and ((took and self._took_input) or self.schedule.ticks
-                              - self._modes_taken_at >= _WAIT_FOR_INPUT_S * self.schedule.rate_hz)
+        # next tick); also modes whose retune did not fit before the outputs;
+        # while no input comes, every _WAIT_FOR_INPUT_S
+        after = by_ticks and ((took and self._took_input) or self._modes_waiting is not None
+                              or self.schedule.ticks - self._modes_taken_at
+                              >= _WAIT_FOR_INPUT_S * self.schedule.rate_hz)
         if after:
             self._modes_at_tick()
         self._modes_taken_after = after
