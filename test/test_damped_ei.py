@@ -214,3 +214,19 @@ def test_the_three_hump_top_zero_runs_away_near_zeta_0_3():
     tops = [max(z.omega for z in ei(1.0, zeta, VTOL, 3).zeros) for zeta in (0.2, 0.25, 0.3)]
     assert tops[0] < tops[1] < tops[2] and tops[2] > 3 * tops[0]
     assert tops[2] == pytest.approx(reference(0.3, 3).zeros[-1], rel=1e-6)
+
+
+@pytest.mark.parametrize("humps", [1, 2, 3])
+def test_the_residuals_alone_are_those_of_the_full_system(humps):
+    """Newton checks a step by the residuals alone: the same numbers as the
+    residuals computed with the Jacobian, at any point."""
+    p = damped_ei.EIConstraints(humps, 0.07, 0.05)
+    rng = np.random.default_rng(humps)
+    n = humps + 2
+    x = p.pack(np.full(n, 1.0 / n), math.pi * np.arange(n) * 1.02,
+               np.linspace(0.8, 1.2, humps + 1), np.linspace(0.9, 1.1, humps))
+    x = x + 1e-2 * rng.standard_normal(len(x))
+    r, J = p.system(x)
+    r_alone, none = p.system(x, jacobian=False)
+    assert none is None and J.shape == (len(x), len(x))
+    np.testing.assert_array_equal(r_alone, r)

@@ -250,3 +250,22 @@ def test_refused_rate_is_a_value_error():
 def test_bad_rate_is_a_value_error_naming_it(bad):
     with pytest.raises(ValueError, match="rate_hz must be a finite number > 0"):
         realize(design("zv", W4), bad)
+
+
+def test_normal_equations_by_syrk_are_the_stacked_rows_sums():
+    """F'F and F'y of the projection's fit, formed by syrk for many taps and
+    from the complex rows for few, equal the plain sums of the stacked real
+    rows (a three-mode design at 1 kHz: over a hundred taps)."""
+    from zshaper_ros import realize as R
+
+    w = 2 * math.pi
+    shaper = design_modes("ei", [4 * w, 11 * w, 23 * w], [0.02, 0.05, 0.1], vtol=0.05, humps=2)
+    for sh, rate in ((shaper, 1000.0), (design("zv", omega_n=4 * w), 100.0)):
+        h0, k = R._split(sh, rate)
+        t = R._support(k, 0) / rate
+        M, r = R._normal_equations(sh, t, float(t[-1]))
+        F, y = R._fit_rows(sh, t, float(t[-1]))
+        assert (len(t) >= R._SYRK_TAPS) == (sh is shaper)
+        np.testing.assert_allclose(M, F.T @ F, rtol=1e-12, atol=1e-12 * np.abs(M).max())
+        np.testing.assert_allclose(r, F.T @ y, rtol=1e-12, atol=1e-12 * np.abs(r).max())
+        np.testing.assert_array_equal(M, M.T)

@@ -78,8 +78,8 @@ class EIConstraints:
         times = np.concatenate(((0.0,), x[self.n_impulses:self.n_train]))
         return x[:self.n_impulses], times, zero_ratios, hump_ratios
 
-    def system(self, x: np.ndarray):
-        """Residuals r(x) and Jacobian dr/dx."""
+    def system(self, x: np.ndarray, jacobian: bool = True):
+        """Residuals r(x) and Jacobian dr/dx (None unless ``jacobian``)."""
         A, t, zeros, peaks = self.unpack(x)
         N, c, n_train, nz = self.n_impulses, self.c, self.n_train, self.humps + 1
         w = np.concatenate((zeros, peaks))
@@ -88,6 +88,15 @@ class EIConstraints:
         EA = E * A
         EAu = EA * cu
         S, S1 = EA.sum(axis=1), EAu.sum(axis=1)          # S1 = dS/dw
+        if not jacobian:
+            Sh = S[nz:]
+            o = 1 + 2 * nz
+            r = np.empty(self.size)
+            r[0] = A.sum() - 1.0
+            r[1:o:2], r[2:o:2] = S[:nz].real, S[:nz].imag
+            r[o::2] = (Sh * Sh.conj()).real - self.vtol ** 2
+            r[o + 1::2] = (Sh.conj() * S1[nz:]).real
+            return r, None
         cw = c * w
         # dS/d(A, t_1..t_n) for every frequency
         dS = np.empty((len(w), n_train), complex)
@@ -140,14 +149,16 @@ class EIConstraints:
                 if used >= budget:
                     return None, used
                 trial = x + lam * dx
-                r2, J2 = self.system(trial)
+                r2, _ = self.system(trial, jacobian=False)
                 used += 1
                 norm2 = float(np.linalg.norm(r2))
                 if norm2 < norm:
                     break
             else:
                 return None, used
-            x, r, J, norm = trial, r2, J2, norm2
+            x, r, norm = trial, r2, norm2
+            if norm >= tol:                  # another step: its Jacobian
+                _, J = self.system(x)
         return x, used
 
 

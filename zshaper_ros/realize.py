@@ -42,6 +42,7 @@ from functools import cached_property
 
 import numpy as np
 from scipy.linalg import LinAlgError, cho_factor, cho_solve
+from scipy.linalg.blas import dsyrk as _syrk
 from scipy.linalg.lapack import dgesv as _gesv
 from scipy.optimize import nnls
 
@@ -72,6 +73,7 @@ _FIT_RATIOS = np.linspace(0.25, 1.75, 41)  # where the taps follow the design
 _PRIOR_WEIGHT = 0.1  # pull toward the split taps, relative to the fit
 _SCAN_CHUNK = 256    # grid points of the first step of the outward band scan (doubling)
 _DIRECT_KKT = 64     # projections up to this many unknowns solve the KKT system directly
+_SYRK_TAPS = 32    # fits of at least this many taps form F'F by syrk
 _DIRECT_TARGETS = 16  # fit targets of trains up to this many impulses by their exponentials
 
 
@@ -228,13 +230,22 @@ def _fit_rows(shaper: Shaper, t: np.ndarray, t_ref: float) -> tuple[np.ndarray, 
 def _normal_equations(shaper: Shaper, t: np.ndarray, t_ref: float) -> tuple[np.ndarray, np.ndarray]:
     """F'F and F'y of :func:`_fit_rows` (the same sums), from the complex
     rows: F'F = Re(Fc^H Fc) and F'y = Re(Fc^H yc), where F stacks the real
-    and imaginary parts of Fc."""
-    FF = yF = None
-    for Ft, yt in _complex_fit(shaper, t, t_ref):
-        Fh = Ft.conj().T
-        a, c = (Fh @ Ft).real, (Fh @ yt).real
-        FF, yF = (a, c) if FF is None else (FF + a, yF + c)
-    return FF, yF
+    and imaginary parts of Fc.  For many taps F'F is one symmetric rank-k
+    update of those stacked rows (BLAS syrk: a quarter of the complex
+    product's multiplications)."""
+    parts = list(_complex_fit(shaper, t, t_ref))
+    if len(t) < _SYRK_TAPS:
+        FF = yF = None
+        for Ft, yt in parts:
+            Fh = Ft.conj().T
+            a, c = (Fh @ Ft).real, (Fh @ yt).real
+            FF, yF = (a, c) if FF is None else (FF + a, yF + c)
+        return FF, yF
+    X = np.concatenate([p for Ft, _ in parts for p in (Ft.real, Ft.imag)])
+    y = np.concatenate([p for _, yt in parts for p in (yt.real, yt.imag)])
+    FF = _syrk(1.0, X, trans=1)            # its upper triangle
+    FF += np.triu(FF, 1).T
+    return FF, X.T @ y
 
 
 def _lsq_equality(G, y, C, b):
