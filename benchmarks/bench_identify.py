@@ -107,7 +107,7 @@ def _stats(rows, key):
 
 
 def run(quick: bool = False) -> dict:
-    """Every cell of noise level x excitation length; returns
+    """Every cell of noise level x excitation length, printed as a table; returns
     ``{"rows": [...], "cells": [...]}`` (the cells' medians and maxima)."""
     noises = (1e-3, 3e-3) if quick else (1e-4, 1e-3, 3e-3)
     lengths = (10.0,) if quick else (5.0, 10.0, 20.0, 30.0)
@@ -126,7 +126,9 @@ def run(quick: bool = False) -> dict:
                         "base_zv", "ours_ei", "base_ei", "ours_rec", "ours_rec_s"):
                 cell[key + "_median"], cell[key + "_max"] = _stats(cell_rows, key)
             cells.append(cell)
-    return {"rows": rows, "cells": cells}
+    result = {"rows": rows, "cells": cells}
+    print(_table(result))
+    return result
 
 
 def _table(result: dict) -> str:
@@ -160,7 +162,6 @@ def main(argv=None) -> int:
     p.add_argument("--json", metavar="FILE", help="also write the result as JSON")
     args = p.parse_args(argv)
     result = run(args.quick)
-    print(_table(result))
     if args.json:
         with open(args.json, "w") as f:
             json.dump(result, f, default=lambda x: None if x != x else x)

@@ -329,7 +329,7 @@ def through_the_node(quick: bool, channels: int = 64) -> dict:
 
 
 def run(quick: bool = False, node: bool = True) -> dict:
-    """All cases; a JSON-ready dict with ``rows`` (the retune cases),
+    """All cases, printed as tables; a JSON-ready dict with ``rows`` (the retune cases),
     ``every_tick`` (the paced stream runs) and ``node`` (through the shaper
     node; None when ``node`` is false or ROS is missing)."""
     result = {"rows": retune_cases(quick), "apart": apart(quick),
@@ -338,8 +338,10 @@ def run(quick: bool = False, node: bool = True) -> dict:
         try:
             import rclpy  # noqa: F401
         except ImportError:
-            return result
-        result["node"] = through_the_node(quick)
+            rclpy = None
+        if rclpy is not None:
+            result["node"] = through_the_node(quick)
+    _print(result)
     return result
 
 
@@ -398,7 +400,6 @@ def main(argv=None) -> int:
         print(json.dumps(_node_role(args.seconds)), flush=True)
         return 0
     result = run(args.quick, node=not args.no_node)
-    _print(result)
     if args.json:
         with open(args.json, "w") as f:
             json.dump(result, f, indent=2)

@@ -99,15 +99,13 @@ def run(quick: bool = False) -> dict:
     t_node, best_node = _time(node_path, repeats)
     messages = {"input": "cubic", "shaper": label, "median_ms": t_node * 1e3,
                 "best_ms": best_node * 1e3}
-    return {"goal_ms": GOAL_S * 1e3, "points": N_POINTS, "joints": N_JOINTS, "rows": rows,
-            "with_messages": messages}
+    result = {"goal_ms": GOAL_S * 1e3, "points": N_POINTS, "joints": N_JOINTS, "rows": rows,
+              "with_messages": messages}
+    _print(result)
+    return result
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="fewer repetitions")
-    args = ap.parse_args(argv)
-    result = run(args.quick)
+def _print(result: dict) -> None:
     header = (f"{'input':<8} {'shaper':<22} {'impulses':>8} {'points out':>10} "
               f"{'shape (best)':>18} {'baseline':>10} {'ratio':>7}  goal")
     print(f"{result['joints']} joints x {result['points']} points, {DURATION:g} s, output "
@@ -129,6 +127,13 @@ def main(argv=None) -> int:
           f"{m['shaper']}): {m['median_ms']:.2f} ({m['best_ms']:.2f}) ms")
     missed = [f"{r['input']} {r['shaper']}" for r in result["rows"] if not r["goal_met"]]
     print("all goals met" if not missed else f"goals missed: {', '.join(missed)}")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="fewer repetitions")
+    args = ap.parse_args(argv)
+    run(args.quick)
     return 0
 
 
