@@ -209,35 +209,24 @@ def test_deadlines_are_absolute_and_a_stall_skips_to_the_latest_one_passed():
     assert next_deadline(5 * period, period, 8 * period + 500) == (8 * period, 2)
 
 
-def test_a_call_longer_than_a_period_is_followed_at_once_and_nothing_is_missed():
-    """A call that takes 1.5 periods: the next comes at once for its own
-    deadline (late by about half a period), none is passed over."""
-    period_ns = 50_000_000
+@pytest.mark.parametrize("periods, passed_over", [(1.5, False), (3.5, True)])
+def test_a_long_call_is_followed_at_once_and_only_a_stall_passes_over_deadlines(
+        periods, passed_over):
+    """A first call that takes 1.5 periods: the next comes at once for its
+    own deadline (late by about half a period), none is passed over.  One
+    that stalls 3.5 periods passes over deadlines: counted, and the ticks go
+    on."""
+    period_ns = 50_000_000 if not passed_over else 10_000_000
     first = []
 
     def tick(late_ns):
         if not first:
             first.append(True)
-            time.sleep(1.5 * period_ns * 1e-9)
+            time.sleep(periods * period_ns * 1e-9)
     t, seen = _calls(4, rate=1e9 / period_ns, tick=tick)
     t.stop()
-    assert t.late == 0
-    assert seen[1] >= 0.4 * period_ns          # the next call, late, not a period later
-
-
-def test_tick_thread_counts_a_stall():
-    """A call that stalls three and a half periods passes over deadlines:
-    counted, and the ticks go on."""
-    period_ns = 10_000_000
-    stalled = []
-
-    def tick(late_ns):
-        if not stalled:
-            stalled.append(True)
-            time.sleep(3.5 * period_ns * 1e-9)
-    t, seen = _calls(3, rate=1e9 / period_ns, tick=tick)
-    t.stop()
-    assert t.late >= 1
+    assert (t.late >= 1) == passed_over
+    assert seen[1] >= 0.4 * period_ns          # the next call at once, late
 
 
 def test_tick_thread_exceptions_go_to_on_error_and_ticks_go_on():

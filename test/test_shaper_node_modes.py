@@ -249,6 +249,31 @@ def _tick_until(ros, node, predicate, what, timeout=10.0):
         ros.spin_once(0.002)
 
 
+def _node_ticked_by_the_test(ros, ns, monkeypatch):
+    """A 50 Hz node whose tick thread is stopped (its subscriptions still
+    taken at the ticks, which the test calls), modes taken only when an
+    input needs them."""
+    monkeypatch.setattr(shaper_node, "_WAIT_FOR_INPUT_S", 3600.0)
+    node = _system_time_node(ros, ns, rate_hz=50.0, catch_up=10.0)
+    node._thread.stop()
+    assert node._ticks_group.by_ticks
+    return node
+
+
+def _tick_topics(ros, node):
+    """(stream, modes publisher, input publisher, output collector), matched."""
+    stream = node.streams[0]
+    modes = ros.node.create_publisher(Float64MultiArray, node.modes_sub.topic_name,
+                                      reliable_qos())
+    inp = ros.node.create_publisher(Float64MultiArray, stream.sub.topic_name,
+                                    reliable_qos(TEST_DEPTH))
+    out = Collector(ros, Float64MultiArray, stream.pub.topic_name, depth=TEST_DEPTH)
+    ros.wait_for_subscribers(modes)
+    ros.wait_for_subscribers(inp)
+    ros.wait_for_publishers(stream.pub.topic_name)
+    return stream, modes, inp, out
+
+
 def test_on_the_tick_thread_modes_wait_for_the_input_that_needs_them(ros, monkeypatch):
     """The newest modes wait in their subscription for the input that needs
     them: ticks without input leave them there, and the tick that takes the
@@ -256,20 +281,9 @@ def test_on_the_tick_thread_modes_wait_for_the_input_that_needs_them(ros, monkey
     input is shaped with them: the outputs are the superposition reference
     with the new taps from that tick on.  The ticks are called by the test
     (the tick thread stopped, its subscriptions still taken at the ticks)."""
-    monkeypatch.setattr(shaper_node, "_WAIT_FOR_INPUT_S", 3600.0)
-    node = _system_time_node(ros, "/m_wait", rate_hz=50.0, catch_up=10.0)
+    node = _node_ticked_by_the_test(ros, "/m_wait", monkeypatch)
     try:
-        node._thread.stop()
-        assert node._ticks_group.by_ticks
-        stream = node.streams[0]
-        modes = ros.node.create_publisher(Float64MultiArray, node.modes_sub.topic_name,
-                                          reliable_qos())
-        inp = ros.node.create_publisher(Float64MultiArray, stream.sub.topic_name,
-                                        reliable_qos(TEST_DEPTH))
-        out = Collector(ros, Float64MultiArray, stream.pub.topic_name, depth=TEST_DEPTH)
-        ros.wait_for_subscribers(modes)
-        ros.wait_for_subscribers(inp)
-        ros.wait_for_publishers(stream.pub.topic_name)
+        stream, modes, inp, out = _tick_topics(ros, node)
         h0 = np.asarray(node.plan.effective.dense())
         # the cost of a retune of this kind known (the first of a kind goes
         # to the retuner's thread): the one below is made on the tick thread
@@ -329,11 +343,8 @@ def test_a_retune_that_does_not_fit_before_the_outputs_is_made_after_them(ros, m
     force from the next tick, so that input is shaped with the old ones and
     the next with the new: the superposition reference with the retune
     frozen at the tick after the input."""
-    monkeypatch.setattr(shaper_node, "_WAIT_FOR_INPUT_S", 3600.0)
-    node = _system_time_node(ros, "/m_defer", rate_hz=50.0, catch_up=10.0)
+    node = _node_ticked_by_the_test(ros, "/m_defer", monkeypatch)
     try:
-        node._thread.stop()
-        stream = node.streams[0]
         period = 1.0 / 50.0
         budgets = []
 
@@ -341,14 +352,7 @@ def test_a_retune_that_does_not_fit_before_the_outputs_is_made_after_them(ros, m
             budgets.append(budget_s)
             return budget_s > period      # only after a tick's outputs
         monkeypatch.setattr(node._retuner, "fits", fits)
-        modes = ros.node.create_publisher(Float64MultiArray, node.modes_sub.topic_name,
-                                          reliable_qos())
-        inp = ros.node.create_publisher(Float64MultiArray, stream.sub.topic_name,
-                                        reliable_qos(TEST_DEPTH))
-        out = Collector(ros, Float64MultiArray, stream.pub.topic_name, depth=TEST_DEPTH)
-        ros.wait_for_subscribers(modes)
-        ros.wait_for_subscribers(inp)
-        ros.wait_for_publishers(stream.pub.topic_name)
+        stream, modes, inp, out = _tick_topics(ros, node)
         h0 = np.asarray(node.plan.effective.dense())
         inp.publish(arr([1.0]))
         _tick_when_due(ros, node, lambda: stream.received == 1, "the first input")
