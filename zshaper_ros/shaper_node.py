@@ -624,8 +624,6 @@ class ShaperNode(Node):
         self.modes_repeated = 0
         self._took_input = False         # the last tick took an input
         self._modes_taken_after = False  # and took modes after its outputs
-        #: the monotonic deadline of the tick running (None between ticks)
-        self._deadline_ns = None
         self._ready_here = None          # a retune made on the tick thread
         self._superseded_here = 0
         #: retunes made on the tick thread (the others on the retuner's)
@@ -692,24 +690,27 @@ class ShaperNode(Node):
             self._modes_at_tick()
             self._take_scheduled()
 
-    def _modes_at_tick(self, before_outputs: bool = False) -> None:
+    def _modes_at_tick(self, deadline_ns: Optional[int] = None,
+                       before_outputs: bool = False) -> None:
         """Take the newest ``modes`` message waiting (tick thread) and retune
         to it (:meth:`_retune_waiting`)."""
         self._take_modes()
         self._modes_taken_at = self.schedule.ticks
         if self._modes_waiting is not None:
-            self._retune_waiting(before_outputs)
+            self._retune_waiting(deadline_ns, before_outputs)
 
-    def _retune_waiting(self, before_outputs: bool = False) -> None:
+    def _retune_waiting(self, deadline_ns: Optional[int] = None,
+                        before_outputs: bool = False) -> None:
         """Retune to the newest modes taken: on the tick thread, before a
         tick's outputs when its input needs them, else after them; here if
         one of its kind last took at most the time left (:data:`_INLINE_SHARE`)
         and the retuner's thread is not running one (what waits for it is
         older: dropped), so cheap retunes do not compete with the ticks for
-        the interpreter.  One that does not fit before the outputs waits for
-        the end of the tick (the input is shaped with the modes in force, as
-        when the retune is made on the retuner's thread); one that does not
-        fit after them is made on the retuner's thread.  Made here, it is
+        the interpreter; at a tick (``deadline_ns``, monotonic) the time left
+        is counted from its deadline.  One that does not fit before the
+        outputs waits for the end of the tick (the input is shaped with the
+        modes in force, as when the retune is made on the retuner's thread);
+        one that does not fit after them is made on the retuner's thread.  Made here, it is
         switched in at the next :meth:`_take_scheduled`; on the thread, at
         the first tick after it is ready."""
         modes = self._modes_waiting
@@ -718,13 +719,13 @@ class ShaperNode(Node):
         outcome = None
         period = 1.0 / self.schedule.rate_hz
         budget = _INLINE_SHARE * period
-        if self._deadline_ns is not None:    # at a tick: what is left of it
+        if deadline_ns is not None:          # at a tick: what is left of it
             budget += (0.0 if before_outputs else period) \
-                - (time.monotonic_ns() - self._deadline_ns) * 1e-9
+                - (time.monotonic_ns() - deadline_ns) * 1e-9
         if budget > 0.0 and self._retuner.fits(modes, budget):
             outcome = self._retuner.retune_here(modes)
-        elif before_outputs and self._deadline_ns is not None:
-            return                           # after the outputs (see _tick)
+        elif before_outputs:
+            return                           # after the outputs (see _on_tick)
         self._modes_waiting = None
         if outcome is None:
             self._retuner.submit(modes)
@@ -844,14 +845,8 @@ class ShaperNode(Node):
             self._on_tick(late_ns, deadline_ns)
 
     def _on_tick(self, late_ns: int = 0, deadline_ns: Optional[int] = None) -> None:
-        self._deadline_ns = (time.monotonic_ns() - late_ns if deadline_ns is None
-                             else deadline_ns)
-        try:
-            self._tick(late_ns)
-        finally:
-            self._deadline_ns = None
-
-    def _tick(self, late_ns: int) -> None:
+        if deadline_ns is None:
+            deadline_ns = time.monotonic_ns() - late_ns
         now_ns = self.get_clock().now().nanoseconds
         took = 0
         by_ticks = self._ticks_group.by_ticks
@@ -862,7 +857,7 @@ class ShaperNode(Node):
                 # an input, modes not taken after the last tick's outputs: the
                 # modes sent since shape it (switched in below, before the
                 # outputs), if their retune fits before them
-                self._modes_at_tick(before_outputs=True)
+                self._modes_at_tick(deadline_ns, before_outputs=True)
         self._take_scheduled()
         resets = self.schedule.clock_resets
         now_ns -= late_ns
@@ -884,7 +879,7 @@ class ShaperNode(Node):
                               or self.schedule.ticks - self._modes_taken_at
                               >= _WAIT_FOR_INPUT_S * self.schedule.rate_hz)
         if after:
-            self._modes_at_tick()
+            self._modes_at_tick(deadline_ns)
         self._modes_taken_after = after
         self._took_input = took > 0
 
