@@ -26,9 +26,9 @@ setup(
     tests_require=["pytest"],
     entry_points={
         "console_scripts": [
-            "shaper_node = zshaper_ros.shaper_node:main",
-            "plant_node = zshaper_ros.plant_node:main",
-            "zshaper = zshaper_ros.cli:main",
+            "shaper_node = zshaper_ros.ros.shaper_node:main",
+            "plant_node = zshaper_ros.ros.plant_node:main",
+            "zshaper = zshaper_ros.cli.main:main",
         ],
     },
 )

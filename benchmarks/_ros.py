@@ -49,7 +49,7 @@ def make_message(type_name: str, channels: int, k: int):
 def make_executor(kind: str, context=None):
     """``single`` (SingleThreadedExecutor) or ``events`` (EventsExecutor), as
     the nodes' own ``executor`` parameter selects them."""
-    from zshaper_ros.ros_common import make_executor as make
+    from zshaper_ros.ros.ros_common import make_executor as make
     return make("single_threaded" if kind == "single" else kind, context=context)
 
 
@@ -61,7 +61,7 @@ def bare_node(type_name: str, rate: float, relay: bool = False):
     from a timer at ``rate`` (``relay``: republish each input at once, no
     timer: transport alone)."""
     from rclpy.node import Node
-    from zshaper_ros.ros_common import reliable_qos
+    from zshaper_ros.ros.ros_common import reliable_qos
 
     cls = msg_class(type_name)
 
@@ -92,7 +92,7 @@ def bare_node(type_name: str, rate: float, relay: bool = False):
 
 def shaper_node(type_name: str, rate: float, params: dict):
     from rclpy.parameter import Parameter
-    from zshaper_ros.shaper_node import ShaperNode
+    from zshaper_ros.ros.shaper_node import ShaperNode
 
     overrides = [Parameter("rate_hz", value=float(rate)),
                  Parameter("message_type", value=type_name)]
@@ -215,7 +215,7 @@ class Driver:
         import rclpy
         from rclpy.context import Context
         from rclpy.node import Node
-        from zshaper_ros.ros_common import reliable_qos
+        from zshaper_ros.ros.ros_common import reliable_qos
 
         self.type_name, self.channels = type_name, channels
         self.ctx = Context()

@@ -4,7 +4,7 @@ constraints with scipy.optimize, measured in the same run.
 Run:  .venv/bin/python -m benchmarks design [--quick] [--json FILE]
       (or .venv/bin/python benchmarks/bench_design.py [--quick])
 
-For every shaper type it times one design call (``zshaper_ros.design``) and
+For every shaper type it times one design call (``zshaper_ros.core.design``) and
 the time-domain solve of the same constraint equations (the test suite's
 reference solver, ``test/timedomain_ei.py``: eq. 2-6 for ZV/ZVD, Singhose's
 EI constraints), and prints the ratio.  For damped EI the scipy solve is
@@ -31,7 +31,7 @@ import time
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "test"))
 
 from timedomain_ei import ei_timedomain, placement_seed, zvd_timedomain  # noqa: E402
-from zshaper_ros.design import design  # noqa: E402
+from zshaper_ros.core.design import design  # noqa: E402
 
 UNDAMPED_GOAL_S = 1e-4
 DAMPED_GOAL_S = 5e-3

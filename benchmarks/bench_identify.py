@@ -7,9 +7,9 @@ For every noise level and excitation length, seeded random plants (one mode,
 2-20 Hz, zeta 0-0.2) are driven by the same logarithmic chirp (1-30 Hz,
 amplitude 0.01, 500 Hz, exact plant model, Gaussian noise on the payload):
 
-* ours: :func:`zshaper_ros.identify.identify` (FRF, then an output-error
+* ours: :func:`zshaper_ros.core.identify.identify` (FRF, then an output-error
   modal fit), frequency and damping with their uncertainty, and the shaper
-  :func:`zshaper_ros.identify.recommend` picks;
+  :func:`zshaper_ros.core.identify.recommend` picks;
 * baseline, reimplemented here after Klipper's resonance calibration: the
   Welch PSD (Kaiser window, beta 6, 0.5 s segments, half overlapping) of the
   vibration (payload relative to the command); its highest bin in the band is
@@ -34,10 +34,10 @@ from scipy import signal
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
-from zshaper_ros import identify as ident  # noqa: E402
-from zshaper_ros.analysis import residual_vibration  # noqa: E402
-from zshaper_ros.design import design, design_modes  # noqa: E402
-from zshaper_ros.plant import MeasurementNoise, SpringParams, TwoMassPlant  # noqa: E402
+from zshaper_ros.core import identify as ident  # noqa: E402
+from zshaper_ros.core.analysis import residual_vibration  # noqa: E402
+from zshaper_ros.core.design import design, design_modes  # noqa: E402
+from zshaper_ros.core.plant import MeasurementNoise, SpringParams, TwoMassPlant  # noqa: E402
 
 RATE = 500.0
 F_MIN, F_MAX = 1.0, 30.0

@@ -4,8 +4,8 @@
 Run:  .venv/bin/python benchmarks/bench_retune.py [--quick] [--json FILE]
 (or ``python -m benchmarks retune``).
 
-Cases (each retune goes through :class:`zshaper_ros.retune.Retuner` and
-:meth:`zshaper_ros.stream.ShaperStream.retune`, as the shaper node's
+Cases (each retune goes through :class:`zshaper_ros.core.retune.Retuner` and
+:meth:`zshaper_ros.core.stream.ShaperStream.retune`, as the shaper node's
 ``modes`` topic does; a stream of 6 channels):
 
 * ``omega``: 2-hump EI, the mode gliding 4 -> 6 Hz, a new omega_n each time
@@ -66,8 +66,8 @@ if __package__ in (None, ""):  # run as a script
 import zshaper_ros  # noqa: F401,E402  (first: its BLAS thread setting precedes numpy)
 import numpy as np  # noqa: E402
 
-from zshaper_ros.retune import Family, Retuner  # noqa: E402
-from zshaper_ros.stream import ShaperStream, SparseTaps  # noqa: E402
+from zshaper_ros.core.retune import Family, Retuner  # noqa: E402
+from zshaper_ros.core.stream import ShaperStream, SparseTaps  # noqa: E402
 
 RATE = 1000.0
 W = 2.0 * math.pi
@@ -200,7 +200,7 @@ def _node_role(seconds: float) -> dict:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
-    from zshaper_ros.shaper_node import ShaperNode
+    from zshaper_ros.ros.shaper_node import ShaperNode
 
     from ._ros import Window
 
@@ -240,7 +240,7 @@ def _driver(channels: int, stop, settings: dict) -> None:
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
     from std_msgs.msg import Float64MultiArray
-    from zshaper_ros.ros_common import reliable_qos
+    from zshaper_ros.ros.ros_common import reliable_qos
 
     ctx = Context()
     rclpy.init(context=ctx)

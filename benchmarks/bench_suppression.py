@@ -47,11 +47,11 @@ unshaped step's: the command is a sum of small steps ``du_k`` (its
 increments), each exciting the mode with the same shape, so the oscillation
 left after the last change has the amplitude of eq. (1) with the increments
 as impulses, ``|sum du_k exp(-zeta omega (t_n - t_k)) exp(j omega_d t_k)|``
-(:func:`zshaper_ros.analysis.residual_vibration`), relative to a unit step
+(:func:`zshaper_ros.core.analysis.residual_vibration`), relative to a unit step
 applied at t_n.  An independent check simulates the plant exactly
-(:class:`zshaper_ros.plant.TwoMassPlant`, matrix exponential) for every
+(:class:`zshaper_ros.core.plant.TwoMassPlant`, matrix exponential) for every
 command at a few frequencies and fits the payload's free oscillation after
-D (:func:`zshaper_ros.plant.mode_amplitude`); the largest disagreement is
+D (:func:`zshaper_ros.core.plant.mode_amplitude`); the largest disagreement is
 reported (``check``).
 
 Per method: the band (omega/omega_n) around omega_n where the residual
@@ -71,10 +71,10 @@ import numpy as np
 if __package__ in (None, ""):  # run as a script: benchmarks/ is next to zshaper_ros/
     sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
-from zshaper_ros.analysis import insensitivity_band, residual_vibration  # noqa: E402
-from zshaper_ros.design import design  # noqa: E402
-from zshaper_ros.plant import SpringParams, TwoMassPlant, mode_amplitude  # noqa: E402
-from zshaper_ros.realize import realize  # noqa: E402
+from zshaper_ros.core.analysis import insensitivity_band, residual_vibration  # noqa: E402
+from zshaper_ros.core.design import design  # noqa: E402
+from zshaper_ros.core.plant import SpringParams, TwoMassPlant, mode_amplitude  # noqa: E402
+from zshaper_ros.core.realize import realize  # noqa: E402
 
 __all__ = ["run", "main", "box_profile", "trapezoid", "scurve", "ruckig_profile",
            "command_residual", "PLOT_PATH"]

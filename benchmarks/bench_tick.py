@@ -57,7 +57,7 @@ def run(quick: bool = False) -> dict:
     from sensor_msgs.msg import JointState
 
     import zshaper_ros  # noqa: F401  (first: its BLAS thread setting)
-    from zshaper_ros.shaper_node import ShaperNode
+    from zshaper_ros.ros.shaper_node import ShaperNode
 
     count = 100 if quick else 1000
     rclpy.init()
@@ -69,7 +69,7 @@ def run(quick: bool = False) -> dict:
         node.streams[0].on_input(JointState(name=[f"j{i}" for i in range(CHANNELS)],
                                             position=[0.1 * i for i in range(CHANNELS)]))
 
-        from zshaper_ros import ros_common as rc
+        from zshaper_ros.ros import ros_common as rc
         clock = node.get_clock()
 
         def tick():

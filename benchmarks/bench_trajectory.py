@@ -26,8 +26,8 @@ import time
 
 import numpy as np
 
-from zshaper_ros.design import design, design_modes
-from zshaper_ros.trajectory import TrajectoryShaper, interpolate, make_trajectory, to_ns
+from zshaper_ros.core.design import design, design_modes
+from zshaper_ros.core.trajectory import TrajectoryShaper, interpolate, make_trajectory, to_ns
 
 GOAL_S = 0.020
 N_POINTS, N_JOINTS, DURATION = 1000, 7, 10.0
@@ -88,7 +88,7 @@ def run(quick: bool = False) -> dict:
                 "goal_met": kind == "linear" or best <= GOAL_S,
             })
     # what the node does per trajectory: read the message, shape, write the shaped one
-    from zshaper_ros.messages import trajectory_from_msg, trajectory_to_msg
+    from zshaper_ros.ros.messages import trajectory_from_msg, trajectory_to_msg
     traj = planner_trajectory("pv")
     msg = trajectory_to_msg(traj)
     label, shaper = shapers()[2]

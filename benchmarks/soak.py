@@ -97,7 +97,7 @@ def soak(minutes: float = DEFAULT_MINUTES, rate_hz: float = 1000.0, channels: in
     from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import JointState
 
-    from zshaper_ros.loopback import ensure_loopback_env
+    from zshaper_ros.ros.loopback import ensure_loopback_env
     ensure_loopback_env(force=True)   # DDS on this machine, a ROS_DOMAIN_ID of this run
     seconds = float(minutes) * 60.0
     if not seconds > 0:

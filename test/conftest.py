@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from zshaper_ros.loopback import ensure_loopback_env
+from zshaper_ros.ros.loopback import ensure_loopback_env
 
 ensure_loopback_env(force=True)
 sys.path.insert(0, os.path.abspath(os.path.join(os.path.dirname(__file__), "..")))

@@ -1,12 +1,12 @@
 """Helpers for launch-free ROS integration tests, on top of the package's
-own harness (:mod:`zshaper_ros.harness`, which the demo rig uses too).
+own harness (:mod:`zshaper_ros.ros.harness`, which the demo rig uses too).
 
 Tests drive real nodes over real topics and the parameter services the
 command line uses.  DDS stays on loopback (``scripts/loopback.sh``;
-test/conftest.py also calls :func:`zshaper_ros.loopback.ensure_loopback_env`).
+test/conftest.py also calls :func:`zshaper_ros.ros.loopback.ensure_loopback_env`).
 
-* :class:`~zshaper_ros.harness.RosHarness` and
-  :class:`~zshaper_ros.harness.ParamClient` (re-exported here): one rclpy
+* :class:`~zshaper_ros.ros.harness.RosHarness` and
+  :class:`~zshaper_ros.ros.harness.ParamClient` (re-exported here): one rclpy
   context and executor per test module (create it in a module-scoped
   fixture), ``ros2 param`` over the parameter services.
 * :class:`ClockPublisher` - publishes ``/clock`` so nodes with
@@ -16,7 +16,7 @@ test/conftest.py also calls :func:`zshaper_ros.loopback.ensure_loopback_env`).
   point (``shaper_node``, ``plant_node``) as ``ros2 run`` does, stop it with
   SIGINT (falling back to SIGTERM, then kill) and return its exit code.
 
-Topics use the nodes' own QoS, :func:`zshaper_ros.ros_common.reliable_qos`;
+Topics use the nodes' own QoS, :func:`zshaper_ros.ros.ros_common.reliable_qos`;
 test publishers and recorders ask for a deeper history
 (:data:`TEST_DEPTH`), so that a burst published before the other side
 spins is kept.
@@ -41,8 +41,8 @@ from typing import Any, Callable, Iterable, Optional
 
 from rosgraph_msgs.msg import Clock
 
-from zshaper_ros.harness import ParamClient, RosHarness, param_msg
-from zshaper_ros.ros_common import reliable_qos
+from zshaper_ros.ros.harness import ParamClient, RosHarness, param_msg
+from zshaper_ros.ros.ros_common import reliable_qos
 
 __all__ = ["RosHarness", "ParamClient", "ClockPublisher", "Collector", "TEST_DEPTH",
            "param_msg", "start_executable", "stop_process", "executable_path"]

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 from mode_response import simulated_residual, simulate, step_response
-from zshaper_ros.analysis import (insensitivity, insensitivity_band, product_vibration,
+from zshaper_ros.core.analysis import (insensitivity, insensitivity_band, product_vibration,
                                   residual_vibration, sensitivity, taps_vibration,
                                   uniform_vibration)
-from zshaper_ros.design import ei, zv, zvd
+from zshaper_ros.core.design import ei, zv, zvd
 
 RNG = np.random.default_rng(20260512)
 

@@ -17,12 +17,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from zshaper_ros import cli
-from zshaper_ros.analysis import insensitivity, residual_vibration, taps_vibration
-from zshaper_ros.design import design, design_modes
-from zshaper_ros.params import SHAPER_DEFAULTS
-from zshaper_ros.realize import realize
-from zshaper_ros.report import design_report
+from zshaper_ros.cli import main as cli
+from zshaper_ros.core.analysis import insensitivity, residual_vibration, taps_vibration
+from zshaper_ros.core.design import design, design_modes
+from zshaper_ros.core.params import SHAPER_DEFAULTS
+from zshaper_ros.core.realize import realize
+from zshaper_ros.core.report import design_report
 
 ZSHAPER = Path(sys.executable).parent / "zshaper"
 W4 = 2 * math.pi * 4.0
@@ -254,14 +254,14 @@ def test_help(capsys):
 
 
 # --------------------------------------------------------------------------
-# the demo subcommand is wired to zshaper_ros.demo, loaded only when run
+# the demo subcommand is wired to zshaper_ros.cli.demo, loaded only when run
 
 def test_demo_is_delegated(monkeypatch, capsys):
     seen = {}
-    fake = types.ModuleType("zshaper_ros.demo")
+    fake = types.ModuleType("zshaper_ros.cli.demo")
     fake.add_arguments = lambda p: p.add_argument("--steps", type=int, default=1)
     fake.run = lambda args: seen.setdefault("steps", args.steps) and 0
-    monkeypatch.setitem(sys.modules, "zshaper_ros.demo", fake)
+    monkeypatch.setitem(sys.modules, "zshaper_ros.cli.demo", fake)
     status, _, err = run(["demo", "--steps", "7"], capsys)
     assert status == 0, err
     assert seen == {"steps": 7}
@@ -269,7 +269,7 @@ def test_demo_is_delegated(monkeypatch, capsys):
 
 
 def test_missing_demo_fails_cleanly(monkeypatch, capsys):
-    monkeypatch.setitem(sys.modules, "zshaper_ros.demo", None)  # as if not installed
+    monkeypatch.setitem(sys.modules, "zshaper_ros.cli.demo", None)  # as if not installed
     assert_one_line_error(*run(["demo"], capsys), "demo")
 
 
@@ -296,7 +296,7 @@ def test_executable_error_is_one_line_status_2():
 
 
 def test_design_imports_neither_rclpy_nor_matplotlib():
-    code = ("import sys; from zshaper_ros.cli import main; "
+    code = ("import sys; from zshaper_ros.cli.main import main; "
             "rc = main(['design', '--frequency', '4', '--rate-hz', '100', '--json']); "
             "bad = [m for m in ('rclpy', 'matplotlib') if m in sys.modules]; "
             "sys.exit(10 if bad else rc)")

@@ -59,7 +59,7 @@ def test_installed_cli_runs_from_install_space(install_space, tmp_path):
     site = next((install_space / "lib").glob("python3*/site-packages"))
     env = dict(os.environ, PYTHONPATH=str(site))
     proc = subprocess.run(
-        [sys.executable, "-c", "import sys; from zshaper_ros.cli import main; "
+        [sys.executable, "-c", "import sys; from zshaper_ros.cli.main import main; "
          "sys.exit(main(sys.argv[1:]))", "design", "--shaper", "zv", "--frequency", "4",
          "--json"],
         cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)

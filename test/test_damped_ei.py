@@ -15,9 +15,9 @@ import pytest
 from scipy.optimize import minimize_scalar
 
 from timedomain_ei import ei_timedomain, placement_seed, vibration
-from zshaper_ros.analysis import insensitivity, insensitivity_band, residual_vibration
-from zshaper_ros import damped_ei
-from zshaper_ros.design import ei, ei_hump_ratios, ei_zero_ratios
+from zshaper_ros.core.analysis import insensitivity, insensitivity_band, residual_vibration
+from zshaper_ros.core import damped_ei
+from zshaper_ros.core.design import ei, ei_hump_ratios, ei_zero_ratios
 
 VTOL = 0.05
 GRID = [(z, h) for h in (1, 2, 3) for z in (0.05, 0.1, 0.2, 0.3)]

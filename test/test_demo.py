@@ -32,10 +32,11 @@ import pytest
 from rcl_interfaces.msg import SetParametersResult
 
 from rostest_util import executable_path
-from zshaper_ros.analysis import taps_vibration
-from zshaper_ros.demo import PAPER_STIFFNESS, DemoConfig, LockstepRig, run_demo, segment, sweep
-from zshaper_ros.loopback import ensure_loopback_env
-from zshaper_ros.plant import SpringParams, TwoMassPlant
+from zshaper_ros.core.analysis import taps_vibration
+from zshaper_ros.cli.demo import PAPER_STIFFNESS, DemoConfig, run_demo, sweep
+from zshaper_ros.cli.rigs import LockstepRig, segment
+from zshaper_ros.ros.loopback import ensure_loopback_env
+from zshaper_ros.core.plant import SpringParams, TwoMassPlant
 
 
 def margin(k, rate_hz, mass=1.0):

@@ -19,9 +19,9 @@ import subprocess
 import pytest
 
 from rostest_util import executable_path
-from zshaper_ros.analysis import residual_vibration
-from zshaper_ros.demo_schedule import ScheduleConfig, format_table, run_schedule
-from zshaper_ros.design import design
+from zshaper_ros.core.analysis import residual_vibration
+from zshaper_ros.cli.demo_schedule import ScheduleConfig, format_table, run_schedule
+from zshaper_ros.core.design import design
 
 RATE = 250.0
 

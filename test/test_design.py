@@ -14,8 +14,8 @@ import pytest
 from scipy.optimize import brentq, minimize_scalar
 
 from timedomain_ei import ei_timedomain, zvd_timedomain
-from zshaper_ros.analysis import residual_vibration
-from zshaper_ros.design import (SHAPER_NAMES, Mode, Shaper, Zero, convolve, design,
+from zshaper_ros.core.analysis import residual_vibration
+from zshaper_ros.core.design import (SHAPER_NAMES, Mode, Shaper, Zero, convolve, design,
                                 design_modes, ei, ei_hump_ratios, ei_zero_ratios, identity,
                                 zv, zvd)
 

@@ -1,5 +1,5 @@
 """The documentation tells the truth: the nodes declare exactly the
-parameters of their tables (:mod:`zshaper_ros.params`), with the tables'
+parameters of their tables (:mod:`zshaper_ros.core.params`), with the tables'
 defaults, types, ranges and read-only flags; the README's tables and the
 shipped parameters files say the same."""
 import math
@@ -10,9 +10,9 @@ import pytest
 import yaml
 from rcl_interfaces.msg import ParameterType
 
-from zshaper_ros.params import PLANT, SHAPER
-from zshaper_ros.plant_node import PlantNode
-from zshaper_ros.shaper_node import ShaperNode
+from zshaper_ros.core.params import PLANT, SHAPER
+from zshaper_ros.ros.plant_node import PlantNode
+from zshaper_ros.ros.shaper_node import ShaperNode
 
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()

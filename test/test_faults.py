@@ -50,7 +50,7 @@ from std_srvs.srv import Trigger
 from rostest_util import (TEST_DEPTH, ClockPublisher, Collector, ParamClient, executable_path,
                           param_msg, start_executable, stop_process)
 from benchmarks.soak import rss_kib
-from zshaper_ros.ros_common import reliable_qos
+from zshaper_ros.ros.ros_common import reliable_qos
 
 POINT = "geometry_msgs/msg/PointStamped"
 

@@ -5,8 +5,8 @@ down."""
 import pytest
 from rclpy.parameter import Parameter
 
-from zshaper_ros.harness import ParamClient, RosHarness
-from zshaper_ros.shaper_node import ShaperNode
+from zshaper_ros.ros.harness import ParamClient, RosHarness
+from zshaper_ros.ros.shaper_node import ShaperNode
 
 
 def test_spin_until_returns_the_value_or_names_what_it_waited_for():

@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from zshaper_ros import identify as ident
-from zshaper_ros.analysis import residual_vibration
-from zshaper_ros.design import design_modes
-from zshaper_ros.plant import (ExtraMode, MeasurementNoise, SpringParams, TwoMassPlant,
+from zshaper_ros.core import identify as ident
+from zshaper_ros.core.analysis import residual_vibration
+from zshaper_ros.core.design import design_modes
+from zshaper_ros.core.plant import (ExtraMode, MeasurementNoise, SpringParams, TwoMassPlant,
                                extra_modes)
 
 RATE = 500.0
@@ -266,7 +266,7 @@ def test_recommended_shaper_leaves_at_most_the_target_on_the_true_plant():
 
 def test_samples_file_round_trip_and_response_readers(tmp_path):
     from sensor_msgs.msg import Imu, JointState
-    from zshaper_ros.identify_cli import make_reader, read_samples, write_samples
+    from zshaper_ros.cli.identify import make_reader, read_samples, write_samples
     t = np.arange(5) / RATE
     x = np.array([0.0, 1.5, np.nan, -2.0, 1e-300])
     path = tmp_path / "s.csv"

@@ -23,9 +23,9 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 from rostest_util import Collector, ParamClient, executable_path, reliable_qos
-from zshaper_ros.plant import SpringParams, TwoMassPlant, extra_modes
-from zshaper_ros.plant_node import PlantNode
-from zshaper_ros.shaper_node import ShaperNode
+from zshaper_ros.core.plant import SpringParams, TwoMassPlant, extra_modes
+from zshaper_ros.ros.plant_node import PlantNode
+from zshaper_ros.ros.shaper_node import ShaperNode
 
 RATE = 500.0
 JS = "sensor_msgs/msg/JointState"
@@ -187,8 +187,8 @@ def test_uncorrelated_response_recommends_nothing(ros):
 
 
 def test_nan_samples_are_dropped_and_counted_offline(tmp_path):
-    from zshaper_ros import identify as ident
-    from zshaper_ros.identify_cli import write_samples
+    from zshaper_ros.core import identify as ident
+    from zshaper_ros.cli.identify import write_samples
     u = np.concatenate((np.zeros(250), ident.chirp(12.0, RATE, 1.0, 30.0, 0.01), np.zeros(500)))
     model = TwoMassPlant(SpringParams(1.0, (2 * math.pi * 7.0) ** 2, 2 * 0.04 * 2 * math.pi * 7))
     model.reset([0.0])
@@ -209,7 +209,7 @@ def test_nan_samples_are_dropped_and_counted_offline(tmp_path):
 
 
 def test_bad_options_are_one_line(capsys):
-    from zshaper_ros.cli import main
+    from zshaper_ros.cli.main import main
     for args, text in ((["--from", "/nonexistent.csv"], "cannot read"),
                        (["--command-topic", "/a"], "--response-topic"),
                        (["--from", "x.csv", "--vtol", "2"], "--vtol")):

@@ -1,4 +1,4 @@
-"""DDS on loopback: one function sets the environment (zshaper_ros.loopback),
+"""DDS on loopback: one function sets the environment (zshaper_ros.ros.loopback),
 and scripts/loopback.sh runs commands through it."""
 import json
 import os
@@ -6,7 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from zshaper_ros.loopback import IN_NETNS, domain_id, ensure_loopback_env
+from zshaper_ros.ros.loopback import IN_NETNS, domain_id, ensure_loopback_env
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -8,10 +8,10 @@ from geometry_msgs.msg import PointStamped, PoseStamped, Twist, TwistStamped
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
 
-from zshaper_ros.messages import (ADAPTERS, MESSAGE_TYPES, BadMessage, MessageEncoder,
+from zshaper_ros.ros.messages import (ADAPTERS, MESSAGE_TYPES, BadMessage, MessageEncoder,
                                   PayloadView, make_adapter,
                                   normalize_type_name)
-from zshaper_ros.messages import apply_update
+from zshaper_ros.ros.messages import apply_update
 
 
 def test_registry_and_names():

@@ -21,9 +21,9 @@ from rcl_interfaces.msg import ParameterType
 from std_srvs.srv import Trigger
 
 from rostest_util import ParamClient
-from zshaper_ros.params import PLANT, SHAPER
-from zshaper_ros.plant_node import PlantNode
-from zshaper_ros.shaper_node import ShaperNode
+from zshaper_ros.core.params import PLANT, SHAPER
+from zshaper_ros.ros.plant_node import PlantNode
+from zshaper_ros.ros.shaper_node import ShaperNode
 
 NODES = {"shaper": (ShaperNode, SHAPER, "zshaper"), "plant": (PlantNode, PLANT, "plant")}
 

@@ -7,12 +7,12 @@ import sys
 
 import pytest
 
-from zshaper_ros import limits
-from zshaper_ros.design import design
-from zshaper_ros.params import (DESIGN_PARAMETERS, PLANT, SHAPER, SHAPER_DEFAULTS,
+from zshaper_ros.core import limits
+from zshaper_ros.core.design import design
+from zshaper_ros.core.params import (DESIGN_PARAMETERS, PLANT, SHAPER, SHAPER_DEFAULTS,
                                 table_by_name)
-from zshaper_ros.plan import plan_design
-from zshaper_ros.plant import SpringParams, check_parameter
+from zshaper_ros.core.plan import plan_design
+from zshaper_ros.core.plant import SpringParams, check_parameter
 
 BY_NAME = table_by_name(SHAPER)
 
@@ -85,8 +85,8 @@ def test_planner_validates_with_the_table():
 
 
 def test_demo_defaults_are_the_nodes():
-    from zshaper_ros.demo import DemoConfig
-    from zshaper_ros.params import PLANT_DEFAULTS
+    from zshaper_ros.cli.demo import DemoConfig
+    from zshaper_ros.core.params import PLANT_DEFAULTS
     d = DemoConfig()
     assert {k: v for k, v in d.shaper_params().items() if k != "enabled"} == {
         k: SHAPER_DEFAULTS[k] for k in ("shaper", "omega_n", "zeta", "vtol", "humps",
@@ -95,8 +95,8 @@ def test_demo_defaults_are_the_nodes():
 
 
 def test_pure_modules_import_no_ros_client_library():
-    code = ("import sys; import zshaper_ros.limits, zshaper_ros.params, zshaper_ros.plan, "
-            "zshaper_ros.schedule, zshaper_ros.messages, zshaper_ros.stream, zshaper_ros.cli; "
+    code = ("import sys; import zshaper_ros.core.limits, zshaper_ros.core.params, zshaper_ros.core.plan, "
+            "zshaper_ros.core.schedule, zshaper_ros.ros.messages, zshaper_ros.core.stream, zshaper_ros.cli.main; "
             "bad = [m for m in ('rclpy', 'matplotlib') if m in sys.modules]; "
             "print(bad); sys.exit(1 if bad else 0)")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)

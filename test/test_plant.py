@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from zshaper_ros.analysis import taps_vibration
-from zshaper_ros.plant import (
+from zshaper_ros.core.analysis import taps_vibration
+from zshaper_ros.core.plant import (
     PARAMETER_RANGES, SimClock, SpringParams, TwoMassPlant, discretize, mode_amplitude,
     residual_amplitude,
 )

@@ -1,6 +1,6 @@
 """plant_node through real topics and parameter services.
 
-Expectations come from the pure model (zshaper_ros.plant, itself tested
+Expectations come from the pure model (zshaper_ros.core.plant, itself tested
 against the analytic solution): the node must publish exactly what
 TwoMassPlant computes for the commands it received.  Time is always
 simulated - either the test publishes /clock (real-time mode with
@@ -19,10 +19,10 @@ from std_srvs.srv import Trigger
 
 from rostest_util import (TEST_DEPTH, ClockPublisher, Collector, ParamClient, start_executable,
                           stop_process)
-from zshaper_ros.ros_common import reliable_qos
-from zshaper_ros.messages import MESSAGE_TYPES, MessageEncoder, make_adapter
-from zshaper_ros.plant import SpringParams, TwoMassPlant
-from zshaper_ros.plant_node import PlantNode
+from zshaper_ros.ros.ros_common import reliable_qos
+from zshaper_ros.ros.messages import MESSAGE_TYPES, MessageEncoder, make_adapter
+from zshaper_ros.core.plant import SpringParams, TwoMassPlant
+from zshaper_ros.ros.plant_node import PlantNode
 
 RATE = 500.0
 DT_NS = 2_000_000

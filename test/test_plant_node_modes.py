@@ -1,12 +1,12 @@
 """plant_node's extra modes and measurement noise, through real topics and
 the parameter services: the node publishes what the pure model
-(zshaper_ros.plant, itself checked against an independent simulation)
+(zshaper_ros.core.plant, itself checked against an independent simulation)
 computes for the same commands, modes and noise seed."""
 import numpy as np
 
 from rostest_util import ParamClient
 from test_plant_node import Encoder, make_plant, move, run_lockstep, values_of
-from zshaper_ros.plant import MeasurementNoise, SpringParams, TwoMassPlant, extra_modes
+from zshaper_ros.core.plant import MeasurementNoise, SpringParams, TwoMassPlant, extra_modes
 
 RATE = 500.0
 F64 = "std_msgs/msg/Float64MultiArray"

@@ -15,9 +15,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mode_response import step_peak, step_response
-from zshaper_ros.analysis import residual_vibration
-from zshaper_ros.design import design, design_modes, ei
-from zshaper_ros.realize import RateTooLowError, realize
+from zshaper_ros.core.analysis import residual_vibration
+from zshaper_ros.core.design import design, design_modes, ei
+from zshaper_ros.core.realize import RateTooLowError, realize
 
 omega_n = st.floats(0.5, 5000.0).map(float)   # times 0.2 ... 5 stays in range
 zeta_any = st.floats(0.0, 0.95)

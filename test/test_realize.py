@@ -13,9 +13,9 @@ import pytest
 from hypothesis import given, settings, strategies as st
 from scipy.linalg import expm
 
-from zshaper_ros.analysis import residual_vibration, taps_vibration
-from zshaper_ros.design import design, design_modes
-from zshaper_ros.realize import (
+from zshaper_ros.core.analysis import residual_vibration, taps_vibration
+from zshaper_ros.core.design import design, design_modes
+from zshaper_ros.core.realize import (
     RESIDUAL_BOUND, RateTooLowError, Taps, lowest_rate, realize, rounded_taps, split_taps,
 )
 
@@ -256,7 +256,7 @@ def test_normal_equations_by_syrk_are_the_stacked_rows_sums():
     """F'F and F'y of the projection's fit, formed by syrk for many taps and
     from the complex rows for few, equal the plain sums of the stacked real
     rows (a three-mode design at 1 kHz: over a hundred taps)."""
-    from zshaper_ros import realize as R
+    from zshaper_ros.core import realize as R
 
     w = 2 * math.pi
     shaper = design_modes("ei", [4 * w, 11 * w, 23 * w], [0.02, 0.05, 0.1], vtol=0.05, humps=2)

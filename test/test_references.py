@@ -87,7 +87,7 @@ def test_the_scanner_finds_each_kind_of_dead_reference():
     assert "No such section" in found
     fine = ("README.md, doc/design.md, ../README.md, conftest.py, [x](#the-plant), "
             "--plot FILE.png, install/zshaper_ros/share/zshaper_ros/config/shaper.yaml, "
-            "rclpy.node, zshaper_ros.design, '#' + comment, colour #1f77b4, 2.5 s, "
+            "rclpy.node, zshaper_ros.core.design, '#' + comment, colour #1f77b4, 2.5 s, "
             'doc/design.md ("Streaming and bumpless retuning")')
     assert dead_references(fine, here, names) == []
 

@@ -1,4 +1,4 @@
-"""Cheap retunes (zshaper_ros.retune) against designs and realizations made
+"""Cheap retunes (zshaper_ros.core.retune) against designs and realizations made
 from scratch: the rescaled and continued designs are the same shapers, the
 warm-started realizations the same taps, and every one meets the bounds of a
 realization (checked here from eq. (1) of the taps, not by calling the
@@ -8,10 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from zshaper_ros.analysis import residual_vibration, taps_vibration
-from zshaper_ros.design import design, design_modes
-from zshaper_ros.realize import RESIDUAL_BOUND, RateTooLowError, _Promise, realize
-from zshaper_ros.retune import DesignCache, Family, Retuner, parse_modes
+from zshaper_ros.core.analysis import residual_vibration, taps_vibration
+from zshaper_ros.core.design import design, design_modes
+from zshaper_ros.core.realize import RESIDUAL_BOUND, RateTooLowError, _Promise, realize
+from zshaper_ros.core.retune import DesignCache, Family, Retuner, parse_modes
 
 W = 2 * math.pi
 
@@ -132,7 +132,7 @@ def test_parse_modes():
 
 
 def test_background_retuner_newest_wins_and_reports_failures():
-    from zshaper_ros.retune import BackgroundRetuner
+    from zshaper_ros.core.retune import BackgroundRetuner
     bg = BackgroundRetuner(Family("ei", 0.05, 2, 1, 100.0))
     try:
         assert bg.poll() == [] and bg.idle()
@@ -164,7 +164,7 @@ def test_retune_here_shares_the_designs_and_measures_each_kind():
     """retune_here makes on the caller's thread what the thread would, only
     while the thread idles, and not through poll(); cost_s is the CPU time
     of the latest retune of a kind (family, mode count, designs made)."""
-    from zshaper_ros.retune import BackgroundRetuner
+    from zshaper_ros.core.retune import BackgroundRetuner
     bg = BackgroundRetuner(Family("ei", 0.05, 2, 1, 100.0))
     try:
         assert bg.cost_s([(4.0 * W, 0.0)]) is None       # nothing measured yet
@@ -203,7 +203,7 @@ def test_a_kind_measured_too_slow_is_tried_on_the_callers_thread_now_and_then():
     measured slower goes to the retuner's thread, except every PROBE_EVERY-th,
     which is measured on the caller's thread again (and fits from then on
     if it was cheap there)."""
-    from zshaper_ros.retune import PROBE_EVERY, BackgroundRetuner
+    from zshaper_ros.core.retune import PROBE_EVERY, BackgroundRetuner
     bg = BackgroundRetuner(Family("ei", 0.05, 2, 1, 100.0))
     try:
         m = [(4.3 * W, 0.0)]
@@ -229,8 +229,8 @@ def test_a_refused_parameter_rate_answers_at_once_with_a_bracket():
     """A mode far above the rate: finding the lowest rate that works would
     take thousands of realizations, so the plan brackets it (above twice the
     highest zero, at most the 8x ceiling, which works) instead of searching."""
-    from zshaper_ros.params import SHAPER_DEFAULTS
-    from zshaper_ros.plan import plan_design
+    from zshaper_ros.core.params import SHAPER_DEFAULTS
+    from zshaper_ros.core.plan import plan_design
     with pytest.raises(RateTooLowError) as err:
         plan_design({**SHAPER_DEFAULTS, "omega_n": 5.0e3, "rate_hz": 500.0})
     msg = str(err.value)

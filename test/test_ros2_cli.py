@@ -25,7 +25,7 @@ import yaml
 from std_srvs.srv import Trigger
 
 from rostest_util import ParamClient, start_executable, stop_process
-from zshaper_ros.params import PLANT, SHAPER
+from zshaper_ros.core.params import PLANT, SHAPER
 
 ROS2 = shutil.which("ros2") or (str(Path(sys.executable).parent / "ros2")
                                 if (Path(sys.executable).parent / "ros2").exists() else None)

@@ -7,7 +7,7 @@ import pytest
 
 import numpy as np
 
-from zshaper_ros.schedule import (LATENESS_KEPT, InputWatch, LockstepWatchdog, TickSchedule,
+from zshaper_ros.core.schedule import (LATENESS_KEPT, InputWatch, LockstepWatchdog, TickSchedule,
                                   TickThread, lateness_us, next_deadline)
 
 RATE = 500.0

@@ -20,9 +20,9 @@ from std_srvs.srv import Trigger
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 
 from rostest_util import TEST_DEPTH, ClockPublisher, Collector, ParamClient, RosHarness
-from zshaper_ros.ros_common import reliable_qos
+from zshaper_ros.ros.ros_common import reliable_qos
 from test_stream import fir, superposed
-from zshaper_ros.shaper_node import ShaperNode
+from zshaper_ros.ros.shaper_node import ShaperNode
 
 RATE = 200.0
 PERIOD_NS = int(1e9 / RATE)
@@ -538,8 +538,8 @@ def test_bad_joint_state_and_quaternion_rejected(ros):
 # the parameter set -> design step, without ROS
 
 def test_plan_design_refusals_name_the_parameter():
-    from zshaper_ros.params import SHAPER_DEFAULTS as DEFAULTS
-    from zshaper_ros.plan import MAX_TAPS, plan_design
+    from zshaper_ros.core.params import SHAPER_DEFAULTS as DEFAULTS
+    from zshaper_ros.core.plan import MAX_TAPS, plan_design
     cases = [({"extra_omega_n": [30.0], "extra_zeta": [0.1, 0.2]}, "extra_zeta"),
              ({"extra_omega_n": [0.0]}, "extra_omega_n"),
              ({"rate_hz": math.nan}, "rate_hz"),
@@ -552,8 +552,8 @@ def test_plan_design_refusals_name_the_parameter():
 
 
 def test_plan_design_effective_taps():
-    from zshaper_ros.params import SHAPER_DEFAULTS as DEFAULTS
-    from zshaper_ros.plan import plan_design
+    from zshaper_ros.core.params import SHAPER_DEFAULTS as DEFAULTS
+    from zshaper_ros.core.plan import plan_design
     on = plan_design(DEFAULTS)
     assert on.effective.length == len(on.taps.taps) and on.report["taps"] == on.taps.taps.tolist()
     for change in ({"enabled": False}, {"shaper": "none"}):

@@ -10,14 +10,14 @@ import pytest
 from std_msgs.msg import Float64MultiArray
 
 from rostest_util import TEST_DEPTH, Collector
-from zshaper_ros import shaper_node
-from zshaper_ros.ros_common import reliable_qos
+from zshaper_ros.ros import shaper_node
+from zshaper_ros.ros.ros_common import reliable_qos
 from rclpy.parameter import Parameter
 from test_shaper_node import (RATE, Rig, _system_time_node, arr, data, ros,  # noqa: F401
                               step_ramp)                    # (ros: the module's fixture)
 from test_stream import superposed
-from zshaper_ros.design import design_modes
-from zshaper_ros.realize import realize
+from zshaper_ros.core.design import design_modes
+from zshaper_ros.core.realize import realize
 
 W = 2 * math.pi
 

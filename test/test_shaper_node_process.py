@@ -20,7 +20,7 @@ from std_srvs.srv import Trigger
 
 from rostest_util import (TEST_DEPTH, ClockPublisher, Collector, ParamClient, start_executable,
                           stop_process)
-from zshaper_ros.ros_common import reliable_qos
+from zshaper_ros.ros.ros_common import reliable_qos
 from test_stream import superposed
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -141,8 +141,8 @@ def test_installed_executable_follows_a_remapped_modes_topic(ros):
     """``-r modes:=...``: a scheduled mode retunes the process bumplessly (the
     superposition, switched at the first tick its design was ready for); a
     bad message is rejected with its reason and changes nothing."""
-    from zshaper_ros.design import design
-    from zshaper_ros.realize import realize
+    from zshaper_ros.core.design import design
+    from zshaper_ros.core.realize import realize
     ns = "/proc_modes"
     r = Remote(ros, ns, ["-r", "modes:=payload_modes"])
     modes_pub = ros.node.create_publisher(Float64MultiArray, f"{ns}/payload_modes",

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from zshaper_ros.design import design
-from zshaper_ros.realize import realize
-from zshaper_ros.stream import ShaperStream, SparseTaps, apply_update
+from zshaper_ros.core.design import design
+from zshaper_ros.core.realize import realize
+from zshaper_ros.core.stream import ShaperStream, SparseTaps, apply_update
 
 
 def fir(h, u, u0):

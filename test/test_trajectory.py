@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from zshaper_ros.analysis import residual_vibration
-from zshaper_ros.design import design, design_modes
-from zshaper_ros.plant import SpringParams, TwoMassPlant, mode_amplitude
-from zshaper_ros.trajectory import (TrajectoryError, TrajectoryShaper, make_trajectory,
+from zshaper_ros.core.analysis import residual_vibration
+from zshaper_ros.core.design import design, design_modes
+from zshaper_ros.core.plant import SpringParams, TwoMassPlant, mode_amplitude
+from zshaper_ros.core.trajectory import (TrajectoryError, TrajectoryShaper, make_trajectory,
                                     shape_trajectory, to_ns)
 
 

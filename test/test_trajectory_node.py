@@ -21,8 +21,8 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from rostest_util import (ClockPublisher, Collector, ParamClient, RosHarness, reliable_qos,
                           start_executable, stop_process)
 from test_trajectory import Curve, curves_of, shaped
-from zshaper_ros.design import design
-from zshaper_ros.shaper_node import ShaperNode
+from zshaper_ros.core.design import design
+from zshaper_ros.ros.shaper_node import ShaperNode
 
 TYPE = "trajectory_msgs/msg/JointTrajectory"
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -332,7 +332,7 @@ def test_modes_waiting_on_the_tick_thread_shape_the_next_trajectory(ros, monkeyp
     for an input that needs them: a trajectory arriving is shaped with the
     newest (taken and switched in first), not with the design before them."""
     from std_msgs.msg import Float64MultiArray
-    from zshaper_ros import shaper_node
+    from zshaper_ros.ros import shaper_node
     monkeypatch.setattr(shaper_node, "_WAIT_FOR_INPUT_S", 3600.0)
     ns = "/t_traj_modes"
     node = ros.add(ShaperNode(namespace=ns, context=ros.context, parameter_overrides=[

@@ -152,7 +152,7 @@ def placement_seed(zeta: float, vtol: float, humps: int) -> dict:
     here from the undamped zero ratios, as a ``seed`` for
     :func:`ei_timedomain` (omega_n = 1).  The humps are started at the
     undamped Chebyshev extrema."""
-    from zshaper_ros.design import ei_hump_ratios, ei_zero_ratios
+    from zshaper_ros.core.design import ei_hump_ratios, ei_zero_ratios
     zeros = ei_zero_ratios(vtol, humps)
     R = math.exp(-zeta * math.pi / math.sqrt(1.0 - zeta ** 2))
     A = np.real(np.poly(R * np.exp(1j * math.pi * zeros)))

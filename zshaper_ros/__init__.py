@@ -1,13 +1,9 @@
 """zshaper_ros: robust input shaping designed in the z-domain, for ROS 2.
 
-The pure core (no rclpy): :mod:`.design` (with :mod:`.damped_ei`),
-:mod:`.analysis`, :mod:`.realize`, :mod:`.stream`, :mod:`.retune` (cheap
-retunes), :mod:`.plant`,
-:mod:`.trajectory` (whole joint trajectories), :mod:`.report`,
-:mod:`.loopback`.  The ROS shell: :mod:`.shaper_node`, :mod:`.plant_node`,
-:mod:`.messages`, :mod:`.harness`.  The command line: :mod:`.cli` (and
-:mod:`.demo`, :mod:`.demo_trajectory`, :mod:`.demo_schedule`).  The design is explained in
-doc/design.md.
+Three layers, one subpackage each (doc/design.md, "Where things live"):
+:mod:`.core`, the pure numeric core (no ROS package at all); :mod:`.ros`, the
+thin ROS shell (nodes, message adapters, the harness); :mod:`.cli`, the
+``zshaper`` command line (design, identify, demos, plotting).
 """
 import os as _os
 

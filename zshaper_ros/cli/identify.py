@@ -10,7 +10,7 @@ identify every mode and recommend (or apply) the shaper.
         [--save FILE.csv]
     zshaper identify --from FILE.csv [...]
 
-The excitation (:mod:`zshaper_ros.identify`) is published at ``--rate-hz`` on
+The excitation (:mod:`zshaper_ros.core.identify`) is published at ``--rate-hz`` on
 the node clock (``--use-sim-time`` follows ``/clock``, e.g. a plant node in
 simulation mode) around the hold position: the one given, or the first
 response (same message type as the command, or a single position).  The
@@ -44,8 +44,8 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from . import identify as ident
-from .messages import normalize_type_name
+from ..core import identify as ident
+from ..ros.messages import normalize_type_name
 
 __all__ = ["add_arguments", "run", "read_samples", "write_samples", "make_reader",
            "format_report", "apply_parameters", "IdentifyError"]
@@ -321,8 +321,8 @@ def _plot(path: str, found: ident.Identification, rec: ident.Recommendation,
         from matplotlib.figure import Figure
     except ImportError:
         raise ValueError("--plot needs matplotlib (pip install matplotlib)") from None
-    from .analysis import residual_vibration
-    from .design import design_modes
+    from ..core.analysis import residual_vibration
+    from ..core.design import design_modes
     fig = Figure(figsize=(8, 6.5), layout="constrained")
     ax1, ax2 = fig.subplots(2, 1)
     f = found.frf.frequency_hz
@@ -391,7 +391,7 @@ def apply_parameters(node, executor, target: str, params: dict, timeout: float =
     """Set ``params`` on node ``target`` in one SetParametersAtomically
     call (doubles as doubles, integers as integers); returns its result."""
     from rcl_interfaces.srv import SetParametersAtomically
-    from .ros_common import call_service
+    from ..ros.ros_common import call_service
     target = target if target.startswith("/") else "/" + target
     client = node.create_client(SetParametersAtomically,
                                 f"{target.rstrip('/')}/set_parameters_atomically")
@@ -417,8 +417,8 @@ class _Run:
         from rclpy.node import Node
         from rclpy.parameter import Parameter
         from rclpy.signals import SignalHandlerOptions
-        from .messages import MessageEncoder
-        from .ros_common import reliable_qos
+        from ..ros.messages import MessageEncoder
+        from ..ros.ros_common import reliable_qos
 
         self.args, self.offsets, self.rate_hz = args, offsets, rate_hz
         self.context = Context()
@@ -449,7 +449,7 @@ class _Run:
         qos = reliable_qos(100)
         self.sub = self.node.create_subscription(cls, args.response_topic, self._on_response,
                                                  qos)
-        from .messages import make_adapter
+        from ..ros.messages import make_adapter
         self.pub = self.node.create_publisher(make_adapter(self.cmd_type).msg_class,
                                               args.command_topic, reliable_qos(10))
 
@@ -550,7 +550,7 @@ class _Run:
             # every new /clock time is a tick: react to it at once (a timer
             # on sim time wakes up later and costs the lockstep a wait)
             from rosgraph_msgs.msg import Clock
-            from .ros_common import reliable_qos
+            from ..ros.ros_common import reliable_qos
             timer = self.node.create_subscription(Clock, "/clock", lambda m: tick(m.clock.sec * 1_000_000_000 + m.clock.nanosec),
                                                   reliable_qos(10))
         else:
@@ -608,7 +608,7 @@ class _Run:
             pass
 
     def close(self) -> None:
-        from .ros_common import shutdown_context
+        from ..ros.ros_common import shutdown_context
         shutdown_context(self.executor, [self.node], self.context)
 
 
@@ -762,7 +762,7 @@ def _apply(args, params: dict) -> dict:
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
     from rclpy.signals import SignalHandlerOptions
-    from .ros_common import shutdown_context
+    from ..ros.ros_common import shutdown_context
     ctx = Context()
     rclpy.init(context=ctx, signal_handler_options=SignalHandlerOptions.NO)
     node = Node("zshaper_identify_apply", context=ctx)
@@ -773,9 +773,3 @@ def _apply(args, params: dict) -> dict:
         return {"node": args.apply, "successful": bool(res.successful), "reason": res.reason}
     finally:
         shutdown_context(ex, [node], ctx)
-
-
-def main(argv=None) -> int:
-    """``zshaper identify`` on its own (the ``zshaper`` CLI calls :func:`run`)."""
-    from .cli import main as cli_main
-    return cli_main(["identify"] + list(sys.argv[1:] if argv is None else argv))

@@ -8,14 +8,14 @@ interpolates with cubics) on the shaper node's ``input``; the shaper node
 (its stream's ``message_type`` is ``trajectory_msgs/msg/JointTrajectory``)
 publishes the shaped trajectory once on ``output``.  The driver then plays
 the controller's part: it samples a trajectory at the controller rate the
-way joint_trajectory_controller does (:func:`zshaper_ros.trajectory.interpolate`)
+way joint_trajectory_controller does (:func:`zshaper_ros.core.trajectory.interpolate`)
 and commands the plant node (one payload on a spring per joint, the plant as
 the clock: one period per command), first the raw trajectory, then the
 shaped one, from rest at the start both times.
 
 The residual vibration of each joint is the amplitude of its payload's
 oscillation about the end position once the command has stopped (the mode
-fitted over two periods, :func:`~zshaper_ros.plant.mode_amplitude`): the
+fitted over two periods, :func:`~zshaper_ros.core.plant.mode_amplitude`): the
 unshaped one in % of the joint's move, the shaped one in % of the unshaped,
 next to what the shaper promises at the plant's mode (its sensitivity curve,
 V of the impulses: the trajectory is shaped exactly, not at controller
@@ -35,12 +35,12 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from .analysis import residual_vibration
-from .demo import NodeRig, TableRow, format_rows
-from .messages import TRAJECTORY_TYPE, trajectory_from_msg, trajectory_to_msg
-from .plant import SpringParams, mode_amplitude
-from .ros_common import reliable_qos
-from .trajectory import interpolate, make_trajectory, to_ns
+from ..core.analysis import residual_vibration
+from .rigs import NodeRig, TableRow, format_rows
+from ..ros.messages import TRAJECTORY_TYPE, trajectory_from_msg, trajectory_to_msg
+from ..core.plant import SpringParams, mode_amplitude
+from ..ros.ros_common import reliable_qos
+from ..core.trajectory import interpolate, make_trajectory, to_ns
 
 __all__ = ["planner_trajectory", "TrajectoryRig", "JointRow", "run_trajectory_demo", "run",
            "format_table"]
@@ -59,7 +59,7 @@ def planner_trajectory(n_joints: int = 6, duration: float = 1.1, accel_time: flo
     ``scale * (1 + j/2)`` (alternating sign) from ``0.05 j`` and bulges off
     the straight line by ``scale * (j % 3 - 1) / 2`` on the way, so the
     joints' profiles differ.  Returns a validated
-    :class:`~zshaper_ros.trajectory.Trajectory`."""
+    :class:`~zshaper_ros.core.trajectory.Trajectory`."""
     n = max(2, int(round(duration / spacing)) + 1)
     t = np.linspace(0.0, duration, n)
     ta, T = accel_time, duration
@@ -81,7 +81,7 @@ def planner_trajectory(n_joints: int = 6, duration: float = 1.1, accel_time: flo
 
 class TrajectoryRig(NodeRig):
     """Shaper node (trajectory stream) + plant node (simulation clock) + a
-    driver, one :class:`~zshaper_ros.harness.RosHarness` (its helper node is
+    driver, one :class:`~zshaper_ros.ros.harness.RosHarness` (its helper node is
     the driver), real topics: ``<ns>/input`` -> shaper -> ``<ns>/output`` ->
     driver; driver -> ``<ns>/command`` -> plant -> ``<ns>/payload`` -> driver."""
 
@@ -126,7 +126,7 @@ class TrajectoryRig(NodeRig):
 
     def play(self, traj, seconds: float, settle_ticks: int = 20):
         """Command the plant as the controller would execute ``traj`` (a
-        :class:`~zshaper_ros.trajectory.Trajectory`), from rest at its first
+        :class:`~zshaper_ros.core.trajectory.Trajectory`), from rest at its first
         point, for ``seconds``; returns (times, commands, payloads)."""
         start = traj.positions[0]
         for _ in range(settle_ticks):

@@ -1,12 +1,12 @@
 """Small helpers shared by the ROS nodes (the thin shell around the pure core).
 
-* the parameters of a node's table (:mod:`zshaper_ros.params`):
+* the parameters of a node's table (:mod:`zshaper_ros.core.params`):
   :func:`declare_table` declares them with their descriptors (units, ranges,
   read-only), every one with a value, and takes a value written in another
   type for the same number (:func:`coerce`: ``30`` for ``30.0``);
 * :func:`reliable_qos`: the nodes' QoS (reliable, keep-last, volatile);
 * :func:`stamp`: a ``builtin_interfaces/Time`` from integer nanoseconds (from
-  :mod:`zshaper_ros.messages`);
+  :mod:`zshaper_ros.ros.messages`);
 * :func:`status`: a ``diagnostic_msgs/DiagnosticStatus`` from a dict;
 * :func:`steady_clock`: a clock for timers that must run under sim time too
   (diagnostics);
@@ -29,7 +29,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from .messages import stamp
-from .params import Param
+from ..core.params import Param
 
 __all__ = ["descriptor", "coerce", "declare", "declare_table", "reliable_qos", "stamp",
            "status", "steady_clock", "call_service", "shutdown_context", "run", "LEVELS"]

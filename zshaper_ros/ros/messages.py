@@ -1,6 +1,6 @@
 """Message adapters: ROS messages <-> channel vectors.
 
-The streaming core (:mod:`zshaper_ros.stream`) and the plant simulation work
+The streaming core (:mod:`zshaper_ros.core.stream`) and the plant simulation work
 on plain float vectors, one entry per *channel*.  An adapter turns a message of
 one ROS type into channel values and a channel vector back into a message of
 the same type.  Both the shaper node and the plant node use them.
@@ -51,7 +51,7 @@ message at rest at zero (a unit quaternion for a pose).
 
 ``trajectory_msgs/msg/JointTrajectory`` has no adapter: a trajectory is
 shaped as a whole.  :func:`trajectory_from_msg` reads one into a validated
-:class:`zshaper_ros.trajectory.Trajectory` (and its stamp), raising
+:class:`zshaper_ros.core.trajectory.Trajectory` (and its stamp), raising
 BadMessage with the reason; :func:`trajectory_to_msg` writes a trajectory or
 a shaped one back (every point of a shaped one has positions, velocities and
 accelerations).
@@ -70,6 +70,8 @@ from typing import Optional, Sequence
 
 import numpy as np
 from builtin_interfaces.msg import Time
+from ..core.params import MESSAGE_TYPES, STREAM_TYPES, TRAJECTORY_TYPE
+from ..core.stream import apply_update
 
 __all__ = ["BadMessage", "Adapter", "ADAPTERS", "MESSAGE_TYPES", "make_adapter",
            "normalize_type_name", "apply_update", "stamp", "MessageEncoder", "PayloadView",
@@ -93,24 +95,6 @@ def stamp(nanoseconds: int) -> Time:
     """``builtin_interfaces/Time`` of integer nanoseconds."""
     sec, nsec = divmod(int(nanoseconds), 1_000_000_000)
     return Time(sec=sec, nanosec=nsec)
-
-
-def apply_update(held: np.ndarray, index: Optional[np.ndarray], values: np.ndarray,
-                 n_channels: int) -> np.ndarray:
-    """``held`` with ``values`` written at ``index`` (None: all channels), as
-    an adapter's ``decode`` returns them.
-
-    ``held`` grows to ``n_channels`` first if needed (new channels are the
-    ones this update sets).  Returns ``held`` itself when it did not grow."""
-    if len(held) < n_channels:
-        grown = np.zeros(n_channels)
-        grown[:len(held)] = held
-        held = grown
-    if index is None:
-        held[:len(values)] = values
-    else:
-        held[index] = values
-    return held
 
 
 def _float_field(msg, field: str, n: int) -> np.ndarray:
@@ -454,12 +438,7 @@ ADAPTERS: dict[str, type[Adapter]] = {
         Float64Adapter, Float64MultiArrayAdapter, JointStateAdapter, TwistAdapter,
         TwistStampedAdapter, PointStampedAdapter, PoseStampedAdapter)
 }
-MESSAGE_TYPES = tuple(ADAPTERS)
-#: joint trajectories are shaped whole (:mod:`zshaper_ros.trajectory`), not
-#: channel by channel: a shaper stream of this type has no adapter
-TRAJECTORY_TYPE = "trajectory_msgs/msg/JointTrajectory"
-#: every type a shaper node's stream takes
-STREAM_TYPES = MESSAGE_TYPES + (TRAJECTORY_TYPE,)
+assert set(ADAPTERS) == set(MESSAGE_TYPES), "one adapter for each type the core lists"
 
 
 def make_adapter(type_name: str) -> Adapter:
@@ -570,11 +549,11 @@ def time_ns(t) -> int:
 
 def trajectory_from_msg(msg, joints: Optional[Sequence[str]] = None,
                         allow_end_velocity: bool = False):
-    """(validated :class:`~zshaper_ros.trajectory.Trajectory`, stamp in ns)
+    """(validated :class:`~zshaper_ros.core.trajectory.Trajectory`, stamp in ns)
     of a ``trajectory_msgs/msg/JointTrajectory``; ``joints``: the joints
     expected (any order) or None; ``allow_end_velocity``: accept a moving
     last point.  BadMessage with the reason otherwise."""
-    from .trajectory import TrajectoryError, make_trajectory
+    from ..core.trajectory import TrajectoryError, make_trajectory
     points = msg.points
     try:
         traj = make_trajectory(msg.joint_names, [time_ns(p.time_from_start) for p in points],
@@ -588,8 +567,8 @@ def trajectory_from_msg(msg, joints: Optional[Sequence[str]] = None,
 
 def trajectory_to_msg(traj, stamp_ns: int = 0, frame_id: str = ""):
     """A ``trajectory_msgs/msg/JointTrajectory`` of a
-    :class:`~zshaper_ros.trajectory.Trajectory` (the fields each point has)
-    or a :class:`~zshaper_ros.trajectory.ShapedTrajectory` (all three)."""
+    :class:`~zshaper_ros.core.trajectory.Trajectory` (the fields each point has)
+    or a :class:`~zshaper_ros.core.trajectory.ShapedTrajectory` (all three)."""
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
     msg = JointTrajectory()
     msg.header.stamp = stamp(stamp_ns)

@@ -1,7 +1,7 @@
 """``zshaper demo --schedule``: a payload whose frequency ramps up, shaped by
 a fixed design and by modes published on the shaper node's ``modes`` topic.
 
-The demo's lockstep rig (:class:`zshaper_ros.demo.LockstepRig`: the shaper
+The demo's lockstep rig (:class:`zshaper_ros.cli.demo.LockstepRig`: the shaper
 node, the plant node as the clock, a driver; real topics and parameter
 services) moves the payload at every point of a ramp of its natural
 frequency (default 4 -> 6 Hz in nine points; the plant's ``stiffness`` is
@@ -32,11 +32,12 @@ from typing import Callable, Optional
 import numpy as np
 from std_msgs.msg import Float64MultiArray
 
-from .analysis import taps_vibration
-from .demo import LockstepRig, ensure_loopback_env, format_rows
-from .params import SHAPER_DEFAULTS as SHAPER
-from .plant import SpringParams
-from .ros_common import reliable_qos
+from ..core.analysis import taps_vibration
+from ..ros.loopback import ensure_loopback_env
+from .rigs import LockstepRig, format_rows
+from ..core.params import SHAPER_DEFAULTS as SHAPER
+from ..core.plant import SpringParams
+from ..ros.ros_common import reliable_qos
 
 __all__ = ["ScheduleConfig", "run_schedule", "ramp", "format_table", "plot_schedule", "run"]
 

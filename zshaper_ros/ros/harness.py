@@ -4,14 +4,14 @@ rig and the integration tests.
 * :class:`RosHarness` - a private rclpy context with one executor and a
   helper node; add nodes made with its context, spin until a condition
   holds, call services (resent while no answer comes,
-  :func:`~zshaper_ros.ros_common.call_service`), wait for the other side of
+  :func:`~zshaper_ros.ros.ros_common.call_service`), wait for the other side of
   a topic, tear everything down.
 * :class:`ParamClient` - what ``ros2 param`` does, through a node's
   parameter services (``set``, ``set_atomically``, ``get``, ``describe``,
   ``list``).
 
 Keep DDS on loopback before creating one
-(:func:`zshaper_ros.loopback.ensure_loopback_env`).  Waiting that runs out
+(:func:`zshaper_ros.ros.loopback.ensure_loopback_env`).  Waiting that runs out
 raises :class:`TimeoutError` naming what was awaited.
 
 Example::
@@ -108,7 +108,7 @@ class RosHarness:
 
     def call(self, client, request, timeout: float = 20.0):
         """Call a service and return the answer; the request is resent while
-        none comes (:func:`~zshaper_ros.ros_common.call_service`: idempotent
+        none comes (:func:`~zshaper_ros.ros.ros_common.call_service`: idempotent
         calls only).  TimeoutError after ``timeout`` seconds."""
         return call_service(client, request, self.spin_once, timeout)
 

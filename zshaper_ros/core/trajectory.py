@@ -8,7 +8,7 @@ of its ends: positions only -> linear, positions and velocities -> cubic,
 positions, velocities and accelerations -> quintic; after the last point it
 holds the last position.  This module reads a trajectory the same way and
 shapes the resulting curve ``x(t)`` exactly with an impulse train
-(:class:`~zshaper_ros.design.Shaper`, any number of modes)::
+(:class:`~zshaper_ros.core.design.Shaper`, any number of modes)::
 
     y(t) = sum_i A_i x(t - t_i)        (x held at its first point before it)
 
@@ -809,7 +809,7 @@ def shape_trajectory(traj: Trajectory, shaper: Shaper, dt: float = DEFAULT_DT,
     A 1 s rest-to-rest cubic move through a ZV shaper for 4 Hz (half a
     period, 0.125 s, long):
 
-    >>> from zshaper_ros.design import design
+    >>> from zshaper_ros.core.design import design
     >>> traj = make_trajectory(["j1"], [0, 1_000_000_000], [[0.0], [1.0]], [[0.0], [0.0]])
     >>> out = shape_trajectory(traj, design("zv", 2 * math.pi * 4.0))
     >>> int(out.times_ns[-1]) / 1e9

@@ -1,8 +1,8 @@
 """Admissible values of the design and rate arguments (pure, no imports).
 
 The one source of these ranges: the design core's argument checks
-(:mod:`zshaper_ros.design`), the plant's rate check (:mod:`zshaper_ros.plant`)
-and the nodes' parameter tables (:mod:`zshaper_ros.params`) all read them
+(:mod:`zshaper_ros.core.design`), the plant's rate check (:mod:`zshaper_ros.core.plant`)
+and the nodes' parameter tables (:mod:`zshaper_ros.core.params`) all read them
 here, so a range cannot be written twice.  Every range is inclusive.
 """
 from __future__ import annotations

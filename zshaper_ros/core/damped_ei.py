@@ -2,14 +2,14 @@
 (pure numpy, no ROS).
 
 The undamped equal-hump EI shaper has a closed form (Dolph-Chebyshev, see
-:func:`zshaper_ros.design.ei_zero_ratios`).  For a damped mode the z-domain
+:func:`zshaper_ros.core.design.ei_zero_ratios`).  For a damped mode the z-domain
 placement (every zero moved radially with the pole) is close but not exact:
 its zeros cancel modes damped differently from the design mode and its humps
 stay below the tolerance.  :func:`refine` starts from the placement and
 solves the time-domain EI constraints (:class:`EIConstraints`) with Newton's
 method, continued in the damping ratio from the undamped closed form;
 :func:`is_valid` decides whether the converged solution is a shaper worth
-returning.  :func:`zshaper_ros.design.ei` returns the placement where it is
+returning.  :func:`zshaper_ros.core.design.ei` returns the placement where it is
 not.
 
 Everything here is for omega_n = 1 (rad/s): frequencies are ratios

@@ -1,13 +1,13 @@
 """``plant_node``: the simulated two-mass spring plant as a ROS 2 node.
 
 For every channel of the ``command`` topic a base follows the commanded
-position and a payload hangs on a spring (:mod:`zshaper_ros.plant` does the
+position and a payload hangs on a spring (:mod:`zshaper_ros.core.plant` does the
 physics); the payload is published on ``payload`` with the same message type
 (``message_type``, read-only; for ``sensor_msgs/msg/JointState`` the payload
 position and velocity of every joint that has a commanded position:
-:class:`zshaper_ros.messages.PayloadView`).
+:class:`zshaper_ros.ros.messages.PayloadView`).
 
-Parameters: the table :data:`zshaper_ros.params.PLANT` (name, type, default,
+Parameters: the table :data:`zshaper_ros.core.params.PLANT` (name, type, default,
 unit, range, read-only, description), declared from it, each with a value
 from its declaration on; an integer for a double parameter is taken as the
 double it means.  A change is validated in the on-set callback and applied
@@ -30,7 +30,7 @@ published payload position; ``rate_hz`` is the integration rate;
   waits for them, re-publishing the current time after ``idle_period`` (a
   lost /clock message cannot stall the loop) and advancing with the held
   command only after ``lockstep_timeout`` seconds without one
-  (:class:`zshaper_ros.schedule.LockstepWatchdog` decides).  A stamped
+  (:class:`zshaper_ros.core.schedule.LockstepWatchdog` decides).  A stamped
   command older than the current time answers a tick already simulated: it is
   held, not advanced on, so the loop never carries two ticks at once.  (An
   unstamped type cannot tell: there the hand-over from idle to lockstep is
@@ -57,10 +57,10 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import Trigger
 
 from .messages import BadMessage, PayloadView, apply_update, make_adapter
-from .params import PLANT, table_by_name
-from .plant import MeasurementNoise, SimClock, SpringParams, TwoMassPlant, extra_modes
+from ..core.params import PLANT, table_by_name
+from ..core.plant import MeasurementNoise, SimClock, SpringParams, TwoMassPlant, extra_modes
 from .ros_common import declare_table, reliable_qos, run, stamp, status, steady_clock
-from .schedule import LockstepWatchdog
+from ..core.schedule import LockstepWatchdog
 
 __all__ = ["PlantNode", "main"]
 

@@ -4,13 +4,13 @@ One table per node, :data:`SHAPER` and :data:`PLANT` (and :data:`STREAM`, the
 read-only parameters of each named stream of the shaper node): name, type,
 default, unit, range, read-only flag and description of every parameter.
 Everything else reads them: the nodes declare their ROS parameter
-descriptors from them (:func:`zshaper_ros.ros_common.declare_table`), the
+descriptors from them (:func:`zshaper_ros.ros.ros_common.declare_table`), the
 shaper's planner validates with :meth:`Param.check`
-(:func:`zshaper_ros.plan.plan_design`), the command line and the demo take
+(:func:`zshaper_ros.core.plan.plan_design`), the command line and the demo take
 their defaults from them, and the tests compare the README's tables with
-them.  The ranges themselves come from :mod:`zshaper_ros.limits` (shared with
+them.  The ranges themselves come from :mod:`zshaper_ros.core.limits` (shared with
 the design core's own argument checks) and
-:data:`zshaper_ros.plant.PARAMETER_RANGES`.
+:data:`zshaper_ros.core.plant.PARAMETER_RANGES`.
 
 Types are ROS's: ``string``, ``double``, ``integer``, ``bool``,
 ``double_array``, ``string_array``.  Ranges are inclusive; for an array the
@@ -37,13 +37,23 @@ DEFAULT_MESSAGE_TYPE = "std_msgs/msg/Float64MultiArray"
 NUMBER_TYPES = ("double", "integer", "double_array")
 
 
+#: the message types a channel stream takes (the ROS shell has one adapter each)
+MESSAGE_TYPES = ("std_msgs/msg/Float64", "std_msgs/msg/Float64MultiArray",
+                 "sensor_msgs/msg/JointState", "geometry_msgs/msg/Twist",
+                 "geometry_msgs/msg/TwistStamped", "geometry_msgs/msg/PointStamped",
+                 "geometry_msgs/msg/PoseStamped")
+#: joint trajectories are shaped whole (:mod:`zshaper_ros.core.trajectory`), not
+#: channel by channel
+TRAJECTORY_TYPE = "trajectory_msgs/msg/JointTrajectory"
+#: every type a shaper node's stream takes
+STREAM_TYPES = MESSAGE_TYPES + (TRAJECTORY_TYPE,)
+
+
 def _message_types() -> tuple[str, ...]:
-    from .messages import MESSAGE_TYPES  # the message packages load only when asked
     return MESSAGE_TYPES
 
 
 def _stream_types() -> tuple[str, ...]:
-    from .messages import STREAM_TYPES   # a shaper stream also takes joint trajectories
     return STREAM_TYPES
 
 

@@ -12,15 +12,15 @@ shaper:
 * EI with H humps: zeros beside the pole, equal-ripple (Dolph-Chebyshev),
   exact undamped.  Damped, the placement (every zero at the pole's radius)
   seeds a few Newton steps on the time-domain EI constraints
-  (:mod:`zshaper_ros.damped_ei`), so that the zeros are exact for the mode's
+  (:mod:`zshaper_ros.core.damped_ei`), so that the zeros are exact for the mode's
   damping and every hump equals the tolerance; the placement alone is the
   fallback where that solve fails or ends at no valid shaper.
 
 Each shaper is a small function returning a :class:`Shaper`; :data:`SHAPERS`
 is the one table of them, :func:`design` validates and dispatches.  Analysis
 (residual vibration, sensitivity, insensitivity) lives in
-:mod:`zshaper_ros.analysis`; realization at a controller rate in
-:mod:`zshaper_ros.realize`.  doc/design.md explains the mathematics.
+:mod:`zshaper_ros.core.analysis`; realization at a controller rate in
+:mod:`zshaper_ros.core.realize`.  doc/design.md explains the mathematics.
 """
 from __future__ import annotations
 
@@ -31,7 +31,9 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from . import damped_ei, limits
+from . import damped_ei
+
+from . import limits
 
 __all__ = [
     "Mode", "Zero", "Shaper", "SHAPERS", "SHAPER_NAMES",
@@ -264,13 +266,13 @@ def ei(omega_n: float, zeta: float = 0.0, vtol: float = 0.05, humps: int = 1) ->
 
     Damped: the z-domain placement (every zero at the pole's radius R, the
     paper's eq. 13) is the seed of a Newton solve of the time-domain EI
-    constraints (:func:`zshaper_ros.damped_ei.refine`): zero vibration of
+    constraints (:func:`zshaper_ros.core.damped_ei.refine`): zero vibration of
     the mode's damping at each zero frequency, every hump equal to ``vtol`` with zero slope, the
     middle hump (odd ``humps``) or the middle zero (even) at omega_n.  The
     refined shaper (``method`` "refined") is accepted only if it is valid:
     nonnegative amplitudes, increasing times, zeros and humps interleaved and
     no point between the outer zeros above ``vtol``
-    (:func:`zshaper_ros.damped_ei.is_valid`).  Otherwise the
+    (:func:`zshaper_ros.core.damped_ei.is_valid`).  Otherwise the
     placement is returned (``method`` "placement"), whose zeros are reported
     as the modes they truly cancel (:func:`_grid_zero`).
 
@@ -381,7 +383,7 @@ def design(shaper: str = "ei", omega_n: float = 2 * math.pi * 4.0, zeta: float =
     The two-hump EI shaper places three zeros around omega_n, one on it;
     the residual vibration vanishes at each.
 
-    >>> from zshaper_ros.analysis import residual_vibration
+    >>> from zshaper_ros.core.analysis import residual_vibration
     >>> s = design("ei", omega_n=2 * math.pi * 4.0, humps=2)
     >>> len(s), s.method, [round(float(f), 3) for f in s.zero_frequencies_hz]
     (4, 'closed form', [2.764, 4.0, 5.236])

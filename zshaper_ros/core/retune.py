@@ -17,7 +17,7 @@ tolerance V, hump count, ZVD order, controller rate) and makes a retune cheap:
   the two nearest, the line through both moved solutions: one Newton step
   when the damping moved by 1e-4).  It is
   accepted under the same validity check as a design from scratch
-  (:func:`zshaper_ros.design.design`); if it fails, the design is made from
+  (:func:`zshaper_ros.core.design.design`); if it fails, the design is made from
   scratch.
 * **Promise.**  What the continuous design promises (the band where its V
   is at or under V, which the realization must keep) scales with omega_n
@@ -25,7 +25,7 @@ tolerance V, hump count, ZVD order, controller rate) and makes a retune cheap:
   it is evaluated from the per-mode parts (V of a product is the product of
   the parts' V).
 * **Realization.**  The projection of the split taps starts from the active
-  set of the previous realization (:class:`zshaper_ros.realize.Warm`); it has
+  set of the previous realization (:class:`zshaper_ros.core.realize.Warm`); it has
   one solution, so the taps do not depend on that start.  Repeated mode
   sets are served from a small cache of realized taps.
 
@@ -113,7 +113,7 @@ class _Normalized:
     """A one-mode design at omega_n = 1, its promise (made when first
     asked for: a design of several modes has a promise of its own), and
     (damped EI, refined) the solution of the EI constraints
-    (:class:`zshaper_ros.damped_ei.EIConstraints`), where a continuation
+    (:class:`zshaper_ros.core.damped_ei.EIConstraints`), where a continuation
     starts."""
 
     __slots__ = ("shaper", "seed", "_promise")
@@ -244,9 +244,9 @@ class Retuner:
     cheaply when the modes change a little (see the module docstring).
 
     :meth:`retune` returns ``(shaper, taps)`` for a list of (omega_n, zeta)
-    pairs, the same design :func:`zshaper_ros.design.design_modes` makes
+    pairs, the same design :func:`zshaper_ros.core.design.design_modes` makes
     (to rounding) and taps meeting every bound of
-    :func:`zshaper_ros.realize.realize`."""
+    :func:`zshaper_ros.core.realize.realize`."""
 
     def __init__(self, family: Family, cache: DesignCache | None = None,
                  taps_cache: int = 64, max_taps: int = 1 << 20) -> None:
@@ -283,7 +283,7 @@ class Retuner:
                name_lowest_rate: bool = False) -> tuple[Shaper, Taps]:
         """The design and its taps for ``modes`` at the family's rate.
 
-        ValueError (:class:`zshaper_ros.realize.RateTooLowError` for a rate
+        ValueError (:class:`zshaper_ros.core.realize.RateTooLowError` for a rate
         too low) with the reason if they cannot be realized; the lowest rate
         that works is searched for only with ``name_lowest_rate`` (it takes
         many realizations)."""

@@ -13,11 +13,11 @@ import math
 
 import numpy as np
 
-from .analysis import residual_vibration, taps_vibration
-from .design import Shaper
-from .plant import SpringParams
-from .realize import Taps, design_tolerance
-from .report import design_report, sensitivity_curve
+from ..core.analysis import residual_vibration, taps_vibration
+from ..core.design import Shaper
+from ..core.plant import SpringParams
+from ..core.realize import Taps, design_tolerance
+from ..core.report import design_report, sensitivity_curve
 
 __all__ = ["plot_sensitivity", "plot_demo", "title_of"]
 
@@ -106,8 +106,8 @@ def plot_demo(rows, design: dict, config, title: str, path) -> None:
     the paper's Fig. 13), the residual after the command's arrival in % of
     the move, and the taps' sensitivity curve with the measured points.
 
-    ``rows`` are :class:`zshaper_ros.demo.Row`, ``design`` the shaper node's
-    ``~/describe`` report, ``config`` the :class:`zshaper_ros.demo.DemoConfig`."""
+    ``rows`` are :class:`zshaper_ros.cli.demo.Row`, ``design`` the shaper node's
+    ``~/describe`` report, ``config`` the :class:`zshaper_ros.cli.demo.DemoConfig`."""
     from matplotlib import colormaps
     from matplotlib.figure import Figure  # the optional extra, only when drawing
 
@@ -205,7 +205,7 @@ def plot_trajectory_demo(rows, info: dict, raw, shaped, title: str, path) -> Non
     deviation from the end position against time, unshaped and shaped
     (upper row: the commands; lower row: the residual once they stopped).
 
-    ``rows`` are :class:`zshaper_ros.demo_trajectory.JointRow` (their
+    ``rows`` are :class:`zshaper_ros.cli.demo_trajectory.JointRow` (their
     ``records`` hold times, commands and payloads), ``info`` the demo's
     design summary, ``raw``/``shaped`` the trajectories."""
     from matplotlib.figure import Figure  # the optional extra, only when drawing

@@ -1,8 +1,8 @@
 """The design a parameter set stands for (pure, no ROS).
 
 :func:`plan_design` takes the shaper node's design parameters (the keys of
-:data:`zshaper_ros.params.DESIGN_PARAMETERS`), validates every one against
-the parameter table (:mod:`zshaper_ros.params`) and the combination (extra
+:data:`zshaper_ros.core.params.DESIGN_PARAMETERS`), validates every one against
+the parameter table (:mod:`zshaper_ros.core.params`) and the combination (extra
 arrays of matching lengths, a rate that realizes the design, a shaper not too
 long for the rate), designs the shaper, realizes it at ``rate_hz`` and
 returns a :class:`Plan`: what the streams apply and what ``~/describe``
@@ -44,7 +44,7 @@ class Plan:
 
     @cached_property
     def report(self) -> dict:
-        """:func:`zshaper_ros.report.design_report` of the design and its
+        """:func:`zshaper_ros.core.report.design_report` of the design and its
         taps, made when first asked for (not on the way to the streams)."""
         return design_report(self.shaper, self.taps)
 
@@ -57,7 +57,7 @@ class Plan:
 def plan_design(config: dict) -> Plan:
     """Validate a full set of design parameters and design it.
 
-    ``config`` holds every name of :data:`~zshaper_ros.params.DESIGN_PARAMETERS`
+    ``config`` holds every name of :data:`~zshaper_ros.core.params.DESIGN_PARAMETERS`
     (other keys are ignored).  ValueError naming the parameter and the
     reason otherwise."""
     missing = [n for n in DESIGN_PARAMETERS if n not in config]

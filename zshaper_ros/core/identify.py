@@ -843,7 +843,7 @@ def recommend(modes: Sequence[ModeEstimate], vtol: float = 0.05, band: float = 0
     ``+-max(band, sigmas * omega_std / omega_n)`` and damping range
     ``zeta +- sigmas * zeta_std`` (see :class:`Recommendation`).
 
-    Each candidate is designed with :func:`zshaper_ros.design.design_modes`
+    Each candidate is designed with :func:`zshaper_ros.core.design.design_modes`
     at the identified frequencies and damping ratios (the first mode is the
     node's ``omega_n``/``zeta``, the others ``extra_omega_n``/``extra_zeta``).
     """

@@ -12,8 +12,8 @@ As a command it runs another command that way, in a private network
 namespace with only ``lo`` up where the user may create one (as root, or
 with user namespaces), else with discovery restricted to localhost::
 
-    python -m zshaper_ros.loopback CMD [ARGS...]
-    python zshaper_ros/loopback.py CMD [ARGS...]     (what scripts/loopback.sh runs)
+    python -m zshaper_ros.ros.loopback CMD [ARGS...]
+    python zshaper_ros/ros/loopback.py CMD [ARGS...]     (what scripts/loopback.sh runs)
 """
 from __future__ import annotations
 

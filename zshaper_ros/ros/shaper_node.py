@@ -4,7 +4,7 @@ the controller rate.
 Run it as ``ros2 run zshaper_ros shaper_node --ros-args --params-file
 config/shaper.yaml`` (node name ``zshaper``).
 
-Parameters: the table :data:`zshaper_ros.params.SHAPER` (name, type,
+Parameters: the table :data:`zshaper_ros.core.params.SHAPER` (name, type,
 default, unit, range, read-only, description), declared from it with ROS
 descriptors, each with a value from its declaration on (an empty array is an
 empty array of its type), so GetParameters and ``ros2 param dump`` list them
@@ -14,7 +14,7 @@ reproduces the design.  An integer for a double parameter (``ros2 param set
 the double it means; a string or a bool for a number is refused with the
 reason.  ``streams`` (read-only) replaces the default stream ``input`` ->
 ``output`` of ``message_type`` by one stream per name, configured by the
-read-only parameters of :data:`zshaper_ros.params.STREAM`:
+read-only parameters of :data:`zshaper_ros.core.params.STREAM`:
 ``<name>.message_type`` (default ``message_type``), ``<name>.input``
 (default ``<name>/input``) and ``<name>.output`` (default
 ``<name>/output``).
@@ -24,14 +24,14 @@ type ``shaper`` per mode, ``(omega_n, zeta)`` followed by the pairs of
 ``extra_omega_n``/``extra_zeta``; its duration is the sum.
 
 Setting any design parameter plans the new design
-(:func:`zshaper_ros.plan.plan_design`) in the on-set callback and, once the
+(:func:`zshaper_ros.core.plan.plan_design`) in the on-set callback and, once the
 set succeeded, switches every stream to it bumplessly
-(:meth:`zshaper_ros.stream.ShaperStream.retune`), also while the input
+(:meth:`zshaper_ros.core.stream.ShaperStream.retune`), also while the input
 moves; ``set_parameters_atomically`` with several values is one re-design.
 A change of ``rate_hz`` restarts the ticks at the new rate and retunes to
 the taps at that rate the same way (the superposition holds tick by tick).
 An invalid value or combination (out of range, extra arrays of different
-lengths, a rate too low for the design as :func:`zshaper_ros.realize.realize`
+lengths, a rate too low for the design as :func:`zshaper_ros.core.realize.realize`
 decides it, a shaper too long for the rate) is refused with the reason in
 the SetParameters result and changes nothing.
 
@@ -40,7 +40,7 @@ relative, remappable), ``data = [omega_n_1, zeta_1, omega_n_2, zeta_2, ...]``
 (rad/s).  Each message retunes every stream bumplessly to those modes (the
 same ``shaper``, ``vtol``, ``humps``, ``derivatives``, ``rate_hz``): every
 input change from the next tick on is shaped with them, cheaply for modes
-that change a little (:class:`zshaper_ros.retune.BackgroundRetuner`).  The
+that change a little (:class:`zshaper_ros.core.retune.BackgroundRetuner`).  The
 subscription keeps the newest message (reliable, keep-last 1).  On the tick
 thread the messages are taken at the ticks (no executor wake-up), and since
 the taps in force matter only at a tick whose input changed, the newest
@@ -70,7 +70,7 @@ of range, a rate too low for the design) is rejected with the reason
 (logged, throttled; in ``/diagnostics``), counted, and changes nothing.
 
 Timing: ticks at ``rate_hz`` come from a thread of the node's own
-(:class:`zshaper_ros.schedule.TickThread`, read-only ``tick_thread``, the
+(:class:`zshaper_ros.core.schedule.TickThread`, read-only ``tick_thread``, the
 default), which sleeps to absolute deadlines on the steady clock, so a tick
 costs no wake-up of the executor and keeps its period whatever else the
 node does (services, a re-design); it also takes the inputs waiting, at
@@ -81,7 +81,7 @@ one-second timer handles their QoS events); the streams, the design in force
 and the schedule are shared with the executor's callbacks under one lock.
 With ``tick_thread`` false, or under ``use_sim_time`` (also when it is set
 later), a timer at ``rate_hz`` on the node clock ticks instead, on the
-executor.  :class:`zshaper_ros.schedule.TickSchedule` turns either's calls
+executor.  :class:`zshaper_ros.core.schedule.TickSchedule` turns either's calls
 into ticks of
 the output sequence: indexed by time, a late callback advances the filter by
 every elapsed tick (counted as tick overruns) and publishes the ticks it
@@ -98,24 +98,24 @@ Topics are reliable, keep-last ``qos_depth``, volatile.
 Joint trajectories: a stream whose type is
 ``trajectory_msgs/msg/JointTrajectory`` does not tick.  Each trajectory is
 validated, shaped as a whole with the impulses in force
-(:class:`zshaper_ros.trajectory.TrajectoryShaper`: the controller's
+(:class:`zshaper_ros.core.trajectory.TrajectoryShaper`: the controller's
 interpolation convolved exactly, a point every ``trajectory_dt``) and
 published once, with the input's stamp and frame.  A zero stamp starts at
 the node clock at receipt; a trajectory starting while the previous shaped
 one still executes continues it (the replacement starts where the previous
 output is then).  A retune applies from the next trajectory.  Refusals
-(:func:`zshaper_ros.messages.trajectory_from_msg`, joints other than
+(:func:`zshaper_ros.ros.messages.trajectory_from_msg`, joints other than
 ``trajectory_joints`` when it is set or than those of the trajectory still
 executing, a stamped trajectory that ends in the past, a moving last point
 unless ``allow_nonzero_velocity_at_trajectory_end``) are counted, logged
 (throttled) and reported in ``/diagnostics``.
 
 Services: ``~/describe`` (std_srvs/Trigger) answers the design as JSON in
-``message`` (:func:`zshaper_ros.plan.design_json`: the keys of ``zshaper
+``message`` (:func:`zshaper_ros.core.plan.design_json`: the keys of ``zshaper
 design --json``, ``taps`` at the node's rate, plus ``enabled``); ``~/reset``
 forgets every stream's state.  Diagnostics on ``/diagnostics`` every
 ``diagnostics_period`` (steady clock).  Bad input (see
-:mod:`zshaper_ros.messages`) is rejected, counted and logged (throttled); it
+:mod:`zshaper_ros.ros.messages`) is rejected, counted and logged (throttled); it
 never reaches the output.
 """
 from __future__ import annotations
@@ -138,16 +138,16 @@ from std_msgs.msg import Float64MultiArray, Header
 from std_srvs.srv import Trigger
 
 from . import ros_common as rc
-from .design import identity
+from ..core.design import identity
 from .messages import (TRAJECTORY_TYPE, BadMessage, make_adapter, normalize_type_name,
                        trajectory_from_msg, trajectory_to_msg)
-from .limits import OMEGA_N, ZETA
-from .params import DESIGN_PARAMETERS, SHAPER, STREAM, table_by_name
-from .plan import Plan, design_json, plan_design, with_design
-from .retune import BackgroundRetuner, Family, Retuner, parse_modes
-from .schedule import InputWatch, TickSchedule, TickThread, lateness_us
-from .stream import ShaperStream, SparseTaps
-from .trajectory import TrajectoryError, TrajectoryShaper
+from ..core.limits import OMEGA_N, ZETA
+from ..core.params import DESIGN_PARAMETERS, SHAPER, STREAM, table_by_name
+from ..core.plan import Plan, design_json, plan_design, with_design
+from ..core.retune import BackgroundRetuner, Family, Retuner, parse_modes
+from ..core.schedule import InputWatch, TickSchedule, TickThread, lateness_us
+from ..core.stream import ShaperStream, SparseTaps
+from ..core.trajectory import TrajectoryError, TrajectoryShaper
 
 __all__ = ["ShaperNode", "MODE_PARAMETERS", "main"]
 
@@ -350,7 +350,7 @@ class _Stream(_StreamBase):
 
 class _TrajectoryStream(_StreamBase):
     """One input topic -> one output topic of joint trajectories: each
-    trajectory is shaped whole on arrival (:class:`zshaper_ros.trajectory.TrajectoryShaper`,
+    trajectory is shaped whole on arrival (:class:`zshaper_ros.core.trajectory.TrajectoryShaper`,
     with the node's design in force, its impulses, and ``trajectory_dt``)
     and published once; nothing happens at the ticks.  The stamp is kept; a
     zero stamp starts at the node's clock at receipt, which is when a
@@ -885,7 +885,7 @@ class ShaperNode(Node):
 
     def tick_lateness_us(self) -> dict:
         """p50 / p99 / max µs the tick thread's latest calls (up to
-        :data:`zshaper_ros.schedule.LATENESS_KEPT`) came after their
+        :data:`zshaper_ros.core.schedule.LATENESS_KEPT`) came after their
         deadlines; NaN under a timer."""
         return lateness_us(self._thread.lateness if self._thread is not None else ())
 

@@ -50,9 +50,26 @@ from typing import Optional
 
 import numpy as np
 
-from .messages import apply_update
 
-__all__ = ["SparseTaps", "ShaperStream"]
+__all__ = ["SparseTaps", "ShaperStream", "apply_update"]
+
+
+def apply_update(held: np.ndarray, index: Optional[np.ndarray], values: np.ndarray,
+                 n_channels: int) -> np.ndarray:
+    """``held`` with ``values`` written at ``index`` (None: all channels), as
+    an adapter's ``decode`` returns them.
+
+    ``held`` grows to ``n_channels`` first if needed (new channels are the
+    ones this update sets).  Returns ``held`` itself when it did not grow."""
+    if len(held) < n_channels:
+        grown = np.zeros(n_channels)
+        grown[:len(held)] = held
+        held = grown
+    if index is None:
+        held[:len(values)] = values
+    else:
+        held[index] = values
+    return held
 
 
 class SparseTaps:
@@ -291,7 +308,7 @@ _ONE = np.ones(1, dtype=np.intp)
 class ShaperStream:
     """Shapes a vector of channels tick by tick; see the module docstring.
 
-    ``taps``: a dense tap sequence, a :class:`zshaper_ros.realize.Taps`, or a
+    ``taps``: a dense tap sequence, a :class:`zshaper_ros.core.realize.Taps`, or a
     :class:`SparseTaps`."""
 
     def __init__(self, taps) -> None:

@@ -12,10 +12,10 @@
 ``--frequency HZ`` may replace ``--omega-n``; either may be repeated for
 several modes (with ``--zeta`` once per mode, or once for all).  Errors are
 one line on stderr (``zshaper: error: ...``) and exit status 2.  The defaults
-are the shaper node's (:data:`zshaper_ros.params.SHAPER`).  The JSON of
-a design is :func:`zshaper_ros.report.design_report`.  Nothing here imports
+are the shaper node's (:data:`zshaper_ros.core.params.SHAPER`).  The JSON of
+a design is :func:`zshaper_ros.core.report.design_report`.  Nothing here imports
 rclpy, except ``zshaper demo`` and ``zshaper identify``, which load
-:mod:`zshaper_ros.demo` and :mod:`zshaper_ros.identify_cli` when run.
+:mod:`zshaper_ros.cli.demo` and :mod:`zshaper_ros.cli.identify` when run.
 """
 from __future__ import annotations
 
@@ -25,11 +25,11 @@ import json
 import math
 import sys
 
-from .design import SHAPER_NAMES, Shaper, check_positive_finite, design, design_modes
-from .limits import ZETA
-from .params import SHAPER_DEFAULTS as NODE
-from .realize import Taps, realize
-from .report import design_report, sensitivity_curve
+from ..core.design import SHAPER_NAMES, Shaper, check_positive_finite, design, design_modes
+from ..core.limits import ZETA
+from ..core.params import SHAPER_DEFAULTS as NODE
+from ..core.realize import Taps, realize
+from ..core.report import design_report, sensitivity_curve
 
 __all__ = ["main", "build_parser", "shaper_from_args", "format_table"]
 
@@ -163,7 +163,7 @@ def _ms(t: float) -> str:
 
 
 def format_table(report: dict) -> str:
-    """The readable form of a :func:`~zshaper_ros.report.design_report`."""
+    """The readable form of a :func:`~zshaper_ros.core.report.design_report`."""
     lines = []
     spec = report["spec"]
     name = report["shaper"]
@@ -251,7 +251,7 @@ def _cmd_demo(argv) -> int:
     except ModuleNotFoundError as e:
         if e.name == f"{__package__}.demo":
             raise UsageError("the demo is not available in this installation "
-                             "(zshaper_ros.demo is missing)") from None
+                             "(zshaper_ros.cli.demo is missing)") from None
         raise UsageError(f"the demo needs {e.name!r}, which is not installed") from None
     p = _Parser(prog=f"{PROG} demo", description="Run the shaper and the simulated plant "
                 "end to end.")
@@ -260,9 +260,9 @@ def _cmd_demo(argv) -> int:
 
 
 def _cmd_identify(argv) -> int:
-    """``zshaper identify`` (:mod:`zshaper_ros.identify_cli`): failures are
+    """``zshaper identify`` (:mod:`zshaper_ros.cli.identify`): failures are
     one line, exit status 1 (2 for a bad command line, 130 interrupted)."""
-    from . import identify_cli
+    from . import identify as identify_cli
     p = _Parser(prog=f"{PROG} identify", description="Excite a robot over ROS 2 (chirp or "
                 "step), measure its response, identify every mode (frequency and damping "
                 "with their uncertainty) and recommend the shortest shaper that keeps the "

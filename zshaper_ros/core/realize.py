@@ -642,8 +642,8 @@ def realize(shaper: Shaper, rate_hz: float) -> Taps:
     a tick would leave 6 %; the realized taps cancel the mode exactly.
 
     >>> import math
-    >>> from zshaper_ros.design import design
-    >>> from zshaper_ros.analysis import taps_vibration
+    >>> from zshaper_ros.core.design import design
+    >>> from zshaper_ros.core.analysis import taps_vibration
     >>> w = 2 * math.pi * 4.0
     >>> taps = realize(design("zv", omega_n=w), 100.0)
     >>> round(float(taps.taps.sum()), 12), bool(taps.taps.min() >= 0.0)
@@ -655,7 +655,7 @@ def realize(shaper: Shaper, rate_hz: float) -> Taps:
     >>> realize(design("zv", omega_n=w), 5.0)
     Traceback (most recent call last):
     ...
-    zshaper_ros.realize.RateTooLowError: rate_hz 5 is too low ...
+    zshaper_ros.core.realize.RateTooLowError: rate_hz 5 is too low ...
     """
     return realize_from(shaper, rate_hz)[0]
 
