@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """Benchmarks of zshaper_ros: ``python -m benchmarks [NAME ...] [--quick] [--json FILE]``
 from the repository root (see ``python -m benchmarks --help`` and BENCHMARKS.md).
 

@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """python -m benchmarks [NAME ...] [--quick] [--json FILE]
 
 Run from the repository root with the project's environment, e.g.
@@ -38,15 +41,15 @@ from . import _common
 
 #: name -> (module, needs ROS, part of ``all``)
 KNOWN = {
-    "suppression": ("benchmarks.bench_suppression", False, True),
-    "design": ("benchmarks.bench_design", False, True),
-    "latency": ("benchmarks.bench_latency", True, True),
-    "node": ("benchmarks.bench_node", True, True),
-    "tick": ("benchmarks.bench_tick", True, True),
-    "identify": ("benchmarks.bench_identify", True, True),
-    "retune": ("benchmarks.bench_retune", True, True),
-    "trajectory": ("benchmarks.bench_trajectory", True, True),
-    "soak": ("benchmarks.soak", True, False),
+    'suppression': ('benchmarks.bench_suppression', False, True),
+    'design': ('benchmarks.bench_design', False, True),
+    'latency': ('benchmarks.bench_latency', True, True),
+    'node': ('benchmarks.bench_node', True, True),
+    'tick': ('benchmarks.bench_tick', True, True),
+    'identify': ('benchmarks.bench_identify', True, True),
+    'retune': ('benchmarks.bench_retune', True, True),
+    'trajectory': ('benchmarks.bench_trajectory', True, True),
+    'soak': ('benchmarks.soak', True, False),
 }
 HERE = os.path.dirname(os.path.abspath(__file__))
 
@@ -55,25 +58,25 @@ def registry() -> dict:
     """KNOWN plus every benchmarks/bench_<name>.py found (assumed to need ROS)."""
     reg = dict(KNOWN)
     modules = {m for m, _, _ in reg.values()}
-    for path in sorted(glob.glob(os.path.join(HERE, "bench_*.py"))):
-        mod = "benchmarks." + os.path.basename(path)[:-3]
+    for path in sorted(glob.glob(os.path.join(HERE, 'bench_*.py'))):
+        mod = 'benchmarks.' + os.path.basename(path)[:-3]
         if mod not in modules:
-            reg[os.path.basename(path)[len("bench_"):-3]] = (mod, True, True)
+            reg[os.path.basename(path)[len('bench_'):-3]] = (mod, True, True)
     return reg
 
 
 def available(module: str) -> bool:
-    rel = module.split(".", 1)[1].replace(".", os.sep) + ".py"
+    rel = module.split('.', 1)[1].replace('.', os.sep) + '.py'
     return os.path.exists(os.path.join(HERE, rel))
 
 
 def _run_one(name: str, module: str, args) -> dict:
     mod = importlib.import_module(module)
-    if not hasattr(mod, "run"):
-        return {"available": False, "reason": f"{module} has no run(quick)"}
-    if name == "suppression" and not args.quick:
+    if not hasattr(mod, 'run'):
+        return {'available': False, 'reason': f'{module} has no run(quick)'}
+    if name == 'suppression' and not args.quick:
         return mod.run(args.quick, plot_path=args.plot or mod.PLOT_PATH)
-    if name == "suppression" and args.plot:
+    if name == 'suppression' and args.plot:
         return mod.run(args.quick, plot_path=args.plot)
     return mod.run(args.quick)
 
@@ -81,21 +84,21 @@ def _run_one(name: str, module: str, args) -> dict:
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     reg = registry()
-    p = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__.split("\n\n")[0],
+    p = argparse.ArgumentParser(prog='python -m benchmarks', description=__doc__.split('\n\n')[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter,
-                                epilog=__doc__.split("\n\n", 2)[2])
-    p.add_argument("names", nargs="*", metavar="NAME", default=["all"],
+                                epilog=__doc__.split('\n\n', 2)[2])
+    p.add_argument('names', nargs='*', metavar='NAME', default=['all'],
                    help=f"benchmarks to run: {', '.join(reg)} or all (default)")
-    p.add_argument("--quick", action="store_true",
-                   help="short runs (structure, not figures: what the tests use)")
-    p.add_argument("--json", metavar="FILE", help="write the results as one JSON object")
-    p.add_argument("--plot", metavar="FILE.png",
-                   help="suppression: draw the picture here (default without --quick: "
-                        "doc/suppression.png)")
+    p.add_argument('--quick', action='store_true',
+                   help='short runs (structure, not figures: what the tests use)')
+    p.add_argument('--json', metavar='FILE', help='write the results as one JSON object')
+    p.add_argument('--plot', metavar='FILE.png',
+                   help='suppression: draw the picture here (default without --quick: '
+                        'doc/suppression.png)')
     args = p.parse_args(argv)
     names = []
     for n in args.names:
-        if n == "all":
+        if n == 'all':
             names += [k for k, (m, _, in_all) in reg.items() if in_all and available(m)]
         elif n in reg:
             names.append(n)
@@ -105,8 +108,8 @@ def main(argv=None) -> int:
 
     if any(reg[n][1] and available(reg[n][0]) for n in names) and not _common.on_loopback():
         # keep DDS on loopback for the whole process tree
-        env = dict(os.environ, **{_common.ON_LOOPBACK: "1"})
-        cmd = _common.loopback_argv([sys.executable, "-m", "benchmarks", *argv])
+        env = dict(os.environ, **{_common.ON_LOOPBACK: '1'})
+        cmd = _common.loopback_argv([sys.executable, '-m', 'benchmarks', *argv])
         os.chdir(_common.REPO)
         os.execvpe(cmd[0], cmd, env)
 
@@ -116,24 +119,24 @@ def main(argv=None) -> int:
     results = {}
     for name in names:
         module = reg[name][0]
-        print(f"\n=== {name} ===", flush=True)
+        print(f'\n=== {name} ===', flush=True)
         if not available(module):
             print(f"{name}: not available ({module.replace('.', '/')}.py is not in this "
                   "checkout)")
-            results[name] = {"available": False}
+            results[name] = {'available': False}
             continue
         t0 = time.monotonic()
         results[name] = _run_one(name, module, args)
-        print(f"({name}: {time.monotonic() - t0:.1f} s)", flush=True)
-    command = "python -m benchmarks " + " ".join(argv)
+        print(f'({name}: {time.monotonic() - t0:.1f} s)', flush=True)
+    command = 'python -m benchmarks ' + ' '.join(argv)
     if args.json:
         out = dict(results[names[0]]) if len(names) == 1 else dict(results)
-        out["machine"], out["command"] = machine, command
-        with open(args.json, "w") as f:
+        out['machine'], out['command'] = machine, command
+        with open(args.json, 'w') as f:
             json.dump(out, f, indent=1, default=float)
-        print(f"\nresults: {args.json}")
+        print(f'\nresults: {args.json}')
     return 0
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     raise SystemExit(main())

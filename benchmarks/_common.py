@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """What the benchmarks share: the machine's description, DDS on loopback,
 ROS_DOMAIN_IDs of their own, percentiles and tables (no rclpy import)."""
 from __future__ import annotations
@@ -11,45 +14,45 @@ import sys
 
 import numpy as np
 
-REPO = os.path.abspath(os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
-LOOPBACK = os.path.join(REPO, "scripts", "loopback.sh")
+REPO = os.path.abspath(os.path.join(os.path.dirname(os.path.abspath(__file__)), '..'))
+LOOPBACK = os.path.join(REPO, 'scripts', 'loopback.sh')
 #: Set in the environment of a process tree already kept on loopback.
-ON_LOOPBACK = "ZSHAPER_BENCH_LOOPBACK"
+ON_LOOPBACK = 'ZSHAPER_BENCH_LOOPBACK'
 
 _domains = itertools.count()
 
 
 def machine() -> dict:
     """Cores, CPU model, Python and numpy versions (nothing naming the host)."""
-    model = platform.processor() or ""
+    model = platform.processor() or ''
     try:
-        with open("/proc/cpuinfo") as f:
+        with open('/proc/cpuinfo') as f:
             for line in f:
-                if line.startswith("model name"):
-                    model = line.split(":", 1)[1].strip()
+                if line.startswith('model name'):
+                    model = line.split(':', 1)[1].strip()
                     break
     except OSError:
         pass
-    return {"cores": os.cpu_count(), "cpu": model, "python": platform.python_version(),
-            "numpy": np.__version__, "system": f"{platform.system()} {platform.machine()}"}
+    return {'cores': os.cpu_count(), 'cpu': model, 'python': platform.python_version(),
+            'numpy': np.__version__, 'system': f'{platform.system()} {platform.machine()}'}
 
 
 def write_json(path, result: dict) -> None:
     """``result`` and the machine it was measured on, as JSON in ``path``
     (nothing without a path)."""
     if path:
-        with open(path, "w") as f:
-            json.dump({**result, "machine": machine()}, f, indent=1, default=float)
+        with open(path, 'w') as f:
+            json.dump({**result, 'machine': machine()}, f, indent=1, default=float)
 
 
 def on_loopback() -> bool:
-    return os.environ.get(ON_LOOPBACK) == "1"
+    return os.environ.get(ON_LOOPBACK) == '1'
 
 
 def loopback_argv(argv: list[str]) -> list[str]:
     """``argv`` run through scripts/loopback.sh (a private network namespace
     with only ``lo`` where allowed, else discovery restricted to localhost)."""
-    return ["bash", LOOPBACK, *argv]
+    return ['bash', LOOPBACK, *argv]
 
 
 def reexec_on_loopback(module: str, argv=None) -> None:
@@ -57,8 +60,8 @@ def reexec_on_loopback(module: str, argv=None) -> None:
     argv`` run through scripts/loopback.sh, in the repository root."""
     if on_loopback():
         return
-    env = dict(os.environ, **{ON_LOOPBACK: "1"})
-    cmd = loopback_argv([sys.executable, "-m", module, *(sys.argv[1:] if argv is None else argv)])
+    env = dict(os.environ, **{ON_LOOPBACK: '1'})
+    cmd = loopback_argv([sys.executable, '-m', module, *(sys.argv[1:] if argv is None else argv)])
     os.chdir(REPO)
     os.execvpe(cmd[0], cmd, env)
 
@@ -68,9 +71,9 @@ def domain_env(**extra) -> dict:
     call, so that sequential runs never see each other's late discovery
     traffic) and DDS on loopback."""
     env = dict(os.environ)
-    base = int(env.get("ZSHAPER_BENCH_DOMAIN_BASE", os.getpid() % 50))
-    env["ROS_DOMAIN_ID"] = str((base + next(_domains)) % 100 + 1)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    base = int(env.get('ZSHAPER_BENCH_DOMAIN_BASE', os.getpid() % 50))
+    env['ROS_DOMAIN_ID'] = str((base + next(_domains)) % 100 + 1)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     env.update({k: str(v) for k, v in extra.items()})
     return env
 
@@ -91,11 +94,11 @@ def run_python(args: list[str], timeout: float, env: dict | None = None) -> str:
 def percentiles(values, qs=(50, 99)) -> dict:
     """p50/p99/max (and count) of ``values``; NaN where there are none."""
     v = np.asarray(values, dtype=float)
-    out = {f"p{q}": float(np.percentile(v, q)) if v.size else float("nan") for q in qs}
-    out["max"] = float(v.max()) if v.size else float("nan")
-    out["n"] = int(v.size)
+    out = {f'p{q}': float(np.percentile(v, q)) if v.size else float('nan') for q in qs}
+    out['max'] = float(v.max()) if v.size else float('nan')
+    out['n'] = int(v.size)
     return out
 
 
 def ratio(a: float, b: float) -> float:
-    return float(a) / float(b) if b else float("nan")
+    return float(a) / float(b) if b else float('nan')

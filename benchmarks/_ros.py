@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """The ROS side of the node benchmarks: the nodes measured (a bare
 republisher, a relay, the shaper node), a child process that spins one of
 them and measures its own CPU, and the driver that feeds them and times
@@ -23,9 +26,9 @@ import time
 
 from . import _common
 
-FLOAT64_MULTI_ARRAY = "std_msgs/msg/Float64MultiArray"
-JOINT_STATE = "sensor_msgs/msg/JointState"
-TYPES = {"Float64MultiArray": FLOAT64_MULTI_ARRAY, "JointState": JOINT_STATE}
+FLOAT64_MULTI_ARRAY = 'std_msgs/msg/Float64MultiArray'
+JOINT_STATE = 'sensor_msgs/msg/JointState'
+TYPES = {'Float64MultiArray': FLOAT64_MULTI_ARRAY, 'JointState': JOINT_STATE}
 
 
 def msg_class(type_name: str):
@@ -41,7 +44,7 @@ def make_message(type_name: str, channels: int, k: int):
     values = [0.001 * k + i for i in range(channels)]
     if type_name == JOINT_STATE:
         from sensor_msgs.msg import JointState
-        return JointState(name=[f"j{i}" for i in range(channels)], position=values)
+        return JointState(name=[f'j{i}' for i in range(channels)], position=values)
     from std_msgs.msg import Float64MultiArray
     return Float64MultiArray(data=values)
 
@@ -50,7 +53,7 @@ def make_executor(kind: str, context=None):
     """``single`` (SingleThreadedExecutor) or ``events`` (EventsExecutor), as
     the nodes' own ``executor`` parameter selects them."""
     from zshaper_ros.ros.ros_common import make_executor as make
-    return make("single_threaded" if kind == "single" else kind, context=context)
+    return make('single_threaded' if kind == 'single' else kind, context=context)
 
 
 # --------------------------------------------------------------------------
@@ -67,11 +70,11 @@ def bare_node(type_name: str, rate: float, relay: bool = False):
 
     class Bare(Node):
         def __init__(self):
-            super().__init__("relay" if relay else "bare")
+            super().__init__('relay' if relay else 'bare')
             self.latest = None
             self.published = 0
-            self.pub = self.create_publisher(cls, "output", reliable_qos())
-            self.create_subscription(cls, "input", self._on_input, reliable_qos())
+            self.pub = self.create_publisher(cls, 'output', reliable_qos())
+            self.create_subscription(cls, 'input', self._on_input, reliable_qos())
             if not relay:
                 self.create_timer(1.0 / rate, self._on_tick)
 
@@ -94,13 +97,13 @@ def shaper_node(type_name: str, rate: float, params: dict):
     from rclpy.parameter import Parameter
     from zshaper_ros.ros.shaper_node import ShaperNode
 
-    overrides = [Parameter("rate_hz", value=float(rate)),
-                 Parameter("message_type", value=type_name)]
+    overrides = [Parameter('rate_hz', value=float(rate)),
+                 Parameter('message_type', value=type_name)]
     overrides += [Parameter(k, value=v) for k, v in params.items()]
     node = ShaperNode(parameter_overrides=overrides)
 
     def count():
-        return sum(s.published for s in getattr(node, "streams", ()))
+        return sum(s.published for s in getattr(node, 'streams', ()))
     return node, count
 
 
@@ -126,12 +129,12 @@ class Window:
                 time.sleep(0.02)
                 if time.monotonic() - t_begin > warmup + 60.0:
                     return
-            self.marks["start"] = snapshot()
+            self.marks['start'] = snapshot()
             if on_start is not None:
                 on_start()
             self.started.set_result(True)
             time.sleep(seconds)
-            self.marks["end"] = snapshot()
+            self.marks['end'] = snapshot()
             self.done.set_result(True)
 
         threading.Thread(target=run, daemon=True).start()
@@ -146,33 +149,33 @@ class Window:
 def child(argv=None) -> int:
     """One node in this process: warm up, measure, print START and the JSON."""
     p = argparse.ArgumentParser()
-    p.add_argument("--role", choices=("bare", "relay", "shaper"), required=True)
-    p.add_argument("--type", default=FLOAT64_MULTI_ARRAY)
-    p.add_argument("--rate", type=float, default=500.0)
-    p.add_argument("--seconds", type=float, default=3.0)
-    p.add_argument("--warmup", type=float, default=1.0)
-    p.add_argument("--executor", choices=("single", "events"), default="single")
-    p.add_argument("--params", default="{}", help="shaper parameters, JSON")
-    p.add_argument("--profile", metavar="FILE", help="cProfile the measured window")
+    p.add_argument('--role', choices=('bare', 'relay', 'shaper'), required=True)
+    p.add_argument('--type', default=FLOAT64_MULTI_ARRAY)
+    p.add_argument('--rate', type=float, default=500.0)
+    p.add_argument('--seconds', type=float, default=3.0)
+    p.add_argument('--warmup', type=float, default=1.0)
+    p.add_argument('--executor', choices=('single', 'events'), default='single')
+    p.add_argument('--params', default='{}', help='shaper parameters, JSON')
+    p.add_argument('--profile', metavar='FILE', help='cProfile the measured window')
     a = p.parse_args(argv)
 
     import rclpy
     rclpy.init()
-    if a.role == "shaper":
+    if a.role == 'shaper':
         # the shaper node's own read-only parameter selects its executor
         params = {**json.loads(a.params),
-                  "executor": "single_threaded" if a.executor == "single" else a.executor}
+                  'executor': 'single_threaded' if a.executor == 'single' else a.executor}
         node, count = shaper_node(a.type, a.rate, params)
-        ex = make_executor(node.get_parameter("executor").value)
+        ex = make_executor(node.get_parameter('executor').value)
     else:
-        node, count = bare_node(a.type, a.rate, relay=a.role == "relay")
+        node, count = bare_node(a.type, a.rate, relay=a.role == 'relay')
         ex = make_executor(a.executor)
     ex.add_node(node)
     def on_start():
-        thread = getattr(node, "_thread", None)     # the shaper's tick thread, if it ticks
+        thread = getattr(node, '_thread', None)     # the shaper's tick thread, if it ticks
         if thread is not None:
             thread.lateness.clear()
-        print("START", flush=True)
+        print('START', flush=True)
 
     window = Window(lambda: (count(), time.process_time(), time.monotonic()), count,
                     a.warmup, a.seconds, on_start)
@@ -187,13 +190,13 @@ def child(argv=None) -> int:
     if prof is not None:
         prof.disable()
         prof.dump_stats(a.profile)
-    if "end" not in marks:
-        raise SystemExit("the executor did not reach the end of the window")
-    (n0, c0, w0), (n1, c1, w1) = marks["start"], marks["end"]
-    res = {"cpu_s": c1 - c0, "wall_s": w1 - w0, "published": n1 - n0}
-    if hasattr(node, "tick_lateness_us"):
+    if 'end' not in marks:
+        raise SystemExit('the executor did not reach the end of the window')
+    (n0, c0, w0), (n1, c1, w1) = marks['start'], marks['end']
+    res = {'cpu_s': c1 - c0, 'wall_s': w1 - w0, 'published': n1 - n0}
+    if hasattr(node, 'tick_lateness_us'):
         # how late the tick thread woke after its deadlines over the window
-        res["tick_late_us"] = node.tick_lateness_us()
+        res['tick_late_us'] = node.tick_lateness_us()
     print(json.dumps(res),
           flush=True)
     ex.shutdown()
@@ -220,19 +223,19 @@ class Driver:
         self.type_name, self.channels = type_name, channels
         self.ctx = Context()
         rclpy.init(context=self.ctx, domain_id=domain_id)
-        self.node = Node("bench_driver", context=self.ctx)
+        self.node = Node('bench_driver', context=self.ctx)
         cls = msg_class(type_name)
-        self.pub = self.node.create_publisher(cls, "input", reliable_qos())
+        self.pub = self.node.create_publisher(cls, 'input', reliable_qos())
         self.received: list[int] = []
         self.recording = False
         self.on_output = on_output
-        self.node.create_subscription(cls, "output", self._on_output, reliable_qos(),
+        self.node.create_subscription(cls, 'output', self._on_output, reliable_qos(),
                                       raw=raw)
         self.k = 0
         self.paused = False
         if input_hz > 0:
             self.node.create_timer(1.0 / input_hz, self.publish_next)
-        self.ex = make_executor("single", context=self.ctx)
+        self.ex = make_executor('single', context=self.ctx)
         self.ex.add_node(self.node)
         self._stop = threading.Event()
         self.thread = threading.Thread(target=self._spin, daemon=True)
@@ -270,8 +273,8 @@ def run_child(driver: Driver, domain_id: int, args: list[str], timeout: float,
     runs in this thread once START is seen.  Returns (child JSON, receive
     times in ns)."""
     env = _common.domain_env()
-    env["ROS_DOMAIN_ID"] = str(domain_id)
-    proc = subprocess.Popen([sys.executable, "-m", "benchmarks._ros", *args],
+    env['ROS_DOMAIN_ID'] = str(domain_id)
+    proc = subprocess.Popen([sys.executable, '-m', 'benchmarks._ros', *args],
                             cwd=_common.REPO, env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + timeout
@@ -279,12 +282,12 @@ def run_child(driver: Driver, domain_id: int, args: list[str], timeout: float,
     try:
         for line in proc.stdout:
             line = line.strip()
-            if line == "START":
+            if line == 'START':
                 driver.received.clear()
                 driver.recording = True
                 if during is not None:
                     during()
-            elif line.startswith("{"):
+            elif line.startswith('{'):
                 driver.recording = False
                 result = json.loads(line)
                 break
@@ -303,8 +306,8 @@ def run_child(driver: Driver, domain_id: int, args: list[str], timeout: float,
 
 
 def fresh_domain() -> int:
-    return int(_common.domain_env()["ROS_DOMAIN_ID"])
+    return int(_common.domain_env()['ROS_DOMAIN_ID'])
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     raise SystemExit(child())

@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """Design speed: z-domain design vs a time-domain solve of the same
 constraints with scipy.optimize, measured in the same run.
 
@@ -28,7 +31,7 @@ import sys
 import time
 
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "test"))
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..', 'test'))
 
 from timedomain_ei import ei_timedomain, placement_seed, zvd_timedomain  # noqa: E402
 from zshaper_ros.core.design import design  # noqa: E402
@@ -56,25 +59,25 @@ def cases():
     """(label, design keyword arguments, time-domain solver calls)."""
     out = []
     for zeta in (0.0, 0.1):
-        out.append((f"zv     zeta={zeta}", {"shaper": "zv", "zeta": zeta},
-                    {"scipy": lambda z=zeta: zvd_timedomain(z, 0)}))
+        out.append((f'zv     zeta={zeta}', {'shaper': 'zv', 'zeta': zeta},
+                    {'scipy': lambda z=zeta: zvd_timedomain(z, 0)}))
         for n in (1, 2, 3):
-            out.append((f"zvd n={n} zeta={zeta}", {"shaper": "zvd", "zeta": zeta,
-                                                   "derivatives": n},
-                        {"scipy": lambda z=zeta, n=n: zvd_timedomain(z, n)}))
+            out.append((f'zvd n={n} zeta={zeta}', {'shaper': 'zvd', 'zeta': zeta,
+                                                   'derivatives': n},
+                        {'scipy': lambda z=zeta, n=n: zvd_timedomain(z, n)}))
     for zeta in (0.0, 0.05, 0.1, 0.2, 0.3):
         for h in (1, 2, 3):
-            solvers = {"scipy": lambda z=zeta, h=h: ei_timedomain(z, 0.05, h)}
+            solvers = {'scipy': lambda z=zeta, h=h: ei_timedomain(z, 0.05, h)}
             if zeta > 0:
-                solvers["seeded"] = lambda z=zeta, h=h: ei_timedomain(
+                solvers['seeded'] = lambda z=zeta, h=h: ei_timedomain(
                     z, 0.05, h, seed=placement_seed(z, 0.05, h))
-            out.append((f"ei H={h} zeta={zeta}", {"shaper": "ei", "zeta": zeta,
-                                                 "vtol": 0.05, "humps": h}, solvers))
+            out.append((f'ei H={h} zeta={zeta}', {'shaper': 'ei', 'zeta': zeta,
+                                                 'vtol': 0.05, 'humps': h}, solvers))
     # where the exact EI no longer exists the refinement gives up within its
     # budget and the placement is returned (scipy would only fail, slowly)
     for zeta, h in ((0.5, 3), (0.9, 1)):
-        out.append((f"ei H={h} zeta={zeta}", {"shaper": "ei", "zeta": zeta, "vtol": 0.05,
-                                             "humps": h}, {}))
+        out.append((f'ei H={h} zeta={zeta}', {'shaper': 'ei', 'zeta': zeta, 'vtol': 0.05,
+                                             'humps': h}, {}))
     return out
 
 
@@ -85,19 +88,19 @@ def run(quick: bool = False) -> dict:
     header = (f"{'case':<20} {'method':<12} {'design (best)':>19} {'scipy seeded':>13} "
               f"{'scipy crude':>12} {'ratio':>7}  goal")
     print(header)
-    print("-" * len(header))
+    print('-' * len(header))
     failures = []
     for label, kw, solvers in cases():
-        damped = kw["zeta"] > 0
+        damped = kw['zeta'] > 0
         method = design(omega_n=1.0, **kw).method
-        batch = 20 if method in ("refined", "placement") else 400
+        batch = 20 if method in ('refined', 'placement') else 400
         t_design, t_best = per_call(lambda k: design(omega_n=1.0 + 1e-6 * k, **kw), batch, rep)
         t_ref = {}
         ok = {}
         for name, solve in solvers.items():
             ok[name] = bool(solve().converged)
             t_ref[name] = per_call(lambda k: solve(), 1, max(2, rep // 2))[0]
-        base = "seeded" if ok.get("seeded") else "scipy"
+        base = 'seeded' if ok.get('seeded') else 'scipy'
         ratio = t_ref[base] / t_design if base in t_ref else math.nan
         goal_t = DAMPED_GOAL_S if damped else UNDAMPED_GOAL_S
         met = t_design < goal_t and (damped or ratio >= RATIO_GOAL)
@@ -106,36 +109,36 @@ def run(quick: bool = False) -> dict:
 
         def cell(name):
             if name not in t_ref:
-                return "-"
-            return f"{t_ref[name] * 1e3:.2f} ms" + ("" if ok[name] else " (x)")
-        timing = f"{t_design * 1e6:.1f} ({t_best * 1e6:.1f}) us"
-        ratio_text = "-" if math.isnan(ratio) else f"{ratio:.0f}x"
+                return '-'
+            return f'{t_ref[name] * 1e3:.2f} ms' + ('' if ok[name] else ' (x)')
+        timing = f'{t_design * 1e6:.1f} ({t_best * 1e6:.1f}) us'
+        ratio_text = '-' if math.isnan(ratio) else f'{ratio:.0f}x'
         print(f"{label:<20} {method:<12} {timing:>19} {cell('seeded'):>13} "
               f"{cell('scipy'):>12} {ratio_text:>7}  {'ok' if met else 'MISSED'}")
-        rows.append({"case": label, "method": method, "design_s": t_design,
-                     "design_best_s": t_best,
-                     "scipy_seeded_s": t_ref.get("seeded"), "scipy_s": t_ref.get("scipy"),
-                     "scipy_converged": ok, "ratio": None if math.isnan(ratio) else ratio,
-                     "goal_met": met})
-    print("-" * len(header))
-    print("design: one design() call, median over batches (best batch); scipy seeded: one least-squares solve started from the "
-          "z-domain placement\n(x = did not converge); scipy crude: from a crude undamped start, "
-          "continued in zeta;\nratio = scipy (seeded where it converges) / design, medians.  Goals: "
-          f"undamped < {UNDAMPED_GOAL_S * 1e3:g} ms and >= {RATIO_GOAL:g}x, damped < "
-          f"{DAMPED_GOAL_S * 1e3:g} ms.")
-    print("all goals met" if not failures else f"goals missed: {', '.join(failures)}")
-    return {"rows": rows, "goals_met": not failures,
-            "goals": {"undamped_s": UNDAMPED_GOAL_S, "damped_s": DAMPED_GOAL_S,
-                      "ratio": RATIO_GOAL}}
+        rows.append({'case': label, 'method': method, 'design_s': t_design,
+                     'design_best_s': t_best,
+                     'scipy_seeded_s': t_ref.get('seeded'), 'scipy_s': t_ref.get('scipy'),
+                     'scipy_converged': ok, 'ratio': None if math.isnan(ratio) else ratio,
+                     'goal_met': met})
+    print('-' * len(header))
+    print('design: one design() call, median over batches (best batch); scipy seeded: one least-squares solve started from the '
+          'z-domain placement\n(x = did not converge); scipy crude: from a crude undamped start, '
+          'continued in zeta;\nratio = scipy (seeded where it converges) / design, medians.  Goals: '
+          f'undamped < {UNDAMPED_GOAL_S * 1e3:g} ms and >= {RATIO_GOAL:g}x, damped < '
+          f'{DAMPED_GOAL_S * 1e3:g} ms.')
+    print('all goals met' if not failures else f"goals missed: {', '.join(failures)}")
+    return {'rows': rows, 'goals_met': not failures,
+            'goals': {'undamped_s': UNDAMPED_GOAL_S, 'damped_s': DAMPED_GOAL_S,
+                      'ratio': RATIO_GOAL}}
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="fewer repetitions")
+    ap.add_argument('--quick', action='store_true', help='fewer repetitions')
     args = ap.parse_args(argv)
     run(args.quick)
     return 0
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     sys.exit(main())

@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """Cost of retunes at 1 kHz: design + realization + switch, and a stream of
 64 channels retuned on every tick against the same stream without retunes.
 
@@ -59,9 +62,9 @@ import statistics
 import sys
 import time
 
-if __package__ in (None, ""):  # run as a script
-    sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
-    __package__ = "benchmarks"  # noqa: A001
+if __package__ in (None, ''):  # run as a script
+    sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..'))
+    __package__ = 'benchmarks'  # noqa: A001
 
 import zshaper_ros  # noqa: F401,E402  (first: its BLAS thread setting precedes numpy)
 import numpy as np  # noqa: E402
@@ -71,13 +74,13 @@ from zshaper_ros.core.stream import ShaperStream, SparseTaps  # noqa: E402
 
 RATE = 1000.0
 W = 2.0 * math.pi
-GOALS = {"omega": 0.3e-3, "zeta": 1.0e-3, "three": 5.0e-3, "cpu_ratio": 1.5}
+GOALS = {'omega': 0.3e-3, 'zeta': 1.0e-3, 'three': 5.0e-3, 'cpu_ratio': 1.5}
 
 
 def _retune_times(modes_seq, channels: int = 6, gap_s: float = 0.0) -> list[float]:
     """Seconds of each retune (design + realization + switch) along
     ``modes_seq`` (wall, and CPU of this thread), ``gap_s`` of sleep before each."""
-    retuner = Retuner(Family("ei", 0.05, 2, 1, RATE))
+    retuner = Retuner(Family('ei', 0.05, 2, 1, RATE))
     shaper, taps = retuner.retune(modes_seq[0])
     stream = ShaperStream(SparseTaps(taps))
     u = np.zeros(channels)
@@ -105,11 +108,11 @@ def _summary(name: str, measured, goal: float, worst: bool = False) -> dict:
     # the worst retune by its CPU time: a maximum of a hundred wall times on a
     # shared machine is set by whichever other process the scheduler ran then
     judged = max(cpu) if worst else med
-    return {"case": name, "retunes": len(times), "min_ms": 1e3 * min(times),
-            "median_ms": 1e3 * med, "p99_ms": 1e3 * p99,
-            "max_ms": 1e3 * max(times), "cpu_median_ms": 1e3 * statistics.median(cpu),
-            "cpu_max_ms": 1e3 * max(cpu), "goal_ms": 1e3 * goal,
-            "judged": "CPU max" if worst else "median", "met": bool(judged <= goal)}
+    return {'case': name, 'retunes': len(times), 'min_ms': 1e3 * min(times),
+            'median_ms': 1e3 * med, 'p99_ms': 1e3 * p99,
+            'max_ms': 1e3 * max(times), 'cpu_median_ms': 1e3 * statistics.median(cpu),
+            'cpu_max_ms': 1e3 * max(cpu), 'goal_ms': 1e3 * goal,
+            'judged': 'CPU max' if worst else 'median', 'met': bool(judged <= goal)}
 
 
 def retune_cases(quick: bool) -> list[dict]:
@@ -125,9 +128,9 @@ def retune_cases(quick: bool) -> list[dict]:
         s = 1.0 + 0.2 * i / m
         three.append([(4 * W * s, 0.02 + 0.0001 * i), (11 * W * s, 0.05 + 0.0001 * i),
                       (23 * W * s, 0.1 - 0.0001 * i)])
-    return [_summary("omega", _retune_times(omega), GOALS["omega"]),
-            _summary("zeta", _retune_times(zeta), GOALS["zeta"]),
-            _summary("three", _retune_times(three), GOALS["three"], worst=True)]
+    return [_summary('omega', _retune_times(omega), GOALS['omega']),
+            _summary('zeta', _retune_times(zeta), GOALS['zeta']),
+            _summary('three', _retune_times(three), GOALS['three'], worst=True)]
 
 
 def apart(quick: bool, gap_s: float = 0.01) -> dict:
@@ -138,8 +141,8 @@ def apart(quick: bool, gap_s: float = 0.01) -> dict:
     seq = [[(f * W, 0.0)] for f in np.linspace(4.0, 6.0, n + 1)]
     back = statistics.median(_retune_times(seq)[1])
     idle = statistics.median(_retune_times(seq, gap_s=gap_s)[1])
-    return {"gap_ms": 1e3 * gap_s, "retunes": n, "cpu_median_ms_back_to_back": 1e3 * back,
-            "cpu_median_ms_apart": 1e3 * idle, "ratio": idle / back}
+    return {'gap_ms': 1e3 * gap_s, 'retunes': n, 'cpu_median_ms_back_to_back': 1e3 * back,
+            'cpu_median_ms_apart': 1e3 * idle, 'ratio': idle / back}
 
 
 def _paced(seconds: float, channels: int, mode: str) -> dict:
@@ -149,9 +152,9 @@ def _paced(seconds: float, channels: int, mode: str) -> dict:
     ticks = int(seconds * RATE)
     period = 1.0 / RATE
     freq = 4.0 + 2.0 * np.abs(np.sin(np.linspace(0.0, 2 * math.pi, ticks)))
-    retuner = Retuner(Family("ei", 0.05, 2, 1, RATE))
+    retuner = Retuner(Family('ei', 0.05, 2, 1, RATE))
     pre = None
-    if mode == "designed":
+    if mode == 'designed':
         pre = [SparseTaps(retuner.retune([(f * W, 0.0)])[1]) for f in freq]
     _, taps = retuner.retune([(freq[0] * W, 0.0)])
     stream = ShaperStream(SparseTaps(taps))
@@ -165,9 +168,9 @@ def _paced(seconds: float, channels: int, mode: str) -> dict:
         now = time.perf_counter()
         if now < due:
             time.sleep(due - now)
-        if mode == "full":
+        if mode == 'full':
             stream.retune(SparseTaps(retuner.retune([(freq[n] * W, 0.0)])[1]))
-        elif mode == "designed":
+        elif mode == 'designed':
             stream.retune(pre[n])
         u[:] = math.sin(n * 1e-3)
         stream.set_input(u)
@@ -175,20 +178,20 @@ def _paced(seconds: float, channels: int, mode: str) -> dict:
         if time.perf_counter() > due + period:
             late += 1
     cpu = time.process_time() - c0
-    return {"mode": mode, "ticks": ticks, "cpu_s": cpu, "cpu_per_tick_us": 1e6 * cpu / ticks,
-            "late_ticks": late, "kept": 1.0 - late / ticks,
-            "pending_ticks": stream.pending_ticks}
+    return {'mode': mode, 'ticks': ticks, 'cpu_s': cpu, 'cpu_per_tick_us': 1e6 * cpu / ticks,
+            'late_ticks': late, 'kept': 1.0 - late / ticks,
+            'pending_ticks': stream.pending_ticks}
 
 
 def every_tick(quick: bool, channels: int = 64) -> dict:
     seconds = 2.0 if quick else 10.0
-    runs = {m: _paced(seconds, channels, m) for m in ("none", "designed", "full")}
-    base = runs["none"]["cpu_s"]
-    return {"channels": channels, "seconds": seconds, "runs": list(runs.values()),
-            "cpu_ratio_full": runs["full"]["cpu_s"] / base,
-            "cpu_ratio_designed": runs["designed"]["cpu_s"] / base,
-            "goal_ratio": GOALS["cpu_ratio"],
-            "met": bool(runs["designed"]["cpu_s"] / base <= GOALS["cpu_ratio"])}
+    runs = {m: _paced(seconds, channels, m) for m in ('none', 'designed', 'full')}
+    base = runs['none']['cpu_s']
+    return {'channels': channels, 'seconds': seconds, 'runs': list(runs.values()),
+            'cpu_ratio_full': runs['full']['cpu_s'] / base,
+            'cpu_ratio_designed': runs['designed']['cpu_s'] / base,
+            'goal_ratio': GOALS['cpu_ratio'],
+            'met': bool(runs['designed']['cpu_s'] / base <= GOALS['cpu_ratio'])}
 
 
 WARMUP_S = 1.0
@@ -205,7 +208,7 @@ def _node_role(seconds: float) -> dict:
     from ._ros import Window
 
     rclpy.init()
-    node = ShaperNode(parameter_overrides=[Parameter("rate_hz", value=RATE)])
+    node = ShaperNode(parameter_overrides=[Parameter('rate_hz', value=RATE)])
     ex = SingleThreadedExecutor()
     ex.add_node(node)
 
@@ -213,17 +216,17 @@ def _node_role(seconds: float) -> dict:
         return sum(s.published for s in node.streams)
 
     def counts():
-        return {"outputs": outputs(), "modes_applied": node.modes_applied,
-                "modes_received": node.modes_received, "modes_rejected": node.modes_rejected,
-                "repeated": node.modes_repeated, "superseded": node.modes_superseded,
-                "overruns": node.overruns, "on_tick_thread": node.modes_retuned_on_tick}
+        return {'outputs': outputs(), 'modes_applied': node.modes_applied,
+                'modes_received': node.modes_received, 'modes_rejected': node.modes_rejected,
+                'repeated': node.modes_repeated, 'superseded': node.modes_superseded,
+                'overruns': node.overruns, 'on_tick_thread': node.modes_retuned_on_tick}
 
     window = Window(lambda: (counts(), time.process_time(), time.monotonic()), outputs,
                     WARMUP_S, seconds)
     window.spin(ex, window.done)
     marks = window.marks
-    (before, c0, w0), (after, c1, w1) = marks["start"], marks["end"]
-    out = {"cpu_s": c1 - c0, "wall_s": w1 - w0, "tick_source": node.tick_source,
+    (before, c0, w0), (after, c1, w1) = marks['start'], marks['end']
+    out = {'cpu_s': c1 - c0, 'wall_s': w1 - w0, 'tick_source': node.tick_source,
            **{k: after[k] - before[k] for k in after}}
     ex.shutdown()
     node.destroy_node()
@@ -244,22 +247,22 @@ def _driver(channels: int, stop, settings: dict) -> None:
 
     ctx = Context()
     rclpy.init(context=ctx)
-    node = Node("bench_retune_driver", context=ctx)
-    inp = node.create_publisher(Float64MultiArray, "input", reliable_qos())
-    modes = node.create_publisher(Float64MultiArray, "modes", reliable_qos())
-    k = {"tick": 0, "input": 0, "modes": 0}
+    node = Node('bench_retune_driver', context=ctx)
+    inp = node.create_publisher(Float64MultiArray, 'input', reliable_qos())
+    modes = node.create_publisher(Float64MultiArray, 'modes', reliable_qos())
+    k = {'tick': 0, 'input': 0, 'modes': 0}
     base = [float(i) for i in range(channels)]
 
     def on_tick():
-        k["tick"] += 1
-        every = max(1, round(RATE / settings["input_hz"]))
-        if k["tick"] % every == 0:
-            k["input"] += 1
-            inp.publish(Float64MultiArray(data=[0.001 * k["input"] + b for b in base]))
-        kind = settings["modes"]
-        if kind != "none":
-            k["modes"] += 1
-            f = 4.0 + 2.0 * abs(math.sin(k["modes"] * 1e-3)) if kind == "glide" else 4.0
+        k['tick'] += 1
+        every = max(1, round(RATE / settings['input_hz']))
+        if k['tick'] % every == 0:
+            k['input'] += 1
+            inp.publish(Float64MultiArray(data=[0.001 * k['input'] + b for b in base]))
+        kind = settings['modes']
+        if kind != 'none':
+            k['modes'] += 1
+            f = 4.0 + 2.0 * abs(math.sin(k['modes'] * 1e-3)) if kind == 'glide' else 4.0
             modes.publish(Float64MultiArray(data=[f * W, 0.0]))
 
     node.create_timer(1.0 / RATE, on_tick)
@@ -274,9 +277,9 @@ def _driver(channels: int, stop, settings: dict) -> None:
 
 #: the node runs: (label, input rate Hz, modes sent); a run without modes
 #: first for each input rate, the baseline of the runs with them
-NODE_RUNS = (("none", 100.0, "none"), ("every tick", 100.0, "glide"),
-             ("same every tick", 100.0, "same"),
-             ("none, 1 kHz input", 1000.0, "none"), ("every tick, 1 kHz input", 1000.0, "glide"))
+NODE_RUNS = (('none', 100.0, 'none'), ('every tick', 100.0, 'glide'),
+             ('same every tick', 100.0, 'same'),
+             ('none, 1 kHz input', 1000.0, 'none'), ('every tick, 1 kHz input', 1000.0, 'glide'))
 #: rounds of all the runs, one after the other (slow drifts of a shared
 #: machine's load fall on every run alike)
 NODE_ROUNDS = 2
@@ -293,7 +296,7 @@ def through_the_node(quick: bool, channels: int = 64) -> dict:
     seconds = 3.0 if quick else 10.0
     rounds = 1 if quick else NODE_ROUNDS
     stop = threading.Event()
-    settings = {"input_hz": 100.0, "modes": "none"}
+    settings = {'input_hz': 100.0, 'modes': 'none'}
     driver = threading.Thread(target=_driver, args=(channels, stop, settings), daemon=True)
     driver.start()
     time.sleep(1.0)
@@ -301,73 +304,73 @@ def through_the_node(quick: bool, channels: int = 64) -> dict:
     try:
         for _ in range(rounds):
             for label, input_hz, kind in NODE_RUNS:
-                settings.update(input_hz=input_hz, modes="none")
+                settings.update(input_hz=input_hz, modes='none')
                 time.sleep(0.2)
-                settings["modes"] = kind
-                out = subprocess.run([sys.executable, __file__, "--role", "node", "--seconds",
+                settings['modes'] = kind
+                out = subprocess.run([sys.executable, __file__, '--role', 'node', '--seconds',
                                       str(seconds / rounds)], check=True, capture_output=True,
                                      text=True, timeout=seconds + 60).stdout
                 r = json.loads(out.strip().splitlines()[-1])
                 if label not in runs:
                     runs[label] = dict(r, modes=label, input_hz=input_hz)
                 else:
-                    for key in ("cpu_s", "wall_s", "outputs", "modes_applied",
-                                "modes_received", "modes_rejected", "superseded",
-                                "overruns", "on_tick_thread", "repeated"):
+                    for key in ('cpu_s', 'wall_s', 'outputs', 'modes_applied',
+                                'modes_received', 'modes_rejected', 'superseded',
+                                'overruns', 'on_tick_thread', 'repeated'):
                         runs[label][key] += r[key]
     finally:
-        settings["modes"] = "none"
+        settings['modes'] = 'none'
         stop.set()
         driver.join(timeout=5)
     for r in runs.values():
-        r["rate_kept"] = r["outputs"] / (r["wall_s"] * RATE)
+        r['rate_kept'] = r['outputs'] / (r['wall_s'] * RATE)
 
     def ratio(a, b):
-        return runs[a]["cpu_s"] / runs[b]["cpu_s"]
+        return runs[a]['cpu_s'] / runs[b]['cpu_s']
 
-    r100 = ratio("every tick", "none")
-    return {"channels": channels, "seconds": seconds, "rounds": rounds,
-            "runs": list(runs.values()),
-            "cpu_ratio": r100, "goal_ratio": GOALS["cpu_ratio"],
-            "met": bool(r100 <= GOALS["cpu_ratio"]),
-            "cpu_ratio_same_modes": ratio("same every tick", "none"),
-            "cpu_ratio_input_1khz": ratio("every tick, 1 kHz input", "none, 1 kHz input")}
+    r100 = ratio('every tick', 'none')
+    return {'channels': channels, 'seconds': seconds, 'rounds': rounds,
+            'runs': list(runs.values()),
+            'cpu_ratio': r100, 'goal_ratio': GOALS['cpu_ratio'],
+            'met': bool(r100 <= GOALS['cpu_ratio']),
+            'cpu_ratio_same_modes': ratio('same every tick', 'none'),
+            'cpu_ratio_input_1khz': ratio('every tick, 1 kHz input', 'none, 1 kHz input')}
 
 
 def run(quick: bool = False, node: bool = True) -> dict:
     """All cases, printed as tables; a JSON-ready dict with ``rows`` (the retune cases),
     ``every_tick`` (the paced stream runs) and ``node`` (through the shaper
     node; None when ``node`` is false or ROS is missing)."""
-    result = {"rows": retune_cases(quick), "apart": apart(quick),
-              "every_tick": every_tick(quick), "node": None}
+    result = {'rows': retune_cases(quick), 'apart': apart(quick),
+              'every_tick': every_tick(quick), 'node': None}
     if node:
         try:
             import rclpy  # noqa: F401
         except ImportError:
             rclpy = None
         if rclpy is not None:
-            result["node"] = through_the_node(quick)
+            result['node'] = through_the_node(quick)
     _print(result)
     return result
 
 
 def _print(result: dict) -> None:
-    print("wall time of each retune (CPU time of the thread in the last two columns):")
+    print('wall time of each retune (CPU time of the thread in the last two columns):')
     print(f"{'case':8s} {'retunes':>8s} {'min ms':>7s} {'median ms':>10s} {'p99 ms':>8s} "
           f"{'max ms':>8s} {'goal ms':>8s}  judged   met    {'CPU med':>8s} {'CPU max':>8s}")
-    for r in result["rows"]:
+    for r in result['rows']:
         print(f"{r['case']:8s} {r['retunes']:8d} {r['min_ms']:7.3f} {r['median_ms']:10.3f} "
               f"{r['p99_ms']:8.3f} "
               f"{r['max_ms']:8.3f} {r['goal_ms']:8.3f}  {r['judged']:7s}  {str(r['met']):5s}  "
               f"{r['cpu_median_ms']:8.3f} {r['cpu_max_ms']:8.3f}")
-    a = result["apart"]
+    a = result['apart']
     print(f"omega-only retunes {a['gap_ms']:g} ms apart (idle between): CPU median "
           f"{a['cpu_median_ms_apart']:.3f} ms, back to back {a['cpu_median_ms_back_to_back']:.3f} "
           f"ms ({a['ratio']:.1f}x)")
-    e = result["every_tick"]
+    e = result['every_tick']
     print(f"\n{e['channels']} channels at 1 kHz for {e['seconds']:g} s, paced in real time:")
     print(f"{'retunes':10s} {'CPU s':>7s} {'us/tick':>8s} {'late ticks':>10s} {'kept':>7s}")
-    for r in e["runs"]:
+    for r in e['runs']:
         print(f"{r['mode']:10s} {r['cpu_s']:7.3f} {r['cpu_per_tick_us']:8.1f} "
               f"{r['late_ticks']:10d} {100 * r['kept']:6.2f}%")
     print(f"CPU ratio, a retune every tick (designs made before: the stream's own cost) / none: "
@@ -375,14 +378,14 @@ def _print(result: dict) -> None:
     print(f"CPU ratio, a retune every tick (designed and realized then) / none: "
           f"{e['cpu_ratio_full']:.2f} (no goal: a design and realization cost several stream "
           f"ticks)")
-    n = result.get("node")
+    n = result.get('node')
     if n:
         print(f"\nthe shaper node at 1 kHz, {n['channels']} channels, {n['seconds']:g} s per "
               f"run in {n['rounds']} round(s), modes messages at 1 kHz or none:")
         print(f"{'modes':24s} {'input Hz':>8s} {'CPU s':>7s} {'% core':>7s} {'rate kept':>9s} "
               f"{'applied':>8s} {'on tick':>8s} {'superseded':>10s} {'repeated':>8s} "
               f"{'overruns':>8s}")
-        for r in n["runs"]:
+        for r in n['runs']:
             print(f"{r['modes']:24s} {r['input_hz']:8g} {r['cpu_s']:7.3f} "
                   f"{100 * r['cpu_s'] / r['wall_s']:7.1f} "
                   f"{100 * r['rate_kept']:8.2f}% {r['modes_applied']:8d} "
@@ -396,22 +399,22 @@ def _print(result: dict) -> None:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--quick", action="store_true", help="fewer retunes, 2 s paced runs")
-    p.add_argument("--json", metavar="FILE", help="also write the result as JSON")
-    p.add_argument("--no-node", action="store_true", help="skip the run through the node")
-    p.add_argument("--role", choices=("node",), help=argparse.SUPPRESS)
-    p.add_argument("--seconds", type=float, default=10.0, help=argparse.SUPPRESS)
+    p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    p.add_argument('--quick', action='store_true', help='fewer retunes, 2 s paced runs')
+    p.add_argument('--json', metavar='FILE', help='also write the result as JSON')
+    p.add_argument('--no-node', action='store_true', help='skip the run through the node')
+    p.add_argument('--role', choices=('node',), help=argparse.SUPPRESS)
+    p.add_argument('--seconds', type=float, default=10.0, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
-    if args.role == "node":
+    if args.role == 'node':
         print(json.dumps(_node_role(args.seconds)), flush=True)
         return 0
     result = run(args.quick, node=not args.no_node)
     if args.json:
-        with open(args.json, "w") as f:
+        with open(args.json, 'w') as f:
             json.dump(result, f, indent=2)
     return 0
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     raise SystemExit(main())

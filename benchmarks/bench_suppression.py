@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """Suppression at equal duration: shaped commands against smooth trajectories
 (pure numpy/scipy, no ROS).
 
@@ -68,16 +71,16 @@ import sys
 
 import numpy as np
 
-if __package__ in (None, ""):  # run as a script: benchmarks/ is next to zshaper_ros/
-    sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+if __package__ in (None, ''):  # run as a script: benchmarks/ is next to zshaper_ros/
+    sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..'))
 
 from zshaper_ros.core.analysis import insensitivity_band, residual_vibration  # noqa: E402
 from zshaper_ros.core.design import design  # noqa: E402
 from zshaper_ros.core.plant import SpringParams, TwoMassPlant, mode_amplitude  # noqa: E402
 from zshaper_ros.core.realize import realize  # noqa: E402
 
-__all__ = ["run", "main", "box_profile", "trapezoid", "scurve", "ruckig_profile",
-           "command_residual", "PLOT_PATH"]
+__all__ = ['run', 'main', 'box_profile', 'trapezoid', 'scurve', 'ruckig_profile',
+           'command_residual', 'PLOT_PATH']
 
 FREQUENCY_HZ = 4.0
 OMEGA_N = 2.0 * math.pi * FREQUENCY_HZ
@@ -86,20 +89,20 @@ VTOL = 0.05
 ERROR = 0.30                    # frequency error swept: +-30 %
 BAND_MAX_RATIO = 2.0            # the band is searched within (0, 2] omega_n
 RUCKIG_LIMITS = (1.0, 4.0, 40.0)  # v, a, j of the unit move before stretching
-PLOT_PATH = os.path.normpath(os.path.join(os.path.dirname(os.path.abspath(__file__)), "..",
-                                          "doc", "suppression.png"))
+PLOT_PATH = os.path.normpath(os.path.join(os.path.dirname(os.path.abspath(__file__)), '..',
+                                          'doc', 'suppression.png'))
 
 #: The shaped steps: label, design keyword arguments, group (periods).
 SHAPERS = (
-    ("ZV", {"shaper": "zv"}, 0.5),
-    ("ZVD", {"shaper": "zvd", "derivatives": 1}, 1.0),
-    ("EI", {"shaper": "ei", "humps": 1}, 1.0),
-    ("ZVDD", {"shaper": "zvd", "derivatives": 2}, 1.5),
-    ("2-hump EI", {"shaper": "ei", "humps": 2}, 1.5),
-    ("3-hump EI", {"shaper": "ei", "humps": 3}, 2.0),
+    ('ZV', {'shaper': 'zv'}, 0.5),
+    ('ZVD', {'shaper': 'zvd', 'derivatives': 1}, 1.0),
+    ('EI', {'shaper': 'ei', 'humps': 1}, 1.0),
+    ('ZVDD', {'shaper': 'zvd', 'derivatives': 2}, 1.5),
+    ('2-hump EI', {'shaper': 'ei', 'humps': 2}, 1.5),
+    ('3-hump EI', {'shaper': 'ei', 'humps': 3}, 2.0),
 )
 #: Smooth profiles shaped, per group: (shaper label, group).
-SHAPED_SMOOTH = (("EI", 1.5), ("EI", 2.0), ("2-hump EI", 2.0))
+SHAPED_SMOOTH = (('EI', 1.5), ('EI', 2.0), ('2-hump EI', 2.0))
 
 
 # --------------------------------------------------------------------------
@@ -113,7 +116,7 @@ def box_profile(widths, t) -> np.ndarray:
     ``sum over subsets S of (-1)^|S| (t - sum_S w)_+^m / (m! prod w)``."""
     w = [float(x) for x in widths]
     if not w or min(w) <= 0.0:
-        raise ValueError(f"box widths must be > 0, got {widths!r}")
+        raise ValueError(f'box widths must be > 0, got {widths!r}')
     t = np.asarray(t, dtype=float)
     m = len(w)
     total = np.zeros_like(t)
@@ -128,7 +131,7 @@ def trapezoid(duration: float, accel_time: float, t) -> np.ndarray:
     """Trapezoidal velocity profile of a unit move: accelerate for
     ``accel_time``, cruise, decelerate for ``accel_time``; ends at ``duration``."""
     if not 0.0 < accel_time <= duration / 2.0 + 1e-12:
-        raise ValueError("need 0 < accel_time <= duration / 2")
+        raise ValueError('need 0 < accel_time <= duration / 2')
     cruise = duration - accel_time
     return box_profile([cruise, accel_time] if cruise > accel_time * (1 + 1e-12)
                        else [accel_time, accel_time], t)
@@ -139,7 +142,7 @@ def scurve(duration: float, accel_time: float, jerk_time: float, t) -> np.ndarra
     with jerk ramps of ``jerk_time`` at both ends, then cruises, then falls
     symmetrically; ends at ``duration``."""
     if not (0.0 < jerk_time <= accel_time / 2.0 and accel_time <= duration / 2.0):
-        raise ValueError("need 0 < jerk_time <= accel_time / 2 <= duration / 4")
+        raise ValueError('need 0 < jerk_time <= accel_time / 2 <= duration / 4')
     return box_profile([duration - accel_time, accel_time - jerk_time, jerk_time], t)
 
 
@@ -160,7 +163,7 @@ def ruckig_profile(duration: float, t):
         traj = Trajectory(1)
         result = Ruckig(1).calculate(inp, traj)
         if result not in (Result.Working, Result.Finished):
-            raise RuntimeError(f"ruckig failed: {result}")
+            raise RuntimeError(f'ruckig failed: {result}')
         return traj
 
     v, a, j = RUCKIG_LIMITS
@@ -241,23 +244,23 @@ def methods(zeta: float) -> list[dict]:
     taps = {label: realize(design(omega_n=OMEGA_N, zeta=zeta, vtol=VTOL, **kw), RATE_HZ).taps
             for label, kw, _ in SHAPERS}
     step = np.array([0.0, 1.0])
-    out = [{"method": "step", "family": "step", "group": 0.0, "u": step}]
+    out = [{'method': 'step', 'family': 'step', 'group': 0.0, 'u': step}]
     groups = sorted({g for _, _, g in SHAPERS})
     for g in groups:
         shaped = [(label, _shaped(step, taps[label])) for label, _, gg in SHAPERS if gg == g]
         n = max(int(round(duration_of(u, dt) / dt)) for _, u in shaped)
         D = n * dt
         t = np.arange(n + 1) * dt
-        rows = [("trapezoid", "smooth", trapezoid(D, D / 3.0, t))]
+        rows = [('trapezoid', 'smooth', trapezoid(D, D / 3.0, t))]
         if D >= 1.9 * period:
             # one period of acceleration needs D >= 2 periods; a group a
             # little shorter (damped EI) gets the triangle Ta = D / 2
-            rows.append(("trapezoid tuned", "smooth", trapezoid(D, min(period, D / 2.0), t)))
-        rows.append(("S-curve", "smooth", scurve(D, D / 3.0, D / 9.0, t)))
+            rows.append(('trapezoid tuned', 'smooth', trapezoid(D, min(period, D / 2.0), t)))
+        rows.append(('S-curve', 'smooth', scurve(D, D / 3.0, D / 9.0, t)))
         rk = ruckig_profile(D, t)
         if rk is not None:
-            rows.append(("ruckig", "smooth", rk[0]))
-        rows += [(f"step > {label}", "shaped step", u) for label, u in shaped]
+            rows.append(('ruckig', 'smooth', rk[0]))
+        rows += [(f'step > {label}', 'shaped step', u) for label, u in shaped]
         for label, gg in SHAPED_SMOOTH:
             if gg != g:
                 continue
@@ -265,9 +268,9 @@ def methods(zeta: float) -> list[dict]:
             nb = n - (len(h) - 1)
             tb = np.arange(nb + 1) * dt
             base = scurve(nb * dt, nb * dt / 3.0, nb * dt / 9.0, tb)
-            rows.append((f"S-curve({nb * dt / period:.2g} T) > {label}", "shaped smooth",
+            rows.append((f'S-curve({nb * dt / period:.2g} T) > {label}', 'shaped smooth',
                          _shaped(base, h)))
-        out += [{"method": m, "family": f, "group": g, "u": u} for m, f, u in rows]
+        out += [{'method': m, 'family': f, 'group': g, 'u': u} for m, f, u in rows]
     return out
 
 
@@ -287,32 +290,32 @@ def evaluate(zeta: float, quick: bool) -> tuple[list[dict], dict]:
     resolution = 2e-3 if quick else 5e-4
     rows = []
     for m in ms:
-        u = m["u"]
+        u = m['u']
         V = command_residual(u, dt, fine * OMEGA_N, zeta)
         band = _band(u, dt, zeta, resolution)
         rows.append({
-            "method": m["method"], "family": m["family"], "zeta": zeta,
-            "group_periods": m["group"],
-            "duration_s": round(duration_of(u, dt), 6),
-            "duration_periods": round(duration_of(u, dt) * OMEGA_N
+            'method': m['method'], 'family': m['family'], 'zeta': zeta,
+            'group_periods': m['group'],
+            'duration_s': round(duration_of(u, dt), 6),
+            'duration_periods': round(duration_of(u, dt) * OMEGA_N
                                       * math.sqrt(1 - zeta ** 2) / (2 * math.pi), 4),
-            "band_5pct": band,
-            "band_capped": bool(band is not None and band[1] >= BAND_MAX_RATIO - 1e-6),
-            "worst_percent_30": round(100.0 * float(V.max()), 4),
-            "at_omega_n_percent": round(100.0 * float(command_residual(u, dt, OMEGA_N, zeta)),
+            'band_5pct': band,
+            'band_capped': bool(band is not None and band[1] >= BAND_MAX_RATIO - 1e-6),
+            'worst_percent_30': round(100.0 * float(V.max()), 4),
+            'at_omega_n_percent': round(100.0 * float(command_residual(u, dt, OMEGA_N, zeta)),
                                         6),
-            "max_step_fraction": round(float(np.max(np.abs(np.diff(u)))), 6),
-            "curve_percent": [round(100.0 * float(v), 4)
+            'max_step_fraction': round(float(np.max(np.abs(np.diff(u)))), 6),
+            'curve_percent': [round(100.0 * float(v), 4)
                               for v in command_residual(u, dt, curve * OMEGA_N, zeta)],
         })
     # independent check: exact simulation of the plant at a few frequencies
     worst = 0.0
     for r in ((0.7, 1.0, 1.3) if quick else (0.7, 0.85, 1.0, 1.15, 1.3)):
-        sim = simulated_residual([m["u"] for m in ms], dt, r * OMEGA_N, zeta)
-        formula = np.array([command_residual(m["u"], dt, r * OMEGA_N, zeta) for m in ms])
+        sim = simulated_residual([m['u'] for m in ms], dt, r * OMEGA_N, zeta)
+        formula = np.array([command_residual(m['u'], dt, r * OMEGA_N, zeta) for m in ms])
         worst = max(worst, float(np.max(np.abs(sim - formula))) * 100.0)
-    check = {"zeta": zeta, "max_abs_difference_percent": worst,
-             "what": "residual by exact plant simulation (matrix exponential, fitted free "
+    check = {'zeta': zeta, 'max_abs_difference_percent': worst,
+             'what': "residual by exact plant simulation (matrix exponential, fitted free "
                      "oscillation) vs eq. (1) of the command's increments, every method"}
     return rows, check, [round(float(c), 4) for c in curve]
 
@@ -321,26 +324,26 @@ def evaluate(zeta: float, quick: bool) -> tuple[list[dict], dict]:
 # output
 
 def _fmt_band(row) -> str:
-    b = row["band_5pct"]
+    b = row['band_5pct']
     if b is None:
-        return "-"
-    hi = f">{BAND_MAX_RATIO:g}" if row["band_capped"] else f"{b[1]:.3f}"
-    return f"{b[0]:.3f} .. {hi}"
+        return '-'
+    hi = f'>{BAND_MAX_RATIO:g}' if row['band_capped'] else f'{b[1]:.3f}'
+    return f'{b[0]:.3f} .. {hi}'
 
 
 def print_table(rows: list[dict]) -> None:
     header = (f"{'method':<28} {'D (s)':>6} {'D (T)':>6} {'band <= 5 % (w/wn)':>19} "
               f"{'worst +-30 %':>12} {'at wn %':>8} {'max tick step':>13}")
-    for zeta in sorted({r["zeta"] for r in rows}):
+    for zeta in sorted({r['zeta'] for r in rows}):
         print(f"\nresidual vibration, zeta = {zeta:g}, mode {FREQUENCY_HZ:g} Hz, "
               f"{RATE_HZ:g} Hz commands (% of an unshaped step's)")
         print(header)
-        print("-" * len(header))
+        print('-' * len(header))
         group = None
-        for r in (r for r in rows if r["zeta"] == zeta):
-            if group is not None and r["group_periods"] != group:
+        for r in (r for r in rows if r['zeta'] == zeta):
+            if group is not None and r['group_periods'] != group:
                 print()
-            group = r["group_periods"]
+            group = r['group_periods']
             print(f"{r['method']:<28} {r['duration_s']:>6.3f} {r['duration_periods']:>6.3f} "
                   f"{_fmt_band(r):>19} {r['worst_percent_30']:>11.2f}% "
                   f"{r['at_omega_n_percent']:>8.3f} {r['max_step_fraction']:>13.3f}")
@@ -351,32 +354,32 @@ def plot(rows: list[dict], ratios: list[float], path: str) -> str:
     curve per method (matplotlib, imported only here)."""
     from matplotlib.figure import Figure
 
-    zetas = sorted({r["zeta"] for r in rows})
-    groups = sorted({r["group_periods"] for r in rows if r["group_periods"] > 0})
-    fig = Figure(figsize=(4.0 * len(groups), 3.4 * len(zetas)), layout="constrained")
+    zetas = sorted({r['zeta'] for r in rows})
+    groups = sorted({r['group_periods'] for r in rows if r['group_periods'] > 0})
+    fig = Figure(figsize=(4.0 * len(groups), 3.4 * len(zetas)), layout='constrained')
     axes = fig.subplots(len(zetas), len(groups), squeeze=False, sharey=True)
     err = 100.0 * (np.asarray(ratios) - 1.0)
-    styles = {"smooth": "--", "shaped step": "-", "shaped smooth": "-."}
+    styles = {'smooth': '--', 'shaped step': '-', 'shaped smooth': '-.'}
     for i, zeta in enumerate(zetas):
         for j, g in enumerate(groups):
             ax = axes[i][j]
-            sel = [r for r in rows if r["zeta"] == zeta and r["group_periods"] == g]
+            sel = [r for r in rows if r['zeta'] == zeta and r['group_periods'] == g]
             for k, r in enumerate(sel):
-                ax.plot(err, r["curve_percent"], ls=styles.get(r["family"], "-"), lw=1.5,
-                        color=f"C{k % 10}", label=r["method"])
-            ax.axhline(100 * VTOL, color="0.3", lw=0.8, ls=":")
+                ax.plot(err, r['curve_percent'], ls=styles.get(r['family'], '-'), lw=1.5,
+                        color=f'C{k % 10}', label=r['method'])
+            ax.axhline(100 * VTOL, color='0.3', lw=0.8, ls=':')
             ax.set_ylim(0, 40)
             ax.set_xlim(err[0], err[-1])
             ax.grid(alpha=0.3)
             ax.set_title(f"D = {sel[0]['duration_s']:.3f} s ({g:g} T), ζ = {zeta:g}",
                          fontsize=9)
             if i == len(zetas) - 1:
-                ax.set_xlabel("frequency error (%)")
+                ax.set_xlabel('frequency error (%)')
             if j == 0:
-                ax.set_ylabel("residual vibration (% of a step)")
-            ax.legend(fontsize=7, loc="upper right")
-    fig.suptitle(f"Residual vibration at equal move time, mode {FREQUENCY_HZ:g} Hz "
-                 "(dashed: smooth profiles; solid: shaped step; dash-dot: shaped S-curve)",
+                ax.set_ylabel('residual vibration (% of a step)')
+            ax.legend(fontsize=7, loc='upper right')
+    fig.suptitle(f'Residual vibration at equal move time, mode {FREQUENCY_HZ:g} Hz '
+                 '(dashed: smooth profiles; solid: shaped step; dash-dot: shaped S-curve)',
                  fontsize=10)
     fig.savefig(path, dpi=90)
     return path
@@ -396,23 +399,23 @@ def run(quick: bool = False, plot_path: str | None = None) -> dict:
               f"command's increments agree to {c['max_abs_difference_percent']:.2g} "
               "percentage points")
     result = {
-        "rows": rows, "check": checks, "curve_ratios": ratios,
-        "ruckig": ruckig_profile(1.0, np.zeros(1)) is not None,
-        "setup": {"frequency_hz": FREQUENCY_HZ, "omega_n": OMEGA_N, "rate_hz": RATE_HZ,
-                  "vtol": VTOL, "error": ERROR, "band_max_ratio": BAND_MAX_RATIO,
-                  "ruckig_limits": RUCKIG_LIMITS,
-                  "duration": "every command starts at rest at t = 0 and reaches the "
-                              "target for good at duration_s (its last change); shaped: "
-                              "base profile + shaper; groups of equal duration"},
+        'rows': rows, 'check': checks, 'curve_ratios': ratios,
+        'ruckig': ruckig_profile(1.0, np.zeros(1)) is not None,
+        'setup': {'frequency_hz': FREQUENCY_HZ, 'omega_n': OMEGA_N, 'rate_hz': RATE_HZ,
+                  'vtol': VTOL, 'error': ERROR, 'band_max_ratio': BAND_MAX_RATIO,
+                  'ruckig_limits': RUCKIG_LIMITS,
+                  'duration': 'every command starts at rest at t = 0 and reaches the '
+                              'target for good at duration_s (its last change); shaped: '
+                              'base profile + shaper; groups of equal duration'},
     }
-    if not result["ruckig"]:
-        print("ruckig not installed: its rows are left out (pip install ruckig)")
+    if not result['ruckig']:
+        print('ruckig not installed: its rows are left out (pip install ruckig)')
     if plot_path:
         try:
             plot(rows, ratios, plot_path)
-            print(f"picture: {os.path.relpath(plot_path)}")
+            print(f'picture: {os.path.relpath(plot_path)}')
         except ImportError:
-            print("matplotlib not installed: no picture")
+            print('matplotlib not installed: no picture')
     return result
 
 
@@ -421,16 +424,16 @@ def main(argv=None) -> int:
     import json
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--quick", action="store_true")
-    p.add_argument("--json", metavar="FILE")
-    p.add_argument("--plot", metavar="FILE.png")
+    p.add_argument('--quick', action='store_true')
+    p.add_argument('--json', metavar='FILE')
+    p.add_argument('--plot', metavar='FILE.png')
     a = p.parse_args(argv)
     res = run(a.quick, a.plot)
     if a.json:
-        with open(a.json, "w") as f:
+        with open(a.json, 'w') as f:
             json.dump(res, f, indent=1)
     return 0
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     raise SystemExit(main())

@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """What a tick costs after the thread slept: the shaper node's tick called
 in this process, back to back and after sleeps as long as the controller
 periods of 1000, 500 and 250 Hz, against a fixed piece of plain Python run
@@ -22,9 +25,9 @@ import statistics
 import sys
 import time
 
-if __package__ in (None, ""):  # run as a script
-    sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
-    __package__ = "benchmarks"  # noqa: A001
+if __package__ in (None, ''):  # run as a script
+    sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..'))
+    __package__ = 'benchmarks'  # noqa: A001
 
 from benchmarks import _common  # noqa: E402
 
@@ -61,12 +64,12 @@ def run(quick: bool = False) -> dict:
 
     count = 100 if quick else 1000
     rclpy.init()
-    node = ShaperNode(parameter_overrides=[Parameter("rate_hz", value=1000.0),
-                                           Parameter("message_type",
-                                                     value="sensor_msgs/msg/JointState")])
+    node = ShaperNode(parameter_overrides=[Parameter('rate_hz', value=1000.0),
+                                           Parameter('message_type',
+                                                     value='sensor_msgs/msg/JointState')])
     try:
         node._thread.stop()                     # this thread calls the ticks
-        node.streams[0].on_input(JointState(name=[f"j{i}" for i in range(CHANNELS)],
+        node.streams[0].on_input(JointState(name=[f'j{i}' for i in range(CHANNELS)],
                                             position=[0.1 * i for i in range(CHANNELS)]))
 
         from zshaper_ros.ros import ros_common as rc
@@ -89,37 +92,37 @@ def run(quick: bool = False) -> dict:
             tick()
             _plain()
         rows = []
-        print(f"CPU per call (median of {count}), after a sleep of each length; "
-              f"shaper node tick: {CHANNELS} channels of JointState, published to no subscriber")
+        print(f'CPU per call (median of {count}), after a sleep of each length; '
+              f'shaper node tick: {CHANNELS} channels of JointState, published to no subscriber')
         print(f"{'sleep before':>12} {'node tick us':>12} {'x back to back':>14} "
               f"{'plain Python us':>15} {'x back to back':>14}")
         for gap in GAPS_S:
-            rows.append({"gap_ms": 1e3 * gap, "tick_us": _cpu_us(tick, gap, count),
-                         "plain_us": _cpu_us(_plain, gap, count)})
+            rows.append({'gap_ms': 1e3 * gap, 'tick_us': _cpu_us(tick, gap, count),
+                         'plain_us': _cpu_us(_plain, gap, count)})
         base = rows[0]
         for r in rows:
-            r["tick_ratio"] = r["tick_us"] / base["tick_us"]
-            r["plain_ratio"] = r["plain_us"] / base["plain_us"]
+            r['tick_ratio'] = r['tick_us'] / base['tick_us']
+            r['plain_ratio'] = r['plain_us'] / base['plain_us']
             print(f"{r['gap_ms']:>9.1f} ms {r['tick_us']:>12.1f} {r['tick_ratio']:>14.1f} "
                   f"{r['plain_us']:>15.1f} {r['plain_ratio']:>14.1f}", flush=True)
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
-    return {"channels": CHANNELS, "calls": count, "rows": rows}
+    return {'channels': CHANNELS, 'calls': count, 'rows': rows}
 
 
 def main(argv=None) -> int:
     import argparse
 
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--quick", action="store_true")
-    p.add_argument("--json", metavar="FILE")
+    p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    p.add_argument('--quick', action='store_true')
+    p.add_argument('--json', metavar='FILE')
     a = p.parse_args(argv)
-    _common.reexec_on_loopback("benchmarks.bench_tick", argv)
+    _common.reexec_on_loopback('benchmarks.bench_tick', argv)
     res = run(a.quick)
     _common.write_json(a.json, res)
     return 0
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     raise SystemExit(main())

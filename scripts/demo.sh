@@ -1,4 +1,6 @@
 #!/usr/bin/env bash
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 # The demo: set up .venv (idempotent), then run shaper + simulated plant end to
 # end (the paper's Fig. 13 stiffness sweep).  Extra arguments go to `zshaper demo`.
 set -euo pipefail

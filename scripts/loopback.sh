@@ -1,4 +1,6 @@
 #!/usr/bin/env bash
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 # Run a command with DDS kept on loopback and a ROS_DOMAIN_ID of its own:
 # as root (or where user namespaces are allowed) in a private network
 # namespace with only `lo` up, otherwise with discovery restricted to

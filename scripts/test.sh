@@ -1,4 +1,6 @@
 #!/usr/bin/env bash
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 # The test command: set up .venv (idempotent) and run the test suite with DDS
 # on loopback.  Extra arguments go to pytest; when they name test files or
 # folders, only those run, otherwise the whole suite under test/.

@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """The response of one vibration mode to a shaped step, from first principles.
 
 The mode is x'' + 2 zeta w x' + w^2 x = w^2 u(t) (unity DC gain); the shaped

@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """Helpers for launch-free ROS integration tests, on top of the package's
 own harness (:mod:`zshaper_ros.ros.harness`, which the demo rig uses too).
 
@@ -44,8 +47,8 @@ from rosgraph_msgs.msg import Clock
 from zshaper_ros.ros.harness import ParamClient, RosHarness, param_msg
 from zshaper_ros.ros.ros_common import reliable_qos
 
-__all__ = ["RosHarness", "ParamClient", "ClockPublisher", "Collector", "TEST_DEPTH",
-           "param_msg", "start_executable", "stop_process", "executable_path"]
+__all__ = ['RosHarness', 'ParamClient', 'ClockPublisher', 'Collector', 'TEST_DEPTH',
+           'param_msg', 'start_executable', 'stop_process', 'executable_path']
 
 #: keep-last depth of the tests' own publishers and recorders
 TEST_DEPTH = 100
@@ -57,7 +60,7 @@ class ClockPublisher:
     def __init__(self, harness: RosHarness, start_ns: int = 1_000_000_000) -> None:
         self.h = harness
         self.now_ns = int(start_ns)
-        self.pub = harness.node.create_publisher(Clock, "/clock", reliable_qos(10))
+        self.pub = harness.node.create_publisher(Clock, '/clock', reliable_qos(10))
 
     def publish(self) -> None:
         msg = Clock()
@@ -69,7 +72,7 @@ class ClockPublisher:
         self.publish()
 
     def advance_until(self, ns: int, predicate: Callable[[], Any], timeout: float = 10.0,
-                      what: str = "condition", republish: float = 0.2) -> Any:
+                      what: str = 'condition', republish: float = 0.2) -> Any:
         """Advance by ``ns``, then spin until ``predicate()``; the same time is
         republished every ``republish`` s meanwhile (idempotent for the nodes),
         so a /clock message lost before discovery completed cannot stall a test."""
@@ -103,10 +106,10 @@ class Collector:
 def executable_path(name: str) -> str:
     """An installed entry point: next to this interpreter (a venv) or on PATH."""
     here = os.path.dirname(os.path.abspath(sys.executable))
-    found = shutil.which(name, path=here + os.pathsep + os.environ.get("PATH", ""))
+    found = shutil.which(name, path=here + os.pathsep + os.environ.get('PATH', ''))
     if not found:
-        raise FileNotFoundError(f"executable {name!r} not found next to {sys.executable} "
-                                "or on PATH (is the package installed?)")
+        raise FileNotFoundError(f'executable {name!r} not found next to {sys.executable} '
+                                'or on PATH (is the package installed?)')
     return found
 
 
@@ -119,11 +122,11 @@ def start_executable(name: str, ros_args: Iterable[str] = (), args: Iterable[str
     cmd = [executable_path(name), *args]
     ros_args = list(ros_args)
     if ros_args:
-        cmd += ["--ros-args", *ros_args]
+        cmd += ['--ros-args', *ros_args]
     full_env = dict(os.environ)
     full_env.update(env or {})
-    full_env.setdefault("PYTHONUNBUFFERED", "1")
-    out, err = tempfile.TemporaryFile("w+"), tempfile.TemporaryFile("w+")
+    full_env.setdefault('PYTHONUNBUFFERED', '1')
+    out, err = tempfile.TemporaryFile('w+'), tempfile.TemporaryFile('w+')
     proc = subprocess.Popen(cmd, env=full_env, stdout=out, stderr=err, text=True)
     proc.captured = (out, err)
     return proc
@@ -132,13 +135,13 @@ def start_executable(name: str, ros_args: Iterable[str] = (), args: Iterable[str
 def _collect(proc: subprocess.Popen) -> tuple[int, str, str]:
     proc.wait()
     texts = []
-    for f in getattr(proc, "captured", ()):
+    for f in getattr(proc, 'captured', ()):
         f.seek(0)
         texts.append(f.read())
         f.close()
     if not texts:
         texts = list(proc.communicate())
-    return proc.returncode, texts[0] or "", texts[1] or ""
+    return proc.returncode, texts[0] or '', texts[1] or ''
 
 
 def stop_process(proc: subprocess.Popen, timeout: float = 10.0) -> tuple[int, str, str]:

@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """Analysis: residual vibration of impulse trains and tap sequences (checked
 against a simulation of the mode), sensitivity curves, insensitivity I(V)
 (checked against closed forms derived here)."""
@@ -24,8 +27,8 @@ def random_train(n):
 # --------------------------------------------------------------------------
 # V(omega, zeta)
 
-@pytest.mark.parametrize("zeta", [0.0, 0.05, 0.3, 0.7])
-@pytest.mark.parametrize("n", [1, 2, 5, 9])
+@pytest.mark.parametrize('zeta', [0.0, 0.05, 0.3, 0.7])
+@pytest.mark.parametrize('n', [1, 2, 5, 9])
 def test_residual_vibration_is_the_simulated_residual_amplitude(zeta, n):
     A, t = random_train(n)
     for w in (3.0, 17.0, 40.0):
@@ -52,7 +55,7 @@ def test_superposed_step_response_is_the_simulation():
                                atol=1e-12)
 
 
-@pytest.mark.parametrize("rate", [100.0, 333.0, 1000.0])
+@pytest.mark.parametrize('rate', [100.0, 333.0, 1000.0])
 def test_taps_vibration_is_the_tap_sequence_as_impulses(rate):
     h = RNG.uniform(0, 1, 37)
     h /= h.sum()
@@ -65,13 +68,13 @@ def test_taps_vibration_is_the_tap_sequence_as_impulses(rate):
 
 
 def test_bad_trains_raise():
-    with pytest.raises(ValueError, match="equal nonzero length"):
+    with pytest.raises(ValueError, match='equal nonzero length'):
         residual_vibration([0.5, 0.5], [0.0], 1.0)
-    with pytest.raises(ValueError, match="equal nonzero length"):
+    with pytest.raises(ValueError, match='equal nonzero length'):
         residual_vibration([], [], 1.0)
-    with pytest.raises(ValueError, match=r"zeta must be in \[0, 1\)"):
+    with pytest.raises(ValueError, match=r'zeta must be in \[0, 1\)'):
         residual_vibration([1.0], [0.0], 1.0, 1.0)
-    with pytest.raises(ValueError, match="lo < hi"):
+    with pytest.raises(ValueError, match='lo < hi'):
         sensitivity([1.0], [0.0], 1.0, lo=2.0, hi=1.0)
 
 
@@ -102,7 +105,7 @@ def ei1_I(vtol, design_v):
     return 2 - 2 / math.pi * math.acos(c)
 
 
-@pytest.mark.parametrize("vtol", [0.01, 0.05, 0.2])
+@pytest.mark.parametrize('vtol', [0.01, 0.05, 0.2])
 def test_insensitivity_closed_forms(vtol):
     w = 9.0
     s = zv(w)
@@ -163,8 +166,8 @@ def test_band_edge_capped_at_max_ratio():
         assert hi == pytest.approx(cap, abs=1e-3) and 0.3 < lo < 0.45
 
 
-@pytest.mark.parametrize("zeta", [0.0, 0.05, 0.3])
-@pytest.mark.parametrize("count", [1, 63, 64, 65, 2000])
+@pytest.mark.parametrize('zeta', [0.0, 0.05, 0.3])
+@pytest.mark.parametrize('count', [1, 63, 64, 65, 2000])
 def test_uniform_vibration_is_eq1_on_the_grid(zeta, count):
     """Long grids too (many blocks of running products): the same numbers as
     eq. (1) point by point."""

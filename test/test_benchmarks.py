@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """The benchmarks' entry point in --quick mode: the JSON it writes has the
 documented shape, and its suppression figures agree with first principles.
 No timing is asserted (speed is the benchmarks' business, not the tests')."""
@@ -12,41 +15,41 @@ import sys
 import numpy as np
 import pytest
 
-REPO = os.path.abspath(os.path.join(os.path.dirname(__file__), ".."))
+REPO = os.path.abspath(os.path.join(os.path.dirname(__file__), '..'))
 
 
 def run_benchmarks(tmp_path, *args, timeout=300) -> dict:
-    out = tmp_path / "results.json"
-    proc = subprocess.run([sys.executable, "-m", "benchmarks", *args, "--quick",
-                           "--json", str(out)], cwd=REPO, capture_output=True, text=True,
+    out = tmp_path / 'results.json'
+    proc = subprocess.run([sys.executable, '-m', 'benchmarks', *args, '--quick',
+                           '--json', str(out)], cwd=REPO, capture_output=True, text=True,
                           timeout=timeout)
     assert proc.returncode == 0, proc.stderr[-3000:]
     return json.loads(out.read_text()), proc.stdout
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def suppression(tmp_path_factory):
-    return run_benchmarks(tmp_path_factory.mktemp("suppression"), "suppression")
+    return run_benchmarks(tmp_path_factory.mktemp('suppression'), 'suppression')
 
 
 def test_suppression_json_shape(suppression):
     data, stdout = suppression
-    assert data["rows"] and "machine" in data and data["command"].startswith(
-        "python -m benchmarks suppression")
-    for row in data["rows"]:
-        assert isinstance(row["method"], str)
-        assert row["duration_s"] > 0
-        assert row["band_5pct"] is None or (len(row["band_5pct"]) == 2
-                                            and row["band_5pct"][0] < 1 < row["band_5pct"][1])
-        assert 0 <= row["worst_percent_30"]
-        assert len(row["curve_percent"]) == len(data["curve_ratios"])
-    methods = {r["method"] for r in data["rows"]}
-    for m in ("step", "trapezoid", "trapezoid tuned", "S-curve", "step > ZV", "step > ZVD",
-              "step > ZVDD", "step > EI", "step > 2-hump EI", "step > 3-hump EI"):
+    assert data['rows'] and 'machine' in data and data['command'].startswith(
+        'python -m benchmarks suppression')
+    for row in data['rows']:
+        assert isinstance(row['method'], str)
+        assert row['duration_s'] > 0
+        assert row['band_5pct'] is None or (len(row['band_5pct']) == 2
+                                            and row['band_5pct'][0] < 1 < row['band_5pct'][1])
+        assert 0 <= row['worst_percent_30']
+        assert len(row['curve_percent']) == len(data['curve_ratios'])
+    methods = {r['method'] for r in data['rows']}
+    for m in ('step', 'trapezoid', 'trapezoid tuned', 'S-curve', 'step > ZV', 'step > ZVD',
+              'step > ZVDD', 'step > EI', 'step > 2-hump EI', 'step > 3-hump EI'):
         assert m in methods
-    assert ("ruckig" in methods) == data["ruckig"]
-    if not data["ruckig"]:
-        assert "ruckig not installed" in stdout
+    assert ('ruckig' in methods) == data['ruckig']
+    if not data['ruckig']:
+        assert 'ruckig not installed' in stdout
 
 
 def test_equal_duration_groups(suppression):
@@ -54,8 +57,8 @@ def test_equal_duration_groups(suppression):
     1 % of it), shaped ones included (base profile + shaper)."""
     data, _ = suppression
     groups = {}
-    for row in data["rows"]:
-        groups.setdefault(row["group_periods"], []).append(row["duration_s"])
+    for row in data['rows']:
+        groups.setdefault(row['group_periods'], []).append(row['duration_s'])
     for g, durations in groups.items():
         if g > 0:
             assert max(durations) - min(durations) <= 0.01 * max(durations), (g, durations)
@@ -67,19 +70,19 @@ def test_ei_shaped_steps_beat_the_step(suppression):
     omega_n and within its band, so the shaped step beats the step
     everywhere over +-30 %."""
     data, _ = suppression
-    rows = {r["method"]: r for r in data["rows"] if r["zeta"] == 0}
-    step = rows["step"]
-    assert step["band_5pct"] is None
-    assert np.allclose(step["curve_percent"], 100.0)
-    for name in ("step > EI", "step > 2-hump EI", "step > 3-hump EI"):
+    rows = {r['method']: r for r in data['rows'] if r['zeta'] == 0}
+    step = rows['step']
+    assert step['band_5pct'] is None
+    assert np.allclose(step['curve_percent'], 100.0)
+    for name in ('step > EI', 'step > 2-hump EI', 'step > 3-hump EI'):
         r = rows[name]
-        assert r["at_omega_n_percent"] <= 5.0 + 1e-6
-        assert r["worst_percent_30"] < step["worst_percent_30"]
-        assert max(r["curve_percent"]) < 100.0
-        lo, hi = r["band_5pct"]
+        assert r['at_omega_n_percent'] <= 5.0 + 1e-6
+        assert r['worst_percent_30'] < step['worst_percent_30']
+        assert max(r['curve_percent']) < 100.0
+        lo, hi = r['band_5pct']
         assert lo < 1.0 < hi
     # wider with more humps, and the 2-hump EI covers +-30 % (the paper's claim)
-    bands = [rows[n]["band_5pct"] for n in ("step > EI", "step > 2-hump EI", "step > 3-hump EI")]
+    bands = [rows[n]['band_5pct'] for n in ('step > EI', 'step > 2-hump EI', 'step > 3-hump EI')]
     widths = [b[1] - b[0] for b in bands]
     assert widths == sorted(widths)
     assert bands[1][0] <= 0.7 and bands[1][1] >= 1.3
@@ -92,41 +95,41 @@ def test_trapezoid_residual_from_first_principles(suppression):
     benchmark's curve (1 kHz samples, exact residual) matches that
     continuous formula closely."""
     data, _ = suppression
-    omega_n = data["setup"]["omega_n"]
-    r = np.asarray(data["curve_ratios"])
-    for row in data["rows"]:
-        if row["method"] != "trapezoid" or row["zeta"] != 0:
+    omega_n = data['setup']['omega_n']
+    r = np.asarray(data['curve_ratios'])
+    for row in data['rows']:
+        if row['method'] != 'trapezoid' or row['zeta'] != 0:
             continue
-        D = row["duration_s"]
+        D = row['duration_s']
         Ta = D / 3.0
         w = r * omega_n
 
         def box(W):
             return np.abs(np.sin(w * W / 2) / (w * W / 2))
         expected = 100 * box(Ta) * box(D - Ta)
-        assert np.allclose(row["curve_percent"], expected, atol=0.3), (D, row["curve_percent"])
+        assert np.allclose(row['curve_percent'], expected, atol=0.3), (D, row['curve_percent'])
 
 
 def test_simulation_agrees_with_the_formula(suppression):
     data, _ = suppression
-    for check in data["check"]:
-        assert check["max_abs_difference_percent"] < 1e-6
+    for check in data['check']:
+        assert check['max_abs_difference_percent'] < 1e-6
 
 
 def test_unknown_benchmark_is_refused(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "benchmarks", "nonesuch"], cwd=REPO,
+    proc = subprocess.run([sys.executable, '-m', 'benchmarks', 'nonesuch'], cwd=REPO,
                           capture_output=True, text=True, timeout=60)
-    assert proc.returncode == 2 and "unknown benchmark" in proc.stderr
+    assert proc.returncode == 2 and 'unknown benchmark' in proc.stderr
 
 
 def test_absent_benchmark_is_reported(tmp_path):
     """A benchmark module that is not in the checkout is named, not fatal."""
-    names = [n for n in ("identify", "retune", "trajectory")
-             if not os.path.exists(os.path.join(REPO, "benchmarks", f"bench_{n}.py"))]
+    names = [n for n in ('identify', 'retune', 'trajectory')
+             if not os.path.exists(os.path.join(REPO, 'benchmarks', f'bench_{n}.py'))]
     if not names:
-        pytest.skip("every optional benchmark is present")
+        pytest.skip('every optional benchmark is present')
     data, stdout = run_benchmarks(tmp_path, names[0])
-    assert data["available"] is False and "not available" in stdout
+    assert data['available'] is False and 'not available' in stdout
 
 
 def test_box_profile_is_the_convolution():
@@ -149,27 +152,27 @@ def test_node_grid_quick_cell(tmp_path):
     """One tiny cell of the node grid (bare, shaper, shaper on the
     EventsExecutor, bare again, each its own process): the JSON has every role with its
     measures and ratios (values not asserted: timing is the benchmark's)."""
-    data, _ = run_benchmarks(tmp_path, "node", timeout=240)
-    (cell,) = data["cells"]
-    assert set(cell["roles"]) == {"bare", "shaper", "shaper events", "bare again"}
-    for role in cell["roles"].values():
-        assert role["published"] > 0
-        for key in ("cpu_per_msg_us", "achieved", "period_ms", "ratio"):
+    data, _ = run_benchmarks(tmp_path, 'node', timeout=240)
+    (cell,) = data['cells']
+    assert set(cell['roles']) == {'bare', 'shaper', 'shaper events', 'bare again'}
+    for role in cell['roles'].values():
+        assert role['published'] > 0
+        for key in ('cpu_per_msg_us', 'achieved', 'period_ms', 'ratio'):
             assert key in role
-        assert set(role["ratio"]) == {"cpu_per_msg", "achieved", "p50", "p99", "max"}
-    assert cell["roles"]["bare"]["ratio"]["cpu_per_msg"] == 1.0
-    assert set(data["summary"]["goals"]) == {
-        "shaper_cpu_le_1.2", "shaper_p99_le_bare", "shaper_p99_le_either_bare",
-        "events_cpu_le_0.7", "shaper_p99_le_bare_within_noise", "events_cpu_le_0.7_within_noise"}
-    assert set(data["summary"]["judged"]) == {"shaper_cpu", "shaper_p99", "events_cpu",
-                                              "events_p99"}
+        assert set(role['ratio']) == {'cpu_per_msg', 'achieved', 'p50', 'p99', 'max'}
+    assert cell['roles']['bare']['ratio']['cpu_per_msg'] == 1.0
+    assert set(data['summary']['goals']) == {
+        'shaper_cpu_le_1.2', 'shaper_p99_le_bare', 'shaper_p99_le_either_bare',
+        'events_cpu_le_0.7', 'shaper_p99_le_bare_within_noise', 'events_cpu_le_0.7_within_noise'}
+    assert set(data['summary']['judged']) == {'shaper_cpu', 'shaper_p99', 'events_cpu',
+                                              'events_p99'}
 
 
 def _cell(bare_again: float, shaper: float, events_cpu: float) -> dict:
     def role(p99, cpu):
-        return {"ratio": {"p99": p99, "cpu_per_msg": cpu}, "period_ms": {"p99": p99}}
-    return {"roles": {"bare": role(1.0, 1.0), "bare again": role(bare_again, bare_again),
-                      "shaper": role(shaper, 0.6), "shaper events": role(shaper, events_cpu)}}
+        return {'ratio': {'p99': p99, 'cpu_per_msg': cpu}, 'period_ms': {'p99': p99}}
+    return {'roles': {'bare': role(1.0, 1.0), 'bare again': role(bare_again, bare_again),
+                      'shaper': role(shaper, 0.6), 'shaper events': role(shaper, events_cpu)}}
 
 
 def test_node_grid_judges_against_its_own_noise():
@@ -181,27 +184,27 @@ def test_node_grid_judges_against_its_own_noise():
 
     again = [math.exp(0.05), math.exp(-0.05)] * 5 + [1.6]
     cells = [_cell(a, 0.95, 0.6) for a in again]
-    sigma = noise_sigma(cells, "p99")
+    sigma = noise_sigma(cells, 'p99')
     assert sigma == pytest.approx(1.4826 * 0.05)
     s = summarize(cells)
-    assert s["judged"]["shaper_p99"]["beyond_noise"] == 0
-    assert s["judged"]["shaper_p99"]["met_strictly"] == len(cells)
-    assert s["goals"]["shaper_p99_le_bare_within_noise"]
+    assert s['judged']['shaper_p99']['beyond_noise'] == 0
+    assert s['judged']['shaper_p99']['met_strictly'] == len(cells)
+    assert s['goals']['shaper_p99_le_bare_within_noise']
     cells[0] = _cell(again[0], 1.04, 0.72)
     s = summarize(cells)
-    assert s["judged"]["shaper_p99"]["met_strictly"] == len(cells) - 1
-    assert s["judged"]["shaper_p99"]["beyond_noise"] == 0
-    assert s["judged"]["events_cpu"]["beyond_noise"] == 0
-    assert not s["goals"]["shaper_p99_le_bare"]
+    assert s['judged']['shaper_p99']['met_strictly'] == len(cells) - 1
+    assert s['judged']['shaper_p99']['beyond_noise'] == 0
+    assert s['judged']['events_cpu']['beyond_noise'] == 0
+    assert not s['goals']['shaper_p99_le_bare']
     logs = [math.log(1.04)] + [math.log(0.95)] * (len(cells) - 1)
     mean = sum(logs) / len(logs)
-    assert s["judged"]["shaper_p99"]["geomean"] == pytest.approx(math.exp(mean))
-    assert s["judged"]["shaper_p99"]["geomean_upper"] == pytest.approx(
+    assert s['judged']['shaper_p99']['geomean'] == pytest.approx(math.exp(mean))
+    assert s['judged']['shaper_p99']['geomean_upper'] == pytest.approx(
         math.exp(mean + NOISE_SIGMAS * sigma / math.sqrt(len(cells))))
     cells[1] = _cell(again[1], 1.3, 0.6)
     s = summarize(cells)
-    assert s["judged"]["shaper_p99"]["beyond_noise"] == 1
-    assert not s["goals"]["shaper_p99_le_bare_within_noise"]
+    assert s['judged']['shaper_p99']['beyond_noise'] == 1
+    assert not s['goals']['shaper_p99_le_bare_within_noise']
 
 
 def test_shaper_executable_on_the_events_executor():
@@ -212,15 +215,15 @@ def test_shaper_executable_on_the_events_executor():
     from std_msgs.msg import Float64MultiArray
     from rostest_util import Collector, RosHarness, reliable_qos, start_executable, stop_process
 
-    ros = RosHarness("events_executor_test")
-    ns = "/events_exec"
-    proc = start_executable("shaper_node", ros_args=[
-        "-p", "executor:=events", "-p", "rate_hz:=200.0", "-r", f"__ns:={ns}"])
+    ros = RosHarness('events_executor_test')
+    ns = '/events_exec'
+    proc = start_executable('shaper_node', ros_args=[
+        '-p', 'executor:=events', '-p', 'rate_hz:=200.0', '-r', f'__ns:={ns}'])
     try:
-        pub = ros.node.create_publisher(Float64MultiArray, f"{ns}/input", reliable_qos())
-        out = Collector(ros, Float64MultiArray, f"{ns}/output")
+        pub = ros.node.create_publisher(Float64MultiArray, f'{ns}/input', reliable_qos())
+        out = Collector(ros, Float64MultiArray, f'{ns}/output')
         ros.wait_for_subscribers(pub, timeout=30)
-        ros.wait_for_publishers(f"{ns}/output", timeout=30)
+        ros.wait_for_publishers(f'{ns}/output', timeout=30)
 
         def settled():
             pub.publish(Float64MultiArray(data=[2.5, -1.0]))
@@ -236,9 +239,9 @@ def test_tick_cost_quick(tmp_path):
     """The tick benchmark times the node's tick back to back and after each
     sleep, and plain Python the same ways (values not asserted: timing is
     the benchmark's)."""
-    data, stdout = run_benchmarks(tmp_path, "tick", timeout=120)
-    assert [r["gap_ms"] for r in data["rows"]] == [0.0, 1.0, 2.0, 4.0]
-    for r in data["rows"]:
-        assert r["tick_us"] > 0.0 and r["plain_us"] > 0.0
-    assert data["rows"][0]["tick_ratio"] == 1.0
-    assert "node tick us" in stdout
+    data, stdout = run_benchmarks(tmp_path, 'tick', timeout=120)
+    assert [r['gap_ms'] for r in data['rows']] == [0.0, 1.0, 2.0, 4.0]
+    for r in data['rows']:
+        assert r['tick_us'] > 0.0 and r['plain_us'] > 0.0
+    assert data['rows'][0]['tick_ratio'] == 1.0
+    assert 'node tick us' in stdout

@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """The layers: the pure core imports no ROS package and no matplotlib, the ROS
 shell imports no command line, no module imports another in a cycle (imports
 inside functions counted), and the core's docstring examples run (doctest)."""

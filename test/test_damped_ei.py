@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """Damped EI: the z-domain placement refined against the exact time-domain EI.
 
 The reference is ``timedomain_ei.ei_timedomain``: Singhose's constraints
@@ -33,7 +36,7 @@ def placement(zeta, humps, vtol=VTOL):
     """The z-domain placement alone (omega_n = 1), built from the paper's
     eq. (13) in ``timedomain_ei``."""
     seed = placement_seed(zeta, vtol, humps)
-    return seed["amplitudes"], seed["times"]
+    return seed['amplitudes'], seed['times']
 
 
 CAP = 10.0  # highest omega / omega_n searched for a band edge
@@ -50,7 +53,7 @@ def max_between(A, t, zeta, a, b):
     i = int(np.argmax(v))
     lo, hi = w[max(i - 1, 0)], w[min(i + 1, len(w) - 1)]
     res = minimize_scalar(lambda x: -residual_vibration(A, t, x, zeta), bounds=(lo, hi),
-                          method="bounded", options={"xatol": 1e-13})
+                          method='bounded', options={'xatol': 1e-13})
     return max(float(v[i]), -float(res.fun))
 
 
@@ -68,12 +71,12 @@ def test_the_reference_converges_and_matches_the_orientation_values():
         assert vibration(ref.amplitudes, ref.times, 1.0, zeta) == pytest.approx(VTOL, abs=1e-10)
 
 
-@pytest.mark.parametrize("zeta, humps", GRID)
+@pytest.mark.parametrize('zeta, humps', GRID)
 def test_damped_ei_against_the_exact_time_domain_ei(zeta, humps):
     ref = reference(zeta, humps)
-    assert ref.converged, "the time-domain EI is expected to exist here"
+    assert ref.converged, 'the time-domain EI is expected to exist here'
     s = ei(1.0, zeta, VTOL, humps)
-    assert s.method == "refined"
+    assert s.method == 'refined'
     A, t = s.amplitudes, s.times
 
     # V never exceeds the tolerance inside the band
@@ -99,7 +102,7 @@ def test_damped_ei_against_the_exact_time_domain_ei(zeta, humps):
     np.testing.assert_allclose(t, ref.times, atol=1e-6)
 
 
-@pytest.mark.parametrize("zeta, humps", [g for g in GRID if g[0] >= 0.1])
+@pytest.mark.parametrize('zeta, humps', [g for g in GRID if g[0] >= 0.1])
 def test_placement_alone_falls_short(zeta, humps):
     """The half-period placement keeps every zero at the pole's radius; its
     zeros then cancel modes damped differently from the design mode, and
@@ -118,7 +121,7 @@ def test_placement_alone_falls_short(zeta, humps):
     assert insensitivity(s.amplitudes, s.times, 1.0, zeta, VTOL) > I_place
 
 
-@pytest.mark.parametrize("zeta, humps", GRID)
+@pytest.mark.parametrize('zeta, humps', GRID)
 def test_refined_zeros_are_exact_for_the_modes_damping_and_humps_equal(zeta, humps):
     s = ei(W, zeta, VTOL, humps)
     assert len(s.zeros) == humps + 1
@@ -145,7 +148,7 @@ def test_refined_zeros_are_exact_for_the_modes_damping_and_humps_equal(zeta, hum
 CONVERGES_TO_NO_SHAPER = [(0.42, 2, 0.05), (0.62, 1, 0.1), (0.32, 4, 0.02)]
 
 
-@pytest.mark.parametrize("zeta, humps, vtol", [
+@pytest.mark.parametrize('zeta, humps, vtol', [
     (0.5, 3, 0.05), (0.9, 1, 0.05), (0.45, 2, 0.2), (0.6, 4, 0.02), (0.3, 5, 0.3),
 ] + CONVERGES_TO_NO_SHAPER)
 def test_where_the_exact_ei_does_not_exist_the_placement_is_returned(zeta, humps, vtol):
@@ -155,7 +158,7 @@ def test_where_the_exact_ei_does_not_exist_the_placement_is_returned(zeta, humps
     ``CONVERGES_TO_NO_SHAPER`` the Newton solve does converge, to a solution
     the validity check must refuse."""
     s = ei(W, zeta, vtol, humps)
-    assert s.method == "placement"
+    assert s.method == 'placement'
     A, t = placement(zeta, humps, vtol)
     np.testing.assert_allclose(s.amplitudes, A, atol=1e-14)
     np.testing.assert_allclose(s.times * W, t, rtol=1e-14)
@@ -166,7 +169,7 @@ def test_where_the_exact_ei_does_not_exist_the_placement_is_returned(zeta, humps
         assert residual_vibration(s.amplitudes, s.times, z.omega, z.zeta) < 1e-12
 
 
-@pytest.mark.parametrize("zeta, humps, vtol", CONVERGES_TO_NO_SHAPER)
+@pytest.mark.parametrize('zeta, humps, vtol', CONVERGES_TO_NO_SHAPER)
 def test_the_refinement_refuses_what_it_converged_to(zeta, humps, vtol, monkeypatch):
     """Newton converges here (the validity check is reached), to a point that
     is no shaper, judged independently: some amplitude negative or some time
@@ -178,7 +181,7 @@ def test_the_refinement_refuses_what_it_converged_to(zeta, humps, vtol, monkeypa
     def spy(A, t, zeros, humps_at, zeta_, vtol_):
         seen.append((np.array(A), np.array(t), np.array(zeros)))
         return check(A, t, zeros, humps_at, zeta_, vtol_)
-    monkeypatch.setattr(damped_ei, "is_valid", spy)
+    monkeypatch.setattr(damped_ei, 'is_valid', spy)
     ratios = ei_zero_ratios(vtol, humps)
     undamped = placement(0.0, humps, vtol)[0]
     assert damped_ei.refine(undamped, ratios, ei_hump_ratios(vtol, humps), zeta, vtol) is None
@@ -189,7 +192,7 @@ def test_the_refinement_refuses_what_it_converged_to(zeta, humps, vtol, monkeypa
     too_high = max(vibration(A, t, float(x), zeta) for x in w) > vtol * (1 + 1e-6)
     assert no_train or too_high
     monkeypatch.undo()
-    assert ei(W, zeta, vtol, humps).method == "placement"
+    assert ei(W, zeta, vtol, humps).method == 'placement'
 
 
 def test_the_validity_check_refuses_each_kind_of_non_shaper():
@@ -216,7 +219,7 @@ def test_the_three_hump_top_zero_runs_away_near_zeta_0_3():
     assert tops[2] == pytest.approx(reference(0.3, 3).zeros[-1], rel=1e-6)
 
 
-@pytest.mark.parametrize("humps", [1, 2, 3])
+@pytest.mark.parametrize('humps', [1, 2, 3])
 def test_the_residuals_alone_are_those_of_the_full_system(humps):
     """Newton checks a step by the residuals alone: the same numbers as the
     residuals computed with the Jacobian, at any point."""

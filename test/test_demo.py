@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """``zshaper demo``: the shaper node and the plant node in lockstep, through
 real topics and parameter services.
 
@@ -46,7 +49,7 @@ def margin(k, rate_hz, mass=1.0):
 
 def check_row(row, design, rate_hz, damping=0.0):
     m = margin(row.stiffness, rate_hz)
-    taps = np.asarray(design["taps"])
+    taps = np.asarray(design['taps'])
     mode = SpringParams(1.0, row.stiffness, damping)
     predicted = 100 * float(taps_vibration(taps, rate_hz, mode.omega_n, mode.zeta))
     assert row.predicted_percent == pytest.approx(predicted, rel=1e-12)
@@ -80,7 +83,7 @@ def _moves(rows):
     the loop runs - so absolute simulated times are not compared)."""
     out = []
     for r in rows:
-        for name in ("unshaped", "shaped"):
+        for name in ('unshaped', 'shaped'):
             rec = r.records[name]
             out.append((rec.end - rec.start, rec.command[rec.start:], rec.payload[rec.start:]))
     return out
@@ -102,17 +105,17 @@ def test_live_changes_of_shaper_and_stiffness_during_a_run():
     SetParameters between moves; every move matches its own taps."""
     ensure_loopback_env()
     ei = DemoConfig(stiffness=(741.0,), window_s=0.3)
-    plant = {"stiffness": 632.0, "rate_hz": ei.rate_hz}
-    with LockstepRig(ei.shaper_params(), plant, ei.message_type, namespace="/live_demo") as rig:
+    plant = {'stiffness': 632.0, 'rate_hz': ei.rate_hz}
+    with LockstepRig(ei.shaper_params(), plant, ei.message_type, namespace='/live_demo') as rig:
         rig.start(0.0)
         rows_ei, design_ei = sweep(rig, ei)
-        zv = DemoConfig(shaper="zv", stiffness=(741.0, 959.0), window_s=0.3)
+        zv = DemoConfig(shaper='zv', stiffness=(741.0, 959.0), window_s=0.3)
         rows_zv, design_zv = sweep(rig, zv)
-        zvd = DemoConfig(shaper="zvd", omega_n=2 * math.pi * 4.6, stiffness=(850.0,),
+        zvd = DemoConfig(shaper='zvd', omega_n=2 * math.pi * 4.6, stiffness=(850.0,),
                          window_s=0.3)
         rows_zvd, design_zvd = sweep(rig, zvd)
         assert rig.plant.plant.params.stiffness == 850.0
-        assert rig.shaper.plan.config["shaper"] == "zvd"
+        assert rig.shaper.plan.config['shaper'] == 'zvd'
         damped = DemoConfig(zeta=0.04, damping=2.5, stiffness=(741.0, 959.0), window_s=0.3)
         rows_damped, design_damped = sweep(rig, damped)
         assert rig.plant.plant.params.damping == 2.5
@@ -125,33 +128,33 @@ def test_live_changes_of_shaper_and_stiffness_during_a_run():
             check_row(r, design, ei.rate_hz)
     for r in rows_damped:
         check_row(r, design_damped, ei.rate_hz, damping=2.5)
-    assert design_zv["shaper"] == "zv" and design_zvd["shaper"] == "zvd"
+    assert design_zv['shaper'] == 'zv' and design_zvd['shaper'] == 'zvd'
     # at 741 N/m (4.33 Hz) ZV, designed at 4 Hz, leaves far more than the EI
     assert rows_zv[0].shaped_percent > 3 * rows_ei[0].shaped_percent
     assert rows_zv[1].shaped_percent > rows_zv[0].shaped_percent
 
 
 def test_cli_demo_json_and_plot(tmp_path):
-    png = tmp_path / "demo.png"
-    res = subprocess.run([executable_path("zshaper"), "demo", "--json", "--stiffness", "632",
-                          "1068", "--window", "0.3", "--plot", str(png)],
+    png = tmp_path / 'demo.png'
+    res = subprocess.run([executable_path('zshaper'), 'demo', '--json', '--stiffness', '632',
+                          '1068', '--window', '0.3', '--plot', str(png)],
                          capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
     out = json.loads(res.stdout)
-    rows = out["rows"]
-    assert [r["stiffness"] for r in rows] == [632.0, 1068.0]
+    rows = out['rows']
+    assert [r['stiffness'] for r in rows] == [632.0, 1068.0]
     for r in rows:
-        assert set(r) >= {"stiffness", "frequency_hz", "unshaped_percent", "shaped_percent",
-                          "delay_s"}
-        assert r["shaped_percent"] < 5.0 and r["unshaped_percent"] > 99.0
-    assert "k = 1068 N/m" in res.stderr             # the progress lines
+        assert set(r) >= {'stiffness', 'frequency_hz', 'unshaped_percent', 'shaped_percent',
+                          'delay_s'}
+        assert r['shaped_percent'] < 5.0 and r['unshaped_percent'] > 99.0
+    assert 'k = 1068 N/m' in res.stderr             # the progress lines
     assert png.stat().st_size > 10_000
 
 
 def test_cli_demo_refuses_bad_options():
-    res = subprocess.run([executable_path("zshaper"), "demo", "--humps", "0"],
+    res = subprocess.run([executable_path('zshaper'), 'demo', '--humps', '0'],
                          capture_output=True, text=True, timeout=60)
-    assert res.returncode == 2 and "humps" in res.stderr
+    assert res.returncode == 2 and 'humps' in res.stderr
 
 
 def test_segment_finds_start_and_end():
@@ -172,8 +175,8 @@ def test_stiffness_change_in_the_middle_of_a_move_is_exact():
     SetParameters call landed on."""
     ensure_loopback_env()
     cfg = DemoConfig(stiffness=(632.0,))
-    plant = {"stiffness": 632.0, "rate_hz": cfg.rate_hz}
-    with LockstepRig(cfg.shaper_params(), plant, cfg.message_type, namespace="/mid") as rig:
+    plant = {'stiffness': 632.0, 'rate_hz': cfg.rate_hz}
+    with LockstepRig(cfg.shaper_params(), plant, cfg.message_type, namespace='/mid') as rig:
         seen = []                      # the plant's step count when the change lands
 
         def spy(params):
@@ -183,7 +186,7 @@ def test_stiffness_change_in_the_middle_of_a_move_is_exact():
         rig.start(0.0)
         n0, origin = rig.command(0.1)
         rig.wait_ticks(80)
-        rig.set_parameters("plant", stiffness=1068.0)
+        rig.set_parameters('plant', stiffness=1068.0)
         changed_at, = seen
         rec = rig.collect(n0, origin, 0.1, 0.3)
         n = min(len(rig.commands), len(rig.payloads))

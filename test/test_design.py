@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """Shaper design by z-domain zero placement: ZV, ZVD^n, undamped EI, several
 modes, bad input.
 
@@ -38,8 +41,8 @@ def hump_maxima(shaper, omega_n, zeta=0.0):
     for a, b in zip(zs[:-1], zs[1:]):
         res = minimize_scalar(lambda w: -residual_vibration(shaper.amplitudes, shaper.times,
                                                             w, zeta),
-                              bounds=(a, b), method="bounded",
-                              options={"xatol": 1e-12 * omega_n})
+                              bounds=(a, b), method='bounded',
+                              options={'xatol': 1e-12 * omega_n})
         out.append(-res.fun)
     return np.array(out)
 
@@ -47,9 +50,9 @@ def hump_maxima(shaper, omega_n, zeta=0.0):
 # --------------------------------------------------------------------------
 # what every design returns
 
-@pytest.mark.parametrize("name, kw", [
-    ("zv", {}), ("zvd", {"derivatives": 1}), ("zvd", {"derivatives": 3}),
-    ("ei", {"humps": 1}), ("ei", {"humps": 2, "vtol": 0.1}), ("ei", {"humps": 3, "zeta": 0.1}),
+@pytest.mark.parametrize('name, kw', [
+    ('zv', {}), ('zvd', {'derivatives': 1}), ('zvd', {'derivatives': 3}),
+    ('ei', {'humps': 1}), ('ei', {'humps': 2, 'vtol': 0.1}), ('ei', {'humps': 3, 'zeta': 0.1}),
 ])
 def test_design_returns_a_complete_shaper(name, kw):
     s = design(name, omega_n=W4, **kw)
@@ -60,24 +63,24 @@ def test_design_returns_a_complete_shaper(name, kw):
     assert s.duration == s.times[-1]
     assert s.zeros and all(isinstance(z, Zero) for z in s.zeros)
     assert s.zero_frequencies_hz == sorted(s.zero_frequencies_hz)
-    assert s.modes == (Mode(W4, kw.get("zeta", 0.0)),)
-    assert s.spec["shaper"] == name and s.spec["omega_n"] == W4
+    assert s.modes == (Mode(W4, kw.get('zeta', 0.0)),)
+    assert s.spec['shaper'] == name and s.spec['omega_n'] == W4
     for key, value in kw.items():
         assert s.spec[key] == value
-    assert s.method in ("closed form", "refined", "placement")
+    assert s.method in ('closed form', 'refined', 'placement')
 
 
 def test_identity_and_none():
-    s = design("none")
+    s = design('none')
     assert s.amplitudes.tolist() == [1.0] and s.times.tolist() == [0.0]
     assert s.duration == 0.0 and s.zeros == () and s.spec == identity().spec
-    assert set(SHAPER_NAMES) == {"none", "zv", "zvd", "ei"}
+    assert set(SHAPER_NAMES) == {'none', 'zv', 'zvd', 'ei'}
 
 
 # --------------------------------------------------------------------------
 # ZV and ZVD^n: the zero on the pole, exact for any damping
 
-@pytest.mark.parametrize("zeta", [0.0, 0.05, 0.2, 0.5, 0.9])
+@pytest.mark.parametrize('zeta', [0.0, 0.05, 0.2, 0.5, 0.9])
 def test_zv_cancels_the_mode_exactly(zeta):
     s = zv(W4, zeta)
     assert len(s) == 2
@@ -86,8 +89,8 @@ def test_zv_cancels_the_mode_exactly(zeta):
     assert s.duration == pytest.approx(math.pi / (W4 * math.sqrt(1 - zeta ** 2)), rel=1e-15)
 
 
-@pytest.mark.parametrize("n", [1, 2, 3, 5])
-@pytest.mark.parametrize("zeta", [0.0, 0.1, 0.3, 0.7])
+@pytest.mark.parametrize('n', [1, 2, 3, 5])
+@pytest.mark.parametrize('zeta', [0.0, 0.1, 0.3, 0.7])
 def test_zvd_cancels_the_mode_and_its_first_n_derivatives(n, zeta):
     s = zvd(W4, zeta, derivatives=n)
     assert len(s) == n + 2
@@ -103,8 +106,8 @@ def test_zvd_cancels_the_mode_and_its_first_n_derivatives(n, zeta):
         assert v < 10 * (abs(d) * math.pi) ** (n + 1)
 
 
-@pytest.mark.parametrize("n", [0, 1, 2, 3])
-@pytest.mark.parametrize("zeta", [0.0, 0.2])
+@pytest.mark.parametrize('n', [0, 1, 2, 3])
+@pytest.mark.parametrize('zeta', [0.0, 0.2])
 def test_zv_zvd_equal_the_time_domain_solution(n, zeta):
     """The z-domain zero of multiplicity n+1 is the same shaper as solving
     the paper's eq. (2)-(6) numerically (scipy least squares)."""
@@ -132,7 +135,7 @@ def eq15_ratio(vtol):
     return brentq(f, 1e-9, 0.999, xtol=1e-15)
 
 
-@pytest.mark.parametrize("vtol", [0.005, 0.05, 0.1, 0.3])
+@pytest.mark.parametrize('vtol', [0.005, 0.05, 0.1, 0.3])
 def test_one_hump_zeros_solve_the_papers_eq_15(vtol):
     r = ei_zero_ratios(vtol, 1)
     d = eq15_ratio(vtol)
@@ -208,8 +211,8 @@ def _undamped_train(ratios, f):
     return A / A.sum(), np.arange(len(A)) / (2 * f)
 
 
-@pytest.mark.parametrize("humps", [1, 2, 3, 4, 6])
-@pytest.mark.parametrize("vtol", [0.005, 0.05, 0.2])
+@pytest.mark.parametrize('humps', [1, 2, 3, 4, 6])
+@pytest.mark.parametrize('vtol', [0.005, 0.05, 0.2])
 def test_undamped_ei_humps_all_equal_the_tolerance(humps, vtol):
     w = 7.3
     s = ei(w, 0.0, vtol, humps)
@@ -230,8 +233,8 @@ def test_undamped_ei_humps_all_equal_the_tolerance(humps, vtol):
     assert s.duration == pytest.approx((humps + 1) * math.pi / w, rel=1e-14)
 
 
-@pytest.mark.parametrize("humps", [1, 2, 3, 4])
-@pytest.mark.parametrize("vtol", [0.01, 0.05, 0.1, 0.2])
+@pytest.mark.parametrize('humps', [1, 2, 3, 4])
+@pytest.mark.parametrize('vtol', [0.01, 0.05, 0.1, 0.2])
 def test_undamped_closed_form_equals_a_numeric_equal_ripple_solve(humps, vtol):
     """Singhose's constraints solved numerically from a crude start (no
     z-domain and no Chebyshev): the same amplitudes, times and zeros."""
@@ -247,8 +250,8 @@ def test_undamped_closed_form_equals_a_numeric_equal_ripple_solve(humps, vtol):
 # --------------------------------------------------------------------------
 # several modes
 
-@pytest.mark.parametrize("name, kw", [("zv", {}), ("zvd", {"derivatives": 2}),
-                                      ("ei", {"humps": 2, "vtol": 0.05})])
+@pytest.mark.parametrize('name, kw', [('zv', {}), ('zvd', {'derivatives': 2}),
+                                      ('ei', {'humps': 2, 'vtol': 0.05})])
 def test_several_modes_cancel_every_designed_zero(name, kw):
     omegas, zetas = [W4, 3.1 * W4, 0.45 * W4], [0.0, 0.05, 0.2]
     s = design_modes(name, omegas, zetas, **kw)
@@ -273,40 +276,40 @@ def test_convolve_merges_coincident_impulses():
     s = convolve(a, a)       # ZV * ZV = ZVD: three impulses, not four
     np.testing.assert_allclose(s.amplitudes, zvd(W4).amplitudes, atol=1e-15)
     np.testing.assert_allclose(s.times, zvd(W4).times, atol=1e-15)
-    assert s.method == "product"
+    assert s.method == 'product'
 
 
 def test_design_modes_one_mode_and_broadcast_zeta():
-    assert design_modes("zv", [W4]).spec == design("zv", W4).spec
-    s = design_modes("zv", [W4, 2 * W4], 0.1)
+    assert design_modes('zv', [W4]).spec == design('zv', W4).spec
+    s = design_modes('zv', [W4, 2 * W4], 0.1)
     assert [m.zeta for m in s.modes] == [0.1, 0.1]
 
 
 # --------------------------------------------------------------------------
 # bad input
 
-@pytest.mark.parametrize("kw, name", [
-    ({"omega_n": 0.0}, "omega_n"), ({"omega_n": -3.0}, "omega_n"),
-    ({"omega_n": math.inf}, "omega_n"), ({"omega_n": math.nan}, "omega_n"),
-    ({"omega_n": "fast"}, "omega_n"),
-    ({"zeta": -0.1}, "zeta"), ({"zeta": 1.0}, "zeta"), ({"zeta": math.nan}, "zeta"),
-    ({"vtol": 0.0}, "vtol"), ({"vtol": 1.0}, "vtol"), ({"vtol": -0.05}, "vtol"),
-    ({"vtol": math.nan}, "vtol"),
-    ({"humps": 0}, "humps"), ({"humps": 1.5}, "humps"), ({"humps": None}, "humps"),
-    ({"derivatives": 0}, "derivatives"), ({"derivatives": -2}, "derivatives"),
+@pytest.mark.parametrize('kw, name', [
+    ({'omega_n': 0.0}, 'omega_n'), ({'omega_n': -3.0}, 'omega_n'),
+    ({'omega_n': math.inf}, 'omega_n'), ({'omega_n': math.nan}, 'omega_n'),
+    ({'omega_n': 'fast'}, 'omega_n'),
+    ({'zeta': -0.1}, 'zeta'), ({'zeta': 1.0}, 'zeta'), ({'zeta': math.nan}, 'zeta'),
+    ({'vtol': 0.0}, 'vtol'), ({'vtol': 1.0}, 'vtol'), ({'vtol': -0.05}, 'vtol'),
+    ({'vtol': math.nan}, 'vtol'),
+    ({'humps': 0}, 'humps'), ({'humps': 1.5}, 'humps'), ({'humps': None}, 'humps'),
+    ({'derivatives': 0}, 'derivatives'), ({'derivatives': -2}, 'derivatives'),
 ])
-@pytest.mark.parametrize("shaper", ["zv", "zvd", "ei"])
+@pytest.mark.parametrize('shaper', ['zv', 'zvd', 'ei'])
 def test_bad_parameters_raise_naming_parameter_and_range(shaper, kw, name):
     with pytest.raises(ValueError, match=name) as info:
         design(shaper, **kw)
-    assert any(word in str(info.value) for word in ("> 0", "must be a finite number in [",
-                                                   "must be an integer in ["))
+    assert any(word in str(info.value) for word in ('> 0', 'must be a finite number in [',
+                                                   'must be an integer in ['))
 
 
-@pytest.mark.parametrize("call, name", [
-    (lambda: zv(-1.0), "omega_n"), (lambda: zvd(1.0, 0.0, 0), "derivatives"),
-    (lambda: ei(1.0, 1.5), "zeta"), (lambda: ei(1.0, 0.0, 2.0), "vtol"),
-    (lambda: ei(1.0, 0.0, 0.05, 0), "humps"),
+@pytest.mark.parametrize('call, name', [
+    (lambda: zv(-1.0), 'omega_n'), (lambda: zvd(1.0, 0.0, 0), 'derivatives'),
+    (lambda: ei(1.0, 1.5), 'zeta'), (lambda: ei(1.0, 0.0, 2.0), 'vtol'),
+    (lambda: ei(1.0, 0.0, 0.05, 0), 'humps'),
 ])
 def test_shaper_functions_validate_too(call, name):
     with pytest.raises(ValueError, match=name):
@@ -314,14 +317,14 @@ def test_shaper_functions_validate_too(call, name):
 
 
 def test_unknown_shaper_name():
-    with pytest.raises(ValueError, match="shaper must be one of none, zv, zvd, ei"):
-        design("zvdd")
+    with pytest.raises(ValueError, match='shaper must be one of none, zv, zvd, ei'):
+        design('zvdd')
 
 
 def test_mode_lists_of_unequal_length():
-    with pytest.raises(ValueError, match="zetas.*omegas"):
-        design_modes("zv", [10.0, 20.0], [0.0])
-    with pytest.raises(ValueError, match="omegas"):
-        design_modes("zv", [])
-    with pytest.raises(ValueError, match="omega_n"):
-        design_modes("zv", [10.0, -1.0])
+    with pytest.raises(ValueError, match='zetas.*omegas'):
+        design_modes('zv', [10.0, 20.0], [0.0])
+    with pytest.raises(ValueError, match='omegas'):
+        design_modes('zv', [])
+    with pytest.raises(ValueError, match='omega_n'):
+        design_modes('zv', [10.0, -1.0])

@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """The documentation tells the truth: the nodes declare exactly the
 parameters of their tables (:mod:`zshaper_ros.core.params`), with the tables'
 defaults, types, ranges and read-only flags; the README's tables and the
@@ -15,33 +18,33 @@ from zshaper_ros.ros.plant_node import PlantNode
 from zshaper_ros.ros.shaper_node import ShaperNode
 
 ROOT = Path(__file__).resolve().parents[1]
-README = (ROOT / "README.md").read_text()
+README = (ROOT / 'README.md').read_text()
 #: declared by every rclpy node, not ours to document
-ROS_OWN = {"use_sim_time", "start_type_description_service"}
-ROS_TYPE = {"string": ParameterType.PARAMETER_STRING, "double": ParameterType.PARAMETER_DOUBLE,
-            "integer": ParameterType.PARAMETER_INTEGER, "bool": ParameterType.PARAMETER_BOOL,
-            "double_array": ParameterType.PARAMETER_DOUBLE_ARRAY,
-            "string_array": ParameterType.PARAMETER_STRING_ARRAY}
+ROS_OWN = {'use_sim_time', 'start_type_description_service'}
+ROS_TYPE = {'string': ParameterType.PARAMETER_STRING, 'double': ParameterType.PARAMETER_DOUBLE,
+            'integer': ParameterType.PARAMETER_INTEGER, 'bool': ParameterType.PARAMETER_BOOL,
+            'double_array': ParameterType.PARAMETER_DOUBLE_ARRAY,
+            'string_array': ParameterType.PARAMETER_STRING_ARRAY}
 
 
 def readme_table(heading: str) -> dict:
     """name -> [unit, range, default, meaning] of the ``| `name` | ... |``
     rows under a heading."""
-    section = README.split(heading, 1)[1].split("\n## ", 1)[0]
-    rows = re.findall(r"^\| `([a-z_.]+)` \|([^\n]*)$", section, flags=re.M)
-    return {name: [c.strip() for c in rest.split("|")][:4] for name, rest in rows}
+    section = README.split(heading, 1)[1].split('\n## ', 1)[0]
+    rows = re.findall(r'^\| `([a-z_.]+)` \|([^\n]*)$', section, flags=re.M)
+    return {name: [c.strip() for c in rest.split('|')][:4] for name, rest in rows}
 
 
 def numbers(text: str) -> list[float]:
     """The two bounds of the first ``[lo, hi]`` in ``text``."""
-    m = re.search(r"\[([^,\]]+), ([^\]]+)\]", text)
+    m = re.search(r'\[([^,\]]+), ([^\]]+)\]', text)
     return [float(m.group(1)), float(m.group(2))] if m else []
 
 
-@pytest.mark.parametrize("make, table", [(ShaperNode, SHAPER), (PlantNode, PLANT)],
-                         ids=["shaper", "plant"])
+@pytest.mark.parametrize('make, table', [(ShaperNode, SHAPER), (PlantNode, PLANT)],
+                         ids=['shaper', 'plant'])
 def test_nodes_declare_their_table(ros, make, table):
-    node = ros.add(make(namespace=f"/t_docs_{make.__name__}", context=ros.context))
+    node = ros.add(make(namespace=f'/t_docs_{make.__name__}', context=ros.context))
     names = set(node.list_parameters([], 0).names) - ROS_OWN
     assert names == {p.name for p in table}
     for p in table:
@@ -53,46 +56,46 @@ def test_nodes_declare_their_table(ros, make, table):
         else:
             assert value == p.default and type(value) is type(p.default), p.name
         assert p.description in d.description and p.unit in d.description, p.name
-        if p.range is not None and p.type == "double":
+        if p.range is not None and p.type == 'double':
             r = d.floating_point_range[0]
             assert (r.from_value, r.to_value) == tuple(map(float, p.range)), p.name
-        elif p.range is not None and p.type == "integer":
+        elif p.range is not None and p.type == 'integer':
             r = d.integer_range[0]
             assert (r.from_value, r.to_value) == tuple(p.range), p.name
         for choice in p.allowed or ():
             assert choice in d.additional_constraints, p.name
 
 
-@pytest.mark.parametrize("heading, table", [("## The shaper node", SHAPER),
-                                            ("## The plant node", PLANT)],
-                         ids=["shaper", "plant"])
+@pytest.mark.parametrize('heading, table', [('## The shaper node', SHAPER),
+                                            ('## The plant node', PLANT)],
+                         ids=['shaper', 'plant'])
 def test_readme_tables_are_the_parameter_tables(heading, table):
     rows = readme_table(heading)
     assert set(rows) == {p.name for p in table}
     for p in table:
         unit, limits, default, meaning = rows[p.name]
-        assert unit.replace("·", " ") == p.unit, p.name
-        assert ("read-only" in limits) == p.read_only, p.name
+        assert unit.replace('·', ' ') == p.unit, p.name
+        assert ('read-only' in limits) == p.read_only, p.name
         if p.range is not None:
             assert numbers(limits) == pytest.approx(list(p.range), rel=1e-12), (p.name, limits)
-        if p.name == "shaper":
-            assert all(f"`{c}`" in limits for c in p.allowed)
-        if p.type == "bool":
+        if p.name == 'shaper':
+            assert all(f'`{c}`' in limits for c in p.allowed)
+        if p.type == 'bool':
             assert default == str(p.default).lower(), p.name
-        elif p.type in ("double", "integer"):
+        elif p.type in ('double', 'integer'):
             assert math.isclose(float(default.split()[0]), p.default, rel_tol=1e-3), p.name
-        elif p.type == "string":
-            assert default.strip("`") == p.default, p.name
+        elif p.type == 'string':
+            assert default.strip('`') == p.default, p.name
         else:  # arrays: empty by default
-            assert default == "`[]`" and not p.default, p.name
+            assert default == '`[]`' and not p.default, p.name
         assert meaning, p.name
 
 
-@pytest.mark.parametrize("path, key, table", [("shaper.yaml", "zshaper", SHAPER),
-                                              ("plant.yaml", "/**", PLANT)],
-                         ids=["shaper", "plant"])
+@pytest.mark.parametrize('path, key, table', [('shaper.yaml', 'zshaper', SHAPER),
+                                              ('plant.yaml', '/**', PLANT)],
+                         ids=['shaper', 'plant'])
 def test_shipped_parameters_files_set_table_parameters_to_their_defaults(path, key, table):
-    values = yaml.safe_load((ROOT / "config" / path).read_text())[key]["ros__parameters"]
+    values = yaml.safe_load((ROOT / 'config' / path).read_text())[key]['ros__parameters']
     defaults = {p.name: p.default for p in table}
     assert set(values) <= set(defaults)
     for name, value in values.items():

@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """Identification core and the plant's extra modes, on simulated data.
 
 The data come from the plant model (exact discretization) driven by the
@@ -84,16 +87,16 @@ def test_no_extra_modes_is_the_plant_as_before_bit_for_bit():
     assert np.array_equal(pa, pb)
 
 
-@pytest.mark.parametrize("bad", [dict(frequency_hz=0.0), dict(frequency_hz=math.nan),
+@pytest.mark.parametrize('bad', [dict(frequency_hz=0.0), dict(frequency_hz=math.nan),
                                  dict(frequency_hz=5.0, zeta=1.5),
                                  dict(frequency_hz=5.0, gain=math.inf)])
 def test_extra_mode_rejects_bad_values(bad):
-    with pytest.raises(ValueError, match="extra_"):
+    with pytest.raises(ValueError, match='extra_'):
         ExtraMode(**bad)
 
 
 def test_extra_mode_arrays_must_be_parallel():
-    with pytest.raises(ValueError, match="extra_zeta"):
+    with pytest.raises(ValueError, match='extra_zeta'):
         extra_modes([5.0, 6.0], [0.1])
     assert extra_modes([5.0], [], []) == (ExtraMode(5.0, 0.0, 1.0),)
 
@@ -104,14 +107,14 @@ def test_noise_is_reproducible_from_its_seed():
     assert np.array_equal(a, b) and not np.array_equal(a, c)
     assert 0.008 < np.std(a) < 0.012
     assert np.array_equal(MeasurementNoise(0.0, 1)(x + 1), x + 1)
-    with pytest.raises(ValueError, match="noise_std"):
+    with pytest.raises(ValueError, match='noise_std'):
         MeasurementNoise(-1.0)
 
 
 # --------------------------------------------------------------------------
 # excitation and resampling
 
-@pytest.mark.parametrize("method", ["linear", "logarithmic"])
+@pytest.mark.parametrize('method', ['linear', 'logarithmic'])
 def test_chirp_is_bounded_starts_and_ends_at_rest_and_sweeps_the_band(method):
     u = ident.chirp(10.0, RATE, 2.0, 20.0, 0.05, method)
     assert u[0] == 0 and u[-1] == 0 and np.max(np.abs(u)) <= 0.05
@@ -168,7 +171,7 @@ def random_modes(rng, count):
     return modes
 
 
-@pytest.mark.parametrize("seed,count", [(11, 1), (12, 1), (13, 1), (21, 2), (22, 2), (23, 2)])
+@pytest.mark.parametrize('seed,count', [(11, 1), (12, 1), (13, 1), (21, 2), (22, 2), (23, 2)])
 def test_chirp_identifies_random_modes(seed, count):
     rng = np.random.default_rng(seed)
     modes = random_modes(rng, count)
@@ -190,7 +193,7 @@ def test_step_free_decay_identifies_a_mode():
     modes = [(5.5, 0.05)]
     t, u, tr, y = record(modes, ident.step(8.0, RATE, 0.05, rise_s=1 / 60), noise=1e-3,
                          tail_s=0.0)
-    found = ident.identify(t, u, tr, y, rate_hz=RATE, method="step")
+    found = ident.identify(t, u, tr, y, rate_hz=RATE, method='step')
     assert_modes_match(found.modes, modes)
 
 
@@ -199,11 +202,11 @@ def test_uncorrelated_response_identifies_nothing_and_recommends_nothing():
     rng = np.random.default_rng(5)
     y = 0.01 * rng.standard_normal(len(tr)) + 0.003 * np.sin(2 * np.pi * 8.0 * tr)
     found = ident.identify(t, u, tr, y, rate_hz=RATE)
-    assert not found.identified and "coherence" in found.reason
+    assert not found.identified and 'coherence' in found.reason
     rec = ident.recommend(found.modes)
     assert rec.recommended is None and rec.alternatives == []
     out = ident.report(found, rec)
-    assert out["modes"] == [] and out["recommended"] is None
+    assert out['modes'] == [] and out['recommended'] is None
 
 
 def test_nan_samples_are_dropped_and_counted():
@@ -211,7 +214,7 @@ def test_nan_samples_are_dropped_and_counted():
     t, u, tr, y = record(modes, ident.chirp(15.0, RATE, 1.0, 30.0, 0.01))
     y[::37] = np.nan
     found = ident.identify(t, u, tr, y, rate_hz=RATE)
-    assert found.dropped == {"command": 0, "response": len(y[::37])}
+    assert found.dropped == {'command': 0, 'response': len(y[::37])}
     assert_modes_match(found.modes, modes)
 
 
@@ -223,16 +226,16 @@ def test_recommendation_is_the_shortest_candidate_within_the_target():
          ident.ModeEstimate(2 * math.pi * 12.0, 0.1, 2 * math.pi * 0.05, 0.004)]
     rec = ident.recommend(m, vtol=0.05, band=0.1)
     p = rec.recommended
-    assert set(p) == {"shaper", "omega_n", "zeta", "vtol", "humps", "derivatives",
-                      "extra_omega_n", "extra_zeta"}
-    assert isinstance(p["humps"], int) and isinstance(p["derivatives"], int)
-    assert p["omega_n"] == pytest.approx(2 * math.pi * 5.0)
-    assert p["extra_omega_n"] == [pytest.approx(2 * math.pi * 12.0)]
+    assert set(p) == {'shaper', 'omega_n', 'zeta', 'vtol', 'humps', 'derivatives',
+                      'extra_omega_n', 'extra_zeta'}
+    assert isinstance(p['humps'], int) and isinstance(p['derivatives'], int)
+    assert p['omega_n'] == pytest.approx(2 * math.pi * 5.0)
+    assert p['extra_omega_n'] == [pytest.approx(2 * math.pi * 12.0)]
     # evaluated independently: the recommended design, worst over +-10 % and
     # zeta +- 3 sigma at both modes, within 5 %
-    s = design_modes(p["shaper"], [p["omega_n"]] + p["extra_omega_n"],
-                     [p["zeta"]] + p["extra_zeta"], vtol=p["vtol"], humps=p["humps"],
-                     derivatives=p["derivatives"])
+    s = design_modes(p['shaper'], [p['omega_n']] + p['extra_omega_n'],
+                     [p['zeta']] + p['extra_zeta'], vtol=p['vtol'], humps=p['humps'],
+                     derivatives=p['derivatives'])
     for mode in m:
         w = np.linspace(0.9, 1.1, 401) * mode.omega_n
         for z in (mode.zeta - 3 * mode.zeta_std, mode.zeta, mode.zeta + 3 * mode.zeta_std):
@@ -245,7 +248,7 @@ def test_recommendation_is_the_shortest_candidate_within_the_target():
 def test_band_widens_to_three_sigma():
     m = [ident.ModeEstimate(2 * math.pi * 5.0, 0.05, 2 * math.pi * 0.5, 0.0)]  # 10 % sigma
     rec = ident.recommend(m, band=0.1)
-    assert rec.bands[0]["relative"] == pytest.approx(0.3)
+    assert rec.bands[0]['relative'] == pytest.approx(0.3)
 
 
 def test_recommended_shaper_leaves_at_most_the_target_on_the_true_plant():
@@ -256,9 +259,9 @@ def test_recommended_shaper_leaves_at_most_the_target_on_the_true_plant():
     t, u, tr, y = record(modes, ident.chirp(20.0, RATE, 1.0, 30.0, 0.01), noise=1e-3, seed=3)
     found = ident.identify(t, u, tr, y, rate_hz=RATE)
     p = ident.recommend(found.modes, vtol=0.05).recommended
-    s = design_modes(p["shaper"], [p["omega_n"]] + p["extra_omega_n"],
-                     [p["zeta"]] + p["extra_zeta"], vtol=p["vtol"], humps=p["humps"],
-                     derivatives=p["derivatives"])
+    s = design_modes(p['shaper'], [p['omega_n']] + p['extra_omega_n'],
+                     [p['zeta']] + p['extra_zeta'], vtol=p['vtol'], humps=p['humps'],
+                     derivatives=p['derivatives'])
     for f, z, *_ in modes:
         # residual vibration formula at the true mode
         assert residual_vibration(s.amplitudes, s.times, 2 * math.pi * f, z) <= 0.05
@@ -269,24 +272,24 @@ def test_samples_file_round_trip_and_response_readers(tmp_path):
     from zshaper_ros.cli.identify import make_reader, read_samples, write_samples
     t = np.arange(5) / RATE
     x = np.array([0.0, 1.5, np.nan, -2.0, 1e-300])
-    path = tmp_path / "s.csv"
-    write_samples(str(path), {"command": (t, x), "response": (t + 0.002, -x)},
-                  {"method": "step", "f_min": 2.0})
+    path = tmp_path / 's.csv'
+    write_samples(str(path), {'command': (t, x), 'response': (t + 0.002, -x)},
+                  {'method': 'step', 'f_min': 2.0})
     samples, meta = read_samples(str(path))
-    assert meta == {"method": "step", "f_min": "2.0"}
-    np.testing.assert_array_equal(samples["command"][1], x)
-    np.testing.assert_array_equal(samples["response"][0], t + 0.002)
-    with pytest.raises(ValueError, match="not a samples file"):
-        (tmp_path / "bad.csv").write_text("a,b\n1,2\n")
-        read_samples(str(tmp_path / "bad.csv"))
-    _, read, _ = make_reader("sensor_msgs/msg/JointState", joint="b", field="velocity")
-    msg = JointState(name=["a", "b"], position=[1.0, 2.0], velocity=[3.0, 4.0])
+    assert meta == {'method': 'step', 'f_min': '2.0'}
+    np.testing.assert_array_equal(samples['command'][1], x)
+    np.testing.assert_array_equal(samples['response'][0], t + 0.002)
+    with pytest.raises(ValueError, match='not a samples file'):
+        (tmp_path / 'bad.csv').write_text('a,b\n1,2\n')
+        read_samples(str(tmp_path / 'bad.csv'))
+    _, read, _ = make_reader('sensor_msgs/msg/JointState', joint='b', field='velocity')
+    msg = JointState(name=['a', 'b'], position=[1.0, 2.0], velocity=[3.0, 4.0])
     msg.header.stamp.sec = 2
     assert read(msg) == (2_000_000_000, 4.0)
-    assert math.isnan(read(JointState(name=["a"], velocity=[1.0]))[1])   # joint missing
-    _, read, _ = make_reader("sensor_msgs/msg/Imu", axis="z")
+    assert math.isnan(read(JointState(name=['a'], velocity=[1.0]))[1])   # joint missing
+    _, read, _ = make_reader('sensor_msgs/msg/Imu', axis='z')
     imu = Imu()
     imu.linear_acceleration.z = 9.81
     assert read(imu) == (None, 9.81)                                      # no stamp
-    with pytest.raises(ValueError, match="--response-type"):
-        make_reader("geometry_msgs/msg/Twist")
+    with pytest.raises(ValueError, match='--response-type'):
+        make_reader('geometry_msgs/msg/Twist')

@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """``zshaper identify`` through the real nodes.
 
 A plant node (simulation mode, two modes at seeded random frequencies and
@@ -28,19 +31,19 @@ from zshaper_ros.ros.plant_node import PlantNode
 from zshaper_ros.ros.shaper_node import ShaperNode
 
 RATE = 500.0
-JS = "sensor_msgs/msg/JointState"
+JS = 'sensor_msgs/msg/JointState'
 
 
 def zshaper(*args) -> subprocess.Popen:
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    return subprocess.Popen([executable_path("zshaper"), "identify", *args], env=env,
+    env = dict(os.environ, PYTHONUNBUFFERED='1')
+    return subprocess.Popen([executable_path('zshaper'), 'identify', *args], env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
 def finish(ros, proc, timeout=120.0):
     """Spin the in-process nodes until the command line exits; its
     (returncode, stdout, stderr)."""
-    ros.spin_until(lambda: proc.poll() is not None, timeout, "zshaper identify to finish")
+    ros.spin_until(lambda: proc.poll() is not None, timeout, 'zshaper identify to finish')
     out, err = proc.communicate()
     return proc.returncode, out, err
 
@@ -65,52 +68,52 @@ def test_identify_apply_then_a_step_leaves_at_most_the_target(ros, tmp_path):
     z = rng.uniform(0.0, 0.2, 2)
     gain = 0.4
     w0 = 2 * math.pi * f[0]
-    spring = {"mass": 1.0, "stiffness": w0 * w0, "damping": 2 * z[0] * w0}
-    ns = "/idt"
+    spring = {'mass': 1.0, 'stiffness': w0 * w0, 'damping': 2 * z[0] * w0}
+    ns = '/idt'
     plant = ros.add(PlantNode(namespace=ns, context=ros.context, parameter_overrides=[
-        Parameter("simulate_clock", value=True), Parameter("rate_hz", value=RATE),
-        Parameter("message_type", value=JS),
+        Parameter('simulate_clock', value=True), Parameter('rate_hz', value=RATE),
+        Parameter('message_type', value=JS),
         *(Parameter(k, value=v) for k, v in spring.items()),
-        Parameter("extra_frequency_hz", value=[float(f[1])]),
-        Parameter("extra_zeta", value=[float(z[1])]), Parameter("extra_gain", value=[gain]),
-        Parameter("noise_std", value=1e-3), Parameter("noise_seed", value=5)]))
+        Parameter('extra_frequency_hz', value=[float(f[1])]),
+        Parameter('extra_zeta', value=[float(z[1])]), Parameter('extra_gain', value=[gain]),
+        Parameter('noise_std', value=1e-3), Parameter('noise_seed', value=5)]))
     shaper = ros.add(ShaperNode(namespace=ns, context=ros.context,
-                                cli_args=["--ros-args", "-r", "output:=command"],
-                                parameter_overrides=[Parameter("use_sim_time", value=True),
-                                                     Parameter("message_type", value=JS),
-                                                     Parameter("shaper", value="none")]))
-    samples = tmp_path / "samples.csv"
+                                cli_args=['--ros-args', '-r', 'output:=command'],
+                                parameter_overrides=[Parameter('use_sim_time', value=True),
+                                                     Parameter('message_type', value=JS),
+                                                     Parameter('shaper', value='none')]))
+    samples = tmp_path / 'samples.csv'
     try:
-        proc = zshaper("--command-topic", f"{ns}/command", "--response-topic", f"{ns}/payload",
-                       "--command-type", JS, "--joint", "j", "--hold", "0",
-                       "--use-sim-time", "--duration", "8", "--json",
-                       "--quiet", "--save", str(samples), "--apply", f"{ns}/zshaper")
+        proc = zshaper('--command-topic', f'{ns}/command', '--response-topic', f'{ns}/payload',
+                       '--command-type', JS, '--joint', 'j', '--hold', '0',
+                       '--use-sim-time', '--duration', '8', '--json',
+                       '--quiet', '--save', str(samples), '--apply', f'{ns}/zshaper')
         code, out, err = finish(ros, proc)
         assert code == 0, err
         result = json.loads(out)
-        found = result["modes"]
+        found = result['modes']
         assert len(found) == 2, result
         for m, fi, zi in zip(found, f, z):
-            assert abs(m["frequency_hz"] / fi - 1) <= 0.005, (m, fi)
-            assert abs(m["zeta"] - zi) <= 0.005 + 0.1 * zi, (m, zi)
-            assert m["frequency_std_hz"] > 0
-        rec = result["recommended"]
-        assert result["applied"] == {"node": f"{ns}/zshaper", "successful": True, "reason": ""}
-        params = ParamClient(ros, f"{ns}/zshaper").get(list(rec))
+            assert abs(m['frequency_hz'] / fi - 1) <= 0.005, (m, fi)
+            assert abs(m['zeta'] - zi) <= 0.005 + 0.1 * zi, (m, zi)
+            assert m['frequency_std_hz'] > 0
+        rec = result['recommended']
+        assert result['applied'] == {'node': f'{ns}/zshaper', 'successful': True, 'reason': ''}
+        params = ParamClient(ros, f'{ns}/zshaper').get(list(rec))
         assert params == rec
 
         # a step through the shaper, from rest, measured without the noise
-        assert ParamClient(ros, f"{ns}/plant").set({"noise_std": 0.0})[0].successful
-        ros.call(ros.node.create_client(Trigger, f"{ns}/plant/reset"), Trigger.Request())
-        cmd = Collector(ros, JointState, f"{ns}/command", depth=10000)
-        pay = Collector(ros, JointState, f"{ns}/payload", depth=10000)
-        pub = ros.node.create_publisher(JointState, f"{ns}/input", reliable_qos())
+        assert ParamClient(ros, f'{ns}/plant').set({'noise_std': 0.0})[0].successful
+        ros.call(ros.node.create_client(Trigger, f'{ns}/plant/reset'), Trigger.Request())
+        cmd = Collector(ros, JointState, f'{ns}/command', depth=10000)
+        pay = Collector(ros, JointState, f'{ns}/payload', depth=10000)
+        pub = ros.node.create_publisher(JointState, f'{ns}/input', reliable_qos())
         ros.wait_for_subscribers(pub)
-        pub.publish(JointState(name=["j"], position=[0.0]))
-        ros.spin_until(lambda: len(pay) >= 50, 30, "the plant at rest under the shaper")
+        pub.publish(JointState(name=['j'], position=[0.0]))
+        ros.spin_until(lambda: len(pay) >= 50, 30, 'the plant at rest under the shaper')
         start = len(pay)
-        pub.publish(JointState(name=["j"], position=[0.05]))
-        ros.spin_until(lambda: len(pay) >= start + 3 * RATE, 60, "3 s of the shaped step")
+        pub.publish(JointState(name=['j'], position=[0.05]))
+        ros.spin_until(lambda: len(pay) >= start + 3 * RATE, 60, '3 s of the shaped step')
     finally:
         ros.remove(shaper)
         ros.remove(plant)
@@ -130,60 +133,60 @@ def test_identify_apply_then_a_step_leaves_at_most_the_target(ros, tmp_path):
     raw, _ = model.simulate(np.full(window, 0.05), 1 / RATE)
     unshaped = mode_amplitudes(raw - 0.05, 1 / RATE, true_modes)
     for i in range(2):
-        assert shaped[i] <= rec["vtol"] * unshaped[i], (i, shaped, unshaped)
+        assert shaped[i] <= rec['vtol'] * unshaped[i], (i, shaped, unshaped)
 
     # offline, from the saved samples: the same modes
-    proc = zshaper("--from", str(samples), "--json")
+    proc = zshaper('--from', str(samples), '--json')
     code, out, err = finish(ros, proc)
     assert code == 0, err
-    again = json.loads(out)["modes"]
+    again = json.loads(out)['modes']
     for a, b in zip(again, found):
-        assert a["frequency_hz"] == pytest.approx(b["frequency_hz"], rel=1e-9)
+        assert a['frequency_hz'] == pytest.approx(b['frequency_hz'], rel=1e-9)
 
 
 def test_response_that_never_comes_is_one_line_and_the_command_returns(ros):
-    cmd = Collector(ros, Float64MultiArray, "/silent/command")
-    proc = zshaper("--command-topic", "/silent/command", "--response-topic", "/silent/none",
-                   "--hold", "0.3", "--timeout", "3", "--quiet")   # discovery has time
+    cmd = Collector(ros, Float64MultiArray, '/silent/command')
+    proc = zshaper('--command-topic', '/silent/command', '--response-topic', '/silent/none',
+                   '--hold', '0.3', '--timeout', '3', '--quiet')   # discovery has time
     code, out, err = finish(ros, proc, 60)
     ros.spin_for(0.2)
     ros.node.destroy_subscription(cmd.sub)
     assert code == 1
     lines = err.strip().splitlines()
-    assert len(lines) == 1 and "no message on /silent/none" in lines[0], err
-    assert "Traceback" not in err
+    assert len(lines) == 1 and 'no message on /silent/none' in lines[0], err
+    assert 'Traceback' not in err
     assert cmd.messages and cmd.messages[-1].data[0] == 0.3
     assert max(abs(m.data[0] - 0.3) for m in cmd.messages) > 0   # it did excite
 
 
 def test_no_hold_and_no_response_fails_before_commanding(ros):
-    cmd = Collector(ros, Float64MultiArray, "/silent2/command")
-    proc = zshaper("--command-topic", "/silent2/command", "--response-topic", "/silent2/none",
-                   "--timeout", "1")
+    cmd = Collector(ros, Float64MultiArray, '/silent2/command')
+    proc = zshaper('--command-topic', '/silent2/command', '--response-topic', '/silent2/none',
+                   '--timeout', '1')
     code, _, err = finish(ros, proc, 60)
     ros.node.destroy_subscription(cmd.sub)
     assert code == 1 and len(err.strip().splitlines()) == 1, err
-    assert "no message on /silent2/none within 1 s" in err
+    assert 'no message on /silent2/none within 1 s' in err
     assert cmd.messages == []
 
 
 def test_uncorrelated_response_recommends_nothing(ros):
     rng = np.random.default_rng(9)
-    pub = ros.node.create_publisher(Float64MultiArray, "/unc/payload", reliable_qos())
+    pub = ros.node.create_publisher(Float64MultiArray, '/unc/payload', reliable_qos())
     timer = ros.node.create_timer(1 / 200.0, lambda: pub.publish(
         Float64MultiArray(data=[float(0.01 * rng.standard_normal())])))
     try:
-        proc = zshaper("--command-topic", "/unc/command", "--response-topic", "/unc/payload",
-                       "--hold", "0", "--rate-hz", "200", "--duration", "4", "--f-min", "2",
-                       "--f-max", "20", "--tail", "0.5", "--json", "--quiet")
+        proc = zshaper('--command-topic', '/unc/command', '--response-topic', '/unc/payload',
+                       '--hold', '0', '--rate-hz', '200', '--duration', '4', '--f-min', '2',
+                       '--f-max', '20', '--tail', '0.5', '--json', '--quiet')
         code, out, err = finish(ros, proc, 90)
     finally:
         ros.node.destroy_timer(timer)
         ros.node.destroy_publisher(pub)
-    assert code == 1 and "no mode identified" in err, err
+    assert code == 1 and 'no mode identified' in err, err
     assert len(err.strip().splitlines()) == 1
     result = json.loads(out)
-    assert result["modes"] == [] and result["recommended"] is None
+    assert result['modes'] == [] and result['recommended'] is None
 
 
 def test_nan_samples_are_dropped_and_counted_offline(tmp_path):
@@ -196,37 +199,37 @@ def test_nan_samples_are_dropped_and_counted_offline(tmp_path):
     y = y + 1e-3 * np.random.default_rng(1).standard_normal(len(y))
     y[::50] = np.nan
     t = np.arange(len(u)) / RATE
-    path = tmp_path / "nan.csv"
-    write_samples(str(path), {"command": (t, u), "response": (t + 1 / RATE, y)},
-                  {"method": "chirp", "f_min": 1.0, "f_max": 30.0, "rate_hz": RATE})
-    out = subprocess.run([executable_path("zshaper"), "identify", "--from", str(path),
-                          "--json"], capture_output=True, text=True, timeout=120)
+    path = tmp_path / 'nan.csv'
+    write_samples(str(path), {'command': (t, u), 'response': (t + 1 / RATE, y)},
+                  {'method': 'chirp', 'f_min': 1.0, 'f_max': 30.0, 'rate_hz': RATE})
+    out = subprocess.run([executable_path('zshaper'), 'identify', '--from', str(path),
+                          '--json'], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     result = json.loads(out.stdout)
-    assert result["dropped"] == {"command": 0, "response": len(y[::50])}
-    assert result["modes"][0]["frequency_hz"] == pytest.approx(7.0, rel=0.005)
-    assert "nan" in path.read_text()
+    assert result['dropped'] == {'command': 0, 'response': len(y[::50])}
+    assert result['modes'][0]['frequency_hz'] == pytest.approx(7.0, rel=0.005)
+    assert 'nan' in path.read_text()
 
 
 def test_bad_options_are_one_line(capsys):
     from zshaper_ros.cli.main import main
-    for args, text in ((["--from", "/nonexistent.csv"], "cannot read"),
-                       (["--command-topic", "/a"], "--response-topic"),
-                       (["--from", "x.csv", "--vtol", "2"], "--vtol")):
-        assert main(["identify", *args]) == 2
+    for args, text in ((['--from', '/nonexistent.csv'], 'cannot read'),
+                       (['--command-topic', '/a'], '--response-topic'),
+                       (['--from', 'x.csv', '--vtol', '2'], '--vtol')):
+        assert main(['identify', *args]) == 2
         err = capsys.readouterr().err
         assert len(err.strip().splitlines()) == 1 and text in err, err
 
 
 def test_ctrl_c_returns_the_command_to_its_start(ros):
-    cmd = Collector(ros, Float64MultiArray, "/intr/command")
+    cmd = Collector(ros, Float64MultiArray, '/intr/command')
     # a response that keeps coming (so no timeout), unrelated to the command
-    pub = ros.node.create_publisher(Float64MultiArray, "/intr/payload", reliable_qos())
+    pub = ros.node.create_publisher(Float64MultiArray, '/intr/payload', reliable_qos())
     timer = ros.node.create_timer(0.01, lambda: pub.publish(Float64MultiArray(data=[0.0])))
     try:
-        proc = zshaper("--command-topic", "/intr/command", "--response-topic", "/intr/payload",
-                       "--hold", "-0.2", "--duration", "30", "--amplitude", "0.05", "--quiet")
-        ros.spin_until(lambda: len(cmd) > 300, 60, "the excitation under way")
+        proc = zshaper('--command-topic', '/intr/command', '--response-topic', '/intr/payload',
+                       '--hold', '-0.2', '--duration', '30', '--amplitude', '0.05', '--quiet')
+        ros.spin_until(lambda: len(cmd) > 300, 60, 'the excitation under way')
         proc.send_signal(signal.SIGINT)
         code, _, err = finish(ros, proc, 30)
         ros.spin_for(0.3)
@@ -234,7 +237,7 @@ def test_ctrl_c_returns_the_command_to_its_start(ros):
         ros.node.destroy_timer(timer)
         ros.node.destroy_publisher(pub)
         ros.node.destroy_subscription(cmd.sub)
-    assert code == 130 and "returned to its start" in err and "Traceback" not in err, err
+    assert code == 130 and 'returned to its start' in err and 'Traceback' not in err, err
     values = np.array([m.data[0] for m in cmd.messages])
     assert values[-1] == -0.2
     assert np.max(np.abs(np.diff(values))) < 0.05 * 2 * math.pi * 30 / RATE * 1.5  # no jump

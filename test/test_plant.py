@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """The pure plant model against the analytic two-mass spring solution.
 
 With the base held at b, the payload's deviation e = x2 - b obeys
@@ -42,7 +45,7 @@ PARAMS = [SpringParams(1.0, 632.0, 0.0), SpringParams(1.0, 1068.0, 0.0),
           SpringParams(2.5, 632.0, 3.0), SpringParams(1.0, 632.0, 10.0)]
 
 
-@pytest.mark.parametrize("p", PARAMS, ids=lambda p: f"m{p.mass}-k{p.stiffness}-c{p.damping}")
+@pytest.mark.parametrize('p', PARAMS, ids=lambda p: f'm{p.mass}-k{p.stiffness}-c{p.damping}')
 def test_free_response_from_initial_conditions(p):
     dt, n = 1 / 500, 1500
     plant = TwoMassPlant(p)
@@ -59,7 +62,7 @@ def test_free_response_from_initial_conditions(p):
     np.testing.assert_allclose(vel[:, 1], v1, rtol=0, atol=1e-10)
 
 
-@pytest.mark.parametrize("p", PARAMS, ids=lambda p: f"m{p.mass}-k{p.stiffness}-c{p.damping}")
+@pytest.mark.parametrize('p', PARAMS, ids=lambda p: f'm{p.mass}-k{p.stiffness}-c{p.damping}')
 def test_base_ramp_is_exact_under_first_order_hold(p):
     """A ramp command sampled at the ticks is a continuous ramp of the base."""
     dt, n, r = 1 / 200, 400, 0.7
@@ -72,7 +75,7 @@ def test_base_ramp_is_exact_under_first_order_hold(p):
     np.testing.assert_allclose(vel, r + v, rtol=0, atol=1e-10)
 
 
-@pytest.mark.parametrize("p", PARAMS, ids=lambda p: f"m{p.mass}-k{p.stiffness}-c{p.damping}")
+@pytest.mark.parametrize('p', PARAMS, ids=lambda p: f'm{p.mass}-k{p.stiffness}-c{p.damping}')
 def test_step_of_the_base(p):
     """Base step of D: a ramp over one tick, then free motion around D."""
     dt, n, D = 1 / 500, 1000, 0.1
@@ -154,16 +157,16 @@ def test_parameter_change_keeps_the_state():
 
 
 def test_parameter_and_input_validation():
-    for name in ("mass", "stiffness", "damping"):
-        for bad in (math.nan, math.inf, -1.0, "x", PARAMETER_RANGES[name][1] * 10):
+    for name in ('mass', 'stiffness', 'damping'):
+        for bad in (math.nan, math.inf, -1.0, 'x', PARAMETER_RANGES[name][1] * 10):
             with pytest.raises(ValueError, match=name):
                 SpringParams(**{name: bad})
     assert SpringParams(damping=0.0).zeta == 0.0
-    with pytest.raises(ValueError, match="command"):
+    with pytest.raises(ValueError, match='command'):
         TwoMassPlant().step([1.0, math.nan], 0.01)
-    with pytest.raises(ValueError, match="dt"):
+    with pytest.raises(ValueError, match='dt'):
         discretize(SpringParams(), 0.0)
-    with pytest.raises(ValueError, match="rate_hz"):
+    with pytest.raises(ValueError, match='rate_hz'):
         SimClock(0.0)
 
 
@@ -198,7 +201,7 @@ def test_rest_is_exact():
     assert np.all(pos == [0.1, -3.3, 1e6]) and np.all(vel == 0.0)
 
 
-@pytest.mark.parametrize("zeta", [0.0, 0.05, 0.3])
+@pytest.mark.parametrize('zeta', [0.0, 0.05, 0.3])
 def test_mode_amplitude_of_a_free_response(zeta):
     w, dt = 2 * math.pi * 4.6, 1 / 500
     t = dt * np.arange(200)

@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """plant_node's extra modes and measurement noise, through real topics and
 the parameter services: the node publishes what the pure model
 (zshaper_ros.core.plant, itself checked against an independent simulation)
@@ -9,11 +12,11 @@ from test_plant_node import Encoder, make_plant, move, run_lockstep, values_of
 from zshaper_ros.core.plant import MeasurementNoise, SpringParams, TwoMassPlant, extra_modes
 
 RATE = 500.0
-F64 = "std_msgs/msg/Float64MultiArray"
+F64 = 'std_msgs/msg/Float64MultiArray'
 
 
 def test_extra_modes_and_noise_are_the_model(ros):
-    ns = "/modes"
+    ns = '/modes'
     plant = make_plant(ros, ns, simulate_clock=True, rate_hz=RATE,
                        extra_frequency_hz=[9.0, 13.0], extra_zeta=[0.02, 0.0],
                        extra_gain=[0.3, -0.2], noise_std=1e-3, noise_seed=7)
@@ -30,18 +33,18 @@ def test_extra_modes_and_noise_are_the_model(ros):
 
 
 def test_extra_mode_parameters_are_validated_and_change_live(ros):
-    ns = "/modes_params"
+    ns = '/modes_params'
     plant = make_plant(ros, ns, simulate_clock=True, rate_hz=RATE)
-    params = ParamClient(ros, f"{ns}/plant")
+    params = ParamClient(ros, f'{ns}/plant')
     try:
-        assert params.get(["extra_frequency_hz", "extra_gain", "noise_std", "noise_seed"]) == {
-            "extra_frequency_hz": [], "extra_gain": [], "noise_std": 0.0, "noise_seed": 0}
-        bad = params.set_atomically({"extra_frequency_hz": [5.0, 7.0], "extra_zeta": [0.1]})
-        assert not bad.successful and "extra_zeta" in bad.reason
-        bad = params.set({"extra_frequency_hz": [-1.0]})[0]
+        assert params.get(['extra_frequency_hz', 'extra_gain', 'noise_std', 'noise_seed']) == {
+            'extra_frequency_hz': [], 'extra_gain': [], 'noise_std': 0.0, 'noise_seed': 0}
+        bad = params.set_atomically({'extra_frequency_hz': [5.0, 7.0], 'extra_zeta': [0.1]})
+        assert not bad.successful and 'extra_zeta' in bad.reason
+        bad = params.set({'extra_frequency_hz': [-1.0]})[0]
         assert not bad.successful
-        ok = params.set_atomically({"extra_frequency_hz": [5.0], "extra_gain": [0.5],
-                                    "noise_std": 0.01})
+        ok = params.set_atomically({'extra_frequency_hz': [5.0], 'extra_gain': [0.5],
+                                    'noise_std': 0.01})
         assert ok.successful, ok.reason
         assert plant.plant.extra[0].frequency_hz == 5.0 and plant.plant.extra[0].gain == 0.5
         assert plant.noise.std == 0.01

@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """Properties of every design over random modes and parameters (hypothesis).
 
 For any omega_n, zeta, tolerance and hump / derivative count: amplitudes are
@@ -29,9 +32,9 @@ derivs = st.integers(1, 5)
 
 @st.composite
 def designs(draw, zeta=zeta_any, max_humps=5):
-    name = draw(st.sampled_from(["zv", "zvd", "ei"]))
-    kw = {"omega_n": draw(omega_n), "zeta": draw(zeta), "vtol": draw(vtol),
-          "humps": draw(st.integers(1, max_humps)), "derivatives": draw(derivs)}
+    name = draw(st.sampled_from(['zv', 'zvd', 'ei']))
+    kw = {'omega_n': draw(omega_n), 'zeta': draw(zeta), 'vtol': draw(vtol),
+          'humps': draw(st.integers(1, max_humps)), 'derivatives': draw(derivs)}
     return name, kw, design(name, **kw)
 
 
@@ -54,30 +57,30 @@ def check_valid(s, vtol_=None):
 def test_every_design_is_a_valid_shaper(case):
     name, kw, s = case
     check_valid(s)
-    w, z = kw["omega_n"], kw["zeta"]
+    w, z = kw['omega_n'], kw['zeta']
     v_n = residual_vibration(s.amplitudes, s.times, w, z)
-    if name == "ei":
-        assert v_n <= kw["vtol"] * (1 + 1e-9)
-        assert len(s) == kw["humps"] + 2
+    if name == 'ei':
+        assert v_n <= kw['vtol'] * (1 + 1e-9)
+        assert len(s) == kw['humps'] + 2
     else:
         assert v_n < 1e-12
-        assert len(s) == (2 if name == "zv" else kw["derivatives"] + 2)
+        assert len(s) == (2 if name == 'zv' else kw['derivatives'] + 2)
 
 
 @settings(max_examples=80, deadline=None)
 @given(designs(), st.floats(0.2, 5.0), zeta_any)
 def test_several_modes_remain_valid(case, ratio, zeta2):
     name, kw, s1 = case
-    w2 = kw["omega_n"] * ratio
-    s = design_modes(name, [kw["omega_n"], w2], [kw["zeta"], zeta2],
-                     **{k: kw[k] for k in ("vtol", "humps", "derivatives")})
+    w2 = kw['omega_n'] * ratio
+    s = design_modes(name, [kw['omega_n'], w2], [kw['zeta'], zeta2],
+                     **{k: kw[k] for k in ('vtol', 'humps', 'derivatives')})
     check_valid(s)
-    assert len(s.zeros) == len(s1.zeros) + len(design(name, w2, zeta2, kw["vtol"],
-                                                      kw["humps"], kw["derivatives"]).zeros)
+    assert len(s.zeros) == len(s1.zeros) + len(design(name, w2, zeta2, kw['vtol'],
+                                                      kw['humps'], kw['derivatives']).zeros)
 
 
 @settings(max_examples=120, deadline=None)
-@given(st.sampled_from(["zv", "zvd"]), st.floats(1.0, 100.0), zeta_any, derivs)
+@given(st.sampled_from(['zv', 'zvd']), st.floats(1.0, 100.0), zeta_any, derivs)
 def test_zv_zvd_shaped_step_never_overshoots(name, w, zeta, n):
     s = design(name, w, zeta, derivatives=n)
     assert step_peak(s.amplitudes, s.times, w, zeta) <= 1.0 + 1e-9
@@ -110,7 +113,7 @@ def test_heavily_damped_placement_overshoots_during_the_shaping():
     still overshoots far less than the unshaped step."""
     w, zeta = 10.0, 0.5
     s = ei(w, zeta, 0.3, 3)
-    assert s.method == "placement"
+    assert s.method == 'placement'
     peak = step_peak(s.amplitudes, s.times, w, zeta)
     residual = residual_vibration(s.amplitudes, s.times, w, zeta)
     assert peak - 1 > residual / math.sqrt(1 - zeta ** 2) + 1e-4
@@ -130,7 +133,7 @@ def test_shaped_step_command_never_overshoots_its_target(case, ratio):
     for command in (np.cumsum(s.amplitudes), None):
         if command is None:
             try:
-                taps = realize(s, ratio * kw["omega_n"] / (2 * math.pi))
+                taps = realize(s, ratio * kw['omega_n'] / (2 * math.pi))
             except RateTooLowError:
                 continue
             command = np.cumsum(taps.taps)

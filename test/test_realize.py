@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """Controller-rate realization (doc/design.md, "Realization at the controller rate").
 
 Every expectation is derived here from first principles: residual vibration
@@ -25,20 +28,20 @@ W10 = 2 * math.pi * 10.0
 RATES = (50.0, 100.0, 250.0, 500.0, 1000.0)
 
 DESIGNS = {
-    "zv": lambda: design("zv", W4),
-    "zvd": lambda: design("zvd", W4, derivatives=1),
-    "zvdd": lambda: design("zvd", W4, derivatives=2),
-    "ei1": lambda: design("ei", W4, humps=1),
-    "ei2": lambda: design("ei", W4, humps=2),
-    "ei3": lambda: design("ei", W4, humps=3),
-    "zv-damped": lambda: design("zv", W4, zeta=0.1),
-    "zvd-damped": lambda: design("zvd", W4, zeta=0.1),
-    "ei1-damped": lambda: design("ei", W4, zeta=0.1, humps=1),
-    "ei2-damped": lambda: design("ei", W4, zeta=0.1, humps=2),
-    "ei3-damped": lambda: design("ei", W4, zeta=0.1, humps=3),
-    "ei2-vtol10": lambda: design("ei", W4, vtol=0.10, humps=2),
-    "ei2-2mode": lambda: design_modes("ei", [W4, W10], [0.05, 0.02], humps=2),
-    "zvd-2mode": lambda: design_modes("zvd", [W4, W10], [0.0, 0.1], derivatives=1),
+    'zv': lambda: design('zv', W4),
+    'zvd': lambda: design('zvd', W4, derivatives=1),
+    'zvdd': lambda: design('zvd', W4, derivatives=2),
+    'ei1': lambda: design('ei', W4, humps=1),
+    'ei2': lambda: design('ei', W4, humps=2),
+    'ei3': lambda: design('ei', W4, humps=3),
+    'zv-damped': lambda: design('zv', W4, zeta=0.1),
+    'zvd-damped': lambda: design('zvd', W4, zeta=0.1),
+    'ei1-damped': lambda: design('ei', W4, zeta=0.1, humps=1),
+    'ei2-damped': lambda: design('ei', W4, zeta=0.1, humps=2),
+    'ei3-damped': lambda: design('ei', W4, zeta=0.1, humps=3),
+    'ei2-vtol10': lambda: design('ei', W4, vtol=0.10, humps=2),
+    'ei2-2mode': lambda: design_modes('ei', [W4, W10], [0.05, 0.02], humps=2),
+    'zvd-2mode': lambda: design_modes('zvd', [W4, W10], [0.0, 0.1], derivatives=1),
 }
 
 
@@ -48,7 +51,7 @@ def _highest_hz(shaper):
 
 def _vtol(shaper):
     spec = shaper.spec
-    return spec.get("vtol", 0.05)
+    return spec.get('vtol', 0.05)
 
 
 def _cases():
@@ -56,7 +59,7 @@ def _cases():
         s = make()
         for rate in RATES:
             if rate >= 8 * _highest_hz(s):
-                yield pytest.param(name, rate, id=f"{name}@{rate:g}")
+                yield pytest.param(name, rate, id=f'{name}@{rate:g}')
 
 
 def _band(shaper, mode, vtol, step=5e-4):
@@ -66,7 +69,7 @@ def _band(shaper, mode, vtol, step=5e-4):
     V = residual_vibration(shaper.amplitudes, shaper.times, r * mode.omega_n, mode.zeta)
     inside = V <= vtol * (1 + 1e-9)
     i = int(np.argmin(np.abs(r - 1.0)))
-    assert inside[i], "the continuous design must keep its promise at the mode"
+    assert inside[i], 'the continuous design must keep its promise at the mode'
     lo, hi = i, i
     while lo > 0 and inside[lo - 1]:
         lo -= 1
@@ -100,13 +103,13 @@ def _assert_bounds(shaper, taps, rate):
         assert kept >= 0.98, (mode, kept)
 
 
-@pytest.mark.parametrize("name,rate", list(_cases()))
+@pytest.mark.parametrize('name,rate', list(_cases()))
 def test_realization_meets_the_bounds(name, rate):
     s = DESIGNS[name]()
     _assert_bounds(s, realize(s, rate), rate)
 
 
-@pytest.mark.parametrize("name", sorted(DESIGNS))
+@pytest.mark.parametrize('name', sorted(DESIGNS))
 @settings(max_examples=8, deadline=None)
 @given(ratio=st.floats(min_value=8.0, max_value=120.0))
 def test_realization_meets_the_bounds_at_any_rate_from_8x(name, ratio):
@@ -115,8 +118,8 @@ def test_realization_meets_the_bounds_at_any_rate_from_8x(name, ratio):
     _assert_bounds(s, realize(s, rate), rate)
 
 
-@pytest.mark.parametrize("name", sorted(DESIGNS))
-@pytest.mark.parametrize("ratio", [60.0, 62.5, 77.7, 125.0, 250.0])
+@pytest.mark.parametrize('name', sorted(DESIGNS))
+@pytest.mark.parametrize('ratio', [60.0, 62.5, 77.7, 125.0, 250.0])
 def test_taps_follow_the_continuous_curve_from_60x(name, ratio):
     s = DESIGNS[name]()
     rate = ratio * _highest_hz(s)
@@ -129,7 +132,7 @@ def test_taps_follow_the_continuous_curve_from_60x(name, ratio):
 
 
 def test_sparse_form_and_vibration_match_the_dense_taps():
-    s = design("ei", W4, humps=2)
+    s = design('ei', W4, humps=2)
     taps = realize(s, 500)
     dense = np.zeros(len(taps.taps))
     dense[taps.indices] = taps.values
@@ -142,7 +145,7 @@ def test_sparse_form_and_vibration_match_the_dense_taps():
 
 
 def test_no_shaping_is_one_tap():
-    taps = realize(design("none"), 250)
+    taps = realize(design('none'), 250)
     np.testing.assert_array_equal(taps.taps, [1.0])
     assert taps.duration == 0.0
 
@@ -155,7 +158,7 @@ def _zv_rounding_residual(rate):
 
 
 def test_rounding_to_the_nearest_tick_does_not_cancel_the_mode():
-    s = design("zv", W4)
+    s = design('zv', W4)
     rounded = rounded_taps(s, 100)
     v_round = float(taps_vibration(rounded, 100, W4))
     assert v_round == pytest.approx(_zv_rounding_residual(100), rel=1e-9)
@@ -184,10 +187,10 @@ def _simulated_vibration(u_steps, rate, omega, zeta, t_end):
     return math.hypot(e, (v + zeta * omega * e) / wd)
 
 
-@pytest.mark.parametrize("zeta", [0.0, 0.1])
+@pytest.mark.parametrize('zeta', [0.0, 0.1])
 def test_simulated_mode_rings_only_without_the_projection(zeta):
     rate = 100.0
-    s = design("zv", W4, zeta=zeta)
+    s = design('zv', W4, zeta=zeta)
     taps = realize(s, rate)
     t_end = taps.duration + 0.5
     unshaped = _simulated_vibration([1.0], rate, W4, zeta, t_end)
@@ -199,7 +202,7 @@ def test_simulated_mode_rings_only_without_the_projection(zeta):
 
 def test_zvd_stays_flat_at_the_mode():
     """A double zero: the taps' V is flat (second order) around omega_n."""
-    s = design("zvd", W4)
+    s = design('zvd', W4)
     taps = realize(s, 100)
     for eps in (1e-3, 1e-4):
         v = float(taps_vibration(taps.taps, 100, W4 * (1 + eps)))
@@ -207,7 +210,7 @@ def test_zvd_stays_flat_at_the_mode():
 
 
 def _named_rate(message):
-    m = re.search(r"the lowest rate that works is ([0-9.]+) Hz", message)
+    m = re.search(r'the lowest rate that works is ([0-9.]+) Hz', message)
     assert m, message
     return float(m.group(1))
 
@@ -220,15 +223,15 @@ def _works(shaper, rate):
     return True
 
 
-@pytest.mark.parametrize("name,rate", [("ei2", 9.0), ("ei3", 10.0), ("zvd-2mode", 30.0),
-                                       ("ei1-damped", 8.0)])
+@pytest.mark.parametrize('name,rate', [('ei2', 9.0), ('ei3', 10.0), ('zvd-2mode', 30.0),
+                                       ('ei1-damped', 8.0)])
 def test_too_low_a_rate_is_refused_naming_one_that_works(name, rate):
     s = DESIGNS[name]()
     with pytest.raises(RateTooLowError) as err:
         realize(s, rate)
     msg = str(err.value)
-    assert msg.startswith(f"rate_hz {rate:g} is too low for this design")
-    assert f"{_highest_hz(s):.2f} Hz" in msg
+    assert msg.startswith(f'rate_hz {rate:g} is too low for this design')
+    assert f'{_highest_hz(s):.2f} Hz' in msg
     low = _named_rate(msg)
     assert err.value.lowest_rate_hz == low == lowest_rate(s, above=rate)
     assert low > rate
@@ -242,14 +245,14 @@ def test_too_low_a_rate_is_refused_naming_one_that_works(name, rate):
 
 
 def test_refused_rate_is_a_value_error():
-    with pytest.raises(ValueError, match="rate_hz"):
-        realize(design("ei", W4), 5)
+    with pytest.raises(ValueError, match='rate_hz'):
+        realize(design('ei', W4), 5)
 
 
-@pytest.mark.parametrize("bad", [0, -100, float("nan"), float("inf"), "fast", None])
+@pytest.mark.parametrize('bad', [0, -100, float('nan'), float('inf'), 'fast', None])
 def test_bad_rate_is_a_value_error_naming_it(bad):
-    with pytest.raises(ValueError, match="rate_hz must be a finite number > 0"):
-        realize(design("zv", W4), bad)
+    with pytest.raises(ValueError, match='rate_hz must be a finite number > 0'):
+        realize(design('zv', W4), bad)
 
 
 def test_normal_equations_by_syrk_are_the_stacked_rows_sums():
@@ -259,8 +262,8 @@ def test_normal_equations_by_syrk_are_the_stacked_rows_sums():
     from zshaper_ros.core import realize as R
 
     w = 2 * math.pi
-    shaper = design_modes("ei", [4 * w, 11 * w, 23 * w], [0.02, 0.05, 0.1], vtol=0.05, humps=2)
-    for sh, rate in ((shaper, 1000.0), (design("zv", omega_n=4 * w), 100.0)):
+    shaper = design_modes('ei', [4 * w, 11 * w, 23 * w], [0.02, 0.05, 0.1], vtol=0.05, humps=2)
+    for sh, rate in ((shaper, 1000.0), (design('zv', omega_n=4 * w), 100.0)):
         h0, k = R._split(sh, rate)
         t = R._support(k, 0) / rate
         M, r = R._normal_equations(sh, t, float(t[-1]))

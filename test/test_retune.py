@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """Cheap retunes (zshaper_ros.core.retune) against designs and realizations made
 from scratch: the rescaled and continued designs are the same shapers, the
 warm-started realizations the same taps, and every one meets the bounds of a
@@ -37,11 +40,11 @@ def _meets_bounds(shaper, taps, rate):
         assert taps_vibration(h, rate, z.omega, z.zeta) <= RESIDUAL_BOUND
 
 
-FAMILIES = [("zv", 1, 1), ("zvd", 1, 2), ("ei", 1, 1), ("ei", 2, 1), ("ei", 3, 1)]
+FAMILIES = [('zv', 1, 1), ('zvd', 1, 2), ('ei', 1, 1), ('ei', 2, 1), ('ei', 3, 1)]
 
 
-@pytest.mark.parametrize("shaper,humps,derivatives", FAMILIES)
-@pytest.mark.parametrize("zeta", [0.0, 0.03, 0.1])
+@pytest.mark.parametrize('shaper,humps,derivatives', FAMILIES)
+@pytest.mark.parametrize('zeta', [0.0, 0.03, 0.1])
 def test_an_omega_only_change_is_the_design_rescaled(shaper, humps, derivatives, zeta):
     r = Retuner(Family(shaper, 0.05, humps, derivatives, 1000.0))
     for f in (4.0, 4.37, 5.9):
@@ -51,32 +54,32 @@ def test_an_omega_only_change_is_the_design_rescaled(shaper, humps, derivatives,
     assert len(r.designs) == 1  # one normalized design served all three
 
 
-@pytest.mark.parametrize("humps", [1, 2, 3])
+@pytest.mark.parametrize('humps', [1, 2, 3])
 def test_a_zeta_change_continues_from_the_nearest_design(humps):
     cache = DesignCache()
-    r = Retuner(Family("ei", 0.05, humps, 1, 1000.0), cache)
+    r = Retuner(Family('ei', 0.05, humps, 1, 1000.0), cache)
     zetas = np.round(np.arange(0.01, 0.2, 0.01), 4)
     for z in zetas:
         got, _, _ = r.design([(25.0, float(z))])
-        _same_shaper(got, design("ei", 25.0, float(z), vtol=0.05, humps=humps))
+        _same_shaper(got, design('ei', 25.0, float(z), vtol=0.05, humps=humps))
     assert cache.continued >= len(zetas) - 2  # all but the first ones by continuation
 
 
 def test_the_design_cache_is_bounded():
     cache = DesignCache(size=5)
-    r = Retuner(Family("ei", 0.05, 2, 1, 1000.0), cache)
+    r = Retuner(Family('ei', 0.05, 2, 1, 1000.0), cache)
     for z in np.linspace(0.0, 0.1, 30):
         r.design([(25.0, float(z))])
     assert len(cache) == 5
 
 
-@pytest.mark.parametrize("zeta", [0.0, 0.05])
+@pytest.mark.parametrize('zeta', [0.0, 0.05])
 def test_warm_started_taps_are_the_taps_from_scratch(zeta):
     rate = 1000.0
-    r = Retuner(Family("ei", 0.05, 2, 1, rate))
+    r = Retuner(Family('ei', 0.05, 2, 1, rate))
     for f in np.linspace(4.0, 6.0, 23):
         shaper, taps = r.retune([(f * W, zeta)])
-        cold = realize(design("ei", f * W, zeta, humps=2), rate)
+        cold = realize(design('ei', f * W, zeta, humps=2), rate)
         assert len(taps.taps) == len(cold.taps)
         np.testing.assert_allclose(taps.taps, cold.taps, atol=1e-9, rtol=0)
         _meets_bounds(shaper, taps, rate)
@@ -84,11 +87,11 @@ def test_warm_started_taps_are_the_taps_from_scratch(zeta):
 
 def test_three_damped_modes_are_the_product_and_meet_the_bounds():
     rate = 1000.0
-    r = Retuner(Family("ei", 0.05, 2, 1, rate))
+    r = Retuner(Family('ei', 0.05, 2, 1, rate))
     for scale in (1.0, 1.03, 1.1):
         modes = [(4 * W * scale, 0.02), (11 * W * scale, 0.05), (23 * W * scale, 0.1)]
         shaper, taps = r.retune(modes)
-        want = design_modes("ei", [w for w, _ in modes], [z for _, z in modes], vtol=0.05,
+        want = design_modes('ei', [w for w, _ in modes], [z for _, z in modes], vtol=0.05,
                             humps=2, derivatives=1)
         np.testing.assert_allclose(shaper.amplitudes, want.amplitudes, atol=1e-12)
         np.testing.assert_allclose(shaper.times, want.times, atol=1e-12)
@@ -106,7 +109,7 @@ def test_three_damped_modes_are_the_product_and_meet_the_bounds():
 
 
 def test_repeated_modes_come_from_the_taps_cache():
-    r = Retuner(Family("ei", 0.05, 2, 1, 500.0))
+    r = Retuner(Family('ei', 0.05, 2, 1, 500.0))
     shaper, taps = r.retune([(25.0, 0.0)])
     r.retune([(26.0, 0.0)])
     again = r.retune([(25.0, 0.0)])
@@ -114,9 +117,9 @@ def test_repeated_modes_come_from_the_taps_cache():
 
 
 def test_a_rate_too_low_is_refused_and_changes_nothing():
-    r = Retuner(Family("ei", 0.05, 2, 1, 50.0))
+    r = Retuner(Family('ei', 0.05, 2, 1, 50.0))
     shaper, taps = r.retune([(25.0, 0.0)])
-    with pytest.raises(RateTooLowError, match="too low"):
+    with pytest.raises(RateTooLowError, match='too low'):
         r.retune([(2 * math.pi * 30.0, 0.0)])
     again = r.retune([(25.0, 0.0)])
     assert again[0] is shaper and again[1] is taps
@@ -124,16 +127,16 @@ def test_a_rate_too_low_is_refused_and_changes_nothing():
 
 def test_parse_modes():
     assert parse_modes([25.0, 0.0, 70.0, 0.05]) == [(25.0, 0.0), (70.0, 0.05)]
-    for bad, why in [([], "at least one"), ([25.0], "pairs"), ([float("nan"), 0.0], "omega_n"),
-                     ([25.0, float("inf")], "zeta"), ([-1.0, 0.0], "omega_n"),
-                     ([25.0, 1.5], "zeta"), ([25.0, 0.0] * 17, "at most")]:
+    for bad, why in [([], 'at least one'), ([25.0], 'pairs'), ([float('nan'), 0.0], 'omega_n'),
+                     ([25.0, float('inf')], 'zeta'), ([-1.0, 0.0], 'omega_n'),
+                     ([25.0, 1.5], 'zeta'), ([25.0, 0.0] * 17, 'at most')]:
         with pytest.raises(ValueError, match=why):
             parse_modes(bad)
 
 
 def test_background_retuner_newest_wins_and_reports_failures():
     from zshaper_ros.core.retune import BackgroundRetuner
-    bg = BackgroundRetuner(Family("ei", 0.05, 2, 1, 100.0))
+    bg = BackgroundRetuner(Family('ei', 0.05, 2, 1, 100.0))
     try:
         assert bg.poll() == [] and bg.idle()
         for f in np.linspace(4.0, 6.0, 50):
@@ -142,20 +145,20 @@ def test_background_retuner_newest_wins_and_reports_failures():
         done = bg.poll()
         assert done and done[-1].modes == ((6.0 * W, 0.0),) and done[-1].error is None
         assert len(done) == 1   # only the newest success is kept
-        want = realize(design("ei", 6.0 * W, humps=2), 100.0)
+        want = realize(design('ei', 6.0 * W, humps=2), 100.0)
         np.testing.assert_allclose(done[-1].taps.taps, want.taps, atol=1e-9)
         bg.submit([(2 * math.pi * 40.0, 0.0)])   # 40 Hz at 100 Hz: above Nyquist
         assert bg.wait_idle()
         (bad,) = bg.poll()
-        assert bad.error and "too low" in bad.error and bad.taps is None
+        assert bad.error and 'too low' in bad.error and bad.taps is None
         bg.submit([(25.0, 0.0)])
-        bg.reset(Family("zv", 0.05, 1, 1, 100.0))   # discards what was in flight
+        bg.reset(Family('zv', 0.05, 1, 1, 100.0))   # discards what was in flight
         assert bg.wait_idle()
         assert bg.poll() == []
         bg.submit([(25.0, 0.0)])
         assert bg.wait_idle()
         (ok,) = bg.poll()
-        assert ok.shaper.spec["shaper"] == "zv"
+        assert ok.shaper.spec['shaper'] == 'zv'
     finally:
         bg.close()
 
@@ -165,7 +168,7 @@ def test_retune_here_shares_the_designs_and_measures_each_kind():
     while the thread idles, and not through poll(); cost_s is the CPU time
     of the latest retune of a kind (family, mode count, designs made)."""
     from zshaper_ros.core.retune import BackgroundRetuner
-    bg = BackgroundRetuner(Family("ei", 0.05, 2, 1, 100.0))
+    bg = BackgroundRetuner(Family('ei', 0.05, 2, 1, 100.0))
     try:
         assert bg.cost_s([(4.0 * W, 0.0)]) is None       # nothing measured yet
         bg.submit([(4.0 * W, 0.0)])                        # designs zeta 0
@@ -175,13 +178,13 @@ def test_retune_here_shares_the_designs_and_measures_each_kind():
         assert designed is not None and designed > 0.0
         here = bg.retune_here([(5.0 * W, 0.0)])
         assert here is not None and here.error is None and bg.poll() == []
-        want = realize(design("ei", 5.0 * W, humps=2), 100.0)
+        want = realize(design('ei', 5.0 * W, humps=2), 100.0)
         np.testing.assert_allclose(here.taps.taps, want.taps, atol=1e-9)
         assert bg.cost_s([(4.5 * W, 0.0)]) > 0.0          # any omega_n: the same kind
         assert bg.cost_s([(4.5 * W, 0.01)]) == designed   # a new damping: a design
         assert bg.cost_s([(4.5 * W, 0.0), (9.0 * W, 0.0)]) is None
         bad = bg.retune_here([(2 * math.pi * 40.0, 0.0)])  # above Nyquist: refused
-        assert bad.error and "too low" in bad.error
+        assert bad.error and 'too low' in bad.error
         with bg._cond:                                     # the thread is busy
             bg._busy = True
         assert bg.retune_here([(5.0 * W, 0.0)]) is None
@@ -204,7 +207,7 @@ def test_a_kind_measured_too_slow_is_tried_on_the_callers_thread_now_and_then():
     which is measured on the caller's thread again (and fits from then on
     if it was cheap there)."""
     from zshaper_ros.core.retune import PROBE_EVERY, BackgroundRetuner
-    bg = BackgroundRetuner(Family("ei", 0.05, 2, 1, 100.0))
+    bg = BackgroundRetuner(Family('ei', 0.05, 2, 1, 100.0))
     try:
         m = [(4.3 * W, 0.0)]
         assert not bg.fits(m, 1.0)                         # nothing measured yet
@@ -232,13 +235,13 @@ def test_a_refused_parameter_rate_answers_at_once_with_a_bracket():
     from zshaper_ros.core.params import SHAPER_DEFAULTS
     from zshaper_ros.core.plan import plan_design
     with pytest.raises(RateTooLowError) as err:
-        plan_design({**SHAPER_DEFAULTS, "omega_n": 5.0e3, "rate_hz": 500.0})
+        plan_design({**SHAPER_DEFAULTS, 'omega_n': 5.0e3, 'rate_hz': 500.0})
     msg = str(err.value)
-    assert "lowest rate that works is above" in msg and err.value.lowest_rate_hz is None
-    s = design("ei", 5.0e3, humps=2)
+    assert 'lowest rate that works is above' in msg and err.value.lowest_rate_hz is None
+    s = design('ei', 5.0e3, humps=2)
     top_zero = max(z.frequency_hz for z in s.zeros)
     ceiling = math.ceil(8 * 5.0e3 / (2 * math.pi))
-    assert f"{2 * top_zero:.6g} Hz" in msg and f"at most {ceiling:g} Hz" in msg
+    assert f'{2 * top_zero:.6g} Hz' in msg and f'at most {ceiling:g} Hz' in msg
     realize(s, float(ceiling))                 # the ceiling named works
     with pytest.raises(RateTooLowError):      # and below the floor named nothing can
         realize(s, math.floor(2 * top_zero))
@@ -263,13 +266,13 @@ def _band_from_eq1(trains, mode, vtol, step_ratio=2e-3, span=4.0):
     return w[lo], hi - lo + 1
 
 
-@pytest.mark.parametrize("modes", [[(4 * W, 0.0)], [(5 * W, 0.2)],
+@pytest.mark.parametrize('modes', [[(4 * W, 0.0)], [(5 * W, 0.2)],
                                    [(4 * W, 0.02), (11 * W, 0.05), (23 * W, 0.1)]])
 def test_the_promise_is_the_band_of_eq1(modes):
     """The bands the retuner's promise names (one evaluation of the whole
     grid for short trains) are the runs where V, from eq. (1) of the parts,
     stays under the tolerance."""
-    retuner = Retuner(Family("ei", 0.05, 2, 1, 1000.0))
+    retuner = Retuner(Family('ei', 0.05, 2, 1, 1000.0))
     shaper, parts, promise = retuner.design(modes)
     assert len(promise.bands) == len(modes)
     for (w0, step, n, mode), (w, z) in zip(promise.bands, modes):

@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """The tick schedule, the tick thread and the plant's lockstep watchdog,
 without ROS."""
 import threading
@@ -72,7 +75,7 @@ def test_an_early_callback_publishes_nothing():
     assert s.overruns == 0
 
 
-@pytest.mark.parametrize("back_to", [1_000, 0, T0 + P])
+@pytest.mark.parametrize('back_to', [1_000, 0, T0 + P])
 def test_the_clock_going_back_rebases_the_timeline(back_to):
     """A simulator restarted (to 0, to any time, or a few ticks back): the
     callback at the new time is tick 0 of a new timeline and publishes; the
@@ -165,7 +168,7 @@ def _calls(n, rate=1000.0, tick=None, **kw):
             tick(late_ns)
     t = TickThread(record, rate, **kw)
     t.start()
-    assert done.wait(20.0), f"only {len(seen)} calls"
+    assert done.wait(20.0), f'only {len(seen)} calls'
     return t, seen
 
 
@@ -186,11 +189,11 @@ def test_tick_thread_keeps_the_lateness_it_passed_to_each_call():
     assert list(t.lateness) == seen            # the same numbers, in order
     late = lateness_us(t.lateness)
     v = np.asarray(seen, float) * 1e-3
-    assert late["calls"] == len(seen)
-    assert late["p50"] == pytest.approx(float(np.percentile(v, 50)))
-    assert late["p99"] == pytest.approx(float(np.percentile(v, 99)))
-    assert late["max"] == pytest.approx(float(v.max()))
-    assert np.isnan(lateness_us(())["p99"]) and lateness_us(())["calls"] == 0
+    assert late['calls'] == len(seen)
+    assert late['p50'] == pytest.approx(float(np.percentile(v, 50)))
+    assert late['p99'] == pytest.approx(float(np.percentile(v, 99)))
+    assert late['max'] == pytest.approx(float(v.max()))
+    assert np.isnan(lateness_us(())['p99']) and lateness_us(())['calls'] == 0
     assert t.lateness.maxlen == LATENESS_KEPT
 
 
@@ -209,7 +212,7 @@ def test_deadlines_are_absolute_and_a_stall_skips_to_the_latest_one_passed():
     assert next_deadline(5 * period, period, 8 * period + 500) == (8 * period, 2)
 
 
-@pytest.mark.parametrize("periods, passed_over", [(1.5, False), (3.5, True)])
+@pytest.mark.parametrize('periods, passed_over', [(1.5, False), (3.5, True)])
 def test_a_long_call_is_followed_at_once_and_only_a_stall_passes_over_deadlines(
         periods, passed_over):
     """A first call that takes 1.5 periods: the next comes at once for its
@@ -233,10 +236,10 @@ def test_tick_thread_exceptions_go_to_on_error_and_ticks_go_on():
     errors = []
 
     def tick(late_ns):
-        raise RuntimeError("boom")
+        raise RuntimeError('boom')
     t, seen = _calls(5, tick=tick, on_error=errors.append)
     t.stop()
-    assert len(errors) >= 5 and all(str(e) == "boom" for e in errors)
+    assert len(errors) >= 5 and all(str(e) == 'boom' for e in errors)
 
 
 def test_tick_thread_new_rate_applies_and_bad_rates_are_refused():
@@ -249,7 +252,7 @@ def test_tick_thread_new_rate_applies_and_bad_rates_are_refused():
         time.sleep(0.01)
     t.stop()
     assert len(seen) >= n + 3
-    for bad in (0.0, -1.0, float("nan"), float("inf")):
+    for bad in (0.0, -1.0, float('nan'), float('inf')):
         with pytest.raises(ValueError):
             t.set_rate(bad)
     never = TickThread(lambda late: None, 100.0)

@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """The shaper node in-process, over real topics (DDS on loopback), ticked by
 a test-published /clock so every tick is exact.
 
@@ -28,10 +31,10 @@ RATE = 200.0
 PERIOD_NS = int(1e9 / RATE)
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def ros(request):
     """The module's harness with a test-driven /clock (``ros.clock``)."""
-    h = RosHarness(request.module.__name__.rpartition(".")[2])
+    h = RosHarness(request.module.__name__.rpartition('.')[2])
     h.clock = ClockPublisher(h)
     yield h
     h.shutdown()
@@ -43,13 +46,13 @@ class Rig:
 
     def __init__(self, ros, ns, params=None, streams=None):
         self.ros, self.ns = ros, ns
-        overrides = [Parameter("use_sim_time", value=True), Parameter("rate_hz", value=RATE)]
+        overrides = [Parameter('use_sim_time', value=True), Parameter('rate_hz', value=RATE)]
         overrides += [Parameter(k, value=v) for k, v in (params or {}).items()]
-        streams = streams or {"default": ("std_msgs/msg/Float64MultiArray", "input", "output")}
-        if list(streams) != ["default"]:
-            overrides.append(Parameter("streams", value=list(streams)))
+        streams = streams or {'default': ('std_msgs/msg/Float64MultiArray', 'input', 'output')}
+        if list(streams) != ['default']:
+            overrides.append(Parameter('streams', value=list(streams)))
             for name, (t, _, _) in streams.items():
-                overrides.append(Parameter(f"{name}.message_type", value=t))
+                overrides.append(Parameter(f'{name}.message_type', value=t))
         self.node = ros.add(ShaperNode(namespace=ns, context=ros.context,
                                        parameter_overrides=overrides))
         self.by_name = {s.name: s for s in self.node.streams}
@@ -61,12 +64,12 @@ class Rig:
         for s in self.node.streams:
             ros.wait_for_subscribers(self.pubs[s.name])
             ros.wait_for_publishers(s.pub.topic_name)
-        self.params = ParamClient(ros, f"{ns}/zshaper")
-        self.describe_client = ros.node.create_client(Trigger, f"{ns}/zshaper/describe")
-        self.reset_client = ros.node.create_client(Trigger, f"{ns}/zshaper/reset")
+        self.params = ParamClient(ros, f'{ns}/zshaper')
+        self.describe_client = ros.node.create_client(Trigger, f'{ns}/zshaper/describe')
+        self.reset_client = ros.node.create_client(Trigger, f'{ns}/zshaper/reset')
         # the node's time stays 0 until the first tick's /clock: that tick sets t0
 
-    def send(self, msg, stream="default", accepted=True):
+    def send(self, msg, stream='default', accepted=True):
         """Publish and spin until the node has accepted (or rejected) it."""
         s = self.by_name[stream]
         count = (lambda: s.received) if accepted else (lambda: s.rejected)
@@ -75,7 +78,7 @@ class Rig:
             self.pubs[stream].publish(msg)
             try:
                 return self.ros.spin_until(lambda: count() > before, 0.5,
-                                           "input accepted" if accepted else "input rejected")
+                                           'input accepted' if accepted else 'input rejected')
             except TimeoutError:
                 if attempt == 19:
                     raise
@@ -87,9 +90,9 @@ class Rig:
         ticks_before = self.node.ticks
         self.ros.clock.advance_until(ticks * period_ns,
                                      lambda: self.node.ticks >= ticks_before + ticks,
-                                     what="tick")
+                                     what='tick')
         self.ros.spin_until(lambda: all(len(self.outs[n]) >= w for n, w in want.items()),
-                            what="output")
+                            what='output')
 
     def describe(self):
         res = self.ros.call(self.describe_client, Trigger.Request())
@@ -97,7 +100,7 @@ class Rig:
         return json.loads(res.message)
 
     def taps(self):
-        return np.array(self.describe()["taps"])
+        return np.array(self.describe()['taps'])
 
     def close(self):
         self.ros.remove(self.node)
@@ -123,13 +126,13 @@ def drive(rig, u, changes=None):
         if i in changes:
             results = rig.params.set(changes[i])
             assert all(r.successful for r in results), [r.reason for r in results]
-            now = rig.params.get(["enabled", "rate_hz"])
-            period = int(round(1e9 / now["rate_hz"]))
-            applied.append((i, rig.taps() if now["enabled"] else np.array([1.0])))
+            now = rig.params.get(['enabled', 'rate_hz'])
+            period = int(round(1e9 / now['rate_hz']))
+            applied.append((i, rig.taps() if now['enabled'] else np.array([1.0])))
         if i == 0 or np.any(x != u[i - 1]):
             rig.send(arr(x))
         rig.tick(period_ns=period)
-    return data(rig.outs["default"]), applied
+    return data(rig.outs['default']), applied
 
 
 def step_ramp(N, ramp_ticks=40):
@@ -140,14 +143,14 @@ def step_ramp(N, ramp_ticks=40):
 
 
 def test_step_and_ramp_sample_for_sample(ros):
-    rig = Rig(ros, "/t_step")
+    rig = Rig(ros, '/t_step')
     try:
-        assert len(rig.outs["default"]) == 0  # nothing before the first input
+        assert len(rig.outs['default']) == 0  # nothing before the first input
         d = rig.describe()
-        for key in ("amplitudes", "times", "duration", "zero_frequencies_hz", "taps"):
+        for key in ('amplitudes', 'times', 'duration', 'zero_frequencies_hz', 'taps'):
             assert key in d
-        assert d["rate_hz"] == RATE and d["enabled"] is True
-        h = np.array(d["taps"])
+        assert d['rate_hz'] == RATE and d['enabled'] is True
+        h = np.array(d['taps'])
         assert h.sum() == pytest.approx(1.0) and len(h) > 20
         u = step_ramp(len(h) + 60)
         y, _ = drive(rig, u)
@@ -160,30 +163,30 @@ def test_step_and_ramp_sample_for_sample(ros):
 def test_describe_is_the_cli_json_of_the_same_design(ros):
     import subprocess
     from rostest_util import executable_path
-    rig = Rig(ros, "/t_cli", params={"omega_n": 30.0, "zeta": 0.02, "humps": 3})
+    rig = Rig(ros, '/t_cli', params={'omega_n': 30.0, 'zeta': 0.02, 'humps': 3})
     try:
         d = rig.describe()
-        cli = subprocess.run([executable_path("zshaper"), "design", "--shaper", "ei",
-                              "--omega-n", "30.0", "--zeta", "0.02", "--humps", "3",
-                              "--rate-hz", str(RATE), "--json"],
+        cli = subprocess.run([executable_path('zshaper'), 'design', '--shaper', 'ei',
+                              '--omega-n', '30.0', '--zeta', '0.02', '--humps', '3',
+                              '--rate-hz', str(RATE), '--json'],
                              check=True, capture_output=True, text=True).stdout
-        assert d.pop("enabled") is True
-        assert d.pop("design_source") == "parameters"
-        assert d.pop("modes_in_force") == [{"omega_n": 30.0, "frequency_hz": 30.0 / (2 * math.pi),
-                                            "zeta": 0.02}]
-        assert d.pop("modes_topic")["received"] == 0
+        assert d.pop('enabled') is True
+        assert d.pop('design_source') == 'parameters'
+        assert d.pop('modes_in_force') == [{'omega_n': 30.0, 'frequency_hz': 30.0 / (2 * math.pi),
+                                            'zeta': 0.02}]
+        assert d.pop('modes_topic')['received'] == 0
         assert d == json.loads(cli)
     finally:
         rig.close()
 
 
 def test_retune_and_enable_mid_motion_is_the_superposition(ros):
-    rig = Rig(ros, "/t_retune")
+    rig = Rig(ros, '/t_retune')
     try:
         h0 = rig.taps()
         u = step_ramp(len(h0) + 80)
-        changes = {12: {"omega_n": 2 * math.pi * 5.0}, 20: {"enabled": False},
-                   23: {"enabled": True}, 30: {"shaper": "zvd", "derivatives": 2}}
+        changes = {12: {'omega_n': 2 * math.pi * 5.0}, 20: {'enabled': False},
+                   23: {'enabled': True}, 30: {'shaper': 'zvd', 'derivatives': 2}}
         y, applied = drive(rig, u, changes)
         np.testing.assert_allclose(y, superposed(u, u[0], h0, applied), atol=1e-12)
         # continuous: no output step larger than the input's own
@@ -195,11 +198,11 @@ def test_retune_and_enable_mid_motion_is_the_superposition(ros):
 
 
 def test_rate_change_retimes_and_retunes_bumplessly(ros):
-    rig = Rig(ros, "/t_rate")
+    rig = Rig(ros, '/t_rate')
     try:
         h0 = rig.taps()
         u = step_ramp(len(h0) + 40)
-        y, applied = drive(rig, u, {15: {"rate_hz": RATE / 2}})
+        y, applied = drive(rig, u, {15: {'rate_hz': RATE / 2}})
         assert len(applied[0][1]) < len(h0)  # the same design has fewer taps at half the rate
         np.testing.assert_allclose(y, superposed(u, u[0], h0, applied), atol=1e-12)
         assert rig.node.overruns == 0  # one tick per new period: the timer was retimed
@@ -208,37 +211,37 @@ def test_rate_change_retimes_and_retunes_bumplessly(ros):
 
 
 def test_atomic_set_is_one_redesign(ros):
-    rig = Rig(ros, "/t_atomic")
+    rig = Rig(ros, '/t_atomic')
     try:
         segs = []
         u = step_ramp(30)
         rig.send(arr(u[0]))
         for i, x in enumerate(u):
             if i == 10:
-                r = rig.params.set_atomically({"omega_n": 20.0, "zeta": 0.05, "humps": 3})
+                r = rig.params.set_atomically({'omega_n': 20.0, 'zeta': 0.05, 'humps': 3})
                 assert r.successful, r.reason
                 segs.append(rig.node.streams[0].core.frozen_segments)
             rig.send(arr(x))
             rig.tick()
         assert segs == [1]  # one freeze for three values
         d = rig.describe()
-        assert d["spec"]["omega_n"] == 20.0 and d["spec"]["humps"] == 3
+        assert d['spec']['omega_n'] == 20.0 and d['spec']['humps'] == 3
     finally:
         rig.close()
 
 
 REFUSED = [
-    ({"rate_hz": 5.0}, "too low"),
-    ({"omega_n": -1.0}, ""),
-    ({"zeta": 1.5}, ""),
-    ({"shaper": "magic"}, "shaper must be one of"),
-    ({"extra_omega_n": [30.0, 40.0], "extra_zeta": [0.1]}, "extra_zeta"),
-    ({"message_type": "std_msgs/msg/Float64"}, "read-only"),
+    ({'rate_hz': 5.0}, 'too low'),
+    ({'omega_n': -1.0}, ''),
+    ({'zeta': 1.5}, ''),
+    ({'shaper': 'magic'}, 'shaper must be one of'),
+    ({'extra_omega_n': [30.0, 40.0], 'extra_zeta': [0.1]}, 'extra_zeta'),
+    ({'message_type': 'std_msgs/msg/Float64'}, 'read-only'),
 ]
 
 
 def test_refused_values_change_nothing_and_ranges_are_described(ros):
-    rig = Rig(ros, "/t_refuse")
+    rig = Rig(ros, '/t_refuse')
     try:
         before = rig.describe()
         for values, why in REFUSED:
@@ -246,25 +249,25 @@ def test_refused_values_change_nothing_and_ranges_are_described(ros):
             assert not r.successful, values
             assert why.lower() in r.reason.lower(), (values, r.reason)
             assert rig.describe() == before
-        results = rig.params.set({"rate_hz": 5.0})
-        assert not results[0].successful and "lowest rate" in results[0].reason
-        assert rig.params.get(["rate_hz"])["rate_hz"] == RATE
-        d = rig.params.describe(["omega_n", "zeta", "humps", "rate_hz", "message_type",
-                                 "streams", "extra_omega_n"])
-        assert d["omega_n"].floating_point_range[0].from_value > 0
-        assert "rad/s" in d["omega_n"].description
-        assert d["zeta"].floating_point_range[0].to_value < 1.0
-        assert d["humps"].integer_range[0].from_value == 1
-        assert d["message_type"].read_only and d["streams"].read_only
-        assert d["extra_omega_n"].type == ParameterType.PARAMETER_DOUBLE_ARRAY
+        results = rig.params.set({'rate_hz': 5.0})
+        assert not results[0].successful and 'lowest rate' in results[0].reason
+        assert rig.params.get(['rate_hz'])['rate_hz'] == RATE
+        d = rig.params.describe(['omega_n', 'zeta', 'humps', 'rate_hz', 'message_type',
+                                 'streams', 'extra_omega_n'])
+        assert d['omega_n'].floating_point_range[0].from_value > 0
+        assert 'rad/s' in d['omega_n'].description
+        assert d['zeta'].floating_point_range[0].to_value < 1.0
+        assert d['humps'].integer_range[0].from_value == 1
+        assert d['message_type'].read_only and d['streams'].read_only
+        assert d['extra_omega_n'].type == ParameterType.PARAMETER_DOUBLE_ARRAY
         # extra modes that are valid: the design lasts the sum of both
-        ok = rig.params.set_atomically({"extra_omega_n": [60.0], "extra_zeta": [0.02]})
+        ok = rig.params.set_atomically({'extra_omega_n': [60.0], 'extra_zeta': [0.02]})
         assert ok.successful, ok.reason
-        assert len(rig.describe()["modes"]) == 2
+        assert len(rig.describe()['modes']) == 2
         cleared = rig.params.set_atomically(
-            {"extra_omega_n": [], "extra_zeta": []},
-            types={"extra_omega_n": Parameter.Type.DOUBLE_ARRAY,
-                   "extra_zeta": Parameter.Type.DOUBLE_ARRAY})
+            {'extra_omega_n': [], 'extra_zeta': []},
+            types={'extra_omega_n': Parameter.Type.DOUBLE_ARRAY,
+                   'extra_zeta': Parameter.Type.DOUBLE_ARRAY})
         assert cleared.successful, cleared.reason
         assert rig.describe() == before
     finally:
@@ -289,10 +292,10 @@ def _late_callback(ros, ns, params, late):
 
 
 def test_late_callback_publishes_every_missed_tick(ros):
-    rig, expected = _late_callback(ros, "/t_late", {}, 5)
+    rig, expected = _late_callback(ros, '/t_late', {}, 5)
     try:
-        ros.spin_until(lambda: len(rig.outs["default"]) >= 6, what="caught-up outputs")
-        y = data(rig.outs["default"])[:, 0]
+        ros.spin_until(lambda: len(rig.outs['default']) >= 6, what='caught-up outputs')
+        y = data(rig.outs['default'])[:, 0]
         assert rig.node.overruns == 4
         np.testing.assert_allclose(y, expected, atol=1e-12)  # sample for sample
     finally:
@@ -300,11 +303,11 @@ def test_late_callback_publishes_every_missed_tick(ros):
 
 
 def test_long_stall_publishes_only_up_to_catch_up_ticks(ros):
-    rig, expected = _late_callback(ros, "/t_stall", {"catch_up": 2.0 / RATE}, 6)
+    rig, expected = _late_callback(ros, '/t_stall', {'catch_up': 2.0 / RATE}, 6)
     try:
-        ros.spin_until(lambda: len(rig.outs["default"]) >= 4, what="caught-up outputs")
+        ros.spin_until(lambda: len(rig.outs['default']) >= 4, what='caught-up outputs')
         ros.spin_for(0.2)
-        y = data(rig.outs["default"])[:, 0]
+        y = data(rig.outs['default'])[:, 0]
         assert rig.node.overruns == 5
         # the first tick, then the last three of the six: time is not stretched
         np.testing.assert_allclose(y, np.concatenate([expected[:1], expected[-3:]]), atol=1e-12)
@@ -316,7 +319,7 @@ def test_jittered_callbacks_publish_one_output_per_tick(ros):
     """The first callback 1 us late (it starts the node's timeline), the next
     ones on time, so 1 us early on that timeline: still exactly one output
     per tick, no overrun, sample for sample."""
-    rig = Rig(ros, "/t_jitter")
+    rig = Rig(ros, '/t_jitter')
     try:
         h = rig.taps()
         rig.send(arr([0.0]))
@@ -325,7 +328,7 @@ def test_jittered_callbacks_publish_one_output_per_tick(ros):
         rig.tick(period_ns=PERIOD_NS - 1_000)
         for _ in range(4):
             rig.tick()
-        y = data(rig.outs["default"])[:, 0]
+        y = data(rig.outs['default'])[:, 0]
         assert len(y) == 6 and rig.node.overruns == 0 and rig.node.ticks == 6
         held = np.array([0.0] + [1.0] * 5)[:, None]
         np.testing.assert_allclose(y, fir(h, held, [0.0])[:, 0], atol=1e-12)
@@ -334,11 +337,11 @@ def test_jittered_callbacks_publish_one_output_per_tick(ros):
 
 
 def test_diagnostics_is_a_query_and_publishing_marks_rejections_reported(ros):
-    rig = Rig(ros, "/t_diagq", params={"diagnostics_period": 3600.0})
+    rig = Rig(ros, '/t_diagq', params={'diagnostics_period': 3600.0})
     try:
         rig.send(arr([0.0]))
         rig.send(arr([math.nan]), accepted=False)
-        stream = lambda m: [x for x in m.status if "stream" in x.name][0]  # noqa: E731
+        stream = lambda m: [x for x in m.status if 'stream' in x.name][0]  # noqa: E731
         first, again = rig.node.diagnostics(), rig.node.diagnostics()
         assert stream(first).level == stream(again).level == DiagnosticStatus.WARN
         assert stream(first).message == stream(again).message
@@ -349,7 +352,7 @@ def test_diagnostics_is_a_query_and_publishing_marks_rejections_reported(ros):
 
 
 def test_reset_forgets_and_next_input_initializes(ros):
-    rig = Rig(ros, "/t_reset")
+    rig = Rig(ros, '/t_reset')
     try:
         rig.send(arr([0.0, 0.0]))
         rig.tick()
@@ -357,19 +360,19 @@ def test_reset_forgets_and_next_input_initializes(ros):
         for _ in range(3):
             rig.tick()
         assert ros.call(rig.reset_client, Trigger.Request()).success
-        n = len(rig.outs["default"])
+        n = len(rig.outs['default'])
         rig.tick(expect_output=False)
-        assert len(rig.outs["default"]) == n  # nothing before the next first input
+        assert len(rig.outs['default']) == n  # nothing before the next first input
         rig.send(arr([5.0, 6.0, 7.0]))  # a new length is fine after a reset
         rig.tick()
-        assert list(rig.outs["default"].messages[-1].data) == [5.0, 6.0, 7.0]
+        assert list(rig.outs['default'].messages[-1].data) == [5.0, 6.0, 7.0]
     finally:
         rig.close()
 
 
 def test_bad_input_rejected_counted_and_shaping_goes_on(ros):
-    rig = Rig(ros, "/t_bad", params={"diagnostics_period": 0.05})
-    diags = Collector(ros, DiagnosticArray, "/diagnostics")
+    rig = Rig(ros, '/t_bad', params={'diagnostics_period': 0.05})
+    diags = Collector(ros, DiagnosticArray, '/diagnostics')
     try:
         h = rig.taps()
         s = rig.node.streams[0]
@@ -382,45 +385,45 @@ def test_bad_input_rejected_counted_and_shaping_goes_on(ros):
                 rig.send(bad[(i - 3) // 2], accepted=False)
             rig.tick()
         assert s.rejected == 3
-        y = data(rig.outs["default"])
+        y = data(rig.outs['default'])
         np.testing.assert_allclose(y, fir(h, np.array(u), u[0]), atol=1e-12)
 
         def stream_status():  # the first status published after the last rejection
             for m in diags.messages:
                 for st in m.status:
-                    if st.hardware_id.startswith("/t_bad") and "stream" in st.name and \
-                            {kv.key: kv.value for kv in st.values}["rejected"] == "3":
+                    if st.hardware_id.startswith('/t_bad') and 'stream' in st.name and \
+                            {kv.key: kv.value for kv in st.values}['rejected'] == '3':
                         return st
             return None
-        st = ros.spin_until(stream_status, what="diagnostics counting 3 rejections")
+        st = ros.spin_until(stream_status, what='diagnostics counting 3 rejections')
         design = [x for m in diags.messages for x in m.status
-                  if x.hardware_id.startswith("/t_bad") and "design" in x.name][-1]
+                  if x.hardware_id.startswith('/t_bad') and 'design' in x.name][-1]
         dv = {kv.key: kv.value for kv in design.values}
-        assert dv["type"] == "ei" and float(dv["delay_s"]) > 0
-        assert 0.5 < float(dv["insensitivity"]) < 1.0 and "tick_overruns" in dv
+        assert dv['type'] == 'ei' and float(dv['delay_s']) > 0
+        assert 0.5 < float(dv['insensitivity']) < 1.0 and 'tick_overruns' in dv
         values = {kv.key: kv.value for kv in st.values}
-        assert values["rejected"] == "3" and int(values["messages"]) >= 2
-        assert "input_age_s" in values and st.level == DiagnosticStatus.WARN
+        assert values['rejected'] == '3' and int(values['messages']) >= 2
+        assert 'input_age_s' in values and st.level == DiagnosticStatus.WARN
 
         def recovered():  # a later report with no new rejection is OK again
             return any(x.level == DiagnosticStatus.OK
-                       and {kv.key: kv.value for kv in x.values}["rejected"] == "3"
+                       and {kv.key: kv.value for kv in x.values}['rejected'] == '3'
                        for m in diags.messages for x in m.status
-                       if x.hardware_id.startswith("/t_bad") and "stream" in x.name)
-        ros.spin_until(recovered, what="diagnostics OK once rejections stop")
+                       if x.hardware_id.startswith('/t_bad') and 'stream' in x.name)
+        ros.spin_until(recovered, what='diagnostics OK once rejections stop')
     finally:
         ros.node.destroy_subscription(diags.sub)
         rig.close()
 
 
 STREAMS = {
-    "f": ("std_msgs/msg/Float64", "f/input", "f/output"),
-    "a": ("std_msgs/msg/Float64MultiArray", "a/input", "a/output"),
-    "j": ("sensor_msgs/msg/JointState", "j/input", "j/output"),
-    "t": ("geometry_msgs/msg/Twist", "t/input", "t/output"),
-    "ts": ("geometry_msgs/msg/TwistStamped", "ts/input", "ts/output"),
-    "p": ("geometry_msgs/msg/PointStamped", "p/input", "p/output"),
-    "q": ("geometry_msgs/msg/PoseStamped", "q/input", "q/output"),
+    'f': ('std_msgs/msg/Float64', 'f/input', 'f/output'),
+    'a': ('std_msgs/msg/Float64MultiArray', 'a/input', 'a/output'),
+    'j': ('sensor_msgs/msg/JointState', 'j/input', 'j/output'),
+    't': ('geometry_msgs/msg/Twist', 't/input', 't/output'),
+    'ts': ('geometry_msgs/msg/TwistStamped', 'ts/input', 'ts/output'),
+    'p': ('geometry_msgs/msg/PointStamped', 'p/input', 'p/output'),
+    'q': ('geometry_msgs/msg/PoseStamped', 'q/input', 'q/output'),
 }
 
 
@@ -428,20 +431,20 @@ def twist(cls, vx):
     m = cls()
     (m.twist if cls is TwistStamped else m).linear.x = float(vx)
     if cls is TwistStamped:
-        m.header.frame_id = "base"
+        m.header.frame_id = 'base'
     return m
 
 
 def point(x):
     m = PointStamped()
-    m.header.frame_id = "map"
+    m.header.frame_id = 'map'
     m.point.x = float(x)
     return m
 
 
 def pose(x, yaw, sign=1.0):
     m = PoseStamped()
-    m.header.frame_id = "odom"
+    m.header.frame_id = 'odom'
     m.pose.position.x = float(x)
     m.pose.orientation.z = sign * math.sin(yaw / 2)
     m.pose.orientation.w = sign * math.cos(yaw / 2)
@@ -449,22 +452,22 @@ def pose(x, yaw, sign=1.0):
 
 
 def test_every_message_type_end_to_end(ros):
-    rig = Rig(ros, "/t_types", streams=STREAMS)
+    rig = Rig(ros, '/t_types', streams=STREAMS)
     try:
-        assert rig.params.get(["j.message_type"])["j.message_type"] == "sensor_msgs/msg/JointState"
+        assert rig.params.get(['j.message_type'])['j.message_type'] == 'sensor_msgs/msg/JointState'
         h = rig.taps()
         first = {
-            "f": Float64(data=0.0), "a": arr([0.0, 0.0]),
-            "j": JointState(name=["b", "a"], position=[0.0, 0.0]),
-            "t": twist(Twist, 0.0), "ts": twist(TwistStamped, 0.0), "p": point(0.0),
-            "q": pose(0.0, 0.0),
+            'f': Float64(data=0.0), 'a': arr([0.0, 0.0]),
+            'j': JointState(name=['b', 'a'], position=[0.0, 0.0]),
+            't': twist(Twist, 0.0), 'ts': twist(TwistStamped, 0.0), 'p': point(0.0),
+            'q': pose(0.0, 0.0),
         }
         after = {
-            "f": Float64(data=1.0), "a": arr([1.0, -1.0]),
-            "j": JointState(name=["c", "a", "b"], position=[3.0, 1.0, 2.0],
+            'f': Float64(data=1.0), 'a': arr([1.0, -1.0]),
+            'j': JointState(name=['c', 'a', 'b'], position=[3.0, 1.0, 2.0],
                             velocity=[0.3, 0.1, 0.2]),
-            "t": twist(Twist, 1.0), "ts": twist(TwistStamped, 1.0), "p": point(1.0),
-            "q": pose(1.0, 1.0, sign=-1.0),  # a flipped-sign quaternion: same rotation
+            't': twist(Twist, 1.0), 'ts': twist(TwistStamped, 1.0), 'p': point(1.0),
+            'q': pose(1.0, 1.0, sign=-1.0),  # a flipped-sign quaternion: same rotation
         }
         for name, msg in first.items():
             rig.send(msg, name)
@@ -477,59 +480,59 @@ def test_every_message_type_end_to_end(ros):
         step = fir(h, np.array([0.0] + [1.0] * N)[:, None], [0.0])[:, 0]
         out = {n: c.messages for n, c in rig.outs.items()}
         assert all(len(m) == N + 1 for m in out.values())
-        np.testing.assert_allclose([m.data for m in out["f"]], step, atol=1e-12)
-        np.testing.assert_allclose([m.data[1] for m in out["a"]], -step, atol=1e-12)
-        for n in ("t", "ts"):
-            lin = [(m.twist if n == "ts" else m).linear.x for m in out[n]]
+        np.testing.assert_allclose([m.data for m in out['f']], step, atol=1e-12)
+        np.testing.assert_allclose([m.data[1] for m in out['a']], -step, atol=1e-12)
+        for n in ('t', 'ts'):
+            lin = [(m.twist if n == 'ts' else m).linear.x for m in out[n]]
             np.testing.assert_allclose(lin, step, atol=1e-12)
-        assert out["ts"][-1].header.frame_id == "base"
-        np.testing.assert_allclose([m.point.x for m in out["p"]], step, atol=1e-12)
-        assert out["p"][-1].header.frame_id == "map"
+        assert out['ts'][-1].header.frame_id == 'base'
+        np.testing.assert_allclose([m.point.x for m in out['p']], step, atol=1e-12)
+        assert out['p'][-1].header.frame_id == 'map'
         # stamps are the tick times
-        stamps = [m.point.x for m in out["p"]]
-        t_ns = [m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec for m in out["p"]]
+        stamps = [m.point.x for m in out['p']]
+        t_ns = [m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec for m in out['p']]
         assert np.all(np.diff(t_ns) == PERIOD_NS) and len(stamps) == len(t_ns)
         # JointState: a, b in their first order, c appended; c started at 3
-        last = out["j"][-1]
-        assert last.name == ["b", "a", "c"]
+        last = out['j'][-1]
+        assert last.name == ['b', 'a', 'c']
         np.testing.assert_allclose(last.position, [2.0, 1.0, 3.0], atol=1e-12)
-        np.testing.assert_allclose([m.position[1] for m in out["j"]], step, atol=1e-12)
+        np.testing.assert_allclose([m.position[1] for m in out['j']], step, atol=1e-12)
         # velocity: none before the second message; then every joint has one,
         # each channel's history initialized to its first value (no ramp from 0)
-        assert list(out["j"][0].velocity) == []
-        for m in out["j"][1:]:
+        assert list(out['j'][0].velocity) == []
+        for m in out['j'][1:]:
             np.testing.assert_allclose(m.velocity, [0.2, 0.1, 0.3], atol=1e-12)
         # Pose: unit quaternion along the shortest arc, ending at the target
-        for m in out["q"]:
+        for m in out['q']:
             o = m.pose.orientation
             assert math.isclose(math.hypot(o.x, o.y, o.z, o.w), 1.0, rel_tol=1e-12)
             assert o.w > 0  # stayed in the first input's hemisphere
-        o = out["q"][-1].pose.orientation
+        o = out['q'][-1].pose.orientation
         assert o.z == pytest.approx(math.sin(0.5)) and o.w == pytest.approx(math.cos(0.5))
-        assert out["q"][-1].header.frame_id == "odom"
-        np.testing.assert_allclose([m.pose.position.x for m in out["q"]], step, atol=1e-12)
+        assert out['q'][-1].header.frame_id == 'odom'
+        np.testing.assert_allclose([m.pose.position.x for m in out['q']], step, atol=1e-12)
     finally:
         rig.close()
 
 
 def test_bad_joint_state_and_quaternion_rejected(ros):
-    rig = Rig(ros, "/t_badtypes", streams={k: STREAMS[k] for k in ("j", "q")})
+    rig = Rig(ros, '/t_badtypes', streams={k: STREAMS[k] for k in ('j', 'q')})
     try:
-        rig.send(JointState(name=["a"], position=[1.0]), "j")
-        rig.send(pose(0.0, 0.0), "q")
+        rig.send(JointState(name=['a'], position=[1.0]), 'j')
+        rig.send(pose(0.0, 0.0), 'q')
         rig.tick()
-        rig.send(JointState(name=["a", "b"], position=[1.0]), "j", accepted=False)
-        rig.send(JointState(name=["a"], position=[math.nan]), "j", accepted=False)
+        rig.send(JointState(name=['a', 'b'], position=[1.0]), 'j', accepted=False)
+        rig.send(JointState(name=['a'], position=[math.nan]), 'j', accepted=False)
         zero = pose(5.0, 0.0)
         zero.pose.orientation.w = 0.0
-        rig.send(zero, "q", accepted=False)
+        rig.send(zero, 'q', accepted=False)
         nan = pose(5.0, 0.0)
         nan.pose.orientation.x = math.nan
-        rig.send(nan, "q", accepted=False)
+        rig.send(nan, 'q', accepted=False)
         rig.tick()
-        assert rig.by_name["j"].rejected == 2 and rig.by_name["q"].rejected == 2
-        assert list(rig.outs["j"].messages[-1].position) == [1.0]
-        assert rig.outs["q"].messages[-1].pose.position.x == 0.0
+        assert rig.by_name['j'].rejected == 2 and rig.by_name['q'].rejected == 2
+        assert list(rig.outs['j'].messages[-1].position) == [1.0]
+        assert rig.outs['q'].messages[-1].pose.position.x == 0.0
     finally:
         rig.close()
 
@@ -540,12 +543,12 @@ def test_bad_joint_state_and_quaternion_rejected(ros):
 def test_plan_design_refusals_name_the_parameter():
     from zshaper_ros.core.params import SHAPER_DEFAULTS as DEFAULTS
     from zshaper_ros.core.plan import MAX_TAPS, plan_design
-    cases = [({"extra_omega_n": [30.0], "extra_zeta": [0.1, 0.2]}, "extra_zeta"),
-             ({"extra_omega_n": [0.0]}, "extra_omega_n"),
-             ({"rate_hz": math.nan}, "rate_hz"),
-             ({"rate_hz": 8.0}, "lowest rate that works"),
-             ({"omega_n": 0.1, "humps": 3, "rate_hz": 20000.0}, f"at most {MAX_TAPS}"),
-             ({"humps": 0}, "humps")]
+    cases = [({'extra_omega_n': [30.0], 'extra_zeta': [0.1, 0.2]}, 'extra_zeta'),
+             ({'extra_omega_n': [0.0]}, 'extra_omega_n'),
+             ({'rate_hz': math.nan}, 'rate_hz'),
+             ({'rate_hz': 8.0}, 'lowest rate that works'),
+             ({'omega_n': 0.1, 'humps': 3, 'rate_hz': 20000.0}, f'at most {MAX_TAPS}'),
+             ({'humps': 0}, 'humps')]
     for change, why in cases:
         with pytest.raises(ValueError, match=why):
             plan_design(dict(DEFAULTS, **change))
@@ -555,8 +558,8 @@ def test_plan_design_effective_taps():
     from zshaper_ros.core.params import SHAPER_DEFAULTS as DEFAULTS
     from zshaper_ros.core.plan import plan_design
     on = plan_design(DEFAULTS)
-    assert on.effective.length == len(on.taps.taps) and on.report["taps"] == on.taps.taps.tolist()
-    for change in ({"enabled": False}, {"shaper": "none"}):
+    assert on.effective.length == len(on.taps.taps) and on.report['taps'] == on.taps.taps.tolist()
+    for change in ({'enabled': False}, {'shaper': 'none'}):
         off = plan_design(dict(DEFAULTS, **change))
         assert off.effective.dense().tolist() == [1.0]
     # two modes: the product of both shapers, lasting the sum of their durations
@@ -567,7 +570,7 @@ def test_plan_design_effective_taps():
 
 
 def _system_time_node(ros, ns, **params):
-    overrides = [Parameter("rate_hz", value=RATE)]
+    overrides = [Parameter('rate_hz', value=RATE)]
     overrides += [Parameter(k, value=v) for k, v in params.items()]
     return ros.add(ShaperNode(namespace=ns, context=ros.context, parameter_overrides=overrides))
 
@@ -576,9 +579,9 @@ def test_tick_thread_output_is_the_fir_sample_for_sample(ros):
     """On the system clock the tick thread ticks (the default): after a step
     of the held input the outputs are the step through the taps, one per
     tick, none missing (a stall is caught up: catch_up 10 s)."""
-    node = _system_time_node(ros, "/t_thread", catch_up=10.0)
+    node = _system_time_node(ros, '/t_thread', catch_up=10.0)
     try:
-        assert node.tick_source == "thread"
+        assert node.tick_source == 'thread'
         stream = node.streams[0]
         pub = ros.node.create_publisher(Float64MultiArray, stream.sub.topic_name,
                                         reliable_qos(TEST_DEPTH))
@@ -587,13 +590,13 @@ def test_tick_thread_output_is_the_fir_sample_for_sample(ros):
         ros.wait_for_publishers(stream.pub.topic_name)
         h = np.asarray(node.plan.effective.dense())
         pub.publish(arr([1.0, -2.0]))
-        ros.spin_until(lambda: len(out) >= 5, what="outputs of the first input")
+        ros.spin_until(lambda: len(out) >= 5, what='outputs of the first input')
         pub.publish(arr([3.0, 2.0]))
-        ros.spin_until(lambda: stream.received >= 2, what="the step")
+        ros.spin_until(lambda: stream.received >= 2, what='the step')
         ros.spin_until(lambda: len(out) >= stream.published and
                        np.allclose(data(out)[-1], [3.0, 2.0], atol=1e-12) and
                        stream.published > 0 and len(out) > 2 * len(h),
-                       timeout=20.0, what="the step through the taps")
+                       timeout=20.0, what='the step through the taps')
         y = data(out)
         moved = np.flatnonzero(np.any(np.abs(y - [1.0, -2.0]) > 1e-12, axis=1))
         j0 = int(moved[0])
@@ -603,7 +606,7 @@ def test_tick_thread_output_is_the_fir_sample_for_sample(ros):
         assert n == len(step)
         np.testing.assert_allclose(y[j0:j0 + n], step, atol=1e-12)
         diag = {kv.key: kv.value for kv in node.diagnostics().status[0].values}
-        assert diag["tick_source"] == "thread"
+        assert diag['tick_source'] == 'thread'
     finally:
         ros.remove(node)
 
@@ -615,26 +618,26 @@ def test_tick_thread_takes_inputs_and_still_warns_of_an_incompatible_publisher(r
     input gets rclpy's incompatible-QoS warning on /rosout."""
     from rcl_interfaces.msg import Log
     from rclpy.qos import QoSProfile, ReliabilityPolicy
-    node = _system_time_node(ros, "/t_events")
+    node = _system_time_node(ros, '/t_events')
     try:
         stream = node.streams[0]
-        assert node.tick_source == "thread"
+        assert node.tick_source == 'thread'
         assert not node._ticks_group.can_execute(stream.sub)
         assert all(not node._ticks_group.can_execute(h) for h in stream.sub.event_handlers)
-        logs = Collector(ros, Log, "/rosout", depth=100)
+        logs = Collector(ros, Log, '/rosout', depth=100)
         ros.spin_for(0.2)
         ros.node.create_publisher(Float64MultiArray, stream.sub.topic_name,
                                   QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
-        ros.spin_until(lambda: any("incompatible QoS" in m.msg and m.name.endswith("zshaper")
+        ros.spin_until(lambda: any('incompatible QoS' in m.msg and m.name.endswith('zshaper')
                                    for m in logs.messages), timeout=10.0,
-                       what="the incompatible-QoS warning")
+                       what='the incompatible-QoS warning')
         # a reliable publisher's inputs are taken at the ticks
         pub = ros.node.create_publisher(Float64MultiArray, stream.sub.topic_name,
                                         reliable_qos(TEST_DEPTH))
         ros.wait_for_subscribers(pub)
         pub.publish(arr([2.0]))
         ros.spin_until(lambda: stream.received == 1 and stream.published > 0,
-                       what="the input taken at a tick")
+                       what='the input taken at a tick')
     finally:
         ros.remove(node)
 
@@ -647,8 +650,8 @@ def test_the_events_executor_is_offered_neither_inputs_nor_modes_on_the_tick_thr
     import threading
     from rclpy.experimental import EventsExecutor
     from rclpy.task import Future
-    node = ShaperNode(namespace="/t_events_ex", context=ros.context,
-                      parameter_overrides=[Parameter("rate_hz", value=RATE)])
+    node = ShaperNode(namespace='/t_events_ex', context=ros.context,
+                      parameter_overrides=[Parameter('rate_hz', value=RATE)])
     ex = EventsExecutor(context=ros.context)
     ex.add_node(node)
     stop = Future()
@@ -660,7 +663,7 @@ def test_the_events_executor_is_offered_neither_inputs_nor_modes_on_the_tick_thr
         stream = node.streams[0]
         ticked = [stream.sub, node.modes_sub]
         events = [h for sub in ticked for h in sub.event_handlers]
-        assert node.tick_source == "thread"
+        assert node.tick_source == 'thread'
         assert not set(ticked) & set(node.subscriptions)
         assert not set(events) & set(node.waitables)
         pub = ros.node.create_publisher(Float64MultiArray, stream.sub.topic_name,
@@ -669,15 +672,15 @@ def test_the_events_executor_is_offered_neither_inputs_nor_modes_on_the_tick_thr
         ros.wait_for_subscribers(pub)
         ros.wait_for_publishers(stream.pub.topic_name)
         pub.publish(arr([1.5, -0.5]))
-        ros.spin_until(lambda: stream.received == 1 and len(out) > 0, what="the input shaped")
+        ros.spin_until(lambda: stream.received == 1 and len(out) > 0, what='the input shaped')
         assert np.allclose(data(out)[-1], [1.5, -0.5], atol=1e-12)
         modes = ros.node.create_publisher(Float64MultiArray, node.modes_sub.topic_name,
                                           reliable_qos(TEST_DEPTH))
         ros.wait_for_subscribers(modes)
         modes.publish(arr([2 * math.pi * 5.0, 0.0]))
-        ros.spin_until(lambda: node.modes_applied == 1, what="the modes taken at a tick")
-        node.set_parameters([Parameter("use_sim_time", value=True)])
-        assert node.tick_source == "timer"
+        ros.spin_until(lambda: node.modes_applied == 1, what='the modes taken at a tick')
+        node.set_parameters([Parameter('use_sim_time', value=True)])
+        assert node.tick_source == 'timer'
         assert set(ticked) <= set(node.subscriptions)
         assert set(events) <= set(node.waitables)
     finally:
@@ -691,23 +694,23 @@ def test_the_events_executor_is_offered_neither_inputs_nor_modes_on_the_tick_thr
 def test_sim_time_or_tick_thread_false_tick_from_a_timer(ros):
     """use_sim_time (also set later) and tick_thread false tick from a timer
     on the node clock: with /clock stopped, nothing ticks."""
-    off = _system_time_node(ros, "/t_timer", tick_thread=False)
-    node = _system_time_node(ros, "/t_later")
+    off = _system_time_node(ros, '/t_timer', tick_thread=False)
+    node = _system_time_node(ros, '/t_later')
     try:
-        assert off.tick_source == "timer" and node.tick_source == "thread"
-        client = ParamClient(ros, "/t_later/zshaper")
-        client.set_or_raise({"use_sim_time": True})
-        ros.spin_until(lambda: node.tick_source == "timer", what="timer ticks")
+        assert off.tick_source == 'timer' and node.tick_source == 'thread'
+        client = ParamClient(ros, '/t_later/zshaper')
+        client.set_or_raise({'use_sim_time': True})
+        ros.spin_until(lambda: node.tick_source == 'timer', what='timer ticks')
         ros.clock.advance(PERIOD_NS)
         ros.spin_for(0.1)
         before = node.ticks
         ros.spin_for(0.2)                        # /clock stands still: no ticks
         assert node.ticks == before
-        ros.clock.advance_until(5 * PERIOD_NS, lambda: node.ticks >= before + 1, what="tick")
-        client.set_or_raise({"use_sim_time": False})
-        ros.spin_until(lambda: node.tick_source == "thread", what="thread ticks")
+        ros.clock.advance_until(5 * PERIOD_NS, lambda: node.ticks >= before + 1, what='tick')
+        client.set_or_raise({'use_sim_time': False})
+        ros.spin_until(lambda: node.tick_source == 'thread', what='thread ticks')
         n = node.ticks
-        ros.spin_until(lambda: node.ticks >= n + 5, what="ticks on the system clock")
+        ros.spin_until(lambda: node.ticks >= n + 5, what='ticks on the system clock')
     finally:
         ros.remove(off)
         ros.remove(node)

@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """The streaming core against an independent reference: plain numpy
 convolution of the held input with each design's taps, superposed as
 doc/design.md states it ("Streaming and bumpless retuning"; never by
@@ -71,7 +74,7 @@ def test_step_and_ramp_equal_convolution():
 
 
 def test_realized_design_taps_and_end_at_input():
-    taps = realize(design("ei", humps=2), 500.0)
+    taps = realize(design('ei', humps=2), 500.0)
     u = np.concatenate([np.zeros(10), np.ones(300)])[:, None]
     s = ShaperStream(taps)
     s.set_input(u[0])
@@ -241,7 +244,7 @@ def _ramp_taps(n_changes, rate=200.0):
     """Realized 2-hump EI taps for a mode gliding from 4 to 6 Hz: one design
     per tick, as a scheduler would send them."""
     f = np.linspace(4.0, 6.0, n_changes + 1)
-    return [realize(design("ei", 2 * np.pi * fk, humps=2), rate).taps for fk in f]
+    return [realize(design('ei', 2 * np.pi * fk, humps=2), rate).taps for fk in f]
 
 
 def test_a_retune_on_every_tick_is_the_superposition_sample_for_sample():

@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """Trajectory shaping against an independent reference.
 
 The reference here is written separately from the module: each segment's
@@ -118,7 +121,7 @@ def quintic_between(shaped_traj, i, t):
 # --------------------------------------------------------------------------
 # trajectories like planners send
 
-def planner_like(n_joints=3, n_points=12, duration=1.2, fields="pv", seed=1, first=0.0):
+def planner_like(n_joints=3, n_points=12, duration=1.2, fields='pv', seed=1, first=0.0):
     """A smooth rest-to-rest move per joint, sampled at uneven times; fields
     'p' (positions), 'pv' (+ velocities, as MoveIt sends), 'pva'."""
     rng = np.random.default_rng(seed)
@@ -131,13 +134,13 @@ def planner_like(n_joints=3, n_points=12, duration=1.2, fields="pv", seed=1, fir
     ds = (30 * u ** 2 - 60 * u ** 3 + 30 * u ** 4) / duration
     dds = (60 * u - 180 * u ** 2 + 120 * u ** 3) / duration ** 2
     P = start + s[:, None] * dist
-    V = ds[:, None] * dist if "v" in fields else None
-    A = dds[:, None] * dist if "a" in fields else None
+    V = ds[:, None] * dist if 'v' in fields else None
+    A = dds[:, None] * dist if 'a' in fields else None
     return t, P, V, A
 
 
 def build(t, P, V=None, A=None, names=None):
-    names = names or [f"joint_{j + 1}" for j in range(P.shape[1])]
+    names = names or [f'joint_{j + 1}' for j in range(P.shape[1])]
     return make_trajectory(names, to_ns(t), P, V, A)
 
 
@@ -147,9 +150,9 @@ def curves_of(t, P, V=None, A=None, offset=0.0):
 
 
 SHAPERS = {
-    "zv": design("zv", 2 * math.pi * 4.0),
-    "ei2_damped": design("ei", 2 * math.pi * 3.0, zeta=0.05, humps=2),
-    "two_modes": design_modes("zvd", [2 * math.pi * 4.0, 2 * math.pi * 1.7]),
+    'zv': design('zv', 2 * math.pi * 4.0),
+    'ei2_damped': design('ei', 2 * math.pi * 3.0, zeta=0.05, humps=2),
+    'two_modes': design_modes('zvd', [2 * math.pi * 4.0, 2 * math.pi * 1.7]),
 }
 
 
@@ -157,11 +160,11 @@ SHAPERS = {
 # exactness
 
 
-@pytest.mark.parametrize("fields", ["p", "pv", "pva"])
-@pytest.mark.parametrize("name", sorted(SHAPERS))
+@pytest.mark.parametrize('fields', ['p', 'pv', 'pva'])
+@pytest.mark.parametrize('name', sorted(SHAPERS))
 def test_samples_are_the_shaped_curve_and_the_quintic_follows_it(fields, name):
     shaper = SHAPERS[name]
-    t, P, V, A = planner_like(fields=fields, first=0.1 if fields == "pv" else 0.0)
+    t, P, V, A = planner_like(fields=fields, first=0.1 if fields == 'pv' else 0.0)
     out = shape_trajectory(build(t, P, V, A), shaper)
     curves = curves_of(t, P, V, A)
     T = out.times_ns * 1e-9
@@ -181,7 +184,7 @@ def test_samples_are_the_shaped_curve_and_the_quintic_follows_it(fields, name):
 
 
 def test_linear_input_gets_points_around_its_kinks_and_stays_within_tolerance():
-    shaper = SHAPERS["zv"]
+    shaper = SHAPERS['zv']
     t = np.array([0.0, 0.5, 1.0, 1.6])
     P = np.array([[0.0], [1.0], [1.0], [-0.5]])
     out = shape_trajectory(build(t, P), shaper)
@@ -197,7 +200,7 @@ def test_linear_input_gets_points_around_its_kinks_and_stays_within_tolerance():
     assert worst <= 1e-4 * np.ptp(P)
 
 
-@pytest.mark.parametrize("name", sorted(SHAPERS))
+@pytest.mark.parametrize('name', sorted(SHAPERS))
 def test_duration_grows_by_the_shaper_and_the_ends_are_the_inputs(name):
     shaper = SHAPERS[name]
     t, P, V, A = planner_like(first=0.25)
@@ -213,16 +216,16 @@ def test_duration_grows_by_the_shaper_and_the_ends_are_the_inputs(name):
 
 
 def test_a_single_point_is_held():
-    out = shape_trajectory(build(np.array([0.5]), np.array([[0.3, -0.2]])), SHAPERS["zv"])
+    out = shape_trajectory(build(np.array([0.5]), np.array([[0.3, -0.2]])), SHAPERS['zv'])
     np.testing.assert_array_equal(out.positions, np.tile([0.3, -0.2], (out.n_points, 1)))
     assert out.times_ns[0] == to_ns(0.5)
 
 
 @settings(max_examples=25, deadline=None)
-@given(seed=st.integers(0, 10_000), fields=st.sampled_from(["p", "pv", "pva"]),
+@given(seed=st.integers(0, 10_000), fields=st.sampled_from(['p', 'pv', 'pva']),
        n_points=st.integers(2, 7), dt=st.sampled_from([0.004, 0.01, 0.03]))
 def test_random_trajectories_match_the_reference(seed, fields, n_points, dt):
-    shaper = SHAPERS["ei2_damped"]
+    shaper = SHAPERS['ei2_damped']
     t, P, V, A = planner_like(n_joints=2, n_points=n_points, duration=0.6, fields=fields,
                               seed=seed)
     out = shape_trajectory(build(t, P, V, A), shaper, dt=dt)
@@ -259,9 +262,9 @@ def _residual(command, dt, mode: SpringParams, settle_from):
 def test_each_joint_keeps_the_residual_the_sensitivity_curve_promises():
     # a two-mode robust shaper; the joints' modes sit near and between its
     # design frequencies, where the sensitivity curve is small but not nil
-    shaper = design_modes("ei", [2 * math.pi * 4.0, 2 * math.pi * 2.5], humps=1)
+    shaper = design_modes('ei', [2 * math.pi * 4.0, 2 * math.pi * 2.5], humps=1)
     joint_hz = [4.0, 4.3, 2.5, 2.3]
-    t, P, V, _ = planner_like(n_joints=4, n_points=9, duration=0.8, fields="pv", seed=4)
+    t, P, V, _ = planner_like(n_joints=4, n_points=9, duration=0.8, fields='pv', seed=4)
     out = shape_trajectory(build(t, P, V), shaper)
     dt = 1e-3
     end = t[-1] + shaper.duration
@@ -293,15 +296,15 @@ def _shaped_at(out, t_abs):
     """Exact state of a shaped output at absolute time (s): interpolate
     within the sample interval (the samples are exact, the interval tiny)."""
     T = (out.start_ns + out.times_ns) * 1e-9
-    i = int(np.searchsorted(T, t_abs, side="right")) - 1
+    i = int(np.searchsorted(T, t_abs, side='right')) - 1
     return i, T
 
 
-@pytest.mark.parametrize("retune", [False, True])
+@pytest.mark.parametrize('retune', [False, True])
 def test_a_replacement_continues_the_shaped_output_and_is_exact(retune):
-    H1 = SHAPERS["ei2_damped"]
-    H2 = design("zvd", 2 * math.pi * 3.2) if retune else H1
-    t, P, V, A = planner_like(n_joints=2, n_points=10, duration=1.0, fields="pva", seed=7)
+    H1 = SHAPERS['ei2_damped']
+    H2 = design('zvd', 2 * math.pi * 3.2) if retune else H1
+    t, P, V, A = planner_like(n_joints=2, n_points=10, duration=1.0, fields='pva', seed=7)
     shaper = TrajectoryShaper(dt=0.01)
     start1 = 5_000_000_000
     first = shaper.shape(build(t, P, V, A), H1, start1)
@@ -337,8 +340,8 @@ def test_a_replacement_continues_the_shaped_output_and_is_exact(retune):
 
 
 def test_a_replacement_whose_first_point_comes_later_is_bridged_as_the_controller_would():
-    H = SHAPERS["zv"]
-    t, P, V, A = planner_like(n_joints=1, n_points=6, duration=1.0, fields="pva", seed=3)
+    H = SHAPERS['zv']
+    t, P, V, A = planner_like(n_joints=1, n_points=6, duration=1.0, fields='pva', seed=3)
     shaper = TrajectoryShaper()
     shaper.shape(build(t, P, V, A), H, 0)
     s_new = 0.55
@@ -358,8 +361,8 @@ def test_a_replacement_whose_first_point_comes_later_is_bridged_as_the_controlle
 
 
 def test_after_the_previous_one_ended_a_trajectory_starts_afresh():
-    H = SHAPERS["zv"]
-    t, P, V, A = planner_like(n_joints=1, n_points=4, fields="pv")
+    H = SHAPERS['zv']
+    t, P, V, A = planner_like(n_joints=1, n_points=4, fields='pv')
     shaper = TrajectoryShaper()
     first = shaper.shape(build(t, P, V, A), H, 0)
     again = shaper.shape(build(t, P, V, A), H, first.end_ns)
@@ -368,18 +371,18 @@ def test_after_the_previous_one_ended_a_trajectory_starts_afresh():
 
 
 def test_a_replacement_may_list_the_joints_in_another_order():
-    H = SHAPERS["zv"]
-    t, P, V, A = planner_like(n_joints=2, n_points=5, fields="pva", seed=2)
+    H = SHAPERS['zv']
+    t, P, V, A = planner_like(n_joints=2, n_points=5, fields='pva', seed=2)
     shaper = TrajectoryShaper()
-    shaper.shape(build(t, P, V, A, names=["a", "b"]), H, 0)
+    shaper.shape(build(t, P, V, A, names=['a', 'b']), H, 0)
     mid = to_ns(0.4)
     old = curves_of(t, P, V, A)
     st_ = [c.state(0.4) for c in old]
     P2 = np.array([[st_[1][0], st_[0][0]], [0.0, 0.0]])
     V2 = np.array([[st_[1][1], st_[0][1]], [0.0, 0.0]])
     A2 = np.array([[st_[1][2], st_[0][2]], [0.0, 0.0]])
-    second = shaper.shape(build(np.array([0.0, 0.5]), P2, V2, A2, names=["b", "a"]), H, mid)
-    assert second.joint_names == ("b", "a")
+    second = shaper.shape(build(np.array([0.0, 0.5]), P2, V2, A2, names=['b', 'a']), H, mid)
+    assert second.joint_names == ('b', 'a')
     for d, got in enumerate(_state(second, 0)):
         np.testing.assert_allclose(got, [shaped(old[1], H, 0.4 - 1e-9, d),
                                          shaped(old[0], H, 0.4 - 1e-9, d)], atol=1e-5)
@@ -388,10 +391,10 @@ def test_a_replacement_may_list_the_joints_in_another_order():
 def test_long_chains_of_replacements_stay_small():
     # a retune at every replacement, every 0.1 s: each older design lives
     # while its input comes to rest (the longer duration) and then settles
-    H1, H2 = SHAPERS["zv"], SHAPERS["ei2_damped"]
+    H1, H2 = SHAPERS['zv'], SHAPERS['ei2_damped']
     longest = max(H1.duration, H2.duration)
     shaper = TrajectoryShaper()
-    t, P, V, A = planner_like(n_joints=1, n_points=30, duration=3.0, fields="pva")
+    t, P, V, A = planner_like(n_joints=1, n_points=30, duration=3.0, fields='pva')
     start, sizes = 0, []
     for k in range(60):
         out = shaper.shape(build(t, P, V, A), H1 if k % 2 else H2, start)
@@ -407,58 +410,58 @@ def test_long_chains_of_replacements_stay_small():
 # rejections
 
 
-GOOD = dict(joint_names=["a", "b"], times_ns=[0, 500_000_000],
+GOOD = dict(joint_names=['a', 'b'], times_ns=[0, 500_000_000],
             positions=[[0.0, 0.0], [1.0, 1.0]])
 
 
-@pytest.mark.parametrize("change,reason", [
-    (dict(joint_names=[]), "no joint names"),
-    (dict(joint_names=["a", "a"]), "repeated joint names: a"),
-    (dict(joint_names=["a", ""]), "empty joint name"),
-    (dict(joints=["a", "c"]), "do not match the expected joints"),
-    (dict(times_ns=[], positions=[]), "no points"),
-    (dict(times_ns=[0, 0]), "not strictly increasing between points 0 and 1"),
-    (dict(times_ns=[5, 3]), "not strictly increasing"),
-    (dict(times_ns=[-1, 3]), "negative"),
-    (dict(positions=[[0.0], [1.0, 1.0]]), "point 0: 1 positions for 2 joint names"),
-    (dict(positions=[[0.0, 0.0], []]), "point 1: 0 positions for 2 joint names"),
-    (dict(positions=None), "positions are required"),
-    (dict(velocities=[[0.0, 0.0, 0.0], []]), "point 0: 3 velocities for 2 joint names"),
-    (dict(accelerations=[[], [0.0]]), "point 1: 1 accelerations for 2 joint names"),
-    (dict(velocities=[[0.0, 0.0]]), "velocities given for 1 points"),
-    (dict(accelerations=[[0.0, 0.0], [0.0, 0.0]]), "point 0: accelerations without velocities"),
-    (dict(velocities=[[0.0, 0.0], [0.0, 0.5]]), "last point: velocity of joint b is not zero"),
-    (dict(effort=[[1.0, 1.0], []]), "effort is given"),
-    (dict(positions=[[0.0, math.nan], [1.0, 1.0]]), "point 0: positions must be finite"),
-    (dict(velocities=[[math.inf, 0.0], [0.0, 0.0]]), "point 0: velocities must be finite"),
+@pytest.mark.parametrize('change,reason', [
+    (dict(joint_names=[]), 'no joint names'),
+    (dict(joint_names=['a', 'a']), 'repeated joint names: a'),
+    (dict(joint_names=['a', '']), 'empty joint name'),
+    (dict(joints=['a', 'c']), 'do not match the expected joints'),
+    (dict(times_ns=[], positions=[]), 'no points'),
+    (dict(times_ns=[0, 0]), 'not strictly increasing between points 0 and 1'),
+    (dict(times_ns=[5, 3]), 'not strictly increasing'),
+    (dict(times_ns=[-1, 3]), 'negative'),
+    (dict(positions=[[0.0], [1.0, 1.0]]), 'point 0: 1 positions for 2 joint names'),
+    (dict(positions=[[0.0, 0.0], []]), 'point 1: 0 positions for 2 joint names'),
+    (dict(positions=None), 'positions are required'),
+    (dict(velocities=[[0.0, 0.0, 0.0], []]), 'point 0: 3 velocities for 2 joint names'),
+    (dict(accelerations=[[], [0.0]]), 'point 1: 1 accelerations for 2 joint names'),
+    (dict(velocities=[[0.0, 0.0]]), 'velocities given for 1 points'),
+    (dict(accelerations=[[0.0, 0.0], [0.0, 0.0]]), 'point 0: accelerations without velocities'),
+    (dict(velocities=[[0.0, 0.0], [0.0, 0.5]]), 'last point: velocity of joint b is not zero'),
+    (dict(effort=[[1.0, 1.0], []]), 'effort is given'),
+    (dict(positions=[[0.0, math.nan], [1.0, 1.0]]), 'point 0: positions must be finite'),
+    (dict(velocities=[[math.inf, 0.0], [0.0, 0.0]]), 'point 0: velocities must be finite'),
     (dict(accelerations=[[0.0, 0.0], [0.0, -math.inf]],
-          velocities=[[0.0, 0.0], [0.0, 0.0]]), "point 1: accelerations must be finite"),
+          velocities=[[0.0, 0.0], [0.0, 0.0]]), 'point 1: accelerations must be finite'),
 ])
 def test_every_refusal_says_why(change, reason):
-    with pytest.raises(TrajectoryError, match=reason.replace("(", r"\(")):
+    with pytest.raises(TrajectoryError, match=reason.replace('(', r'\(')):
         make_trajectory(**{**GOOD, **change})
 
 
 def test_valid_variants_pass():
     make_trajectory(**GOOD)
-    make_trajectory(**GOOD, velocities=[[], [0.0, 0.0]], joints=["b", "a"])
+    make_trajectory(**GOOD, velocities=[[], [0.0, 0.0]], joints=['b', 'a'])
     make_trajectory(**GOOD, velocities=[[0.1, 0.2], [1e-9, 0.0]],
                     accelerations=[[0.0, 0.0], []])
 
 
 def test_a_replacement_with_other_joints_is_refused():
     shaper = TrajectoryShaper()
-    shaper.shape(make_trajectory(**GOOD), SHAPERS["zv"], 0)
-    other = make_trajectory(["a", "c"], [0, 100], [[0, 0], [1, 1]])
-    with pytest.raises(TrajectoryError, match="differ from those of the trajectory still"):
-        shaper.shape(other, SHAPERS["zv"], 100_000_000)
+    shaper.shape(make_trajectory(**GOOD), SHAPERS['zv'], 0)
+    other = make_trajectory(['a', 'c'], [0, 100], [[0, 0], [1, 1]])
+    with pytest.raises(TrajectoryError, match='differ from those of the trajectory still'):
+        shaper.shape(other, SHAPERS['zv'], 100_000_000)
     # once it has ended, other joints are fine
-    shaper.shape(other, SHAPERS["zv"], 10_000_000_000)
+    shaper.shape(other, SHAPERS['zv'], 10_000_000_000)
 
 
 def test_a_replacement_that_starts_elsewhere_jumps_by_the_first_impulses_share():
-    H = SHAPERS["ei2_damped"]
-    t, P, V, A = planner_like(n_joints=1, n_points=6, duration=1.0, fields="pva", seed=5)
+    H = SHAPERS['ei2_damped']
+    t, P, V, A = planner_like(n_joints=1, n_points=6, duration=1.0, fields='pva', seed=5)
     shaper = TrajectoryShaper()
     shaper.shape(build(t, P, V, A), H, 0)
     old = curves_of(t, P, V, A)[0]
@@ -478,9 +481,9 @@ def test_a_replacement_that_starts_elsewhere_jumps_by_the_first_impulses_share()
 @given(seed=st.integers(0, 10_000), switch=st.floats(0.05, 1.4), bridge=st.booleans(),
        retune=st.booleans())
 def test_random_replacements_are_continuous(seed, switch, bridge, retune):
-    H1 = SHAPERS["ei2_damped"]
-    H2 = SHAPERS["zv"] if retune else H1
-    t, P, V, A = planner_like(n_joints=2, n_points=6, duration=1.0, fields="pva", seed=seed)
+    H1 = SHAPERS['ei2_damped']
+    H2 = SHAPERS['zv'] if retune else H1
+    t, P, V, A = planner_like(n_joints=2, n_points=6, duration=1.0, fields='pva', seed=seed)
     shaper = TrajectoryShaper()
     shaper.shape(build(t, P, V, A), H1, 0)
     old = curves_of(t, P, V, A)
@@ -510,13 +513,13 @@ def test_random_replacements_are_continuous(seed, switch, bridge, retune):
 def test_a_stream_of_short_trajectories_like_servo_sends_is_shaped_as_one_motion():
     # every 20 ms a two-point trajectory on a smooth reference r(t), ending
     # 50 ms later while still moving; each replaces the one before
-    H = SHAPERS["ei2_damped"]
+    H = SHAPERS['ei2_damped']
 
     def r(t, d=0):
         return [0.3 * np.sin(2 * t), 0.6 * np.cos(2 * t), -1.2 * np.sin(2 * t)][d]
     shaper = TrajectoryShaper()
-    with pytest.raises(TrajectoryError, match="not zero"):
-        make_trajectory(["a"], [0, 50_000_000], [[0.0], [0.1]], [[0.0], [1.0]])
+    with pytest.raises(TrajectoryError, match='not zero'):
+        make_trajectory(['a'], [0, 50_000_000], [[0.0], [0.1]], [[0.0], [1.0]])
     u, outs = None, []
     for k in range(25):
         t0 = 0.02 * k
@@ -524,7 +527,7 @@ def test_a_stream_of_short_trajectories_like_servo_sends_is_shaped_as_one_motion
         P = np.array([[r(t0)], [r(t0 + 0.05)]])
         V = np.array([[r(t0, 1)], [r(t0 + 0.05, 1)]])
         A = np.array([[r(t0, 2)], [r(t0 + 0.05, 2)]])
-        traj = make_trajectory(["a"], to_ns(tt), P, V, A, allow_end_velocity=True)
+        traj = make_trajectory(['a'], to_ns(tt), P, V, A, allow_end_velocity=True)
         out = shaper.shape(traj, H, to_ns(t0))
         assert out.replaced == (k > 0)
         piece = curves_of(tt, P, V, A, offset=t0)[0]
@@ -542,8 +545,8 @@ def test_a_stream_of_short_trajectories_like_servo_sends_is_shaped_as_one_motion
 def test_a_trajectory_too_long_for_the_spacing_is_refused_and_forgets_nothing():
     shaper = TrajectoryShaper(dt=1e-4)
     first = shaper.shape(build(np.array([0.0, 1.0]), np.array([[0.0], [1.0]])),
-                         SHAPERS["zv"], 0)
+                         SHAPERS['zv'], 0)
     hours = build(np.array([0.0, 7200.0]), np.array([[0.0], [1.0]]))
-    with pytest.raises(TrajectoryError, match="raise trajectory_dt"):
-        shaper.shape(hours, SHAPERS["zv"], 0)
+    with pytest.raises(TrajectoryError, match='raise trajectory_dt'):
+        shaper.shape(hours, SHAPERS['zv'], 0)
     assert shaper.executing_until_ns == first.end_ns

@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """Reference shapers solved in the time domain with scipy.optimize.
 
 This is the independent oracle the design tests and the design benchmark
@@ -78,7 +81,7 @@ def zvd_timedomain(zeta: float, derivatives: int) -> Solution:
 
     # seed: equal amplitudes, impulses a little off the half-period grid
     x0 = np.concatenate((np.full(N, 1.0 / N), 1.1 * math.pi / wd * np.arange(1, N)))
-    sol = least_squares(residuals, x0, xtol=1e-15, ftol=1e-15, gtol=1e-15, method="lm")
+    sol = least_squares(residuals, x0, xtol=1e-15, ftol=1e-15, gtol=1e-15, method='lm')
     A, t = unpack(sol.x)
     res = float(np.max(np.abs(residuals(sol.x))))
     return Solution(A, t, np.array([1.0]), np.array([]), bool(res < 1e-10), res)
@@ -118,7 +121,7 @@ def _ei_residuals(x, zeta, vtol, humps):
 
 
 def _ei_solve(x0, zeta, vtol, humps):
-    sol = least_squares(_ei_residuals, x0, args=(zeta, vtol, humps), method="lm",
+    sol = least_squares(_ei_residuals, x0, args=(zeta, vtol, humps), method='lm',
                         xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=4000)
     return sol.x, float(np.max(np.abs(_ei_residuals(sol.x, zeta, vtol, humps))))
 
@@ -156,9 +159,9 @@ def placement_seed(zeta: float, vtol: float, humps: int) -> dict:
     zeros = ei_zero_ratios(vtol, humps)
     R = math.exp(-zeta * math.pi / math.sqrt(1.0 - zeta ** 2))
     A = np.real(np.poly(R * np.exp(1j * math.pi * zeros)))
-    return {"amplitudes": A / A.sum(),
-            "times": math.pi / math.sqrt(1.0 - zeta ** 2) * np.arange(len(A)),
-            "zeros": zeros, "humps": ei_hump_ratios(vtol, humps)}
+    return {'amplitudes': A / A.sum(),
+            'times': math.pi / math.sqrt(1.0 - zeta ** 2) * np.arange(len(A)),
+            'zeros': zeros, 'humps': ei_hump_ratios(vtol, humps)}
 
 
 def ei_timedomain(zeta: float, vtol: float, humps: int, seed: dict | None = None,
@@ -171,8 +174,8 @@ def ei_timedomain(zeta: float, vtol: float, humps: int, seed: dict | None = None
     steps (default: one per 0.05 of damping)."""
     zi, hi = _free_indices(humps)
     if seed is not None:
-        x0 = np.concatenate((seed["amplitudes"], seed["times"][1:],
-                             np.asarray(seed["zeros"])[zi], np.asarray(seed["humps"])[hi]))
+        x0 = np.concatenate((seed['amplitudes'], seed['times'][1:],
+                             np.asarray(seed['zeros'])[zi], np.asarray(seed['humps'])[hi]))
         path = [zeta]
     else:
         # the undamped solve, from a few crude starts until one converges

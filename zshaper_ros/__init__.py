@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """zshaper_ros: robust input shaping designed in the z-domain, for ROS 2.
 
 Three layers, one subpackage each (doc/design.md, "Where things live"):
@@ -11,8 +14,8 @@ import os as _os
 # spreads them over threads on a loaded machine, and a node's tick must not
 # wait for that: one thread unless the user chose otherwise.  (Effective
 # when the package is imported before numpy, as its executables do.)
-for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    _os.environ.setdefault(_name, "1")
+for _name in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS'):
+    _os.environ.setdefault(_name, '1')
 del _os, _name
 
-__version__ = "0.1.0"
+__version__ = '0.1.0'

@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """``zshaper demo``: the shaper node and the simulated plant, end to end.
 
 One process, one executor, real topics: a :class:`~zshaper_ros.ros.shaper_node.ShaperNode`
@@ -43,8 +46,8 @@ from ..core.plan import plan_design
 from .rigs import LockstepRig, MoveRecord, TableRow, format_rows
 from ..core.plant import SpringParams
 
-__all__ = ["add_arguments", "run", "DemoConfig", "LockstepRig", "MoveRecord", "Row",
-           "sweep", "ensure_loopback_env", "MessageEncoder", "PAPER_STIFFNESS"]
+__all__ = ['add_arguments', 'run', 'DemoConfig', 'LockstepRig', 'MoveRecord', 'Row',
+           'sweep', 'ensure_loopback_env', 'MessageEncoder', 'PAPER_STIFFNESS']
 
 #: The paper's sweep, 632 ... 1068 N/m (4.0 ... 5.2 Hz with m = 1 kg).
 PAPER_STIFFNESS = tuple(float(k) for k in np.linspace(632.0, 1068.0, 5))
@@ -57,26 +60,26 @@ PAPER_STIFFNESS = tuple(float(k) for k in np.linspace(632.0, 1068.0, 5))
 class DemoConfig:
     """What the demo runs: the shaper's parameters, the plant and the moves."""
 
-    shaper: str = SHAPER["shaper"]
-    omega_n: float = SHAPER["omega_n"]
-    zeta: float = SHAPER["zeta"]
-    vtol: float = SHAPER["vtol"]
-    humps: int = SHAPER["humps"]
-    derivatives: int = SHAPER["derivatives"]
-    rate_hz: float = SHAPER["rate_hz"]
+    shaper: str = SHAPER['shaper']
+    omega_n: float = SHAPER['omega_n']
+    zeta: float = SHAPER['zeta']
+    vtol: float = SHAPER['vtol']
+    humps: int = SHAPER['humps']
+    derivatives: int = SHAPER['derivatives']
+    rate_hz: float = SHAPER['rate_hz']
     stiffness: tuple = PAPER_STIFFNESS
-    mass: float = PLANT["mass"]
-    damping: float = PLANT["damping"]
+    mass: float = PLANT['mass']
+    damping: float = PLANT['damping']
     distance: float = 0.1
     window_s: Optional[float] = None
-    message_type: str = "sensor_msgs/msg/JointState"
+    message_type: str = 'sensor_msgs/msg/JointState'
 
     def shaper_params(self, enabled: bool = True) -> dict:
         """The shaper node's parameters for this configuration."""
-        return {"shaper": self.shaper, "omega_n": float(self.omega_n),
-                "zeta": float(self.zeta), "vtol": float(self.vtol), "humps": int(self.humps),
-                "derivatives": int(self.derivatives), "rate_hz": float(self.rate_hz),
-                "enabled": bool(enabled)}
+        return {'shaper': self.shaper, 'omega_n': float(self.omega_n),
+                'zeta': float(self.zeta), 'vtol': float(self.vtol), 'humps': int(self.humps),
+                'derivatives': int(self.derivatives), 'rate_hz': float(self.rate_hz),
+                'enabled': bool(enabled)}
 
     def window(self) -> float:
         """Residual window: the given one, else two periods of the slowest
@@ -91,13 +94,13 @@ class DemoConfig:
         """ValueError naming what is wrong, before anything starts."""
         plan_design({**SHAPER, **self.shaper_params()})
         if not self.stiffness:
-            raise ValueError("stiffness: give at least one value")
+            raise ValueError('stiffness: give at least one value')
         for k in self.stiffness:
             SpringParams(self.mass, k, self.damping)
         if not (math.isfinite(self.distance) and self.distance != 0.0):
-            raise ValueError(f"distance must be a finite nonzero number, got {self.distance!r}")
+            raise ValueError(f'distance must be a finite nonzero number, got {self.distance!r}')
         if self.window_s is not None and not (0.0 < self.window_s <= 600.0):
-            raise ValueError(f"window must be in (0, 600] s, got {self.window_s!r}")
+            raise ValueError(f'window must be in (0, 600] s, got {self.window_s!r}')
         make_adapter(self.message_type)
 
 
@@ -141,27 +144,27 @@ def sweep(rig: LockstepRig, config: DemoConfig,
     the rows and the shaper's ``~/describe`` answer."""
     window = config.window()
     if config.rate_hz != rig.rate_hz:           # one controller period per command
-        rig.set_parameters("plant", rate_hz=float(config.rate_hz))
+        rig.set_parameters('plant', rate_hz=float(config.rate_hz))
         rig.rate_hz = float(config.rate_hz)
-    rig.set_parameters("plant", mass=float(config.mass), damping=float(config.damping))
-    rig.set_parameters("shaper", **config.shaper_params(enabled=True))
+    rig.set_parameters('plant', mass=float(config.mass), damping=float(config.damping))
+    rig.set_parameters('shaper', **config.shaper_params(enabled=True))
     design = rig.describe()
-    taps = np.asarray(design["taps"], dtype=float)
+    taps = np.asarray(design['taps'], dtype=float)
     rows = []
     n = len(config.stiffness)
     for i, k in enumerate(config.stiffness):
         p = SpringParams(config.mass, k, config.damping)
-        rig.set_parameters("plant", stiffness=float(k))
+        rig.set_parameters('plant', stiffness=float(k))
         recs = {}
         for enabled in (False, True):
-            label = "shaped" if enabled else "unshaped"
-            progress(f"[{i + 1}/{n}] k = {k:g} N/m ({p.frequency_hz:.2f} Hz): {label} move")
-            rig.set_parameters("shaper", enabled=enabled)
+            label = 'shaped' if enabled else 'unshaped'
+            progress(f'[{i + 1}/{n}] k = {k:g} N/m ({p.frequency_hz:.2f} Hz): {label} move')
+            rig.set_parameters('shaper', enabled=enabled)
             rig.reset_plant()
             rig.wait_ticks(2)
             target = config.distance if rig.position == 0.0 else 0.0
             recs[label] = rig.move(target, window)
-        u, s = recs["unshaped"], recs["shaped"]
+        u, s = recs['unshaped'], recs['shaped']
         amp_u = u.residual(window, p)
         rows.append(Row(
             stiffness=float(k), frequency_hz=p.frequency_hz,
@@ -180,11 +183,11 @@ def sweep(rig: LockstepRig, config: DemoConfig,
 
 
 #: The sweep's table: heading, format, Row field.
-SWEEP_COLUMNS = (("k (N/m)", "8.1f", "stiffness"), ("mode (Hz)", "9.3f", "frequency_hz"),
-                 ("unshaped %", "10.2f", "unshaped_percent"),
-                 ("shaped %", "8.3f", "shaped_percent"),
-                 ("taps predict %", "14.3f", "predicted_percent"),
-                 ("delay (s)", "9.4f", "delay_s"))
+SWEEP_COLUMNS = (('k (N/m)', '8.1f', 'stiffness'), ('mode (Hz)', '9.3f', 'frequency_hz'),
+                 ('unshaped %', '10.2f', 'unshaped_percent'),
+                 ('shaped %', '8.3f', 'shaped_percent'),
+                 ('taps predict %', '14.3f', 'predicted_percent'),
+                 ('delay (s)', '9.4f', 'delay_s'))
 
 
 def format_table(rows: list[Row], title: str) -> str:
@@ -197,7 +200,7 @@ def format_table(rows: list[Row], title: str) -> str:
 def _positive(text: str) -> float:
     v = float(text)
     if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
+        raise argparse.ArgumentTypeError(f'must be a finite number > 0, got {text!r}')
     return v
 
 
@@ -205,55 +208,55 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of ``zshaper demo``."""
     d = DemoConfig()   # the defaults: the shaper node's and the plant node's
     g = parser.add_argument_group("shaper (the shaper node's parameters)")
-    g.add_argument("--shaper", choices=SHAPER_NAMES, default=d.shaper,
-                   help="default: %(default)s")
-    g.add_argument("--humps", type=int, default=d.humps,
-                   help="EI hump count (default %(default)s)")
-    g.add_argument("--vtol", type=float, default=d.vtol,
-                   help="EI vibration tolerance V, a fraction (default %(default)s)")
-    g.add_argument("--zeta", type=float, default=d.zeta,
-                   help="design damping ratio (default %(default)s)")
-    g.add_argument("--derivatives", type=int, default=d.derivatives,
-                   help="ZVD order (default %(default)s)")
+    g.add_argument('--shaper', choices=SHAPER_NAMES, default=d.shaper,
+                   help='default: %(default)s')
+    g.add_argument('--humps', type=int, default=d.humps,
+                   help='EI hump count (default %(default)s)')
+    g.add_argument('--vtol', type=float, default=d.vtol,
+                   help='EI vibration tolerance V, a fraction (default %(default)s)')
+    g.add_argument('--zeta', type=float, default=d.zeta,
+                   help='design damping ratio (default %(default)s)')
+    g.add_argument('--derivatives', type=int, default=d.derivatives,
+                   help='ZVD order (default %(default)s)')
     f = g.add_mutually_exclusive_group()
-    f.add_argument("--frequency", type=_positive, metavar="HZ",
-                   help=f"design frequency in Hz (default {d.omega_n / (2 * math.pi):g})")
-    f.add_argument("--omega-n", type=_positive, metavar="RAD_S",
-                   help="design frequency in rad/s")
-    g.add_argument("--rate-hz", type=_positive, default=d.rate_hz,
-                   help="controller rate of the shaper and the plant (default %(default)g)")
-    p = parser.add_argument_group("plant and moves")
-    p.add_argument("--stiffness", type=_positive, nargs="+", metavar="K",
+    f.add_argument('--frequency', type=_positive, metavar='HZ',
+                   help=f'design frequency in Hz (default {d.omega_n / (2 * math.pi):g})')
+    f.add_argument('--omega-n', type=_positive, metavar='RAD_S',
+                   help='design frequency in rad/s')
+    g.add_argument('--rate-hz', type=_positive, default=d.rate_hz,
+                   help='controller rate of the shaper and the plant (default %(default)g)')
+    p = parser.add_argument_group('plant and moves')
+    p.add_argument('--stiffness', type=_positive, nargs='+', metavar='K',
                    default=list(PAPER_STIFFNESS),
-                   help="spring stiffness values, N/m (default: 632 ... 1068, five values)")
-    p.add_argument("--mass", type=_positive, default=d.mass,
-                   help="payload mass, kg (default %(default)g)")
-    p.add_argument("--damping", type=float, default=d.damping,
-                   help="damper, N s/m (default %(default)g)")
-    p.add_argument("--distance", type=float, default=0.1, help="move, m (default 0.1)")
-    p.add_argument("--window", type=_positive, metavar="S",
-                   help="residual window after the command arrives, s "
-                        "(default: two periods of the slowest mode)")
-    p.add_argument("--message-type", choices=MESSAGE_TYPES, default="sensor_msgs/msg/JointState",
-                   help="message type of the topics (default sensor_msgs/msg/JointState)")
-    p.add_argument("--trajectory", action="store_true",
+                   help='spring stiffness values, N/m (default: 632 ... 1068, five values)')
+    p.add_argument('--mass', type=_positive, default=d.mass,
+                   help='payload mass, kg (default %(default)g)')
+    p.add_argument('--damping', type=float, default=d.damping,
+                   help='damper, N s/m (default %(default)g)')
+    p.add_argument('--distance', type=float, default=0.1, help='move, m (default 0.1)')
+    p.add_argument('--window', type=_positive, metavar='S',
+                   help='residual window after the command arrives, s '
+                        '(default: two periods of the slowest mode)')
+    p.add_argument('--message-type', choices=MESSAGE_TYPES, default='sensor_msgs/msg/JointState',
+                   help='message type of the topics (default sensor_msgs/msg/JointState)')
+    p.add_argument('--trajectory', action='store_true',
                    help="instead of the sweep: a planner-like joint trajectory (cubic, six "
                         "joints) through the node's trajectory stream into the plant at the "
                         "first stiffness, unshaped vs shaped residual per joint")
-    s = parser.add_argument_group("schedule (a payload whose mode ramps up; the modes topic)")
-    s.add_argument("--schedule", action="store_true",
+    s = parser.add_argument_group('schedule (a payload whose mode ramps up; the modes topic)')
+    s.add_argument('--schedule', action='store_true',
                    help="ramp the plant's mode from the design frequency to --schedule-end-hz "
                         "and shape it with a fixed design and with the modes topic")
-    s.add_argument("--schedule-end-hz", type=_positive, default=6.0, metavar="HZ",
+    s.add_argument('--schedule-end-hz', type=_positive, default=6.0, metavar='HZ',
                    help="the ramp's end (default %(default)g)")
-    s.add_argument("--schedule-points", type=int, default=9, metavar="N",
-                   help="points of the ramp (default %(default)s)")
-    o = parser.add_argument_group("output")
-    o.add_argument("--json", action="store_true",
-                   help="print one JSON object (rows, design) instead of the table")
-    o.add_argument("--plot", metavar="FILE.png",
-                   help="draw the payload responses and the sensitivity curve")
-    o.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    s.add_argument('--schedule-points', type=int, default=9, metavar='N',
+                   help='points of the ramp (default %(default)s)')
+    o = parser.add_argument_group('output')
+    o.add_argument('--json', action='store_true',
+                   help='print one JSON object (rows, design) instead of the table')
+    o.add_argument('--plot', metavar='FILE.png',
+                   help='draw the payload responses and the sensitivity curve')
+    o.add_argument('--quiet', action='store_true', help='no progress lines on stderr')
 
 
 def config_from_args(args) -> DemoConfig:
@@ -270,8 +273,8 @@ def config_from_args(args) -> DemoConfig:
 def _title(config: DemoConfig) -> str:
     from .plotting import title_of
     plan = plan_design({**SHAPER, **config.shaper_params()})
-    return (f"zshaper demo: {title_of(plan.shaper)}, {config.rate_hz:g} Hz, "
-            f"m = {config.mass:g} kg, c = {config.damping:g} N s/m")
+    return (f'zshaper demo: {title_of(plan.shaper)}, {config.rate_hz:g} Hz, '
+            f'm = {config.mass:g} kg, c = {config.damping:g} N s/m')
 
 
 def _progress(quiet: bool) -> Callable[[str], None]:
@@ -281,9 +284,9 @@ def _progress(quiet: bool) -> Callable[[str], None]:
 
     def show(text: str) -> None:
         if tty:
-            sys.stderr.write("\r\033[K" + text)
+            sys.stderr.write('\r\033[K' + text)
         else:
-            sys.stderr.write(text + "\n")
+            sys.stderr.write(text + '\n')
         sys.stderr.flush()
     return show
 
@@ -293,9 +296,9 @@ def run_demo(config: DemoConfig, progress: Callable[[str], None] = lambda s: Non
     """Validate, start the rig, sweep, stop; returns rows and the design."""
     config.validate()
     ensure_loopback_env()
-    plant = {"mass": float(config.mass), "stiffness": float(config.stiffness[0]),
-             "damping": float(config.damping), "rate_hz": float(config.rate_hz)}
-    progress("starting the shaper and plant nodes ...")
+    plant = {'mass': float(config.mass), 'stiffness': float(config.stiffness[0]),
+             'damping': float(config.damping), 'rate_hz': float(config.rate_hz)}
+    progress('starting the shaper and plant nodes ...')
     with LockstepRig(config.shaper_params(), plant, config.message_type) as rig:
         rig.start(0.0)
         return sweep(rig, config, progress)
@@ -303,7 +306,7 @@ def run_demo(config: DemoConfig, progress: Callable[[str], None] = lambda s: Non
 
 def run(args) -> int:
     """``zshaper demo``: print the sweep's table (or JSON); 0 on success."""
-    if getattr(args, "schedule", False):
+    if getattr(args, 'schedule', False):
         from .demo_schedule import run as run_schedule
         return run_schedule(args)
     config = config_from_args(args)
@@ -318,22 +321,22 @@ def run(args) -> int:
     rows, design = run_demo(config, progress)
     wall = time.monotonic() - t0
     simulated = sum(len(r.records[k].payload) for r in rows for k in r.records) / config.rate_hz
-    progress(f"done: {simulated:.1f} s simulated in {wall:.1f} s")
+    progress(f'done: {simulated:.1f} s simulated in {wall:.1f} s')
     if not args.quiet and sys.stderr.isatty():
-        sys.stderr.write("\n")
+        sys.stderr.write('\n')
     if args.plot:
         from .plotting import plot_demo  # matplotlib, the optional extra
         plot_demo(rows, design, config, title, args.plot)
     if args.json:
-        out = {"title": title, "config": {**asdict(config), "stiffness": list(config.stiffness),
-                                          "window_s": config.window()},
-               "rows": [r.as_dict() for r in rows],
-               "max_shaped_percent": max(r.shaped_percent for r in rows),
-               "design": {**{k: design.get(k) for k in ("shaper", "spec", "duration",
-                                                        "taps_duration", "zero_frequencies_hz",
-                                                        "insensitivity")},
-                          "mean_delay_s": design.get("delay_s")},
-               "simulated_s": simulated, "wall_s": wall}
+        out = {'title': title, 'config': {**asdict(config), 'stiffness': list(config.stiffness),
+                                          'window_s': config.window()},
+               'rows': [r.as_dict() for r in rows],
+               'max_shaped_percent': max(r.shaped_percent for r in rows),
+               'design': {**{k: design.get(k) for k in ('shaper', 'spec', 'duration',
+                                                        'taps_duration', 'zero_frequencies_hz',
+                                                        'insensitivity')},
+                          'mean_delay_s': design.get('delay_s')},
+               'simulated_s': simulated, 'wall_s': wall}
         print(json.dumps(out))
     else:
         print(format_table(rows, title))
@@ -342,5 +345,5 @@ def run(args) -> int:
               f"the move, shaped in % of the unshaped; delay: how much later the shaped "
               f"command arrives)")
         if args.plot:
-            print(f"picture: {args.plot}")
+            print(f'picture: {args.plot}')
     return 0

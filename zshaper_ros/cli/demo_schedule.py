@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """``zshaper demo --schedule``: a payload whose frequency ramps up, shaped by
 a fixed design and by modes published on the shaper node's ``modes`` topic.
 
@@ -39,7 +42,7 @@ from ..core.params import SHAPER_DEFAULTS as SHAPER
 from ..core.plant import SpringParams
 from ..ros.ros_common import reliable_qos
 
-__all__ = ["ScheduleConfig", "run_schedule", "ramp", "format_table", "plot_schedule", "run"]
+__all__ = ['ScheduleConfig', 'run_schedule', 'ramp', 'format_table', 'plot_schedule', 'run']
 
 
 @dataclass
@@ -49,7 +52,7 @@ class ScheduleConfig:
     start_hz: float = 4.0
     end_hz: float = 6.0
     points: int = 9
-    shaper: str = "ei"
+    shaper: str = 'ei'
     humps: int = 2
     vtol: float = 0.05
     derivatives: int = 1
@@ -58,7 +61,7 @@ class ScheduleConfig:
     mass: float = 1.0
     distance: float = 0.1
     window_s: Optional[float] = None
-    message_type: str = "sensor_msgs/msg/JointState"
+    message_type: str = 'sensor_msgs/msg/JointState'
 
     def frequencies(self) -> np.ndarray:
         return np.linspace(self.start_hz, self.end_hz, int(self.points))
@@ -74,20 +77,20 @@ class ScheduleConfig:
 
     def shaper_params(self) -> dict:
         """The shaper's parameters: the fixed design, for the ramp's start."""
-        return {"shaper": self.shaper, "omega_n": 2.0 * math.pi * self.start_hz,
-                "zeta": float(self.zeta), "vtol": float(self.vtol), "humps": int(self.humps),
-                "derivatives": int(self.derivatives), "rate_hz": float(self.rate_hz),
-                "enabled": True}
+        return {'shaper': self.shaper, 'omega_n': 2.0 * math.pi * self.start_hz,
+                'zeta': float(self.zeta), 'vtol': float(self.vtol), 'humps': int(self.humps),
+                'derivatives': int(self.derivatives), 'rate_hz': float(self.rate_hz),
+                'enabled': True}
 
     def validate(self) -> None:
         if int(self.points) < 1:
-            raise ValueError(f"points must be >= 1, got {self.points!r}")
-        for name in ("start_hz", "end_hz"):
+            raise ValueError(f'points must be >= 1, got {self.points!r}')
+        for name in ('start_hz', 'end_hz'):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
-                raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
+                raise ValueError(f'{name} must be a finite number > 0, got {v!r}')
         if not (math.isfinite(self.distance) and self.distance != 0.0):
-            raise ValueError(f"distance must be a finite nonzero number, got {self.distance!r}")
+            raise ValueError(f'distance must be a finite nonzero number, got {self.distance!r}')
 
 
 def _publish_modes(rig: LockstepRig, pub, modes, timeout: float = 30.0) -> dict:
@@ -100,8 +103,8 @@ def _publish_modes(rig: LockstepRig, pub, modes, timeout: float = 30.0) -> dict:
         while time.monotonic() < deadline:
             rig.wait_ticks(2)
             d = rig.describe()
-            got = [(m["omega_n"], m["zeta"]) for m in d["modes_in_force"]]
-            if d["design_source"] == "scheduled" and np.allclose(got, modes, rtol=1e-12):
+            got = [(m['omega_n'], m['zeta']) for m in d['modes_in_force']]
+            if d['design_source'] == 'scheduled' and np.allclose(got, modes, rtol=1e-12):
                 return d
         if time.monotonic() > end:
             raise RuntimeError(f"demo: the shaper did not take the modes {modes} "
@@ -112,37 +115,37 @@ def ramp(rig: LockstepRig, config: ScheduleConfig,
          progress: Callable[[str], None] = lambda s: None) -> list[dict]:
     """The three moves at every point of the ramp; one row per point."""
     window = config.window()
-    pub = rig.driver.create_publisher(Float64MultiArray, "modes", reliable_qos())
+    pub = rig.driver.create_publisher(Float64MultiArray, 'modes', reliable_qos())
     rig.ros.wait_for_subscribers(pub, 1, 30.0)
     rows = []
     freqs = config.frequencies()
     for i, f in enumerate(freqs):
         plant = SpringParams(config.mass, config.stiffness(f), 0.0)
-        rig.set_parameters("plant", stiffness=plant.stiffness)
+        rig.set_parameters('plant', stiffness=plant.stiffness)
         recs, taps = {}, {}
-        for label in ("unshaped", "fixed", "scheduled"):
-            progress(f"[{i + 1}/{len(freqs)}] {f:.3f} Hz: {label} move")
-            if label == "scheduled":
+        for label in ('unshaped', 'fixed', 'scheduled'):
+            progress(f'[{i + 1}/{len(freqs)}] {f:.3f} Hz: {label} move')
+            if label == 'scheduled':
                 design = _publish_modes(rig, pub, [(plant.omega_n, plant.zeta)])
             else:   # the parameters are the design again (omega_n is a mode parameter)
-                rig.set_parameters("shaper", **{**config.shaper_params(),
-                                                "enabled": label != "unshaped"})
+                rig.set_parameters('shaper', **{**config.shaper_params(),
+                                                'enabled': label != 'unshaped'})
                 design = rig.describe()
-                assert design["design_source"] == "parameters"
-            taps[label] = np.asarray(design["taps"], float)
+                assert design['design_source'] == 'parameters'
+            taps[label] = np.asarray(design['taps'], float)
             rig.reset_plant()
             rig.wait_ticks(2)
             target = config.distance if rig.position == 0.0 else 0.0
             recs[label] = rig.move(target, window)
-        amp = recs["unshaped"].residual(window, plant)
-        row = {"frequency_hz": float(f), "stiffness": plant.stiffness,
-               "unshaped_percent": 100.0 * amp / recs["unshaped"].distance}
-        for label in ("fixed", "scheduled"):
-            row[f"{label}_percent"] = 100.0 * recs[label].residual(window, plant) / amp
-            row[f"{label}_predicted_percent"] = 100.0 * float(
+        amp = recs['unshaped'].residual(window, plant)
+        row = {'frequency_hz': float(f), 'stiffness': plant.stiffness,
+               'unshaped_percent': 100.0 * amp / recs['unshaped'].distance}
+        for label in ('fixed', 'scheduled'):
+            row[f'{label}_percent'] = 100.0 * recs[label].residual(window, plant) / amp
+            row[f'{label}_predicted_percent'] = 100.0 * float(
                 taps_vibration(taps[label], rig.rate_hz, plant.omega_n, plant.zeta))
-            row[f"{label}_delay_s"] = recs[label].transition_s - recs["unshaped"].transition_s
-        row["records"] = recs
+            row[f'{label}_delay_s'] = recs[label].transition_s - recs['unshaped'].transition_s
+        row['records'] = recs
         rows.append(row)
     return rows
 
@@ -152,31 +155,31 @@ def run_schedule(config: ScheduleConfig, progress: Callable[[str], None] = lambd
     """Validate, start the rig, run the ramp, stop."""
     config.validate()
     ensure_loopback_env()
-    plant = {"mass": float(config.mass), "stiffness": config.stiffness(config.start_hz),
-             "damping": 0.0, "rate_hz": float(config.rate_hz)}
-    progress("starting the shaper and plant nodes ...")
+    plant = {'mass': float(config.mass), 'stiffness': config.stiffness(config.start_hz),
+             'damping': 0.0, 'rate_hz': float(config.rate_hz)}
+    progress('starting the shaper and plant nodes ...')
     with LockstepRig({**SHAPER, **config.shaper_params()}, plant, config.message_type) as rig:
         rig.start(0.0)
         return ramp(rig, config, progress)
 
 
 #: The table: heading, format, row key.
-COLUMNS = (("mode (Hz)", "9.3f", "frequency_hz"), ("k (N/m)", "8.1f", "stiffness"),
-           ("unshaped %", "10.2f", "unshaped_percent"), ("fixed %", "8.3f", "fixed_percent"),
-           ("(taps)", "7.3f", "fixed_predicted_percent"),
-           ("scheduled %", "11.3f", "scheduled_percent"),
-           ("(taps)", "7.3f", "scheduled_predicted_percent"))
+COLUMNS = (('mode (Hz)', '9.3f', 'frequency_hz'), ('k (N/m)', '8.1f', 'stiffness'),
+           ('unshaped %', '10.2f', 'unshaped_percent'), ('fixed %', '8.3f', 'fixed_percent'),
+           ('(taps)', '7.3f', 'fixed_predicted_percent'),
+           ('scheduled %', '11.3f', 'scheduled_percent'),
+           ('(taps)', '7.3f', 'scheduled_predicted_percent'))
 
 
 def format_table(rows: list[dict], config: ScheduleConfig) -> str:
-    title = (f"zshaper demo --schedule: {config.shaper} (humps {config.humps}, V "
-             f"{100 * config.vtol:g} %), {config.rate_hz:g} Hz; fixed design at "
-             f"{config.start_hz:g} Hz against the modes topic following the plant")
-    worst_fixed = max(r["fixed_percent"] for r in rows)
-    worst_sched = max(r["scheduled_percent"] for r in rows)
+    title = (f'zshaper demo --schedule: {config.shaper} (humps {config.humps}, V '
+             f'{100 * config.vtol:g} %), {config.rate_hz:g} Hz; fixed design at '
+             f'{config.start_hz:g} Hz against the modes topic following the plant')
+    worst_fixed = max(r['fixed_percent'] for r in rows)
+    worst_sched = max(r['scheduled_percent'] for r in rows)
     return format_rows(title, COLUMNS, rows, [
-        f"worst over the ramp: fixed {worst_fixed:.3f} %, scheduled {worst_sched:.3f} % "
-        f"(V = {100 * config.vtol:g} %)"])
+        f'worst over the ramp: fixed {worst_fixed:.3f} %, scheduled {worst_sched:.3f} % '
+        f'(V = {100 * config.vtol:g} %)'])
 
 
 def plot_schedule(rows: list[dict], config: ScheduleConfig, path: str) -> None:
@@ -185,20 +188,20 @@ def plot_schedule(rows: list[dict], config: ScheduleConfig, path: str) -> None:
     from matplotlib.figure import Figure   # the optional extra
     fig = Figure(figsize=(10, 4.2))
     ax, ax2 = fig.subplots(1, 2)
-    f = [r["frequency_hz"] for r in rows]
-    ax.plot(f, [r["fixed_percent"] for r in rows], "o-", label=f"fixed ({config.start_hz:g} Hz)")
-    ax.plot(f, [r["scheduled_percent"] for r in rows], "s-", label="scheduled (modes topic)")
-    ax.axhline(100 * config.vtol, color="k", ls="--", lw=1, label=f"V = {100 * config.vtol:g} %")
-    ax.set_xlabel("plant mode (Hz)")
-    ax.set_ylabel("residual vibration (% of unshaped)")
-    ax.set_title("residual along the ramp")
+    f = [r['frequency_hz'] for r in rows]
+    ax.plot(f, [r['fixed_percent'] for r in rows], 'o-', label=f'fixed ({config.start_hz:g} Hz)')
+    ax.plot(f, [r['scheduled_percent'] for r in rows], 's-', label='scheduled (modes topic)')
+    ax.axhline(100 * config.vtol, color='k', ls='--', lw=1, label=f'V = {100 * config.vtol:g} %')
+    ax.set_xlabel('plant mode (Hz)')
+    ax.set_ylabel('residual vibration (% of unshaped)')
+    ax.set_title('residual along the ramp')
     ax.grid(True, alpha=0.3)
     ax.legend()
-    last = rows[-1]["records"]
+    last = rows[-1]['records']
     for label, rec in last.items():
         ax2.plot(rec.times(), rec.progress(), label=label)
-    ax2.set_xlabel("time from the command (s)")
-    ax2.set_ylabel("payload (m)")
+    ax2.set_xlabel('time from the command (s)')
+    ax2.set_ylabel('payload (m)')
     ax2.set_title(f"moves at {rows[-1]['frequency_hz']:.2f} Hz")
     ax2.grid(True, alpha=0.3)
     ax2.legend()
@@ -220,7 +223,7 @@ def run(args) -> int:
 
     def progress(text):
         if not quiet:
-            sys.stderr.write(text + "\n")
+            sys.stderr.write(text + '\n')
             sys.stderr.flush()
 
     t0 = time.monotonic()
@@ -229,8 +232,8 @@ def run(args) -> int:
     if args.plot:
         plot_schedule(rows, config, args.plot)
     if args.json:
-        print(json.dumps({"config": asdict(config), "wall_s": wall,
-                          "rows": [{k: v for k, v in r.items() if k != "records"}
+        print(json.dumps({'config': asdict(config), 'wall_s': wall,
+                          'rows': [{k: v for k, v in r.items() if k != 'records'}
                                    for r in rows]}))
     else:
         print(format_table(rows, config))
@@ -238,5 +241,5 @@ def run(args) -> int:
               f"the target, the mode fitted over {config.window():.3g} s, in % of the "
               "unshaped move's; (taps): what the taps in force predict at the plant's mode)")
         if args.plot:
-            print(f"picture: {args.plot}")
+            print(f'picture: {args.plot}')
     return 0

@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """``zshaper demo --trajectory``: a planner's trajectory through the shaper
 node into the simulated plant.
 
@@ -42,11 +45,11 @@ from ..core.plant import SpringParams, mode_amplitude
 from ..ros.ros_common import reliable_qos
 from ..core.trajectory import interpolate, make_trajectory, to_ns
 
-__all__ = ["planner_trajectory", "TrajectoryRig", "JointRow", "run_trajectory_demo", "run",
-           "format_table"]
+__all__ = ['planner_trajectory', 'TrajectoryRig', 'JointRow', 'run_trajectory_demo', 'run',
+           'format_table']
 
-NAMESPACE = "/zshaper_trajectory_demo"
-FLOATS = "std_msgs/msg/Float64MultiArray"
+NAMESPACE = '/zshaper_trajectory_demo'
+FLOATS = 'std_msgs/msg/Float64MultiArray'
 
 
 def planner_trajectory(n_joints: int = 6, duration: float = 1.1, accel_time: float = 0.2,
@@ -75,7 +78,7 @@ def planner_trajectory(n_joints: int = 6, duration: float = 1.1, accel_time: flo
     start = 0.05 * j
     q = start + s[:, None] * dist + np.sin(np.pi * s)[:, None] * bulge
     dq = (dist + np.pi * np.cos(np.pi * s)[:, None] * bulge) * ds[:, None]
-    names = [f"joint_{k + 1}" for k in j]
+    names = [f'joint_{k + 1}' for k in j]
     return make_trajectory(names, to_ns(t), q, dq)
 
 
@@ -86,22 +89,22 @@ class TrajectoryRig(NodeRig):
     driver; driver -> ``<ns>/command`` -> plant -> ``<ns>/payload`` -> driver."""
 
     def __init__(self, shaper: dict, plant: dict, namespace: str = NAMESPACE):
-        self.rate_hz = float(plant.get("rate_hz", 500.0))
-        super().__init__("zshaper_trajectory_demo_driver", namespace,
-                         {**shaper, "message_type": TRAJECTORY_TYPE},
-                         {**plant, "message_type": FLOATS})
+        self.rate_hz = float(plant.get('rate_hz', 500.0))
+        super().__init__('zshaper_trajectory_demo_driver', namespace,
+                         {**shaper, 'message_type': TRAJECTORY_TYPE},
+                         {**plant, 'message_type': FLOATS})
         d = self.ros.node
-        self.input_pub = d.create_publisher(JointTrajectory, "input", reliable_qos(10))
-        self.command_pub = d.create_publisher(Float64MultiArray, "command", reliable_qos(10))
+        self.input_pub = d.create_publisher(JointTrajectory, 'input', reliable_qos(10))
+        self.command_pub = d.create_publisher(Float64MultiArray, 'command', reliable_qos(10))
         self.shaped: list = []
         self.payloads: list = []
         self._subs = [
-            d.create_subscription(JointTrajectory, "output", self.shaped.append,
+            d.create_subscription(JointTrajectory, 'output', self.shaped.append,
                                   reliable_qos(10)),
-            d.create_subscription(Float64MultiArray, "payload",
+            d.create_subscription(Float64MultiArray, 'payload',
                                   lambda m: self.payloads.append(np.array(m.data)),
                                   reliable_qos(100000))]
-        self._reset = d.create_client(Trigger, f"{self.plant.get_name()}/reset")
+        self._reset = d.create_client(Trigger, f'{self.plant.get_name()}/reset')
 
     def connect(self, timeout: float = 30.0) -> None:
         """Until every writer has matched its reader."""
@@ -115,7 +118,7 @@ class TrajectoryRig(NodeRig):
         """Publish a raw trajectory; returns the shaped message the node sent."""
         n = len(self.shaped)
         self.input_pub.publish(msg)
-        self.ros.spin_until(lambda: len(self.shaped) > n, timeout, "the shaped trajectory")
+        self.ros.spin_until(lambda: len(self.shaped) > n, timeout, 'the shaped trajectory')
         return self.shaped[n]
 
     def _tick(self, command: np.ndarray, timeout: float = 30.0) -> np.ndarray:
@@ -132,7 +135,7 @@ class TrajectoryRig(NodeRig):
         for _ in range(settle_ticks):
             self._tick(start)
         if not self.ros.call(self._reset, Trigger.Request(), 30.0).success:
-            raise RuntimeError("plant refused ~/reset")
+            raise RuntimeError('plant refused ~/reset')
         n = int(math.ceil(seconds * self.rate_hz))
         t_ns = np.round(np.arange(1, n + 1) * 1e9 / self.rate_hz).astype(np.int64)
         commands = interpolate(traj, t_ns)[0]
@@ -163,23 +166,23 @@ def run_trajectory_demo(shaper: dict, plant: dict, n_joints: int = 6,
     """Shape a planner-like trajectory through the node, play raw and shaped
     into the plant; returns (rows, a summary of the design and the run, the
     raw trajectory, the shaped one as the node published it)."""
-    mode = SpringParams(plant.get("mass", 1.0), plant.get("stiffness", 632.0),
-                        plant.get("damping", 0.0))
+    mode = SpringParams(plant.get('mass', 1.0), plant.get('stiffness', 632.0),
+                        plant.get('damping', 0.0))
     window = 2.0 / mode.frequency_hz
     raw = planner_trajectory(n_joints)
-    progress("starting the shaper and plant nodes ...")
+    progress('starting the shaper and plant nodes ...')
     with TrajectoryRig(shaper, plant) as rig:
         rig.connect()
-        progress("shaping the trajectory through the node ...")
+        progress('shaping the trajectory through the node ...')
         out_msg = rig.shape(trajectory_to_msg(raw))
         shaped, _ = trajectory_from_msg(out_msg)
         design = rig.shaper.streams[0].shaper()
         end_raw = raw.times_ns[-1] * 1e-9
         end_shaped = shaped.times_ns[-1] * 1e-9
         total = end_shaped + window + 0.1
-        progress("playing the raw trajectory into the plant ...")
+        progress('playing the raw trajectory into the plant ...')
         rec_u = rig.play(raw, total)
-        progress("playing the shaped trajectory into the plant ...")
+        progress('playing the shaped trajectory into the plant ...')
         rec_s = rig.play(shaped, total)
     predicted = float(residual_vibration(design.amplitudes, design.times, mode.omega_n,
                                          mode.zeta))
@@ -191,21 +194,21 @@ def run_trajectory_demo(shaper: dict, plant: dict, n_joints: int = 6,
         rs = _residual(rec_s[0], rec_s[2][:, j], end_shaped, final, window, mode)
         rows.append(JointRow(name, move, 100.0 * ru / move, 100.0 * rs / ru, 100.0 * predicted,
                              100.0 * rs / move,
-                             records={"unshaped": rec_u, "shaped": rec_s, "joint": j}))
-    info = {"shaper": design.spec, "duration_s": design.duration,
-            "amplitudes": design.amplitudes.tolist(), "times": design.times.tolist(),
-            "raw_end_s": end_raw, "shaped_end_s": end_shaped, "shaped_points": shaped.n_points,
-            "raw_points": raw.n_points, "plant_frequency_hz": mode.frequency_hz,
-            "window_s": window}
+                             records={'unshaped': rec_u, 'shaped': rec_s, 'joint': j}))
+    info = {'shaper': design.spec, 'duration_s': design.duration,
+            'amplitudes': design.amplitudes.tolist(), 'times': design.times.tolist(),
+            'raw_end_s': end_raw, 'shaped_end_s': end_shaped, 'shaped_points': shaped.n_points,
+            'raw_points': raw.n_points, 'plant_frequency_hz': mode.frequency_hz,
+            'window_s': window}
     return rows, info, raw, shaped
 
 
 #: The table: heading, format, JointRow field.
-COLUMNS = (("joint", "<8", "joint"), ("move", "7.3f", "move"),
-           ("unshaped % of move", "18.3f", "unshaped_percent"),
-           ("shaped % of move", "16.4f", "shaped_of_move_percent"),
-           ("shaped % of unshaped", "20.3f", "shaped_percent"),
-           ("promised %", "10.3f", "predicted_percent"))
+COLUMNS = (('joint', '<8', 'joint'), ('move', '7.3f', 'move'),
+           ('unshaped % of move', '18.3f', 'unshaped_percent'),
+           ('shaped % of move', '16.4f', 'shaped_of_move_percent'),
+           ('shaped % of unshaped', '20.3f', 'shaped_percent'),
+           ('promised %', '10.3f', 'predicted_percent'))
 
 
 def format_table(rows, title: str) -> str:
@@ -214,23 +217,23 @@ def format_table(rows, title: str) -> str:
 
 def run(args, config, title: str, progress) -> int:
     """``zshaper demo --trajectory`` (``config``: the demo's DemoConfig)."""
-    shaper = {k: v for k, v in config.shaper_params().items() if k != "rate_hz"}
-    shaper["rate_hz"] = float(config.rate_hz)
-    plant = {"mass": float(config.mass), "stiffness": float(config.stiffness[0]),
-             "damping": float(config.damping), "rate_hz": float(config.rate_hz)}
+    shaper = {k: v for k, v in config.shaper_params().items() if k != 'rate_hz'}
+    shaper['rate_hz'] = float(config.rate_hz)
+    plant = {'mass': float(config.mass), 'stiffness': float(config.stiffness[0]),
+             'damping': float(config.damping), 'rate_hz': float(config.rate_hz)}
     t0 = time.monotonic()
     rows, info, raw, shaped = run_trajectory_demo(shaper, plant, progress=progress)
-    info["wall_s"] = time.monotonic() - t0
+    info['wall_s'] = time.monotonic() - t0
     progress(f"done in {info['wall_s']:.1f} s")
     if not args.quiet and sys.stderr.isatty():
-        sys.stderr.write("\n")
-    title = f"{title} -- trajectory: {raw.n_joints} joints, {raw.n_points} points (cubic)"
+        sys.stderr.write('\n')
+    title = f'{title} -- trajectory: {raw.n_joints} joints, {raw.n_points} points (cubic)'
     if args.plot:
         from .plotting import plot_trajectory_demo  # matplotlib, the optional extra
         plot_trajectory_demo(rows, info, raw, shaped, title, args.plot)
     if args.json:
-        print(json.dumps({"title": title, "rows": [r.as_dict() for r in rows], "design": info,
-                          "max_shaped_percent": max(r.shaped_percent for r in rows)}))
+        print(json.dumps({'title': title, 'rows': [r.as_dict() for r in rows], 'design': info,
+                          'max_shaped_percent': max(r.shaped_percent for r in rows)}))
     else:
         print(format_table(rows, title))
         print(f"(plant mode {info['plant_frequency_hz']:.3f} Hz; residual: the mode fitted over "
@@ -238,5 +241,5 @@ def run(args, config, title: str, progress) -> int:
               f"{info['shaped_points']} points and ends {info['duration_s']:.3f} s later; "
               "promised: the shaper's sensitivity at the plant's mode)")
         if args.plot:
-            print(f"picture: {args.plot}")
+            print(f'picture: {args.plot}')
     return 0

@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """``zshaper identify``: excite a robot over ROS, measure its response,
 identify every mode and recommend (or apply) the shaper.
 
@@ -47,16 +50,16 @@ import numpy as np
 from ..core import identify as ident
 from ..ros.messages import normalize_type_name
 
-__all__ = ["add_arguments", "run", "read_samples", "write_samples", "make_reader",
-           "format_report", "apply_parameters", "IdentifyError"]
+__all__ = ['add_arguments', 'run', 'read_samples', 'write_samples', 'make_reader',
+           'format_report', 'apply_parameters', 'IdentifyError']
 
-DEFAULT_TYPE = "std_msgs/msg/Float64MultiArray"
-RESPONSE_TYPES = ("std_msgs/msg/Float64MultiArray", "std_msgs/msg/Float64",
-                  "sensor_msgs/msg/JointState", "sensor_msgs/msg/Imu")
+DEFAULT_TYPE = 'std_msgs/msg/Float64MultiArray'
+RESPONSE_TYPES = ('std_msgs/msg/Float64MultiArray', 'std_msgs/msg/Float64',
+                  'sensor_msgs/msg/JointState', 'sensor_msgs/msg/Imu')
 #: what a response field measures of a commanded position
-MEASURES = {"position": "position", "velocity": "velocity", "effort": "acceleration",
-            "linear_acceleration": "acceleration", "angular_velocity": "velocity",
-            "data": "position"}
+MEASURES = {'position': 'position', 'velocity': 'velocity', 'effort': 'acceleration',
+            'linear_acceleration': 'acceleration', 'angular_velocity': 'velocity',
+            'data': 'position'}
 
 
 class IdentifyError(Exception):
@@ -68,71 +71,71 @@ class IdentifyError(Exception):
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The options of ``zshaper identify``."""
-    t = p.add_argument_group("topics")
-    t.add_argument("--command-topic", metavar="T", help="topic the excitation is published on")
-    t.add_argument("--response-topic", metavar="T", help="topic the response is measured on")
-    t.add_argument("--command-type", default=DEFAULT_TYPE, metavar="TYPE",
-                   help="message type of the command (default: %(default)s)")
-    t.add_argument("--response-type", metavar="TYPE",
+    t = p.add_argument_group('topics')
+    t.add_argument('--command-topic', metavar='T', help='topic the excitation is published on')
+    t.add_argument('--response-topic', metavar='T', help='topic the response is measured on')
+    t.add_argument('--command-type', default=DEFAULT_TYPE, metavar='TYPE',
+                   help='message type of the command (default: %(default)s)')
+    t.add_argument('--response-type', metavar='TYPE',
                    help=f"message type of the response: one of {', '.join(RESPONSE_TYPES)} "
                    "(default: the command type)")
-    t.add_argument("--channel", type=int, default=0, metavar="I",
-                   help="channel excited and measured (Float64MultiArray data[I]; default 0)")
-    t.add_argument("--joint", metavar="NAME", help="JointState joint excited and measured")
-    t.add_argument("--field", metavar="F",
-                   help="response field: position|velocity|effort (JointState, default "
-                   "position), linear_acceleration|angular_velocity (Imu, default "
-                   "linear_acceleration)")
-    t.add_argument("--axis", choices=("x", "y", "z"), default="x",
-                   help="Imu axis (default: %(default)s)")
-    t.add_argument("--hold", type=float, nargs="+", metavar="V",
-                   help="hold position, one value per command channel (default: read from "
-                   "the first response)")
-    t.add_argument("--use-sim-time", action="store_true",
-                   help="run on /clock (a simulated plant, a bag)")
-    e = p.add_argument_group("excitation")
-    e.add_argument("--method", choices=("chirp", "step"), default=None,
+    t.add_argument('--channel', type=int, default=0, metavar='I',
+                   help='channel excited and measured (Float64MultiArray data[I]; default 0)')
+    t.add_argument('--joint', metavar='NAME', help='JointState joint excited and measured')
+    t.add_argument('--field', metavar='F',
+                   help='response field: position|velocity|effort (JointState, default '
+                   'position), linear_acceleration|angular_velocity (Imu, default '
+                   'linear_acceleration)')
+    t.add_argument('--axis', choices=('x', 'y', 'z'), default='x',
+                   help='Imu axis (default: %(default)s)')
+    t.add_argument('--hold', type=float, nargs='+', metavar='V',
+                   help='hold position, one value per command channel (default: read from '
+                   'the first response)')
+    t.add_argument('--use-sim-time', action='store_true',
+                   help='run on /clock (a simulated plant, a bag)')
+    e = p.add_argument_group('excitation')
+    e.add_argument('--method', choices=('chirp', 'step'), default=None,
                    help="chirp (transfer function) or step (free decay); default chirp (with "
                    "--from: the file's)")
-    e.add_argument("--sweep", choices=("logarithmic", "linear"), default="logarithmic",
-                   help="chirp sweep (default: %(default)s)")
-    e.add_argument("--f-min", type=float, default=None, metavar="HZ",
-                   help="lowest frequency excited and searched (default 1)")
-    e.add_argument("--f-max", type=float, default=None, metavar="HZ",
-                   help="highest frequency (default 30)")
-    e.add_argument("--amplitude", type=float, default=0.01,
-                   help="excitation amplitude in command units (default: %(default)s)")
-    e.add_argument("--duration", type=float, default=20.0, metavar="S",
-                   help="excitation length in s (default: %(default)s)")
-    e.add_argument("--rate-hz", type=float, default=None, metavar="HZ",
-                   help="command rate (default 500)")
-    e.add_argument("--settle", type=float, default=0.5, metavar="S",
-                   help="hold before the excitation, s (default: %(default)s)")
-    e.add_argument("--tail", type=float, default=2.0, metavar="S",
-                   help="hold after it while the response rings out, s (default: %(default)s)")
-    e.add_argument("--timeout", type=float, default=5.0, metavar="S",
-                   help="wall time without a response before giving up, s "
-                   "(default: %(default)s)")
-    i = p.add_argument_group("identification and recommendation")
-    i.add_argument("--max-modes", type=int, default=4, help="at most this many modes (1-4)")
-    i.add_argument("--measures", choices=("auto", "position", "velocity", "acceleration"),
-                   default="auto", help="what the response measures of the commanded "
-                   "position (default: from --field)")
-    i.add_argument("--vtol", type=float, default=0.05,
-                   help="target residual vibration (default: %(default)s = 5 %%)")
-    i.add_argument("--band", type=float, default=0.10,
-                   help="frequency band per mode, +- fraction (default %(default)s; widened "
-                   "to 3 sigma)")
-    o = p.add_argument_group("output")
-    o.add_argument("--apply", metavar="NODE", help="set the recommended parameters on this "
-                   "shaper node (one SetParametersAtomically call)")
-    o.add_argument("--json", action="store_true", help="print one JSON object")
-    o.add_argument("--plot", metavar="FILE.png", help="draw the FRF and the recommended "
+    e.add_argument('--sweep', choices=('logarithmic', 'linear'), default='logarithmic',
+                   help='chirp sweep (default: %(default)s)')
+    e.add_argument('--f-min', type=float, default=None, metavar='HZ',
+                   help='lowest frequency excited and searched (default 1)')
+    e.add_argument('--f-max', type=float, default=None, metavar='HZ',
+                   help='highest frequency (default 30)')
+    e.add_argument('--amplitude', type=float, default=0.01,
+                   help='excitation amplitude in command units (default: %(default)s)')
+    e.add_argument('--duration', type=float, default=20.0, metavar='S',
+                   help='excitation length in s (default: %(default)s)')
+    e.add_argument('--rate-hz', type=float, default=None, metavar='HZ',
+                   help='command rate (default 500)')
+    e.add_argument('--settle', type=float, default=0.5, metavar='S',
+                   help='hold before the excitation, s (default: %(default)s)')
+    e.add_argument('--tail', type=float, default=2.0, metavar='S',
+                   help='hold after it while the response rings out, s (default: %(default)s)')
+    e.add_argument('--timeout', type=float, default=5.0, metavar='S',
+                   help='wall time without a response before giving up, s '
+                   '(default: %(default)s)')
+    i = p.add_argument_group('identification and recommendation')
+    i.add_argument('--max-modes', type=int, default=4, help='at most this many modes (1-4)')
+    i.add_argument('--measures', choices=('auto', 'position', 'velocity', 'acceleration'),
+                   default='auto', help='what the response measures of the commanded '
+                   'position (default: from --field)')
+    i.add_argument('--vtol', type=float, default=0.05,
+                   help='target residual vibration (default: %(default)s = 5 %%)')
+    i.add_argument('--band', type=float, default=0.10,
+                   help='frequency band per mode, +- fraction (default %(default)s; widened '
+                   'to 3 sigma)')
+    o = p.add_argument_group('output')
+    o.add_argument('--apply', metavar='NODE', help='set the recommended parameters on this '
+                   'shaper node (one SetParametersAtomically call)')
+    o.add_argument('--json', action='store_true', help='print one JSON object')
+    o.add_argument('--plot', metavar='FILE.png', help="draw the FRF and the recommended "
                    "shaper's sensitivity (needs matplotlib)")
-    o.add_argument("--save", metavar="FILE.csv", help="write the raw samples")
-    o.add_argument("--from", dest="from_file", metavar="FILE.csv",
-                   help="identify from saved samples instead of exciting")
-    o.add_argument("--quiet", action="store_true", help="no progress line")
+    o.add_argument('--save', metavar='FILE.csv', help='write the raw samples')
+    o.add_argument('--from', dest='from_file', metavar='FILE.csv',
+                   help='identify from saved samples instead of exciting')
+    o.add_argument('--quiet', action='store_true', help='no progress line')
 
 
 # --------------------------------------------------------------------------
@@ -141,12 +144,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def write_samples(path: str, samples: dict, meta: dict) -> None:
     """Raw samples as CSV: a ``# key=value ...`` line, then rows
     ``stream,time_s,value`` (stream ``command`` or ``response``)."""
-    with open(path, "w", newline="") as f:
-        f.write("# zshaper identify samples: "
-                + " ".join(f"{k}={v}" for k, v in meta.items()) + "\n")
+    with open(path, 'w', newline='') as f:
+        f.write('# zshaper identify samples: '
+                + ' '.join(f'{k}={v}' for k, v in meta.items()) + '\n')
         w = csv.writer(f)
-        w.writerow(["stream", "time_s", "value"])
-        for stream in ("command", "response"):
+        w.writerow(['stream', 'time_s', 'value'])
+        for stream in ('command', 'response'):
             t, x = samples[stream]
             for a, b in zip(t, x):
                 w.writerow([stream, repr(float(a)), repr(float(b))])
@@ -158,33 +161,33 @@ def read_samples(path: str) -> tuple[dict, dict]:
     meta: dict = {}
     cmd_t, cmd, rsp_t, rsp = [], [], [], []
     try:
-        with open(path, newline="") as f:
+        with open(path, newline='') as f:
             lines = f.read().splitlines()
     except OSError as e:
-        raise ValueError(f"cannot read {path!r}: {e.strerror or e}") from None
+        raise ValueError(f'cannot read {path!r}: {e.strerror or e}') from None
     rows = []
     for line in lines:
-        if line.startswith("#"):
-            for item in line.split(":", 1)[-1].split():
-                if "=" in item:
-                    k, v = item.split("=", 1)
+        if line.startswith('#'):
+            for item in line.split(':', 1)[-1].split():
+                if '=' in item:
+                    k, v = item.split('=', 1)
                     meta[k] = v
         elif line.strip():
             rows.append(line)
     table = list(csv.reader(rows))
     if not table:
-        raise ValueError(f"{path!r} has no samples")
+        raise ValueError(f'{path!r} has no samples')
     head = [h.strip() for h in table[0]]
     try:
-        if head == ["stream", "time_s", "value"]:
+        if head == ['stream', 'time_s', 'value']:
             for s, t, v in table[1:]:
-                if s == "command":
+                if s == 'command':
                     cmd_t.append(float(t))
                     cmd.append(float(v))
-                elif s == "response":
+                elif s == 'response':
                     rsp_t.append(float(t))
                     rsp.append(float(v))
-        elif head == ["time_s", "command", "response"]:
+        elif head == ['time_s', 'command', 'response']:
             for t, c, r in table[1:]:
                 cmd_t.append(float(t))
                 cmd.append(float(c))
@@ -193,42 +196,42 @@ def read_samples(path: str) -> tuple[dict, dict]:
         else:
             raise ValueError
     except ValueError:
-        raise ValueError(f"{path!r} is not a samples file (columns stream,time_s,value or "
-                         f"time_s,command,response)") from None
-    return {"command": (np.array(cmd_t), np.array(cmd)),
-            "response": (np.array(rsp_t), np.array(rsp))}, meta
+        raise ValueError(f'{path!r} is not a samples file (columns stream,time_s,value or '
+                         f'time_s,command,response)') from None
+    return {'command': (np.array(cmd_t), np.array(cmd)),
+            'response': (np.array(rsp_t), np.array(rsp))}, meta
 
 
 # --------------------------------------------------------------------------
 # response readers
 
 def make_reader(type_name: str, channel: int = 0, joint: Optional[str] = None,
-                field: Optional[str] = None, axis: str = "x"
+                field: Optional[str] = None, axis: str = 'x'
                 ) -> tuple[type, Callable, str]:
     """``(message class, read, field)``: ``read(msg)`` is ``(stamp_ns or None,
     value)``, the value NaN when the message lacks it (a missing joint,
     a short array); ValueError for an unsupported type or field."""
     name = normalize_type_name(type_name)
-    if name == "std_msgs/msg/Float64MultiArray":
+    if name == 'std_msgs/msg/Float64MultiArray':
         from std_msgs.msg import Float64MultiArray as cls
         if channel < 0:
-            raise ValueError(f"--channel must be >= 0, got {channel}")
+            raise ValueError(f'--channel must be >= 0, got {channel}')
 
         def read(msg):
             d = msg.data
             return None, float(d[channel]) if channel < len(d) else math.nan
-        return cls, read, "data"
-    if name == "std_msgs/msg/Float64":
+        return cls, read, 'data'
+    if name == 'std_msgs/msg/Float64':
         from std_msgs.msg import Float64 as cls
-        return cls, (lambda msg: (None, float(msg.data))), "data"
-    if name == "sensor_msgs/msg/JointState":
+        return cls, (lambda msg: (None, float(msg.data))), 'data'
+    if name == 'sensor_msgs/msg/JointState':
         from sensor_msgs.msg import JointState as cls
-        field = field or "position"
-        if field not in ("position", "velocity", "effort"):
-            raise ValueError(f"--field for JointState is position, velocity or effort, "
-                             f"got {field!r}")
+        field = field or 'position'
+        if field not in ('position', 'velocity', 'effort'):
+            raise ValueError(f'--field for JointState is position, velocity or effort, '
+                             f'got {field!r}')
         if not joint:
-            raise ValueError("a JointState response needs --joint NAME")
+            raise ValueError('a JointState response needs --joint NAME')
 
         def read(msg):
             values = getattr(msg, field)
@@ -239,12 +242,12 @@ def make_reader(type_name: str, channel: int = 0, joint: Optional[str] = None,
                 v = math.nan
             return _stamp_ns(msg), v
         return cls, read, field
-    if name == "sensor_msgs/msg/Imu":
+    if name == 'sensor_msgs/msg/Imu':
         from sensor_msgs.msg import Imu as cls
-        field = field or "linear_acceleration"
-        if field not in ("linear_acceleration", "angular_velocity"):
-            raise ValueError(f"--field for Imu is linear_acceleration or angular_velocity, "
-                             f"got {field!r}")
+        field = field or 'linear_acceleration'
+        if field not in ('linear_acceleration', 'angular_velocity'):
+            raise ValueError(f'--field for Imu is linear_acceleration or angular_velocity, '
+                             f'got {field!r}')
 
         def read(msg):
             return _stamp_ns(msg), float(getattr(getattr(msg, field), axis))
@@ -263,7 +266,7 @@ def _stamp_ns(msg) -> Optional[int]:
 # the report
 
 def _pm(x: float, s: float, digits: int) -> str:
-    return f"{x:.{digits}f} ± {s:.{digits}f}" if math.isfinite(s) else f"{x:.{digits}f}"
+    return f'{x:.{digits}f} ± {s:.{digits}f}' if math.isfinite(s) else f'{x:.{digits}f}'
 
 
 def format_report(found: ident.Identification, rec: ident.Recommendation,
@@ -274,44 +277,44 @@ def format_report(found: ident.Identification, rec: ident.Recommendation,
              f"{found.duration_s:.1f} s of {found.method} response, {f_min:g}-{f_max:g} Hz at "
              f"{found.rate_hz:g} Hz ({found.samples} samples; dropped "
              f"{found.dropped['response']} response, {found.dropped['command']} command)",
-             f"coherence {found.coherence_mean:.3f} (band mean), fit {found.fit_percent:.1f} %, "
-             f"delay {1e3 * found.delay_s:.2f} ms, noise {found.noise_std:.3g}"]
+             f'coherence {found.coherence_mean:.3f} (band mean), fit {found.fit_percent:.1f} %, '
+             f'delay {1e3 * found.delay_s:.2f} ms, noise {found.noise_std:.3g}']
     if found.reason:
-        lines.append(f"no mode identified: {found.reason}")
+        lines.append(f'no mode identified: {found.reason}')
     if n:
-        lines.append("")
-        lines.append("  mode  frequency (Hz)        omega_n (rad/s)  zeta                "
-                     "coherence")
+        lines.append('')
+        lines.append('  mode  frequency (Hz)        omega_n (rad/s)  zeta                '
+                     'coherence')
         for i, m in enumerate(found.modes, 1):
-            lines.append(f"  {i:4d}  {_pm(m.frequency_hz, m.frequency_std_hz, 4):20s}  "
-                         f"{m.omega_n:15.4f}  {_pm(m.zeta, m.zeta_std, 4):18s}  "
-                         f"{m.coherence:9.3f}")
+            lines.append(f'  {i:4d}  {_pm(m.frequency_hz, m.frequency_std_hz, 4):20s}  '
+                         f'{m.omega_n:15.4f}  {_pm(m.zeta, m.zeta_std, 4):18s}  '
+                         f'{m.coherence:9.3f}')
     if rec.alternatives:
-        lines.append("")
-        bands = ", ".join(f"±{100 * b['relative']:.1f} %" for b in rec.bands)
+        lines.append('')
+        bands = ', '.join(f"±{100 * b['relative']:.1f} %" for b in rec.bands)
         lines.append(f"shapers over each mode's band ({bands}) and zeta ± 3 sigma, "
                      f"target {100 * rec.vtol:g} %:")
-        lines.append("  type              duration (ms)  worst residual (%)")
+        lines.append('  type              duration (ms)  worst residual (%)')
         for c in rec.alternatives:
             d = c.as_dict()
-            mark = " <- recommended" if rec.recommended and c.parameters == rec.recommended \
-                else ""
+            mark = ' <- recommended' if rec.recommended and c.parameters == rec.recommended \
+                else ''
             lines.append(f"  {d['type']:16s}  {1e3 * c.duration_s:13.1f}  "
                          f"{100 * c.worst_residual:18.2f}{mark}")
-    lines.append("")
+    lines.append('')
     if rec.recommended:
         p = rec.recommended
-        lines.append("recommended: " + " ".join(f"{k}:={_param_text(v)}" for k, v in p.items()))
+        lines.append('recommended: ' + ' '.join(f'{k}:={_param_text(v)}' for k, v in p.items()))
     else:
-        lines.append(f"recommended: nothing ({rec.reason})")
-    return "\n".join(lines) + "\n"
+        lines.append(f'recommended: nothing ({rec.reason})')
+    return '\n'.join(lines) + '\n'
 
 
 def _param_text(v) -> str:
     if isinstance(v, list):
-        return "[" + ",".join(f"{x:.6g}" for x in v) + "]"
+        return '[' + ','.join(f'{x:.6g}' for x in v) + ']'
     if isinstance(v, float):
-        return f"{v:.6g}"
+        return f'{v:.6g}'
     return str(v)
 
 
@@ -320,52 +323,52 @@ def _plot(path: str, found: ident.Identification, rec: ident.Recommendation,
     try:
         from matplotlib.figure import Figure
     except ImportError:
-        raise ValueError("--plot needs matplotlib (pip install matplotlib)") from None
+        raise ValueError('--plot needs matplotlib (pip install matplotlib)') from None
     from ..core.analysis import residual_vibration
     from ..core.design import design_modes
-    fig = Figure(figsize=(8, 6.5), layout="constrained")
+    fig = Figure(figsize=(8, 6.5), layout='constrained')
     ax1, ax2 = fig.subplots(2, 1)
     f = found.frf.frequency_hz
     band = (f >= f_min) & (f <= f_max)
-    ax1.semilogy(f[band], np.abs(found.frf.H[band]), ".", ms=3, label="measured (H1)")
+    ax1.semilogy(f[band], np.abs(found.frf.H[band]), '.', ms=3, label='measured (H1)')
     if found.modes:
         ff = np.linspace(f_min, f_max, 2000)
-        ax1.semilogy(ff, np.abs(ident.model_frf(ff, {**found.model, "tau": 0.0})),
-                     label="fitted modes")
+        ax1.semilogy(ff, np.abs(ident.model_frf(ff, {**found.model, 'tau': 0.0})),
+                     label='fitted modes')
         for m in found.modes:
-            ax1.axvline(m.frequency_hz, color="C3", lw=0.8, ls="--")
-            ax1.annotate(f"{m.frequency_hz:.3f} Hz\nζ {m.zeta:.3f}", (m.frequency_hz, 1),
-                         xycoords=("data", "axes fraction"), va="top", fontsize=8)
-    ax1.set_xlabel("frequency (Hz)")
-    ax1.set_ylabel("|response / command|")
-    ax1.legend(loc="lower left", fontsize=8)
-    ax1.set_title("frequency response")
+            ax1.axvline(m.frequency_hz, color='C3', lw=0.8, ls='--')
+            ax1.annotate(f'{m.frequency_hz:.3f} Hz\nζ {m.zeta:.3f}', (m.frequency_hz, 1),
+                         xycoords=('data', 'axes fraction'), va='top', fontsize=8)
+    ax1.set_xlabel('frequency (Hz)')
+    ax1.set_ylabel('|response / command|')
+    ax1.legend(loc='lower left', fontsize=8)
+    ax1.set_title('frequency response')
     p = rec.recommended
     if p:
-        s = design_modes(p["shaper"], [p["omega_n"]] + p["extra_omega_n"],
-                         [p["zeta"]] + p["extra_zeta"], vtol=p["vtol"], humps=p["humps"],
-                         derivatives=p["derivatives"])
-        hi = 1.5 * max(b["omega_hi"] for b in rec.bands) / (2 * np.pi)
+        s = design_modes(p['shaper'], [p['omega_n']] + p['extra_omega_n'],
+                         [p['zeta']] + p['extra_zeta'], vtol=p['vtol'], humps=p['humps'],
+                         derivatives=p['derivatives'])
+        hi = 1.5 * max(b['omega_hi'] for b in rec.bands) / (2 * np.pi)
         ff = np.linspace(0.01, hi, 2000)
         for b, m in zip(rec.bands, found.modes):
             ax2.plot(ff, 100 * residual_vibration(s.amplitudes, s.times, 2 * np.pi * ff,
                                                   m.zeta), lw=1,
-                     label=f"ζ = {m.zeta:.3f}")
-            ax2.axvspan(b["omega_lo"] / (2 * np.pi), b["omega_hi"] / (2 * np.pi),
-                        color="C2", alpha=0.15)
-        ax2.axhline(100 * rec.vtol, color="k", lw=0.8, ls=":")
+                     label=f'ζ = {m.zeta:.3f}')
+            ax2.axvspan(b['omega_lo'] / (2 * np.pi), b['omega_hi'] / (2 * np.pi),
+                        color='C2', alpha=0.15)
+        ax2.axhline(100 * rec.vtol, color='k', lw=0.8, ls=':')
         ax2.set_ylim(0, 100)
         ax2.legend(fontsize=8)
-        label = rec.best.as_dict()["type"] if rec.best else p["shaper"]
-        ax2.set_title(f"recommended: {label}, {1e3 * s.duration:.1f} ms; bands shaded")
+        label = rec.best.as_dict()['type'] if rec.best else p['shaper']
+        ax2.set_title(f'recommended: {label}, {1e3 * s.duration:.1f} ms; bands shaded')
     else:
-        ax2.set_title("nothing recommended")
-    ax2.set_xlabel("frequency (Hz)")
-    ax2.set_ylabel("residual vibration (%)")
+        ax2.set_title('nothing recommended')
+    ax2.set_xlabel('frequency (Hz)')
+    ax2.set_ylabel('residual vibration (%)')
     try:
         fig.savefig(path, dpi=110)
     except (OSError, ValueError) as e:
-        raise ValueError(f"cannot write the picture {path!r}: {e}") from None
+        raise ValueError(f'cannot write the picture {path!r}: {e}') from None
 
 
 # --------------------------------------------------------------------------
@@ -392,7 +395,7 @@ def apply_parameters(node, executor, target: str, params: dict, timeout: float =
     call (doubles as doubles, integers as integers); returns its result."""
     from rcl_interfaces.srv import SetParametersAtomically
     from ..ros.ros_common import call_service
-    target = target if target.startswith("/") else "/" + target
+    target = target if target.startswith('/') else '/' + target
     client = node.create_client(SetParametersAtomically,
                                 f"{target.rstrip('/')}/set_parameters_atomically")
     req = SetParametersAtomically.Request(
@@ -401,8 +404,8 @@ def apply_parameters(node, executor, target: str, params: dict, timeout: float =
         return call_service(client, req, lambda t: executor.spin_once(timeout_sec=t),
                             timeout).result
     except TimeoutError:
-        raise IdentifyError(f"--apply: no answer from {target} within {timeout:g} s "
-                            f"(is the shaper node running?)") from None
+        raise IdentifyError(f'--apply: no answer from {target} within {timeout:g} s '
+                            f'(is the shaper node running?)') from None
     finally:
         node.destroy_client(client)
 
@@ -423,15 +426,15 @@ class _Run:
         self.args, self.offsets, self.rate_hz = args, offsets, rate_hz
         self.context = Context()
         rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
-        overrides = [Parameter("use_sim_time", value=True)] if args.use_sim_time else []
-        self.node = Node("zshaper_identify", context=self.context,
+        overrides = [Parameter('use_sim_time', value=True)] if args.use_sim_time else []
+        self.node = Node('zshaper_identify', context=self.context,
                          parameter_overrides=overrides)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.cmd_type = normalize_type_name(args.command_type)
         self.joint = args.joint
-        if self.cmd_type == "sensor_msgs/msg/JointState" and not self.joint:
-            raise ValueError("a JointState command needs --joint NAME")
+        if self.cmd_type == 'sensor_msgs/msg/JointState' and not self.joint:
+            raise ValueError('a JointState command needs --joint NAME')
         self.resp_type = normalize_type_name(args.response_type or args.command_type)
         cls, self.read, _ = make_reader(self.resp_type, args.channel, args.joint, args.field,
                                         args.axis)
@@ -479,33 +482,33 @@ class _Run:
         if a.hold is not None:
             hold = np.array(a.hold, dtype=float)
         else:
-            self.wait_for_response(f"a first message on {a.response_topic} (to read the hold "
-                                   f"position; or give --hold)")
+            self.wait_for_response(f'a first message on {a.response_topic} (to read the hold '
+                                   f'position; or give --hold)')
             hold = self._hold_from(self.first_response)
-        if self.cmd_type == "sensor_msgs/msg/JointState":
+        if self.cmd_type == 'sensor_msgs/msg/JointState':
             self.encoder = self._encoder_cls(self.cmd_type, joints=[self.joint])
-        elif self.cmd_type == "std_msgs/msg/Float64MultiArray":
+        elif self.cmd_type == 'std_msgs/msg/Float64MultiArray':
             self.encoder = self._encoder_cls(self.cmd_type, channels=len(hold))
         else:
             self.encoder = self._encoder_cls(self.cmd_type)
         n = self.encoder.n_channels
-        ch = 0 if self.cmd_type == "sensor_msgs/msg/JointState" else a.channel
+        ch = 0 if self.cmd_type == 'sensor_msgs/msg/JointState' else a.channel
         if len(hold) != n:
-            raise ValueError(f"--hold has {len(hold)} value(s); {self.cmd_type} here has "
-                             f"{n} channel(s)")
+            raise ValueError(f'--hold has {len(hold)} value(s); {self.cmd_type} here has '
+                             f'{n} channel(s)')
         if not 0 <= ch < n:
-            raise ValueError(f"--channel {ch} is not a channel of the command (0..{n - 1})")
+            raise ValueError(f'--channel {ch} is not a channel of the command (0..{n - 1})')
         self.hold, self.ch = hold, ch
 
     def _hold_from(self, msg) -> np.ndarray:
-        if self.resp_type == self.cmd_type and self.cmd_type == "std_msgs/msg/Float64MultiArray":
+        if self.resp_type == self.cmd_type and self.cmd_type == 'std_msgs/msg/Float64MultiArray':
             return np.array(msg.data, dtype=float)
         _, v = self.read(msg)
-        single = self.cmd_type in ("std_msgs/msg/Float64", "sensor_msgs/msg/JointState")
-        if single and (self.args.field or "position") in ("position", "data") \
+        single = self.cmd_type in ('std_msgs/msg/Float64', 'sensor_msgs/msg/JointState')
+        if single and (self.args.field or 'position') in ('position', 'data') \
                 and math.isfinite(v):
             return np.array([v])
-        raise ValueError("cannot read the hold position from this response: give --hold")
+        raise ValueError('cannot read the hold position from this response: give --hold')
 
     def wait_for_response(self, what: str) -> None:
         end = time.monotonic() + self.args.timeout
@@ -532,18 +535,18 @@ class _Run:
         returns the command to the hold)."""
         a = self.args
         n = len(self.offsets)
-        state = {"t0": None, "k": -1}
+        state = {'t0': None, 'k': -1}
         period = 1.0 / self.rate_hz
 
         def tick(now=None):
             now = self._now_ns() if now is None else now
             if now == 0:
                 return                    # sim time before the first /clock
-            if state["t0"] is None:
-                state["t0"] = now
-            k = min(n - 1, int(round((now - state["t0"]) * 1e-9 * self.rate_hz)))
-            if k > state["k"]:
-                state["k"] = k
+            if state['t0'] is None:
+                state['t0'] = now
+            k = min(n - 1, int(round((now - state['t0']) * 1e-9 * self.rate_hz)))
+            if k > state['k']:
+                state['k'] = k
                 self.publish(float(self.offsets[k]), now)
 
         if a.use_sim_time:
@@ -551,30 +554,30 @@ class _Run:
             # on sim time wakes up later and costs the lockstep a wait)
             from rosgraph_msgs.msg import Clock
             from ..ros.ros_common import reliable_qos
-            timer = self.node.create_subscription(Clock, "/clock", lambda m: tick(m.clock.sec * 1_000_000_000 + m.clock.nanosec),
+            timer = self.node.create_subscription(Clock, '/clock', lambda m: tick(m.clock.sec * 1_000_000_000 + m.clock.nanosec),
                                                   reliable_qos(10))
         else:
             timer = self.node.create_timer(period, tick)
         started = time.monotonic()
         last_progress = 0.0
         try:
-            while state["k"] < n - 1:
+            while state['k'] < n - 1:
                 if self.interrupted:
                     raise KeyboardInterrupt
                 self.executor.spin_once(timeout_sec=0.02)
                 wall = time.monotonic()
                 heard = self.last_response_wall or started
-                if state["k"] >= 0 and wall - heard > a.timeout:
+                if state['k'] >= 0 and wall - heard > a.timeout:
                     raise IdentifyError(
-                        f"no message on {a.response_topic} for {a.timeout:g} s "
-                        f"({len(self.resp_t)} received); the command was returned to its "
-                        f"start")
-                if state["k"] < 0 and wall - started > a.timeout:
-                    raise IdentifyError(f"the clock did not move for {a.timeout:g} s"
-                                        + (" (is /clock published?)" if a.use_sim_time else ""))
+                        f'no message on {a.response_topic} for {a.timeout:g} s '
+                        f'({len(self.resp_t)} received); the command was returned to its '
+                        f'start')
+                if state['k'] < 0 and wall - started > a.timeout:
+                    raise IdentifyError(f'the clock did not move for {a.timeout:g} s'
+                                        + (' (is /clock published?)' if a.use_sim_time else ''))
                 if wall - last_progress >= 0.25:
                     last_progress = wall
-                    progress(max(0, state["k"]) / self.rate_hz, len(self.resp_t))
+                    progress(max(0, state['k']) / self.rate_hz, len(self.resp_t))
         finally:
             if a.use_sim_time:
                 self.node.destroy_subscription(timer)
@@ -614,22 +617,22 @@ class _Run:
 
 def _progress(quiet: bool, total: float) -> Callable[[float, int], None]:
     tty = sys.stderr.isatty()
-    state = {"last": -10.0}
+    state = {'last': -10.0}
 
     def show(t: float, responses: int) -> None:
         if quiet:
             return
         if tty:
-            sys.stderr.write(f"\rexciting {t:6.1f} / {total:.1f} s, {responses} responses ")
+            sys.stderr.write(f'\rexciting {t:6.1f} / {total:.1f} s, {responses} responses ')
             sys.stderr.flush()
-        elif t - state["last"] >= 5.0:
-            state["last"] = t
-            sys.stderr.write(f"exciting {t:6.1f} / {total:.1f} s, {responses} responses\n")
+        elif t - state['last'] >= 5.0:
+            state['last'] = t
+            sys.stderr.write(f'exciting {t:6.1f} / {total:.1f} s, {responses} responses\n')
     return show
 
 
 def _excitation(args, rate_hz: float, f_min: float, f_max: float) -> np.ndarray:
-    if args.method in (None, "chirp"):
+    if args.method in (None, 'chirp'):
         core = ident.chirp(args.duration, rate_hz, f_min, f_max, args.amplitude, args.sweep)
         tail = np.zeros(int(round(args.tail * rate_hz)))
     else:
@@ -646,40 +649,40 @@ def run(args) -> int:
     f_max = 30.0 if args.f_max is None else args.f_max
     rate_hz = 500.0 if args.rate_hz is None else args.rate_hz
     if not 1 <= args.max_modes <= 4:
-        raise ValueError(f"--max-modes must be in 1..4, got {args.max_modes}")
+        raise ValueError(f'--max-modes must be in 1..4, got {args.max_modes}')
     if not 0 < args.vtol < 1:
-        raise ValueError(f"--vtol must be in (0, 1), got {args.vtol}")
+        raise ValueError(f'--vtol must be in (0, 1), got {args.vtol}')
     if not 0 <= args.band < 1:
-        raise ValueError(f"--band must be in [0, 1), got {args.band}")
-    field = args.field or ("linear_acceleration" if normalize_type_name(
-        args.response_type or args.command_type) == "sensor_msgs/msg/Imu" else "position")
-    measures = MEASURES.get(field, "position") if args.measures == "auto" else args.measures
-    method = args.method or "chirp"
+        raise ValueError(f'--band must be in [0, 1), got {args.band}')
+    field = args.field or ('linear_acceleration' if normalize_type_name(
+        args.response_type or args.command_type) == 'sensor_msgs/msg/Imu' else 'position')
+    measures = MEASURES.get(field, 'position') if args.measures == 'auto' else args.measures
+    method = args.method or 'chirp'
     if args.from_file:
         samples, meta = read_samples(args.from_file)
-        f_min = float(meta.get("f_min", f_min)) if args.f_min is None else f_min
-        f_max = float(meta.get("f_max", f_max)) if args.f_max is None else f_max
-        rate_hz = float(meta.get("rate_hz", rate_hz)) if args.rate_hz is None else rate_hz
-        if args.method is None and meta.get("method") in ("chirp", "step"):
-            method = meta["method"]
-        if args.measures == "auto" and "measures" in meta:
-            measures = meta["measures"]
+        f_min = float(meta.get('f_min', f_min)) if args.f_min is None else f_min
+        f_max = float(meta.get('f_max', f_max)) if args.f_max is None else f_max
+        rate_hz = float(meta.get('rate_hz', rate_hz)) if args.rate_hz is None else rate_hz
+        if args.method is None and meta.get('method') in ('chirp', 'step'):
+            method = meta['method']
+        if args.measures == 'auto' and 'measures' in meta:
+            measures = meta['measures']
     else:
         if not args.command_topic or not args.response_topic:
-            raise ValueError("give --command-topic and --response-topic (or --from FILE.csv)")
+            raise ValueError('give --command-topic and --response-topic (or --from FILE.csv)')
         if args.amplitude <= 0 or not math.isfinite(args.amplitude):
-            raise ValueError(f"--amplitude must be a finite number > 0, got {args.amplitude}")
+            raise ValueError(f'--amplitude must be a finite number > 0, got {args.amplitude}')
         if args.timeout <= 0:
-            raise ValueError(f"--timeout must be > 0, got {args.timeout}")
+            raise ValueError(f'--timeout must be > 0, got {args.timeout}')
         offsets = _excitation(args, rate_hz, f_min, f_max)
         samples = _measure(args, offsets, rate_hz)
         if args.save:
-            write_samples(args.save, samples, {"method": method, "f_min": f_min,
-                                               "f_max": f_max, "rate_hz": rate_hz,
-                                               "measures": measures})
-    (tc, u), (tr, y) = samples["command"], samples["response"]
+            write_samples(args.save, samples, {'method': method, 'f_min': f_min,
+                                               'f_max': f_max, 'rate_hz': rate_hz,
+                                               'measures': measures})
+    (tc, u), (tr, y) = samples['command'], samples['response']
     if len(tr) < 2:
-        raise IdentifyError(f"only {len(tr)} response sample(s): nothing to identify")
+        raise IdentifyError(f'only {len(tr)} response sample(s): nothing to identify')
     found = ident.identify(tc, u, tr, y, rate_hz=rate_hz, method=method, f_min=f_min,
                            f_max=f_max, max_modes=args.max_modes, measures=measures)
     rec = ident.recommend(found.modes, vtol=args.vtol, band=args.band)
@@ -689,22 +692,22 @@ def run(args) -> int:
     applied = None
     if args.apply and rec.recommended:
         applied = _apply(args, rec.recommended)
-        out["applied"] = applied
+        out['applied'] = applied
     if args.json:
-        sys.stdout.write(json.dumps(_plain(out)) + "\n")
+        sys.stdout.write(json.dumps(_plain(out)) + '\n')
     else:
         sys.stdout.write(format_report(found, rec, f_min, f_max))
         if args.plot:
-            sys.stdout.write(f"picture written to {args.plot}\n")
+            sys.stdout.write(f'picture written to {args.plot}\n')
         if applied is not None:
-            sys.stdout.write(f"{args.apply}: " + ("parameters set" if applied["successful"]
-                                                  else f"refused: {applied['reason']}") + "\n")
+            sys.stdout.write(f'{args.apply}: ' + ('parameters set' if applied['successful']
+                                                  else f"refused: {applied['reason']}") + '\n')
     sys.stdout.flush()
     if not found.identified:
-        raise IdentifyError(f"no mode identified: {found.reason}")
+        raise IdentifyError(f'no mode identified: {found.reason}')
     if rec.recommended is None:
         raise IdentifyError(rec.reason)
-    if args.apply and not applied["successful"]:
+    if args.apply and not applied['successful']:
         raise IdentifyError(f"{args.apply} refused the parameters: {applied['reason']}")
     return 0
 
@@ -723,10 +726,10 @@ def _plain(x):
 
 def _measure(args, offsets, rate_hz) -> dict:
     r = _Run(args, offsets, rate_hz)
-    stop = {"sig": None}
+    stop = {'sig': None}
 
     def on_signal(signum, frame):
-        stop["sig"] = signum
+        stop['sig'] = signum
         r.interrupted = True
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
@@ -741,14 +744,14 @@ def _measure(args, offsets, rate_hz) -> dict:
             raise
         finally:
             if not args.quiet and sys.stderr.isatty():
-                sys.stderr.write("\n")
+                sys.stderr.write('\n')
         r.return_to_start()
         # the last responses still in flight
         end = time.monotonic() + 0.2
         while time.monotonic() < end:
             r.executor.spin_once(timeout_sec=0.02)
-        return {"command": (np.array(r.cmd_t), np.array(r.cmd_v)),
-                "response": (np.array(r.resp_t), np.array(r.resp_v))}
+        return {'command': (np.array(r.cmd_t), np.array(r.cmd_v)),
+                'response': (np.array(r.resp_t), np.array(r.resp_v))}
     finally:
         r.close()
         for s, h in old.items():
@@ -765,11 +768,11 @@ def _apply(args, params: dict) -> dict:
     from ..ros.ros_common import shutdown_context
     ctx = Context()
     rclpy.init(context=ctx, signal_handler_options=SignalHandlerOptions.NO)
-    node = Node("zshaper_identify_apply", context=ctx)
+    node = Node('zshaper_identify_apply', context=ctx)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
     try:
         res = apply_parameters(node, ex, args.apply, params)
-        return {"node": args.apply, "successful": bool(res.successful), "reason": res.reason}
+        return {'node': args.apply, 'successful': bool(res.successful), 'reason': res.reason}
     finally:
         shutdown_context(ex, [node], ctx)

@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """The ``zshaper`` command line: see a shaper before you fly it.
 
 ::
@@ -31,9 +34,9 @@ from ..core.params import SHAPER_DEFAULTS as NODE
 from ..core.realize import Taps, realize
 from ..core.report import design_report, sensitivity_curve
 
-__all__ = ["main", "build_parser", "shaper_from_args", "format_table"]
+__all__ = ['main', 'build_parser', 'shaper_from_args', 'format_table']
 
-PROG = "zshaper"
+PROG = 'zshaper'
 
 
 class UsageError(Exception):
@@ -51,78 +54,78 @@ class _Parser(argparse.ArgumentParser):
 # the parser
 
 def _add_design_options(p: argparse.ArgumentParser) -> None:
-    g = p.add_argument_group("design")
-    g.add_argument("--shaper", choices=SHAPER_NAMES, default=NODE["shaper"],
-                   help="shaper type (default: %(default)s)")
+    g = p.add_argument_group('design')
+    g.add_argument('--shaper', choices=SHAPER_NAMES, default=NODE['shaper'],
+                   help='shaper type (default: %(default)s)')
     modes = g.add_mutually_exclusive_group(required=True)
-    modes.add_argument("--omega-n", type=float, action="append", metavar="RAD_S",
-                       help="natural frequency in rad/s; repeat for several modes")
-    modes.add_argument("--frequency", type=float, action="append", metavar="HZ",
-                       help="natural frequency in Hz, instead of --omega-n; repeat for several")
-    g.add_argument("--zeta", type=float, action="append", metavar="ZETA",
+    modes.add_argument('--omega-n', type=float, action='append', metavar='RAD_S',
+                       help='natural frequency in rad/s; repeat for several modes')
+    modes.add_argument('--frequency', type=float, action='append', metavar='HZ',
+                       help='natural frequency in Hz, instead of --omega-n; repeat for several')
+    g.add_argument('--zeta', type=float, action='append', metavar='ZETA',
                    help=f"damping ratio in [{ZETA[0]:g}, {ZETA[1]:g}]: once for all modes "
                         f"or once per mode (default: {NODE['zeta']:g})")
-    g.add_argument("--vtol", type=float, default=NODE["vtol"],
-                   help="vibration tolerance V, a fraction (default: %(default)s)")
-    g.add_argument("--humps", type=int, default=NODE["humps"],
-                   help="EI hump count (default: %(default)s)")
-    g.add_argument("--derivatives", type=int, default=NODE["derivatives"], metavar="N",
-                   help="ZVD order: 1 ZVD, 2 ZVDD, ... (default: %(default)s)")
-    g.add_argument("--rate-hz", type=float, metavar="HZ",
-                   help="controller rate: also realize the shaper as FIR taps at this rate")
+    g.add_argument('--vtol', type=float, default=NODE['vtol'],
+                   help='vibration tolerance V, a fraction (default: %(default)s)')
+    g.add_argument('--humps', type=int, default=NODE['humps'],
+                   help='EI hump count (default: %(default)s)')
+    g.add_argument('--derivatives', type=int, default=NODE['derivatives'], metavar='N',
+                   help='ZVD order: 1 ZVD, 2 ZVDD, ... (default: %(default)s)')
+    g.add_argument('--rate-hz', type=float, metavar='HZ',
+                   help='controller rate: also realize the shaper as FIR taps at this rate')
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``zshaper`` argument parser (subcommands design, sensitivity, demo)."""
-    top = _Parser(prog=PROG, description="Robust input shapers designed in the z-domain: "
-                  "impulses, controller-rate taps and sensitivity curves.",
-                  epilog="Try: zshaper design --shaper ei --humps 2 --frequency 4 --rate-hz 500")
-    sub = top.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    top = _Parser(prog=PROG, description='Robust input shapers designed in the z-domain: '
+                  'impulses, controller-rate taps and sensitivity curves.',
+                  epilog='Try: zshaper design --shaper ei --humps 2 --frequency 4 --rate-hz 500')
+    sub = top.add_subparsers(dest='command', metavar='COMMAND', parser_class=_Parser)
     sub.required = True
 
-    d = sub.add_parser("design", help="design a shaper and print it (table, JSON, picture)",
+    d = sub.add_parser('design', help='design a shaper and print it (table, JSON, picture)',
                        formatter_class=argparse.RawDescriptionHelpFormatter,
-                       description="Design a shaper and print its impulses (times in ms),\n"
-                       "duration, zeros (Hz), insensitivity I(V) and, given a controller\n"
-                       "rate, its FIR taps (index and time of every nonzero tap).",
-                       epilog="examples:\n"
-                       "  zshaper design --shaper ei --humps 2 --omega-n 25.13 --rate-hz 500\n"
-                       "  zshaper design --shaper zvd --frequency 4 --zeta 0.1 --json\n"
-                       "  zshaper design --frequency 4 --frequency 10.5 --zeta 0.02 "
-                       "--plot ei.png")
+                       description='Design a shaper and print its impulses (times in ms),\n'
+                       'duration, zeros (Hz), insensitivity I(V) and, given a controller\n'
+                       'rate, its FIR taps (index and time of every nonzero tap).',
+                       epilog='examples:\n'
+                       '  zshaper design --shaper ei --humps 2 --omega-n 25.13 --rate-hz 500\n'
+                       '  zshaper design --shaper zvd --frequency 4 --zeta 0.1 --json\n'
+                       '  zshaper design --frequency 4 --frequency 10.5 --zeta 0.02 '
+                       '--plot ei.png')
     _add_design_options(d)
-    o = d.add_argument_group("output")
-    o.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
-    o.add_argument("--plot", metavar="FILE.png",
-                   help="also draw the sensitivity curve to this file (needs matplotlib)")
+    o = d.add_argument_group('output')
+    o.add_argument('--json', action='store_true', help='print one JSON object instead of a table')
+    o.add_argument('--plot', metavar='FILE.png',
+                   help='also draw the sensitivity curve to this file (needs matplotlib)')
     d.set_defaults(handler=_cmd_design)
 
-    s = sub.add_parser("sensitivity", help="print the sensitivity curve (CSV or JSON)",
-                       description="Print the sensitivity curve V(f) of a design (and of its "
-                       "taps with --rate-hz) for scripts: columns frequency_hz, zeta, V "
-                       "[, V_taps]; V is a fraction, each point uses the damping ratio of "
-                       "the nearest mode.")
+    s = sub.add_parser('sensitivity', help='print the sensitivity curve (CSV or JSON)',
+                       description='Print the sensitivity curve V(f) of a design (and of its '
+                       'taps with --rate-hz) for scripts: columns frequency_hz, zeta, V '
+                       '[, V_taps]; V is a fraction, each point uses the damping ratio of '
+                       'the nearest mode.')
     _add_design_options(s)
-    c = s.add_argument_group("curve")
-    c.add_argument("--f-min", type=float, default=0.0, metavar="HZ",
-                   help="lowest frequency in Hz (default: %(default)s)")
-    c.add_argument("--f-max", type=float, metavar="HZ",
-                   help="highest frequency in Hz (default: twice the highest mode)")
-    c.add_argument("--points", type=int, default=401,
-                   help="number of points (default: %(default)s)")
-    c.add_argument("--format", choices=("csv", "json"), default="csv",
-                   help="output format (default: %(default)s)")
+    c = s.add_argument_group('curve')
+    c.add_argument('--f-min', type=float, default=0.0, metavar='HZ',
+                   help='lowest frequency in Hz (default: %(default)s)')
+    c.add_argument('--f-max', type=float, metavar='HZ',
+                   help='highest frequency in Hz (default: twice the highest mode)')
+    c.add_argument('--points', type=int, default=401,
+                   help='number of points (default: %(default)s)')
+    c.add_argument('--format', choices=('csv', 'json'), default='csv',
+                   help='output format (default: %(default)s)')
     s.set_defaults(handler=_cmd_sensitivity)
 
-    m = sub.add_parser("demo", add_help=False, help="run the shaper and the simulated plant "
+    m = sub.add_parser('demo', add_help=False, help="run the shaper and the simulated plant "
                        "end to end (ROS 2); 'zshaper demo --help' for its options")
-    m.add_argument("demo_args", nargs=argparse.REMAINDER)  # main() hands them to the demo
+    m.add_argument('demo_args', nargs=argparse.REMAINDER)  # main() hands them to the demo
     m.set_defaults(handler=lambda args, out: _cmd_demo(args.demo_args))
 
-    i = sub.add_parser("identify", add_help=False, help="excite the robot over ROS 2, identify "
+    i = sub.add_parser('identify', add_help=False, help="excite the robot over ROS 2, identify "
                        "every mode and recommend (or --apply) a shaper; 'zshaper identify "
                        "--help' for its options")
-    i.add_argument("identify_args", nargs=argparse.REMAINDER)
+    i.add_argument('identify_args', nargs=argparse.REMAINDER)
     i.set_defaults(handler=lambda args, out: _cmd_identify(args.identify_args))
     return top
 
@@ -135,15 +138,15 @@ def shaper_from_args(args) -> Shaper:
     if args.omega_n:
         omegas = list(args.omega_n)
     else:
-        omegas = [2.0 * math.pi * check_positive_finite("--frequency (Hz)", f)
+        omegas = [2.0 * math.pi * check_positive_finite('--frequency (Hz)', f)
                   for f in args.frequency]
-    zetas = list(args.zeta) if args.zeta else [NODE["zeta"]]
+    zetas = list(args.zeta) if args.zeta else [NODE['zeta']]
     if len(zetas) == 1:
         zetas = zetas * len(omegas)
     elif len(zetas) != len(omegas):
-        raise ValueError(f"--zeta must be given once for all modes or once per mode "
-                         f"({len(omegas)} modes, {len(zetas)} values)")
-    options = {"vtol": args.vtol, "humps": args.humps, "derivatives": args.derivatives}
+        raise ValueError(f'--zeta must be given once for all modes or once per mode '
+                         f'({len(omegas)} modes, {len(zetas)} values)')
+    options = {'vtol': args.vtol, 'humps': args.humps, 'derivatives': args.derivatives}
     if len(omegas) == 1:
         return design(args.shaper, omegas[0], zetas[0], **options)
     return design_modes(args.shaper, omegas, zetas, **options)
@@ -159,47 +162,47 @@ def _design_and_taps(args) -> tuple[Shaper, Taps | None]:
 # the table
 
 def _ms(t: float) -> str:
-    return f"{1e3 * t:10.3f}"
+    return f'{1e3 * t:10.3f}'
 
 
 def format_table(report: dict) -> str:
     """The readable form of a :func:`~zshaper_ros.core.report.design_report`."""
     lines = []
-    spec = report["spec"]
-    name = report["shaper"]
-    humps = spec.get("humps", 1)
-    detail = {"ei": f"{humps} hump{'s' if humps != 1 else ''}, V = {100 * report['vtol']:g} %",
-              "zvd": f"derivatives {spec.get('derivatives', 1)}"}.get(name, "")
-    lines.append(f"shaper      {name}" + (f" ({detail})" if detail else "")
+    spec = report['spec']
+    name = report['shaper']
+    humps = spec.get('humps', 1)
+    detail = {'ei': f"{humps} hump{'s' if humps != 1 else ''}, V = {100 * report['vtol']:g} %",
+              'zvd': f"derivatives {spec.get('derivatives', 1)}"}.get(name, '')
+    lines.append(f'shaper      {name}' + (f' ({detail})' if detail else '')
                  + f", {report['method']}")
-    for m in report["modes"]:
+    for m in report['modes']:
         lines.append(f"mode        {m['frequency_hz']:.4f} Hz ({m['omega_n']:.4f} rad/s), "
                      f"zeta {m['zeta']:g}")
-    lines.append("")
+    lines.append('')
     lines.append(f"impulses    {len(report['amplitudes'])}")
-    lines.append("     #   time (ms)   amplitude")
-    for i, (t, a) in enumerate(zip(report["times"], report["amplitudes"])):
-        lines.append(f"  {i:4d}  {_ms(t)}   {a:.6f}")
+    lines.append('     #   time (ms)   amplitude')
+    for i, (t, a) in enumerate(zip(report['times'], report['amplitudes'])):
+        lines.append(f'  {i:4d}  {_ms(t)}   {a:.6f}')
     lines.append(f"duration    {1e3 * report['duration']:.3f} ms "
                  f"(mean delay {1e3 * report['delay_s']:.3f} ms)")
-    if report["zero_frequencies_hz"]:
-        lines.append("zeros       " + ", ".join(f"{f:.4f}" for f in report["zero_frequencies_hz"])
-                     + " Hz")
-    if report["insensitivity"] is not None:
-        per_mode = ", ".join(f"{m['insensitivity']:.4f}" for m in report["modes"])
+    if report['zero_frequencies_hz']:
+        lines.append('zeros       ' + ', '.join(f'{f:.4f}' for f in report['zero_frequencies_hz'])
+                     + ' Hz')
+    if report['insensitivity'] is not None:
+        per_mode = ', '.join(f"{m['insensitivity']:.4f}" for m in report['modes'])
         lines.append(f"I({100 * report['vtol']:g} %)     {per_mode}"
                      "  (band where V <= tolerance, fraction of omega_n)")
-    if "taps" in report:
-        idx, val = report["tap_indices"], report["tap_values"]
-        rate = report["rate_hz"]
-        lines.append("")
+    if 'taps' in report:
+        idx, val = report['tap_indices'], report['tap_values']
+        rate = report['rate_hz']
+        lines.append('')
         lines.append(f"taps at {rate:g} Hz: {len(idx)} nonzero of {len(report['taps'])}, "
                      f"duration {1e3 * report['taps_duration']:.3f} ms, residual at the zeros "
                      f"{report['taps_residual']:.1e}")
-        lines.append("  index   time (ms)   tap")
+        lines.append('  index   time (ms)   tap')
         for k, v in zip(idx, val):
-            lines.append(f"  {k:5d}  {_ms(k / rate)}   {v:.6f}")
-    return "\n".join(lines) + "\n"
+            lines.append(f'  {k:5d}  {_ms(k / rate)}   {v:.6f}')
+    return '\n'.join(lines) + '\n'
 
 
 # --------------------------------------------------------------------------
@@ -211,11 +214,11 @@ def _cmd_design(args, out) -> int:
     if args.plot:
         _plot(shaper, taps, args.plot)
     if args.json:
-        out.write(json.dumps(report) + "\n")
+        out.write(json.dumps(report) + '\n')
     else:
         out.write(format_table(report))
         if args.plot:
-            out.write(f"\nsensitivity curve written to {args.plot}\n")
+            out.write(f'\nsensitivity curve written to {args.plot}\n')
     return 0
 
 
@@ -229,32 +232,32 @@ def _plot(shaper, taps, path) -> None:
     try:
         plot_sensitivity(shaper, path, taps)
     except (OSError, ValueError) as e:
-        raise UsageError(f"cannot write the picture {path!r}: {e}") from None
+        raise UsageError(f'cannot write the picture {path!r}: {e}') from None
 
 
 def _cmd_sensitivity(args, out) -> int:
     shaper, taps = _design_and_taps(args)
     curve = sensitivity_curve(shaper, taps, args.f_min, args.f_max, args.points)
-    if args.format == "json":
-        out.write(json.dumps({k: v.tolist() for k, v in curve.items()}) + "\n")
+    if args.format == 'json':
+        out.write(json.dumps({k: v.tolist() for k, v in curve.items()}) + '\n')
         return 0
     cols = list(curve)
-    out.write(",".join(cols) + "\n")
+    out.write(','.join(cols) + '\n')
     for row in zip(*(curve[c] for c in cols)):
-        out.write(",".join(f"{x:.10g}" for x in row) + "\n")
+        out.write(','.join(f'{x:.10g}' for x in row) + '\n')
     return 0
 
 
 def _cmd_demo(argv) -> int:
     try:
-        demo = importlib.import_module(f"{__package__}.demo")
+        demo = importlib.import_module(f'{__package__}.demo')
     except ModuleNotFoundError as e:
-        if e.name == f"{__package__}.demo":
-            raise UsageError("the demo is not available in this installation "
-                             "(zshaper_ros.cli.demo is missing)") from None
-        raise UsageError(f"the demo needs {e.name!r}, which is not installed") from None
-    p = _Parser(prog=f"{PROG} demo", description="Run the shaper and the simulated plant "
-                "end to end.")
+        if e.name == f'{__package__}.demo':
+            raise UsageError('the demo is not available in this installation '
+                             '(zshaper_ros.cli.demo is missing)') from None
+        raise UsageError(f'the demo needs {e.name!r}, which is not installed') from None
+    p = _Parser(prog=f'{PROG} demo', description='Run the shaper and the simulated plant '
+                'end to end.')
     demo.add_arguments(p)
     return int(demo.run(p.parse_args(argv)) or 0)
 
@@ -263,13 +266,13 @@ def _cmd_identify(argv) -> int:
     """``zshaper identify`` (:mod:`zshaper_ros.cli.identify`): failures are
     one line, exit status 1 (2 for a bad command line, 130 interrupted)."""
     from . import identify as identify_cli
-    p = _Parser(prog=f"{PROG} identify", description="Excite a robot over ROS 2 (chirp or "
+    p = _Parser(prog=f'{PROG} identify', description="Excite a robot over ROS 2 (chirp or "
                 "step), measure its response, identify every mode (frequency and damping "
                 "with their uncertainty) and recommend the shortest shaper that keeps the "
                 "residual vibration within --vtol over each mode's band.",
-                epilog="example (the simulated plant, in simulation mode):\n"
-                "  zshaper identify --command-topic /command --response-topic /payload "
-                "--hold 0 --use-sim-time --apply /zshaper",
+                epilog='example (the simulated plant, in simulation mode):\n'
+                '  zshaper identify --command-topic /command --response-topic /payload '
+                '--hold 0 --use-sim-time --apply /zshaper',
                 formatter_class=argparse.RawDescriptionHelpFormatter)
     identify_cli.add_arguments(p)
     args = p.parse_args(argv)
@@ -279,7 +282,7 @@ def _cmd_identify(argv) -> int:
         print(f"{PROG} identify: {' '.join(str(e).split())}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
-        print(f"{PROG} identify: interrupted; the command was returned to its start",
+        print(f'{PROG} identify: interrupted; the command was returned to its start',
               file=sys.stderr)
         return 130
     except (UsageError, ValueError):
@@ -295,9 +298,9 @@ def main(argv=None) -> int:
     returns the exit status (0, or 2 after a one-line error on stderr)."""
     argv = sys.argv[1:] if argv is None else list(argv)
     try:
-        if argv[:1] == ["demo"]:  # everything after it is the demo's own
+        if argv[:1] == ['demo']:  # everything after it is the demo's own
             return _cmd_demo(argv[1:])
-        if argv[:1] == ["identify"]:
+        if argv[:1] == ['identify']:
             return _cmd_identify(argv[1:])
         args = build_parser().parse_args(argv)
         return args.handler(args, sys.stdout)
@@ -312,5 +315,5 @@ def main(argv=None) -> int:
         return 130
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     sys.exit(main())

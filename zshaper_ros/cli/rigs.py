@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """The rigs the demos drive: the nodes in one process, lockstep on a
 simulated clock or on the wall clock, a move recorded, the tables printed."""
 from __future__ import annotations
@@ -18,7 +21,7 @@ from ..ros.ros_common import reliable_qos
 from ..ros.shaper_node import ShaperNode
 
 
-NAMESPACE = "/zshaper_demo"
+NAMESPACE = '/zshaper_demo'
 
 
 @dataclass
@@ -101,7 +104,7 @@ class NodeRig:
 
     def __init__(self, driver_name: str, namespace: str, shaper: dict, plant: dict,
                  shaper_args=()):
-        for name in ("plant", "zshaper"):   # their info lines would drown the table
+        for name in ('plant', 'zshaper'):   # their info lines would drown the table
             set_logger_level(f"{namespace.strip('/').replace('/', '.')}.{name}",
                              LoggingSeverity.WARN)
         self.ros = RosHarness(driver_name, namespace=namespace)
@@ -109,10 +112,10 @@ class NodeRig:
         try:
             self.plant = self.ros.add(PlantNode(
                 namespace=namespace, context=self.ros.context,
-                parameter_overrides=_overrides({**plant, "simulate_clock": True})))
+                parameter_overrides=_overrides({**plant, 'simulate_clock': True})))
             self.shaper = self.ros.add(ShaperNode(
                 namespace=namespace, context=self.ros.context,
-                cli_args=["--ros-args", *shaper_args] if shaper_args else None,
+                cli_args=['--ros-args', *shaper_args] if shaper_args else None,
                 parameter_overrides=_overrides(shaper)))
         except Exception:
             self.ros.shutdown()
@@ -141,12 +144,12 @@ class LockstepRig(NodeRig):
 
     def __init__(self, shaper: dict, plant: dict, message_type: str,
                  namespace: str = NAMESPACE, qos_depth: int = 10):
-        self.rate_hz = float(plant.get("rate_hz", shaper.get("rate_hz", 500.0)))
+        self.rate_hz = float(plant.get('rate_hz', shaper.get('rate_hz', 500.0)))
         self.message_type = message_type
-        super().__init__("zshaper_demo_driver", namespace,
-                         {**shaper, "use_sim_time": True, "message_type": message_type,
-                          "qos_depth": qos_depth},
-                         {**plant, "message_type": message_type}, ["-r", "output:=command"])
+        super().__init__('zshaper_demo_driver', namespace,
+                         {**shaper, 'use_sim_time': True, 'message_type': message_type,
+                          'qos_depth': qos_depth},
+                         {**plant, 'message_type': message_type}, ['-r', 'output:=command'])
         cls = make_adapter(message_type).msg_class
         self._cmd_adapter = make_adapter(message_type)
         self._pay_adapter = make_adapter(message_type)
@@ -154,14 +157,14 @@ class LockstepRig(NodeRig):
         self.payloads: list[float] = []
         self.encode = MessageEncoder(message_type).position
         d = self.driver
-        self.input_pub = d.create_publisher(cls, "input", reliable_qos(qos_depth))
+        self.input_pub = d.create_publisher(cls, 'input', reliable_qos(qos_depth))
         deep = reliable_qos(100000)
-        self._subs = [d.create_subscription(cls, "command", self._on_command, deep),
-                      d.create_subscription(cls, "payload", self._on_payload, deep)]
-        self._params = {"plant": ParamClient(self.ros, self.plant.get_fully_qualified_name()),
-                        "shaper": ParamClient(self.ros, self.shaper.get_fully_qualified_name())}
-        self._reset = d.create_client(Trigger, f"{self.plant.get_name()}/reset")
-        self._describe = d.create_client(Trigger, f"{self.shaper.get_name()}/describe")
+        self._subs = [d.create_subscription(cls, 'command', self._on_command, deep),
+                      d.create_subscription(cls, 'payload', self._on_payload, deep)]
+        self._params = {'plant': ParamClient(self.ros, self.plant.get_fully_qualified_name()),
+                        'shaper': ParamClient(self.ros, self.shaper.get_fully_qualified_name())}
+        self._reset = d.create_client(Trigger, f'{self.plant.get_name()}/reset')
+        self._describe = d.create_client(Trigger, f'{self.shaper.get_name()}/describe')
         self.position: Optional[float] = None
 
     # -- plumbing -------------------------------------------------------------
@@ -183,7 +186,7 @@ class LockstepRig(NodeRig):
         self.ros.wait_for_subscribers(self.plant.pub, 1, timeout)
         self.input_pub.publish(self.encode(position))
         self.position = float(position)
-        self.ros.spin_until(lambda: len(self.payloads) >= 3, timeout, "the lockstep loop")
+        self.ros.spin_until(lambda: len(self.payloads) >= 3, timeout, 'the lockstep loop')
 
     def set_parameters(self, node: str, **values) -> None:
         """SetParameters on ``node`` (``plant`` or ``shaper``); ValueError
@@ -193,7 +196,7 @@ class LockstepRig(NodeRig):
     def reset_plant(self) -> None:
         """Every payload at rest at its base (``~/reset``)."""
         if not self.ros.call(self._reset, Trigger.Request(), 30.0).success:
-            raise RuntimeError("plant refused ~/reset")
+            raise RuntimeError('plant refused ~/reset')
 
     def describe(self) -> dict:
         """The shaper's design as its ``~/describe`` answers it."""
@@ -201,7 +204,7 @@ class LockstepRig(NodeRig):
 
     def wait_ticks(self, n: int, timeout: float = 60.0) -> None:
         goal = len(self.payloads) + int(n)
-        self.ros.spin_until(lambda: len(self.payloads) >= goal, timeout, f"{n} ticks")
+        self.ros.spin_until(lambda: len(self.payloads) >= goal, timeout, f'{n} ticks')
 
     def command(self, target: float) -> tuple[int, float]:
         """Publish the raw ``target``; returns the payload sample count at
@@ -240,7 +243,7 @@ class TableRow:
     records: dict = field(default_factory=dict, repr=False, kw_only=True)
 
     def as_dict(self) -> dict:
-        return {f.name: getattr(self, f.name) for f in fields(self) if f.name != "records"}
+        return {f.name: getattr(self, f.name) for f in fields(self) if f.name != 'records'}
 
 
 def format_rows(title: str, columns, rows, footer=()) -> str:
@@ -252,9 +255,9 @@ def format_rows(title: str, columns, rows, footer=()) -> str:
         return row[key] if isinstance(row, dict) else getattr(row, key)
 
     def align(spec):
-        return "<" if spec.startswith("<") else ">"
+        return '<' if spec.startswith('<') else '>'
 
-    head = "  ".join(f"{h:{align(spec)}{int(spec.lstrip('<>').split('.')[0])}}"
+    head = '  '.join(f"{h:{align(spec)}{int(spec.lstrip('<>').split('.')[0])}}"
                      for h, spec, _ in columns)
-    lines = ["  ".join(f"{cell(r, key):{spec}}" for _, spec, key in columns) for r in rows]
-    return "\n".join([title, head, "-" * len(head), *lines, *footer])
+    lines = ['  '.join(f'{cell(r, key):{spec}}' for _, spec, key in columns) for r in rows]
+    return '\n'.join([title, head, '-' * len(head), *lines, *footer])

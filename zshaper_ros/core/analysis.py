@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """Analysis of impulse trains and tap sequences (pure numpy, no ROS).
 
 The residual vibration of an impulse train on a mode (omega, zeta) is the
@@ -9,8 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["residual_vibration", "uniform_vibration", "product_vibration", "taps_vibration",
-           "sensitivity", "insensitivity", "insensitivity_band"]
+__all__ = ['residual_vibration', 'uniform_vibration', 'product_vibration', 'taps_vibration',
+           'sensitivity', 'insensitivity', 'insensitivity_band']
 
 
 def residual_vibration(amplitudes, times, omega, zeta: float = 0.0) -> np.ndarray:
@@ -48,10 +51,10 @@ def residual_vibration(amplitudes, times, omega, zeta: float = 0.0) -> np.ndarra
     A = np.asarray(amplitudes, dtype=float)
     t = np.asarray(times, dtype=float)
     if A.ndim != 1 or A.shape != t.shape or A.size == 0:
-        raise ValueError(f"amplitudes and times must be 1-D of equal nonzero length, "
-                         f"got {A.shape} and {t.shape}")
+        raise ValueError(f'amplitudes and times must be 1-D of equal nonzero length, '
+                         f'got {A.shape} and {t.shape}')
     if not 0.0 <= zeta < 1.0:
-        raise ValueError(f"zeta must be in [0, 1), got {zeta!r}")
+        raise ValueError(f'zeta must be in [0, 1), got {zeta!r}')
     w = np.asarray(omega, dtype=float)
     wd = w * np.sqrt(1.0 - zeta ** 2)
     # e^{-zeta w (tn - ti)} keeps the exponent bounded
@@ -171,7 +174,7 @@ def sensitivity(amplitudes, times, omega_n: float, zeta: float = 0.0,
     ([0.0, 0.5, 1.0, 1.5, 2.0], [1.0, 0.707107, 0.0, 0.707107, 1.0])
     """
     if not (0.0 <= lo < hi) or int(n) < 2:
-        raise ValueError(f"need 0 <= lo < hi and n >= 2, got lo={lo!r}, hi={hi!r}, n={n!r}")
+        raise ValueError(f'need 0 <= lo < hi and n >= 2, got lo={lo!r}, hi={hi!r}, n={n!r}')
     r = np.linspace(lo, hi, int(n))
     return r, residual_vibration(amplitudes, times, r * omega_n, zeta)
 

@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """Damped EI: the z-domain placement refined to the exact time-domain EI
 (pure numpy, no ROS).
 
@@ -26,7 +29,7 @@ import numpy as np
 
 from .analysis import uniform_vibration
 
-__all__ = ["EIConstraints", "refine", "is_valid", "move_with_damping"]
+__all__ = ['EIConstraints', 'refine', 'is_valid', 'move_with_damping']
 
 
 class EIConstraints:
@@ -206,7 +209,7 @@ def refine(amplitudes, zero_ratios, hump_ratios, zeta: float, vtol: float,
     # map undone, so that the secant only has to predict what the map misses
     path = [(0.0, EIConstraints(humps, 0.0, vtol).pack(A, t, zeros, peaks))]
     step = min(first_step, zeta)
-    with np.errstate(all="ignore"):
+    with np.errstate(all='ignore'):
         while path[-1][0] < zeta:
             zeta_last, x_last = path[-1]
             target = min(zeta, zeta_last + step)

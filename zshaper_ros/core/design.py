@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """Input shaper design by z-domain zero placement (pure numpy, no ROS).
 
 Every shaper is an impulse train: amplitudes ``A_i`` at times ``t_i`` (first at
@@ -36,9 +39,9 @@ from . import damped_ei
 from . import limits
 
 __all__ = [
-    "Mode", "Zero", "Shaper", "SHAPERS", "SHAPER_NAMES",
-    "zv", "zvd", "ei", "identity", "convolve", "design", "design_modes",
-    "half_period", "ei_zero_ratios", "ei_hump_ratios",
+    'Mode', 'Zero', 'Shaper', 'SHAPERS', 'SHAPER_NAMES',
+    'zv', 'zvd', 'ei', 'identity', 'convolve', 'design', 'design_modes',
+    'half_period', 'ei_zero_ratios', 'ei_hump_ratios',
 ]
 
 
@@ -91,7 +94,7 @@ class Shaper:
     zeros: tuple[Zero, ...]
     modes: tuple[Mode, ...]
     spec: dict = field(default_factory=dict)
-    method: str = "closed form"
+    method: str = 'closed form'
 
     @property
     def duration(self) -> float:
@@ -122,22 +125,22 @@ def check_positive_finite(name: str, value: float) -> float:
     try:
         v = float(value)
     except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a finite number > 0, got {value!r}") from None
+        raise ValueError(f'{name} must be a finite number > 0, got {value!r}') from None
     if not math.isfinite(v) or v <= 0.0:
-        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+        raise ValueError(f'{name} must be a finite number > 0, got {value!r}')
     return v
 
 
 def _check_omega(omega_n: float) -> float:
-    return limits.check_float("omega_n", omega_n, limits.OMEGA_N)
+    return limits.check_float('omega_n', omega_n, limits.OMEGA_N)
 
 
 def _check_zeta(zeta: float) -> float:
-    return limits.check_float("zeta", zeta, limits.ZETA)
+    return limits.check_float('zeta', zeta, limits.ZETA)
 
 
 def _check_vtol(vtol: float) -> float:
-    return limits.check_float("vtol", vtol, limits.VTOL)
+    return limits.check_float('vtol', vtol, limits.VTOL)
 
 
 def _check_count(name: str, value: int) -> int:
@@ -195,7 +198,7 @@ def _grid_zero(ratio: float, omega_n: float, zeta: float) -> Zero:
 
 def identity() -> Shaper:
     """No shaping: one impulse of 1 at t = 0."""
-    return Shaper(np.ones(1), np.zeros(1), (), (), {"shaper": "none"}, "identity")
+    return Shaper(np.ones(1), np.zeros(1), (), (), {'shaper': 'none'}, 'identity')
 
 
 def _zero_repeated(omega_n: float, zeta: float, n: int) -> Shaper:
@@ -204,11 +207,11 @@ def _zero_repeated(omega_n: float, zeta: float, n: int) -> Shaper:
     m = n + 1
     scale = (1.0 + K) ** -m
     amps = np.array([math.comb(m, i) * K ** i * scale for i in range(m + 1)])
-    spec = {"shaper": "zvd" if n else "zv", "omega_n": omega_n, "zeta": zeta}
+    spec = {'shaper': 'zvd' if n else 'zv', 'omega_n': omega_n, 'zeta': zeta}
     if n:
-        spec["derivatives"] = n
+        spec['derivatives'] = n
     return Shaper(amps, half_period(omega_n, zeta) * np.arange(m + 1.0),
-                  (Zero(omega_n, zeta, m),), (Mode(omega_n, zeta),), spec, "closed form")
+                  (Zero(omega_n, zeta, m),), (Mode(omega_n, zeta),), spec, 'closed form')
 
 
 def zv(omega_n: float, zeta: float = 0.0) -> Shaper:
@@ -222,7 +225,7 @@ def zvd(omega_n: float, zeta: float = 0.0, derivatives: int = 1) -> Shaper:
     The zero of multiplicity n + 1 makes V and its first n derivatives in
     omega vanish at omega_n, for any damping; duration (n + 1) T."""
     return _zero_repeated(_check_omega(omega_n), _check_zeta(zeta),
-                          _check_count("derivatives", derivatives))
+                          _check_count('derivatives', derivatives))
 
 
 def _chebyshev_x0(vtol: float, humps: int) -> float:
@@ -287,24 +290,24 @@ def ei(omega_n: float, zeta: float = 0.0, vtol: float = 0.05, humps: int = 1) ->
     omega_n = _check_omega(omega_n)
     zeta = _check_zeta(zeta)
     vtol = _check_vtol(vtol)
-    humps = _check_count("humps", humps)
-    spec = {"shaper": "ei", "omega_n": omega_n, "zeta": zeta, "vtol": vtol, "humps": humps}
+    humps = _check_count('humps', humps)
+    spec = {'shaper': 'ei', 'omega_n': omega_n, 'zeta': zeta, 'vtol': vtol, 'humps': humps}
     mode = Mode(omega_n, zeta)
     ratios = ei_zero_ratios(vtol, humps)
     T = half_period(omega_n, zeta)
     times = T * np.arange(humps + 2, dtype=float)
     if zeta == 0.0:
         zeros = [Zero(r * omega_n) for r in ratios]
-        return _shaper(_symmetric_train(ratios, 1.0), times, zeros, mode, spec, "closed form")
+        return _shaper(_symmetric_train(ratios, 1.0), times, zeros, mode, spec, 'closed form')
     refined = damped_ei.refine(_symmetric_train(ratios, 1.0), ratios,
                                ei_hump_ratios(vtol, humps), zeta, vtol)
     if refined is not None:
         A, t, zero_ratios = refined
         zeros = [Zero(r * omega_n, zeta) for r in zero_ratios]
-        return _shaper(A, t / omega_n, zeros, mode, spec, "refined")
+        return _shaper(A, t / omega_n, zeros, mode, spec, 'refined')
     zeros = [_grid_zero(r, omega_n, zeta) for r in ratios]
     return _shaper(_symmetric_train(ratios, _pole_radius(zeta)), times, zeros, mode, spec,
-                   "placement")
+                   'placement')
 
 
 # --------------------------------------------------------------------------
@@ -312,11 +315,11 @@ def ei(omega_n: float, zeta: float = 0.0, vtol: float = 0.05, humps: int = 1) ->
 
 #: The one table of shapers: name -> (function, the keyword arguments it takes).
 SHAPERS: dict[str, tuple[Callable[..., Shaper], tuple[str, ...]]] = {
-    "zv": (zv, ("omega_n", "zeta")),
-    "zvd": (zvd, ("omega_n", "zeta", "derivatives")),
-    "ei": (ei, ("omega_n", "zeta", "vtol", "humps")),
+    'zv': (zv, ('omega_n', 'zeta')),
+    'zvd': (zvd, ('omega_n', 'zeta', 'derivatives')),
+    'ei': (ei, ('omega_n', 'zeta', 'vtol', 'humps')),
 }
-SHAPER_NAMES = ("none",) + tuple(SHAPERS)
+SHAPER_NAMES = ('none',) + tuple(SHAPERS)
 
 
 # --------------------------------------------------------------------------
@@ -328,7 +331,7 @@ def convolve(a: Shaper, b: Shaper) -> Shaper:
     Its zeros are the union of both; its duration the sum."""
     t = (a.times[:, None] + b.times[None, :]).ravel()
     A = (a.amplitudes[:, None] * b.amplitudes[None, :]).ravel()
-    order = np.argsort(t, kind="stable")
+    order = np.argsort(t, kind='stable')
     t, A = t[order], A[order]
     # merge impulses that coincide in time
     tol = 1e-12 * max(1.0, float(t[-1]))
@@ -336,11 +339,11 @@ def convolve(a: Shaper, b: Shaper) -> Shaper:
     groups = np.cumsum(keep) - 1
     A = np.bincount(groups, weights=A)
     t = t[keep]
-    spec = {"shaper": "product", "parts": [a.spec, b.spec]}
-    return Shaper(A, t, a.zeros + b.zeros, a.modes + b.modes, spec, "product")
+    spec = {'shaper': 'product', 'parts': [a.spec, b.spec]}
+    return Shaper(A, t, a.zeros + b.zeros, a.modes + b.modes, spec, 'product')
 
 
-def design(shaper: str = "ei", omega_n: float = 2 * math.pi * 4.0, zeta: float = 0.0,
+def design(shaper: str = 'ei', omega_n: float = 2 * math.pi * 4.0, zeta: float = 0.0,
            vtol: float = 0.05, humps: int = 1, derivatives: int = 1) -> Shaper:
     """Design one shaper by name, validating every parameter.
 
@@ -399,18 +402,18 @@ def design(shaper: str = "ei", omega_n: float = 2 * math.pi * 4.0, zeta: float =
     omega_n = _check_omega(omega_n)
     zeta = _check_zeta(zeta)
     vtol = _check_vtol(vtol)
-    humps = _check_count("humps", humps)
-    derivatives = _check_count("derivatives", derivatives)
-    if shaper == "none":
+    humps = _check_count('humps', humps)
+    derivatives = _check_count('derivatives', derivatives)
+    if shaper == 'none':
         return identity()
     fn, keys = SHAPERS[shaper]
-    given = {"omega_n": omega_n, "zeta": zeta, "vtol": vtol, "humps": humps,
-             "derivatives": derivatives}
+    given = {'omega_n': omega_n, 'zeta': zeta, 'vtol': vtol, 'humps': humps,
+             'derivatives': derivatives}
     result = fn(**{k: given[k] for k in keys})
-    if "vtol" not in result.spec:
+    if 'vtol' not in result.spec:
         # ZV/ZVD take no tolerance; record the one asked for, at which I(V)
         # is reported and a realization's promise is judged
-        result = replace(result, spec={**result.spec, "vtol": vtol})
+        result = replace(result, spec={**result.spec, 'vtol': vtol})
     return result
 
 
@@ -454,17 +457,17 @@ def design_modes(shaper: str, omegas: Sequence[float], zetas: Sequence[float] | 
     else:
         zetas = list(zetas)
     if not omegas:
-        raise ValueError("omegas must list at least one mode (omega_n > 0, rad/s)")
+        raise ValueError('omegas must list at least one mode (omega_n > 0, rad/s)')
     if len(zetas) != len(omegas):
-        raise ValueError(f"zetas must have one entry per mode in omegas "
-                         f"(got {len(zetas)} for {len(omegas)} modes)")
+        raise ValueError(f'zetas must have one entry per mode in omegas '
+                         f'(got {len(zetas)} for {len(omegas)} modes)')
     result = None
     for w, z in zip(omegas, zetas):
         s = design(shaper, w, z, **kwargs)
         result = s if result is None else convolve(result, s)
     if len(omegas) > 1:
         result = Shaper(result.amplitudes, result.times, result.zeros, result.modes,
-                        {"shaper": shaper, "modes": [{"omega_n": float(w), "zeta": float(z)}
+                        {'shaper': shaper, 'modes': [{'omega_n': float(w), 'zeta': float(z)}
                                                      for w, z in zip(omegas, zetas)], **kwargs},
-                        "product")
+                        'product')
     return result

@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """Modal identification and shaper recommendation (pure numpy/scipy, no ROS).
 
 The pieces of ``zshaper identify``, usable on their own:
@@ -52,9 +55,9 @@ from .analysis import residual_vibration
 from .design import design_modes
 
 __all__ = [
-    "chirp", "step", "ramp", "resample", "FRF", "frf_estimate", "ModeEstimate",
-    "Identification", "identify", "NoModeIdentified", "matrix_pencil", "Candidate",
-    "Recommendation", "recommend", "CANDIDATES", "model_frf", "report",
+    'chirp', 'step', 'ramp', 'resample', 'FRF', 'frf_estimate', 'ModeEstimate',
+    'Identification', 'identify', 'NoModeIdentified', 'matrix_pencil', 'Candidate',
+    'Recommendation', 'recommend', 'CANDIDATES', 'model_frf', 'report',
 ]
 
 
@@ -75,25 +78,25 @@ def _check(name: str, value, lo: float = 0.0, strict: bool = True) -> float:
 
 
 def chirp(duration: float, rate_hz: float, f_min: float, f_max: float, amplitude: float,
-          method: str = "logarithmic", ramp_s: Optional[float] = None) -> np.ndarray:
+          method: str = 'logarithmic', ramp_s: Optional[float] = None) -> np.ndarray:
     """Chirp offsets at ``rate_hz`` for ``duration`` s: the instantaneous
     frequency sweeps ``f_min`` -> ``f_max`` Hz (``linear`` or
     ``logarithmic``), the envelope ramps from 0 to ``amplitude`` and back
     over ``ramp_s`` at each end (default: 10 % of the duration, at most 2 s),
     so the first and last samples are 0 and ``|u| <= amplitude``."""
-    duration, rate_hz = _check("duration", duration), _check("rate_hz", rate_hz)
-    f_min, f_max = _check("f_min", f_min), _check("f_max", f_max)
-    amplitude = _check("amplitude", amplitude)
+    duration, rate_hz = _check('duration', duration), _check('rate_hz', rate_hz)
+    f_min, f_max = _check('f_min', f_min), _check('f_max', f_max)
+    amplitude = _check('amplitude', amplitude)
     if f_max <= f_min:
-        raise ValueError(f"f_max must be above f_min, got {f_min:g} and {f_max:g} Hz")
+        raise ValueError(f'f_max must be above f_min, got {f_min:g} and {f_max:g} Hz')
     if f_max >= rate_hz / 2:
-        raise ValueError(f"f_max must be below half the rate ({rate_hz / 2:g} Hz), "
-                         f"got {f_max:g} Hz")
-    if method not in ("linear", "logarithmic"):
-        raise ValueError(f"method must be linear or logarithmic, got {method!r}")
+        raise ValueError(f'f_max must be below half the rate ({rate_hz / 2:g} Hz), '
+                         f'got {f_max:g} Hz')
+    if method not in ('linear', 'logarithmic'):
+        raise ValueError(f'method must be linear or logarithmic, got {method!r}')
     n = int(round(duration * rate_hz)) + 1
     t = np.arange(n) / rate_hz
-    ramp_s = min(0.1 * duration, 2.0) if ramp_s is None else _check("ramp_s", ramp_s, strict=False)
+    ramp_s = min(0.1 * duration, 2.0) if ramp_s is None else _check('ramp_s', ramp_s, strict=False)
     ramp_s = min(ramp_s, duration / 2)
     envelope = np.ones(n) if ramp_s == 0 else (_raised_cosine(t / ramp_s)
                                                * _raised_cosine((duration - t) / ramp_s))
@@ -103,7 +106,7 @@ def chirp(duration: float, rate_hz: float, f_min: float, f_max: float, amplitude
 
 
 def _chirp_phase(t, f0, f1, T, method):
-    if method == "linear":
+    if method == 'linear':
         return 2 * np.pi * (f0 * t + 0.5 * (f1 - f0) / T * t ** 2)
     k = math.log(f1 / f0) / T
     return 2 * np.pi * f0 * (np.exp(k * t) - 1.0) / k
@@ -112,11 +115,11 @@ def _chirp_phase(t, f0, f1, T, method):
 def step(duration: float, rate_hz: float, amplitude: float, rise_s: float = 0.0) -> np.ndarray:
     """Step offsets: 0 -> ``amplitude`` along a raised cosine of ``rise_s``
     (0: at the first tick), then held until ``duration`` s."""
-    duration, rate_hz = _check("duration", duration), _check("rate_hz", rate_hz)
+    duration, rate_hz = _check('duration', duration), _check('rate_hz', rate_hz)
     amplitude = float(amplitude)
     if not math.isfinite(amplitude) or amplitude == 0:
-        raise ValueError(f"amplitude must be a finite nonzero number, got {amplitude!r}")
-    rise_s = _check("rise_s", rise_s, strict=False)
+        raise ValueError(f'amplitude must be a finite nonzero number, got {amplitude!r}')
+    rise_s = _check('rise_s', rise_s, strict=False)
     n = int(round(duration * rate_hz)) + 1
     t = np.arange(n) / rate_hz
     if rise_s == 0:
@@ -148,13 +151,13 @@ def resample(t, x, rate_hz: float, start: Optional[float] = None,
     t = np.asarray(t, dtype=float).ravel()
     x = np.asarray(x, dtype=float).ravel()
     if t.shape != x.shape:
-        raise ValueError(f"times and values must have the same length ({t.size} != {x.size})")
+        raise ValueError(f'times and values must have the same length ({t.size} != {x.size})')
     ok = np.isfinite(t) & np.isfinite(x)
     dropped = int(t.size - ok.sum())
     t, x = t[ok], x[ok]
     if t.size < 2:
-        raise ValueError(f"need at least 2 finite samples, got {t.size}")
-    order = np.argsort(t, kind="stable")
+        raise ValueError(f'need at least 2 finite samples, got {t.size}')
+    order = np.argsort(t, kind='stable')
     t, x = t[order], x[order]
     last = np.concatenate((np.diff(t) > 0, [True]))
     t, x = t[last], x[last]
@@ -162,7 +165,7 @@ def resample(t, x, rate_hz: float, start: Optional[float] = None,
     stop = t[-1] if stop is None else float(stop)
     n = int(math.floor((stop - start) * rate_hz + 1e-6)) + 1
     if n < 2:
-        raise ValueError("the samples span less than two periods of the rate")
+        raise ValueError('the samples span less than two periods of the rate')
     grid = start + np.arange(n) / rate_hz
     return grid, np.interp(grid, t, x), dropped
 
@@ -193,7 +196,7 @@ def frf_estimate(u, y, rate_hz: float, segment_s: Optional[float] = None) -> FRF
     f, Puu = signal.welch(u0, rate_hz, nperseg=seg)
     _, Pyy = signal.welch(y0, rate_hz, nperseg=seg)
     _, Puy = signal.csd(u0, y0, rate_hz, nperseg=seg)
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide='ignore', invalid='ignore'):
         H = Puy / Puu
         coh = np.abs(Puy) ** 2 / (Puu * Pyy)
     H = np.where(np.isfinite(H), H, 0.0)
@@ -222,8 +225,8 @@ def model_frf(frequency_hz, params: dict) -> np.ndarray:
     """The fitted model's complex FRF at ``frequency_hz`` (``params`` as in
     :attr:`Identification.model`)."""
     s = 2j * np.pi * np.asarray(frequency_hz, float)
-    cols = _frf_columns(s, params["omegas"], params["zetas"], params["tau"], params["order"])
-    return cols @ np.asarray(params["coefficients"], float)
+    cols = _frf_columns(s, params['omegas'], params['zetas'], params['tau'], params['order'])
+    return cols @ np.asarray(params['coefficients'], float)
 
 
 def _shift(u: np.ndarray, dt: float, tau: float) -> np.ndarray:
@@ -271,7 +274,7 @@ def _time_columns(u: np.ndarray, dt: float, omegas, zetas, tau: float,
 def _project(A: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Least-squares coefficients and residual of ``y ~ A c`` (columns
     scaled for conditioning)."""
-    scale = np.sqrt(np.einsum("ij,ij->j", A, A))
+    scale = np.sqrt(np.einsum('ij,ij->j', A, A))
     scale[scale == 0] = 1.0
     As = A / scale
     # normal equations of unit columns: orders of magnitude faster than an
@@ -342,7 +345,7 @@ def _minimize(residual, omegas, zetas, tau, tau_lo, tau_hi, max_nfev):
     def res(x):
         return residual(*_from_free(x, k, tau_lo, tau_hi))
     x0 = _to_free(omegas, zetas, tau)
-    sol = optimize.least_squares(res, x0, method="lm", x_scale="jac", diff_step=1e-7,
+    sol = optimize.least_squares(res, x0, method='lm', x_scale='jac', diff_step=1e-7,
                                  max_nfev=max_nfev)
     return (*_from_free(sol.x, k, tau_lo, tau_hi), sol.status > 0)
 
@@ -425,7 +428,7 @@ class _Problem:
             g11, g12, g22 = (N1 * N1).sum(1), (N1 * N2).sum(1), (N2 * N2).sum(1)
             h1, h2 = N1 @ r0, N2 @ r0
             det = g11 * g22 - g12 * g12
-            with np.errstate(divide="ignore", invalid="ignore"):
+            with np.errstate(divide='ignore', invalid='ignore'):
                 gain = (g22 * h1 * h1 - 2 * g12 * h1 * h2 + g11 * h2 * h2) / det
             gain = np.where(np.isfinite(gain), gain, -math.inf)
             i = int(np.argmax(gain))
@@ -462,8 +465,8 @@ class _Problem:
     def baseline(self) -> _Fit:
         """No mode: the polynomial baseline alone (the delay fitted)."""
         sol = optimize.minimize_scalar(lambda t: float(np.sum(self.time_residual([], [], t)[1] ** 2)),
-                                       bounds=(-0.05, self.tau_max), method="bounded",
-                                       options={"xatol": 1e-5})
+                                       bounds=(-0.05, self.tau_max), method='bounded',
+                                       options={'xatol': 1e-5})
         c, r = self.time_residual([], [], sol.x)
         return _Fit([], [], sol.x, r @ r, c, len(self.y), None, n_linear=len(c))
 
@@ -549,10 +552,10 @@ class ModeEstimate:
         return self.omega_std / (2 * math.pi)
 
     def as_dict(self) -> dict:
-        return {"frequency_hz": self.frequency_hz, "omega_n": self.omega_n, "zeta": self.zeta,
-                "frequency_std_hz": self.frequency_std_hz, "omega_std": self.omega_std,
-                "zeta_std": self.zeta_std, "peak_gain": self.peak_gain,
-                "coherence": self.coherence}
+        return {'frequency_hz': self.frequency_hz, 'omega_n': self.omega_n, 'zeta': self.zeta,
+                'frequency_std_hz': self.frequency_std_hz, 'omega_std': self.omega_std,
+                'zeta_std': self.zeta_std, 'peak_gain': self.peak_gain,
+                'coherence': self.coherence}
 
 
 class NoModeIdentified(ValueError):
@@ -580,26 +583,26 @@ class Identification:
     model: dict
     noise_std: float
     candidates: list = field(default_factory=list)
-    reason: str = ""
+    reason: str = ''
 
     @property
     def identified(self) -> bool:
         return bool(self.modes)
 
     def as_dict(self) -> dict:
-        return {"identified": self.identified, "reason": self.reason or None,
-                "modes": [m.as_dict() for m in self.modes], "method": self.method,
-                "rate_hz": self.rate_hz, "samples": self.samples,
-                "duration_s": self.duration_s, "dropped": dict(self.dropped),
-                "coherence_mean": self.coherence_mean, "fit_percent": self.fit_percent,
-                "delay_s": self.delay_s, "noise_std": self.noise_std,
-                "mode_counts": self.candidates}
+        return {'identified': self.identified, 'reason': self.reason or None,
+                'modes': [m.as_dict() for m in self.modes], 'method': self.method,
+                'rate_hz': self.rate_hz, 'samples': self.samples,
+                'duration_s': self.duration_s, 'dropped': dict(self.dropped),
+                'coherence_mean': self.coherence_mean, 'fit_percent': self.fit_percent,
+                'delay_s': self.delay_s, 'noise_std': self.noise_std,
+                'mode_counts': self.candidates}
 
 
 def identify(t_command, command, t_response, response, rate_hz: Optional[float] = None,
-             method: str = "chirp", f_min: float = 1.0, f_max: float = 30.0,
+             method: str = 'chirp', f_min: float = 1.0, f_max: float = 30.0,
              max_modes: int = 4, coherence_min: float = 0.5,
-             measures: str = "position") -> Identification:
+             measures: str = 'position') -> Identification:
     """Identify the modes from an excitation (``command`` at times
     ``t_command``, s) and the response it caused (``response`` at
     ``t_response``).  ``method`` is ``chirp`` or ``step`` (how the modes are
@@ -615,37 +618,37 @@ def identify(t_command, command, t_response, response, rate_hz: Optional[float] 
     module docstring for the model and the choice of the mode count.
     Returns an :class:`Identification` (with no modes and a ``reason`` when
     nothing is identified); ValueError for unusable input."""
-    if method not in ("chirp", "step"):
-        raise ValueError(f"method must be chirp or step, got {method!r}")
-    orders = {"position": 0, "velocity": 1, "acceleration": 2}
+    if method not in ('chirp', 'step'):
+        raise ValueError(f'method must be chirp or step, got {method!r}')
+    orders = {'position': 0, 'velocity': 1, 'acceleration': 2}
     if measures not in orders:
         raise ValueError(f"measures must be one of {', '.join(orders)}, got {measures!r}")
     if not 1 <= int(max_modes) <= 8:
-        raise ValueError(f"max_modes must be in 1..8, got {max_modes!r}")
-    f_min, f_max = _check("f_min", f_min), _check("f_max", f_max)
+        raise ValueError(f'max_modes must be in 1..8, got {max_modes!r}')
+    f_min, f_max = _check('f_min', f_min), _check('f_max', f_max)
     if f_max <= f_min:
-        raise ValueError(f"f_max must be above f_min, got {f_min:g} and {f_max:g} Hz")
+        raise ValueError(f'f_max must be above f_min, got {f_min:g} and {f_max:g} Hz')
     tc = np.asarray(t_command, float)
     tr = np.asarray(t_response, float)
     if rate_hz is None:
         d = np.diff(tc[np.isfinite(tc)])
         d = d[d > 0]
         if d.size == 0:
-            raise ValueError("cannot tell the rate from the command times")
+            raise ValueError('cannot tell the rate from the command times')
         rate_hz = 1.0 / float(np.median(d))
-    rate_hz = _check("rate_hz", rate_hz)
+    rate_hz = _check('rate_hz', rate_hz)
     if f_max >= 0.5 * rate_hz:
-        raise ValueError(f"f_max ({f_max:g} Hz) must be below half the rate ({rate_hz:g} Hz)")
+        raise ValueError(f'f_max ({f_max:g} Hz) must be below half the rate ({rate_hz:g} Hz)')
     finite_r = np.isfinite(tr) & np.isfinite(np.asarray(response, float))
     if finite_r.sum() < 2:
-        raise NoModeIdentified(f"the response has {int(finite_r.sum())} finite sample(s)")
+        raise NoModeIdentified(f'the response has {int(finite_r.sum())} finite sample(s)')
     start = max(np.nanmin(tc), np.min(tr[finite_r]))
     stop = min(np.nanmax(tc), np.max(tr[finite_r]))
     if stop - start < 10.0 / f_min and stop - start < 2.0:
-        raise ValueError(f"command and response overlap for {max(0.0, stop - start):.3g} s only")
+        raise ValueError(f'command and response overlap for {max(0.0, stop - start):.3g} s only')
     _, u, drop_u = resample(tc, command, rate_hz, start, stop)
     _, y, drop_y = resample(tr, response, rate_hz, start, stop)
-    dropped = {"command": drop_u, "response": drop_y}
+    dropped = {'command': drop_u, 'response': drop_y}
     frf = frf_estimate(u, y, rate_hz)
     prob = _Problem(u, y, rate_hz, f_min, f_max, frf, orders[measures])
     band_coh = frf.coherence[prob.band]
@@ -653,34 +656,34 @@ def identify(t_command, command, t_response, response, rate_hz: Optional[float] 
     base = prob.baseline()
     ny = float(np.linalg.norm(y - y.mean())) or 1.0
 
-    def result(fit: _Fit, modes, reason=""):
+    def result(fit: _Fit, modes, reason=''):
         return Identification(
             modes=modes, method=method, rate_hz=rate_hz, samples=len(y),
             duration_s=len(y) / rate_hz, dropped=dropped, coherence_mean=coherence_mean,
             fit_percent=100.0 * (1.0 - math.sqrt(fit.rss) / ny), delay_s=fit.tau, frf=frf,
-            model={"omegas": fit.omegas.tolist(), "zetas": fit.zetas.tolist(), "tau": fit.tau,
-                   "coefficients": fit.coefficients[1:].tolist(), "order": prob.order},
+            model={'omegas': fit.omegas.tolist(), 'zetas': fit.zetas.tolist(), 'tau': fit.tau,
+                   'coefficients': fit.coefficients[1:].tolist(), 'order': prob.order},
             noise_std=math.sqrt(fit.rss / max(1, fit.n - fit.n_params)),
             candidates=tried, reason=reason)
 
-    tried = [{"modes": 0, "bic": base.bic, "rss": base.rss}]
+    tried = [{'modes': 0, 'bic': base.bic, 'rss': base.rss}]
     # a response unrelated to the excitation has a coherence near 1/K (K
     # averages) everywhere; a real one is coherent at least where the modes
     # respond (not necessarily over the whole band: the response may roll off
     # into the noise above them)
     coherent = float(np.mean(band_coh >= coherence_min)) if band_coh.size else 0.0
-    if method == "chirp" and coherent < 0.1:
-        return result(base, [], f"low coherence: the response is not correlated with the "
-                      f"excitation (coherence >= {coherence_min:g} in {100 * coherent:.0f} % "
-                      f"of {f_min:g}-{f_max:g} Hz, mean {coherence_mean:.2f})")
+    if method == 'chirp' and coherent < 0.1:
+        return result(base, [], f'low coherence: the response is not correlated with the '
+                      f'excitation (coherence >= {coherence_min:g} in {100 * coherent:.0f} % '
+                      f'of {f_min:g}-{f_max:g} Hz, mean {coherence_mean:.2f})')
     pencil = (_pencil_candidates(u, y, rate_hz, f_min, f_max, max_modes)
-              if method == "step" else [])
+              if method == 'step' else [])
     best, current = base, base
     for k in range(1, int(max_modes) + 1):
         omegas, zetas, tau = list(current.omegas), list(current.zetas), current.tau
         if k == 1:
             tau = 0.0
-        if method == "chirp":
+        if method == 'chirp':
             # each new mode also picks the delay from a grid (its phase
             # wraps, and a fit with a mode missing may have bent it)
             w, z, tau_grid = prob.grid_search(omegas, zetas, prob.taus)
@@ -700,7 +703,7 @@ def identify(t_command, command, t_response, response, rate_hz: Optional[float] 
         rss = [float(np.sum(prob.time_residual(omegas, zetas, t)[1] ** 2)) for t in taus]
         fit = prob.fit_time(omegas, zetas, float(taus[int(np.argmin(rss))]))
         valid = _valid(fit, base, f_min, f_max)
-        tried.append({"modes": k, "bic": fit.bic, "rss": fit.rss, "valid": valid})
+        tried.append({'modes': k, 'bic': fit.bic, 'rss': fit.rss, 'valid': valid})
         if not valid:
             break
         if fit.bic < best.bic - 10.0:
@@ -710,8 +713,8 @@ def identify(t_command, command, t_response, response, rate_hz: Optional[float] 
         else:
             break
     if best.k == 0:
-        return result(base, [], "no mode: no fit with a mode explains the response better "
-                      "than a baseline without one")
+        return result(base, [], 'no mode: no fit with a mode explains the response better '
+                      'than a baseline without one')
     return result(best, _estimates(best, prob))
 
 
@@ -754,12 +757,12 @@ def _estimates(fit: _Fit, prob: _Problem) -> list[ModeEstimate]:
 #: candidate designs, shortest first within a type: (shaper, humps,
 #: derivatives, design tolerance as a fraction of vtol)
 CANDIDATES: tuple[tuple[str, int, int, float], ...] = (
-    ("zv", 1, 1, 1.0),
-    ("zvd", 1, 1, 1.0), ("zvd", 1, 2, 1.0), ("zvd", 1, 3, 1.0),
-    ("ei", 1, 1, 1.0), ("ei", 1, 1, 0.5),
-    ("ei", 2, 1, 1.0), ("ei", 2, 1, 0.5),
-    ("ei", 3, 1, 1.0), ("ei", 3, 1, 0.5),
-    ("ei", 4, 1, 1.0), ("ei", 4, 1, 0.5),
+    ('zv', 1, 1, 1.0),
+    ('zvd', 1, 1, 1.0), ('zvd', 1, 2, 1.0), ('zvd', 1, 3, 1.0),
+    ('ei', 1, 1, 1.0), ('ei', 1, 1, 0.5),
+    ('ei', 2, 1, 1.0), ('ei', 2, 1, 0.5),
+    ('ei', 3, 1, 1.0), ('ei', 3, 1, 0.5),
+    ('ei', 4, 1, 1.0), ('ei', 4, 1, 0.5),
 )
 
 
@@ -777,16 +780,16 @@ class Candidate:
 
     def as_dict(self) -> dict:
         p = self.parameters
-        name = p["shaper"]
-        label = {"zv": "ZV", "zvd": "ZV" + "D" * p["derivatives"],
-                 "ei": f"EI{p['humps']}"}[name]
-        if name == "ei":
+        name = p['shaper']
+        label = {'zv': 'ZV', 'zvd': 'ZV' + 'D' * p['derivatives'],
+                 'ei': f"EI{p['humps']}"}[name]
+        if name == 'ei':
             label += f" (V {100 * p['vtol']:g} %)"
-        return {"type": label, "shaper": name, "humps": p["humps"],
-                "derivatives": p["derivatives"], "design_vtol": p["vtol"],
-                "duration_s": self.duration_s, "worst_residual": self.worst_residual,
-                "worst_residual_per_mode": list(self.per_mode),
-                "meets_target": self.meets_target}
+        return {'type': label, 'shaper': name, 'humps': p['humps'],
+                'derivatives': p['derivatives'], 'design_vtol': p['vtol'],
+                'duration_s': self.duration_s, 'worst_residual': self.worst_residual,
+                'worst_residual_per_mode': list(self.per_mode),
+                'meets_target': self.meets_target}
 
 
 @dataclass
@@ -800,12 +803,12 @@ class Recommendation:
     bands: list[dict]
     vtol: float
     best: Optional[Candidate] = None
-    reason: str = ""
+    reason: str = ''
 
     def as_dict(self) -> dict:
-        return {"recommended": self.recommended, "vtol": self.vtol, "bands": self.bands,
-                "alternatives": [c.as_dict() for c in self.alternatives],
-                "recommendation_note": self.reason or None}
+        return {'recommended': self.recommended, 'vtol': self.vtol, 'bands': self.bands,
+                'alternatives': [c.as_dict() for c in self.alternatives],
+                'recommendation_note': self.reason or None}
 
 
 def _bands(modes: Sequence[ModeEstimate], band: float, sigmas: float) -> list[dict]:
@@ -815,9 +818,9 @@ def _bands(modes: Sequence[ModeEstimate], band: float, sigmas: float) -> list[di
         if math.isfinite(m.omega_std):
             rel = max(band, sigmas * m.omega_std / m.omega_n)
         dz = sigmas * m.zeta_std if math.isfinite(m.zeta_std) else 0.0
-        out.append({"frequency_hz": m.frequency_hz, "relative": rel,
-                    "omega_lo": m.omega_n * (1 - rel), "omega_hi": m.omega_n * (1 + rel),
-                    "zeta_lo": max(0.0, m.zeta - dz), "zeta_hi": min(0.99, m.zeta + dz)})
+        out.append({'frequency_hz': m.frequency_hz, 'relative': rel,
+                    'omega_lo': m.omega_n * (1 - rel), 'omega_hi': m.omega_n * (1 + rel),
+                    'zeta_lo': max(0.0, m.zeta - dz), 'zeta_hi': min(0.99, m.zeta + dz)})
     return out
 
 
@@ -827,9 +830,9 @@ def worst_residual(amplitudes, times, bands: Sequence[dict], points: int = 161,
     and zeta ranges as :func:`recommend` builds them)."""
     out = []
     for b in bands:
-        w = np.linspace(b["omega_lo"], b["omega_hi"], points)
+        w = np.linspace(b['omega_lo'], b['omega_hi'], points)
         worst = 0.0
-        for z in np.unique(np.linspace(b["zeta_lo"], b["zeta_hi"], zeta_points)):
+        for z in np.unique(np.linspace(b['zeta_lo'], b['zeta_hi'], zeta_points)):
             worst = max(worst, float(np.max(residual_vibration(amplitudes, times, w, z))))
         out.append(worst)
     return out
@@ -849,11 +852,11 @@ def recommend(modes: Sequence[ModeEstimate], vtol: float = 0.05, band: float = 0
     """
     vtol = float(vtol)
     if not 0 < vtol < 1:
-        raise ValueError(f"vtol must be in (0, 1), got {vtol!r}")
+        raise ValueError(f'vtol must be in (0, 1), got {vtol!r}')
     if not 0 <= band < 1:
-        raise ValueError(f"band must be in [0, 1), got {band!r}")
+        raise ValueError(f'band must be in [0, 1), got {band!r}')
     if not modes:
-        return Recommendation(None, [], [], vtol, reason="no mode identified: nothing to shape")
+        return Recommendation(None, [], [], vtol, reason='no mode identified: nothing to shape')
     modes = sorted(modes, key=lambda m: m.omega_n)
     bands = _bands(modes, band, sigmas)
     omegas = [m.omega_n for m in modes]
@@ -864,11 +867,11 @@ def recommend(modes: Sequence[ModeEstimate], vtol: float = 0.05, band: float = 0
         shaper = design_modes(name, omegas, zetas, vtol=design_vtol, humps=humps,
                               derivatives=derivatives)
         per_mode = worst_residual(shaper.amplitudes, shaper.times, bands)
-        params = {"shaper": name, "omega_n": float(omegas[0]), "zeta": float(zetas[0]),
-                  "vtol": float(design_vtol), "humps": int(humps),
-                  "derivatives": int(derivatives),
-                  "extra_omega_n": [float(w) for w in omegas[1:]],
-                  "extra_zeta": [float(z) for z in zetas[1:]]}
+        params = {'shaper': name, 'omega_n': float(omegas[0]), 'zeta': float(zetas[0]),
+                  'vtol': float(design_vtol), 'humps': int(humps),
+                  'derivatives': int(derivatives),
+                  'extra_omega_n': [float(w) for w in omegas[1:]],
+                  'extra_zeta': [float(z) for z in zetas[1:]]}
         worst = max(per_mode)
         # a hump designed to equal vtol counts as within it (rounding)
         rows.append(Candidate(params, shaper.duration, worst, per_mode,

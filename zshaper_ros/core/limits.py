@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """Admissible values of the design and rate arguments (pure, no imports).
 
 The one source of these ranges: the design core's argument checks
@@ -9,8 +12,8 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["OMEGA_N", "ZETA", "VTOL", "HUMPS", "DERIVATIVES", "RATE_HZ", "check_float",
-           "check_int"]
+__all__ = ['OMEGA_N', 'ZETA', 'VTOL', 'HUMPS', 'DERIVATIVES', 'RATE_HZ', 'check_float',
+           'check_int']
 
 #: natural frequency of a mode, rad/s
 OMEGA_N = (0.1, 1.0e5)
@@ -35,7 +38,7 @@ def check_float(name: str, value, bounds: tuple[float, float]) -> float:
     except (TypeError, ValueError):
         v = math.nan
     if isinstance(value, bool) or not (math.isfinite(v) and lo <= v <= hi):
-        raise ValueError(f"{name} must be a finite number in [{lo:g}, {hi:g}], got {value!r}")
+        raise ValueError(f'{name} must be a finite number in [{lo:g}, {hi:g}], got {value!r}')
     return v
 
 
@@ -49,5 +52,5 @@ def check_int(name: str, value, bounds: tuple[int, int]) -> int:
     except (TypeError, ValueError, OverflowError):
         ok = False
     if not ok:
-        raise ValueError(f"{name} must be an integer in [{lo}, {hi}], got {value!r}")
+        raise ValueError(f'{name} must be an integer in [{lo}, {hi}], got {value!r}')
     return int(value)

@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """The design a parameter set stands for (pure, no ROS).
 
 :func:`plan_design` takes the shaper node's design parameters (the keys of
@@ -22,7 +25,7 @@ from .realize import Taps, realize_from
 from .report import design_report
 from .stream import SparseTaps
 
-__all__ = ["Plan", "plan_design", "design_json", "with_design", "MAX_TAPS"]
+__all__ = ['Plan', 'plan_design', 'design_json', 'with_design', 'MAX_TAPS']
 
 #: Longest tap sequence accepted (ring buffer rows).
 MAX_TAPS = 1 << 20
@@ -51,7 +54,7 @@ class Plan:
     @property
     def report_if_made(self) -> dict | None:
         """:attr:`report` if it was made already, else None (never makes it)."""
-        return self.__dict__.get("report")
+        return self.__dict__.get('report')
 
 
 def plan_design(config: dict) -> Plan:
@@ -64,22 +67,22 @@ def plan_design(config: dict) -> Plan:
     if missing:
         raise ValueError(f"missing design parameters: {', '.join(missing)}")
     c = {n: _TABLE[n].check(config[n]) for n in DESIGN_PARAMETERS}
-    extra_w, extra_z = c["extra_omega_n"], c["extra_zeta"]
+    extra_w, extra_z = c['extra_omega_n'], c['extra_zeta']
     if extra_z and len(extra_z) != len(extra_w):
-        raise ValueError(f"extra_zeta must be empty or have one entry per extra_omega_n "
-                         f"({len(extra_z)} != {len(extra_w)})")
-    rate = c["rate_hz"]
-    shaper = design_modes(c["shaper"], [c["omega_n"]] + extra_w,
-                          [c["zeta"]] + (extra_z or [0.0] * len(extra_w)),
-                          vtol=c["vtol"], humps=c["humps"], derivatives=c["derivatives"])
+        raise ValueError(f'extra_zeta must be empty or have one entry per extra_omega_n '
+                         f'({len(extra_z)} != {len(extra_w)})')
+    rate = c['rate_hz']
+    shaper = design_modes(c['shaper'], [c['omega_n']] + extra_w,
+                          [c['zeta']] + (extra_z or [0.0] * len(extra_w)),
+                          vtol=c['vtol'], humps=c['humps'], derivatives=c['derivatives'])
     n_taps = int(math.floor(shaper.duration * rate)) + 2
     if n_taps > MAX_TAPS:
-        raise ValueError(f"the shaper lasts {shaper.duration:.4g} s, {n_taps} taps at rate_hz "
-                         f"{rate:g} Hz (at most {MAX_TAPS}): raise omega_n or lower rate_hz")
+        raise ValueError(f'the shaper lasts {shaper.duration:.4g} s, {n_taps} taps at rate_hz '
+                         f'{rate:g} Hz (at most {MAX_TAPS}): raise omega_n or lower rate_hz')
     # a refusal answers at once: the lowest rate is searched for only where
     # that takes few realizations, else bracketed
     taps = realize_from(shaper, rate, search_limit=LOWEST_RATE_SEARCH)[0]
-    active = c["enabled"] and c["shaper"] != "none"
+    active = c['enabled'] and c['shaper'] != 'none'
     effective = SparseTaps(taps) if active else SparseTaps.identity()
     return Plan(c, shaper, taps, effective)
 
@@ -89,11 +92,11 @@ def with_design(plan: Plan, shaper: Shaper, taps: Taps) -> Plan:
     the same family, other modes); ``enabled`` still decides what the
     streams apply."""
     c = plan.config
-    active = c["enabled"] and c["shaper"] != "none"
+    active = c['enabled'] and c['shaper'] != 'none'
     return Plan(c, shaper, taps, SparseTaps(taps) if active else SparseTaps.identity())
 
 
 def design_json(plan: Plan, **extra) -> str:
     """``~/describe``'s answer: the design report (the keys of ``zshaper
     design --json``, taps at the node's rate) plus ``enabled`` and ``extra``."""
-    return json.dumps(dict(plan.report, enabled=bool(plan.config["enabled"]), **extra))
+    return json.dumps(dict(plan.report, enabled=bool(plan.config['enabled']), **extra))

@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """The simulated plant: a base following the command, a payload on a spring
 (pure numpy/scipy, no ROS).
 
@@ -42,22 +45,22 @@ from scipy.linalg import expm
 from . import limits
 
 __all__ = [
-    "PARAMETER_RANGES", "check_parameter", "SpringParams", "discretize", "TwoMassPlant",
-    "SimClock", "residual_amplitude", "mode_amplitude", "ExtraMode", "extra_modes",
-    "mode_transition", "MeasurementNoise",
+    'PARAMETER_RANGES', 'check_parameter', 'SpringParams', 'discretize', 'TwoMassPlant',
+    'SimClock', 'residual_amplitude', 'mode_amplitude', 'ExtraMode', 'extra_modes',
+    'mode_transition', 'MeasurementNoise',
 ]
 
 #: The one table of admissible parameter values (inclusive), shared by the
 #: validation here and the ROS parameter descriptors of the plant node.
 PARAMETER_RANGES: dict[str, tuple[float, float]] = {
-    "mass": (1e-6, 1e6),          # kg
-    "stiffness": (1e-6, 1e9),     # N/m
-    "damping": (0.0, 1e6),        # N s/m
-    "rate_hz": limits.RATE_HZ,    # Hz
-    "extra_frequency_hz": (1e-6, 1e5),   # Hz, each entry
-    "extra_zeta": (0.0, 0.99),           # each entry
-    "extra_gain": (-1e6, 1e6),           # each entry
-    "noise_std": (0.0, 1e6),             # payload units
+    'mass': (1e-6, 1e6),          # kg
+    'stiffness': (1e-6, 1e9),     # N/m
+    'damping': (0.0, 1e6),        # N s/m
+    'rate_hz': limits.RATE_HZ,    # Hz
+    'extra_frequency_hz': (1e-6, 1e5),   # Hz, each entry
+    'extra_zeta': (0.0, 0.99),           # each entry
+    'extra_gain': (-1e6, 1e6),           # each entry
+    'noise_std': (0.0, 1e6),             # payload units
 }
 
 
@@ -70,7 +73,7 @@ def check_parameter(name: str, value) -> float:
     except (TypeError, ValueError):
         v = math.nan
     if not (math.isfinite(v) and lo <= v <= hi):
-        raise ValueError(f"{name} must be a finite number in [{lo:g}, {hi:g}], got {value!r}")
+        raise ValueError(f'{name} must be a finite number in [{lo:g}, {hi:g}], got {value!r}')
     return v
 
 
@@ -84,7 +87,7 @@ class SpringParams:
     damping: float = 0.0
 
     def __post_init__(self):
-        for name in ("mass", "stiffness", "damping"):
+        for name in ('mass', 'stiffness', 'damping'):
             object.__setattr__(self, name, check_parameter(name, getattr(self, name)))
 
     @property
@@ -107,7 +110,7 @@ def mode_transition(omega_n: float, zeta: float, dt: float) -> np.ndarray:
     """``expm(A dt)`` of the free oscillator ``e'' = -omega_n^2 e - 2 zeta
     omega_n e'`` (2 x 2, read-only): one exact step of a mode's deviation."""
     if not (math.isfinite(dt) and dt > 0.0):
-        raise ValueError(f"dt must be a finite number > 0, got {dt!r}")
+        raise ValueError(f'dt must be a finite number > 0, got {dt!r}')
     A = np.array([[0.0, 1.0], [-omega_n ** 2, -2.0 * zeta * omega_n]])
     Phi = expm(A * dt)
     Phi.setflags(write=False)
@@ -125,8 +128,8 @@ class ExtraMode:
     gain: float = 1.0
 
     def __post_init__(self):
-        for name in ("frequency_hz", "zeta", "gain"):
-            object.__setattr__(self, name, check_parameter(f"extra_{name}", getattr(self, name)))
+        for name in ('frequency_hz', 'zeta', 'gain'):
+            object.__setattr__(self, name, check_parameter(f'extra_{name}', getattr(self, name)))
 
     @property
     def omega_n(self) -> float:
@@ -139,10 +142,10 @@ def extra_modes(frequency_hz, zeta=(), gain=()) -> tuple[ExtraMode, ...]:
     ``zeta`` and ``gain`` are empty (undamped, gain 1) or have one entry per
     frequency; ValueError naming the array otherwise."""
     f, z, g = list(frequency_hz or []), list(zeta or []), list(gain or [])
-    for name, arr in (("extra_zeta", z), ("extra_gain", g)):
+    for name, arr in (('extra_zeta', z), ('extra_gain', g)):
         if arr and len(arr) != len(f):
-            raise ValueError(f"{name} must be empty or have one entry per extra_frequency_hz "
-                             f"({len(arr)} != {len(f)})")
+            raise ValueError(f'{name} must be empty or have one entry per extra_frequency_hz '
+                             f'({len(arr)} != {len(f)})')
     z = z or [0.0] * len(f)
     g = g or [1.0] * len(f)
     return tuple(ExtraMode(*m) for m in zip(f, z, g))
@@ -153,7 +156,7 @@ class MeasurementNoise:
     reproducible from ``seed``."""
 
     def __init__(self, std: float = 0.0, seed: int = 0):
-        self.std = check_parameter("noise_std", std)
+        self.std = check_parameter('noise_std', std)
         self.seed = int(seed)
         self._rng = np.random.default_rng(self.seed)
 
@@ -176,7 +179,7 @@ def discretize(params: SpringParams, dt: float) -> np.ndarray:
     Returns ``Phi`` (2 x 2, read-only).
     """
     if not (math.isfinite(dt) and dt > 0.0):
-        raise ValueError(f"dt must be a finite number > 0, got {dt!r}")
+        raise ValueError(f'dt must be a finite number > 0, got {dt!r}')
     A = np.array([[0.0, 1.0],
                   [-params.stiffness / params.mass, -params.damping / params.mass]])
     Phi = expm(A * dt)
@@ -261,7 +264,7 @@ class TwoMassPlant:
         """
         u = np.array(command, dtype=float, ndmin=1)
         if not np.all(np.isfinite(u)):
-            raise ValueError("command must be finite in every channel")
+            raise ValueError('command must be finite in every channel')
         if len(u) != self.n_channels:
             self._resize(len(u), u)
         dt = float(dt)
@@ -308,7 +311,7 @@ class SimClock:
     def __init__(self, rate_hz: float, start_ns: int = 0):
         self._base_ns = int(start_ns)
         self._ticks = 0
-        self.rate_hz = check_parameter("rate_hz", rate_hz)
+        self.rate_hz = check_parameter('rate_hz', rate_hz)
 
     @property
     def now_ns(self) -> int:
@@ -319,7 +322,7 @@ class SimClock:
         return 1.0 / self.rate_hz
 
     def set_rate(self, rate_hz: float) -> None:
-        rate = check_parameter("rate_hz", rate_hz)
+        rate = check_parameter('rate_hz', rate_hz)
         self._base_ns, self._ticks = self.now_ns, 0
         self.rate_hz = rate
 
@@ -340,7 +343,7 @@ def residual_amplitude(position, final: float) -> float:
     """
     x = np.asarray(position, dtype=float)
     if x.size == 0:
-        raise ValueError("position window is empty")
+        raise ValueError('position window is empty')
     return float(np.max(np.abs(x - final)))
 
 
@@ -356,9 +359,9 @@ def mode_amplitude(deviation, dt: float, omega_n: float, zeta: float = 0.0) -> f
     """
     x = np.asarray(deviation, dtype=float)
     if x.size < 2:
-        raise ValueError("deviation window needs at least 2 samples")
+        raise ValueError('deviation window needs at least 2 samples')
     if not (0.0 <= zeta < 1.0):
-        raise ValueError(f"zeta must be in [0, 1), got {zeta!r}")
+        raise ValueError(f'zeta must be in [0, 1), got {zeta!r}')
     t = dt * np.arange(x.size)
     wd = omega_n * math.sqrt(1.0 - zeta ** 2)
     decay = np.exp(-zeta * omega_n * t)

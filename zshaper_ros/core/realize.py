@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """Realization of a shaper at the controller rate (pure numpy/scipy, no ROS).
 
 Impulses rarely fall on a controller tick.  Rounding them to the nearest
@@ -50,9 +53,9 @@ from .analysis import product_vibration, residual_vibration, uniform_vibration
 from .design import Mode, Shaper, check_positive_finite
 
 __all__ = [
-    "Taps", "realize", "lowest_rate", "RateTooLowError", "split_taps", "rounded_taps",
-    "shortfall", "design_tolerance", "realize_from", "Warm",
-    "RESIDUAL_BOUND", "PROMISE_FACTOR", "PROMISE_FRACTION", "SAFE_RATIO",
+    'Taps', 'realize', 'lowest_rate', 'RateTooLowError', 'split_taps', 'rounded_taps',
+    'shortfall', 'design_tolerance', 'realize_from', 'Warm',
+    'RESIDUAL_BOUND', 'PROMISE_FACTOR', 'PROMISE_FRACTION', 'SAFE_RATIO',
 ]
 
 #: Largest residual vibration the taps may leave at a designed zero.
@@ -140,14 +143,14 @@ def _dense(indices: np.ndarray, values: np.ndarray) -> np.ndarray:
 
 def rounded_taps(shaper: Shaper, rate_hz: float) -> np.ndarray:
     """Each impulse on its nearest tick: the naive realization (a baseline)."""
-    rate = check_positive_finite("rate_hz", rate_hz)
+    rate = check_positive_finite('rate_hz', rate_hz)
     return _dense(np.rint(shaper.times * rate).astype(int), shaper.amplitudes)
 
 
 def split_taps(shaper: Shaper, rate_hz: float) -> np.ndarray:
     """Each impulse split linearly between its two neighbouring ticks
     (the starting point of the projection)."""
-    return _split(shaper, check_positive_finite("rate_hz", rate_hz))[0]
+    return _split(shaper, check_positive_finite('rate_hz', rate_hz))[0]
 
 
 def _split(shaper: Shaper, rate_hz: float) -> tuple[np.ndarray, np.ndarray]:
@@ -299,7 +302,7 @@ def _solve(A, y):
     a third of the overhead); LinAlgError if A is singular."""
     _, _, x, info = _gesv(A, y)
     if info != 0:
-        raise LinAlgError(f"singular matrix (gesv info {info})")
+        raise LinAlgError(f'singular matrix (gesv info {info})')
     return x
 
 
@@ -444,9 +447,9 @@ def design_tolerance(shaper: Shaper) -> float:
     stack = [spec]
     while stack:
         d = stack.pop()
-        if "vtol" in d:
-            return float(d["vtol"])
-        stack.extend(p for p in d.get("parts", ()) if isinstance(p, dict))
+        if 'vtol' in d:
+            return float(d['vtol'])
+        stack.extend(p for p in d.get('parts', ()) if isinstance(p, dict))
     return DEFAULT_VTOL
 
 
@@ -547,12 +550,12 @@ def shortfall(taps: Taps, promise: _Promise | None = None) -> str | None:
     nyquist = 0.5 * taps.rate_hz
     top = max([z.frequency_hz for z in taps.shaper.zeros] + [_highest_mode_hz(taps.shaper)])
     if top >= nyquist:
-        return (f"{top:.4g} Hz is at or above the Nyquist frequency {nyquist:.4g} Hz, "
-                f"where only its alias would be cancelled")
+        return (f'{top:.4g} Hz is at or above the Nyquist frequency {nyquist:.4g} Hz, '
+                f'where only its alias would be cancelled')
     if h.min() < 0.0:
-        return f"a tap is negative ({h.min():.3g})"
+        return f'a tap is negative ({h.min():.3g})'
     if abs(h.sum() - 1.0) > _SUM_TOL:
-        return f"taps sum to {h.sum():.15g}, not 1"
+        return f'taps sum to {h.sum():.15g}, not 1'
     zeros = taps.shaper.zeros
     if zeros:
         t = taps.times
@@ -561,8 +564,8 @@ def shortfall(taps: Taps, promise: _Promise | None = None) -> str | None:
         vib = np.abs(_mode_rows(poles, t, float(t[-1])) @ taps.values)
         for z, v in zip(zeros, vib):
             if not v <= RESIDUAL_BOUND:
-                return (f"residual vibration {v:.2g} at the zero {z.frequency_hz:.4g} Hz "
-                        f"exceeds {RESIDUAL_BOUND:g}")
+                return (f'residual vibration {v:.2g} at the zero {z.frequency_hz:.4g} Hz '
+                        f'exceeds {RESIDUAL_BOUND:g}')
     promise = promise or _Promise.of(taps.shaper)
     limit = PROMISE_FACTOR * promise.vtol
     for w0, step, n, mode in promise.bands:
@@ -607,9 +610,9 @@ def lowest_rate(shaper: Shaper, above: float = 0.0,
 
 
 def _describe(shaper: Shaper) -> str:
-    name = shaper.spec.get("shaper", "shaper")
-    modes = ", ".join(f"{m.frequency_hz:.2f} Hz" for m in shaper.modes)
-    return f"{name}, {modes}" if modes else name
+    name = shaper.spec.get('shaper', 'shaper')
+    modes = ', '.join(f'{m.frequency_hz:.2f} Hz' for m in shaper.modes)
+    return f'{name}, {modes}' if modes else name
 
 
 def realize(shaper: Shaper, rate_hz: float) -> Taps:
@@ -675,7 +678,7 @@ def realize_from(shaper: Shaper, rate_hz: float, warm: Warm | None = None,
     error brackets it instead (above twice the highest zero, at most the
     ceiling if that works) and its ``lowest_rate_hz`` is None: a caller with
     a deadline answers at once."""
-    rate = check_positive_finite("rate_hz", rate_hz)
+    rate = check_positive_finite('rate_hz', rate_hz)
     promise = promise or _Promise.of(shaper)
     taps, problem, warm = _attempt(shaper, rate, promise, warm)
     if problem is None:
@@ -684,13 +687,13 @@ def realize_from(shaper: Shaper, rate_hz: float, warm: Warm | None = None,
     if search_limit is not None and top - rate > search_limit:
         floor_hz = 2.0 * max([z.frequency_hz for z in shaper.zeros]
                              + [_highest_mode_hz(shaper)])
-        where = f"the lowest rate that works is above {floor_hz:.6g} Hz (twice its highest zero)"
+        where = f'the lowest rate that works is above {floor_hz:.6g} Hz (twice its highest zero)'
         if _attempt(shaper, top, promise)[1] is None:
-            where += f" and at most {top:g} Hz"
-        raise RateTooLowError(f"rate_hz {rate:g} is too low for this design "
-                              f"({_describe(shaper)}): {where} ({problem})", rate, None)
+            where += f' and at most {top:g} Hz'
+        raise RateTooLowError(f'rate_hz {rate:g} is too low for this design '
+                              f'({_describe(shaper)}): {where} ({problem})', rate, None)
     low = lowest_rate(shaper, above=rate, _promise=promise)
-    where = (f"the lowest rate that works is {low:g} Hz" if low is not None
-             else "no rate up to 64 times its highest mode frequency works")
-    raise RateTooLowError(f"rate_hz {rate:g} is too low for this design ({_describe(shaper)}): "
-                          f"{where} ({problem})", rate, low)
+    where = (f'the lowest rate that works is {low:g} Hz' if low is not None
+             else 'no rate up to 64 times its highest mode frequency works')
+    raise RateTooLowError(f'rate_hz {rate:g} is too low for this design ({_describe(shaper)}): '
+                          f'{where} ({problem})', rate, low)

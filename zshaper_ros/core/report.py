@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """What a design is, as plain data (pure numpy, no ROS).
 
 :func:`design_report` is the one description of a shaper (and its
@@ -16,7 +19,7 @@ from .analysis import insensitivity, residual_vibration
 from .design import Shaper
 from .realize import Taps, design_tolerance
 
-__all__ = ["design_report", "sensitivity_curve", "mean_delay"]
+__all__ = ['design_report', 'sensitivity_curve', 'mean_delay']
 
 
 def _plain(value):
@@ -60,34 +63,34 @@ def design_report(shaper: Shaper, taps: Taps | None = None) -> dict:
     modes = []
     for m in shaper.modes:
         modes.append({
-            "omega_n": m.omega_n, "frequency_hz": m.frequency_hz, "zeta": m.zeta,
-            "insensitivity": insensitivity(shaper.amplitudes, shaper.times, m.omega_n, m.zeta,
+            'omega_n': m.omega_n, 'frequency_hz': m.frequency_hz, 'zeta': m.zeta,
+            'insensitivity': insensitivity(shaper.amplitudes, shaper.times, m.omega_n, m.zeta,
                                            vtol=vtol),
         })
     out = {
-        "shaper": shaper.spec.get("shaper", "none"),
-        "method": shaper.method,
-        "spec": shaper.spec,
-        "modes": modes,
-        "vtol": vtol,
-        "amplitudes": shaper.amplitudes,
-        "times": shaper.times,
-        "duration": shaper.duration,
-        "delay_s": mean_delay(shaper.amplitudes, shaper.times),
-        "zeros": [{"frequency_hz": z.frequency_hz, "omega": z.omega, "zeta": z.zeta,
-                   "multiplicity": z.multiplicity} for z in shaper.zeros],
-        "zero_frequencies_hz": shaper.zero_frequencies_hz,
-        "insensitivity": min((m["insensitivity"] for m in modes), default=None),
+        'shaper': shaper.spec.get('shaper', 'none'),
+        'method': shaper.method,
+        'spec': shaper.spec,
+        'modes': modes,
+        'vtol': vtol,
+        'amplitudes': shaper.amplitudes,
+        'times': shaper.times,
+        'duration': shaper.duration,
+        'delay_s': mean_delay(shaper.amplitudes, shaper.times),
+        'zeros': [{'frequency_hz': z.frequency_hz, 'omega': z.omega, 'zeta': z.zeta,
+                   'multiplicity': z.multiplicity} for z in shaper.zeros],
+        'zero_frequencies_hz': shaper.zero_frequencies_hz,
+        'insensitivity': min((m['insensitivity'] for m in modes), default=None),
     }
     if taps is not None:
         out.update({
-            "rate_hz": taps.rate_hz,
-            "taps": taps.taps,
-            "tap_indices": taps.indices,
-            "tap_values": taps.values,
-            "taps_duration": taps.duration,
-            "taps_delay_s": mean_delay(taps.values, taps.times),
-            "taps_residual": max((float(taps.vibration(z.omega, z.zeta)) for z in shaper.zeros),
+            'rate_hz': taps.rate_hz,
+            'taps': taps.taps,
+            'tap_indices': taps.indices,
+            'tap_values': taps.values,
+            'taps_duration': taps.duration,
+            'taps_delay_s': mean_delay(taps.values, taps.times),
+            'taps_residual': max((float(taps.vibration(z.omega, z.zeta)) for z in shaper.zeros),
                                  default=0.0),
         })
     return _plain(out)
@@ -99,7 +102,7 @@ def _nearest_zeta(shaper: Shaper, omega: np.ndarray) -> np.ndarray:
         return np.zeros_like(omega)
     w = np.array([m.omega_n for m in shaper.modes])
     z = np.array([m.zeta for m in shaper.modes])
-    with np.errstate(divide="ignore"):
+    with np.errstate(divide='ignore'):
         d = np.abs(np.log(np.maximum(omega, 1e-300))[:, None] - np.log(w)[None, :])
     return z[np.argmin(d, axis=1)]
 
@@ -118,21 +121,21 @@ def sensitivity_curve(shaper: Shaper, taps: Taps | None = None, f_min: float = 0
     f_min = float(f_min)
     points = int(points)
     if not (math.isfinite(f_min) and f_min >= 0.0):
-        raise ValueError(f"the lowest frequency must be a finite number >= 0, got {f_min!r}")
+        raise ValueError(f'the lowest frequency must be a finite number >= 0, got {f_min!r}')
     if not (math.isfinite(f_max) and f_max > f_min):
-        raise ValueError(f"the highest frequency must be finite and above {f_min:g} Hz, "
-                         f"got {f_max!r}")
+        raise ValueError(f'the highest frequency must be finite and above {f_min:g} Hz, '
+                         f'got {f_max!r}')
     if points < 2:
-        raise ValueError(f"points must be an integer >= 2, got {points!r}")
+        raise ValueError(f'points must be an integer >= 2, got {points!r}')
     f = np.linspace(f_min, f_max, points)
     omega = 2.0 * math.pi * f
     zeta = _nearest_zeta(shaper, omega)
-    out = {"frequency_hz": f, "zeta": zeta, "V": np.empty(points)}
+    out = {'frequency_hz': f, 'zeta': zeta, 'V': np.empty(points)}
     if taps is not None:
-        out["V_taps"] = np.empty(points)
+        out['V_taps'] = np.empty(points)
     for z in np.unique(zeta):
         sel = zeta == z
-        out["V"][sel] = residual_vibration(shaper.amplitudes, shaper.times, omega[sel], z)
+        out['V'][sel] = residual_vibration(shaper.amplitudes, shaper.times, omega[sel], z)
         if taps is not None:
-            out["V_taps"][sel] = taps.vibration(omega[sel], z)
+            out['V_taps'][sel] = taps.vibration(omega[sel], z)
     return out

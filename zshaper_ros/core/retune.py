@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """Cheap retunes: designs and realizations for modes that change while the
 robot moves (pure numpy/scipy, no ROS).
 
@@ -52,8 +55,8 @@ from .realize import (RateTooLowError, Taps, Warm, _Promise, realize_from)
 
 from .damped_ei import EIConstraints, is_valid, move_with_damping
 
-__all__ = ["Retuner", "BackgroundRetuner", "Outcome", "DesignCache", "Family", "parse_modes",
-           "MAX_MODES"]
+__all__ = ['Retuner', 'BackgroundRetuner', 'Outcome', 'DesignCache', 'Family', 'parse_modes',
+           'MAX_MODES']
 
 #: Most modes a ``modes`` message may name.
 MAX_MODES = 16
@@ -87,21 +90,21 @@ def parse_modes(data: Iterable[float], omega_range=(0.1, 1.0e5),
     length, longer than ``max_modes`` pairs, not finite or out of range."""
     values = [float(v) for v in data]
     if not values:
-        raise ValueError("modes must name at least one mode (data = [omega_n, zeta, ...])")
+        raise ValueError('modes must name at least one mode (data = [omega_n, zeta, ...])')
     if len(values) % 2:
-        raise ValueError(f"modes must be pairs [omega_n, zeta, ...], got {len(values)} numbers")
+        raise ValueError(f'modes must be pairs [omega_n, zeta, ...], got {len(values)} numbers')
     if len(values) > 2 * max_modes:
-        raise ValueError(f"modes may name at most {max_modes} modes, got {len(values) // 2}")
+        raise ValueError(f'modes may name at most {max_modes} modes, got {len(values) // 2}')
     out = []
     for i in range(0, len(values), 2):
         w, z = values[i], values[i + 1]
         n = i // 2 + 1
         if not (math.isfinite(w) and omega_range[0] <= w <= omega_range[1]):
-            raise ValueError(f"mode {n}: omega_n must be in [{omega_range[0]:g}, "
-                             f"{omega_range[1]:g}] rad/s, got {w!r}")
+            raise ValueError(f'mode {n}: omega_n must be in [{omega_range[0]:g}, '
+                             f'{omega_range[1]:g}] rad/s, got {w!r}')
         if not (math.isfinite(z) and zeta_range[0] <= z <= zeta_range[1]):
-            raise ValueError(f"mode {n}: zeta must be in [{zeta_range[0]:g}, "
-                             f"{zeta_range[1]:g}], got {z!r}")
+            raise ValueError(f'mode {n}: zeta must be in [{zeta_range[0]:g}, '
+                             f'{zeta_range[1]:g}], got {z!r}')
         out.append((w, z))
     return out
 
@@ -116,7 +119,7 @@ class _Normalized:
     (:class:`zshaper_ros.core.damped_ei.EIConstraints`), where a continuation
     starts."""
 
-    __slots__ = ("shaper", "seed", "_promise")
+    __slots__ = ('shaper', 'seed', '_promise')
 
     def __init__(self, shaper: Shaper, seed: np.ndarray | None = None) -> None:
         self.shaper, self.seed, self._promise = shaper, seed, None
@@ -156,7 +159,7 @@ class DesignCache:
             return hit
         self.misses += 1
         made = None
-        if shaper == "ei" and zeta > 0.0:
+        if shaper == 'ei' and zeta > 0.0:
             made = self._continue(key)
         if made is None:
             made = self._from_scratch(key)
@@ -173,7 +176,7 @@ class DesignCache:
         shaper, zeta, vtol, humps, derivatives = key
         s = design(shaper, 1.0, zeta, vtol=vtol, humps=humps, derivatives=derivatives)
         seed = None
-        if s.method == "refined":
+        if s.method == 'refined':
             problem = EIConstraints(humps, zeta, vtol)
             z = np.array([zz.omega for zz in s.zeros])
             x = problem.pack(s.amplitudes, s.times, z, _peaks(humps, vtol))
@@ -202,7 +205,7 @@ class DesignCache:
             # ... misses by about a constant times the distance moved: the
             # line through the two cancels that (a miss of second order)
             y = y + (y - moved[1]) * ((zeta - near[0]) / (near[0] - near[1]))
-        with np.errstate(all="ignore"):
+        with np.errstate(all='ignore'):
             x, _ = problem.newton(y, CONTINUATION_BUDGET)
             if x is None:
                 return None
@@ -212,8 +215,8 @@ class DesignCache:
         A = np.where(A < 0.0, 0.0, A)
         A = A / A.sum()
         A = np.where(np.abs(A) < 1e-15, 0.0, A)
-        spec = {"shaper": "ei", "omega_n": 1.0, "zeta": zeta, "vtol": vtol, "humps": humps}
-        s = Shaper(A, t, tuple(Zero(r, zeta) for r in z), (Mode(1.0, zeta),), spec, "refined")
+        spec = {'shaper': 'ei', 'omega_n': 1.0, 'zeta': zeta, 'vtol': vtol, 'humps': humps}
+        s = Shaper(A, t, tuple(Zero(r, zeta) for r in z), (Mode(1.0, zeta),), spec, 'refined')
         self.continued += 1
         return _Normalized(s, x)
 
@@ -231,8 +234,8 @@ def _scaled(norm: Shaper, omega_n: float) -> Shaper:
     zeros = tuple(Zero(z.omega * omega_n, z.zeta, z.multiplicity) for z in norm.zeros)
     modes = tuple(Mode(m.omega_n * omega_n, m.zeta) for m in norm.modes)
     spec = dict(norm.spec)
-    if "omega_n" in spec:
-        spec["omega_n"] = omega_n
+    if 'omega_n' in spec:
+        spec['omega_n'] = omega_n
     return Shaper(norm.amplitudes, norm.times / omega_n, zeros, modes, spec, norm.method)
 
 
@@ -260,7 +263,7 @@ class Retuner:
     def design(self, modes: Sequence[tuple[float, float]]) -> tuple[Shaper, tuple, _Promise]:
         """(shaper, its per-mode parts, its promise) for ``modes``."""
         f = self.family
-        if f.shaper == "none":
+        if f.shaper == 'none':
             s = identity()
             return s, (s,), _Promise.of(s)
         parts, norms = [], []
@@ -273,8 +276,8 @@ class Retuner:
         result = parts[0]
         for p in parts[1:]:
             result = convolve(result, p)
-        kwargs = {"vtol": f.vtol, "humps": f.humps, "derivatives": f.derivatives}
-        spec = {"shaper": f.shaper, "modes": [{"omega_n": float(w), "zeta": float(z)}
+        kwargs = {'vtol': f.vtol, 'humps': f.humps, 'derivatives': f.derivatives}
+        spec = {'shaper': f.shaper, 'modes': [{'omega_n': float(w), 'zeta': float(z)}
                                               for w, z in modes], **kwargs}
         result = replace(result, spec=spec)
         return result, tuple(parts), _Promise.of(result, parts=tuple(parts))
@@ -296,9 +299,9 @@ class Retuner:
         shaper, _parts, promise = self.design(modes)
         n_taps = int(math.floor(shaper.duration * rate)) + 2
         if n_taps > self.max_taps:
-            raise ValueError(f"the shaper lasts {shaper.duration:.4g} s, {n_taps} taps at "
-                             f"rate_hz {rate:g} Hz (at most {self.max_taps}): raise omega_n "
-                             f"or lower rate_hz")
+            raise ValueError(f'the shaper lasts {shaper.duration:.4g} s, {n_taps} taps at '
+                             f'rate_hz {rate:g} Hz (at most {self.max_taps}): raise omega_n '
+                             f'or lower rate_hz')
         if name_lowest_rate:
             taps, warm = realize_from(shaper, rate, self._warm.get(len(modes)), promise)
         else:
@@ -313,8 +316,8 @@ class Retuner:
         from .realize import _attempt, _describe
         taps, problem, warm = _attempt(shaper, rate, promise, self._warm.get(n_modes))
         if problem is not None:
-            raise RateTooLowError(f"rate_hz {rate:g} is too low for this design "
-                                  f"({_describe(shaper)}): {problem}", rate, None)
+            raise RateTooLowError(f'rate_hz {rate:g} is too low for this design '
+                                  f'({_describe(shaper)}): {problem}', rate, None)
         return taps, warm
 
 
@@ -376,7 +379,7 @@ class BackgroundRetuner:
                 self.superseded += 1
             self._request = (self._generation, self._family, tuple(modes))
             if self._thread is None:
-                self._thread = threading.Thread(target=self._run, name="zshaper-retune",
+                self._thread = threading.Thread(target=self._run, name='zshaper-retune',
                                                 daemon=True)
                 self._thread.start()
             self._cond.notify()
@@ -447,7 +450,7 @@ class BackgroundRetuner:
         except (ValueError, ArithmeticError) as exc:
             outcome = Outcome(modes, error=str(exc))
         except Exception as exc:  # never let the thread die: report it as a failure
-            outcome = Outcome(modes, error=f"could not design these modes: {exc!r}")
+            outcome = Outcome(modes, error=f'could not design these modes: {exc!r}')
         cost = time.thread_time() - t0
         with self._cond:
             self._cost[kind] = cost

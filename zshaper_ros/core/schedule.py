@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """When the nodes act (pure, no ROS): the shaper's tick schedule with
 catch-up, and the plant's lockstep watchdog.
 
@@ -32,8 +35,8 @@ import time
 from collections import deque
 from typing import Callable, Optional
 
-__all__ = ["TickSchedule", "TickThread", "next_deadline", "lateness_us", "LATENESS_KEPT",
-           "InputWatch", "LockstepWatchdog"]
+__all__ = ['TickSchedule', 'TickThread', 'next_deadline', 'lateness_us', 'LATENESS_KEPT',
+           'InputWatch', 'LockstepWatchdog']
 
 
 class TickSchedule:
@@ -123,9 +126,9 @@ def lateness_us(samples) -> dict:
     import numpy as np
     v = np.array(tuple(samples), dtype=np.float64) * 1e-3   # tuple(): one step of a deque
     if len(v) == 0:
-        return {"p50": float("nan"), "p99": float("nan"), "max": float("nan"), "calls": 0}
+        return {'p50': float('nan'), 'p99': float('nan'), 'max': float('nan'), 'calls': 0}
     p50, p99 = np.percentile(v, [50, 99])
-    return {"p50": float(p50), "p99": float(p99), "max": float(v.max()), "calls": int(len(v))}
+    return {'p50': float(p50), 'p99': float(p99), 'max': float(v.max()), 'calls': int(len(v))}
 
 
 class TickThread:
@@ -148,7 +151,7 @@ class TickThread:
     when it never started); the thread is a daemon, so it never keeps the
     interpreter alive."""
 
-    def __init__(self, tick: Callable[[int], None], rate_hz: float, name: str = "zshaper-tick",
+    def __init__(self, tick: Callable[[int], None], rate_hz: float, name: str = 'zshaper-tick',
                  on_error: Optional[Callable[[BaseException], None]] = None) -> None:
         self._tick = tick
         self._on_error = on_error
@@ -180,7 +183,7 @@ class TickThread:
         """From now on, one call per ``1 / rate_hz``; the first a period from now."""
         rate = float(rate_hz)
         if not (math.isfinite(rate) and rate > 0.0):
-            raise ValueError(f"rate_hz must be a finite positive number, got {rate_hz!r}")
+            raise ValueError(f'rate_hz must be a finite positive number, got {rate_hz!r}')
         self._period_ns = max(1, round(1e9 / rate))
         self._generation += 1
         self._wake.set()
@@ -237,7 +240,7 @@ class InputWatch:
         """Seconds since the latest input (NaN before the first; never
         negative)."""
         if self.last_ns is None:
-            return float("nan")
+            return float('nan')
         return max(0, now_ns - self.last_ns) * 1e-9
 
     def stale(self, now_ns: int) -> bool:
@@ -253,8 +256,8 @@ class LockstepWatchdog:
     :meth:`advanced` and :meth:`published` when the clock moved or was
     re-published for any reason."""
 
-    ADVANCE = "advance"
-    PUBLISH = "publish"
+    ADVANCE = 'advance'
+    PUBLISH = 'publish'
 
     def __init__(self, idle_period: float, lockstep_timeout: float, now: float) -> None:
         self.idle_period = float(idle_period)

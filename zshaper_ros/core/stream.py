@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """Streaming input shaper with bumpless retuning (pure numpy, no ROS).
 
 The scheme is explained in doc/design.md ("Streaming and bumpless
@@ -51,7 +54,7 @@ from typing import Optional
 import numpy as np
 
 
-__all__ = ["SparseTaps", "ShaperStream", "apply_update"]
+__all__ = ['SparseTaps', 'ShaperStream', 'apply_update']
 
 
 def apply_update(held: np.ndarray, index: Optional[np.ndarray], values: np.ndarray,
@@ -76,11 +79,11 @@ class SparseTaps:
     """The nonzero taps of a controller-rate FIR: ``taps[k]`` applies to the
     input k ticks ago.  ``length`` is the dense length (ring buffer size)."""
 
-    __slots__ = ("indices", "values", "length", "total", "_steps")
+    __slots__ = ('indices', 'values', 'length', 'total', '_steps')
 
     def __init__(self, taps) -> None:
         self._steps: dict = {}
-        if hasattr(taps, "indices") and hasattr(taps, "values") and hasattr(taps, "taps"):
+        if hasattr(taps, 'indices') and hasattr(taps, 'values') and hasattr(taps, 'taps'):
             # a realization already knows its nonzero taps
             idx = np.asarray(taps.indices, dtype=np.intp)
             vals = np.asarray(taps.values, dtype=np.float64)
@@ -89,12 +92,12 @@ class SparseTaps:
                 self.length = int(idx[-1]) + 1
                 self.total = float(vals.sum())
                 return
-        dense = np.asarray(getattr(taps, "taps", taps), dtype=np.float64).ravel()
+        dense = np.asarray(getattr(taps, 'taps', taps), dtype=np.float64).ravel()
         if dense.size == 0 or not np.isfinite(dense).all():
-            raise ValueError("taps must be a nonempty finite sequence")
-        dense = np.trim_zeros(dense, "b")
+            raise ValueError('taps must be a nonempty finite sequence')
+        dense = np.trim_zeros(dense, 'b')
         if dense.size == 0:
-            raise ValueError("taps must not be all zero")
+            raise ValueError('taps must not be all zero')
         self.indices = np.flatnonzero(dense).astype(np.intp)
         self.values = dense[self.indices].copy()
         self.length = int(dense.size)
@@ -124,7 +127,7 @@ class SparseTaps:
         hit = self._steps.get(age)
         if hit is not None:
             return hit
-        m = int(np.searchsorted(self.indices, age, side="right"))   # taps k <= age
+        m = int(np.searchsorted(self.indices, age, side='right'))   # taps k <= age
         later = self.values[m:]
         rel = np.empty(len(later) + 1, dtype=np.intp)
         rel[0] = 1
@@ -144,7 +147,7 @@ class _Pending:
     left as they are (no clearing per tick); when the rows run out, the rows
     still to come move to the front and the rest is cleared at once."""
 
-    __slots__ = ("steps", "direct", "level", "shown", "origin", "until_steps", "until_direct")
+    __slots__ = ('steps', 'direct', 'level', 'shown', 'origin', 'until_steps', 'until_direct')
 
     def __init__(self, n_channels: int) -> None:
         self.steps = np.zeros((1, n_channels))
@@ -155,7 +158,7 @@ class _Pending:
 
     def grow_channels(self, n_channels: int, level: np.ndarray) -> None:
         """Add channels, their ``level`` given."""
-        for name in ("steps", "direct"):
+        for name in ('steps', 'direct'):
             old = getattr(self, name)
             buf = np.zeros((len(old), n_channels))
             buf[:, :old.shape[1]] = old
@@ -176,7 +179,7 @@ class _Pending:
         live = max(self.until_steps, self.until_direct) - n0 + 1   # rows still to come
         if 2 * rows > B:
             B = max(2 * rows, 16)  # a shift at most every ``rows`` ticks
-        for name in ("steps", "direct"):
+        for name in ('steps', 'direct'):
             old = getattr(self, name)
             buf = old if B == len(old) else np.zeros((B, old.shape[1]))
             if live > 0:
@@ -232,7 +235,7 @@ class _History:
     """The ring of the input's last ``cap`` ticks (row ``m % cap`` holds
     tick ``m``), and the FIR of it."""
 
-    __slots__ = ("ring", "cap", "rows", "gathered")
+    __slots__ = ('ring', 'cap', 'rows', 'gathered')
 
     def __init__(self, length: int, n_channels: int) -> None:
         # a little spare room, for longer taps later
@@ -405,9 +408,9 @@ class ShaperStream:
         last one (a read-only view, valid until the next call)."""
         history = self._history
         if history is None:
-            raise RuntimeError("tick() before the first input")
+            raise RuntimeError('tick() before the first input')
         if k < 1:
-            raise ValueError(f"k must be >= 1, got {k}")
+            raise ValueError(f'k must be >= 1, got {k}')
         n0, n = self._n + 1, self._n + k
         self._n = n
         if not self._scattered:

@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """Shaping whole joint trajectories (pure numpy, no ROS).
 
 A joint trajectory (``trajectory_msgs/msg/JointTrajectory``) is a list of
@@ -69,9 +72,9 @@ import numpy as np
 from .design import Shaper
 
 __all__ = [
-    "TrajectoryError", "Trajectory", "ShapedTrajectory", "TrajectoryShaper",
-    "make_trajectory", "shape_trajectory", "interpolate", "to_ns",
-    "DEFAULT_DT", "DEFAULT_TOLERANCE",
+    'TrajectoryError', 'Trajectory', 'ShapedTrajectory', 'TrajectoryShaper',
+    'make_trajectory', 'shape_trajectory', 'interpolate', 'to_ns',
+    'DEFAULT_DT', 'DEFAULT_TOLERANCE',
 ]
 
 NS = 1_000_000_000
@@ -136,29 +139,29 @@ def _field(name: str, values, n_points: int, n_joints: int, required: bool):
     has = np.zeros(n_points, dtype=bool)
     if values is None:
         if required:
-            raise TrajectoryError(f"{name} are required at every point")
+            raise TrajectoryError(f'{name} are required at every point')
         return out, has
     if isinstance(values, np.ndarray) and values.ndim == 2:
         values = list(values)
     if len(values) != n_points:
-        raise TrajectoryError(f"{name} given for {len(values)} points, the trajectory has "
-                              f"{n_points}")
+        raise TrajectoryError(f'{name} given for {len(values)} points, the trajectory has '
+                              f'{n_points}')
     sizes = np.array([0 if v is None else len(v) for v in values], dtype=np.int64)
     wrong = (sizes != n_joints) & ((sizes != 0) | required)
     if wrong.any():
         i = int(np.argmax(wrong))
-        raise TrajectoryError(f"point {i}: {sizes[i]} {name} for {n_joints} joint names")
+        raise TrajectoryError(f'point {i}: {sizes[i]} {name} for {n_joints} joint names')
     has = sizes == n_joints
     if not has.any():
         return out, has
     try:
         rows = np.array([v for v, h in zip(values, has) if h], dtype=float)
     except (TypeError, ValueError):
-        raise TrajectoryError(f"{name} are not numbers") from None
+        raise TrajectoryError(f'{name} are not numbers') from None
     finite = np.isfinite(rows).all(axis=1)
     if not finite.all():
         i = int(np.flatnonzero(has)[np.argmin(finite)])
-        raise TrajectoryError(f"point {i}: {name} must be finite (NaN or Inf given)")
+        raise TrajectoryError(f'point {i}: {name} must be finite (NaN or Inf given)')
     out[has] = rows
     return out, has
 
@@ -180,40 +183,40 @@ def make_trajectory(joint_names: Sequence[str], times_ns, positions, velocities=
     """
     names = tuple(str(n) for n in joint_names)
     if not names:
-        raise TrajectoryError("no joint names")
+        raise TrajectoryError('no joint names')
     if any(not n for n in names):
-        raise TrajectoryError("empty joint name")
+        raise TrajectoryError('empty joint name')
     if len(set(names)) != len(names):
         repeated = sorted({n for n in names if names.count(n) > 1})
         raise TrajectoryError(f"repeated joint names: {', '.join(repeated)}")
     if joints is not None and set(names) != set(joints):
-        raise TrajectoryError(f"joints {list(names)} do not match the expected joints "
-                              f"{list(joints)}")
+        raise TrajectoryError(f'joints {list(names)} do not match the expected joints '
+                              f'{list(joints)}')
     times = np.asarray(times_ns, dtype=np.int64).reshape(-1)
     n = len(times)
     if n == 0:
-        raise TrajectoryError("no points")
+        raise TrajectoryError('no points')
     if times[0] < 0:
-        raise TrajectoryError(f"time_from_start of point 0 is negative ({times[0] / NS:g} s)")
+        raise TrajectoryError(f'time_from_start of point 0 is negative ({times[0] / NS:g} s)')
     steps = np.diff(times)
     if np.any(steps <= 0):
         i = int(np.argmax(steps <= 0))
-        raise TrajectoryError(f"time_from_start is not strictly increasing between points "
-                              f"{i} and {i + 1} ({times[i] / NS:.9g} s, {times[i + 1] / NS:.9g} s)")
+        raise TrajectoryError(f'time_from_start is not strictly increasing between points '
+                              f'{i} and {i + 1} ({times[i] / NS:.9g} s, {times[i + 1] / NS:.9g} s)')
     J = len(names)
-    P, _ = _field("positions", positions, n, J, required=True)
-    V, hv = _field("velocities", velocities, n, J, required=False)
-    A, ha = _field("accelerations", accelerations, n, J, required=False)
+    P, _ = _field('positions', positions, n, J, required=True)
+    V, hv = _field('velocities', velocities, n, J, required=False)
+    A, ha = _field('accelerations', accelerations, n, J, required=False)
     if effort is not None and any(e is not None and len(e) for e in effort):
-        raise TrajectoryError("effort is given: it is not shaped (JTC accepts it only for an "
-                              "effort command interface)")
+        raise TrajectoryError('effort is given: it is not shaped (JTC accepts it only for an '
+                              'effort command interface)')
     if np.any(ha & ~hv):
         i = int(np.argmax(ha & ~hv))
-        raise TrajectoryError(f"point {i}: accelerations without velocities")
+        raise TrajectoryError(f'point {i}: accelerations without velocities')
     if not allow_end_velocity and hv[-1] and np.any(np.abs(V[-1]) > END_VELOCITY_EPS):
         j = int(np.argmax(np.abs(V[-1]) > END_VELOCITY_EPS))
-        raise TrajectoryError(f"last point: velocity of joint {names[j]} is not zero "
-                              f"({V[-1, j]:g})")
+        raise TrajectoryError(f'last point: velocity of joint {names[j]} is not zero '
+                              f'({V[-1, j]:g})')
     for arr in (times, P, V, A, hv, ha):
         arr.setflags(write=False)
     return Trajectory(names, times, P, V, A, hv, ha)
@@ -314,7 +317,7 @@ class _Signal:
             out[:] = 0.0
             out[:, :, 0] = np.where(below[:, None], self.before, self.after)
             return out
-        side = "left" if left else "right"
+        side = 'left' if left else 'right'
         for lo in range(0, n, _CHUNK):
             xx = x[lo:lo + _CHUNK]
             o = out[lo:lo + _CHUNK]
@@ -363,14 +366,14 @@ class _Signal:
         out[above, 0] = self.after
         ii = np.flatnonzero(~below & ~above)
         if len(ii) and len(k) >= 2:
-            seg = np.searchsorted(k, x[ii], side="left" if left else "right") - 1
+            seg = np.searchsorted(k, x[ii], side='left' if left else 'right') - 1
             seg = np.clip(seg, 0, len(k) - 2)
             c = self.coeffs[seg]                                   # (m, 6, J)
             s = x[ii] - k[seg]
             powers = s[:, None] ** np.arange(6)[None, :]           # (m, 6)
             for r in range(6):
                 w = _DERIV[r, r:][None, :] * powers[:, : 6 - r]
-                out[ii, r] = np.einsum("mq,mqj->mj", w, c[:, r:, :])
+                out[ii, r] = np.einsum('mq,mqj->mj', w, c[:, r:, :])
         return out
 
     def jumps(self) -> tuple[np.ndarray, np.ndarray]:
@@ -388,7 +391,7 @@ class _Signal:
             return _Signal(np.zeros(0), np.zeros((0, 6, self.n_joints)), self.before,
                            self.before)
         if len(k) >= 2 and t <= k[-1]:
-            m = int(np.searchsorted(k, t, side="left"))     # knots[m-1] < t <= knots[m]
+            m = int(np.searchsorted(k, t, side='left'))     # knots[m-1] < t <= knots[m]
             knots = np.concatenate((k[:m], [t]))
             return _Signal(knots, C[: m], self.before, self.after)
         # ends at or before t: hold the end value up to t
@@ -415,7 +418,7 @@ class _Signal:
         k = self.knots
         if len(k) < 2 or k[1] > t:
             return self
-        m = int(np.searchsorted(k, t, side="right")) - 1    # knots[m] <= t
+        m = int(np.searchsorted(k, t, side='right')) - 1    # knots[m] <= t
         m = min(m, len(k) - 1)
         if m >= len(k) - 1:
             return _Signal(k[-1:], np.zeros((0, 6, self.n_joints)), self.after, self.after)
@@ -574,14 +577,14 @@ def _refine(nodes_ns: np.ndarray, epochs: list, tol: np.ndarray, rounds: int = 4
             which.append(np.tile(first + np.arange(len(knots)), len(ep.times)))
         below = ep.signal
     mag = np.concatenate(mags)                                 # (K, 6, J)
-    per_knot = np.einsum("krj,r->kj", mag, g_max)              # bound per unit amplitude
+    per_knot = np.einsum('krj,r->kj', mag, g_max)              # bound per unit amplitude
     # at once, if possible: no interval of the longest length holds more
     # knots of one input than `crowd`, and all impulses of all epochs weigh
     # at most `weight` in all
     crowd = 0
     for knots, _ in seen.values():
         if len(knots):
-            ends = np.searchsorted(knots, knots + h_max + 2e-9, side="right")
+            ends = np.searchsorted(knots, knots + h_max + 2e-9, side='right')
             crowd = max(crowd, int(np.max(ends - np.arange(len(knots)))))
     weight = 2.0 * sum(float(np.sum(np.abs(ep.amplitudes))) for ep in epochs)
     if np.all(crowd * weight * np.max(per_knot, axis=0, initial=0.0) <= tol):
@@ -592,11 +595,11 @@ def _refine(nodes_ns: np.ndarray, epochs: list, tol: np.ndarray, rounds: int = 4
     # first, per breakpoint, the bound for the longest interval: most
     # intervals pass it (any cubic or quintic input at the usual spacing)
     wide = amp[:, None] * per_knot[which]                      # (B, J)
-    order = np.argsort(bp, kind="stable")
+    order = np.argsort(bp, kind='stable')
     bp, amp, which, wide = bp[order], amp[order], which[order], wide[order]
     cs = np.vstack((np.zeros((1, J)), np.cumsum(wide, axis=0)))
-    lo = np.searchsorted(bp, nodes[:-1] - 1.0, side="right")
-    hi = np.searchsorted(bp, nodes[1:] + 1.0, side="right")
+    lo = np.searchsorted(bp, nodes[:-1] - 1.0, side='right')
+    hi = np.searchsorted(bp, nodes[1:] + 1.0, side='right')
     doubtful = np.any(cs[hi] - cs[lo] > tol[None, :], axis=1)
     if not doubtful.any():
         return nodes
@@ -611,12 +614,12 @@ def _refine(nodes_ns: np.ndarray, epochs: list, tol: np.ndarray, rounds: int = 4
         # a jump at a node belongs to the interval that ends there (the
         # node's samples are right limits); one within a nanosecond of a
         # node, to both
-        lo = np.searchsorted(bp, nodes[:-1] - 1.0, side="right")
-        hi = np.searchsorted(bp, nodes[1:] + 1.0, side="right")
+        lo = np.searchsorted(bp, nodes[:-1] - 1.0, side='right')
+        hi = np.searchsorted(bp, nodes[1:] + 1.0, side='right')
         S = (cs[hi] - cs[lo]).reshape(-1, 6, J)
         h = np.diff(nodes) * 1e-9
         hp = h[:, None] ** np.arange(6)[None, :]               # (m, 6)
-        bound = np.einsum("mr,r,mrj->mj", hp, G, S)
+        bound = np.einsum('mr,r,mrj->mj', hp, G, S)
         bad = np.flatnonzero(np.any(bound > tol[None, :], axis=1)
                              & (np.diff(nodes) >= 2 * MIN_INTERVAL_NS))
         if len(bad) == 0:
@@ -673,9 +676,9 @@ class TrajectoryShaper:
     def __init__(self, dt: float = DEFAULT_DT, tolerance: float = DEFAULT_TOLERANCE):
         dt = float(dt)
         if not (math.isfinite(dt) and dt > 0.0):
-            raise ValueError(f"dt must be a finite number > 0, got {dt!r}")
+            raise ValueError(f'dt must be a finite number > 0, got {dt!r}')
         if not (math.isfinite(tolerance) and tolerance > 0.0):
-            raise ValueError(f"tolerance must be a finite number > 0, got {tolerance!r}")
+            raise ValueError(f'tolerance must be a finite number > 0, got {tolerance!r}')
         self.dt = dt
         self.tolerance = float(tolerance)
         self._last: Optional[_History] = None
@@ -689,7 +692,7 @@ class TrajectoryShaper:
     def dt(self, value: float) -> None:
         value = float(value)
         if not (math.isfinite(value) and value > 0.0):
-            raise ValueError(f"dt must be a finite number > 0, got {value!r}")
+            raise ValueError(f'dt must be a finite number > 0, got {value!r}')
         self.dt_ns = max(int(round(value * NS)), MIN_INTERVAL_NS)
 
     def reset(self) -> None:
@@ -717,8 +720,8 @@ class TrajectoryShaper:
         last = self._last
         if last is not None and start_ns < last.end_ns \
                 and set(traj.joint_names) != set(last.joint_names):
-            raise TrajectoryError(f"joints {list(traj.joint_names)} differ from those of the "
-                                  f"trajectory still executing {list(last.joint_names)}")
+            raise TrajectoryError(f'joints {list(traj.joint_names)} differ from those of the '
+                                  f'trajectory still executing {list(last.joint_names)}')
 
     def shape(self, traj: Trajectory, shaper: Shaper, start_ns: int = 0) -> ShapedTrajectory:
         """Shape ``traj`` starting at ``start_ns`` (its stamp, or the time of
@@ -744,8 +747,8 @@ class TrajectoryShaper:
         end_ns = max(int(math.ceil(end * NS - 1e-3)), int(traj.times_ns[-1]))
         count = (end_ns - first_ns) // self.dt_ns + 2
         if count > MAX_POINTS:
-            raise TrajectoryError(f"the shaped trajectory would have {count} points at "
-                                  f"{self.dt:g} s (at most {MAX_POINTS}): raise trajectory_dt")
+            raise TrajectoryError(f'the shaped trajectory would have {count} points at '
+                                  f'{self.dt:g} s (at most {MAX_POINTS}): raise trajectory_dt')
         nodes = np.arange(first_ns, end_ns, self.dt_ns, dtype=np.int64)
         if nodes[-1] < end_ns:
             nodes = np.append(nodes, np.int64(end_ns))

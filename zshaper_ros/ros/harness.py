@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """Driving ROS nodes from Python without launch: one harness for the demo
 rig and the integration tests.
 
@@ -36,7 +39,7 @@ from rclpy.parameter import Parameter, parameter_value_to_python
 
 from .ros_common import call_service, shutdown_context
 
-__all__ = ["RosHarness", "ParamClient", "param_msg"]
+__all__ = ['RosHarness', 'ParamClient', 'param_msg']
 
 
 class RosHarness:
@@ -45,13 +48,13 @@ class RosHarness:
 
     Use it as a context manager, or call :meth:`shutdown`."""
 
-    def __init__(self, name: str = "harness", namespace: Optional[str] = None) -> None:
+    def __init__(self, name: str = 'harness', namespace: Optional[str] = None) -> None:
         self.context = Context()
         rclpy.init(context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self._nodes: list[Node] = []
         try:
-            kwargs = {} if namespace is None else {"namespace": namespace}
+            kwargs = {} if namespace is None else {'namespace': namespace}
             self.node = self.add(Node(name, context=self.context, **kwargs))
         except Exception:
             self.shutdown()
@@ -94,7 +97,7 @@ class RosHarness:
             self.spin_once(min(0.01, max(0.0, end - time.monotonic())))
 
     def spin_until(self, predicate: Callable[[], Any], timeout: float = 10.0,
-                   what: str = "condition") -> Any:
+                   what: str = 'condition') -> Any:
         """Spin until ``predicate()`` is truthy and return its value;
         TimeoutError naming ``what`` after ``timeout`` seconds."""
         end = time.monotonic() + timeout
@@ -103,7 +106,7 @@ class RosHarness:
             if value:
                 return value
             if time.monotonic() > end:
-                raise TimeoutError(f"timed out after {timeout:g} s waiting for {what}")
+                raise TimeoutError(f'timed out after {timeout:g} s waiting for {what}')
             self.spin_once(0.01)
 
     def call(self, client, request, timeout: float = 20.0):
@@ -116,13 +119,13 @@ class RosHarness:
     def wait_for_publishers(self, topic: str, count: int = 1, timeout: float = 10.0) -> None:
         """Until ``topic`` has ``count`` publishers in the graph."""
         self.spin_until(lambda: self.node.count_publishers(topic) >= count, timeout,
-                        f"{count} publisher(s) on {topic}")
+                        f'{count} publisher(s) on {topic}')
 
     def wait_for_subscribers(self, publisher, count: int = 1, timeout: float = 10.0) -> None:
         """Until ``publisher`` has matched ``count`` subscriptions (on the
         writer's side, so that what it publishes next reaches them)."""
         self.spin_until(lambda: publisher.get_subscription_count() >= count, timeout,
-                        f"{count} subscriber(s) on {publisher.topic_name}")
+                        f'{count} subscriber(s) on {publisher.topic_name}')
 
 
 def param_msg(name: str, value: Any, type_: Optional[Parameter.Type] = None):
@@ -141,13 +144,13 @@ class ParamClient:
     def __init__(self, harness: RosHarness, node_name: str) -> None:
         self.h = harness
         n = harness.node
-        base = self.node_name = node_name.rstrip("/")
-        self._set = n.create_client(SetParameters, f"{base}/set_parameters")
+        base = self.node_name = node_name.rstrip('/')
+        self._set = n.create_client(SetParameters, f'{base}/set_parameters')
         self._atomic = n.create_client(SetParametersAtomically,
-                                       f"{base}/set_parameters_atomically")
-        self._get = n.create_client(GetParameters, f"{base}/get_parameters")
-        self._describe = n.create_client(DescribeParameters, f"{base}/describe_parameters")
-        self._list = n.create_client(ListParameters, f"{base}/list_parameters")
+                                       f'{base}/set_parameters_atomically')
+        self._get = n.create_client(GetParameters, f'{base}/get_parameters')
+        self._describe = n.create_client(DescribeParameters, f'{base}/describe_parameters')
+        self._list = n.create_client(ListParameters, f'{base}/list_parameters')
 
     @staticmethod
     def _msgs(values: dict, types: Optional[dict] = None):
@@ -163,9 +166,9 @@ class ParamClient:
     def set_or_raise(self, values: dict, timeout: float = 20.0) -> None:
         """SetParameters; ValueError with the node's reasons if it refuses any."""
         results = self.set(values, timeout=timeout)
-        bad = [f"{k}: {r.reason}" for k, r in zip(values, results) if not r.successful]
+        bad = [f'{k}: {r.reason}' for k, r in zip(values, results) if not r.successful]
         if bad:
-            raise ValueError(f"{self.node_name} refused " + "; ".join(bad))
+            raise ValueError(f'{self.node_name} refused ' + '; '.join(bad))
 
     def set_atomically(self, values: dict, types: Optional[dict] = None):
         """SetParametersAtomically: one SetParametersResult."""

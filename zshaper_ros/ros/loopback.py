@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """DDS kept on this machine: the one place the loopback environment is set
 (standard library only, no ROS).
 
@@ -22,10 +25,10 @@ import subprocess
 import sys
 from typing import MutableMapping, Optional
 
-__all__ = ["domain_id", "ensure_loopback_env", "main"]
+__all__ = ['domain_id', 'ensure_loopback_env', 'main']
 
 #: set in the environment of a command already re-run in its own namespace
-IN_NETNS = "ZSHAPER_IN_NETNS"
+IN_NETNS = 'ZSHAPER_IN_NETNS'
 
 
 def domain_id(pid: Optional[int] = None) -> int:
@@ -57,20 +60,20 @@ def ensure_loopback_env(environ: Optional[MutableMapping[str, str]] = None,
     'LOCALHOST'
     """
     env = os.environ if environ is None else environ
-    env.setdefault("ROS_DOMAIN_ID", str(domain_id()))
+    env.setdefault('ROS_DOMAIN_ID', str(domain_id()))
     if force:
-        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     else:
-        env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     return env
 
 
 def _private_namespace_prefix() -> Optional[list[str]]:
     """The ``unshare`` command line that gives a private network namespace
     here, or None where the user may not create one."""
-    for how in (["unshare", "-n"], ["unshare", "-rn"]):
+    for how in (['unshare', '-n'], ['unshare', '-rn']):
         try:
-            if subprocess.run(how + ["true"], stdout=subprocess.DEVNULL,
+            if subprocess.run(how + ['true'], stdout=subprocess.DEVNULL,
                               stderr=subprocess.DEVNULL).returncode == 0:
                 return how
         except OSError:
@@ -82,24 +85,24 @@ def main(argv: Optional[list[str]] = None) -> int:
     """Run ``argv`` (default: the process arguments) with DDS on loopback;
     replaces this process (exit status: the command's)."""
     argv = sys.argv[1:] if argv is None else list(argv)
-    if argv[:1] == ["--"]:
+    if argv[:1] == ['--']:
         argv = argv[1:]
-    if not argv or argv[0] in ("-h", "--help"):
+    if not argv or argv[0] in ('-h', '--help'):
         print(__doc__.strip(), file=sys.stderr)
         return 2
     env = ensure_loopback_env(dict(os.environ), force=True)
     if not env.get(IN_NETNS):
         how = _private_namespace_prefix()
         if how is not None:
-            env[IN_NETNS] = "1"
-            os.execvpe(how[0], how + ["sh", "-c", 'ip link set lo up 2>/dev/null || true; '
-                                      'exec "$@"', "loopback", *argv], env)
+            env[IN_NETNS] = '1'
+            os.execvpe(how[0], how + ['sh', '-c', 'ip link set lo up 2>/dev/null || true; '
+                                      'exec "$@"', 'loopback', *argv], env)
     try:
         os.execvpe(argv[0], argv, env)
     except OSError as exc:
-        print(f"loopback: cannot run {argv[0]!r}: {exc.strerror}", file=sys.stderr)
+        print(f'loopback: cannot run {argv[0]!r}: {exc.strerror}', file=sys.stderr)
     return 127
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     sys.exit(main())

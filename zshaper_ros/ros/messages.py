@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """Message adapters: ROS messages <-> channel vectors.
 
 The streaming core (:mod:`zshaper_ros.core.stream`) and the plant simulation work
@@ -73,10 +76,10 @@ from builtin_interfaces.msg import Time
 from ..core.params import MESSAGE_TYPES, STREAM_TYPES, TRAJECTORY_TYPE
 from ..core.stream import apply_update
 
-__all__ = ["BadMessage", "Adapter", "ADAPTERS", "MESSAGE_TYPES", "make_adapter",
-           "normalize_type_name", "apply_update", "stamp", "MessageEncoder", "PayloadView",
-           "TRAJECTORY_TYPE", "STREAM_TYPES", "trajectory_from_msg", "trajectory_to_msg",
-           "time_ns"]
+__all__ = ['BadMessage', 'Adapter', 'ADAPTERS', 'MESSAGE_TYPES', 'make_adapter',
+           'normalize_type_name', 'apply_update', 'stamp', 'MessageEncoder', 'PayloadView',
+           'TRAJECTORY_TYPE', 'STREAM_TYPES', 'trajectory_from_msg', 'trajectory_to_msg',
+           'time_ns']
 
 
 class BadMessage(ValueError):
@@ -85,10 +88,10 @@ class BadMessage(ValueError):
 
 def normalize_type_name(name: str) -> str:
     """``pkg/msg/Name`` for ``pkg/msg/Name`` or ``pkg/Name``."""
-    parts = str(name).strip().split("/")
+    parts = str(name).strip().split('/')
     if len(parts) == 2:
-        parts = [parts[0], "msg", parts[1]]
-    return "/".join(parts)
+        parts = [parts[0], 'msg', parts[1]]
+    return '/'.join(parts)
 
 
 def stamp(nanoseconds: int) -> Time:
@@ -101,14 +104,14 @@ def _float_field(msg, field: str, n: int) -> np.ndarray:
     """Set the float64[] ``field`` of ``msg`` to n zeros and return a writable
     numpy view onto the array the message stores (rclpy keeps float64[]
     fields as ``array.array('d')``), so encoding writes in place."""
-    setattr(msg, field, array.array("d", bytes(8 * n)))
+    setattr(msg, field, array.array('d', bytes(8 * n)))
     stored = getattr(msg, field)
     return np.frombuffer(stored, dtype=np.float64) if n else np.zeros(0)
 
 
 def _check_finite(values: np.ndarray) -> np.ndarray:
     if not np.isfinite(values).all():
-        raise BadMessage("non-finite value (NaN or Inf) in message")
+        raise BadMessage('non-finite value (NaN or Inf) in message')
     return values
 
 
@@ -117,7 +120,7 @@ class Adapter:
     by ``_write``.  Subclasses define :attr:`type_name`, :attr:`msg_class`,
     :attr:`channel_names` and the two hooks."""
 
-    type_name: str = ""
+    type_name: str = ''
     msg_class: type = type(None)
     stamped: bool = False
 
@@ -132,7 +135,7 @@ class Adapter:
 
     def reset(self) -> None:
         """Forget what earlier messages taught (frame_id and subclass state)."""
-        self.frame_id = ""
+        self.frame_id = ''
 
     def decode(self, msg) -> tuple[Optional[np.ndarray], np.ndarray]:
         """``(index, values)`` of a message; raises :class:`BadMessage`."""
@@ -181,7 +184,7 @@ class _FixedAdapter(Adapter):
 
     @property
     def channel_names(self) -> list[str]:  # type: ignore[override]
-        return [f"{p}.{a}" if p else a for p, a in self.fields]
+        return [f'{p}.{a}' if p else a for p, a in self.fields]
 
     def _read(self, msg) -> np.ndarray:
         base = self._root(msg)
@@ -195,24 +198,24 @@ class _FixedAdapter(Adapter):
 
 
 def _xyz(prefix: str) -> list[tuple[str, str]]:
-    return [(prefix, c) for c in "xyz"]
+    return [(prefix, c) for c in 'xyz']
 
 
 class Float64Adapter(_FixedAdapter):
     from std_msgs.msg import Float64 as msg_class
-    type_name = "std_msgs/msg/Float64"
-    fields = [("", "data")]
+    type_name = 'std_msgs/msg/Float64'
+    fields = [('', 'data')]
 
 
 class TwistAdapter(_FixedAdapter):
     from geometry_msgs.msg import Twist as msg_class
-    type_name = "geometry_msgs/msg/Twist"
-    fields = _xyz("linear") + _xyz("angular")
+    type_name = 'geometry_msgs/msg/Twist'
+    fields = _xyz('linear') + _xyz('angular')
 
 
 class TwistStampedAdapter(TwistAdapter):
     from geometry_msgs.msg import TwistStamped as msg_class
-    type_name = "geometry_msgs/msg/TwistStamped"
+    type_name = 'geometry_msgs/msg/TwistStamped'
     stamped = True
 
     @staticmethod
@@ -222,8 +225,8 @@ class TwistStampedAdapter(TwistAdapter):
 
 class PointStampedAdapter(_FixedAdapter):
     from geometry_msgs.msg import PointStamped as msg_class
-    type_name = "geometry_msgs/msg/PointStamped"
-    fields = [("point", c) for c in "xyz"]
+    type_name = 'geometry_msgs/msg/PointStamped'
+    fields = [('point', c) for c in 'xyz']
     stamped = True
 
 
@@ -232,8 +235,8 @@ class PoseStampedAdapter(_FixedAdapter):
     input quaternion, shaped linearly, normalized on output."""
 
     from geometry_msgs.msg import PoseStamped as msg_class
-    type_name = "geometry_msgs/msg/PoseStamped"
-    fields = _xyz("position") + [("orientation", c) for c in "xyzw"]
+    type_name = 'geometry_msgs/msg/PoseStamped'
+    fields = _xyz('position') + [('orientation', c) for c in 'xyzw']
     stamped = True
 
     @staticmethod
@@ -249,7 +252,7 @@ class PoseStampedAdapter(_FixedAdapter):
         q = values[3:]
         norm = float(np.linalg.norm(q))
         if not norm > 1e-9:
-            raise BadMessage("zero quaternion in pose.orientation")
+            raise BadMessage('zero quaternion in pose.orientation')
         q /= norm
         if self._prev_q is not None and float(np.dot(q, self._prev_q)) < 0.0:
             q *= -1.0
@@ -279,7 +282,7 @@ class Float64MultiArrayAdapter(Adapter):
     """``data[i]`` is channel i; the first message fixes the length."""
 
     from std_msgs.msg import Float64MultiArray as msg_class
-    type_name = "std_msgs/msg/Float64MultiArray"
+    type_name = 'std_msgs/msg/Float64MultiArray'
 
     def reset(self) -> None:
         super().reset()
@@ -288,7 +291,7 @@ class Float64MultiArrayAdapter(Adapter):
 
     @property
     def channel_names(self) -> list[str]:  # type: ignore[override]
-        return [f"data[{i}]" for i in range(self._n or 0)]
+        return [f'data[{i}]' for i in range(self._n or 0)]
 
     @property
     def n_channels(self) -> int:
@@ -301,14 +304,14 @@ class Float64MultiArrayAdapter(Adapter):
         values = np.array(msg.data, dtype=np.float64)
         n = len(values)
         if n == 0:
-            raise BadMessage("empty Float64MultiArray")
+            raise BadMessage('empty Float64MultiArray')
         if self._n is not None and n != self._n:
-            raise BadMessage(f"Float64MultiArray length changed from {self._n} to {n}")
+            raise BadMessage(f'Float64MultiArray length changed from {self._n} to {n}')
         _check_finite(values)
         if self._n is None:
             self._n = n
             self._out.layout = msg.layout
-            self._view = _float_field(self._out, "data", n)
+            self._view = _float_field(self._out, 'data', n)
         return None, values
 
     def encode(self, values: np.ndarray, stamp=None):
@@ -321,9 +324,9 @@ class JointStateAdapter(Adapter):
     appear; output joints in order of first appearance."""
 
     from sensor_msgs.msg import JointState as msg_class
-    type_name = "sensor_msgs/msg/JointState"
+    type_name = 'sensor_msgs/msg/JointState'
     stamped = True
-    FIELDS = ("position", "velocity", "effort")
+    FIELDS = ('position', 'velocity', 'effort')
 
     def reset(self) -> None:
         super().reset()
@@ -346,18 +349,18 @@ class JointStateAdapter(Adapter):
         return list(self._joints)
 
     #: the joint of a one-channel prototype without names
-    DEFAULT_JOINT = "payload_joint"
+    DEFAULT_JOINT = 'payload_joint'
 
     def prototype(self, channels: int = 1, joints=None):
         names = list(joints) if joints else (
-            [self.DEFAULT_JOINT] if channels == 1 else [f"joint{i}" for i in range(channels)])
+            [self.DEFAULT_JOINT] if channels == 1 else [f'joint{i}' for i in range(channels)])
         return self.msg_class(name=names, position=[0.0] * len(names))
 
     def decode(self, msg):
         names = tuple(msg.name)
         n = len(names)
         if n == 0:
-            raise BadMessage("JointState with no joint names")
+            raise BadMessage('JointState with no joint names')
         present = []
         parts = []
         for f in self.FIELDS:
@@ -365,18 +368,18 @@ class JointStateAdapter(Adapter):
             if len(arr) == 0:
                 continue
             if len(arr) != n:
-                raise BadMessage(f"JointState {f} has {len(arr)} values for {n} names")
+                raise BadMessage(f'JointState {f} has {len(arr)} values for {n} names')
             present.append(f)
             parts.append(np.frombuffer(arr, dtype=np.float64) if isinstance(arr, array.array)
                          else np.asarray(arr, dtype=np.float64))
         if not present:
-            raise BadMessage("JointState with no position, velocity or effort")
+            raise BadMessage('JointState with no position, velocity or effort')
         key = (names, tuple(present))
         if key != self._cache_key:
             if len(set(names)) != n:
-                raise BadMessage("JointState with repeated joint names")
+                raise BadMessage('JointState with repeated joint names')
             if any(not name for name in names):
-                raise BadMessage("JointState with an empty joint name")
+                raise BadMessage('JointState with an empty joint name')
         values = _check_finite(np.concatenate(parts))
         if key != self._cache_key:
             self._cache_index = self._allocate(names, present)
@@ -399,7 +402,7 @@ class JointStateAdapter(Adapter):
                 c = table.get(j)
                 if c is None:
                     c = table[j] = len(self._names)
-                    self._names.append(f"{name}.{f}")
+                    self._names.append(f'{name}.{f}')
                     self._layout_dirty = True
                 index.append(c)
         return np.asarray(index, dtype=np.intp)
@@ -438,7 +441,7 @@ ADAPTERS: dict[str, type[Adapter]] = {
         Float64Adapter, Float64MultiArrayAdapter, JointStateAdapter, TwistAdapter,
         TwistStampedAdapter, PointStampedAdapter, PoseStampedAdapter)
 }
-assert set(ADAPTERS) == set(MESSAGE_TYPES), "one adapter for each type the core lists"
+assert set(ADAPTERS) == set(MESSAGE_TYPES), 'one adapter for each type the core lists'
 
 
 def make_adapter(type_name: str) -> Adapter:
@@ -486,7 +489,7 @@ class MessageEncoder:
         return self(values)
 
 
-_POSITION = ".position"
+_POSITION = '.position'
 
 
 class PayloadView:
@@ -565,7 +568,7 @@ def trajectory_from_msg(msg, joints: Optional[Sequence[str]] = None,
     return traj, time_ns(msg.header.stamp)
 
 
-def trajectory_to_msg(traj, stamp_ns: int = 0, frame_id: str = ""):
+def trajectory_to_msg(traj, stamp_ns: int = 0, frame_id: str = ''):
     """A ``trajectory_msgs/msg/JointTrajectory`` of a
     :class:`~zshaper_ros.core.trajectory.Trajectory` (the fields each point has)
     or a :class:`~zshaper_ros.core.trajectory.ShapedTrajectory` (all three)."""
@@ -575,8 +578,8 @@ def trajectory_to_msg(traj, stamp_ns: int = 0, frame_id: str = ""):
     msg.header.frame_id = frame_id
     msg.joint_names = list(traj.joint_names)
     n = len(traj.times_ns)
-    has_v = getattr(traj, "has_velocities", np.ones(n, dtype=bool))
-    has_a = getattr(traj, "has_accelerations", np.ones(n, dtype=bool))
+    has_v = getattr(traj, 'has_velocities', np.ones(n, dtype=bool))
+    has_a = getattr(traj, 'has_accelerations', np.ones(n, dtype=bool))
     P = np.ascontiguousarray(traj.positions, dtype=np.float64)
     V = np.ascontiguousarray(traj.velocities, dtype=np.float64)
     A = np.ascontiguousarray(traj.accelerations, dtype=np.float64)
@@ -588,11 +591,11 @@ def trajectory_to_msg(traj, stamp_ns: int = 0, frame_id: str = ""):
         pt = JointTrajectoryPoint()
         d = pt.time_from_start
         d.sec, d.nanosec = divmod(int(t), 1_000_000_000)
-        pt.positions = array.array("d", Pb[i * row:(i + 1) * row])
+        pt.positions = array.array('d', Pb[i * row:(i + 1) * row])
         if hv:
-            pt.velocities = array.array("d", Vb[i * row:(i + 1) * row])
+            pt.velocities = array.array('d', Vb[i * row:(i + 1) * row])
         if ha:
-            pt.accelerations = array.array("d", Ab[i * row:(i + 1) * row])
+            pt.accelerations = array.array('d', Ab[i * row:(i + 1) * row])
         points.append(pt)
     msg.points = points
     return msg

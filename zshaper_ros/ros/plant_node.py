@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """``plant_node``: the simulated two-mass spring plant as a ROS 2 node.
 
 For every channel of the ``command`` topic a base follows the commanded
@@ -62,33 +65,33 @@ from ..core.plant import MeasurementNoise, SimClock, SpringParams, TwoMassPlant,
 from .ros_common import declare_table, reliable_qos, run, stamp, status, steady_clock
 from ..core.schedule import LockstepWatchdog
 
-__all__ = ["PlantNode", "main"]
+__all__ = ['PlantNode', 'main']
 
 _TABLE = table_by_name(PLANT)
-_SPRING = ("mass", "stiffness", "damping")
-_EXTRA = ("extra_frequency_hz", "extra_zeta", "extra_gain")
-_NOISE = ("noise_std", "noise_seed")
+_SPRING = ('mass', 'stiffness', 'damping')
+_EXTRA = ('extra_frequency_hz', 'extra_zeta', 'extra_gain')
+_NOISE = ('noise_std', 'noise_seed')
 
 
 class PlantNode(Node):
     """The simulated plant (see the module docstring)."""
 
-    def __init__(self, node_name: str = "plant", **kwargs):
+    def __init__(self, node_name: str = 'plant', **kwargs):
         super().__init__(node_name, **kwargs)
         p = declare_table(self, PLANT)
-        self.message_type = str(p["message_type"])
+        self.message_type = str(p['message_type'])
         self.adapter = make_adapter(self.message_type)          # ValueError if unknown
         self.view = PayloadView(self.adapter)
         self.plant = TwoMassPlant(SpringParams(*(p[n] for n in _SPRING)),
                                   extra_modes(*(p[n] for n in _EXTRA)))
         self._extra = {n: list(p[n]) for n in _EXTRA}
-        self.noise = MeasurementNoise(p["noise_std"], p["noise_seed"])
-        self.rate_hz = float(p["rate_hz"])
-        self.simulate = bool(p["simulate_clock"])
+        self.noise = MeasurementNoise(p['noise_std'], p['noise_seed'])
+        self.rate_hz = float(p['rate_hz'])
+        self.simulate = bool(p['simulate_clock'])
         #: simulated time (advanced only in simulation mode)
         self.sim = SimClock(self.rate_hz)
         #: when the simulated clock moves without a command (simulation mode)
-        self.watchdog = LockstepWatchdog(p["idle_period"], p["lockstep_timeout"],
+        self.watchdog = LockstepWatchdog(p['idle_period'], p['lockstep_timeout'],
                                          time.monotonic())
         #: node-clock time of the last real-time tick (None before the first)
         self.last_tick_ns: Optional[int] = None
@@ -101,18 +104,18 @@ class PlantNode(Node):
         self.steps = 0                   # integration steps done
         self._pending: dict = {}         # validated changes, applied after the set
 
-        self.pub = self.create_publisher(self.adapter.msg_class, "payload", reliable_qos())
-        self.sub = self.create_subscription(self.adapter.msg_class, "command",
+        self.pub = self.create_publisher(self.adapter.msg_class, 'payload', reliable_qos())
+        self.sub = self.create_subscription(self.adapter.msg_class, 'command',
                                             self._on_command, reliable_qos())
-        self.clock_pub = (self.create_publisher(ClockMsg, "/clock", reliable_qos(10))
+        self.clock_pub = (self.create_publisher(ClockMsg, '/clock', reliable_qos(10))
                           if self.simulate else None)
-        self.create_service(Trigger, "~/reset", self._on_reset)
+        self.create_service(Trigger, '~/reset', self._on_reset)
         self._steady = steady_clock()
         self.timer = None
         self._restart_timer()
         if self.simulate:
             self._publish_clock()
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", reliable_qos(10))
+        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', reliable_qos(10))
         self.diag_timer = self.create_timer(1.0, self._publish_diagnostics,
                                             clock=steady_clock())
         self.add_on_set_parameters_callback(self._validate)
@@ -148,14 +151,14 @@ class PlantNode(Node):
             self._extra.update({n: list(changes[n]) for n in _EXTRA if n in changes})
             self.plant.set_extra_modes(extra_modes(*(self._extra[n] for n in _EXTRA)))
         if any(n in changes for n in _NOISE):
-            self.noise = MeasurementNoise(changes.get("noise_std", self.noise.std),
-                                          changes.get("noise_seed", self.noise.seed))
+            self.noise = MeasurementNoise(changes.get('noise_std', self.noise.std),
+                                          changes.get('noise_seed', self.noise.seed))
         retime = False
-        if "rate_hz" in changes and changes["rate_hz"] != self.rate_hz:
-            self.rate_hz = changes["rate_hz"]
+        if 'rate_hz' in changes and changes['rate_hz'] != self.rate_hz:
+            self.rate_hz = changes['rate_hz']
             self.sim.set_rate(self.rate_hz)
             retime = not self.simulate
-        for name in ("idle_period", "lockstep_timeout"):
+        for name in ('idle_period', 'lockstep_timeout'):
             if name in changes:
                 setattr(self.watchdog, name, changes[name])
                 retime = retime or self.simulate
@@ -190,7 +193,7 @@ class PlantNode(Node):
             index, values = self.adapter.decode(msg)
         except BadMessage as e:
             self.rejected += 1
-            self.get_logger().warning(f"rejected command ({self.rejected} so far): {e}",
+            self.get_logger().warning(f'rejected command ({self.rejected} so far): {e}',
                                       throttle_duration_sec=1.0)
             return False
         self.accepted += 1
@@ -244,12 +247,12 @@ class PlantNode(Node):
         query: it changes nothing)."""
         fresh = self.rejected - self._rejected_reported
         p = self.plant.params
-        values = {"rejected": self.rejected, "steps": self.steps,
-                  "channels": self.plant.n_channels, "frequency_hz": p.frequency_hz,
-                  "zeta": p.zeta, "simulate_clock": self.simulate}
-        return status(f"{self.get_fully_qualified_name()}: plant", "simulated two-mass spring",
-                      "warn" if fresh else "ok",
-                      f"{fresh} command(s) rejected" if fresh else "ok", values)
+        values = {'rejected': self.rejected, 'steps': self.steps,
+                  'channels': self.plant.n_channels, 'frequency_hz': p.frequency_hz,
+                  'zeta': p.zeta, 'simulate_clock': self.simulate}
+        return status(f'{self.get_fully_qualified_name()}: plant', 'simulated two-mass spring',
+                      'warn' if fresh else 'ok',
+                      f'{fresh} command(s) rejected' if fresh else 'ok', values)
 
     def _publish_diagnostics(self) -> None:
         rejected = self.rejected
@@ -263,7 +266,7 @@ class PlantNode(Node):
         if self.plant.n_channels:
             self.plant.reset(self.plant.base)
         response.success = True
-        response.message = f"{self.plant.n_channels} payload(s) at rest at their base"
+        response.message = f'{self.plant.n_channels} payload(s) at rest at their base'
         return response
 
 
@@ -272,5 +275,5 @@ def main(args=None) -> int:
     return run(PlantNode, args)
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     raise SystemExit(main())

@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """Small helpers shared by the ROS nodes (the thin shell around the pure core).
 
 * the parameters of a node's table (:mod:`zshaper_ros.core.params`):
@@ -31,14 +34,14 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from .messages import stamp
 from ..core.params import Param
 
-__all__ = ["descriptor", "coerce", "declare", "declare_table", "reliable_qos", "stamp",
-           "status", "steady_clock", "call_service", "shutdown_context", "run", "LEVELS"]
+__all__ = ['descriptor', 'coerce', 'declare', 'declare_table', 'reliable_qos', 'stamp',
+           'status', 'steady_clock', 'call_service', 'shutdown_context', 'run', 'LEVELS']
 
 
 _ROS_TYPES = {
-    "string": Parameter.Type.STRING, "double": Parameter.Type.DOUBLE,
-    "integer": Parameter.Type.INTEGER, "bool": Parameter.Type.BOOL,
-    "double_array": Parameter.Type.DOUBLE_ARRAY, "string_array": Parameter.Type.STRING_ARRAY,
+    'string': Parameter.Type.STRING, 'double': Parameter.Type.DOUBLE,
+    'integer': Parameter.Type.INTEGER, 'bool': Parameter.Type.BOOL,
+    'double_array': Parameter.Type.DOUBLE_ARRAY, 'string_array': Parameter.Type.STRING_ARRAY,
 }
 _ARRAYS = (Parameter.Type.BYTE_ARRAY, Parameter.Type.BOOL_ARRAY, Parameter.Type.INTEGER_ARRAY,
            Parameter.Type.DOUBLE_ARRAY, Parameter.Type.STRING_ARRAY)
@@ -50,10 +53,10 @@ def descriptor(spec: Param, read_only: Optional[bool] = None) -> ParameterDescri
     d = ParameterDescriptor(description=spec.text(), type=_ROS_TYPES[spec.type].value,
                             read_only=spec.read_only if read_only is None else read_only,
                             additional_constraints=spec.constraint_text())
-    if spec.range is not None and spec.type == "double":
+    if spec.range is not None and spec.type == 'double':
         d.floating_point_range = [FloatingPointRange(
             from_value=float(spec.range[0]), to_value=float(spec.range[1]), step=0.0)]
-    elif spec.range is not None and spec.type == "integer":
+    elif spec.range is not None and spec.type == 'integer':
         d.integer_range = [IntegerRange(from_value=int(spec.range[0]),
                                         to_value=int(spec.range[1]), step=1)]
     return d
@@ -111,7 +114,7 @@ def declare(node, spec: Param, name: Optional[str] = None, default: Any = None):
                            ignore_override=True)
     result = node.set_parameters([Parameter(name, _ROS_TYPES[spec.type], [])])[0]
     if not result.successful:  # pragma: no cover - an empty array is always valid here
-        raise ValueError(f"{name}: {result.reason}")
+        raise ValueError(f'{name}: {result.reason}')
     if spec.read_only:
         node.set_descriptor(name, descriptor(spec))
     return []
@@ -136,8 +139,8 @@ def reliable_qos(depth: int = 10) -> QoSProfile:
                       history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.VOLATILE)
 
 
-LEVELS = {"ok": DiagnosticStatus.OK, "warn": DiagnosticStatus.WARN,
-          "error": DiagnosticStatus.ERROR, "stale": DiagnosticStatus.STALE}
+LEVELS = {'ok': DiagnosticStatus.OK, 'warn': DiagnosticStatus.WARN,
+          'error': DiagnosticStatus.ERROR, 'stale': DiagnosticStatus.STALE}
 
 
 def status(name: str, hardware_id: str, level: str, message: str,
@@ -145,7 +148,7 @@ def status(name: str, hardware_id: str, level: str, message: str,
     """A DiagnosticStatus; ``level`` one of ok/warn/error/stale; values str()'d
     (floats with 6 significant digits)."""
     def fmt(v):
-        return f"{v:.6g}" if isinstance(v, float) else str(v)
+        return f'{v:.6g}' if isinstance(v, float) else str(v)
     return DiagnosticStatus(level=LEVELS[level], name=name, message=message,
                             hardware_id=hardware_id,
                             values=[KeyValue(key=k, value=fmt(v)) for k, v in values.items()])
@@ -168,8 +171,8 @@ def call_service(client, request, spin_once: Callable[[float], None],
     end = time.monotonic() + timeout
     while not client.service_is_ready():
         if time.monotonic() > end:
-            raise TimeoutError(f"timed out after {timeout:g} s waiting for service "
-                               f"{client.srv_name}")
+            raise TimeoutError(f'timed out after {timeout:g} s waiting for service '
+                               f'{client.srv_name}')
         spin_once(0.01)
     while True:
         future = client.call_async(request)
@@ -180,8 +183,8 @@ def call_service(client, request, spin_once: Callable[[float], None],
             return future.result()
         client.remove_pending_request(future)
         if time.monotonic() >= end:
-            raise TimeoutError(f"timed out after {timeout:g} s waiting for the answer of "
-                               f"{client.srv_name}")
+            raise TimeoutError(f'timed out after {timeout:g} s waiting for the answer of '
+                               f'{client.srv_name}')
 
 
 def shutdown_context(executor, nodes, context) -> None:
@@ -197,18 +200,18 @@ def shutdown_context(executor, nodes, context) -> None:
     rclpy.try_shutdown(context=context)
 
 
-EXECUTORS = ("single_threaded", "events")
+EXECUTORS = ('single_threaded', 'events')
 
 
-def make_executor(kind: str = "single_threaded", context=None):
+def make_executor(kind: str = 'single_threaded', context=None):
     """The executor a node's ``executor`` parameter names: ``single_threaded``
     (rclpy's SingleThreadedExecutor, what ``rclpy.spin`` uses) or ``events``
     (rclpy's EventsExecutor, experimental in Jazzy: callbacks dispatched
     from C++, less CPU per message)."""
-    if kind == "events":
+    if kind == 'events':
         from rclpy.experimental import EventsExecutor
         return EventsExecutor(context=context)
-    if kind != "single_threaded":
+    if kind != 'single_threaded':
         raise ValueError(f"executor must be one of {', '.join(EXECUTORS)}, got {kind!r}")
     from rclpy.executors import SingleThreadedExecutor
     return SingleThreadedExecutor(context=context)
@@ -229,11 +232,11 @@ def run(make_node: Callable[[], Any], args=None) -> int:
     code = 0
     try:
         node = make_node()
-        kind = (node.get_parameter("executor").value if node.has_parameter("executor")
-                else "single_threaded")
+        kind = (node.get_parameter('executor').value if node.has_parameter('executor')
+                else 'single_threaded')
         executor = make_executor(kind)
         executor.add_node(node)
-        if kind == "events":
+        if kind == 'events':
             # the EventsExecutor's spin() does not return when a signal shuts
             # the context down; a spin with a timeout does, checked in a loop
             from rclpy.task import Future
@@ -253,7 +256,7 @@ def run(make_node: Callable[[], Any], args=None) -> int:
     except (ValueError, InvalidParameterValueException,
             InvalidParameterTypeException) as exc:  # bad configuration: say why, exit 1
         if node is None:
-            rclpy.logging.get_logger("zshaper_ros").fatal(str(exc))
+            rclpy.logging.get_logger('zshaper_ros').fatal(str(exc))
             code = 1
         else:
             raise

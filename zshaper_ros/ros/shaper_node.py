@@ -1,3 +1,6 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
 """The shaper node: subscribes raw setpoints, publishes shaped setpoints at
 the controller rate.
 
@@ -149,7 +152,7 @@ from ..core.schedule import InputWatch, TickSchedule, TickThread, lateness_us
 from ..core.stream import ShaperStream, SparseTaps
 from ..core.trajectory import TrajectoryError, TrajectoryShaper
 
-__all__ = ["ShaperNode", "MODE_PARAMETERS", "main"]
+__all__ = ['ShaperNode', 'MODE_PARAMETERS', 'main']
 
 
 def _quarter_tick_switching(rate_hz: float) -> None:
@@ -175,17 +178,17 @@ _INLINE_SHARE = 0.75
 _WAIT_FOR_INPUT_S = 0.1
 
 #: Parameters whose change makes the parameters the design again.
-MODE_PARAMETERS = ("omega_n", "zeta", "extra_omega_n", "extra_zeta")
+MODE_PARAMETERS = ('omega_n', 'zeta', 'extra_omega_n', 'extra_zeta')
 
 
 def _family(config: dict) -> Family:
-    return Family(config["shaper"], float(config["vtol"]), int(config["humps"]),
-                  int(config["derivatives"]), float(config["rate_hz"]))
+    return Family(config['shaper'], float(config['vtol']), int(config['humps']),
+                  int(config['derivatives']), float(config['rate_hz']))
 
 
 def _parameter_modes(config: dict) -> list[tuple[float, float]]:
-    extra_w, extra_z = list(config["extra_omega_n"]), list(config["extra_zeta"])
-    return [(float(config["omega_n"]), float(config["zeta"]))] + [
+    extra_w, extra_z = list(config['extra_omega_n']), list(config['extra_zeta'])
+    return [(float(config['omega_n']), float(config['zeta']))] + [
         (float(w), float(z)) for w, z in zip(extra_w, extra_z or [0.0] * len(extra_w))]
 
 
@@ -270,14 +273,14 @@ class _StreamBase:
         self.rejected = 0
         self.rejected_reported = 0  # rejections already counted in a diagnostics report
         self.published = 0
-        self.last_reason = ""
+        self.last_reason = ''
         self.input = InputWatch(input_timeout)
 
     def reject(self, what: str, exc: Exception) -> None:
         self.rejected += 1
         self.last_reason = str(exc)
         self.node.get_logger().warning(
-            f"stream {self.name}: rejected {what} ({exc}); {self.rejected} so far",
+            f'stream {self.name}: rejected {what} ({exc}); {self.rejected} so far',
             throttle_duration_sec=1.0)
 
 
@@ -286,7 +289,7 @@ class _Stream(_StreamBase):
 
     def __init__(self, node: "ShaperNode", name: str, type_name: str, input_topic: str,
                  output_topic: str, qos, taps: SparseTaps) -> None:
-        super().__init__(node, name, node._params["input_timeout"])
+        super().__init__(node, name, node._params['input_timeout'])
         self.adapter = make_adapter(type_name)
         self.type_name = self.adapter.type_name
         self.core = ShaperStream(taps)
@@ -300,7 +303,7 @@ class _Stream(_StreamBase):
         try:
             return self.adapter.decode(msg)
         except BadMessage as exc:
-            self.reject("input", exc)
+            self.reject('input', exc)
             return None
 
     def _accept(self, decoded, now_ns: int) -> None:
@@ -345,7 +348,7 @@ class _Stream(_StreamBase):
         self.adapter.reset()
 
     def status_values(self) -> dict:
-        return {"channels": self.core.n_channels}
+        return {'channels': self.core.n_channels}
 
 
 class _TrajectoryStream(_StreamBase):
@@ -365,7 +368,7 @@ class _TrajectoryStream(_StreamBase):
         super().__init__(node, name, 0.0)
         self.type_name = TRAJECTORY_TYPE
         self.msg_class = JointTrajectory
-        self.core = TrajectoryShaper(node.get_parameter("trajectory_dt").value)
+        self.core = TrajectoryShaper(node.get_parameter('trajectory_dt').value)
         self.replaced = 0
         self.pub = node.create_publisher(JointTrajectory, output_topic, qos)
         self.sub = node.create_subscription(JointTrajectory, input_topic, self.on_input, qos)
@@ -373,7 +376,7 @@ class _TrajectoryStream(_StreamBase):
     def shaper(self):
         """The impulses in force (none: a single one, the input unchanged)."""
         plan = self.node.plan
-        active = plan.config["enabled"] and plan.config["shaper"] != "none"
+        active = plan.config['enabled'] and plan.config['shaper'] != 'none'
         return plan.shaper if active else identity()
 
     def on_input(self, msg) -> None:
@@ -383,16 +386,16 @@ class _TrajectoryStream(_StreamBase):
         try:
             get = self.node.get_parameter
             traj, stamp_ns = trajectory_from_msg(
-                msg, get("trajectory_joints").value or None,
-                get("allow_nonzero_velocity_at_trajectory_end").value)
+                msg, get('trajectory_joints').value or None,
+                get('allow_nonzero_velocity_at_trajectory_end').value)
             if stamp_ns and stamp_ns + int(traj.times_ns[-1]) < now:
-                raise BadMessage(f"stamped {stamp_ns * 1e-9:.9f} s, it ends "
-                                 f"{(now - stamp_ns - traj.times_ns[-1]) * 1e-9:.3f} s in "
-                                 "the past")
-            self.core.dt = self.node.get_parameter("trajectory_dt").value
+                raise BadMessage(f'stamped {stamp_ns * 1e-9:.9f} s, it ends '
+                                 f'{(now - stamp_ns - traj.times_ns[-1]) * 1e-9:.3f} s in '
+                                 'the past')
+            self.core.dt = self.node.get_parameter('trajectory_dt').value
             shaped = self.core.shape(traj, self.shaper(), stamp_ns or now)
         except (BadMessage, TrajectoryError) as exc:
-            self.reject("trajectory", exc)
+            self.reject('trajectory', exc)
             return
         self.received += 1
         self.replaced += int(shaped.replaced)
@@ -412,9 +415,9 @@ class _TrajectoryStream(_StreamBase):
     def status_values(self) -> dict:
         names = self.core.joint_names or ()
         until = self.core.executing_until_ns
-        return {"joints": len(names), "replacements": self.replaced,
-                "executing_until_s": float("nan") if until is None else until * 1e-9,
-                "trajectory_dt_s": self.core.dt}
+        return {'joints': len(names), 'replacements': self.replaced,
+                'executing_until_s': float('nan') if until is None else until * 1e-9,
+                'trajectory_dt_s': self.core.dt}
 
 
 def _make_stream(node, name, type_name, input_topic, output_topic, qos, taps):
@@ -426,7 +429,7 @@ def _make_stream(node, name, type_name, input_topic, output_topic, qos, taps):
 class ShaperNode(Node):
     """The shaper node (default name ``zshaper``); see the module docstring."""
 
-    def __init__(self, node_name: str = "zshaper", **kwargs) -> None:
+    def __init__(self, node_name: str = 'zshaper', **kwargs) -> None:
         super().__init__(node_name, **kwargs)
         #: what the ticks share with the executor's callbacks: the streams'
         #: state, the design in force and the schedule
@@ -434,7 +437,7 @@ class ShaperNode(Node):
         self._params = rc.declare_table(self, SHAPER)
         self._plan = plan_design(self._params)
         self._pending: Optional[Plan] = None
-        qos = rc.reliable_qos(self._params["qos_depth"])
+        qos = rc.reliable_qos(self._params['qos_depth'])
         self._ticks_group = _TakenAtTicks()
         self.streams = [_make_stream(self, *spec, qos, self._plan.effective)
                         for spec in self._stream_specs()]
@@ -442,7 +445,7 @@ class ShaperNode(Node):
         #: the streams whose inputs the tick thread takes at each tick
         self._tick_streams = [s for s in self.streams if isinstance(s, _Stream)]
         self._init_modes(qos)
-        self.schedule = TickSchedule(self._plan.config["rate_hz"], self._params["catch_up"])
+        self.schedule = TickSchedule(self._plan.config['rate_hz'], self._params['catch_up'])
         self._timer = None
         self._thread: Optional[TickThread] = None
         self._start_timer()
@@ -452,20 +455,20 @@ class ShaperNode(Node):
             JumpThreshold(min_forward=None, min_backward=Duration(nanoseconds=-1),
                           on_clock_change=False),
             post_callback=lambda jump: self._locked_tick())
-        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self._diag_timer = self.create_timer(self._params["diagnostics_period"],
+        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._diag_timer = self.create_timer(self._params['diagnostics_period'],
                                              self.publish_diagnostics,
                                              clock=rc.steady_clock())
         # the QoS events of the subscriptions taken at the ticks (see _TakenAtTicks)
         self._events_timer = self.create_timer(1.0, self._on_events_timer,
                                                clock=rc.steady_clock())
-        self.create_service(Trigger, "~/describe", self._on_describe)
-        self.create_service(Trigger, "~/reset", self._on_reset)
+        self.create_service(Trigger, '~/describe', self._on_describe)
+        self.create_service(Trigger, '~/reset', self._on_reset)
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._apply)
         self.add_post_set_parameters_callback(self._on_sim_time)
         self.get_logger().info(
-            f"shaping {len(self.streams)} stream(s) with {self._summary(self._plan)}")
+            f'shaping {len(self.streams)} stream(s) with {self._summary(self._plan)}')
 
     def _on_events_timer(self) -> None:
         """The QoS events (an incompatible publisher: a warning) of the
@@ -476,7 +479,7 @@ class ShaperNode(Node):
         _poll_events([h for sub in subs for h in sub.event_handlers], self.context)
 
     def _by_ticks(self, entity) -> bool:
-        group = getattr(self, "_ticks_group", None)   # None while Node.__init__ runs
+        group = getattr(self, '_ticks_group', None)   # None while Node.__init__ runs
         return group is not None and group.by_ticks and entity.callback_group is group
 
     @property
@@ -515,15 +518,15 @@ class ShaperNode(Node):
     # -- parameters ------------------------------------------------------------
     def _stream_specs(self) -> list[tuple[str, str, str, str]]:
         """(name, message type, input topic, output topic) of every stream."""
-        default_type = self._params["message_type"]
-        names = self._params["streams"]
+        default_type = self._params['message_type']
+        names = self._params['streams']
         if not names:
-            return [("default", default_type, "input", "output")]
+            return [('default', default_type, 'input', 'output')]
         if len(set(names)) != len(names):
-            raise ValueError(f"streams must be distinct names, got {names!r}")
+            raise ValueError(f'streams must be distinct names, got {names!r}')
         specs = []
         for name in names:
-            values = [rc.declare(self, p, f"{name}.{p.name}",
+            values = [rc.declare(self, p, f'{name}.{p.name}',
                                  default_type if p.default is None
                                  else p.default.format(stream=name))
                       for p in STREAM]
@@ -543,25 +546,25 @@ class ShaperNode(Node):
         config = dict(self._param_plan.config)
         try:
             config.update({n: _TABLE[n].check(v) for n, v in changed.items()})
-            back = self._source == "scheduled" and bool(set(changed) & set(MODE_PARAMETERS))
+            back = self._source == 'scheduled' and bool(set(changed) & set(MODE_PARAMETERS))
             if config == self._param_plan.config:
                 if not back:
                     return SetParametersResult(successful=True)
                 # the mode parameters given again: they are the design again
-                self._pending = (self._param_plan, self._param_plan, "parameters", None)
+                self._pending = (self._param_plan, self._param_plan, 'parameters', None)
                 return SetParametersResult(successful=True)
             param_plan = plan_design(config)
-            in_force, source = param_plan, "parameters"
+            in_force, source = param_plan, 'parameters'
             modes = None
-            if self._source == "scheduled" and not back:
+            if self._source == 'scheduled' and not back:
                 # the scheduled modes stay in force (the newest taken),
                 # designed with the new family
                 modes = self._modes_newest
                 in_force = self._scheduled_plan(param_plan, modes)
-                source = "scheduled"
+                source = 'scheduled'
         except (ValueError, TypeError) as exc:
             self._pending = None
-            self.get_logger().warning(f"refused parameters {sorted(changed)}: {exc}")
+            self.get_logger().warning(f'refused parameters {sorted(changed)}: {exc}')
             return SetParametersResult(successful=False, reason=str(exc))
         self._pending = (param_plan, in_force, source, modes)
         return SetParametersResult(successful=True)
@@ -575,22 +578,22 @@ class ShaperNode(Node):
             old = self._plan
             self._switch(plan)
             self._source = source
-            if source == "parameters":
+            if source == 'parameters':
                 self._modes_in_force = _parameter_modes(plan.config)
                 self._modes_newest = None
             elif modes is not None:
                 self._modes_in_force = list(modes)
                 self._modes_newest = tuple(modes)
-            if source == "parameters" or _family(plan.config) != self._retuner.family:
+            if source == 'parameters' or _family(plan.config) != self._retuner.family:
                 self._retuner.reset(_family(plan.config))
                 self._modes_waiting = self._ready_here = None
-            if old.config["rate_hz"] != plan.config["rate_hz"]:
+            if old.config['rate_hz'] != plan.config['rate_hz']:
                 self._start_timer()
-        self.get_logger().info(f"re-designed: {self._summary(plan)}")
+        self.get_logger().info(f're-designed: {self._summary(plan)}')
 
     def _on_sim_time(self, params) -> None:
         """``use_sim_time`` set: the ticks follow the clock it selects."""
-        if any(p.name == "use_sim_time" for p in params):
+        if any(p.name == 'use_sim_time' for p in params):
             with self.lock:
                 self._start_timer()
 
@@ -606,13 +609,13 @@ class ShaperNode(Node):
     # -- scheduled modes ---------------------------------------------------------
     def _init_modes(self, qos) -> None:
         self._param_plan = self._plan
-        self._source = "parameters"
+        self._source = 'parameters'
         self._modes_in_force = _parameter_modes(self._plan.config)
         self.modes_received = 0
         self.modes_rejected = 0
         self.modes_applied = 0
         self._modes_rejected_reported = 0
-        self._modes_reason = ""
+        self._modes_reason = ''
         self._retuner = BackgroundRetuner(_family(self._plan.config))
         #: the newest valid modes taken at a tick and not retuned yet
         self._modes_waiting = None
@@ -630,7 +633,7 @@ class ShaperNode(Node):
         self.modes_retuned_on_tick = 0
         # keep-last 1: the newest modes are what counts (older ones waiting
         # are replaced by the middleware, unseen)
-        self.modes_sub = self.create_subscription(Float64MultiArray, "modes",
+        self.modes_sub = self.create_subscription(Float64MultiArray, 'modes',
                                                   self._on_modes_callback,
                                                   rc.reliable_qos(1),
                                                   callback_group=self._ticks_group)
@@ -642,7 +645,7 @@ class ShaperNode(Node):
     def _reject_modes(self, reason: str) -> None:
         self.modes_rejected += 1
         self._modes_reason = reason
-        self.get_logger().warning(f"rejected modes ({reason}); {self.modes_rejected} so far",
+        self.get_logger().warning(f'rejected modes ({reason}); {self.modes_rejected} so far',
                                   throttle_duration_sec=1.0)
 
     def _on_modes_callback(self, msg) -> None:
@@ -653,12 +656,12 @@ class ShaperNode(Node):
     def _on_modes(self, msg) -> None:
         try:
             modes = parse_modes(msg.data, OMEGA_N, ZETA)
-            nyquist = 0.5 * self._plan.config["rate_hz"]
+            nyquist = 0.5 * self._plan.config['rate_hz']
             top = max(w for w, _ in modes) / (2 * np.pi)
             if top >= nyquist:
-                raise ValueError(f"rate_hz {2 * nyquist:g} is too low for these modes: "
-                                 f"{top:.4g} Hz is at or above the Nyquist frequency "
-                                 f"{nyquist:g} Hz")
+                raise ValueError(f'rate_hz {2 * nyquist:g} is too low for these modes: '
+                                 f'{top:.4g} Hz is at or above the Nyquist frequency '
+                                 f'{nyquist:g} Hz')
         except (ValueError, TypeError) as exc:
             self._reject_modes(str(exc))
             return
@@ -674,7 +677,7 @@ class ShaperNode(Node):
             self._modes_waiting = modes
             return
         # ticks from the executor: the preparing thread must not hold it
-        _quarter_tick_switching(self._plan.config["rate_hz"])
+        _quarter_tick_switching(self._plan.config['rate_hz'])
         self._retuner.submit(modes)
 
     def _take_modes(self) -> None:
@@ -744,13 +747,13 @@ class ShaperNode(Node):
                 self._reject_modes(outcome.error)
                 if outcome.modes == self._modes_newest:   # nothing newer taken since
                     self._modes_newest = (tuple(self._modes_in_force)
-                                          if self._source == "scheduled" else None)
+                                          if self._source == 'scheduled' else None)
             else:
                 latest = outcome
         if latest is None:
             return
         self._switch(with_design(self._param_plan, latest.shaper, latest.taps))
-        self._source = "scheduled"
+        self._source = 'scheduled'
         self._modes_in_force = [tuple(m) for m in latest.modes]
         self.modes_applied += 1
 
@@ -762,16 +765,16 @@ class ShaperNode(Node):
     def _modes_report(self) -> dict:
         """``~/describe``'s keys beyond the design's: which design is in force
         (``design_source``), its modes, and the ``modes`` topic's counts."""
-        return {"design_source": self._source,
-                "modes_in_force": [{"omega_n": w, "frequency_hz": w / (2 * np.pi), "zeta": z}
+        return {'design_source': self._source,
+                'modes_in_force': [{'omega_n': w, 'frequency_hz': w / (2 * np.pi), 'zeta': z}
                                    for w, z in self._modes_in_force],
-                "modes_topic": {"received": self.modes_received,
-                                "rejected": self.modes_rejected,
-                                "applied": self.modes_applied,
-                                "superseded": self.modes_superseded,
-                                "repeated": self.modes_repeated,
-                                "retuned_on_tick_thread": self.modes_retuned_on_tick,
-                                "last_rejection": self._modes_reason}}
+                'modes_topic': {'received': self.modes_received,
+                                'rejected': self.modes_rejected,
+                                'applied': self.modes_applied,
+                                'superseded': self.modes_superseded,
+                                'repeated': self.modes_repeated,
+                                'retuned_on_tick_thread': self.modes_retuned_on_tick,
+                                'last_rejection': self._modes_reason}}
 
     def destroy_node(self):
         if self._thread is not None:
@@ -782,7 +785,7 @@ class ShaperNode(Node):
     @staticmethod
     def _summary(plan: Plan) -> str:
         c = plan.config
-        state = "" if c["enabled"] else " (disabled: pass-through)"
+        state = '' if c['enabled'] else ' (disabled: pass-through)'
         return (f"{c['shaper']} shaper, {len(plan.shaper.modes) or 1} mode(s), duration "
                 f"{plan.taps.duration:.4g} s, {len(plan.effective.indices)} nonzero taps at "
                 f"{c['rate_hz']:g} Hz{state}")
@@ -796,17 +799,17 @@ class ShaperNode(Node):
     @property
     def tick_source(self) -> str:
         """What calls the ticks: "thread" (:class:`TickThread`) or "timer"."""
-        return "thread" if self._timer is None else "timer"
+        return 'thread' if self._timer is None else 'timer'
 
     def _start_timer(self) -> None:
         """Ticks at the planned rate, on a new timeline of the schedule: from
         the tick thread on the system clock, else from a timer on the node
         clock (``tick_thread`` false, or ``use_sim_time``).  Called with
         :attr:`lock` held once the node is running."""
-        self.schedule.start(self._plan.config["rate_hz"])
+        self.schedule.start(self._plan.config['rate_hz'])
         rate = self.schedule.rate_hz
-        thread = (self._params["tick_thread"]
-                  and not self.get_parameter("use_sim_time").value)
+        thread = (self._params['tick_thread']
+                  and not self.get_parameter('use_sim_time').value)
         if self._timer is not None:
             self.destroy_timer(self._timer)
             self._timer = None
@@ -824,7 +827,7 @@ class ShaperNode(Node):
         if self._thread is not None:
             self._thread.set_rate(rate)
             return
-        self._thread = TickThread(self._thread_tick, rate, name=f"{self.get_name()}-tick",
+        self._thread = TickThread(self._thread_tick, rate, name=f'{self.get_name()}-tick',
                                   on_error=self._tick_failed)
         self._thread.start()
 
@@ -837,7 +840,7 @@ class ShaperNode(Node):
 
     def _tick_failed(self, exc: BaseException) -> None:
         if self.context.ok():
-            self.get_logger().error(f"tick failed: {exc!r}", throttle_duration_sec=1.0)
+            self.get_logger().error(f'tick failed: {exc!r}', throttle_duration_sec=1.0)
 
     def _locked_tick(self, late_ns: int = 0) -> None:
         deadline_ns = time.monotonic_ns() - late_ns     # before waiting for the lock
@@ -865,8 +868,8 @@ class ShaperNode(Node):
         if self.schedule.clock_resets != resets:
             for s in self.streams:
                 s.input.clock_went_back(now_ns)
-            self.get_logger().warning("the clock went back (a simulator reset?): ticks go on "
-                                      "on the new timeline", throttle_duration_sec=1.0)
+            self.get_logger().warning('the clock went back (a simulator reset?): ticks go on '
+                                      'on the new timeline', throttle_duration_sec=1.0)
         for advance, t_ns in ticks:
             stamp = rc.stamp(t_ns) if self._any_stamped else None
             for s in self.streams:
@@ -891,8 +894,8 @@ class ShaperNode(Node):
 
     def _lateness_values(self) -> dict:
         late = self.tick_lateness_us()
-        return {"tick_late_p50_us": late["p50"], "tick_late_p99_us": late["p99"],
-                "tick_late_max_us": late["max"]}
+        return {'tick_late_p50_us': late['p50'], 'tick_late_p99_us': late['p99'],
+                'tick_late_max_us': late['max']}
 
     # -- services ----------------------------------------------------------------
     def _on_describe(self, request, response):
@@ -905,8 +908,8 @@ class ShaperNode(Node):
             for s in self.streams:
                 s.reset()
         response.success = True
-        response.message = f"reset {len(self.streams)} stream(s)"
-        self.get_logger().info("reset: every stream waits for its first input")
+        response.message = f'reset {len(self.streams)} stream(s)'
+        self.get_logger().info('reset: every stream waits for its first input')
         return response
 
     # -- diagnostics -------------------------------------------------------------
@@ -924,49 +927,49 @@ class ShaperNode(Node):
         frozen = max((s.core.frozen_segments for s in self.streams
                       if isinstance(s, _Stream)), default=0)
         report = plan.report_if_made or {}
-        level, message = "ok", self._summary(plan)
+        level, message = 'ok', self._summary(plan)
         recent = self.modes_rejected - self._modes_rejected_reported
         if recent:  # warn while rejections go on
-            level, message = "warn", (f"{recent} rejected modes message(s) since the last "
-                                      f"report ({self.modes_rejected} in all): "
-                                      f"{self._modes_reason}")
-        modes = ", ".join(f"{w / (2 * np.pi):.4g} Hz zeta {z:.4g}"
+            level, message = 'warn', (f'{recent} rejected modes message(s) since the last '
+                                      f'report ({self.modes_rejected} in all): '
+                                      f'{self._modes_reason}')
+        modes = ', '.join(f'{w / (2 * np.pi):.4g} Hz zeta {z:.4g}'
                           for w, z in self._modes_in_force)
         statuses = [rc.status(
-            f"{self.get_name()}: design", hw, level, message,
-            {"type": c["shaper"], "enabled": c["enabled"],
-             "design_source": self._source, "modes": modes,
-             "duration_s": float(plan.taps.duration),
-             "delay_s": float(np.dot(plan.taps.values, plan.taps.times)),
-             "insensitivity": report.get("insensitivity"), "vtol": float(c["vtol"]),
-             "rate_hz": float(c["rate_hz"]), "nonzero_taps": len(plan.effective.indices),
-             "tick_source": self.tick_source,
+            f'{self.get_name()}: design', hw, level, message,
+            {'type': c['shaper'], 'enabled': c['enabled'],
+             'design_source': self._source, 'modes': modes,
+             'duration_s': float(plan.taps.duration),
+             'delay_s': float(np.dot(plan.taps.values, plan.taps.times)),
+             'insensitivity': report.get('insensitivity'), 'vtol': float(c['vtol']),
+             'rate_hz': float(c['rate_hz']), 'nonzero_taps': len(plan.effective.indices),
+             'tick_source': self.tick_source,
              **late,
-             "tick_overruns": self.overruns, "ticks": self.ticks,
-             "ticks_skipped": self.schedule.skipped,
-             "clock_resets": self.schedule.clock_resets,
-             "retuning_segments": frozen, "modes_received": self.modes_received,
-             "modes_rejected": self.modes_rejected, "modes_applied": self.modes_applied,
-             "modes_superseded": self.modes_superseded,
-             "modes_repeated": self.modes_repeated})]
+             'tick_overruns': self.overruns, 'ticks': self.ticks,
+             'ticks_skipped': self.schedule.skipped,
+             'clock_resets': self.schedule.clock_resets,
+             'retuning_segments': frozen, 'modes_received': self.modes_received,
+             'modes_rejected': self.modes_rejected, 'modes_applied': self.modes_applied,
+             'modes_superseded': self.modes_superseded,
+             'modes_repeated': self.modes_repeated})]
         for s in self.streams:
             age = s.input.age_s(now.nanoseconds)
-            level, message = "ok", "shaping"
+            level, message = 'ok', 'shaping'
             if not (s.core.initialized if isinstance(s, _Stream) else s.received):
-                level, message = "warn", "no input yet"
+                level, message = 'warn', 'no input yet'
             elif s.input.stale(now.nanoseconds):
-                level, message = "warn", (f"input stale: none for {age:.3g} s (input_timeout "
-                                          f"{s.input.timeout_s:g} s); holding the last input")
+                level, message = 'warn', (f'input stale: none for {age:.3g} s (input_timeout '
+                                          f'{s.input.timeout_s:g} s); holding the last input')
             recent = s.rejected - s.rejected_reported
             if recent:  # warn while rejections go on, not forever after one
-                level, message = "warn", (f"{recent} rejected input(s) since the last report "
-                                          f"({s.rejected} in all): {s.last_reason}")
+                level, message = 'warn', (f'{recent} rejected input(s) since the last report '
+                                          f'({s.rejected} in all): {s.last_reason}')
             statuses.append(rc.status(
-                f"{self.get_name()}: stream {s.name}", hw, level, message,
-                {"message_type": s.type_name, "input": s.sub.topic_name,
-                 "output": s.pub.topic_name, "messages": s.received, "rejected": s.rejected,
-                 "published": s.published, "input_age_s": age,
-                 "input_timeout_s": s.input.timeout_s, **s.status_values()}))
+                f'{self.get_name()}: stream {s.name}', hw, level, message,
+                {'message_type': s.type_name, 'input': s.sub.topic_name,
+                 'output': s.pub.topic_name, 'messages': s.received, 'rejected': s.rejected,
+                 'published': s.published, 'input_age_s': age,
+                 'input_timeout_s': s.input.timeout_s, **s.status_values()}))
         return DiagnosticArray(header=Header(stamp=now.to_msg()), status=statuses)
 
     def publish_diagnostics(self) -> None:
@@ -985,5 +988,5 @@ def main(args=None) -> int:
     return rc.run(ShaperNode, args)
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     raise SystemExit(main())
