@@ -1,0 +1,18 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
+"""ament_pep257 on the package, its tests, its benchmarks and setup.py."""
+import pathlib
+
+from ament_pep257.main import main
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+PATHS = [str(ROOT / p) for p in ('zshaper_ros', 'test', 'benchmarks', 'setup.py')]
+
+
+@pytest.mark.linter
+@pytest.mark.pep257
+def test_pep257():
+    rc = main(argv=PATHS)
+    assert rc == 0, 'Found code style errors / warnings'
