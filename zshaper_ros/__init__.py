@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""zshaper_ros: robust input shaping designed in the z-domain, for ROS 2.
+"""
+zshaper_ros: robust input shaping designed in the z-domain, for ROS 2.
 
 Three layers, one subpackage each (doc/design.md, "Where things live"):
 :mod:`.core`, the pure numeric core (no ROS package at all); :mod:`.ros`, the

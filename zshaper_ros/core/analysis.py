@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""Analysis of impulse trains and tap sequences (pure numpy, no ROS).
+"""
+Analysis of impulse trains and tap sequences (pure numpy, no ROS).
 
 The residual vibration of an impulse train on a mode (omega, zeta) is the
 paper's eq. (1): the amplitude of the oscillation left after the last impulse,
@@ -17,7 +18,8 @@ __all__ = ['residual_vibration', 'uniform_vibration', 'product_vibration', 'taps
 
 
 def residual_vibration(amplitudes, times, omega, zeta: float = 0.0) -> np.ndarray:
-    """V(omega, zeta) of an impulse train, the paper's eq. (1).
+    """
+    V(omega, zeta) of an impulse train, the paper's eq. (1).
 
         V = |sum_i A_i exp(-zeta omega (t_n - t_i)) exp(j omega sqrt(1-zeta^2) t_i)|
 
@@ -47,6 +49,7 @@ def residual_vibration(amplitudes, times, omega, zeta: float = 0.0) -> np.ndarra
     >>> V = residual_vibration([0.5, 0.5], [0.0, 0.125], [w, 2 * w])
     >>> [round(float(v), 12) for v in V]
     [0.0, 1.0]
+
     """
     A = np.asarray(amplitudes, dtype=float)
     t = np.asarray(times, dtype=float)
@@ -65,7 +68,10 @@ def residual_vibration(amplitudes, times, omega, zeta: float = 0.0) -> np.ndarra
 
 def uniform_vibration(amplitudes, times, omega0: float, step: float, count: int,
                       zeta: float = 0.0) -> np.ndarray:
-    """:func:`residual_vibration` on the uniform grid ``omega0 + m step``,
+    """
+    Evaluate :func:`residual_vibration` on a uniform frequency grid, cheaply.
+
+    :func:`residual_vibration` on the uniform grid ``omega0 + m step``,
     m < ``count`` (the same numbers, to rounding), at a fraction of the cost.
 
     exp(c w t) with c = zeta + j sqrt(1 - zeta^2) is exp(c w_b t) times
@@ -73,16 +79,21 @@ def uniform_vibration(amplitudes, times, omega0: float, step: float, count: int,
     complex matrix product of a (block x impulses) table of powers with the
     amplitudes weighted at each block's start; both tables are running
     products of one row of exponentials (one exponential per impulse and
-    table, instead of one per impulse and grid point)."""
+    table, instead of one per impulse and grid point).
+    """
     return product_vibration([(amplitudes, times)], omega0, step, count, zeta)
 
 
 def product_vibration(trains, omega0: float, step: float, count: int,
                       zeta: float = 0.0) -> np.ndarray:
-    """The product of :func:`uniform_vibration` of several impulse trains
+    """
+    Return V of the convolution of several impulse trains on one uniform grid.
+
+    The product of :func:`uniform_vibration` of several impulse trains
     ``[(amplitudes, times), ...]`` on the same grid: V of their convolution
     (V of a product is the product of the parts' V), with the tables of all
-    trains made at once."""
+    trains made at once.
+    """
     trains = [(np.asarray(A, dtype=float), np.asarray(t, dtype=float)) for A, t in trains]
     if count <= 0:
         return np.zeros(0)
@@ -116,7 +127,8 @@ def product_vibration(trains, omega0: float, step: float, count: int,
 
 
 def taps_vibration(taps, rate_hz: float, omega, zeta: float = 0.0) -> np.ndarray:
-    """V(omega, zeta) of a controller-rate FIR (tap k at t = k / rate_hz).
+    """
+    V(omega, zeta) of a controller-rate FIR (tap k at t = k / rate_hz).
 
     Parameters
     ----------
@@ -137,6 +149,7 @@ def taps_vibration(taps, rate_hz: float, omega, zeta: float = 0.0) -> np.ndarray
     >>> import math
     >>> round(float(taps_vibration([0.5, 0.0, 0.5], 8.0, 2 * math.pi * 2.0)), 12)
     0.0
+
     """
     h = np.asarray(taps, dtype=float)
     return residual_vibration(h, np.arange(len(h)) / float(rate_hz), omega, zeta)
@@ -144,7 +157,8 @@ def taps_vibration(taps, rate_hz: float, omega, zeta: float = 0.0) -> np.ndarray
 
 def sensitivity(amplitudes, times, omega_n: float, zeta: float = 0.0,
                 lo: float = 0.0, hi: float = 2.0, n: int = 801):
-    """Sensitivity curve: V over a range of frequencies around omega_n.
+    """
+    Sensitivity curve: V over a range of frequencies around omega_n.
 
     Parameters
     ----------
@@ -172,6 +186,7 @@ def sensitivity(amplitudes, times, omega_n: float, zeta: float = 0.0,
     >>> r, V = sensitivity([0.5, 0.5], [0.0, 0.125], 2 * math.pi * 4.0, n=5)
     >>> r.tolist(), [round(float(v), 6) for v in V]
     ([0.0, 0.5, 1.0, 1.5, 2.0], [1.0, 0.707107, 0.0, 0.707107, 1.0])
+
     """
     if not (0.0 <= lo < hi) or int(n) < 2:
         raise ValueError(f'need 0 <= lo < hi and n >= 2, got lo={lo!r}, hi={hi!r}, n={n!r}')
@@ -180,8 +195,7 @@ def sensitivity(amplitudes, times, omega_n: float, zeta: float = 0.0,
 
 
 def _bisect(V, a: float, b: float, level: float) -> float:
-    """The crossing of ``level`` between a (V <= level) and b (V > level),
-    to 1e-12; returns the inside end."""
+    """Return the crossing of ``level`` between a (V <= level) and b (V > level), to 1e-12."""
     while abs(b - a) > 1e-12:
         m = 0.5 * (a + b)
         if V(m) > level:
@@ -193,10 +207,14 @@ def _bisect(V, a: float, b: float, level: float) -> float:
 
 def _band_edge(V, start: float, stop: float, level: float, resolution: float,
                grid=None) -> float:
-    """Scanning from ``start`` (inside: V <= level) towards ``stop``, the last
+    """
+    Return the end of the stretch from ``start`` towards ``stop`` where V <= level.
+
+    Scanning from ``start`` (inside: V <= level) towards ``stop``, the last
     point of the contiguous stretch where V <= level, or ``stop`` if V never
     exceeds ``level`` on the way.  ``grid(first, step, n)``, if given, is V
-    on a uniform run of ratios (faster than ``V`` on the same points)."""
+    on a uniform run of ratios (faster than ``V`` on the same points).
+    """
     span = abs(stop - start)
     r = start + np.sign(stop - start) * np.arange(0.0, span + resolution, resolution)
     r = r[(r > 0) & (np.abs(r - start) <= span)]
@@ -218,8 +236,8 @@ def _band_edge(V, start: float, stop: float, level: float, resolution: float,
 def insensitivity_band(amplitudes, times, omega_n: float, zeta: float = 0.0,
                        vtol: float = 0.05, strict: bool = True, resolution: float = 1e-4,
                        max_ratio: float = 5.0) -> tuple[float, float] | None:
-    """The band (lo, hi) around omega_n, as omega / omega_n, whose width is
-    :func:`insensitivity`.
+    """
+    Return the band (lo, hi), as omega / omega_n, whose width is :func:`insensitivity`.
 
     Parameters
     ----------
@@ -243,6 +261,7 @@ def insensitivity_band(amplitudes, times, omega_n: float, zeta: float = 0.0,
     (0.968156, 1.031844)
     >>> round(math.cos(math.pi * lo / 2), 9)
     0.05
+
     """
     A, t = np.asarray(amplitudes, float), np.asarray(times, float)
     vtol = vtol * (1.0 + 1e-9)  # a hump designed to equal vtol counts as inside
@@ -280,7 +299,10 @@ def insensitivity_band(amplitudes, times, omega_n: float, zeta: float = 0.0,
 def insensitivity(amplitudes, times, omega_n: float, zeta: float = 0.0,
                   vtol: float = 0.05, strict: bool = True, resolution: float = 1e-4,
                   max_ratio: float = 5.0) -> float:
-    """I(V): width, as a fraction of omega_n, of the band around omega_n
+    """
+    Return the insensitivity I(V), the relative width of the band where V <= ``vtol``.
+
+    I(V): width, as a fraction of omega_n, of the band around omega_n
     where the residual vibration stays at or below ``vtol``.
 
     Parameters
@@ -323,6 +345,7 @@ def insensitivity(amplitudes, times, omega_n: float, zeta: float = 0.0,
     0.0637
     >>> round(insensitivity([0.25, 0.5, 0.25], [0.0, 0.125, 0.25], w), 4)
     0.2871
+
     """
     band = insensitivity_band(amplitudes, times, omega_n, zeta, vtol, strict, resolution,
                               max_ratio)

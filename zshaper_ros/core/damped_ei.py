@@ -1,19 +1,15 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""Damped EI: the z-domain placement refined to the exact time-domain EI
-(pure numpy, no ROS).
+"""
+Damped EI: the z-domain placement refined to the exact time-domain EI (pure numpy, no ROS).
 
-The undamped equal-hump EI shaper has a closed form (Dolph-Chebyshev, see
-:func:`zshaper_ros.core.design.ei_zero_ratios`).  For a damped mode the z-domain
-placement (every zero moved radially with the pole) is close but not exact:
-its zeros cancel modes damped differently from the design mode and its humps
-stay below the tolerance.  :func:`refine` starts from the placement and
-solves the time-domain EI constraints (:class:`EIConstraints`) with Newton's
-method, continued in the damping ratio from the undamped closed form;
-:func:`is_valid` decides whether the converged solution is a shaper worth
-returning.  :func:`zshaper_ros.core.design.ei` returns the placement where it is
-not.
+:func:`refine` starts from the z-domain placement (close but not exact for a
+damped mode) and solves the time-domain EI constraints (:class:`EIConstraints`)
+with Newton's method, continued in the damping ratio from the undamped closed
+form; :func:`is_valid` decides whether the converged solution is a shaper worth
+returning (:func:`zshaper_ros.core.design.ei` returns the placement where it is
+not).  doc/design.md ("Damped EI: the placement refined") explains why and how.
 
 Everything here is for omega_n = 1 (rad/s): frequencies are ratios
 omega / omega_n, times are in units of 1 / omega_n.  Names: ``amplitudes``
@@ -33,7 +29,10 @@ __all__ = ['EIConstraints', 'refine', 'is_valid', 'move_with_damping']
 
 
 class EIConstraints:
-    """The time-domain EI constraints for omega_n = 1 and ``humps`` humps
+    """
+    Hold the time-domain EI constraints for omega_n = 1 and ``humps`` humps.
+
+    The time-domain EI constraints for omega_n = 1 and ``humps`` humps
     (Singhose's, as in the paper's eq. 11-12, generalized to any hump count).
 
     With u_i = t_i - t_n and S(w) = sum A_i exp(c w u_i), c = zeta + j
@@ -69,7 +68,7 @@ class EIConstraints:
                            np.arange(self.x_humps.start, self.size))
 
     def pack(self, amplitudes, times, zero_ratios, hump_ratios) -> np.ndarray:
-        """The unknowns as one vector (``times[0]`` is 0, not an unknown)."""
+        """Return the unknowns as one vector (``times[0]`` is 0, not an unknown)."""
         return np.concatenate((amplitudes, times[1:], 1.0 / zero_ratios[self.free_zeros],
                                hump_ratios[self.free_humps]))
 
@@ -137,9 +136,13 @@ class EIConstraints:
         return r, J
 
     def newton(self, x: np.ndarray, budget: int, tol: float = 1e-13):
-        """Newton iterations from ``x``, halving steps that do not reduce the
+        """
+        Run damped Newton iterations from ``x`` within ``budget`` evaluations.
+
+        Newton iterations from ``x``, halving steps that do not reduce the
         residual, using at most ``budget`` evaluations of :meth:`system`.
-        Returns (solution or None, evaluations used)."""
+        Returns (solution or None, evaluations used).
+        """
         r, J = self.system(x)
         used = 1
         norm = float(np.linalg.norm(r))
@@ -167,7 +170,10 @@ class EIConstraints:
 
 def move_with_damping(amplitudes: np.ndarray, times: np.ndarray, zeta_from: float,
                       zeta_to: float):
-    """The z-domain placement as a map between damping ratios (omega_n = 1):
+    """
+    Map the z-domain placement from one damping ratio to another (omega_n = 1).
+
+    The z-domain placement as a map between damping ratios (omega_n = 1):
     stretch the times to the new half damped period and weight each impulse
     by exp(-(zeta_to - zeta_from) t_i), i.e. move every zero radially with
     the pole.  Applied to the undamped closed form it gives the placement.
@@ -186,8 +192,8 @@ def move_with_damping(amplitudes: np.ndarray, times: np.ndarray, zeta_from: floa
 
 def refine(amplitudes, zero_ratios, hump_ratios, zeta: float, vtol: float,
            first_step: float = 0.1, min_step: float = 0.02, budget: int = 40):
-    """Solve the damped EI constraints for omega_n = 1, seeded by the z-domain
-    design.
+    """
+    Solve the damped EI constraints for omega_n = 1, seeded by the z-domain design.
 
     The undamped closed form (``amplitudes`` at t_i = i pi, exact at
     zeta = 0, with its ``zero_ratios`` and ``hump_ratios``) is carried to the
@@ -243,7 +249,10 @@ def refine(amplitudes, zero_ratios, hump_ratios, zeta: float, vtol: float,
 
 
 def is_valid(amplitudes, times, zero_ratios, hump_ratios, zeta: float, vtol: float) -> bool:
-    """A converged EI solution is a shaper we accept: nonnegative amplitudes,
+    """
+    Tell whether a converged EI solution is a shaper we accept.
+
+    A converged EI solution is a shaper we accept: nonnegative amplitudes,
     increasing times, zeros and humps interleaved (and above 0), and no point
     of V between the outer zeros above ``vtol`` (checked on a grid of 64
     points per gap).

@@ -1,23 +1,14 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""Input shaper design by z-domain zero placement (pure numpy, no ROS).
+"""
+Input shaper design by z-domain zero placement (pure numpy, no ROS).
 
 Every shaper is an impulse train: amplitudes ``A_i`` at times ``t_i`` (first at
-t = 0, sum of amplitudes 1).  On the grid of half a damped period,
-``T = pi / (omega_n sqrt(1 - zeta^2))``, the train is the polynomial
-``H(z) = sum A_i z^-i`` and the residual vibration of a mode is ``|p^n H(p)|``
-with ``p`` the mode's pole on that grid.  Placing zeros of ``H`` designs the
-shaper:
-
-* ZV: one zero on the pole; ZVD^n: the same zero repeated ``n + 1`` times
-  (exact for any damping);
-* EI with H humps: zeros beside the pole, equal-ripple (Dolph-Chebyshev),
-  exact undamped.  Damped, the placement (every zero at the pole's radius)
-  seeds a few Newton steps on the time-domain EI constraints
-  (:mod:`zshaper_ros.core.damped_ei`), so that the zeros are exact for the mode's
-  damping and every hump equals the tolerance; the placement alone is the
-  fallback where that solve fails or ends at no valid shaper.
+t = 0, sum of amplitudes 1).  On the grid of half a damped period the train is
+the polynomial ``H(z) = sum A_i z^-i``, and placing its zeros designs the shaper:
+ZV and ZVD^n (exact for any damping), EI (equal-ripple, exact undamped; damped,
+refined by :mod:`zshaper_ros.core.damped_ei` with the placement as fallback).
 
 Each shaper is a small function returning a :class:`Shaper`; :data:`SHAPERS`
 is the one table of them, :func:`design` validates and dispatches.  Analysis
@@ -27,9 +18,9 @@ is the one table of them, :func:`design` validates and dispatches.  Analysis
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, replace
 from functools import cached_property
+import math
 from typing import Callable, Sequence
 
 import numpy as np
@@ -59,8 +50,12 @@ class Mode:
 
 @dataclass(frozen=True)
 class Zero:
-    """A zero the shaper places: residual vibration is nil for the mode
-    (``omega`` rad/s, ``zeta``); ``multiplicity`` > 1 also flattens V there."""
+    """
+    Describe a zero the shaper places on a mode (``omega`` rad/s, ``zeta``).
+
+    A zero the shaper places: residual vibration is nil for the mode
+    (``omega`` rad/s, ``zeta``); ``multiplicity`` > 1 also flattens V there.
+    """
 
     omega: float
     zeta: float = 0.0
@@ -71,13 +66,14 @@ class Zero:
         return self.omega / (2.0 * math.pi)
 
     def pole(self) -> complex:
-        """The continuous-time pole ``s`` whose response the zero cancels."""
+        """Return the continuous-time pole ``s`` whose response the zero cancels."""
         return complex(-self.zeta * self.omega, self.omega * math.sqrt(1.0 - self.zeta ** 2))
 
 
 @dataclass(frozen=True)
 class Shaper:
-    """An impulse train and what it was designed for.
+    """
+    An impulse train and what it was designed for.
 
     ``amplitudes`` and ``times`` (s) are float arrays of equal length,
     ``times[0] == 0``, increasing, amplitudes nonnegative and summing to 1.
@@ -113,7 +109,7 @@ class Shaper:
 
     @cached_property
     def poles(self) -> np.ndarray:
-        """The continuous-time poles of :attr:`zeros` (:meth:`Zero.pole`), one each."""
+        """Return the continuous-time poles of :attr:`zeros` (:meth:`Zero.pole`), one each."""
         return np.array([z.pole() for z in self.zeros], dtype=complex)
 
 
@@ -161,12 +157,16 @@ def _pole_radius(zeta: float) -> float:
 
 
 def _symmetric_train(ratios: np.ndarray, R: float) -> np.ndarray:
-    """Impulse amplitudes (unity DC gain) of H(z) with zeros R e^{j pi r}
+    """
+    Return the amplitudes of a train whose zeros lie at ``ratios`` symmetric about 1.
+
+    Impulse amplitudes (unity DC gain) of H(z) with zeros R e^{j pi r}
     for ``ratios`` r symmetric about 1 (r and 2 - r form a conjugate pair;
     a lone r = 1 is the real zero -R).
 
     Each pair is the real quadratic 1 - 2 R cos(pi r) z^-1 + R^2 z^-2 of the
-    paper's eq. (13); multiplying them out needs no root finding."""
+    paper's eq. (13); multiplying them out needs no root finding.
+    """
     coeffs = np.ones(1)
     m = len(ratios)
     for r in ratios[: m // 2]:
@@ -184,11 +184,13 @@ def _shaper(amps, times, zeros, mode, spec, method) -> Shaper:
 
 
 def _grid_zero(ratio: float, omega_n: float, zeta: float) -> Zero:
-    """The zero R e^{j pi ratio} of the half-period grid as a mode.
+    """
+    Return the zero R e^{j pi ratio} of the half-period grid as a mode.
 
     Its continuous pole is s = -zeta omega_n + j ratio omega_n sqrt(1-zeta^2),
     so it cancels the mode of frequency |s| and damping zeta omega_n / |s|
-    (the design mode itself for ratio = 1, exactly ratio * omega_n undamped)."""
+    (the design mode itself for ratio = 1, exactly ratio * omega_n undamped).
+    """
     w = omega_n * math.sqrt(zeta ** 2 + ratio ** 2 * (1.0 - zeta ** 2))
     return Zero(w, zeta * omega_n / w)
 
@@ -202,7 +204,11 @@ def identity() -> Shaper:
 
 
 def _zero_repeated(omega_n: float, zeta: float, n: int) -> Shaper:
-    """n + 1 zeros on the mode's pole -R: A_i = C(n+1, i) K^i / (1 + K)^(n+1)."""
+    """
+    Place n + 1 zeros on the mode's pole -R (the ZVD^n amplitudes).
+
+    n + 1 zeros on the mode's pole -R: A_i = C(n+1, i) K^i / (1 + K)^(n+1).
+    """
     K = _pole_radius(zeta)
     m = n + 1
     scale = (1.0 + K) ** -m
@@ -220,10 +226,12 @@ def zv(omega_n: float, zeta: float = 0.0) -> Shaper:
 
 
 def zvd(omega_n: float, zeta: float = 0.0, derivatives: int = 1) -> Shaper:
-    """ZV with the zero repeated: ``derivatives`` = 1 is ZVD, 2 ZVDD, ...
+    """
+    ZV with the zero repeated: ``derivatives`` = 1 is ZVD, 2 ZVDD, ...
 
     The zero of multiplicity n + 1 makes V and its first n derivatives in
-    omega vanish at omega_n, for any damping; duration (n + 1) T."""
+    omega vanish at omega_n, for any damping; duration (n + 1) T.
+    """
     return _zero_repeated(_check_omega(omega_n), _check_zeta(zeta),
                           _check_count('derivatives', derivatives))
 
@@ -233,7 +241,8 @@ def _chebyshev_x0(vtol: float, humps: int) -> float:
 
 
 def ei_zero_ratios(vtol: float, humps: int) -> np.ndarray:
-    """Zero frequencies of the undamped equal-hump EI shaper, as omega/omega_n.
+    """
+    Zero frequencies of the undamped equal-hump EI shaper, as omega/omega_n.
 
     The EI shaper with H humps is the Dolph-Chebyshev window of length H + 2
     with side-lobe level ``vtol``: with N = H + 1 and
@@ -250,8 +259,12 @@ def ei_zero_ratios(vtol: float, humps: int) -> np.ndarray:
 
 
 def ei_hump_ratios(vtol: float, humps: int) -> np.ndarray:
-    """Where the undamped EI shaper's humps peak (at exactly ``vtol``), as
-    omega/omega_n: the Chebyshev extrema cos(theta/2) = cos(k pi / N) / x0."""
+    """
+    Return where the undamped EI shaper's humps peak, as omega / omega_n.
+
+    Where the undamped EI shaper's humps peak (at exactly ``vtol``), as
+    omega/omega_n: the Chebyshev extrema cos(theta/2) = cos(k pi / N) / x0.
+    """
     N = humps + 1
     k = np.arange(1, N)
     r = 2.0 / math.pi * np.arccos(np.cos(k * (math.pi / N)) / _chebyshev_x0(vtol, humps))
@@ -261,7 +274,10 @@ def ei_hump_ratios(vtol: float, humps: int) -> np.ndarray:
 
 
 def ei(omega_n: float, zeta: float = 0.0, vtol: float = 0.05, humps: int = 1) -> Shaper:
-    """Extra-Insensitive shaper: ``humps`` + 2 impulses, ``humps`` + 1 zeros
+    """
+    Make the Extra-Insensitive shaper with ``humps`` humps of height ``vtol``.
+
+    Extra-Insensitive shaper: ``humps`` + 2 impulses, ``humps`` + 1 zeros
     around omega_n, ``humps`` humps of height ``vtol`` between them.
 
     Undamped: the closed form of :func:`ei_zero_ratios` on the half-period
@@ -326,9 +342,11 @@ SHAPER_NAMES = ('none',) + tuple(SHAPERS)
 # combining
 
 def convolve(a: Shaper, b: Shaper) -> Shaper:
-    """The shaper that applies ``a`` then ``b``: the convolution of the trains.
+    """
+    Return the shaper that applies ``a`` then ``b``: the convolution of the trains.
 
-    Its zeros are the union of both; its duration the sum."""
+    Its zeros are the union of both; its duration the sum.
+    """
     t = (a.times[:, None] + b.times[None, :]).ravel()
     A = (a.amplitudes[:, None] * b.amplitudes[None, :]).ravel()
     order = np.argsort(t, kind='stable')
@@ -345,7 +363,8 @@ def convolve(a: Shaper, b: Shaper) -> Shaper:
 
 def design(shaper: str = 'ei', omega_n: float = 2 * math.pi * 4.0, zeta: float = 0.0,
            vtol: float = 0.05, humps: int = 1, derivatives: int = 1) -> Shaper:
-    """Design one shaper by name, validating every parameter.
+    """
+    Design one shaper by name, validating every parameter.
 
     Parameters
     ----------
@@ -396,6 +415,7 @@ def design(shaper: str = 'ei', omega_n: float = 2 * math.pi * 4.0, zeta: float =
     Traceback (most recent call last):
     ...
     ValueError: humps must be an integer in [1, 16], got 0
+
     """
     if shaper not in SHAPER_NAMES:
         raise ValueError(f"shaper must be one of {', '.join(SHAPER_NAMES)}, got {shaper!r}")
@@ -419,7 +439,8 @@ def design(shaper: str = 'ei', omega_n: float = 2 * math.pi * 4.0, zeta: float =
 
 def design_modes(shaper: str, omegas: Sequence[float], zetas: Sequence[float] | None = None,
                  **kwargs) -> Shaper:
-    """One shaper for several modes: the convolution of per-mode designs.
+    """
+    One shaper for several modes: the convolution of per-mode designs.
 
     Parameters
     ----------
@@ -448,6 +469,7 @@ def design_modes(shaper: str, omegas: Sequence[float], zetas: Sequence[float] | 
     (4, 0.35, [2.0, 5.0])
     >>> s.amplitudes.tolist()
     [0.25, 0.25, 0.25, 0.25]
+
     """
     omegas = np.atleast_1d(np.asarray(omegas, dtype=object)).tolist()
     if zetas is None:

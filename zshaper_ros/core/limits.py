@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""Admissible values of the design and rate arguments (pure, no imports).
+"""
+Admissible values of the design and rate arguments (pure, no imports).
 
 The one source of these ranges: the design core's argument checks
 (:mod:`zshaper_ros.core.design`), the plant's rate check (:mod:`zshaper_ros.core.plant`)
@@ -30,8 +31,12 @@ RATE_HZ = (1.0, 1.0e5)
 
 
 def check_float(name: str, value, bounds: tuple[float, float]) -> float:
-    """``value`` as a float if it is a finite number in ``bounds``, else
-    ValueError naming ``name`` and the range."""
+    """
+    Return ``value`` as a float checked to be finite and within ``bounds``.
+
+    ``value`` as a float if it is a finite number in ``bounds``, else
+    ValueError naming ``name`` and the range.
+    """
     lo, hi = bounds
     try:
         v = float(value)
@@ -43,8 +48,12 @@ def check_float(name: str, value, bounds: tuple[float, float]) -> float:
 
 
 def check_int(name: str, value, bounds: tuple[int, int]) -> int:
-    """``value`` as an int if it is a whole number in ``bounds``, else
-    ValueError naming ``name`` and the range."""
+    """
+    Return ``value`` as an int checked to be whole and within ``bounds``.
+
+    ``value`` as an int if it is a whole number in ``bounds``, else
+    ValueError naming ``name`` and the range.
+    """
     lo, hi = bounds
     try:
         ok = (not isinstance(value, bool) and float(value).is_integer()

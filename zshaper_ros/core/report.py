@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""What a design is, as plain data (pure numpy, no ROS).
+"""
+What a design is, as plain data (pure numpy, no ROS).
 
 :func:`design_report` is the one description of a shaper (and its
 controller-rate taps): the ``zshaper design --json`` output and the shaper
@@ -17,7 +18,7 @@ import numpy as np
 
 from .analysis import insensitivity, residual_vibration
 from .design import Shaper
-from .realize import Taps, design_tolerance
+from .realize import design_tolerance, Taps
 
 __all__ = ['design_report', 'sensitivity_curve', 'mean_delay']
 
@@ -40,12 +41,13 @@ def _plain(value):
 
 
 def mean_delay(amplitudes, times) -> float:
-    """The delay a slow command sees through the shaper: sum A_i t_i (s)."""
+    """Return the delay a slow command sees through the shaper: sum A_i t_i (s)."""
     return float(np.dot(np.asarray(amplitudes, float), np.asarray(times, float)))
 
 
 def design_report(shaper: Shaper, taps: Taps | None = None) -> dict:
-    """The description of ``shaper`` (and of its ``taps``) as a JSON-ready dict.
+    """
+    Describe ``shaper`` (and its ``taps``) as a JSON-ready dict.
 
     Keys: ``shaper`` (name), ``method``, ``spec`` (the request), ``modes``
     (``omega_n`` rad/s, ``frequency_hz``, ``zeta``, ``insensitivity``),
@@ -109,7 +111,10 @@ def _nearest_zeta(shaper: Shaper, omega: np.ndarray) -> np.ndarray:
 
 def sensitivity_curve(shaper: Shaper, taps: Taps | None = None, f_min: float = 0.0,
                       f_max: float | None = None, points: int = 401) -> dict:
-    """The sensitivity curve sampled at ``points`` frequencies from ``f_min``
+    """
+    Sample the sensitivity curve of the design over a frequency range.
+
+    The sensitivity curve sampled at ``points`` frequencies from ``f_min``
     to ``f_max`` Hz (default twice the highest mode, or 10 Hz without one).
 
     Returns ``frequency_hz``, ``zeta`` (each point is evaluated with the

@@ -1,51 +1,20 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""Streaming input shaper with bumpless retuning (pure numpy, no ROS).
+"""
+Streaming input shaper with bumpless retuning (pure numpy, no ROS).
 
-The scheme is explained in doc/design.md ("Streaming and bumpless
-retuning").  A :class:`ShaperStream` shapes a vector of channels at the
-controller rate:
-
-* the latest input of each channel is sampled and held at every tick
-  (:meth:`ShaperStream.set_input` stores it, :meth:`ShaperStream.tick` uses it);
-* a ring buffer as long as the tap sequence keeps the input history; the
-  output is the FIR of that history, vectorized across channels, combining
-  only the sparse nonzero taps;
-* the first input initializes the whole history to that value (no jump from
-  zero); nothing is output before it (:attr:`ShaperStream.initialized`);
-* ``tick(k)`` advances ``k`` ticks at once (a late timer callback): the held
-  input fills all of them and the output of the last is returned, so time is
-  never stretched;
-* channels may appear later (a joint starts being published): a new
-  channel's history initializes to its first value.
-
-Bumpless retuning by superposition: at a change between ticks, the input
-history is frozen as ``u_a`` (held at its last value from then on) and the
-output becomes ``H_old * u_a + H_new * (u - u_a)``.  Written with the input's
-changes ``du[i] = u[i] - u[i - 1]``, a change at every tick included, that is
-``y[m] = sum_i du[i] S_i[m - i]`` where ``S_i`` is the step response (running
-sum) of the taps in force at tick ``i``: every change of the input is shaped
-by the taps in force when it arrived.
-
-So the stream runs in one of two forms over the same ring of input history:
-
-* *direct* (no retune for a tap sequence): the FIR of the ring;
-* *scattered* (after a retune): each tick's change ``du`` is scattered once,
-  as ``h_k du`` into row ``n + k`` of a ring of *steps*, one row per nonzero
-  tap, and the output is a *level* that takes each tick's row of steps.  A
-  retune only switches the taps used for the next changes: it costs nothing
-  however often it comes, and the memory is one ring as long as the longest
-  taps in flight.
-
-At the first retune in the direct form, the frozen FIR's remaining output
-(``c sum(h)`` plus a transient that depends only on its history and lasts one
-tap sequence minus one tick) is computed once, in one pass over its nonzero
-taps, into the steps and a ring of *direct* rows.  Once the taps have stayed
-the same for a tap sequence (nothing of earlier taps left in flight), the
-FIR of the ring equals the scattered output up to rounding: the stream goes
-back to the direct form (the difference, rounding, dropped).  Switching
-shaping off/on is the same with the taps ``[1]``.
+A :class:`ShaperStream` shapes a vector of channels at the controller rate:
+:meth:`ShaperStream.set_input` stores the latest input of each channel and
+:meth:`ShaperStream.tick` holds it for one tick or ``k`` (a late callback: time
+is never stretched) and returns the output.  The first input of a channel fills
+its whole history (nothing is output before it, no jump from zero); channels
+may appear later.  A retune between ticks is bumpless by superposition,
+``H_old * u_a + H_new * (u - u_a)``: the stream runs in a *direct* form (the FIR
+of a ring of input history) or, after a retune, a *scattered* form (each input
+change scattered once into a ring of steps), and goes back to the direct form
+once the taps have stayed the same for a tap sequence.  doc/design.md
+("Streaming and bumpless retuning") explains the scheme.
 """
 from __future__ import annotations
 
@@ -59,11 +28,15 @@ __all__ = ['SparseTaps', 'ShaperStream', 'apply_update']
 
 def apply_update(held: np.ndarray, index: Optional[np.ndarray], values: np.ndarray,
                  n_channels: int) -> np.ndarray:
-    """``held`` with ``values`` written at ``index`` (None: all channels), as
+    """
+    Return ``held`` with ``values`` written at ``index``.
+
+    ``held`` with ``values`` written at ``index`` (None: all channels), as
     an adapter's ``decode`` returns them.
 
     ``held`` grows to ``n_channels`` first if needed (new channels are the
-    ones this update sets).  Returns ``held`` itself when it did not grow."""
+    ones this update sets).  Returns ``held`` itself when it did not grow.
+    """
     if len(held) < n_channels:
         grown = np.zeros(n_channels)
         grown[:len(held)] = held
@@ -76,8 +49,12 @@ def apply_update(held: np.ndarray, index: Optional[np.ndarray], values: np.ndarr
 
 
 class SparseTaps:
-    """The nonzero taps of a controller-rate FIR: ``taps[k]`` applies to the
-    input k ticks ago.  ``length`` is the dense length (ring buffer size)."""
+    """
+    Hold the nonzero taps of a controller-rate FIR.
+
+    The nonzero taps of a controller-rate FIR: ``taps[k]`` applies to the
+    input k ticks ago.  ``length`` is the dense length (ring buffer size).
+    """
 
     __slots__ = ('indices', 'values', 'length', 'total', '_steps')
 
@@ -104,7 +81,7 @@ class SparseTaps:
         self.total = float(self.values.sum())
 
     @classmethod
-    def identity(cls) -> "SparseTaps":
+    def identity(cls) -> 'SparseTaps':
         return cls([1.0])
 
     def dense(self) -> np.ndarray:
@@ -113,7 +90,10 @@ class SparseTaps:
         return out
 
     def steps(self, age: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """How the output of these taps steps once their input, ``pre``
+        """
+        Tell how the output of these taps steps once their input is held.
+
+        How the output of these taps steps once their input, ``pre``
         before the last ``age`` ticks, is held at ``c`` (0 <= age < length):
         at tick ``n + rel[i]`` (n the last tick fed) by
         ``c * wc[i] + pre * wp[i]``, what the later inputs add left out.
@@ -123,7 +103,8 @@ class SparseTaps:
         inputs' share: ``c * S[age] + pre * T[age + 1]`` at n + 1, then a
         step of ``(c - pre) * taps[k]`` at n + 1 + k - age for every nonzero
         tap k > age.  Cached by age (the retune on every tick asks for
-        age 1 each time)."""
+        age 1 each time).
+        """
         hit = self._steps.get(age)
         if hit is not None:
             return hit
@@ -139,13 +120,17 @@ class SparseTaps:
 
 
 class _Pending:
-    """What is still to come, by tick, in two buffers of the same length,
+    """
+    Buffer what is still to come, by tick: output steps and direct additions.
+
+    What is still to come, by tick, in two buffers of the same length,
     row ``m - origin`` for tick ``m``: ``steps`` (how much ``level``, the
     output of the scattered form, changes at tick ``m``) up to tick
     :attr:`until_steps`, and ``direct`` (added to the output of tick ``m``
     only) up to tick :attr:`until_direct`.  Rows of ticks already taken are
     left as they are (no clearing per tick); when the rows run out, the rows
-    still to come move to the front and the rest is cleared at once."""
+    still to come move to the front and the rest is cleared at once.
+    """
 
     __slots__ = ('steps', 'direct', 'level', 'shown', 'origin', 'until_steps', 'until_direct')
 
@@ -191,26 +176,33 @@ class _Pending:
         self.origin = n0
 
     def scatter(self, n: int, ticks: np.ndarray, w: np.ndarray, v: np.ndarray) -> None:
-        """Steps of ``w[i] * v`` at ticks ``n + ticks[i]`` (``ticks``
-        ascending, distinct, within :meth:`room`)."""
+        """
+        Scatter steps of ``w[i] * v`` at ticks ``n + ticks[i]``.
+
+        Steps of ``w[i] * v`` at ticks ``n + ticks[i]`` (``ticks``
+        ascending, distinct, within :meth:`room`).
+        """
         self.steps[n - self.origin:][ticks] += np.multiply.outer(w, v)
         last = n + int(ticks[-1])
         if last > self.until_steps:
             self.until_steps = last
 
     def add(self, n: int, d: np.ndarray) -> None:
-        """Add ``d`` to the outputs of ticks n+1, n+2, ... (within
-        :meth:`room`)."""
+        """Add ``d`` to the outputs of ticks n+1, n+2, ... (within :meth:`room`)."""
         if len(d):
             a = n + 1 - self.origin
             self.direct[a:a + len(d)] += d
             self.until_direct = max(self.until_direct, n + len(d))
 
     def take(self, n0: int, n: int, out: np.ndarray, steps: bool = True) -> np.ndarray:
-        """Ticks n0..n (within :meth:`room`): their steps into ``level``
+        """
+        Take ticks n0..n (within :meth:`room`) and return the output of tick ``n``.
+
+        Ticks n0..n (within :meth:`room`): their steps into ``level``
         (unless ``steps`` is false: already taken); the output of tick
         ``n``: ``level`` (a read-only view) or, while direct rows are
-        pending, ``out`` = ``level`` plus tick ``n``'s."""
+        pending, ``out`` = ``level`` plus tick ``n``'s.
+        """
         level = self.level
         if not steps:
             pass
@@ -232,8 +224,12 @@ class _Pending:
 
 
 class _History:
-    """The ring of the input's last ``cap`` ticks (row ``m % cap`` holds
-    tick ``m``), and the FIR of it."""
+    """
+    Keep the ring of the input's last ``cap`` ticks and compute its FIR.
+
+    The ring of the input's last ``cap`` ticks (row ``m % cap`` holds
+    tick ``m``), and the FIR of it.
+    """
 
     __slots__ = ('ring', 'cap', 'rows', 'gathered')
 
@@ -275,7 +271,7 @@ class _History:
             self.ring[np.arange(n_from, n_to + 1) % cap] = value
 
     def output(self, taps: SparseTaps, n: int, out: np.ndarray) -> np.ndarray:
-        """The FIR of ``taps`` at tick ``n`` into ``out``."""
+        """Write the FIR of ``taps`` at tick ``n`` into ``out``."""
         rows = self.rows
         if len(rows) != len(taps.indices):
             rows = self.rows = np.empty(len(taps.indices), dtype=np.intp)
@@ -286,10 +282,14 @@ class _History:
         return np.dot(taps.values, self.gathered, out=out)
 
     def freeze(self, taps: SparseTaps, n: int, pending: _Pending) -> None:
-        """The FIR of ``taps`` frozen after tick ``n`` (fed its last input
+        """
+        Split the FIR of ``taps`` frozen after tick ``n`` into a step and direct rows.
+
+        The FIR of ``taps`` frozen after tick ``n`` (fed its last input
         ``c`` from then on): its output from tick n + 1 on, ``c * sum(h)``
         (a step) plus ``d[j] = sum_{k >= j} h_k (x[n + j - k] - c)`` (direct
-        rows), one pass over the nonzero taps."""
+        rows), one pass over the nonzero taps.
+        """
         L = taps.length
         c = self.ring[n % self.cap]
         pending.room(n, L)
@@ -309,10 +309,12 @@ _ONE = np.ones(1, dtype=np.intp)
 
 
 class ShaperStream:
-    """Shapes a vector of channels tick by tick; see the module docstring.
+    """
+    Shapes a vector of channels tick by tick; see the module docstring.
 
     ``taps``: a dense tap sequence, a :class:`zshaper_ros.core.realize.Taps`, or a
-    :class:`SparseTaps`."""
+    :class:`SparseTaps`.
+    """
 
     def __init__(self, taps) -> None:
         self._taps = taps if isinstance(taps, SparseTaps) else SparseTaps(taps)
@@ -336,7 +338,7 @@ class ShaperStream:
 
     @property
     def initialized(self) -> bool:
-        """True once the first input arrived (output exists)."""
+        """Return True once the first input arrived (output exists)."""
         return self._history is not None
 
     @property
@@ -345,7 +347,7 @@ class ShaperStream:
 
     @property
     def taps(self) -> SparseTaps:
-        """The design in force."""
+        """Return the design in force."""
         return self._taps
 
     @property
@@ -366,17 +368,19 @@ class ShaperStream:
 
     @property
     def held(self) -> np.ndarray:
-        """The held input (read-only view)."""
+        """Return the held input (read-only view)."""
         v = self._held.view()
         v.flags.writeable = False
         return v
 
     # -- input -----------------------------------------------------------------
     def set_input(self, values, index: Optional[np.ndarray] = None) -> None:
-        """Hold ``values`` for channels ``index`` (None: channels 0..len-1).
+        """
+        Hold ``values`` for channels ``index`` (None: channels 0..len-1).
 
         Channels beyond the current count are added, their history set to
-        their first value.  The very first call initializes the stream."""
+        their first value.  The very first call initializes the stream.
+        """
         values = np.asarray(values, dtype=np.float64)
         if index is None:
             n_new = len(values)
@@ -404,8 +408,12 @@ class ShaperStream:
 
     # -- time ------------------------------------------------------------------
     def tick(self, k: int = 1) -> np.ndarray:
-        """Advance ``k`` >= 1 ticks with the held input; the output of the
-        last one (a read-only view, valid until the next call)."""
+        """
+        Advance ``k`` >= 1 ticks with the held input and return the last output.
+
+        Advance ``k`` >= 1 ticks with the held input; the output of the
+        last one (a read-only view, valid until the next call).
+        """
         history = self._history
         if history is None:
             raise RuntimeError('tick() before the first input')
@@ -449,10 +457,14 @@ class ShaperStream:
         return self._shown if out is self._out else out
 
     def _to_direct(self, n: int, out: np.ndarray) -> np.ndarray:
-        """Only the taps in force are in flight and the ring holds their
+        """
+        Go back to the direct FIR once the ring holds the taps' whole history.
+
+        Only the taps in force are in flight and the ring holds their
         whole history: their FIR is the output up to rounding (and up to
         what taps not summing to 1 left in ``level``); go back to it.
-        Returns tick ``n``'s output."""
+        Returns tick ``n``'s output.
+        """
         pending = self._pending
         y = np.array(out)                 # (out may be a view of the level)
         fir = self._history.output(self._taps, n, self._out)

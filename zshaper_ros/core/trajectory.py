@@ -1,70 +1,26 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""Shaping whole joint trajectories (pure numpy, no ROS).
+"""
+Shaping whole joint trajectories (pure numpy, no ROS).
 
-A joint trajectory (``trajectory_msgs/msg/JointTrajectory``) is a list of
-points, each with a ``time_from_start``, positions and optionally velocities
-and accelerations.  ros2_controllers' joint_trajectory_controller (JTC)
-executes it by interpolating every segment with the fields present at *both*
-of its ends: positions only -> linear, positions and velocities -> cubic,
-positions, velocities and accelerations -> quintic; after the last point it
-holds the last position.  This module reads a trajectory the same way and
-shapes the resulting curve ``x(t)`` exactly with an impulse train
-(:class:`~zshaper_ros.core.design.Shaper`, any number of modes)::
-
-    y(t) = sum_i A_i x(t - t_i)        (x held at its first point before it)
-
-and the same for velocity and acceleration.  The shaped curve is sampled
-every ``dt`` seconds (``trajectory_dt``) with positions, velocities and
-accelerations taken from ``y`` itself, so that JTC's quintic interpolation of
-the output follows ``y`` between the samples.  The input's curve is
-piecewise polynomial of degree <= 5, so ``y`` is too: inside a sample
-interval a quintic reproduces it exactly except for the jumps of its
-derivatives at the breakpoints ``b + t_i`` (``b`` a point of the input).  An
-interval where those jumps could move the interpolation by more than a
-quarter of the tolerance (``tolerance`` times the joint's move, 1e-4 by
-default; the bound is the sum of each jump times the largest error of a
-quintic across such a jump, computed once at import) is bisected until it
-cannot, so a linear input (kinks) gets extra points around its kinks and a
-cubic or quintic input none at the default spacing.  The output's first point
-is the input's first point, at the same ``time_from_start``; the last point
-is the input's last, ``duration`` of the shaper after the input's last.
-
-**Replacement.**  JTC forgets the trajectory it is executing when a new one
-arrives.  :class:`TrajectoryShaper` remembers the input of the previous
-shaped trajectory; a new trajectory starting (at ``start_ns``) while that one
-is still executing is shaped as the continuation of the old input: the input
-is the old one until ``start_ns``, then (if the new trajectory's first point
-is later than its start) JTC's own interpolation from the old input's state
-at ``start_ns`` to the first point, then the new trajectory.  The published
-trajectory begins at ``start_ns`` exactly where the previous shaped output is
-then (position, velocity, acceleration; a continuation that starts where the
-old input was is continuous in all three).  A shaper that changed in
-between (a retune) applies by the superposition of the stream's bumpless
-retune: ``H_old * u_a + H_new * (u - u_a)``, ``u_a`` the old input until
-``start_ns``, brought to rest from there by a quintic over the longer of the
-two shapers' durations (rather than stopped dead, so that velocity and
-acceleration stay continuous too).
-
-**Validation** (:func:`make_trajectory`) refuses, with a reason, everything
-JTC refuses in its default configuration -- no joint names, joints other
-than the expected ones, no points, ``time_from_start`` not strictly
-increasing, a field whose size is neither 0 nor the number of joints
-(positions are required), a last point with nonzero velocity, efforts (only
-meaningful for an effort interface; not shaped here; a moving last point
-may be allowed, as JTC allows it) -- and also NaN/Inf,
-repeated joint names, a negative ``time_from_start`` and accelerations without
-velocities at a point (JTC's interpolation has no branch for that and outputs
-zeros).
+A ``trajectory_msgs/msg/JointTrajectory`` is read the way ros2_controllers'
+joint_trajectory_controller (JTC) interpolates it (linear, cubic or quintic
+segments, by the fields present at both ends of each), and that curve ``x(t)``
+is shaped exactly, ``y(t) = sum_i A_i x(t - t_i)``, then sampled every ``dt``
+with positions, velocities and accelerations, refined where JTC's quintics
+could miss ``y``.  :func:`make_trajectory` validates like JTC (and more);
+:class:`TrajectoryShaper` continues a trajectory still executing
+("Replacement").  doc/design.md ("Whole joint trajectories") explains the
+sampling, the refinement, replacement and validation.
 
 Times are integer nanoseconds where they are message times (``time_from_start``,
 stamps) and float seconds inside.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+import math
 from typing import Optional, Sequence
 
 import numpy as np
@@ -104,10 +60,14 @@ def to_ns(seconds) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Trajectory:
-    """A validated trajectory: ``times_ns`` (time_from_start, int64, strictly
+    """
+    Hold a validated trajectory: times, positions, velocities and accelerations.
+
+    A validated trajectory: ``times_ns`` (time_from_start, int64, strictly
     increasing, >= 0), ``positions``/``velocities``/``accelerations`` (points x
     joints; zeros where a point has no such field) and which points have
-    velocities and accelerations."""
+    velocities and accelerations.
+    """
 
     joint_names: tuple
     times_ns: np.ndarray
@@ -125,8 +85,8 @@ class Trajectory:
     def n_joints(self) -> int:
         return len(self.joint_names)
 
-    def reordered(self, names: Sequence[str]) -> "Trajectory":
-        """The same trajectory with its joints in the order ``names``."""
+    def reordered(self, names: Sequence[str]) -> 'Trajectory':
+        """Return the same trajectory with its joints in the order ``names``."""
         idx = [self.joint_names.index(n) for n in names]
         return Trajectory(tuple(names), self.times_ns, self.positions[:, idx],
                           self.velocities[:, idx], self.accelerations[:, idx],
@@ -170,7 +130,8 @@ def make_trajectory(joint_names: Sequence[str], times_ns, positions, velocities=
                     accelerations=None, effort=None,
                     joints: Optional[Sequence[str]] = None,
                     allow_end_velocity: bool = False) -> Trajectory:
-    """Validate a trajectory given as a message carries it and return it.
+    """
+    Validate a trajectory given as a message carries it and return it.
 
     ``times_ns``: time_from_start of each point (integer nanoseconds);
     ``positions``: one sequence per point; ``velocities``, ``accelerations``,
@@ -179,7 +140,7 @@ def make_trajectory(joint_names: Sequence[str], times_ns, positions, velocities=
     ``allow_end_velocity``: accept a last point that still moves (JTC's
     ``allow_nonzero_velocity_at_trajectory_end``, which streaming senders
     such as MoveIt Servo need; the position is held after it all the same).
-    Raises :class:`TrajectoryError` with the reason (see the module doc).
+    Raises :class:`TrajectoryError` with the reason (doc/design.md, "Whole joint trajectories").
     """
     names = tuple(str(n) for n in joint_names)
     if not names:
@@ -202,7 +163,8 @@ def make_trajectory(joint_names: Sequence[str], times_ns, positions, velocities=
     if np.any(steps <= 0):
         i = int(np.argmax(steps <= 0))
         raise TrajectoryError(f'time_from_start is not strictly increasing between points '
-                              f'{i} and {i + 1} ({times[i] / NS:.9g} s, {times[i + 1] / NS:.9g} s)')
+                              f'{i} and {i + 1} '
+                              f'({times[i] / NS:.9g} s, {times[i + 1] / NS:.9g} s)')
     J = len(names)
     P, _ = _field('positions', positions, n, J, required=True)
     V, hv = _field('velocities', velocities, n, J, required=False)
@@ -227,10 +189,14 @@ def make_trajectory(joint_names: Sequence[str], times_ns, positions, velocities=
 
 
 def _segment_coeffs(P0, V0, A0, P1, V1, A1, T, has_vel, has_acc) -> np.ndarray:
-    """Power-basis coefficients (segments x 6 x joints) in the local time of
+    """
+    Return power-basis coefficients of each segment, matching the ends' fields.
+
+    Power-basis coefficients (segments x 6 x joints) in the local time of
     each segment of length ``T`` (s): quintic where ``has_acc`` (both ends
     have velocities and accelerations), cubic where only ``has_vel``, linear
-    elsewhere -- each matching the ends' given fields."""
+    elsewhere -- each matching the ends' given fields.
+    """
     m, J = P0.shape
     C = np.zeros((m, 6, J))
     T1 = T[:, None]
@@ -272,10 +238,14 @@ _CHUNK = 2048
 
 
 class _Signal:
-    """A vector (one entry per joint) piecewise polynomial of time (s):
+    """
+    Represent a vector piecewise polynomial of time (one entry per joint).
+
+    A vector (one entry per joint) piecewise polynomial of time (s):
     ``coeffs[k]`` on ``[knots[k], knots[k+1])`` in the local time
     ``t - knots[k]``; ``before`` is held before the first knot, ``after``
-    from the last knot on (derivatives zero there)."""
+    from the last knot on (derivatives zero there).
+    """
 
     def __init__(self, knots, coeffs, before, after):
         self.knots = np.asarray(knots, dtype=float)
@@ -289,7 +259,7 @@ class _Signal:
         return len(self.before)
 
     @classmethod
-    def from_trajectory(cls, traj: Trajectory, offset: float = 0.0) -> "_Signal":
+    def from_trajectory(cls, traj: Trajectory, offset: float = 0.0) -> '_Signal':
         t = offset + traj.times_ns * 1e-9
         P, V, A = traj.positions, traj.velocities, traj.accelerations
         hv = traj.has_velocities[:-1] & traj.has_velocities[1:]
@@ -297,14 +267,18 @@ class _Signal:
         C = _segment_coeffs(P[:-1], V[:-1], A[:-1], P[1:], V[1:], A[1:], np.diff(t), hv, ha)
         return cls(t, C, P[0], P[-1])
 
-    def permuted(self, idx) -> "_Signal":
+    def permuted(self, idx) -> '_Signal':
         return _Signal(self.knots, self.coeffs[:, :, idx], self.before[idx], self.after[idx])
 
     def state(self, x, left: bool = False, out: Optional[np.ndarray] = None) -> np.ndarray:
-        """Position, velocity, acceleration (len(x) x joints x 3) at times
+        """
+        Return position, velocity and acceleration (len(x) x joints x 3) at times ``x``.
+
+        Position, velocity, acceleration (len(x) x joints x 3) at times
         ``x``; right-continuous, or left limits with ``left``.  Worked in
         chunks: small temporaries are reused by the allocator, large ones
-        cost a page fault per page every call."""
+        cost a page fault per page every call.
+        """
         x = np.asarray(x, dtype=float).reshape(-1)
         J = self.n_joints
         n = len(x)
@@ -346,14 +320,22 @@ class _Signal:
         return out
 
     def evaluate(self, x, left: bool = False):
-        """Position, velocity, acceleration (each len(x) x joints) at times
-        ``x``; right-continuous, or left limits with ``left``."""
+        """
+        Return position, velocity and acceleration (each len(x) x joints) at times ``x``.
+
+        Position, velocity, acceleration (each len(x) x joints) at times
+        ``x``; right-continuous, or left limits with ``left``.
+        """
         st = self.state(x, left)
         return st[:, :, 0], st[:, :, 1], st[:, :, 2]
 
     def derivatives(self, x, left: bool = False) -> np.ndarray:
-        """Every derivative order 0..5 (len(x) x 6 x joints) at times ``x``;
-        right-continuous, or left limits with ``left``."""
+        """
+        Return every derivative order 0..5 (len(x) x 6 x joints) at times ``x``.
+
+        Every derivative order 0..5 (len(x) x 6 x joints) at times ``x``;
+        right-continuous, or left limits with ``left``.
+        """
         x = np.asarray(x, dtype=float).reshape(-1)
         J = self.n_joints
         out = np.zeros((len(x), 6, J))
@@ -377,15 +359,23 @@ class _Signal:
         return out
 
     def jumps(self) -> tuple[np.ndarray, np.ndarray]:
-        """(knots, jumps knots x 6 x joints): the jump of every derivative
-        order 0..5 across each knot (holds before and after included)."""
+        """
+        Return the knots and the jump of every derivative order 0..5 across each.
+
+        (knots, jumps knots x 6 x joints): the jump of every derivative
+        order 0..5 across each knot (holds before and after included).
+        """
         k = self.knots
         return k.copy(), self.derivatives(k) - self.derivatives(k, left=True)
 
-    def truncated(self, t: float) -> "_Signal":
-        """The signal up to ``t`` (the part from ``t`` on is dropped; the
+    def truncated(self, t: float) -> '_Signal':
+        """
+        Return the signal up to ``t``, held at its end value if it ended earlier.
+
+        The signal up to ``t`` (the part from ``t`` on is dropped; the
         knots end at ``t``; a hold of the end value is appended if it ended
-        before ``t``)."""
+        before ``t``).
+        """
         k, C = self.knots, self.coeffs
         if len(k) == 0 or t <= k[0]:
             return _Signal(np.zeros(0), np.zeros((0, 6, self.n_joints)), self.before,
@@ -402,8 +392,8 @@ class _Signal:
                            self.after)
         return _Signal(k, C, self.before, self.after)
 
-    def appended(self, other: "_Signal") -> "_Signal":
-        """This signal (ending where ``other`` starts) followed by ``other``."""
+    def appended(self, other: '_Signal') -> '_Signal':
+        """Return this signal (ending where ``other`` starts) followed by ``other``."""
         if len(self.knots) == 0:
             return _Signal(other.knots, other.coeffs, self.before, other.after)
         if len(other.knots) == 0:
@@ -412,9 +402,8 @@ class _Signal:
         return _Signal(np.concatenate((self.knots, other.knots[1:])),
                        np.concatenate((self.coeffs, other.coeffs)), self.before, other.after)
 
-    def pruned(self, t: float) -> "_Signal":
-        """Without the segments that end at or before ``t`` (never evaluated
-        before ``t`` again)."""
+    def pruned(self, t: float) -> '_Signal':
+        """Return the signal without the segments that end at or before ``t``."""
         k = self.knots
         if len(k) < 2 or k[1] > t:
             return self
@@ -426,9 +415,13 @@ class _Signal:
 
 
 def interpolate(traj: Trajectory, t_ns) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """JTC's interpolation of ``traj`` at ``t_ns`` (time_from_start, ns):
+    """
+    Interpolate ``traj`` at ``t_ns`` the way the joint trajectory controller does.
+
+    JTC's interpolation of ``traj`` at ``t_ns`` (time_from_start, ns):
     positions, velocities, accelerations (len(t) x joints); the first point
-    held before it, the last after it."""
+    held before it, the last after it.
+    """
     sig = _Signal.from_trajectory(traj)
     return sig.evaluate(np.asarray(t_ns, dtype=float) * 1e-9)
 
@@ -438,10 +431,14 @@ def interpolate(traj: Trajectory, t_ns) -> tuple[np.ndarray, np.ndarray, np.ndar
 
 
 def _hermite_error_bounds(n: int = 400) -> np.ndarray:
-    """G[r], r = 0..5: the largest error of the quintic that matches value,
+    """
+    Return G[r], r = 0..5: error bounds of quintic Hermite interpolation.
+
+    G[r], r = 0..5: the largest error of the quintic that matches value,
     slope and curvature at both ends of [0, 1] when interpolating
     ``(s - b)_+^r / r!`` (a unit jump of the r-th derivative at b), over b
-    and s in [0, 1]."""
+    and s in [0, 1].
+    """
     s = np.linspace(0.0, 1.0, n + 1)
     b = np.linspace(0.0, 1.0, n + 1)[1:-1]
     # quintic Hermite basis on [0, 1] for (f0, f0', f0'', f1, f1', f1'')
@@ -481,9 +478,13 @@ HERMITE_JUMP_ERROR = _hermite_error_bounds()
 
 @dataclass
 class _Epoch:
-    """One design in force and the input it shapes: the whole input for the
+    """
+    Pair one design in force with the input it shapes.
+
+    One design in force and the input it shapes: the whole input for the
     newest design; for an older one, the input as it was when the design
-    changed, brought to rest from there (:func:`_brought_to_rest`)."""
+    changed, brought to rest from there (:func:`_brought_to_rest`).
+    """
 
     amplitudes: np.ndarray
     times: np.ndarray
@@ -493,25 +494,29 @@ class _Epoch:
     def duration(self) -> float:
         return float(self.times[-1])
 
-    def same_design(self, other: "_Epoch") -> bool:
+    def same_design(self, other: '_Epoch') -> bool:
         return (np.array_equal(self.amplitudes, other.amplitudes)
                 and np.array_equal(self.times, other.times))
 
-    def moved(self, shift: float, idx) -> "_Epoch":
+    def moved(self, shift: float, idx) -> '_Epoch':
         s = self.signal.permuted(idx)
         return _Epoch(self.amplitudes, self.times,
                       _Signal(s.knots - shift, s.coeffs, s.before, s.after))
 
 
 def _brought_to_rest(u: _Signal, at: float, state, over: float) -> _Signal:
-    """``u`` until ``at``, then the quintic from its state there (position,
+    """
+    Return ``u`` until ``at``, then brought to rest by a quintic over ``over`` s.
+
+    ``u`` until ``at``, then the quintic from its state there (position,
     velocity, acceleration) to rest over ``over`` seconds, then held.
 
     The superposition ``H_old * u_a + H_new * (u - u_a)`` is exact for any
     ``u_a`` that equals ``u`` until the switch and comes to rest; stopping it
     smoothly instead of dead keeps the output's velocity and acceleration
     continuous at the switch (``u - u_a`` starts with zero value, slope and
-    curvature), and each part stays vibration-free for its own design."""
+    curvature), and each part stays vibration-free for its own design.
+    """
     p, v, a = state
     end = p + v * over / 2.0 + a * over ** 2 / 12.0
     zero = np.zeros((1, len(p)))
@@ -524,8 +529,12 @@ def _brought_to_rest(u: _Signal, at: float, state, over: float) -> _Signal:
 
 
 def _evaluate(epochs: list, t: np.ndarray):
-    """The shaped curve sum_k H_k * (u_k - u_(k-1)) at times ``t`` (s):
-    positions, velocities, accelerations (``u_k`` the input of epoch k)."""
+    """
+    Evaluate the shaped curve at times ``t`` (s): positions, velocities, accelerations.
+
+    The shaped curve sum_k H_k * (u_k - u_(k-1)) at times ``t`` (s):
+    positions, velocities, accelerations (``u_k`` the input of epoch k).
+    """
     t = np.asarray(t, dtype=float)
     J = epochs[-1].signal.n_joints
     n = len(t)
@@ -546,9 +555,13 @@ def _evaluate(epochs: list, t: np.ndarray):
 
 
 def _refine(nodes_ns: np.ndarray, epochs: list, tol: np.ndarray, rounds: int = 40) -> np.ndarray:
-    """Bisect the intervals between ``nodes_ns`` where the jumps of the
+    """
+    Refine ``nodes_ns`` until quintics through the samples are within ``tol``.
+
+    Bisect the intervals between ``nodes_ns`` where the jumps of the
     shaped curve's derivatives could move a quintic through exact samples by
-    more than ``tol`` (per joint); returns the refined nodes."""
+    more than ``tol`` (per joint); returns the refined nodes.
+    """
     J = epochs[-1].signal.n_joints
     G = HERMITE_JUMP_ERROR
     nodes = nodes_ns
@@ -631,12 +644,16 @@ def _refine(nodes_ns: np.ndarray, epochs: list, tol: np.ndarray, rounds: int = 4
 
 @dataclass(frozen=True)
 class ShapedTrajectory:
-    """A shaped trajectory, ready to be a message: ``times_ns`` are
+    """
+    Hold a shaped trajectory, ready to be a message.
+
+    A shaped trajectory, ready to be a message: ``times_ns`` are
     time_from_start relative to ``start_ns`` (the stamp; 0 = start at
     receipt), every point has positions, velocities and accelerations.
     ``replaced`` tells whether it continues a trajectory that was still
     executing; ``end_ns`` is when it ends (on the same clock as
-    ``start_ns``)."""
+    ``start_ns``).
+    """
 
     joint_names: tuple
     times_ns: np.ndarray
@@ -664,9 +681,12 @@ class _History:
 
 
 class TrajectoryShaper:
-    """Shapes trajectories one after the other, remembering the last one's
+    """
+    Shape trajectories one after the other, continuing one still executing.
+
+    Shapes trajectories one after the other, remembering the last one's
     input so that a trajectory arriving while the previous shaped one still
-    executes continues it (module doc, "Replacement").
+    executes continues it (doc/design.md, "Whole joint trajectories").
 
     ``dt``: output spacing (s); ``tolerance``: how closely (relative to each
     joint's move) JTC's quintic interpolation of the output follows the
@@ -710,13 +730,21 @@ class TrajectoryShaper:
 
     @property
     def designs_in_force(self) -> int:
-        """Designs the last shaped trajectory superposes (1 unless the
-        shaper changed while it was replacing one still executing)."""
+        """
+        Count the designs the last shaped trajectory superposes.
+
+        Designs the last shaped trajectory superposes (1 unless the
+        shaper changed while it was replacing one still executing).
+        """
         return 0 if self._last is None else len(self._last.epochs)
 
     def check(self, traj: Trajectory, start_ns: int) -> None:
-        """Raise TrajectoryError if ``traj`` cannot follow the trajectory
-        still executing at ``start_ns`` (other joints)."""
+        """
+        Check that ``traj`` can follow the trajectory still executing at ``start_ns``.
+
+        Raise TrajectoryError if ``traj`` cannot follow the trajectory
+        still executing at ``start_ns`` (other joints).
+        """
         last = self._last
         if last is not None and start_ns < last.end_ns \
                 and set(traj.joint_names) != set(last.joint_names):
@@ -724,9 +752,13 @@ class TrajectoryShaper:
                                   f'trajectory still executing {list(last.joint_names)}')
 
     def shape(self, traj: Trajectory, shaper: Shaper, start_ns: int = 0) -> ShapedTrajectory:
-        """Shape ``traj`` starting at ``start_ns`` (its stamp, or the time of
+        """
+        Shape ``traj`` starting at ``start_ns``, replacing a trajectory still executing.
+
+        Shape ``traj`` starting at ``start_ns`` (its stamp, or the time of
         receipt for a zero stamp; any clock, ns).  A trajectory that starts
-        before the previous shaped one ended replaces it (see the module doc)."""
+        before the previous shaped one ended replaces it (doc/design.md, "Whole joint trajectories").
+        """
         start_ns = int(start_ns)
         self.check(traj, start_ns)
         last = self._last
@@ -768,8 +800,12 @@ class TrajectoryShaper:
         return ShapedTrajectory(traj.joint_names, nodes, P, V, A, start_ns, replaced)
 
     def _continue(self, last: _History, traj: Trajectory, new: _Epoch, start_ns: int) -> list:
-        """The designs and inputs of a replacement, on a time axis whose
-        origin is ``start_ns``."""
+        """
+        Return the designs and inputs of a replacement.
+
+        The designs and inputs of a replacement, on a time axis whose
+        origin is ``start_ns``.
+        """
         idx = [last.joint_names.index(n) for n in traj.joint_names]
         shift = (start_ns - last.origin_ns) * 1e-9
         epochs = [e.moved(shift, idx) for e in last.epochs]
@@ -805,7 +841,8 @@ class TrajectoryShaper:
 
 def shape_trajectory(traj: Trajectory, shaper: Shaper, dt: float = DEFAULT_DT,
                      tolerance: float = DEFAULT_TOLERANCE) -> ShapedTrajectory:
-    """Shape one trajectory on its own (no replacement); see the module doc.
+    """
+    Shape one trajectory on its own (no replacement); see the module doc.
 
     Examples
     --------
@@ -819,5 +856,6 @@ def shape_trajectory(traj: Trajectory, shaper: Shaper, dt: float = DEFAULT_DT,
     1.125
     >>> float(out.positions[0, 0]), float(out.positions[-1, 0]), out.n_points
     (0.0, 1.0, 114)
+
     """
     return TrajectoryShaper(dt, tolerance).shape(traj, shaper, 0)
