@@ -1,37 +1,29 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""Driving ROS nodes from Python without launch: one harness for the demo
-rig and the integration tests.
+"""
+Drive ROS nodes from Python without launch (the demo rig's and the integration tests' harness).
 
-* :class:`RosHarness` - a private rclpy context with one executor and a
-  helper node; add nodes made with its context, spin until a condition
-  holds, call services (resent while no answer comes,
-  :func:`~zshaper_ros.ros.ros_common.call_service`), wait for the other side of
-  a topic, tear everything down.
-* :class:`ParamClient` - what ``ros2 param`` does, through a node's
-  parameter services (``set``, ``set_atomically``, ``get``, ``describe``,
-  ``list``).
+* :class:`RosHarness` - a private rclpy context with one executor and a helper
+  node; add nodes made with its context, spin until a condition holds, call
+  services (resent while no answer comes), wait for the other side of a topic,
+  tear everything down.
+* :class:`ParamClient` - what ``ros2 param`` does, through a node's parameter
+  services (``set``, ``set_atomically``, ``get``, ``describe``, ``list``).
 
 Keep DDS on loopback before creating one
 (:func:`zshaper_ros.ros.loopback.ensure_loopback_env`).  Waiting that runs out
-raises :class:`TimeoutError` naming what was awaited.
-
-Example::
-
-    with RosHarness("driver") as ros:
-        node = ros.add(ShaperNode(context=ros.context))
-        params = ParamClient(ros, "/zshaper")
-        assert params.set({"omega_n": 20.0})[0].successful
+raises :class:`TimeoutError` naming what was awaited.  doc/design.md ("Where
+things live") has an example.
 """
 from __future__ import annotations
 
 import time
 from typing import Any, Callable, Iterable, Optional
 
-import rclpy
 from rcl_interfaces.srv import (DescribeParameters, GetParameters, ListParameters,
                                 SetParameters, SetParametersAtomically)
+import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -43,10 +35,14 @@ __all__ = ['RosHarness', 'ParamClient', 'param_msg']
 
 
 class RosHarness:
-    """A private rclpy context with one executor and a helper node
+    """
+    Spin nodes in a private rclpy context, with a helper node for the checks.
+
+    A private rclpy context with one executor and a helper node
     (``node``, named ``name`` in ``namespace``) that spins every node added.
 
-    Use it as a context manager, or call :meth:`shutdown`."""
+    Use it as a context manager, or call :meth:`shutdown`.
+    """
 
     def __init__(self, name: str = 'harness', namespace: Optional[str] = None) -> None:
         self.context = Context()
@@ -62,8 +58,12 @@ class RosHarness:
 
     # -- nodes ----------------------------------------------------------------
     def add(self, node: Node) -> Node:
-        """Spin ``node`` (made with :attr:`context`) in this executor; destroyed
-        at :meth:`shutdown`."""
+        """
+        Spin ``node`` in this executor until :meth:`shutdown`.
+
+        Spin ``node`` (made with :attr:`context`) in this executor; destroyed
+        at :meth:`shutdown`.
+        """
         self.executor.add_node(node)
         self._nodes.append(node)
         return node
@@ -80,7 +80,7 @@ class RosHarness:
         shutdown_context(self.executor, self._nodes, self.context)
         self._nodes.clear()
 
-    def __enter__(self) -> "RosHarness":
+    def __enter__(self) -> 'RosHarness':
         return self
 
     def __exit__(self, *exc) -> None:
@@ -98,8 +98,12 @@ class RosHarness:
 
     def spin_until(self, predicate: Callable[[], Any], timeout: float = 10.0,
                    what: str = 'condition') -> Any:
-        """Spin until ``predicate()`` is truthy and return its value;
-        TimeoutError naming ``what`` after ``timeout`` seconds."""
+        """
+        Spin until ``predicate()`` is truthy and return its value.
+
+        Spin until ``predicate()`` is truthy and return its value;
+        TimeoutError naming ``what`` after ``timeout`` seconds.
+        """
         end = time.monotonic() + timeout
         while True:
             value = predicate()
@@ -110,9 +114,13 @@ class RosHarness:
             self.spin_once(0.01)
 
     def call(self, client, request, timeout: float = 20.0):
-        """Call a service and return the answer; the request is resent while
+        """
+        Call a service and return the answer, resending the request while none comes.
+
+        Call a service and return the answer; the request is resent while
         none comes (:func:`~zshaper_ros.ros.ros_common.call_service`: idempotent
-        calls only).  TimeoutError after ``timeout`` seconds."""
+        calls only).  TimeoutError after ``timeout`` seconds.
+        """
         return call_service(client, request, self.spin_once, timeout)
 
     # -- the graph ------------------------------------------------------------
@@ -122,14 +130,18 @@ class RosHarness:
                         f'{count} publisher(s) on {topic}')
 
     def wait_for_subscribers(self, publisher, count: int = 1, timeout: float = 10.0) -> None:
-        """Until ``publisher`` has matched ``count`` subscriptions (on the
-        writer's side, so that what it publishes next reaches them)."""
+        """
+        Wait until ``publisher`` has matched ``count`` subscriptions.
+
+        Until ``publisher`` has matched ``count`` subscriptions (on the
+        writer's side, so that what it publishes next reaches them).
+        """
         self.spin_until(lambda: publisher.get_subscription_count() >= count, timeout,
                         f'{count} subscriber(s) on {publisher.topic_name}')
 
 
 def param_msg(name: str, value: Any, type_: Optional[Parameter.Type] = None):
-    """An rcl_interfaces Parameter message; ``type_`` for empty arrays."""
+    """Make an rcl_interfaces Parameter message; ``type_`` for empty arrays."""
     if type_ is not None and isinstance(value, (list, tuple)) and not value:
         p = Parameter(name, type_, list(value))
     else:
@@ -138,8 +150,12 @@ def param_msg(name: str, value: Any, type_: Optional[Parameter.Type] = None):
 
 
 class ParamClient:
-    """What ``ros2 param`` does, through the parameter services of the node
-    ``node_name`` (fully qualified), from the harness's helper node."""
+    """
+    Do what ``ros2 param`` does, through a node's parameter services.
+
+    What ``ros2 param`` does, through the parameter services of the node
+    ``node_name`` (fully qualified), from the harness's helper node.
+    """
 
     def __init__(self, harness: RosHarness, node_name: str) -> None:
         self.h = harness

@@ -1,19 +1,17 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""DDS kept on this machine: the one place the loopback environment is set
-(standard library only, no ROS).
+"""
+Keep DDS on this machine: the one place the loopback environment is set (no ROS import).
 
 Fast DDS announces discovery by multicast on every network interface.  The
 tests, the demo and the scripts keep their traffic on loopback and give every
 run a ROS domain of its own: :func:`ensure_loopback_env` sets
 ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and ``ROS_DOMAIN_ID`` (from the
-process id, :func:`domain_id`; a domain already set is kept).  It must run
-before ``rclpy.init``.
-
-As a command it runs another command that way, in a private network
-namespace with only ``lo`` up where the user may create one (as root, or
-with user namespaces), else with discovery restricted to localhost::
+process id, :func:`domain_id`; a domain already set is kept) before ``rclpy.init``.
+As a command it runs another command that way, in a private network namespace
+with only ``lo`` up where the user may create one, else with discovery
+restricted to localhost::
 
     python -m zshaper_ros.ros.loopback CMD [ARGS...]
     python zshaper_ros/ros/loopback.py CMD [ARGS...]     (what scripts/loopback.sh runs)
@@ -32,7 +30,10 @@ IN_NETNS = 'ZSHAPER_IN_NETNS'
 
 
 def domain_id(pid: Optional[int] = None) -> int:
-    """The ROS_DOMAIN_ID of a run: 1 ... 100 from the process id (``pid``,
+    """
+    Return the ROS_DOMAIN_ID of a run, 1 ... 100, from the process id.
+
+    The ROS_DOMAIN_ID of a run: 1 ... 100 from the process id (``pid``,
     default this process's), inside the range that is safe on Linux (0-101).
 
     >>> domain_id(4242), domain_id(99), domain_id(100)
@@ -43,7 +44,10 @@ def domain_id(pid: Optional[int] = None) -> int:
 
 def ensure_loopback_env(environ: Optional[MutableMapping[str, str]] = None,
                         force: bool = False) -> MutableMapping[str, str]:
-    """Keep DDS on this machine: discovery on localhost and a ROS_DOMAIN_ID
+    """
+    Keep DDS on this machine in ``environ`` and return it.
+
+    Keep DDS on this machine: discovery on localhost and a ROS_DOMAIN_ID
     of this run's own (:func:`domain_id`) in ``environ`` (default
     ``os.environ``), which is returned.
 
@@ -69,8 +73,12 @@ def ensure_loopback_env(environ: Optional[MutableMapping[str, str]] = None,
 
 
 def _private_namespace_prefix() -> Optional[list[str]]:
-    """The ``unshare`` command line that gives a private network namespace
-    here, or None where the user may not create one."""
+    """
+    Return the ``unshare`` command line that gives a private network namespace.
+
+    The ``unshare`` command line that gives a private network namespace
+    here, or None where the user may not create one.
+    """
     for how in (['unshare', '-n'], ['unshare', '-rn']):
         try:
             if subprocess.run(how + ['true'], stdout=subprocess.DEVNULL,
@@ -82,8 +90,12 @@ def _private_namespace_prefix() -> Optional[list[str]]:
 
 
 def main(argv: Optional[list[str]] = None) -> int:
-    """Run ``argv`` (default: the process arguments) with DDS on loopback;
-    replaces this process (exit status: the command's)."""
+    """
+    Run ``argv`` with DDS on loopback, replacing this process.
+
+    Run ``argv`` (default: the process arguments) with DDS on loopback;
+    replaces this process (exit status: the command's).
+    """
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv[:1] == ['--']:
         argv = argv[1:]

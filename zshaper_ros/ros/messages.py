@@ -1,69 +1,20 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""Message adapters: ROS messages <-> channel vectors.
+"""
+Message adapters: ROS messages <-> channel vectors.
 
 The streaming core (:mod:`zshaper_ros.core.stream`) and the plant simulation work
 on plain float vectors, one entry per *channel*.  An adapter turns a message of
 one ROS type into channel values and a channel vector back into a message of
-the same type.  Both the shaper node and the plant node use them.
+the same type (:func:`make_adapter`); both the shaper node and the plant node
+use them.  :func:`trajectory_from_msg` and :func:`trajectory_to_msg` read and
+write whole joint trajectories (no adapter: a trajectory is shaped as a whole).
+:class:`MessageEncoder` makes new messages of a type from channel vectors;
+:class:`PayloadView` is the plant's view of a command type.
 
-Usage::
-
-    adapter = make_adapter("sensor_msgs/msg/JointState")
-    sub = node.create_subscription(adapter.msg_class, "input", cb, qos)
-    ...
-    index, values = adapter.decode(msg)   # raises BadMessage (a ValueError)
-    held = apply_update(held, index, values, adapter.n_channels)
-    ...
-    pub.publish(adapter.encode(held, stamp))  # stamp: builtin_interfaces Time
-
-``decode`` returns ``index`` = None when the message sets every channel (in
-channel order), else an int array of the channel indices ``values`` apply to
-(JointState: only the joints named in the message).  Channels are only ever
-appended, never renumbered, so ``adapter.n_channels`` can grow between two
-messages (a joint appears).  ``encode`` fills and returns a message the
-adapter preallocated and reuses: publish it before the next ``encode``.
-
-Channel layout per type (``adapter.channel_names`` spells it out):
-
-* ``std_msgs/msg/Float64``: ``data``.
-* ``std_msgs/msg/Float64MultiArray``: ``data[0..n-1]``; n is fixed by the
-  first message (a message of another length is rejected); the output copies
-  the first message's ``layout``.
-* ``sensor_msgs/msg/JointState``: ``<joint>.position|velocity|effort`` per
-  joint, matched by name in any order; joints may appear later; the output
-  lists joints in the order they first appeared.  An empty field in a message
-  leaves that field's channels held; the output carries a field only when
-  every known joint has had a value for it.  Arrays whose length is neither 0
-  nor ``len(name)``, repeated or empty names are rejected.
-* ``geometry_msgs/msg/Twist`` and ``TwistStamped``: ``linear.x..z``,
-  ``angular.x..z``.
-* ``geometry_msgs/msg/PointStamped``: ``point.x..z``.
-* ``geometry_msgs/msg/PoseStamped``: ``position.x..z``,
-  ``orientation.x..w``.  Each input quaternion is normalized and sign-aligned
-  to the previous input (same hemisphere), so shaping its four components
-  linearly moves along the shortest arc; the output quaternion is normalized.
-  A zero or non-finite quaternion is rejected.
-
-Stamped outputs carry the stamp given to ``encode`` (the tick time) and the
-``frame_id`` of the latest accepted input.  Every adapter rejects NaN/Inf.
-``reset()`` forgets everything learned from earlier messages (length,
-joints, previous quaternion, frame).  ``adapter.prototype(...)`` is a
-message at rest at zero (a unit quaternion for a pose).
-
-``trajectory_msgs/msg/JointTrajectory`` has no adapter: a trajectory is
-shaped as a whole.  :func:`trajectory_from_msg` reads one into a validated
-:class:`zshaper_ros.core.trajectory.Trajectory` (and its stamp), raising
-BadMessage with the reason; :func:`trajectory_to_msg` writes a trajectory or
-a shaped one back (every point of a shaped one has positions, velocities and
-accelerations).
-
-Built on the adapters: :class:`MessageEncoder` makes new messages of a type
-from channel vectors (the demo's and the tests' publishers);
-:class:`PayloadView` is the plant's view of a command type: which channels
-are positions to follow, and the payload message back (for JointState,
-position and velocity per joint).
+doc/design.md ("Message adapters") gives the usage, the channel layout of every
+type and what the adapters reject.
 """
 from __future__ import annotations
 
@@ -71,8 +22,9 @@ import array
 import copy
 from typing import Optional, Sequence
 
-import numpy as np
 from builtin_interfaces.msg import Time
+import numpy as np
+
 from ..core.params import MESSAGE_TYPES, STREAM_TYPES, TRAJECTORY_TYPE
 from ..core.stream import apply_update
 
@@ -101,9 +53,13 @@ def stamp(nanoseconds: int) -> Time:
 
 
 def _float_field(msg, field: str, n: int) -> np.ndarray:
-    """Set the float64[] ``field`` of ``msg`` to n zeros and return a writable
+    """
+    Zero the float64[] ``field`` of ``msg`` and return a writable view onto it.
+
+    Set the float64[] ``field`` of ``msg`` to n zeros and return a writable
     numpy view onto the array the message stores (rclpy keeps float64[]
-    fields as ``array.array('d')``), so encoding writes in place."""
+    fields as ``array.array('d')``), so encoding writes in place.
+    """
     setattr(msg, field, array.array('d', bytes(8 * n)))
     stored = getattr(msg, field)
     return np.frombuffer(stored, dtype=np.float64) if n else np.zeros(0)
@@ -116,9 +72,13 @@ def _check_finite(values: np.ndarray) -> np.ndarray:
 
 
 class Adapter:
-    """Base adapter: a fixed number of channels read by ``_read`` and written
+    """
+    Read and write a fixed number of channels of one message type (the base adapter).
+
+    Base adapter: a fixed number of channels read by ``_read`` and written
     by ``_write``.  Subclasses define :attr:`type_name`, :attr:`msg_class`,
-    :attr:`channel_names` and the two hooks."""
+    :attr:`channel_names` and the two hooks.
+    """
 
     type_name: str = ''
     msg_class: type = type(None)
@@ -145,8 +105,12 @@ class Adapter:
         return None, values
 
     def encode(self, values: np.ndarray, stamp=None):
-        """The preallocated output message filled from channel ``values``
-        (length ``n_channels``); ``stamp`` goes into the header if stamped."""
+        """
+        Fill the preallocated output message from channel ``values`` and return it.
+
+        The preallocated output message filled from channel ``values``
+        (length ``n_channels``); ``stamp`` goes into the header if stamped.
+        """
         self._write(self._out, values)
         if self.stamped:
             if stamp is not None:
@@ -155,8 +119,12 @@ class Adapter:
         return self._out
 
     def prototype(self, channels: int = 1, joints: Optional[Sequence[str]] = None):
-        """A new message of this type at rest at zero (``channels`` entries
-        for a variable layout; the joints named ``joints`` for JointState)."""
+        """
+        Make a new message of this type at rest at zero.
+
+        A new message of this type at rest at zero (``channels`` entries
+        for a variable layout; the joints named ``joints`` for JointState).
+        """
         return self.msg_class()
 
     # -- hooks ---------------------------------------------------------------
@@ -231,8 +199,12 @@ class PointStampedAdapter(_FixedAdapter):
 
 
 class PoseStampedAdapter(_FixedAdapter):
-    """Position linearly; orientation normalized, sign-aligned to the previous
-    input quaternion, shaped linearly, normalized on output."""
+    """
+    Shape a pose: position linearly, orientation as a sign-aligned quaternion.
+
+    Position linearly; orientation normalized, sign-aligned to the previous
+    input quaternion, shaped linearly, normalized on output.
+    """
 
     from geometry_msgs.msg import PoseStamped as msg_class
     type_name = 'geometry_msgs/msg/PoseStamped'
@@ -320,8 +292,12 @@ class Float64MultiArrayAdapter(Adapter):
 
 
 class JointStateAdapter(Adapter):
-    """Channels ``<joint>.<field>``, allocated as (joint, field) pairs first
-    appear; output joints in order of first appearance."""
+    """
+    Shape joint states, one channel per joint and field as they first appear.
+
+    Channels ``<joint>.<field>``, allocated as (joint, field) pairs first
+    appear; output joints in order of first appearance.
+    """
 
     from sensor_msgs.msg import JointState as msg_class
     type_name = 'sensor_msgs/msg/JointState'
@@ -388,8 +364,12 @@ class JointStateAdapter(Adapter):
         return self._cache_index, values
 
     def _allocate(self, names, present) -> np.ndarray:
-        """Channel indices for the fields ``present`` of joints ``names``
-        (field-major, as decode concatenates), creating missing channels."""
+        """
+        Return the channel indices of the fields ``present`` of joints ``names``.
+
+        Channel indices for the fields ``present`` of joints ``names``
+        (field-major, as decode concatenates), creating missing channels.
+        """
         index = []
         for f in present:
             table = self._channels[f]
@@ -408,8 +388,11 @@ class JointStateAdapter(Adapter):
         return np.asarray(index, dtype=np.intp)
 
     def _relayout(self) -> None:
-        """Preallocate the output: names and, per complete field, a buffer and
-        the channel indices it gathers."""
+        """
+        Preallocate the output message for the joints and fields known.
+
+        Names and, per complete field, a buffer and the channel indices it gathers.
+        """
         out = self._out
         out.name = list(self._joints)
         nj = len(self._joints)
@@ -445,24 +428,32 @@ assert set(ADAPTERS) == set(MESSAGE_TYPES), 'one adapter for each type the core 
 
 
 def make_adapter(type_name: str) -> Adapter:
-    """A fresh adapter for ``type_name`` (``pkg/msg/Name``); ValueError naming
-    the supported types otherwise."""
+    """
+    Make a fresh adapter for ``type_name`` (``pkg/msg/Name``).
+
+    A fresh adapter for ``type_name`` (``pkg/msg/Name``); ValueError naming
+    the supported types otherwise.
+    """
     name = normalize_type_name(type_name)
     try:
         return ADAPTERS[name]()
     except KeyError:
         raise ValueError(f"message_type must be one of {', '.join(MESSAGE_TYPES)}, "
-                         f"got {type_name!r}") from None
+                         f'got {type_name!r}') from None
 
 
 # --------------------------------------------------------------------------
 # built on the adapters
 
 class MessageEncoder:
-    """New messages of ``type_name`` from channel vectors: the layout of
+    """
+    Make new messages of ``type_name`` from channel vectors.
+
+    New messages of ``type_name`` from channel vectors: the layout of
     ``adapter.prototype(channels, joints)`` (JointState: the positions of
     ``joints``; Float64MultiArray: ``channels`` entries; the fixed types:
-    every field).  Each call returns a new message."""
+    every field).  Each call returns a new message.
+    """
 
     def __init__(self, type_name: str, channels: int = 1,
                  joints: Optional[Sequence[str]] = None):
@@ -476,14 +467,18 @@ class MessageEncoder:
         return self.adapter.n_channels
 
     def __call__(self, values, stamp_ns: Optional[int] = None):
-        """A message of channel ``values``; a stamped type's header gets
-        ``stamp_ns`` (integer nanoseconds)."""
+        """
+        Return a message of channel ``values``.
+
+        A message of channel ``values``; a stamped type's header gets
+        ``stamp_ns`` (integer nanoseconds).
+        """
         msg = self.adapter.encode(np.asarray(values, dtype=float),
                                   None if stamp_ns is None else stamp(stamp_ns))
         return copy.deepcopy(msg)   # encode fills one preallocated message
 
     def position(self, x: float):
-        """A message with the first channel at ``x``, the others at rest."""
+        """Return a message with the first channel at ``x``, the others at rest."""
         values = self.rest.copy()
         values[0] = x
         return self(values)
@@ -493,7 +488,10 @@ _POSITION = '.position'
 
 
 class PayloadView:
-    """Which command channels are positions to follow, and how the payload
+    """
+    Select the command channels to follow and put the payload back into a message.
+
+    Which command channels are positions to follow, and how the payload
     goes back into a message of the command's type.
 
     Every channel is a position, and the payload message has the command's
@@ -533,8 +531,12 @@ class PayloadView:
         self.out.frame_id = self.cmd.frame_id
 
     def encode(self, position: np.ndarray, velocity: np.ndarray, stamp=None):
-        """The payload message of the followed channels' ``position`` and
-        ``velocity`` (preallocated and reused, as ``Adapter.encode``)."""
+        """
+        Return the payload message of the followed channels' position and velocity.
+
+        The payload message of the followed channels' ``position`` and
+        ``velocity`` (preallocated and reused, as ``Adapter.encode``).
+        """
         if not self.joint_state:
             return self.out.encode(position, stamp)
         values = np.empty(self.out.n_channels)
@@ -552,10 +554,14 @@ def time_ns(t) -> int:
 
 def trajectory_from_msg(msg, joints: Optional[Sequence[str]] = None,
                         allow_end_velocity: bool = False):
-    """(validated :class:`~zshaper_ros.core.trajectory.Trajectory`, stamp in ns)
+    """
+    Read and validate a ``trajectory_msgs/msg/JointTrajectory``.
+
+    (validated :class:`~zshaper_ros.core.trajectory.Trajectory`, stamp in ns)
     of a ``trajectory_msgs/msg/JointTrajectory``; ``joints``: the joints
     expected (any order) or None; ``allow_end_velocity``: accept a moving
-    last point.  BadMessage with the reason otherwise."""
+    last point.  BadMessage with the reason otherwise.
+    """
     from ..core.trajectory import TrajectoryError, make_trajectory
     points = msg.points
     try:
@@ -569,9 +575,13 @@ def trajectory_from_msg(msg, joints: Optional[Sequence[str]] = None,
 
 
 def trajectory_to_msg(traj, stamp_ns: int = 0, frame_id: str = ''):
-    """A ``trajectory_msgs/msg/JointTrajectory`` of a
+    """
+    Make a ``trajectory_msgs/msg/JointTrajectory`` of a trajectory.
+
+    A ``trajectory_msgs/msg/JointTrajectory`` of a
     :class:`~zshaper_ros.core.trajectory.Trajectory` (the fields each point has)
-    or a :class:`~zshaper_ros.core.trajectory.ShapedTrajectory` (all three)."""
+    or a :class:`~zshaper_ros.core.trajectory.ShapedTrajectory` (all three).
+    """
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
     msg = JointTrajectory()
     msg.header.stamp = stamp(stamp_ns)
