@@ -1,50 +1,42 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""``zshaper demo``: the shaper node and the simulated plant, end to end.
+"""
+Run ``zshaper demo``: the shaper node and the simulated plant, end to end.
 
-One process, one executor, real topics: a :class:`~zshaper_ros.ros.shaper_node.ShaperNode`
-with ``use_sim_time``, a :class:`~zshaper_ros.ros.plant_node.PlantNode` that is the
-clock (``simulate_clock``: one controller period per shaped command, so the
-two run in lockstep, deterministically and faster than real time) and a
-driver node that publishes the raw point-to-point move, changes parameters
-through the SetParameters services (as ``ros2 param set`` does) and records
-the shaped command and the payload.
-
-For every stiffness of the sweep (the paper's Fig. 13: k from 632 to
-1068 N/m, the mode from 4.0 to 5.2 Hz) the same nodes move the payload twice:
-unshaped (the shaper's ``enabled`` false) and shaped.  The residual vibration
-is the amplitude of the payload's oscillation about the target when the
-command has reached it: the plant's mode fitted (least squares) to the
-payload over a window from that tick (:func:`~zshaper_ros.core.plant.mode_amplitude`;
-the largest deviation in the window is reported too, as ``shaped_peak_percent``).
-The table gives the unshaped one in % of the move and the shaped one in % of
-the unshaped one, next to what the taps predict (``taps_vibration`` at the
-mode), and the shaper's delay (how much later the shaped command arrives).
+One process, one executor, real topics: a shaper node on simulated time, a
+plant node that is the clock (one controller period per shaped command, so the
+two run in lockstep, deterministically and faster than real time) and a driver
+node that publishes the raw move, changes parameters through the SetParameters
+services and records the shaped command and the payload.  For every stiffness
+of the sweep (the paper's Fig. 13: the mode from 4.0 to 5.2 Hz) the payload
+moves unshaped and shaped; the table gives the residual vibration next to what
+the taps predict, and the shaper's delay.  doc/design.md ("The demos") explains
+the measurement.
 
 :func:`add_arguments` and :func:`run` are what ``zshaper demo`` calls;
-:class:`LockstepRig` is the rig itself (also used by the tests).
+:class:`~zshaper_ros.cli.rigs.LockstepRig` is the rig itself (also used by the tests).
 """
 from __future__ import annotations
 
 import argparse
+from dataclasses import asdict, dataclass
 import json
 import math
 import sys
 import time
-from dataclasses import asdict, dataclass
 from typing import Callable, Optional
 
 import numpy as np
 
+from .rigs import format_rows, LockstepRig, MoveRecord, TableRow
 from ..core.analysis import taps_vibration
 from ..core.design import SHAPER_NAMES
-from ..ros.loopback import ensure_loopback_env
-from ..ros.messages import MESSAGE_TYPES, MessageEncoder, make_adapter
 from ..core.params import PLANT_DEFAULTS as PLANT, SHAPER_DEFAULTS as SHAPER
 from ..core.plan import plan_design
-from .rigs import LockstepRig, MoveRecord, TableRow, format_rows
 from ..core.plant import SpringParams
+from ..ros.loopback import ensure_loopback_env
+from ..ros.messages import make_adapter, MESSAGE_TYPES, MessageEncoder
 
 __all__ = ['add_arguments', 'run', 'DemoConfig', 'LockstepRig', 'MoveRecord', 'Row',
            'sweep', 'ensure_loopback_env', 'MessageEncoder', 'PAPER_STIFFNESS']
@@ -75,15 +67,19 @@ class DemoConfig:
     message_type: str = 'sensor_msgs/msg/JointState'
 
     def shaper_params(self, enabled: bool = True) -> dict:
-        """The shaper node's parameters for this configuration."""
+        """Return the shaper node's parameters for this configuration."""
         return {'shaper': self.shaper, 'omega_n': float(self.omega_n),
                 'zeta': float(self.zeta), 'vtol': float(self.vtol), 'humps': int(self.humps),
                 'derivatives': int(self.derivatives), 'rate_hz': float(self.rate_hz),
                 'enabled': bool(enabled)}
 
     def window(self) -> float:
-        """Residual window: the given one, else two periods of the slowest
-        mode of the sweep (one period holds the amplitude of a sinusoid)."""
+        """
+        Return the residual window in seconds.
+
+        Residual window: the given one, else two periods of the slowest
+        mode of the sweep (one period holds the amplitude of a sinusoid).
+        """
         if self.window_s is not None:
             return float(self.window_s)
         slowest = min(SpringParams(self.mass, k, self.damping).frequency_hz
@@ -91,7 +87,7 @@ class DemoConfig:
         return 2.0 / slowest
 
     def validate(self) -> None:
-        """ValueError naming what is wrong, before anything starts."""
+        """Raise ValueError naming what is wrong, before anything starts."""
         plan_design({**SHAPER, **self.shaper_params()})
         if not self.stiffness:
             raise ValueError('stiffness: give at least one value')
@@ -105,24 +101,7 @@ class DemoConfig:
 
 
 # --------------------------------------------------------------------------
-# one move and what it shows
-
-
-
-
-
-# --------------------------------------------------------------------------
-# the rig: shaper node + plant node + driver, lockstep on the plant's clock
-
-
-
-
-
-
-
-# --------------------------------------------------------------------------
 # the sweep
-
 
 
 @dataclass
@@ -140,8 +119,12 @@ class Row(TableRow):
 
 def sweep(rig: LockstepRig, config: DemoConfig,
           progress: Callable[[str], None] = lambda s: None) -> tuple[list[Row], dict]:
-    """Unshaped and shaped move at every stiffness of ``config``; returns
-    the rows and the shaper's ``~/describe`` answer."""
+    """
+    Move unshaped and shaped at every stiffness of ``config``.
+
+    Unshaped and shaped move at every stiffness of ``config``; returns
+    the rows and the shaper's ``~/describe`` answer.
+    """
     window = config.window()
     if config.rate_hz != rig.rate_hz:           # one controller period per command
         rig.set_parameters('plant', rate_hz=float(config.rate_hz))
@@ -181,7 +164,6 @@ def sweep(rig: LockstepRig, config: DemoConfig,
 # output
 
 
-
 #: The sweep's table: heading, format, Row field.
 SWEEP_COLUMNS = (('k (N/m)', '8.1f', 'stiffness'), ('mode (Hz)', '9.3f', 'frequency_hz'),
                  ('unshaped %', '10.2f', 'unshaped_percent'),
@@ -205,7 +187,7 @@ def _positive(text: str) -> float:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """The options of ``zshaper demo``."""
+    """Add the options of ``zshaper demo`` to ``parser``."""
     d = DemoConfig()   # the defaults: the shaper node's and the plant node's
     g = parser.add_argument_group("shaper (the shaper node's parameters)")
     g.add_argument('--shaper', choices=SHAPER_NAMES, default=d.shaper,
@@ -240,13 +222,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument('--message-type', choices=MESSAGE_TYPES, default='sensor_msgs/msg/JointState',
                    help='message type of the topics (default sensor_msgs/msg/JointState)')
     p.add_argument('--trajectory', action='store_true',
-                   help="instead of the sweep: a planner-like joint trajectory (cubic, six "
+                   help='instead of the sweep: a planner-like joint trajectory (cubic, six '
                         "joints) through the node's trajectory stream into the plant at the "
-                        "first stiffness, unshaped vs shaped residual per joint")
+                        'first stiffness, unshaped vs shaped residual per joint')
     s = parser.add_argument_group('schedule (a payload whose mode ramps up; the modes topic)')
     s.add_argument('--schedule', action='store_true',
                    help="ramp the plant's mode from the design frequency to --schedule-end-hz "
-                        "and shape it with a fixed design and with the modes topic")
+                        'and shape it with a fixed design and with the modes topic')
     s.add_argument('--schedule-end-hz', type=_positive, default=6.0, metavar='HZ',
                    help="the ramp's end (default %(default)g)")
     s.add_argument('--schedule-points', type=int, default=9, metavar='N',
@@ -341,9 +323,9 @@ def run(args) -> int:
     else:
         print(format_table(rows, title))
         print(f"(residual: amplitude of the payload's oscillation when the command reached "
-              f"the target, the mode fitted over {config.window():.3g} s; unshaped in % of "
-              f"the move, shaped in % of the unshaped; delay: how much later the shaped "
-              f"command arrives)")
+              f'the target, the mode fitted over {config.window():.3g} s; unshaped in % of '
+              f'the move, shaped in % of the unshaped; delay: how much later the shaped '
+              f'command arrives)')
         if args.plot:
             print(f'picture: {args.plot}')
     return 0

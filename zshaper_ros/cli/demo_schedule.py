@@ -1,45 +1,35 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""``zshaper demo --schedule``: a payload whose frequency ramps up, shaped by
-a fixed design and by modes published on the shaper node's ``modes`` topic.
+"""
+Run ``zshaper demo --schedule``: a fixed design against modes published on the fly.
 
-The demo's lockstep rig (:class:`zshaper_ros.cli.demo.LockstepRig`: the shaper
-node, the plant node as the clock, a driver; real topics and parameter
-services) moves the payload at every point of a ramp of its natural
-frequency (default 4 -> 6 Hz in nine points; the plant's ``stiffness`` is
-set to ``m (2 pi f)^2`` before each point), three times at each point:
-
-* ``unshaped``: the shaper's ``enabled`` false (the reference amplitude);
-* ``fixed``: the shaper designed by its parameters for the ramp's start
-  (``omega_n`` = 2 pi 4 Hz), as a shaper tuned once would be;
-* ``scheduled``: the matching mode published on ``modes`` (``[omega_n,
-  zeta]`` of the plant at that point), the way a pose- or load-dependent
-  model or an estimator would publish it; the node retunes bumplessly.
-
-The residual vibration is measured as the demo measures it (the plant's mode
-fitted to the payload over a window from the tick the command reached the
-target), in % of the unshaped move's, next to what the taps in force predict
-(``taps_vibration`` at the plant's mode).  :func:`run_schedule` returns the
-rows; :func:`format_table` and :func:`plot_schedule` show them.
+The payload's natural frequency ramps up (default 4 -> 6 Hz in nine points) and
+the demo's lockstep rig moves it three times at every point: unshaped, shaped
+by a fixed design tuned for the ramp's start, and shaped by the matching mode
+published on the shaper node's ``modes`` topic (the node retunes bumplessly).
+The residual vibration is measured as ``zshaper demo`` measures it, in % of the
+unshaped move's, next to what the taps in force predict.  doc/design.md ("The
+demos") describes the three moves.  :func:`run_schedule` returns the rows;
+:func:`format_table` and :func:`plot_schedule` show them.
 """
 from __future__ import annotations
 
+from dataclasses import asdict, dataclass
 import json
 import math
 import sys
 import time
-from dataclasses import asdict, dataclass
 from typing import Callable, Optional
 
 import numpy as np
 from std_msgs.msg import Float64MultiArray
 
+from .rigs import format_rows, LockstepRig
 from ..core.analysis import taps_vibration
-from ..ros.loopback import ensure_loopback_env
-from .rigs import LockstepRig, format_rows
 from ..core.params import SHAPER_DEFAULTS as SHAPER
 from ..core.plant import SpringParams
+from ..ros.loopback import ensure_loopback_env
 from ..ros.ros_common import reliable_qos
 
 __all__ = ['ScheduleConfig', 'run_schedule', 'ramp', 'format_table', 'plot_schedule', 'run']
@@ -76,7 +66,7 @@ class ScheduleConfig:
         return 2.0 / min(self.start_hz, self.end_hz)
 
     def shaper_params(self) -> dict:
-        """The shaper's parameters: the fixed design, for the ramp's start."""
+        """Return the shaper's parameters: the fixed design, for the ramp's start."""
         return {'shaper': self.shaper, 'omega_n': 2.0 * math.pi * self.start_hz,
                 'zeta': float(self.zeta), 'vtol': float(self.vtol), 'humps': int(self.humps),
                 'derivatives': int(self.derivatives), 'rate_hz': float(self.rate_hz),
@@ -107,13 +97,13 @@ def _publish_modes(rig: LockstepRig, pub, modes, timeout: float = 30.0) -> dict:
             if d['design_source'] == 'scheduled' and np.allclose(got, modes, rtol=1e-12):
                 return d
         if time.monotonic() > end:
-            raise RuntimeError(f"demo: the shaper did not take the modes {modes} "
+            raise RuntimeError(f'demo: the shaper did not take the modes {modes} '
                                f"({d['modes_topic']})")
 
 
 def ramp(rig: LockstepRig, config: ScheduleConfig,
          progress: Callable[[str], None] = lambda s: None) -> list[dict]:
-    """The three moves at every point of the ramp; one row per point."""
+    """Make the three moves at every point of the ramp and return one row per point."""
     window = config.window()
     pub = rig.driver.create_publisher(Float64MultiArray, 'modes', reliable_qos())
     rig.ros.wait_for_subscribers(pub, 1, 30.0)
@@ -183,8 +173,12 @@ def format_table(rows: list[dict], config: ScheduleConfig) -> str:
 
 
 def plot_schedule(rows: list[dict], config: ScheduleConfig, path: str) -> None:
-    """Residual vibration along the ramp (fixed, scheduled, V) and the
-    payload of the last point's three moves."""
+    """
+    Plot the residual vibration along the ramp and the last point's payload.
+
+    Residual vibration along the ramp (fixed, scheduled, V) and the
+    payload of the last point's three moves.
+    """
     from matplotlib.figure import Figure   # the optional extra
     fig = Figure(figsize=(10, 4.2))
     ax, ax2 = fig.subplots(1, 2)
@@ -238,7 +232,7 @@ def run(args) -> int:
     else:
         print(format_table(rows, config))
         print("(residual: amplitude of the payload's oscillation when the command reached "
-              f"the target, the mode fitted over {config.window():.3g} s, in % of the "
+              f'the target, the mode fitted over {config.window():.3g} s, in % of the '
               "unshaped move's; (taps): what the taps in force predict at the plant's mode)")
         if args.plot:
             print(f'picture: {args.plot}')

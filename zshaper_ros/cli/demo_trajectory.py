@@ -1,36 +1,25 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""``zshaper demo --trajectory``: a planner's trajectory through the shaper
-node into the simulated plant.
+"""
+Run ``zshaper demo --trajectory``: a planner's trajectory through the shaper node into the plant.
 
-One process, one executor, real topics.  A driver node publishes a joint
-trajectory such as a planner sends one (MoveIt's time parameterization:
-positions and velocities at every waypoint, which joint_trajectory_controller
-interpolates with cubics) on the shaper node's ``input``; the shaper node
-(its stream's ``message_type`` is ``trajectory_msgs/msg/JointTrajectory``)
-publishes the shaped trajectory once on ``output``.  The driver then plays
-the controller's part: it samples a trajectory at the controller rate the
-way joint_trajectory_controller does (:func:`zshaper_ros.core.trajectory.interpolate`)
-and commands the plant node (one payload on a spring per joint, the plant as
-the clock: one period per command), first the raw trajectory, then the
-shaped one, from rest at the start both times.
-
-The residual vibration of each joint is the amplitude of its payload's
-oscillation about the end position once the command has stopped (the mode
-fitted over two periods, :func:`~zshaper_ros.core.plant.mode_amplitude`): the
-unshaped one in % of the joint's move, the shaped one in % of the unshaped,
-next to what the shaper promises at the plant's mode (its sensitivity curve,
-V of the impulses: the trajectory is shaped exactly, not at controller
-ticks).
+A driver node publishes a joint trajectory such as a planner sends one
+(positions and velocities at every waypoint) on the shaper node's ``input`` and
+receives the shaped trajectory on ``output``; it then plays the controller's
+part, sampling each trajectory the way joint_trajectory_controller does and
+commanding the plant node, first raw, then shaped.  The table gives each
+joint's residual vibration, unshaped and shaped, next to what the shaper
+promises at the plant's mode.  doc/design.md ("The demos") explains the rig
+and the measurement.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 import json
 import math
 import sys
 import time
-from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
@@ -38,12 +27,12 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
+from .rigs import format_rows, NodeRig, TableRow
 from ..core.analysis import residual_vibration
-from .rigs import NodeRig, TableRow, format_rows
-from ..ros.messages import TRAJECTORY_TYPE, trajectory_from_msg, trajectory_to_msg
-from ..core.plant import SpringParams, mode_amplitude
-from ..ros.ros_common import reliable_qos
+from ..core.plant import mode_amplitude, SpringParams
 from ..core.trajectory import interpolate, make_trajectory, to_ns
+from ..ros.messages import trajectory_from_msg, trajectory_to_msg, TRAJECTORY_TYPE
+from ..ros.ros_common import reliable_qos
 
 __all__ = ['planner_trajectory', 'TrajectoryRig', 'JointRow', 'run_trajectory_demo', 'run',
            'format_table']
@@ -54,7 +43,10 @@ FLOATS = 'std_msgs/msg/Float64MultiArray'
 
 def planner_trajectory(n_joints: int = 6, duration: float = 1.1, accel_time: float = 0.2,
                        spacing: float = 0.1, scale: float = 0.1):
-    """A synchronized move of ``n_joints`` joints along a curved path, as a
+    """
+    Make a planner-like synchronized move of ``n_joints`` joints.
+
+    A synchronized move of ``n_joints`` joints along a curved path, as a
     planner's time parameterization gives it: the path parameter follows a
     trapezoidal velocity profile (``accel_time`` s of constant acceleration
     at each end), sampled every ``spacing`` s, positions and velocities only
@@ -62,7 +54,8 @@ def planner_trajectory(n_joints: int = 6, duration: float = 1.1, accel_time: flo
     ``scale * (1 + j/2)`` (alternating sign) from ``0.05 j`` and bulges off
     the straight line by ``scale * (j % 3 - 1) / 2`` on the way, so the
     joints' profiles differ.  Returns a validated
-    :class:`~zshaper_ros.core.trajectory.Trajectory`."""
+    :class:`~zshaper_ros.core.trajectory.Trajectory`.
+    """
     n = max(2, int(round(duration / spacing)) + 1)
     t = np.linspace(0.0, duration, n)
     ta, T = accel_time, duration
@@ -83,10 +76,14 @@ def planner_trajectory(n_joints: int = 6, duration: float = 1.1, accel_time: flo
 
 
 class TrajectoryRig(NodeRig):
-    """Shaper node (trajectory stream) + plant node (simulation clock) + a
+    """
+    Connect a shaper node, a plant node and a driver by real topics.
+
+    Shaper node (trajectory stream) + plant node (simulation clock) + a
     driver, one :class:`~zshaper_ros.ros.harness.RosHarness` (its helper node is
     the driver), real topics: ``<ns>/input`` -> shaper -> ``<ns>/output`` ->
-    driver; driver -> ``<ns>/command`` -> plant -> ``<ns>/payload`` -> driver."""
+    driver; driver -> ``<ns>/command`` -> plant -> ``<ns>/payload`` -> driver.
+    """
 
     def __init__(self, shaper: dict, plant: dict, namespace: str = NAMESPACE):
         self.rate_hz = float(plant.get('rate_hz', 500.0))
@@ -128,9 +125,13 @@ class TrajectoryRig(NodeRig):
         return self.payloads[n]
 
     def play(self, traj, seconds: float, settle_ticks: int = 20):
-        """Command the plant as the controller would execute ``traj`` (a
+        """
+        Play ``traj`` into the plant as the controller would execute it.
+
+        Command the plant as the controller would execute ``traj`` (a
         :class:`~zshaper_ros.core.trajectory.Trajectory`), from rest at its first
-        point, for ``seconds``; returns (times, commands, payloads)."""
+        point, for ``seconds``; returns (times, commands, payloads).
+        """
         start = traj.positions[0]
         for _ in range(settle_ticks):
             self._tick(start)
@@ -163,9 +164,13 @@ def _residual(times, payload, end_s, final, window_s, mode: SpringParams) -> flo
 
 def run_trajectory_demo(shaper: dict, plant: dict, n_joints: int = 6,
                         progress: Callable[[str], None] = lambda s: None):
-    """Shape a planner-like trajectory through the node, play raw and shaped
+    """
+    Shape a planner-like trajectory through the node and play it raw and shaped.
+
+    Shape a planner-like trajectory through the node, play raw and shaped
     into the plant; returns (rows, a summary of the design and the run, the
-    raw trajectory, the shaped one as the node published it)."""
+    raw trajectory, the shaped one as the node published it).
+    """
     mode = SpringParams(plant.get('mass', 1.0), plant.get('stiffness', 632.0),
                         plant.get('damping', 0.0))
     window = 2.0 / mode.frequency_hz

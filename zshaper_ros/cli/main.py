@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""The ``zshaper`` command line: see a shaper before you fly it.
+"""
+The ``zshaper`` command line: see a shaper before you fly it.
 
 ::
 
@@ -12,13 +13,10 @@
     zshaper demo ...
     zshaper identify --command-topic T --response-topic T ... (see its --help)
 
-``--frequency HZ`` may replace ``--omega-n``; either may be repeated for
-several modes (with ``--zeta`` once per mode, or once for all).  Errors are
-one line on stderr (``zshaper: error: ...``) and exit status 2.  The defaults
-are the shaper node's (:data:`zshaper_ros.core.params.SHAPER`).  The JSON of
-a design is :func:`zshaper_ros.core.report.design_report`.  Nothing here imports
-rclpy, except ``zshaper demo`` and ``zshaper identify``, which load
-:mod:`zshaper_ros.cli.demo` and :mod:`zshaper_ros.cli.identify` when run.
+Errors are one line on stderr (``zshaper: error: ...``) and exit status 2; the
+defaults are the shaper node's.  doc/design.md ("Contracts") has the options
+and the JSON.  Nothing here imports rclpy, except ``zshaper demo``
+and ``zshaper identify``, which load their modules when run.
 """
 from __future__ import annotations
 
@@ -28,10 +26,10 @@ import json
 import math
 import sys
 
-from ..core.design import SHAPER_NAMES, Shaper, check_positive_finite, design, design_modes
+from ..core.design import check_positive_finite, design, design_modes, Shaper, SHAPER_NAMES
 from ..core.limits import ZETA
 from ..core.params import SHAPER_DEFAULTS as NODE
-from ..core.realize import Taps, realize
+from ..core.realize import realize, Taps
 from ..core.report import design_report, sensitivity_curve
 
 __all__ = ['main', 'build_parser', 'shaper_from_args', 'format_table']
@@ -63,7 +61,7 @@ def _add_design_options(p: argparse.ArgumentParser) -> None:
     modes.add_argument('--frequency', type=float, action='append', metavar='HZ',
                        help='natural frequency in Hz, instead of --omega-n; repeat for several')
     g.add_argument('--zeta', type=float, action='append', metavar='ZETA',
-                   help=f"damping ratio in [{ZETA[0]:g}, {ZETA[1]:g}]: once for all modes "
+                   help=f'damping ratio in [{ZETA[0]:g}, {ZETA[1]:g}]: once for all modes '
                         f"or once per mode (default: {NODE['zeta']:g})")
     g.add_argument('--vtol', type=float, default=NODE['vtol'],
                    help='vibration tolerance V, a fraction (default: %(default)s)')
@@ -76,7 +74,7 @@ def _add_design_options(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The ``zshaper`` argument parser (subcommands design, sensitivity, demo)."""
+    """Make the ``zshaper`` argument parser (subcommands design, sensitivity, demo)."""
     top = _Parser(prog=PROG, description='Robust input shapers designed in the z-domain: '
                   'impulses, controller-rate taps and sensitivity curves.',
                   epilog='Try: zshaper design --shaper ei --humps 2 --frequency 4 --rate-hz 500')
@@ -117,12 +115,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help='output format (default: %(default)s)')
     s.set_defaults(handler=_cmd_sensitivity)
 
-    m = sub.add_parser('demo', add_help=False, help="run the shaper and the simulated plant "
+    m = sub.add_parser('demo', add_help=False, help='run the shaper and the simulated plant '
                        "end to end (ROS 2); 'zshaper demo --help' for its options")
     m.add_argument('demo_args', nargs=argparse.REMAINDER)  # main() hands them to the demo
     m.set_defaults(handler=lambda args, out: _cmd_demo(args.demo_args))
 
-    i = sub.add_parser('identify', add_help=False, help="excite the robot over ROS 2, identify "
+    i = sub.add_parser('identify', add_help=False, help='excite the robot over ROS 2, identify '
                        "every mode and recommend (or --apply) a shaper; 'zshaper identify "
                        "--help' for its options")
     i.add_argument('identify_args', nargs=argparse.REMAINDER)
@@ -134,7 +132,7 @@ def build_parser() -> argparse.ArgumentParser:
 # from arguments to a design
 
 def shaper_from_args(args) -> Shaper:
-    """The shaper the design options ask for (ValueError naming a bad one)."""
+    """Make the shaper the design options ask for (ValueError naming a bad one)."""
     if args.omega_n:
         omegas = list(args.omega_n)
     else:
@@ -166,7 +164,7 @@ def _ms(t: float) -> str:
 
 
 def format_table(report: dict) -> str:
-    """The readable form of a :func:`~zshaper_ros.core.report.design_report`."""
+    """Format a :func:`~zshaper_ros.core.report.design_report` for reading."""
     lines = []
     spec = report['spec']
     name = report['shaper']
@@ -191,7 +189,7 @@ def format_table(report: dict) -> str:
     if report['insensitivity'] is not None:
         per_mode = ', '.join(f"{m['insensitivity']:.4f}" for m in report['modes'])
         lines.append(f"I({100 * report['vtol']:g} %)     {per_mode}"
-                     "  (band where V <= tolerance, fraction of omega_n)")
+                     '  (band where V <= tolerance, fraction of omega_n)')
     if 'taps' in report:
         idx, val = report['tap_indices'], report['tap_values']
         rate = report['rate_hz']
@@ -228,7 +226,7 @@ def _plot(shaper, taps, path) -> None:
         import matplotlib  # noqa: F401  (the optional extra)
     except ImportError:
         raise UsageError("--plot needs matplotlib (install the 'plot' extra: "
-                         "pip install matplotlib)") from None
+                         'pip install matplotlib)') from None
     try:
         plot_sensitivity(shaper, path, taps)
     except (OSError, ValueError) as e:
@@ -263,12 +261,16 @@ def _cmd_demo(argv) -> int:
 
 
 def _cmd_identify(argv) -> int:
-    """``zshaper identify`` (:mod:`zshaper_ros.cli.identify`): failures are
-    one line, exit status 1 (2 for a bad command line, 130 interrupted)."""
+    """
+    Run ``zshaper identify`` (:mod:`zshaper_ros.cli.identify`).
+
+    ``zshaper identify`` (:mod:`zshaper_ros.cli.identify`): failures are
+    one line, exit status 1 (2 for a bad command line, 130 interrupted).
+    """
     from . import identify as identify_cli
-    p = _Parser(prog=f'{PROG} identify', description="Excite a robot over ROS 2 (chirp or "
-                "step), measure its response, identify every mode (frequency and damping "
-                "with their uncertainty) and recommend the shortest shaper that keeps the "
+    p = _Parser(prog=f'{PROG} identify', description='Excite a robot over ROS 2 (chirp or '
+                'step), measure its response, identify every mode (frequency and damping '
+                'with their uncertainty) and recommend the shortest shaper that keeps the '
                 "residual vibration within --vtol over each mode's band.",
                 epilog='example (the simulated plant, in simulation mode):\n'
                 '  zshaper identify --command-topic /command --response-topic /payload '
@@ -294,8 +296,12 @@ def _cmd_identify(argv) -> int:
 
 
 def main(argv=None) -> int:
-    """Run ``zshaper`` with ``argv`` (default: the process arguments);
-    returns the exit status (0, or 2 after a one-line error on stderr)."""
+    """
+    Run ``zshaper`` with ``argv`` and return the exit status.
+
+    Run ``zshaper`` with ``argv`` (default: the process arguments);
+    returns the exit status (0, or 2 after a one-line error on stderr).
+    """
     argv = sys.argv[1:] if argv is None else list(argv)
     try:
         if argv[:1] == ['demo']:  # everything after it is the demo's own

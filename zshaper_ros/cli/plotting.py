@@ -1,7 +1,10 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""Pictures of a design (matplotlib, an optional extra: imported only here,
+"""
+Draw pictures of a design with matplotlib.
+
+Pictures of a design (matplotlib, an optional extra: imported only here,
 and this module only when a picture is asked for).
 
 :func:`plot_sensitivity` draws the sensitivity curve as the paper's
@@ -19,14 +22,14 @@ import numpy as np
 from ..core.analysis import residual_vibration, taps_vibration
 from ..core.design import Shaper
 from ..core.plant import SpringParams
-from ..core.realize import Taps, design_tolerance
+from ..core.realize import design_tolerance, Taps
 from ..core.report import design_report, sensitivity_curve
 
 __all__ = ['plot_sensitivity', 'plot_demo', 'title_of']
 
 
 def title_of(shaper: Shaper) -> str:
-    """A short human title: "2-hump EI, 4.00 Hz, V = 5 %"."""
+    """Return a short human title: "2-hump EI, 4.00 Hz, V = 5 %"."""
     spec = shaper.spec
     name = spec.get('shaper', 'none')
     if name == 'ei':
@@ -73,9 +76,13 @@ def _draw(ax, shaper: Shaper, curve: dict, taps: Taps | None, vtol: float) -> No
 
 def plot_sensitivity(shaper: Shaper, path, taps: Taps | None = None,
                      f_min: float = 0.0, f_max: float | None = None, points: int = 1201) -> None:
-    """Write the sensitivity curve of ``shaper`` (and ``taps``) to ``path``
+    """
+    Write the sensitivity curve of ``shaper`` (and ``taps``) to ``path``.
+
+    Write the sensitivity curve of ``shaper`` (and ``taps``) to ``path``
     (PNG, or any format matplotlib infers from the suffix): the whole curve
-    above, a close-up of the band within a few times the tolerance below."""
+    above, a close-up of the band within a few times the tolerance below.
+    """
     from matplotlib.figure import Figure  # the optional extra, only when drawing
 
     curve = sensitivity_curve(shaper, taps, f_min, f_max, points)
@@ -105,12 +112,16 @@ def plot_sensitivity(shaper: Shaper, path, taps: Taps | None = None,
 
 
 def plot_demo(rows, design: dict, config, title: str, path) -> None:
-    """Three panels: payload position against time for every stiffness (as
+    """
+    Draw the demo's payload responses, residuals and sensitivity curve.
+
+    Three panels: payload position against time for every stiffness (as
     the paper's Fig. 13), the residual after the command's arrival in % of
     the move, and the taps' sensitivity curve with the measured points.
 
     ``rows`` are :class:`zshaper_ros.cli.demo.Row`, ``design`` the shaper node's
-    ``~/describe`` report, ``config`` the :class:`zshaper_ros.cli.demo.DemoConfig`."""
+    ``~/describe`` report, ``config`` the :class:`zshaper_ros.cli.demo.DemoConfig`.
+    """
     from matplotlib import colormaps
     from matplotlib.figure import Figure  # the optional extra, only when drawing
 
@@ -204,13 +215,17 @@ def plot_demo(rows, design: dict, config, title: str, path) -> None:
 
 
 def plot_trajectory_demo(rows, info: dict, raw, shaped, title: str, path) -> None:
-    """``zshaper demo --trajectory``: for every joint, the payload's
+    """
+    Draw the trajectory demo's payload deviations per joint.
+
+    ``zshaper demo --trajectory``: for every joint, the payload's
     deviation from the end position against time, unshaped and shaped
     (upper row: the commands; lower row: the residual once they stopped).
 
     ``rows`` are :class:`zshaper_ros.cli.demo_trajectory.JointRow` (their
     ``records`` hold times, commands and payloads), ``info`` the demo's
-    design summary, ``raw``/``shaped`` the trajectories."""
+    design summary, ``raw``/``shaped`` the trajectories.
+    """
     from matplotlib.figure import Figure  # the optional extra, only when drawing
 
     n = len(rows)
@@ -247,6 +262,6 @@ def plot_trajectory_demo(rows, info: dict, raw, shaped, title: str, path) -> Non
             top.legend(fontsize=7, loc='lower right')
     fig.suptitle(f"{title}\nshaper duration {info['duration_s']:.3f} s; "
                  f"plant {info['plant_frequency_hz']:.2f} Hz; promised "
-                 f"{rows[0].predicted_percent:.2f} % of raw", fontsize=10)
+                 f'{rows[0].predicted_percent:.2f} % of raw', fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

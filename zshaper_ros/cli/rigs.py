@@ -1,21 +1,28 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""The rigs the demos drive: the nodes in one process, lockstep on a
-simulated clock or on the wall clock, a move recorded, the tables printed."""
+"""
+Drive the demos' nodes in one process and print their tables.
+
+The rigs the demos drive: the nodes in one process, lockstep on a
+simulated clock or on the wall clock, a move recorded, the tables printed.
+"""
 from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
 import json
 import math
 import time
-from dataclasses import dataclass, field, fields
 from typing import Optional
+
 import numpy as np
 from rclpy.logging import LoggingSeverity, set_logger_level
 from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
+
+from ..core.plant import mode_amplitude, residual_amplitude, SpringParams
 from ..ros.harness import ParamClient, RosHarness
-from ..ros.messages import MessageEncoder, make_adapter
-from ..core.plant import SpringParams, mode_amplitude, residual_amplitude
+from ..ros.messages import make_adapter, MessageEncoder
 from ..ros.plant_node import PlantNode
 from ..ros.ros_common import reliable_qos
 from ..ros.shaper_node import ShaperNode
@@ -26,10 +33,14 @@ NAMESPACE = '/zshaper_demo'
 
 @dataclass
 class MoveRecord:
-    """The shaped command and the payload position of one move, one sample
+    """
+    Record the shaped command and the payload position of one move.
+
+    The shaped command and the payload position of one move, one sample
     per controller tick: ``payload[i]`` is the payload one period after
     ``command[i]`` was applied.  ``start``: the first tick the command left
-    ``origin``; ``end``: the first tick from which it stays at ``target``."""
+    ``origin``; ``end``: the first tick from which it stays at ``target``.
+    """
 
     command: np.ndarray
     payload: np.ndarray
@@ -49,14 +60,17 @@ class MoveRecord:
         return (self.end - self.start) / self.rate_hz
 
     def window(self, window_s: float) -> np.ndarray:
-        """Payload samples over ``window_s`` seconds from the tick the
-        command reached the target."""
+        """Return the payload over ``window_s`` s from the tick the command reached the target."""
         n = max(2, int(round(window_s * self.rate_hz)))
         return self.payload[self.end:self.end + n]
 
     def residual(self, window_s: float, mode: SpringParams) -> float:
-        """Amplitude of the payload's residual oscillation when the command
-        reached the target: the plant's mode fitted over the window."""
+        """
+        Return the amplitude of the payload's residual oscillation.
+
+        Amplitude of the payload's residual oscillation when the command
+        reached the target: the plant's mode fitted over the window.
+        """
         return mode_amplitude(self.window(window_s) - self.target, 1.0 / self.rate_hz,
                               mode.omega_n, mode.zeta)
 
@@ -69,15 +83,23 @@ class MoveRecord:
         return (np.arange(len(self.payload)) - self.start + 1) / self.rate_hz
 
     def progress(self) -> np.ndarray:
-        """Payload position along the move: 0 at the origin, ``distance`` at
-        the target (moves in either direction look alike)."""
+        """
+        Return the payload position along the move, from 0 to ``distance``.
+
+        Payload position along the move: 0 at the origin, ``distance`` at
+        the target (moves in either direction look alike).
+        """
         return (self.payload - self.origin) * math.copysign(1.0, self.target - self.origin)
 
 
 def segment(command, payload, origin: float, target: float, rate_hz: float
             ) -> Optional[MoveRecord]:
-    """The :class:`MoveRecord` in recorded samples, or None while the
-    command has not yet reached the target."""
+    """
+    Return the :class:`MoveRecord` in the recorded samples, or None.
+
+    The :class:`MoveRecord` in recorded samples, or None while the
+    command has not yet reached the target.
+    """
     c = np.asarray(command, dtype=float)
     tol = 1e-9 * max(1.0, abs(origin), abs(target))
     moved = np.flatnonzero(np.abs(c - origin) > tol)
@@ -97,10 +119,14 @@ def _overrides(values: dict) -> list:
 
 
 class NodeRig:
-    """A plant node on its own simulation clock, a shaper node and a driver
+    """
+    Run a plant node, a shaper node and a driver in ``namespace``.
+
+    A plant node on its own simulation clock, a shaper node and a driver
     (the helper node of one :class:`~zshaper_ros.ros.harness.RosHarness` that
     spins them all), in ``namespace``.  A context manager: leaving it shuts
-    the nodes and their context down.  The demos' rigs build on it."""
+    the nodes and their context down.  The demos' rigs build on it.
+    """
 
     def __init__(self, driver_name: str, namespace: str, shaper: dict, plant: dict,
                  shaper_args=()):
@@ -132,7 +158,10 @@ class NodeRig:
 
 
 class LockstepRig(NodeRig):
-    """The two nodes and a driver in one executor, connected by real topics
+    """
+    Run the two nodes and a driver in lockstep in one executor.
+
+    The two nodes and a driver in one executor, connected by real topics
     (``<ns>/input`` -> shaper -> ``<ns>/command`` -> plant -> ``<ns>/payload``).
 
     Use as a context manager.  ``shaper``/``plant`` are parameter dicts for
@@ -176,8 +205,12 @@ class LockstepRig(NodeRig):
 
     # -- what the driver does -------------------------------------------------
     def start(self, position: float = 0.0, timeout: float = 30.0) -> None:
-        """Wait for the topics to connect, then hold ``position`` until the
-        loop runs (payload samples flow)."""
+        """
+        Wait for the topics, then hold ``position`` until the loop runs.
+
+        Wait for the topics to connect, then hold ``position`` until the
+        loop runs (payload samples flow).
+        """
         # matched on the writers' side (not just seen in the graph), so that
         # every command and payload from the first on reaches the recorders
         self.ros.wait_for_subscribers(self.input_pub, 1, timeout)
@@ -189,8 +222,12 @@ class LockstepRig(NodeRig):
         self.ros.spin_until(lambda: len(self.payloads) >= 3, timeout, 'the lockstep loop')
 
     def set_parameters(self, node: str, **values) -> None:
-        """SetParameters on ``node`` (``plant`` or ``shaper``); ValueError
-        with the node's reason if it refuses."""
+        """
+        Set parameters on ``node`` (``plant`` or ``shaper``).
+
+        SetParameters on ``node`` (``plant`` or ``shaper``); ValueError
+        with the node's reason if it refuses.
+        """
         self._params[node].set_or_raise(values, timeout=30.0)
 
     def reset_plant(self) -> None:
@@ -199,7 +236,7 @@ class LockstepRig(NodeRig):
             raise RuntimeError('plant refused ~/reset')
 
     def describe(self) -> dict:
-        """The shaper's design as its ``~/describe`` answers it."""
+        """Return the shaper's design as its ``~/describe`` answers it."""
         return json.loads(self.ros.call(self._describe, Trigger.Request(), 30.0).message)
 
     def wait_ticks(self, n: int, timeout: float = 60.0) -> None:
@@ -207,8 +244,12 @@ class LockstepRig(NodeRig):
         self.ros.spin_until(lambda: len(self.payloads) >= goal, timeout, f'{n} ticks')
 
     def command(self, target: float) -> tuple[int, float]:
-        """Publish the raw ``target``; returns the payload sample count at
-        that moment and the origin, for :meth:`collect`."""
+        """
+        Publish the raw ``target`` and return where :meth:`collect` starts.
+
+        Publish the raw ``target``; returns the payload sample count at
+        that moment and the origin, for :meth:`collect`.
+        """
         origin, n0 = self.position, len(self.payloads)
         self.input_pub.publish(self.encode(target))
         self.position = float(target)
@@ -216,8 +257,12 @@ class LockstepRig(NodeRig):
 
     def collect(self, n0: int, origin: float, target: float, window_s: float,
                 timeout: float = 120.0) -> MoveRecord:
-        """Record from sample ``n0`` until the shaped command has reached
-        ``target`` and ``window_s`` more seconds have been simulated."""
+        """
+        Record from sample ``n0`` until the move and its window are done.
+
+        Record from sample ``n0`` until the shaped command has reached
+        ``target`` and ``window_s`` more seconds have been simulated.
+        """
         window = int(round(window_s * self.rate_hz))
         deadline = time.monotonic() + timeout
         rec = None
@@ -237,8 +282,12 @@ class LockstepRig(NodeRig):
 
 @dataclass
 class TableRow:
-    """A row of a demo's table.  ``records``, the samples behind it, stay out
-    of :meth:`as_dict` (the row's JSON)."""
+    """
+    Hold a row of a demo's table.
+
+    A row of a demo's table.  ``records``, the samples behind it, stay out
+    of :meth:`as_dict` (the row's JSON).
+    """
 
     records: dict = field(default_factory=dict, repr=False, kw_only=True)
 
@@ -247,10 +296,14 @@ class TableRow:
 
 
 def format_rows(title: str, columns, rows, footer=()) -> str:
-    """A table: the title, the column heads, a rule, one line per row, then
+    """
+    Format a table of ``rows``: title, column heads, a rule, rows, ``footer``.
+
+    A table: the title, the column heads, a rule, one line per row, then
     the ``footer`` lines.  ``columns`` are ``(heading, format spec, field)``:
     the spec's width (and ``<`` for left alignment) places the heading too;
-    ``field`` is the row's attribute, or its key for a dict row."""
+    ``field`` is the row's attribute, or its key for a dict row.
+    """
     def cell(row, key):
         return row[key] if isinstance(row, dict) else getattr(row, key)
 
