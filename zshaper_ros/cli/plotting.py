@@ -2,10 +2,10 @@
 # SPDX-License-Identifier: Apache-2.0
 
 """
-Draw pictures of a design with matplotlib.
+Pictures of a design, drawn with matplotlib.
 
-Pictures of a design (matplotlib, an optional extra: imported only here,
-and this module only when a picture is asked for).
+matplotlib is an optional extra: it is imported only here, and this module only when a
+picture is asked for.
 
 :func:`plot_sensitivity` draws the sensitivity curve as the paper's
 Fig. 4, 7 and 9-11 do: residual vibration V in % against frequency in Hz,

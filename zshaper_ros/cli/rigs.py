@@ -2,10 +2,9 @@
 # SPDX-License-Identifier: Apache-2.0
 
 """
-Drive the demos' nodes in one process and print their tables.
+The rigs the demos drive: the nodes in one process, a move recorded, the tables printed.
 
-The rigs the demos drive: the nodes in one process, lockstep on a
-simulated clock or on the wall clock, a move recorded, the tables printed.
+The nodes run in lockstep on a simulated clock or on the wall clock.
 """
 from __future__ import annotations
 

@@ -757,7 +757,8 @@ class TrajectoryShaper:
 
         Shape ``traj`` starting at ``start_ns`` (its stamp, or the time of
         receipt for a zero stamp; any clock, ns).  A trajectory that starts
-        before the previous shaped one ended replaces it (doc/design.md, "Whole joint trajectories").
+        before the previous shaped one ended replaces it (doc/design.md,
+        "Whole joint trajectories").
         """
         start_ns = int(start_ns)
         self.check(traj, start_ns)
