@@ -1,8 +1,11 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""Benchmarks of zshaper_ros: ``python -m benchmarks [NAME ...] [--quick] [--json FILE]``
-from the repository root (see ``python -m benchmarks --help`` and BENCHMARKS.md).
+"""
+Benchmarks of zshaper_ros, run as ``python -m benchmarks`` from the repository root.
+
+``python -m benchmarks [NAME ...] [--quick] [--json FILE]``; see ``python -m benchmarks --help``
+and BENCHMARKS.md.
 
 Each benchmark is a module here with ``run(quick: bool) -> dict`` (it prints
 its own tables and returns its results) and ``main()`` (its own command line).

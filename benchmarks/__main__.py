@@ -1,31 +1,13 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""python -m benchmarks [NAME ...] [--quick] [--json FILE]
+"""
+Run the benchmarks: ``python -m benchmarks [NAME ...] [--quick] [--json FILE]``.
 
 Run from the repository root with the project's environment, e.g.
 ``.venv/bin/python -m benchmarks suppression --json results.json``.
-
-Names (default ``all``):
-
-  suppression  shaped commands vs trapezoid / S-curve / ruckig at equal move time (no ROS)
-  design       design time vs a time-domain scipy solve of the same constraints (no ROS)
-  latency      input message -> first output reflecting it, vs a bare republisher
-  node         CPU per message, rate and period jitter over rates x channels x message
-               types, vs a bare republisher in the same run
-  tick         what the node's tick costs back to back and after a sleep of a period
-  identify, retune, trajectory, soak, and any benchmarks/bench_<name>.py with
-               ``run(quick) -> dict``: run where present, "not available" otherwise
-
-``all`` runs every available benchmark except ``soak`` (a long run by nature;
-name it explicitly).  ROS benchmarks run with DDS on loopback: this command
-re-executes itself through scripts/loopback.sh (a private network namespace
-where allowed, else discovery restricted to localhost), and every ROS child
-process gets a ROS_DOMAIN_ID of its own.
-
---json FILE writes one JSON object: for one benchmark its results (e.g.
-``suppression``: ``{"rows": [...], ...}``), for several ``{name: results}``;
-both with ``machine`` (cores, CPU model, Python) and ``command``.
+``python -m benchmarks --help`` lists the benchmarks (:data:`EPILOG`), and
+doc/design.md ("Benchmarks") says what each measures.
 """
 from __future__ import annotations
 
@@ -52,6 +34,28 @@ KNOWN = {
     'soak': ('benchmarks.soak', True, False),
 }
 HERE = os.path.dirname(os.path.abspath(__file__))
+#: the --help text after the options: the names, what ``all`` runs, the JSON
+EPILOG = """\
+Names (default ``all``):
+
+  suppression  shaped commands vs trapezoid / S-curve / ruckig at equal move time (no ROS)
+  design       design time vs a time-domain scipy solve of the same constraints (no ROS)
+  latency      input message -> first output reflecting it, vs a bare republisher
+  node         CPU per message, rate and period jitter over rates x channels x message
+               types, vs a bare republisher in the same run
+  tick         what the node's tick costs back to back and after a sleep of a period
+  identify, retune, trajectory, soak, and any benchmarks/bench_<name>.py with
+               ``run(quick) -> dict``: run where present, "not available" otherwise
+
+``all`` runs every available benchmark except ``soak`` (a long run by nature;
+name it explicitly).  ROS benchmarks run with DDS on loopback: this command
+re-executes itself through scripts/loopback.sh (a private network namespace
+where allowed, else discovery restricted to localhost), and every ROS child
+process gets a ROS_DOMAIN_ID of its own.
+
+--json FILE writes one JSON object: for one benchmark its results (e.g.
+``suppression``: ``{"rows": [...], ...}``), for several ``{name: results}``;
+both with ``machine`` (cores, CPU model, Python) and ``command``."""
 
 
 def registry() -> dict:
@@ -84,9 +88,10 @@ def _run_one(name: str, module: str, args) -> dict:
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     reg = registry()
-    p = argparse.ArgumentParser(prog='python -m benchmarks', description=__doc__.split('\n\n')[0],
+    p = argparse.ArgumentParser(prog='python -m benchmarks',
+                                description=__doc__.strip().split('\n\n')[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter,
-                                epilog=__doc__.split('\n\n', 2)[2])
+                                epilog=EPILOG)
     p.add_argument('names', nargs='*', metavar='NAME', default=['all'],
                    help=f"benchmarks to run: {', '.join(reg)} or all (default)")
     p.add_argument('--quick', action='store_true',
@@ -122,7 +127,7 @@ def main(argv=None) -> int:
         print(f'\n=== {name} ===', flush=True)
         if not available(module):
             print(f"{name}: not available ({module.replace('.', '/')}.py is not in this "
-                  "checkout)")
+                  'checkout)')
             results[name] = {'available': False}
             continue
         t0 = time.monotonic()

@@ -1,8 +1,12 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""What the benchmarks share: the machine's description, DDS on loopback,
-ROS_DOMAIN_IDs of their own, percentiles and tables (no rclpy import)."""
+"""
+What the benchmarks share (no rclpy import).
+
+The machine's description, DDS on loopback, ROS_DOMAIN_IDs of their own, percentiles and
+tables.
+"""
 from __future__ import annotations
 
 import itertools
@@ -38,8 +42,12 @@ def machine() -> dict:
 
 
 def write_json(path, result: dict) -> None:
-    """``result`` and the machine it was measured on, as JSON in ``path``
-    (nothing without a path)."""
+    """
+    Write ``result`` and the machine it was measured on as JSON to ``path``.
+
+    ``result`` and the machine it was measured on, as JSON in ``path``
+    (nothing without a path).
+    """
     if path:
         with open(path, 'w') as f:
             json.dump({**result, 'machine': machine()}, f, indent=1, default=float)
@@ -50,14 +58,22 @@ def on_loopback() -> bool:
 
 
 def loopback_argv(argv: list[str]) -> list[str]:
-    """``argv`` run through scripts/loopback.sh (a private network namespace
-    with only ``lo`` where allowed, else discovery restricted to localhost)."""
+    """
+    Return ``argv`` run through scripts/loopback.sh.
+
+    ``argv`` run through scripts/loopback.sh (a private network namespace
+    with only ``lo`` where allowed, else discovery restricted to localhost).
+    """
     return ['bash', LOOPBACK, *argv]
 
 
 def reexec_on_loopback(module: str, argv=None) -> None:
-    """Unless already there, replace this process by ``python -m module
-    argv`` run through scripts/loopback.sh, in the repository root."""
+    """
+    Re-execute ``python -m module argv`` through scripts/loopback.sh unless on it.
+
+    Unless already there, replace this process by ``python -m module
+    argv`` run through scripts/loopback.sh, in the repository root.
+    """
     if on_loopback():
         return
     env = dict(os.environ, **{ON_LOOPBACK: '1'})
@@ -67,9 +83,13 @@ def reexec_on_loopback(module: str, argv=None) -> None:
 
 
 def domain_env(**extra) -> dict:
-    """An environment with a ROS_DOMAIN_ID of its own (a fresh one for every
+    """
+    Return an environment with a ROS_DOMAIN_ID of its own and DDS on loopback.
+
+    An environment with a ROS_DOMAIN_ID of its own (a fresh one for every
     call, so that sequential runs never see each other's late discovery
-    traffic) and DDS on loopback."""
+    traffic) and DDS on loopback.
+    """
     env = dict(os.environ)
     base = int(env.get('ZSHAPER_BENCH_DOMAIN_BASE', os.getpid() % 50))
     env['ROS_DOMAIN_ID'] = str((base + next(_domains)) % 100 + 1)
@@ -79,8 +99,12 @@ def domain_env(**extra) -> dict:
 
 
 def run_python(args: list[str], timeout: float, env: dict | None = None) -> str:
-    """``python -m ...`` (this interpreter) in the repository root, its own
-    ROS_DOMAIN_ID, on loopback; returns stdout (raises with stderr on failure)."""
+    """
+    Run ``python -m ...`` on loopback in a domain of its own and return stdout.
+
+    ``python -m ...`` (this interpreter) in the repository root, its own
+    ROS_DOMAIN_ID, on loopback; returns stdout (raises with stderr on failure).
+    """
     cmd = [sys.executable, *args]
     if not on_loopback():
         cmd = loopback_argv(cmd)

@@ -1,10 +1,12 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""The ROS side of the node benchmarks: the nodes measured (a bare
-republisher, a relay, the shaper node), a child process that spins one of
-them and measures its own CPU, and the driver that feeds them and times
-what they publish.
+"""
+The ROS side of the node benchmarks.
+
+The nodes measured (a bare republisher, a relay, the shaper node), a child process that
+spins one of them and measures its own CPU, and the driver that feeds them and times what
+they publish.
 
 One node runs per child process (``python -m benchmarks._ros --role ...``),
 one after the other, under the driver's ROS_DOMAIN_ID.  A child spins its
@@ -40,7 +42,7 @@ def msg_class(type_name: str):
 
 
 def make_message(type_name: str, channels: int, k: int):
-    """The k-th input: a ramp of ``channels`` values."""
+    """Return the k-th input: a ramp of ``channels`` values."""
     values = [0.001 * k + i for i in range(channels)]
     if type_name == JOINT_STATE:
         from sensor_msgs.msg import JointState
@@ -50,8 +52,12 @@ def make_message(type_name: str, channels: int, k: int):
 
 
 def make_executor(kind: str, context=None):
-    """``single`` (SingleThreadedExecutor) or ``events`` (EventsExecutor), as
-    the nodes' own ``executor`` parameter selects them."""
+    """
+    Make the executor named ``single`` or ``events``.
+
+    ``single`` (SingleThreadedExecutor) or ``events`` (EventsExecutor), as
+    the nodes' own ``executor`` parameter selects them.
+    """
     from zshaper_ros.ros.ros_common import make_executor as make
     return make('single_threaded' if kind == 'single' else kind, context=context)
 
@@ -60,15 +66,20 @@ def make_executor(kind: str, context=None):
 # the nodes measured
 
 def bare_node(type_name: str, rate: float, relay: bool = False):
-    """The least a rate-keeping node does: keep the latest input, republish it
+    """
+    Make the least a rate-keeping node does: a bare republisher (or relay).
+
+    The least a rate-keeping node does: keep the latest input, republish it
     from a timer at ``rate`` (``relay``: republish each input at once, no
-    timer: transport alone)."""
+    timer: transport alone).
+    """
     from rclpy.node import Node
     from zshaper_ros.ros.ros_common import reliable_qos
 
     cls = msg_class(type_name)
 
     class Bare(Node):
+
         def __init__(self):
             super().__init__('relay' if relay else 'bare')
             self.latest = None
@@ -108,14 +119,18 @@ def shaper_node(type_name: str, rate: float, params: dict):
 
 
 class Window:
-    """A measured window of a child, timed by a thread of its own: it waits
+    """
+    Measure a window of a child from a thread of its own.
+
+    A measured window of a child, timed by a thread of its own: it waits
     out the warm-up of ``warmup`` s and until ``ready()`` (the node
     publishes: discovery of the driver can take longer than the warm-up),
     keeps ``snapshot()`` in :attr:`marks` as "start", runs ``on_start``,
     sleeps ``seconds`` and keeps ``snapshot()`` as "end".  The thread sleeps
     through the window, so measuring wakes the node's executor never (a
     timer would, and compete with the ticks).  :meth:`spin` spins an
-    executor until :attr:`started` or :attr:`done`."""
+    executor until :attr:`started` or :attr:`done`.
+    """
 
     def __init__(self, snapshot, ready, warmup: float, seconds: float, on_start=None) -> None:
         from rclpy.task import Future
@@ -171,6 +186,7 @@ def child(argv=None) -> int:
         node, count = bare_node(a.type, a.rate, relay=a.role == 'relay')
         ex = make_executor(a.executor)
     ex.add_node(node)
+
     def on_start():
         thread = getattr(node, '_thread', None)     # the shaper's tick thread, if it ticks
         if thread is not None:
@@ -209,9 +225,13 @@ def child(argv=None) -> int:
 # the driver
 
 class Driver:
-    """Publishes ``input`` at ``input_hz`` and timestamps every ``output``
+    """
+    Publish ``input`` at ``input_hz`` and timestamp every ``output`` received.
+
+    Publishes ``input`` at ``input_hz`` and timestamps every ``output``
     message received while recording (raw: no deserialization cost), in its
-    own context on ``domain_id``; spun in a thread."""
+    own context on ``domain_id``; spun in a thread.
+    """
 
     def __init__(self, type_name: str, channels: int, input_hz: float, domain_id: int,
                  raw: bool = True, on_output=None):
@@ -268,10 +288,14 @@ class Driver:
 
 def run_child(driver: Driver, domain_id: int, args: list[str], timeout: float,
               during=None) -> tuple[dict, list[int]]:
-    """Start a child (``args`` for :func:`child`) on ``domain_id``, record the
+    """
+    Run a child on ``domain_id`` and record the driver's receptions.
+
+    Start a child (``args`` for :func:`child`) on ``domain_id``, record the
     driver's receptions from its START to its result; ``during()`` (if given)
     runs in this thread once START is seen.  Returns (child JSON, receive
-    times in ns)."""
+    times in ns).
+    """
     env = _common.domain_env()
     env['ROS_DOMAIN_ID'] = str(domain_id)
     proc = subprocess.Popen([sys.executable, '-m', 'benchmarks._ros', *args],
@@ -301,7 +325,7 @@ def run_child(driver: Driver, domain_id: int, args: list[str], timeout: float,
             proc.wait()
     if result is None:
         raise RuntimeError(f"benchmark child {' '.join(args)} gave no result:\n"
-                           f"{proc.stderr.read()[-3000:]}")
+                           f'{proc.stderr.read()[-3000:]}')
     return result, list(driver.received)
 
 

@@ -1,25 +1,15 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""Design speed: z-domain design vs a time-domain solve of the same
-constraints with scipy.optimize, measured in the same run.
+"""
+Design speed: the z-domain design against a time-domain scipy solve.
+
+Both solve the same constraints (scipy.optimize for the time domain), timed in the same run.
 
 Run:  .venv/bin/python -m benchmarks design [--quick] [--json FILE]
       (or .venv/bin/python benchmarks/bench_design.py [--quick])
 
-For every shaper type it times one design call (``zshaper_ros.core.design``) and
-the time-domain solve of the same constraint equations (the test suite's
-reference solver, ``test/timedomain_ei.py``: eq. 2-6 for ZV/ZVD, Singhose's
-EI constraints), and prints the ratio.  For damped EI the scipy solve is
-timed twice: started from the z-domain placement (one solve, as the design's
-own refinement starts) and from a crude undamped start continued in zeta
-(what it takes without the z-domain design); the ratio uses the seeded solve
-where it converges, else the continued one.
-
-Goals: every undamped design under 0.1 ms, every damped design under 5 ms,
-undamped designs at least 100 times faster than the time-domain solve.
-Times are medians of repeated batches; the machine may be shared and
-noisy, so compare ratios rather than absolute figures.
+doc/design.md ("benchmarks/bench_design.py") describes what is measured and how.
 """
 from __future__ import annotations
 
@@ -42,8 +32,12 @@ RATIO_GOAL = 100.0
 
 
 def per_call(fn, batch: int, repeats: int) -> tuple[float, float]:
-    """(median, best) over ``repeats`` batches of the mean time of one call;
-    each call gets a fresh argument (its index) so nothing can be cached."""
+    """
+    Return (median, best) of the mean time of one call over ``repeats`` batches.
+
+    (median, best) over ``repeats`` batches of the mean time of one call;
+    each call gets a fresh argument (its index) so nothing can be cached.
+    """
     times = []
     k = 0
     for _ in range(repeats):
@@ -72,12 +66,12 @@ def cases():
                 solvers['seeded'] = lambda z=zeta, h=h: ei_timedomain(
                     z, 0.05, h, seed=placement_seed(z, 0.05, h))
             out.append((f'ei H={h} zeta={zeta}', {'shaper': 'ei', 'zeta': zeta,
-                                                 'vtol': 0.05, 'humps': h}, solvers))
+                                                  'vtol': 0.05, 'humps': h}, solvers))
     # where the exact EI no longer exists the refinement gives up within its
     # budget and the placement is returned (scipy would only fail, slowly)
     for zeta, h in ((0.5, 3), (0.9, 1)):
         out.append((f'ei H={h} zeta={zeta}', {'shaper': 'ei', 'zeta': zeta, 'vtol': 0.05,
-                                             'humps': h}, {}))
+                                              'humps': h}, {}))
     return out
 
 
@@ -121,9 +115,10 @@ def run(quick: bool = False) -> dict:
                      'scipy_converged': ok, 'ratio': None if math.isnan(ratio) else ratio,
                      'goal_met': met})
     print('-' * len(header))
-    print('design: one design() call, median over batches (best batch); scipy seeded: one least-squares solve started from the '
-          'z-domain placement\n(x = did not converge); scipy crude: from a crude undamped start, '
-          'continued in zeta;\nratio = scipy (seeded where it converges) / design, medians.  Goals: '
+    print('design: one design() call, median over batches (best batch); scipy seeded: one '
+          'least-squares solve started from the z-domain placement\n(x = did not converge); '
+          'scipy crude: from a crude undamped start, continued in zeta;\nratio = scipy '
+          '(seeded where it converges) / design, medians.  Goals: '
           f'undamped < {UNDAMPED_GOAL_S * 1e3:g} ms and >= {RATIO_GOAL:g}x, damped < '
           f'{DAMPED_GOAL_S * 1e3:g} ms.')
     print('all goals met' if not failures else f"goals missed: {', '.join(failures)}")
@@ -133,7 +128,7 @@ def run(quick: bool = False) -> dict:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     ap.add_argument('--quick', action='store_true', help='fewer repetitions')
     args = ap.parse_args(argv)
     run(args.quick)

@@ -1,32 +1,14 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""Latency: from an input message to the first output that reflects it,
-against a relay and a bare republisher in the same run.
+"""
+Latency: from an input message to the first output that reflects it.
+
+Measured against a relay and a bare republisher in the same run.
 
     .venv/bin/python -m benchmarks latency [--quick] [--json FILE]
 
-A driver holds the input at a level (re-sent at 50 Hz) and, trial after
-trial, steps the level and publishes it at once; it timestamps the first
-``output`` message whose value differs from the old level (the clocks are
-one process's monotonic clock, so nothing needs synchronizing).  Between
-trials it waits until the shaper has settled (its duration and a random
-fraction of a period more, so trials fall at every phase of the tick).
-Roles, one process each, 8 channels of Float64MultiArray:
-
-* ``relay``: republishes every input as it arrives (no timer): the
-  transport baseline, driver -> node -> driver;
-* ``bare``: republishes the latest input from a timer at the rate;
-* ``shaper``: the shaper node at the rate (2-hump EI for 10 Hz, V = 5 %,
-  duration 0.15 s, so trials can follow each other quickly); and
-  ``shaper events`` on the EventsExecutor.
-
-The shaper's own delay to its first reflecting output is its first nonzero
-tap's, which is at t = 0 for every design here (the first impulse is at
-t = 0): the output moves at the first tick after the input arrives, by the
-first tap's share of the step.  So the latency beyond the shaper's own
-delay is the measured latency itself.  Goal: shaper <= relay + one
-controller period (p50 and p99).
+doc/design.md ("benchmarks/bench_latency.py") describes what is measured and how.
 """
 from __future__ import annotations
 
@@ -44,7 +26,7 @@ if __package__ in (None, ''):  # run as a script
     sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..'))
     __package__ = 'benchmarks'  # noqa: A001
 
-from benchmarks import _common  # noqa: E402
+from . import _common  # noqa: E402
 
 RATES = (250.0, 500.0, 1000.0)
 CHANNELS = 8
@@ -56,8 +38,12 @@ ROLES = (('relay', 'relay', 'single'), ('bare', 'bare', 'single'),
 
 
 class _Trials:
-    """The driver's side of the trials: the level, the pending step, the
-    latencies measured."""
+    """
+    Run the driver's side of the trials.
+
+    The driver's side of the trials: the level, the pending step, the
+    latencies measured.
+    """
 
     def __init__(self):
         self.level = 0.0

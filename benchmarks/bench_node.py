@@ -1,8 +1,10 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""Node throughput: the shaper node against a bare republisher, cell by
-cell over rates x channels x message types, in one run.
+"""
+Node throughput: the shaper node against a bare republisher.
+
+Cell by cell over rates x channels x message types, in one run.
 
     .venv/bin/python -m benchmarks node [--quick] [--json FILE]
     .venv/bin/python -m benchmarks.bench_node [--rates 1000] [--channels 64] \
@@ -10,34 +12,7 @@ cell over rates x channels x message types, in one run.
 
 (the second form runs chosen cells; both keep DDS on loopback.)
 
-Per cell (rate, channel count, message type) a driver publishes a ramp of
-that many channels on ``input`` at 100 Hz and timestamps every ``output``
-message it receives.  Then, one after the other, each in its own process
-(see :mod:`benchmarks._ros`), for a warm-up second and a measured window,
-in :data:`ROUNDS` rounds of all the roles (each window a share of the
-role's time; a role's rounds are pooled: slow changes of a shared machine's
-load fall on every role alike):
-
-* ``bare``: keeps the latest input and republishes it from a timer at the
-  rate (the least a rate-keeping node does), SingleThreadedExecutor;
-* ``shaper``: the shaper node (2-hump EI for 4 Hz) at the rate, same executor;
-* ``shaper events``: the shaper node spun by rclpy's EventsExecutor
-  (experimental in Jazzy; the node's opt-in ``executor: events``);
-* ``bare again``: the bare republisher once more, last: how much the same
-  node's figures move between two runs of a cell (the noise floor; a
-  period's p99 over a few seconds is set by a few dozen periods).
-
-Per role: CPU per published message (process CPU time / messages), the rate
-achieved (published / (window x rate)) and the p50 / p99 / max period
-between messages as the driver receives them, each also as a ratio to the
-bare republisher's in the same cell; for the shaper, the p99 of how late its
-tick thread woke after its deadlines ("wake p99": the node's own share of
-the period's jitter, the rest is the operating system, DDS and the
-driver's reception).  Goals: shaper CPU per message <= 1.2x
-bare, p99 period <= bare's (judged strictly, against the first bare run,
-and against the larger of the two bare runs: no worse than the bare node
-measures in that cell); with the EventsExecutor <= 0.7x bare CPU per
-message.  The machine may be shared and noisy: compare the ratios.
+doc/design.md ("benchmarks/bench_node.py") describes what is measured and how.
 """
 from __future__ import annotations
 
@@ -54,7 +29,7 @@ if __package__ in (None, ''):  # run as a script
     sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..'))
     __package__ = 'benchmarks'  # noqa: A001
 
-from benchmarks import _common  # noqa: E402
+from . import _common  # noqa: E402
 
 RATES = (250.0, 500.0, 1000.0)
 CHANNELS = (1, 8, 64, 256)
@@ -71,10 +46,14 @@ NOISE_SIGMAS = 2.0
 
 
 def _pooled(runs: list[tuple[dict, list[int]]]) -> tuple[dict, np.ndarray]:
-    """One role's rounds as one: CPU, wall time and messages summed, the
+    """
+    Pool one role's rounds into one measurement.
+
+    One role's rounds as one: CPU, wall time and messages summed, the
     periods of every round together (none across two rounds), and how late
     the tick thread woke (the mean of the rounds' p50 and p99, the largest
-    max)."""
+    max).
+    """
     res = {k: sum(r[k] for r, _ in runs) for k in ('cpu_s', 'wall_s', 'published')}
     periods = np.concatenate([np.diff(np.asarray(rec, dtype=np.int64)) for _, rec in runs])
     late = [r['tick_late_us'] for r, _ in runs if r.get('tick_late_us')]
@@ -100,10 +79,14 @@ def _role_stats(res: dict, periods_ns: np.ndarray, received: int, rate: float) -
 
 def measure_cell(rate: float, channels: int, type_key: str, seconds: float, warmup: float,
                  roles=ROLES, profile_dir: str | None = None, rounds: int = 1) -> dict:
-    """One cell: every role against the same driver, on a fresh domain; in
+    """
+    Measure one cell: every role against the same driver, on a fresh domain.
+
+    One cell: every role against the same driver, on a fresh domain; in
     ``rounds`` rounds of all the roles one after the other, each window
     ``seconds / rounds`` (slow changes of a shared machine's load then fall
-    on every role alike), pooled per role."""
+    on every role alike), pooled per role.
+    """
     from benchmarks import _ros
 
     type_name = _ros.TYPES[type_key]
@@ -123,7 +106,7 @@ def measure_cell(rate: float, channels: int, type_key: str, seconds: float, warm
                 if profile_dir:
                     args += ['--profile', os.path.join(
                         profile_dir, f"{label.replace(' ', '_')}_{rate:g}_{channels}_{type_key}"
-                        f"_{k}.prof")]
+                        f'_{k}.prof')]
                 runs[label].append(_ros.run_child(driver, domain, args,
                                                   timeout=window + warmup + 60))
     finally:
@@ -163,20 +146,28 @@ def _wake(role: dict) -> str:
 
 
 def noise_sigma(cells: list[dict], key: str) -> float:
-    """How much one node's ``key`` ratio moves between two runs of a cell,
+    """
+    Estimate how much one node's ``key`` ratio moves between two runs of a cell.
+
+    How much one node's ``key`` ratio moves between two runs of a cell,
     from the bare node run twice in every cell: a robust standard deviation
     of log(bare again / bare) over the grid (1.4826 x the median absolute
-    value, so that one hiccup does not set it)."""
+    value, so that one hiccup does not set it).
+    """
     d = [abs(math.log(c['roles']['bare again']['ratio'][key])) for c in cells
          if 'bare again' in c['roles']]
     return 1.4826 * statistics.median(d) if d else float('nan')
 
 
 def _judged(ratios: list[float], goal: float, sigma: float) -> dict:
-    """Ratios against a goal, strictly and within the noise: a cell misses
+    """
+    Judge ratios against a goal, strictly and within the noise.
+
+    Ratios against a goal, strictly and within the noise: a cell misses
     beyond the noise where log(ratio / goal) > NOISE_SIGMAS x sigma; over the
     grid, the geometric mean of the ratios and its NOISE_SIGMAS-sigma
-    upper bound (the cells' noise independent)."""
+    upper bound (the cells' noise independent).
+    """
     logs = [math.log(r / goal) for r in ratios]
     n = len(logs)
     mean = statistics.fmean(logs) if n else float('nan')
@@ -209,8 +200,8 @@ def summarize(cells: list[dict]) -> dict:
          'events_p99_ratio_max': worst('shaper events', 'p99'),
          'bare_again_p99_ratio_max': worst('bare again', 'p99'),
          'bare_again_cpu_ratio_max': worst('bare again', 'cpu_per_msg')}
-    noise = {'p99_sigma': noise_sigma(cells, 'p99'), 'cpu_sigma': noise_sigma(cells, 'cpu_per_msg'),
-             'sigmas': NOISE_SIGMAS}
+    noise = {'p99_sigma': noise_sigma(cells, 'p99'),
+             'cpu_sigma': noise_sigma(cells, 'cpu_per_msg'), 'sigmas': NOISE_SIGMAS}
     s['noise'] = noise
     s['judged'] = {
         'shaper_cpu': _judged(ratios('shaper', 'cpu_per_msg'), GOAL_CPU, noise['cpu_sigma']),
@@ -242,12 +233,12 @@ def print_summary(summary: dict, width: int) -> None:
           f"(goal <= {GOAL_CPU}), shaper p99 period {s['shaper_p99_ratio_max']:.2f}x bare "
           f"(goal <= 1; {s['shaper_p99_to_either_bare_max']:.2f}x the larger of the two "
           f"bare runs'); EventsExecutor CPU/msg {s['events_cpu_ratio_max']:.2f}x bare "
-          f"(goal <= {GOAL_EVENTS_CPU}); the bare node run again: p99 up to "
+          f'(goal <= {GOAL_EVENTS_CPU}); the bare node run again: p99 up to '
           f"{s['bare_again_p99_ratio_max']:.2f}x, CPU/msg up to "
           f"{s['bare_again_cpu_ratio_max']:.2f}x its first run")
-    print(f"noise (the bare node against itself, a robust sigma of the log ratio): "
+    print(f'noise (the bare node against itself, a robust sigma of the log ratio): '
           f"p99 {100 * noise['p99_sigma']:.1f} %, CPU/msg {100 * noise['cpu_sigma']:.1f} %; "
-          f"a cell misses beyond the noise above the goal x exp({NOISE_SIGMAS:g} sigma)")
+          f'a cell misses beyond the noise above the goal x exp({NOISE_SIGMAS:g} sigma)')
     for key, label, goal in (('shaper_cpu', 'shaper CPU/msg', GOAL_CPU),
                              ('shaper_p99', 'shaper p99 period', 1.0),
                              ('events_cpu', 'EventsExecutor CPU/msg', GOAL_EVENTS_CPU),
@@ -260,8 +251,12 @@ def print_summary(summary: dict, width: int) -> None:
 
 def run(quick: bool = False, rates=None, channels=None, types=None, seconds=None,
         warmup=None, profile_dir=None, rounds=None) -> dict:
-    """The grid (``quick``: one tiny cell, short windows, one round); prints
-    a row per role and cell as it goes."""
+    """
+    Run the grid of cells and print a row per role and cell as it goes.
+
+    The grid (``quick``: one tiny cell, short windows, one round); prints
+    a row per role and cell as it goes.
+    """
     rates = rates or ((250.0,) if quick else RATES)
     channels = channels or ((1,) if quick else CHANNELS)
     types = types or (('Float64MultiArray',) if quick else TYPES)

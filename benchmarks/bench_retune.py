@@ -1,8 +1,11 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""Cost of retunes at 1 kHz: design + realization + switch, and a stream of
-64 channels retuned on every tick against the same stream without retunes.
+"""
+Cost of retunes at 1 kHz.
+
+Design + realization + switch, and a stream of 64 channels retuned on every tick against
+the same stream without retunes.
 
 Run:  .venv/bin/python benchmarks/bench_retune.py [--quick] [--json FILE]
 (or ``python -m benchmarks retune``).
@@ -11,50 +14,12 @@ Cases (each retune goes through :class:`zshaper_ros.core.retune.Retuner` and
 :meth:`zshaper_ros.core.stream.ShaperStream.retune`, as the shaper node's
 ``modes`` topic does; a stream of 6 channels):
 
-* ``omega``: 2-hump EI, the mode gliding 4 -> 6 Hz, a new omega_n each time
-  (goal: median <= 0.3 ms);
-* ``zeta``: 2-hump EI at 5 Hz, the damping ratio stepping by 0.01 up to 0.3
-  and back down by 0.01 between the values of the way up (every value new,
-  goal: median <= 1 ms);
-* ``three``: 2-hump EI for three damped modes (4, 11 and 23 Hz, zeta 0.02,
-  0.05, 0.1), all of them moving a little each time (goal: every retune,
-  the worst included, <= 5 ms, judged by its CPU time: the maximum of a
-  hundred wall times on a shared machine is set by the other processes);
-* ``apart``: omega-only retunes with 10 ms of idling before each (as in the
-  node when inputs come at 100 Hz) against back to back: a retune after the
-  processor idled finds its caches cold and costs several times more CPU;
-* ``every tick`` (the stream alone): 64 channels paced at 1 kHz in real
-  time for 10 s (2 s with --quick), a retune on every tick (the mode gliding
-  4 -> 6 Hz and back) against the same run without retunes: CPU time of
-  this process and ticks served before the next one was due.  The goal
-  (CPU <= 1.5x) is the stream's own cost of a retune on every tick, the taps
-  made before; the same run with every retune designed and realized on its
-  tick is reported too (no goal: a stream tick of 64 channels is 50-80 us,
-  so 1.5x would leave under 40 us for a design and realization, where the
-  omega-only goal itself allows 0.3 ms).
-* ``node`` (what the ``modes`` topic costs): the shaper node at 1 kHz in a process of
-  its own, 64 channels of input at 100 Hz, 10 s (3 s with --quick) with a
-  ``modes`` message on every tick (published at 1 kHz by this process, the
-  mode gliding 4 -> 6 Hz and back) against the same node without them: the
-  node process's CPU time (goal: ratio <= 1.5) and its outputs per second
-  (the output rate kept).  Also the same mode (4 Hz) in every message (what
-  receiving a message on every tick costs when it names nothing new), and
-  both runs with inputs at 1 kHz: the node retunes when an input needs the
-  new modes, so with inputs at 100 Hz it realizes about 100 designs a
-  second, with inputs at every tick one per tick.  The runs go in
-  :data:`NODE_ROUNDS` rounds (a few seconds each, summed), so that slow
-  changes of the machine's load fall on all of them alike.  Needs ROS; run
-  it where DDS stays on loopback (``python -m benchmarks retune`` does, or
-  ``bash scripts/loopback.sh .venv/bin/python benchmarks/bench_retune.py``).
-
-The machine is shared and noisy: the ratios come from runs made one after
-the other in the same process.  Linear algebra runs on one thread (the
-package sets ``OPENBLAS_NUM_THREADS=1`` unless set: on a loaded 2-core
-machine, threaded small solves were 5-10 times slower).
+doc/design.md ("benchmarks/bench_retune.py") describes what is measured and how.
 """
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import math
 import os
@@ -66,9 +31,9 @@ if __package__ in (None, ''):  # run as a script
     sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..'))
     __package__ = 'benchmarks'  # noqa: A001
 
-import zshaper_ros  # noqa: F401,E402  (first: its BLAS thread setting precedes numpy)
-import numpy as np  # noqa: E402
+importlib.import_module('zshaper_ros')   # first: its BLAS thread setting precedes numpy
 
+import numpy as np  # noqa: E402
 from zshaper_ros.core.retune import Family, Retuner  # noqa: E402
 from zshaper_ros.core.stream import ShaperStream, SparseTaps  # noqa: E402
 
@@ -78,8 +43,12 @@ GOALS = {'omega': 0.3e-3, 'zeta': 1.0e-3, 'three': 5.0e-3, 'cpu_ratio': 1.5}
 
 
 def _retune_times(modes_seq, channels: int = 6, gap_s: float = 0.0) -> list[float]:
-    """Seconds of each retune (design + realization + switch) along
-    ``modes_seq`` (wall, and CPU of this thread), ``gap_s`` of sleep before each."""
+    """
+    Time each retune (design + realization + switch) along ``modes_seq``.
+
+    Seconds of each retune (design + realization + switch) along
+    ``modes_seq`` (wall, and CPU of this thread), ``gap_s`` of sleep before each.
+    """
     retuner = Retuner(Family('ei', 0.05, 2, 1, RATE))
     shaper, taps = retuner.retune(modes_seq[0])
     stream = ShaperStream(SparseTaps(taps))
@@ -134,9 +103,13 @@ def retune_cases(quick: bool) -> list[dict]:
 
 
 def apart(quick: bool, gap_s: float = 0.01) -> dict:
-    """omega-only retunes with ``gap_s`` of idling before each (as in the node
+    """
+    Time omega-only retunes after idling against back to back.
+
+    omega-only retunes with ``gap_s`` of idling before each (as in the node
     when inputs come at 100 Hz) against back to back: what a retune costs
-    when the processor's caches went cold meanwhile."""
+    when the processor's caches went cold meanwhile.
+    """
     n = 100 if quick else 300
     seq = [[(f * W, 0.0)] for f in np.linspace(4.0, 6.0, n + 1)]
     back = statistics.median(_retune_times(seq)[1])
@@ -146,9 +119,13 @@ def apart(quick: bool, gap_s: float = 0.01) -> dict:
 
 
 def _paced(seconds: float, channels: int, mode: str) -> dict:
-    """Run a stream of ``channels`` at 1 kHz in real time for ``seconds``;
+    """
+    Run a stream of ``channels`` at 1 kHz in real time for ``seconds``.
+
+    Run a stream of ``channels`` at 1 kHz in real time for ``seconds``;
     ``mode``: "none" (no retunes), "designed" (a retune every tick, designs
-    made before), "full" (a retune every tick, designed and realized then)."""
+    made before), "full" (a retune every tick, designed and realized then).
+    """
     ticks = int(seconds * RATE)
     period = 1.0 / RATE
     freq = 4.0 + 2.0 * np.abs(np.sin(np.linspace(0.0, 2 * math.pi, ticks)))
@@ -198,8 +175,12 @@ WARMUP_S = 1.0
 
 
 def _node_role(seconds: float) -> dict:
-    """Child process: the shaper node at 1 kHz; CPU and outputs over ``seconds``
-    after a warm-up, and what its modes topic saw."""
+    """
+    Run the shaper node at 1 kHz as a child process and measure it.
+
+    Child process: the shaper node at 1 kHz; CPU and outputs over ``seconds``
+    after a warm-up, and what its modes topic saw.
+    """
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
@@ -235,9 +216,13 @@ def _node_role(seconds: float) -> dict:
 
 
 def _driver(channels: int, stop, settings: dict) -> None:
-    """Publish ``channels`` on ``input`` at ``settings["input_hz"]`` and, while
+    """
+    Publish the inputs and, if asked, a mode on every tick.
+
+    Publish ``channels`` on ``input`` at ``settings["input_hz"]`` and, while
     ``settings["modes"]`` is "glide" or "same", a mode on ``modes`` at 1 kHz:
-    gliding 4 -> 6 -> 4 Hz ("glide") or 4 Hz every time ("same")."""
+    gliding 4 -> 6 -> 4 Hz ("glide") or 4 Hz every time ("same").
+    """
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
@@ -286,10 +271,14 @@ NODE_ROUNDS = 2
 
 
 def through_the_node(quick: bool, channels: int = 64) -> dict:
-    """The shaper node with a modes message on every tick against without,
+    """
+    Measure the shaper node with a modes message on every tick against without.
+
+    The shaper node with a modes message on every tick against without,
     inputs at 100 Hz and at 1 kHz: :data:`NODE_ROUNDS` rounds of
     :data:`NODE_RUNS`, each run a node process of its own; CPU and outputs
-    summed over the rounds."""
+    summed over the rounds.
+    """
     import subprocess
     import threading
 
@@ -338,9 +327,13 @@ def through_the_node(quick: bool, channels: int = 64) -> dict:
 
 
 def run(quick: bool = False, node: bool = True) -> dict:
-    """All cases, printed as tables; a JSON-ready dict with ``rows`` (the retune cases),
+    """
+    Run all cases, print them as tables and return a JSON-ready dict.
+
+    All cases, printed as tables; a JSON-ready dict with ``rows`` (the retune cases),
     ``every_tick`` (the paced stream runs) and ``node`` (through the shaper
-    node; None when ``node`` is false or ROS is missing)."""
+    node; None when ``node`` is false or ROS is missing).
+    """
     result = {'rows': retune_cases(quick), 'apart': apart(quick),
               'every_tick': every_tick(quick), 'node': None}
     if node:
@@ -375,9 +368,9 @@ def _print(result: dict) -> None:
               f"{r['late_ticks']:10d} {100 * r['kept']:6.2f}%")
     print(f"CPU ratio, a retune every tick (designs made before: the stream's own cost) / none: "
           f"{e['cpu_ratio_designed']:.2f} (goal <= {e['goal_ratio']:g}: {e['met']})")
-    print(f"CPU ratio, a retune every tick (designed and realized then) / none: "
+    print(f'CPU ratio, a retune every tick (designed and realized then) / none: '
           f"{e['cpu_ratio_full']:.2f} (no goal: a design and realization cost several stream "
-          f"ticks)")
+          f'ticks)')
     n = result.get('node')
     if n:
         print(f"\nthe shaper node at 1 kHz, {n['channels']} channels, {n['seconds']:g} s per "
@@ -391,10 +384,10 @@ def _print(result: dict) -> None:
                   f"{100 * r['rate_kept']:8.2f}% {r['modes_applied']:8d} "
                   f"{r['on_tick_thread']:8d} {r['superseded']:10d} {r['repeated']:8d} "
                   f"{r['overruns']:8d}")
-        print(f"CPU ratio through the node, modes every tick / none (inputs at 100 Hz): "
+        print(f'CPU ratio through the node, modes every tick / none (inputs at 100 Hz): '
               f"{n['cpu_ratio']:.2f} (against {n['goal_ratio']:g}: {n['met']})")
         print(f"  the same mode every tick / none: {n['cpu_ratio_same_modes']:.2f}; "
-              f"inputs at 1 kHz (a retune needed at every tick), modes every tick / none: "
+              f'inputs at 1 kHz (a retune needed at every tick), modes every tick / none: '
               f"{n['cpu_ratio_input_1khz']:.2f}")
 
 

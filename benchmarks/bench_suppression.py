@@ -1,66 +1,14 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""Suppression at equal duration: shaped commands against smooth trajectories
-(pure numpy/scipy, no ROS).
+"""
+Suppression at equal duration: shaped commands against smooth trajectories.
+
+Pure numpy/scipy, no ROS.
 
     python -m benchmarks suppression [--quick] [--json FILE]
 
-A rest-to-rest move of one unit on one mode designed at ``omega_n`` (4 Hz)
-while the real mode is off by -30 % ... +30 % (and beyond, for the band),
-undamped and with zeta = 0.05.  Every command is what a 1 kHz controller
-would send: samples ``u[k]`` at ``t = k dt``, the base following them
-linearly between ticks (the plant's first-order hold).
-
-**The same total move time.**  Every command starts from rest at t = 0 and
-reaches the target for good at t = D, the time of its last change.  For a
-shaped command D is the base profile's duration plus the shaper's (the
-convolution of the base samples with the realized taps ends there); a shaped
-step has the shaper's duration (plus the step's one tick).  The methods are
-compared in groups of one D each: the durations of the shaped steps (½, 1,
-1½ and 2 periods of the mode); in each group D is the longest shaped
-step's, every smooth profile is stretched to exactly that D, and a shaped
-step of the group that is a little shorter (a damped EI against ZVDD: 2 ms
-of 377) reaches the target that much earlier.
-
-Methods (each at the group's D):
-
-* ``step``: the target at once (the reference: 100 % by definition);
-* ``trapezoid``: trapezoidal velocity, acceleration time D/3 (accel, cruise,
-  decel in equal thirds; untuned);
-* ``trapezoid tuned``: acceleration time = one damped period of the mode (a
-  uniform acceleration pulse one period long has a zero at omega_n: the
-  profile is itself a shaper); needs D >= 2 periods (a triangle at 2; in a
-  group slightly shorter, the damped 3-hump EI's 1.99 periods, the triangle
-  Ta = D/2);
-* ``S-curve``: jerk-limited (double-S), acceleration phase D/3 of which a
-  third on each jerk ramp;
-* ``ruckig``: ruckig's time-optimal profile for limits v = 1, a = 4, j = 40
-  (unit move), stretched to D by scaling the limits (v/k, a/k², j/k³,
-  k = D/D0): the same profile in a slower time (not ``minimum_duration``,
-  which keeps a and j and only lowers the cruise velocity);
-* ``step > X``: the step shaped by X = ZV, ZVD, ZVDD, EI, 2- and 3-hump EI
-  (V = 5 %), the node's realized taps at 1 kHz;
-* ``S-curve(d) > X``: an S-curve of duration d = D - shaper duration, shaped.
-
-Shapers are designed for the mode's damping (damped EI where zeta > 0).
-
-**Residual vibration** of a command on a mode (omega, zeta), in % of an
-unshaped step's: the command is a sum of small steps ``du_k`` (its
-increments), each exciting the mode with the same shape, so the oscillation
-left after the last change has the amplitude of eq. (1) with the increments
-as impulses, ``|sum du_k exp(-zeta omega (t_n - t_k)) exp(j omega_d t_k)|``
-(:func:`zshaper_ros.core.analysis.residual_vibration`), relative to a unit step
-applied at t_n.  An independent check simulates the plant exactly
-(:class:`zshaper_ros.core.plant.TwoMassPlant`, matrix exponential) for every
-command at a few frequencies and fits the payload's free oscillation after
-D (:func:`zshaper_ros.core.plant.mode_amplitude`); the largest disagreement is
-reported (``check``).
-
-Per method: the band (omega/omega_n) around omega_n where the residual
-stays <= 5 % (searched up to 2 omega_n; None where even omega_n exceeds 5 %),
-the worst residual over +-30 %, and the largest one-tick change of the
-command (a staircase of a shaped step shows there).
+doc/design.md ("benchmarks/bench_suppression.py") describes what is measured and how.
 """
 from __future__ import annotations
 
@@ -76,7 +24,7 @@ if __package__ in (None, ''):  # run as a script: benchmarks/ is next to zshaper
 
 from zshaper_ros.core.analysis import insensitivity_band, residual_vibration  # noqa: E402
 from zshaper_ros.core.design import design  # noqa: E402
-from zshaper_ros.core.plant import SpringParams, TwoMassPlant, mode_amplitude  # noqa: E402
+from zshaper_ros.core.plant import mode_amplitude, SpringParams, TwoMassPlant  # noqa: E402
 from zshaper_ros.core.realize import realize  # noqa: E402
 
 __all__ = ['run', 'main', 'box_profile', 'trapezoid', 'scurve', 'ruckig_profile',
@@ -109,11 +57,15 @@ SHAPED_SMOOTH = (('EI', 1.5), ('EI', 2.0), ('2-hump EI', 2.0))
 # profiles (continuous position of a unit move, evaluated at times t)
 
 def box_profile(widths, t) -> np.ndarray:
-    """Position of a unit step convolved with boxes (uniform kernels) of the
+    """
+    Return a unit step convolved with boxes of the given widths (s) at times ``t``.
+
+    Position of a unit step convolved with boxes (uniform kernels) of the
     given widths (s), at times ``t``: a ramp for one box, a trapezoidal
     velocity for two, a jerk-limited S-curve for three.  It starts at t = 0
     and reaches 1 at ``sum(widths)``; exact (piecewise polynomial):
-    ``sum over subsets S of (-1)^|S| (t - sum_S w)_+^m / (m! prod w)``."""
+    ``sum over subsets S of (-1)^|S| (t - sum_S w)_+^m / (m! prod w)``.
+    """
     w = [float(x) for x in widths]
     if not w or min(w) <= 0.0:
         raise ValueError(f'box widths must be > 0, got {widths!r}')
@@ -128,8 +80,12 @@ def box_profile(widths, t) -> np.ndarray:
 
 
 def trapezoid(duration: float, accel_time: float, t) -> np.ndarray:
-    """Trapezoidal velocity profile of a unit move: accelerate for
-    ``accel_time``, cruise, decelerate for ``accel_time``; ends at ``duration``."""
+    """
+    Return the trapezoidal velocity profile of a unit move.
+
+    Trapezoidal velocity profile of a unit move: accelerate for
+    ``accel_time``, cruise, decelerate for ``accel_time``; ends at ``duration``.
+    """
     if not 0.0 < accel_time <= duration / 2.0 + 1e-12:
         raise ValueError('need 0 < accel_time <= duration / 2')
     cruise = duration - accel_time
@@ -138,19 +94,27 @@ def trapezoid(duration: float, accel_time: float, t) -> np.ndarray:
 
 
 def scurve(duration: float, accel_time: float, jerk_time: float, t) -> np.ndarray:
-    """Jerk-limited (double-S) unit move: velocity rises over ``accel_time``
+    """
+    Return the jerk-limited (double-S) unit move.
+
+    Jerk-limited (double-S) unit move: velocity rises over ``accel_time``
     with jerk ramps of ``jerk_time`` at both ends, then cruises, then falls
-    symmetrically; ends at ``duration``."""
+    symmetrically; ends at ``duration``.
+    """
     if not (0.0 < jerk_time <= accel_time / 2.0 and accel_time <= duration / 2.0):
         raise ValueError('need 0 < jerk_time <= accel_time / 2 <= duration / 4')
     return box_profile([duration - accel_time, accel_time - jerk_time, jerk_time], t)
 
 
 def ruckig_profile(duration: float, t):
-    """ruckig's time-optimal unit move for :data:`RUCKIG_LIMITS`, stretched
+    """
+    Return ruckig's time-optimal unit move stretched to ``duration``.
+
+    ruckig's time-optimal unit move for :data:`RUCKIG_LIMITS`, stretched
     to ``duration`` by scaling the limits (v/k, a/k^2, j/k^3, k = D/D0);
     None if ruckig is not installed.  Returns (positions, D0, duration ruckig
-    reports after scaling)."""
+    reports after scaling).
+    """
     try:
         from ruckig import InputParameter, Result, Ruckig, Trajectory
     except ImportError:
@@ -178,36 +142,47 @@ def ruckig_profile(duration: float, t):
 # residual vibration of a sampled command
 
 def increments(u: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """The command's nonzero changes and the times their ramps start: the
+    """
+    Return the command's nonzero changes and the times their ramps start.
+
+    The command's nonzero changes and the times their ramps start: the
     first-order hold moves the base from u[k-1] to u[k] over
-    [(k-1) dt, k dt], the same small ramp for every increment."""
+    [(k-1) dt, k dt], the same small ramp for every increment.
+    """
     du = np.diff(np.asarray(u, dtype=float))
     k = np.flatnonzero(np.abs(du) > 1e-13)
     return du[k], k * dt
 
 
 def command_residual(u, dt: float, omega, zeta: float) -> np.ndarray:
-    """Residual vibration (fraction of a step's) of the sampled command ``u``
+    """
+    Return the residual vibration of the sampled command ``u`` on a mode.
+
+    Residual vibration (fraction of a step's) of the sampled command ``u``
     (``u[0]`` the start, ending at its last value) on the mode ``omega``
     (scalar or array, rad/s), ``zeta``: eq. (1) with the increments as
-    impulses."""
+    impulses.
+    """
     A, t = increments(u, dt)
     return residual_vibration(A / A.sum(), t, omega, zeta)
 
 
 def duration_of(u, dt: float) -> float:
-    """When the command reaches the target for good: its last change (end of
-    the last ramp)."""
+    """When the command reaches the target for good: its last change (end of the last ramp)."""
     _, t = increments(u, dt)
     return float(t[-1] + dt)
 
 
 def simulated_residual(commands: list[np.ndarray], dt: float, omega: float,
                        zeta: float, window_s: float = 0.5) -> np.ndarray:
-    """The same quantity by simulation: every command (one plant channel each)
+    """
+    Return the residual vibration of the commands by plant simulation.
+
+    The same quantity by simulation: every command (one plant channel each)
     through the exactly discretized two-mass plant, then the amplitude of the
     payload's free oscillation fitted from the moment the command reaches
-    the target, relative to a unit step's fitted the same way."""
+    the target, relative to a unit step's fitted the same way.
+    """
     n_end = [int(round(duration_of(u, dt) / dt)) for u in commands]
     window = int(round(window_s / dt))
     n = max(n_end) + window + 1
@@ -231,8 +206,12 @@ def simulated_residual(commands: list[np.ndarray], dt: float, omega: float,
 # the methods
 
 def _shaped(u_base: np.ndarray, taps: np.ndarray) -> np.ndarray:
-    """The base command (held at its last value afterwards) through the FIR:
-    it ends ``len(taps) - 1`` ticks after the base does."""
+    """
+    Return the base command through the FIR, held at its last value.
+
+    The base command (held at its last value afterwards) through the FIR:
+    it ends ``len(taps) - 1`` ticks after the base does.
+    """
     held = np.concatenate([u_base, np.full(len(taps) - 1, u_base[-1])])
     return np.convolve(held, taps)[:len(held)]
 
@@ -315,7 +294,7 @@ def evaluate(zeta: float, quick: bool) -> tuple[list[dict], dict]:
         formula = np.array([command_residual(m['u'], dt, r * OMEGA_N, zeta) for m in ms])
         worst = max(worst, float(np.max(np.abs(sim - formula))) * 100.0)
     check = {'zeta': zeta, 'max_abs_difference_percent': worst,
-             'what': "residual by exact plant simulation (matrix exponential, fitted free "
+             'what': 'residual by exact plant simulation (matrix exponential, fitted free '
                      "oscillation) vs eq. (1) of the command's increments, every method"}
     return rows, check, [round(float(c), 4) for c in curve]
 
@@ -335,7 +314,7 @@ def print_table(rows: list[dict]) -> None:
     header = (f"{'method':<28} {'D (s)':>6} {'D (T)':>6} {'band <= 5 % (w/wn)':>19} "
               f"{'worst +-30 %':>12} {'at wn %':>8} {'max tick step':>13}")
     for zeta in sorted({r['zeta'] for r in rows}):
-        print(f"\nresidual vibration, zeta = {zeta:g}, mode {FREQUENCY_HZ:g} Hz, "
+        print(f'\nresidual vibration, zeta = {zeta:g}, mode {FREQUENCY_HZ:g} Hz, '
               f"{RATE_HZ:g} Hz commands (% of an unshaped step's)")
         print(header)
         print('-' * len(header))
@@ -350,8 +329,12 @@ def print_table(rows: list[dict]) -> None:
 
 
 def plot(rows: list[dict], ratios: list[float], path: str) -> str:
-    """Residual vs frequency error, one panel per (zeta, duration group), one
-    curve per method (matplotlib, imported only here)."""
+    """
+    Plot the residual against the frequency error (matplotlib).
+
+    Residual vs frequency error, one panel per (zeta, duration group), one
+    curve per method (matplotlib, imported only here).
+    """
     from matplotlib.figure import Figure
 
     zetas = sorted({r['zeta'] for r in rows})
@@ -386,8 +369,12 @@ def plot(rows: list[dict], ratios: list[float], path: str) -> str:
 
 
 def run(quick: bool = False, plot_path: str | None = None) -> dict:
-    """Compute, print the tables; returns the results (``rows`` and more).
-    ``plot_path``: also draw the picture there (matplotlib)."""
+    """
+    Compute and print the tables; return the results.
+
+    Compute, print the tables; returns the results (``rows`` and more).
+    ``plot_path``: also draw the picture there (matplotlib).
+    """
     rows, checks, ratios = [], [], None
     for zeta in ((0.0,) if quick else (0.0, 0.05)):
         r, c, ratios = evaluate(zeta, quick)
@@ -397,7 +384,7 @@ def run(quick: bool = False, plot_path: str | None = None) -> dict:
     for c in checks:
         print(f"check (zeta = {c['zeta']:g}): exact plant simulation and eq. (1) of the "
               f"command's increments agree to {c['max_abs_difference_percent']:.2g} "
-              "percentage points")
+              'percentage points')
     result = {
         'rows': rows, 'check': checks, 'curve_ratios': ratios,
         'ruckig': ruckig_profile(1.0, np.zeros(1)) is not None,
@@ -423,7 +410,7 @@ def main(argv=None) -> int:
     import argparse
     import json
 
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     p.add_argument('--quick', action='store_true')
     p.add_argument('--json', metavar='FILE')
     p.add_argument('--plot', metavar='FILE.png')

@@ -1,22 +1,16 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""What a tick costs after the thread slept: the shaper node's tick called
-in this process, back to back and after sleeps as long as the controller
-periods of 1000, 500 and 250 Hz, against a fixed piece of plain Python run
+"""
+What a tick costs after the thread slept.
+
+The shaper node's tick called in this process, back to back and after sleeps as long as
+the controller periods of 1000, 500 and 250 Hz, against a fixed piece of plain Python run
 the same ways (the machine's own share).
 
     .venv/bin/python -m benchmarks tick [--quick] [--json FILE]
 
-The node (64 channels of JointState, 2-hump EI for 4 Hz, its tick thread
-stopped) holds one input; each call takes the inputs waiting (none), advances
-its stream by one tick and publishes the output to no subscriber, timed with
-this thread's CPU clock.  Back to back a
-tick is the node's own work; after a sleep the same work also refills what
-the processor's caches lost meanwhile (on a shared virtual machine, to the
-host's other work).  That refill, not the shaper's arithmetic, is most of a
-node's CPU per message at controller rates, and why the CPU per message
-grows as the rate falls (BENCHMARKS.md, "Can it keep my controller fed?").
+doc/design.md ("benchmarks/bench_tick.py") describes what is measured and how.
 """
 from __future__ import annotations
 
@@ -29,7 +23,7 @@ if __package__ in (None, ''):  # run as a script
     sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..'))
     __package__ = 'benchmarks'  # noqa: A001
 
-from benchmarks import _common  # noqa: E402
+from . import _common  # noqa: E402
 
 CHANNELS = 64
 GAPS_S = (0.0, 1e-3, 2e-3, 4e-3)

@@ -1,23 +1,12 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""Trajectory shaping speed: a 7-joint, 1000-point trajectory shaped whole.
+"""
+Trajectory shaping speed: a 7-joint, 1000-point trajectory shaped whole.
 
 Run:  .venv/bin/python benchmarks/bench_trajectory.py [--quick]
 
-For several shapers (one to sixteen impulses) and the three kinds of input
-the controller interpolates (positions only: linear; with velocities: cubic,
-as MoveIt sends; with accelerations too: quintic) it times one
-``TrajectoryShaper.shape`` call (validation not included) on a 10 s,
-1000-point, 7-joint move, output every 10 ms.  The baseline, measured in the
-same run, is the controller-style interpolation of the input at the same
-output times (reading the trajectory once, no shaping); the ratio is
-shaping / baseline.
-
-Goal: <= 20 ms per trajectory for the cubic and quintic inputs, judged on the
-best of the repeated calls (the one least disturbed by other work on a
-shared machine); medians are printed next to it.  Compare ratios rather than
-absolute figures.
+doc/design.md ("benchmarks/bench_trajectory.py") describes what is measured and how.
 """
 from __future__ import annotations
 
@@ -28,9 +17,8 @@ import sys
 import time
 
 import numpy as np
-
 from zshaper_ros.core.design import design, design_modes
-from zshaper_ros.core.trajectory import TrajectoryShaper, interpolate, make_trajectory, to_ns
+from zshaper_ros.core.trajectory import interpolate, make_trajectory, to_ns, TrajectoryShaper
 
 GOAL_S = 0.020
 N_POINTS, N_JOINTS, DURATION = 1000, 7, 10.0
@@ -38,8 +26,12 @@ N_POINTS, N_JOINTS, DURATION = 1000, 7, 10.0
 
 def planner_trajectory(fields: str, n_points: int = N_POINTS, n_joints: int = N_JOINTS,
                        duration: float = DURATION):
-    """A rest-to-rest move of every joint (different distances), sampled
-    like a planner's output; ``fields`` 'p', 'pv' or 'pva'."""
+    """
+    Make a rest-to-rest move of every joint, sampled like a planner's output.
+
+    A rest-to-rest move of every joint (different distances), sampled
+    like a planner's output; ``fields`` 'p', 'pv' or 'pva'.
+    """
     t = np.linspace(0.0, duration, n_points)
     u = t / duration
     dist = np.linspace(-1.2, 1.5, n_joints)
@@ -112,7 +104,7 @@ def _print(result: dict) -> None:
     header = (f"{'input':<8} {'shaper':<22} {'impulses':>8} {'points out':>10} "
               f"{'shape (best)':>18} {'baseline':>10} {'ratio':>7}  goal")
     print(f"{result['joints']} joints x {result['points']} points, {DURATION:g} s, output "
-          "every 10 ms")
+          'every 10 ms')
     print(header)
     print('-' * len(header))
     for r in result['rows']:
@@ -121,10 +113,10 @@ def _print(result: dict) -> None:
               f"{r['median_ms']:>8.2f} ({r['best_ms']:.2f}) ms {r['baseline_ms']:>7.2f} ms "
               f"{r['ratio']:>6.1f}x  {goal}")
     print('-' * len(header))
-    print("shape: one TrajectoryShaper.shape call, median (best); baseline: the controller-style "
-          "interpolation\nof the input at the same output times; ratio = shape / baseline.  "
+    print('shape: one TrajectoryShaper.shape call, median (best); baseline: the controller-style '
+          'interpolation\nof the input at the same output times; ratio = shape / baseline.  '
           f"Goal: best <= {result['goal_ms']:g} ms for cubic and quintic input\n(linear input "
-          "gets extra points around its kinks and has no goal).")
+          'gets extra points around its kinks and has no goal).')
     m = result['with_messages']
     print(f"with the messages (read JointTrajectory, shape, write the shaped one; {m['input']}, "
           f"{m['shaper']}): {m['median_ms']:.2f} ({m['best_ms']:.2f}) ms")
@@ -133,7 +125,7 @@ def _print(result: dict) -> None:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     ap.add_argument('--quick', action='store_true', help='fewer repetitions')
     args = ap.parse_args(argv)
     run(args.quick)

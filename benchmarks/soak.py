@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""Soak: the shaper node for minutes on end, 1 kHz, 32 channels.
+"""
+Soak: the shaper node for minutes on end, 1 kHz, 32 channels.
 
     bash scripts/loopback.sh .venv/bin/python benchmarks/soak.py [--minutes 10] \
         [--rate-hz 1000] [--channels 32] [--input-hz 100] [--json FILE]
@@ -10,31 +11,7 @@
 without ``scripts/loopback.sh`` it re-executes itself through it, so DDS
 stays on loopback.)
 
-The installed ``shaper_node`` runs as a subprocess (as ``ros2 run`` starts
-it) with ``sensor_msgs/msg/JointState`` streams of ``--channels`` joints:
-this process publishes moving joint positions at ``--input-hz`` (a sum of
-two sines per joint, different for every joint, and a step of a tenth of the
-amplitude every few seconds), and subscribes the shaped output and
-``/diagnostics``.  Printed at the end:
-
-* the node's resident set size (VmRSS of /proc/<pid>/status) once the
-  stream runs and at the end, and the largest seen in between;
-* tick overruns (ticks a late timer callback had to catch up, from the
-  node's diagnostics) against its ticks, and the ticks it never published
-  (advanced over after a stall longer than ``catch_up``);
-* the worst gap between published ticks as received here: in ticks, from
-  the output stamps (the tick times; 1 = every tick arrived), and in
-  milliseconds of arrival time, beside the longest stall of this driver's
-  own loop (a gap here with no tick skipped by the node is the receiver's or
-  the transport's: a stalled reader loses what overflows its queue);
-* the largest output step (between consecutive ticks) against the largest
-  input step (between consecutive inputs): the shaper, a convex combination
-  of past inputs, never steps further than its input did;
-* non-finite outputs (none expected).
-
-``run(quick)`` is the entry point of ``python -m benchmarks soak`` (quick:
-30 s) and returns the figures as a dict; the test suite runs a 30 s soak and
-asserts bounded memory and finite output only (no timing).
+doc/design.md ("benchmarks/soak.py") describes what is measured and how.
 """
 from __future__ import annotations
 
@@ -74,8 +51,12 @@ def _shaper_executable() -> str:
 
 
 def _inputs(channels: int, amplitude: float = 1.0):
-    """Joint positions at time t: two sines per joint, and a step of a tenth
-    of the amplitude every 3 s (a new setpoint), different per joint."""
+    """
+    Return joint positions at time t: two sines and a step every 3 s per joint.
+
+    Joint positions at time t: two sines per joint, and a step of a tenth
+    of the amplitude every 3 s (a new setpoint), different per joint.
+    """
     import numpy as np
     j = np.arange(channels)
     f1, f2 = 0.2 + 0.05 * j, 1.1 + 0.13 * j
@@ -224,7 +205,7 @@ def soak(minutes: float = DEFAULT_MINUTES, rate_hz: float = 1000.0, channels: in
 
 
 def report(r: dict) -> str:
-    """The printed summary of a :func:`soak` result."""
+    """Format the printed summary of a :func:`soak` result."""
     return '\n'.join([
         f"soak: {r['minutes']:g} min, shaper_node at {r['rate_hz']:g} Hz, {r['channels']} "
         f"channels (JointState), inputs at {r['input_hz']:g} Hz",
