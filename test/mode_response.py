@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""The response of one vibration mode to a shaped step, from first principles.
+"""
+The response of one vibration mode to a shaped step, from first principles.
 
 The mode is x'' + 2 zeta w x' + w^2 x = w^2 u(t) (unity DC gain); the shaped
 step u is piecewise constant (the running sum of the impulse amplitudes).
@@ -22,8 +23,12 @@ def _system(w, zeta):
 
 
 def simulate(amplitudes, times, w, zeta, t_eval):
-    """(x, x') of the mode at the sorted times ``t_eval`` for the shaped
-    step: start at rest, u steps up by A_i at t_i."""
+    """
+    Return (x, x') of the mode at the sorted times ``t_eval`` for the shaped step.
+
+    (x, x') of the mode at the sorted times ``t_eval`` for the shaped
+    step: start at rest, u steps up by A_i at t_i.
+    """
     M = _system(w, zeta)
     A, t = np.asarray(amplitudes, float), np.asarray(times, float)
     t_eval = np.asarray(t_eval, float)
@@ -43,9 +48,13 @@ def simulate(amplitudes, times, w, zeta, t_eval):
 
 
 def simulated_residual(amplitudes, times, w, zeta):
-    """The residual vibration simulated: the amplitude of the free
+    """
+    Return the residual vibration of the shaped step, simulated.
+
+    The residual vibration simulated: the amplitude of the free
     oscillation about the target once the last impulse is in, relative to
-    that of the unshaped step (1 / sqrt(1 - zeta^2) at its start)."""
+    that of the unshaped step (1 / sqrt(1 - zeta^2) at its start).
+    """
     t_n = float(np.asarray(times)[-1])
     x, v = simulate(amplitudes, times, w, zeta, [t_n])[0]
     e = x - float(np.sum(amplitudes))
@@ -54,9 +63,13 @@ def simulated_residual(amplitudes, times, w, zeta):
 
 
 def step_response(amplitudes, times, w, zeta, t_eval) -> np.ndarray:
-    """x(t) of the shaped step by superposition of the mode's closed-form
+    """
+    Return x(t) of the shaped step by superposition of closed-form step responses.
+
+    x(t) of the shaped step by superposition of the mode's closed-form
     unit-step response 1 - e^{-zeta w t} (cos w_d t + zeta / sqrt(1-zeta^2)
-    sin w_d t), vectorized (the same solution as :func:`simulate`)."""
+    sin w_d t), vectorized (the same solution as :func:`simulate`).
+    """
     A, t = np.asarray(amplitudes, float), np.asarray(times, float)
     tau = np.asarray(t_eval, float)[:, None] - t[None, :]
     wd = w * math.sqrt(1.0 - zeta ** 2)
@@ -68,9 +81,13 @@ def step_response(amplitudes, times, w, zeta, t_eval) -> np.ndarray:
 
 def step_peak(amplitudes, times, w, zeta, periods_after: float = 3.0,
               per_period: int = 400) -> float:
-    """The largest x of the shaped step response: a dense grid over the
+    """
+    Return the largest x of the shaped step response.
+
+    The largest x of the shaped step response: a dense grid over the
     shaper and ``periods_after`` damped periods after it, then a golden-
-    section refinement around the largest samples."""
+    section refinement around the largest samples.
+    """
     wd = w * math.sqrt(1.0 - zeta ** 2)
     period = 2.0 * math.pi / wd
     t_end = float(np.asarray(times)[-1]) + periods_after * period

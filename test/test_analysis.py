@@ -1,18 +1,20 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""Analysis: residual vibration of impulse trains and tap sequences (checked
-against a simulation of the mode), sensitivity curves, insensitivity I(V)
-(checked against closed forms derived here)."""
+"""
+Tests of the analysis: residual vibration, sensitivity curves, insensitivity I(V).
+
+Residual vibration of impulse trains and tap sequences is checked against a simulation of
+the mode, I(V) against closed forms derived here.
+"""
 import math
 
+from mode_response import simulate, simulated_residual, step_response
 import numpy as np
 import pytest
-
-from mode_response import simulated_residual, simulate, step_response
 from zshaper_ros.core.analysis import (insensitivity, insensitivity_band, product_vibration,
-                                  residual_vibration, sensitivity, taps_vibration,
-                                  uniform_vibration)
+                                       residual_vibration, sensitivity, taps_vibration,
+                                       uniform_vibration)
 from zshaper_ros.core.design import ei, zv, zvd
 
 RNG = np.random.default_rng(20260512)
@@ -98,9 +100,13 @@ def zvd_I(vtol, n):
 
 
 def ei1_I(vtol, design_v):
-    """Undamped one-hump EI designed for ``design_v``: V(r) = |(1-v)/2 +
+    """
+    Return I(vtol) of the undamped one-hump EI designed for ``design_v``.
+
+    Undamped one-hump EI designed for ``design_v``: V(r) = |(1-v)/2 +
     (1+v)/2 cos(pi r)|; the flanks cross ``vtol`` where cos(pi r) =
-    (vtol - (1-v)/2) / ((1+v)/2)."""
+    (vtol - (1-v)/2) / ((1+v)/2).
+    """
     c = (vtol - (1 - design_v) / 2) / ((1 + design_v) / 2)
     return 2 - 2 / math.pi * math.acos(c)
 
@@ -140,8 +146,12 @@ def test_band_is_symmetric_undamped_and_resolution_independent():
 
 
 def test_strict_and_not_strict():
-    """A one-hump EI designed for 6 % judged at 5 %: strictly it has no band
-    (its hump at omega_n is above 5 %); not strictly, the flanks count."""
+    """
+    Judge a one-hump EI designed for 6 % at 5 %, strictly and not strictly.
+
+    A one-hump EI designed for 6 % judged at 5 %: strictly it has no band
+    (its hump at omega_n is above 5 %); not strictly, the flanks count.
+    """
     w = 5.0
     s = ei(w, 0.0, 0.06, 1)
     assert insensitivity(s.amplitudes, s.times, w, 0.0, 0.05) == 0.0
@@ -158,8 +168,12 @@ def test_strict_and_not_strict():
 
 
 def test_band_edge_capped_at_max_ratio():
-    """Heavily damped, the three-hump EI keeps V under 5 % at every higher
-    frequency: the upper edge is the search limit."""
+    """
+    Cap the band's upper edge at the search limit where V stays under the tolerance.
+
+    Heavily damped, the three-hump EI keeps V under 5 % at every higher
+    frequency: the upper edge is the search limit.
+    """
     s = ei(1.0, 0.3, 0.05, 3)
     for cap in (5.0, 8.0):
         lo, hi = insensitivity_band(s.amplitudes, s.times, 1.0, 0.3, 0.05, max_ratio=cap)
@@ -169,8 +183,12 @@ def test_band_edge_capped_at_max_ratio():
 @pytest.mark.parametrize('zeta', [0.0, 0.05, 0.3])
 @pytest.mark.parametrize('count', [1, 63, 64, 65, 2000])
 def test_uniform_vibration_is_eq1_on_the_grid(zeta, count):
-    """Long grids too (many blocks of running products): the same numbers as
-    eq. (1) point by point."""
+    """
+    Check uniform_vibration against eq. (1) point by point, long grids too.
+
+    Long grids too (many blocks of running products): the same numbers as
+    eq. (1) point by point.
+    """
     A, t = random_train(40)
     w = 0.3 + 0.05 * np.arange(count)
     np.testing.assert_allclose(uniform_vibration(A, t, 0.3, 0.05, count, zeta),
@@ -178,8 +196,12 @@ def test_uniform_vibration_is_eq1_on_the_grid(zeta, count):
 
 
 def test_product_vibration_is_v_of_the_convolution():
-    """V of a convolution of trains is the product of their V (eq. (1) of
-    the convolved train, computed here by brute force)."""
+    """
+    Check that V of a convolution of trains is the product of their V.
+
+    V of a convolution of trains is the product of their V (eq. (1) of
+    the convolved train, computed here by brute force).
+    """
     trains = [random_train(n) for n in (3, 5, 4)]
     A, t = np.array([1.0]), np.array([0.0])
     for a, tt in trains:

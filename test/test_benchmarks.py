@@ -1,14 +1,18 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""The benchmarks' entry point in --quick mode: the JSON it writes has the
-documented shape, and its suppression figures agree with first principles.
-No timing is asserted (speed is the benchmarks' business, not the tests')."""
+"""
+The benchmarks' entry point in --quick mode.
+
+The JSON it writes has the documented shape, and its suppression figures agree with first
+principles.  No timing is asserted (speed is the benchmarks' business, not the tests').
+"""
 from __future__ import annotations
 
 import json
 import math
 import os
+import shutil
 import subprocess
 import sys
 
@@ -53,8 +57,12 @@ def test_suppression_json_shape(suppression):
 
 
 def test_equal_duration_groups(suppression):
-    """Within a group every command reaches the target at the same time (to
-    1 % of it), shaped ones included (base profile + shaper)."""
+    """
+    Check that every command of a group reaches the target at the same time.
+
+    Within a group every command reaches the target at the same time (to
+    1 % of it), shaped ones included (base profile + shaper).
+    """
     data, _ = suppression
     groups = {}
     for row in data['rows']:
@@ -65,10 +73,14 @@ def test_equal_duration_groups(suppression):
 
 
 def test_ei_shaped_steps_beat_the_step(suppression):
-    """A step leaves 100 % at every frequency (it is the reference); an EI
+    """
+    Check that EI-shaped steps beat the step at every frequency within +-30 %.
+
+    A step leaves 100 % at every frequency (it is the reference); an EI
     shaper designed for V = 5 % keeps the residual at or under 5 % at
     omega_n and within its band, so the shaped step beats the step
-    everywhere over +-30 %."""
+    everywhere over +-30 %.
+    """
     data, _ = suppression
     rows = {r['method']: r for r in data['rows'] if r['zeta'] == 0}
     step = rows['step']
@@ -89,11 +101,15 @@ def test_ei_shaped_steps_beat_the_step(suppression):
 
 
 def test_trapezoid_residual_from_first_principles(suppression):
-    """A trapezoidal velocity profile is a step through two uniform (box)
+    """
+    Check the trapezoid's residual against the box-kernel formula.
+
+    A trapezoidal velocity profile is a step through two uniform (box)
     kernels, accel time Ta and D - Ta; a box of width W multiplies the
     residual by |sin(omega W / 2) / (omega W / 2)| (undamped).  The
     benchmark's curve (1 kHz samples, exact residual) matches that
-    continuous formula closely."""
+    continuous formula closely.
+    """
     data, _ = suppression
     omega_n = data['setup']['omega_n']
     r = np.asarray(data['curve_ratios'])
@@ -123,13 +139,16 @@ def test_unknown_benchmark_is_refused(tmp_path):
 
 
 def test_absent_benchmark_is_reported(tmp_path):
-    """A benchmark module that is not in the checkout is named, not fatal."""
-    names = [n for n in ('identify', 'retune', 'trajectory')
-             if not os.path.exists(os.path.join(REPO, 'benchmarks', f'bench_{n}.py'))]
-    if not names:
-        pytest.skip('every optional benchmark is present')
-    data, stdout = run_benchmarks(tmp_path, names[0])
-    assert data['available'] is False and 'not available' in stdout
+    """Name a benchmark module missing from the checkout instead of failing on it."""
+    shutil.copytree(os.path.join(REPO, 'benchmarks'), tmp_path / 'benchmarks',
+                    ignore=shutil.ignore_patterns('__pycache__', 'bench_trajectory.py'))
+    out = tmp_path / 'results.json'
+    proc = subprocess.run([sys.executable, '-m', 'benchmarks', 'trajectory', '--quick',
+                           '--json', str(out)], cwd=tmp_path, capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert json.loads(out.read_text())['available'] is False
+    assert 'trajectory: not available (benchmarks/bench_trajectory.py' in proc.stdout
 
 
 def test_box_profile_is_the_convolution():
@@ -149,9 +168,13 @@ def test_box_profile_is_the_convolution():
 
 
 def test_node_grid_quick_cell(tmp_path):
-    """One tiny cell of the node grid (bare, shaper, shaper on the
+    """
+    Run one tiny cell of the node grid and check the JSON's shape.
+
+    One tiny cell of the node grid (bare, shaper, shaper on the
     EventsExecutor, bare again, each its own process): the JSON has every role with its
-    measures and ratios (values not asserted: timing is the benchmark's)."""
+    measures and ratios (values not asserted: timing is the benchmark's).
+    """
     data, _ = run_benchmarks(tmp_path, 'node', timeout=240)
     (cell,) = data['cells']
     assert set(cell['roles']) == {'bare', 'shaper', 'shaper events', 'bare again'}
@@ -176,10 +199,14 @@ def _cell(bare_again: float, shaper: float, events_cpu: float) -> dict:
 
 
 def test_node_grid_judges_against_its_own_noise():
-    """The bare node against itself sets the noise: with log ratios of
+    """
+    Judge the node grid against the noise of the bare node run twice.
+
+    The bare node against itself sets the noise: with log ratios of
     +-5 % (and one hiccup, which the robust sigma ignores), a shaper 4 %
     above the bare in one cell is within the noise, 30 % above is not; the
-    grid's geometric mean and its bound come from the cells' logs."""
+    grid's geometric mean and its bound come from the cells' logs.
+    """
     from benchmarks.bench_node import NOISE_SIGMAS, noise_sigma, summarize
 
     again = [math.exp(0.05), math.exp(-0.05)] * 5 + [1.6]
@@ -208,9 +235,13 @@ def test_node_grid_judges_against_its_own_noise():
 
 
 def test_shaper_executable_on_the_events_executor():
-    """``executor: events``: the executable spins on rclpy's EventsExecutor,
+    """
+    Run the shaper executable on rclpy's EventsExecutor.
+
+    ``executor: events``: the executable spins on rclpy's EventsExecutor,
     shapes (a held input comes out unchanged once the shaper has settled)
-    and stops cleanly on SIGINT."""
+    and stops cleanly on SIGINT.
+    """
     sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
     from std_msgs.msg import Float64MultiArray
     from rostest_util import Collector, RosHarness, reliable_qos, start_executable, stop_process
@@ -236,9 +267,13 @@ def test_shaper_executable_on_the_events_executor():
 
 
 def test_tick_cost_quick(tmp_path):
-    """The tick benchmark times the node's tick back to back and after each
+    """
+    Run the tick benchmark quickly and check its JSON.
+
+    The tick benchmark times the node's tick back to back and after each
     sleep, and plain Python the same ways (values not asserted: timing is
-    the benchmark's)."""
+    the benchmark's).
+    """
     data, stdout = run_benchmarks(tmp_path, 'tick', timeout=120)
     assert [r['gap_ms'] for r in data['rows']] == [0.0, 1.0, 2.0, 4.0]
     for r in data['rows']:

@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""The ``zshaper`` command line (doc/design.md, "Contracts").
+"""
+The ``zshaper`` command line (doc/design.md, "Contracts").
 
 Run in-process through ``main(argv)`` and, for the contract that users see,
 as the installed executable in a subprocess.  The numbers it prints are
@@ -11,15 +12,14 @@ import csv
 import io
 import json
 import math
+from pathlib import Path
 import struct
 import subprocess
 import sys
 import types
-from pathlib import Path
 
 import numpy as np
 import pytest
-
 from zshaper_ros.cli import main as cli
 from zshaper_ros.core.analysis import insensitivity, residual_vibration, taps_vibration
 from zshaper_ros.core.design import design, design_modes
@@ -299,10 +299,10 @@ def test_executable_error_is_one_line_status_2():
 
 
 def test_design_imports_neither_rclpy_nor_matplotlib():
-    code = ("import sys; from zshaper_ros.cli.main import main; "
+    code = ('import sys; from zshaper_ros.cli.main import main; '
             "rc = main(['design', '--frequency', '4', '--rate-hz', '100', '--json']); "
             "bad = [m for m in ('rclpy', 'matplotlib') if m in sys.modules]; "
-            "sys.exit(10 if bad else rc)")
+            'sys.exit(10 if bad else rc)')
     p = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr
 

@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""The package builds and installs the way ROS users build it: colcon.
+"""
+The package builds and installs the way ROS users build it: colcon.
 
 A copy of the package sources goes into a temporary workspace, ``colcon
 build`` runs there, and the install space must hold what ``ros2 run`` and
@@ -10,10 +11,10 @@ alone (the source tree off the path).
 """
 import json
 import os
+from pathlib import Path
 import shutil
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 

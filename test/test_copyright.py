@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""Every source file starts with the package's copyright and licence lines.
+"""
+Every source file starts with the package's copyright and licence lines.
 
 ament_copyright has no wheel, so this is the package's own check.
 """

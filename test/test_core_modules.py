@@ -1,9 +1,13 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""The layers: the pure core imports no ROS package and no matplotlib, the ROS
-shell imports no command line, no module imports another in a cycle (imports
-inside functions counted), and the core's docstring examples run (doctest)."""
+"""
+The layers: the core, the ROS shell and the command line import only what they may.
+
+The pure core imports no ROS package and no matplotlib, the ROS shell imports no command
+line, no module imports another in a cycle (imports inside functions counted), and the
+core's docstring examples run (doctest).
+"""
 import ast
 import doctest
 import importlib
@@ -14,7 +18,6 @@ import subprocess
 import sys
 
 import pytest
-
 import zshaper_ros
 import zshaper_ros.core
 
@@ -46,8 +49,12 @@ def forbidden_loaded_after(code: str) -> list:
 
 
 def module_imports() -> dict:
-    """Each module of the package (dotted name) -> the package modules it imports,
-    at any depth of its code."""
+    """
+    Map each module of the package to the package modules it imports.
+
+    Each module of the package (dotted name) -> the package modules it imports,
+    at any depth of its code.
+    """
     graph = {}
     for path in PACKAGE.rglob('*.py'):
         rel = path.relative_to(PACKAGE.parent).with_suffix('')
@@ -115,8 +122,12 @@ def test_no_import_cycles():
 
 
 def test_the_design_command_runs_without_ros():
-    """``zshaper design`` and ``sensitivity`` need neither ROS nor matplotlib
-    (only ``demo`` and ``--plot`` load them)."""
+    """
+    Run ``zshaper design`` and ``sensitivity`` with neither ROS nor matplotlib.
+
+    ``zshaper design`` and ``sensitivity`` need neither ROS nor matplotlib
+    (only ``demo`` and ``--plot`` load them).
+    """
     code = ('import contextlib, io\nfrom zshaper_ros.cli.main import main\n'
             'with contextlib.redirect_stdout(io.StringIO()):\n'
             "    assert main(['design', '--shaper', 'ei', '--humps', '2', '--frequency', '4',"

@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""Damped EI: the z-domain placement refined against the exact time-domain EI.
+"""
+Damped EI: the z-domain placement refined against the exact time-domain EI.
 
 The reference is ``timedomain_ei.ei_timedomain``: Singhose's constraints
 (zero vibration at the zero frequencies, humps of height V with zero slope,
@@ -16,10 +17,9 @@ import math
 import numpy as np
 import pytest
 from scipy.optimize import minimize_scalar
-
 from timedomain_ei import ei_timedomain, placement_seed, vibration
-from zshaper_ros.core.analysis import insensitivity, insensitivity_band, residual_vibration
 from zshaper_ros.core import damped_ei
+from zshaper_ros.core.analysis import insensitivity, insensitivity_band, residual_vibration
 from zshaper_ros.core.design import ei, ei_hump_ratios, ei_zero_ratios
 
 VTOL = 0.05
@@ -33,8 +33,12 @@ def reference(zeta, humps, vtol=VTOL):
 
 
 def placement(zeta, humps, vtol=VTOL):
-    """The z-domain placement alone (omega_n = 1), built from the paper's
-    eq. (13) in ``timedomain_ei``."""
+    """
+    Return the z-domain placement alone (omega_n = 1).
+
+    The z-domain placement alone (omega_n = 1), built from the paper's
+    eq. (13) in ``timedomain_ei``.
+    """
     seed = placement_seed(zeta, vtol, humps)
     return seed['amplitudes'], seed['times']
 
@@ -47,7 +51,7 @@ def band(A, t, zeta, vtol=VTOL):
 
 
 def max_between(A, t, zeta, a, b):
-    """max V on [a, b] (omega_n = 1): a dense grid, then a bounded search."""
+    """Return the largest V on [a, b] (omega_n = 1): a dense grid, then a bounded search."""
     w = np.linspace(a, b, 4001)
     v = residual_vibration(A, t, w, zeta)
     i = int(np.argmax(v))
@@ -58,8 +62,12 @@ def max_between(A, t, zeta, a, b):
 
 
 def test_the_reference_converges_and_matches_the_orientation_values():
-    """Strict I(5 %) of the exact one-hump EI: about 0.433, 0.472, 0.571 at
-    zeta = 0.05, 0.1, 0.2 (three decimals)."""
+    """
+    Check the reference solver against the orientation values of the exact EI.
+
+    Strict I(5 %) of the exact one-hump EI: about 0.433, 0.472, 0.571 at
+    zeta = 0.05, 0.1, 0.2 (three decimals).
+    """
     for zeta, expected in [(0.05, 0.433), (0.1, 0.472), (0.2, 0.571)]:
         ref = reference(zeta, 1)
         assert ref.converged
@@ -104,11 +112,15 @@ def test_damped_ei_against_the_exact_time_domain_ei(zeta, humps):
 
 @pytest.mark.parametrize('zeta, humps', [g for g in GRID if g[0] >= 0.1])
 def test_placement_alone_falls_short(zeta, humps):
-    """The half-period placement keeps every zero at the pole's radius; its
+    """
+    Show that the placement alone falls short of the exact EI when damped.
+
+    The half-period placement keeps every zero at the pole's radius; its
     zeros then cancel modes damped differently from the design mode, and
     normalized to unity DC gain its humps stay below the tolerance (it
     under-uses it).  At zeta >= 0.1 its strict band is more than 1 %
-    narrower than the exact EI's, and it is longer."""
+    narrower than the exact EI's, and it is longer.
+    """
     ref = reference(zeta, humps)
     A, t = placement(zeta, humps)
     zs = ei_zero_ratios(VTOL, humps)
@@ -152,11 +164,15 @@ CONVERGES_TO_NO_SHAPER = [(0.42, 2, 0.05), (0.62, 1, 0.1), (0.32, 4, 0.02)]
     (0.5, 3, 0.05), (0.9, 1, 0.05), (0.45, 2, 0.2), (0.6, 4, 0.02), (0.3, 5, 0.3),
 ] + CONVERGES_TO_NO_SHAPER)
 def test_where_the_exact_ei_does_not_exist_the_placement_is_returned(zeta, humps, vtol):
-    """Beyond zeta ~ 0.32 (three humps, 5 %) the top zero of the exact EI has
+    """
+    Return the placement where the exact EI does not exist.
+
+    Beyond zeta ~ 0.32 (three humps, 5 %) the top zero of the exact EI has
     run off to infinity; the design falls back to the placement, still a
     valid shaper with truthful zeros.  In the cases of
     ``CONVERGES_TO_NO_SHAPER`` the Newton solve does converge, to a solution
-    the validity check must refuse."""
+    the validity check must refuse.
+    """
     s = ei(W, zeta, vtol, humps)
     assert s.method == 'placement'
     A, t = placement(zeta, humps, vtol)
@@ -171,10 +187,14 @@ def test_where_the_exact_ei_does_not_exist_the_placement_is_returned(zeta, humps
 
 @pytest.mark.parametrize('zeta, humps, vtol', CONVERGES_TO_NO_SHAPER)
 def test_the_refinement_refuses_what_it_converged_to(zeta, humps, vtol, monkeypatch):
-    """Newton converges here (the validity check is reached), to a point that
+    """
+    Check that the refinement refuses what it converged to when it is no shaper.
+
+    Newton converges here (the validity check is reached), to a point that
     is no shaper, judged independently: some amplitude negative or some time
     out of order, or V above the tolerance somewhere between the outer zeros.
-    The refinement returns None for it, and :func:`ei` the placement."""
+    The refinement returns None for it, and :func:`ei` the placement.
+    """
     seen = []
     check = damped_ei.is_valid
 
@@ -196,9 +216,13 @@ def test_the_refinement_refuses_what_it_converged_to(zeta, humps, vtol, monkeypa
 
 
 def test_the_validity_check_refuses_each_kind_of_non_shaper():
-    """Each condition of the check on its own, from a valid undamped
+    """
+    Check that the validity check refuses each kind of non-shaper on its own.
+
+    Each condition of the check on its own, from a valid undamped
     one-hump EI (closed form): a negative amplitude, times out of order,
-    zeros and humps not interleaved, a hump above the tolerance."""
+    zeros and humps not interleaved, a hump above the tolerance.
+    """
     s = ei(1.0, 0.0, VTOL, 1)
     A, t = s.amplitudes, s.times
     zs, hs = np.array(sorted(z.omega for z in s.zeros)), np.array([1.0])
@@ -212,8 +236,12 @@ def test_the_validity_check_refuses_each_kind_of_non_shaper():
 
 
 def test_the_three_hump_top_zero_runs_away_near_zeta_0_3():
-    """Why (0.3, 3 humps) is the hard case: the exact EI's top zero climbs
-    steeply (reference and design agree on it)."""
+    """
+    Follow the three-hump EI's top zero as it runs away near zeta = 0.3.
+
+    Why (0.3, 3 humps) is the hard case: the exact EI's top zero climbs
+    steeply (reference and design agree on it).
+    """
     tops = [max(z.omega for z in ei(1.0, zeta, VTOL, 3).zeros) for zeta in (0.2, 0.25, 0.3)]
     assert tops[0] < tops[1] < tops[2] and tops[2] > 3 * tops[0]
     assert tops[2] == pytest.approx(reference(0.3, 3).zeros[-1], rel=1e-6)
@@ -221,8 +249,12 @@ def test_the_three_hump_top_zero_runs_away_near_zeta_0_3():
 
 @pytest.mark.parametrize('humps', [1, 2, 3])
 def test_the_residuals_alone_are_those_of_the_full_system(humps):
-    """Newton checks a step by the residuals alone: the same numbers as the
-    residuals computed with the Jacobian, at any point."""
+    """
+    Check that the residuals alone are those of the full system.
+
+    Newton checks a step by the residuals alone: the same numbers as the
+    residuals computed with the Jacobian, at any point.
+    """
     p = damped_ei.EIConstraints(humps, 0.07, 0.05)
     rng = np.random.default_rng(humps)
     n = humps + 2

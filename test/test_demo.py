@@ -1,29 +1,15 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""``zshaper demo``: the shaper node and the plant node in lockstep, through
-real topics and parameter services.
+"""
+Test ``zshaper demo``: the shaper and plant nodes in lockstep.
 
-Expectations from first principles:
-
-* the plant's residual after a tap-shaped step, relative to the unshaped
-  step's, is exactly the taps' residual vibration ``taps_vibration`` at the
-  mode (test_plant proves it for the pure model: the first-order hold is a
-  common factor);
-* the demo's residual is the mode's amplitude fitted over the window, exact
-  for a free oscillation (test_plant), so measured and predicted agree to
-  rounding; the largest sampled deviation (``shaped_peak_percent``) misses
-  each amplitude by at most a factor cos(w dt / 2) >= 1 - (w dt)^2 / 8, so
-  that ratio is within a relative (w dt)^2 / 4 of the prediction (undamped);
-* the unshaped step is the base moving over one tick: amplitude
-  D sin(x) / x with x = w dt / 2 (test_plant).
-
-The paper's claim (V <= 5 % over 632 ... 1068 N/m) is checked on the
-measurement with the margin that realization at the controller rate may add
-to the continuous design: splitting an impulse between two ticks changes its
-contribution to V by at most (w dt)^2 / 8 (absolute; the amplitudes sum to
-1), about 0.05 percentage points for the highest mode, 5.2 Hz, at 500 Hz.
-The measurement itself adds nothing beyond rounding (1e-6 relative allowed).
+The shaper node and the plant node run in lockstep, through real topics and
+parameter services.  Expectations come from first principles: the plant's
+residual after a tap-shaped step, relative to the unshaped step's, is exactly
+the taps' residual vibration at the mode, and the paper's claim (V <= 5 % over
+632 ... 1068 N/m) is checked on the measurement with the margin realization at
+the controller rate may add.  doc/design.md ("The demos") derives the bounds.
 """
 import json
 import math
@@ -31,15 +17,13 @@ import subprocess
 
 import numpy as np
 import pytest
-
 from rcl_interfaces.msg import SetParametersResult
-
 from rostest_util import executable_path
-from zshaper_ros.core.analysis import taps_vibration
-from zshaper_ros.cli.demo import PAPER_STIFFNESS, DemoConfig, run_demo, sweep
+from zshaper_ros.cli.demo import DemoConfig, PAPER_STIFFNESS, run_demo, sweep
 from zshaper_ros.cli.rigs import LockstepRig, segment
-from zshaper_ros.ros.loopback import ensure_loopback_env
+from zshaper_ros.core.analysis import taps_vibration
 from zshaper_ros.core.plant import SpringParams, TwoMassPlant
+from zshaper_ros.ros.loopback import ensure_loopback_env
 
 
 def margin(k, rate_hz, mass=1.0):
@@ -78,9 +62,13 @@ def test_paper_sweep_through_the_nodes():
 
 
 def _moves(rows):
-    """Command and payload of every move from its first tick of motion (when
+    """
+    Return the command and payload of every move from its first tick of motion.
+
+    Command and payload of every move from its first tick of motion (when
     the driver publishes a move depends on wall time - service calls while
-    the loop runs - so absolute simulated times are not compared)."""
+    the loop runs - so absolute simulated times are not compared).
+    """
     out = []
     for r in rows:
         for name in ('unshaped', 'shaped'):
@@ -101,8 +89,12 @@ def test_lockstep_simulation_is_deterministic():
 
 
 def test_live_changes_of_shaper_and_stiffness_during_a_run():
-    """One rig; the shaper is re-designed and the stiffness changed through
-    SetParameters between moves; every move matches its own taps."""
+    """
+    Change the shaper and the stiffness between moves in one rig.
+
+    One rig; the shaper is re-designed and the stiffness changed through
+    SetParameters between moves; every move matches its own taps.
+    """
     ensure_loopback_env()
     ei = DemoConfig(stiffness=(741.0,), window_s=0.3)
     plant = {'stiffness': 632.0, 'rate_hz': ei.rate_hz}
@@ -170,9 +162,13 @@ def test_segment_finds_start_and_end():
 
 
 def test_stiffness_change_in_the_middle_of_a_move_is_exact():
-    """Through the real shaper and plant: the payload is exactly the pure
+    """
+    Change the stiffness in the middle of a move and check the payload exactly.
+
+    Through the real shaper and plant: the payload is exactly the pure
     model's for the recorded commands, the spring changing at the step the
-    SetParameters call landed on."""
+    SetParameters call landed on.
+    """
     ensure_loopback_env()
     cfg = DemoConfig(stiffness=(632.0,))
     plant = {'stiffness': 632.0, 'rate_hz': cfg.rate_hz}

@@ -1,11 +1,12 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""A plant whose mode ramps up (4 -> 6 Hz), through the nodes (the demo's
-lockstep rig: shaper node, plant node, real topics and services): the modes
-published on the shaper's ``modes`` topic keep the residual vibration
-within V at every point of the ramp; a fixed shaper designed at 4 Hz does
-not.
+"""
+Scheduled modes on a plant whose mode ramps up (4 -> 6 Hz), through the nodes.
+
+Through the demo's lockstep rig (shaper node, plant node, real topics and services): the
+modes published on the shaper's ``modes`` topic keep the residual vibration within V at
+every point of the ramp; a fixed shaper designed at 4 Hz does not.
 
 Expectations from first principles, as in test_demo: the plant's residual
 after a tap-shaped step, relative to the unshaped step's, is the taps'
@@ -20,10 +21,9 @@ import math
 import subprocess
 
 import pytest
-
 from rostest_util import executable_path
+from zshaper_ros.cli.demo_schedule import format_table, run_schedule, ScheduleConfig
 from zshaper_ros.core.analysis import residual_vibration
-from zshaper_ros.cli.demo_schedule import ScheduleConfig, format_table, run_schedule
 from zshaper_ros.core.design import design
 
 RATE = 250.0

@@ -1,9 +1,10 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""``zshaper demo --trajectory``: a planner-like trajectory through the
-shaper node's trajectory stream into the plant node, run as the command
-line runs it.
+"""
+``zshaper demo --trajectory``, run as the command line runs it.
+
+A planner-like trajectory through the shaper node's trajectory stream into the plant node.
 
 Expectation from first principles: for a linear mode the residual vibration
 left by a shaped command is the unshaped command's times the shaper's
@@ -17,7 +18,6 @@ import os
 import subprocess
 
 import pytest
-
 from rostest_util import executable_path
 
 

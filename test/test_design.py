@@ -1,8 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""Shaper design by z-domain zero placement: ZV, ZVD^n, undamped EI, several
-modes, bad input.
+"""
+Shaper design by z-domain zero placement: ZV, ZVD^n, undamped EI, several modes, bad input.
 
 Every expectation is derived here from first principles (the residual
 vibration formula evaluated directly, the paper's own equations solved
@@ -15,27 +15,34 @@ import math
 import numpy as np
 import pytest
 from scipy.optimize import brentq, minimize_scalar
-
 from timedomain_ei import ei_timedomain, zvd_timedomain
 from zshaper_ros.core.analysis import residual_vibration
-from zshaper_ros.core.design import (SHAPER_NAMES, Mode, Shaper, Zero, convolve, design,
-                                design_modes, ei, ei_hump_ratios, ei_zero_ratios, identity,
-                                zv, zvd)
+from zshaper_ros.core.design import (convolve, design, design_modes, ei, ei_hump_ratios,
+                                     ei_zero_ratios, identity, Mode, Shaper, SHAPER_NAMES, Zero,
+                                     zv, zvd)
 
 W4 = 2 * math.pi * 4.0  # the paper's 4 Hz mode
 
 
 def moments(shaper, omega, zeta, k):
-    """sum A_i t_i^k e^{(zeta w + j w_d) t_i}: the k-th omega-derivative of the
-    (undecayed) residual-vibration sum, up to the factor c^k."""
+    """
+    Return the k-th omega-derivative of the residual-vibration sum.
+
+    sum A_i t_i^k e^{(zeta w + j w_d) t_i}: the k-th omega-derivative of the
+    (undecayed) residual-vibration sum, up to the factor c^k.
+    """
     t, A = shaper.times, shaper.amplitudes
     s = complex(zeta * omega, omega * math.sqrt(1 - zeta ** 2))
     return complex(np.sum(A * t ** k * np.exp(s * (t - t[-1]))))
 
 
 def hump_maxima(shaper, omega_n, zeta=0.0):
-    """The maxima of V between consecutive designed zeros, each found by a
-    bounded scalar maximization (independent of where the design put them)."""
+    """
+    Return the maxima of V between consecutive designed zeros.
+
+    The maxima of V between consecutive designed zeros, each found by a
+    bounded scalar maximization (independent of where the design put them).
+    """
     zs = sorted(z.omega for z in shaper.zeros)
     out = []
     for a, b in zip(zs[:-1], zs[1:]):
@@ -109,8 +116,12 @@ def test_zvd_cancels_the_mode_and_its_first_n_derivatives(n, zeta):
 @pytest.mark.parametrize('n', [0, 1, 2, 3])
 @pytest.mark.parametrize('zeta', [0.0, 0.2])
 def test_zv_zvd_equal_the_time_domain_solution(n, zeta):
-    """The z-domain zero of multiplicity n+1 is the same shaper as solving
-    the paper's eq. (2)-(6) numerically (scipy least squares)."""
+    """
+    Check ZV and ZVD against the numerical solution of the paper's eq. (2)-(6).
+
+    The z-domain zero of multiplicity n+1 is the same shaper as solving
+    the paper's eq. (2)-(6) numerically (scipy least squares).
+    """
     ref = zvd_timedomain(zeta, n)
     assert ref.converged
     s = zv(1.0, zeta) if n == 0 else zvd(1.0, zeta, n)
@@ -128,8 +139,12 @@ def test_zv_amplitudes_are_the_papers_eq_10():
 # undamped EI: the closed form
 
 def eq15_ratio(vtol):
-    """Delta omega / omega_n solving the paper's eq. (15) as printed:
-    V = |1 - e^{j pi d}|^2 / (2 + 2 cos(pi d))."""
+    """
+    Return Delta omega / omega_n solving the paper's eq. (15) as printed.
+
+    Delta omega / omega_n solving the paper's eq. (15) as printed:
+    V = |1 - e^{j pi d}|^2 / (2 + 2 cos(pi d)).
+    """
     def f(d):
         return abs(1 - np.exp(1j * math.pi * d)) ** 2 / (2 + 2 * math.cos(math.pi * d)) - vtol
     return brentq(f, 1e-9, 0.999, xtol=1e-15)
@@ -143,8 +158,12 @@ def test_one_hump_zeros_solve_the_papers_eq_15(vtol):
 
 
 def test_papers_eq_14():
-    """eq. (14): H(z) = 0.2625 + 0.4750 z^-1 + 0.2625 z^-2 (V = 5 %, 4 Hz),
-    printed to 4 decimals; the derived amplitudes are (1 + V)/4, (1 - V)/2."""
+    """
+    Check the paper's eq. (14), printed to 4 decimals.
+
+    eq. (14): H(z) = 0.2625 + 0.4750 z^-1 + 0.2625 z^-2 (V = 5 %, 4 Hz),
+    printed to 4 decimals; the derived amplitudes are (1 + V)/4, (1 - V)/2.
+    """
     s = ei(W4, 0.0, 0.05, 1)
     np.testing.assert_allclose(s.amplitudes, [1.05 / 4, 0.95 / 2, 1.05 / 4], atol=1e-15)
     np.testing.assert_allclose(s.amplitudes, [0.2625, 0.4750, 0.2625], atol=5e-5)
@@ -152,7 +171,10 @@ def test_papers_eq_14():
 
 
 def test_papers_table_1_and_figures_9_to_11():
-    """Table 1 and the text around Fig. 9-11 (4 Hz), against the zeros the
+    """
+    Check Table 1 and Fig. 9-11 of the paper against the zeros the design derives.
+
+    Table 1 and the text around Fig. 9-11 (4 Hz), against the zeros the
     design derives, within the printed rounding.
 
     Two printed numbers do not follow from the paper's own construction:
@@ -205,8 +227,12 @@ def test_papers_table_1_and_figures_9_to_11():
 
 
 def _undamped_train(ratios, f):
-    """Amplitudes and times of the undamped half-period train with zeros at
-    ``ratios`` (a test-side polynomial product, for the Table 1 check)."""
+    """
+    Return the undamped half-period train with zeros at ``ratios``.
+
+    Amplitudes and times of the undamped half-period train with zeros at
+    ``ratios`` (a test-side polynomial product, for the Table 1 check).
+    """
     A = np.real(np.poly(np.exp(1j * math.pi * ratios)))
     return A / A.sum(), np.arange(len(A)) / (2 * f)
 
@@ -236,8 +262,12 @@ def test_undamped_ei_humps_all_equal_the_tolerance(humps, vtol):
 @pytest.mark.parametrize('humps', [1, 2, 3, 4])
 @pytest.mark.parametrize('vtol', [0.01, 0.05, 0.1, 0.2])
 def test_undamped_closed_form_equals_a_numeric_equal_ripple_solve(humps, vtol):
-    """Singhose's constraints solved numerically from a crude start (no
-    z-domain and no Chebyshev): the same amplitudes, times and zeros."""
+    """
+    Check the undamped closed form against a numeric equal-ripple solve.
+
+    Singhose's constraints solved numerically from a crude start (no
+    z-domain and no Chebyshev): the same amplitudes, times and zeros.
+    """
     ref = ei_timedomain(0.0, vtol, humps)
     assert ref.converged
     s = ei(1.0, 0.0, vtol, humps)
@@ -303,7 +333,7 @@ def test_bad_parameters_raise_naming_parameter_and_range(shaper, kw, name):
     with pytest.raises(ValueError, match=name) as info:
         design(shaper, **kw)
     assert any(word in str(info.value) for word in ('> 0', 'must be a finite number in [',
-                                                   'must be an integer in ['))
+                                                    'must be an integer in ['))
 
 
 @pytest.mark.parametrize('call, name', [

@@ -1,18 +1,20 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""The documentation tells the truth: the nodes declare exactly the
-parameters of their tables (:mod:`zshaper_ros.core.params`), with the tables'
-defaults, types, ranges and read-only flags; the README's tables and the
-shipped parameters files say the same."""
+"""
+The documentation tells the truth about the nodes' parameters.
+
+The nodes declare exactly the parameters of their tables (:mod:`zshaper_ros.core.params`),
+with the tables' defaults, types, ranges and read-only flags; the README's tables and the
+shipped parameters files say the same.
+"""
 import math
-import re
 from pathlib import Path
+import re
 
 import pytest
-import yaml
 from rcl_interfaces.msg import ParameterType
-
+import yaml
 from zshaper_ros.core.params import PLANT, SHAPER
 from zshaper_ros.ros.plant_node import PlantNode
 from zshaper_ros.ros.shaper_node import ShaperNode
@@ -28,15 +30,19 @@ ROS_TYPE = {'string': ParameterType.PARAMETER_STRING, 'double': ParameterType.PA
 
 
 def readme_table(heading: str) -> dict:
-    """name -> [unit, range, default, meaning] of the ``| `name` | ... |``
-    rows under a heading."""
+    """
+    Return the rows of a README parameter table under ``heading``.
+
+    name -> [unit, range, default, meaning] of the ``| `name` | ... |``
+    rows under a heading.
+    """
     section = README.split(heading, 1)[1].split('\n## ', 1)[0]
     rows = re.findall(r'^\| `([a-z_.]+)` \|([^\n]*)$', section, flags=re.M)
     return {name: [c.strip() for c in rest.split('|')][:4] for name, rest in rows}
 
 
 def numbers(text: str) -> list[float]:
-    """The two bounds of the first ``[lo, hi]`` in ``text``."""
+    """Return the two bounds of the first ``[lo, hi]`` in ``text``."""
     m = re.search(r'\[([^,\]]+), ([^\]]+)\]', text)
     return [float(m.group(1)), float(m.group(2))] if m else []
 

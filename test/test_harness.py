@@ -1,13 +1,14 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""The package's ROS harness (used by the demo rig and every integration
-test): waiting that runs out names what it waited for, a refused parameter
-names the node and the reason, and leaving the harness tears everything
-down."""
+"""
+The package's ROS harness, used by the demo rig and every integration test.
+
+Waiting that runs out names what it waited for, a refused parameter names the node and the
+reason, and leaving the harness tears everything down.
+"""
 import pytest
 from rclpy.parameter import Parameter
-
 from zshaper_ros.ros.harness import ParamClient, RosHarness
 from zshaper_ros.ros.shaper_node import ShaperNode
 

@@ -1,19 +1,23 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""DDS on loopback: one function sets the environment (zshaper_ros.ros.loopback),
-and scripts/loopback.sh runs commands through it."""
+"""
+DDS on loopback: the environment and scripts/loopback.sh.
+
+One function sets the environment (zshaper_ros.ros.loopback), and scripts/loopback.sh runs
+commands through it.
+"""
 import json
 import os
+from pathlib import Path
 import subprocess
 import sys
-from pathlib import Path
 
-from zshaper_ros.ros.loopback import IN_NETNS, domain_id, ensure_loopback_env
+from zshaper_ros.ros.loopback import domain_id, ensure_loopback_env, IN_NETNS
 
 ROOT = Path(__file__).resolve().parents[1]
 
-REPORT = ("import json, os; print(json.dumps({k: os.environ.get(k) for k in "
+REPORT = ('import json, os; print(json.dumps({k: os.environ.get(k) for k in '
           "('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', '" + IN_NETNS + "')}));"
           "print(json.dumps([l.split(':')[0].strip() for l in "
           "open('/proc/net/dev').read().splitlines()[2:]]))")

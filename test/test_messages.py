@@ -4,16 +4,14 @@
 """Message adapters: channel layouts, round trips, rejection of bad input."""
 import math
 
-import numpy as np
-import pytest
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PointStamped, PoseStamped, Twist, TwistStamped
+import numpy as np
+import pytest
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
-
-from zshaper_ros.ros.messages import (ADAPTERS, MESSAGE_TYPES, BadMessage, MessageEncoder,
-                                  PayloadView, make_adapter,
-                                  normalize_type_name)
+from zshaper_ros.ros.messages import (ADAPTERS, BadMessage, make_adapter, MESSAGE_TYPES,
+                                      MessageEncoder, normalize_type_name, PayloadView)
 from zshaper_ros.ros.messages import apply_update
 
 
@@ -160,8 +158,12 @@ def test_pose_bad_quaternion_rejected(q, why):
 
 
 def test_joint_state_output_names_and_values_stay_paired_in_unsorted_order():
-    """Joints first seen in an unsorted order (z, b, m): the output lists
-    them in that order, and every value stays with its joint's name."""
+    """
+    Keep joint names and values paired in an unsorted order.
+
+    Joints first seen in an unsorted order (z, b, m): the output lists
+    them in that order, and every value stays with its joint's name.
+    """
     a = make_adapter('sensor_msgs/msg/JointState')
     held = np.zeros(0)
     for msg in (js('zb', position=[26, 2]), js('m', position=[13]),

@@ -1,21 +1,23 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""The parameter tables as data: one source for every range, used by the
-design core's own checks and by the planner; the pure modules import no
-ROS client library."""
+"""
+The parameter tables as data.
+
+One source for every range, used by the design core's own checks and by the planner; the
+pure modules import no ROS client library.
+"""
 import math
 import subprocess
 import sys
 
 import pytest
-
 from zshaper_ros.core import limits
 from zshaper_ros.core.design import design
 from zshaper_ros.core.params import (DESIGN_PARAMETERS, PLANT, SHAPER, SHAPER_DEFAULTS,
-                                table_by_name)
+                                     table_by_name)
 from zshaper_ros.core.plan import plan_design
-from zshaper_ros.core.plant import SpringParams, check_parameter
+from zshaper_ros.core.plant import check_parameter, SpringParams
 
 BY_NAME = table_by_name(SHAPER)
 
@@ -98,9 +100,10 @@ def test_demo_defaults_are_the_nodes():
 
 
 def test_pure_modules_import_no_ros_client_library():
-    code = ("import sys; import zshaper_ros.core.limits, zshaper_ros.core.params, zshaper_ros.core.plan, "
-            "zshaper_ros.core.schedule, zshaper_ros.ros.messages, zshaper_ros.core.stream, zshaper_ros.cli.main; "
+    code = ('import sys; import zshaper_ros.core.limits, zshaper_ros.core.params, '
+            'zshaper_ros.core.plan, zshaper_ros.core.schedule, zshaper_ros.ros.messages, '
+            'zshaper_ros.core.stream, zshaper_ros.cli.main; '
             "bad = [m for m in ('rclpy', 'matplotlib') if m in sys.modules]; "
-            "print(bad); sys.exit(1 if bad else 0)")
+            'print(bad); sys.exit(1 if bad else 0)')
     r = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True)
     assert r.returncode == 0, r.stdout + r.stderr

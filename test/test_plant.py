@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""The pure plant model against the analytic two-mass spring solution.
+"""
+The pure plant model against the analytic two-mass spring solution.
 
 With the base held at b, the payload's deviation e = x2 - b obeys
 e'' + 2 zeta w e' + w^2 e = 0, whose solution from (e0, v0) is
@@ -14,15 +15,12 @@ position.  None of this uses the matrix exponential under test.
 """
 import math
 
+from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
-
 from zshaper_ros.core.analysis import taps_vibration
-from zshaper_ros.core.plant import (
-    PARAMETER_RANGES, SimClock, SpringParams, TwoMassPlant, discretize, mode_amplitude,
-    residual_amplitude,
-)
+from zshaper_ros.core.plant import (discretize, mode_amplitude, PARAMETER_RANGES,
+                                    residual_amplitude, SimClock, SpringParams, TwoMassPlant)
 
 
 def free_response(t, e0, v0, w, zeta):
@@ -99,9 +97,13 @@ def test_step_of_the_base(p):
 @given(taps=st.lists(st.floats(0.0, 1.0), min_size=1, max_size=60).filter(lambda h: sum(h) > 0.1),
        k=st.floats(300.0, 1500.0), zeta=st.sampled_from([0.0, 0.02, 0.1]))
 def test_residual_of_shaped_commands_is_the_taps_vibration(taps, k, zeta):
-    """Ratio of the residual envelope after a tap-shaped step to that of the
+    """
+    Check that the residual of tap-shaped commands is the taps' vibration.
+
+    Ratio of the residual envelope after a tap-shaped step to that of the
     unshaped step, each measured the taps' duration apart, is
-    taps_vibration(taps) - whatever the hold (a common factor)."""
+    taps_vibration(taps) - whatever the hold (a common factor).
+    """
     rate = 250.0
     h = np.asarray(taps) / sum(taps)
     p = SpringParams(1.0, k, 2 * zeta * math.sqrt(k))

@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""Properties of every design over random modes and parameters (hypothesis).
+"""
+Properties of every design over random modes and parameters (hypothesis).
 
 For any omega_n, zeta, tolerance and hump / derivative count: amplitudes are
 nonnegative and sum to one (unity DC gain), the train is causal, the residual
@@ -12,12 +13,11 @@ vibration the design allows -- not at all for ZV and ZVD.
 """
 import math
 
-import numpy as np
-import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
 from mode_response import step_peak, step_response
+import numpy as np
+import pytest
 from zshaper_ros.core.analysis import residual_vibration
 from zshaper_ros.core.design import design, design_modes, ei
 from zshaper_ros.core.realize import RateTooLowError, realize
@@ -93,9 +93,13 @@ def test_zv_zvd_shaped_step_never_overshoots(name, w, zeta, n):
 @settings(max_examples=120, deadline=None)
 @given(st.floats(1.0, 100.0), zeta_ei, vtol, st.integers(1, 4))
 def test_ei_shaped_step_overshoots_at_most_its_residual_vibration(w, zeta, v, h):
-    """After the last impulse the mode swings about the target with the
+    """
+    Check that an EI-shaped step overshoots at most by its residual vibration.
+
+    After the last impulse the mode swings about the target with the
     residual amplitude V(omega_n) (relative to an unshaped step, whose swing
-    starts at 1 / sqrt(1 - zeta^2)); before it the step never reaches past."""
+    starts at 1 / sqrt(1 - zeta^2)); before it the step never reaches past.
+    """
     s = ei(w, zeta, v, h)
     residual = residual_vibration(s.amplitudes, s.times, w, zeta)
     bound = 1.0 + residual / math.sqrt(1 - zeta ** 2) + 1e-9
@@ -106,11 +110,15 @@ def test_ei_shaped_step_overshoots_at_most_its_residual_vibration(w, zeta, v, h)
 
 
 def test_heavily_damped_placement_overshoots_during_the_shaping():
-    """Outside the EI domain claimed above: where the exact EI no longer
+    """
+    Show that a heavily damped placement overshoots during the shaping.
+
+    Outside the EI domain claimed above: where the exact EI no longer
     exists and the design falls back to the placement, with a large
     tolerance and heavy damping (here 3 humps, V = 30 %, zeta = 0.5), the
     step overshoots during the shaping, although V(omega_n) is tiny.  It
-    still overshoots far less than the unshaped step."""
+    still overshoots far less than the unshaped step.
+    """
     w, zeta = 10.0, 0.5
     s = ei(w, zeta, 0.3, 3)
     assert s.method == 'placement'
@@ -126,9 +134,13 @@ def test_heavily_damped_placement_overshoots_during_the_shaping():
 @settings(max_examples=150, deadline=None)
 @given(designs(zeta=zeta_ei, max_humps=4), st.floats(8.0, 120.0))
 def test_shaped_step_command_never_overshoots_its_target(case, ratio):
-    """The shaped command itself -- impulses or the controller-rate taps the
+    """
+    Check that a shaped step command never overshoots its target.
+
+    The shaped command itself -- impulses or the controller-rate taps the
     node applies -- rises monotonically from 0 to the target and never passes
-    it: every amplitude and tap is nonnegative and they sum to one."""
+    it: every amplitude and tap is nonnegative and they sum to one.
+    """
     name, kw, s = case
     for command in (np.cumsum(s.amplitudes), None):
         if command is None:

@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""Controller-rate realization (doc/design.md, "Realization at the controller rate").
+"""
+Controller-rate realization (doc/design.md, "Realization at the controller rate").
 
 Every expectation is derived here from first principles: residual vibration
 by eq. (1) of the taps (analysis.taps_vibration), the continuous design's
@@ -11,16 +12,14 @@ exactly (matrix exponential) under the zero-order-held shaped step.
 import math
 import re
 
+from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
 from scipy.linalg import expm
-
 from zshaper_ros.core.analysis import residual_vibration, taps_vibration
 from zshaper_ros.core.design import design, design_modes
-from zshaper_ros.core.realize import (
-    RESIDUAL_BOUND, RateTooLowError, Taps, lowest_rate, realize, rounded_taps, split_taps,
-)
+from zshaper_ros.core.realize import (lowest_rate, RateTooLowError, realize, RESIDUAL_BOUND,
+                                      rounded_taps, split_taps, Taps)
 
 F_HZ = 4.0
 W4 = 2 * math.pi * F_HZ
@@ -63,8 +62,12 @@ def _cases():
 
 
 def _band(shaper, mode, vtol, step=5e-4):
-    """Frequencies (rad/s) of the contiguous band around the mode where the
-    continuous design keeps V <= vtol, on a grid of ``step`` omega_n."""
+    """
+    Return the band around the mode where the continuous design keeps V <= vtol.
+
+    Frequencies (rad/s) of the contiguous band around the mode where the
+    continuous design keeps V <= vtol, on a grid of ``step`` omega_n.
+    """
     r = np.arange(step, 4.0, step)
     V = residual_vibration(shaper.amplitudes, shaper.times, r * mode.omega_n, mode.zeta)
     inside = V <= vtol * (1 + 1e-9)
@@ -79,9 +82,13 @@ def _band(shaper, mode, vtol, step=5e-4):
 
 
 def _continuous_at(shaper, t_end, omega, zeta):
-    """The continuous design's V observed at ``t_end`` (>= its last impulse):
+    """
+    Return the continuous design's V observed at ``t_end``.
+
+    The continuous design's V observed at ``t_end`` (>= its last impulse):
     a zero impulse there moves eq. (1)'s reference time, so that damped
-    curves are compared at the same instant as the taps'."""
+    curves are compared at the same instant as the taps'.
+    """
     return residual_vibration(np.append(shaper.amplitudes, 0.0), np.append(shaper.times, t_end),
                               omega, zeta)
 
@@ -151,8 +158,12 @@ def test_no_shaping_is_one_tap():
 
 
 def _zv_rounding_residual(rate):
-    """ZV for an undamped mode: impulses 1/2 at 0 and at T = half a period.
-    Rounding T to the tick kdt leaves V = |cos(omega k dt / 2)|."""
+    """
+    Return the residual vibration left by rounding an undamped ZV to ticks.
+
+    ZV for an undamped mode: impulses 1/2 at 0 and at T = half a period.
+    Rounding T to the tick kdt leaves V = |cos(omega k dt / 2)|.
+    """
     k = round(0.5 / F_HZ * rate)
     return abs(math.cos(W4 * k / rate / 2.0))
 
@@ -169,9 +180,13 @@ def test_rounding_to_the_nearest_tick_does_not_cancel_the_mode():
 
 
 def _simulated_vibration(u_steps, rate, omega, zeta, t_end):
-    """Residual oscillation amplitude of x'' + 2 zeta w x' + w^2 x = w^2 u
+    """
+    Return the residual oscillation amplitude of the taps' shaped unit step.
+
+    Residual oscillation amplitude of x'' + 2 zeta w x' + w^2 x = w^2 u
     at ``t_end`` when u is the zero-order hold of the cumulative taps
-    ``u_steps`` (the shaped unit step), by exact discretization."""
+    ``u_steps`` (the shaped unit step), by exact discretization.
+    """
     A = np.array([[0.0, 1.0], [-omega ** 2, -2 * zeta * omega]])
     B = np.array([0.0, omega ** 2])
     M = np.zeros((3, 3))
@@ -256,9 +271,13 @@ def test_bad_rate_is_a_value_error_naming_it(bad):
 
 
 def test_normal_equations_by_syrk_are_the_stacked_rows_sums():
-    """F'F and F'y of the projection's fit, formed by syrk for many taps and
+    """
+    Check the projection's normal equations by syrk against plain sums.
+
+    F'F and F'y of the projection's fit, formed by syrk for many taps and
     from the complex rows for few, equal the plain sums of the stacked real
-    rows (a three-mode design at 1 kHz: over a hundred taps)."""
+    rows (a three-mode design at 1 kHz: over a hundred taps).
+    """
     from zshaper_ros.core import realize as R
 
     w = 2 * math.pi

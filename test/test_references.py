@@ -1,13 +1,16 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""No dead references: every file a comment, docstring, document or test of
-the repository names exists in the repository, and nothing cites an issue
-number or a path outside it (a reader who clones the repository has neither
-the tracker nor anyone's machine)."""
+"""
+No dead references in the repository.
+
+Every file a comment, docstring, document or test of the repository names exists in the
+repository, and nothing cites an issue number or a path outside it (a reader who clones the
+repository has neither the tracker nor anyone's machine).
+"""
 import os
-import re
 from pathlib import Path
+import re
 
 ROOT = Path(__file__).resolve().parents[1]
 SCANNED = ('.py', '.md', '.sh', '.cfg', '.yaml', '.xml')
@@ -49,8 +52,12 @@ def repository_files():
 
 
 def dead_references(text: str, where: Path, names: set) -> list:
-    """What ``text`` (the content of the file ``where``) names that the
-    repository does not hold, or cites outside it."""
+    """
+    Return what ``text`` names that the repository does not hold, or cites outside it.
+
+    What ``text`` (the content of the file ``where``) names that the
+    repository does not hold, or cites outside it.
+    """
     bad = []
     for m in PATH.finditer(text):
         ref = m.group(1)
@@ -72,8 +79,12 @@ def dead_references(text: str, where: Path, names: set) -> list:
 
 
 def test_the_scanner_finds_each_kind_of_dead_reference():
-    """(The samples are assembled from pieces, so that this file itself
-    names nothing.)"""
+    """
+    Check that the scanner finds each kind of dead reference.
+
+    (The samples are assembled from pieces, so that this file itself
+    names nothing.)
+    """
     j = ''.join
     names = {'README.md', 'design.md', 'conftest.py'}
     here = Path(__file__)
@@ -88,8 +99,8 @@ def test_the_scanner_finds_each_kind_of_dead_reference():
         assert ref in found, ref
     assert any(f.startswith('/wo') for f in found)
     assert 'No such section' in found
-    fine = ("README.md, doc/design.md, ../README.md, conftest.py, [x](#the-plant), "
-            "--plot FILE.png, install/zshaper_ros/share/zshaper_ros/config/shaper.yaml, "
+    fine = ('README.md, doc/design.md, ../README.md, conftest.py, [x](#the-plant), '
+            '--plot FILE.png, install/zshaper_ros/share/zshaper_ros/config/shaper.yaml, '
             "rclpy.node, zshaper_ros.core.design, '#' + comment, colour #1f77b4, 2.5 s, "
             'doc/design.md ("Streaming and bumpless retuning")')
     assert dead_references(fine, here, names) == []

@@ -1,9 +1,12 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""A 30-second soak of the installed shaper node (benchmarks/soak.py: 1 kHz,
-32 channels, moving inputs): memory stays bounded and every output is
-finite.  No timing assertion: the figures it prints are for the record."""
+"""
+A 30-second soak of the installed shaper node.
+
+benchmarks/soak.py at 1 kHz, 32 channels, moving inputs: memory stays bounded and every
+output is finite.  No timing assertion: the figures it prints are for the record.
+"""
 from benchmarks import soak
 
 

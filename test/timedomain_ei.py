@@ -1,28 +1,24 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""Reference shapers solved in the time domain with scipy.optimize.
+"""
+Reference shapers solved in the time domain with scipy.optimize.
 
 This is the independent oracle the design tests and the design benchmark
 share: the classic constraint equations (the paper's eq. 2-6 and 11-12,
 Singhose's EI constraints) written out term by term with cos/sin sums and
-solved numerically, without any z-domain reasoning.  Everything is for a
-mode normalized to omega_n = 1 (times in units of 1/omega_n); divide the
-times by omega_n for a real mode.
-
-* :func:`zvd_timedomain`: n+2 impulses, V and its first n derivatives in
-  omega vanish at omega_n (n = 0 is ZV).
-* :func:`ei_timedomain`: H+2 impulses, H+1 zero-vibration frequencies, H humps
-  of height V with zero slope, centred on omega_n (for odd H the middle hump
-  is at omega_n, for even H the middle zero).
-
-Both return :class:`Solution` (amplitudes, times, zero and hump frequencies,
-and whether the solve converged).
+solved numerically, without any z-domain reasoning, for omega_n = 1 (times in
+units of 1/omega_n).  :func:`zvd_timedomain`: n+2 impulses, V and its first n
+derivatives in omega vanish at omega_n (n = 0 is ZV).  :func:`ei_timedomain`:
+H+2 impulses, H+1 zero-vibration frequencies, H humps of height V with zero
+slope, centred on omega_n (for odd H the middle hump is at omega_n, for even H
+the middle zero).  Both return :class:`Solution` (amplitudes, times, zero and
+hump frequencies, and whether the solve converged).
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+import math
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -50,13 +46,13 @@ def _sums(A, t, w, zeta, k=0):
 
 
 def vibration(A, t, w, zeta):
-    """The paper's eq. (1) at one frequency w (rad/s, omega_n = 1)."""
+    """Return the paper's eq. (1) at one frequency w (rad/s, omega_n = 1)."""
     c, s = _sums(A, t, w, zeta)
     return math.hypot(c, s)
 
 
 def _slope(A, t, w, zeta, h=1e-6):
-    """d V^2 / d w by central difference."""
+    """Return d V^2 / d w by central difference."""
     return (vibration(A, t, w + h, zeta) ** 2 - vibration(A, t, w - h, zeta) ** 2) / (2 * h)
 
 
@@ -127,10 +123,14 @@ def _ei_solve(x0, zeta, vtol, humps):
 
 
 def _generic_seed(vtol, humps, widen=1.0):
-    """A crude undamped start: zeros and humps spread evenly over a guessed
+    """
+    Return a crude undamped start for the time-domain EI solve.
+
+    A crude undamped start: zeros and humps spread evenly over a guessed
     band, the half-period grid, and the amplitudes of the train whose
     undamped sum vanishes at those evenly spread zeros (not equal-ripple:
-    the solve has to find the ripple)."""
+    the solve has to find the ripple).
+    """
     N = humps + 2
     half = min(0.9, widen * 0.15 * humps ** 0.8 * (vtol / 0.05) ** 0.25)
     freqs = np.linspace(1.0 - half, 1.0 + half, 2 * humps + 1)
@@ -150,11 +150,15 @@ def _ok(x, res, humps):
 
 
 def placement_seed(zeta: float, vtol: float, humps: int) -> dict:
-    """The paper's z-domain placement (eq. 13 for every pair: each zero
+    """
+    Return the paper's z-domain placement as a ``seed`` for :func:`ei_timedomain`.
+
+    The paper's z-domain placement (eq. 13 for every pair: each zero
     R e^{j pi r} at the pole's radius R, on the half-period grid), built
     here from the undamped zero ratios, as a ``seed`` for
     :func:`ei_timedomain` (omega_n = 1).  The humps are started at the
-    undamped Chebyshev extrema."""
+    undamped Chebyshev extrema.
+    """
     from zshaper_ros.core.design import ei_hump_ratios, ei_zero_ratios
     zeros = ei_zero_ratios(vtol, humps)
     R = math.exp(-zeta * math.pi / math.sqrt(1.0 - zeta ** 2))
@@ -166,12 +170,14 @@ def placement_seed(zeta: float, vtol: float, humps: int) -> dict:
 
 def ei_timedomain(zeta: float, vtol: float, humps: int, seed: dict | None = None,
                   steps: int | None = None) -> Solution:
-    """Singhose's EI constraints solved to convergence for (zeta, vtol, humps).
+    """
+    Singhose's EI constraints solved to convergence for (zeta, vtol, humps).
 
     ``seed`` (``amplitudes``, ``times``, ``zeros``, ``humps`` for omega_n = 1)
     starts one solve directly at ``zeta``.  Without it the solve starts from a
     crude undamped guess and follows zeta from 0 in ``steps`` continuation
-    steps (default: one per 0.05 of damping)."""
+    steps (default: one per 0.05 of damping).
+    """
     zi, hi = _free_indices(humps)
     if seed is not None:
         x0 = np.concatenate((seed['amplitudes'], seed['times'][1:],
