@@ -120,16 +120,15 @@ def shaper_node(type_name: str, rate: float, params: dict):
 
 class Window:
     """
-    Measure a window of a child from a thread of its own.
+    A measured window of a child, timed by a thread of its own.
 
-    A measured window of a child, timed by a thread of its own: it waits
-    out the warm-up of ``warmup`` s and until ``ready()`` (the node
-    publishes: discovery of the driver can take longer than the warm-up),
-    keeps ``snapshot()`` in :attr:`marks` as "start", runs ``on_start``,
-    sleeps ``seconds`` and keeps ``snapshot()`` as "end".  The thread sleeps
-    through the window, so measuring wakes the node's executor never (a
-    timer would, and compete with the ticks).  :meth:`spin` spins an
-    executor until :attr:`started` or :attr:`done`.
+    It waits out the warm-up of ``warmup`` s and until ``ready()`` (the node
+    publishes: discovery of the driver can take longer than the warm-up), keeps
+    ``snapshot()`` in :attr:`marks` as "start", runs ``on_start``, sleeps
+    ``seconds`` and keeps ``snapshot()`` as "end".  The thread sleeps through
+    the window, so measuring wakes the node's executor never (a timer would,
+    and compete with the ticks).  :meth:`spin` spins an executor until
+    :attr:`started` or :attr:`done`.
     """
 
     def __init__(self, snapshot, ready, warmup: float, seconds: float, on_start=None) -> None:
@@ -226,7 +225,7 @@ def child(argv=None) -> int:
 
 class Driver:
     """
-    Publish ``input`` at ``input_hz`` and timestamp every ``output`` received.
+    The driver: publishes ``input`` at ``input_hz``, timestamps every ``output``.
 
     Publishes ``input`` at ``input_hz`` and timestamps every ``output``
     message received while recording (raw: no deserialization cost), in its

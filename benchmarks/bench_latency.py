@@ -39,10 +39,9 @@ ROLES = (('relay', 'relay', 'single'), ('bare', 'bare', 'single'),
 
 class _Trials:
     """
-    Run the driver's side of the trials.
+    The driver's side of the trials.
 
-    The driver's side of the trials: the level, the pending step, the
-    latencies measured.
+    The level, the pending step, the latencies measured.
     """
 
     def __init__(self):

@@ -122,7 +122,6 @@ def _paced(seconds: float, channels: int, mode: str) -> dict:
     """
     Run a stream of ``channels`` at 1 kHz in real time for ``seconds``.
 
-    Run a stream of ``channels`` at 1 kHz in real time for ``seconds``;
     ``mode``: "none" (no retunes), "designed" (a retune every tick, designs
     made before), "full" (a retune every tick, designed and realized then).
     """

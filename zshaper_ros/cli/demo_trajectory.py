@@ -77,7 +77,7 @@ def planner_trajectory(n_joints: int = 6, duration: float = 1.1, accel_time: flo
 
 class TrajectoryRig(NodeRig):
     """
-    Connect a shaper node, a plant node and a driver by real topics.
+    A shaper node, a plant node and a driver, connected by real topics.
 
     Shaper node (trajectory stream) + plant node (simulation clock) + a
     driver, one :class:`~zshaper_ros.ros.harness.RosHarness` (its helper node is

@@ -33,12 +33,11 @@ NAMESPACE = '/zshaper_demo'
 @dataclass
 class MoveRecord:
     """
-    Record the shaped command and the payload position of one move.
+    The shaped command and the payload position of one move.
 
-    The shaped command and the payload position of one move, one sample
-    per controller tick: ``payload[i]`` is the payload one period after
-    ``command[i]`` was applied.  ``start``: the first tick the command left
-    ``origin``; ``end``: the first tick from which it stays at ``target``.
+    One sample per controller tick: ``payload[i]`` is the payload one period
+    after ``command[i]`` was applied.  ``start``: the first tick the command
+    left ``origin``; ``end``: the first tick from which it stays at ``target``.
     """
 
     command: np.ndarray
@@ -119,7 +118,7 @@ def _overrides(values: dict) -> list:
 
 class NodeRig:
     """
-    Run a plant node, a shaper node and a driver in ``namespace``.
+    A plant node, a shaper node and a driver in ``namespace``.
 
     A plant node on its own simulation clock, a shaper node and a driver
     (the helper node of one :class:`~zshaper_ros.ros.harness.RosHarness` that
@@ -158,7 +157,7 @@ class NodeRig:
 
 class LockstepRig(NodeRig):
     """
-    Run the two nodes and a driver in lockstep in one executor.
+    The two nodes and a driver in lockstep in one executor.
 
     The two nodes and a driver in one executor, connected by real topics
     (``<ns>/input`` -> shaper -> ``<ns>/command`` -> plant -> ``<ns>/payload``).
@@ -282,7 +281,7 @@ class LockstepRig(NodeRig):
 @dataclass
 class TableRow:
     """
-    Hold a row of a demo's table.
+    A row of a demo's table.
 
     A row of a demo's table.  ``records``, the samples behind it, stay out
     of :meth:`as_dict` (the row's JSON).

@@ -30,7 +30,7 @@ __all__ = ['EIConstraints', 'refine', 'is_valid', 'move_with_damping']
 
 class EIConstraints:
     """
-    Hold the time-domain EI constraints for omega_n = 1 and ``humps`` humps.
+    The time-domain EI constraints for omega_n = 1 and ``humps`` humps.
 
     The time-domain EI constraints for omega_n = 1 and ``humps`` humps
     (Singhose's, as in the paper's eq. 11-12, generalized to any hump count).

@@ -51,7 +51,7 @@ class Mode:
 @dataclass(frozen=True)
 class Zero:
     """
-    Describe a zero the shaper places on a mode (``omega`` rad/s, ``zeta``).
+    A zero the shaper places on a mode (``omega`` rad/s, ``zeta``).
 
     A zero the shaper places: residual vibration is nil for the mode
     (``omega`` rad/s, ``zeta``); ``multiplicity`` > 1 also flattens V there.

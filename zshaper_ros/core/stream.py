@@ -50,10 +50,10 @@ def apply_update(held: np.ndarray, index: Optional[np.ndarray], values: np.ndarr
 
 class SparseTaps:
     """
-    Hold the nonzero taps of a controller-rate FIR.
+    The nonzero taps of a controller-rate FIR.
 
-    The nonzero taps of a controller-rate FIR: ``taps[k]`` applies to the
-    input k ticks ago.  ``length`` is the dense length (ring buffer size).
+    ``taps[k]`` applies to the input k ticks ago.  ``length`` is the dense
+    length (ring buffer size).
     """
 
     __slots__ = ('indices', 'values', 'length', 'total', '_steps')
@@ -121,7 +121,7 @@ class SparseTaps:
 
 class _Pending:
     """
-    Buffer what is still to come, by tick: output steps and direct additions.
+    What is still to come, by tick: output steps and direct additions.
 
     What is still to come, by tick, in two buffers of the same length,
     row ``m - origin`` for tick ``m``: ``steps`` (how much ``level``, the
@@ -225,7 +225,7 @@ class _Pending:
 
 class _History:
     """
-    Keep the ring of the input's last ``cap`` ticks and compute its FIR.
+    The ring of the input's last ``cap`` ticks, and its FIR.
 
     The ring of the input's last ``cap`` ticks (row ``m % cap`` holds
     tick ``m``), and the FIR of it.

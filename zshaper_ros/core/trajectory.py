@@ -61,7 +61,7 @@ def to_ns(seconds) -> np.ndarray:
 @dataclass(frozen=True)
 class Trajectory:
     """
-    Hold a validated trajectory: times, positions, velocities and accelerations.
+    A validated trajectory: times, positions, velocities and accelerations.
 
     A validated trajectory: ``times_ns`` (time_from_start, int64, strictly
     increasing, >= 0), ``positions``/``velocities``/``accelerations`` (points x
@@ -239,7 +239,7 @@ _CHUNK = 2048
 
 class _Signal:
     """
-    Represent a vector piecewise polynomial of time (one entry per joint).
+    A vector piecewise polynomial of time (one entry per joint).
 
     A vector (one entry per joint) piecewise polynomial of time (s):
     ``coeffs[k]`` on ``[knots[k], knots[k+1])`` in the local time
@@ -479,11 +479,11 @@ HERMITE_JUMP_ERROR = _hermite_error_bounds()
 @dataclass
 class _Epoch:
     """
-    Pair one design in force with the input it shapes.
+    One design in force and the input it shapes.
 
-    One design in force and the input it shapes: the whole input for the
-    newest design; for an older one, the input as it was when the design
-    changed, brought to rest from there (:func:`_brought_to_rest`).
+    The whole input for the newest design; for an older one, the input as it
+    was when the design changed, brought to rest from there
+    (:func:`_brought_to_rest`).
     """
 
     amplitudes: np.ndarray
@@ -645,14 +645,12 @@ def _refine(nodes_ns: np.ndarray, epochs: list, tol: np.ndarray, rounds: int = 4
 @dataclass(frozen=True)
 class ShapedTrajectory:
     """
-    Hold a shaped trajectory, ready to be a message.
+    A shaped trajectory, ready to be a message.
 
-    A shaped trajectory, ready to be a message: ``times_ns`` are
-    time_from_start relative to ``start_ns`` (the stamp; 0 = start at
-    receipt), every point has positions, velocities and accelerations.
+    ``times_ns`` are time_from_start relative to ``start_ns`` (the stamp; 0 =
+    start at receipt), every point has positions, velocities and accelerations.
     ``replaced`` tells whether it continues a trajectory that was still
-    executing; ``end_ns`` is when it ends (on the same clock as
-    ``start_ns``).
+    executing; ``end_ns`` is when it ends (on the same clock as ``start_ns``).
     """
 
     joint_names: tuple
@@ -682,7 +680,7 @@ class _History:
 
 class TrajectoryShaper:
     """
-    Shape trajectories one after the other, continuing one still executing.
+    Shaper of trajectories one after the other, continuing one still executing.
 
     Shapes trajectories one after the other, remembering the last one's
     input so that a trajectory arriving while the previous shaped one still

@@ -36,7 +36,7 @@ __all__ = ['RosHarness', 'ParamClient', 'param_msg']
 
 class RosHarness:
     """
-    Spin nodes in a private rclpy context, with a helper node for the checks.
+    A private rclpy context, one executor and a helper node that spins every node added.
 
     A private rclpy context with one executor and a helper node
     (``node``, named ``name`` in ``namespace``) that spins every node added.
@@ -101,8 +101,7 @@ class RosHarness:
         """
         Spin until ``predicate()`` is truthy and return its value.
 
-        Spin until ``predicate()`` is truthy and return its value;
-        TimeoutError naming ``what`` after ``timeout`` seconds.
+        Raises TimeoutError naming ``what`` after ``timeout`` seconds.
         """
         end = time.monotonic() + timeout
         while True:
@@ -151,7 +150,7 @@ def param_msg(name: str, value: Any, type_: Optional[Parameter.Type] = None):
 
 class ParamClient:
     """
-    Do what ``ros2 param`` does, through a node's parameter services.
+    What ``ros2 param`` does, through a node's parameter services.
 
     What ``ros2 param`` does, through the parameter services of the node
     ``node_name`` (fully qualified), from the harness's helper node.

@@ -73,7 +73,7 @@ def _check_finite(values: np.ndarray) -> np.ndarray:
 
 class Adapter:
     """
-    Read and write a fixed number of channels of one message type (the base adapter).
+    The base adapter: a fixed number of channels of one message type.
 
     Base adapter: a fixed number of channels read by ``_read`` and written
     by ``_write``.  Subclasses define :attr:`type_name`, :attr:`msg_class`,
@@ -200,7 +200,7 @@ class PointStampedAdapter(_FixedAdapter):
 
 class PoseStampedAdapter(_FixedAdapter):
     """
-    Shape a pose: position linearly, orientation as a sign-aligned quaternion.
+    A pose: position linearly, orientation as a sign-aligned quaternion.
 
     Position linearly; orientation normalized, sign-aligned to the previous
     input quaternion, shaped linearly, normalized on output.
@@ -293,7 +293,7 @@ class Float64MultiArrayAdapter(Adapter):
 
 class JointStateAdapter(Adapter):
     """
-    Shape joint states, one channel per joint and field as they first appear.
+    Joint states: one channel per joint and field, as they first appear.
 
     Channels ``<joint>.<field>``, allocated as (joint, field) pairs first
     appear; output joints in order of first appearance.
@@ -447,12 +447,11 @@ def make_adapter(type_name: str) -> Adapter:
 
 class MessageEncoder:
     """
-    Make new messages of ``type_name`` from channel vectors.
+    New messages of ``type_name`` from channel vectors.
 
-    New messages of ``type_name`` from channel vectors: the layout of
-    ``adapter.prototype(channels, joints)`` (JointState: the positions of
-    ``joints``; Float64MultiArray: ``channels`` entries; the fixed types:
-    every field).  Each call returns a new message.
+    The layout of ``adapter.prototype(channels, joints)`` (JointState: the
+    positions of ``joints``; Float64MultiArray: ``channels`` entries; the fixed
+    types: every field).  Each call returns a new message.
     """
 
     def __init__(self, type_name: str, channels: int = 1,
@@ -489,7 +488,7 @@ _POSITION = '.position'
 
 class PayloadView:
     """
-    Select the command channels to follow and put the payload back into a message.
+    The plant's view of a command type: the channels to follow, the payload message.
 
     Which command channels are positions to follow, and how the payload
     goes back into a message of the command's type.
