@@ -82,10 +82,9 @@ def measure_cell(rate: float, channels: int, type_key: str, seconds: float, warm
     """
     Measure one cell: every role against the same driver, on a fresh domain.
 
-    One cell: every role against the same driver, on a fresh domain; in
-    ``rounds`` rounds of all the roles one after the other, each window
-    ``seconds / rounds`` (slow changes of a shared machine's load then fall
-    on every role alike), pooled per role.
+    In ``rounds`` rounds of all the roles one after the other, each window
+    ``seconds / rounds`` (slow changes of a shared machine's load then fall on
+    every role alike), pooled per role.
     """
     from benchmarks import _ros
 
@@ -149,10 +148,9 @@ def noise_sigma(cells: list[dict], key: str) -> float:
     """
     Estimate how much one node's ``key`` ratio moves between two runs of a cell.
 
-    How much one node's ``key`` ratio moves between two runs of a cell,
-    from the bare node run twice in every cell: a robust standard deviation
-    of log(bare again / bare) over the grid (1.4826 x the median absolute
-    value, so that one hiccup does not set it).
+    From the bare node run twice in every cell: a robust standard deviation of
+    log(bare again / bare) over the grid (1.4826 x the median absolute value,
+    so that one hiccup does not set it).
     """
     d = [abs(math.log(c['roles']['bare again']['ratio'][key])) for c in cells
          if 'bare again' in c['roles']]
@@ -163,10 +161,9 @@ def _judged(ratios: list[float], goal: float, sigma: float) -> dict:
     """
     Judge ratios against a goal, strictly and within the noise.
 
-    Ratios against a goal, strictly and within the noise: a cell misses
-    beyond the noise where log(ratio / goal) > NOISE_SIGMAS x sigma; over the
-    grid, the geometric mean of the ratios and its NOISE_SIGMAS-sigma
-    upper bound (the cells' noise independent).
+    A cell misses beyond the noise where log(ratio / goal) > NOISE_SIGMAS x
+    sigma; over the grid, the geometric mean of the ratios and its
+    NOISE_SIGMAS-sigma upper bound (the cells' noise independent).
     """
     logs = [math.log(r / goal) for r in ratios]
     n = len(logs)

@@ -273,8 +273,7 @@ def through_the_node(quick: bool, channels: int = 64) -> dict:
     """
     Measure the shaper node with a modes message on every tick against without.
 
-    The shaper node with a modes message on every tick against without,
-    inputs at 100 Hz and at 1 kHz: :data:`NODE_ROUNDS` rounds of
+    Inputs at 100 Hz and at 1 kHz: :data:`NODE_ROUNDS` rounds of
     :data:`NODE_RUNS`, each run a node process of its own; CPU and outputs
     summed over the rounds.
     """

@@ -83,8 +83,8 @@ def trapezoid(duration: float, accel_time: float, t) -> np.ndarray:
     """
     Return the trapezoidal velocity profile of a unit move.
 
-    Trapezoidal velocity profile of a unit move: accelerate for
-    ``accel_time``, cruise, decelerate for ``accel_time``; ends at ``duration``.
+    Accelerate for ``accel_time``, cruise, decelerate for ``accel_time``; ends
+    at ``duration``.
     """
     if not 0.0 < accel_time <= duration / 2.0 + 1e-12:
         raise ValueError('need 0 < accel_time <= duration / 2')
@@ -97,9 +97,8 @@ def scurve(duration: float, accel_time: float, jerk_time: float, t) -> np.ndarra
     """
     Return the jerk-limited (double-S) unit move.
 
-    Jerk-limited (double-S) unit move: velocity rises over ``accel_time``
-    with jerk ramps of ``jerk_time`` at both ends, then cruises, then falls
-    symmetrically; ends at ``duration``.
+    Velocity rises over ``accel_time`` with jerk ramps of ``jerk_time`` at both
+    ends, then cruises, then falls symmetrically; ends at ``duration``.
     """
     if not (0.0 < jerk_time <= accel_time / 2.0 and accel_time <= duration / 2.0):
         raise ValueError('need 0 < jerk_time <= accel_time / 2 <= duration / 4')
@@ -145,9 +144,8 @@ def increments(u: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """
     Return the command's nonzero changes and the times their ramps start.
 
-    The command's nonzero changes and the times their ramps start: the
-    first-order hold moves the base from u[k-1] to u[k] over
-    [(k-1) dt, k dt], the same small ramp for every increment.
+    The first-order hold moves the base from u[k-1] to u[k] over [(k-1) dt, k
+    dt], the same small ramp for every increment.
     """
     du = np.diff(np.asarray(u, dtype=float))
     k = np.flatnonzero(np.abs(du) > 1e-13)

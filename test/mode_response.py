@@ -26,8 +26,7 @@ def simulate(amplitudes, times, w, zeta, t_eval):
     """
     Return (x, x') of the mode at the sorted times ``t_eval`` for the shaped step.
 
-    (x, x') of the mode at the sorted times ``t_eval`` for the shaped
-    step: start at rest, u steps up by A_i at t_i.
+    Start at rest, u steps up by A_i at t_i.
     """
     M = _system(w, zeta)
     A, t = np.asarray(amplitudes, float), np.asarray(times, float)
@@ -84,9 +83,8 @@ def step_peak(amplitudes, times, w, zeta, periods_after: float = 3.0,
     """
     Return the largest x of the shaped step response.
 
-    The largest x of the shaped step response: a dense grid over the
-    shaper and ``periods_after`` damped periods after it, then a golden-
-    section refinement around the largest samples.
+    A dense grid over the shaper and ``periods_after`` damped periods after it,
+    then a golden-section refinement around the largest samples.
     """
     wd = w * math.sqrt(1.0 - zeta ** 2)
     period = 2.0 * math.pi / wd

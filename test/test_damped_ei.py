@@ -36,8 +36,7 @@ def placement(zeta, humps, vtol=VTOL):
     """
     Return the z-domain placement alone (omega_n = 1).
 
-    The z-domain placement alone (omega_n = 1), built from the paper's
-    eq. (13) in ``timedomain_ei``.
+    Built from the paper's eq. (13) in ``timedomain_ei``.
     """
     seed = placement_seed(zeta, vtol, humps)
     return seed['amplitudes'], seed['times']

@@ -40,8 +40,8 @@ def hump_maxima(shaper, omega_n, zeta=0.0):
     """
     Return the maxima of V between consecutive designed zeros.
 
-    The maxima of V between consecutive designed zeros, each found by a
-    bounded scalar maximization (independent of where the design put them).
+    Each found by a bounded scalar maximization (independent of where the
+    design put them).
     """
     zs = sorted(z.omega for z in shaper.zeros)
     out = []
@@ -142,7 +142,6 @@ def eq15_ratio(vtol):
     """
     Return Delta omega / omega_n solving the paper's eq. (15) as printed.
 
-    Delta omega / omega_n solving the paper's eq. (15) as printed:
     V = |1 - e^{j pi d}|^2 / (2 + 2 cos(pi d)).
     """
     def f(d):

@@ -264,8 +264,8 @@ def _cmd_identify(argv) -> int:
     """
     Run ``zshaper identify`` (:mod:`zshaper_ros.cli.identify`).
 
-    ``zshaper identify`` (:mod:`zshaper_ros.cli.identify`): failures are
-    one line, exit status 1 (2 for a bad command line, 130 interrupted).
+    Failures are one line, exit status 1 (2 for a bad command line, 130
+    interrupted).
     """
     from . import identify as identify_cli
     p = _Parser(prog=f'{PROG} identify', description='Excite a robot over ROS 2 (chirp or '

@@ -252,10 +252,9 @@ def is_valid(amplitudes, times, zero_ratios, hump_ratios, zeta: float, vtol: flo
     """
     Tell whether a converged EI solution is a shaper we accept.
 
-    A converged EI solution is a shaper we accept: nonnegative amplitudes,
-    increasing times, zeros and humps interleaved (and above 0), and no point
-    of V between the outer zeros above ``vtol`` (checked on a grid of 64
-    points per gap).
+    Nonnegative amplitudes, increasing times, zeros and humps interleaved (and
+    above 0), and no point of V between the outer zeros above ``vtol`` (checked
+    on a grid of 64 points per gap).
 
     >>> import numpy as np
     >>> t = np.pi * np.arange(3.0)

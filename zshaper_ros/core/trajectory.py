@@ -333,8 +333,7 @@ class _Signal:
         """
         Return every derivative order 0..5 (len(x) x 6 x joints) at times ``x``.
 
-        Every derivative order 0..5 (len(x) x 6 x joints) at times ``x``;
-        right-continuous, or left limits with ``left``.
+        Right-continuous, or left limits with ``left``.
         """
         x = np.asarray(x, dtype=float).reshape(-1)
         J = self.n_joints
@@ -802,8 +801,7 @@ class TrajectoryShaper:
         """
         Return the designs and inputs of a replacement.
 
-        The designs and inputs of a replacement, on a time axis whose
-        origin is ``start_ns``.
+        Their time axis has its origin at ``start_ns``.
         """
         idx = [last.joint_names.index(n) for n in traj.joint_names]
         shift = (start_ns - last.origin_ns) * 1e-9

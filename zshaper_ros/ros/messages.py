@@ -431,8 +431,7 @@ def make_adapter(type_name: str) -> Adapter:
     """
     Make a fresh adapter for ``type_name`` (``pkg/msg/Name``).
 
-    A fresh adapter for ``type_name`` (``pkg/msg/Name``); ValueError naming
-    the supported types otherwise.
+    Raises ValueError naming the supported types for any other name.
     """
     name = normalize_type_name(type_name)
     try:
@@ -469,8 +468,7 @@ class MessageEncoder:
         """
         Return a message of channel ``values``.
 
-        A message of channel ``values``; a stamped type's header gets
-        ``stamp_ns`` (integer nanoseconds).
+        A stamped type's header gets ``stamp_ns`` (integer nanoseconds).
         """
         msg = self.adapter.encode(np.asarray(values, dtype=float),
                                   None if stamp_ns is None else stamp(stamp_ns))
