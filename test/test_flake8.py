@@ -14,6 +14,8 @@ PATHS = [str(ROOT / p) for p in ('zshaper_ros', 'test', 'benchmarks', 'setup.py'
 @pytest.mark.flake8
 @pytest.mark.linter
 def test_flake8():
+    missing = [p for p in PATHS if not pathlib.Path(p).exists()]
+    assert not missing, f'no such path (the check would pass vacuously): {missing}'
     rc, errors = main_with_errors(argv=PATHS)
     assert rc == 0, \
         'Found %d code style errors / warnings:\n' % len(errors) + \

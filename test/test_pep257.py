@@ -14,5 +14,7 @@ PATHS = [str(ROOT / p) for p in ('zshaper_ros', 'test', 'benchmarks', 'setup.py'
 @pytest.mark.linter
 @pytest.mark.pep257
 def test_pep257():
+    missing = [p for p in PATHS if not pathlib.Path(p).exists()]
+    assert not missing, f'no such path (the check would pass vacuously): {missing}'
     rc = main(argv=PATHS)
     assert rc == 0, 'Found code style errors / warnings'
