@@ -167,9 +167,8 @@ def run_trajectory_demo(shaper: dict, plant: dict, n_joints: int = 6,
     """
     Shape a planner-like trajectory through the node and play it raw and shaped.
 
-    Shape a planner-like trajectory through the node, play raw and shaped
-    into the plant; returns (rows, a summary of the design and the run, the
-    raw trajectory, the shaped one as the node published it).
+    Returns (rows, a summary of the design and the run, the raw trajectory, the
+    shaped one as the node published it).
     """
     mode = SpringParams(plant.get('mass', 1.0), plant.get('stiffness', 632.0),
                         plant.get('damping', 0.0))

@@ -299,8 +299,8 @@ def main(argv=None) -> int:
     """
     Run ``zshaper`` with ``argv`` and return the exit status.
 
-    Run ``zshaper`` with ``argv`` (default: the process arguments);
-    returns the exit status (0, or 2 after a one-line error on stderr).
+    ``argv`` defaults to the process arguments; the status is 0, or 2 after a
+    one-line error on stderr.
     """
     argv = sys.argv[1:] if argv is None else list(argv)
     try:

@@ -79,8 +79,7 @@ def plot_sensitivity(shaper: Shaper, path, taps: Taps | None = None,
     """
     Write the sensitivity curve of ``shaper`` (and ``taps``) to ``path``.
 
-    Write the sensitivity curve of ``shaper`` (and ``taps``) to ``path``
-    (PNG, or any format matplotlib infers from the suffix): the whole curve
+    PNG, or any format matplotlib infers from the suffix: the whole curve
     above, a close-up of the band within a few times the tolerance below.
     """
     from matplotlib.figure import Figure  # the optional extra, only when drawing

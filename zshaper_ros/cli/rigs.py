@@ -159,8 +159,8 @@ class LockstepRig(NodeRig):
     """
     The two nodes and a driver in lockstep in one executor.
 
-    The two nodes and a driver in one executor, connected by real topics
-    (``<ns>/input`` -> shaper -> ``<ns>/command`` -> plant -> ``<ns>/payload``).
+    Real topics connect them: ``<ns>/input`` -> shaper -> ``<ns>/command`` ->
+    plant -> ``<ns>/payload``.
 
     Use as a context manager.  ``shaper``/``plant`` are parameter dicts for
     the nodes' overrides.  All parameter changes afterwards go through the
@@ -206,8 +206,7 @@ class LockstepRig(NodeRig):
         """
         Wait for the topics, then hold ``position`` until the loop runs.
 
-        Wait for the topics to connect, then hold ``position`` until the
-        loop runs (payload samples flow).
+        The loop runs once payload samples flow.
         """
         # matched on the writers' side (not just seen in the graph), so that
         # every command and payload from the first on reaches the recorders
@@ -245,8 +244,8 @@ class LockstepRig(NodeRig):
         """
         Publish the raw ``target`` and return where :meth:`collect` starts.
 
-        Publish the raw ``target``; returns the payload sample count at
-        that moment and the origin, for :meth:`collect`.
+        Returns the payload sample count at that moment and the origin, for
+        :meth:`collect`.
         """
         origin, n0 = self.position, len(self.payloads)
         self.input_pub.publish(self.encode(target))
@@ -258,8 +257,8 @@ class LockstepRig(NodeRig):
         """
         Record from sample ``n0`` until the move and its window are done.
 
-        Record from sample ``n0`` until the shaped command has reached
-        ``target`` and ``window_s`` more seconds have been simulated.
+        Recording stops once the shaped command has reached ``target`` and
+        ``window_s`` more seconds have been simulated.
         """
         window = int(round(window_s * self.rate_hz))
         deadline = time.monotonic() + timeout
@@ -283,8 +282,8 @@ class TableRow:
     """
     A row of a demo's table.
 
-    A row of a demo's table.  ``records``, the samples behind it, stay out
-    of :meth:`as_dict` (the row's JSON).
+    ``records``, the samples behind it, stay out of :meth:`as_dict` (the row's
+    JSON).
     """
 
     records: dict = field(default_factory=dict, repr=False, kw_only=True)

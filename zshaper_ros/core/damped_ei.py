@@ -32,8 +32,7 @@ class EIConstraints:
     """
     The time-domain EI constraints for omega_n = 1 and ``humps`` humps.
 
-    The time-domain EI constraints for omega_n = 1 and ``humps`` humps
-    (Singhose's, as in the paper's eq. 11-12, generalized to any hump count).
+    Singhose's, as in the paper's eq. 11-12, generalized to any hump count.
 
     With u_i = t_i - t_n and S(w) = sum A_i exp(c w u_i), c = zeta + j
     sqrt(1 - zeta^2), the residual vibration is V(w) = |S(w)| (eq. 1).

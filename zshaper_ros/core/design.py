@@ -51,10 +51,9 @@ class Mode:
 @dataclass(frozen=True)
 class Zero:
     """
-    A zero the shaper places on a mode (``omega`` rad/s, ``zeta``).
+    A zero the shaper places: V is nil for the mode (``omega`` rad/s, ``zeta``).
 
-    A zero the shaper places: residual vibration is nil for the mode
-    (``omega`` rad/s, ``zeta``); ``multiplicity`` > 1 also flattens V there.
+    ``multiplicity`` > 1 also flattens V there.
     """
 
     omega: float

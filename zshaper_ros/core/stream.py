@@ -123,13 +123,13 @@ class _Pending:
     """
     What is still to come, by tick: output steps and direct additions.
 
-    What is still to come, by tick, in two buffers of the same length,
-    row ``m - origin`` for tick ``m``: ``steps`` (how much ``level``, the
-    output of the scattered form, changes at tick ``m``) up to tick
-    :attr:`until_steps`, and ``direct`` (added to the output of tick ``m``
-    only) up to tick :attr:`until_direct`.  Rows of ticks already taken are
-    left as they are (no clearing per tick); when the rows run out, the rows
-    still to come move to the front and the rest is cleared at once.
+    Two buffers of the same length, row ``m - origin`` for tick ``m``:
+    ``steps`` (how much ``level``, the output of the scattered form, changes at
+    tick ``m``) up to tick :attr:`until_steps`, and ``direct`` (added to the
+    output of tick ``m`` only) up to tick :attr:`until_direct`.  Rows of ticks
+    already taken are left as they are (no clearing per tick); when the rows
+    run out, the rows still to come move to the front and the rest is cleared
+    at once.
     """
 
     __slots__ = ('steps', 'direct', 'level', 'shown', 'origin', 'until_steps', 'until_direct')
@@ -227,8 +227,7 @@ class _History:
     """
     The ring of the input's last ``cap`` ticks, and its FIR.
 
-    The ring of the input's last ``cap`` ticks (row ``m % cap`` holds
-    tick ``m``), and the FIR of it.
+    Row ``m % cap`` holds tick ``m``.
     """
 
     __slots__ = ('ring', 'cap', 'rows', 'gathered')
@@ -411,8 +410,7 @@ class ShaperStream:
         """
         Advance ``k`` >= 1 ticks with the held input and return the last output.
 
-        Advance ``k`` >= 1 ticks with the held input; the output of the
-        last one (a read-only view, valid until the next call).
+        The output is a read-only view, valid until the next call.
         """
         history = self._history
         if history is None:

@@ -63,10 +63,10 @@ class Trajectory:
     """
     A validated trajectory: times, positions, velocities and accelerations.
 
-    A validated trajectory: ``times_ns`` (time_from_start, int64, strictly
-    increasing, >= 0), ``positions``/``velocities``/``accelerations`` (points x
-    joints; zeros where a point has no such field) and which points have
-    velocities and accelerations.
+    ``times_ns``: time_from_start, int64, strictly increasing, >= 0;
+    ``positions``/``velocities``/``accelerations``: points x joints, zeros
+    where a point has no such field; and which points have velocities and
+    accelerations.
     """
 
     joint_names: tuple
@@ -752,10 +752,9 @@ class TrajectoryShaper:
         """
         Shape ``traj`` starting at ``start_ns``, replacing a trajectory still executing.
 
-        Shape ``traj`` starting at ``start_ns`` (its stamp, or the time of
-        receipt for a zero stamp; any clock, ns).  A trajectory that starts
-        before the previous shaped one ended replaces it (doc/design.md,
-        "Whole joint trajectories").
+        ``start_ns`` is its stamp, or the time of receipt for a zero stamp (any
+        clock, ns).  A trajectory that starts before the previous shaped one
+        ended replaces it (doc/design.md, "Whole joint trajectories").
         """
         start_ns = int(start_ns)
         self.check(traj, start_ns)

@@ -38,8 +38,7 @@ class RosHarness:
     """
     A private rclpy context, one executor and a helper node that spins every node added.
 
-    A private rclpy context with one executor and a helper node
-    (``node``, named ``name`` in ``namespace``) that spins every node added.
+    The helper node is ``node``, named ``name`` in ``namespace``.
 
     Use it as a context manager, or call :meth:`shutdown`.
     """
@@ -116,9 +115,8 @@ class RosHarness:
         """
         Call a service and return the answer, resending the request while none comes.
 
-        Call a service and return the answer; the request is resent while
-        none comes (:func:`~zshaper_ros.ros.ros_common.call_service`: idempotent
-        calls only).  TimeoutError after ``timeout`` seconds.
+        Resending is :func:`~zshaper_ros.ros.ros_common.call_service`'s:
+        idempotent calls only.  TimeoutError after ``timeout`` seconds.
         """
         return call_service(client, request, self.spin_once, timeout)
 
@@ -152,8 +150,8 @@ class ParamClient:
     """
     What ``ros2 param`` does, through a node's parameter services.
 
-    What ``ros2 param`` does, through the parameter services of the node
-    ``node_name`` (fully qualified), from the harness's helper node.
+    The node is ``node_name`` (fully qualified); the calls go from the
+    harness's helper node.
     """
 
     def __init__(self, harness: RosHarness, node_name: str) -> None:

@@ -47,9 +47,8 @@ def ensure_loopback_env(environ: Optional[MutableMapping[str, str]] = None,
     """
     Keep DDS on this machine in ``environ`` and return it.
 
-    Keep DDS on this machine: discovery on localhost and a ROS_DOMAIN_ID
-    of this run's own (:func:`domain_id`) in ``environ`` (default
-    ``os.environ``), which is returned.
+    Discovery on localhost and a ROS_DOMAIN_ID of this run's own
+    (:func:`domain_id`), in ``environ`` (default ``os.environ``).
 
     A ROS_DOMAIN_ID already set is kept.  A discovery range the user chose is
     kept too, unless ``force`` (the tests and scripts force localhost; the
