@@ -16,7 +16,7 @@ setup(
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', glob('config/*.yaml')),
     ],
-    install_requires=['setuptools', 'numpy', 'scipy'],
+    install_requires=['setuptools', 'numpy', 'scipy', 'pyyaml'],
     extras_require={
         'plot': ['matplotlib'],
         'test': ['pytest', 'hypothesis', 'matplotlib'],
@@ -31,6 +31,7 @@ setup(
         'console_scripts': [
             'shaper_node = zshaper_ros.ros.shaper_node:main',
             'plant_node = zshaper_ros.ros.plant_node:main',
+            'mode_map_node = zshaper_ros.ros.mode_map_node:main',
             'zshaper = zshaper_ros.cli.main:main',
         ],
     },

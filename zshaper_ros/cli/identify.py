@@ -47,6 +47,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
+from . import map_point
 from ..core import identify as ident
 from ..ros.messages import normalize_type_name
 
@@ -136,6 +137,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     o.add_argument('--from', dest='from_file', metavar='FILE.csv',
                    help='identify from saved samples instead of exciting')
     o.add_argument('--quiet', action='store_true', help='no progress line')
+    map_point.add_arguments(p)
 
 
 # --------------------------------------------------------------------------
@@ -705,6 +707,8 @@ def run(args) -> int:
     sys.stdout.flush()
     if not found.identified:
         raise IdentifyError(f'no mode identified: {found.reason}')
+    if args.map:
+        map_point.add_to_map(args, out['modes'], IdentifyError)
     if rec.recommended is None:
         raise IdentifyError(rec.reason)
     if args.apply and not applied['successful']:

@@ -47,7 +47,7 @@ from . import limits
 __all__ = [
     'PARAMETER_RANGES', 'check_parameter', 'SpringParams', 'discretize', 'TwoMassPlant',
     'SimClock', 'residual_amplitude', 'mode_amplitude', 'ExtraMode', 'extra_modes',
-    'mode_transition', 'MeasurementNoise',
+    'mode_transition', 'MeasurementNoise', 'pose_stiffness', 'pose_transition',
 ]
 
 #: The one table of admissible parameter values (inclusive), shared by the
@@ -61,6 +61,7 @@ PARAMETER_RANGES: dict[str, tuple[float, float]] = {
     'extra_zeta': (0.0, 0.99),           # each entry
     'extra_gain': (-1e6, 1e6),           # each entry
     'noise_std': (0.0, 1e6),             # payload units
+    'stiffness_slope': (-1e9, 1e9),      # N/m per unit of commanded position
 }
 
 
@@ -187,6 +188,31 @@ def discretize(params: SpringParams, dt: float) -> np.ndarray:
     return Phi
 
 
+def pose_stiffness(params: SpringParams, slope: float, position) -> np.ndarray:
+    """
+    Return the stiffness (N/m) of each channel at its commanded ``position``.
+
+    ``stiffness + slope * position``, at least 1 % of ``stiffness`` (a mode
+    that moves with the pose, as an arm's does).
+    """
+    x = np.asarray(position, dtype=float)
+    return np.maximum(params.stiffness + slope * x, 0.01 * params.stiffness)
+
+
+def pose_transition(params: SpringParams, slope: float, position, dt: float) -> np.ndarray:
+    """
+    Return the exact steps of channels whose spring is :func:`pose_stiffness`'s, 2 x 2 x n.
+
+    The spring of a step is that of the step's command (constant over the
+    step, so the step stays exact).
+    """
+    k = pose_stiffness(params, slope, position)
+    out = np.empty((2, 2, len(k)))
+    for i, ki in enumerate(k):
+        out[:, :, i] = discretize(SpringParams(params.mass, float(ki), params.damping), dt)
+    return out
+
+
 class TwoMassPlant:
     """Channels of base + spring payload, advanced exactly tick by tick.
 
@@ -208,6 +234,9 @@ class TwoMassPlant:
         self.extra_position = np.zeros((len(self.extra), 0))
         self.extra_velocity = np.zeros((len(self.extra), 0))
         self.base_rate = np.zeros(0)
+        #: the spring's change with the commanded position (N/m per unit):
+        #: see :func:`pose_stiffness`
+        self.stiffness_slope = 0.0
 
     def set_extra_modes(self, modes: Sequence[ExtraMode]) -> None:
         """Replace the extra modes.  The first ones, as many as both lists
@@ -268,7 +297,8 @@ class TwoMassPlant:
         if len(u) != self.n_channels:
             self._resize(len(u), u)
         dt = float(dt)
-        Phi = discretize(self.params, dt)
+        Phi = (discretize(self.params, dt) if not self.stiffness_slope
+               else pose_transition(self.params, self.stiffness_slope, u, dt))
         r = (u - self.base) / dt                  # base velocity over the step
         e, w = self.position - self.base, self.velocity - r   # relative to the base
         # elementwise (not a matrix product), so each channel's result is

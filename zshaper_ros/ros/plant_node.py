@@ -18,7 +18,9 @@ after the set: ``mass``, ``stiffness``, ``damping`` change the spring live
 (the state carries over); ``extra_frequency_hz``/``extra_zeta``/``extra_gain``
 (parallel arrays) add further payload modes (the payload is the base plus
 every mode's deviation; modes kept keep their motion, added ones start at
-rest); ``noise_std``/``noise_seed`` add seeded Gaussian noise to the
+rest); ``stiffness_slope`` makes each channel's spring depend on its
+commanded position (a mode that moves with the pose:
+:func:`zshaper_ros.core.plant.pose_stiffness`); ``noise_std``/``noise_seed`` add seeded Gaussian noise to the
 published payload position; ``rate_hz`` is the integration rate;
 ``simulate_clock`` (read-only) selects the time base:
 
@@ -85,6 +87,7 @@ class PlantNode(Node):
         self.plant = TwoMassPlant(SpringParams(*(p[n] for n in _SPRING)),
                                   extra_modes(*(p[n] for n in _EXTRA)))
         self._extra = {n: list(p[n]) for n in _EXTRA}
+        self.plant.stiffness_slope = p['stiffness_slope']
         self.noise = MeasurementNoise(p['noise_std'], p['noise_seed'])
         self.rate_hz = float(p['rate_hz'])
         self.simulate = bool(p['simulate_clock'])
@@ -147,6 +150,8 @@ class PlantNode(Node):
         spring = {k: v for k, v in changes.items() if k in _SPRING}
         if spring:
             self.plant.set_params(**spring)   # the state carries over
+        if 'stiffness_slope' in changes:
+            self.plant.stiffness_slope = changes['stiffness_slope']
         if any(n in changes for n in _EXTRA):
             self._extra.update({n: list(changes[n]) for n in _EXTRA if n in changes})
             self.plant.set_extra_modes(extra_modes(*(self._extra[n] for n in _EXTRA)))
