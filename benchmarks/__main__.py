@@ -14,6 +14,8 @@ Names (default ``all``):
   node         CPU per message, rate and period jitter over rates x channels x message
                types, vs a bare republisher in the same run
   tick         what the node's tick costs back to back and after a sleep of a period
+  mode_map     mode_map_node's CPU at 500 Hz joint_states (50-point 2-D map) vs a bare
+               subscriber; joint_states -> the shaper holding the new pose's modes
   identify, retune, trajectory, soak, and any benchmarks/bench_<name>.py with
                ``run(quick) -> dict``: run where present, "not available" otherwise
 
@@ -49,6 +51,7 @@ KNOWN = {
     'identify': ('benchmarks.bench_identify', True, True),
     'retune': ('benchmarks.bench_retune', True, True),
     'trajectory': ('benchmarks.bench_trajectory', True, True),
+    'mode_map': ('benchmarks.bench_mode_map', True, True),
     'soak': ('benchmarks.soak', True, False),
 }
 HERE = os.path.dirname(os.path.abspath(__file__))

@@ -209,8 +209,8 @@ def test_affine_modes_are_reproduced_exactly_inside():
 
 
 def test_points_in_one_line_of_two_joints_take_the_nearest():
-    m = parse_map({'joints': ['a', 'b'], 'points': [_point([0, 0], 4.0), _point([1, 1], 5.0),
-                                                     _point([2, 2], 6.0)]})
+    points = [_point([0, 0], 4.0), _point([1, 1], 5.0), _point([2, 2], 6.0)]
+    m = parse_map({'joints': ['a', 'b'], 'points': points})
     got = Interpolator(m)([0.9, 1.2])
     assert not got.inside and got.nearest == 1
 

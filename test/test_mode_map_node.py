@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""``mode_map_node`` over real topics: in this process, and as ``ros2 run`` starts it.
+"""
+``mode_map_node`` over real topics: in this process, and as ``ros2 run`` starts it.
 
 The map is an affine field of the pose over three points, so the modes the
 node must publish inside the triangle are known without the node's code:
@@ -16,12 +17,12 @@ import sys
 from diagnostic_msgs.msg import DiagnosticStatus
 import pytest
 from rclpy.parameter import Parameter
+from rostest_util import (Collector, executable_path, ParamClient, reliable_qos,
+                          start_executable, stop_process)
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 import yaml
 
-from rostest_util import (Collector, executable_path, ParamClient, reliable_qos,
-                          start_executable, stop_process)
 from zshaper_ros.core.mode_map import MODE_MAP
 from zshaper_ros.ros.mode_map_node import ModeMapNode
 from zshaper_ros.ros.shaper_node import ShaperNode

@@ -251,6 +251,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="the ramp's end (default %(default)g)")
     s.add_argument('--schedule-points', type=int, default=9, metavar='N',
                    help='points of the ramp (default %(default)s)')
+    from .demo_map import add_arguments as add_map_arguments
+    add_map_arguments(parser)
     o = parser.add_argument_group('output')
     o.add_argument('--json', action='store_true',
                    help='print one JSON object (rows, design) instead of the table')
@@ -306,6 +308,9 @@ def run_demo(config: DemoConfig, progress: Callable[[str], None] = lambda s: Non
 
 def run(args) -> int:
     """``zshaper demo``: print the sweep's table (or JSON); 0 on success."""
+    if getattr(args, 'map', False):
+        from .demo_map import run as run_map
+        return run_map(args)
     if getattr(args, 'schedule', False):
         from .demo_schedule import run as run_schedule
         return run_schedule(args)

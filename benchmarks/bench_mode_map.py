@@ -1,0 +1,216 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
+"""
+What ``mode_map_node`` costs, and how soon the shaper has the modes of a new pose.
+
+    .venv/bin/python -m benchmarks mode_map [--quick] [--json FILE]
+
+CPU: the node runs as its executable on a 50-point 2-D map; this process
+publishes ``joint_states`` (six joints, the two pose joints among them, the
+pose moving every message through the map) at 500 Hz for some seconds, and
+the child's CPU time (``/proc/PID/stat``) over that window is the cost in %
+of a core.  The baseline, measured the same way in the same run: a bare rclpy
+node subscribing ``joint_states`` and doing nothing.  The goal: at most 5 %.
+
+Latency: the map node and a shaper node in this process, one executor; for
+each trial a ``joint_states`` message at a new pose is published, and the
+wall time until the shaper node has received the modes for it is measured,
+against the period of a 500 Hz input (2 ms): under it, the modes are in force
+by the next input change (the shaper applies modes from the input change
+after their arrival).
+"""
+from __future__ import annotations
+
+import math
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+if __package__ in (None, ''):  # run as a script
+    sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..'))
+    __package__ = 'benchmarks'  # noqa: A001
+
+from benchmarks import _common  # noqa: E402
+
+RATE_HZ = 500.0
+POINTS = 50
+JOINTS = ['base', 'shoulder', 'elbow', 'wrist_1', 'wrist_2', 'wrist_3']
+BARE = """
+import rclpy
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+rclpy.init()
+n = Node('bare_joint_states')
+n.create_subscription(JointState, 'joint_states', lambda m: None, 10)
+try:
+    rclpy.spin(n)
+except BaseException:
+    pass
+"""
+
+
+def write_map(path: str, points: int = POINTS, seed: int = 1) -> None:
+    """Write a 2-D map of ``points`` random poses in [-1, 1]^2 with two modes each."""
+    import numpy as np
+    import yaml
+    rng = np.random.default_rng(seed)
+    pts = []
+    for x in rng.uniform(-1.0, 1.0, (points, 2)):
+        f = 4.0 + x[0] + 0.5 * x[1]
+        pts.append({'pose': x.tolist(), 'modes': [
+            {'frequency_hz': float(f), 'zeta': 0.02},
+            {'frequency_hz': float(3 * f), 'zeta': 0.01}]})
+    with open(path, 'w') as fh:
+        yaml.safe_dump({'joints': ['shoulder', 'elbow'], 'points': pts}, fh)
+
+
+def _cpu_s(pid: int) -> float:
+    with open(f'/proc/{pid}/stat') as f:
+        fields = f.read().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+def _pose(k: int) -> list[float]:
+    t = k / RATE_HZ
+    return [0.7 * math.cos(0.9 * t), 0.7 * math.sin(1.3 * t)]
+
+
+def cpu_percent(cmd: list[str], seconds: float, env: dict, warmup: float = 2.0) -> dict:
+    """Run ``cmd``, publish joint_states at 500 Hz; the child's CPU % over ``seconds``."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+
+    from zshaper_ros.ros.ros_common import reliable_qos
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            text=True)
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=int(env['ROS_DOMAIN_ID']))
+    node = Node('bench_joint_states', context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    pub = node.create_publisher(JointState, 'joint_states', reliable_qos(10))
+    try:
+        end = time.monotonic() + 30.0
+        while pub.get_subscription_count() < 1:
+            if time.monotonic() > end or proc.poll() is not None:
+                raise RuntimeError(f'the node did not subscribe: {proc.stderr.read()}')
+            ex.spin_once(timeout_sec=0.05)
+        msg = JointState(name=list(JOINTS), position=[0.0] * len(JOINTS))
+        period = 1.0 / RATE_HZ
+        k = 0
+        start = time.monotonic()
+        t_cpu = c0 = None
+        sent = 0
+        while True:
+            now = time.monotonic()
+            if t_cpu is None and now - start >= warmup:
+                t_cpu, c0, sent = now, _cpu_s(proc.pid), 0
+            if t_cpu is not None and now - t_cpu >= seconds:
+                break
+            x = _pose(k)
+            msg.position = [0.1, x[0], x[1], 0.2, 0.3, 0.4]
+            pub.publish(msg)
+            k += 1
+            sent += 1
+            ex.spin_once(timeout_sec=0.0)
+            delay = start + k * period - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+        wall = time.monotonic() - t_cpu
+        cpu = _cpu_s(proc.pid) - c0
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+        proc.terminate()
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+    return {'cpu_percent': 100.0 * cpu / wall, 'rate_hz': sent / wall, 'wall_s': wall}
+
+
+def latency(trials: int) -> dict:
+    """Joint_states at a new pose -> the shaper node holding the modes, wall ms."""
+    import rclpy
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import JointState
+
+    from zshaper_ros.ros.harness import RosHarness
+    from zshaper_ros.ros.mode_map_node import ModeMapNode
+    from zshaper_ros.ros.ros_common import reliable_qos
+    from zshaper_ros.ros.shaper_node import ShaperNode
+    del rclpy
+    folder = tempfile.mkdtemp(prefix='bench_mode_map.')
+    path = os.path.join(folder, 'map.yaml')
+    write_map(path)
+    ros = RosHarness('bench_mode_map_latency', namespace='/bench_mm')
+    try:
+        shaper = ros.add(ShaperNode(namespace='/bench_mm', context=ros.context))
+        node = ros.add(ModeMapNode(namespace='/bench_mm', context=ros.context,
+                                   parameter_overrides=[Parameter('map_file', value=path),
+                                                        Parameter('max_rate_hz', value=1e4)]))
+        pub = ros.node.create_publisher(JointState, 'joint_states', reliable_qos(10))
+        ros.wait_for_subscribers(pub, 1, 30.0)
+        ros.wait_for_subscribers(node.pub, 1, 30.0)
+        out = []
+        for k in range(trials + 5):
+            before = shaper.modes_received
+            x = _pose(40 * k)
+            t0 = time.perf_counter()
+            pub.publish(JointState(name=['shoulder', 'elbow'], position=x))
+            ros.spin_until(lambda: shaper.modes_received > before, 10.0, 'the modes')
+            if k >= 5:
+                out.append(1e3 * (time.perf_counter() - t0))
+    finally:
+        ros.shutdown()
+    return {'median_ms': statistics.median(out), 'p99_ms': _common.percentiles(out)['p99'],
+            'max_ms': max(out), 'trials': len(out), 'input_period_ms': 1e3 / RATE_HZ}
+
+
+def run(quick: bool = False) -> dict:
+    seconds = 3.0 if quick else 20.0
+    folder = tempfile.mkdtemp(prefix='bench_mode_map.')
+    path = os.path.join(folder, 'map.yaml')
+    write_map(path)
+    env = _common.domain_env()
+    from zshaper_ros.ros.loopback import ensure_loopback_env
+    ensure_loopback_env()
+    bindir = os.path.dirname(os.path.abspath(sys.executable))
+    node_cmd = [os.path.join(bindir, 'mode_map_node'), '--ros-args', '-p', f'map_file:={path}',
+                '--log-level', 'warn']
+    node = cpu_percent(node_cmd, seconds, env)
+    bare = cpu_percent([sys.executable, '-c', BARE], seconds, env)
+    lat = latency(20 if quick else 200)
+    result = {'node': node, 'bare_subscriber': bare,
+              'ratio_to_bare': _common.ratio(node['cpu_percent'], bare['cpu_percent']),
+              'goal_percent': 5.0, 'meets_goal': node['cpu_percent'] <= 5.0,
+              'latency': lat, 'points': POINTS, 'seconds': seconds}
+    print(f'mode_map_node, {POINTS}-point 2-D map, joint_states at '
+          f"{node['rate_hz']:.0f} Hz for {node['wall_s']:.0f} s: "
+          f"{node['cpu_percent']:.2f} % of a core (goal <= 5 %: "
+          f"{'met' if result['meets_goal'] else 'NOT met'}); a bare rclpy subscriber "
+          f"{bare['cpu_percent']:.2f} % (ratio {result['ratio_to_bare']:.2f})")
+    print(f'joint_states at a new pose -> shaper holding its modes: median '
+          f"{lat['median_ms']:.3f} ms, p99 {lat['p99_ms']:.3f} ms, max {lat['max_ms']:.3f} ms "
+          f"over {lat['trials']} trials (500 Hz input period {lat['input_period_ms']:g} ms)")
+    return result
+
+
+if __name__ == '__main__':
+    _common.reexec_on_loopback('benchmarks.bench_mode_map')
+    import argparse
+    ap = argparse.ArgumentParser()
+    ap.add_argument('--quick', action='store_true')
+    ap.add_argument('--json')
+    a = ap.parse_args()
+    r = run(a.quick)
+    if a.json:
+        _common.write_json(a.json, r)
