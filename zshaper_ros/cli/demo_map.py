@@ -153,6 +153,8 @@ def moves(rig: LockstepRig, config: MapDemoConfig, label: str,
     rig.input_pub.publish(rig.encode(0.0))
     rig.position = 0.0
     rig.wait_ticks(max(2, int(rig.rate_hz * config.rest_s)))
+    while abs(rig.commands[-1]) > 1e-12:     # the shaped command back at 0
+        rig.wait_ticks(10)
     if label == 'scheduled':     # the first modes from the map in force (their first design)
         end = time.monotonic() + 120.0
         while rig.describe()['design_source'] != 'scheduled':
@@ -327,7 +329,7 @@ def run(args) -> int:
     else:
         print(format_table(result, config))
         print('(residual: amplitude of the payload oscillation at the plant mode at the '
-              f'target, fitted over {config.window():.3g} s from when the command arrived, in "
+              f'target, fitted over {config.window():.3g} s from when the command arrived, in '
               '% of the unshaped move; map: the mode the map interpolates at the target)')
         if args.plot:
             print(f'picture: {args.plot}')
