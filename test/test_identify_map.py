@@ -70,6 +70,7 @@ def identified(ros, tmp_path_factory):
     return {'map': map_file, 'samples': samples, 'out': out, 'f_hz': f_hz}
 
 
+@pytest.mark.slow
 def test_the_map_is_created_with_the_identified_mode_at_the_pose(identified):
     m = load_map(str(identified['map']))
     assert m.joints == ('shoulder', 'elbow') and len(m.points) == 1
@@ -81,6 +82,7 @@ def test_the_map_is_created_with_the_identified_mode_at_the_pose(identified):
     assert f"map {identified['map']}: point 1 added at pose [0.3, -0.2]" in identified['out']
 
 
+@pytest.mark.slow
 def test_replace_add_and_refusals_offline(identified, tmp_path):
     path = tmp_path / 'map.yaml'
     path.write_text(identified['map'].read_text())
