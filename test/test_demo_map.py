@@ -6,9 +6,9 @@
 
 Expectations from first principles: the plant's mode at pose x is
 sqrt((k + slope x) / m); the identified map points must be that mode at their
-poses; the scheduled shaper must leave at most V at a move's target that is a
-map point, and the fixed one (designed at pose 0) more than V at pose 1,
-where the mode is 50 % higher.
+poses; the shaper scheduled by the map must leave less than the fixed one
+(designed at pose 0) on every move, at most V on each, and the fixed one more
+than 2 V on one of them.
 """
 import json
 import math
@@ -40,7 +40,10 @@ def test_demo_map_fast_path(tmp_path):
     rows = {r['target']: r for r in out['rows']}
     assert set(rows) == {1.0, 0.5}
     vtol = 100 * cfg['vtol']
-    assert rows[1.0]['fixed_percent'] > 2 * vtol
-    assert rows[1.0]['scheduled_percent'] <= vtol
-    assert rows[0.5]['scheduled_percent'] < rows[0.5]['fixed_percent']
+    for row in rows.values():
+        assert row['scheduled_percent'] < row['fixed_percent'], row
+    assert max(r['scheduled_percent'] for r in rows.values()) <= vtol
+    assert max(r['fixed_percent'] for r in rows.values()) > 2 * vtol
+    # between the map points the map is the chord of the plant's sqrt(k(x)) curve
+    assert rows[0.5]['map_hz'] < rows[0.5]['plant_hz']
     assert out['modes_published'] > 2
