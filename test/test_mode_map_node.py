@@ -89,6 +89,8 @@ def test_node_publishes_the_interpolated_modes_and_refuses_messages_without_the_
         # lacking a pose joint: counted, warned, nothing published
         pub.publish(js(wrist=5.0, elbow=0.3))
         ros.spin_until(lambda: node.lacking == 1, 10, 'the message without shoulder')
+        ros.spin_for(0.3)
+        assert len(modes) == 1 and node.published == 1
         d = node.diagnostics().status[0]
         assert d.level == DiagnosticStatus.WARN and 'shoulder' in d.message
         # the same pose again: below min_change, nothing new
