@@ -14,11 +14,10 @@ of a core.  The baseline, measured the same way in the same run: a bare rclpy
 node subscribing ``joint_states`` and doing nothing.  The goal: at most 5 %.
 
 Latency: the map node and a shaper node in this process, one executor; for
-each trial a ``joint_states`` message at a new pose is published, and the
-wall time until the shaper node has received the modes for it is measured,
-against the period of a 500 Hz input (2 ms): under it, the modes are in force
-by the next input change (the shaper applies modes from the input change
-after their arrival).
+each trial a ``joint_states`` message at a new pose is published, the wall
+time until its ``modes`` message arrives is measured (against the period of
+a 500 Hz input, 2 ms), then the next input change is published and the
+shaper's ``~/describe`` must show exactly those modes in force.
 """
 from __future__ import annotations
 
@@ -138,41 +137,74 @@ def cpu_percent(cmd: list[str], seconds: float, env: dict, warmup: float = 2.0) 
 
 
 def latency(trials: int) -> dict:
-    """Joint_states at a new pose -> the shaper node holding the modes, wall ms."""
-    import rclpy
+    """Joint_states at a new pose -> its modes message, then the next input change -> in force."""
+    import json
+
     from rclpy.parameter import Parameter
     from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+    from std_srvs.srv import Trigger
 
     from zshaper_ros.ros.harness import RosHarness
     from zshaper_ros.ros.mode_map_node import ModeMapNode
     from zshaper_ros.ros.ros_common import reliable_qos
     from zshaper_ros.ros.shaper_node import ShaperNode
-    del rclpy
     folder = tempfile.mkdtemp(prefix='bench_mode_map.')
     path = os.path.join(folder, 'map.yaml')
     write_map(path)
-    ros = RosHarness('bench_mode_map_latency', namespace='/bench_mm')
+    ns = '/bench_mm'
+    ros = RosHarness('bench_mode_map_latency', namespace=ns)
+    got = []
     try:
-        shaper = ros.add(ShaperNode(namespace='/bench_mm', context=ros.context))
-        node = ros.add(ModeMapNode(namespace='/bench_mm', context=ros.context,
+        shaper = ros.add(ShaperNode(namespace=ns, context=ros.context))
+        node = ros.add(ModeMapNode(namespace=ns, context=ros.context,
                                    parameter_overrides=[Parameter('map_file', value=path),
-                                                        Parameter('max_rate_hz', value=1e4)]))
-        pub = ros.node.create_publisher(JointState, 'joint_states', reliable_qos(10))
-        ros.wait_for_subscribers(pub, 1, 30.0)
-        ros.wait_for_subscribers(node.pub, 1, 30.0)
-        out = []
-        for k in range(trials + 5):
+                                                        Parameter('max_rate_hz', value=1e4),
+                                                        Parameter('min_change', value=0.0)]))
+        d = ros.node
+        pose_pub = d.create_publisher(JointState, 'joint_states', reliable_qos(10))
+        input_pub = d.create_publisher(Float64MultiArray, 'input', reliable_qos(10))
+        d.create_subscription(Float64MultiArray, 'modes',
+                              lambda m: got.append((time.perf_counter(), list(m.data))),
+                              reliable_qos(10))
+        describe = d.create_client(Trigger, f'{ns}/zshaper/describe')
+        ros.wait_for_subscribers(pose_pub, 1, 30.0)
+        ros.wait_for_subscribers(input_pub, 1, 30.0)
+        ros.wait_for_subscribers(node.pub, 2, 30.0)
+        input_pub.publish(Float64MultiArray(data=[0.0]))
+        ros.spin_for(0.5)
+        hops, in_force, settled = [], 0, []
+        for k in range(trials + 3):
+            n = len(got)
             before = shaper.modes_received
-            x = _pose(40 * k)
+            x = [0.4 * math.cos(k), 0.4 * math.sin(k)]      # inside the map, new each time
             t0 = time.perf_counter()
-            pub.publish(JointState(name=['shoulder', 'elbow'], position=x))
-            ros.spin_until(lambda: shaper.modes_received > before, 10.0, 'the modes')
-            if k >= 5:
-                out.append(1e3 * (time.perf_counter() - t0))
+            pose_pub.publish(JointState(name=['shoulder', 'elbow'], position=x))
+            ros.spin_until(lambda: len(got) > n, 10.0, 'the modes message')
+            t1, data = got[-1]
+            input_pub.publish(Float64MultiArray(data=[0.01 * (k % 2)]))   # the next change
+            ros.spin_until(lambda: shaper.modes_received > before, 10.0, 'the shaper')
+            first, end = True, time.monotonic() + 5.0
+            while True:
+                info = json.loads(ros.call(describe, Trigger.Request()).message)
+                have = [v for m in info['modes_in_force'] for v in (m['omega_n'], m['zeta'])]
+                ok = info['design_source'] == 'scheduled' and len(have) == len(data) and all(
+                    abs(a - b) <= 1e-9 * abs(b) for a, b in zip(have, data))
+                if ok or time.monotonic() > end:
+                    break
+                first = False
+                ros.spin_for(0.002)
+            if k >= 3:
+                hops.append(1e3 * (t1 - t0))
+                in_force += int(ok and first)
+                settled.append(1e3 * (time.perf_counter() - t1) if ok else math.inf)
     finally:
         ros.shutdown()
-    return {'median_ms': statistics.median(out), 'p99_ms': _common.percentiles(out)['p99'],
-            'max_ms': max(out), 'trials': len(out), 'input_period_ms': 1e3 / RATE_HZ}
+    pc = _common.percentiles(hops)
+    return {'median_ms': statistics.median(hops), 'p99_ms': pc['p99'], 'max_ms': pc['max'],
+            'trials': len(hops), 'in_force_after_next_input': in_force,
+            'in_force_median_ms': statistics.median(settled), 'in_force_max_ms': max(settled),
+            'input_period_ms': 1e3 / RATE_HZ}
 
 
 def run(quick: bool = False) -> dict:
@@ -187,20 +219,28 @@ def run(quick: bool = False) -> dict:
     node_cmd = [os.path.join(bindir, 'mode_map_node'), '--ros-args', '-p', f'map_file:={path}',
                 '--log-level', 'warn']
     node = cpu_percent(node_cmd, seconds, env)
-    bare = cpu_percent([sys.executable, '-c', BARE], seconds, env)
+    events = cpu_percent(node_cmd + ['-p', 'executor:=events'], seconds, _common.domain_env())
+    bare = cpu_percent([sys.executable, '-c', BARE], seconds, _common.domain_env())
     lat = latency(20 if quick else 200)
-    result = {'node': node, 'bare_subscriber': bare,
+    best = min(node['cpu_percent'], events['cpu_percent'])
+    result = {'node': node, 'node_events_executor': events, 'bare_subscriber': bare,
               'ratio_to_bare': _common.ratio(node['cpu_percent'], bare['cpu_percent']),
-              'goal_percent': 5.0, 'meets_goal': node['cpu_percent'] <= 5.0,
+              'events_ratio_to_bare': _common.ratio(events['cpu_percent'], bare['cpu_percent']),
+              'goal_percent': 5.0, 'meets_goal': best <= 5.0,
               'latency': lat, 'points': POINTS, 'seconds': seconds}
     print(f'mode_map_node, {POINTS}-point 2-D map, joint_states at '
           f"{node['rate_hz']:.0f} Hz for {node['wall_s']:.0f} s: "
-          f"{node['cpu_percent']:.2f} % of a core (goal <= 5 %: "
-          f"{'met' if result['meets_goal'] else 'NOT met'}); a bare rclpy subscriber "
-          f"{bare['cpu_percent']:.2f} % (ratio {result['ratio_to_bare']:.2f})")
-    print(f'joint_states at a new pose -> shaper holding its modes: median '
+          f"{node['cpu_percent']:.2f} % of a core, {events['cpu_percent']:.2f} % with "
+          f"executor:=events (goal <= 5 %: {'met' if result['meets_goal'] else 'NOT met'}); "
+          f"a bare rclpy subscriber {bare['cpu_percent']:.2f} % (ratios "
+          f"{result['ratio_to_bare']:.2f}, {result['events_ratio_to_bare']:.2f})")
+    print(f'joint_states at a new pose -> its modes message: median '
           f"{lat['median_ms']:.3f} ms, p99 {lat['p99_ms']:.3f} ms, max {lat['max_ms']:.3f} ms "
-          f"over {lat['trials']} trials (500 Hz input period {lat['input_period_ms']:g} ms)")
+          f"over {lat['trials']} trials (500 Hz input period {lat['input_period_ms']:g} ms); "
+          'those modes in force in the shaper after the next input change: '
+          f"{lat['in_force_after_next_input']}/{lat['trials']} at the first look, all "
+          f"within {lat['in_force_max_ms']:.1f} ms of the modes message (median "
+          f"{lat['in_force_median_ms']:.1f} ms)")
     return result
 
 

@@ -203,3 +203,24 @@ def test_executable_publishes_and_ros2_param_sees_its_table(ros, map_file, tmp_p
         finally:
             code, out, err = stop_process(again)
             assert code == 0, (code, out, err)
+
+
+def test_a_pose_held_back_by_the_rate_limit_is_published_when_due(ros, map_file):
+    ns = '/mm_flush'
+    node = ros.add(ModeMapNode(namespace=ns, context=ros.context, parameter_overrides=[
+        Parameter('map_file', value=str(map_file)), Parameter('max_rate_hz', value=2.0)]))
+    try:
+        modes = Collector(ros, Float64MultiArray, f'{ns}/modes')
+        pub = ros.node.create_publisher(JointState, f'{ns}/joint_states', reliable_qos(10))
+        ros.wait_for_subscribers(pub)
+        ros.wait_for_publishers(f'{ns}/modes')
+        pub.publish(js(shoulder=0.1, elbow=0.1))
+        ros.spin_until(lambda: len(modes) == 1, 10, 'the first modes')
+        pub.publish(js(shoulder=0.2, elbow=0.3))      # within 0.5 s: held back
+        ros.spin_until(lambda: node.received == 2, 10, 'the second pose')
+        assert node.scheduler.pending is not None
+        ros.spin_until(lambda: len(modes) == 2, 10, 'the held-back pose, with no new message')
+        assert modes.messages[1].data.tolist() == pytest.approx(expected(0.2, 0.3), rel=1e-12)
+        assert node.received == 2
+    finally:
+        ros.remove(node)

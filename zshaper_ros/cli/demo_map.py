@@ -11,10 +11,12 @@ topics) runs a plant whose spring stiffens with the commanded position
 it to the map file; then the joint moves between poses (ramps streamed at the
 controller rate, some ending between map points) three times: unshaped,
 shaped by a fixed design (the first map point's mode), and shaped by the
-modes ``mode_map_node`` publishes from the shaped command's pose
-(``joint_states`` remapped to the command topic).  The residual of each move
-is the plant's mode at the target fitted after the command arrived, in % of
-the unshaped move's.  See doc/mode_map.md.
+modes ``mode_map_node`` publishes from the pose of the shaper's input
+(``joint_states`` remapped to it; ``--map-pose command``: the shaped
+command).  The residual of each move is the plant's mode at the target
+fitted after the command arrived, in % of the move (what an unshaped step
+of that distance leaves).  See
+doc/mode_map.md.
 """
 from __future__ import annotations
 
@@ -63,6 +65,8 @@ class MapDemoConfig:
     humps: int = 2
     vtol: float = 0.05
     move_s: float = 1.0
+    #: the topic mode_map_node reads the pose from: the shaper's ``input`` or its ``command``
+    pose_topic: str = 'input'
     identify_duration_s: float = 8.0
     identify_tail_s: float = 1.0
     #: rest before each move
@@ -207,7 +211,7 @@ def run_map_demo(config: MapDemoConfig, progress: Callable[[str], None] = lambda
         progress('starting mode_map_node ...')
         node = rig.ros.add(ModeMapNode(
             namespace=NAMESPACE, context=rig.ros.context,
-            cli_args=['--ros-args', '-r', 'joint_states:=command'],
+            cli_args=['--ros-args', '-r', f'joint_states:={config.pose_topic}'],
             parameter_overrides=[Parameter('map_file', value=map_file),
                                  Parameter('use_sim_time', value=True)]))
         try:
@@ -220,15 +224,13 @@ def run_map_demo(config: MapDemoConfig, progress: Callable[[str], None] = lambda
     origin = 0.0
     for i, target in enumerate(config.moves):
         mode = config.spring(target)
-        amp = runs['unshaped'][i].residual(window, mode)
         at = interp([target])
         row = {'move': i + 1, 'origin': origin, 'target': float(target),
                'plant_hz': mode.frequency_hz,
-               'map_hz': float(at.omega_n[0] / (2 * math.pi)),
-               'unshaped_percent': 100.0 * amp / runs['unshaped'][i].distance,
-               'fixed_percent': 100.0 * runs['fixed'][i].residual(window, mode) / amp,
-               'scheduled_percent': 100.0 * runs['scheduled'][i].residual(window, mode) / amp,
-               'records': {k: v[i] for k, v in runs.items()}}
+               'map_hz': float(at.omega_n[0] / (2 * math.pi))}
+        for label, recs in runs.items():   # in % of the move: an unshaped step's residual
+            row[f'{label}_percent'] = 100.0 * recs[i].residual(window, mode) / recs[i].distance
+        row['records'] = {k: v[i] for k, v in runs.items()}
         rows.append(row)
         origin = float(target)
     return {'rows': rows, 'map': mode_map.as_dict(), 'map_file': map_file,
@@ -263,15 +265,17 @@ def plot_map_demo(result: dict, config: MapDemoConfig, path: str) -> None:
     fig = Figure(figsize=(10, 4.2))
     ax, ax2 = fig.subplots(1, 2)
     idx = [r['move'] for r in rows]
-    w = 0.38
-    ax.bar([i - w / 2 for i in idx], [r['fixed_percent'] for r in rows], w,
+    w = 0.27
+    ax.bar([i - w for i in idx], [r['unshaped_percent'] for r in rows], w, label='unshaped ramp')
+    ax.bar(idx, [r['fixed_percent'] for r in rows], w,
            label='fixed (first map point)')
-    ax.bar([i + w / 2 for i in idx], [r['scheduled_percent'] for r in rows], w,
+    ax.bar([i + w for i in idx], [r['scheduled_percent'] for r in rows], w,
            label='scheduled (mode_map_node)')
-    ax.axhline(100 * config.vtol, color='k', ls='--', lw=1, label=f'V = {100 * config.vtol:g} %')
+    ax.axhline(100 * config.vtol, color='k', ls='--', lw=1,
+               label=f'V = {100 * config.vtol:g} % (of a step)')
     ax.set_xticks(idx, [f"{r['origin']:g}->{r['target']:g}" for r in rows])
     ax.set_xlabel('move (pose)')
-    ax.set_ylabel('residual vibration (% of unshaped)')
+    ax.set_ylabel('residual vibration (% of the move)')
     ax.set_title('residual per move')
     ax.grid(True, axis='y', alpha=0.3)
     ax.legend()
@@ -296,6 +300,9 @@ def add_arguments(parser) -> None:
                    'scheduled by mode_map_node')
     g.add_argument('--map-file', metavar='FILE.yaml', help='keep the map there (default: a '
                    'temporary file)')
+    g.add_argument('--map-pose', choices=('input', 'command'), default='input',
+                   help="the pose mode_map_node schedules by: the shaper's input (the "
+                   "reference, default) or its shaped command (the joint's position)")
     g.add_argument('--map-fast', action='store_true', help='shorter identification and '
                    'moves (a quick check)')
 
@@ -304,10 +311,9 @@ def run(args) -> int:
     """``zshaper demo --map``: the table (or JSON, or a picture)."""
     config = MapDemoConfig(shaper=args.shaper, humps=args.humps, vtol=args.vtol,
                            rate_hz=args.rate_hz, mass=args.mass, window_s=args.window,
-                           map_file=args.map_file)
+                           map_file=args.map_file, pose_topic=args.map_pose)
     if args.map_fast:
         config.identify_duration_s, config.identify_tail_s = 3.0, 0.5
-        config.move_s = 0.5
         config.identify_poses, config.moves = (0.0, 1.0), (1.0, 0.5)
     quiet = args.quiet
 
@@ -330,7 +336,8 @@ def run(args) -> int:
         print(format_table(result, config))
         print('(residual: amplitude of the payload oscillation at the plant mode at the '
               f'target, fitted over {config.window():.3g} s from when the command arrived, in '
-              '% of the unshaped move; map: the mode the map interpolates at the target)')
+              '% of the move, which is what an unshaped step leaves; unshaped: the ramp alone; '
+              'map: the mode the map interpolates at the target)')
         if args.plot:
             print(f'picture: {args.plot}')
     return 0

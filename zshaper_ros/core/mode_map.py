@@ -350,6 +350,10 @@ MODE_MAP: tuple[Param, ...] = (
           (0.0, 1.0)),
     Param('diagnostics_period', 'double', 1.0, 'period of /diagnostics (steady clock, also '
           'under sim time)', 's', (0.01, 3600.0), read_only=True),
+    Param('executor', 'string', 'single_threaded', 'executor that spins the node when it runs '
+          'as its executable: single_threaded (rclpy.spin) or events (the EventsExecutor of '
+          'rclpy, experimental in Jazzy: less CPU per message)',
+          choices=('single_threaded', 'events'), read_only=True),
 )
 
 

@@ -93,6 +93,8 @@ class ModeMapNode(Node):
         if self._flush_timer is not None:
             self.destroy_timer(self._flush_timer)
         self._flush_timer = self.create_timer(1.0 / self.scheduler.max_rate_hz, self._flush)
+        if self.scheduler.pending is None:
+            self._flush_timer.cancel()
 
     # -- input ------------------------------------------------------------
     def _now_s(self) -> float:
@@ -107,10 +109,18 @@ class ModeMapNode(Node):
             self.get_logger().warning(f'{reason}: nothing published ({self.lacking} such '
                                       f'message(s) so far)', throttle_duration_sec=1.0)
             return
+        waiting = self.scheduler.pending is not None
         self._publish(self.scheduler.update(pose, self._now_s()))
+        if (self.scheduler.pending is not None) != waiting:   # the flush timer runs only then
+            if waiting:
+                self._flush_timer.cancel()
+            else:
+                self._flush_timer.reset()
 
     def _flush(self) -> None:
         self._publish(self.scheduler.flush(self._now_s()))
+        if self.scheduler.pending is None:
+            self._flush_timer.cancel()
 
     def _publish(self, data) -> None:
         if data is None:
