@@ -10,8 +10,10 @@ CPU: the node runs as its executable on a 50-point 2-D map; this process
 publishes ``joint_states`` (six joints, the two pose joints among them, the
 pose moving every message through the map) at 500 Hz for some seconds, and
 the child's CPU time (``/proc/PID/stat``) over that window is the cost in %
-of a core.  The baseline, measured the same way in the same run: a bare rclpy
-node subscribing ``joint_states`` and doing nothing.  The goal: at most 5 %.
+of a core, with each executor.  The baseline, measured the same way in the
+same run: a bare rclpy node subscribing ``joint_states`` and doing nothing.
+The goal: at most 5 %.  Also the node's own work per message: its callback
+called in this process, without transport or executor.
 
 Latency: the map node and a shaper node in this process, one executor; for
 each trial a ``joint_states`` message at a new pose is published, the wall
@@ -207,6 +209,54 @@ def latency(trials: int) -> dict:
             'input_period_ms': 1e3 / RATE_HZ}
 
 
+def callback_cost(messages: int) -> dict:
+    """
+    Return the CPU of the node's own work per joint_states message (its callback called here).
+
+    No executor and no transport: what the map adds to a subscriber's cost;
+    an evaluation (interpolation, change test) happens at most max_rate_hz
+    times a second and is timed on its own.
+    """
+    import numpy as np
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import JointState
+
+    from zshaper_ros.ros.mode_map_node import ModeMapNode
+    folder = tempfile.mkdtemp(prefix='bench_mode_map.')
+    path = os.path.join(folder, 'map.yaml')
+    write_map(path)
+    ctx = Context()
+    rclpy.init(context=ctx)
+    node = ModeMapNode(context=ctx, parameter_overrides=[Parameter('map_file', value=path)])
+    try:
+        msg = JointState(name=list(JOINTS), position=[0.0] * len(JOINTS))
+        poses = [[0.1, *_pose(k), 0.2, 0.3, 0.4] for k in range(messages)]
+        t0 = time.thread_time()
+        for p in poses:
+            msg.position = p
+        t1 = time.thread_time()
+        for p in poses:
+            msg.position = p
+            node._on_joint_states(msg)
+        t2 = time.thread_time()
+        arrays = [np.array(p[1:3]) for p in poses]
+        t3 = time.thread_time()
+        for x in arrays:
+            node.scheduler._evaluate(x)      # an evaluation: interpolation and change test
+        t4 = time.thread_time()
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    us = 1e6 * ((t2 - t1) - (t1 - t0)) / messages
+    ev = 1e6 * (t4 - t3) / messages
+    rate = float(node.scheduler.max_rate_hz)
+    return {'us_per_message': us, 'us_per_evaluation': ev,
+            'percent_at_500hz': 1e-4 * (us * RATE_HZ + ev * rate),
+            'published': node.published, 'messages': messages}
+
+
 def run(quick: bool = False) -> dict:
     seconds = 3.0 if quick else 20.0
     folder = tempfile.mkdtemp(prefix='bench_mode_map.')
@@ -222,18 +272,22 @@ def run(quick: bool = False) -> dict:
     events = cpu_percent(node_cmd + ['-p', 'executor:=events'], seconds, _common.domain_env())
     bare = cpu_percent([sys.executable, '-c', BARE], seconds, _common.domain_env())
     lat = latency(20 if quick else 200)
+    own = callback_cost(2000 if quick else 20000)
     best = min(node['cpu_percent'], events['cpu_percent'])
     result = {'node': node, 'node_events_executor': events, 'bare_subscriber': bare,
               'ratio_to_bare': _common.ratio(node['cpu_percent'], bare['cpu_percent']),
               'events_ratio_to_bare': _common.ratio(events['cpu_percent'], bare['cpu_percent']),
               'goal_percent': 5.0, 'meets_goal': best <= 5.0,
-              'latency': lat, 'points': POINTS, 'seconds': seconds}
+              'latency': lat, 'callback': own, 'points': POINTS, 'seconds': seconds}
     print(f'mode_map_node, {POINTS}-point 2-D map, joint_states at '
           f"{node['rate_hz']:.0f} Hz for {node['wall_s']:.0f} s: "
           f"{node['cpu_percent']:.2f} % of a core, {events['cpu_percent']:.2f} % with "
           f"executor:=events (goal <= 5 %: {'met' if result['meets_goal'] else 'NOT met'}); "
           f"a bare rclpy subscriber {bare['cpu_percent']:.2f} % (ratios "
           f"{result['ratio_to_bare']:.2f}, {result['events_ratio_to_bare']:.2f})")
+    print(f"the node's own work (its callback, no transport): {own['us_per_message']:.1f} us "
+          f"per message, {own['us_per_evaluation']:.1f} us per evaluation (at most "
+          f"max_rate_hz): {own['percent_at_500hz']:.2f} % of a core at 500 Hz")
     print(f'joint_states at a new pose -> its modes message: median '
           f"{lat['median_ms']:.3f} ms, p99 {lat['p99_ms']:.3f} ms, max {lat['max_ms']:.3f} ms "
           f"over {lat['trials']} trials (500 Hz input period {lat['input_period_ms']:g} ms); "
