@@ -256,9 +256,9 @@ PLANT: tuple[Param, ...] = (
           PLANT_RANGES['noise_std']),
     Param('noise_seed', 'integer', 0, 'seed of the measurement noise (a change restarts '
           'the noise from it)', '', (0, 2 ** 31 - 1)),
-    Param('stiffness_slope', 'double', 0.0, "the spring's change with the channel's "
-          "commanded position x: each channel's stiffness is stiffness + stiffness_slope * x "
-          "(at least 1 % of stiffness), so the primary mode moves with the pose",
+    Param('stiffness_slope', 'double', 0.0, 'the change of the spring with the commanded '
+          'position x of a channel: its stiffness is stiffness + stiffness_slope * x (at least '
+          '1 % of stiffness), so the primary mode moves with the pose',
           'N/m per position unit', PLANT_RANGES['stiffness_slope']),
 )
 

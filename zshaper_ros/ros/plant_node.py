@@ -20,8 +20,8 @@ after the set: ``mass``, ``stiffness``, ``damping`` change the spring live
 every mode's deviation; modes kept keep their motion, added ones start at
 rest); ``stiffness_slope`` makes each channel's spring depend on its
 commanded position (a mode that moves with the pose:
-:func:`zshaper_ros.core.plant.pose_stiffness`); ``noise_std``/``noise_seed`` add seeded Gaussian noise to the
-published payload position; ``rate_hz`` is the integration rate;
+:func:`zshaper_ros.core.plant.pose_stiffness`); ``noise_std``/``noise_seed``
+add seeded Gaussian noise to the published payload position; ``rate_hz`` is the integration rate;
 ``simulate_clock`` (read-only) selects the time base:
 
 * real time (default): a timer at ``rate_hz`` on the node clock integrates
