@@ -264,3 +264,13 @@ def test_pose_stiffness_plant_is_the_fixed_spring_of_its_position():
         ref, _ = fixed.simulate(np.full(400, x[c]), 1 / 500)
         np.testing.assert_allclose(pos[:, c], ref, rtol=0, atol=1e-12)
     assert pose_stiffness(SpringParams(1.0, k0), -1e6, [1.0]) == pytest.approx([0.01 * k0])
+
+
+@pytest.mark.ros
+def test_mode_map_benchmark_reports_the_nodes_own_work():
+    from benchmarks.bench_mode_map import callback_cost
+    r = callback_cost(200)
+    assert r['messages'] == 200 and r['published'] >= 1
+    assert r['us_per_message'] > 0 and r['us_per_evaluation'] > 0
+    assert r['percent_at_500hz'] == pytest.approx(
+        1e-4 * (500 * r['us_per_message'] + 50 * r['us_per_evaluation']))
