@@ -52,7 +52,7 @@ def values(lookup):
 
 # -- the file ---------------------------------------------------------------------
 
-def test_the_issue_layout_loads_and_round_trips(tmp_path):
+def test_the_documented_layout_loads_and_round_trips(tmp_path):
     m = parse_map(yaml.safe_load(EXAMPLE))
     assert m.joints == ('shoulder_lift', 'elbow') and m.n_modes == 2
     assert m.points[1].modes[0] == Mode(4.6, 0.025)
@@ -64,7 +64,7 @@ def test_the_issue_layout_loads_and_round_trips(tmp_path):
     again = load_map(str(path))
     assert again.as_dict() == m.as_dict()
     text = path.read_text()
-    assert '- {frequency_hz: 4.6, zeta: 0.025}' in text      # the issue's flow style
+    assert '- {frequency_hz: 4.6, zeta: 0.025}' in text      # the documented flow style
     assert 'pose: [0.0, 1.0]' in text and 'joints: [shoulder_lift, elbow]' in text
     assert again.points[0].extra == {'identified_by': 'zshaper identify'}
 
