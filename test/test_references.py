@@ -21,8 +21,10 @@ SKIPPED_DIRS = {'.git', '.venv', 'venv', 'build', 'install', 'log', '__pycache__
 NAMED = 'md|py|sh|yaml|yml|cfg|toml|txt|xml'
 #: a path with a directory part, relative to the repository or to the file
 PATH = re.compile(r'(?<![\w/.~$<-])((?:\.\.?/)*(?:[\w.-]+/)+[\w.-]+\.(?:' + NAMED + r'|png))\b')
-#: a bare file name, such as the README
-BARE = re.compile(r'(?<![\w/.-])([A-Za-z_][\w-]*\.(?:' + NAMED + r'))\b(?![\w/(])')
+#: a bare file name, such as the README (not a parameters or map file: those
+#: are the user's, named in examples; the shipped ones are named by their path)
+BARE_NAMED = 'md|py|sh|cfg|toml|txt|xml'
+BARE = re.compile(r'(?<![\w/.-])([A-Za-z_][\w-]*\.(?:' + BARE_NAMED + r'))\b(?![\w/(])')
 #: a hash and digits, or "issue" or "PR" and a number
 ISSUE = re.compile(r'(?<![\w&#/])#\d+\b|\b(?:[Ii]ssues?|PR|pull request)\s+#?\d+\b')
 #: a machine's own directories
