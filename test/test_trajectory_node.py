@@ -23,7 +23,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from rostest_util import (ClockPublisher, Collector, ParamClient, RosHarness, reliable_qos,
                           start_executable, stop_process)
-from test_trajectory import Curve, curves_of, shaped
+from trajectory_reference import Curve, curves_of, shaped
 from zshaper_ros.core.design import design
 from zshaper_ros.ros.shaper_node import ShaperNode
 

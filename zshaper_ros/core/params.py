@@ -30,6 +30,7 @@ from .design import SHAPER_NAMES
 from .plant import PARAMETER_RANGES as PLANT_RANGES
 
 __all__ = ['Param', 'SHAPER', 'PLANT', 'STREAM', 'DEFAULT_MESSAGE_TYPE', 'defaults',
+           'FOLLOW_JOINT_TRAJECTORY_TYPE', 'PLANT_TYPES',
            'table_by_name', 'SHAPER_DEFAULTS', 'PLANT_DEFAULTS', 'DESIGN_PARAMETERS',
            'NUMBER_TYPES']
 
@@ -48,12 +49,21 @@ MESSAGE_TYPES = ('std_msgs/msg/Float64', 'std_msgs/msg/Float64MultiArray',
 #: joint trajectories are shaped whole (:mod:`zshaper_ros.core.trajectory`), not
 #: channel by channel
 TRAJECTORY_TYPE = 'trajectory_msgs/msg/JointTrajectory'
+#: MoveIt's path: the action joint_trajectory_controller serves
+#: (:mod:`zshaper_ros.core.jtc`); needs control_msgs
+FOLLOW_JOINT_TRAJECTORY_TYPE = 'control_msgs/action/FollowJointTrajectory'
 #: every type a shaper node's stream takes
-STREAM_TYPES = MESSAGE_TYPES + (TRAJECTORY_TYPE,)
+STREAM_TYPES = MESSAGE_TYPES + (TRAJECTORY_TYPE, FOLLOW_JOINT_TRAJECTORY_TYPE)
+#: every type the plant node takes (the action: a simulated controller)
+PLANT_TYPES = MESSAGE_TYPES + (FOLLOW_JOINT_TRAJECTORY_TYPE,)
 
 
 def _message_types() -> tuple[str, ...]:
     return MESSAGE_TYPES
+
+
+def _plant_types() -> tuple[str, ...]:
+    return PLANT_TYPES
 
 
 def _stream_types() -> tuple[str, ...]:
@@ -203,6 +213,9 @@ SHAPER: tuple[Param, ...] = (
     Param('allow_nonzero_velocity_at_trajectory_end', 'bool', False, "accept a trajectory "
           "whose last point still moves, as the controller's parameter of that name does "
           "(streaming senders such as MoveIt Servo need it)"),
+    Param('action_timeout', 'double', 3.0, 'streams of control_msgs/action/'
+          'FollowJointTrajectory: how long a goal waits for the controller (its action '
+          'server, then its answer) before it is aborted', 's', (0.01, 3600.0)),
 )
 
 #: The read-only parameters of every stream named in ``streams``: the name
@@ -240,8 +253,19 @@ PLANT: tuple[Param, ...] = (
           'waiting for one', 's', (1e-4, 10.0)),
     Param('lockstep_timeout', 'double', 1.0, 'simulation mode: wall time without a command '
           'before the clock advances with the held command', 's', (1e-3, 3600.0)),
-    Param('message_type', 'string', DEFAULT_MESSAGE_TYPE, 'ROS type of command and payload',
-          choices=_message_types, read_only=True),
+    Param('message_type', 'string', DEFAULT_MESSAGE_TYPE, 'ROS type of command and payload; '
+          'control_msgs/action/FollowJointTrajectory: a simulated trajectory controller '
+          'serving the action under command, publishing sensor_msgs/msg/JointState on payload',
+          choices=_plant_types, read_only=True),
+    Param('joints', 'string_array', (), 'simulated controller: the joints a goal must name '
+          '(any order); empty: those of the first goal', read_only=True),
+    Param('stopped_velocity_tolerance', 'double', 0.01, 'simulated controller: the default '
+          'goal tolerance of every joint velocity (0: not checked)', 'payload units/s',
+          (0.0, 1e6)),
+    Param('goal_time', 'double', 0.0, 'simulated controller: the default goal_time_tolerance '
+          '(0: wait for the goal tolerance however long)', 's', (0.0, 3600.0)),
+    Param('action_monitor_rate', 'double', 20.0, 'simulated controller: rate of the action '
+          'feedback', 'Hz', (0.1, 10000.0)),
     Param('extra_frequency_hz', 'double_array', (), "natural frequencies of further payload "
           "modes (the payload is the base plus every mode's deviation)", 'Hz',
           PLANT_RANGES['extra_frequency_hz']),

@@ -73,7 +73,7 @@ from .design import Shaper
 
 __all__ = [
     'TrajectoryError', 'Trajectory', 'ShapedTrajectory', 'TrajectoryShaper',
-    'make_trajectory', 'shape_trajectory', 'interpolate', 'to_ns',
+    'make_trajectory', 'shape_trajectory', 'interpolate', 'jtc_curve', 'to_ns',
     'DEFAULT_DT', 'DEFAULT_TOLERANCE',
 ]
 
@@ -433,6 +433,30 @@ def interpolate(traj: Trajectory, t_ns) -> tuple[np.ndarray, np.ndarray, np.ndar
     return sig.evaluate(np.asarray(t_ns, dtype=float) * 1e-9)
 
 
+def jtc_curve(traj: Trajectory, start_s: float = 0.0, before=None) -> _Signal:
+    """Return JTC's curve of ``traj`` started at ``start_s`` (s, any clock).
+
+    ``before``: ``(t_s, positions, velocities, accelerations)``, the state
+    when the controller first sampled the trajectory; until the first point
+    the curve goes from it to the first point with the fields both have (the
+    state has all three), as JTC interpolates there.  The result's
+    ``evaluate(t)`` gives positions, velocities, accelerations at times ``t``
+    (s); its last knot is the end.
+    """
+    sig = _Signal.from_trajectory(traj, float(start_s))
+    if before is None:
+        return sig
+    t_b, p, v, a = before
+    t0 = float(sig.knots[0])
+    if not t_b < t0:
+        return sig
+    p, v, a = (np.asarray(x, dtype=float).reshape(1, -1) for x in (p, v, a))
+    C = _segment_coeffs(p, v, a, traj.positions[:1], traj.velocities[:1],
+                        traj.accelerations[:1], np.array([t0 - float(t_b)]),
+                        traj.has_velocities[:1], traj.has_accelerations[:1])
+    return _Signal([float(t_b), t0], C, p[0], traj.positions[0]).appended(sig)
+
+
 # --------------------------------------------------------------------------
 # quintic interpolation across a jump
 
@@ -698,6 +722,14 @@ class TrajectoryShaper:
     def reset(self) -> None:
         """Forget the previous trajectory (the next one starts afresh)."""
         self._last = None
+
+    def saved(self) -> Optional[_History]:
+        """Return what the shaper remembers (for :meth:`restore`)."""
+        return self._last
+
+    def restore(self, memory: Optional[_History]) -> None:
+        """Remember ``memory`` again, from :meth:`saved` (a shaped trajectory that never ran)."""
+        self._last = memory
 
     @property
     def executing_until_ns(self) -> Optional[int]:
