@@ -179,5 +179,5 @@ def moveit_allowance(duration_s: float, added_s: float) -> Optional[str]:
             f'MoveIt allows by default ({MOVEIT_SCALING:g} x duration + {MOVEIT_MARGIN:g} s): '
             f'MoveIt will cancel the execution (TIMED_OUT) unless '
             f'trajectory_execution.allowed_goal_duration_margin is at least {margin:.2f} s '
-            f'(covers every duration) or trajectory_execution.'
+            f'(its default plus the added time: covers every duration) or trajectory_execution.'
             f'allowed_execution_duration_scaling at least {scaling:.2f} (this duration)')

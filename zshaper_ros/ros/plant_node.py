@@ -60,7 +60,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import Trigger
 
 from .messages import BadMessage, PayloadView, apply_update, make_adapter
-from ..core.params import PLANT, table_by_name
+from ..core.params import FOLLOW_JOINT_TRAJECTORY_TYPE, PLANT, table_by_name
 from ..core.plant import MeasurementNoise, SimClock, SpringParams, TwoMassPlant, extra_modes
 from .ros_common import declare_table, reliable_qos, run, stamp, status, steady_clock
 from ..core.schedule import LockstepWatchdog
@@ -80,6 +80,10 @@ class PlantNode(Node):
         super().__init__(node_name, **kwargs)
         p = declare_table(self, PLANT)
         self.message_type = str(p['message_type'])
+        if self.message_type == FOLLOW_JOINT_TRAJECTORY_TYPE:   # a simulated controller
+            from .trajectory_controller import TrajectoryController
+            self.controller = TrajectoryController(self, p)
+            return
         self.adapter = make_adapter(self.message_type)          # ValueError if unknown
         self.view = PayloadView(self.adapter)
         self.plant = TwoMassPlant(SpringParams(*(p[n] for n in _SPRING)),

@@ -145,7 +145,8 @@ from ..core.design import identity
 from .messages import (TRAJECTORY_TYPE, BadMessage, make_adapter, normalize_type_name,
                        trajectory_from_msg, trajectory_to_msg)
 from ..core.limits import OMEGA_N, ZETA
-from ..core.params import DESIGN_PARAMETERS, SHAPER, STREAM, table_by_name
+from ..core.params import (DESIGN_PARAMETERS, FOLLOW_JOINT_TRAJECTORY_TYPE, SHAPER, STREAM,
+                           table_by_name)
 from ..core.plan import Plan, design_json, plan_design, with_design
 from ..core.retune import BackgroundRetuner, Family, Retuner, parse_modes
 from ..core.schedule import InputWatch, TickSchedule, TickThread, lateness_us
@@ -421,6 +422,16 @@ class _TrajectoryStream(_StreamBase):
 
 
 def _make_stream(node, name, type_name, input_topic, output_topic, qos, taps):
+    if normalize_type_name(type_name) == FOLLOW_JOINT_TRAJECTORY_TYPE:
+        from .trajectory_action import TrajectoryActionProxy
+
+        def shaper():
+            with node.lock:      # modes waiting for an input: this goal needs them
+                node._retune_for_input()
+            plan = node.plan
+            active = plan.config['enabled'] and plan.config['shaper'] != 'none'
+            return plan.shaper if active else identity()
+        return TrajectoryActionProxy(node, name, input_topic, output_topic, shaper)
     if normalize_type_name(type_name) == TRAJECTORY_TYPE:
         return _TrajectoryStream(node, name, type_name, input_topic, output_topic, qos)
     return _Stream(node, name, type_name, input_topic, output_topic, qos, taps)

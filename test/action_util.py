@@ -1,0 +1,147 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
+"""Helpers for the FollowJointTrajectory tests: goals, a client's calls, a scripted controller.
+
+Import it after ``pytest.importorskip('control_msgs.action', ...)`` (see
+:data:`SKIP_REASON`): it needs control_msgs.
+"""
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+from rclpy.action import ActionClient, ActionServer, CancelResponse, GoalResponse
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.task import Future
+
+from control_msgs.action import FollowJointTrajectory
+from control_msgs.msg import JointTolerance
+from trajectory_msgs.msg import JointTrajectoryPoint
+
+from zshaper_ros.ros.messages import stamp
+
+__all__ = ['FJT', 'SKIP_REASON', 'goal_of', 'tolerance', 'send', 'outcome', 'unique',
+           'ScriptedController', 'client_for']
+
+FJT = FollowJointTrajectory
+SKIP_REASON = 'control_msgs is not installed (ros-jazzy-control-msgs)'
+_names = itertools.count()
+
+
+def unique(prefix: str) -> str:
+    """Return a fresh absolute name, so that tests never share an action."""
+    return f'/{prefix}_{next(_names)}'
+
+
+def tolerance(name, position=0.0, velocity=0.0, acceleration=0.0) -> JointTolerance:
+    return JointTolerance(name=name, position=float(position), velocity=float(velocity),
+                          acceleration=float(acceleration))
+
+
+def goal_of(t, P, V=None, A=None, names=('shoulder', 'elbow'), stamp_ns=0, path=(),
+            goal=(), goal_time=0.0):
+    """Return a FollowJointTrajectory goal: times ``t`` (s), rows of ``P``/``V``/``A``."""
+    g = FJT.Goal()
+    g.trajectory.header.stamp = stamp(stamp_ns)
+    g.trajectory.joint_names = list(names)
+    for k, tk in enumerate(t):
+        pt = JointTrajectoryPoint(positions=[float(x) for x in P[k]])
+        if V is not None:
+            pt.velocities = [float(x) for x in V[k]]
+        if A is not None:
+            pt.accelerations = [float(x) for x in A[k]]
+        pt.time_from_start.sec, pt.time_from_start.nanosec = divmod(int(round(tk * 1e9)),
+                                                                    10 ** 9)
+        g.trajectory.points.append(pt)
+    g.path_tolerance = list(path)
+    g.goal_tolerance = list(goal)
+    sec, nsec = divmod(int(round(goal_time * 1e9)), 10 ** 9)
+    g.goal_time_tolerance.sec, g.goal_time_tolerance.nanosec = sec, nsec
+    return g
+
+
+def client_for(ros, name: str) -> ActionClient:
+    """Return a client of ``name`` on the harness node, once its server is there."""
+    client = ActionClient(ros.node, FJT, name)
+    ros.spin_until(client.server_is_ready, 20.0, f'action server {name}')
+    return client
+
+
+def send(ros, client, goal, feedback=None, timeout=20.0):
+    """Send ``goal`` and return the goal handle (accepted or not)."""
+    fut = client.send_goal_async(goal, feedback_callback=feedback)
+    ros.spin_until(fut.done, timeout, 'the goal response')
+    return fut.result()
+
+
+def outcome(ros, handle, timeout=30.0):
+    """Return ``(status, error_code, error_string)`` of an accepted goal once it ends."""
+    fut = handle.get_result_async()
+    ros.spin_until(fut.done, timeout, 'the goal result')
+    r = fut.result()
+    return r.status, r.result.error_code, r.result.error_string
+
+
+class ScriptedController:
+    """An action server standing in for a controller: keeps every goal it is sent.
+
+    ``accept``: accept goals; ``feedback``: feedback messages published at
+    once; ``hold``: keep each goal executing until :meth:`release` or a cancel;
+    ``result``: ``(status, error_code, error_string)``, status one of
+    succeed/abort.
+    """
+
+    def __init__(self, ros, name: str, accept=True, feedback=(), hold=False,
+                 result=('succeed', 0, 'done')) -> None:
+        self.received = []
+        self.accept = accept
+        self.feedback = list(feedback)
+        self.hold = hold
+        self.result = result
+        self.cancels = 0
+        self._waiting = []
+        self.server = ActionServer(ros.node, FJT, name, self._execute,
+                                   goal_callback=self._on_goal,
+                                   cancel_callback=self._on_cancel,
+                                   callback_group=ReentrantCallbackGroup())
+
+    def _on_goal(self, goal):
+        self.received.append(goal)
+        return GoalResponse.ACCEPT if self.accept else GoalResponse.REJECT
+
+    def _on_cancel(self, handle):
+        self.cancels += 1
+        for h, f in self._waiting:
+            if h is handle and not f.done():
+                f.set_result('cancel')
+        return CancelResponse.ACCEPT
+
+    def release(self) -> None:
+        for _, f in self._waiting:
+            if not f.done():
+                f.set_result('release')
+
+    async def _execute(self, handle):
+        for fb in self.feedback:
+            handle.publish_feedback(fb)
+        if self.hold:
+            f = Future()
+            self._waiting.append((handle, f))
+            why = await f
+            if why == 'cancel':
+                handle.canceled()
+                return FJT.Result(error_code=0, error_string='cancelled here')
+        status, code, text = self.result
+        getattr(handle, status)()
+        return FJT.Result(error_code=code, error_string=text)
+
+
+def arrays(traj_msg):
+    """Return times (s), positions, velocities, accelerations of a JointTrajectory."""
+    t = np.array([p.time_from_start.sec + p.time_from_start.nanosec * 1e-9
+                  for p in traj_msg.points])
+    P = np.array([list(p.positions) for p in traj_msg.points])
+    V = np.array([list(p.velocities) for p in traj_msg.points])
+    A = np.array([list(p.accelerations) for p in traj_msg.points])
+    return t, P, V, A
