@@ -14,6 +14,7 @@ Names (default ``all``):
   node         CPU per message, rate and period jitter over rates x channels x message
                types, vs a bare republisher in the same run
   tick         what the node's tick costs back to back and after a sleep of a period
+  action       FollowJointTrajectory proxy: receipt -> shaped goal forwarded, vs direct
   identify, retune, trajectory, soak, and any benchmarks/bench_<name>.py with
                ``run(quick) -> dict``: run where present, "not available" otherwise
 
@@ -49,6 +50,7 @@ KNOWN = {
     'identify': ('benchmarks.bench_identify', True, True),
     'retune': ('benchmarks.bench_retune', True, True),
     'trajectory': ('benchmarks.bench_trajectory', True, True),
+    'action': ('benchmarks.bench_action', True, True),
     'soak': ('benchmarks.soak', True, False),
 }
 HERE = os.path.dirname(os.path.abspath(__file__))

@@ -15,16 +15,18 @@ doc/moveit.md describe it.
 """
 from __future__ import annotations
 
+import array
 import threading
 import time
 from typing import Callable, Optional
 
+import numpy as np
 from rclpy.action import ActionClient, ActionServer, CancelResponse, GoalResponse
 from rclpy.action.client import GoalStatus
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.task import Future
 
-from .messages import BadMessage, time_ns, trajectory_from_msg, trajectory_to_msg
+from .messages import BadMessage, stamp, time_ns, trajectory_from_msg
 from .ros_common import steady_clock
 from ..core import jtc
 from ..core.params import FOLLOW_JOINT_TRAJECTORY_TYPE
@@ -47,6 +49,48 @@ def load_action_type():
     return FollowJointTrajectory
 
 
+class _PointPool:
+    """JointTrajectoryPoint objects for the shaped goals, reused once a goal is sent.
+
+    Making a point costs more than filling one; a sent goal has been
+    serialized, so its points can be filled again for the next one.
+    """
+
+    def __init__(self, size: int = 1024) -> None:
+        from trajectory_msgs.msg import JointTrajectoryPoint
+        self._make = JointTrajectoryPoint
+        self._free = [JointTrajectoryPoint() for _ in range(size)]
+
+    def message(self, shaped, stamp_ns: int, frame_id: str):
+        """Return a JointTrajectory of ``shaped`` (positions, velocities, accelerations)."""
+        from trajectory_msgs.msg import JointTrajectory
+        msg = JointTrajectory()
+        msg.header.stamp = stamp(stamp_ns)
+        msg.header.frame_id = frame_id
+        msg.joint_names = list(shaped.joint_names)
+        n, J = shaped.positions.shape
+        fields = [array.array('d', np.ascontiguousarray(x, dtype=np.float64).tobytes())
+                  for x in (shaped.positions, shaped.velocities, shaped.accelerations)]
+        P, V, A = fields
+        take = min(n, len(self._free))
+        points = self._free[len(self._free) - take:]
+        del self._free[len(self._free) - take:]
+        points += [self._make() for _ in range(n - take)]
+        secs, nsecs = np.divmod(np.asarray(shaped.times_ns, dtype=np.int64), 1_000_000_000)
+        for i, (pt, sec, nsec) in enumerate(zip(points, secs.tolist(), nsecs.tolist())):
+            lo, hi = i * J, (i + 1) * J
+            pt.positions, pt.velocities, pt.accelerations = P[lo:hi], V[lo:hi], A[lo:hi]
+            d = pt.time_from_start
+            d.sec, d.nanosec = sec, nsec
+        msg.points = points
+        return msg
+
+    def give_back(self, msg) -> None:
+        """The points of a sent message are free again."""
+        self._free.extend(msg.points)
+        msg.points = []
+
+
 class _Endpoint:
     """The resolved name of an action, where a stream reports its topics."""
 
@@ -66,6 +110,7 @@ class _Job:
         self.handle = None             # our ServerGoalHandle
         self.downstream = None         # the controller's ClientGoalHandle
         self.cancel_requested = False
+        self.sent = None               # the send_goal future, once sent
         self.done = Future()           # the result the execute callback returns
         self.outcome = None            # 'succeeded', 'aborted', 'canceled'
 
@@ -111,6 +156,7 @@ class TrajectoryActionProxy:
         self._active: Optional[_Job] = None
         self._warned = set()
         self._group = ReentrantCallbackGroup()
+        self._pool = _PointPool()
         self._steady = steady_clock()
         # rcl does not remap action names: resolve them as topics are (remapped)
         input_name = node.resolve_topic_name(input_name)
@@ -165,7 +211,7 @@ class TrajectoryActionProxy:
             self.reject('goal', exc)
             return GoalResponse.REJECT
         down = self.action.Goal()
-        down.trajectory = trajectory_to_msg(shaped, stamp_ns, goal.trajectory.header.frame_id)
+        down.trajectory = self._pool.message(shaped, stamp_ns, goal.trajectory.header.frame_id)
         down.path_tolerance = goal.path_tolerance
         down.goal_tolerance = goal.goal_tolerance
         down.component_path_tolerance = goal.component_path_tolerance
@@ -174,6 +220,8 @@ class TrajectoryActionProxy:
         job = _Job(goal, down, shaped, memory, received_s)
         with self._lock:
             self._prepared[id(goal)] = (goal, job)
+        if self.client.server_is_ready():
+            self._send(job)          # at once: the controller need not wait for our answer
         self.received += 1
         self.replaced += int(shaped.replaced)
         self.input.seen(now)
@@ -281,21 +329,18 @@ class TrajectoryActionProxy:
     async def _forward(self, job: _Job) -> None:
         timeout = self._timeout()
         name = self.pub.topic_name
-        if not await self._until(lambda: self.client.server_is_ready() or
-                                 job.outcome is not None or job.cancel_requested, timeout):
+        if not await self._until(lambda: job.sent is not None or self.client.server_is_ready()
+                                 or job.outcome is not None or job.cancel_requested, timeout):
             self._fail(job, f'no controller serving {name} within {timeout:g} s '
                        '(action_timeout)')
             return
         if job.outcome is not None:
             return                       # preempted meanwhile
-        if job.cancel_requested:
+        if job.cancel_requested and job.sent is None:
             self._undo(job)
             self._finish(job, 'canceled', jtc.SUCCESSFUL, 'cancelled before it was forwarded')
             return
-        sent = self.client.send_goal_async(job.downstream_goal,
-                                           feedback_callback=lambda fb: self._feedback(job, fb))
-        self.published += 1
-        self.last_forward_ms = (time.perf_counter() - job.received_s) * 1e3
+        sent = job.sent or self._send(job)
         if not await self._until(sent.done, timeout):
             self._fail(job, f'the controller at {name} did not answer the goal within '
                        f'{timeout:g} s (action_timeout)')
@@ -319,8 +364,16 @@ class TrajectoryActionProxy:
         self._finish(job, 'canceled' if status == GoalStatus.STATUS_CANCELED else 'aborted',
                      result=result)
 
+    def _send(self, job: _Job) -> Future:
+        job.sent = self.client.send_goal_async(
+            job.downstream_goal, feedback_callback=lambda fb: self._feedback(job, fb))
+        self.published += 1
+        self.last_forward_ms = (time.perf_counter() - job.received_s) * 1e3
+        self._pool.give_back(job.downstream_goal.trajectory)     # serialized: free again
+        return job.sent
+
     def _feedback(self, job: _Job, feedback_msg) -> None:
-        if job.outcome is None:
+        if job.outcome is None and job.handle is not None:
             job.handle.publish_feedback(feedback_msg.feedback)
             self.feedback_relayed += 1
 
