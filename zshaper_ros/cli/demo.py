@@ -243,6 +243,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="instead of the sweep: a planner-like joint trajectory (cubic, six "
                         "joints) through the node's trajectory stream into the plant at the "
                         "first stiffness, unshaped vs shaped residual per joint")
+    p.add_argument('--moveit', action='store_true',
+                   help="instead of the sweep: MoveIt's path, a MoveIt-like client sending a "
+                        "planner-like trajectory through the shaper node's FollowJointTrajectory "
+                        "proxy into the plant node as a simulated controller (needs "
+                        "control_msgs), unshaped vs shaped residual per joint")
     s = parser.add_argument_group('schedule (a payload whose mode ramps up; the modes topic)')
     s.add_argument('--schedule', action='store_true',
                    help="ramp the plant's mode from the design frequency to --schedule-end-hz "
@@ -312,6 +317,11 @@ def run(args) -> int:
     config = config_from_args(args)
     title = _title(config)
     progress = _progress(args.quiet)
+    if getattr(args, 'moveit', False):
+        config.validate()
+        ensure_loopback_env()
+        from .demo_moveit import run as run_moveit
+        return run_moveit(args, config, title, progress)
     if args.trajectory:
         config.validate()
         ensure_loopback_env()

@@ -85,6 +85,7 @@ class TrajectoryController:
         self.names: Optional[tuple] = None      # the simulated joints, once known
         self.command = None                     # last commanded (p, v, a)
         self.active: Optional[_Goal] = None
+        self.last_start_s = float('nan')        # when the latest goal started (its clock)
         self.incoming: Optional[_Goal] = None
         self.accepted = 0
         self.rejected = 0
@@ -231,6 +232,7 @@ class TrajectoryController:
                 self._start(g.traj.joint_names, g.traj.positions[0])
             traj = g.traj.reordered(self.names)
             g.start_s = g.stamp_ns * 1e-9 if g.stamp_ns else now_s
+            self.last_start_s = g.start_s
             g.curve = jtc_curve(traj, g.start_s, (now_s, *self.command))
             with self._lock:
                 self.active = g
