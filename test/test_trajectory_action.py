@@ -330,3 +330,27 @@ def test_without_control_msgs_the_action_stream_is_one_clear_error(ros, monkeypa
     with pytest.raises(ValueError, match='needs control_msgs'):
         ShaperNode(node_name='no_control_msgs', context=ros.context,
                    parameter_overrides=[Parameter('message_type', value=TYPE)])
+
+
+@pytest.mark.slow
+def test_the_executables_run_as_the_moveit_configuration_names_them(ros):
+    """``ros2 run`` both nodes: the proxy remapped as the documentation shows, the
+    simulated controller serving the controller's action."""
+    from rostest_util import start_executable, stop_process
+    ctrl = start_executable('plant_node', ros_args=[
+        '-p', f'message_type:={TYPE}', '-r', 'command:=/arm_controller/follow_joint_trajectory',
+        '-r', '__node:=arm_controller_sim'])
+    shaper = start_executable('shaper_node', ros_args=[
+        '-p', f'message_type:={TYPE}', '-r', 'input:=/arm_shaped/follow_joint_trajectory',
+        '-r', 'output:=/arm_controller/follow_joint_trajectory'])
+    try:
+        client = client_for(ros, '/arm_shaped/follow_joint_trajectory')
+        handle = send(ros, client, goal_of(T1, P1, V1), timeout=30.0)
+        assert handle.accepted
+        status, code, text = outcome(ros, handle, timeout=60.0)
+        assert (status, code, text) == (GoalStatus.STATUS_SUCCEEDED, FJT.Result.SUCCESSFUL,
+                                        'Goal successfully reached!')
+    finally:
+        results = [stop_process(p) for p in (shaper, ctrl)]
+    for code, _, err in results:
+        assert code == 0, err

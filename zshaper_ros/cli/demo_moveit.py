@@ -27,7 +27,9 @@ import numpy as np
 from .demo_trajectory import planner_trajectory
 from .rigs import NodeRig, TableRow, format_rows
 from ..core import jtc
-from ..core.params import FOLLOW_JOINT_TRAJECTORY_TYPE
+from ..core.analysis import residual_vibration
+from ..core.params import FOLLOW_JOINT_TRAJECTORY_TYPE, SHAPER_DEFAULTS
+from ..core.plan import plan_design
 from ..core.plant import mode_amplitude, SpringParams
 
 __all__ = ['run_moveit_demo', 'run', 'MoveItRow', 'format_table']
@@ -45,6 +47,7 @@ class MoveItRow(TableRow):
     unshaped_percent: float
     shaped_of_move_percent: float
     shaped_percent: float
+    promised_percent: float
 
 
 def _execute(shaper: dict, plant: dict, traj, window_s: float, progress) -> dict:
@@ -120,6 +123,9 @@ def run_moveit_demo(shaper: dict, plant: dict, progress=lambda s: None):
                         plant.get('damping', 0.0))
     window = 2.0 / mode.frequency_hz
     traj = planner_trajectory()
+    design = plan_design({**SHAPER_DEFAULTS, **shaper}).shaper
+    promised = 100.0 * float(residual_vibration(design.amplitudes, design.times, mode.omega_n,
+                                                mode.zeta))
     records = {}
     for name, enabled in (('unshaped', False), ('shaped', True)):
         progress(f'{name}: client -> proxy -> simulated controller ...')
@@ -131,7 +137,7 @@ def run_moveit_demo(shaper: dict, plant: dict, progress=lambda s: None):
         ru = _residual(records['unshaped'], j, final, window, mode)
         rs = _residual(records['shaped'], j, final, window, mode)
         rows.append(MoveItRow(joint, move, 100.0 * ru / move, 100.0 * rs / move,
-                              100.0 * rs / ru, records={'joint': j}))
+                              100.0 * rs / ru, promised, records={'joint': j}))
     duration = traj.times_ns[-1] * 1e-9
     added = records['shaped']['added_s']
     info = {'duration_s': duration, 'added_s': added,
@@ -146,7 +152,8 @@ def run_moveit_demo(shaper: dict, plant: dict, progress=lambda s: None):
 COLUMNS = (('joint', '<8', 'joint'), ('move', '7.3f', 'move'),
            ('unshaped % of move', '18.3f', 'unshaped_percent'),
            ('shaped % of move', '16.4f', 'shaped_of_move_percent'),
-           ('shaped % of unshaped', '20.3f', 'shaped_percent'))
+           ('shaped % of unshaped', '20.3f', 'shaped_percent'),
+           ('promised %', '10.3f', 'promised_percent'))
 
 
 def format_table(rows, info: dict, title: str) -> str:
@@ -206,7 +213,8 @@ def run(args, config, title: str, progress) -> int:
         print(format_table(rows, info, title))
         print(f"(plant mode {info['plant_frequency_hz']:.3f} Hz; residual: the mode fitted over "
               f"{info['window_s']:.3g} s once the executed trajectory ended; the controller's "
-              "default goal tolerance is its stopped_velocity_tolerance on the payload)")
+              "default goal tolerance is its stopped_velocity_tolerance on the payload; promised: the "
+              "shaper's sensitivity at the plant's mode)")
         if args.plot:
             print(f'picture: {args.plot}')
     return 0

@@ -1,0 +1,61 @@
+# Copyright 2026 The zshaper_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+
+"""``zshaper demo --moveit``: a MoveIt-like client, the proxy and the simulated controller.
+
+Run as the command line runs it, off the design frequency (k = 800 N/m: 4.5
+Hz for a shaper designed at 4 Hz).  Expectation from first principles: the
+residual a shaped command leaves is the unshaped one's times the shaper's
+sensitivity V at the mode (the convolution multiplies the residual's phasor
+by sum A_i exp(-s t_i)); the trajectory is shaped exactly, so the measured
+ratio is V up to the controller-rate sampling and the interpolation
+tolerance.  The undamped unshaped payload never comes within the stopped
+velocity tolerance, so MoveIt's client times out; the shaped one succeeds.
+"""
+import json
+import os
+import subprocess
+
+import pytest
+
+from rostest_util import executable_path
+
+pytest.importorskip('control_msgs.action', reason='control_msgs is not installed '
+                    '(ros-jazzy-control-msgs)')
+
+
+@pytest.fixture(scope='module')
+def result(tmp_path_factory):
+    png = tmp_path_factory.mktemp('demo') / 'moveit.png'
+    cmd = [executable_path('zshaper'), 'demo', '--moveit', '--stiffness', '800', '--json',
+           '--quiet']
+    try:
+        import matplotlib  # noqa: F401  (the optional extra)
+        cmd += ['--plot', str(png)]
+    except ImportError:
+        png = None
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=os.environ)
+    assert proc.returncode == 0, proc.stderr
+    return json.loads(proc.stdout), png
+
+
+@pytest.mark.slow
+@pytest.mark.ros
+def test_each_joint_keeps_what_the_sensitivity_curve_promises(result):
+    out, _ = result
+    assert len(out['rows']) == 6
+    for r in out['rows']:
+        assert r['unshaped_percent'] > 0.05                  # the move excites the mode
+        assert r['shaped_percent'] == pytest.approx(r['promised_percent'], rel=0.03), r
+    assert out['unshaped_result'].startswith('TIMED_OUT')
+    assert out['shaped_result'] == 'SUCCEEDED SUCCESSFUL'
+    assert out['added_s'] == pytest.approx(0.375, abs=0.002)   # 2-hump EI: 1.5 periods
+
+
+@pytest.mark.slow
+@pytest.mark.ros
+def test_the_picture_is_drawn(result):
+    _, png = result
+    if png is None:
+        pytest.skip('matplotlib is not installed')
+    assert png.stat().st_size > 10_000
