@@ -3,29 +3,35 @@
 
 """Helpers for the FollowJointTrajectory tests: goals, a client's calls, a scripted controller.
 
-Import it after ``pytest.importorskip('control_msgs.action', ...)`` (see
-:data:`SKIP_REASON`): it needs control_msgs.
+Without control_msgs it imports all the same; the tests that need it are
+marked :data:`needs_control_msgs` (skipped, with one reason).
 """
 from __future__ import annotations
 
 import itertools
 
 import numpy as np
+import pytest
 from rclpy.action import ActionClient, ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.task import Future
-
-from control_msgs.action import FollowJointTrajectory
-from control_msgs.msg import JointTolerance
 from trajectory_msgs.msg import JointTrajectoryPoint
 
 from zshaper_ros.ros.messages import stamp
 
-__all__ = ['FJT', 'SKIP_REASON', 'goal_of', 'tolerance', 'send', 'outcome', 'unique',
-           'ScriptedController', 'client_for']
+try:
+    from control_msgs.action import FollowJointTrajectory
+    from control_msgs.msg import JointTolerance
+except ImportError:           # the tests that need them are skipped
+    FollowJointTrajectory = JointTolerance = None
+
+__all__ = ['FJT', 'SKIP_REASON', 'needs_control_msgs', 'goal_of', 'tolerance', 'send',
+           'outcome', 'unique', 'ScriptedController', 'client_for', 'arrays']
 
 FJT = FollowJointTrajectory
 SKIP_REASON = 'control_msgs is not installed (ros-jazzy-control-msgs)'
+#: mark a test module (``pytestmark = needs_control_msgs``) or test
+needs_control_msgs = pytest.mark.skipif(FJT is None, reason=SKIP_REASON)
 _names = itertools.count()
 
 
@@ -34,7 +40,8 @@ def unique(prefix: str) -> str:
     return f'/{prefix}_{next(_names)}'
 
 
-def tolerance(name, position=0.0, velocity=0.0, acceleration=0.0) -> JointTolerance:
+def tolerance(name, position=0.0, velocity=0.0, acceleration=0.0):
+    """Return a control_msgs/msg/JointTolerance."""
     return JointTolerance(name=name, position=float(position), velocity=float(velocity),
                           acceleration=float(acceleration))
 
@@ -84,7 +91,8 @@ def outcome(ros, handle, timeout=30.0):
 
 
 class ScriptedController:
-    """An action server standing in for a controller: keeps every goal it is sent.
+    """
+    Stand in for a controller: an action server that keeps every goal it is sent.
 
     ``accept``: accept goals; ``feedback``: feedback messages published at
     once; ``hold``: keep each goal executing until :meth:`release` or a cancel;

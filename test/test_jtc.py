@@ -73,8 +73,8 @@ def test_how_a_goal_ends():
     assert jtc.decide(2.5, end, True, False, 0.5) is None
     code, msg = jtc.decide(2.6, end, True, False, 0.5)
     assert code == jtc.GOAL_TOLERANCE_VIOLATED and 'exceeding by 0.1' in msg
-    assert jtc.decide(2.6, end, True, True, 0.5) == (jtc.SUCCESSFUL,
-                                                      'Goal successfully reached!')
+    expected = (jtc.SUCCESSFUL, 'Goal successfully reached!')
+    assert jtc.decide(2.6, end, True, True, 0.5) == expected
 
 
 @pytest.mark.parametrize('duration', [0.2, 1.0, 5.0, 30.0])

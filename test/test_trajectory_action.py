@@ -13,27 +13,24 @@ from __future__ import annotations
 import math
 import sys
 
+from action_msgs.msg import GoalStatus
+from action_util import (arrays, client_for, FJT, goal_of, needs_control_msgs, outcome,
+                         ScriptedController, send, tolerance, unique)
+from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 import pytest
+from rclpy.parameter import Parameter
+from rostest_util import Collector, reliable_qos, start_executable, stop_process
+from std_msgs.msg import Float64
+from std_srvs.srv import Trigger
+from trajectory_reference import curves_of, shaped
+from zshaper_ros.core.design import design
+from zshaper_ros.core.params import FOLLOW_JOINT_TRAJECTORY_TYPE as TYPE
+from zshaper_ros.core.trajectory import jtc_curve, make_trajectory, to_ns
+from zshaper_ros.ros.plant_node import PlantNode
+from zshaper_ros.ros.shaper_node import ShaperNode
 
-pytest.importorskip('control_msgs.action', reason='control_msgs is not installed '
-                    '(ros-jazzy-control-msgs)')
-
-from action_util import (arrays, client_for, FJT, goal_of, outcome, ScriptedController,  # noqa: E402
-                         send, tolerance, unique)
-from action_msgs.msg import GoalStatus  # noqa: E402
-from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
-from std_msgs.msg import Float64  # noqa: E402
-from std_srvs.srv import Trigger  # noqa: E402
-from trajectory_reference import curves_of, shaped  # noqa: E402
-
-from rostest_util import Collector, reliable_qos  # noqa: E402
-from zshaper_ros.core.design import design  # noqa: E402
-from zshaper_ros.core.params import FOLLOW_JOINT_TRAJECTORY_TYPE as TYPE  # noqa: E402
-from zshaper_ros.core.trajectory import jtc_curve, make_trajectory, to_ns  # noqa: E402
-from zshaper_ros.ros.plant_node import PlantNode  # noqa: E402
-from zshaper_ros.ros.shaper_node import ShaperNode  # noqa: E402
+pytestmark = needs_control_msgs
 
 NAMES = ('shoulder', 'elbow')
 T1 = np.array([0.0, 0.25, 0.6, 1.0])
@@ -89,7 +86,7 @@ def plant(ros, params=None):
 
 
 def check_shaped(traj_msg, t, P, V, shaper=H):
-    """The controller's goal is the exact convolution of the interpolation of (t, P, V)."""
+    """Check that the controller's goal is the exact convolution of (t, P, V) interpolated."""
     T, Ps, Vs, As = arrays(traj_msg)
     assert list(traj_msg.joint_names) == list(NAMES)
     assert T[0] == 0.0 and T[-1] == pytest.approx(t[-1] + shaper.duration, abs=1e-9)
@@ -109,7 +106,7 @@ def test_a_goal_is_shaped_forwarded_and_its_feedback_and_result_relayed(ros):
     fb.desired.positions = [0.25, 0.5]
     fb.error.positions = [1e-3, -2e-3]
     ctrl = scripted(ros, out, feedback=[fb, fb],
-                              result=('abort', FJT.Result.GOAL_TOLERANCE_VIOLATED, 'wobbly'))
+                    result=('abort', FJT.Result.GOAL_TOLERANCE_VIOLATED, 'wobbly'))
     client = client_for(ros, inp)
     got = []
     handle = send(ros, client, goal_of(T1, P1, V1), feedback=got.append)
@@ -144,20 +141,20 @@ def test_the_tolerances_go_through_unchanged(ros):
 
 
 BAD = {
-    'no_joints': (dict(names=()), 'no joint names'),
-    'nan': (dict(P=np.array([[0.0, 1.0], [math.nan, 0.8], [0.7, 0.3], [1.0, 0.0]])),
+    'no_joints': ({'names': ()}, 'no joint names'),
+    'nan': ({'P': np.array([[0.0, 1.0], [math.nan, 0.8], [0.7, 0.3], [1.0, 0.0]])},
             'must be finite'),
-    'unknown_joint': (dict(names=('shoulder', 'wrist')), 'do not match the expected joints'),
-    'not_increasing': (dict(t=np.array([0.0, 0.6, 0.6, 1.0])), 'not strictly increasing'),
-    'moving_end': (dict(V=np.array([[0.0, 0.0], [1.2, -1.0], [1.0, -1.3], [0.0, 0.2]])),
+    'unknown_joint': ({'names': ('shoulder', 'wrist')}, 'do not match the expected joints'),
+    'not_increasing': ({'t': np.array([0.0, 0.6, 0.6, 1.0])}, 'not strictly increasing'),
+    'moving_end': ({'V': np.array([[0.0, 0.0], [1.2, -1.0], [1.0, -1.3], [0.0, 0.2]])},
                    'is not zero'),
-    'no_points': (dict(t=np.zeros(0), P=np.zeros((0, 2)), V=None), 'no points'),
-    'sizes': (dict(P=[[0.0, 1.0], [0.2], [0.7, 0.3], [1.0, 0.0]], V=None),
+    'no_points': ({'t': np.zeros(0), 'P': np.zeros((0, 2)), 'V': None}, 'no points'),
+    'sizes': ({'P': [[0.0, 1.0], [0.2], [0.7, 0.3], [1.0, 0.0]], 'V': None},
               '1 positions for 2 joint names'),
-    'path_tolerance_joint': (dict(path=[tolerance('knee', 0.1)]), "joint 'knee'"),
-    'illegal_tolerance': (dict(goal=[tolerance('elbow', -0.5)]), 'illegal tolerance'),
-    'negative_goal_time': (dict(goal_time=-1.0), 'goal_time_tolerance must be >= 0'),
-    'ended_in_the_past': (dict(stamp_ns=1_000_000_000), 'in the past'),
+    'path_tolerance_joint': ({'path': [tolerance('knee', 0.1)]}, "joint 'knee'"),
+    'illegal_tolerance': ({'goal': [tolerance('elbow', -0.5)]}, 'illegal tolerance'),
+    'negative_goal_time': ({'goal_time': -1.0}, 'goal_time_tolerance must be >= 0'),
+    'ended_in_the_past': ({'stamp_ns': 1_000_000_000}, 'in the past'),
 }
 
 
@@ -168,7 +165,7 @@ def test_every_kind_of_invalid_goal_is_rejected_with_its_reason_and_nothing_forw
     diags = Collector(ros, DiagnosticArray, '/diagnostics')
     s = node.streams[0]
     for k, (name, (change, reason)) in enumerate(sorted(BAD.items())):
-        args = dict(t=T1, P=P1, V=V1, names=NAMES)
+        args = {'t': T1, 'P': P1, 'V': V1, 'names': NAMES}
         args.update(change)
         handle = send(ros, client, goal_of(args.pop('t'), args.pop('P'), args.pop('V'),
                                            **args))
@@ -291,7 +288,10 @@ def test_a_new_goal_preempts_the_old_one_which_ends_as_jtc_ends_it_without_a_jum
 
 
 def test_end_to_end_through_the_simulated_controller(ros):
-    ctrl_node, action = plant(ros)
+    # on its own clock: exact periods, so the undamped payload settles as
+    # the shaper promises whatever the machine's load (in real time a late
+    # period is one longer step, which excites it)
+    ctrl_node, action = plant(ros, {'simulate_clock': True})
     node, inp, _ = proxy(ros, output=action)
     client = client_for(ros, inp)
     got = []
@@ -334,11 +334,10 @@ def test_without_control_msgs_the_action_stream_is_one_clear_error(ros, monkeypa
 
 @pytest.mark.slow
 def test_the_executables_run_as_the_moveit_configuration_names_them(ros):
-    """``ros2 run`` both nodes: the proxy remapped as the documentation shows, the
-    simulated controller serving the controller's action."""
-    from rostest_util import start_executable, stop_process
+    """Run both executables: the proxy remapped as documented, the controller's action served."""
     ctrl = start_executable('plant_node', ros_args=[
-        '-p', f'message_type:={TYPE}', '-r', 'command:=/arm_controller/follow_joint_trajectory',
+        '-p', f'message_type:={TYPE}', '-p', 'simulate_clock:=true',
+        '-r', 'command:=/arm_controller/follow_joint_trajectory',
         '-r', '__node:=arm_controller_sim'])
     shaper = start_executable('shaper_node', ros_args=[
         '-p', f'message_type:={TYPE}', '-r', 'input:=/arm_shaped/follow_joint_trajectory',

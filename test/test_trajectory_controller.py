@@ -13,22 +13,20 @@ from __future__ import annotations
 
 import math
 
+from action_msgs.msg import GoalStatus
+from action_util import (client_for, FJT, goal_of, needs_control_msgs, outcome, send,
+                         tolerance, unique)
 import numpy as np
 import pytest
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+from rostest_util import Collector
+from sensor_msgs.msg import JointState
+from zshaper_ros.core.params import FOLLOW_JOINT_TRAJECTORY_TYPE as TYPE
+from zshaper_ros.core.trajectory import interpolate, make_trajectory, to_ns
+from zshaper_ros.ros.plant_node import PlantNode
 
-pytest.importorskip('control_msgs.action', reason='control_msgs is not installed '
-                    '(ros-jazzy-control-msgs)')
-
-from action_util import client_for, FJT, goal_of, outcome, send, tolerance, unique  # noqa: E402
-from action_msgs.msg import GoalStatus  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
-from rosgraph_msgs.msg import Clock  # noqa: E402
-from sensor_msgs.msg import JointState  # noqa: E402
-
-from rostest_util import Collector  # noqa: E402
-from zshaper_ros.core.params import FOLLOW_JOINT_TRAJECTORY_TYPE as TYPE  # noqa: E402
-from zshaper_ros.core.trajectory import interpolate, make_trajectory, to_ns  # noqa: E402
-from zshaper_ros.ros.plant_node import PlantNode  # noqa: E402
+pytestmark = needs_control_msgs
 
 NAMES = ('shoulder', 'elbow')
 T1 = np.array([0.0, 0.25, 0.6, 1.0])

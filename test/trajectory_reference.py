@@ -26,8 +26,10 @@ __all__ = ['Curve', 'poly_through', 'shaped', 'brought_to_rest', 'quintic_betwee
 # the reference
 
 def poly_through(t0, t1, start, end):
-    """Polynomial (numpy.polyval order, in t - t0) matching the derivatives
-    listed in ``start`` at t0 and ``end`` at t1 (same number at each end)."""
+    """Return the polynomial matching derivatives ``start`` at t0 and ``end`` at t1.
+
+    numpy.polyval order, in t - t0; the same number of derivatives at each end.
+    """
     n = len(start)
     deg = 2 * n - 1
     rows, rhs = [], []
@@ -42,16 +44,18 @@ def poly_through(t0, t1, start, end):
 
 
 class Curve:
-    """A scalar piecewise-polynomial reference: pieces (t0, t1, poly), held
-    at ``before`` before the first piece and ``after`` after the last."""
+    """
+    Scalar piecewise-polynomial reference: pieces (t0, t1, poly).
+
+    Held at ``before`` before the first piece and ``after`` after the last.
+    """
 
     def __init__(self, pieces, before, after):
         self.pieces, self.before, self.after = pieces, before, after
 
     @classmethod
     def jtc(cls, times, pos, vel=None, acc=None, offset=0.0):
-        """One joint of a trajectory, interpolated segment by segment from
-        the fields present at both ends."""
+        """Return one joint of a trajectory, each segment from the fields both its ends have."""
         pieces = []
         for k in range(len(times) - 1):
             fields = [pos]
@@ -82,7 +86,7 @@ class Curve:
         return [self.at(t), 0.0, 0.0] if t <= self.pieces[0][0] else [self.after, 0.0, 0.0]
 
     def then(self, t, other):
-        """This curve until t, then ``other``."""
+        """Return this curve until t, then ``other``."""
         pieces = [(t0, min(t1, t), c) for t0, t1, c in self.pieces if t0 < t]
         if pieces and pieces[-1][1] < t:
             pieces.append((pieces[-1][1], t, np.array([self.after])))
@@ -95,8 +99,10 @@ def shaped(curve, shaper, t, d=0):
 
 
 def brought_to_rest(curve, at, over):
-    """The curve until ``at``, then a quintic from its state there to rest
-    at p + v T/2 + a T^2/12 over T = ``over``."""
+    """Return the curve until ``at``, then a quintic from its state there to rest.
+
+    At p + v T/2 + a T^2/12 over T = ``over``.
+    """
     p, v, a = curve.state(at)
     end = p + v * over / 2 + a * over ** 2 / 12
     stop = Curve([(at, at + over, poly_through(at, at + over, [p, v, a], [end, 0.0, 0.0]))],
@@ -105,7 +111,7 @@ def brought_to_rest(curve, at, over):
 
 
 def quintic_between(shaped_traj, i, t):
-    """The output's quintic through samples i and i+1, at time t (s)."""
+    """Return the output's quintic through samples i and i+1, at time t (s)."""
     T = shaped_traj.times_ns * 1e-9
     P, V, A = shaped_traj.positions, shaped_traj.velocities, shaped_traj.accelerations
     out = []
@@ -120,8 +126,10 @@ def quintic_between(shaped_traj, i, t):
 # trajectories like planners send
 
 def planner_like(n_joints=3, n_points=12, duration=1.2, fields='pv', seed=1, first=0.0):
-    """A smooth rest-to-rest move per joint, sampled at uneven times; fields
-    'p' (positions), 'pv' (+ velocities, as MoveIt sends), 'pva'."""
+    """Return a smooth rest-to-rest move per joint, sampled at uneven times.
+
+    Fields 'p' (positions), 'pv' (+ velocities, as MoveIt sends), 'pva'.
+    """
     rng = np.random.default_rng(seed)
     u = np.sort(np.concatenate(([0.0, 1.0], rng.uniform(0.05, 0.95, n_points - 2))))
     t = to_ns(first + duration * u) * 1e-9       # times as a message carries them
@@ -148,10 +156,12 @@ def curves_of(t, P, V=None, A=None, offset=0.0):
 
 
 def continued(u, at, t2, P2, V2=None, A2=None):
-    """One joint's input ``u`` until ``at`` (s), then a new trajectory
-    (times ``t2`` from ``at``; per point values or None), bridged from the
-    state of ``u`` there to its first point with the fields that point has,
-    as the controller interpolates before a trajectory's first point."""
+    """Return one joint's input ``u`` until ``at`` (s), then a new trajectory.
+
+    Times ``t2`` from ``at``, per point values or None; bridged from the state
+    of ``u`` there to its first point with the fields that point has, as the
+    controller interpolates before a trajectory's first point.
+    """
     new = Curve.jtc(t2, P2, V2, A2, offset=at)
     if t2[0] <= 0.0:
         return u.then(at, new)
@@ -169,11 +179,14 @@ def continued(u, at, t2, P2, V2=None, A2=None):
 
 
 class Chain:
-    """The superposition reference of a chain of replacements for one joint:
-    epochs ``(H_k, u_k)``, output sum_k H_k * (u_k - u_(k-1)).  A replacement
+    """
+    Superposition reference of a chain of replacements, for one joint.
+
+    Epochs ``(H_k, u_k)``, output sum_k H_k * (u_k - u_(k-1)).  A replacement
     with the same design continues the newest input; with another design the
     newest input is brought to rest over the longer of the two durations and
-    a new epoch starts (never merged: the reference keeps every epoch)."""
+    a new epoch starts (never merged: the reference keeps every epoch).
+    """
 
     def __init__(self, H, u):
         self.epochs = [(H, u)]

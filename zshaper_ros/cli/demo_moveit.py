@@ -17,15 +17,15 @@ the time shaping added; ``--plot`` draws the payloads.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 import json
 import sys
 import time
-from dataclasses import dataclass
 
 import numpy as np
 
 from .demo_trajectory import planner_trajectory
-from .rigs import NodeRig, TableRow, format_rows
+from .rigs import format_rows, NodeRig, TableRow
 from ..core import jtc
 from ..core.analysis import residual_vibration
 from ..core.params import FOLLOW_JOINT_TRAJECTORY_TYPE, SHAPER_DEFAULTS
@@ -80,7 +80,8 @@ def _execute(shaper: dict, plant: dict, traj, window_s: float, progress) -> dict
         ros.spin_until(sent.done, 30.0, 'the goal response')
         handle = sent.result()
         if not handle.accepted:
-            raise RuntimeError(f'the proxy rejected the goal: {rig.shaper.streams[0].last_reason}')
+            reason = rig.shaper.streams[0].last_reason
+            raise RuntimeError(f'the proxy rejected the goal: {reason}')
         ros.spin_until(lambda: payload, 30.0, 'the payload')
         accepted_s = payload[-1][0]
         duration = traj.times_ns[-1] * 1e-9
@@ -212,9 +213,9 @@ def run(args, config, title: str, progress) -> int:
     else:
         print(format_table(rows, info, title))
         print(f"(plant mode {info['plant_frequency_hz']:.3f} Hz; residual: the mode fitted over "
-              f"{info['window_s']:.3g} s once the executed trajectory ended; the controller's "
-              "default goal tolerance is its stopped_velocity_tolerance on the payload; promised: the "
-              "shaper's sensitivity at the plant's mode)")
+              f"{info['window_s']:.3g} s once the executed trajectory ended; the "
+              "controller's default goal tolerance is its stopped_velocity_tolerance on the "
+              "payload; promised: the shaper's sensitivity at the plant's mode)")
         if args.plot:
             print(f'picture: {args.plot}')
     return 0

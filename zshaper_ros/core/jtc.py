@@ -13,8 +13,8 @@ how an executing goal ends (:func:`decide`), and the added time MoveIt allows
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+import math
 from typing import Optional, Sequence
 
 import numpy as np
@@ -49,10 +49,12 @@ class GoalError(ValueError):
 
 @dataclass(frozen=True)
 class Tolerances:
-    """Per joint (rows) position, velocity, acceleration tolerances (0: not
-    checked) while moving (``path``) and at the end (``goal``), and how long
-    after the end the goal tolerance may still be reached (``goal_time``, s; 0:
-    any time)."""
+    """
+    Tolerances of a goal, per joint (rows): position, velocity, acceleration (0: not checked).
+
+    ``path`` while moving, ``goal`` at the end; ``goal_time`` (s) is how long
+    after the end the goal tolerance may still be reached (0: any time).
+    """
 
     path: np.ndarray
     goal: np.ndarray
@@ -62,7 +64,7 @@ class Tolerances:
 def default_tolerances(n_joints: int, stopped_velocity: float = 0.01,
                        goal_time: float = 0.0, path: float = 0.0,
                        goal: float = 0.0) -> Tolerances:
-    """Return JTC's defaults: ``constraints`` of every joint, the goal's velocity one ``stopped_velocity_tolerance``."""
+    """Return JTC's defaults: its ``constraints``, the goal's velocity ``stopped_velocity``."""
     p = np.zeros((n_joints, 3))
     p[:, 0] = path
     g = np.zeros((n_joints, 3))
@@ -164,7 +166,7 @@ def decide(now_s: float, end_s: float, path_ok: bool, goal_ok: bool,
 
 
 def moveit_allowance(duration_s: float, added_s: float) -> Optional[str]:
-    """Return the warning for a trajectory of ``duration_s`` that shaping makes ``added_s`` longer, if MoveIt would cancel it.
+    """Return the warning for ``added_s`` more on ``duration_s``, if MoveIt would cancel it.
 
     None when MoveIt's defaults cover it (the added time is at most
     ``duration_s x (scaling - 1) + margin``).

@@ -86,7 +86,7 @@ class _PointPool:
         return msg
 
     def give_back(self, msg) -> None:
-        """The points of a sent message are free again."""
+        """Take back the points of a sent message."""
         self._free.extend(msg.points)
         msg.points = []
 
@@ -288,7 +288,7 @@ class TrajectoryActionProxy:
         return True
 
     def _undo(self, job: _Job) -> None:
-        """The controller never ran ``job``: the shaper forgets it (if it is the newest)."""
+        """Forget ``job`` in the shaper (if it is the newest): the controller never ran it."""
         with self._lock:
             if self._active is None or self._active is job:
                 self.core.restore(job.memory)

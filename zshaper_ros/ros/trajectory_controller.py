@@ -19,13 +19,12 @@ from __future__ import annotations
 import threading
 from typing import Optional
 
+from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.task import Future
-
-from diagnostic_msgs.msg import DiagnosticArray
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import Trigger
 
@@ -34,7 +33,7 @@ from .ros_common import reliable_qos, status, steady_clock
 from .trajectory_action import load_action_type
 from ..core import jtc
 from ..core.params import PLANT, table_by_name
-from ..core.plant import MeasurementNoise, SimClock, SpringParams, TwoMassPlant, extra_modes
+from ..core.plant import extra_modes, MeasurementNoise, SimClock, SpringParams, TwoMassPlant
 from ..core.trajectory import jtc_curve, TrajectoryError
 
 __all__ = ['TrajectoryController']
@@ -124,7 +123,7 @@ class TrajectoryController:
 
     # -- time ------------------------------------------------------------------
     def now_ns(self) -> int:
-        """The controller's time: simulated, or the node clock."""
+        """Return the controller's time (ns): simulated, or the node clock."""
         return self.sim.now_ns if self.simulate else self.node.get_clock().now().nanoseconds
 
     def _advance(self) -> None:
