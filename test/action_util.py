@@ -68,10 +68,10 @@ def goal_of(t, P, V=None, A=None, names=('shoulder', 'elbow'), stamp_ns=0, path=
     return g
 
 
-def client_for(ros, name: str) -> ActionClient:
+def client_for(ros, name: str, timeout: float = 20.0) -> ActionClient:
     """Return a client of ``name`` on the harness node, once its server is there."""
     client = ActionClient(ros.node, FJT, name)
-    ros.spin_until(client.server_is_ready, 20.0, f'action server {name}')
+    ros.spin_until(client.server_is_ready, timeout, f'action server {name}')
     return client
 
 

@@ -234,7 +234,9 @@ def test_a_cancel_is_forwarded_and_the_goal_ends_canceled(ros):
     ctrl = scripted(ros, out, hold=True)
     client = client_for(ros, inp)
     handle = send(ros, client, goal_of(T1, P1, V1))
-    ros.spin_until(lambda: ctrl._waiting, 10.0, 'the goal at the controller')
+    s = node.streams[0]
+    ros.spin_until(lambda: ctrl._waiting and s._active is not None
+                   and s._active.downstream is not None, 10.0, 'the goal at the controller')
     fut = handle.cancel_goal_async()
     ros.spin_until(fut.done, 10.0, 'the cancel response')
     assert len(fut.result().goals_canceling) == 1
@@ -343,7 +345,7 @@ def test_the_executables_run_as_the_moveit_configuration_names_them(ros):
         '-p', f'message_type:={TYPE}', '-r', 'input:=/arm_shaped/follow_joint_trajectory',
         '-r', 'output:=/arm_controller/follow_joint_trajectory'])
     try:
-        client = client_for(ros, '/arm_shaped/follow_joint_trajectory')
+        client = client_for(ros, '/arm_shaped/follow_joint_trajectory', timeout=60.0)
         handle = send(ros, client, goal_of(T1, P1, V1), timeout=30.0)
         assert handle.accepted
         status, code, text = outcome(ros, handle, timeout=60.0)

@@ -90,17 +90,18 @@ def test_before_its_first_point_the_controller_interpolates_from_its_state():
     # first point 0.4 s in: from the state at the first sample, with the
     # fields the first point has
     t = np.array([0.4, 1.0])
-    for fields in ('p', 'pv', 'pva'):
+    # which fields each of the two points has: the first point's decide
+    cases = {'p': ([[], [0.0]], None), 'pv': ([[0.5], []], None),
+             'pva': ([[0.5], []], [[-1.0], []])}
+    for fields, (V, A) in cases.items():
         P = np.array([[1.0], [2.0]])
-        V = [[0.5], [0.0]] if 'v' in fields else None
-        A = [[-1.0], [0.0]] if 'a' in fields else None
         traj = make_trajectory(['j'], to_ns(t), P, V, A)
         before = (10.0, [0.2], [0.3], [0.7])
         sig = jtc_curve(traj, 10.0, before)
         ref0 = Curve([(0.0, 1e-9, np.array([0.2]))], 0.2, 0.2)
         ref0.state = lambda at: [0.2, 0.3, 0.7]
-        ref = continued(ref0, 10.0, t, P[:, 0], None if V is None else [v[0] for v in V],
-                        None if A is None else [a[0] for a in A])
+        ref = continued(ref0, 10.0, t, P[:, 0], [v[0] if v else None for v in V],
+                        None if A is None else [a[0] if a else None for a in A])
         for x in np.linspace(10.0, 11.2, 25):
             got = sig.evaluate([x])
             for d in range(3):
