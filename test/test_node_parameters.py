@@ -165,9 +165,12 @@ def test_parameters_file_with_integer_literals(ros, tmp_path):
         assert list(got['extra_omega_n']) == [60.0] and list(got['extra_zeta']) == []
         assert shaper.plan.config['rate_hz'] == 1000.0 and len(shaper.plan.shaper.modes) == 2
         assert shaper.schedule.catch_up_ticks == 1000
-        got = pc.get([p.name for p in PLANT if p.type == 'double'])
-        assert got == {'mass': 2.0, 'stiffness': 700.0, 'damping': 1.0, 'rate_hz': 1000.0,
-                       'idle_period': 1.0, 'lockstep_timeout': 3.0, 'noise_std': 0.0}
+        doubles = [p.name for p in PLANT if p.type == 'double']
+        got = pc.get(doubles)
+        given = {'mass': 2.0, 'stiffness': 700.0, 'damping': 1.0, 'rate_hz': 1000.0,
+                 'idle_period': 1.0, 'lockstep_timeout': 3.0}
+        assert got == {n: given.get(n, p.default) for p in PLANT for n in [p.name]
+                       if n in doubles}
         assert all(isinstance(v, float) for v in got.values())
         assert plant.plant.params.stiffness == 700.0 and plant.rate_hz == 1000.0
     finally:
