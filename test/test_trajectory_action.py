@@ -355,3 +355,37 @@ def test_the_executables_run_as_the_moveit_configuration_names_them(ros):
         results = [stop_process(p) for p in (shaper, ctrl)]
     for code, _, err in results:
         assert code == 0, err
+
+
+def test_a_cancel_while_waiting_for_the_controller_ends_the_goal_with_nothing_forwarded(ros):
+    node, inp, out = proxy(ros, {'action_timeout': 30.0})
+    client = client_for(ros, inp)
+    handle = send(ros, client, goal_of(T1, P1, V1))
+    assert handle.accepted
+    fut = handle.cancel_goal_async()
+    ros.spin_until(fut.done, 10.0, 'the cancel response')
+    status, _, text = outcome(ros, handle, timeout=10.0)
+    assert status == GoalStatus.STATUS_CANCELED and 'before it was forwarded' in text
+    s = node.streams[0]
+    assert s.published == 0 and s.core.executing_until_ns is None
+
+
+def test_preemption_through_the_simulated_controller(ros):
+    # both on the controller's clock: the proxy knows the first still executes
+    ctrl_node, action = plant(ros, {'simulate_clock': True})
+    node, inp, _ = proxy(ros, {'use_sim_time': True}, output=action)
+    client = client_for(ros, inp)
+    T = np.array([0.0, 1.5])
+    first = send(ros, client, goal_of(T, [[0.0, 0.0], [1.0, 1.0]], [[0, 0], [0, 0]]))
+    c = ctrl_node.controller
+    ros.spin_until(lambda: c.active is not None and c.sim.now_ns * 1e-9 > c.last_start_s + 0.5,
+                   30.0, 'the first goal half way')
+    second = send(ros, client, goal_of(np.array([0.0, 0.8]), [[0.4, 0.4], [0.2, 0.1]],
+                                       [[0, 0], [0, 0]]))
+    status, code, text = outcome(ros, first)
+    assert (status, code) == (GoalStatus.STATUS_ABORTED, FJT.Result.INVALID_GOAL)
+    assert 'preempted' in text
+    status, code, _ = outcome(ros, second, timeout=60.0)
+    assert (status, code) == (GoalStatus.STATUS_SUCCEEDED, FJT.Result.SUCCESSFUL)
+    assert node.streams[0].replaced == 1
+    assert c.results == {'INVALID_GOAL': 1, 'SUCCESSFUL': 1}
