@@ -3,8 +3,8 @@
 
 """Helpers for the FollowJointTrajectory tests: goals, a client's calls, a scripted controller.
 
-Without control_msgs it imports all the same; the tests that need it are
-marked :data:`needs_control_msgs` (skipped, with one reason).
+Without control_msgs it imports all the same (``FJT`` is None); a test module
+that needs it skips itself with :data:`SKIP_REASON`, one line.
 """
 from __future__ import annotations
 
@@ -41,7 +41,9 @@ def unique(prefix: str) -> str:
 
 
 def tolerance(name, position=0.0, velocity=0.0, acceleration=0.0):
-    """Return a control_msgs/msg/JointTolerance."""
+    """Return a control_msgs/msg/JointTolerance (its fields as a tuple without control_msgs)."""
+    if JointTolerance is None:
+        return (name, position, velocity, acceleration)
     return JointTolerance(name=name, position=float(position), velocity=float(velocity),
                           acceleration=float(acceleration))
 

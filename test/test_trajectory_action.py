@@ -11,11 +11,10 @@ convolution of the controller's interpolation (test/trajectory_reference.py).
 from __future__ import annotations
 
 import math
-import sys
 
 from action_msgs.msg import GoalStatus
-from action_util import (arrays, client_for, FJT, goal_of, needs_control_msgs, outcome,
-                         ScriptedController, send, tolerance, unique)
+from action_util import (arrays, client_for, FJT, goal_of, outcome, ScriptedController, send,
+                         SKIP_REASON, tolerance, unique)
 from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 import pytest
@@ -30,7 +29,8 @@ from zshaper_ros.core.trajectory import jtc_curve, make_trajectory, to_ns
 from zshaper_ros.ros.plant_node import PlantNode
 from zshaper_ros.ros.shaper_node import ShaperNode
 
-pytestmark = needs_control_msgs
+if FJT is None:
+    pytest.skip(SKIP_REASON, allow_module_level=True)
 
 NAMES = ('shoulder', 'elbow')
 T1 = np.array([0.0, 0.25, 0.6, 1.0])
@@ -325,13 +325,6 @@ def test_a_long_added_time_warns_once_per_design_naming_moveits_settings(ros):
     moveit = [w for w in warned if 'allowed_goal_duration_margin' in w]
     assert len(moveit) == 1 and 'allowed_execution_duration_scaling' in moveit[0]
     assert node.streams[0].last_added_s == pytest.approx(3.0, abs=1e-6)
-
-
-def test_without_control_msgs_the_action_stream_is_one_clear_error(ros, monkeypatch):
-    monkeypatch.setitem(sys.modules, 'control_msgs.action', None)
-    with pytest.raises(ValueError, match='needs control_msgs'):
-        ShaperNode(node_name='no_control_msgs', context=ros.context,
-                   parameter_overrides=[Parameter('message_type', value=TYPE)])
 
 
 @pytest.mark.slow

@@ -14,8 +14,8 @@ from __future__ import annotations
 import math
 
 from action_msgs.msg import GoalStatus
-from action_util import (client_for, FJT, goal_of, needs_control_msgs, outcome, send,
-                         tolerance, unique)
+from action_util import (client_for, FJT, goal_of, outcome, send, SKIP_REASON, tolerance,
+                         unique)
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter
@@ -26,7 +26,8 @@ from zshaper_ros.core.params import FOLLOW_JOINT_TRAJECTORY_TYPE as TYPE
 from zshaper_ros.core.trajectory import interpolate, make_trajectory, to_ns
 from zshaper_ros.ros.plant_node import PlantNode
 
-pytestmark = needs_control_msgs
+if FJT is None:
+    pytest.skip(SKIP_REASON, allow_module_level=True)
 
 NAMES = ('shoulder', 'elbow')
 T1 = np.array([0.0, 0.25, 0.6, 1.0])

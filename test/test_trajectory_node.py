@@ -12,6 +12,7 @@ summed directly), never from the node's own core.
 """
 import math
 import os
+import sys
 
 import numpy as np
 import pytest
@@ -363,3 +364,10 @@ def test_modes_waiting_on_the_tick_thread_shape_the_next_trajectory(ros, monkeyp
         assert T[-1] == pytest.approx(1.0 + design('ei', w, humps=2).duration)
     finally:
         ros.remove(node)
+
+
+def test_an_action_stream_without_control_msgs_is_one_clear_error(ros, monkeypatch):
+    monkeypatch.setitem(sys.modules, 'control_msgs.action', None)
+    with pytest.raises(ValueError, match='needs control_msgs'):
+        ShaperNode(node_name='no_control_msgs', context=ros.context, parameter_overrides=[
+            Parameter('message_type', value='control_msgs/action/FollowJointTrajectory')])
