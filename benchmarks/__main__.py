@@ -32,6 +32,7 @@ KNOWN = {
     'retune': ('benchmarks.bench_retune', True, True),
     'trajectory': ('benchmarks.bench_trajectory', True, True),
     'mode_map': ('benchmarks.bench_mode_map', True, True),
+    'action': ('benchmarks.bench_action', True, True),
     'soak': ('benchmarks.soak', True, False),
 }
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -45,6 +46,7 @@ Names (default ``all``):
   node         CPU per message, rate and period jitter over rates x channels x message
                types, vs a bare republisher in the same run
   tick         what the node's tick costs back to back and after a sleep of a period
+  action       FollowJointTrajectory proxy: receipt -> shaped goal forwarded, vs direct
   mode_map     mode_map_node's CPU at 500 Hz joint_states (50-point 2-D map) vs a bare
                subscriber; joint_states -> the shaper holding the new pose's modes
   identify, retune, trajectory, soak, and any benchmarks/bench_<name>.py with
