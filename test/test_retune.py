@@ -13,7 +13,7 @@ import pytest
 
 from zshaper_ros.core.analysis import residual_vibration, taps_vibration
 from zshaper_ros.core.design import design, design_modes
-from zshaper_ros.core.realize import RESIDUAL_BOUND, RateTooLowError, _Promise, realize
+from zshaper_ros.core.realize import RESIDUAL_BOUND, RateTooLowError, Promise, realize
 from zshaper_ros.core.retune import DesignCache, Family, Retuner, parse_modes
 
 W = 2 * math.pi
@@ -99,9 +99,9 @@ def test_three_damped_modes_are_the_product_and_meet_the_bounds():
         _meets_bounds(shaper, taps, rate)
         # V of the product is the product of the parts' V: the promise agrees
         _, parts, promise = r.design(modes)
-        assert promise == _Promise.of(want) or all(
+        assert promise == Promise.of(want) or all(
             a[2] == b[2] and a[0] == pytest.approx(b[0]) for a, b in
-            zip(promise.bands, _Promise.of(want).bands))
+            zip(promise.bands, Promise.of(want).bands))
         w = np.linspace(0.2, 3.0, 300) * modes[0][0]
         prod = np.prod([residual_vibration(p.amplitudes, p.times, w, 0.02) for p in parts], axis=0)
         np.testing.assert_allclose(prod, residual_vibration(want.amplitudes, want.times, w, 0.02),

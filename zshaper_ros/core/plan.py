@@ -15,20 +15,17 @@ applies the plan after the set.
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass
 from functools import cached_property
 
 from .design import Shaper, design_modes
 from .params import DESIGN_PARAMETERS, SHAPER, table_by_name
-from .realize import Taps, realize_from
+from .realize import check_length, MAX_TAPS, realize_from, Taps
 from .report import design_report
 from .stream import SparseTaps
 
 __all__ = ['Plan', 'plan_design', 'design_json', 'with_design', 'MAX_TAPS']
 
-#: Longest tap sequence accepted (ring buffer rows).
-MAX_TAPS = 1 << 20
 #: Most realizations a refused rate may take to name the lowest rate that works.
 LOWEST_RATE_SEARCH = 200
 
@@ -75,10 +72,7 @@ def plan_design(config: dict) -> Plan:
     shaper = design_modes(c['shaper'], [c['omega_n']] + extra_w,
                           [c['zeta']] + (extra_z or [0.0] * len(extra_w)),
                           vtol=c['vtol'], humps=c['humps'], derivatives=c['derivatives'])
-    n_taps = int(math.floor(shaper.duration * rate)) + 2
-    if n_taps > MAX_TAPS:
-        raise ValueError(f'the shaper lasts {shaper.duration:.4g} s, {n_taps} taps at rate_hz '
-                         f'{rate:g} Hz (at most {MAX_TAPS}): raise omega_n or lower rate_hz')
+    check_length(shaper, rate)
     # a refusal answers at once: the lowest rate is searched for only where
     # that takes few realizations, else bracketed
     taps = realize_from(shaper, rate, search_limit=LOWEST_RATE_SEARCH)[0]

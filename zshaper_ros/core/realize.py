@@ -54,7 +54,8 @@ from .design import Mode, Shaper, check_positive_finite
 
 __all__ = [
     'Taps', 'realize', 'lowest_rate', 'RateTooLowError', 'split_taps', 'rounded_taps',
-    'shortfall', 'design_tolerance', 'realize_from', 'Warm',
+    'shortfall', 'design_tolerance', 'realize_from', 'Warm', 'Promise', 'check_length',
+    'MAX_TAPS',
     'RESIDUAL_BOUND', 'PROMISE_FACTOR', 'PROMISE_FRACTION', 'SAFE_RATIO',
 ]
 
@@ -78,6 +79,8 @@ _SCAN_CHUNK = 256    # grid points of the first step of the outward band scan (d
 _DIRECT_KKT = 64     # projections up to this many unknowns solve the KKT system directly
 _SYRK_TAPS = 32    # fits of at least this many taps form F'F by syrk
 _DIRECT_TARGETS = 16  # fit targets of trains up to this many impulses by their exponentials
+#: Longest tap sequence a realization may have (the streams' ring buffer rows).
+MAX_TAPS = 1 << 20
 
 
 @dataclass(frozen=True)
@@ -492,7 +495,7 @@ def _band_around(V: np.ndarray, centre: int, level: float) -> tuple[int, int] | 
 
 
 @dataclass(frozen=True)
-class _Promise:
+class Promise:
     """What the continuous design promises, precomputed once per shaper:
     for each mode, the grid of its band where V <= vtol, as
     (first omega, step, points, mode): omega_n times the ratios
@@ -502,7 +505,7 @@ class _Promise:
     bands: tuple[tuple[float, float, int, Mode], ...]
 
     @classmethod
-    def of(cls, shaper: Shaper, parts: "tuple[Shaper, ...] | None" = None) -> "_Promise":
+    def of(cls, shaper: Shaper, parts: "tuple[Shaper, ...] | None" = None) -> "Promise":
         """The promise of ``shaper``; ``parts`` (shapers whose convolution it
         is) give the same V as the product of theirs, at less cost."""
         vtol = design_tolerance(shaper)
@@ -529,7 +532,7 @@ class _Promise:
             bands.append(((lo + 1) * step, step, hi - lo + 1, mode))
         return cls(vtol, tuple(bands))
 
-    def rescaled(self, shaper: Shaper) -> "_Promise":
+    def rescaled(self, shaper: Shaper) -> "Promise":
         """This promise for ``shaper``, the same one-mode design at another
         omega_n (every band scales with it)."""
         (mode,) = shaper.modes
@@ -537,10 +540,10 @@ class _Promise:
         for w0, step, n, old in self.bands:
             f = mode.omega_n / old.omega_n
             out.append((w0 * f, step * f, n, mode))
-        return _Promise(self.vtol, tuple(out))
+        return Promise(self.vtol, tuple(out))
 
 
-def shortfall(taps: Taps, promise: _Promise | None = None) -> str | None:
+def shortfall(taps: Taps, promise: Promise | None = None) -> str | None:
     """Why ``taps`` do not meet the bounds of a realization, or None if they
     do: nonnegative, unit sum, residual vibration at every designed zero at
     most :data:`RESIDUAL_BOUND`, and the design's promise kept (V under
@@ -566,7 +569,7 @@ def shortfall(taps: Taps, promise: _Promise | None = None) -> str | None:
             if not v <= RESIDUAL_BOUND:
                 return (f'residual vibration {v:.2g} at the zero {z.frequency_hz:.4g} Hz '
                         f'exceeds {RESIDUAL_BOUND:g}')
-    promise = promise or _Promise.of(taps.shaper)
+    promise = promise or Promise.of(taps.shaper)
     limit = PROMISE_FACTOR * promise.vtol
     for w0, step, n, mode in promise.bands:
         V = uniform_vibration(taps.values, taps.times, w0, step, n, mode.zeta)
@@ -577,7 +580,7 @@ def shortfall(taps: Taps, promise: _Promise | None = None) -> str | None:
     return None
 
 
-def _attempt(shaper: Shaper, rate_hz: float, promise: _Promise,
+def _attempt(shaper: Shaper, rate_hz: float, promise: Promise,
              warm: Warm | None = None) -> tuple[Taps, str | None, Warm | None]:
     h, warm = _project(shaper, rate_hz, warm)
     taps = Taps(h, float(rate_hz), shaper)
@@ -589,14 +592,14 @@ def _highest_mode_hz(shaper: Shaper) -> float:
 
 
 def lowest_rate(shaper: Shaper, above: float = 0.0,
-                _promise: _Promise | None = None) -> float | None:
+                _promise: Promise | None = None) -> float | None:
     """The lowest whole-Hz rate above ``above`` from which every whole-Hz rate
     up to :data:`SAFE_RATIO` x the highest mode frequency works.
 
     Searches down from that ceiling, one Hz at a time, to the first rate that
     fails (or to ``above``); if the ceiling itself fails, searches up from it
     (in steps of 1 %) to 8 times the ceiling.  None if no rate there works."""
-    promise = _promise or _Promise.of(shaper)
+    promise = _promise or Promise.of(shaper)
     top = max(math.ceil(SAFE_RATIO * _highest_mode_hz(shaper)), math.floor(above) + 1, 1)
     limit = 8 * top
     while _attempt(shaper, top, promise)[1] is not None:
@@ -607,6 +610,19 @@ def lowest_rate(shaper: Shaper, above: float = 0.0,
     while rate - 1 > above and rate - 1 >= 1 and _attempt(shaper, rate - 1, promise)[1] is None:
         rate -= 1
     return float(rate)
+
+
+def check_length(shaper: Shaper, rate_hz: float, max_taps: int = MAX_TAPS) -> int:
+    """Return how many taps ``shaper`` spans at ``rate_hz``.
+
+    ValueError with the reason when that is more than ``max_taps``.
+    """
+    rate = float(rate_hz)
+    n_taps = int(math.floor(shaper.duration * rate)) + 2
+    if n_taps > max_taps:
+        raise ValueError(f'the shaper lasts {shaper.duration:.4g} s, {n_taps} taps at rate_hz '
+                         f'{rate:g} Hz (at most {max_taps}): raise omega_n or lower rate_hz')
+    return n_taps
 
 
 def _describe(shaper: Shaper) -> str:
@@ -664,7 +680,7 @@ def realize(shaper: Shaper, rate_hz: float) -> Taps:
 
 
 def realize_from(shaper: Shaper, rate_hz: float, warm: Warm | None = None,
-                 promise: _Promise | None = None,
+                 promise: Promise | None = None,
                  search_limit: int | None = None) -> tuple[Taps, Warm | None]:
     """:func:`realize`, started from ``warm`` (the :class:`Warm` a previous
     realization returned) and judged against ``promise`` (precomputed by
@@ -677,12 +693,16 @@ def realize_from(shaper: Shaper, rate_hz: float, warm: Warm | None = None,
     Hz between the rate and :data:`SAFE_RATIO` times the highest mode), the
     error brackets it instead (above twice the highest zero, at most the
     ceiling if that works) and its ``lowest_rate_hz`` is None: a caller with
-    a deadline answers at once."""
+    a deadline answers at once.  ``search_limit=0``: the error names the
+    problem only (one realization in all, what a retune can afford)."""
     rate = check_positive_finite('rate_hz', rate_hz)
-    promise = promise or _Promise.of(shaper)
+    promise = promise or Promise.of(shaper)
     taps, problem, warm = _attempt(shaper, rate, promise, warm)
     if problem is None:
         return taps, warm
+    if search_limit == 0:
+        raise RateTooLowError(f'rate_hz {rate:g} is too low for this design '
+                              f'({_describe(shaper)}): {problem}', rate, None)
     top = max(math.ceil(SAFE_RATIO * _highest_mode_hz(shaper)), math.floor(rate) + 1, 1)
     if search_limit is not None and top - rate > search_limit:
         floor_hz = 2.0 * max([z.frequency_hz for z in shaper.zeros]

@@ -51,7 +51,7 @@ from typing import Iterable, Sequence
 import numpy as np
 
 from .design import (Mode, Shaper, Zero, convolve, design, ei_hump_ratios, identity)
-from .realize import (RateTooLowError, Taps, Warm, _Promise, realize_from)
+from .realize import check_length, MAX_TAPS, Promise, realize_from, Taps, Warm
 
 from .damped_ei import EIConstraints, is_valid, move_with_damping
 
@@ -125,9 +125,9 @@ class _Normalized:
         self.shaper, self.seed, self._promise = shaper, seed, None
 
     @property
-    def promise(self) -> _Promise:
+    def promise(self) -> Promise:
         if self._promise is None:
-            self._promise = _Promise.of(self.shaper)
+            self._promise = Promise.of(self.shaper)
         return self._promise
 
 
@@ -252,7 +252,7 @@ class Retuner:
     :func:`zshaper_ros.core.realize.realize`."""
 
     def __init__(self, family: Family, cache: DesignCache | None = None,
-                 taps_cache: int = 64, max_taps: int = 1 << 20) -> None:
+                 taps_cache: int = 64, max_taps: int = MAX_TAPS) -> None:
         self.family = family
         self.designs = cache if cache is not None else DesignCache()
         self.max_taps = int(max_taps)
@@ -260,12 +260,12 @@ class Retuner:
         self._taps: OrderedDict[tuple, tuple[Shaper, Taps]] = OrderedDict()
         self._taps_size = int(taps_cache)
 
-    def design(self, modes: Sequence[tuple[float, float]]) -> tuple[Shaper, tuple, _Promise]:
+    def design(self, modes: Sequence[tuple[float, float]]) -> tuple[Shaper, tuple, Promise]:
         """(shaper, its per-mode parts, its promise) for ``modes``."""
         f = self.family
         if f.shaper == 'none':
             s = identity()
-            return s, (s,), _Promise.of(s)
+            return s, (s,), Promise.of(s)
         parts, norms = [], []
         for w, z in modes:
             norm = self.designs.get(f.shaper, z, f.vtol, f.humps, f.derivatives)
@@ -280,7 +280,7 @@ class Retuner:
         spec = {'shaper': f.shaper, 'modes': [{'omega_n': float(w), 'zeta': float(z)}
                                               for w, z in modes], **kwargs}
         result = replace(result, spec=spec)
-        return result, tuple(parts), _Promise.of(result, parts=tuple(parts))
+        return result, tuple(parts), Promise.of(result, parts=tuple(parts))
 
     def retune(self, modes: Sequence[tuple[float, float]],
                name_lowest_rate: bool = False) -> tuple[Shaper, Taps]:
@@ -297,28 +297,15 @@ class Retuner:
             self._taps.move_to_end(modes)
             return hit
         shaper, _parts, promise = self.design(modes)
-        n_taps = int(math.floor(shaper.duration * rate)) + 2
-        if n_taps > self.max_taps:
-            raise ValueError(f'the shaper lasts {shaper.duration:.4g} s, {n_taps} taps at '
-                             f'rate_hz {rate:g} Hz (at most {self.max_taps}): raise omega_n '
-                             f'or lower rate_hz')
-        if name_lowest_rate:
-            taps, warm = realize_from(shaper, rate, self._warm.get(len(modes)), promise)
-        else:
-            taps, warm = self._realize_quick(shaper, rate, promise, len(modes))
+        check_length(shaper, rate, self.max_taps)
+        # a refusal names the lowest rate only when asked (many realizations)
+        taps, warm = realize_from(shaper, rate, self._warm.get(len(modes)), promise,
+                                  search_limit=None if name_lowest_rate else 0)
         self._warm[len(modes)] = warm
         self._taps[modes] = (shaper, taps)
         while len(self._taps) > self._taps_size:
             self._taps.popitem(last=False)
         return shaper, taps
-
-    def _realize_quick(self, shaper, rate, promise, n_modes):
-        from .realize import _attempt, _describe
-        taps, problem, warm = _attempt(shaper, rate, promise, self._warm.get(n_modes))
-        if problem is not None:
-            raise RateTooLowError(f'rate_hz {rate:g} is too low for this design '
-                                  f'({_describe(shaper)}): {problem}', rate, None)
-        return taps, warm
 
 
 # --------------------------------------------------------------------------
@@ -371,6 +358,11 @@ class BackgroundRetuner:
     @property
     def family(self) -> Family:
         return self._family
+
+    @property
+    def cache(self) -> DesignCache:
+        """The normalized designs shared by every retune of this retuner."""
+        return self._cache
 
     def submit(self, modes: Sequence[tuple[float, float]]) -> None:
         """Retune to ``modes`` (already validated by :func:`parse_modes`)."""

@@ -96,7 +96,8 @@ def declare(node, spec: Param, name: Optional[str] = None, default: Any = None):
     taken as :func:`coerce` says."""
     name = name or spec.name
     value = spec.default if default is None else default
-    overrides = node._parameter_overrides   # rclpy reads them before any declaration
+    # the one private attribute: rclpy has no public API to retype an override
+    overrides = node._parameter_overrides
     if name in overrides:
         overrides[name] = coerce(overrides[name], spec)
     if not spec.is_array:
@@ -225,7 +226,6 @@ def run(make_node: Callable[[], Any], args=None) -> int:
     from rclpy.exceptions import (InvalidParameterTypeException,
                                   InvalidParameterValueException)
     from rclpy.executors import ExternalShutdownException
-    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
     rclpy.init(args=args)
     node = None
@@ -247,10 +247,10 @@ def run(make_node: Callable[[], Any], args=None) -> int:
             executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (_rclpy.RCLError, RuntimeError):
-        # a signal shut the context down while the executor was building its
-        # wait set (or, for the EventsExecutor, while pybind11 was converting a
-        # call's arguments): the same clean stop, reported less politely
+    except RuntimeError:
+        # (rclpy's RCLError is one) a signal shut the context down while the
+        # executor was building its wait set (or, for the EventsExecutor, while
+        # pybind11 was converting a call's arguments): the same clean stop
         if rclpy.ok():
             raise
     except (ValueError, InvalidParameterValueException,
