@@ -24,122 +24,10 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 
 from rostest_util import TEST_DEPTH, ClockPublisher, Collector, ParamClient, RosHarness
 from zshaper_ros.ros.ros_common import reliable_qos
-from test_stream import fir, superposed
+from reference import fir, superposed
+from shaper_rig import (arr, data, drive, PERIOD_NS, RATE, Rig, ros,  # noqa: F401
+                        step_ramp, system_time_node)
 from zshaper_ros.ros.shaper_node import ShaperNode
-
-RATE = 200.0
-PERIOD_NS = int(1e9 / RATE)
-
-
-@pytest.fixture(scope='module')
-def ros(request):
-    """The module's harness with a test-driven /clock (``ros.clock``)."""
-    h = RosHarness(request.module.__name__.rpartition('.')[2])
-    h.clock = ClockPublisher(h)
-    yield h
-    h.shutdown()
-
-
-class Rig:
-    """A ShaperNode in namespace ``ns`` with sim time, an input publisher per
-    stream, an output collector per stream, and a parameter client."""
-
-    def __init__(self, ros, ns, params=None, streams=None):
-        self.ros, self.ns = ros, ns
-        overrides = [Parameter('use_sim_time', value=True), Parameter('rate_hz', value=RATE)]
-        overrides += [Parameter(k, value=v) for k, v in (params or {}).items()]
-        streams = streams or {'default': ('std_msgs/msg/Float64MultiArray', 'input', 'output')}
-        if list(streams) != ['default']:
-            overrides.append(Parameter('streams', value=list(streams)))
-            for name, (t, _, _) in streams.items():
-                overrides.append(Parameter(f'{name}.message_type', value=t))
-        self.node = ros.add(ShaperNode(namespace=ns, context=ros.context,
-                                       parameter_overrides=overrides))
-        self.by_name = {s.name: s for s in self.node.streams}
-        self.pubs, self.outs = {}, {}
-        for s in self.node.streams:
-            cls = s.adapter.msg_class
-            self.pubs[s.name] = ros.node.create_publisher(cls, s.sub.topic_name, reliable_qos(TEST_DEPTH))
-            self.outs[s.name] = Collector(ros, cls, s.pub.topic_name)
-        for s in self.node.streams:
-            ros.wait_for_subscribers(self.pubs[s.name])
-            ros.wait_for_publishers(s.pub.topic_name)
-        self.params = ParamClient(ros, f'{ns}/zshaper')
-        self.describe_client = ros.node.create_client(Trigger, f'{ns}/zshaper/describe')
-        self.reset_client = ros.node.create_client(Trigger, f'{ns}/zshaper/reset')
-        # the node's time stays 0 until the first tick's /clock: that tick sets t0
-
-    def send(self, msg, stream='default', accepted=True):
-        """Publish and spin until the node has accepted (or rejected) it."""
-        s = self.by_name[stream]
-        count = (lambda: s.received) if accepted else (lambda: s.rejected)
-        before = count()
-        for attempt in range(20):  # a repeat is harmless: the same value is held
-            self.pubs[stream].publish(msg)
-            try:
-                return self.ros.spin_until(lambda: count() > before, 0.5,
-                                           'input accepted' if accepted else 'input rejected')
-            except TimeoutError:
-                if attempt == 19:
-                    raise
-
-    def tick(self, ticks=1, expect_output=True, period_ns=PERIOD_NS):
-        """Advance the clock; spin until every initialized stream published."""
-        want = {n: len(c) + (1 if self.by_name[n].core.initialized and expect_output else 0)
-                for n, c in self.outs.items()}
-        ticks_before = self.node.ticks
-        self.ros.clock.advance_until(ticks * period_ns,
-                                     lambda: self.node.ticks >= ticks_before + ticks,
-                                     what='tick')
-        self.ros.spin_until(lambda: all(len(self.outs[n]) >= w for n, w in want.items()),
-                            what='output')
-
-    def describe(self):
-        res = self.ros.call(self.describe_client, Trigger.Request())
-        assert res.success
-        return json.loads(res.message)
-
-    def taps(self):
-        return np.array(self.describe()['taps'])
-
-    def close(self):
-        self.ros.remove(self.node)
-
-
-def arr(values):
-    return Float64MultiArray(data=[float(v) for v in values])
-
-
-def data(collector):
-    return np.array([list(m.data) for m in collector.messages])
-
-
-def drive(rig, u, changes=None):
-    """Feed u[i] before tick i (u[0] also initializes); ``changes`` maps a tick
-    index to a parameter dict set just before it.  Returns the outputs and,
-    for every change, (tick, taps in force from it on) as the node reports
-    them; the clock follows the node's rate_hz."""
-    changes = changes or {}
-    period, applied = PERIOD_NS, []
-    rig.send(arr(u[0]))
-    for i, x in enumerate(u):
-        if i in changes:
-            results = rig.params.set(changes[i])
-            assert all(r.successful for r in results), [r.reason for r in results]
-            now = rig.params.get(['enabled', 'rate_hz'])
-            period = int(round(1e9 / now['rate_hz']))
-            applied.append((i, rig.taps() if now['enabled'] else np.array([1.0])))
-        if i == 0 or np.any(x != u[i - 1]):
-            rig.send(arr(x))
-        rig.tick(period_ns=period)
-    return data(rig.outs['default']), applied
-
-
-def step_ramp(N, ramp_ticks=40):
-    """Two channels: a unit step at tick 3, and a ramp of 0.02 a tick from
-    tick 5 for ``ramp_ticks`` ticks."""
-    n = np.arange(N, dtype=float)
-    return np.stack([np.where(n >= 3, 1.0, 0.0), 0.02 * np.clip(n - 5, 0, ramp_ticks)], axis=1)
 
 
 def test_step_and_ramp_sample_for_sample(ros):
@@ -569,17 +457,11 @@ def test_plan_design_effective_taps():
     assert len(two.shaper.modes) == 2
 
 
-def _system_time_node(ros, ns, **params):
-    overrides = [Parameter('rate_hz', value=RATE)]
-    overrides += [Parameter(k, value=v) for k, v in params.items()]
-    return ros.add(ShaperNode(namespace=ns, context=ros.context, parameter_overrides=overrides))
-
-
 def test_tick_thread_output_is_the_fir_sample_for_sample(ros):
     """On the system clock the tick thread ticks (the default): after a step
     of the held input the outputs are the step through the taps, one per
     tick, none missing (a stall is caught up: catch_up 10 s)."""
-    node = _system_time_node(ros, '/t_thread', catch_up=10.0)
+    node = system_time_node(ros, '/t_thread', catch_up=10.0)
     try:
         assert node.tick_source == 'thread'
         stream = node.streams[0]
@@ -611,19 +493,17 @@ def test_tick_thread_output_is_the_fir_sample_for_sample(ros):
         ros.remove(node)
 
 
-def test_tick_thread_takes_inputs_and_still_warns_of_an_incompatible_publisher(ros):
-    """On the tick thread the inputs are taken at the ticks: the executors'
-    wait sets leave the input subscription and its QoS events out, and the
-    events are still handled: a best-effort publisher on the (reliable)
-    input gets rclpy's incompatible-QoS warning on /rosout."""
+def test_tick_thread_shapes_inputs_and_warns_of_an_incompatible_publisher(ros):
+    """On the tick thread (the default) the inputs still arrive through an
+    ordinary subscription, whose QoS events rclpy handles: a best-effort
+    publisher on the (reliable) input gets rclpy's incompatible-QoS warning
+    on /rosout, and a reliable one's inputs are shaped."""
     from rcl_interfaces.msg import Log
     from rclpy.qos import QoSProfile, ReliabilityPolicy
-    node = _system_time_node(ros, '/t_events')
+    node = system_time_node(ros, '/t_events')
     try:
         stream = node.streams[0]
         assert node.tick_source == 'thread'
-        assert not node._ticks_group.can_execute(stream.sub)
-        assert all(not node._ticks_group.can_execute(h) for h in stream.sub.event_handlers)
         logs = Collector(ros, Log, '/rosout', depth=100)
         ros.spin_for(0.2)
         ros.node.create_publisher(Float64MultiArray, stream.sub.topic_name,
@@ -631,7 +511,7 @@ def test_tick_thread_takes_inputs_and_still_warns_of_an_incompatible_publisher(r
         ros.spin_until(lambda: any('incompatible QoS' in m.msg and m.name.endswith('zshaper')
                                    for m in logs.messages), timeout=10.0,
                        what='the incompatible-QoS warning')
-        # a reliable publisher's inputs are taken at the ticks
+        # a reliable publisher's inputs are shaped at the ticks
         pub = ros.node.create_publisher(Float64MultiArray, stream.sub.topic_name,
                                         reliable_qos(TEST_DEPTH))
         ros.wait_for_subscribers(pub)
@@ -642,11 +522,10 @@ def test_tick_thread_takes_inputs_and_still_warns_of_an_incompatible_publisher(r
         ros.remove(node)
 
 
-def test_the_events_executor_is_offered_neither_inputs_nor_modes_on_the_tick_thread(ros):
-    """rclpy's EventsExecutor ignores callback groups; it reads the node's
-    subscriptions and waitables, which leave out those the tick thread takes
-    (the inputs, ``modes`` and their QoS events): the inputs are shaped all
-    the same.  Set ``use_sim_time`` and they are offered again."""
+def test_the_events_executor_serves_inputs_and_modes_on_either_tick_source(ros):
+    """Under rclpy's EventsExecutor the inputs and ``modes`` arrive through
+    their callbacks and are shaped by the tick thread; with ``use_sim_time``
+    set a timer ticks and the callbacks go on."""
     import threading
     from rclpy.experimental import EventsExecutor
     from rclpy.task import Future
@@ -661,11 +540,7 @@ def test_the_events_executor_is_offered_neither_inputs_nor_modes_on_the_tick_thr
     spinner.start()
     try:
         stream = node.streams[0]
-        ticked = [stream.sub, node.modes_sub]
-        events = [h for sub in ticked for h in sub.event_handlers]
         assert node.tick_source == 'thread'
-        assert not set(ticked) & set(node.subscriptions)
-        assert not set(events) & set(node.waitables)
         pub = ros.node.create_publisher(Float64MultiArray, stream.sub.topic_name,
                                         reliable_qos(TEST_DEPTH))
         out = Collector(ros, Float64MultiArray, stream.pub.topic_name, depth=TEST_DEPTH)
@@ -678,11 +553,11 @@ def test_the_events_executor_is_offered_neither_inputs_nor_modes_on_the_tick_thr
                                           reliable_qos(TEST_DEPTH))
         ros.wait_for_subscribers(modes)
         modes.publish(arr([2 * math.pi * 5.0, 0.0]))
-        ros.spin_until(lambda: node.modes_applied == 1, what='the modes taken at a tick')
+        ros.spin_until(lambda: node.modes_applied == 1, what='the modes switched in at a tick')
         node.set_parameters([Parameter('use_sim_time', value=True)])
         assert node.tick_source == 'timer'
-        assert set(ticked) <= set(node.subscriptions)
-        assert set(events) <= set(node.waitables)
+        pub.publish(arr([2.5, 0.5]))
+        ros.spin_until(lambda: stream.received == 2, what='the input taken by its callback')
     finally:
         stop.set_result(True)
         spinner.join(5.0)
@@ -694,8 +569,8 @@ def test_the_events_executor_is_offered_neither_inputs_nor_modes_on_the_tick_thr
 def test_sim_time_or_tick_thread_false_tick_from_a_timer(ros):
     """use_sim_time (also set later) and tick_thread false tick from a timer
     on the node clock: with /clock stopped, nothing ticks."""
-    off = _system_time_node(ros, '/t_timer', tick_thread=False)
-    node = _system_time_node(ros, '/t_later')
+    off = system_time_node(ros, '/t_timer', tick_thread=False)
+    node = system_time_node(ros, '/t_later')
     try:
         assert off.tick_source == 'timer' and node.tick_source == 'thread'
         client = ParamClient(ros, '/t_later/zshaper')
