@@ -24,7 +24,7 @@ from std_srvs.srv import Trigger
 from rostest_util import (TEST_DEPTH, ClockPublisher, Collector, ParamClient, start_executable,
                           stop_process)
 from zshaper_ros.ros.ros_common import reliable_qos
-from test_stream import superposed
+from reference import superposed
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 PARAMS = os.path.join(HERE, '..', 'config', 'shaper.yaml')

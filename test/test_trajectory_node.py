@@ -330,23 +330,23 @@ def test_a_moving_last_point_is_taken_when_allowed(ros):
     np.testing.assert_array_equal(P[-1], [0.2, 0.1])     # held there after the end
 
 
-def test_modes_waiting_on_the_tick_thread_shape_the_next_trajectory(ros, monkeypatch):
-    """On the system clock the ``modes`` messages wait in their subscription
-    for an input that needs them: a trajectory arriving is shaped with the
-    newest (taken and switched in first), not with the design before them."""
+def test_modes_taken_on_the_tick_thread_shape_the_next_trajectory(ros):
+    """On the system clock (the tick thread) a trajectory arriving after a
+    ``modes`` message is shaped with those modes, not the design before them."""
+    import json
     from std_msgs.msg import Float64MultiArray
-    from zshaper_ros.ros import shaper_node
-    monkeypatch.setattr(shaper_node, '_WAIT_FOR_INPUT_S', 3600.0)
+    from std_srvs.srv import Trigger
     ns = '/t_traj_modes'
     node = ros.add(ShaperNode(namespace=ns, context=ros.context, parameter_overrides=[
         Parameter('message_type', value=TYPE), Parameter('shaper', value='ei'),
         Parameter('humps', value=2), Parameter('rate_hz', value=100.0)]))
+    describe = ros.node.create_client(Trigger, f'{ns}/zshaper/describe')
+
+    def modes_topic():
+        return json.loads(ros.call(describe, Trigger.Request()).message)['modes_topic']
     try:
         assert node.tick_source == 'thread'
         w = 2 * math.pi * 6.0
-        # the cost of this kind of retune known: made on the tick thread
-        for f in (5.6, 5.8):
-            assert node._retuner.retune_here([(2 * math.pi * f, 0.0)]).error is None
         modes = ros.node.create_publisher(Float64MultiArray, f'{ns}/modes', reliable_qos())
         pub = ros.node.create_publisher(JointTrajectory, f'{ns}/input', reliable_qos())
         out = Collector(ros, JointTrajectory, f'{ns}/output')
@@ -354,11 +354,11 @@ def test_modes_waiting_on_the_tick_thread_shape_the_next_trajectory(ros, monkeyp
         ros.wait_for_subscribers(pub)
         ros.wait_for_publishers(f'{ns}/output')
         modes.publish(Float64MultiArray(data=[w, 0.0]))
-        ros.spin_for(0.3)                      # delivered, waiting in the subscription
-        assert node.modes_received == 0 and node.modes_applied == 0
+        ros.spin_until(lambda: modes_topic()['received'] == 1 and not modes_topic()['pending'],
+                       what='the modes taken and retuned')
         pub.publish(msg_of(T1, P1, V1))
         ros.spin_until(lambda: len(out) == 1, 10.0, 'the shaped trajectory')
-        assert node.modes_applied == 1 and node._modes_report()['design_source'] == 'scheduled'
+        assert node.modes_applied == 1 and modes_topic()['applied'] == 1
         T, _, _, _ = arrays(out.messages[0])
         assert T[-1] == pytest.approx(1.0 + design('ei', w, humps=2).duration)
     finally:
