@@ -280,3 +280,21 @@ def test_the_promise_is_the_band_of_eq1(modes):
         assert (mode.omega_n, mode.zeta) == pytest.approx((w, z))
         assert w0 == pytest.approx(first, rel=1e-12)
         assert n == points
+
+
+@pytest.mark.parametrize('shaper', ['zv', 'zvd'])
+def test_the_design_cache_tells_nearby_damping_ratios_apart(shaper):
+    """zeta 0.0374 after 0.037 (and the reverse) gets its own design: the
+    residual vibration at the mode it names is nil, through the cache and
+    through a retune (the 0.037 design would leave about 1e-4 there)."""
+    w = 2 * math.pi * 3.0
+    for zetas in ((0.037, 0.0374), (0.0374, 0.037)):
+        cache = DesignCache()
+        retuner = Retuner(Family(shaper, rate_hz=500.0), cache)
+        for zeta in zetas:
+            norm = cache.get(shaper, zeta, 0.05, 1, 1).shaper
+            assert {z.zeta for z in norm.zeros} == {zeta}
+            assert residual_vibration(norm.amplitudes, norm.times, 1.0, zeta) < 1e-12
+            s, t = retuner.retune([(w, zeta)])
+            assert residual_vibration(s.amplitudes, s.times, w, zeta) < 1e-12
+            assert float(t.vibration(w, zeta)) <= RESIDUAL_BOUND

@@ -258,3 +258,21 @@ def test_tick_thread_new_rate_applies_and_bad_rates_are_refused():
     never = TickThread(lambda late: None, 100.0)
     never.stop()                      # never started: nothing to join
     assert not never.alive
+
+
+@pytest.mark.parametrize('catch_up_s, rate_hz, ticks', [
+    (0.29, 100.0, 29), (0.57, 100.0, 57), (0.58, 100.0, 58), (0.07, 100.0, 7),
+    (0.1, 30.0, 3), (0.3, 10.0, 3), (0.25, 200.0, 50)])
+def test_catch_up_spans_whole_ticks_even_when_the_product_falls_just_below(
+        catch_up_s, rate_hz, ticks):
+    """0.29 s x 100 Hz is 28.999999999999996 in floating point: still 29 ticks
+    caught up.  A stall of far more publishes that many missed ticks plus the
+    latest, each with its own stamp."""
+    s = TickSchedule(rate_hz, catch_up_s=catch_up_s)
+    assert s.catch_up_ticks == ticks
+    period = round(1e9 / rate_hz)
+    assert len(s.on_time(T0)) == 1
+    out = s.on_time(T0 + (ticks + 40) * period)
+    assert len(out) == ticks + 1
+    assert [t for _, t in out] == [s.stamp_ns(n) for n in range(40, ticks + 41)]
+    assert s.skipped == 39 and out[0][0] == 40

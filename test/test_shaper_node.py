@@ -589,3 +589,28 @@ def test_sim_time_or_tick_thread_false_tick_from_a_timer(ros):
     finally:
         ros.remove(off)
         ros.remove(node)
+
+
+@pytest.mark.parametrize('thread', [False, True], ids=['timer', 'thread'])
+def test_joint_state_fields_of_the_same_joints_go_to_their_own_channels(ros, thread):
+    """Positions of two joints, then a message with only their velocities:
+    the velocities get channels of their own (``<joint>.velocity``); the
+    positions are held where they were, never overwritten by them."""
+    js = 'sensor_msgs/msg/JointState'
+    rig = Rig(ros, f'/t_js_fields_{thread:d}', params={'message_type': js},
+              streams={'default': (js, 'input', 'output')}, thread=thread)
+    try:
+        rig.send(JointState(name=['a', 'b'], position=[1.0, 2.0]))
+        rig.tick()
+        rig.send(JointState(name=['a', 'b'], velocity=[-5.0, -7.0]))
+        rig.tick(3)
+        rig.send(JointState(name=['a', 'b'], position=[1.0, 2.0]))
+        rig.tick(3)
+        last = rig.outs['default'].messages[-1]
+        assert list(last.name) == ['a', 'b']
+        np.testing.assert_allclose(last.position, [1.0, 2.0], atol=1e-12)
+        np.testing.assert_allclose(last.velocity, [-5.0, -7.0], atol=1e-12)
+        status = rig.node.diagnostics().status[1]
+        assert {kv.key: kv.value for kv in status.values}['channels'] == '4'
+    finally:
+        rig.close()
