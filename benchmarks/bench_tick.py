@@ -64,11 +64,12 @@ def run(quick: bool = False) -> dict:
 
     count = 100 if quick else 1000
     rclpy.init()
+    # a timer that nobody spins: this thread calls the ticks
     node = ShaperNode(parameter_overrides=[Parameter('rate_hz', value=1000.0),
+                                           Parameter('tick_thread', value=False),
                                            Parameter('message_type',
                                                      value='sensor_msgs/msg/JointState')])
     try:
-        node._thread.stop()                     # this thread calls the ticks
         node.streams[0].on_input(JointState(name=[f'j{i}' for i in range(CHANNELS)],
                                             position=[0.1 * i for i in range(CHANNELS)]))
 
@@ -76,15 +77,12 @@ def run(quick: bool = False) -> dict:
         clock = node.get_clock()
 
         def tick():
-            # one tick's work, whenever called: the inputs waiting, each
-            # stream advanced by one tick and its output published (the
-            # node's tick schedule, which would skip calls closer than a
-            # period, left out)
+            # one tick's work, whenever called: each stream advanced by one
+            # tick from its held input and its output published (the node's
+            # tick schedule, which would skip calls closer than a period,
+            # left out)
             with node.lock:
-                now = clock.now().nanoseconds
-                for s in node._tick_streams:
-                    s.take_inputs(now)
-                stamp = rc.stamp(now)
+                stamp = rc.stamp(clock.now().nanoseconds)
                 for s in node.streams:
                     s.tick(1, stamp)
 

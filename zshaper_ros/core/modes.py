@@ -11,9 +11,9 @@ caller owns the lock that guards it and says when a tick starts and ends.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 import math
 import time
-from dataclasses import dataclass
 from typing import Optional, Sequence
 
 from .retune import BackgroundRetuner, Family, Outcome, parse_modes, Retuner
@@ -40,11 +40,11 @@ class Snapshot:
 
 
 class ModeScheduler:
-    """The modes state of one shaper: ``source`` (``'parameters'`` or
-    ``'scheduled'``), the modes in force, the newest taken, the retunes
-    waiting and ready, and the counters ``~/describe`` reports.
+    """The modes state of one shaper, and where its retunes are made.
 
-    Not thread-safe: the caller holds its lock around every call (the
+    It holds ``source`` (``'parameters'`` or ``'scheduled'``), the modes in
+    force, the newest taken, the retunes waiting and ready, and the counters
+    ``~/describe`` reports.  Not thread-safe: the caller holds its lock around every call (the
     retuner's own thread synchronizes itself).
     """
 
@@ -101,11 +101,12 @@ class ModeScheduler:
     # -- where and when a retune is made ------------------------------------
     def place(self, modes: Modes, period_s: Optional[float], since_deadline_s: float = 0.0,
               before_outputs: bool = False) -> str:
-        """Return where the retune of ``modes`` is made: :data:`HERE`, :data:`LATER`
-        (after the tick's outputs) or :data:`THREAD` (the retuner's thread).
+        """Return where the retune of ``modes`` is made.
 
-        The policy of doc/design.md, "Scheduled modes: where a retune is
-        made"; ``period_s`` None (ticks from a timer on the executor): the thread.
+        :data:`HERE`, :data:`LATER` (after the tick's outputs) or
+        :data:`THREAD` (the retuner's thread), by the policy of
+        doc/design.md, "Scheduled modes: where a retune is made".
+        ``period_s`` None (ticks from a timer on the executor): the thread.
         """
         if period_s is None:
             return THREAD
@@ -163,7 +164,7 @@ class ModeScheduler:
 
     # -- parameter re-designs -------------------------------------------------
     def snapshot(self) -> Snapshot:
-        """What a parameter re-design plans from (take it under the lock)."""
+        """Return what a parameter re-design plans from (take it under the lock)."""
         return Snapshot(self.source, self.newest, self.sequence)
 
     def design(self, family: Family, modes: Modes):
@@ -172,7 +173,7 @@ class ModeScheduler:
 
     def redesigned(self, family: Family, source: str, modes: Optional[Modes],
                    parameter_modes, start: Snapshot) -> None:
-        """A parameter re-design planned from ``start`` is now in force.
+        """Record that a parameter re-design planned from ``start`` is in force.
 
         ``source`` and ``modes``: what it put in force.  Modes taken since
         ``start`` (during the re-design) stay the newest and are retuned in
@@ -195,11 +196,11 @@ class ModeScheduler:
     # -- reports --------------------------------------------------------------
     @property
     def superseded(self) -> int:
-        """Valid messages replaced by a newer one before their retune."""
+        """Count the valid messages replaced by a newer one before their retune."""
         return self.retuner.superseded + self._superseded_here
 
     def report(self) -> dict:
-        """``~/describe``'s keys beyond the design's."""
+        """Return ``~/describe``'s keys beyond the design's."""
         return {'design_source': self.source,
                 'modes_in_force': [{'omega_n': w, 'frequency_hz': w / (2 * math.pi), 'zeta': z}
                                    for w, z in self.in_force],

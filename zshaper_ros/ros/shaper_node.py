@@ -25,13 +25,13 @@ from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from ..core.params import DESIGN_PARAMETERS, SHAPER, STREAM, table_by_name
-from ..core.plan import design_json, plan_design
 from . import ros_common as rc
 from .shaper_status import diagnostics, summary
 from .shaping import MODE_PARAMETERS, Shaping
 from .streams import make_stream
 from .ticks import tick_source, TickSource
+from ..core.params import DESIGN_PARAMETERS, SHAPER, STREAM, table_by_name
+from ..core.plan import design_json, plan_design
 
 __all__ = ['ShaperNode', 'MODE_PARAMETERS', 'main']
 
@@ -123,9 +123,11 @@ class ShaperNode(Node):
             self._restart_ticks()
 
     def _restart_ticks(self) -> None:
-        """Ticks at the planned rate on a new timeline: the node's thread on the
-        system clock, else a timer on the node clock (``tick_thread`` false or
-        ``use_sim_time``)."""
+        """Start the ticks at the planned rate, on a new timeline.
+
+        The node's thread on the system clock, else a timer on the node clock
+        (``tick_thread`` false or ``use_sim_time``).
+        """
         thread = bool(self._params['tick_thread']
                       and not self.get_parameter('use_sim_time').value)
         with self.lock:
@@ -174,12 +176,13 @@ class ShaperNode(Node):
 
 def _counter(name: str) -> property:
     return property(lambda self: getattr(self.shaping.modes, name),
-                    doc=f'The ``modes`` topic\'s count {name!r}.')
+                    doc=f"The ``modes`` topic's count {name!r}.")
 
 
-for _name, _attr in {'modes_received': 'received', 'modes_rejected': 'rejected',
-                     'modes_applied': 'applied', 'modes_superseded': 'superseded',
-                     'modes_repeated': 'repeated', 'modes_retuned_on_tick': 'retuned_here'}.items():
+_COUNTERS = {'modes_received': 'received', 'modes_rejected': 'rejected',
+             'modes_applied': 'applied', 'modes_superseded': 'superseded',
+             'modes_repeated': 'repeated', 'modes_retuned_on_tick': 'retuned_here'}
+for _name, _attr in _COUNTERS.items():
     setattr(ShaperNode, _name, _counter(_attr))
 
 

@@ -10,8 +10,8 @@ from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 from std_msgs.msg import Header
 
-from ..core.plan import Plan
 from .ros_common import status
+from ..core.plan import Plan
 
 __all__ = ['summary', 'diagnostics']
 

@@ -15,12 +15,12 @@ from typing import Optional
 
 import numpy as np
 
+from .ros_common import stamp
 from ..core.limits import OMEGA_N, ZETA
 from ..core.modes import ModeScheduler
 from ..core.plan import Plan, plan_design, with_design
 from ..core.retune import Family
 from ..core.schedule import TickSchedule
-from .ros_common import stamp
 
 __all__ = ['Shaping', 'family', 'parameter_modes', 'MODE_PARAMETERS']
 
@@ -54,12 +54,13 @@ class Shaping:
         #: whether the node's thread calls the ticks (a retune may then be made there)
         self.thread_ticks = False
 
-    def _period(self, deadline_ns: Optional[int]) -> Optional[float]:
+    def _period(self) -> Optional[float]:
+        """Return the tick period when the node's thread ticks (None: a timer)."""
         return 1.0 / self.schedule.rate_hz if self.thread_ticks else None
 
     # -- inputs -----------------------------------------------------------------
     def on_modes(self, msg) -> None:
-        """A ``modes`` message (a subscription callback)."""
+        """Take a ``modes`` message (a subscription callback)."""
         with self.lock:
             if self.modes.offer(msg.data, self.plan.config['rate_hz'], OMEGA_N, ZETA) \
                     and not self.thread_ticks:
@@ -79,7 +80,7 @@ class Shaping:
         The modes waiting for it are retuned and switched in first.
         """
         with self.lock:
-            self.modes.retune(self._period(None))
+            self.modes.retune(self._period())
             self._take_ready()
             return self.plan
 
@@ -87,7 +88,7 @@ class Shaping:
     def tick(self, late_ns: int = 0, deadline_ns: Optional[int] = None) -> None:
         """One call of the tick source: retunes where due, then the outputs."""
         with self.lock:
-            period = self._period(deadline_ns)
+            period = self._period()
             self.modes.retune(period, deadline_ns, before_outputs=True)
             self._take_ready()
             now_ns = self.node.get_clock().now().nanoseconds - late_ns

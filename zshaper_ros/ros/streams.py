@@ -10,12 +10,12 @@ message type (:data:`STREAM_CLASSES`).  doc/design.md, "The ROS shell".
 """
 from __future__ import annotations
 
+from .messages import (BadMessage, make_adapter, normalize_type_name, trajectory_from_msg,
+                       trajectory_to_msg, TRAJECTORY_TYPE)
 from ..core.design import identity
 from ..core.schedule import InputWatch
 from ..core.stream import ShaperStream
 from ..core.trajectory import TrajectoryError, TrajectoryShaper
-from .messages import (BadMessage, make_adapter, normalize_type_name, TRAJECTORY_TYPE,
-                       trajectory_from_msg, trajectory_to_msg)
 
 __all__ = ['StreamBase', 'SetpointStream', 'TrajectoryStream', 'STREAM_CLASSES', 'make_stream']
 
