@@ -8,7 +8,7 @@ computes for the same commands, modes and noise seed."""
 import numpy as np
 
 from rostest_util import ParamClient
-from test_plant_node import Encoder, make_plant, move, run_lockstep, values_of
+from plant_rig import Encoder, make_plant, move, run_lockstep, values_of
 from zshaper_ros.core.plant import MeasurementNoise, SpringParams, TwoMassPlant, extra_modes
 
 RATE = 500.0
