@@ -29,6 +29,9 @@ from shaper_rig import (arr, data, drive, PERIOD_NS, RATE, Rig, ros,  # noqa: F4
                         step_ramp, system_time_node)
 from zshaper_ros.ros.shaper_node import ShaperNode
 
+#: both tick sources: a timer on the test's /clock, and the node's tick thread
+SOURCES = pytest.mark.parametrize('thread', [False, True], ids=['timer', 'thread'])
+
 
 def test_step_and_ramp_sample_for_sample(ros):
     rig = Rig(ros, '/t_step')
@@ -98,8 +101,9 @@ def test_rate_change_retimes_and_retunes_bumplessly(ros):
         rig.close()
 
 
-def test_atomic_set_is_one_redesign(ros):
-    rig = Rig(ros, '/t_atomic')
+@SOURCES
+def test_atomic_set_is_one_redesign(ros, thread):
+    rig = Rig(ros, f'/t_atomic_{thread:d}', thread=thread)
     try:
         segs = []
         u = step_ramp(30)
@@ -128,8 +132,9 @@ REFUSED = [
 ]
 
 
-def test_refused_values_change_nothing_and_ranges_are_described(ros):
-    rig = Rig(ros, '/t_refuse')
+@SOURCES
+def test_refused_values_change_nothing_and_ranges_are_described(ros, thread):
+    rig = Rig(ros, f'/t_refuse_{thread:d}', thread=thread)
     try:
         before = rig.describe()
         for values, why in REFUSED:
@@ -224,8 +229,10 @@ def test_jittered_callbacks_publish_one_output_per_tick(ros):
         rig.close()
 
 
-def test_diagnostics_is_a_query_and_publishing_marks_rejections_reported(ros):
-    rig = Rig(ros, '/t_diagq', params={'diagnostics_period': 3600.0})
+@SOURCES
+def test_diagnostics_is_a_query_and_publishing_marks_rejections_reported(ros, thread):
+    rig = Rig(ros, f'/t_diagq_{thread:d}', params={'diagnostics_period': 3600.0},
+              thread=thread)
     try:
         rig.send(arr([0.0]))
         rig.send(arr([math.nan]), accepted=False)
@@ -239,8 +246,9 @@ def test_diagnostics_is_a_query_and_publishing_marks_rejections_reported(ros):
         rig.close()
 
 
-def test_reset_forgets_and_next_input_initializes(ros):
-    rig = Rig(ros, '/t_reset')
+@SOURCES
+def test_reset_forgets_and_next_input_initializes(ros, thread):
+    rig = Rig(ros, f'/t_reset_{thread:d}', thread=thread)
     try:
         rig.send(arr([0.0, 0.0]))
         rig.tick()
@@ -475,10 +483,12 @@ def test_tick_thread_output_is_the_fir_sample_for_sample(ros):
         ros.spin_until(lambda: len(out) >= 5, what='outputs of the first input')
         pub.publish(arr([3.0, 2.0]))
         ros.spin_until(lambda: stream.received >= 2, what='the step')
-        ros.spin_until(lambda: len(out) >= stream.published and
-                       np.allclose(data(out)[-1], [3.0, 2.0], atol=1e-12) and
-                       stream.published > 0 and len(out) > 2 * len(h),
-                       timeout=20.0, what='the step through the taps')
+
+        def through():              # the step's first output and a tap sequence after it
+            y = data(out)
+            moved = np.flatnonzero(np.any(np.abs(y - [1.0, -2.0]) > 1e-12, axis=1))
+            return len(moved) > 0 and len(y) - int(moved[0]) >= len(h)
+        ros.spin_until(through, timeout=20.0, what='the step through the taps')
         y = data(out)
         moved = np.flatnonzero(np.any(np.abs(y - [1.0, -2.0]) > 1e-12, axis=1))
         j0 = int(moved[0])
@@ -591,7 +601,7 @@ def test_sim_time_or_tick_thread_false_tick_from_a_timer(ros):
         ros.remove(node)
 
 
-@pytest.mark.parametrize('thread', [False, True], ids=['timer', 'thread'])
+@SOURCES
 def test_joint_state_fields_of_the_same_joints_go_to_their_own_channels(ros, thread):
     """Positions of two joints, then a message with only their velocities:
     the velocities get channels of their own (``<joint>.velocity``); the
