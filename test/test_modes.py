@@ -135,7 +135,24 @@ def test_a_mode_parameter_makes_the_parameters_the_design_again(sched):
     sched.retune()
     finish(sched)
     start = sched.snapshot()
-    sched.redesigned(FAMILY, 'parameters', None, [(30.0, 0.0)], start)
+    sched.redesigned(FAMILY, 'parameters', None, [(30.0, 0.0)], start, mode_change=True)
     assert sched.source == 'parameters' and sched.newest is None
     assert sched.in_force == [(30.0, 0.0)]
     assert offer(sched, [(W * 5.0, 0.0)])            # scheduled again: not a repeat
+
+
+def test_modes_waiting_before_a_redesign_of_other_parameters_are_not_lost(sched):
+    """Modes taken but not in force yet when another design parameter
+    changes are retuned in the new family; a change of the mode parameters,
+    newer than them, makes the parameters the design."""
+    new = Family('ei', 0.05, 3, 1, RATE)
+    offer(sched, [(W * 5.0, 0.0)])
+    sched.redesigned(new, 'parameters', None, PARAMS, sched.snapshot())
+    assert sched.waiting == ((W * 5.0, 0.0),) and sched.newest == ((W * 5.0, 0.0),)
+    sched.retune()
+    done = finish(sched)
+    np.testing.assert_allclose(done.taps.taps, taps(done.modes, new), atol=1e-9)
+    offer(sched, [(W * 6.0, 0.0)])
+    sched.redesigned(new, 'parameters', None, [(30.0, 0.0)], sched.snapshot(),
+                     mode_change=True)
+    assert sched.waiting is None and sched.newest is None and sched.source == 'parameters'

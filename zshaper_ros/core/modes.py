@@ -172,14 +172,19 @@ class ModeScheduler:
         return Retuner(family, self.retuner.cache).retune(modes)
 
     def redesigned(self, family: Family, source: str, modes: Optional[Modes],
-                   parameter_modes, start: Snapshot) -> None:
+                   parameter_modes, start: Snapshot, mode_change: bool = False) -> None:
         """Record that a parameter re-design planned from ``start`` is in force.
 
         ``source`` and ``modes``: what it put in force.  Modes taken since
         ``start`` (during the re-design) stay the newest and are retuned in
-        ``family``: never lost, never rolled back.
+        ``family``: never lost, never rolled back.  So are modes taken before
+        and not in force yet, unless ``mode_change`` (the mode parameters,
+        set after them, are the design).
         """
-        arrived = self.newest if self.sequence != start.sequence else None
+        pending = self.newest is not None and (self.source != 'scheduled'
+                                               or list(self.newest) != self.in_force)
+        newer = self.sequence != start.sequence or (pending and not mode_change)
+        arrived = self.newest if newer else None
         self.source = source
         if source == 'parameters':
             self.in_force = [tuple(m) for m in parameter_modes]

@@ -3,48 +3,17 @@
 
 """``plant_node``: the simulated two-mass spring plant as a ROS 2 node.
 
-For every channel of the ``command`` topic a base follows the commanded
-position and a payload hangs on a spring (:mod:`zshaper_ros.core.plant` does the
-physics); the payload is published on ``payload`` with the same message type
-(``message_type``, read-only; for ``sensor_msgs/msg/JointState`` the payload
-position and velocity of every joint that has a commanded position:
-:class:`zshaper_ros.ros.messages.PayloadView`).
-
-Parameters: the table :data:`zshaper_ros.core.params.PLANT` (name, type, default,
-unit, range, read-only, description), declared from it, each with a value
-from its declaration on; an integer for a double parameter is taken as the
-double it means.  A change is validated in the on-set callback and applied
-after the set: ``mass``, ``stiffness``, ``damping`` change the spring live
-(the state carries over); ``extra_frequency_hz``/``extra_zeta``/``extra_gain``
-(parallel arrays) add further payload modes (the payload is the base plus
-every mode's deviation; modes kept keep their motion, added ones start at
-rest); ``noise_std``/``noise_seed`` add seeded Gaussian noise to the
-published payload position; ``rate_hz`` is the integration rate;
-``simulate_clock`` (read-only) selects the time base:
-
-* real time (default): a timer at ``rate_hz`` on the node clock integrates
-  the elapsed time with the latest command;
-* simulation (``simulate_clock: true``): the plant *is* the clock.  It
-  publishes ``/clock`` and advances one period per command received, so that
-  a shaper node with ``use_sim_time`` runs in lockstep with it,
-  deterministically and as fast as the two can exchange messages.  Until the
-  first command (a shaper publishes nothing before its first input) the clock
-  advances every ``idle_period`` seconds of wall time; once commands flow it
-  waits for them, re-publishing the current time after ``idle_period`` (a
-  lost /clock message cannot stall the loop) and advancing with the held
-  command only after ``lockstep_timeout`` seconds without one
-  (:class:`zshaper_ros.core.schedule.LockstepWatchdog` decides).  A stamped
-  command older than the current time answers a tick already simulated: it is
-  held, not advanced on, so the loop never carries two ticks at once.  (An
-  unstamped type cannot tell: there the hand-over from idle to lockstep is
-  clean as long as the shaper answers its first tick within
-  ``idle_period``; a stamped type, such as JointState, is always clean.)
-
-Commands with NaN/Inf (or otherwise malformed) are rejected, counted
-(:attr:`PlantNode.rejected`, also in the node's ``/diagnostics`` status) and
-logged (throttled); the held command stays.  In simulation mode a rejected
-command still advances the clock with the held command, so the loop goes on.
-``~/reset`` (std_srvs/srv/Trigger) puts every payload at rest at its base.
+For every channel of ``command`` a base follows the commanded position and a
+payload hangs on a spring (:mod:`zshaper_ros.core.plant` does the physics);
+the payload is published on ``payload`` in the same message type
+(``message_type``; JointState: :class:`zshaper_ros.ros.messages.PayloadView`).
+Parameters: the table :data:`zshaper_ros.core.params.PLANT`, validated in the
+on-set callback and applied after the set.  Time base (``simulate_clock``):
+a timer at ``rate_hz`` on the node clock, or the plant is the clock, one period
+per command, in lockstep with a shaper under ``use_sim_time``
+(:class:`zshaper_ros.core.schedule.LockstepWatchdog`).  Bad commands are
+rejected, counted (``/diagnostics``) and logged; ``~/reset`` puts every
+payload at rest.  How it works: doc/design.md, "The plant".
 """
 from __future__ import annotations
 

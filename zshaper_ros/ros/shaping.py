@@ -53,6 +53,8 @@ class Shaping:
         self.modes = ModeScheduler(family(plan.config), parameter_modes(plan.config))
         #: whether the node's thread calls the ticks (a retune may then be made there)
         self.thread_ticks = False
+        self._stamped = None     # whether any stream's output is stamped (at the first tick)
+        self._warned = 0         # modes rejections logged
 
     def _period(self) -> Optional[float]:
         """Return the tick period when the node's thread ticks (None: a timer)."""
@@ -69,7 +71,7 @@ class Shaping:
 
     def _warn_rejections(self) -> None:
         m = self.modes
-        if m.rejected != getattr(self, '_warned', 0):
+        if m.rejected != self._warned:
             self._warned = m.rejected
             self.node.get_logger().warning(f'rejected modes ({m.reason}); {m.rejected} so far',
                                            throttle_duration_sec=1.0)
@@ -100,9 +102,10 @@ class Shaping:
                 self.node.get_logger().warning(
                     'the clock went back (a simulator reset?): ticks go on on the new '
                     'timeline', throttle_duration_sec=1.0)
-            stamped = any(s.stamped for s in self.streams)
+            if self._stamped is None:
+                self._stamped = any(s.stamped for s in self.streams)
             for advance, t_ns in ticks:
-                t = stamp(t_ns) if stamped else None
+                t = stamp(t_ns) if self._stamped else None
                 for s in self.streams:
                     s.tick(advance, t)
             self.modes.retune(period, deadline_ns)   # one that did not fit before the outputs
@@ -126,32 +129,34 @@ class Shaping:
     def plan_change(self, changed: dict, mode_change: bool):
         """Plan the design a change of design parameters stands for.
 
-        Returns ``(param_plan, plan in force, source, modes, snapshot)`` for
-        :meth:`apply`, or None when nothing changes; ValueError or TypeError
-        with the reason.  The planning runs outside the lock.
+        Returns ``(param_plan, plan in force, source, modes, snapshot,
+        mode_change)`` for :meth:`apply`, or None when nothing changes;
+        ValueError or TypeError with the reason.  The planning runs outside
+        the lock, from a snapshot of the modes taken under it.
         """
         with self.lock:
             start, param_plan = self.modes.snapshot(), self.param_plan
         back = start.source == 'scheduled' and mode_change
         config = dict(param_plan.config, **changed)
         if config == param_plan.config:
-            return (param_plan, param_plan, 'parameters', None, start) if back else None
+            return (param_plan, param_plan, 'parameters', None, start, True) if back else None
         new = plan_design(config)
         if start.source == 'scheduled' and not back:
             # the scheduled modes stay in force, designed in the new family
             shaper, taps = self.modes.design(family(new.config), start.newest)
-            return new, with_design(new, shaper, taps), 'scheduled', start.newest, start
-        return new, new, 'parameters', None, start
+            return (new, with_design(new, shaper, taps), 'scheduled', start.newest, start,
+                    mode_change)
+        return new, new, 'parameters', None, start, mode_change
 
     def apply(self, pending) -> bool:
         """Put a planned change in force; True when the rate changed."""
-        param_plan, plan, source, modes, start = pending
+        param_plan, plan, source, modes, start, mode_change = pending
         with self.lock:
             old = self.plan
             self.param_plan = param_plan
             self.switch(plan)
             self.modes.redesigned(family(plan.config), source, modes,
-                                  parameter_modes(plan.config), start)
+                                  parameter_modes(plan.config), start, mode_change)
             if not self.thread_ticks:
                 self.modes.retune()       # modes that came during the re-design
             return old.config['rate_hz'] != plan.config['rate_hz']
