@@ -156,3 +156,24 @@ def test_modes_waiting_before_a_redesign_of_other_parameters_are_not_lost(sched)
     sched.redesigned(new, 'parameters', None, [(30.0, 0.0)], sched.snapshot(),
                      mode_change=True)
     assert sched.waiting is None and sched.newest is None and sched.source == 'parameters'
+
+
+def test_on_the_ticking_thread_modes_wait_for_an_input_that_needs_them(sched, monkeypatch):
+    """Ticks without a new input leave the modes waiting, for at most
+    IDLE_RETUNE_S; a tick with one retunes them before its outputs."""
+    from zshaper_ros.core.modes import IDLE_RETUNE_S
+    period = 1.0 / RATE
+    cost_limit(monkeypatch, sched, 0.0)
+    offer(sched, [(W * 5.0, 0.0)])
+    sched.retune(period, time.monotonic_ns(), before_outputs=True, needed=False)
+    sched.retune(period, time.monotonic_ns(), needed=False)
+    assert sched.waiting is not None and sched.take_ready() is None
+    sched.retune(period, time.monotonic_ns(), before_outputs=True, needed=True)
+    assert sched.take_ready() is not None and sched.retuned_here == 1
+    offer(sched, [(W * 6.0, 0.0)])
+    idle = 0
+    while sched.waiting is not None:
+        idle += 1
+        sched.retune(period, time.monotonic_ns(), before_outputs=True, needed=False)
+    assert idle == round(IDLE_RETUNE_S * RATE)
+    assert sched.take_ready().modes == ((W * 6.0, 0.0),)

@@ -18,11 +18,16 @@ from typing import Optional, Sequence
 
 from .retune import BackgroundRetuner, Family, Outcome, parse_modes, Retuner
 
-__all__ = ['ModeScheduler', 'Snapshot', 'INLINE_SHARE', 'HERE', 'LATER', 'THREAD']
+__all__ = ['ModeScheduler', 'Snapshot', 'INLINE_SHARE', 'IDLE_RETUNE_S', 'HERE', 'LATER',
+           'THREAD']
 
 #: The share of a period a retune made on the ticking thread may take
 #: (doc/design.md, "Scheduled modes: where a retune is made").
 INLINE_SHARE = 0.75
+
+#: While no input needs them, the modes waiting on the ticking thread are
+#: retuned this often (s) anyway, so that ``~/describe`` follows a schedule.
+IDLE_RETUNE_S = 0.1
 
 #: Where a retune is made (:meth:`ModeScheduler.place`).
 HERE, LATER, THREAD = 'here', 'later', 'thread'
@@ -57,6 +62,9 @@ class ModeScheduler:
         self.newest: Optional[Modes] = None
         self.waiting: Optional[Modes] = None     # taken, not retuned nor submitted yet
         self._ready: Optional[Outcome] = None    # a retune made here, to switch in
+        #: the retune waiting did not fit before a tick's outputs: made after them
+        self.deferred = False
+        self._idle_ticks = 0                     # ticks whose input did not need the modes
         self.sequence = 0                        # valid new modes taken so far
         self.received = self.rejected = self.applied = self.repeated = 0
         self.retuned_here = 0
@@ -117,20 +125,31 @@ class ModeScheduler:
         return LATER if before_outputs else THREAD
 
     def retune(self, period_s: Optional[float] = None, deadline_ns: Optional[int] = None,
-               before_outputs: bool = False) -> None:
+               before_outputs: bool = False, needed: bool = True) -> None:
         """Make the retune of the modes waiting, where :meth:`place` says.
 
-        ``deadline_ns`` (monotonic): when the current tick was due.  Made
-        here, it is switched in by the next :meth:`take_ready`; on the
+        ``deadline_ns`` (monotonic): when the current tick was due.
+        ``needed``: an input waits to be shaped with them; else, on the
+        ticking thread, they wait for one (at most :data:`IDLE_RETUNE_S`),
+        and after a tick's outputs only a :attr:`deferred` one is made.
+        Made here, it is switched in by the next :meth:`take_ready`; on the
         thread, by the first one after it finished.
         """
         modes = self.waiting
         if modes is None:
             return
+        if not needed and period_s is not None:
+            if not before_outputs:
+                return
+            self._idle_ticks += 1
+            if self._idle_ticks * period_s < IDLE_RETUNE_S:
+                return
+        self._idle_ticks = 0
         since = 0.0 if deadline_ns is None else (time.monotonic_ns() - deadline_ns) * 1e-9
         where = self.place(modes, period_s, since, before_outputs)
         outcome = self.retuner.retune_here(modes) if where == HERE else None
-        if where == LATER:
+        self.deferred = where == LATER
+        if self.deferred:
             return
         self.waiting = None
         if outcome is None:
@@ -195,6 +214,7 @@ class ModeScheduler:
         if source == 'parameters' or family != self.retuner.family:
             self.retuner.reset(family)
             self.waiting = self._ready = None
+            self.deferred = False
         if arrived is not None and arrived != self.newest:
             self.newest = self.waiting = arrived
 

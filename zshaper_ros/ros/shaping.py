@@ -55,6 +55,7 @@ class Shaping:
         self.thread_ticks = False
         self._stamped = None     # whether any stream's output is stamped (at the first tick)
         self._warned = 0         # modes rejections logged
+        self._inputs = 0         # inputs received by the ticking streams, at the last tick
 
     def _period(self) -> Optional[float]:
         """Return the tick period when the node's thread ticks (None: a timer)."""
@@ -91,7 +92,10 @@ class Shaping:
         """One call of the tick source: retunes where due, then the outputs."""
         with self.lock:
             period = self._period()
-            self.modes.retune(period, deadline_ns, before_outputs=True)
+            inputs = sum(s.received for s in self.streams if s.ticks)
+            fresh, self._inputs = inputs != self._inputs, inputs
+            # the modes waiting shape this tick's new input, if their retune fits
+            self.modes.retune(period, deadline_ns, before_outputs=True, needed=fresh)
             self._take_ready()
             now_ns = self.node.get_clock().now().nanoseconds - late_ns
             resets = self.schedule.clock_resets
@@ -108,7 +112,8 @@ class Shaping:
                 t = stamp(t_ns) if self._stamped else None
                 for s in self.streams:
                     s.tick(advance, t)
-            self.modes.retune(period, deadline_ns)   # one that did not fit before the outputs
+            # one that did not fit before the outputs
+            self.modes.retune(period, deadline_ns, needed=self.modes.deferred)
             self._warn_rejections()
 
     def _take_ready(self) -> None:
