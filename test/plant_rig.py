@@ -27,8 +27,11 @@ def Encoder(type_name):
 
 
 def move(n_channels, n_ticks, type_name=''):
-    """Commands: channel 0 moves 0 -> 0.1 over 20 ticks, channel 1 (if any)
-    steps to -0.05; a quaternion (PoseStamped) stays the identity."""
+    """Return commands: channel 0 moves 0 -> 0.1 over 20 ticks.
+
+    Channel 1 (if any) steps to -0.05; a quaternion (PoseStamped) stays the
+    identity.
+    """
     cmd = np.zeros((n_ticks, n_channels))
     cmd[:, 0] = 0.1 * np.clip(np.arange(n_ticks) / 20.0, 0.0, 1.0)
     if n_channels > 1:
@@ -44,8 +47,10 @@ def expected(cmd, params=SpringParams(), dt=1 / RATE):
 
 
 class Responder:
-    """Stands in for a shaper with use_sim_time: one command per new /clock
-    time, in order; ``pause_at`` holds back command i until resumed."""
+    """Stand in for a shaper with use_sim_time: one command per new /clock time.
+
+    In order; ``pause_at`` holds back command i until resumed.
+    """
 
     def __init__(self, ros, topic, msgs, stamped=None):
         self.msgs, self.i, self.last, self.active = list(msgs), 0, -1, False

@@ -1,15 +1,19 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""Independent references of the streaming core: plain numpy convolution,
-superposed at retunes as doc/design.md states it ("Streaming and bumpless
-retuning"; never by calling stream.py)."""
+"""Independent references of the streaming core: plain numpy convolution.
+
+Superposed at retunes as doc/design.md states it ("Streaming and bumpless
+retuning"; never by calling stream.py).
+"""
 import numpy as np
 
 
 def fir(h, u, u0):
-    """y[n] = sum_k h[k] u[n-k], with u[n] = u0 for n < 0 (history initialized
-    to the first input).  u: (N, C)."""
+    """Return y[n] = sum_k h[k] u[n-k], with u[n] = u0 for n < 0.
+
+    The history initialized to the first input; u: (N, C).
+    """
     h = np.asarray(h, float)
     u = np.atleast_2d(np.asarray(u, float).T).T
     pad = np.repeat(np.atleast_2d(u0), len(h), axis=0)
@@ -26,8 +30,10 @@ def frozen(u, n):
 
 
 def superposed(u, u0, taps0, changes):
-    """Output with retunes ``changes`` = [(tick, taps), ...] (tick ascending):
-    y = H_0 * u_a1 + H_1 * (u_a2 - u_a1) + ... + H_J * (u - u_aJ)."""
+    """Return the output with retunes ``changes`` = [(tick, taps), ...].
+
+    Ticks ascending: y = H_0 * u_a1 + H_1 * (u_a2 - u_a1) + ... + H_J * (u - u_aJ).
+    """
     u = np.atleast_2d(np.asarray(u, float).T).T
     u0 = np.atleast_1d(np.asarray(u0, float))
     hs = [taps0] + [h for _, h in changes]

@@ -1,17 +1,19 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""The shaper node test rig: a node in-process with sim time ticked by a
-test-published /clock, its publishers, collectors and clients."""
+"""The shaper node test rig: a node in-process, its publishers, collectors and clients.
+
+Ticked by a test-published /clock (sim time), or by the node's tick thread.
+"""
 import json
 
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter
+from rostest_util import ClockPublisher, Collector, ParamClient, RosHarness, TEST_DEPTH
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from rostest_util import ClockPublisher, Collector, ParamClient, RosHarness, TEST_DEPTH
 from zshaper_ros.ros.ros_common import reliable_qos
 from zshaper_ros.ros.shaper_node import ShaperNode
 
@@ -21,7 +23,7 @@ PERIOD_NS = int(1e9 / RATE)
 
 @pytest.fixture(scope='module')
 def ros(request):
-    """The module's harness with a test-driven /clock (``ros.clock``)."""
+    """Yield the module's harness with a test-driven /clock (``ros.clock``)."""
     h = RosHarness(request.module.__name__.rpartition('.')[2])
     h.clock = ClockPublisher(h)
     yield h
@@ -29,11 +31,12 @@ def ros(request):
 
 
 class Rig:
-    """A ShaperNode in namespace ``ns`` with sim time, an input publisher per
-    stream, an output collector per stream, and a parameter client.
+    """A ShaperNode in namespace ``ns`` with its test publishers and clients.
 
-    ``thread``: on the system clock, ticked by the node's tick thread (the
-    default tick source) instead of the test's /clock."""
+    Sim time, an input publisher and an output collector per stream, and a
+    parameter client.  ``thread``: on the system clock, ticked by the node's
+    tick thread (the default tick source) instead of the test's /clock.
+    """
 
     def __init__(self, ros, ns, params=None, streams=None, thread=False):
         self.ros, self.ns, self.thread = ros, ns, thread
@@ -51,7 +54,8 @@ class Rig:
         self.pubs, self.outs = {}, {}
         for s in self.node.streams:
             cls = s.adapter.msg_class
-            self.pubs[s.name] = ros.node.create_publisher(cls, s.sub.topic_name, reliable_qos(TEST_DEPTH))
+            self.pubs[s.name] = ros.node.create_publisher(cls, s.sub.topic_name,
+                                                          reliable_qos(TEST_DEPTH))
             self.outs[s.name] = Collector(ros, cls, s.pub.topic_name)
         for s in self.node.streams:
             ros.wait_for_subscribers(self.pubs[s.name])
@@ -110,10 +114,12 @@ def data(collector):
 
 
 def drive(rig, u, changes=None):
-    """Feed u[i] before tick i (u[0] also initializes); ``changes`` maps a tick
-    index to a parameter dict set just before it.  Returns the outputs and,
-    for every change, (tick, taps in force from it on) as the node reports
-    them; the clock follows the node's rate_hz."""
+    """Feed u[i] before tick i (u[0] also initializes).
+
+    ``changes`` maps a tick index to a parameter dict set just before it.
+    Returns the outputs and, for every change, (tick, taps in force from it
+    on) as the node reports them; the clock follows the node's rate_hz.
+    """
     changes = changes or {}
     period, applied = PERIOD_NS, []
     rig.send(arr(u[0]))
@@ -131,8 +137,10 @@ def drive(rig, u, changes=None):
 
 
 def step_ramp(N, ramp_ticks=40):
-    """Two channels: a unit step at tick 3, and a ramp of 0.02 a tick from
-    tick 5 for ``ramp_ticks`` ticks."""
+    """Return two channels: a unit step at tick 3, and a ramp.
+
+    The ramp: 0.02 a tick from tick 5 for ``ramp_ticks`` ticks.
+    """
     n = np.arange(N, dtype=float)
     return np.stack([np.where(n >= 3, 1.0, 0.0), 0.02 * np.clip(n - 5, 0, ramp_ticks)], axis=1)
 
@@ -157,8 +165,10 @@ class ModesRig(Rig):
         return self.describe()['modes_topic']
 
     def publish_modes(self, values):
-        """Publish ``modes`` data; spin until the node took it (counted
-        received or rejected) and no retune of it is pending."""
+        """Publish ``modes`` data; spin until the node took it.
+
+        Taken: counted received or rejected, and no retune of it pending.
+        """
         before = self.modes_topic()
         self.modes_pub.publish(Float64MultiArray(data=[float(v) for v in values]))
 

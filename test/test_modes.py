@@ -65,9 +65,12 @@ def test_a_message_is_validated_counted_and_waits(sched):
 
 
 def test_placement_follows_the_budget_of_a_period(sched, monkeypatch):
-    """Before a tick's outputs a retune gets three quarters of a period less
+    """Place a retune by the budget of a period.
+
+    Before a tick's outputs a retune gets three quarters of a period less
     the time since the deadline, after them one period more; under a timer
-    (no period) always the retuner's thread."""
+    (no period) always the retuner's thread.
+    """
     period = 1.0 / RATE
     modes = ((W * 5.0, 0.0),)
     cost_limit(monkeypatch, sched, 0.5 * period)
@@ -113,8 +116,11 @@ def test_a_failed_retune_is_rejected_and_the_modes_in_force_stay_the_newest(sche
 
 
 def test_modes_taken_during_a_redesign_are_neither_lost_nor_rolled_back(sched):
-    """A re-design plans from a snapshot; modes taken before it is put in
-    force stay the newest and are retuned in the new family."""
+    """Keep modes taken during a re-design.
+
+    A re-design plans from a snapshot; modes taken before it is put in
+    force stay the newest and are retuned in the new family.
+    """
     offer(sched, [(W * 5.0, 0.0)])
     sched.retune()
     finish(sched)
@@ -142,9 +148,11 @@ def test_a_mode_parameter_makes_the_parameters_the_design_again(sched):
 
 
 def test_modes_waiting_before_a_redesign_of_other_parameters_are_not_lost(sched):
-    """Modes taken but not in force yet when another design parameter
-    changes are retuned in the new family; a change of the mode parameters,
-    newer than them, makes the parameters the design."""
+    """Keep modes not in force yet when another design parameter changes.
+
+    They are retuned in the new family; a change of the mode parameters,
+    newer than them, makes the parameters the design.
+    """
     new = Family('ei', 0.05, 3, 1, RATE)
     offer(sched, [(W * 5.0, 0.0)])
     sched.redesigned(new, 'parameters', None, PARAMS, sched.snapshot())
@@ -159,8 +167,11 @@ def test_modes_waiting_before_a_redesign_of_other_parameters_are_not_lost(sched)
 
 
 def test_on_the_ticking_thread_modes_wait_for_an_input_that_needs_them(sched, monkeypatch):
-    """Ticks without a new input leave the modes waiting, for at most
-    IDLE_RETUNE_S; a tick with one retunes them before its outputs."""
+    """Let ticks without a new input leave the modes waiting.
+
+    For at most IDLE_RETUNE_S; a tick with one retunes them before its
+    outputs.
+    """
     from zshaper_ros.core.modes import IDLE_RETUNE_S
     period = 1.0 / RATE
     cost_limit(monkeypatch, sched, 0.0)
