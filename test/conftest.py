@@ -18,9 +18,13 @@ sys.path.insert(0, os.path.abspath(os.path.join(os.path.dirname(__file__), '..')
 @pytest.fixture(scope='module')
 def ros(request):
     """One ROS harness per test module (its own context, executor and helper
-    node, named after the module), shut down after the module's last test."""
-    from rostest_util import RosHarness
+    node, named after the module), shut down after the module's last test;
+    with a test-driven /clock (``ros.clock``) where the module sets
+    ``TEST_CLOCK = True``."""
+    from rostest_util import ClockPublisher, RosHarness
     harness = RosHarness(request.module.__name__.rpartition('.')[2])
+    if getattr(request.module, 'TEST_CLOCK', False):
+        harness.clock = ClockPublisher(harness)
     yield harness
     harness.shutdown()
 

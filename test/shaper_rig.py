@@ -8,9 +8,8 @@ Ticked by a test-published /clock (sim time), or by the node's tick thread.
 import json
 
 import numpy as np
-import pytest
 from rclpy.parameter import Parameter
-from rostest_util import ClockPublisher, Collector, ParamClient, RosHarness, TEST_DEPTH
+from rostest_util import Collector, ParamClient, TEST_DEPTH
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
@@ -19,15 +18,6 @@ from zshaper_ros.ros.shaper_node import ShaperNode
 
 RATE = 200.0
 PERIOD_NS = int(1e9 / RATE)
-
-
-@pytest.fixture(scope='module')
-def ros(request):
-    """Yield the module's harness with a test-driven /clock (``ros.clock``)."""
-    h = RosHarness(request.module.__name__.rpartition('.')[2])
-    h.clock = ClockPublisher(h)
-    yield h
-    h.shutdown()
 
 
 class Rig:

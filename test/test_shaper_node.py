@@ -12,22 +12,23 @@ bumpless retuning").
 import json
 import math
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import PointStamped, PoseStamped, Twist, TwistStamped
 import numpy as np
 import pytest
 from rcl_interfaces.msg import ParameterType
 from rclpy.parameter import Parameter
-from geometry_msgs.msg import PointStamped, PoseStamped, Twist, TwistStamped
+from reference import fir, superposed
+from rostest_util import Collector, ParamClient, TEST_DEPTH
 from sensor_msgs.msg import JointState
+from shaper_rig import arr, data, drive, PERIOD_NS, RATE, Rig, step_ramp, system_time_node
 from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-
-from rostest_util import TEST_DEPTH, ClockPublisher, Collector, ParamClient, RosHarness
 from zshaper_ros.ros.ros_common import reliable_qos
-from reference import fir, superposed
-from shaper_rig import (arr, data, drive, PERIOD_NS, RATE, Rig, ros,  # noqa: F401
-                        step_ramp, system_time_node)
 from zshaper_ros.ros.shaper_node import ShaperNode
+
+#: the harness publishes a test-driven /clock (``ros.clock``)
+TEST_CLOCK = True
 
 #: both tick sources: a timer on the test's /clock, and the node's tick thread
 SOURCES = pytest.mark.parametrize('thread', [False, True], ids=['timer', 'thread'])

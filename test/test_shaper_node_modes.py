@@ -14,18 +14,17 @@ import math
 
 import numpy as np
 import pytest
+from rclpy.parameter import Parameter
+from reference import superposed
+from shaper_rig import arr, data, ModesRig, RATE, step_ramp, system_time_node
 from std_msgs.msg import Float64MultiArray
 
-from rclpy.parameter import Parameter
-
-from reference import superposed
-from rostest_util import Collector, TEST_DEPTH
-from shaper_rig import arr, data, ModesRig, RATE, ros, step_ramp  # noqa: F401
-from shaper_rig import system_time_node
 from zshaper_ros.core.design import design_modes
 from zshaper_ros.core.realize import realize
 from zshaper_ros.ros.ros_common import reliable_qos
 
+#: the harness publishes a test-driven /clock (``ros.clock``)
+TEST_CLOCK = True
 W = 2 * math.pi
 SOURCES = pytest.mark.parametrize('thread', [False, True], ids=['timer', 'thread'])
 
