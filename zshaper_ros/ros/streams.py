@@ -116,9 +116,14 @@ class TrajectoryStream(StreamBase):
         self.pub = node.create_publisher(JointTrajectory, output_topic, qos)
         self.sub = node.create_subscription(JointTrajectory, input_topic, self.on_input, qos)
 
+    def shaper(self, plan=None):
+        """Return the impulses in force (none: a single one, the input unchanged)."""
+        plan = plan or self.shaping.plan
+        active = plan.config['enabled'] and plan.config['shaper'] != 'none'
+        return plan.shaper if active else identity()
+
     def on_input(self, msg) -> None:
         plan = self.shaping.for_input()    # the modes waiting switched in first
-        active = plan.config['enabled'] and plan.config['shaper'] != 'none'
         get = self.node.get_parameter
         now = self.node.get_clock().now().nanoseconds
         try:
@@ -130,8 +135,7 @@ class TrajectoryStream(StreamBase):
                                  f'{(now - stamp_ns - traj.times_ns[-1]) * 1e-9:.3f} s in '
                                  'the past')
             self.core.dt = get('trajectory_dt').value
-            shaped = self.core.shape(traj, plan.shaper if active else identity(),
-                                     stamp_ns or now)
+            shaped = self.core.shape(traj, self.shaper(plan), stamp_ns or now)
         except (BadMessage, TrajectoryError) as exc:
             self.reject('trajectory', exc)
             return
