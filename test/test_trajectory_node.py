@@ -330,22 +330,26 @@ def test_a_moving_last_point_is_taken_when_allowed(ros):
     np.testing.assert_array_equal(P[-1], [0.2, 0.1])     # held there after the end
 
 
-def test_modes_taken_on_the_tick_thread_shape_the_next_trajectory(ros):
-    """On the system clock (the tick thread) a trajectory arriving after a
-    ``modes`` message is shaped with those modes, not the design before them."""
+@pytest.mark.parametrize('thread', [True, False], ids=['thread', 'timer'])
+def test_modes_taken_shape_the_next_trajectory(ros, thread):
+    """A trajectory arriving after a ``modes`` message is shaped with those
+    modes, not the design before them: on the system clock (the tick thread)
+    and under use_sim_time with /clock standing still (no tick comes: the
+    trajectory itself switches them in)."""
     import json
     from std_msgs.msg import Float64MultiArray
     from std_srvs.srv import Trigger
-    ns = '/t_traj_modes'
+    ns = f'/t_traj_modes_{thread:d}'
     node = ros.add(ShaperNode(namespace=ns, context=ros.context, parameter_overrides=[
         Parameter('message_type', value=TYPE), Parameter('shaper', value='ei'),
-        Parameter('humps', value=2), Parameter('rate_hz', value=100.0)]))
+        Parameter('humps', value=2), Parameter('rate_hz', value=100.0),
+        Parameter('use_sim_time', value=not thread)]))
     describe = ros.node.create_client(Trigger, f'{ns}/zshaper/describe')
 
     def modes_topic():
         return json.loads(ros.call(describe, Trigger.Request()).message)['modes_topic']
     try:
-        assert node.tick_source == 'thread'
+        assert node.tick_source == ('thread' if thread else 'timer')
         w = 2 * math.pi * 6.0
         modes = ros.node.create_publisher(Float64MultiArray, f'{ns}/modes', reliable_qos())
         pub = ros.node.create_publisher(JointTrajectory, f'{ns}/input', reliable_qos())
