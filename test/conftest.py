@@ -17,10 +17,12 @@ sys.path.insert(0, os.path.abspath(os.path.join(os.path.dirname(__file__), '..')
 
 @pytest.fixture(scope='module')
 def ros(request):
-    """One ROS harness per test module (its own context, executor and helper
-    node, named after the module), shut down after the module's last test;
-    with a test-driven /clock (``ros.clock``) where the module sets
-    ``TEST_CLOCK = True``."""
+    """Yield one ROS harness per test module, shut down after its last test.
+
+    Its own context, executor and helper node, named after the module; with
+    a test-driven /clock (``ros.clock``) where the module sets
+    ``TEST_CLOCK = True``.
+    """
     from rostest_util import ClockPublisher, RosHarness
     harness = RosHarness(request.module.__name__.rpartition('.')[2])
     if getattr(request.module, 'TEST_CLOCK', False):
