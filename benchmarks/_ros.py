@@ -172,9 +172,8 @@ def child(argv=None) -> int:
         ex = make_executor(a.executor)
     ex.add_node(node)
     def on_start():
-        thread = getattr(node, '_thread', None)     # the shaper's tick thread, if it ticks
-        if thread is not None:
-            thread.lateness.clear()
+        if hasattr(node, 'tick_lateness_us'):     # the shaper's tick thread, if it ticks
+            node.tick_lateness_us(clear=True)
         print('START', flush=True)
 
     window = Window(lambda: (count(), time.process_time(), time.monotonic()), count,

@@ -65,6 +65,7 @@ class ModeScheduler:
         #: the retune waiting did not fit before a tick's outputs: made after them
         self.deferred = False
         self._idle_ticks = 0                     # ticks whose input did not need the modes
+        self._submitted = False                  # the retuner's thread may have outcomes
         self.sequence = 0                        # valid new modes taken so far
         self.received = self.rejected = self.applied = self.repeated = 0
         self.retuned_here = 0
@@ -154,6 +155,7 @@ class ModeScheduler:
         self.waiting = None
         if outcome is None:
             self.retuner.submit(modes)
+            self._submitted = True
             return
         self.retuned_here += 1
         self._superseded_here += self._ready is not None
@@ -165,10 +167,15 @@ class ModeScheduler:
         Failed ones are counted; a failure of the newest modes makes those in
         force the newest again.
         """
+        if self._ready is None and not self._submitted:
+            return None                  # nothing made since the last call (every tick)
         latest = None
         here, self._ready = self._ready, None
+        idle = self._submitted and self.retuner.idle()
+        done = self.retuner.poll() if self._submitted else []
+        self._submitted = self._submitted and not idle   # (idle: everything is in done)
         # one made here is newer than any from the thread (made only while it idles)
-        for outcome in self.retuner.poll() + ([here] if here is not None else []):
+        for outcome in done + ([here] if here is not None else []):
             if outcome.error is None:
                 latest = outcome
                 continue

@@ -78,9 +78,9 @@ class ShaperNode(Node):
     overruns = property(lambda self: self.schedule.overruns, doc='Ticks late callbacks skipped.')
     tick_source = property(lambda self: self._ticks.kind, doc='"thread" or "timer".')
 
-    def tick_lateness_us(self) -> dict:
+    def tick_lateness_us(self, clear: bool = False) -> dict:
         """Return p50 / p99 / max µs the tick thread's calls came late (NaN: a timer)."""
-        return self._ticks.lateness_us()
+        return self._ticks.lateness_us(clear)
 
     # -- parameters ---------------------------------------------------------------
     def _stream_specs(self) -> list[tuple[str, str, str, str]]:

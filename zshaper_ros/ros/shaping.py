@@ -55,7 +55,8 @@ class Shaping:
         self.thread_ticks = False
         self._stamped = None     # whether any stream's output is stamped (at the first tick)
         self._warned = 0         # modes rejections logged
-        self._inputs = 0         # inputs received by the ticking streams, at the last tick
+        #: an input came since the last tick (set by the streams, under the lock)
+        self.fresh = False
 
     def _period(self) -> Optional[float]:
         """Return the tick period when the node's thread ticks (None: a timer)."""
@@ -92,8 +93,7 @@ class Shaping:
         """One call of the tick source: retunes where due, then the outputs."""
         with self.lock:
             period = self._period()
-            inputs = sum(s.received for s in self.streams if s.ticks)
-            fresh, self._inputs = inputs != self._inputs, inputs
+            fresh, self.fresh = self.fresh, False
             # the modes waiting shape this tick's new input, if their retune fits
             self.modes.retune(period, deadline_ns, before_outputs=True, needed=fresh)
             self._take_ready()

@@ -77,6 +77,7 @@ class SetpointStream(StreamBase):
                 self.reject('input', exc)
                 return
             self.core.set_input(values, index)
+            self.shaping.fresh = True
             self.received += 1
             self.input.seen(self.node.get_clock().now().nanoseconds)
 

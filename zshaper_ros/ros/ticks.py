@@ -27,8 +27,11 @@ class TickSource:
     def stop(self) -> None:
         """Call no more ticks."""
 
-    def lateness_us(self) -> dict:
-        """Return p50 / p99 / max µs the latest calls came after their deadlines."""
+    def lateness_us(self, clear: bool = False) -> dict:
+        """Return p50 / p99 / max µs the latest calls came after their deadlines.
+
+        ``clear``: forget those calls (a measurement starts afresh).
+        """
         return lateness_us(())
 
 
@@ -56,8 +59,11 @@ class ThreadTicks(TickSource):
     def stop(self) -> None:
         self._thread.stop()
 
-    def lateness_us(self) -> dict:
-        return lateness_us(self._thread.lateness)
+    def lateness_us(self, clear: bool = False) -> dict:
+        late = lateness_us(self._thread.lateness)
+        if clear:
+            self._thread.lateness.clear()
+        return late
 
 
 class TimerTicks(TickSource):
