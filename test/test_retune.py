@@ -13,7 +13,7 @@ import pytest
 
 from zshaper_ros.core.analysis import residual_vibration, taps_vibration
 from zshaper_ros.core.design import design, design_modes
-from zshaper_ros.core.realize import RESIDUAL_BOUND, RateTooLowError, _Promise, realize
+from zshaper_ros.core.realize import RESIDUAL_BOUND, RateTooLowError, Promise, realize
 from zshaper_ros.core.retune import DesignCache, Family, Retuner, parse_modes
 
 W = 2 * math.pi
@@ -99,9 +99,9 @@ def test_three_damped_modes_are_the_product_and_meet_the_bounds():
         _meets_bounds(shaper, taps, rate)
         # V of the product is the product of the parts' V: the promise agrees
         _, parts, promise = r.design(modes)
-        assert promise == _Promise.of(want) or all(
+        assert promise == Promise.of(want) or all(
             a[2] == b[2] and a[0] == pytest.approx(b[0]) for a, b in
-            zip(promise.bands, _Promise.of(want).bands))
+            zip(promise.bands, Promise.of(want).bands))
         w = np.linspace(0.2, 3.0, 300) * modes[0][0]
         prod = np.prod([residual_vibration(p.amplitudes, p.times, w, 0.02) for p in parts], axis=0)
         np.testing.assert_allclose(prod, residual_vibration(want.amplitudes, want.times, w, 0.02),
@@ -280,3 +280,21 @@ def test_the_promise_is_the_band_of_eq1(modes):
         assert (mode.omega_n, mode.zeta) == pytest.approx((w, z))
         assert w0 == pytest.approx(first, rel=1e-12)
         assert n == points
+
+
+@pytest.mark.parametrize('shaper', ['zv', 'zvd'])
+def test_the_design_cache_tells_nearby_damping_ratios_apart(shaper):
+    """zeta 0.0374 after 0.037 (and the reverse) gets its own design: the
+    residual vibration at the mode it names is nil, through the cache and
+    through a retune (the 0.037 design would leave about 1e-4 there)."""
+    w = 2 * math.pi * 3.0
+    for zetas in ((0.037, 0.0374), (0.0374, 0.037)):
+        cache = DesignCache()
+        retuner = Retuner(Family(shaper, rate_hz=500.0), cache)
+        for zeta in zetas:
+            norm = cache.get(shaper, zeta, 0.05, 1, 1).shaper
+            assert {z.zeta for z in norm.zeros} == {zeta}
+            assert residual_vibration(norm.amplitudes, norm.times, 1.0, zeta) < 1e-12
+            s, t = retuner.retune([(w, zeta)])
+            assert residual_vibration(s.amplitudes, s.times, w, zeta) < 1e-12
+            assert float(t.vibration(w, zeta)) <= RESIDUAL_BOUND

@@ -127,6 +127,8 @@ class TrajectoryActionProxy:
     """
 
     stamped = False
+    #: goals are shaped whole on arrival: the ticks pass it by
+    ticks = False
 
     def __init__(self, node, name: str, input_name: str, output_name: str,
                  shaper: Callable[[], object]) -> None:
@@ -398,6 +400,10 @@ class TrajectoryActionProxy:
     def reset(self) -> None:
         with self._lock:
             self.core.reset()
+
+    @property
+    def initialized(self) -> bool:
+        return self.received > 0
 
     def status_values(self) -> dict:
         names = self.core.joint_names or ()
