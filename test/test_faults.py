@@ -428,8 +428,9 @@ def test_sim_time_jumping_back_resumes_on_the_new_timeline(ros, reset_to_ns):
         np.testing.assert_allclose(y[-1], u[-1], atol=1e-12)
         # the input's age is measured on the new timeline too: never negative
         now = clock.now_ns
-        st = ros.spin_until(lambda: [e for e in sh.streams() if e[0] >= now], timeout=10,
-                            what='a report after the reset')[0]
+        # a report of the new timeline (one of the old, stamped later, is not)
+        st = ros.spin_until(lambda: [e for e in sh.streams() if now <= e[0] < now + 10**10],
+                            timeout=10, what='a report after the reset')[0]
         assert 0.0 <= float(st[3]['input_age_s']) < 1.0
     finally:
         ros.node.destroy_publisher(clock.pub)
