@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""MoveIt's path: how long the FollowJointTrajectory proxy takes to forward a goal.
+"""
+MoveIt's path: how long the FollowJointTrajectory proxy takes to forward a goal.
 
 Run:  .venv/bin/python -m benchmarks action [--quick]
 

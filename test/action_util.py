@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""Helpers for the FollowJointTrajectory tests: goals, a client's calls, a scripted controller.
+"""
+Helpers for the FollowJointTrajectory tests: goals, a client's calls, a scripted controller.
 
 Without control_msgs it imports all the same (``FJT`` is None); a test module
 that needs it skips itself with :data:`SKIP_REASON`, one line.

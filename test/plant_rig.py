@@ -27,7 +27,8 @@ def Encoder(type_name):
 
 
 def move(n_channels, n_ticks, type_name=''):
-    """Return commands: channel 0 moves 0 -> 0.1 over 20 ticks.
+    """
+    Return commands: channel 0 moves 0 -> 0.1 over 20 ticks.
 
     Channel 1 (if any) steps to -0.05; a quaternion (PoseStamped) stays the
     identity.
@@ -47,7 +48,8 @@ def expected(cmd, params=SpringParams(), dt=1 / RATE):
 
 
 class Responder:
-    """Stand in for a shaper with use_sim_time: one command per new /clock time.
+    """
+    Stand in for a shaper with use_sim_time: one command per new /clock time.
 
     In order; ``pause_at`` holds back command i until resumed.
     """

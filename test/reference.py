@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""Independent references of the streaming core: plain numpy convolution.
+"""
+Independent references of the streaming core: plain numpy convolution.
 
 Superposed at retunes as doc/design.md states it ("Streaming and bumpless
 retuning"; never by calling stream.py).
@@ -10,7 +11,8 @@ import numpy as np
 
 
 def fir(h, u, u0):
-    """Return y[n] = sum_k h[k] u[n-k], with u[n] = u0 for n < 0.
+    """
+    Return y[n] = sum_k h[k] u[n-k], with u[n] = u0 for n < 0.
 
     The history initialized to the first input; u: (N, C).
     """
@@ -30,7 +32,8 @@ def frozen(u, n):
 
 
 def superposed(u, u0, taps0, changes):
-    """Return the output with retunes ``changes`` = [(tick, taps), ...].
+    """
+    Return the output with retunes ``changes`` = [(tick, taps), ...].
 
     Ticks ascending: y = H_0 * u_a1 + H_1 * (u_a2 - u_a1) + ... + H_J * (u - u_aJ).
     """

@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""Helpers for launch-free ROS integration tests, on top of the package's
+"""
+Helpers for launch-free ROS integration tests, on top of the package's
 own harness (:mod:`zshaper_ros.ros.harness`, which the demo rig uses too).
 
 Tests drive real nodes over real topics and the parameter services the
@@ -73,9 +74,11 @@ class ClockPublisher:
 
     def advance_until(self, ns: int, predicate: Callable[[], Any], timeout: float = 10.0,
                       what: str = 'condition', republish: float = 0.2) -> Any:
-        """Advance by ``ns``, then spin until ``predicate()``; the same time is
+        """
+        Advance by ``ns``, then spin until ``predicate()``; the same time is
         republished every ``republish`` s meanwhile (idempotent for the nodes),
-        so a /clock message lost before discovery completed cannot stall a test."""
+        so a /clock message lost before discovery completed cannot stall a test.
+        """
         self.advance(ns)
         end = time.monotonic() + timeout
         while True:
@@ -115,10 +118,12 @@ def executable_path(name: str) -> str:
 
 def start_executable(name: str, ros_args: Iterable[str] = (), args: Iterable[str] = (),
                      env: Optional[dict] = None) -> subprocess.Popen:
-    """Start ``name [args] --ros-args ros_args`` like ``ros2 run`` does;
+    """
+    Start ``name [args] --ros-args ros_args`` like ``ros2 run`` does;
     stdout/stderr go to temporary files (read them with :func:`stop_process`):
     a pipe that nobody reads while the process runs fills up and blocks a
-    chatty node's logger."""
+    chatty node's logger.
+    """
     cmd = [executable_path(name), *args]
     ros_args = list(ros_args)
     if ros_args:
@@ -145,8 +150,10 @@ def _collect(proc: subprocess.Popen) -> tuple[int, str, str]:
 
 
 def stop_process(proc: subprocess.Popen, timeout: float = 10.0) -> tuple[int, str, str]:
-    """SIGINT (as Ctrl-C), then SIGTERM, then kill; ``(returncode, out, err)``.
-    A process that already ended is just collected."""
+    """
+    SIGINT (as Ctrl-C), then SIGTERM, then kill; ``(returncode, out, err)``.
+    A process that already ended is just collected.
+    """
     for sig in (signal.SIGINT, signal.SIGTERM):
         if proc.poll() is None:
             proc.send_signal(sig)

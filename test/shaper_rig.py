@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""The shaper node test rig: a node in-process, its publishers, collectors and clients.
+"""
+The shaper node test rig: a node in-process, its publishers, collectors and clients.
 
 Ticked by a test-published /clock (sim time), or by the node's tick thread.
 """
@@ -21,7 +22,8 @@ PERIOD_NS = int(1e9 / RATE)
 
 
 class Rig:
-    """A ShaperNode in namespace ``ns`` with its test publishers and clients.
+    """
+    A ShaperNode in namespace ``ns`` with its test publishers and clients.
 
     Sim time, an input publisher and an output collector per stream, and a
     parameter client.  ``thread``: on the system clock, ticked by the node's
@@ -104,7 +106,8 @@ def data(collector):
 
 
 def drive(rig, u, changes=None):
-    """Feed u[i] before tick i (u[0] also initializes).
+    """
+    Feed u[i] before tick i (u[0] also initializes).
 
     ``changes`` maps a tick index to a parameter dict set just before it.
     Returns the outputs and, for every change, (tick, taps in force from it
@@ -127,7 +130,8 @@ def drive(rig, u, changes=None):
 
 
 def step_ramp(N, ramp_ticks=40):
-    """Return two channels: a unit step at tick 3, and a ramp.
+    """
+    Return two channels: a unit step at tick 3, and a ramp.
 
     The ramp: 0.02 a tick from tick 5 for ``ramp_ticks`` ticks.
     """
@@ -155,7 +159,8 @@ class ModesRig(Rig):
         return self.describe()['modes_topic']
 
     def publish_modes(self, values):
-        """Publish ``modes`` data; spin until the node took it.
+        """
+        Publish ``modes`` data; spin until the node took it.
 
         Taken: counted received or rejected, and no retune of it pending.
         """

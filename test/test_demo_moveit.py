@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""``zshaper demo --moveit``: a MoveIt-like client, the proxy and the simulated controller.
+"""
+``zshaper demo --moveit``: a MoveIt-like client, the proxy and the simulated controller.
 
 Run as the command line runs it, off the design frequency (k = 800 N/m: 4.5
 Hz for a shaper designed at 4 Hz).  Expectation from first principles: the

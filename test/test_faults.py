@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""Faults, through real processes: the installed ``shaper_node`` and
+"""
+Faults, through real processes: the installed ``shaper_node`` and
 ``plant_node`` executables started as ``ros2 run`` starts them, killed,
 restarted, starved, flooded and given a clock that jumps back.
 
@@ -94,8 +95,10 @@ def fir(h, u, u0):
 
 
 def tick_gaps(stamps, period_ns: int) -> np.ndarray:
-    """Gaps between consecutive stamps, in ticks; AssertionError unless every
-    stamp lies on the tick grid of the first and they strictly increase."""
+    """
+    Gaps between consecutive stamps, in ticks; AssertionError unless every
+    stamp lies on the tick grid of the first and they strictly increase.
+    """
     s = np.asarray(stamps, dtype=np.int64)
     assert len(s) >= 2, 'too few outputs'
     offsets = (s - s[0]) / period_ns
@@ -108,8 +111,10 @@ def tick_gaps(stamps, period_ns: int) -> np.ndarray:
 
 
 def diag_entries(collector, hw: str, kind: str):
-    """(header stamp ns, level, message, values) of every status of node
-    ``hw`` whose name has ``kind`` (``"design"``, ``"stream"``), in order."""
+    """
+    (header stamp ns, level, message, values) of every status of node
+    ``hw`` whose name has ``kind`` (``"design"``, ``"stream"``), in order.
+    """
     out = []
     for m in collector.messages:
         for st in m.status:
@@ -120,8 +125,10 @@ def diag_entries(collector, hw: str, kind: str):
 
 
 class Shaper:
-    """An installed ``shaper_node`` in namespace ``ns``, its input and output
-    topics, diagnostics and services, seen from the test's harness."""
+    """
+    An installed ``shaper_node`` in namespace ``ns``, its input and output
+    topics, diagnostics and services, seen from the test's harness.
+    """
 
     def __init__(self, ros, ns: str, params: dict, msg_type=PointStamped, depth: int = 1000):
         self.ros, self.ns, self.params = ros, ns, dict(params)
@@ -134,8 +141,10 @@ class Shaper:
         self.describe_client = ros.node.create_client(Trigger, f'{ns}/zshaper/describe')
 
     def start(self) -> None:
-        """As ``ros2 run`` starts it, its log into a file (a pipe nobody
-        reads while the node runs would fill up and block its logger)."""
+        """
+        As ``ros2 run`` starts it, its log into a file (a pipe nobody
+        reads while the node runs would fill up and block its logger).
+        """
         self.log = tempfile.TemporaryFile(mode='w+')
         args = ros_args(self.ns, self.params, {'input': 'raw', 'output': 'shaped'})
         self.proc = subprocess.Popen([executable_path('shaper_node'), '--ros-args', *args],
@@ -148,8 +157,10 @@ class Shaper:
         return self.log.read()[-chars:]
 
     def wait_ready(self) -> None:
-        """Until this process's /diagnostics arrive (discovery is complete
-        both ways once a status of this very process is here)."""
+        """
+        Until this process's /diagnostics arrive (discovery is complete
+        both ways once a status of this very process is here).
+        """
         self.ros.wait_for_subscribers(self.pub, timeout=30)
         self.ros.wait_for_publishers(f'{self.ns}/shaped', timeout=30)
         self.ros.spin_until(lambda: self.streams(), timeout=30, what=f'diagnostics of {self.hw}')
@@ -165,8 +176,10 @@ class Shaper:
         return int(s[-1][3]['messages']) if s else 0
 
     def send(self, msg) -> None:
-        """Publish until the node's diagnostics count it (a repeat holds the
-        same value: harmless)."""
+        """
+        Publish until the node's diagnostics count it (a repeat holds the
+        same value: harmless).
+        """
         before = self.received()
         for attempt in range(20):
             self.pub.publish(msg)
@@ -215,9 +228,11 @@ def values(out: Collector) -> np.ndarray:
 # the plant killed and restarted mid-move
 
 def test_plant_killed_and_restarted_mid_move(ros):
-    """Real time (wall clock) for both nodes: the shaper's ticks go on while
+    """
+    Real time (wall clock) for both nodes: the shaper's ticks go on while
     the plant is dead; the restarted plant starts at rest at its first
-    command (the shaper's output when it came up), not at zero."""
+    command (the shaper's output when it came up), not at zero.
+    """
     ns, rate = '/f_plant', 200
     period = 1_000_000_000 // rate
     sh = Shaper(ros, ns, {'message_type': POINT, 'rate_hz': float(rate), 'catch_up': 2.0,
@@ -446,8 +461,10 @@ def _sine(t: float) -> tuple[float, float, float]:
 
 
 def _rss_bounded(samples: list[int], what: str) -> None:
-    """The resident set late in the run is no larger than early in it plus a
-    margin well below what a per-event leak would add."""
+    """
+    The resident set late in the run is no larger than early in it plus a
+    margin well below what a per-event leak would add.
+    """
     early, late = samples[0], samples[-1]
     assert late - early < 8 * 1024, f'{what}: RSS grew from {early} to {late} kB ({samples})'
 
@@ -534,8 +551,10 @@ def test_retune_flood_every_request_answered_rate_kept_memory_bounded(ros):
 
 
 def test_input_flood_at_20x_the_rate_latest_value_wins(ros):
-    """100 Hz controller, inputs at 2 kHz (20x) for 4 s: a ramp, so the held
-    input only ever grows and, with nonnegative taps, so does the output."""
+    """
+    100 Hz controller, inputs at 2 kHz (20x) for 4 s: a ramp, so the held
+    input only ever grows and, with nonnegative taps, so does the output.
+    """
     ns, rate, catch_up, seconds = '/f_flood', 100, 2.0, 4.0
     period = 1_000_000_000 // rate
     sh = Shaper(ros, ns, {'message_type': POINT, 'rate_hz': float(rate), 'catch_up': catch_up,

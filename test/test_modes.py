@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""The scheduled-modes state and its retune-placement policy, without ROS.
+"""
+The scheduled-modes state and its retune-placement policy, without ROS.
 
 The cost a retune of each kind took is what the policy reads
 (``BackgroundRetuner.fits``); the tests replace it by a fixed answer so the
@@ -65,7 +66,8 @@ def test_a_message_is_validated_counted_and_waits(sched):
 
 
 def test_placement_follows_the_budget_of_a_period(sched, monkeypatch):
-    """Place a retune by the budget of a period.
+    """
+    Place a retune by the budget of a period.
 
     Before a tick's outputs a retune gets three quarters of a period less
     the time since the deadline, after them one period more; under a timer
@@ -116,7 +118,8 @@ def test_a_failed_retune_is_rejected_and_the_modes_in_force_stay_the_newest(sche
 
 
 def test_modes_taken_during_a_redesign_are_neither_lost_nor_rolled_back(sched):
-    """Keep modes taken during a re-design.
+    """
+    Keep modes taken during a re-design.
 
     A re-design plans from a snapshot; modes taken before it is put in
     force stay the newest and are retuned in the new family.
@@ -148,7 +151,8 @@ def test_a_mode_parameter_makes_the_parameters_the_design_again(sched):
 
 
 def test_modes_waiting_before_a_redesign_of_other_parameters_are_not_lost(sched):
-    """Keep modes not in force yet when another design parameter changes.
+    """
+    Keep modes not in force yet when another design parameter changes.
 
     They are retuned in the new family; a change of the mode parameters,
     newer than them, makes the parameters the design.
@@ -167,7 +171,8 @@ def test_modes_waiting_before_a_redesign_of_other_parameters_are_not_lost(sched)
 
 
 def test_on_the_ticking_thread_modes_wait_for_an_input_that_needs_them(sched, monkeypatch):
-    """Let ticks without a new input leave the modes waiting.
+    """
+    Let ticks without a new input leave the modes waiting.
 
     For at most IDLE_RETUNE_S; a tick with one retunes them before its
     outputs.

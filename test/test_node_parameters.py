@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""What ROS's parameter tools see of both nodes, through the parameter
+"""
+What ROS's parameter tools see of both nodes, through the parameter
 services the ``ros2 param`` command line uses (these always run; the same
 with the real command line is in test_ros2_cli.py):
 
@@ -179,9 +180,11 @@ def test_parameters_file_with_integer_literals(ros, tmp_path):
 
 
 def test_all_parameters_saved_and_given_back_reproduce_the_design(ros, tmp_path):
-    """Save every parameter (GetParameters of all names), start a node from
+    """
+    Save every parameter (GetParameters of all names), start a node from
     that file, and load it into a third through SetParameters (what ``ros2
-    param dump``, ``--params-file`` and ``ros2 param load`` do)."""
+    param dump``, ``--params-file`` and ``ros2 param load`` do).
+    """
     from rclpy.parameter import Parameter
     node, client = start(ros, 'shaper', '/np_rt_a', overrides=[
         Parameter('streams', value=['arm', 'base']),

@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""plant_node through real topics and parameter services.
+"""
+plant_node through real topics and parameter services.
 
 Expectations come from the pure model (zshaper_ros.core.plant, itself tested
 against the analytic solution): the node must publish exactly what
@@ -227,10 +228,12 @@ def _clock_ns(msg):
 
 
 def test_simulated_clock_runs_idle_then_waits_then_times_out(ros):
-    """Before any command the clock advances by whole periods (nothing is
+    """
+    Before any command the clock advances by whole periods (nothing is
     published on payload); once commands flow it waits for them, repeating
     the current time (a lost /clock cannot stall the loop); without commands
-    for lockstep_timeout (set live here) it advances with the held command."""
+    for lockstep_timeout (set live here) it advances with the held command.
+    """
     ns = '/idle'
     clocks = Collector(ros, Clock, '/clock')
     plant = make_plant(ros, ns, simulate_clock=True, rate_hz=RATE, idle_period=0.005,
@@ -267,8 +270,10 @@ def test_simulated_clock_runs_idle_then_waits_then_times_out(ros):
 
 
 def test_real_time_mode_on_the_wall_clock(ros):
-    """Default mode, no sim time: integrates on its own timer, publishes
-    nothing before the first command, then one payload per tick."""
+    """
+    Default mode, no sim time: integrates on its own timer, publishes
+    nothing before the first command, then one payload per tick.
+    """
     ns = '/wall'
     plant = make_plant(ros, ns, rate_hz=200.0)
     payload = Collector(ros, plant.adapter.msg_class, f'{ns}/payload')
@@ -312,8 +317,10 @@ def test_joint_appearing_later_joins_at_rest(ros):
 
 
 def test_a_change_refused_after_validation_changes_nothing(ros):
-    """The plant validates in its on-set callback and applies only after the
-    set: when a later on-set callback refuses the change, nothing moved."""
+    """
+    The plant validates in its on-set callback and applies only after the
+    set: when a later on-set callback refuses the change, nothing moved.
+    """
     from rcl_interfaces.msg import SetParametersResult
     plant = make_plant(ros, '/veto', simulate_clock=True, rate_hz=RATE)
     try:

@@ -1,10 +1,12 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""plant_node's extra modes and measurement noise, through real topics and
+"""
+plant_node's extra modes and measurement noise, through real topics and
 the parameter services: the node publishes what the pure model
 (zshaper_ros.core.plant, itself checked against an independent simulation)
-computes for the same commands, modes and noise seed."""
+computes for the same commands, modes and noise seed.
+"""
 import numpy as np
 
 from rostest_util import ParamClient

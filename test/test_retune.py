@@ -1,11 +1,13 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""Cheap retunes (zshaper_ros.core.retune) against designs and realizations made
+"""
+Cheap retunes (zshaper_ros.core.retune) against designs and realizations made
 from scratch: the rescaled and continued designs are the same shapers, the
 warm-started realizations the same taps, and every one meets the bounds of a
 realization (checked here from eq. (1) of the taps, not by calling the
-realization's own check)."""
+realization's own check).
+"""
 import math
 
 import numpy as np
@@ -164,9 +166,11 @@ def test_background_retuner_newest_wins_and_reports_failures():
 
 
 def test_retune_here_shares_the_designs_and_measures_each_kind():
-    """retune_here makes on the caller's thread what the thread would, only
+    """
+    retune_here makes on the caller's thread what the thread would, only
     while the thread idles, and not through poll(); cost_s is the CPU time
-    of the latest retune of a kind (family, mode count, designs made)."""
+    of the latest retune of a kind (family, mode count, designs made).
+    """
     from zshaper_ros.core.retune import BackgroundRetuner
     bg = BackgroundRetuner(Family('ei', 0.05, 2, 1, 100.0))
     try:
@@ -202,10 +206,12 @@ def test_retune_here_shares_the_designs_and_measures_each_kind():
 
 
 def test_a_kind_measured_too_slow_is_tried_on_the_callers_thread_now_and_then():
-    """fits: a kind whose latest retune took at most the budget fits; one
+    """
+    fits: a kind whose latest retune took at most the budget fits; one
     measured slower goes to the retuner's thread, except every PROBE_EVERY-th,
     which is measured on the caller's thread again (and fits from then on
-    if it was cheap there)."""
+    if it was cheap there).
+    """
     from zshaper_ros.core.retune import PROBE_EVERY, BackgroundRetuner
     bg = BackgroundRetuner(Family('ei', 0.05, 2, 1, 100.0))
     try:
@@ -229,9 +235,11 @@ def test_a_kind_measured_too_slow_is_tried_on_the_callers_thread_now_and_then():
 
 
 def test_a_refused_parameter_rate_answers_at_once_with_a_bracket():
-    """A mode far above the rate: finding the lowest rate that works would
+    """
+    A mode far above the rate: finding the lowest rate that works would
     take thousands of realizations, so the plan brackets it (above twice the
-    highest zero, at most the 8x ceiling, which works) instead of searching."""
+    highest zero, at most the 8x ceiling, which works) instead of searching.
+    """
     from zshaper_ros.core.params import SHAPER_DEFAULTS
     from zshaper_ros.core.plan import plan_design
     with pytest.raises(RateTooLowError) as err:
@@ -248,9 +256,11 @@ def test_a_refused_parameter_rate_answers_at_once_with_a_bracket():
 
 
 def _band_from_eq1(trains, mode, vtol, step_ratio=2e-3, span=4.0):
-    """(first omega, points) of the run of the grid k * step_ratio * omega_n,
+    """
+    (first omega, points) of the run of the grid k * step_ratio * omega_n,
     k = 1 .. span / step_ratio, around omega_n where the product of the
-    trains' V (eq. (1), point by point) is at or under vtol."""
+    trains' V (eq. (1), point by point) is at or under vtol.
+    """
     count = int(round(span / step_ratio))
     w = mode.omega_n * step_ratio * np.arange(1, count + 1)
     V = np.ones(count)
@@ -269,9 +279,11 @@ def _band_from_eq1(trains, mode, vtol, step_ratio=2e-3, span=4.0):
 @pytest.mark.parametrize('modes', [[(4 * W, 0.0)], [(5 * W, 0.2)],
                                    [(4 * W, 0.02), (11 * W, 0.05), (23 * W, 0.1)]])
 def test_the_promise_is_the_band_of_eq1(modes):
-    """The bands the retuner's promise names (one evaluation of the whole
+    """
+    The bands the retuner's promise names (one evaluation of the whole
     grid for short trains) are the runs where V, from eq. (1) of the parts,
-    stays under the tolerance."""
+    stays under the tolerance.
+    """
     retuner = Retuner(Family('ei', 0.05, 2, 1, 1000.0))
     shaper, parts, promise = retuner.design(modes)
     assert len(promise.bands) == len(modes)
@@ -284,9 +296,11 @@ def test_the_promise_is_the_band_of_eq1(modes):
 
 @pytest.mark.parametrize('shaper', ['zv', 'zvd'])
 def test_the_design_cache_tells_nearby_damping_ratios_apart(shaper):
-    """zeta 0.0374 after 0.037 (and the reverse) gets its own design: the
+    """
+    zeta 0.0374 after 0.037 (and the reverse) gets its own design: the
     residual vibration at the mode it names is nil, through the cache and
-    through a retune (the 0.037 design would leave about 1e-4 there)."""
+    through a retune (the 0.037 design would leave about 1e-4 there).
+    """
     w = 2 * math.pi * 3.0
     for zetas in ((0.037, 0.0374), (0.0374, 0.037)):
         cache = DesignCache()

@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""The nodes as the real ``ros2`` command line sees them (skipped where no
+"""
+The nodes as the real ``ros2`` command line sees them (skipped where no
 ``ros2`` is on PATH or in this environment's bin directory).
 
 Both nodes run as ``ros2 run`` starts them (separate processes); the test

@@ -1,8 +1,10 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""The tick schedule, the tick thread and the plant's lockstep watchdog,
-without ROS."""
+"""
+The tick schedule, the tick thread and the plant's lockstep watchdog,
+without ROS.
+"""
 import threading
 import time
 
@@ -31,8 +33,10 @@ def test_on_time_callbacks_publish_one_tick_each():
 
 
 def test_jitter_of_a_microsecond_either_way_is_still_one_tick_per_callback():
-    """A callback 1 us late, then one 1 us early: each lands on its own tick
-    (the index is rounded, not truncated), one output each, no overrun."""
+    """
+    A callback 1 us late, then one 1 us early: each lands on its own tick
+    (the index is rounded, not truncated), one output each, no overrun.
+    """
     s = TickSchedule(RATE, catch_up_s=0.25)
     times = [T0, T0 + P + 1_000, T0 + 2 * P - 1_000, T0 + 3 * P + 1_000, T0 + 4 * P - 1_000,
              T0 + 5 * P]
@@ -77,9 +81,11 @@ def test_an_early_callback_publishes_nothing():
 
 @pytest.mark.parametrize('back_to', [1_000, 0, T0 + P])
 def test_the_clock_going_back_rebases_the_timeline(back_to):
-    """A simulator restarted (to 0, to any time, or a few ticks back): the
+    """
+    A simulator restarted (to 0, to any time, or a few ticks back): the
     callback at the new time is tick 0 of a new timeline and publishes; the
-    next ones are its ticks 1, 2, ...: one tick per period on either timeline."""
+    next ones are its ticks 1, 2, ...: one tick per period on either timeline.
+    """
     s = TickSchedule(RATE, catch_up_s=0.25)
     for i in range(4):
         s.on_time(T0 + i * P)
@@ -139,8 +145,10 @@ def test_input_watch_age_and_staleness_on_the_node_clock():
 
 
 def test_input_watch_age_restarts_when_the_clock_goes_back():
-    """A simulator reset to before the input's time: the age restarts from
-    there (never negative) and grows on the new timeline."""
+    """
+    A simulator reset to before the input's time: the age restarts from
+    there (never negative) and grows on the new timeline.
+    """
     w = InputWatch(timeout_s=0.5)
     w.seen(T0)
     assert w.age_s(1_000) == 0.0                     # never negative, even before it is told
@@ -156,8 +164,10 @@ def test_input_watch_age_restarts_when_the_clock_goes_back():
 # -- the tick thread ------------------------------------------------------------
 
 def _calls(n, rate=1000.0, tick=None, **kw):
-    """A TickThread at ``rate``; returns it and the late_ns of its calls,
-    once there are ``n`` (waiting up to 20 s, however loaded the machine)."""
+    """
+    A TickThread at ``rate``; returns it and the late_ns of its calls,
+    once there are ``n`` (waiting up to 20 s, however loaded the machine).
+    """
     seen, done = [], threading.Event()
 
     def record(late_ns):
@@ -215,10 +225,12 @@ def test_deadlines_are_absolute_and_a_stall_skips_to_the_latest_one_passed():
 @pytest.mark.parametrize('periods, passed_over', [(1.5, False), (3.5, True)])
 def test_a_long_call_is_followed_at_once_and_only_a_stall_passes_over_deadlines(
         periods, passed_over):
-    """A first call that takes 1.5 periods: the next comes at once for its
+    """
+    A first call that takes 1.5 periods: the next comes at once for its
     own deadline (late by about half a period), none is passed over.  One
     that stalls 3.5 periods passes over deadlines: counted, and the ticks go
-    on."""
+    on.
+    """
     period_ns = 50_000_000 if not passed_over else 10_000_000
     first = []
 
@@ -265,9 +277,11 @@ def test_tick_thread_new_rate_applies_and_bad_rates_are_refused():
     (0.1, 30.0, 3), (0.3, 10.0, 3), (0.25, 200.0, 50)])
 def test_catch_up_spans_whole_ticks_even_when_the_product_falls_just_below(
         catch_up_s, rate_hz, ticks):
-    """0.29 s x 100 Hz is 28.999999999999996 in floating point: still 29 ticks
+    """
+    0.29 s x 100 Hz is 28.999999999999996 in floating point: still 29 ticks
     caught up.  A stall of far more publishes that many missed ticks plus the
-    latest, each with its own stamp."""
+    latest, each with its own stamp.
+    """
     s = TickSchedule(rate_hz, catch_up_s=catch_up_s)
     assert s.catch_up_ticks == ticks
     period = round(1e9 / rate_hz)

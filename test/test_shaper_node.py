@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""The shaper node in-process, over real topics (DDS on loopback), ticked by
+"""
+The shaper node in-process, over real topics (DDS on loopback), ticked by
 a test-published /clock so every tick is exact.
 
 Expectations are computed independently of stream.py: plain numpy
@@ -169,8 +170,10 @@ def test_refused_values_change_nothing_and_ranges_are_described(ros, thread):
 
 
 def _late_callback(ros, ns, params, late):
-    """Feed 0 then 1, let one callback come ``late`` ticks late; the rig and
-    the FIR of the held input over those ticks."""
+    """
+    Feed 0 then 1, let one callback come ``late`` ticks late; the rig and
+    the FIR of the held input over those ticks.
+    """
     rig = Rig(ros, ns, params)
     try:
         h = rig.taps()
@@ -210,9 +213,11 @@ def test_long_stall_publishes_only_up_to_catch_up_ticks(ros):
 
 
 def test_jittered_callbacks_publish_one_output_per_tick(ros):
-    """The first callback 1 us late (it starts the node's timeline), the next
+    """
+    The first callback 1 us late (it starts the node's timeline), the next
     ones on time, so 1 us early on that timeline: still exactly one output
-    per tick, no overrun, sample for sample."""
+    per tick, no overrun, sample for sample.
+    """
     rig = Rig(ros, '/t_jitter')
     try:
         h = rig.taps()
@@ -467,9 +472,11 @@ def test_plan_design_effective_taps():
 
 
 def test_tick_thread_output_is_the_fir_sample_for_sample(ros):
-    """On the system clock the tick thread ticks (the default): after a step
+    """
+    On the system clock the tick thread ticks (the default): after a step
     of the held input the outputs are the step through the taps, one per
-    tick, none missing (a stall is caught up: catch_up 10 s)."""
+    tick, none missing (a stall is caught up: catch_up 10 s).
+    """
     node = system_time_node(ros, '/t_thread', catch_up=10.0)
     try:
         assert node.tick_source == 'thread'
@@ -505,10 +512,12 @@ def test_tick_thread_output_is_the_fir_sample_for_sample(ros):
 
 
 def test_tick_thread_shapes_inputs_and_warns_of_an_incompatible_publisher(ros):
-    """On the tick thread (the default) the inputs still arrive through an
+    """
+    On the tick thread (the default) the inputs still arrive through an
     ordinary subscription, whose QoS events rclpy handles: a best-effort
     publisher on the (reliable) input gets rclpy's incompatible-QoS warning
-    on /rosout, and a reliable one's inputs are shaped."""
+    on /rosout, and a reliable one's inputs are shaped.
+    """
     from rcl_interfaces.msg import Log
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     node = system_time_node(ros, '/t_events')
@@ -534,9 +543,11 @@ def test_tick_thread_shapes_inputs_and_warns_of_an_incompatible_publisher(ros):
 
 
 def test_the_events_executor_serves_inputs_and_modes_on_either_tick_source(ros):
-    """Under rclpy's EventsExecutor the inputs and ``modes`` arrive through
+    """
+    Under rclpy's EventsExecutor the inputs and ``modes`` arrive through
     their callbacks and are shaped by the tick thread; with ``use_sim_time``
-    set a timer ticks and the callbacks go on."""
+    set a timer ticks and the callbacks go on.
+    """
     import threading
     from rclpy.experimental import EventsExecutor
     from rclpy.task import Future
@@ -578,8 +589,10 @@ def test_the_events_executor_serves_inputs_and_modes_on_either_tick_source(ros):
 
 
 def test_sim_time_or_tick_thread_false_tick_from_a_timer(ros):
-    """use_sim_time (also set later) and tick_thread false tick from a timer
-    on the node clock: with /clock stopped, nothing ticks."""
+    """
+    use_sim_time (also set later) and tick_thread false tick from a timer
+    on the node clock: with /clock stopped, nothing ticks.
+    """
     off = system_time_node(ros, '/t_timer', tick_thread=False)
     node = system_time_node(ros, '/t_later')
     try:
@@ -604,9 +617,11 @@ def test_sim_time_or_tick_thread_false_tick_from_a_timer(ros):
 
 @SOURCES
 def test_joint_state_fields_of_the_same_joints_go_to_their_own_channels(ros, thread):
-    """Positions of two joints, then a message with only their velocities:
+    """
+    Positions of two joints, then a message with only their velocities:
     the velocities get channels of their own (``<joint>.velocity``); the
-    positions are held where they were, never overwritten by them."""
+    positions are held where they were, never overwritten by them.
+    """
     js = 'sensor_msgs/msg/JointState'
     rig = Rig(ros, f'/t_js_fields_{thread:d}', params={'message_type': js},
               streams={'default': (js, 'input', 'output')}, thread=thread)

@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""The shaper node's ``modes`` topic in-process, over real topics.
+"""
+The shaper node's ``modes`` topic in-process, over real topics.
 
 Ticked by a test-published /clock (``timer``) or by the node's own tick
 thread (``thread``, the default tick source).  Expectations from first
@@ -144,9 +145,11 @@ def test_a_bad_modes_message_is_rejected_with_a_reason_and_changes_nothing(ros, 
 
 @SOURCES
 def test_a_message_naming_the_newest_modes_again_changes_nothing(ros, thread):
-    """Modes sent again (a scheduler publishing at a fixed rate) are counted
+    """
+    Modes sent again (a scheduler publishing at a fixed rate) are counted
     as repeated: no retune, no segment in flight; the parameters' own modes
-    sent while the parameters are the design make them scheduled."""
+    sent while the parameters are the design make them scheduled.
+    """
     rig = ModesRig(ros, f'/m_repeat_{thread:d}', thread=thread)
     try:
         rig.send(arr([0.0]))
@@ -170,9 +173,11 @@ def test_a_message_naming_the_newest_modes_again_changes_nothing(ros, thread):
 
 
 def test_on_the_tick_thread_modes_are_applied_and_a_bad_one_rejected(ros):
-    """On the system clock (the tick thread) each good ``modes`` message is
+    """
+    On the system clock (the tick thread) each good ``modes`` message is
     switched in with the taps realize() makes, a bad one is rejected with its
-    reason; after use_sim_time a timer ticks and messages are still taken."""
+    reason; after use_sim_time a timer ticks and messages are still taken.
+    """
     node = system_time_node(ros, '/m_thread', rate_hz=50.0)
     try:
         assert node.tick_source == 'thread'
@@ -202,10 +207,12 @@ def test_on_the_tick_thread_modes_are_applied_and_a_bad_one_rejected(ros):
 @SOURCES
 def test_a_modes_message_during_a_parameter_redesign_is_neither_lost_nor_rolled_back(
         ros, thread):
-    """A ``modes`` message that arrives while a parameter change is being
+    """
+    A ``modes`` message that arrives while a parameter change is being
     re-designed (after its validation, before it is put in force) stays the
     newest: it is retuned in the new family and put in force, not dropped
-    and not replaced by the modes the re-design started from."""
+    and not replaced by the modes the re-design started from.
+    """
     rig = ModesRig(ros, f'/m_race_{thread:d}', thread=thread)
     node = rig.node
     try:

@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""The shaper node as ``ros2 run`` starts it: the installed executable
+"""
+The shaper node as ``ros2 run`` starts it: the installed executable
 ``shaper_node --ros-args --params-file config/shaper.yaml -r input:=...
 -r output:=...``, a separate process, driven over real topics with a
 test-published /clock; expectations from plain numpy convolution of the
@@ -31,8 +32,10 @@ PARAMS = os.path.join(HERE, '..', 'config', 'shaper.yaml')
 
 
 def start(ns, extra=()):
-    """The executable in namespace ``ns``; every test uses its own, so a new
-    process is not confused with the stale discovery data of a stopped one."""
+    """
+    The executable in namespace ``ns``; every test uses its own, so a new
+    process is not confused with the stale discovery data of a stopped one.
+    """
     return start_executable('shaper_node', ros_args=[
         '--params-file', PARAMS, '-p', 'use_sim_time:=true', '-p', 'diagnostics_period:=0.05',
         '-r', f'__ns:={ns}', '-r', 'input:=raw_setpoint', '-r', 'output:=shaped_setpoint',
@@ -62,8 +65,10 @@ class Remote:
         return 0
 
     def send(self, values):
-        """Publish until the node's diagnostics count it (a repeat is harmless:
-        the same value is held)."""
+        """
+        Publish until the node's diagnostics count it (a repeat is harmless:
+        the same value is held).
+        """
         before = self.received()
         msg = Float64MultiArray(data=[float(v) for v in values])
         for attempt in range(20):
@@ -141,9 +146,11 @@ def test_sigterm_stops_cleanly_and_bad_configuration_exits_nonzero(ros):
 
 
 def test_installed_executable_follows_a_remapped_modes_topic(ros):
-    """``-r modes:=...``: a scheduled mode retunes the process bumplessly (the
+    """
+    ``-r modes:=...``: a scheduled mode retunes the process bumplessly (the
     superposition, switched at the first tick its design was ready for); a
-    bad message is rejected with its reason and changes nothing."""
+    bad message is rejected with its reason and changes nothing.
+    """
     from zshaper_ros.core.design import design
     from zshaper_ros.core.realize import realize
     ns = '/proc_modes'

@@ -1,10 +1,12 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""The streaming core against an independent reference: plain numpy
+"""
+The streaming core against an independent reference: plain numpy
 convolution of the held input with each design's taps, superposed as
 doc/design.md states it ("Streaming and bumpless retuning"; never by
-calling stream.py)."""
+calling stream.py).
+"""
 import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
@@ -212,15 +214,19 @@ def test_property_any_retune_sequence_is_the_superposition(h0, hs, gaps, seed):
 
 
 def _ramp_taps(n_changes, rate=200.0):
-    """Realized 2-hump EI taps for a mode gliding from 4 to 6 Hz: one design
-    per tick, as a scheduler would send them."""
+    """
+    Realized 2-hump EI taps for a mode gliding from 4 to 6 Hz: one design
+    per tick, as a scheduler would send them.
+    """
     f = np.linspace(4.0, 6.0, n_changes + 1)
     return [realize(design('ei', 2 * np.pi * fk, humps=2), rate).taps for fk in f]
 
 
 def test_a_retune_on_every_tick_is_the_superposition_sample_for_sample():
-    """Every tick a new design, each frozen at its tick: the output equals the
-    superposition reference to 1e-12, and the memory stays one ring."""
+    """
+    Every tick a new design, each frozen at its tick: the output equals the
+    superposition reference to 1e-12, and the memory stays one ring.
+    """
     N = 260
     hs = _ramp_taps(N - 1)
     rng = np.random.default_rng(7)
@@ -238,9 +244,11 @@ def test_a_retune_on_every_tick_is_the_superposition_sample_for_sample():
 
 
 def test_retunes_with_late_ticks_and_old_segments_are_the_superposition():
-    """Retunes after long stretches (old segments), two between the same two
+    """
+    Retunes after long stretches (old segments), two between the same two
     ticks, a change right after a late tick (tick(k)): still the
-    superposition."""
+    superposition.
+    """
     hs = _ramp_taps(6)
     rng = np.random.default_rng(3)
     u = np.cumsum(rng.normal(size=(400, 2)), axis=0)
@@ -279,8 +287,10 @@ def test_property_bursts_of_retunes_are_the_superposition(h0, hs, seed):
 
 
 def _long_run(s, u, changes, spans=None):
-    """Drive ``s`` over ``u`` with retunes ``changes`` {index: [taps, ...]}
-    and tick spans; (outputs, held sequence, changes in held ticks, marks)."""
+    """
+    Drive ``s`` over ``u`` with retunes ``changes`` {index: [taps, ...]}
+    and tick spans; (outputs, held sequence, changes in held ticks, marks).
+    """
     out, held, done, marks = [], [], [], []
     for n, x in enumerate(u):
         for h in changes.get(n, []):
@@ -295,11 +305,13 @@ def _long_run(s, u, changes, spans=None):
 
 
 def test_retunes_on_every_tick_for_many_tap_lengths_with_late_ticks():
-    """A retune on every tick for far longer than the pending buffers (they
+    """
+    A retune on every tick for far longer than the pending buffers (they
     move their rows to the front many times), taps growing past the input
     ring's room (it is reallocated while retunes are in flight), ticks of
     several at once, then quiet (back to the plain FIR) and retunes again
-    right after that switch: the superposition throughout."""
+    right after that switch: the superposition throughout.
+    """
     rng = np.random.default_rng(11)
     lengths = list(range(3, 40)) + list(range(40, 3, -3)) + [60, 90, 5, 130]
     hs = [rng.random(L) for L in lengths]
@@ -319,8 +331,10 @@ def test_retunes_on_every_tick_for_many_tap_lengths_with_late_ticks():
 
 
 def test_plain_fir_after_retunes_stop():
-    """Once retunes stop for longer than the taps, the output is the plain
-    FIR of the input again (to rounding) and no earlier design is left."""
+    """
+    Once retunes stop for longer than the taps, the output is the plain
+    FIR of the input again (to rounding) and no earlier design is left.
+    """
     hs = _ramp_taps(30)
     rng = np.random.default_rng(5)
     u = np.cumsum(rng.normal(size=(400, 2)), axis=0)
@@ -334,9 +348,11 @@ def test_plain_fir_after_retunes_stop():
 
 
 def test_channels_added_while_retuning_on_every_tick():
-    """A channel that appears during retunes on every tick starts at its
+    """
+    A channel that appears during retunes on every tick starts at its
     first value (its history), and then follows the superposition of its
-    own input from that value."""
+    own input from that value.
+    """
     hs = _ramp_taps(40)
     rng = np.random.default_rng(9)
     a = np.cumsum(rng.normal(size=80))
@@ -362,8 +378,10 @@ def test_channels_added_while_retuning_on_every_tick():
 
 
 def test_taps_not_summing_to_one_keep_their_gain_through_retunes():
-    """Taps of any gain: the frozen parts keep their own gain (what is left
-    after the switch back to the plain FIR is no rounding, and it stays)."""
+    """
+    Taps of any gain: the frozen parts keep their own gain (what is left
+    after the switch back to the plain FIR is no rounding, and it stays).
+    """
     h0, h1, h2 = np.array([0.5, 0.0, 0.5]), np.array([2.0, 1.0]), np.array([0.1, 0.1, 0.1, 0.2])
     rng = np.random.default_rng(2)
     u = np.cumsum(rng.normal(size=(60, 2)), axis=0)

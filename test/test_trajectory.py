@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""Trajectory shaping against an independent reference.
+"""
+Trajectory shaping against an independent reference.
 
 The reference here is written separately from the module: each segment's
 polynomial is found by solving its boundary conditions (the fields given at
@@ -170,8 +171,10 @@ def _state(out, i):
 
 
 def _shaped_at(out, t_abs):
-    """Exact state of a shaped output at absolute time (s): interpolate
-    within the sample interval (the samples are exact, the interval tiny)."""
+    """
+    Exact state of a shaped output at absolute time (s): interpolate
+    within the sample interval (the samples are exact, the interval tiny).
+    """
     T = (out.start_ns + out.times_ns) * 1e-9
     i = int(np.searchsorted(T, t_abs, side='right')) - 1
     return i, T

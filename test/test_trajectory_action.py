@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""The shaper node's FollowJointTrajectory proxy, with a real action client and control_msgs.
+"""
+The shaper node's FollowJointTrajectory proxy, with a real action client and control_msgs.
 
 A client (as MoveIt's) sends goals to the proxy; behind it a scripted
 controller keeps what it is sent, or the plant node's simulated controller

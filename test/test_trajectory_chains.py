@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""Trajectory shaping: fields mixed per point, and chains of replacements with retunes.
+"""
+Trajectory shaping: fields mixed per point, and chains of replacements with retunes.
 
 The controller interpolates each segment with the fields present at both of
 its ends; a planner that replans replaces trajectories again and again,

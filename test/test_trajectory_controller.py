@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""The plant node as a simulated trajectory controller, with a real action client.
+"""
+The plant node as a simulated trajectory controller, with a real action client.
 
 Its desired state is the controller's interpolation (checked against
 :func:`zshaper_ros.core.trajectory.interpolate`), its measured state the

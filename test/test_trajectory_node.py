@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""The shaper node's trajectory streams over real topics: in-process with a
+"""
+The shaper node's trajectory streams over real topics: in-process with a
 test-published /clock (so "now" at receipt is exact), and the installed
 executable as ``ros2 run`` starts it, its output remapped to a controller's
 ``joint_trajectory`` topic.
@@ -246,8 +247,10 @@ def test_bad_trajectories_are_refused_with_the_reason_and_the_stream_goes_on(ros
 
 
 def test_the_executable_sits_between_a_planner_and_a_controller(ros):
-    """``ros2 run zshaper_ros shaper_node`` with the trajectory stream,
-    input from a planner's topic, output remapped to the controller's."""
+    """
+    ``ros2 run zshaper_ros shaper_node`` with the trajectory stream,
+    input from a planner's topic, output remapped to the controller's.
+    """
     ns = '/t_traj_process'
     proc = start_executable('shaper_node', ros_args=[
         '--params-file', PARAMS, '-p', f'message_type:={TYPE}', '-p', 'trajectory_dt:=0.02',
@@ -281,9 +284,11 @@ def test_the_executable_sits_between_a_planner_and_a_controller(ros):
 
 
 def test_a_trajectory_stream_next_to_a_setpoint_stream(ros):
-    """Named streams of both kinds in one node: the setpoint stream ticks,
+    """
+    Named streams of both kinds in one node: the setpoint stream ticks,
     the trajectory stream publishes once per trajectory, a retune reaches
-    both, /diagnostics reports both."""
+    both, /diagnostics reports both.
+    """
     from std_msgs.msg import Float64MultiArray
     ns = '/t_traj_mixed'
     node = ros.add(ShaperNode(namespace=ns, context=ros.context, parameter_overrides=[
@@ -333,10 +338,12 @@ def test_a_moving_last_point_is_taken_when_allowed(ros):
 
 @pytest.mark.parametrize('thread', [True, False], ids=['thread', 'timer'])
 def test_modes_taken_shape_the_next_trajectory(ros, thread):
-    """A trajectory arriving after a ``modes`` message is shaped with those
+    """
+    A trajectory arriving after a ``modes`` message is shaped with those
     modes, not the design before them: on the system clock (the tick thread)
     and under use_sim_time with /clock standing still (no tick comes: the
-    trajectory itself switches them in)."""
+    trajectory itself switches them in).
+    """
     import json
     from std_msgs.msg import Float64MultiArray
     from std_srvs.srv import Trigger

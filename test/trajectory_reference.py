@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""An independent reference for trajectory shaping, shared by the trajectory tests.
+"""
+An independent reference for trajectory shaping, shared by the trajectory tests.
 
 Each segment's polynomial is found by solving its boundary conditions (the
 fields given at both ends, as the controller interpolates), and a shaped
@@ -26,7 +27,8 @@ __all__ = ['Curve', 'poly_through', 'shaped', 'brought_to_rest', 'quintic_betwee
 # the reference
 
 def poly_through(t0, t1, start, end):
-    """Return the polynomial matching derivatives ``start`` at t0 and ``end`` at t1.
+    """
+    Return the polynomial matching derivatives ``start`` at t0 and ``end`` at t1.
 
     numpy.polyval order, in t - t0; the same number of derivatives at each end.
     """
@@ -99,7 +101,8 @@ def shaped(curve, shaper, t, d=0):
 
 
 def brought_to_rest(curve, at, over):
-    """Return the curve until ``at``, then a quintic from its state there to rest.
+    """
+    Return the curve until ``at``, then a quintic from its state there to rest.
 
     At p + v T/2 + a T^2/12 over T = ``over``.
     """
@@ -126,7 +129,8 @@ def quintic_between(shaped_traj, i, t):
 # trajectories like planners send
 
 def planner_like(n_joints=3, n_points=12, duration=1.2, fields='pv', seed=1, first=0.0):
-    """Return a smooth rest-to-rest move per joint, sampled at uneven times.
+    """
+    Return a smooth rest-to-rest move per joint, sampled at uneven times.
 
     Fields 'p' (positions), 'pv' (+ velocities, as MoveIt sends), 'pva'.
     """
@@ -156,7 +160,8 @@ def curves_of(t, P, V=None, A=None, offset=0.0):
 
 
 def continued(u, at, t2, P2, V2=None, A2=None):
-    """Return one joint's input ``u`` until ``at`` (s), then a new trajectory.
+    """
+    Return one joint's input ``u`` until ``at`` (s), then a new trajectory.
 
     Times ``t2`` from ``at``, per point values or None; bridged from the state
     of ``u`` there to its first point with the fields that point has, as the

@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""``zshaper demo --moveit``: MoveIt's path, a client -> the proxy -> a simulated controller.
+"""
+``zshaper demo --moveit``: MoveIt's path, a client -> the proxy -> a simulated controller.
 
 One process, one executor, real actions.  A client behaves as MoveIt's
 trajectory execution does (an empty goal template: no tolerances,

@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""What joint_trajectory_controller (JTC, Jazzy) decides about a goal (pure, no ROS).
+"""
+What joint_trajectory_controller (JTC, Jazzy) decides about a goal (pure, no ROS).
 
 The rules a ``control_msgs/action/FollowJointTrajectory`` goal is judged by,
 shared by the shaper node's action proxy and the plant node's simulated
@@ -74,7 +75,8 @@ def default_tolerances(n_joints: int, stopped_velocity: float = 0.01,
 
 
 def resolve_tolerance(default: float, given: float) -> float:
-    """Return a tolerance the goal gives: > 0 itself, 0 the default, -1 none (0).
+    """
+    Return a tolerance the goal gives: > 0 itself, 0 the default, -1 none (0).
 
     Anything else (negative, NaN) raises GoalError.
     """
@@ -91,7 +93,8 @@ def resolve_tolerance(default: float, given: float) -> float:
 def resolve_tolerances(joint_names: Sequence[str], path: Sequence[tuple],
                        goal: Sequence[tuple], goal_time_s: float,
                        defaults: Tolerances) -> Tolerances:
-    """Return the tolerances of a goal over ``defaults`` (rows in ``joint_names`` order).
+    """
+    Return the tolerances of a goal over ``defaults`` (rows in ``joint_names`` order).
 
     ``path``/``goal``: ``(name, position, velocity, acceleration)`` per entry,
     as ``control_msgs/msg/JointTolerance`` carries them.  A joint that is not
@@ -129,7 +132,8 @@ def check_start(stamp_ns: int, duration_ns: int, now_ns: int) -> None:
 
 
 def violated(error: np.ndarray, tolerance: np.ndarray) -> np.ndarray:
-    """Return, per joint, whether ``error`` (joints x 3) exceeds a checked ``tolerance``.
+    """
+    Return, per joint, whether ``error`` (joints x 3) exceeds a checked ``tolerance``.
 
     A tolerance of 0 is not checked; an error entry that is NaN (a state the
     controller does not measure) is not either.
@@ -142,7 +146,8 @@ def violated(error: np.ndarray, tolerance: np.ndarray) -> np.ndarray:
 
 def decide(now_s: float, end_s: float, path_ok: bool, goal_ok: bool,
            goal_time: float, first_sample: bool = False) -> Optional[tuple[int, str]]:
-    """Return how an executing goal ends at ``now_s``: ``(code, message)``, or None (it goes on).
+    """
+    Return how an executing goal ends at ``now_s``: ``(code, message)``, or None (it goes on).
 
     Before the trajectory's end (``end_s``, on the same clock) a path
     violation (``path_ok`` false) aborts it; the path is also checked at the
@@ -166,7 +171,8 @@ def decide(now_s: float, end_s: float, path_ok: bool, goal_ok: bool,
 
 
 def moveit_allowance(duration_s: float, added_s: float) -> Optional[str]:
-    """Return the warning for ``added_s`` more on ``duration_s``, if MoveIt would cancel it.
+    """
+    Return the warning for ``added_s`` more on ``duration_s``, if MoveIt would cancel it.
 
     None when MoveIt's defaults cover it (the added time is at most
     ``duration_s x (scaling - 1) + margin``).

@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""Scheduled modes of the shaper node (pure, no ROS).
+"""
+Scheduled modes of the shaper node (pure, no ROS).
 
 :class:`ModeScheduler` holds which modes are in force and which wait, the
 ``modes`` topic's counters, and the policy of where a retune is made (on
@@ -45,7 +46,8 @@ class Snapshot:
 
 
 class ModeScheduler:
-    """The modes state of one shaper, and where its retunes are made.
+    """
+    The modes state of one shaper, and where its retunes are made.
 
     It holds ``source`` (``'parameters'`` or ``'scheduled'``), the modes in
     force, the newest taken, the retunes waiting and ready, and the counters
@@ -75,7 +77,8 @@ class ModeScheduler:
 
     # -- a message ---------------------------------------------------------
     def offer(self, data, rate_hz: float, omega_range, zeta_range) -> bool:
-        """Take a ``modes`` message's data; True when new modes now wait.
+        """
+        Take a ``modes`` message's data; True when new modes now wait.
 
         A bad one is counted with its reason (:attr:`reason`) and changes
         nothing; one naming the newest modes again is counted as repeated.
@@ -110,7 +113,8 @@ class ModeScheduler:
     # -- where and when a retune is made ------------------------------------
     def place(self, modes: Modes, period_s: Optional[float], since_deadline_s: float = 0.0,
               before_outputs: bool = False) -> str:
-        """Return where the retune of ``modes`` is made.
+        """
+        Return where the retune of ``modes`` is made.
 
         :data:`HERE`, :data:`LATER` (after the tick's outputs) or
         :data:`THREAD` (the retuner's thread), by the policy of
@@ -127,7 +131,8 @@ class ModeScheduler:
 
     def retune(self, period_s: Optional[float] = None, deadline_ns: Optional[int] = None,
                before_outputs: bool = False, needed: bool = True) -> None:
-        """Make the retune of the modes waiting, where :meth:`place` says.
+        """
+        Make the retune of the modes waiting, where :meth:`place` says.
 
         ``deadline_ns`` (monotonic): when the current tick was due.
         ``needed``: an input waits to be shaped with them; else, on the
@@ -162,7 +167,8 @@ class ModeScheduler:
         self._ready = outcome
 
     def take_ready(self) -> Optional[Outcome]:
-        """Return the newest finished retune to switch in now (None: none).
+        """
+        Return the newest finished retune to switch in now (None: none).
 
         Failed ones are counted; a failure of the newest modes makes those in
         force the newest again.
@@ -199,7 +205,8 @@ class ModeScheduler:
 
     def redesigned(self, family: Family, source: str, modes: Optional[Modes],
                    parameter_modes, start: Snapshot, mode_change: bool = False) -> None:
-        """Record that a parameter re-design planned from ``start`` is in force.
+        """
+        Record that a parameter re-design planned from ``start`` is in force.
 
         ``source`` and ``modes``: what it put in force.  Modes taken since
         ``start`` (during the re-design) stay the newest and are retuned in

@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""The design a parameter set stands for (pure, no ROS).
+"""
+The design a parameter set stands for (pure, no ROS).
 
 :func:`plan_design` takes the shaper node's design parameters (the keys of
 :data:`zshaper_ros.core.params.DESIGN_PARAMETERS`), validates every one against
@@ -44,8 +45,10 @@ class Plan:
 
     @cached_property
     def report(self) -> dict:
-        """:func:`zshaper_ros.core.report.design_report` of the design and its
-        taps, made when first asked for (not on the way to the streams)."""
+        """
+        :func:`zshaper_ros.core.report.design_report` of the design and its
+        taps, made when first asked for (not on the way to the streams).
+        """
         return design_report(self.shaper, self.taps)
 
     @property
@@ -55,11 +58,13 @@ class Plan:
 
 
 def plan_design(config: dict) -> Plan:
-    """Validate a full set of design parameters and design it.
+    """
+    Validate a full set of design parameters and design it.
 
     ``config`` holds every name of :data:`~zshaper_ros.core.params.DESIGN_PARAMETERS`
     (other keys are ignored).  ValueError naming the parameter and the
-    reason otherwise."""
+    reason otherwise.
+    """
     missing = [n for n in DESIGN_PARAMETERS if n not in config]
     if missing:
         raise ValueError(f"missing design parameters: {', '.join(missing)}")
@@ -82,15 +87,19 @@ def plan_design(config: dict) -> Plan:
 
 
 def with_design(plan: Plan, shaper: Shaper, taps: Taps) -> Plan:
-    """``plan``'s parameters with another design in force (a scheduled one:
+    """
+    ``plan``'s parameters with another design in force (a scheduled one:
     the same family, other modes); ``enabled`` still decides what the
-    streams apply."""
+    streams apply.
+    """
     c = plan.config
     active = c['enabled'] and c['shaper'] != 'none'
     return Plan(c, shaper, taps, SparseTaps(taps) if active else SparseTaps.identity())
 
 
 def design_json(plan: Plan, **extra) -> str:
-    """``~/describe``'s answer: the design report (the keys of ``zshaper
-    design --json``, taps at the node's rate) plus ``enabled`` and ``extra``."""
+    """
+    ``~/describe``'s answer: the design report (the keys of ``zshaper
+    design --json``, taps at the node's rate) plus ``enabled`` and ``extra``.
+    """
     return json.dumps(dict(plan.report, enabled=bool(plan.config['enabled']), **extra))

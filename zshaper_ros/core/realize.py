@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""Realization of a shaper at the controller rate (pure numpy/scipy, no ROS).
+"""
+Realization of a shaper at the controller rate (pure numpy/scipy, no ROS).
 
 Impulses rarely fall on a controller tick.  Rounding them to the nearest
 tick leaves real residual vibration (a 4 Hz ZV shaper at 100 Hz keeps about
@@ -85,9 +86,11 @@ MAX_TAPS = 1 << 20
 
 @dataclass(frozen=True)
 class Taps:
-    """A controller-rate FIR: ``taps[k]`` applies to the input k ticks ago
+    """
+    A controller-rate FIR: ``taps[k]`` applies to the input k ticks ago
     (first tap at t = 0).  Nonnegative, sums to 1.  ``indices``/``values``
-    are its nonzero taps (the sparse form the streaming filter combines)."""
+    are its nonzero taps (the sparse form the streaming filter combines).
+    """
 
     taps: np.ndarray
     rate_hz: float
@@ -111,14 +114,18 @@ class Taps:
         return (len(self.taps) - 1) / self.rate_hz
 
     def vibration(self, omega, zeta: float = 0.0) -> np.ndarray:
-        """The taps' own residual vibration V(omega, zeta) (eq. 1 with tap k
-        at k / rate_hz); ``omega`` scalar or array (rad/s)."""
+        """
+        The taps' own residual vibration V(omega, zeta) (eq. 1 with tap k
+        at k / rate_hz); ``omega`` scalar or array (rad/s).
+        """
         return residual_vibration(self.values, self.times, omega, zeta)
 
 
 class RateTooLowError(ValueError):
-    """A controller rate at which the shaper cannot be realized; the message
-    names :attr:`lowest_rate_hz`, the lowest rate that works."""
+    """
+    A controller rate at which the shaper cannot be realized; the message
+    names :attr:`lowest_rate_hz`, the lowest rate that works.
+    """
 
     def __init__(self, message: str, rate_hz: float, lowest_rate_hz: float | None):
         super().__init__(message)
@@ -151,8 +158,10 @@ def rounded_taps(shaper: Shaper, rate_hz: float) -> np.ndarray:
 
 
 def split_taps(shaper: Shaper, rate_hz: float) -> np.ndarray:
-    """Each impulse split linearly between its two neighbouring ticks
-    (the starting point of the projection)."""
+    """
+    Each impulse split linearly between its two neighbouring ticks
+    (the starting point of the projection).
+    """
     return _split(shaper, check_positive_finite('rate_hz', rate_hz))[0]
 
 
@@ -164,17 +173,21 @@ def _split(shaper: Shaper, rate_hz: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _mode_rows(s: np.ndarray, t: np.ndarray, t_ref: float) -> np.ndarray:
-    """exp(-s t + Re(s) t_ref), one row per pole in ``s``: the terms of
-    eq. (1) observed at ``t_ref`` (of order one for t <= t_ref, damped or not)."""
+    """
+    exp(-s t + Re(s) t_ref), one row per pole in ``s``: the terms of
+    eq. (1) observed at ``t_ref`` (of order one for t <= t_ref, damped or not).
+    """
     return np.exp((s.real * t_ref)[:, None] - s[:, None] * t)
 
 
 def _constraints(shaper: Shaper, t: np.ndarray, t_ref: float) -> tuple[np.ndarray, np.ndarray]:
-    """Rows C and right side b of C h = b for taps at times ``t``:
+    """
+    Rows C and right side b of C h = b for taps at times ``t``:
     unit sum, and for every zero of multiplicity m the real and imaginary
     parts of sum h_k p_j(t_k) exp(-s t_k) for j < m, with p_j a polynomial of
     degree j (centred and scaled, for conditioning; any basis of degree < m
-    spans the same conditions)."""
+    spans the same conditions).
+    """
     zeros = shaper.zeros
     poles = shaper.poles
     mult = [z.multiplicity for z in zeros]
@@ -195,9 +208,11 @@ def _constraints(shaper: Shaper, t: np.ndarray, t_ref: float) -> tuple[np.ndarra
 
 def _uniform_rows(s0: complex, ds: complex, count: int, t: np.ndarray,
                   t_ref: float) -> np.ndarray:
-    """:func:`_mode_rows` for the poles ``s0 + m ds``, m < ``count``: row 0
+    """
+    :func:`_mode_rows` for the poles ``s0 + m ds``, m < ``count``: row 0
     times (row 1 / row 0)^m, one running product instead of an exponential
-    per pole and time."""
+    per pole and time.
+    """
     rows = np.empty((count, len(t)), complex)
     rows[0] = np.exp(-s0 * t + s0.real * t_ref)
     if count > 1:
@@ -207,9 +222,11 @@ def _uniform_rows(s0: complex, ds: complex, count: int, t: np.ndarray,
 
 
 def _complex_fit(shaper: Shaper, t: np.ndarray, t_ref: float):
-    """Per mode, the complex rows Fc (ratio x tap) and targets yc of the fit:
+    """
+    Per mode, the complex rows Fc (ratio x tap) and targets yc of the fit:
     the taps' response at 0.25-1.75 omega_n equal to the continuous
-    shaper's (both at the reference time ``t_ref``)."""
+    shaper's (both at the reference time ``t_ref``).
+    """
     # the ratios are a uniform grid: row m is row 0 times (row 1 / row 0)^m,
     # one cumulative product instead of an exponential per ratio and tap
     r0, dr = float(_FIT_RATIOS[0]), float(_FIT_RATIOS[1] - _FIT_RATIOS[0])
@@ -225,8 +242,10 @@ def _complex_fit(shaper: Shaper, t: np.ndarray, t_ref: float):
 
 
 def _fit_rows(shaper: Shaper, t: np.ndarray, t_ref: float) -> tuple[np.ndarray, np.ndarray]:
-    """Rows F and targets y of F h ~ y (:func:`_complex_fit`), real and
-    imaginary parts stacked."""
+    """
+    Rows F and targets y of F h ~ y (:func:`_complex_fit`), real and
+    imaginary parts stacked.
+    """
     parts = list(_complex_fit(shaper, t, t_ref))
     F = np.vstack([Ft.real for Ft, _ in parts] + [Ft.imag for Ft, _ in parts])
     y = np.concatenate([yt.real for _, yt in parts] + [yt.imag for _, yt in parts])
@@ -234,11 +253,13 @@ def _fit_rows(shaper: Shaper, t: np.ndarray, t_ref: float) -> tuple[np.ndarray, 
 
 
 def _normal_equations(shaper: Shaper, t: np.ndarray, t_ref: float) -> tuple[np.ndarray, np.ndarray]:
-    """F'F and F'y of :func:`_fit_rows` (the same sums), from the complex
+    """
+    F'F and F'y of :func:`_fit_rows` (the same sums), from the complex
     rows: F'F = Re(Fc^H Fc) and F'y = Re(Fc^H yc), where F stacks the real
     and imaginary parts of Fc.  For many taps F'F is one symmetric rank-k
     update of those stacked rows (BLAS syrk: a quarter of the complex
-    product's multiplications)."""
+    product's multiplications).
+    """
     parts = list(_complex_fit(shaper, t, t_ref))
     if len(t) < _SYRK_TAPS:
         FF = yF = None
@@ -255,8 +276,10 @@ def _normal_equations(shaper: Shaper, t: np.ndarray, t_ref: float) -> tuple[np.n
 
 
 def _lsq_equality(G, y, C, b):
-    """x minimizing ||G x - y|| subject to C x = b (least-norm where the
-    equalities are inconsistent), by the null space of C."""
+    """
+    x minimizing ||G x - y|| subject to C x = b (least-norm where the
+    equalities are inconsistent), by the null space of C.
+    """
     U, sv, Vt = np.linalg.svd(C)
     rank = int(np.sum(sv > sv[0] * 1e-12)) if len(sv) else 0
     xp = Vt[:rank].T @ ((U[:, :rank].T @ b) / sv[:rank])
@@ -268,9 +291,11 @@ def _lsq_equality(G, y, C, b):
 
 
 def _lsq_equality_nonneg(G, y, C, b):
-    """The same with x >= 0: bounded least squares with the equalities
+    """
+    The same with x >= 0: bounded least squares with the equalities
     weighted heavily (scipy nnls) picks the taps to keep, then an exact
-    solve on those (dropping any that turn negative); None if that fails."""
+    solve on those (dropping any that turn negative); None if that fails.
+    """
     M = 1e6 * max(1.0, float(np.abs(G).max()))
     try:
         x, _ = nnls(np.vstack((M * C, G)), np.concatenate((M * b, y)), maxiter=50 * G.shape[1])
@@ -289,8 +314,10 @@ def _lsq_equality_nonneg(G, y, C, b):
 
 
 def _support(k: np.ndarray, widen: int) -> np.ndarray:
-    """The ticks from ``widen`` before each impulse's tick ``k`` to
-    ``widen + 1`` after it, each once, ascending, none negative."""
+    """
+    The ticks from ``widen`` before each impulse's tick ``k`` to
+    ``widen + 1`` after it, each once, ascending, none negative.
+    """
     span = 2 + 2 * widen
     if len(k) and k[0] >= widen and (len(k) == 1 or (k[1:] - k[:-1]).min() >= span):
         # ``k`` ascending and the impulses' ticks far enough apart: no overlap
@@ -301,8 +328,10 @@ def _support(k: np.ndarray, widen: int) -> np.ndarray:
 
 
 def _solve(A, y):
-    """A x = y for a small square A (LAPACK's gesv without numpy's checks,
-    a third of the overhead); LinAlgError if A is singular."""
+    """
+    A x = y for a small square A (LAPACK's gesv without numpy's checks,
+    a third of the overhead); LinAlgError if A is singular.
+    """
     _, _, x, info = _gesv(A, y)
     if info != 0:
         raise LinAlgError(f'singular matrix (gesv info {info})')
@@ -310,11 +339,13 @@ def _solve(A, y):
 
 
 def _equality_solve(M, r, C, b):
-    """x, lam minimizing x'Mx/2 - r'x subject to C x = b (M positive
+    """
+    x, lam minimizing x'Mx/2 - r'x subject to C x = b (M positive
     definite): the KKT system directly when small, else a Cholesky factor
     of M and the small Schur complement of the equalities; the equalities
     are then met to rounding by a minimum-norm correction.  None where M or
-    the equalities are degenerate."""
+    the equalities are degenerate.
+    """
     n, p = len(r), len(b)
     try:
         if n <= _DIRECT_KKT:
@@ -341,13 +372,15 @@ def _equality_solve(M, r, C, b):
 
 
 def _nonneg_qp(M, r, C, b, free=None):
-    """The unique minimizer of x'Mx/2 - r'x subject to C x = b, x >= 0 (M
+    """
+    The unique minimizer of x'Mx/2 - r'x subject to C x = b, x >= 0 (M
     positive definite), by an active set: solve on the free taps, drop the
     ones that turn negative, free the bound tap whose multiplier is most
     negative, until the optimality conditions hold.  ``free`` (a boolean
     mask) is where to start: any start ends at the same optimum, a good one
     (the previous realization's) in one solve.  Returns (x, free) or None
-    (degenerate, or no convergence: the caller falls back)."""
+    (degenerate, or no convergence: the caller falls back).
+    """
     n = len(r)
     free = np.ones(n, bool) if free is None or len(free) != n else free.copy()
     tol = 1e-9 * max(1.0, float(np.abs(r).max()))
@@ -382,15 +415,18 @@ def _nonneg_qp(M, r, C, b, free=None):
 
 @dataclass(frozen=True)
 class Warm:
-    """Where the last realization's projection ended (its support widening
-    and which taps were free): the start of the next one's active set."""
+    """
+    Where the last realization's projection ended (its support widening
+    and which taps were free): the start of the next one's active set.
+    """
 
     widen: int
     free: np.ndarray
 
 
 def _project(shaper: Shaper, rate_hz: float, warm: Warm | None = None):
-    """Split taps projected so that they cancel every designed zero (see the
+    """
+    Split taps projected so that they cancel every designed zero (see the
     module docstring), and the :class:`Warm` start for the next projection.
     The result is dense; its quality is judged by :func:`shortfall`.
 
@@ -398,7 +434,8 @@ def _project(shaper: Shaper, rate_hz: float, warm: Warm | None = None):
     subject to the equalities and x >= 0: a strictly convex problem with one
     solution, found by :func:`_nonneg_qp` (from ``warm``'s active set where
     the support has the same size); where that fails, by the null space of
-    the equalities and bounded least squares (scipy nnls)."""
+    the equalities and bounded least squares (scipy nnls).
+    """
     h0, k = _split(shaper, rate_hz)
     if not shaper.zeros:
         return h0, None
@@ -444,8 +481,10 @@ def _project(shaper: Shaper, rate_hz: float, warm: Warm | None = None):
 # judging a realization
 
 def design_tolerance(shaper: Shaper) -> float:
-    """The vibration tolerance the design promises (``vtol`` of its request,
-    or of any of its parts; :data:`DEFAULT_VTOL` if it names none)."""
+    """
+    The vibration tolerance the design promises (``vtol`` of its request,
+    or of any of its parts; :data:`DEFAULT_VTOL` if it names none).
+    """
     spec = shaper.spec
     stack = [spec]
     while stack:
@@ -458,9 +497,11 @@ def design_tolerance(shaper: Shaper) -> float:
 
 def _band_index(V, count: int, centre: int, level: float,
                 chunk: int = _SCAN_CHUNK) -> tuple[int, int] | None:
-    """(lo, hi): the contiguous run of grid indices around ``centre`` where
+    """
+    (lo, hi): the contiguous run of grid indices around ``centre`` where
     ``V(first, n)`` (V at indices first..first+n-1) stays at or under
-    ``level``, scanned outward in chunks; None if V(centre) is above it."""
+    ``level``, scanned outward in chunks; None if V(centre) is above it.
+    """
     if V(centre, 1)[0] > level:
         return None
     first = chunk
@@ -496,18 +537,22 @@ def _band_around(V: np.ndarray, centre: int, level: float) -> tuple[int, int] | 
 
 @dataclass(frozen=True)
 class Promise:
-    """What the continuous design promises, precomputed once per shaper:
+    """
+    What the continuous design promises, precomputed once per shaper:
     for each mode, the grid of its band where V <= vtol, as
     (first omega, step, points, mode): omega_n times the ratios
-    k * :data:`_BAND_STEP` of the grid (0, :data:`_BAND_SPAN`]."""
+    k * :data:`_BAND_STEP` of the grid (0, :data:`_BAND_SPAN`].
+    """
 
     vtol: float
     bands: tuple[tuple[float, float, int, Mode], ...]
 
     @classmethod
     def of(cls, shaper: Shaper, parts: "tuple[Shaper, ...] | None" = None) -> "Promise":
-        """The promise of ``shaper``; ``parts`` (shapers whose convolution it
-        is) give the same V as the product of theirs, at less cost."""
+        """
+        The promise of ``shaper``; ``parts`` (shapers whose convolution it
+        is) give the same V as the product of theirs, at less cost.
+        """
         vtol = design_tolerance(shaper)
         trains = [(p.amplitudes, p.times) for p in (parts or (shaper,))]
         # short trains are cheap per point: scan in long chunks (fewer calls)
@@ -533,8 +578,10 @@ class Promise:
         return cls(vtol, tuple(bands))
 
     def rescaled(self, shaper: Shaper) -> "Promise":
-        """This promise for ``shaper``, the same one-mode design at another
-        omega_n (every band scales with it)."""
+        """
+        This promise for ``shaper``, the same one-mode design at another
+        omega_n (every band scales with it).
+        """
         (mode,) = shaper.modes
         out = []
         for w0, step, n, old in self.bands:
@@ -544,11 +591,13 @@ class Promise:
 
 
 def shortfall(taps: Taps, promise: Promise | None = None) -> str | None:
-    """Why ``taps`` do not meet the bounds of a realization, or None if they
+    """
+    Why ``taps`` do not meet the bounds of a realization, or None if they
     do: nonnegative, unit sum, residual vibration at every designed zero at
     most :data:`RESIDUAL_BOUND`, and the design's promise kept (V under
     :data:`PROMISE_FACTOR` x tolerance over at least :data:`PROMISE_FRACTION`
-    of each mode's band)."""
+    of each mode's band).
+    """
     h = taps.taps
     nyquist = 0.5 * taps.rate_hz
     top = max([z.frequency_hz for z in taps.shaper.zeros] + [_highest_mode_hz(taps.shaper)])
@@ -593,12 +642,14 @@ def _highest_mode_hz(shaper: Shaper) -> float:
 
 def lowest_rate(shaper: Shaper, above: float = 0.0,
                 _promise: Promise | None = None) -> float | None:
-    """The lowest whole-Hz rate above ``above`` from which every whole-Hz rate
+    """
+    The lowest whole-Hz rate above ``above`` from which every whole-Hz rate
     up to :data:`SAFE_RATIO` x the highest mode frequency works.
 
     Searches down from that ceiling, one Hz at a time, to the first rate that
     fails (or to ``above``); if the ceiling itself fails, searches up from it
-    (in steps of 1 %) to 8 times the ceiling.  None if no rate there works."""
+    (in steps of 1 %) to 8 times the ceiling.  None if no rate there works.
+    """
     promise = _promise or Promise.of(shaper)
     top = max(math.ceil(SAFE_RATIO * _highest_mode_hz(shaper)), math.floor(above) + 1, 1)
     limit = 8 * top
@@ -613,7 +664,8 @@ def lowest_rate(shaper: Shaper, above: float = 0.0,
 
 
 def check_length(shaper: Shaper, rate_hz: float, max_taps: int = MAX_TAPS) -> int:
-    """Return how many taps ``shaper`` spans at ``rate_hz``.
+    """
+    Return how many taps ``shaper`` spans at ``rate_hz``.
 
     ValueError with the reason when that is more than ``max_taps``.
     """
@@ -632,7 +684,8 @@ def _describe(shaper: Shaper) -> str:
 
 
 def realize(shaper: Shaper, rate_hz: float) -> Taps:
-    """Taps at ``rate_hz`` for ``shaper`` (see the module docstring).
+    """
+    Taps at ``rate_hz`` for ``shaper`` (see the module docstring).
 
     Parameters
     ----------
@@ -682,7 +735,8 @@ def realize(shaper: Shaper, rate_hz: float) -> Taps:
 def realize_from(shaper: Shaper, rate_hz: float, warm: Warm | None = None,
                  promise: Promise | None = None,
                  search_limit: int | None = None) -> tuple[Taps, Warm | None]:
-    """:func:`realize`, started from ``warm`` (the :class:`Warm` a previous
+    """
+    :func:`realize`, started from ``warm`` (the :class:`Warm` a previous
     realization returned) and judged against ``promise`` (precomputed by
     the caller, e.g. rescaled from a design of the same family); returns
     the taps and the warm start for the next call.  The taps are the same
@@ -694,7 +748,8 @@ def realize_from(shaper: Shaper, rate_hz: float, warm: Warm | None = None,
     error brackets it instead (above twice the highest zero, at most the
     ceiling if that works) and its ``lowest_rate_hz`` is None: a caller with
     a deadline answers at once.  ``search_limit=0``: the error names the
-    problem only (one realization in all, what a retune can afford)."""
+    problem only (one realization in all, what a retune can afford).
+    """
     rate = check_positive_finite('rate_hz', rate_hz)
     promise = promise or Promise.of(shaper)
     taps, problem, warm = _attempt(shaper, rate, promise, warm)

@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""Cheap retunes: designs and realizations for modes that change while the
+"""
+Cheap retunes: designs and realizations for modes that change while the
 robot moves (pure numpy/scipy, no ROS).
 
 A scheduler (a pose-dependent model, an estimator) sends new modes as often
@@ -73,8 +74,10 @@ PROBE_EVERY = 8
 
 @dataclass(frozen=True)
 class Family:
-    """What stays fixed across retunes: the shaper type and its parameters
-    other than the modes, and the controller rate."""
+    """
+    What stays fixed across retunes: the shaper type and its parameters
+    other than the modes, and the controller rate.
+    """
 
     shaper: str
     vtol: float = 0.05
@@ -85,9 +88,11 @@ class Family:
 
 def parse_modes(data: Iterable[float], omega_range=(0.1, 1.0e5),
                 zeta_range=(0.0, 0.99), max_modes: int = MAX_MODES) -> list[tuple[float, float]]:
-    """``[omega_n_1, zeta_1, omega_n_2, zeta_2, ...]`` (rad/s) as a list of
+    """
+    ``[omega_n_1, zeta_1, omega_n_2, zeta_2, ...]`` (rad/s) as a list of
     (omega_n, zeta); ValueError with the reason if it is empty, of odd
-    length, longer than ``max_modes`` pairs, not finite or out of range."""
+    length, longer than ``max_modes`` pairs, not finite or out of range.
+    """
     values = [float(v) for v in data]
     if not values:
         raise ValueError('modes must name at least one mode (data = [omega_n, zeta, ...])')
@@ -113,11 +118,13 @@ def parse_modes(data: Iterable[float], omega_range=(0.1, 1.0e5),
 # normalized designs
 
 class _Normalized:
-    """A one-mode design at omega_n = 1, its promise (made when first
+    """
+    A one-mode design at omega_n = 1, its promise (made when first
     asked for: a design of several modes has a promise of its own), and
     (damped EI, refined) the solution of the EI constraints
     (:class:`zshaper_ros.core.damped_ei.EIConstraints`), where a continuation
-    starts."""
+    starts.
+    """
 
     __slots__ = ('shaper', 'seed', '_promise')
 
@@ -132,8 +139,10 @@ class _Normalized:
 
 
 class DesignCache:
-    """Normalized one-mode designs by (type, zeta, V, humps, derivatives),
-    least recently used dropped beyond ``size``."""
+    """
+    Normalized one-mode designs by (type, zeta, V, humps, derivatives),
+    least recently used dropped beyond ``size``.
+    """
 
     def __init__(self, size: int = 256) -> None:
         self.size = int(size)
@@ -229,8 +238,10 @@ def _peaks(humps: int, vtol: float) -> np.ndarray:
 
 
 def _scaled(norm: Shaper, omega_n: float) -> Shaper:
-    """The normalized design at ``omega_n``: the same amplitudes, times
-    divided by omega_n, zeros and mode multiplied by it."""
+    """
+    The normalized design at ``omega_n``: the same amplitudes, times
+    divided by omega_n, zeros and mode multiplied by it.
+    """
     zeros = tuple(Zero(z.omega * omega_n, z.zeta, z.multiplicity) for z in norm.zeros)
     modes = tuple(Mode(m.omega_n * omega_n, m.zeta) for m in norm.modes)
     spec = dict(norm.spec)
@@ -243,13 +254,15 @@ def _scaled(norm: Shaper, omega_n: float) -> Shaper:
 # the retuner
 
 class Retuner:
-    """Designs and realizes one :class:`Family` for any list of modes,
+    """
+    Designs and realizes one :class:`Family` for any list of modes,
     cheaply when the modes change a little (see the module docstring).
 
     :meth:`retune` returns ``(shaper, taps)`` for a list of (omega_n, zeta)
     pairs, the same design :func:`zshaper_ros.core.design.design_modes` makes
     (to rounding) and taps meeting every bound of
-    :func:`zshaper_ros.core.realize.realize`."""
+    :func:`zshaper_ros.core.realize.realize`.
+    """
 
     def __init__(self, family: Family, cache: DesignCache | None = None,
                  taps_cache: int = 64, max_taps: int = MAX_TAPS) -> None:
@@ -284,12 +297,14 @@ class Retuner:
 
     def retune(self, modes: Sequence[tuple[float, float]],
                name_lowest_rate: bool = False) -> tuple[Shaper, Taps]:
-        """The design and its taps for ``modes`` at the family's rate.
+        """
+        The design and its taps for ``modes`` at the family's rate.
 
         ValueError (:class:`zshaper_ros.core.realize.RateTooLowError` for a rate
         too low) with the reason if they cannot be realized; the lowest rate
         that works is searched for only with ``name_lowest_rate`` (it takes
-        many realizations)."""
+        many realizations).
+        """
         modes = tuple((float(w), float(z)) for w, z in modes)
         rate = float(self.family.rate_hz)
         hit = self._taps.get(modes)
@@ -313,8 +328,10 @@ class Retuner:
 
 @dataclass(frozen=True)
 class Outcome:
-    """A finished retune: the modes asked for and either the design and
-    its taps or the reason it failed."""
+    """
+    A finished retune: the modes asked for and either the design and
+    its taps or the reason it failed.
+    """
 
     modes: tuple
     shaper: Shaper | None = None
@@ -323,7 +340,8 @@ class Outcome:
 
 
 class BackgroundRetuner:
-    """A :class:`Retuner` on a thread of its own: :meth:`submit` hands it
+    """
+    A :class:`Retuner` on a thread of its own: :meth:`submit` hands it
     modes and returns at once, :meth:`poll` collects what finished.
 
     Newest wins: modes submitted while earlier ones wait are replaced
@@ -335,7 +353,8 @@ class BackgroundRetuner:
     deadlines.
     :meth:`reset` (a new family, or modes that no longer apply) discards
     what is waiting or in flight.  The thread starts with the first
-    :meth:`submit`."""
+    :meth:`submit`.
+    """
 
     def __init__(self, family: Family, cache: DesignCache | None = None) -> None:
         self._cond = threading.Condition()
@@ -377,26 +396,32 @@ class BackgroundRetuner:
             self._cond.notify()
 
     def _kind(self, family: Family, modes) -> tuple:
-        """What a retune's cost depends on: the family, how many modes, and
-        whether each mode's normalized design is made (else it is designed)."""
+        """
+        What a retune's cost depends on: the family, how many modes, and
+        whether each mode's normalized design is made (else it is designed).
+        """
         return (family, len(modes), all(self._cache.has(family.shaper, z, family.vtol,
                                                         family.humps, family.derivatives)
                                         for _, z in modes))
 
     def cost_s(self, modes: Sequence[tuple[float, float]]) -> float | None:
-        """CPU seconds the latest retune of the same kind as ``modes`` took,
-        on either thread (None: none measured yet)."""
+        """
+        CPU seconds the latest retune of the same kind as ``modes`` took,
+        on either thread (None: none measured yet).
+        """
         with self._cond:
             return self._cost.get(self._kind(self._family, modes))
 
     def fits(self, modes: Sequence[tuple[float, float]], budget_s: float) -> bool:
-        """Whether a caller with a deadline should make the retune of
+        """
+        Whether a caller with a deadline should make the retune of
         ``modes`` itself (:meth:`retune_here`): when the latest of its kind
         took at most ``budget_s`` of CPU; of those that did not, every
         :data:`PROBE_EVERY`-th too, so that a kind measured slow once (a slow
         spell; on the retuner's thread, competing with the caller for the
         interpreter, a retune costs more) is measured on the caller's thread
-        again.  False while none of its kind was measured."""
+        again.  False while none of its kind was measured.
+        """
         with self._cond:
             kind = self._kind(self._family, modes)
             cost = self._cost.get(kind)
@@ -411,11 +436,13 @@ class BackgroundRetuner:
             return False
 
     def retune_here(self, modes: Sequence[tuple[float, float]]) -> Outcome | None:
-        """The retune of ``modes`` on the caller's thread, sharing the
+        """
+        The retune of ``modes`` on the caller's thread, sharing the
         thread's designs; None (nothing done) while the thread runs a
         retune.  Modes waiting for the thread are older: they are dropped
         (counted in :attr:`superseded`).  The outcome is returned here, not
-        by :meth:`poll`."""
+        by :meth:`poll`.
+        """
         with self._cond:
             if self._busy:
                 return None
@@ -449,8 +476,10 @@ class BackgroundRetuner:
         return outcome
 
     def poll(self) -> list[Outcome]:
-        """The retunes finished since the last call, oldest first (only
-        those submitted since the last :meth:`reset`)."""
+        """
+        The retunes finished since the last call, oldest first (only
+        those submitted since the last :meth:`reset`).
+        """
         with self._cond:
             done, self._done = self._done, []
             return [o for g, o in done if g == self._generation]

@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""When the nodes act (pure, no ROS): the shaper's tick schedule with
+"""
+When the nodes act (pure, no ROS): the shaper's tick schedule with
 catch-up, and the plant's lockstep watchdog.
 
 :class:`TickSchedule` turns the times at which a controller-rate timer
@@ -40,11 +41,13 @@ __all__ = ['TickSchedule', 'TickThread', 'next_deadline', 'lateness_us', 'LATENE
 
 
 class TickSchedule:
-    """Controller ticks from timer callback times (integer nanoseconds).
+    """
+    Controller ticks from timer callback times (integer nanoseconds).
 
     ``catch_up_s``: how far back a late callback still publishes the ticks it
     missed (0: only the latest).  :attr:`overruns` and :attr:`ticks` count
-    over the schedule's whole life, across :meth:`start`."""
+    over the schedule's whole life, across :meth:`start`.
+    """
 
     def __init__(self, rate_hz: float, catch_up_s: float = 0.0) -> None:
         self.catch_up_s = float(catch_up_s)
@@ -73,13 +76,15 @@ class TickSchedule:
         return self.t0 + round(n * 1e9 / self.rate_hz)
 
     def on_time(self, now_ns: int) -> list[tuple[int, int]]:
-        """A timer callback at ``now_ns``: the ticks to publish, oldest first,
+        """
+        A timer callback at ``now_ns``: the ticks to publish, oldest first,
         each as ``(advance, stamp_ns)``, where ``advance`` is how many ticks
         the filter moves before that output (more than one only for the
         first, when older missed ticks are skipped).  Empty when no tick is
         due (an early callback).  A time before the last tick's (the clock
         went back: a simulator restarted) starts a new timeline whose tick 0
-        this callback is: one tick, stamped ``now_ns``."""
+        this callback is: one tick, stamped ``now_ns``.
+        """
         if self.t0 is None:
             self.t0 = now_ns
         n = round((now_ns - self.t0) * self.rate_hz * 1e-9)
@@ -103,13 +108,15 @@ class TickSchedule:
 
 
 def next_deadline(deadline: int, period: int, now: int) -> tuple[int, int]:
-    """The deadline of the call after the one due at ``deadline``, at
+    """
+    The deadline of the call after the one due at ``deadline``, at
     ``now`` (all in ns), and how many deadlines were passed over to reach
     it: the next deadline, even when ``now`` is past it (a call that ended
     after it is followed at once, late by less than a period, as an rcl
     timer's would be); after a stall of more than a period, the latest
     deadline passed (the ones before it are passed over: the caller's
-    :class:`TickSchedule` catches their ticks up)."""
+    :class:`TickSchedule` catches their ticks up).
+    """
     deadline += period
     if now < deadline + period:
         return deadline, 0
@@ -132,7 +139,8 @@ def lateness_us(samples) -> dict:
 
 
 class TickThread:
-    """Calls ``tick(late_ns)`` from a thread of its own at ``rate_hz``, at
+    """
+    Calls ``tick(late_ns)`` from a thread of its own at ``rate_hz``, at
     absolute deadlines ``start + n / rate_hz`` on the monotonic clock (no
     drift: a late wake-up does not move the deadlines after it);
     ``late_ns`` is how long after its deadline the call came, so the caller
@@ -149,7 +157,8 @@ class TickThread:
     touches needs.  An exception it raises is handed to ``on_error`` (if
     given) and the ticks go on.  :meth:`stop` ends the thread (also safe
     when it never started); the thread is a daemon, so it never keeps the
-    interpreter alive."""
+    interpreter alive.
+    """
 
     def __init__(self, tick: Callable[[int], None], rate_hz: float, name: str = 'zshaper-tick',
                  on_error: Optional[Callable[[BaseException], None]] = None) -> None:
@@ -217,8 +226,10 @@ class TickThread:
 
 
 class InputWatch:
-    """When a stream's latest input came, on the node clock (integer ns), and
-    whether it is stale: older than ``timeout_s`` (0: never stale)."""
+    """
+    When a stream's latest input came, on the node clock (integer ns), and
+    whether it is stale: older than ``timeout_s`` (0: never stale).
+    """
 
     def __init__(self, timeout_s: float = 0.0) -> None:
         self.timeout_s = float(timeout_s)
@@ -230,15 +241,19 @@ class InputWatch:
         self.last_ns = int(now_ns)
 
     def clock_went_back(self, now_ns: int) -> None:
-        """The clock went back to ``now_ns`` (a new timeline): the latest
+        """
+        The clock went back to ``now_ns`` (a new timeline): the latest
         input counts as received then, so its age restarts on the new
-        timeline."""
+        timeline.
+        """
         if self.last_ns is not None:
             self.last_ns = int(now_ns)
 
     def age_s(self, now_ns: int) -> float:
-        """Seconds since the latest input (NaN before the first; never
-        negative)."""
+        """
+        Seconds since the latest input (NaN before the first; never
+        negative).
+        """
         if self.last_ns is None:
             return float('nan')
         return max(0, now_ns - self.last_ns) * 1e-9
@@ -250,11 +265,13 @@ class InputWatch:
 
 
 class LockstepWatchdog:
-    """The plant's simulation-mode watchdog on the wall clock (seconds).
+    """
+    The plant's simulation-mode watchdog on the wall clock (seconds).
 
     Call :meth:`due` from a timer every :meth:`check_period`; tell it with
     :meth:`advanced` and :meth:`published` when the clock moved or was
-    re-published for any reason."""
+    re-published for any reason.
+    """
 
     ADVANCE = 'advance'
     PUBLISH = 'publish'
@@ -270,8 +287,10 @@ class LockstepWatchdog:
         return max(1e-4, min(self.idle_period, self.lockstep_timeout) / 2.0)
 
     def due(self, now: float, have_command: bool) -> Optional[str]:
-        """:attr:`ADVANCE` (advance the clock with the held command),
-        :attr:`PUBLISH` (re-publish the current time) or None."""
+        """
+        :attr:`ADVANCE` (advance the clock with the held command),
+        :attr:`PUBLISH` (re-publish the current time) or None.
+        """
         if not have_command:
             return self.ADVANCE if now - self.last_advance >= self.idle_period else None
         if now - self.last_advance >= self.lockstep_timeout:

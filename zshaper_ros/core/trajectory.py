@@ -426,7 +426,8 @@ def interpolate(traj: Trajectory, t_ns) -> tuple[np.ndarray, np.ndarray, np.ndar
 
 
 def jtc_curve(traj: Trajectory, start_s: float = 0.0, before=None) -> _Signal:
-    """Return JTC's curve of ``traj`` started at ``start_s`` (s, any clock).
+    """
+    Return JTC's curve of ``traj`` started at ``start_s`` (s, any clock).
 
     ``before``: ``(t_s, positions, velocities, accelerations)``, the state
     when the controller first sampled the trajectory; until the first point

@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""Small helpers shared by the ROS nodes (the thin shell around the pure core).
+"""
+Small helpers shared by the ROS nodes (the thin shell around the pure core).
 
 * the parameters of a node's table (:mod:`zshaper_ros.core.params`):
   :func:`declare_table` declares them with their descriptors (units, ranges,
@@ -48,8 +49,10 @@ _ARRAYS = (Parameter.Type.BYTE_ARRAY, Parameter.Type.BOOL_ARRAY, Parameter.Type.
 
 
 def descriptor(spec: Param, read_only: Optional[bool] = None) -> ParameterDescriptor:
-    """The ROS descriptor of a parameter of the table: type, description
-    with unit, inclusive range, allowed values, read-only flag."""
+    """
+    The ROS descriptor of a parameter of the table: type, description
+    with unit, inclusive range, allowed values, read-only flag.
+    """
     d = ParameterDescriptor(description=spec.text(), type=_ROS_TYPES[spec.type].value,
                             read_only=spec.read_only if read_only is None else read_only,
                             additional_constraints=spec.constraint_text())
@@ -63,12 +66,14 @@ def descriptor(spec: Param, read_only: Optional[bool] = None) -> ParameterDescri
 
 
 def coerce(param: Parameter, spec: Optional[Param]) -> Parameter:
-    """``param`` in the type of ``spec`` when it is the same value written in
+    """
+    ``param`` in the type of ``spec`` when it is the same value written in
     another type: an integer for a double (``30`` for ``30.0``), integers for
     a double array, an empty array of any type (or, from a parameters file,
     no value) for an empty array.  Anything else is returned unchanged, so
     that rclpy refuses a wrong type (a string or a bool for a number) with
-    its reason."""
+    its reason.
+    """
     if spec is None:
         return param
     want = _ROS_TYPES[spec.type]
@@ -85,7 +90,8 @@ def coerce(param: Parameter, spec: Optional[Param]) -> Parameter:
 
 
 def declare(node, spec: Param, name: Optional[str] = None, default: Any = None):
-    """Declare one parameter of the table on ``node`` (``name`` and
+    """
+    Declare one parameter of the table on ``node`` (``name`` and
     ``default`` replace the table's, for the per-stream parameters) and
     return its value.
 
@@ -93,7 +99,8 @@ def declare(node, spec: Param, name: Optional[str] = None, default: Any = None):
     (declared as an empty array of its type), so GetParameters and
     ``ros2 param dump`` see every parameter.  An override (parameters file,
     ``parameter_overrides``) written in another type for the same value is
-    taken as :func:`coerce` says."""
+    taken as :func:`coerce` says.
+    """
     name = name or spec.name
     value = spec.default if default is None else default
     # the one private attribute: rclpy has no public API to retype an override
@@ -122,11 +129,13 @@ def declare(node, spec: Param, name: Optional[str] = None, default: Any = None):
 
 
 def declare_table(node, table: Iterable[Param]) -> dict:
-    """Declare every parameter of ``table`` (see :func:`declare`) and make
+    """
+    Declare every parameter of ``table`` (see :func:`declare`) and make
     ``node`` take every later value of such a parameter in its type as
     :func:`coerce` says (SetParameters, SetParametersAtomically, ``ros2 param
     set/load``); returns name -> value.  Call it once per node (rclpy joins
-    the lists its pre-set callbacks return)."""
+    the lists its pre-set callbacks return).
+    """
     specs = {p.name: p for p in table}
     values = {name: declare(node, p) for name, p in specs.items()}
     node.add_pre_set_parameters_callback(
@@ -146,8 +155,10 @@ LEVELS = {'ok': DiagnosticStatus.OK, 'warn': DiagnosticStatus.WARN,
 
 def status(name: str, hardware_id: str, level: str, message: str,
            values: dict[str, Any]) -> DiagnosticStatus:
-    """A DiagnosticStatus; ``level`` one of ok/warn/error/stale; values str()'d
-    (floats with 6 significant digits)."""
+    """
+    A DiagnosticStatus; ``level`` one of ok/warn/error/stale; values str()'d
+    (floats with 6 significant digits).
+    """
     def fmt(v):
         return f'{v:.6g}' if isinstance(v, float) else str(v)
     return DiagnosticStatus(level=LEVELS[level], name=name, message=message,
@@ -162,13 +173,15 @@ def steady_clock() -> Clock:
 
 def call_service(client, request, spin_once: Callable[[float], None],
                  timeout: float = 20.0, attempt_s: float = 2.0):
-    """Call a service with ``client``, spinning its node with ``spin_once``
+    """
+    Call a service with ``client``, spinning its node with ``spin_once``
     (``spin_once(timeout_sec)``), and return the answer.
 
     Right after discovery a server may take a request before its answer can
     reach the client, so the request is sent again every ``attempt_s``
     seconds while no answer comes: use it for idempotent calls only.
-    TimeoutError after ``timeout`` seconds."""
+    TimeoutError after ``timeout`` seconds.
+    """
     end = time.monotonic() + timeout
     while not client.service_is_ready():
         if time.monotonic() > end:
@@ -189,8 +202,10 @@ def call_service(client, request, spin_once: Callable[[float], None],
 
 
 def shutdown_context(executor, nodes, context) -> None:
-    """Tear down nodes spun by ``executor`` in ``context`` (best effort:
-    teardown must not mask the error that led to it), then the context."""
+    """
+    Tear down nodes spun by ``executor`` in ``context`` (best effort:
+    teardown must not mask the error that led to it), then the context.
+    """
     for node in list(nodes):
         try:
             executor.remove_node(node)
@@ -205,10 +220,12 @@ EXECUTORS = ('single_threaded', 'events')
 
 
 def make_executor(kind: str = 'single_threaded', context=None):
-    """The executor a node's ``executor`` parameter names: ``single_threaded``
+    """
+    The executor a node's ``executor`` parameter names: ``single_threaded``
     (rclpy's SingleThreadedExecutor, what ``rclpy.spin`` uses) or ``events``
     (rclpy's EventsExecutor, experimental in Jazzy: callbacks dispatched
-    from C++, less CPU per message)."""
+    from C++, less CPU per message).
+    """
     if kind == 'events':
         from rclpy.experimental import EventsExecutor
         return EventsExecutor(context=context)
@@ -219,10 +236,12 @@ def make_executor(kind: str = 'single_threaded', context=None):
 
 
 def run(make_node: Callable[[], Any], args=None) -> int:
-    """Init rclpy, spin the node ``make_node()`` builds (with the executor its
+    """
+    Init rclpy, spin the node ``make_node()`` builds (with the executor its
     read-only ``executor`` parameter names, if it has one), shut down cleanly on
     Ctrl-C (SIGINT) or SIGTERM; returns the exit code (0 on a clean stop,
-    1 if the node could not be created)."""
+    1 if the node could not be created).
+    """
     from rclpy.exceptions import (InvalidParameterTypeException,
                                   InvalidParameterValueException)
     from rclpy.executors import ExternalShutdownException

@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""The shaper node: subscribes raw setpoints, publishes shaped setpoints at the controller rate.
+"""
+The shaper node: subscribes raw setpoints, publishes shaped setpoints at the controller rate.
 
 Run it as ``ros2 run zshaper_ros shaper_node --ros-args --params-file
 config/shaper.yaml`` (node name ``zshaper``).  Parameters: the tables
@@ -123,7 +124,8 @@ class ShaperNode(Node):
             self._restart_ticks()
 
     def _restart_ticks(self) -> None:
-        """Start the ticks at the planned rate, on a new timeline.
+        """
+        Start the ticks at the planned rate, on a new timeline.
 
         The node's thread on the system clock, else a timer on the node clock
         (``tick_thread`` false or ``use_sim_time``).

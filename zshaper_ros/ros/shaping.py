@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""The shaper node's shared state, and the one lock that guards it.
+"""
+The shaper node's shared state, and the one lock that guards it.
 
 :class:`Shaping` holds the design in force, the streams, the tick schedule
 and the scheduled modes (:class:`~zshaper_ros.core.modes.ModeScheduler`);
@@ -79,7 +80,8 @@ class Shaping:
                                            throttle_duration_sec=1.0)
 
     def for_input(self) -> Plan:
-        """Return the design to shape an input off the ticks with (a trajectory).
+        """
+        Return the design to shape an input off the ticks with (a trajectory).
 
         The modes waiting for it are retuned and switched in first.
         """
@@ -132,7 +134,8 @@ class Shaping:
 
     # -- parameter re-designs ------------------------------------------------------
     def plan_change(self, changed: dict, mode_change: bool):
-        """Plan the design a change of design parameters stands for.
+        """
+        Plan the design a change of design parameters stands for.
 
         Returns ``(param_plan, plan in force, source, modes, snapshot,
         mode_change)`` for :meth:`apply`, or None when nothing changes;

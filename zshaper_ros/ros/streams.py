@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""The shaper node's streams: one input topic to one output topic each.
+"""
+The shaper node's streams: one input topic to one output topic each.
 
 :class:`SetpointStream` holds the newest input (the latest-value slot the
 ticks read) and publishes at the ticks; :class:`TrajectoryStream` shapes each
@@ -104,7 +105,8 @@ class SetpointStream(StreamBase):
 
 
 class TrajectoryStream(StreamBase):
-    """Each trajectory shaped whole with the design in force, published once.
+    """
+    Each trajectory shaped whole with the design in force, published once.
 
     A zero stamp starts at the node clock at receipt, which is when a
     replacement of a trajectory still executing takes over.

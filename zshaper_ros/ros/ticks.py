@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""What calls the shaper node's ticks: a thread of its own or an rclpy timer.
+"""
+What calls the shaper node's ticks: a thread of its own or an rclpy timer.
 
 Both call ``tick(late_ns, deadline_ns)``: how long after its deadline the
 call came, and that deadline on the monotonic clock (None under a timer).
@@ -28,7 +29,8 @@ class TickSource:
         """Call no more ticks."""
 
     def lateness_us(self, clear: bool = False) -> dict:
-        """Return p50 / p99 / max µs the latest calls came after their deadlines.
+        """
+        Return p50 / p99 / max µs the latest calls came after their deadlines.
 
         ``clear``: forget those calls (a measurement starts afresh).
         """

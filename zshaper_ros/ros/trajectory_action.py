@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""A FollowJointTrajectory proxy: MoveIt's path through the shaper node.
+"""
+A FollowJointTrajectory proxy: MoveIt's path through the shaper node.
 
 :class:`TrajectoryActionProxy` serves ``control_msgs/action/FollowJointTrajectory``
 under a stream's input name, validates each goal in the goal callback as
@@ -50,7 +51,8 @@ def load_action_type():
 
 
 class _PointPool:
-    """JointTrajectoryPoint objects for the shaped goals, reused once a goal is sent.
+    """
+    JointTrajectoryPoint objects for the shaped goals, reused once a goal is sent.
 
     Making a point costs more than filling one; a sent goal has been
     serialized, so its points can be filled again for the next one.
@@ -116,7 +118,8 @@ class _Job:
 
 
 class TrajectoryActionProxy:
-    """Serve FollowJointTrajectory under ``input_name``, forward shaped goals to ``output_name``.
+    """
+    Serve FollowJointTrajectory under ``input_name``, forward shaped goals to ``output_name``.
 
     ``shaper``: a callable returning the impulses in force (a
     :class:`zshaper_ros.core.design.Shaper`) when a goal arrives.  The node's

@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""A simulated joint_trajectory_controller: the plant node serving FollowJointTrajectory.
+"""
+A simulated joint_trajectory_controller: the plant node serving FollowJointTrajectory.
 
 :class:`TrajectoryController` serves ``control_msgs/action/FollowJointTrajectory``
 under ``command`` and executes each goal on the simulated two-mass plant
@@ -60,7 +61,8 @@ class _Goal:
 
 
 class TrajectoryController:
-    """The plant node's simulated trajectory controller (see the module docstring).
+    """
+    The plant node's simulated trajectory controller (see the module docstring).
 
     ``params``: the plant node's parameter values (the table
     :data:`zshaper_ros.core.params.PLANT`).
