@@ -15,11 +15,11 @@ applies the plan after the set.
 """
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from functools import cached_property
+import json
 
-from .design import Shaper, design_modes
+from .design import design_modes, Shaper
 from .params import DESIGN_PARAMETERS, SHAPER, table_by_name
 from .realize import check_length, MAX_TAPS, realize_from, Taps
 from .report import design_report
@@ -46,8 +46,10 @@ class Plan:
     @cached_property
     def report(self) -> dict:
         """
-        :func:`zshaper_ros.core.report.design_report` of the design and its
-        taps, made when first asked for (not on the way to the streams).
+        Return the design report of the design and its taps.
+
+        :func:`zshaper_ros.core.report.design_report`, made when first asked
+        for (not on the way to the streams).
         """
         return design_report(self.shaper, self.taps)
 
@@ -88,9 +90,10 @@ def plan_design(config: dict) -> Plan:
 
 def with_design(plan: Plan, shaper: Shaper, taps: Taps) -> Plan:
     """
-    ``plan``'s parameters with another design in force (a scheduled one:
-    the same family, other modes); ``enabled`` still decides what the
-    streams apply.
+    Return ``plan``'s parameters with another design in force.
+
+    The other design is a scheduled one (the same family, other modes);
+    ``enabled`` still decides what the streams apply.
     """
     c = plan.config
     active = c['enabled'] and c['shaper'] != 'none'
@@ -99,7 +102,9 @@ def with_design(plan: Plan, shaper: Shaper, taps: Taps) -> Plan:
 
 def design_json(plan: Plan, **extra) -> str:
     """
-    ``~/describe``'s answer: the design report (the keys of ``zshaper
-    design --json``, taps at the node's rate) plus ``enabled`` and ``extra``.
+    Return ``~/describe``'s answer as JSON.
+
+    The design report (the keys of ``zshaper design --json``, taps at the
+    node's rate) plus ``enabled`` and ``extra``.
     """
     return json.dumps(dict(plan.report, enabled=bool(plan.config['enabled']), **extra))
