@@ -4,21 +4,17 @@
 """
 Small helpers shared by the ROS nodes (the thin shell around the pure core).
 
-* the parameters of a node's table (:mod:`zshaper_ros.core.params`):
-  :func:`declare_table` declares them with their descriptors (units, ranges,
-  read-only), every one with a value, and takes a value written in another
-  type for the same number (:func:`coerce`: ``30`` for ``30.0``);
+* :func:`declare_table`: declare the parameters of a node's table (:mod:`zshaper_ros.core.params`)
+  with their descriptors (units, ranges, read-only), every one with a value, and take a value
+  written in another type for the same number (:func:`coerce`: ``30`` for ``30.0``);
 * :func:`reliable_qos`: the nodes' QoS (reliable, keep-last, volatile);
-* :func:`stamp`: a ``builtin_interfaces/Time`` from integer nanoseconds (from
-  :mod:`zshaper_ros.ros.messages`);
+* :func:`stamp`: a ``builtin_interfaces/Time`` from integer nanoseconds (from ``messages``);
 * :func:`status`: a ``diagnostic_msgs/DiagnosticStatus`` from a dict;
-* :func:`steady_clock`: a clock for timers that must run under sim time too
-  (diagnostics);
-* :func:`call_service`: a service call that survives the first answer being
-  lost right after discovery;
+* :func:`steady_clock`: a clock for timers that must run under sim time too (diagnostics);
+* :func:`call_service`: a service call that survives the first answer being lost right after
+  discovery;
 * :func:`shutdown_context`: tear down an executor's nodes and its context;
-* :func:`run`: the ``main()`` body of a node: init, spin, clean shutdown on
-  Ctrl-C (SIGINT) and SIGTERM.
+* :func:`run`: the ``main()`` body of a node: init, spin, clean stop on SIGINT and SIGTERM.
 """
 from __future__ import annotations
 
@@ -50,8 +46,10 @@ _ARRAYS = (Parameter.Type.BYTE_ARRAY, Parameter.Type.BOOL_ARRAY, Parameter.Type.
 
 def descriptor(spec: Param, read_only: Optional[bool] = None) -> ParameterDescriptor:
     """
-    The ROS descriptor of a parameter of the table: type, description
-    with unit, inclusive range, allowed values, read-only flag.
+    Return the ROS descriptor of a parameter of the table.
+
+    It holds the type, the description with unit, the inclusive range, the
+    allowed values and the read-only flag.
     """
     d = ParameterDescriptor(description=spec.text(), type=_ROS_TYPES[spec.type].value,
                             read_only=spec.read_only if read_only is None else read_only,
@@ -67,8 +65,9 @@ def descriptor(spec: Param, read_only: Optional[bool] = None) -> ParameterDescri
 
 def coerce(param: Parameter, spec: Optional[Param]) -> Parameter:
     """
-    ``param`` in the type of ``spec`` when it is the same value written in
-    another type: an integer for a double (``30`` for ``30.0``), integers for
+    Return ``param`` in the type of ``spec`` when it is the same value in another type.
+
+    Converted are an integer for a double (``30`` for ``30.0``), integers for
     a double array, an empty array of any type (or, from a parameters file,
     no value) for an empty array.  Anything else is returned unchanged, so
     that rclpy refuses a wrong type (a string or a bool for a number) with
@@ -91,11 +90,10 @@ def coerce(param: Parameter, spec: Optional[Param]) -> Parameter:
 
 def declare(node, spec: Param, name: Optional[str] = None, default: Any = None):
     """
-    Declare one parameter of the table on ``node`` (``name`` and
-    ``default`` replace the table's, for the per-stream parameters) and
-    return its value.
+    Declare one parameter of the table on ``node`` and return its value.
 
-    The value always exists from the declaration on, also for an empty array
+    ``name`` and ``default`` replace the table's (for the per-stream
+    parameters).  The value always exists from the declaration on, also for an empty array
     (declared as an empty array of its type), so GetParameters and
     ``ros2 param dump`` see every parameter.  An override (parameters file,
     ``parameter_overrides``) written in another type for the same value is
@@ -130,11 +128,12 @@ def declare(node, spec: Param, name: Optional[str] = None, default: Any = None):
 
 def declare_table(node, table: Iterable[Param]) -> dict:
     """
-    Declare every parameter of ``table`` (see :func:`declare`) and make
-    ``node`` take every later value of such a parameter in its type as
-    :func:`coerce` says (SetParameters, SetParametersAtomically, ``ros2 param
-    set/load``); returns name -> value.  Call it once per node (rclpy joins
-    the lists its pre-set callbacks return).
+    Declare every parameter of ``table`` and return name -> value.
+
+    Each is declared by :func:`declare`, and ``node`` takes every later value
+    of such a parameter in its type as :func:`coerce` says (SetParameters,
+    SetParametersAtomically, ``ros2 param set/load``).  Call it once per node
+    (rclpy joins the lists its pre-set callbacks return).
     """
     specs = {p.name: p for p in table}
     values = {name: declare(node, p) for name, p in specs.items()}
@@ -144,7 +143,7 @@ def declare_table(node, table: Iterable[Param]) -> dict:
 
 
 def reliable_qos(depth: int = 10) -> QoSProfile:
-    """Reliable, keep-last ``depth``, volatile: the topics of the nodes."""
+    """Return the QoS of the nodes' topics: reliable, keep-last ``depth``, volatile."""
     return QoSProfile(depth=int(depth), reliability=ReliabilityPolicy.RELIABLE,
                       history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.VOLATILE)
 
@@ -156,8 +155,10 @@ LEVELS = {'ok': DiagnosticStatus.OK, 'warn': DiagnosticStatus.WARN,
 def status(name: str, hardware_id: str, level: str, message: str,
            values: dict[str, Any]) -> DiagnosticStatus:
     """
-    A DiagnosticStatus; ``level`` one of ok/warn/error/stale; values str()'d
-    (floats with 6 significant digits).
+    Make a DiagnosticStatus.
+
+    ``level`` is one of ok/warn/error/stale; the values are str()'d (floats
+    with 6 significant digits).
     """
     def fmt(v):
         return f'{v:.6g}' if isinstance(v, float) else str(v)
@@ -167,20 +168,20 @@ def status(name: str, hardware_id: str, level: str, message: str,
 
 
 def steady_clock() -> Clock:
-    """A steady (monotonic wall) clock, for timers independent of sim time."""
+    """Return a steady (monotonic wall) clock, for timers independent of sim time."""
     return Clock(clock_type=ClockType.STEADY_TIME)
 
 
 def call_service(client, request, spin_once: Callable[[float], None],
                  timeout: float = 20.0, attempt_s: float = 2.0):
     """
-    Call a service with ``client``, spinning its node with ``spin_once``
-    (``spin_once(timeout_sec)``), and return the answer.
+    Call a service with ``client`` and return the answer.
 
-    Right after discovery a server may take a request before its answer can
-    reach the client, so the request is sent again every ``attempt_s``
-    seconds while no answer comes: use it for idempotent calls only.
-    TimeoutError after ``timeout`` seconds.
+    The node is spun with ``spin_once`` (``spin_once(timeout_sec)``).  Right
+    after discovery a server may take a request before its answer can reach
+    the client, so the request is sent again every ``attempt_s`` seconds
+    while no answer comes: use it for idempotent calls only.  TimeoutError
+    after ``timeout`` seconds.
     """
     end = time.monotonic() + timeout
     while not client.service_is_ready():
@@ -203,8 +204,9 @@ def call_service(client, request, spin_once: Callable[[float], None],
 
 def shutdown_context(executor, nodes, context) -> None:
     """
-    Tear down nodes spun by ``executor`` in ``context`` (best effort:
-    teardown must not mask the error that led to it), then the context.
+    Tear down the nodes spun by ``executor`` in ``context``, then the context.
+
+    Best effort: the teardown must not mask the error that led to it.
     """
     for node in list(nodes):
         try:
@@ -221,10 +223,11 @@ EXECUTORS = ('single_threaded', 'events')
 
 def make_executor(kind: str = 'single_threaded', context=None):
     """
-    The executor a node's ``executor`` parameter names: ``single_threaded``
-    (rclpy's SingleThreadedExecutor, what ``rclpy.spin`` uses) or ``events``
-    (rclpy's EventsExecutor, experimental in Jazzy: callbacks dispatched
-    from C++, less CPU per message).
+    Make the executor a node's ``executor`` parameter names.
+
+    ``single_threaded`` is rclpy's SingleThreadedExecutor (what ``rclpy.spin``
+    uses); ``events`` is rclpy's EventsExecutor (experimental in Jazzy:
+    callbacks dispatched from C++, less CPU per message).
     """
     if kind == 'events':
         from rclpy.experimental import EventsExecutor
@@ -237,10 +240,12 @@ def make_executor(kind: str = 'single_threaded', context=None):
 
 def run(make_node: Callable[[], Any], args=None) -> int:
     """
+    Run a node until Ctrl-C (SIGINT) or SIGTERM and return the exit code.
+
     Init rclpy, spin the node ``make_node()`` builds (with the executor its
-    read-only ``executor`` parameter names, if it has one), shut down cleanly on
-    Ctrl-C (SIGINT) or SIGTERM; returns the exit code (0 on a clean stop,
-    1 if the node could not be created).
+    read-only ``executor`` parameter names, if it has one) and shut down
+    cleanly on SIGINT or SIGTERM.  The exit code is 0 on a clean stop, 1 if
+    the node could not be created.
     """
     from rclpy.exceptions import (InvalidParameterTypeException,
                                   InvalidParameterValueException)
