@@ -2,38 +2,25 @@
 # SPDX-License-Identifier: Apache-2.0
 
 """
-When the nodes act (pure, no ROS): the shaper's tick schedule with
-catch-up, and the plant's lockstep watchdog.
+When the nodes act (pure, no ROS): the shaper's tick schedule and the plant's lockstep watchdog.
 
-:class:`TickSchedule` turns the times at which a controller-rate timer
-actually fires into ticks of the output sequence.  The output is a function
-of time, not of callback count: the tick index is
-``n = round((now - t0) * rate_hz)`` on the node clock (which may be
-simulation time), so a callback a little early or late still lands on its
-own tick, and a late callback advances by every tick elapsed (the ticks
-skipped count as overruns).  The ticks it missed are published too, oldest
-first, each with its own stamp, those of the last ``catch_up`` seconds (the
-older ones of a longer stall are advanced past silently).  A clock that goes
-back (a simulator restarted) re-bases the timeline: that callback is tick 0
-of the new one and publishes (the filter goes on, one tick per period of
-either timeline; stamps are on the new one).
+* :class:`TickSchedule` turns the times at which a controller-rate timer fires into ticks of the
+  output sequence (a function of time, not of callback count), catching up missed ticks;
+* :class:`TickThread` calls a tick from a thread of its own at absolute monotonic deadlines;
+* :class:`InputWatch` is the age of a stream's latest input on the node clock, and whether it is
+  stale;
+* :class:`LockstepWatchdog` decides, on the wall clock, when the plant's simulated clock moves
+  without a command.
 
-:class:`InputWatch` is the age of a stream's latest input on the same clock,
-and whether it is stale (older than ``input_timeout``); after the clock went
-back, the age restarts from the new time.
-
-:class:`LockstepWatchdog` decides, on the wall clock, when the plant's
-simulated clock moves without a command: before the first command every
-``idle_period``; once commands flow, after ``lockstep_timeout`` without one
-(with the held command), re-publishing the current time every
-``idle_period`` meanwhile so a lost ``/clock`` message cannot stall the loop.
+The rules (tick index, catch-up, a clock that goes back, the watchdog's periods) are in
+doc/design.md, "Streaming and bumpless retuning" (the tick schedule).
 """
 from __future__ import annotations
 
+from collections import deque
 import math
 import threading
 import time
-from collections import deque
 from typing import Callable, Optional
 
 __all__ = ['TickSchedule', 'TickThread', 'next_deadline', 'lateness_us', 'LATENESS_KEPT',
@@ -64,7 +51,7 @@ class TickSchedule:
         self.start(rate_hz)
 
     def start(self, rate_hz: float) -> None:
-        """A new timeline at ``rate_hz``: the next callback is its tick 0."""
+        """Start a new timeline at ``rate_hz``: the next callback is its tick 0."""
         self.rate_hz = float(rate_hz)
         #: how many missed ticks a late callback still publishes
         self.catch_up_ticks = int(self.catch_up_s * self.rate_hz + 1e-9)
@@ -77,10 +64,12 @@ class TickSchedule:
 
     def on_time(self, now_ns: int) -> list[tuple[int, int]]:
         """
-        A timer callback at ``now_ns``: the ticks to publish, oldest first,
-        each as ``(advance, stamp_ns)``, where ``advance`` is how many ticks
-        the filter moves before that output (more than one only for the
-        first, when older missed ticks are skipped).  Empty when no tick is
+        Take a timer callback at ``now_ns`` and return the ticks to publish.
+
+        The ticks come oldest first, each as ``(advance, stamp_ns)``, where
+        ``advance`` is how many ticks the filter moves before that output
+        (more than one only for the first, when older missed ticks are
+        skipped).  Empty when no tick is
         due (an early callback).  A time before the last tick's (the clock
         went back: a simulator restarted) starts a new timeline whose tick 0
         this callback is: one tick, stamped ``now_ns``.
@@ -109,11 +98,12 @@ class TickSchedule:
 
 def next_deadline(deadline: int, period: int, now: int) -> tuple[int, int]:
     """
-    The deadline of the call after the one due at ``deadline``, at
-    ``now`` (all in ns), and how many deadlines were passed over to reach
-    it: the next deadline, even when ``now`` is past it (a call that ended
-    after it is followed at once, late by less than a period, as an rcl
-    timer's would be); after a stall of more than a period, the latest
+    Return the next call's deadline and how many deadlines were passed over.
+
+    That is the deadline of the call after the one due at ``deadline``, at
+    ``now`` (all in ns): the next deadline, even when ``now`` is past it (a
+    call that ended after it is followed at once, late by less than a
+    period, as an rcl timer's would be); after a stall of more than a period, the latest
     deadline passed (the ones before it are passed over: the caller's
     :class:`TickSchedule` catches their ticks up).
     """
@@ -140,9 +130,11 @@ def lateness_us(samples) -> dict:
 
 class TickThread:
     """
-    Calls ``tick(late_ns)`` from a thread of its own at ``rate_hz``, at
-    absolute deadlines ``start + n / rate_hz`` on the monotonic clock (no
-    drift: a late wake-up does not move the deadlines after it);
+    A thread of its own that calls ``tick(late_ns)`` at ``rate_hz``.
+
+    The calls come at absolute deadlines ``start + n / rate_hz`` on the
+    monotonic clock (no drift: a late wake-up does not move the deadlines
+    after it);
     ``late_ns`` is how long after its deadline the call came, so the caller
     can index the tick by the deadline's time (``now - late_ns``) rather than
     by when the thread got to run.  A call that ends after the next
@@ -227,8 +219,10 @@ class TickThread:
 
 class InputWatch:
     """
-    When a stream's latest input came, on the node clock (integer ns), and
-    whether it is stale: older than ``timeout_s`` (0: never stale).
+    When a stream's latest input came, and whether it is stale.
+
+    Times are on the node clock (integer ns); stale is older than
+    ``timeout_s`` (0: never stale).
     """
 
     def __init__(self, timeout_s: float = 0.0) -> None:
@@ -237,29 +231,27 @@ class InputWatch:
         self.last_ns: Optional[int] = None
 
     def seen(self, now_ns: int) -> None:
-        """An input arrived at ``now_ns``."""
+        """Record that an input arrived at ``now_ns``."""
         self.last_ns = int(now_ns)
 
     def clock_went_back(self, now_ns: int) -> None:
         """
-        The clock went back to ``now_ns`` (a new timeline): the latest
-        input counts as received then, so its age restarts on the new
-        timeline.
+        Restart the latest input's age after the clock went back to ``now_ns``.
+
+        On the new timeline the latest input counts as received at
+        ``now_ns``.
         """
         if self.last_ns is not None:
             self.last_ns = int(now_ns)
 
     def age_s(self, now_ns: int) -> float:
-        """
-        Seconds since the latest input (NaN before the first; never
-        negative).
-        """
+        """Return the seconds since the latest input (NaN before the first; never negative)."""
         if self.last_ns is None:
             return float('nan')
         return max(0, now_ns - self.last_ns) * 1e-9
 
     def stale(self, now_ns: int) -> bool:
-        """An input came once and is older than the timeout (if any)."""
+        """Tell whether an input came once and is older than the timeout (if any)."""
         return self.timeout_s > 0 and self.last_ns is not None and \
             self.age_s(now_ns) > self.timeout_s
 
@@ -288,8 +280,10 @@ class LockstepWatchdog:
 
     def due(self, now: float, have_command: bool) -> Optional[str]:
         """
-        :attr:`ADVANCE` (advance the clock with the held command),
-        :attr:`PUBLISH` (re-publish the current time) or None.
+        Return what is due now: :attr:`ADVANCE`, :attr:`PUBLISH` or None.
+
+        :attr:`ADVANCE` advances the clock with the held command,
+        :attr:`PUBLISH` re-publishes the current time.
         """
         if not have_command:
             return self.ADVANCE if now - self.last_advance >= self.idle_period else None
