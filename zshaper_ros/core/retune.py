@@ -2,59 +2,36 @@
 # SPDX-License-Identifier: Apache-2.0
 
 """
-Cheap retunes: designs and realizations for modes that change while the
-robot moves (pure numpy/scipy, no ROS).
+Cheap retunes: designs and realizations for modes that change while the robot moves (no ROS).
 
-A scheduler (a pose-dependent model, an estimator) sends new modes as often
-as every controller tick; designing and realizing each from scratch costs
-milliseconds.  :class:`Retuner` keeps the family fixed (shaper type,
-tolerance V, hump count, ZVD order, controller rate) and makes a retune cheap:
+A scheduler (a pose-dependent model, an estimator) sends new modes as often as every controller
+tick; designing and realizing each from scratch costs milliseconds.  :class:`Retuner` keeps the
+family fixed (shaper type, tolerance V, hump count, ZVD order, controller rate) and makes a retune
+cheap: one-mode designs are cached normalized (omega_n = 1, :class:`DesignCache`) and rescaled,
+a damped EI at a new damping ratio continues from the nearest cached one, the promise is rescaled
+or evaluated from the parts, and the realization starts from the previous active set
+(:class:`zshaper_ros.core.realize.Warm`).  The details are in doc/design.md, "Cheap retunes".
 
-* **Design.**  For a fixed (type, zeta, V, humps, derivatives) the amplitudes
-  do not depend on omega_n and the times scale as 1 / omega_n, so every
-  one-mode design is a *normalized* design (omega_n = 1) rescaled.
-  Normalized designs are cached (bounded LRU, :class:`DesignCache`).  A
-  damped EI at a damping ratio not yet cached starts from the nearest cached
-  damping ratio of the same (V, humps): its solution, moved to the new
-  damping by the z-domain placement map, seeds a few Newton steps on the EI
-  constraints (continuation), instead of the whole path from zeta = 0 (from
-  the two nearest, the line through both moved solutions: one Newton step
-  when the damping moved by 1e-4).  It is
-  accepted under the same validity check as a design from scratch
-  (:func:`zshaper_ros.core.design.design`); if it fails, the design is made from
-  scratch.
-* **Promise.**  What the continuous design promises (the band where its V
-  is at or under V, which the realization must keep) scales with omega_n
-  for one mode and is cached with the normalized design; for several modes
-  it is evaluated from the per-mode parts (V of a product is the product of
-  the parts' V).
-* **Realization.**  The projection of the split taps starts from the active
-  set of the previous realization (:class:`zshaper_ros.core.realize.Warm`); it has
-  one solution, so the taps do not depend on that start.  Repeated mode
-  sets are served from a small cache of realized taps.
-
-A retune that fails (a rate too low for the modes, a shaper too long)
-raises ValueError with the reason and leaves the retuner as it was.
-:func:`parse_modes` validates a ``modes`` message's data.
-:class:`BackgroundRetuner` runs retunes on a thread of its own, newest
-first, so that a caller with a deadline (a controller tick) never waits.
+A retune that fails (a rate too low for the modes, a shaper too long) raises ValueError with the
+reason and leaves the retuner as it was.  :func:`parse_modes` validates a ``modes`` message's
+data.  :class:`BackgroundRetuner` runs retunes on a thread of its own, newest first, so that a
+caller with a deadline (a controller tick) never waits.
 """
 from __future__ import annotations
 
 import bisect
+from collections import OrderedDict
+from dataclasses import dataclass, replace
 import math
 import threading
 import time
-from collections import OrderedDict
-from dataclasses import dataclass, replace
 from typing import Iterable, Sequence
 
 import numpy as np
 
-from .design import (Mode, Shaper, Zero, convolve, design, ei_hump_ratios, identity)
-from .realize import check_length, MAX_TAPS, Promise, realize_from, Taps, Warm
-
 from .damped_ei import EIConstraints, is_valid, move_with_damping
+from .design import (convolve, design, ei_hump_ratios, identity, Mode, Shaper, Zero)
+from .realize import check_length, MAX_TAPS, Promise, realize_from, Taps, Warm
 
 __all__ = ['Retuner', 'BackgroundRetuner', 'Outcome', 'DesignCache', 'Family', 'parse_modes',
            'MAX_MODES']
@@ -75,8 +52,10 @@ PROBE_EVERY = 8
 @dataclass(frozen=True)
 class Family:
     """
-    What stays fixed across retunes: the shaper type and its parameters
-    other than the modes, and the controller rate.
+    What stays fixed across retunes.
+
+    That is the shaper type and its parameters other than the modes, and
+    the controller rate.
     """
 
     shaper: str
@@ -89,9 +68,11 @@ class Family:
 def parse_modes(data: Iterable[float], omega_range=(0.1, 1.0e5),
                 zeta_range=(0.0, 0.99), max_modes: int = MAX_MODES) -> list[tuple[float, float]]:
     """
-    ``[omega_n_1, zeta_1, omega_n_2, zeta_2, ...]`` (rad/s) as a list of
-    (omega_n, zeta); ValueError with the reason if it is empty, of odd
-    length, longer than ``max_modes`` pairs, not finite or out of range.
+    Parse ``[omega_n_1, zeta_1, omega_n_2, zeta_2, ...]`` into (omega_n, zeta) pairs.
+
+    omega_n is in rad/s.  ValueError with the reason if the data is empty,
+    of odd length, longer than ``max_modes`` pairs, not finite or out of
+    range.
     """
     values = [float(v) for v in data]
     if not values:
@@ -119,11 +100,12 @@ def parse_modes(data: Iterable[float], omega_range=(0.1, 1.0e5),
 
 class _Normalized:
     """
-    A one-mode design at omega_n = 1, its promise (made when first
-    asked for: a design of several modes has a promise of its own), and
-    (damped EI, refined) the solution of the EI constraints
-    (:class:`zshaper_ros.core.damped_ei.EIConstraints`), where a continuation
-    starts.
+    A one-mode design at omega_n = 1, with its promise and EI solution.
+
+    The promise is made when first asked for (a design of several modes
+    has a promise of its own); for a damped EI (refined) the solution of
+    the EI constraints (:class:`zshaper_ros.core.damped_ei.EIConstraints`)
+    is where a continuation starts.
     """
 
     __slots__ = ('shaper', 'seed', '_promise')
@@ -140,8 +122,9 @@ class _Normalized:
 
 class DesignCache:
     """
-    Normalized one-mode designs by (type, zeta, V, humps, derivatives),
-    least recently used dropped beyond ``size``.
+    Normalized one-mode designs by (type, zeta, V, humps, derivatives).
+
+    The least recently used are dropped beyond ``size``.
     """
 
     def __init__(self, size: int = 256) -> None:
@@ -239,8 +222,10 @@ def _peaks(humps: int, vtol: float) -> np.ndarray:
 
 def _scaled(norm: Shaper, omega_n: float) -> Shaper:
     """
-    The normalized design at ``omega_n``: the same amplitudes, times
-    divided by omega_n, zeros and mode multiplied by it.
+    Return the normalized design rescaled to ``omega_n``.
+
+    The amplitudes stay the same, the times are divided by omega_n, the
+    zeros and the mode multiplied by it.
     """
     zeros = tuple(Zero(z.omega * omega_n, z.zeta, z.multiplicity) for z in norm.zeros)
     modes = tuple(Mode(m.omega_n * omega_n, m.zeta) for m in norm.modes)
@@ -255,8 +240,9 @@ def _scaled(norm: Shaper, omega_n: float) -> Shaper:
 
 class Retuner:
     """
-    Designs and realizes one :class:`Family` for any list of modes,
-    cheaply when the modes change a little (see the module docstring).
+    Design and realize one :class:`Family` for any list of modes.
+
+    It is cheap when the modes change a little (see the module docstring).
 
     :meth:`retune` returns ``(shaper, taps)`` for a list of (omega_n, zeta)
     pairs, the same design :func:`zshaper_ros.core.design.design_modes` makes
@@ -298,7 +284,7 @@ class Retuner:
     def retune(self, modes: Sequence[tuple[float, float]],
                name_lowest_rate: bool = False) -> tuple[Shaper, Taps]:
         """
-        The design and its taps for ``modes`` at the family's rate.
+        Return the design and its taps for ``modes`` at the family's rate.
 
         ValueError (:class:`zshaper_ros.core.realize.RateTooLowError` for a rate
         too low) with the reason if they cannot be realized; the lowest rate
@@ -329,8 +315,9 @@ class Retuner:
 @dataclass(frozen=True)
 class Outcome:
     """
-    A finished retune: the modes asked for and either the design and
-    its taps or the reason it failed.
+    A finished retune: the modes asked for and its result.
+
+    The result is either the design and its taps or the reason it failed.
     """
 
     modes: tuple
@@ -341,8 +328,10 @@ class Outcome:
 
 class BackgroundRetuner:
     """
-    A :class:`Retuner` on a thread of its own: :meth:`submit` hands it
-    modes and returns at once, :meth:`poll` collects what finished.
+    A :class:`Retuner` on a thread of its own.
+
+    :meth:`submit` hands it modes and returns at once, :meth:`poll`
+    collects what finished.
 
     Newest wins: modes submitted while earlier ones wait are replaced
     (counted in :attr:`superseded`), so the thread always works on the
@@ -380,7 +369,7 @@ class BackgroundRetuner:
 
     @property
     def cache(self) -> DesignCache:
-        """The normalized designs shared by every retune of this retuner."""
+        """Return the normalized designs shared by every retune of this retuner."""
         return self._cache
 
     def submit(self, modes: Sequence[tuple[float, float]]) -> None:
@@ -397,8 +386,10 @@ class BackgroundRetuner:
 
     def _kind(self, family: Family, modes) -> tuple:
         """
-        What a retune's cost depends on: the family, how many modes, and
-        whether each mode's normalized design is made (else it is designed).
+        Return what a retune's cost depends on.
+
+        That is the family, how many modes, and whether each mode's
+        normalized design is made (else it is designed).
         """
         return (family, len(modes), all(self._cache.has(family.shaper, z, family.vtol,
                                                         family.humps, family.derivatives)
@@ -406,16 +397,18 @@ class BackgroundRetuner:
 
     def cost_s(self, modes: Sequence[tuple[float, float]]) -> float | None:
         """
-        CPU seconds the latest retune of the same kind as ``modes`` took,
-        on either thread (None: none measured yet).
+        Return the CPU seconds the latest retune of the kind of ``modes`` took.
+
+        On either thread; None while none was measured.
         """
         with self._cond:
             return self._cost.get(self._kind(self._family, modes))
 
     def fits(self, modes: Sequence[tuple[float, float]], budget_s: float) -> bool:
         """
-        Whether a caller with a deadline should make the retune of
-        ``modes`` itself (:meth:`retune_here`): when the latest of its kind
+        Tell whether a caller with a deadline should retune ``modes`` itself.
+
+        True (retune with :meth:`retune_here`) when the latest of its kind
         took at most ``budget_s`` of CPU; of those that did not, every
         :data:`PROBE_EVERY`-th too, so that a kind measured slow once (a slow
         spell; on the retuner's thread, competing with the caller for the
@@ -437,11 +430,12 @@ class BackgroundRetuner:
 
     def retune_here(self, modes: Sequence[tuple[float, float]]) -> Outcome | None:
         """
-        The retune of ``modes`` on the caller's thread, sharing the
-        thread's designs; None (nothing done) while the thread runs a
-        retune.  Modes waiting for the thread are older: they are dropped
-        (counted in :attr:`superseded`).  The outcome is returned here, not
-        by :meth:`poll`.
+        Retune ``modes`` on the caller's thread and return the outcome.
+
+        The retune shares the thread's designs; None (nothing done) while
+        the thread runs a retune.  Modes waiting for the thread are older:
+        they are dropped (counted in :attr:`superseded`).  The outcome is
+        returned here, not by :meth:`poll`.
         """
         with self._cond:
             if self._busy:
@@ -460,7 +454,7 @@ class BackgroundRetuner:
                 self._busy = False
                 self._cond.notify_all()
 
-    def _timed(self, retuner: "Retuner", family: Family, modes: tuple) -> Outcome:
+    def _timed(self, retuner: 'Retuner', family: Family, modes: tuple) -> Outcome:
         kind = self._kind(family, modes)
         t0 = time.thread_time()    # CPU of this thread: not what waiting for others took
         try:
@@ -477,8 +471,9 @@ class BackgroundRetuner:
 
     def poll(self) -> list[Outcome]:
         """
-        The retunes finished since the last call, oldest first (only
-        those submitted since the last :meth:`reset`).
+        Return the retunes finished since the last call, oldest first.
+
+        Only those submitted since the last :meth:`reset`.
         """
         with self._cond:
             done, self._done = self._done, []
