@@ -4,54 +4,32 @@
 """
 Realization of a shaper at the controller rate (pure numpy/scipy, no ROS).
 
-Impulses rarely fall on a controller tick.  Rounding them to the nearest
-tick leaves real residual vibration (a 4 Hz ZV shaper at 100 Hz keeps about
-6 %); splitting each impulse linearly between its two neighbouring ticks
-leaves a fraction of a percent.  The residual vibration of taps ``h_k`` on a
-mode with continuous pole ``s`` is ``|sum h_k exp(-s k dt)|`` whatever hold
-the downstream controller uses, so a small equality-constrained projection of
-the split taps makes them cancel every designed zero exactly
-(doc/design.md, "Realization at the controller rate"):
+Impulses rarely fall on a controller tick: rounding them leaves real residual vibration, splitting
+each linearly between its two neighbouring ticks a fraction of a percent.  :func:`realize`
+projects the split taps (a small equality-constrained least-squares problem on a support of ticks
+around the impulses, kept nonnegative by a bounded solve) so that they cancel every designed zero
+exactly and follow the continuous shaper's response around every mode.
 
-* unknowns: the taps on a *support* of ticks, first the two neighbours of
-  each impulse, widened by one tick on each side when needed;
-* constraints: ``sum h_k = 1`` and, for every :class:`~.design.Zero` of
-  multiplicity ``m``, ``sum h_k t_k^j exp(-s t_k) = 0`` for ``j < m``
-  (real and imaginary parts), so ZVD-type zeros stay flat;
-* objective: the taps' complex response follows the continuous shaper's
-  over 0.25-1.75 omega_n of every mode (least squares), with a light pull
-  toward the split taps measured relative to their size; nonnegativity is
-  kept by a small bounded least-squares solve (scipy nnls) when the plain
-  solution would make a tap negative.
-
-**When a rate is refused.**  A rate *works* for a shaper when its Nyquist
-frequency lies above every mode and designed zero (below it the taps would
-cancel only an alias), and the projection yields nonnegative taps summing to
-1 whose residual vibration at every designed zero is at most
-:data:`RESIDUAL_BOUND`, and whose own sensitivity keeps the design's
-promise: for each mode, V stays under
-:data:`PROMISE_FACTOR` times the design's tolerance over at least
-:data:`PROMISE_FRACTION` of the band where the continuous design has V at or
-under the tolerance.  :func:`realize` refuses a rate that does not work with a
-:class:`RateTooLowError` naming :func:`lowest_rate`: the lowest whole-Hz rate
-from which every whole-Hz rate up to 8 times the highest mode frequency works
-(rates from 8 times up work for the shapers of :mod:`.design`; the tests check
-it).
+A rate *works* when its Nyquist frequency lies above every mode and designed zero and the taps
+are nonnegative, sum to 1, leave at most :data:`RESIDUAL_BOUND` at every designed zero and keep
+the design's promise (:data:`PROMISE_FACTOR`, :data:`PROMISE_FRACTION`); :func:`realize` refuses
+any other with a :class:`RateTooLowError` naming :func:`lowest_rate`.  The constraints, the
+objective and the rules are in doc/design.md, "Realization at the controller rate".
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from functools import cached_property
+import math
 
 import numpy as np
-from scipy.linalg import LinAlgError, cho_factor, cho_solve
+from scipy.linalg import cho_factor, cho_solve, LinAlgError
 from scipy.linalg.blas import dsyrk as _syrk
 from scipy.linalg.lapack import dgesv as _gesv
 from scipy.optimize import nnls
 
 from .analysis import product_vibration, residual_vibration, uniform_vibration
-from .design import Mode, Shaper, check_positive_finite
+from .design import check_positive_finite, Mode, Shaper
 
 __all__ = [
     'Taps', 'realize', 'lowest_rate', 'RateTooLowError', 'split_taps', 'rounded_taps',
@@ -87,8 +65,9 @@ MAX_TAPS = 1 << 20
 @dataclass(frozen=True)
 class Taps:
     """
-    A controller-rate FIR: ``taps[k]`` applies to the input k ticks ago
-    (first tap at t = 0).  Nonnegative, sums to 1.  ``indices``/``values``
+    A controller-rate FIR: ``taps[k]`` applies to the input k ticks ago.
+
+    The first tap is at t = 0.  Nonnegative, sums to 1.  ``indices``/``values``
     are its nonzero taps (the sparse form the streaming filter combines).
     """
 
@@ -106,7 +85,7 @@ class Taps:
 
     @cached_property
     def times(self) -> np.ndarray:
-        """Times (s) of the nonzero taps."""
+        """Return the nonzero taps' times in seconds."""
         return self.indices / self.rate_hz
 
     @property
@@ -115,16 +94,19 @@ class Taps:
 
     def vibration(self, omega, zeta: float = 0.0) -> np.ndarray:
         """
-        The taps' own residual vibration V(omega, zeta) (eq. 1 with tap k
-        at k / rate_hz); ``omega`` scalar or array (rad/s).
+        Return the taps' own residual vibration V(omega, zeta).
+
+        That is eq. 1 with tap k at k / rate_hz; ``omega`` is a scalar or
+        an array (rad/s).
         """
         return residual_vibration(self.values, self.times, omega, zeta)
 
 
 class RateTooLowError(ValueError):
     """
-    A controller rate at which the shaper cannot be realized; the message
-    names :attr:`lowest_rate_hz`, the lowest rate that works.
+    A controller rate at which the shaper cannot be realized.
+
+    The message names :attr:`lowest_rate_hz`, the lowest rate that works.
     """
 
     def __init__(self, message: str, rate_hz: float, lowest_rate_hz: float | None):
@@ -159,8 +141,9 @@ def rounded_taps(shaper: Shaper, rate_hz: float) -> np.ndarray:
 
 def split_taps(shaper: Shaper, rate_hz: float) -> np.ndarray:
     """
-    Each impulse split linearly between its two neighbouring ticks
-    (the starting point of the projection).
+    Split each impulse linearly between its two neighbouring ticks.
+
+    These taps are the starting point of the projection.
     """
     return _split(shaper, check_positive_finite('rate_hz', rate_hz))[0]
 
@@ -174,19 +157,22 @@ def _split(shaper: Shaper, rate_hz: float) -> tuple[np.ndarray, np.ndarray]:
 
 def _mode_rows(s: np.ndarray, t: np.ndarray, t_ref: float) -> np.ndarray:
     """
-    exp(-s t + Re(s) t_ref), one row per pole in ``s``: the terms of
-    eq. (1) observed at ``t_ref`` (of order one for t <= t_ref, damped or not).
+    Return exp(-s t + Re(s) t_ref), one row per pole in ``s``.
+
+    These are the terms of eq. (1) observed at ``t_ref`` (of order one for
+    t <= t_ref, damped or not).
     """
     return np.exp((s.real * t_ref)[:, None] - s[:, None] * t)
 
 
 def _constraints(shaper: Shaper, t: np.ndarray, t_ref: float) -> tuple[np.ndarray, np.ndarray]:
     """
-    Rows C and right side b of C h = b for taps at times ``t``:
-    unit sum, and for every zero of multiplicity m the real and imaginary
-    parts of sum h_k p_j(t_k) exp(-s t_k) for j < m, with p_j a polynomial of
-    degree j (centred and scaled, for conditioning; any basis of degree < m
-    spans the same conditions).
+    Return the rows C and right side b of C h = b for taps at times ``t``.
+
+    The conditions are the unit sum, and for every zero of multiplicity m
+    the real and imaginary parts of sum h_k p_j(t_k) exp(-s t_k) for j < m,
+    with p_j a polynomial of degree j (centred and scaled, for
+    conditioning; any basis of degree < m spans the same conditions).
     """
     zeros = shaper.zeros
     poles = shaper.poles
@@ -209,9 +195,10 @@ def _constraints(shaper: Shaper, t: np.ndarray, t_ref: float) -> tuple[np.ndarra
 def _uniform_rows(s0: complex, ds: complex, count: int, t: np.ndarray,
                   t_ref: float) -> np.ndarray:
     """
-    :func:`_mode_rows` for the poles ``s0 + m ds``, m < ``count``: row 0
-    times (row 1 / row 0)^m, one running product instead of an exponential
-    per pole and time.
+    Return :func:`_mode_rows` for the poles ``s0 + m ds``, m < ``count``.
+
+    Row m is row 0 times (row 1 / row 0)^m: one running product instead of
+    an exponential per pole and time.
     """
     rows = np.empty((count, len(t)), complex)
     rows[0] = np.exp(-s0 * t + s0.real * t_ref)
@@ -223,9 +210,10 @@ def _uniform_rows(s0: complex, ds: complex, count: int, t: np.ndarray,
 
 def _complex_fit(shaper: Shaper, t: np.ndarray, t_ref: float):
     """
-    Per mode, the complex rows Fc (ratio x tap) and targets yc of the fit:
-    the taps' response at 0.25-1.75 omega_n equal to the continuous
-    shaper's (both at the reference time ``t_ref``).
+    Return, per mode, the complex rows Fc (ratio x tap) and targets yc of the fit.
+
+    The fit makes the taps' response at 0.25-1.75 omega_n equal to the
+    continuous shaper's (both at the reference time ``t_ref``).
     """
     # the ratios are a uniform grid: row m is row 0 times (row 1 / row 0)^m,
     # one cumulative product instead of an exponential per ratio and tap
@@ -243,8 +231,9 @@ def _complex_fit(shaper: Shaper, t: np.ndarray, t_ref: float):
 
 def _fit_rows(shaper: Shaper, t: np.ndarray, t_ref: float) -> tuple[np.ndarray, np.ndarray]:
     """
-    Rows F and targets y of F h ~ y (:func:`_complex_fit`), real and
-    imaginary parts stacked.
+    Return the rows F and targets y of F h ~ y (:func:`_complex_fit`).
+
+    The real and imaginary parts are stacked.
     """
     parts = list(_complex_fit(shaper, t, t_ref))
     F = np.vstack([Ft.real for Ft, _ in parts] + [Ft.imag for Ft, _ in parts])
@@ -252,10 +241,12 @@ def _fit_rows(shaper: Shaper, t: np.ndarray, t_ref: float) -> tuple[np.ndarray, 
     return F, y                          # the order of the rows does not matter
 
 
-def _normal_equations(shaper: Shaper, t: np.ndarray, t_ref: float) -> tuple[np.ndarray, np.ndarray]:
+def _normal_equations(shaper: Shaper, t: np.ndarray,
+                      t_ref: float) -> tuple[np.ndarray, np.ndarray]:
     """
-    F'F and F'y of :func:`_fit_rows` (the same sums), from the complex
-    rows: F'F = Re(Fc^H Fc) and F'y = Re(Fc^H yc), where F stacks the real
+    Return F'F and F'y of :func:`_fit_rows` (the same sums), from the complex rows.
+
+    F'F = Re(Fc^H Fc) and F'y = Re(Fc^H yc), where F stacks the real
     and imaginary parts of Fc.  For many taps F'F is one symmetric rank-k
     update of those stacked rows (BLAS syrk: a quarter of the complex
     product's multiplications).
@@ -277,8 +268,9 @@ def _normal_equations(shaper: Shaper, t: np.ndarray, t_ref: float) -> tuple[np.n
 
 def _lsq_equality(G, y, C, b):
     """
-    x minimizing ||G x - y|| subject to C x = b (least-norm where the
-    equalities are inconsistent), by the null space of C.
+    Return x minimizing ||G x - y|| subject to C x = b, by the null space of C.
+
+    Least-norm where the equalities are inconsistent.
     """
     U, sv, Vt = np.linalg.svd(C)
     rank = int(np.sum(sv > sv[0] * 1e-12)) if len(sv) else 0
@@ -292,9 +284,11 @@ def _lsq_equality(G, y, C, b):
 
 def _lsq_equality_nonneg(G, y, C, b):
     """
-    The same with x >= 0: bounded least squares with the equalities
-    weighted heavily (scipy nnls) picks the taps to keep, then an exact
-    solve on those (dropping any that turn negative); None if that fails.
+    Return :func:`_lsq_equality`'s x with x >= 0, or None if that fails.
+
+    Bounded least squares with the equalities weighted heavily (scipy nnls)
+    picks the taps to keep, then an exact solve on those (dropping any that
+    turn negative).
     """
     M = 1e6 * max(1.0, float(np.abs(G).max()))
     try:
@@ -315,8 +309,10 @@ def _lsq_equality_nonneg(G, y, C, b):
 
 def _support(k: np.ndarray, widen: int) -> np.ndarray:
     """
-    The ticks from ``widen`` before each impulse's tick ``k`` to
-    ``widen + 1`` after it, each once, ascending, none negative.
+    Return the ticks from ``widen`` before to ``widen + 1`` after each tick ``k``.
+
+    ``k`` are the impulses' ticks; each tick comes once, ascending, none
+    negative.
     """
     span = 2 + 2 * widen
     if len(k) and k[0] >= widen and (len(k) == 1 or (k[1:] - k[:-1]).min() >= span):
@@ -329,8 +325,10 @@ def _support(k: np.ndarray, widen: int) -> np.ndarray:
 
 def _solve(A, y):
     """
-    A x = y for a small square A (LAPACK's gesv without numpy's checks,
-    a third of the overhead); LinAlgError if A is singular.
+    Solve A x = y for a small square A.
+
+    LAPACK's gesv without numpy's checks (a third of the overhead);
+    LinAlgError if A is singular.
     """
     _, _, x, info = _gesv(A, y)
     if info != 0:
@@ -340,8 +338,9 @@ def _solve(A, y):
 
 def _equality_solve(M, r, C, b):
     """
-    x, lam minimizing x'Mx/2 - r'x subject to C x = b (M positive
-    definite): the KKT system directly when small, else a Cholesky factor
+    Return x, lam minimizing x'Mx/2 - r'x subject to C x = b (M positive definite).
+
+    The solve is the KKT system directly when small, else a Cholesky factor
     of M and the small Schur complement of the equalities; the equalities
     are then met to rounding by a minimum-norm correction.  None where M or
     the equalities are degenerate.
@@ -373,8 +372,9 @@ def _equality_solve(M, r, C, b):
 
 def _nonneg_qp(M, r, C, b, free=None):
     """
-    The unique minimizer of x'Mx/2 - r'x subject to C x = b, x >= 0 (M
-    positive definite), by an active set: solve on the free taps, drop the
+    Return the unique minimizer of x'Mx/2 - r'x subject to C x = b, x >= 0.
+
+    M is positive definite.  An active set: solve on the free taps, drop the
     ones that turn negative, free the bound tap whose multiplier is most
     negative, until the optimality conditions hold.  ``free`` (a boolean
     mask) is where to start: any start ends at the same optimum, a good one
@@ -416,8 +416,10 @@ def _nonneg_qp(M, r, C, b, free=None):
 @dataclass(frozen=True)
 class Warm:
     """
-    Where the last realization's projection ended (its support widening
-    and which taps were free): the start of the next one's active set.
+    Where the last realization's projection ended: the next one's start.
+
+    It holds the support widening and which taps were free, where the next
+    active set starts.
     """
 
     widen: int
@@ -426,9 +428,11 @@ class Warm:
 
 def _project(shaper: Shaper, rate_hz: float, warm: Warm | None = None):
     """
-    Split taps projected so that they cancel every designed zero (see the
-    module docstring), and the :class:`Warm` start for the next projection.
-    The result is dense; its quality is judged by :func:`shortfall`.
+    Project the split taps so that they cancel every designed zero.
+
+    Returns the taps and the :class:`Warm` start for the next projection
+    (see the module docstring).  The result is dense; its quality is
+    judged by :func:`shortfall`.
 
     The projection minimizes the fit and the pull toward the split taps
     subject to the equalities and x >= 0: a strictly convex problem with one
@@ -482,8 +486,10 @@ def _project(shaper: Shaper, rate_hz: float, warm: Warm | None = None):
 
 def design_tolerance(shaper: Shaper) -> float:
     """
-    The vibration tolerance the design promises (``vtol`` of its request,
-    or of any of its parts; :data:`DEFAULT_VTOL` if it names none).
+    Return the vibration tolerance the design promises.
+
+    That is ``vtol`` of its request, or of any of its parts;
+    :data:`DEFAULT_VTOL` if it names none.
     """
     spec = shaper.spec
     stack = [spec]
@@ -498,9 +504,11 @@ def design_tolerance(shaper: Shaper) -> float:
 def _band_index(V, count: int, centre: int, level: float,
                 chunk: int = _SCAN_CHUNK) -> tuple[int, int] | None:
     """
-    (lo, hi): the contiguous run of grid indices around ``centre`` where
-    ``V(first, n)`` (V at indices first..first+n-1) stays at or under
-    ``level``, scanned outward in chunks; None if V(centre) is above it.
+    Return (lo, hi), the run of grid indices around ``centre`` where V <= ``level``.
+
+    ``V(first, n)`` is V at indices first..first+n-1; the run is
+    contiguous, scanned outward in chunks; None if V(centre) is above
+    ``level``.
     """
     if V(centre, 1)[0] > level:
         return None
@@ -538,8 +546,9 @@ def _band_around(V: np.ndarray, centre: int, level: float) -> tuple[int, int] | 
 @dataclass(frozen=True)
 class Promise:
     """
-    What the continuous design promises, precomputed once per shaper:
-    for each mode, the grid of its band where V <= vtol, as
+    What the continuous design promises, precomputed once per shaper.
+
+    For each mode, the grid of its band where V <= vtol, as
     (first omega, step, points, mode): omega_n times the ratios
     k * :data:`_BAND_STEP` of the grid (0, :data:`_BAND_SPAN`].
     """
@@ -548,10 +557,12 @@ class Promise:
     bands: tuple[tuple[float, float, int, Mode], ...]
 
     @classmethod
-    def of(cls, shaper: Shaper, parts: "tuple[Shaper, ...] | None" = None) -> "Promise":
+    def of(cls, shaper: Shaper, parts: 'tuple[Shaper, ...] | None' = None) -> 'Promise':
         """
-        The promise of ``shaper``; ``parts`` (shapers whose convolution it
-        is) give the same V as the product of theirs, at less cost.
+        Return the promise of ``shaper``.
+
+        ``parts`` (shapers whose convolution it is) give the same V as the
+        product of theirs, at less cost.
         """
         vtol = design_tolerance(shaper)
         trains = [(p.amplitudes, p.times) for p in (parts or (shaper,))]
@@ -577,10 +588,11 @@ class Promise:
             bands.append(((lo + 1) * step, step, hi - lo + 1, mode))
         return cls(vtol, tuple(bands))
 
-    def rescaled(self, shaper: Shaper) -> "Promise":
+    def rescaled(self, shaper: Shaper) -> 'Promise':
         """
-        This promise for ``shaper``, the same one-mode design at another
-        omega_n (every band scales with it).
+        Return this promise for ``shaper``, the same one-mode design at another omega_n.
+
+        Every band scales with omega_n.
         """
         (mode,) = shaper.modes
         out = []
@@ -592,11 +604,12 @@ class Promise:
 
 def shortfall(taps: Taps, promise: Promise | None = None) -> str | None:
     """
-    Why ``taps`` do not meet the bounds of a realization, or None if they
-    do: nonnegative, unit sum, residual vibration at every designed zero at
-    most :data:`RESIDUAL_BOUND`, and the design's promise kept (V under
-    :data:`PROMISE_FACTOR` x tolerance over at least :data:`PROMISE_FRACTION`
-    of each mode's band).
+    Return why ``taps`` do not meet the bounds of a realization, or None if they do.
+
+    The bounds: nonnegative, unit sum, residual vibration at every designed
+    zero at most :data:`RESIDUAL_BOUND`, and the design's promise kept (V
+    under :data:`PROMISE_FACTOR` x tolerance over at least
+    :data:`PROMISE_FRACTION` of each mode's band).
     """
     h = taps.taps
     nyquist = 0.5 * taps.rate_hz
@@ -624,7 +637,7 @@ def shortfall(taps: Taps, promise: Promise | None = None) -> str | None:
         V = uniform_vibration(taps.values, taps.times, w0, step, n, mode.zeta)
         kept = np.count_nonzero(V <= limit) / len(V)
         if kept < PROMISE_FRACTION:
-            return (f"V stays under {100 * limit:.3g} % over only {100 * kept:.1f} % "
+            return (f'V stays under {100 * limit:.3g} % over only {100 * kept:.1f} % '
                     f"of the design's band around {mode.frequency_hz:.4g} Hz")
     return None
 
@@ -643,8 +656,10 @@ def _highest_mode_hz(shaper: Shaper) -> float:
 def lowest_rate(shaper: Shaper, above: float = 0.0,
                 _promise: Promise | None = None) -> float | None:
     """
-    The lowest whole-Hz rate above ``above`` from which every whole-Hz rate
-    up to :data:`SAFE_RATIO` x the highest mode frequency works.
+    Return the lowest whole-Hz rate above ``above`` from which every rate works.
+
+    Every whole-Hz rate from it up to :data:`SAFE_RATIO` x the highest mode
+    frequency works.
 
     Searches down from that ceiling, one Hz at a time, to the first rate that
     fails (or to ``above``); if the ceiling itself fails, searches up from it
@@ -685,7 +700,7 @@ def _describe(shaper: Shaper) -> str:
 
 def realize(shaper: Shaper, rate_hz: float) -> Taps:
     """
-    Taps at ``rate_hz`` for ``shaper`` (see the module docstring).
+    Return taps at ``rate_hz`` for ``shaper`` (see the module docstring).
 
     Parameters
     ----------
@@ -728,6 +743,7 @@ def realize(shaper: Shaper, rate_hz: float) -> Taps:
     Traceback (most recent call last):
     ...
     zshaper_ros.core.realize.RateTooLowError: rate_hz 5 is too low ...
+
     """
     return realize_from(shaper, rate_hz)[0]
 
@@ -736,8 +752,10 @@ def realize_from(shaper: Shaper, rate_hz: float, warm: Warm | None = None,
                  promise: Promise | None = None,
                  search_limit: int | None = None) -> tuple[Taps, Warm | None]:
     """
-    :func:`realize`, started from ``warm`` (the :class:`Warm` a previous
-    realization returned) and judged against ``promise`` (precomputed by
+    Realize as :func:`realize` does, from a warm start; return the taps and the next start.
+
+    The start is ``warm`` (the :class:`Warm` a previous realization
+    returned) and the taps are judged against ``promise`` (precomputed by
     the caller, e.g. rescaled from a design of the same family); returns
     the taps and the warm start for the next call.  The taps are the same
     whatever the start (the projection has one solution).
