@@ -334,7 +334,8 @@ def _to_free(omegas, zetas, tau) -> np.ndarray:
 
 def _from_free(x: np.ndarray, k: int, tau_lo: float, tau_hi: float):
     a, b, t = _unpack(x, k)
-    return np.exp(a), np.minimum(b * b, ZETA_MAX), float(np.clip(t, tau_lo, tau_hi))
+    return (np.exp(np.clip(a, -5.0, 15.0)), np.minimum(b * b, ZETA_MAX),
+            float(np.clip(t, tau_lo, tau_hi)))
 
 
 def _minimize(residual, omegas, zetas, tau, tau_lo, tau_hi, max_nfev):
@@ -383,6 +384,7 @@ class _Problem:
         self.w_lo = 2 * np.pi * 0.5 * f_min
         self.w_hi = 2 * np.pi * min(2.0 * f_max, 0.45 * rate_hz)
         self.tau_max = 0.5
+        self.seg_s = max(1.0, len(u) / rate_hz / 8.0)
         self.taus = np.arange(0.0, self.tau_max, 1.0 / (8.0 * f_max))
 
     # -- frequency domain ---------------------------------------------------
@@ -395,11 +397,15 @@ class _Problem:
         return c, r
 
     def grid_search(self, omegas, zetas, taus) -> tuple[float, float, float]:
-        """The (w, zeta) of one more mode, and the delay among ``taus``,
-        that fit the FRF best (given the modes so far, all (w, zeta, tau)
-        of a grid at once: the new pair of columns against the residual of
-        the others)."""
-        freqs = np.geomspace(self.f_min, self.f_max, 200)
+        """Return the (w, zeta) of one more mode and the delay among ``taus`` that fit best.
+
+        Given the modes so far, every (w, zeta, tau) of a grid is scored at
+        once: a delay multiplies the data by ``exp(s tau)`` instead of the
+        columns (the same weighted residual, since ``|exp(s tau)| = 1``), so
+        the columns and their projections do not depend on the delay and
+        all delays are one matrix product.
+        """
+        freqs = np.geomspace(self.f_min, self.f_max, 240)
         ws = (2 * np.pi * freqs)[:, None] * np.ones(3)[None, :]
         zs = np.ones(len(freqs))[:, None] * np.array([0.01, 0.05, 0.2])[None, :]
         ws, zs = ws.ravel(), zs.ravel()
@@ -409,33 +415,31 @@ class _Problem:
         ws, zs = ws[far], zs[far]
         if len(ws) == 0:
             return None, None, None
-        best = (math.inf, None, None, None)
         s = self.s[None, :]
+        wgt = self.weight[None, :]
         d = s * s + 2.0 * (zs * ws)[:, None] * s + (ws * ws)[:, None]
-        for tau in taus:
-            wgt = (self.weight * np.exp(-self.s * tau))[None, :]
-            n1, n2 = wgt * (ws * ws)[:, None] / d, wgt * ws[:, None] * s / d
-            A = _frf_columns(self.s, omegas, zetas, tau, self.order) * self.weight[:, None]
-            Ar = np.vstack((A.real, A.imag))
-            b = self.H * self.weight
-            br = np.concatenate((b.real, b.imag))
-            Q, _ = np.linalg.qr(Ar / np.linalg.norm(Ar, axis=0))
-            r0 = br - Q @ (Q.T @ br)
-            N1 = np.concatenate((n1.real, n1.imag), axis=1)
-            N2 = np.concatenate((n2.real, n2.imag), axis=1)
-            N1 = N1 - (N1 @ Q) @ Q.T
-            N2 = N2 - (N2 @ Q) @ Q.T
-            g11, g12, g22 = (N1 * N1).sum(1), (N1 * N2).sum(1), (N2 * N2).sum(1)
-            h1, h2 = N1 @ r0, N2 @ r0
-            det = g11 * g22 - g12 * g12
-            with np.errstate(divide='ignore', invalid='ignore'):
-                gain = (g22 * h1 * h1 - 2 * g12 * h1 * h2 + g11 * h2 * h2) / det
-            gain = np.where(np.isfinite(gain), gain, -math.inf)
-            i = int(np.argmax(gain))
-            rss = float(r0 @ r0) - float(gain[i])
-            if rss < best[0]:
-                best = (rss, float(ws[i]), float(zs[i]), float(tau))
-        return best[1], best[2], best[3]
+        n1, n2 = wgt * (ws * ws)[:, None] / d, wgt * ws[:, None] * s / d
+        A = _frf_columns(self.s, omegas, zetas, 0.0, self.order) * self.weight[:, None]
+        Ar = np.vstack((A.real, A.imag))
+        Q, _ = np.linalg.qr(Ar / np.linalg.norm(Ar, axis=0))
+        taus = np.asarray(taus, float)
+        b = (self.H * self.weight)[:, None] * np.exp(self.s[:, None] * taus[None, :])
+        R = np.vstack((b.real, b.imag))
+        R = R - Q @ (Q.T @ R)
+        N1 = np.concatenate((n1.real, n1.imag), axis=1)
+        N2 = np.concatenate((n2.real, n2.imag), axis=1)
+        N1 = N1 - (N1 @ Q) @ Q.T
+        N2 = N2 - (N2 @ Q) @ Q.T
+        g11, g12, g22 = (N1 * N1).sum(1), (N1 * N2).sum(1), (N2 * N2).sum(1)
+        h1, h2 = N1 @ R, N2 @ R
+        det = (g11 * g22 - g12 * g12)[:, None]
+        with np.errstate(divide='ignore', invalid='ignore'):
+            gain = (g22[:, None] * h1 * h1 - 2 * g12[:, None] * h1 * h2
+                    + g11[:, None] * h2 * h2) / det
+        gain = np.where(np.isfinite(gain), gain, -math.inf)
+        rss = np.einsum('ij,ij->j', R, R)[None, :] - gain
+        i, j = np.unravel_index(int(np.argmin(rss)), rss.shape)
+        return float(ws[i]), float(zs[i]), float(taus[j])
 
     def fit_frf(self, omegas, zetas, tau):
         """Refine on the FRF; returns (omegas, zetas, tau, rss)."""
@@ -461,6 +465,37 @@ class _Problem:
         fit.converged = converged
         fit.residual_fn = res
         return fit
+
+    def evidence(self, fit: _Fit) -> np.ndarray:
+        """Return each mode's evidence in ``fit``: what it explains against the noise around it.
+
+        The energy mode ``i`` explains is the rise of the residual sum of
+        squares when its two columns are dropped (the rest re-projected).
+        Under noise alone a mode fitted at a free frequency explains about
+        its four parameters' worth of the noise's variance *in its own
+        band*: the residual's spectrum there (Welch), not its mean, so that
+        coloured noise and a structured misfit count where they are.  The
+        evidence is that energy over four such variances (1 for noise).
+        """
+        A = _time_columns(self.u, self.dt, fit.omegas, fit.zetas, fit.tau, self.order)
+        _, r = _project(A, self.y)
+        rss = float(r @ r)
+        seg = max(16, min(len(r), int(round(self.seg_s * self.rate_hz))))
+        f, S = signal.welch(r, self.rate_hz, nperseg=seg)
+        df = f[1] - f[0]
+        out = []
+        for i, (w, z) in enumerate(zip(fit.omegas, fit.zetas)):
+            j = 2 + self.order + 2 * i
+            keep = [c for c in range(A.shape[1]) if c not in (j, j + 1)]
+            _, r_i = _project(A[:, keep], self.y)
+            gain = max(0.0, float(r_i @ r_i) - rss)
+            fi = w / (2 * np.pi)
+            half = max(3.0 * z * fi, 2.0 * df)
+            near = (f >= fi - half) & (f <= fi + half)
+            level = float(np.mean(S[near])) if near.any() else float(np.interp(fi, f, S))
+            var = max(level * self.rate_hz / 2.0, 1e-300)
+            out.append(gain / (4.0 * var))
+        return np.array(out)
 
     def baseline(self) -> _Fit:
         """No mode: the polynomial baseline alone (the delay fitted)."""
@@ -542,6 +577,8 @@ class ModeEstimate:
     zeta_std: float
     peak_gain: float = math.nan
     coherence: float = math.nan
+    evidence: float = math.nan
+    weak: bool = False
 
     @property
     def frequency_hz(self) -> float:
@@ -555,7 +592,7 @@ class ModeEstimate:
         return {'frequency_hz': self.frequency_hz, 'omega_n': self.omega_n, 'zeta': self.zeta,
                 'frequency_std_hz': self.frequency_std_hz, 'omega_std': self.omega_std,
                 'zeta_std': self.zeta_std, 'peak_gain': self.peak_gain,
-                'coherence': self.coherence}
+                'coherence': self.coherence, 'evidence': self.evidence, 'weak': self.weak}
 
 
 class NoModeIdentified(ValueError):
@@ -678,11 +715,12 @@ def identify(t_command, command, t_response, response, rate_hz: Optional[float] 
                       f'of {f_min:g}-{f_max:g} Hz, mean {coherence_mean:.2f})')
     pencil = (_pencil_candidates(u, y, rate_hz, f_min, f_max, max_modes)
               if method == 'step' else [])
-    best, current = base, base
+    # 1. modes added one at a time on the FRF (cheap), each set refitted
+    #    jointly; 2. each set refined in the time domain; 3. the count is the
+    #    largest whose every mode stands on its own evidence
+    sets = []
+    omegas, zetas, tau = [], [], 0.0
     for k in range(1, int(max_modes) + 1):
-        omegas, zetas, tau = list(current.omegas), list(current.zetas), current.tau
-        if k == 1:
-            tau = 0.0
         if method == 'chirp':
             # each new mode also picks the delay from a grid (its phase
             # wraps, and a fit with a mode missing may have bent it)
@@ -692,30 +730,64 @@ def identify(t_command, command, t_response, response, rate_hz: Optional[float] 
             starts = [tau_grid] if k == 1 else [tau_grid, tau]
             omegas, zetas, tau = min((prob.fit_frf(omegas + [w], zetas + [z], t0)
                                       for t0 in starts), key=lambda x: x[3])[:3]
+            omegas, zetas = list(omegas), list(zetas)
+            taus = [tau]
         else:
             fresh = [(w, z) for w, z in pencil
                      if all(abs(w / w0 - 1) > 0.02 for w0 in omegas)]
             if not fresh:
                 break
             omegas, zetas = omegas + [fresh[0][0]], zetas + [fresh[0][1]]
-        # the delay that suits these modes best in the time domain, as start
-        taus = np.concatenate(([tau], prob.taus))
-        rss = [float(np.sum(prob.time_residual(omegas, zetas, t)[1] ** 2)) for t in taus]
-        fit = prob.fit_time(omegas, zetas, float(taus[int(np.argmin(rss))]))
+            taus = np.concatenate(([tau], prob.taus[::4]))
+        sets.append((list(omegas), list(zetas), taus))
+    best, best_evidence = base, []
+    previous = base
+    for omegas, zetas, taus in sets:
+        k = len(omegas)
+        starts = list(taus) + ([previous.tau] if previous.k else [])
+        rss = [float(np.sum(prob.time_residual(omegas, zetas, t)[1] ** 2)) for t in starts]
+        fit = prob.fit_time(omegas, zetas, float(starts[int(np.argmin(rss))]))
+        if not fit.converged:  # finish it before judging it
+            fit = prob.fit_time(fit.omegas, fit.zetas, fit.tau, max_nfev=400)
         valid = _valid(fit, base, f_min, f_max)
-        tried.append({'modes': k, 'bic': fit.bic, 'rss': fit.rss, 'valid': valid})
+        entry = {'modes': k, 'bic': fit.bic, 'rss': fit.rss, 'valid': valid}
+        tried.append(entry)
         if not valid:
-            break
-        if fit.bic < best.bic - 10.0:
-            if not fit.converged:  # finish it before it is the one to beat
-                fit = prob.fit_time(fit.omegas, fit.zetas, fit.tau, max_nfev=400)
-            best = current = fit
-        else:
-            break
+            continue
+        previous = fit
+        evidence = prob.evidence(fit)
+        entry['evidence'] = [float(e) for e in evidence]
+        entry['overlap'] = _overlapping(fit)
+        # every mode of the fit must stand on its own: the energy it
+        # explains against the residual's own spectrum around it (coloured
+        # noise and misfit included), and no mode inside another's band
+        f = fit.omegas / (2 * np.pi)
+        entry['accepted'] = bool(min(evidence) >= EVIDENCE_MIN and not entry['overlap']
+                                 and fit.rss < base.rss
+                                 and np.all((f >= f_min) & (f <= f_max)))
+        if entry['accepted']:
+            best, best_evidence = fit, evidence
     if best.k == 0:
         return result(base, [], 'no mode: no fit with a mode explains the response better '
                       'than a baseline without one')
-    return result(best, _estimates(best, prob))
+    return result(best, _estimates(best, prob, best_evidence))
+
+
+#: a mode's evidence (the energy it explains over the noise's in its band, per
+#: parameter) below which it is not reported; below EVIDENCE_STRONG it is weak
+EVIDENCE_MIN = 10.0
+EVIDENCE_STRONG = 30.0
+
+
+def _overlapping(fit: _Fit) -> bool:
+    """Return True if a mode lies inside another's half-power band (or within 1 %)."""
+    order = np.argsort(fit.omegas)
+    w, z = fit.omegas[order], fit.zetas[order]
+    for i in range(len(w) - 1):
+        width = max(z[i] * w[i], z[i + 1] * w[i + 1], 0.005 * w[i])
+        if w[i + 1] - w[i] < width:
+            return True
+    return False
 
 
 def _valid(fit: _Fit, base: _Fit, f_min: float, f_max: float) -> bool:
@@ -726,7 +798,7 @@ def _valid(fit: _Fit, base: _Fit, f_min: float, f_max: float) -> bool:
     return inside and separated and bool(np.all(fit.zetas < 0.85))
 
 
-def _estimates(fit: _Fit, prob: _Problem) -> list[ModeEstimate]:
+def _estimates(fit: _Fit, prob: _Problem, evidence=()) -> list[ModeEstimate]:
     k = fit.k
     dof = max(1, fit.n - fit.n_params)
     s2 = fit.rss / dof
@@ -747,7 +819,9 @@ def _estimates(fit: _Fit, prob: _Problem) -> list[ModeEstimate]:
         b, c = coef[prob.order + 1 + 2 * i], coef[prob.order + 2 + 2 * i]
         gain = abs((b * w * w + c * w * s) / _den(s, w, z)) if z > 0 else math.inf
         coh = float(np.interp(w / (2 * np.pi), f, prob.frf.coherence))
-        out.append(ModeEstimate(w, z, float(w_std[i]), float(z_std[i]), float(gain), coh))
+        e = float(evidence[i]) if len(evidence) > i else math.nan
+        out.append(ModeEstimate(w, z, float(w_std[i]), float(z_std[i]), float(gain), coh,
+                                e, bool(e < EVIDENCE_STRONG)))
     return sorted(out, key=lambda m: m.omega_n)
 
 
