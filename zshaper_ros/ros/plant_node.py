@@ -57,6 +57,7 @@ from rcl_interfaces.msg import SetParametersResult
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from .messages import BadMessage, PayloadView, apply_update, make_adapter
@@ -105,6 +106,9 @@ class PlantNode(Node):
         self._pending: dict = {}         # validated changes, applied after the set
 
         self.pub = self.create_publisher(self.adapter.msg_class, 'payload', reliable_qos())
+        #: what the plant applied at each tick, stamped (as a robot's
+        #: controller state): for identification on a time base of its own
+        self.applied_pub = self.create_publisher(JointState, 'applied', reliable_qos())
         self.sub = self.create_subscription(self.adapter.msg_class, 'command',
                                             self._on_command, reliable_qos())
         self.clock_pub = (self.create_publisher(ClockMsg, '/clock', reliable_qos(10))
@@ -213,14 +217,40 @@ class PlantNode(Node):
         pos = self.noise(pos)
         self.steps += 1
         self.pub.publish(self.view.encode(pos, vel, when))
+        self._publish_applied(when)
+
+    def _publish_applied(self, when: Time) -> None:
+        """Publish the command applied at this tick (``applied``, JointState, stamped)."""
+        held = self.held[self.view.positions]
+        names = self.adapter.channel_names if self.view.joint_state else ()
+        names = [n[:-len('.position')] for n in names if n.endswith('.position')] or \
+            [f'channel_{i}' for i in range(len(held))]
+        msg = JointState(name=names, position=[float(v) for v in held])
+        msg.header.stamp = when
+        self.applied_pub.publish(msg)
 
     def _on_timer(self) -> None:
         """Real-time mode: integrate the elapsed node-clock time."""
         now = self.get_clock().now().nanoseconds
         last, self.last_tick_ns = self.last_tick_ns, now
-        if last is None or not self.have_command or now <= last:
+        if last is None or now <= last:
+            return
+        if not self.have_command:
+            self._rest(stamp(now))
             return
         self._step((now - last) * 1e-9, stamp(now))
+
+    def _rest(self, when: Time) -> None:
+        """Real time, before the first command: a payload at rest at 0 (array types).
+
+        A robot's state topic publishes from the start; so does the plant,
+        one channel at rest at 0, for the message types whose layout needs
+        no command to be known (a JointState needs the joints' names).
+        """
+        if self.message_type not in ('std_msgs/msg/Float64MultiArray', 'std_msgs/msg/Float64'):
+            return
+        self.pub.publish(self.view.out.msg_class(data=[0.0] if 'Multi' in self.message_type
+                                                 else 0.0))
 
     def _advance(self) -> None:
         """Simulation mode: one period on, then publish payload and /clock."""
