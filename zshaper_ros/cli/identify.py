@@ -93,6 +93,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    'the first response)')
     t.add_argument('--use-sim-time', action='store_true',
                    help='run on /clock (a simulated plant, a bag)')
+    t.add_argument('--applied-topic', metavar='T',
+                   help='stamped sensor_msgs/msg/JointState of the command the plant applied '
+                   '(a controller state or reference topic; plant_node: applied): the '
+                   "excitation's time base, and the loop's delay and jitter")
     e = p.add_argument_group('excitation')
     e.add_argument('--method', choices=('chirp', 'step'), default=None,
                    help="chirp (transfer function) or step (free decay); default chirp (with "
@@ -123,6 +127,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    'position (default: from --field)')
     i.add_argument('--vtol', type=float, default=0.05,
                    help='target residual vibration (default: %(default)s = 5 %%)')
+    i.add_argument('--keep-weak', action='store_true',
+                   help='shape weakly evidenced modes too (default: reported, not shaped)')
     i.add_argument('--band', type=float, default=0.10,
                    help='frequency band per mode, +- fraction (default %(default)s; widened '
                    'to 3 sigma)')
@@ -284,11 +290,12 @@ def format_report(found: ident.Identification, rec: ident.Recommendation,
     if n:
         lines.append('')
         lines.append('  mode  frequency (Hz)        omega_n (rad/s)  zeta                '
-                     'coherence')
+                     'coherence  evidence')
         for i, m in enumerate(found.modes, 1):
             lines.append(f'  {i:4d}  {_pm(m.frequency_hz, m.frequency_std_hz, 4):20s}  '
                          f'{m.omega_n:15.4f}  {_pm(m.zeta, m.zeta_std, 4):18s}  '
-                         f'{m.coherence:9.3f}')
+                         f'{m.coherence:9.3f}  {m.evidence:8.3g}'
+                         + ('  weak: not shaped' if m.weak else ''))
     if rec.alternatives:
         lines.append('')
         bands = ', '.join(f"±{100 * b['relative']:.1f} %" for b in rec.bands)
@@ -443,7 +450,14 @@ class _Run:
         self.hold: Optional[np.ndarray] = None
         self.first_response: Optional[object] = None
         self.resp_t: list[float] = []
+        self.resp_stamp: list[float] = []
+        self.resp_arrival: list[float] = []
+        self.resp_wall: list[float] = []
         self.resp_v: list[float] = []
+        self.applied_t: list[float] = []
+        self.applied_v: list[float] = []
+        self.applied_wall: list[float] = []
+        self.applied_bad = 0
         self.cmd_t: list[float] = []
         self.cmd_v: list[float] = []
         self.last_response_wall: Optional[float] = None
@@ -452,6 +466,10 @@ class _Run:
         qos = reliable_qos(100)
         self.sub = self.node.create_subscription(cls, args.response_topic, self._on_response,
                                                  qos)
+        if args.applied_topic:
+            from sensor_msgs.msg import JointState
+            self.applied_sub = self.node.create_subscription(
+                JointState, args.applied_topic, self._on_applied, reliable_qos(100))
         from ..ros.messages import make_adapter
         self.pub = self.node.create_publisher(make_adapter(self.cmd_type).msg_class,
                                               args.command_topic, reliable_qos(10))
@@ -462,19 +480,68 @@ class _Run:
 
     def _on_response(self, msg) -> None:
         stamp, value = self.read(msg)
-        if stamp is None:
-            stamp = self._now_ns()
-            if self.args.use_sim_time and self.cmd_t:
-                # on a simulated clock the arrival is quantized to the clock's
-                # ticks and races the /clock message: a lockstep plant answers
-                # the latest command one period later, never earlier
-                stamp = max(stamp, int(round((self.cmd_t[-1] + 1.0 / self.rate_hz) * 1e9)))
-        t = stamp * 1e-9
         if self.first_response is None:
             self.first_response = msg
-        self.resp_t.append(t)
+        self.resp_stamp.append(math.nan if stamp is None else stamp * 1e-9)
+        self.resp_arrival.append(self._now_ns() * 1e-9)
+        self.resp_wall.append(time.monotonic())
         self.resp_v.append(value)
         self.last_response_wall = time.monotonic()
+
+    def _on_applied(self, msg) -> None:
+        stamp = _stamp_ns(msg)
+        names = list(msg.name)
+        i = names.index(self.args.joint) if self.args.joint in names else self.args.channel
+        if stamp is None or not 0 <= i < len(msg.position):
+            self.applied_bad += 1
+            return
+        self.applied_t.append(stamp * 1e-9)
+        self.applied_v.append(float(msg.position[i]))
+        self.applied_wall.append(time.monotonic())
+
+    def series(self) -> tuple[dict, dict]:
+        """Return the samples on their time base, and how they were timed (see doc/identify.md)."""
+        a = self.args
+        period = 1.0 / self.rate_hz
+        stamp = np.array(self.resp_stamp, float)
+        arrival = np.array(self.resp_arrival, float)
+        value = np.array(self.resp_v, float)
+        timing: dict = {'period_s': period}
+        if stamp.size and np.all(np.isfinite(stamp)):
+            t, base = stamp, 'header stamps'
+        elif a.use_sim_time:
+            t, lost = ident.lockstep_times(arrival, period)
+            base = 'the plant period (lockstep)'
+            timing['lost_ticks'] = lost
+        elif len(self.applied_t):
+            t = ident.pair_stamps(self.resp_wall, self.applied_wall, self.applied_t,
+                                  0.25 * period)
+            paired = np.isfinite(t)
+            timing['paired'] = int(paired.sum())
+            # unpaired answers keep their arrival, on the stamps' clock
+            if paired.any():
+                off = float(np.median(t[paired] - arrival[paired]))
+                t = np.where(paired, t, arrival + off)
+            else:
+                t = arrival
+            base = f'stamps of {a.applied_topic}, paired by arrival'
+        else:
+            t, base = arrival, 'arrival'
+        timing['response_time_base'] = base
+        timing['response_jitter_s'] = ident.interval_jitter(t)
+        timing['arrival_jitter_s'] = ident.interval_jitter(arrival) if not a.use_sim_time \
+            else 0.0
+        cmd_t, cmd_v = np.array(self.cmd_t), np.array(self.cmd_v)
+        timing['command_time_base'] = 'publication'
+        if len(self.applied_t) >= 2:
+            timing.update({f'loop_{k}': v for k, v in ident.loop_timing(
+                cmd_t, cmd_v, self.applied_t, self.applied_v).items()})
+            cmd_t, cmd_v = np.array(self.applied_t), np.array(self.applied_v)
+            timing['command_time_base'] = f'stamps of {a.applied_topic}'
+        elif a.applied_topic:
+            timing['warning'] = (f'nothing stamped on {a.applied_topic}: the excitation is '
+                                 f'timed by its publication')
+        return ({'command': (cmd_t, cmd_v), 'response': (t, value)}, timing)
 
     # -- hold position ------------------------------------------------------
     def set_hold(self) -> None:
@@ -570,14 +637,14 @@ class _Run:
                 if state['k'] >= 0 and wall - heard > a.timeout:
                     raise IdentifyError(
                         f'no message on {a.response_topic} for {a.timeout:g} s '
-                        f'({len(self.resp_t)} received); the command was returned to its '
+                        f'({len(self.resp_v)} received); the command was returned to its '
                         f'start')
                 if state['k'] < 0 and wall - started > a.timeout:
                     raise IdentifyError(f'the clock did not move for {a.timeout:g} s'
                                         + (' (is /clock published?)' if a.use_sim_time else ''))
                 if wall - last_progress >= 0.25:
                     last_progress = wall
-                    progress(max(0, state['k']) / self.rate_hz, len(self.resp_t))
+                    progress(max(0, state['k']) / self.rate_hz, len(self.resp_v))
         finally:
             if a.use_sim_time:
                 self.node.destroy_subscription(timer)
@@ -658,8 +725,11 @@ def run(args) -> int:
         args.response_type or args.command_type) == 'sensor_msgs/msg/Imu' else 'position')
     measures = MEASURES.get(field, 'position') if args.measures == 'auto' else args.measures
     method = args.method or 'chirp'
+    timing: dict = {}
     if args.from_file:
         samples, meta = read_samples(args.from_file)
+        timing = {'response_time_base': f'the file ({args.from_file})',
+                  'response_jitter_s': ident.interval_jitter(samples['response'][0])}
         f_min = float(meta.get('f_min', f_min)) if args.f_min is None else f_min
         f_max = float(meta.get('f_max', f_max)) if args.f_max is None else f_max
         rate_hz = float(meta.get('rate_hz', rate_hz)) if args.rate_hz is None else rate_hz
@@ -675,7 +745,8 @@ def run(args) -> int:
         if args.timeout <= 0:
             raise ValueError(f'--timeout must be > 0, got {args.timeout}')
         offsets = _excitation(args, rate_hz, f_min, f_max)
-        samples = _measure(args, offsets, rate_hz)
+        samples, timing = _measure(args, offsets, rate_hz)
+        _warn_timing(args, timing, f_max)
         if args.save:
             write_samples(args.save, samples, {'method': method, 'f_min': f_min,
                                                'f_max': f_max, 'rate_hz': rate_hz,
@@ -685,8 +756,17 @@ def run(args) -> int:
         raise IdentifyError(f'only {len(tr)} response sample(s): nothing to identify')
     found = ident.identify(tc, u, tr, y, rate_hz=rate_hz, method=method, f_min=f_min,
                            f_max=f_max, max_modes=args.max_modes, measures=measures)
-    rec = ident.recommend(found.modes, vtol=args.vtol, band=args.band)
+    shaped = [m for m in found.modes if args.keep_weak or not m.weak]
+    rec = ident.recommend(shaped, vtol=args.vtol, band=args.band)
     out = ident.report(found, rec)
+    timing.setdefault('jitter_s', timing.get('loop_jitter_s', timing.get('response_jitter_s')))
+    out['timing'] = timing
+    out['jitter_s'] = timing['jitter_s']
+    out['weak_modes_shaped'] = bool(args.keep_weak)
+    if rec.recommended is None and found.modes and not shaped:
+        rec.reason = ('every mode found is weakly evidenced (see evidence); give --keep-weak to '
+                      'shape them anyway')
+        out['recommendation_note'] = rec.reason
     if args.plot:
         _plot(args.plot, found, rec, f_min, f_max)
     applied = None
@@ -710,6 +790,20 @@ def run(args) -> int:
     if args.apply and not applied['successful']:
         raise IdentifyError(f"{args.apply} refused the parameters: {applied['reason']}")
     return 0
+
+
+def _warn_timing(args, timing: dict, f_max: float) -> None:
+    """Warn on stderr when the response's time base is too rough for the band."""
+    jitter = timing.get('response_jitter_s') or 0.0
+    timing['phase_error_rad'] = 2 * math.pi * f_max * jitter if math.isfinite(jitter) else None
+    if timing.get('response_time_base') == 'arrival' and math.isfinite(jitter) and \
+            2 * math.pi * f_max * jitter > 0.1:
+        timing['warning'] = (
+            f'the response is timed by its arrival, with {1e3 * jitter:.2f} ms of jitter '
+            f'({2 * math.pi * f_max * jitter:.2f} rad at {f_max:g} Hz): too rough to trust; use '
+            f'a stamped response type (sensor_msgs/msg/JointState) or --applied-topic')
+    if timing.get('warning') and not args.quiet:
+        sys.stderr.write(f"warning: {timing['warning']}\n")
 
 
 def _plain(x):
@@ -750,8 +844,7 @@ def _measure(args, offsets, rate_hz) -> dict:
         end = time.monotonic() + 0.2
         while time.monotonic() < end:
             r.executor.spin_once(timeout_sec=0.02)
-        return {'command': (np.array(r.cmd_t), np.array(r.cmd_v)),
-                'response': (np.array(r.resp_t), np.array(r.resp_v))}
+        return r.series()
     finally:
         r.close()
         for s, h in old.items():

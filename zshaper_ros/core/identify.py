@@ -57,7 +57,8 @@ from .design import design_modes
 __all__ = [
     'chirp', 'step', 'ramp', 'resample', 'FRF', 'frf_estimate', 'ModeEstimate',
     'Identification', 'identify', 'NoModeIdentified', 'matrix_pencil', 'Candidate',
-    'Recommendation', 'recommend', 'CANDIDATES', 'model_frf', 'report',
+    'Recommendation', 'recommend', 'CANDIDATES', 'model_frf', 'report', 'lockstep_times',
+    'interval_jitter', 'loop_timing', 'pair_stamps', 'EVIDENCE_MIN', 'EVIDENCE_STRONG',
 ]
 
 
@@ -230,12 +231,17 @@ def model_frf(frequency_hz, params: dict) -> np.ndarray:
 
 
 def _shift(u: np.ndarray, dt: float, tau: float) -> np.ndarray:
-    """``u(t - tau)`` on the same grid (linear interpolation, the first
-    value held before the start)."""
+    """Return ``u(t - tau)`` on the same grid (linear interpolation, the end values held)."""
     if tau == 0.0:
         return u
-    t = dt * np.arange(len(u))
-    return np.interp(t - tau, t, u)
+    x = tau / dt
+    m = int(math.floor(x))
+    frac = x - m
+    n = len(u)
+    idx = np.arange(n) - m
+    lo = u[np.clip(idx, 0, n - 1)]
+    hi = u[np.clip(idx - 1, 0, n - 1)]
+    return lo + frac * (hi - lo)
 
 
 def _mode_columns(u: np.ndarray, dt: float, w: float, z: float) -> tuple[np.ndarray, np.ndarray]:
@@ -254,8 +260,10 @@ def _mode_columns(u: np.ndarray, dt: float, w: float, z: float) -> tuple[np.ndar
     x = signal.lfilter([b1, b0], [1.0, -a], u - u0)
     d = p - p.conjugate()
     r1, r2 = w * w / d, w * p / d
+    xr, xi = x.real, x.imag
     # plus the steady state for u0: w^2/den -> u0, w s/den -> 0
-    return 2.0 * (r1 * x).real + u0, 2.0 * (r2 * x).real
+    return ((2.0 * r1.real) * xr - (2.0 * r1.imag) * xi + u0,
+            (2.0 * r2.real) * xr - (2.0 * r2.imag) * xi)
 
 
 def _time_columns(u: np.ndarray, dt: float, omegas, zetas, tau: float,
@@ -347,7 +355,7 @@ def _minimize(residual, omegas, zetas, tau, tau_lo, tau_hi, max_nfev):
         return residual(*_from_free(x, k, tau_lo, tau_hi))
     x0 = _to_free(omegas, zetas, tau)
     sol = optimize.least_squares(res, x0, method='lm', x_scale='jac', diff_step=1e-7,
-                                 max_nfev=max_nfev)
+                                 max_nfev=max_nfev, ftol=1e-9, xtol=1e-7)
     return (*_from_free(sol.x, k, tau_lo, tau_hi), sol.status > 0)
 
 
@@ -742,31 +750,37 @@ def identify(t_command, command, t_response, response, rate_hz: Optional[float] 
         sets.append((list(omegas), list(zetas), taus))
     best, best_evidence = base, []
     previous = base
-    for omegas, zetas, taus in sets:
-        k = len(omegas)
-        starts = list(taus) + ([previous.tau] if previous.k else [])
+
+    def consider(omegas, zetas, starts):
         rss = [float(np.sum(prob.time_residual(omegas, zetas, t)[1] ** 2)) for t in starts]
         fit = prob.fit_time(omegas, zetas, float(starts[int(np.argmin(rss))]))
         if not fit.converged:  # finish it before judging it
             fit = prob.fit_time(fit.omegas, fit.zetas, fit.tau, max_nfev=400)
-        valid = _valid(fit, base, f_min, f_max)
-        entry = {'modes': k, 'bic': fit.bic, 'rss': fit.rss, 'valid': valid}
-        tried.append(entry)
-        if not valid:
-            continue
-        previous = fit
         evidence = prob.evidence(fit)
-        entry['evidence'] = [float(e) for e in evidence]
-        entry['overlap'] = _overlapping(fit)
-        # every mode of the fit must stand on its own: the energy it
-        # explains against the residual's own spectrum around it (coloured
-        # noise and misfit included), and no mode inside another's band
-        f = fit.omegas / (2 * np.pi)
-        entry['accepted'] = bool(min(evidence) >= EVIDENCE_MIN and not entry['overlap']
-                                 and fit.rss < base.rss
-                                 and np.all((f >= f_min) & (f <= f_max)))
-        if entry['accepted']:
+        bad = _unsupported(fit, evidence, f_min, f_max)
+        entry = {'modes': fit.k, 'bic': fit.bic, 'rss': fit.rss,
+                 'frequency_hz': (fit.omegas / (2 * np.pi)).tolist(),
+                 'evidence': [float(e) for e in evidence], 'rejected': sorted(bad),
+                 'accepted': bool(not bad and fit.rss < base.rss)}
+        tried.append(entry)
+        return fit, evidence, bad
+
+    for omegas, zetas, taus in sets:
+        starts = list(taus) + ([previous.tau] if previous.k else [])
+        fit, evidence, bad = consider(omegas, zetas, starts)
+        previous = fit
+        if bad and len(bad) < fit.k:
+            # a fit with a mode too many often has the others right: the
+            # rest, refitted, is a candidate of its own
+            keep = [i for i in range(fit.k) if i not in bad]
+            fit, evidence, bad = consider(list(fit.omegas[keep]), list(fit.zetas[keep]),
+                                          [fit.tau])
+        # every mode of the fit must stand on its own (see _unsupported); of
+        # the fits that pass, the one that explains most
+        if not bad and fit.rss < best.rss * (1.0 - 1e-3):
             best, best_evidence = fit, evidence
+        elif best.k and fit.k <= best.k and len(omegas) > best.k:
+            break   # a mode more explained nothing more: the count is settled
     if best.k == 0:
         return result(base, [], 'no mode: no fit with a mode explains the response better '
                       'than a baseline without one')
@@ -779,15 +793,25 @@ EVIDENCE_MIN = 10.0
 EVIDENCE_STRONG = 30.0
 
 
-def _overlapping(fit: _Fit) -> bool:
-    """Return True if a mode lies inside another's half-power band (or within 1 %)."""
+def _unsupported(fit: _Fit, evidence, f_min: float, f_max: float) -> set:
+    """Return the indices of the modes of ``fit`` that the data do not support.
+
+    A mode is unsupported when it lies outside the excited band, is damped
+    past a resonance (zeta >= 0.85), explains less than ``EVIDENCE_MIN``
+    times what noise alone would in its band, or lies inside the half-power
+    band of a mode with more evidence (the weaker of the two).
+    """
+    f = fit.omegas / (2 * np.pi)
+    ev = np.asarray(evidence, float)
+    bad = {i for i in range(fit.k)
+           if not f_min <= f[i] <= f_max or fit.zetas[i] >= 0.85 or not ev[i] >= EVIDENCE_MIN}
     order = np.argsort(fit.omegas)
-    w, z = fit.omegas[order], fit.zetas[order]
-    for i in range(len(w) - 1):
-        width = max(z[i] * w[i], z[i + 1] * w[i + 1], 0.005 * w[i])
-        if w[i + 1] - w[i] < width:
-            return True
-    return False
+    w, z = fit.omegas, fit.zetas
+    for a, b in zip(order[:-1], order[1:]):
+        width = max(z[a] * w[a], z[b] * w[b], 0.005 * w[a])
+        if w[b] - w[a] < width:
+            bad.add(int(a) if ev[a] < ev[b] else int(b))
+    return bad
 
 
 def _valid(fit: _Fit, base: _Fit, f_min: float, f_max: float) -> bool:
@@ -966,4 +990,110 @@ def report(ident: Identification, rec: Recommendation) -> dict:
     """The one JSON object of ``zshaper identify --json``."""
     out = ident.as_dict()
     out.update(rec.as_dict())
+    return out
+
+
+# --------------------------------------------------------------------------
+# the time base (see doc/identify.md)
+
+def lockstep_times(arrival, period: float) -> tuple[np.ndarray, int]:
+    """Return the times of a lockstep plant's unstamped answers, and how many ticks were lost.
+
+    A plant in lockstep publishes one answer per tick of its own clock, so
+    the n-th answer is one period after the one before; its arrival on the
+    simulated clock races the clock message and may read a tick early or
+    late.  The answers are put on the period's grid from the median offset
+    of their arrivals; a run of arrivals later than 2.5 periods (answers
+    lost) moves the rest by whole periods.
+    """
+    a = np.asarray(arrival, float)
+    period = _check('period', period)
+    if a.size == 0:
+        return a.copy(), 0
+    n = np.arange(a.size)
+    off = a - n * period
+    t0 = float(np.median(off[:min(a.size, 200)]))
+    drift = off - t0
+    if drift.size >= 21:
+        drift = signal.medfilt(drift, 21)
+    shift = np.where(np.abs(drift) > 2.5 * period, np.round(drift / period), 0.0)
+    # whole periods lost stay lost: the shift only grows
+    shift = np.maximum.accumulate(shift)
+    t = t0 + (n + shift) * period
+    return t, int(shift[-1])
+
+
+def interval_jitter(times, period: Optional[float] = None) -> float:
+    """Return the jitter (s) of a nominally periodic series: the robust spread of its intervals.
+
+    1.4826 times the median absolute deviation of the intervals from their
+    median (or from ``period``), over sqrt 2 (an interval is the difference
+    of two jittered instants); stalls are outliers and do not count.
+    """
+    d = np.diff(np.asarray(times, float))
+    d = d[np.isfinite(d)]
+    if d.size < 3:
+        return math.nan
+    ref = float(np.median(d)) if period is None else float(period)
+    return float(1.4826 * np.median(np.abs(d - ref)) / math.sqrt(2.0))
+
+
+def loop_timing(command_t, command_v, applied_t, applied_v) -> dict:
+    """Return the loop's delay and jitter from what was sent and what the plant applied.
+
+    Each command value sent once (a chirp's samples are distinct) is looked
+    up among the applied ones: the delay of that command is the stamp of
+    the first tick that applied it minus the time it was sent.  Returns
+    ``{'delay_s', 'jitter_s', 'matched', 'stalls'}`` (median, robust spread,
+    how many commands were matched, and how many were applied more than 10
+    ms later than the median).
+    """
+    ct, cv = np.asarray(command_t, float), np.asarray(command_v, float)
+    at, av = np.asarray(applied_t, float), np.asarray(applied_v, float)
+    out = {'delay_s': math.nan, 'jitter_s': math.nan, 'matched': 0, 'stalls': 0}
+    if ct.size < 3 or at.size < 3:
+        return out
+    vals, idx, counts = np.unique(cv, return_index=True, return_counts=True)
+    once = counts == 1
+    vals, idx = vals[once], idx[once]
+    order = np.argsort(at, kind='stable')
+    at, av = at[order], av[order]
+    # the first tick applying each value
+    fv, fi = np.unique(av, return_index=True)
+    pos = np.searchsorted(fv, vals)
+    ok = pos < fv.size
+    ok[ok] = fv[pos[ok]] == vals[ok]
+    if not ok.any():
+        return out
+    delay = at[fi[pos[ok]]] - ct[idx[ok]]
+    delay = delay[(delay > -1.0) & (delay < 5.0)]
+    if delay.size < 3:
+        return out
+    med = float(np.median(delay))
+    out.update(delay_s=med, jitter_s=float(1.4826 * np.median(np.abs(delay - med))),
+               matched=int(delay.size), stalls=int(np.sum(delay > med + 0.01)))
+    return out
+
+
+def pair_stamps(arrival, applied_arrival, applied_stamp, window: float) -> np.ndarray:
+    """Return a stamp for each unstamped answer: that of the applied message arriving nearest.
+
+    A plant publishing its answer and what it applied in the same tick
+    delivers both together: an answer takes the stamp of the applied message
+    whose arrival is nearest to its own, within ``window`` seconds (NaN
+    where there is none).
+    """
+    a = np.asarray(arrival, float)
+    pa, ps = np.asarray(applied_arrival, float), np.asarray(applied_stamp, float)
+    out = np.full(a.size, math.nan)
+    if pa.size == 0 or a.size == 0:
+        return out
+    order = np.argsort(pa, kind='stable')
+    pa, ps = pa[order], ps[order]
+    j = np.clip(np.searchsorted(pa, a), 1, pa.size - 1) if pa.size > 1 else np.zeros(a.size, int)
+    if pa.size > 1:
+        left = np.abs(a - pa[j - 1]) <= np.abs(pa[j] - a)
+        j = np.where(left, j - 1, j)
+    near = np.abs(pa[j] - a) <= window
+    out[near] = ps[j[near]]
     return out
