@@ -293,3 +293,112 @@ def test_samples_file_round_trip_and_response_readers(tmp_path):
     assert read(imu) == (None, 9.81)                                      # no stamp
     with pytest.raises(ValueError, match='--response-type'):
         make_reader('geometry_msgs/msg/Twist')
+
+
+# --------------------------------------------------------------------------
+# the mode count under coloured residuals, known delays, the time base
+
+TWO_MODES = [(4.2, 0.03), (11.7, 0.06, 0.5)]
+
+
+def lowpass_noise(n, std, seed, pole=0.995):
+    """Gaussian noise through a one-pole low-pass (most of its power far below the modes)."""
+    e = signal.lfilter([1.0], [1.0, -pole], np.random.default_rng(seed).standard_normal(n))
+    return std * e / e.std()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('seed', [1, 2, 3])
+def test_low_pass_coloured_noise_adds_no_mode(seed):
+    """Noise whose power lies mostly below the band (drift) is no mode: an
+    evidence that assumed white residuals would buy modes to explain it."""
+    t, u, tr, y = record(TWO_MODES, ident.chirp(20.0, RATE, 1.0, 30.0, 0.01), noise=1e-4,
+                         seed=seed)
+    y = y + lowpass_noise(len(y), 2e-3, seed)
+    found = ident.identify(t, u, tr, y, rate_hz=RATE, f_min=1.0, f_max=30.0)
+    assert_modes_match(found.modes, TWO_MODES)
+    assert not any(m.weak for m in found.modes)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('cutoff_hz', [40.0, 80.0])
+def test_unmodelled_sensor_dynamics_add_no_mode(cutoff_hz):
+    """A first-order sensor filter the model does not have: a structured
+    misfit at every frequency, which no extra mode may absorb."""
+    t, u, tr, y = record(TWO_MODES, ident.chirp(20.0, RATE, 1.0, 30.0, 0.01), noise=1e-4)
+    a = math.exp(-2 * math.pi * cutoff_hz / RATE)
+    y = signal.lfilter([1 - a], [1.0, -a], y - y[0]) + y[0]
+    found = ident.identify(t, u, tr, y, rate_hz=RATE, f_min=1.0, f_max=30.0)
+    assert len(found.modes) == 2, found.modes
+    for m, (f, z, *_) in zip(found.modes, TWO_MODES):
+        assert abs(m.frequency_hz / f - 1) <= 0.005 and abs(m.zeta - z) <= 0.005 + 0.1 * z
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('delay', [0.02, 0.055, 0.1])
+def test_known_delay_is_estimated_and_the_modes_hold(delay):
+    """A response delayed by a known time: the fitted delay is it (plus the
+    plant's one period of hold), and the modes are where they were."""
+    t, u, tr, y = record(TWO_MODES, ident.chirp(20.0, RATE, 1.0, 30.0, 0.01), noise=1e-4)
+    found = ident.identify(t, u, tr + delay, y, rate_hz=RATE, f_min=1.0, f_max=30.0)
+    assert found.delay_s == pytest.approx(delay + 1 / RATE, abs=2e-4)
+    assert_modes_match(found.modes, TWO_MODES)
+
+
+def test_lockstep_answers_go_on_the_plant_period():
+    """Answers read a tick early (the clock message not yet taken), several
+    at one clock time, are put back one period apart, each at its own tick;
+    lost ticks move the rest by whole periods."""
+    period = 0.002
+    rng = np.random.default_rng(4)
+    true = 3.0 + period * np.arange(3000)
+    true = np.concatenate((true[:1200], true[1207:]))      # 7 ticks lost
+    arrival = true - period * rng.choice([0, 0, 0, 1, 1], true.size)
+    times, lost = ident.lockstep_times(arrival, period)
+    assert lost == 7
+    wrong = np.abs(times - true) > 1e-9
+    assert wrong.sum() <= 12                               # only next to the loss
+    assert np.all(np.diff(times) > 0)
+
+
+def test_loop_timing_recovers_a_known_delay_and_jitter():
+    """Commands sent on one clock, applied at the plant's ticks after a
+    random delay: the median delay and its spread come back."""
+    rng = np.random.default_rng(5)
+    n = 5000
+    sent = 0.002 * np.arange(n)
+    value = np.sin(np.linspace(0.0, 60.0, n)) + 1e-9 * np.arange(n)     # all distinct
+    delay = 0.010 + rng.uniform(0.0, 0.002, n)
+    arrive = np.maximum.accumulate(sent + delay)
+    ticks = np.arange(0.0, sent[-1] + 0.05, 0.0005)
+    latest = np.searchsorted(arrive, ticks, side='right') - 1
+    ok = latest >= 0
+    got = ident.loop_timing(sent, value, ticks[ok], value[latest[ok]])
+    # applied at the first tick after arrival: 0.25 ms of tick rounding on average
+    assert got['delay_s'] == pytest.approx(0.011 + 0.00025, abs=4e-4)
+    assert 0.0003 < got['jitter_s'] < 0.0012
+    assert got['matched'] > 0.9 * n and got['stalls'] == 0
+
+
+def test_unstamped_answers_take_the_stamp_of_what_was_applied_with_them():
+    stamps = 10.0 + 0.002 * np.arange(100)
+    applied_arrival = 50.0 + 0.002 * np.arange(100) + 1e-4
+    arrival = applied_arrival[::2] + 2e-5
+    got = ident.pair_stamps(arrival, applied_arrival, stamps, 0.0005)
+    np.testing.assert_array_equal(got, stamps[::2])
+    assert np.isnan(ident.pair_stamps([0.0], applied_arrival, stamps, 0.0005)).all()
+
+
+def test_interval_jitter_ignores_stalls():
+    rng = np.random.default_rng(6)
+    t = 0.002 * np.arange(4000) + rng.normal(0.0, 1e-4, 4000)
+    t[2000:] += 0.04                                        # one stall
+    assert ident.interval_jitter(t) == pytest.approx(1e-4, rel=0.15)
+
+
+def test_every_mode_carries_its_evidence_and_flag():
+    t, u, tr, y = record(TWO_MODES, ident.chirp(20.0, RATE, 1.0, 30.0, 0.01), noise=1e-4)
+    found = ident.identify(t, u, tr, y, rate_hz=RATE, f_min=1.0, f_max=30.0)
+    d = ident.report(found, ident.recommend(found.modes))
+    assert all(m['evidence'] >= ident.EVIDENCE_STRONG and m['weak'] is False
+               for m in d['modes'])

@@ -49,7 +49,7 @@ from dataclasses import dataclass, field
 from typing import Optional, Sequence
 
 import numpy as np
-from scipy import linalg, optimize, signal
+from scipy import linalg, ndimage, optimize, signal
 
 from .analysis import residual_vibration
 from .design import design_modes
@@ -1001,9 +1001,9 @@ def lockstep_times(arrival, period: float) -> tuple[np.ndarray, int]:
 
     A plant in lockstep publishes one answer per tick of its own clock, so
     the n-th answer is one period after the one before; its arrival on the
-    simulated clock races the clock message and may read a tick early or
-    late.  The answers are put on the period's grid from the median offset
-    of their arrivals; a run of arrivals later than 2.5 periods (answers
+    simulated clock races the clock message and may read a tick early.  The
+    answers are put on the period's grid from the upper decile of their
+    arrivals' offsets; a run of arrivals later than 2.5 periods (answers
     lost) moves the rest by whole periods.
     """
     a = np.asarray(arrival, float)
@@ -1012,13 +1012,24 @@ def lockstep_times(arrival, period: float) -> tuple[np.ndarray, int]:
         return a.copy(), 0
     n = np.arange(a.size)
     off = a - n * period
-    t0 = float(np.median(off[:min(a.size, 200)]))
+    # an answer is read when the clock shows its tick or, the /clock message
+    # not yet taken, the one before: its tick is the later of the two
+    t0 = float(np.percentile(off[:min(a.size, 1000)], 90))
     drift = off - t0
-    if drift.size >= 21:
-        drift = signal.medfilt(drift, 21)
-    shift = np.where(np.abs(drift) > 2.5 * period, np.round(drift / period), 0.0)
+    raw = drift / period
+    smooth = ndimage.median_filter(raw, size=101, mode='nearest')
+    shift = np.where(np.abs(smooth) > 2.5, np.round(smooth), 0.0)
     # whole periods lost stay lost: the shift only grows
     shift = np.maximum.accumulate(shift)
+    # each step where it is closest to the raw offsets
+    for i in np.flatnonzero(np.diff(shift)) + 1:
+        lo, hi = max(0, i - 60), min(a.size, i + 60)
+        lo_s, hi_s = shift[lo], shift[hi - 1]
+        seg = raw[lo:hi]
+        cost = [np.abs(seg[:j] - lo_s).sum() + np.abs(seg[j:] - hi_s).sum()
+                for j in range(hi - lo + 1)]
+        j = lo + int(np.argmin(cost))
+        shift[lo:j], shift[j:hi] = lo_s, hi_s
     t = t0 + (n + shift) * period
     return t, int(shift[-1])
 
