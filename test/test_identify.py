@@ -381,12 +381,19 @@ def test_loop_timing_recovers_a_known_delay_and_jitter():
 
 
 def test_unstamped_answers_take_the_stamp_of_what_was_applied_with_them():
-    stamps = 10.0 + 0.002 * np.arange(100)
-    applied_arrival = 50.0 + 0.002 * np.arange(100) + 1e-4
-    arrival = applied_arrival[::2] + 2e-5
-    got = ident.pair_stamps(arrival, applied_arrival, stamps, 0.0005)
-    np.testing.assert_array_equal(got, stamps[::2])
-    assert np.isnan(ident.pair_stamps([0.0], applied_arrival, stamps, 0.0005)).all()
+    """Answers and applied messages come in pairs, the first few answers
+    missed: each answer gets the stamp of its own tick."""
+    rng = np.random.default_rng(7)
+    stamps = 10.0 + 0.002 * np.arange(400)
+    applied_arrival = 50.0 + 0.002 * np.arange(400) + rng.uniform(0.0, 5e-4, 400)
+    arrival = applied_arrival[3:] + rng.uniform(0.0, 2e-4, 397)
+    got = ident.pair_stamps(arrival, applied_arrival, stamps, 0.001)
+    np.testing.assert_array_equal(got, stamps[3:])
+    lost = np.delete(arrival, 200)                       # one answer lost: no stamp guessed
+    got = ident.pair_stamps(lost, applied_arrival, stamps, 0.001)
+    right = stamps[3:][np.arange(396) + (np.arange(396) >= 200)]
+    assert np.all((got == right) | np.isnan(got))
+    assert np.isfinite(got[:190]).all()
 
 
 def test_interval_jitter_ignores_stalls():

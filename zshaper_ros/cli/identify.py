@@ -515,16 +515,16 @@ class _Run:
             timing['lost_ticks'] = lost
         elif len(self.applied_t):
             t = ident.pair_stamps(self.resp_wall, self.applied_wall, self.applied_t,
-                                  0.25 * period)
+                                  0.75 * period)
             paired = np.isfinite(t)
             timing['paired'] = int(paired.sum())
-            # unpaired answers keep their arrival, on the stamps' clock
-            if paired.any():
-                off = float(np.median(t[paired] - arrival[paired]))
-                t = np.where(paired, t, arrival + off)
-            else:
+            if paired.sum() < 0.5 * len(t):
+                # no pairs to speak of: arrival it is
                 t = arrival
-            base = f'stamps of {a.applied_topic}, paired by arrival'
+                timing['warning'] = (f'the answers do not pair with {a.applied_topic}: '
+                                     f'timed by their arrival')
+            # (an unpaired answer has no time: it is dropped and counted)
+            base = f'stamps of {a.applied_topic}, paired in sequence'
         else:
             t, base = arrival, 'arrival'
         timing['response_time_base'] = base

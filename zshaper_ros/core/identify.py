@@ -1087,24 +1087,36 @@ def loop_timing(command_t, command_v, applied_t, applied_v) -> dict:
 
 
 def pair_stamps(arrival, applied_arrival, applied_stamp, window: float) -> np.ndarray:
-    """Return a stamp for each unstamped answer: that of the applied message arriving nearest.
+    """Return a stamp for each unstamped answer: that of the applied message of its tick.
 
-    A plant publishing its answer and what it applied in the same tick
-    delivers both together: an answer takes the stamp of the applied message
-    whose arrival is nearest to its own, within ``window`` seconds (NaN
-    where there is none).
+    A plant publishing its answer and what it applied in the same tick sends
+    them in pairs: the n-th answer goes with the (n + L)-th applied message,
+    L the lag (messages missed at the start) whose arrivals agree best.
+    Where the pairs' arrivals differ by more than ``window`` seconds over a
+    run of them (a message lost on one topic shifts every pair after it; a
+    burst delays a few), the answers get NaN.
     """
     a = np.asarray(arrival, float)
     pa, ps = np.asarray(applied_arrival, float), np.asarray(applied_stamp, float)
     out = np.full(a.size, math.nan)
     if pa.size == 0 or a.size == 0:
         return out
-    order = np.argsort(pa, kind='stable')
-    pa, ps = pa[order], ps[order]
-    j = np.clip(np.searchsorted(pa, a), 1, pa.size - 1) if pa.size > 1 else np.zeros(a.size, int)
-    if pa.size > 1:
-        left = np.abs(a - pa[j - 1]) <= np.abs(pa[j] - a)
-        j = np.where(left, j - 1, j)
-    near = np.abs(pa[j] - a) <= window
-    out[near] = ps[j[near]]
+    best = (math.inf, 0)
+    for lag in range(-min(50, a.size - 1), min(50, pa.size - 1) + 1):
+        i0, j0 = max(0, -lag), max(0, lag)
+        m = min(a.size - i0, pa.size - j0)
+        if m < max(3, min(a.size, pa.size) // 2):
+            continue
+        score = float(np.median(np.abs(a[i0:i0 + m] - pa[j0:j0 + m])))
+        if score < best[0]:
+            best = (score, lag)
+    lag = best[1]
+    i0, j0 = max(0, -lag), max(0, lag)
+    m = min(a.size - i0, pa.size - j0)
+    # a burst delays single messages; a loss shifts every pair after it
+    d = np.abs(a[i0:i0 + m] - pa[j0:j0 + m])
+    ok = (d <= window) & (ndimage.median_filter(d, size=min(51, 2 * (m // 2) - 1 or 1),
+                                                mode='nearest') <= window)
+    seg = out[i0:i0 + m]
+    seg[ok] = ps[j0:j0 + m][ok]
     return out
