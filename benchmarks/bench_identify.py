@@ -271,9 +271,10 @@ def speed(quick: bool) -> dict:
 def relay(argv=None) -> int:
     """Run a relay node: commands delayed 0-2 ms (stalls of 20-50 ms), answers with noise.
 
-    ``relay SEED``: ``command`` -> ``plant/command`` with a random delay
-    (order kept), ``plant/payload`` -> ``payload`` (Gaussian noise 1e-4 on
-    every value) and ``plant/applied`` -> ``applied`` at once.
+    ``relay SEED [TYPE]``: ``command`` -> ``plant/command`` with a random
+    delay (order kept), ``plant/payload`` -> ``payload`` (Gaussian noise 1e-4
+    on every position) and ``plant/applied`` -> ``applied`` at once; TYPE is
+    Float64MultiArray (default) or JointState.
     """
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
@@ -281,12 +282,15 @@ def relay(argv=None) -> int:
     from std_msgs.msg import Float64MultiArray
 
     from zshaper_ros.ros.ros_common import reliable_qos
-    seed = int((argv or sys.argv[2:])[0])
+    argv = list(argv or sys.argv[2:])
+    seed = int(argv[0])
+    cls = JointState if len(argv) > 1 and 'JointState' in argv[1] else Float64MultiArray
+    field = 'position' if cls is JointState else 'data'
     rng = np.random.default_rng(seed)
     rclpy.init()
     node = rclpy.create_node('relay')
-    out_cmd = node.create_publisher(Float64MultiArray, 'plant/command', reliable_qos(100))
-    out_pay = node.create_publisher(Float64MultiArray, 'payload', reliable_qos(100))
+    out_cmd = node.create_publisher(cls, 'plant/command', reliable_qos(100))
+    out_pay = node.create_publisher(cls, 'payload', reliable_qos(100))
     out_app = node.create_publisher(JointState, 'applied', reliable_qos(100))
     queue: list = []
     state = {'free': 0.0, 'n': 0}
@@ -300,7 +304,8 @@ def relay(argv=None) -> int:
         heapq.heappush(queue, (due, state['n'], msg))
 
     def on_payload(msg):
-        msg.data = [float(v) + float(rng.normal(0.0, NOISE)) for v in msg.data]
+        setattr(msg, field, [float(v) + float(rng.normal(0.0, NOISE))
+                             for v in getattr(msg, field)])
         out_pay.publish(msg)
 
     def flush():
@@ -308,8 +313,8 @@ def relay(argv=None) -> int:
         while queue and queue[0][0] <= now:
             out_cmd.publish(heapq.heappop(queue)[2])
 
-    node.create_subscription(Float64MultiArray, 'command', on_command, reliable_qos(100))
-    node.create_subscription(Float64MultiArray, 'plant/payload', on_payload, reliable_qos(100))
+    node.create_subscription(cls, 'command', on_command, reliable_qos(100))
+    node.create_subscription(cls, 'plant/payload', on_payload, reliable_qos(100))
     node.create_subscription(JointState, 'plant/applied', out_app.publish, reliable_qos(100))
     node.create_timer(0.0005, flush)
     ex = SingleThreadedExecutor()
@@ -327,8 +332,14 @@ def _bin(name: str) -> str:
     return path if os.path.exists(path) else name
 
 
-def through_nodes(seed: int, loop: str, applied: bool = True) -> dict:
-    """Identify plant ``seed`` through the installed nodes; returns the verdict and the JSON."""
+def through_nodes(seed: int, loop: str, applied: bool = True,
+                  rtype: str = 'sensor_msgs/msg/JointState') -> dict:
+    """Identify plant ``seed`` through the installed nodes; returns the verdict and the JSON.
+
+    Lockstep runs the default unstamped type; real time runs ``rtype``
+    (default the stamped JointState: its answers carry their tick) through
+    the relay, on the applied stamps.
+    """
     modes = random_plant(seed)
     (f0, z0, _), *extra = modes
     w = 2 * math.pi * f0
@@ -350,11 +361,14 @@ def through_nodes(seed: int, loop: str, applied: bool = True) -> dict:
                                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                                       env=env))
     else:
+        params += ['-p', f'message_type:={rtype}']
+        cmd += ['--command-type', rtype] + (['--joint', 'j', '--hold', '0']
+                                            if 'JointState' in rtype else [])
         procs.append(subprocess.Popen([_bin('plant_node'), '--ros-args', '-r', '__ns:=/plant']
                                       + params, stdout=subprocess.DEVNULL,
                                       stderr=subprocess.DEVNULL, env=env))
         procs.append(subprocess.Popen([sys.executable, os.path.abspath(__file__), 'relay',
-                                       str(seed)], stdout=subprocess.DEVNULL,
+                                       str(seed), rtype], stdout=subprocess.DEVNULL,
                                       stderr=subprocess.DEVNULL, env=env))
         if applied:
             cmd += ['--applied-topic', 'applied']
@@ -391,8 +405,8 @@ def nodes(count: int, loops=('lockstep', 'real_time')) -> dict:
         row = {'seed': seed}
         for loop in loops:
             row[loop] = through_nodes(seed, loop)
-            print(f"nodes plant {seed:2d} {loop}: {row[loop]['verdict']}", file=sys.stderr,
-                  flush=True)
+            print(f"nodes plant {seed:2d} {loop}: {row[loop]['verdict']} "
+                  + json.dumps(row[loop], default=str), file=sys.stderr, flush=True)
         rows.append(row)
     summary = _summary(rows, loops)
     rt = [r['real_time'].get('timing') or {} for r in rows if 'real_time' in r]

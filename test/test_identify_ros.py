@@ -10,7 +10,10 @@ must find the plant's modes; its recommendation, applied with ``--apply``,
 must leave at most the target residual at every mode for a step through the
 shaper, against the step without it.  Then the failures: a response that
 never comes, a response that has nothing to do with the excitation, and NaN
-samples.
+samples.  Last, seeded random plants through the installed executables as
+``ros2 run`` starts them: in lockstep with the unstamped default type, and on
+the wall clock, directly and through a relay that delays the commands 0-2 ms,
+stalls now and then for 20-50 ms and adds noise to the answers.
 """
 import json
 import math
@@ -25,7 +28,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from rostest_util import Collector, ParamClient, executable_path, reliable_qos
+from rostest_util import (Collector, ParamClient, executable_path, reliable_qos,
+                          start_executable, stop_process)
 from zshaper_ros.core.plant import SpringParams, TwoMassPlant, extra_modes
 from zshaper_ros.ros.plant_node import PlantNode
 from zshaper_ros.ros.shaper_node import ShaperNode
@@ -241,3 +245,94 @@ def test_ctrl_c_returns_the_command_to_its_start(ros):
     values = np.array([m.data[0] for m in cmd.messages])
     assert values[-1] == -0.2
     assert np.max(np.abs(np.diff(values))) < 0.05 * 2 * math.pi * 30 / RATE * 1.5  # no jump
+
+
+# --------------------------------------------------------------------------
+# seeded random plants through the installed executables
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def two_mode_plant(seed):
+    """Return the plant node's parameters and the true modes (f Hz, zeta) of a 2-mode plant."""
+    rng = np.random.default_rng(seed)
+    f1, z1 = rng.uniform(2.5, 6.0), rng.uniform(0.01, 0.08)
+    f2, z2, g2 = rng.uniform(8.0, 16.0), rng.uniform(0.02, 0.12), rng.uniform(0.3, 0.7)
+    w = 2 * math.pi * f1
+    params = [f'stiffness:={w * w!r}', f'damping:={2 * z1 * w!r}',
+              f'extra_frequency_hz:=[{f2!r}]', f'extra_zeta:=[{z2!r}]',
+              f'extra_gain:=[{g2!r}]', 'noise_std:=0.0001', f'noise_seed:={seed}']
+    return [a for p in params for a in ('-p', p)], [(f1, z1), (f2, z2)]
+
+
+def assert_found(result, truth):
+    strong = [m for m in result['modes'] if not m['weak']]
+    assert len(strong) == len(truth), result['modes']
+    for m, (f, z) in zip(strong, truth):
+        assert abs(m['frequency_hz'] / f - 1) <= 0.005, (m, f)
+        assert abs(m['zeta'] - z) <= 0.005 + 0.1 * z, (m, z)
+    assert result['recommended'] is not None
+
+
+def identify_against(plant_args, identify_args, relay_seed=None, timeout=240.0):
+    """Run plant_node (and the relay), then ``zshaper identify --json``; return its result."""
+    procs = [start_executable('plant_node', plant_args)]
+    if relay_seed is not None:
+        procs.append(subprocess.Popen([executable_path('python3'),
+                                       os.path.join(ROOT, 'benchmarks', 'bench_identify.py'),
+                                       'relay', str(relay_seed)],
+                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+    try:
+        r = subprocess.run([executable_path('zshaper'), 'identify', '--json', '--quiet',
+                            *identify_args], capture_output=True, text=True, timeout=timeout)
+    finally:
+        for p in procs:
+            stop_process(p)
+    assert r.returncode == 0, r.stderr
+    return json.loads(r.stdout)
+
+
+@pytest.mark.slow
+@pytest.mark.ros
+def test_lockstep_unstamped_answers_are_timed_by_the_plant_period():
+    """The default type has no stamp: the answers go on the plant's period,
+    not on their racing arrival, and the modes come out exact."""
+    args, truth = two_mode_plant(31)
+    result = identify_against(args + ['-p', 'simulate_clock:=true'],
+                              ['--command-topic', 'command', '--response-topic', 'payload',
+                               '--use-sim-time', '--hold', '0', '--duration', '15'])
+    assert_found(result, truth)
+    assert result['timing']['response_time_base'] == 'the plant period (lockstep)'
+    assert result['timing']['lost_ticks'] == 0
+    # one period of hold, plus the few ticks the anchor of the answers' grid may be off
+    assert 1 / RATE - 1e-4 <= result['delay_s'] <= 4 / RATE + 1e-4
+
+
+@pytest.mark.slow
+@pytest.mark.ros
+def test_real_time_plant_answers_from_the_start_no_hold_needed():
+    """On the wall clock the plant publishes from the start, so identify
+    reads the hold itself; the default run reports its time base and jitter."""
+    args, truth = two_mode_plant(32)
+    result = identify_against(args, ['--command-topic', 'command', '--response-topic',
+                                     'payload', '--duration', '15'])
+    assert result['timing']['response_time_base'] == 'arrival'
+    assert result['timing']['arrival_jitter_s'] >= 0.0
+    assert result['identified'] and result['modes']
+
+
+@pytest.mark.slow
+@pytest.mark.ros
+@pytest.mark.parametrize('seed', [33, 34])
+def test_real_time_through_a_delaying_relay_on_the_applied_stamps(seed):
+    """Commands 0-2 ms late with stalls, noisy answers: on what the plant
+    says it applied, stamped, the modes hold and the loop delay is measured."""
+    args, truth = two_mode_plant(seed)
+    result = identify_against(args + ['-r', '__ns:=/plant'],
+                              ['--command-topic', 'command', '--response-topic', 'payload',
+                               '--applied-topic', 'applied', '--duration', '20'],
+                              relay_seed=seed)
+    assert_found(result, truth)
+    timing = result['timing']
+    assert timing['command_time_base'] == 'stamps of applied'
+    assert timing['loop_delay_s'] > 0.0 and timing['loop_matched'] > 1000
