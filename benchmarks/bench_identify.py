@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""Identification: success rate over many plants, the baselines, and the time it takes.
+"""
+Identification: success rate over many plants, the baselines, and the time it takes.
 
 Run:  .venv/bin/python -m benchmarks identify [--quick] [--json FILE]
       .venv/bin/python benchmarks/bench_identify.py [plants|nodes|speed ...] [--quick]
@@ -45,8 +46,8 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..'
 from zshaper_ros.core import identify as ident  # noqa: E402
 from zshaper_ros.core.analysis import residual_vibration  # noqa: E402
 from zshaper_ros.core.design import design, design_modes  # noqa: E402
-from zshaper_ros.core.plant import (MeasurementNoise, SpringParams, TwoMassPlant,  # noqa: E402
-                                    extra_modes)
+from zshaper_ros.core.plant import (extra_modes, MeasurementNoise, SpringParams,  # noqa: E402
+                                    TwoMassPlant)
 
 RATE = 500.0
 F_MIN, F_MAX = 1.0, 30.0
@@ -99,7 +100,8 @@ def lockstep(modes, seed: int, duration: float = 30.0):
 
 
 def real_time(modes, seed: int, duration: float = 30.0):
-    """Return the records of a real-time loop (publication and applied time bases).
+    """
+    Return the records of a real-time loop (publication and applied time bases).
 
     The commands are published on a jittered timer; each reaches the plant
     0-2 ms later; the plant ticks on its own jittered clock, stalls for 20-50
@@ -151,8 +153,8 @@ def worst_at_truth(shaper, modes, band: float = 0.10) -> float:
     worst = 0.0
     for f, z, _ in modes:
         w = 2 * math.pi * f * np.linspace(1 - band, 1 + band, 81)
-        worst = max(worst, float(np.max(residual_vibration(shaper.amplitudes, shaper.times,
-                                                            w, z))))
+        v = residual_vibration(shaper.amplitudes, shaper.times, w, z)
+        worst = max(worst, float(np.max(v)))
     return worst
 
 
@@ -269,7 +271,8 @@ def speed(quick: bool) -> dict:
 # through the installed nodes
 
 def relay(argv=None) -> int:
-    """Run a relay node: commands delayed 0-2 ms (stalls of 20-50 ms), answers with noise.
+    """
+    Run a relay node: commands delayed 0-2 ms (stalls of 20-50 ms), answers with noise.
 
     ``relay SEED [TYPE]``: ``command`` -> ``plant/command`` with a random
     delay (order kept), ``plant/payload`` -> ``payload`` (Gaussian noise 1e-4
@@ -334,7 +337,8 @@ def _bin(name: str) -> str:
 
 def through_nodes(seed: int, loop: str, applied: bool = True,
                   rtype: str = 'sensor_msgs/msg/JointState') -> dict:
-    """Identify plant ``seed`` through the installed nodes; returns the verdict and the JSON.
+    """
+    Identify plant ``seed`` through the installed nodes; returns the verdict and the JSON.
 
     Lockstep runs the default unstamped type; real time runs ``rtype``
     (default the stamped JointState: its answers carry their tick) through
@@ -440,14 +444,14 @@ def _table(result: dict) -> str:
         for key in ('ei_V', 'ei2_V'):
             s = result[part]['summary'].get(key)
             if s:
-                lines.append(f"  baseline {key[:-2].upper():12s} at the PSD peak: V at truth "
+                lines.append(f'  baseline {key[:-2].upper():12s} at the PSD peak: V at truth '
                              f"median {100 * s['median']:.1f} %, max {100 * s['max']:.1f} %, "
                              f"within 5 % in {s['within_5pct']}")
         for key, v in result[part]['summary'].items():
             if not isinstance(v, dict):
                 lines.append(f'  {key}: {v:.4g}')
     if 'speed' in result:
-        lines.append(f"speed (CPU per identification, BLAS threads "
+        lines.append(f'speed (CPU per identification, BLAS threads '
                      f"{result['speed']['blas_threads']}):")
         for r in result['speed']['rows']:
             lines.append(f"  {r['rate_hz']:6.0f} Hz {r['duration_s']:5.0f} s "

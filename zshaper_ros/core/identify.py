@@ -3,44 +3,16 @@
 
 """Modal identification and shaper recommendation (pure numpy/scipy, no ROS).
 
-The pieces of ``zshaper identify``, usable on their own:
-
-* **Excitation** (:func:`chirp`, :func:`step`, :func:`ramp`): offsets from a
-  hold position, bounded by the amplitude, that start and end without a jump
-  (a chirp ramps its amplitude in and out with raised cosines; a step rises
-  along a raised cosine of ``rise_s`` and the way back is a slow ramp).
-* **Measurement** (:func:`resample`): time-stamped samples onto a uniform
-  grid, non-finite samples dropped and counted.
-* **Identification** (:func:`identify`), for an excitation ``u`` and a
-  response ``y`` on one grid:
-
-  1. the transfer-function estimate ``H1 = P_uy / P_uu`` with its coherence
-     (:func:`frf_estimate`, Welch averages); a chirp whose response is
-     coherent (``coherence_min``, 0.5) in less than 10 % of the excited band
-     identifies nothing;
-  2. the model: a sum of second-order modes plus a polynomial baseline,
-     delayed by ``tau``::
-
-         H(s) = exp(-s tau) (d0 + d1 s + d2 s^2 + sum_i (b_i + c_i s) / (s^2 + 2 zeta_i w_i s + w_i^2))
-
-     (position, velocity or acceleration responses of any such system).  The
-     coefficients are linear, so only ``w_i``, ``zeta_i`` and ``tau`` are
-     searched (variable projection): modes are added one at a time, each
-     started from a grid search on the complex FRF (chirp) or from a matrix
-     pencil of the free decay (step), fitted on the FRF with
-     :func:`scipy.optimize.least_squares`, then refined on the samples
-     themselves (output error: the model driven by the recorded excitation,
-     each mode discretized exactly for a first-order hold);
-  3. the mode count (0 to ``max_modes``) is the one with the lowest Bayesian
-     information criterion of the time-domain fit, among fits whose modes
-     all lie inside the excited band (and are at least 1 % apart); standard deviations of ``w_i`` and ``zeta_i``
-     from the fit's Jacobian (``s^2 (J^T J)^-1``).
-
-* **Recommendation** (:func:`recommend`): the shortest shaper of the design
-  library (ZV, ZVD^n, EI with H humps) for all identified modes whose worst
-  residual vibration, over each mode's band ``+-max(band, 3 sigma)`` and its
-  damping ratio's 3 sigma range, stays at or below ``vtol``; its parameters
-  named as the shaper node's.  Every candidate is in the alternatives table.
+The pieces of ``zshaper identify``, usable on their own: the excitation
+(:func:`chirp`, :func:`step`, :func:`ramp`), the measurement's time base
+(:func:`resample`, :func:`lockstep_times`, :func:`pair_stamps`,
+:func:`interval_jitter`, :func:`loop_timing`), the identification
+(:func:`identify`: FRF, candidate mode sets on it, output-error refinement on
+the samples, the mode count by per-mode evidence against the residual's own
+spectrum, with pruning) and the recommendation (:func:`recommend`: the
+shortest shaper of the design library within ``vtol`` over every mode's
+band).  The method is described in doc/identify.md and doc/design.md
+(Identification).
 """
 from __future__ import annotations
 
