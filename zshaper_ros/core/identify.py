@@ -31,6 +31,7 @@ __all__ = [
     'Identification', 'identify', 'NoModeIdentified', 'matrix_pencil', 'Candidate',
     'Recommendation', 'recommend', 'CANDIDATES', 'model_frf', 'report', 'lockstep_times',
     'interval_jitter', 'loop_timing', 'pair_stamps', 'EVIDENCE_MIN', 'EVIDENCE_STRONG',
+    'measured',
 ]
 
 
@@ -113,6 +114,24 @@ def ramp(start: float, stop: float, duration: float, rate_hz: float) -> np.ndarr
 
 # --------------------------------------------------------------------------
 # measurement
+
+def measured(t, grid, factor: float = 2.5) -> np.ndarray:
+    """Return which grid points lie between two samples closer than ``factor`` median intervals.
+
+    Interpolation over a stall of the samples is no measurement of what
+    happened in it (an oscillation interpolated linearly over 20 ms is
+    another signal): such grid points are masked out of the fit.
+    """
+    t = np.sort(np.asarray(t, float))
+    grid = np.asarray(grid, float)
+    if t.size < 3:
+        return np.ones(grid.size, bool)
+    d = np.diff(t)
+    limit = factor * float(np.median(d[d > 0])) if np.any(d > 0) else math.inf
+    i = np.clip(np.searchsorted(t, grid, side='right') - 1, 0, t.size - 2)
+    inside = (grid >= t[0]) & (grid <= t[-1])
+    return inside & (d[i] <= max(limit, 1e-12)) | np.isin(grid, t)
+
 
 def resample(t, x, rate_hz: float, start: Optional[float] = None,
              stop: Optional[float] = None) -> tuple[np.ndarray, np.ndarray, int]:
@@ -350,6 +369,7 @@ class _Problem:
 
     def __init__(self, u, y, rate_hz, f_min, f_max, frf: FRF, order: int):
         self.u, self.y, self.rate_hz, self.dt = u, y, rate_hz, 1.0 / rate_hz
+        self.mask: Optional[np.ndarray] = None
         self.order = order
         self.f_min, self.f_max = f_min, f_max
         self.frf = frf
@@ -432,7 +452,21 @@ class _Problem:
     # -- time domain -----------------------------------------------------------
     def time_residual(self, omegas, zetas, tau):
         A = _time_columns(self.u, self.dt, omegas, zetas, tau, self.order)
-        return _project(A, self.y)
+        return self.project(A)
+
+    def project(self, A):
+        """Return the coefficients and residual of ``y ~ A c`` over the measured points.
+
+        Grid points inside a gap of the response (a stall: no sample within
+        2.5 of its intervals) are interpolation, not measurement: they take no
+        part in the fit, and their residual is 0.
+        """
+        if self.mask is None:
+            return _project(A, self.y)
+        c, r = _project(A[self.mask], self.y[self.mask])
+        out = np.zeros(len(self.y))
+        out[self.mask] = r
+        return c, out
 
     def fit_time(self, omegas, zetas, tau, max_nfev: int = 60) -> _Fit:
         """Output-error refinement from (omegas, zetas, tau); ``converged``
@@ -458,7 +492,7 @@ class _Problem:
         evidence is that energy over four such variances (1 for noise).
         """
         A = _time_columns(self.u, self.dt, fit.omegas, fit.zetas, fit.tau, self.order)
-        _, r = _project(A, self.y)
+        _, r = self.project(A)
         rss = float(r @ r)
         seg = max(16, min(len(r), int(round(self.seg_s * self.rate_hz))))
         f, S = signal.welch(r, self.rate_hz, nperseg=seg)
@@ -467,7 +501,7 @@ class _Problem:
         for i, (w, z) in enumerate(zip(fit.omegas, fit.zetas)):
             j = 2 + self.order + 2 * i
             keep = [c for c in range(A.shape[1]) if c not in (j, j + 1)]
-            _, r_i = _project(A[:, keep], self.y)
+            _, r_i = self.project(A[:, keep])
             gain = max(0.0, float(r_i @ r_i) - rss)
             fi = w / (2 * np.pi)
             half = max(3.0 * z * fi, 2.0 * df)
@@ -601,6 +635,8 @@ class Identification:
     noise_std: float
     candidates: list = field(default_factory=list)
     reason: str = ''
+    #: grid points left out of the fit: inside a stall of the response
+    gaps: int = 0
 
     @property
     def identified(self) -> bool:
@@ -613,7 +649,7 @@ class Identification:
                 'duration_s': self.duration_s, 'dropped': dict(self.dropped),
                 'coherence_mean': self.coherence_mean, 'fit_percent': self.fit_percent,
                 'delay_s': self.delay_s, 'noise_std': self.noise_std,
-                'mode_counts': self.candidates}
+                'mode_counts': self.candidates, 'response_gap_points': self.gaps}
 
 
 def identify(t_command, command, t_response, response, rate_hz: Optional[float] = None,
@@ -668,6 +704,10 @@ def identify(t_command, command, t_response, response, rate_hz: Optional[float] 
     dropped = {'command': drop_u, 'response': drop_y}
     frf = frf_estimate(u, y, rate_hz)
     prob = _Problem(u, y, rate_hz, f_min, f_max, frf, orders[measures])
+    grid = start + np.arange(len(y)) / rate_hz
+    mask = measured(tr[finite_r], grid)
+    if not mask.all():
+        prob.mask = mask
     band_coh = frf.coherence[prob.band]
     coherence_mean = float(band_coh.mean()) if band_coh.size else 0.0
     base = prob.baseline()
@@ -681,7 +721,7 @@ def identify(t_command, command, t_response, response, rate_hz: Optional[float] 
             model={'omegas': fit.omegas.tolist(), 'zetas': fit.zetas.tolist(), 'tau': fit.tau,
                    'coefficients': fit.coefficients[1:].tolist(), 'order': prob.order},
             noise_std=math.sqrt(fit.rss / max(1, fit.n - fit.n_params)),
-            candidates=tried, reason=reason)
+            candidates=tried, reason=reason, gaps=int((~mask).sum()))
 
     tried = [{'modes': 0, 'bic': base.bic, 'rss': base.rss}]
     # a response unrelated to the excitation has a coherence near 1/K (K
