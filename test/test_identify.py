@@ -307,14 +307,27 @@ def lowpass_noise(n, std, seed, pole=0.995):
     return std * e / e.std()
 
 
+def resonant_noise(n, std, seed, f_hz, pole=0.995):
+    """Gaussian noise through a two-pole resonator at ``f_hz``: a spectral peak that is no mode."""
+    w = 2 * math.pi * f_hz / RATE
+    e = signal.lfilter([1.0], [1.0, -2 * pole * math.cos(w), pole * pole],
+                       np.random.default_rng(seed).standard_normal(n))
+    return std * e / e.std()
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize('seed', [1, 2, 3])
-def test_low_pass_coloured_noise_adds_no_mode(seed):
-    """Noise whose power lies mostly below the band (drift) is no mode: an
-    evidence that assumed white residuals would buy modes to explain it."""
+@pytest.mark.parametrize('kind,seed', [('low-pass', 1), ('low-pass', 2), ('resonant', 1),
+                                       ('resonant', 2), ('resonant', 3)])
+def test_coloured_noise_adds_no_mode(kind, seed):
+    """Noise with most of its power below the band (drift), or in a peak of
+    its own between the modes, is no mode: an evidence that took the
+    residual as white would buy modes to explain it."""
     t, u, tr, y = record(TWO_MODES, ident.chirp(20.0, RATE, 1.0, 30.0, 0.01), noise=1e-4,
                          seed=seed)
-    y = y + lowpass_noise(len(y), 2e-3, seed)
+    if kind == 'low-pass':
+        y = y + lowpass_noise(len(y), 2e-3, seed)
+    else:
+        y = y + resonant_noise(len(y), 1e-3, seed, 7.0)
     found = ident.identify(t, u, tr, y, rate_hz=RATE, f_min=1.0, f_max=30.0)
     assert_modes_match(found.modes, TWO_MODES)
     assert not any(m.weak for m in found.modes)

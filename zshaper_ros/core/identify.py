@@ -789,7 +789,7 @@ def identify(t_command, command, t_response, response, rate_hz: Optional[float] 
                                           [fit.tau])
         # every mode of the fit must stand on its own (see _unsupported); of
         # the fits that pass, the one that explains most
-        if not bad and fit.rss < best.rss * (1.0 - 1e-3):
+        if not bad and fit.rss < best.rss:
             best, best_evidence = fit, evidence
         elif best.k and fit.k <= best.k and len(omegas) > best.k:
             break   # a mode more explained nothing more: the count is settled
