@@ -740,7 +740,8 @@ def identify(t_command, command, t_response, response, rate_hz: Optional[float] 
     #    largest whose every mode stands on its own evidence
     sets = []
     omegas, zetas, tau = [], [], 0.0
-    for k in range(1, int(max_modes) + 1):
+    # a mode or two beyond the count asked for, to prune back from
+    for k in range(1, int(max_modes) + 3):
         if method == 'chirp':
             # each new mode also picks the delay from a grid (its phase
             # wraps, and a fit with a mode missing may have bent it)
@@ -766,8 +767,6 @@ def identify(t_command, command, t_response, response, rate_hz: Optional[float] 
     def consider(omegas, zetas, starts):
         rss = [float(np.sum(prob.time_residual(omegas, zetas, t)[1] ** 2)) for t in starts]
         fit = prob.fit_time(omegas, zetas, float(starts[int(np.argmin(rss))]))
-        if not fit.converged:  # finish it before judging it
-            fit = prob.fit_time(fit.omegas, fit.zetas, fit.tau, max_nfev=400)
         evidence = prob.evidence(fit)
         bad = _unsupported(fit, evidence, f_min, f_max)
         entry = {'modes': fit.k, 'bic': fit.bic, 'rss': fit.rss,
@@ -781,18 +780,24 @@ def identify(t_command, command, t_response, response, rate_hz: Optional[float] 
         starts = list(taus) + ([previous.tau] if previous.k else [])
         fit, evidence, bad = consider(omegas, zetas, starts)
         previous = fit
-        if bad and len(bad) < fit.k:
+        while bad and len(bad) < fit.k:
             # a fit with a mode too many often has the others right: the
-            # rest, refitted, is a candidate of its own
+            # rest, refitted, is a candidate of its own (and pruned again)
             keep = [i for i in range(fit.k) if i not in bad]
             fit, evidence, bad = consider(list(fit.omegas[keep]), list(fit.zetas[keep]),
                                           [fit.tau])
         # every mode of the fit must stand on its own (see _unsupported); of
         # the fits that pass, the one that explains most
-        if not bad and fit.rss < best.rss:
+        if not bad and fit.k <= max_modes and fit.rss < best.rss:
             best, best_evidence = fit, evidence
-        elif best.k and fit.k <= best.k and len(omegas) > best.k:
-            break   # a mode more explained nothing more: the count is settled
+        elif best.k and len(omegas) > best.k + 1 and fit.k == best.k and np.allclose(
+                np.sort(fit.omegas), np.sort(best.omegas), rtol=0.01):
+            break   # two modes more came back to the same modes: the count is settled
+    if best.k and not best.converged:  # finish it
+        polished = prob.fit_time(best.omegas, best.zetas, best.tau, max_nfev=400)
+        evidence = prob.evidence(polished)
+        if polished.rss <= best.rss and not _unsupported(polished, evidence, f_min, f_max):
+            best, best_evidence = polished, evidence
     if best.k == 0:
         return result(base, [], 'no mode: no fit with a mode explains the response better '
                       'than a baseline without one')
