@@ -366,7 +366,7 @@ def test_lockstep_answers_go_on_the_plant_period():
     rng = np.random.default_rng(4)
     true = 3.0 + period * np.arange(3000)
     true = np.concatenate((true[:1200], true[1207:]))      # 7 ticks lost
-    arrival = true - period * rng.choice([0, 0, 0, 1, 1], true.size)
+    arrival = true - period * rng.choice([0, 0, 1, 1, 1], true.size)
     times, lost = ident.lockstep_times(arrival, period)
     assert lost == 7
     wrong = np.abs(times - true) > 1e-9
@@ -387,8 +387,10 @@ def test_loop_timing_recovers_a_known_delay_and_jitter():
     latest = np.searchsorted(arrive, ticks, side='right') - 1
     ok = latest >= 0
     got = ident.loop_timing(sent, value, ticks[ok], value[latest[ok]])
-    # applied at the first tick after arrival: 0.25 ms of tick rounding on average
-    assert got['delay_s'] == pytest.approx(0.011 + 0.00025, abs=4e-4)
+    # each command is applied at the first tick at or after its arrival
+    first = ticks[np.searchsorted(ticks, arrive, side='right')]
+    first = np.where(np.isin(first, ticks[ok]), first, np.nan)
+    assert got['delay_s'] == pytest.approx(np.nanmedian(first - sent), abs=1e-6)
     assert 0.0003 < got['jitter_s'] < 0.0012
     assert got['matched'] > 0.9 * n and got['stalls'] == 0
 

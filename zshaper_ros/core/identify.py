@@ -1034,7 +1034,8 @@ def lockstep_times(arrival, period: float) -> tuple[np.ndarray, int]:
     t0 = float(np.percentile(off[:min(a.size, 1000)], 90))
     drift = off - t0
     raw = drift / period
-    smooth = ndimage.median_filter(raw, size=101, mode='nearest')
+    # (the upper decile, as the anchor: most answers may read a tick early)
+    smooth = ndimage.percentile_filter(raw, 90, size=101, mode='nearest')
     shift = np.where(np.abs(smooth) > 2.5, np.round(smooth), 0.0)
     # whole periods lost stay lost: the shift only grows
     shift = np.maximum.accumulate(shift)
