@@ -280,7 +280,7 @@ def identify_against(plant_args, identify_args, relay_seed=None, timeout=240.0):
     if relay_seed is not None:
         procs.append(subprocess.Popen([executable_path('python3'),
                                        os.path.join(ROOT, 'benchmarks', 'bench_identify.py'),
-                                       'relay', str(relay_seed)],
+                                       'relay', str(relay_seed), JS],
                                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
     try:
         r = subprocess.run([executable_path('zshaper'), 'identify', '--json', '--quiet',
@@ -328,11 +328,13 @@ def test_real_time_through_a_delaying_relay_on_the_applied_stamps(seed):
     """Commands 0-2 ms late with stalls, noisy answers: on what the plant
     says it applied, stamped, the modes hold and the loop delay is measured."""
     args, truth = two_mode_plant(seed)
-    result = identify_against(args + ['-r', '__ns:=/plant'],
+    result = identify_against(args + ['-r', '__ns:=/plant', '-p', f'message_type:={JS}'],
                               ['--command-topic', 'command', '--response-topic', 'payload',
+                               '--command-type', JS, '--joint', 'j', '--hold', '0',
                                '--applied-topic', 'applied', '--duration', '20'],
                               relay_seed=seed)
     assert_found(result, truth)
     timing = result['timing']
     assert timing['command_time_base'] == 'stamps of applied'
+    assert timing['response_time_base'] == 'header stamps'
     assert timing['loop_delay_s'] > 0.0 and timing['loop_matched'] > 1000
