@@ -3,44 +3,16 @@
 
 """Modal identification and shaper recommendation (pure numpy/scipy, no ROS).
 
-The pieces of ``zshaper identify``, usable on their own:
-
-* **Excitation** (:func:`chirp`, :func:`step`, :func:`ramp`): offsets from a
-  hold position, bounded by the amplitude, that start and end without a jump
-  (a chirp ramps its amplitude in and out with raised cosines; a step rises
-  along a raised cosine of ``rise_s`` and the way back is a slow ramp).
-* **Measurement** (:func:`resample`): time-stamped samples onto a uniform
-  grid, non-finite samples dropped and counted.
-* **Identification** (:func:`identify`), for an excitation ``u`` and a
-  response ``y`` on one grid:
-
-  1. the transfer-function estimate ``H1 = P_uy / P_uu`` with its coherence
-     (:func:`frf_estimate`, Welch averages); a chirp whose response is
-     coherent (``coherence_min``, 0.5) in less than 10 % of the excited band
-     identifies nothing;
-  2. the model: a sum of second-order modes plus a polynomial baseline,
-     delayed by ``tau``::
-
-         H(s) = exp(-s tau) (d0 + d1 s + d2 s^2 + sum_i (b_i + c_i s) / (s^2 + 2 zeta_i w_i s + w_i^2))
-
-     (position, velocity or acceleration responses of any such system).  The
-     coefficients are linear, so only ``w_i``, ``zeta_i`` and ``tau`` are
-     searched (variable projection): modes are added one at a time, each
-     started from a grid search on the complex FRF (chirp) or from a matrix
-     pencil of the free decay (step), fitted on the FRF with
-     :func:`scipy.optimize.least_squares`, then refined on the samples
-     themselves (output error: the model driven by the recorded excitation,
-     each mode discretized exactly for a first-order hold);
-  3. the mode count (0 to ``max_modes``) is the one with the lowest Bayesian
-     information criterion of the time-domain fit, among fits whose modes
-     all lie inside the excited band (and are at least 1 % apart); standard deviations of ``w_i`` and ``zeta_i``
-     from the fit's Jacobian (``s^2 (J^T J)^-1``).
-
-* **Recommendation** (:func:`recommend`): the shortest shaper of the design
-  library (ZV, ZVD^n, EI with H humps) for all identified modes whose worst
-  residual vibration, over each mode's band ``+-max(band, 3 sigma)`` and its
-  damping ratio's 3 sigma range, stays at or below ``vtol``; its parameters
-  named as the shaper node's.  Every candidate is in the alternatives table.
+The pieces of ``zshaper identify``, usable on their own: the excitation
+(:func:`chirp`, :func:`step`, :func:`ramp`), the measurement's time base
+(:func:`resample`, :func:`lockstep_times`, :func:`pair_stamps`,
+:func:`interval_jitter`, :func:`loop_timing`), the identification
+(:func:`identify`: FRF, candidate mode sets on it, output-error refinement on
+the samples, the mode count by per-mode evidence against the residual's own
+spectrum, with pruning) and the recommendation (:func:`recommend`: the
+shortest shaper of the design library within ``vtol`` over every mode's
+band).  The method is described in doc/identify.md and doc/design.md
+(Identification).
 """
 from __future__ import annotations
 
@@ -49,7 +21,7 @@ from dataclasses import dataclass, field
 from typing import Optional, Sequence
 
 import numpy as np
-from scipy import linalg, optimize, signal
+from scipy import linalg, ndimage, optimize, signal
 
 from .analysis import residual_vibration
 from .design import design_modes
@@ -57,7 +29,9 @@ from .design import design_modes
 __all__ = [
     'chirp', 'step', 'ramp', 'resample', 'FRF', 'frf_estimate', 'ModeEstimate',
     'Identification', 'identify', 'NoModeIdentified', 'matrix_pencil', 'Candidate',
-    'Recommendation', 'recommend', 'CANDIDATES', 'model_frf', 'report',
+    'Recommendation', 'recommend', 'CANDIDATES', 'model_frf', 'report', 'lockstep_times',
+    'interval_jitter', 'loop_timing', 'pair_stamps', 'EVIDENCE_MIN', 'EVIDENCE_STRONG',
+    'measured',
 ]
 
 
@@ -140,6 +114,24 @@ def ramp(start: float, stop: float, duration: float, rate_hz: float) -> np.ndarr
 
 # --------------------------------------------------------------------------
 # measurement
+
+def measured(t, grid, factor: float = 2.5) -> np.ndarray:
+    """Return which grid points lie between two samples closer than ``factor`` median intervals.
+
+    Interpolation over a stall of the samples is no measurement of what
+    happened in it (an oscillation interpolated linearly over 20 ms is
+    another signal): such grid points are masked out of the fit.
+    """
+    t = np.sort(np.asarray(t, float))
+    grid = np.asarray(grid, float)
+    if t.size < 3:
+        return np.ones(grid.size, bool)
+    d = np.diff(t)
+    limit = factor * float(np.median(d[d > 0])) if np.any(d > 0) else math.inf
+    i = np.clip(np.searchsorted(t, grid, side='right') - 1, 0, t.size - 2)
+    inside = (grid >= t[0]) & (grid <= t[-1])
+    return inside & (d[i] <= max(limit, 1e-12)) | np.isin(grid, t)
+
 
 def resample(t, x, rate_hz: float, start: Optional[float] = None,
              stop: Optional[float] = None) -> tuple[np.ndarray, np.ndarray, int]:
@@ -230,12 +222,17 @@ def model_frf(frequency_hz, params: dict) -> np.ndarray:
 
 
 def _shift(u: np.ndarray, dt: float, tau: float) -> np.ndarray:
-    """``u(t - tau)`` on the same grid (linear interpolation, the first
-    value held before the start)."""
+    """Return ``u(t - tau)`` on the same grid (linear interpolation, the end values held)."""
     if tau == 0.0:
         return u
-    t = dt * np.arange(len(u))
-    return np.interp(t - tau, t, u)
+    x = tau / dt
+    m = int(math.floor(x))
+    frac = x - m
+    n = len(u)
+    idx = np.arange(n) - m
+    lo = u[np.clip(idx, 0, n - 1)]
+    hi = u[np.clip(idx - 1, 0, n - 1)]
+    return lo + frac * (hi - lo)
 
 
 def _mode_columns(u: np.ndarray, dt: float, w: float, z: float) -> tuple[np.ndarray, np.ndarray]:
@@ -254,8 +251,10 @@ def _mode_columns(u: np.ndarray, dt: float, w: float, z: float) -> tuple[np.ndar
     x = signal.lfilter([b1, b0], [1.0, -a], u - u0)
     d = p - p.conjugate()
     r1, r2 = w * w / d, w * p / d
+    xr, xi = x.real, x.imag
     # plus the steady state for u0: w^2/den -> u0, w s/den -> 0
-    return 2.0 * (r1 * x).real + u0, 2.0 * (r2 * x).real
+    return ((2.0 * r1.real) * xr - (2.0 * r1.imag) * xi + u0,
+            (2.0 * r2.real) * xr - (2.0 * r2.imag) * xi)
 
 
 def _time_columns(u: np.ndarray, dt: float, omegas, zetas, tau: float,
@@ -334,7 +333,8 @@ def _to_free(omegas, zetas, tau) -> np.ndarray:
 
 def _from_free(x: np.ndarray, k: int, tau_lo: float, tau_hi: float):
     a, b, t = _unpack(x, k)
-    return np.exp(a), np.minimum(b * b, ZETA_MAX), float(np.clip(t, tau_lo, tau_hi))
+    return (np.exp(np.clip(a, -5.0, 15.0)), np.minimum(b * b, ZETA_MAX),
+            float(np.clip(t, tau_lo, tau_hi)))
 
 
 def _minimize(residual, omegas, zetas, tau, tau_lo, tau_hi, max_nfev):
@@ -346,7 +346,7 @@ def _minimize(residual, omegas, zetas, tau, tau_lo, tau_hi, max_nfev):
         return residual(*_from_free(x, k, tau_lo, tau_hi))
     x0 = _to_free(omegas, zetas, tau)
     sol = optimize.least_squares(res, x0, method='lm', x_scale='jac', diff_step=1e-7,
-                                 max_nfev=max_nfev)
+                                 max_nfev=max_nfev, ftol=1e-9, xtol=1e-7)
     return (*_from_free(sol.x, k, tau_lo, tau_hi), sol.status > 0)
 
 
@@ -369,6 +369,7 @@ class _Problem:
 
     def __init__(self, u, y, rate_hz, f_min, f_max, frf: FRF, order: int):
         self.u, self.y, self.rate_hz, self.dt = u, y, rate_hz, 1.0 / rate_hz
+        self.mask: Optional[np.ndarray] = None
         self.order = order
         self.f_min, self.f_max = f_min, f_max
         self.frf = frf
@@ -383,6 +384,7 @@ class _Problem:
         self.w_lo = 2 * np.pi * 0.5 * f_min
         self.w_hi = 2 * np.pi * min(2.0 * f_max, 0.45 * rate_hz)
         self.tau_max = 0.5
+        self.seg_s = max(1.0, len(u) / rate_hz / 8.0)
         self.taus = np.arange(0.0, self.tau_max, 1.0 / (8.0 * f_max))
 
     # -- frequency domain ---------------------------------------------------
@@ -395,11 +397,15 @@ class _Problem:
         return c, r
 
     def grid_search(self, omegas, zetas, taus) -> tuple[float, float, float]:
-        """The (w, zeta) of one more mode, and the delay among ``taus``,
-        that fit the FRF best (given the modes so far, all (w, zeta, tau)
-        of a grid at once: the new pair of columns against the residual of
-        the others)."""
-        freqs = np.geomspace(self.f_min, self.f_max, 200)
+        """Return the (w, zeta) of one more mode and the delay among ``taus`` that fit best.
+
+        Given the modes so far, every (w, zeta, tau) of a grid is scored at
+        once: a delay multiplies the data by ``exp(s tau)`` instead of the
+        columns (the same weighted residual, since ``|exp(s tau)| = 1``), so
+        the columns and their projections do not depend on the delay and
+        all delays are one matrix product.
+        """
+        freqs = np.geomspace(self.f_min, self.f_max, 240)
         ws = (2 * np.pi * freqs)[:, None] * np.ones(3)[None, :]
         zs = np.ones(len(freqs))[:, None] * np.array([0.01, 0.05, 0.2])[None, :]
         ws, zs = ws.ravel(), zs.ravel()
@@ -409,33 +415,31 @@ class _Problem:
         ws, zs = ws[far], zs[far]
         if len(ws) == 0:
             return None, None, None
-        best = (math.inf, None, None, None)
         s = self.s[None, :]
+        wgt = self.weight[None, :]
         d = s * s + 2.0 * (zs * ws)[:, None] * s + (ws * ws)[:, None]
-        for tau in taus:
-            wgt = (self.weight * np.exp(-self.s * tau))[None, :]
-            n1, n2 = wgt * (ws * ws)[:, None] / d, wgt * ws[:, None] * s / d
-            A = _frf_columns(self.s, omegas, zetas, tau, self.order) * self.weight[:, None]
-            Ar = np.vstack((A.real, A.imag))
-            b = self.H * self.weight
-            br = np.concatenate((b.real, b.imag))
-            Q, _ = np.linalg.qr(Ar / np.linalg.norm(Ar, axis=0))
-            r0 = br - Q @ (Q.T @ br)
-            N1 = np.concatenate((n1.real, n1.imag), axis=1)
-            N2 = np.concatenate((n2.real, n2.imag), axis=1)
-            N1 = N1 - (N1 @ Q) @ Q.T
-            N2 = N2 - (N2 @ Q) @ Q.T
-            g11, g12, g22 = (N1 * N1).sum(1), (N1 * N2).sum(1), (N2 * N2).sum(1)
-            h1, h2 = N1 @ r0, N2 @ r0
-            det = g11 * g22 - g12 * g12
-            with np.errstate(divide='ignore', invalid='ignore'):
-                gain = (g22 * h1 * h1 - 2 * g12 * h1 * h2 + g11 * h2 * h2) / det
-            gain = np.where(np.isfinite(gain), gain, -math.inf)
-            i = int(np.argmax(gain))
-            rss = float(r0 @ r0) - float(gain[i])
-            if rss < best[0]:
-                best = (rss, float(ws[i]), float(zs[i]), float(tau))
-        return best[1], best[2], best[3]
+        n1, n2 = wgt * (ws * ws)[:, None] / d, wgt * ws[:, None] * s / d
+        A = _frf_columns(self.s, omegas, zetas, 0.0, self.order) * self.weight[:, None]
+        Ar = np.vstack((A.real, A.imag))
+        Q, _ = np.linalg.qr(Ar / np.linalg.norm(Ar, axis=0))
+        taus = np.asarray(taus, float)
+        b = (self.H * self.weight)[:, None] * np.exp(self.s[:, None] * taus[None, :])
+        R = np.vstack((b.real, b.imag))
+        R = R - Q @ (Q.T @ R)
+        N1 = np.concatenate((n1.real, n1.imag), axis=1)
+        N2 = np.concatenate((n2.real, n2.imag), axis=1)
+        N1 = N1 - (N1 @ Q) @ Q.T
+        N2 = N2 - (N2 @ Q) @ Q.T
+        g11, g12, g22 = (N1 * N1).sum(1), (N1 * N2).sum(1), (N2 * N2).sum(1)
+        h1, h2 = N1 @ R, N2 @ R
+        det = (g11 * g22 - g12 * g12)[:, None]
+        with np.errstate(divide='ignore', invalid='ignore'):
+            gain = (g22[:, None] * h1 * h1 - 2 * g12[:, None] * h1 * h2
+                    + g11[:, None] * h2 * h2) / det
+        gain = np.where(np.isfinite(gain), gain, -math.inf)
+        rss = np.einsum('ij,ij->j', R, R)[None, :] - gain
+        i, j = np.unravel_index(int(np.argmin(rss)), rss.shape)
+        return float(ws[i]), float(zs[i]), float(taus[j])
 
     def fit_frf(self, omegas, zetas, tau):
         """Refine on the FRF; returns (omegas, zetas, tau, rss)."""
@@ -448,7 +452,21 @@ class _Problem:
     # -- time domain -----------------------------------------------------------
     def time_residual(self, omegas, zetas, tau):
         A = _time_columns(self.u, self.dt, omegas, zetas, tau, self.order)
-        return _project(A, self.y)
+        return self.project(A)
+
+    def project(self, A):
+        """Return the coefficients and residual of ``y ~ A c`` over the measured points.
+
+        Grid points inside a gap of the response (a stall: no sample within
+        2.5 of its intervals) are interpolation, not measurement: they take no
+        part in the fit, and their residual is 0.
+        """
+        if self.mask is None:
+            return _project(A, self.y)
+        c, r = _project(A[self.mask], self.y[self.mask])
+        out = np.zeros(len(self.y))
+        out[self.mask] = r
+        return c, out
 
     def fit_time(self, omegas, zetas, tau, max_nfev: int = 60) -> _Fit:
         """Output-error refinement from (omegas, zetas, tau); ``converged``
@@ -461,6 +479,37 @@ class _Problem:
         fit.converged = converged
         fit.residual_fn = res
         return fit
+
+    def evidence(self, fit: _Fit) -> np.ndarray:
+        """Return each mode's evidence in ``fit``: what it explains against the noise around it.
+
+        The energy mode ``i`` explains is the rise of the residual sum of
+        squares when its two columns are dropped (the rest re-projected).
+        Under noise alone a mode fitted at a free frequency explains about
+        its four parameters' worth of the noise's variance *in its own
+        band*: the residual's spectrum there (Welch), not its mean, so that
+        coloured noise and a structured misfit count where they are.  The
+        evidence is that energy over four such variances (1 for noise).
+        """
+        A = _time_columns(self.u, self.dt, fit.omegas, fit.zetas, fit.tau, self.order)
+        _, r = self.project(A)
+        rss = float(r @ r)
+        seg = max(16, min(len(r), int(round(self.seg_s * self.rate_hz))))
+        f, S = signal.welch(r, self.rate_hz, nperseg=seg)
+        df = f[1] - f[0]
+        out = []
+        for i, (w, z) in enumerate(zip(fit.omegas, fit.zetas)):
+            j = 2 + self.order + 2 * i
+            keep = [c for c in range(A.shape[1]) if c not in (j, j + 1)]
+            _, r_i = self.project(A[:, keep])
+            gain = max(0.0, float(r_i @ r_i) - rss)
+            fi = w / (2 * np.pi)
+            half = max(3.0 * z * fi, 2.0 * df)
+            near = (f >= fi - half) & (f <= fi + half)
+            level = float(np.mean(S[near])) if near.any() else float(np.interp(fi, f, S))
+            var = max(level * self.rate_hz / 2.0, 1e-300)
+            out.append(gain / (4.0 * var))
+        return np.array(out)
 
     def baseline(self) -> _Fit:
         """No mode: the polynomial baseline alone (the delay fitted)."""
@@ -542,6 +591,8 @@ class ModeEstimate:
     zeta_std: float
     peak_gain: float = math.nan
     coherence: float = math.nan
+    evidence: float = math.nan
+    weak: bool = False
 
     @property
     def frequency_hz(self) -> float:
@@ -555,7 +606,7 @@ class ModeEstimate:
         return {'frequency_hz': self.frequency_hz, 'omega_n': self.omega_n, 'zeta': self.zeta,
                 'frequency_std_hz': self.frequency_std_hz, 'omega_std': self.omega_std,
                 'zeta_std': self.zeta_std, 'peak_gain': self.peak_gain,
-                'coherence': self.coherence}
+                'coherence': self.coherence, 'evidence': self.evidence, 'weak': self.weak}
 
 
 class NoModeIdentified(ValueError):
@@ -584,6 +635,8 @@ class Identification:
     noise_std: float
     candidates: list = field(default_factory=list)
     reason: str = ''
+    #: grid points left out of the fit: inside a stall of the response
+    gaps: int = 0
 
     @property
     def identified(self) -> bool:
@@ -596,7 +649,7 @@ class Identification:
                 'duration_s': self.duration_s, 'dropped': dict(self.dropped),
                 'coherence_mean': self.coherence_mean, 'fit_percent': self.fit_percent,
                 'delay_s': self.delay_s, 'noise_std': self.noise_std,
-                'mode_counts': self.candidates}
+                'mode_counts': self.candidates, 'response_gap_points': self.gaps}
 
 
 def identify(t_command, command, t_response, response, rate_hz: Optional[float] = None,
@@ -651,6 +704,10 @@ def identify(t_command, command, t_response, response, rate_hz: Optional[float] 
     dropped = {'command': drop_u, 'response': drop_y}
     frf = frf_estimate(u, y, rate_hz)
     prob = _Problem(u, y, rate_hz, f_min, f_max, frf, orders[measures])
+    grid = start + np.arange(len(y)) / rate_hz
+    mask = measured(tr[finite_r], grid)
+    if not mask.all():
+        prob.mask = mask
     band_coh = frf.coherence[prob.band]
     coherence_mean = float(band_coh.mean()) if band_coh.size else 0.0
     base = prob.baseline()
@@ -664,7 +721,7 @@ def identify(t_command, command, t_response, response, rate_hz: Optional[float] 
             model={'omegas': fit.omegas.tolist(), 'zetas': fit.zetas.tolist(), 'tau': fit.tau,
                    'coefficients': fit.coefficients[1:].tolist(), 'order': prob.order},
             noise_std=math.sqrt(fit.rss / max(1, fit.n - fit.n_params)),
-            candidates=tried, reason=reason)
+            candidates=tried, reason=reason, gaps=int((~mask).sum()))
 
     tried = [{'modes': 0, 'bic': base.bic, 'rss': base.rss}]
     # a response unrelated to the excitation has a coherence near 1/K (K
@@ -678,11 +735,13 @@ def identify(t_command, command, t_response, response, rate_hz: Optional[float] 
                       f'of {f_min:g}-{f_max:g} Hz, mean {coherence_mean:.2f})')
     pencil = (_pencil_candidates(u, y, rate_hz, f_min, f_max, max_modes)
               if method == 'step' else [])
-    best, current = base, base
-    for k in range(1, int(max_modes) + 1):
-        omegas, zetas, tau = list(current.omegas), list(current.zetas), current.tau
-        if k == 1:
-            tau = 0.0
+    # 1. modes added one at a time on the FRF (cheap), each set refitted
+    #    jointly; 2. each set refined in the time domain; 3. the count is the
+    #    largest whose every mode stands on its own evidence
+    sets = []
+    omegas, zetas, tau = [], [], 0.0
+    # a mode or two beyond the count asked for, to prune back from
+    for k in range(1, int(max_modes) + 3):
         if method == 'chirp':
             # each new mode also picks the delay from a grid (its phase
             # wraps, and a fit with a mode missing may have bent it)
@@ -692,30 +751,84 @@ def identify(t_command, command, t_response, response, rate_hz: Optional[float] 
             starts = [tau_grid] if k == 1 else [tau_grid, tau]
             omegas, zetas, tau = min((prob.fit_frf(omegas + [w], zetas + [z], t0)
                                       for t0 in starts), key=lambda x: x[3])[:3]
+            omegas, zetas = list(omegas), list(zetas)
+            taus = [tau]
         else:
             fresh = [(w, z) for w, z in pencil
                      if all(abs(w / w0 - 1) > 0.02 for w0 in omegas)]
             if not fresh:
                 break
             omegas, zetas = omegas + [fresh[0][0]], zetas + [fresh[0][1]]
-        # the delay that suits these modes best in the time domain, as start
-        taus = np.concatenate(([tau], prob.taus))
-        rss = [float(np.sum(prob.time_residual(omegas, zetas, t)[1] ** 2)) for t in taus]
-        fit = prob.fit_time(omegas, zetas, float(taus[int(np.argmin(rss))]))
-        valid = _valid(fit, base, f_min, f_max)
-        tried.append({'modes': k, 'bic': fit.bic, 'rss': fit.rss, 'valid': valid})
-        if not valid:
-            break
-        if fit.bic < best.bic - 10.0:
-            if not fit.converged:  # finish it before it is the one to beat
-                fit = prob.fit_time(fit.omegas, fit.zetas, fit.tau, max_nfev=400)
-            best = current = fit
-        else:
-            break
+            taus = np.concatenate(([tau], prob.taus[::4]))
+        sets.append((list(omegas), list(zetas), taus))
+    best, best_evidence = base, []
+    previous = base
+
+    def consider(omegas, zetas, starts):
+        rss = [float(np.sum(prob.time_residual(omegas, zetas, t)[1] ** 2)) for t in starts]
+        fit = prob.fit_time(omegas, zetas, float(starts[int(np.argmin(rss))]))
+        evidence = prob.evidence(fit)
+        bad = _unsupported(fit, evidence, f_min, f_max)
+        entry = {'modes': fit.k, 'bic': fit.bic, 'rss': fit.rss,
+                 'frequency_hz': (fit.omegas / (2 * np.pi)).tolist(),
+                 'evidence': [float(e) for e in evidence], 'rejected': sorted(bad),
+                 'accepted': bool(not bad and fit.rss < base.rss)}
+        tried.append(entry)
+        return fit, evidence, bad
+
+    for omegas, zetas, taus in sets:
+        starts = list(taus) + ([previous.tau] if previous.k else [])
+        fit, evidence, bad = consider(omegas, zetas, starts)
+        previous = fit
+        while bad and len(bad) < fit.k:
+            # a fit with a mode too many often has the others right: the
+            # rest, refitted, is a candidate of its own (and pruned again)
+            keep = [i for i in range(fit.k) if i not in bad]
+            fit, evidence, bad = consider(list(fit.omegas[keep]), list(fit.zetas[keep]),
+                                          [fit.tau])
+        # every mode of the fit must stand on its own (see _unsupported); of
+        # the fits that pass, the one that explains most
+        if not bad and fit.k <= max_modes and fit.rss < best.rss:
+            best, best_evidence = fit, evidence
+        elif best.k and len(omegas) > best.k + 1 and fit.k == best.k and np.allclose(
+                np.sort(fit.omegas), np.sort(best.omegas), rtol=0.01):
+            break   # two modes more came back to the same modes: the count is settled
+    if best.k and not best.converged:  # finish it
+        polished = prob.fit_time(best.omegas, best.zetas, best.tau, max_nfev=400)
+        evidence = prob.evidence(polished)
+        if polished.rss <= best.rss and not _unsupported(polished, evidence, f_min, f_max):
+            best, best_evidence = polished, evidence
     if best.k == 0:
         return result(base, [], 'no mode: no fit with a mode explains the response better '
                       'than a baseline without one')
-    return result(best, _estimates(best, prob))
+    return result(best, _estimates(best, prob, best_evidence))
+
+
+#: a mode's evidence (the energy it explains over the noise's in its band, per
+#: parameter) below which it is not reported; below EVIDENCE_STRONG it is weak
+EVIDENCE_MIN = 10.0
+EVIDENCE_STRONG = 30.0
+
+
+def _unsupported(fit: _Fit, evidence, f_min: float, f_max: float) -> set:
+    """Return the indices of the modes of ``fit`` that the data do not support.
+
+    A mode is unsupported when it lies outside the excited band, is damped
+    past a resonance (zeta >= 0.85), explains less than ``EVIDENCE_MIN``
+    times what noise alone would in its band, or lies inside the half-power
+    band of a mode with more evidence (the weaker of the two).
+    """
+    f = fit.omegas / (2 * np.pi)
+    ev = np.asarray(evidence, float)
+    bad = {i for i in range(fit.k)
+           if not f_min <= f[i] <= f_max or fit.zetas[i] >= 0.85 or not ev[i] >= EVIDENCE_MIN}
+    order = np.argsort(fit.omegas)
+    w, z = fit.omegas, fit.zetas
+    for a, b in zip(order[:-1], order[1:]):
+        width = max(z[a] * w[a], z[b] * w[b], 0.005 * w[a])
+        if w[b] - w[a] < width:
+            bad.add(int(a) if ev[a] < ev[b] else int(b))
+    return bad
 
 
 def _valid(fit: _Fit, base: _Fit, f_min: float, f_max: float) -> bool:
@@ -726,7 +839,7 @@ def _valid(fit: _Fit, base: _Fit, f_min: float, f_max: float) -> bool:
     return inside and separated and bool(np.all(fit.zetas < 0.85))
 
 
-def _estimates(fit: _Fit, prob: _Problem) -> list[ModeEstimate]:
+def _estimates(fit: _Fit, prob: _Problem, evidence=()) -> list[ModeEstimate]:
     k = fit.k
     dof = max(1, fit.n - fit.n_params)
     s2 = fit.rss / dof
@@ -747,7 +860,9 @@ def _estimates(fit: _Fit, prob: _Problem) -> list[ModeEstimate]:
         b, c = coef[prob.order + 1 + 2 * i], coef[prob.order + 2 + 2 * i]
         gain = abs((b * w * w + c * w * s) / _den(s, w, z)) if z > 0 else math.inf
         coh = float(np.interp(w / (2 * np.pi), f, prob.frf.coherence))
-        out.append(ModeEstimate(w, z, float(w_std[i]), float(z_std[i]), float(gain), coh))
+        e = float(evidence[i]) if len(evidence) > i else math.nan
+        out.append(ModeEstimate(w, z, float(w_std[i]), float(z_std[i]), float(gain), coh,
+                                e, bool(e < EVIDENCE_STRONG)))
     return sorted(out, key=lambda m: m.omega_n)
 
 
@@ -892,4 +1007,134 @@ def report(ident: Identification, rec: Recommendation) -> dict:
     """The one JSON object of ``zshaper identify --json``."""
     out = ident.as_dict()
     out.update(rec.as_dict())
+    return out
+
+
+# --------------------------------------------------------------------------
+# the time base (see doc/identify.md)
+
+def lockstep_times(arrival, period: float) -> tuple[np.ndarray, int]:
+    """Return the times of a lockstep plant's unstamped answers, and how many ticks were lost.
+
+    A plant in lockstep publishes one answer per tick of its own clock, so
+    the n-th answer is one period after the one before; its arrival on the
+    simulated clock races the clock message and may read a tick early.  The
+    answers are put on the period's grid from the upper decile of their
+    arrivals' offsets; a run of arrivals later than 2.5 periods (answers
+    lost) moves the rest by whole periods.
+    """
+    a = np.asarray(arrival, float)
+    period = _check('period', period)
+    if a.size == 0:
+        return a.copy(), 0
+    n = np.arange(a.size)
+    off = a - n * period
+    # an answer is read when the clock shows its tick or, the /clock message
+    # not yet taken, the one before: its tick is the later of the two
+    t0 = float(np.percentile(off[:min(a.size, 1000)], 90))
+    drift = off - t0
+    raw = drift / period
+    # (the upper decile, as the anchor: most answers may read a tick early)
+    smooth = ndimage.percentile_filter(raw, 90, size=101, mode='nearest')
+    shift = np.where(np.abs(smooth) > 2.5, np.round(smooth), 0.0)
+    # whole periods lost stay lost: the shift only grows
+    shift = np.maximum.accumulate(shift)
+    # each step where it is closest to the raw offsets
+    for i in np.flatnonzero(np.diff(shift)) + 1:
+        lo, hi = max(0, i - 60), min(a.size, i + 60)
+        lo_s, hi_s = shift[lo], shift[hi - 1]
+        seg = raw[lo:hi]
+        cost = [np.abs(seg[:j] - lo_s).sum() + np.abs(seg[j:] - hi_s).sum()
+                for j in range(hi - lo + 1)]
+        j = lo + int(np.argmin(cost))
+        shift[lo:j], shift[j:hi] = lo_s, hi_s
+    t = t0 + (n + shift) * period
+    return t, int(shift[-1])
+
+
+def interval_jitter(times, period: Optional[float] = None) -> float:
+    """Return the jitter (s) of a nominally periodic series: the robust spread of its intervals.
+
+    1.4826 times the median absolute deviation of the intervals from their
+    median (or from ``period``), over sqrt 2 (an interval is the difference
+    of two jittered instants); stalls are outliers and do not count.
+    """
+    d = np.diff(np.asarray(times, float))
+    d = d[np.isfinite(d)]
+    if d.size < 3:
+        return math.nan
+    ref = float(np.median(d)) if period is None else float(period)
+    return float(1.4826 * np.median(np.abs(d - ref)) / math.sqrt(2.0))
+
+
+def loop_timing(command_t, command_v, applied_t, applied_v) -> dict:
+    """Return the loop's delay and jitter from what was sent and what the plant applied.
+
+    Each command value sent once (a chirp's samples are distinct) is looked
+    up among the applied ones: the delay of that command is the stamp of
+    the first tick that applied it minus the time it was sent.  Returns
+    ``{'delay_s', 'jitter_s', 'matched', 'stalls'}`` (median, robust spread,
+    how many commands were matched, and how many were applied more than 10
+    ms later than the median).
+    """
+    ct, cv = np.asarray(command_t, float), np.asarray(command_v, float)
+    at, av = np.asarray(applied_t, float), np.asarray(applied_v, float)
+    out = {'delay_s': math.nan, 'jitter_s': math.nan, 'matched': 0, 'stalls': 0}
+    if ct.size < 3 or at.size < 3:
+        return out
+    vals, idx, counts = np.unique(cv, return_index=True, return_counts=True)
+    once = counts == 1
+    vals, idx = vals[once], idx[once]
+    order = np.argsort(at, kind='stable')
+    at, av = at[order], av[order]
+    # the first tick applying each value
+    fv, fi = np.unique(av, return_index=True)
+    pos = np.searchsorted(fv, vals)
+    ok = pos < fv.size
+    ok[ok] = fv[pos[ok]] == vals[ok]
+    if not ok.any():
+        return out
+    delay = at[fi[pos[ok]]] - ct[idx[ok]]
+    delay = delay[(delay > -1.0) & (delay < 5.0)]
+    if delay.size < 3:
+        return out
+    med = float(np.median(delay))
+    out.update(delay_s=med, jitter_s=float(1.4826 * np.median(np.abs(delay - med))),
+               matched=int(delay.size), stalls=int(np.sum(delay > med + 0.01)))
+    return out
+
+
+def pair_stamps(arrival, applied_arrival, applied_stamp, window: float) -> np.ndarray:
+    """Return a stamp for each unstamped answer: that of the applied message of its tick.
+
+    A plant publishing its answer and what it applied in the same tick sends
+    them in pairs: the n-th answer goes with the (n + L)-th applied message,
+    L the lag (messages missed at the start) whose arrivals agree best.
+    Where the pairs' arrivals differ by more than ``window`` seconds over a
+    run of them (a message lost on one topic shifts every pair after it; a
+    burst delays a few), the answers get NaN.
+    """
+    a = np.asarray(arrival, float)
+    pa, ps = np.asarray(applied_arrival, float), np.asarray(applied_stamp, float)
+    out = np.full(a.size, math.nan)
+    if pa.size == 0 or a.size == 0:
+        return out
+    best = (math.inf, 0)
+    for lag in range(-min(50, a.size - 1), min(50, pa.size - 1) + 1):
+        i0, j0 = max(0, -lag), max(0, lag)
+        m = min(a.size - i0, pa.size - j0)
+        if m < max(3, min(a.size, pa.size) // 2):
+            continue
+        score = float(np.median(np.abs(a[i0:i0 + m] - pa[j0:j0 + m])))
+        if score < best[0]:
+            best = (score, lag)
+    lag = best[1]
+    i0, j0 = max(0, -lag), max(0, lag)
+    m = min(a.size - i0, pa.size - j0)
+    # a burst delays single messages; a loss shifts every pair after it
+    d = np.abs(a[i0:i0 + m] - pa[j0:j0 + m])
+    ok = (d <= window) & (ndimage.median_filter(d, size=min(51, 2 * (m // 2) - 1 or 1),
+                                                mode='nearest') <= window)
+    seg = out[i0:i0 + m]
+    seg[ok] = ps[j0:j0 + m][ok]
     return out
