@@ -29,8 +29,8 @@ Example (``ros`` is the module-scoped harness fixture of test/conftest.py)::
 
     def test_x(ros):
         node = ros.add(ShaperNode(context=ros.context, parameter_overrides=[...]))
-        params = ParamClient(ros, "/zshaper")
-        assert params.set({"omega_n": 20.0})[0].successful
+        params = ParamClient(ros, '/zshaper')
+        assert params.set_parameters({'omega_n': 20.0})[0].successful
 """
 from __future__ import annotations
 

@@ -118,7 +118,7 @@ def drive(rig, u, changes=None):
     rig.send(arr(u[0]))
     for i, x in enumerate(u):
         if i in changes:
-            results = rig.params.set(changes[i])
+            results = rig.params.set_parameters(changes[i])
             assert all(r.successful for r in results), [r.reason for r in results]
             now = rig.params.get(['enabled', 'rate_hz'])
             period = int(round(1e9 / now['rate_hz']))

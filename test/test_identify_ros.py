@@ -103,7 +103,7 @@ def test_identify_apply_then_a_step_leaves_at_most_the_target(ros, tmp_path):
         assert params == rec
 
         # a step through the shaper, from rest, measured without the noise
-        assert ParamClient(ros, f'{ns}/plant').set({'noise_std': 0.0})[0].successful
+        assert ParamClient(ros, f'{ns}/plant').set_parameters({'noise_std': 0.0})[0].successful
         ros.call(ros.node.create_client(Trigger, f'{ns}/plant/reset'), Trigger.Request())
         cmd = Collector(ros, JointState, f'{ns}/command', depth=10000)
         pay = Collector(ros, JointState, f'{ns}/payload', depth=10000)

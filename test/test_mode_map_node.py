@@ -106,10 +106,10 @@ def test_node_publishes_the_interpolated_modes_and_refuses_messages_without_the_
         assert node.published == 2 and node.lacking == 1
         # a runtime change of min_change and max_rate_hz, through the parameter services
         pc = ParamClient(ros, node.get_fully_qualified_name())
-        assert pc.set({'min_change': 0.5, 'max_rate_hz': 20})[0].successful
+        assert pc.set_parameters({'min_change': 0.5, 'max_rate_hz': 20})[0].successful
         assert pc.get(['max_rate_hz'])['max_rate_hz'] == 20.0
-        assert not pc.set({'min_change': -1.0})[0].successful
-        assert not pc.set({'map_file': '/elsewhere.yaml'})[0].successful
+        assert not pc.set_parameters({'min_change': -1.0})[0].successful
+        assert not pc.set_parameters({'map_file': '/elsewhere.yaml'})[0].successful
     finally:
         ros.remove(node)
 
@@ -157,7 +157,7 @@ def test_executable_publishes_and_ros2_param_sees_its_table(ros, map_file, tmp_p
         '-r', 'joint_states:=/mm_proc_js'])
     try:
         pc = ParamClient(ros, f'{ns}/zshaper_modes')
-        assert set(pc.list()) >= {p.name for p in MODE_MAP}
+        assert set(pc.list_parameters()) >= {p.name for p in MODE_MAP}
         modes = Collector(ros, Float64MultiArray, f'{ns}/modes')
         pub = ros.node.create_publisher(JointState, '/mm_proc_js', reliable_qos(10))
         ros.wait_for_subscribers(pub, 1, 30)

@@ -52,7 +52,7 @@ def running(ros, kind, ns, params_file=None, overrides=()):
 
 def dump(client) -> dict:
     """All parameters at once, as ``ros2 param dump`` reads them."""
-    names = client.list()
+    names = client.list_parameters()
     values = client.get(names)
     assert set(values) == set(names)
     return {n: (list(v) if isinstance(v, (list, tuple)) or hasattr(v, 'tolist') else v)
@@ -99,11 +99,11 @@ def test_integer_literals_are_the_doubles_they_mean(ros, kind):
         for p in doubles:
             k = int_in_range(p)
             if k is None:  # no integer in range (vtol): refused for the range, not the type
-                r = client.set({p.name: 0})[0]
+                r = client.set_parameters({p.name: 0})[0]
                 assert not r.successful and 'type' not in r.reason.lower(), r.reason
                 assert 'range' in r.reason.lower() or '[' in r.reason, r.reason
                 continue
-            r = client.set({p.name: k})[0]
+            r = client.set_parameters({p.name: k})[0]
             assert r.successful, (p.name, r.reason)
             got = client.get([p.name])[p.name]
             assert isinstance(got, float) and got == float(k), p.name
@@ -120,8 +120,8 @@ def test_integer_literals_are_the_doubles_they_mean(ros, kind):
             assert all(isinstance(v, float) for v in got['extra_zeta'])
             d = describe(ros, f'/np_int_{kind}')
             assert d['rate_hz'] == 1000.0 and len(d['modes']) == 3
-            assert client.set({'extra_zeta': []})[0].successful   # [] of any type
-            assert client.set({'extra_omega_n': []})[0].successful
+            assert client.set_parameters({'extra_zeta': []})[0].successful   # [] of any type
+            assert client.set_parameters({'extra_omega_n': []})[0].successful
             assert len(describe(ros, f'/np_int_{kind}')['modes']) == 1
 
 
@@ -133,7 +133,7 @@ def test_strings_and_bools_for_numbers_are_refused_with_a_reason(ros, kind):
             if p.type not in ('double', 'integer') or p.read_only:
                 continue
             for bad in ('30', True):
-                r = client.set({p.name: bad})[0]
+                r = client.set_parameters({p.name: bad})[0]
                 assert not r.successful and 'type' in r.reason.lower(), (p.name, bad, r.reason)
                 a = client.set_atomically({p.name: bad})
                 assert not a.successful and a.reason, (p.name, bad)
@@ -214,11 +214,11 @@ def test_all_parameters_saved_and_given_back_reproduce_the_design(ros, tmp_path)
         ros.remove(b)
     c, cc = start(ros, 'shaper', '/np_rt_c')
     try:
-        names = sorted(set(saved) & set(cc.list()))   # a dump's order
+        names = sorted(set(saved) & set(cc.list_parameters()))   # a dump's order
         described = cc.describe(names)
         for n in names:   # one at a time, in order, as ros2 param load sets them
             if not described[n].read_only:
-                r = cc.set({n: saved[n]})[0]
+                r = cc.set_parameters({n: saved[n]})[0]
                 assert r.successful, (n, r.reason)
         assert describe(ros, '/np_rt_c') == want
     finally:

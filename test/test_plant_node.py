@@ -55,7 +55,7 @@ def test_live_stiffness_change_through_set_parameters(ros):
     cmd = move(2, 200)
 
     def change():
-        res = params.set({'stiffness': 1068.0, 'damping': 1.5})
+        res = params.set_parameters({'stiffness': 1068.0, 'damping': 1.5})
         assert all(r.successful for r in res), [r.reason for r in res]
 
     try:
@@ -177,7 +177,7 @@ def test_parameters_descriptors_ranges_and_reset(ros):
             'message_type': 'std_msgs/msg/Float64MultiArray'}
         for bad in ({'stiffness': -1.0}, {'mass': 0.0}, {'damping': -0.1},
                     {'message_type': 'sensor_msgs/msg/JointState'}):
-            res = params.set(bad)
+            res = params.set_parameters(bad)
             assert not res[0].successful and res[0].reason, bad
         assert plant.plant.params == SpringParams()
         # ~/reset: payload at rest at the base
@@ -255,7 +255,7 @@ def test_simulated_clock_runs_idle_then_waits_then_times_out(ros):
             return [_clock_ns(m) for m in clocks.messages].count(now)
         ros.spin_until(lambda: repeats() >= 3, 10, 'the time repeated while waiting')
         assert max(_clock_ns(m) for m in clocks.messages) == now and plant.steps == 2
-        assert all(r.successful for r in params.set({'lockstep_timeout': 0.05}))
+        assert all(r.successful for r in params.set_parameters({'lockstep_timeout': 0.05}))
         ros.spin_until(lambda: len(payload) >= 4, 10, 'payloads with the held command')
         assert plant.sim.now_ns > now
         resp.close(ros)

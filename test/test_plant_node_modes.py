@@ -43,7 +43,7 @@ def test_extra_mode_parameters_are_validated_and_change_live(ros):
             'extra_frequency_hz': [], 'extra_gain': [], 'noise_std': 0.0, 'noise_seed': 0}
         bad = params.set_atomically({'extra_frequency_hz': [5.0, 7.0], 'extra_zeta': [0.1]})
         assert not bad.successful and 'extra_zeta' in bad.reason
-        bad = params.set({'extra_frequency_hz': [-1.0]})[0]
+        bad = params.set_parameters({'extra_frequency_hz': [-1.0]})[0]
         assert not bad.successful
         ok = params.set_atomically({'extra_frequency_hz': [5.0], 'extra_gain': [0.5],
                                     'noise_std': 0.01})

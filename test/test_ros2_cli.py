@@ -56,7 +56,7 @@ class Node:
         self.ros, self.ns, self.fqn = ros, ns, f'{ns}/{name}'
         self.proc = start_executable(executable, ros_args=['-r', f'__ns:={ns}', *ros_args])
         self.params = ParamClient(ros, self.fqn)
-        self.params.list()   # waits until the parameter services answer
+        self.params.list_parameters()   # waits until the parameter services answer
 
     def describe(self) -> dict:
         client = self.ros.node.create_client(Trigger, f'{self.fqn}/describe')

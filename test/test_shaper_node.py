@@ -144,7 +144,7 @@ def test_refused_values_change_nothing_and_ranges_are_described(ros, thread):
             assert not r.successful, values
             assert why.lower() in r.reason.lower(), (values, r.reason)
             assert rig.describe() == before
-        results = rig.params.set({'rate_hz': 5.0})
+        results = rig.params.set_parameters({'rate_hz': 5.0})
         assert not results[0].successful and 'lowest rate' in results[0].reason
         assert rig.params.get(['rate_hz'])['rate_hz'] == RATE
         d = rig.params.describe(['omega_n', 'zeta', 'humps', 'rate_hz', 'message_type',

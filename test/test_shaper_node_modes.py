@@ -79,12 +79,12 @@ def test_a_change_of_the_mode_parameters_makes_them_the_design_again(ros, thread
         rig.tick()
         assert rig.describe()['design_source'] == 'scheduled'
         # another design parameter: the scheduled modes stay, with 3 humps
-        assert all(r.successful for r in rig.params.set({'humps': 3}))
+        assert all(r.successful for r in rig.params.set_parameters({'humps': 3}))
         d = rig.describe()
         assert d['design_source'] == 'scheduled' and d['spec']['humps'] == 3
         assert d['spec']['omega_n'] == pytest.approx(W * 5.0)
         # a mode parameter: the parameters are the design again
-        assert all(r.successful for r in rig.params.set({'omega_n': 30.0}))
+        assert all(r.successful for r in rig.params.set_parameters({'omega_n': 30.0}))
         d = rig.describe()
         assert d['design_source'] == 'parameters'
         assert d['modes_in_force'] == [{'omega_n': 30.0, 'frequency_hz': 30.0 / W, 'zeta': 0.0}]
@@ -94,7 +94,7 @@ def test_a_change_of_the_mode_parameters_makes_them_the_design_again(ros, thread
         rig.schedule([(W * 5.0, 0.0)])
         rig.tick()
         assert rig.describe()['design_source'] == 'scheduled'
-        assert all(r.successful for r in rig.params.set({'omega_n': 30.0}))
+        assert all(r.successful for r in rig.params.set_parameters({'omega_n': 30.0}))
         d = rig.describe()
         assert d['design_source'] == 'parameters' and d['spec']['omega_n'] == 30.0
     finally:

@@ -116,7 +116,7 @@ def test_installed_executable_shapes_retunes_and_stops_cleanly(ros):
         r.send(u[0])
         for i in range(N):
             if i == 40:
-                res = r.params.set({'omega_n': 2 * math.pi * 6.0, 'humps': 1})
+                res = r.params.set_parameters({'omega_n': 2 * math.pi * 6.0, 'humps': 1})
                 assert all(x.successful for x in res)
                 applied.append((i, r.taps()))
             if i in (5, 60):
@@ -125,7 +125,7 @@ def test_installed_executable_shapes_retunes_and_stops_cleanly(ros):
         y = np.array([list(m.data) for m in r.out.messages])
         np.testing.assert_allclose(y, superposed(u, u[0], h0, applied), atol=1e-12)
         np.testing.assert_allclose(y[-1], u[-1], atol=1e-12)
-        refused = r.params.set({'rate_hz': 3.0})[0]
+        refused = r.params.set_parameters({'rate_hz': 3.0})[0]
         assert not refused.successful and 'too low' in refused.reason
     finally:
         code, out, err = r.close()

@@ -142,13 +142,13 @@ def test_a_stamp_is_kept_and_trajectory_dt_spaces_the_points(ros):
     d = rig.params.describe(['trajectory_dt'])['trajectory_dt']
     assert d.type == ParameterType.PARAMETER_DOUBLE and not d.read_only
     assert 's' in d.description and d.floating_point_range
-    assert rig.params.set({'trajectory_dt': 0.004})[0].successful
+    assert rig.params.set_parameters({'trajectory_dt': 0.004})[0].successful
     start = ros.clock.now_ns + 500_000_000
     out = rig.send(msg_of(T1, P1, V1, stamp_ns=start))
     assert out.header.stamp.sec * 10 ** 9 + out.header.stamp.nanosec == start
     T = arrays(out)[0]
     assert T[0] == 0.0 and np.max(np.diff(T)) <= 0.004 + 1e-12
-    assert not rig.params.set({'trajectory_dt': 0.0})[0].successful
+    assert not rig.params.set_parameters({'trajectory_dt': 0.0})[0].successful
 
 
 def test_a_trajectory_arriving_while_the_last_executes_continues_it(ros):
@@ -182,7 +182,7 @@ def test_a_trajectory_arriving_while_the_last_executes_continues_it(ros):
 def test_retuning_applies_to_the_next_trajectory(ros):
     rig = Rig(ros, '/t_traj_retune', {'shaper': 'zv'})
     a = rig.send(msg_of(T1, P1, V1))
-    assert rig.params.set({'shaper': 'ei', 'humps': 3})[0].successful
+    assert rig.params.set_parameters({'shaper': 'ei', 'humps': 3})[0].successful
     ros.spin_for(0.1)
     assert len(rig.out) == 1                  # a retune publishes nothing by itself
     ros.clock.advance_until(5_000_000_000, lambda: rig.node.get_clock().now().nanoseconds
@@ -192,7 +192,7 @@ def test_retuning_applies_to_the_next_trajectory(ros):
     assert arrays(b)[0][-1] == pytest.approx(1.0 + design('ei', 2 * math.pi * 4, humps=3)
                                              .duration)
     # disabled: the input's curve itself, sampled, no longer
-    assert rig.params.set({'enabled': False})[0].successful
+    assert rig.params.set_parameters({'enabled': False})[0].successful
     ros.clock.advance_until(5_000_000_000, lambda: rig.node.get_clock().now().nanoseconds
                             == ros.clock.now_ns)
     c = rig.send(msg_of(T1, P1, V1))
@@ -312,7 +312,7 @@ def test_a_trajectory_stream_next_to_a_setpoint_stream(ros):
     arm_pub.publish(msg_of(T1, P1, V1))
     ros.spin_until(lambda: len(arm_out) == 1, 10.0, 'the shaped trajectory')
     params = ParamClient(ros, f'{ns}/zshaper')
-    assert params.set({'humps': 1})[0].successful
+    assert params.set_parameters({'humps': 1})[0].successful
     ros.clock.advance_until(5_000_000_000, lambda: node.get_clock().now().nanoseconds
                             == ros.clock.now_ns)
     arm_pub.publish(msg_of(T1, P1, V1))
@@ -330,7 +330,8 @@ def test_a_moving_last_point_is_taken_when_allowed(ros):
     moving = msg_of([0.0, 0.5], [[0, 0], [0.2, 0.1]], [[0, 0], [0.5, 0.2]])
     rig.send(moving, accepted=False)
     assert 'is not zero' in rig.stream.last_reason
-    assert rig.params.set({'allow_nonzero_velocity_at_trajectory_end': True})[0].successful
+    results = rig.params.set_parameters({'allow_nonzero_velocity_at_trajectory_end': True})
+    assert results[0].successful
     out = rig.send(moving)
     T, P, _, _ = arrays(out)
     np.testing.assert_array_equal(P[-1], [0.2, 0.1])     # held there after the end

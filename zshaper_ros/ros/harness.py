@@ -170,7 +170,7 @@ class ParamClient:
         types = types or {}
         return [param_msg(k, v, types.get(k)) for k, v in values.items()]
 
-    def set(self, values: dict, types: Optional[dict] = None,
+    def set_parameters(self, values: dict, types: Optional[dict] = None,
             timeout: float = 20.0) -> list:
         """SetParameters: one SetParametersResult per value, in order."""
         req = SetParameters.Request(parameters=self._msgs(values, types))
@@ -178,7 +178,7 @@ class ParamClient:
 
     def set_or_raise(self, values: dict, timeout: float = 20.0) -> None:
         """SetParameters; ValueError with the node's reasons if it refuses any."""
-        results = self.set(values, timeout=timeout)
+        results = self.set_parameters(values, timeout=timeout)
         bad = [f'{k}: {r.reason}' for k, r in zip(values, results) if not r.successful]
         if bad:
             raise ValueError(f'{self.node_name} refused ' + '; '.join(bad))
@@ -200,5 +200,5 @@ class ParamClient:
         res = self.h.call(self._describe, DescribeParameters.Request(names=names))
         return dict(zip(names, res.descriptors))
 
-    def list(self) -> list[str]:
+    def list_parameters(self) -> list[str]:
         return list(self.h.call(self._list, ListParameters.Request()).result.names)
