@@ -45,7 +45,7 @@ from typing import Any, Callable, Iterable, Optional
 
 from rosgraph_msgs.msg import Clock
 
-from zshaper_ros.ros.harness import ParamClient, RosHarness, param_msg
+from zshaper_ros.ros.harness import param_msg, ParamClient, RosHarness
 from zshaper_ros.ros.ros_common import reliable_qos
 
 __all__ = ['RosHarness', 'ParamClient', 'ClockPublisher', 'Collector', 'TEST_DEPTH',
@@ -83,8 +83,8 @@ class ClockPublisher:
         end = time.monotonic() + timeout
         while True:
             try:
-                return self.h.spin_until(predicate, min(republish, max(0.0, end - time.monotonic())),
-                                         what)
+                wait = min(republish, max(0.0, end - time.monotonic()))
+                return self.h.spin_until(predicate, wait, what)
             except TimeoutError:
                 if time.monotonic() > end:
                     raise

@@ -43,17 +43,17 @@ import subprocess
 import tempfile
 import time
 
-import numpy as np
-import pytest
+from benchmarks.soak import rss_kib
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PointStamped
+import numpy as np
+import pytest
 from rcl_interfaces.srv import SetParameters
+from rostest_util import (ClockPublisher, Collector, executable_path, param_msg, ParamClient,
+                          start_executable, stop_process, TEST_DEPTH)
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from rostest_util import (TEST_DEPTH, ClockPublisher, Collector, ParamClient, executable_path,
-                          param_msg, start_executable, stop_process)
-from benchmarks.soak import rss_kib
 from zshaper_ros.ros.ros_common import reliable_qos
 
 POINT = 'geometry_msgs/msg/PointStamped'
@@ -273,10 +273,10 @@ def test_plant_killed_and_restarted_mid_move(ros):
         # the shaper went on at rate: every tick from before the kill to the end
         gaps = tick_gaps([stamp_ns(m) for m in sh.out.messages], period)
         catch_up_ticks = 2.0 * rate
-        print(f"plant killed: {restarted_at - killed_at} shaper ticks published while it was "
+        print(f'plant killed: {restarted_at - killed_at} shaper ticks published while it was '
               f"dead, {len(sh.out)} in all, worst gap {gaps.max()} tick(s); the new plant's "
-              f"first payload received {first_payload(payload)}, the command at the restart "
-              f"{restart_x:.6f}")
+              f'first payload received {first_payload(payload)}, the command at the restart '
+              f'{restart_x:.6f}')
         assert gaps.max() <= catch_up_ticks, f'ticks lost: a gap of {gaps.max()} ticks'
         assert len(sh.out) - killed_at > 0.5 * rate  # it published while the plant was dead
         y = values(sh.out)
@@ -505,7 +505,7 @@ def test_retune_flood_every_request_answered_rate_kept_memory_bounded(ros):
             deadline = time.monotonic() + 20.0
             while not future.done():
                 if time.monotonic() > deadline:
-                    raise AssertionError(f"request {sent} ({change}) not answered in 20 s; "
+                    raise AssertionError(f'request {sent} ({change}) not answered in 20 s; '
                                          f"the node's log ends: {sh.log_tail()}")
                 ros.spin_once(0.001)
                 t = time.monotonic() - t0

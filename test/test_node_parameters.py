@@ -20,11 +20,11 @@ import json
 import math
 
 import pytest
-import yaml
 from rcl_interfaces.msg import ParameterType
-from std_srvs.srv import Trigger
-
 from rostest_util import ParamClient
+from std_srvs.srv import Trigger
+import yaml
+
 from zshaper_ros.core.params import PLANT, SHAPER
 from zshaper_ros.ros.plant_node import PlantNode
 from zshaper_ros.ros.shaper_node import ShaperNode
@@ -162,7 +162,7 @@ def test_parameters_file_with_integer_literals(ros, tmp_path):
                       'extra_omega_n', 'extra_zeta'])
         assert got['omega_n'] == 30.0 and got['rate_hz'] == 1000.0
         assert all(isinstance(got[n], float) for n in ('omega_n', 'rate_hz', 'zeta',
-                                                        'catch_up', 'diagnostics_period'))
+                                                       'catch_up', 'diagnostics_period'))
         assert list(got['extra_omega_n']) == [60.0] and list(got['extra_zeta']) == []
         assert shaper.plan.config['rate_hz'] == 1000.0 and len(shaper.plan.shaper.modes) == 2
         assert shaper.schedule.catch_up_ticks == 1000

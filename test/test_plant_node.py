@@ -14,20 +14,20 @@ answers every new time with one command, as a shaper with use_sim_time does.
 import math
 import os
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 import numpy as np
+from plant_rig import (DT_NS, Encoder, expected, make_plant, move, RATE, Responder,  # noqa: F401
+                       run_lockstep, values_of)
 import pytest
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rostest_util import (ClockPublisher, Collector, ParamClient, start_executable, stop_process,
+                          TEST_DEPTH)
 from std_srvs.srv import Trigger
 
-from rostest_util import (TEST_DEPTH, ClockPublisher, Collector, ParamClient, start_executable,
-                          stop_process)
-from zshaper_ros.ros.ros_common import reliable_qos
-from zshaper_ros.ros.messages import MESSAGE_TYPES, MessageEncoder
 from zshaper_ros.core.plant import SpringParams, TwoMassPlant
-from plant_rig import (DT_NS, Encoder, expected, make_plant, move, RATE, Responder,  # noqa: F401
-                       run_lockstep, values_of)
+from zshaper_ros.ros.messages import MESSAGE_TYPES, MessageEncoder
+from zshaper_ros.ros.ros_common import reliable_qos
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -134,7 +134,8 @@ def test_every_message_type_passes_through(ros, type_name):
     cmd = move(enc.n_channels, 40, type_name)
     clock = ClockPublisher(ros)
     payload = Collector(ros, plant.adapter.msg_class, f'{ns}/payload')
-    pub = ros.node.create_publisher(plant.adapter.msg_class, f'{ns}/command', reliable_qos(TEST_DEPTH))
+    pub = ros.node.create_publisher(plant.adapter.msg_class, f'{ns}/command',
+                                    reliable_qos(TEST_DEPTH))
     try:
         ros.wait_for_subscribers(pub)
         clock.publish()
@@ -277,7 +278,8 @@ def test_real_time_mode_on_the_wall_clock(ros):
     ns = '/wall'
     plant = make_plant(ros, ns, rate_hz=200.0)
     payload = Collector(ros, plant.adapter.msg_class, f'{ns}/payload')
-    pub = ros.node.create_publisher(plant.adapter.msg_class, f'{ns}/command', reliable_qos(TEST_DEPTH))
+    pub = ros.node.create_publisher(plant.adapter.msg_class, f'{ns}/command',
+                                    reliable_qos(TEST_DEPTH))
     enc = Encoder('std_msgs/msg/Float64MultiArray')
     try:
         ros.wait_for_subscribers(pub)

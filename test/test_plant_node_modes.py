@@ -8,10 +8,10 @@ the parameter services: the node publishes what the pure model
 computes for the same commands, modes and noise seed.
 """
 import numpy as np
-
-from rostest_util import ParamClient
 from plant_rig import Encoder, make_plant, move, run_lockstep, values_of
-from zshaper_ros.core.plant import MeasurementNoise, SpringParams, TwoMassPlant, extra_modes
+from rostest_util import ParamClient
+
+from zshaper_ros.core.plant import extra_modes, MeasurementNoise, SpringParams, TwoMassPlant
 
 RATE = 500.0
 F64 = 'std_msgs/msg/Float64MultiArray'

@@ -15,8 +15,8 @@ import pytest
 
 from zshaper_ros.core.analysis import residual_vibration, taps_vibration
 from zshaper_ros.core.design import design, design_modes
-from zshaper_ros.core.realize import RESIDUAL_BOUND, RateTooLowError, Promise, realize
-from zshaper_ros.core.retune import DesignCache, Family, Retuner, parse_modes
+from zshaper_ros.core.realize import Promise, RateTooLowError, realize, RESIDUAL_BOUND
+from zshaper_ros.core.retune import DesignCache, Family, parse_modes, Retuner
 
 W = 2 * math.pi
 

@@ -19,16 +19,16 @@ so nothing outlives the test) and reads the design through the node's
 """
 import json
 import os
+from pathlib import Path
 import shutil
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
-import yaml
-from std_srvs.srv import Trigger
-
 from rostest_util import ParamClient, start_executable, stop_process
+from std_srvs.srv import Trigger
+import yaml
+
 from zshaper_ros.core.params import PLANT, SHAPER
 
 ROS2 = shutil.which('ros2') or (str(Path(sys.executable).parent / 'ros2')

@@ -8,12 +8,11 @@ without ROS.
 import threading
 import time
 
+import numpy as np
 import pytest
 
-import numpy as np
-
-from zshaper_ros.core.schedule import (LATENESS_KEPT, InputWatch, LockstepWatchdog, TickSchedule,
-                                  TickThread, lateness_us, next_deadline)
+from zshaper_ros.core.schedule import (InputWatch, LATENESS_KEPT, lateness_us, LockstepWatchdog,
+                                       next_deadline, TickSchedule, TickThread)
 
 RATE = 500.0
 P = 2_000_000  # one period, ns
@@ -91,7 +90,7 @@ def test_the_clock_going_back_rebases_the_timeline(back_to):
         s.on_time(T0 + i * P)
     assert s.on_time(back_to) == [(1, back_to)]
     assert [s.on_time(back_to + i * P) for i in (1, 2)] == [[(1, back_to + P)],
-                                                           [(1, back_to + 2 * P)]]
+                                                            [(1, back_to + 2 * P)]]
     assert s.overruns == 0 and s.ticks == 7 and s.clock_resets == 1
     assert s.on_time(back_to + 2 * P) == []          # the same time again: nothing due
 

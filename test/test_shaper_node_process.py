@@ -16,16 +16,16 @@ import math
 import os
 import signal
 
+from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 import pytest
-from diagnostic_msgs.msg import DiagnosticArray
+from reference import superposed
+from rostest_util import (ClockPublisher, Collector, ParamClient, start_executable, stop_process,
+                          TEST_DEPTH)
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from rostest_util import (TEST_DEPTH, ClockPublisher, Collector, ParamClient, start_executable,
-                          stop_process)
 from zshaper_ros.ros.ros_common import reliable_qos
-from reference import superposed
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 PARAMS = os.path.join(HERE, '..', 'config', 'shaper.yaml')
@@ -43,6 +43,8 @@ def start(ns, extra=()):
 
 
 class Remote:
+    """A shaper_node process in its own namespace, with the test's clock and topics."""
+
     def __init__(self, ros, ns, extra=()):
         self.ros, self.ns = ros, ns
         self.proc = start(ns, extra)

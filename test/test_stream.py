@@ -7,15 +7,14 @@ convolution of the held input with each design's taps, superposed as
 doc/design.md states it ("Streaming and bumpless retuning"; never by
 calling stream.py).
 """
+from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from reference import fir, superposed
 
 from zshaper_ros.core.design import design
 from zshaper_ros.core.realize import realize
-from zshaper_ros.core.stream import ShaperStream, SparseTaps, apply_update
-
-from reference import fir, frozen, superposed
+from zshaper_ros.core.stream import apply_update, ShaperStream, SparseTaps
 
 
 def run(stream, u, changes=()):

@@ -14,17 +14,17 @@ from __future__ import annotations
 
 import math
 
+from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from trajectory_reference import (brought_to_rest, build, Curve, curves_of, planner_like,
+                                  poly_through, quintic_between, shaped)
 
 from zshaper_ros.core.analysis import residual_vibration
 from zshaper_ros.core.design import design, design_modes
-from zshaper_ros.core.plant import SpringParams, TwoMassPlant, mode_amplitude
-from zshaper_ros.core.trajectory import (TrajectoryError, TrajectoryShaper, make_trajectory,
-                                         shape_trajectory, to_ns)
-from trajectory_reference import (brought_to_rest, build, Curve, curves_of, planner_like,
-                                  poly_through, quintic_between, shaped)
+from zshaper_ros.core.plant import mode_amplitude, SpringParams, TwoMassPlant
+from zshaper_ros.core.trajectory import (make_trajectory, shape_trajectory, to_ns, TrajectoryError,
+                                         TrajectoryShaper)
 
 
 SHAPERS = {
@@ -231,7 +231,7 @@ def test_a_replacement_whose_first_point_comes_later_is_bridged_as_the_controlle
                       np.array([[0.0], [0.0]]))
     second = shaper.shape(build(t2, P2, V2, A2), H, to_ns(s_new))
     bridge = Curve([(s_new, s_new + 0.2, poly_through(s_new, s_new + 0.2, [p, v, a],
-                                                         [0.9, 0.1, 0.0]))], p, 0.9)
+                                                      [0.9, 0.1, 0.0]))], p, 0.9)
     u = old.then(s_new, bridge).then(s_new + 0.2, curves_of(t2, P2, V2, A2, offset=s_new)[0])
     T = s_new + second.times_ns * 1e-9
     ref = np.array([shaped(u, H, tk) for tk in T])
@@ -290,32 +290,32 @@ def test_long_chains_of_replacements_stay_small():
 # rejections
 
 
-GOOD = dict(joint_names=['a', 'b'], times_ns=[0, 500_000_000],
-            positions=[[0.0, 0.0], [1.0, 1.0]])
+GOOD = {'joint_names': ['a', 'b'], 'times_ns': [0, 500_000_000],
+        'positions': [[0.0, 0.0], [1.0, 1.0]]}
 
 
 @pytest.mark.parametrize('change,reason', [
-    (dict(joint_names=[]), 'no joint names'),
-    (dict(joint_names=['a', 'a']), 'repeated joint names: a'),
-    (dict(joint_names=['a', '']), 'empty joint name'),
-    (dict(joints=['a', 'c']), 'do not match the expected joints'),
-    (dict(times_ns=[], positions=[]), 'no points'),
-    (dict(times_ns=[0, 0]), 'not strictly increasing between points 0 and 1'),
-    (dict(times_ns=[5, 3]), 'not strictly increasing'),
-    (dict(times_ns=[-1, 3]), 'negative'),
-    (dict(positions=[[0.0], [1.0, 1.0]]), 'point 0: 1 positions for 2 joint names'),
-    (dict(positions=[[0.0, 0.0], []]), 'point 1: 0 positions for 2 joint names'),
-    (dict(positions=None), 'positions are required'),
-    (dict(velocities=[[0.0, 0.0, 0.0], []]), 'point 0: 3 velocities for 2 joint names'),
-    (dict(accelerations=[[], [0.0]]), 'point 1: 1 accelerations for 2 joint names'),
-    (dict(velocities=[[0.0, 0.0]]), 'velocities given for 1 points'),
-    (dict(accelerations=[[0.0, 0.0], [0.0, 0.0]]), 'point 0: accelerations without velocities'),
-    (dict(velocities=[[0.0, 0.0], [0.0, 0.5]]), 'last point: velocity of joint b is not zero'),
-    (dict(effort=[[1.0, 1.0], []]), 'effort is given'),
-    (dict(positions=[[0.0, math.nan], [1.0, 1.0]]), 'point 0: positions must be finite'),
-    (dict(velocities=[[math.inf, 0.0], [0.0, 0.0]]), 'point 0: velocities must be finite'),
-    (dict(accelerations=[[0.0, 0.0], [0.0, -math.inf]],
-          velocities=[[0.0, 0.0], [0.0, 0.0]]), 'point 1: accelerations must be finite'),
+    ({'joint_names': []}, 'no joint names'),
+    ({'joint_names': ['a', 'a']}, 'repeated joint names: a'),
+    ({'joint_names': ['a', '']}, 'empty joint name'),
+    ({'joints': ['a', 'c']}, 'do not match the expected joints'),
+    ({'times_ns': [], 'positions': []}, 'no points'),
+    ({'times_ns': [0, 0]}, 'not strictly increasing between points 0 and 1'),
+    ({'times_ns': [5, 3]}, 'not strictly increasing'),
+    ({'times_ns': [-1, 3]}, 'negative'),
+    ({'positions': [[0.0], [1.0, 1.0]]}, 'point 0: 1 positions for 2 joint names'),
+    ({'positions': [[0.0, 0.0], []]}, 'point 1: 0 positions for 2 joint names'),
+    ({'positions': None}, 'positions are required'),
+    ({'velocities': [[0.0, 0.0, 0.0], []]}, 'point 0: 3 velocities for 2 joint names'),
+    ({'accelerations': [[], [0.0]]}, 'point 1: 1 accelerations for 2 joint names'),
+    ({'velocities': [[0.0, 0.0]]}, 'velocities given for 1 points'),
+    ({'accelerations': [[0.0, 0.0], [0.0, 0.0]]}, 'point 0: accelerations without velocities'),
+    ({'velocities': [[0.0, 0.0], [0.0, 0.5]]}, 'last point: velocity of joint b is not zero'),
+    ({'effort': [[1.0, 1.0], []]}, 'effort is given'),
+    ({'positions': [[0.0, math.nan], [1.0, 1.0]]}, 'point 0: positions must be finite'),
+    ({'velocities': [[math.inf, 0.0], [0.0, 0.0]]}, 'point 0: velocities must be finite'),
+    ({'accelerations': [[0.0, 0.0], [0.0, -math.inf]],
+      'velocities': [[0.0, 0.0], [0.0, 0.0]]}, 'point 1: accelerations must be finite'),
 ])
 def test_every_refusal_says_why(change, reason):
     with pytest.raises(TrajectoryError, match=reason.replace('(', r'\(')):

@@ -15,17 +15,17 @@ import math
 import os
 import sys
 
-import numpy as np
-import pytest
 from builtin_interfaces.msg import Duration, Time
 from diagnostic_msgs.msg import DiagnosticArray
+import numpy as np
+import pytest
 from rcl_interfaces.msg import ParameterType
 from rclpy.parameter import Parameter
-from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
-
-from rostest_util import (ClockPublisher, Collector, ParamClient, RosHarness, reliable_qos,
+from rostest_util import (ClockPublisher, Collector, ParamClient, reliable_qos, RosHarness,
                           start_executable, stop_process)
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from trajectory_reference import Curve, curves_of, shaped
+
 from zshaper_ros.core.design import design
 from zshaper_ros.ros.shaper_node import ShaperNode
 
@@ -72,6 +72,8 @@ def arrays(msg):
 
 
 class Rig:
+    """An in-process shaper node on JointTrajectory, with its topics and parameter client."""
+
     def __init__(self, ros, ns, params=None):
         self.ros, self.ns = ros, ns
         overrides = [Parameter('use_sim_time', value=True),
@@ -203,26 +205,26 @@ def test_retuning_applies_to_the_next_trajectory(ros):
 
 
 BAD = [
-    ('joints differ', dict(names=('shoulder', 'wrist')), 'do not match the expected joints'),
-    ('no joints', dict(names=()), 'no joint names'),
-    ('repeated joint', dict(names=('shoulder', 'shoulder')), 'repeated joint names'),
-    ('no points', dict(t=[], P=[]), 'no points'),
-    ('time not increasing', dict(t=[0.0, 0.5, 0.5, 1.0]), 'not strictly increasing'),
-    ('positions size', dict(P=[[0, 0], [1], [1, 1], [1, 1]]), 'positions for 2 joint names'),
-    ('velocities size', dict(V=[[0, 0], [1, 1, 1], [0, 0], [0, 0]]), 'velocities for 2'),
-    ('nan', dict(P=[[0, 0], [math.nan, 1], [1, 1], [1, 1]]), 'must be finite'),
-    ('inf', dict(V=[[0, 0], [math.inf, 1], [0, 0], [0, 0]]), 'must be finite'),
-    ('moving at the end', dict(V=[[0, 0], [1, 1], [1, 1], [0.5, 0]]), 'is not zero'),
-    ('effort', dict(effort=[[0, 0]] * 4), 'effort is given'),
-    ('ends in the past', dict(stamp_ns=1_000_000_000), 'in the past'),
+    ('joints differ', {'names': ('shoulder', 'wrist')}, 'do not match the expected joints'),
+    ('no joints', {'names': ()}, 'no joint names'),
+    ('repeated joint', {'names': ('shoulder', 'shoulder')}, 'repeated joint names'),
+    ('no points', {'t': [], 'P': []}, 'no points'),
+    ('time not increasing', {'t': [0.0, 0.5, 0.5, 1.0]}, 'not strictly increasing'),
+    ('positions size', {'P': [[0, 0], [1], [1, 1], [1, 1]]}, 'positions for 2 joint names'),
+    ('velocities size', {'V': [[0, 0], [1, 1, 1], [0, 0], [0, 0]]}, 'velocities for 2'),
+    ('nan', {'P': [[0, 0], [math.nan, 1], [1, 1], [1, 1]]}, 'must be finite'),
+    ('inf', {'V': [[0, 0], [math.inf, 1], [0, 0], [0, 0]]}, 'must be finite'),
+    ('moving at the end', {'V': [[0, 0], [1, 1], [1, 1], [0.5, 0]]}, 'is not zero'),
+    ('effort', {'effort': [[0, 0]] * 4}, 'effort is given'),
+    ('ends in the past', {'stamp_ns': 1_000_000_000}, 'in the past'),
 ]
 
 
 def test_bad_trajectories_are_refused_with_the_reason_and_the_stream_goes_on(ros):
     rig = Rig(ros, '/t_traj_bad', {'trajectory_joints': ['elbow', 'shoulder']})
     diag = Collector(ros, DiagnosticArray, '/diagnostics')
-    base = dict(t=[0.0, 0.3, 0.6, 1.0], P=[[0, 0], [0.1, 0.1], [0.5, 0.5], [1, 1]],
-                V=[[0, 0], [1, 1], [1, 1], [0, 0]])
+    base = {'t': [0.0, 0.3, 0.6, 1.0], 'P': [[0, 0], [0.1, 0.1], [0.5, 0.5], [1, 1]],
+            'V': [[0, 0], [1, 1], [1, 1], [0, 0]]}
     for k, (label, change, reason) in enumerate(BAD, start=1):
         kw = {**base, **change}
         t, P, V = kw.pop('t'), kw.pop('P'), kw.pop('V')

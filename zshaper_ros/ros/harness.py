@@ -171,7 +171,7 @@ class ParamClient:
         return [param_msg(k, v, types.get(k)) for k, v in values.items()]
 
     def set_parameters(self, values: dict, types: Optional[dict] = None,
-            timeout: float = 20.0) -> list:
+                       timeout: float = 20.0) -> list:
         """SetParameters: one SetParametersResult per value, in order."""
         req = SetParameters.Request(parameters=self._msgs(values, types))
         return list(self.h.call(self._set, req, timeout).results)
