@@ -2,6 +2,8 @@
 # SPDX-License-Identifier: Apache-2.0
 
 """
+Test helpers for launch-free ROS integration tests.
+
 Helpers for launch-free ROS integration tests, on top of the package's
 own harness (:mod:`zshaper_ros.ros.harness`, which the demo rig uses too).
 
@@ -75,6 +77,8 @@ class ClockPublisher:
     def advance_until(self, ns: int, predicate: Callable[[], Any], timeout: float = 10.0,
                       what: str = 'condition', republish: float = 0.2) -> Any:
         """
+        Advance the test clock by ``ns``, then spin until ``predicate()``.
+
         Advance by ``ns``, then spin until ``predicate()``; the same time is
         republished every ``republish`` s meanwhile (idempotent for the nodes),
         so a /clock message lost before discovery completed cannot stall a test.
@@ -107,7 +111,7 @@ class Collector:
 
 
 def executable_path(name: str) -> str:
-    """An installed entry point: next to this interpreter (a venv) or on PATH."""
+    """Return an installed entry point's path: next to this interpreter (a venv) or on PATH."""
     here = os.path.dirname(os.path.abspath(sys.executable))
     found = shutil.which(name, path=here + os.pathsep + os.environ.get('PATH', ''))
     if not found:
@@ -119,6 +123,8 @@ def executable_path(name: str) -> str:
 def start_executable(name: str, ros_args: Iterable[str] = (), args: Iterable[str] = (),
                      env: Optional[dict] = None) -> subprocess.Popen:
     """
+    Start an installed executable the way ``ros2 run`` does.
+
     Start ``name [args] --ros-args ros_args`` like ``ros2 run`` does;
     stdout/stderr go to temporary files (read them with :func:`stop_process`):
     a pipe that nobody reads while the process runs fills up and blocks a
@@ -151,6 +157,8 @@ def _collect(proc: subprocess.Popen) -> tuple[int, str, str]:
 
 def stop_process(proc: subprocess.Popen, timeout: float = 10.0) -> tuple[int, str, str]:
     """
+    Stop a process and return ``(returncode, out, err)``.
+
     SIGINT (as Ctrl-C), then SIGTERM, then kill; ``(returncode, out, err)``.
     A process that already ended is just collected.
     """

@@ -2,6 +2,8 @@
 # SPDX-License-Identifier: Apache-2.0
 
 """
+Faults, through the installed executables as real processes.
+
 Faults, through real processes: the installed ``shaper_node`` and
 ``plant_node`` executables started as ``ros2 run`` starts them, killed,
 restarted, starved, flooded and given a clock that jumps back.
@@ -96,6 +98,8 @@ def fir(h, u, u0):
 
 def tick_gaps(stamps, period_ns: int) -> np.ndarray:
     """
+    Return the gaps between consecutive stamps, in ticks.
+
     Gaps between consecutive stamps, in ticks; AssertionError unless every
     stamp lies on the tick grid of the first and they strictly increase.
     """
@@ -112,6 +116,8 @@ def tick_gaps(stamps, period_ns: int) -> np.ndarray:
 
 def diag_entries(collector, hw: str, kind: str):
     """
+    Return the diagnostic entries of one kind of node ``hw``'s statuses.
+
     (header stamp ns, level, message, values) of every status of node
     ``hw`` whose name has ``kind`` (``"design"``, ``"stream"``), in order.
     """
@@ -126,6 +132,8 @@ def diag_entries(collector, hw: str, kind: str):
 
 class Shaper:
     """
+    An installed ``shaper_node`` seen from the test's harness.
+
     An installed ``shaper_node`` in namespace ``ns``, its input and output
     topics, diagnostics and services, seen from the test's harness.
     """
@@ -142,6 +150,8 @@ class Shaper:
 
     def start(self) -> None:
         """
+        Start the node as ``ros2 run`` starts it, its log into a file.
+
         As ``ros2 run`` starts it, its log into a file (a pipe nobody
         reads while the node runs would fill up and block its logger).
         """
@@ -158,6 +168,8 @@ class Shaper:
 
     def wait_ready(self) -> None:
         """
+        Wait until this process's /diagnostics arrive.
+
         Until this process's /diagnostics arrive (discovery is complete
         both ways once a status of this very process is here).
         """
@@ -177,6 +189,8 @@ class Shaper:
 
     def send(self, msg) -> None:
         """
+        Publish until the node's diagnostics count it.
+
         Publish until the node's diagnostics count it (a repeat holds the
         same value: harmless).
         """
@@ -229,6 +243,8 @@ def values(out: Collector) -> np.ndarray:
 
 def test_plant_killed_and_restarted_mid_move(ros):
     """
+    Check that a plant killed and restarted mid-move starts at rest at its first command.
+
     Real time (wall clock) for both nodes: the shaper's ticks go on while
     the plant is dead; the restarted plant starts at rest at its first
     command (the shaper's output when it came up), not at zero.
@@ -462,6 +478,8 @@ def _sine(t: float) -> tuple[float, float, float]:
 
 def _rss_bounded(samples: list[int], what: str) -> None:
     """
+    Check that the resident set stays bounded over the run.
+
     The resident set late in the run is no larger than early in it plus a
     margin well below what a per-event leak would add.
     """
@@ -552,6 +570,8 @@ def test_retune_flood_every_request_answered_rate_kept_memory_bounded(ros):
 
 def test_input_flood_at_20x_the_rate_latest_value_wins(ros):
     """
+    Check that under an input flood at 20x the rate the latest value wins.
+
     100 Hz controller, inputs at 2 kHz (20x) for 4 s: a ramp, so the held
     input only ever grows and, with nonnegative taps, so does the output.
     """

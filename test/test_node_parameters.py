@@ -2,6 +2,8 @@
 # SPDX-License-Identifier: Apache-2.0
 
 """
+What ROS's parameter tools see of both nodes.
+
 What ROS's parameter tools see of both nodes, through the parameter
 services the ``ros2 param`` command line uses (these always run; the same
 with the real command line is in test_ros2_cli.py):
@@ -68,7 +70,7 @@ def describe(ros, ns):
 
 
 def int_in_range(p):
-    """An integer inside the parameter's range (None if there is none)."""
+    """Return an integer inside the parameter's range (None if there is none)."""
     lo, hi = p.range
     k = math.ceil(lo) if p.default < 1 else int(p.default)
     k = min(max(k, math.ceil(lo)), math.floor(hi))
@@ -181,6 +183,8 @@ def test_parameters_file_with_integer_literals(ros, tmp_path):
 
 def test_all_parameters_saved_and_given_back_reproduce_the_design(ros, tmp_path):
     """
+    Check that all parameters saved and given back reproduce the design.
+
     Save every parameter (GetParameters of all names), start a node from
     that file, and load it into a third through SetParameters (what ``ros2
     param dump``, ``--params-file`` and ``ros2 param load`` do).

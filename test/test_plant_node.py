@@ -230,6 +230,8 @@ def _clock_ns(msg):
 
 def test_simulated_clock_runs_idle_then_waits_then_times_out(ros):
     """
+    Check that the simulated clock runs idle, then waits, then times out.
+
     Before any command the clock advances by whole periods (nothing is
     published on payload); once commands flow it waits for them, repeating
     the current time (a lost /clock cannot stall the loop); without commands
@@ -272,6 +274,8 @@ def test_simulated_clock_runs_idle_then_waits_then_times_out(ros):
 
 def test_real_time_mode_on_the_wall_clock(ros):
     """
+    Check the real-time mode on the wall clock.
+
     Default mode, no sim time: integrates on its own timer, publishes
     nothing before the first command, then one payload per tick.
     """
@@ -320,6 +324,8 @@ def test_joint_appearing_later_joins_at_rest(ros):
 
 def test_a_change_refused_after_validation_changes_nothing(ros):
     """
+    Check that a change refused after validation changes nothing.
+
     The plant validates in its on-set callback and applies only after the
     set: when a later on-set callback refuses the change, nothing moved.
     """

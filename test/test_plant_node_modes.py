@@ -2,6 +2,8 @@
 # SPDX-License-Identifier: Apache-2.0
 
 """
+plant_node's extra modes and measurement noise, through real topics.
+
 plant_node's extra modes and measurement noise, through real topics and
 the parameter services: the node publishes what the pure model
 (zshaper_ros.core.plant, itself checked against an independent simulation)

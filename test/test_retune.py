@@ -2,6 +2,8 @@
 # SPDX-License-Identifier: Apache-2.0
 
 """
+Cheap retunes against designs and realizations made from scratch.
+
 Cheap retunes (zshaper_ros.core.retune) against designs and realizations made
 from scratch: the rescaled and continued designs are the same shapers, the
 warm-started realizations the same taps, and every one meets the bounds of a
@@ -167,6 +169,8 @@ def test_background_retuner_newest_wins_and_reports_failures():
 
 def test_retune_here_shares_the_designs_and_measures_each_kind():
     """
+    Check that retune_here shares the designs and measures each kind.
+
     retune_here makes on the caller's thread what the thread would, only
     while the thread idles, and not through poll(); cost_s is the CPU time
     of the latest retune of a kind (family, mode count, designs made).
@@ -207,6 +211,8 @@ def test_retune_here_shares_the_designs_and_measures_each_kind():
 
 def test_a_kind_measured_too_slow_is_tried_on_the_callers_thread_now_and_then():
     """
+    Check that a kind measured too slow is tried on the caller's thread now and then.
+
     fits: a kind whose latest retune took at most the budget fits; one
     measured slower goes to the retuner's thread, except every PROBE_EVERY-th,
     which is measured on the caller's thread again (and fits from then on
@@ -236,6 +242,8 @@ def test_a_kind_measured_too_slow_is_tried_on_the_callers_thread_now_and_then():
 
 def test_a_refused_parameter_rate_answers_at_once_with_a_bracket():
     """
+    Check that a refused parameter rate answers at once with a bracket.
+
     A mode far above the rate: finding the lowest rate that works would
     take thousands of realizations, so the plan brackets it (above twice the
     highest zero, at most the 8x ceiling, which works) instead of searching.
@@ -257,6 +265,8 @@ def test_a_refused_parameter_rate_answers_at_once_with_a_bracket():
 
 def _band_from_eq1(trains, mode, vtol, step_ratio=2e-3, span=4.0):
     """
+    Return the band around omega_n where eq. (1) is at or under vtol.
+
     (first omega, points) of the run of the grid k * step_ratio * omega_n,
     k = 1 .. span / step_ratio, around omega_n where the product of the
     trains' V (eq. (1), point by point) is at or under vtol.
@@ -280,6 +290,8 @@ def _band_from_eq1(trains, mode, vtol, step_ratio=2e-3, span=4.0):
                                    [(4 * W, 0.02), (11 * W, 0.05), (23 * W, 0.1)]])
 def test_the_promise_is_the_band_of_eq1(modes):
     """
+    Check that the promise is the band of eq. (1).
+
     The bands the retuner's promise names (one evaluation of the whole
     grid for short trains) are the runs where V, from eq. (1) of the parts,
     stays under the tolerance.
@@ -297,6 +309,8 @@ def test_the_promise_is_the_band_of_eq1(modes):
 @pytest.mark.parametrize('shaper', ['zv', 'zvd'])
 def test_the_design_cache_tells_nearby_damping_ratios_apart(shaper):
     """
+    Check that the design cache tells nearby damping ratios apart.
+
     zeta 0.0374 after 0.037 (and the reverse) gets its own design: the
     residual vibration at the mode it names is nil, through the cache and
     through a retune (the 0.037 design would leave about 1e-4 there).

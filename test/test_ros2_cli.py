@@ -2,6 +2,8 @@
 # SPDX-License-Identifier: Apache-2.0
 
 """
+The nodes as the real ``ros2`` command line sees them.
+
 The nodes as the real ``ros2`` command line sees them (skipped where no
 ``ros2`` is on PATH or in this environment's bin directory).
 

@@ -2,6 +2,8 @@
 # SPDX-License-Identifier: Apache-2.0
 
 """
+The tick schedule, the tick thread and the plant's lockstep watchdog, without ROS.
+
 The tick schedule, the tick thread and the plant's lockstep watchdog,
 without ROS.
 """
@@ -33,6 +35,8 @@ def test_on_time_callbacks_publish_one_tick_each():
 
 def test_jitter_of_a_microsecond_either_way_is_still_one_tick_per_callback():
     """
+    Check that a jitter of a microsecond either way is still one tick per callback.
+
     A callback 1 us late, then one 1 us early: each lands on its own tick
     (the index is rounded, not truncated), one output each, no overrun.
     """
@@ -81,6 +85,8 @@ def test_an_early_callback_publishes_nothing():
 @pytest.mark.parametrize('back_to', [1_000, 0, T0 + P])
 def test_the_clock_going_back_rebases_the_timeline(back_to):
     """
+    Check that the clock going back rebases the timeline.
+
     A simulator restarted (to 0, to any time, or a few ticks back): the
     callback at the new time is tick 0 of a new timeline and publishes; the
     next ones are its ticks 1, 2, ...: one tick per period on either timeline.
@@ -145,6 +151,8 @@ def test_input_watch_age_and_staleness_on_the_node_clock():
 
 def test_input_watch_age_restarts_when_the_clock_goes_back():
     """
+    Check that the input watch's age restarts when the clock goes back.
+
     A simulator reset to before the input's time: the age restarts from
     there (never negative) and grows on the new timeline.
     """
@@ -164,6 +172,8 @@ def test_input_watch_age_restarts_when_the_clock_goes_back():
 
 def _calls(n, rate=1000.0, tick=None, **kw):
     """
+    Run a TickThread at ``rate`` and return it with the late_ns of its calls.
+
     A TickThread at ``rate``; returns it and the late_ns of its calls,
     once there are ``n`` (waiting up to 20 s, however loaded the machine).
     """
@@ -225,6 +235,8 @@ def test_deadlines_are_absolute_and_a_stall_skips_to_the_latest_one_passed():
 def test_a_long_call_is_followed_at_once_and_only_a_stall_passes_over_deadlines(
         periods, passed_over):
     """
+    Check that a long call is followed at once and only a stall passes over deadlines.
+
     A first call that takes 1.5 periods: the next comes at once for its
     own deadline (late by about half a period), none is passed over.  One
     that stalls 3.5 periods passes over deadlines: counted, and the ticks go
@@ -277,6 +289,8 @@ def test_tick_thread_new_rate_applies_and_bad_rates_are_refused():
 def test_catch_up_spans_whole_ticks_even_when_the_product_falls_just_below(
         catch_up_s, rate_hz, ticks):
     """
+    Check that catch-up spans whole ticks even when the product falls just below.
+
     0.29 s x 100 Hz is 28.999999999999996 in floating point: still 29 ticks
     caught up.  A stall of far more publishes that many missed ticks plus the
     latest, each with its own stamp.

@@ -2,6 +2,8 @@
 # SPDX-License-Identifier: Apache-2.0
 
 """
+The shaper node in-process, over real topics, ticked by a test-published /clock.
+
 The shaper node in-process, over real topics (DDS on loopback), ticked by
 a test-published /clock so every tick is exact.
 
@@ -171,6 +173,8 @@ def test_refused_values_change_nothing_and_ranges_are_described(ros, thread):
 
 def _late_callback(ros, ns, params, late):
     """
+    Feed 0 then 1 and let one callback come ``late`` ticks late.
+
     Feed 0 then 1, let one callback come ``late`` ticks late; the rig and
     the FIR of the held input over those ticks.
     """
@@ -214,6 +218,8 @@ def test_long_stall_publishes_only_up_to_catch_up_ticks(ros):
 
 def test_jittered_callbacks_publish_one_output_per_tick(ros):
     """
+    Check that jittered callbacks publish one output per tick.
+
     The first callback 1 us late (it starts the node's timeline), the next
     ones on time, so 1 us early on that timeline: still exactly one output
     per tick, no overrun, sample for sample.
@@ -473,6 +479,8 @@ def test_plan_design_effective_taps():
 
 def test_tick_thread_output_is_the_fir_sample_for_sample(ros):
     """
+    Check that the tick thread's output is the FIR sample for sample.
+
     On the system clock the tick thread ticks (the default): after a step
     of the held input the outputs are the step through the taps, one per
     tick, none missing (a stall is caught up: catch_up 10 s).
@@ -513,6 +521,8 @@ def test_tick_thread_output_is_the_fir_sample_for_sample(ros):
 
 def test_tick_thread_shapes_inputs_and_warns_of_an_incompatible_publisher(ros):
     """
+    Check that the tick thread shapes inputs and warns of an incompatible publisher.
+
     On the tick thread (the default) the inputs still arrive through an
     ordinary subscription, whose QoS events rclpy handles: a best-effort
     publisher on the (reliable) input gets rclpy's incompatible-QoS warning
@@ -544,6 +554,8 @@ def test_tick_thread_shapes_inputs_and_warns_of_an_incompatible_publisher(ros):
 
 def test_the_events_executor_serves_inputs_and_modes_on_either_tick_source(ros):
     """
+    Check that the EventsExecutor serves inputs and modes on either tick source.
+
     Under rclpy's EventsExecutor the inputs and ``modes`` arrive through
     their callbacks and are shaped by the tick thread; with ``use_sim_time``
     set a timer ticks and the callbacks go on.
@@ -590,6 +602,8 @@ def test_the_events_executor_serves_inputs_and_modes_on_either_tick_source(ros):
 
 def test_sim_time_or_tick_thread_false_tick_from_a_timer(ros):
     """
+    Check that with use_sim_time or tick_thread false a timer ticks.
+
     use_sim_time (also set later) and tick_thread false tick from a timer
     on the node clock: with /clock stopped, nothing ticks.
     """
@@ -618,6 +632,8 @@ def test_sim_time_or_tick_thread_false_tick_from_a_timer(ros):
 @SOURCES
 def test_joint_state_fields_of_the_same_joints_go_to_their_own_channels(ros, thread):
     """
+    Check that joint state fields of the same joints go to their own channels.
+
     Positions of two joints, then a message with only their velocities:
     the velocities get channels of their own (``<joint>.velocity``); the
     positions are held where they were, never overwritten by them.

@@ -146,6 +146,8 @@ def test_a_bad_modes_message_is_rejected_with_a_reason_and_changes_nothing(ros, 
 @SOURCES
 def test_a_message_naming_the_newest_modes_again_changes_nothing(ros, thread):
     """
+    Check that a message naming the newest modes again changes nothing.
+
     Modes sent again (a scheduler publishing at a fixed rate) are counted
     as repeated: no retune, no segment in flight; the parameters' own modes
     sent while the parameters are the design make them scheduled.
@@ -174,6 +176,8 @@ def test_a_message_naming_the_newest_modes_again_changes_nothing(ros, thread):
 
 def test_on_the_tick_thread_modes_are_applied_and_a_bad_one_rejected(ros):
     """
+    Check that on the tick thread modes are applied and a bad one rejected.
+
     On the system clock (the tick thread) each good ``modes`` message is
     switched in with the taps realize() makes, a bad one is rejected with its
     reason; after use_sim_time a timer ticks and messages are still taken.
@@ -208,6 +212,8 @@ def test_on_the_tick_thread_modes_are_applied_and_a_bad_one_rejected(ros):
 def test_a_modes_message_during_a_parameter_redesign_is_neither_lost_nor_rolled_back(
         ros, thread):
     """
+    Check that a modes message during a parameter redesign is neither lost nor rolled back.
+
     A ``modes`` message that arrives while a parameter change is being
     re-designed (after its validation, before it is put in force) stays the
     newest: it is retuned in the new family and put in force, not dropped

@@ -2,6 +2,8 @@
 # SPDX-License-Identifier: Apache-2.0
 
 """
+The shaper node as ``ros2 run`` starts it, as a separate process.
+
 The shaper node as ``ros2 run`` starts it: the installed executable
 ``shaper_node --ros-args --params-file config/shaper.yaml -r input:=...
 -r output:=...``, a separate process, driven over real topics with a
@@ -33,6 +35,8 @@ PARAMS = os.path.join(HERE, '..', 'config', 'shaper.yaml')
 
 def start(ns, extra=()):
     """
+    Start the executable in namespace ``ns``.
+
     The executable in namespace ``ns``; every test uses its own, so a new
     process is not confused with the stale discovery data of a stopped one.
     """
@@ -68,6 +72,8 @@ class Remote:
 
     def send(self, values):
         """
+        Publish until the node's diagnostics count it.
+
         Publish until the node's diagnostics count it (a repeat is harmless:
         the same value is held).
         """
@@ -149,6 +155,8 @@ def test_sigterm_stops_cleanly_and_bad_configuration_exits_nonzero(ros):
 
 def test_installed_executable_follows_a_remapped_modes_topic(ros):
     """
+    Check that the installed executable follows a remapped modes topic.
+
     ``-r modes:=...``: a scheduled mode retunes the process bumplessly (the
     superposition, switched at the first tick its design was ready for); a
     bad message is rejected with its reason and changes nothing.

@@ -2,6 +2,8 @@
 # SPDX-License-Identifier: Apache-2.0
 
 """
+The streaming core against an independent reference.
+
 The streaming core against an independent reference: plain numpy
 convolution of the held input with each design's taps, superposed as
 doc/design.md states it ("Streaming and bumpless retuning"; never by
@@ -214,6 +216,8 @@ def test_property_any_retune_sequence_is_the_superposition(h0, hs, gaps, seed):
 
 def _ramp_taps(n_changes, rate=200.0):
     """
+    Return realized 2-hump EI taps for a mode gliding from 4 to 6 Hz.
+
     Realized 2-hump EI taps for a mode gliding from 4 to 6 Hz: one design
     per tick, as a scheduler would send them.
     """
@@ -223,6 +227,8 @@ def _ramp_taps(n_changes, rate=200.0):
 
 def test_a_retune_on_every_tick_is_the_superposition_sample_for_sample():
     """
+    Check that a retune on every tick is the superposition sample for sample.
+
     Every tick a new design, each frozen at its tick: the output equals the
     superposition reference to 1e-12, and the memory stays one ring.
     """
@@ -244,6 +250,8 @@ def test_a_retune_on_every_tick_is_the_superposition_sample_for_sample():
 
 def test_retunes_with_late_ticks_and_old_segments_are_the_superposition():
     """
+    Check that retunes with late ticks and old segments are the superposition.
+
     Retunes after long stretches (old segments), two between the same two
     ticks, a change right after a late tick (tick(k)): still the
     superposition.
@@ -287,6 +295,8 @@ def test_property_bursts_of_retunes_are_the_superposition(h0, hs, seed):
 
 def _long_run(s, u, changes, spans=None):
     """
+    Drive ``s`` over ``u`` with retunes and tick spans.
+
     Drive ``s`` over ``u`` with retunes ``changes`` {index: [taps, ...]}
     and tick spans; (outputs, held sequence, changes in held ticks, marks).
     """
@@ -305,6 +315,8 @@ def _long_run(s, u, changes, spans=None):
 
 def test_retunes_on_every_tick_for_many_tap_lengths_with_late_ticks():
     """
+    Check retunes on every tick for many tap lengths with late ticks.
+
     A retune on every tick for far longer than the pending buffers (they
     move their rows to the front many times), taps growing past the input
     ring's room (it is reallocated while retunes are in flight), ticks of
@@ -331,6 +343,8 @@ def test_retunes_on_every_tick_for_many_tap_lengths_with_late_ticks():
 
 def test_plain_fir_after_retunes_stop():
     """
+    Check that the output is the plain FIR once retunes stop.
+
     Once retunes stop for longer than the taps, the output is the plain
     FIR of the input again (to rounding) and no earlier design is left.
     """
@@ -348,6 +362,8 @@ def test_plain_fir_after_retunes_stop():
 
 def test_channels_added_while_retuning_on_every_tick():
     """
+    Check channels added while retuning on every tick.
+
     A channel that appears during retunes on every tick starts at its
     first value (its history), and then follows the superposition of its
     own input from that value.
@@ -378,6 +394,8 @@ def test_channels_added_while_retuning_on_every_tick():
 
 def test_taps_not_summing_to_one_keep_their_gain_through_retunes():
     """
+    Check that taps not summing to one keep their gain through retunes.
+
     Taps of any gain: the frozen parts keep their own gain (what is left
     after the switch back to the plain FIR is no rounding, and it stays).
     """

@@ -172,6 +172,8 @@ def _state(out, i):
 
 def _shaped_at(out, t_abs):
     """
+    Return the exact state of a shaped output at absolute time (s).
+
     Exact state of a shaped output at absolute time (s): interpolate
     within the sample interval (the samples are exact, the interval tiny).
     """

@@ -2,6 +2,8 @@
 # SPDX-License-Identifier: Apache-2.0
 
 """
+The shaper node's trajectory streams over real topics.
+
 The shaper node's trajectory streams over real topics: in-process with a
 test-published /clock (so "now" at receipt is exact), and the installed
 executable as ``ros2 run`` starts it, its output remapped to a controller's
@@ -250,6 +252,8 @@ def test_bad_trajectories_are_refused_with_the_reason_and_the_stream_goes_on(ros
 
 def test_the_executable_sits_between_a_planner_and_a_controller(ros):
     """
+    Check that the executable sits between a planner and a controller.
+
     ``ros2 run zshaper_ros shaper_node`` with the trajectory stream,
     input from a planner's topic, output remapped to the controller's.
     """
@@ -287,6 +291,8 @@ def test_the_executable_sits_between_a_planner_and_a_controller(ros):
 
 def test_a_trajectory_stream_next_to_a_setpoint_stream(ros):
     """
+    Check a trajectory stream next to a setpoint stream in one node.
+
     Named streams of both kinds in one node: the setpoint stream ticks,
     the trajectory stream publishes once per trajectory, a retune reaches
     both, /diagnostics reports both.
@@ -342,6 +348,8 @@ def test_a_moving_last_point_is_taken_when_allowed(ros):
 @pytest.mark.parametrize('thread', [True, False], ids=['thread', 'timer'])
 def test_modes_taken_shape_the_next_trajectory(ros, thread):
     """
+    Check that modes taken shape the next trajectory.
+
     A trajectory arriving after a ``modes`` message is shaped with those
     modes, not the design before them: on the system clock (the tick thread)
     and under use_sim_time with /clock standing still (no tick comes: the
