@@ -2,6 +2,8 @@
 # SPDX-License-Identifier: Apache-2.0
 
 """
+Test helpers for launch-free ROS integration tests.
+
 Helpers for launch-free ROS integration tests, on top of the package's
 own harness (:mod:`zshaper_ros.ros.harness`, which the demo rig uses too).
 
@@ -29,8 +31,8 @@ Example (``ros`` is the module-scoped harness fixture of test/conftest.py)::
 
     def test_x(ros):
         node = ros.add(ShaperNode(context=ros.context, parameter_overrides=[...]))
-        params = ParamClient(ros, "/zshaper")
-        assert params.set({"omega_n": 20.0})[0].successful
+        params = ParamClient(ros, '/zshaper')
+        assert params.set_parameters({'omega_n': 20.0})[0].successful
 """
 from __future__ import annotations
 
@@ -45,7 +47,7 @@ from typing import Any, Callable, Iterable, Optional
 
 from rosgraph_msgs.msg import Clock
 
-from zshaper_ros.ros.harness import ParamClient, RosHarness, param_msg
+from zshaper_ros.ros.harness import param_msg, ParamClient, RosHarness
 from zshaper_ros.ros.ros_common import reliable_qos
 
 __all__ = ['RosHarness', 'ParamClient', 'ClockPublisher', 'Collector', 'TEST_DEPTH',
@@ -75,6 +77,8 @@ class ClockPublisher:
     def advance_until(self, ns: int, predicate: Callable[[], Any], timeout: float = 10.0,
                       what: str = 'condition', republish: float = 0.2) -> Any:
         """
+        Advance the test clock by ``ns``, then spin until ``predicate()``.
+
         Advance by ``ns``, then spin until ``predicate()``; the same time is
         republished every ``republish`` s meanwhile (idempotent for the nodes),
         so a /clock message lost before discovery completed cannot stall a test.
@@ -83,8 +87,8 @@ class ClockPublisher:
         end = time.monotonic() + timeout
         while True:
             try:
-                return self.h.spin_until(predicate, min(republish, max(0.0, end - time.monotonic())),
-                                         what)
+                wait = min(republish, max(0.0, end - time.monotonic()))
+                return self.h.spin_until(predicate, wait, what)
             except TimeoutError:
                 if time.monotonic() > end:
                     raise
@@ -107,7 +111,7 @@ class Collector:
 
 
 def executable_path(name: str) -> str:
-    """An installed entry point: next to this interpreter (a venv) or on PATH."""
+    """Return an installed entry point's path: next to this interpreter (a venv) or on PATH."""
     here = os.path.dirname(os.path.abspath(sys.executable))
     found = shutil.which(name, path=here + os.pathsep + os.environ.get('PATH', ''))
     if not found:
@@ -119,6 +123,8 @@ def executable_path(name: str) -> str:
 def start_executable(name: str, ros_args: Iterable[str] = (), args: Iterable[str] = (),
                      env: Optional[dict] = None) -> subprocess.Popen:
     """
+    Start an installed executable the way ``ros2 run`` does.
+
     Start ``name [args] --ros-args ros_args`` like ``ros2 run`` does;
     stdout/stderr go to temporary files (read them with :func:`stop_process`):
     a pipe that nobody reads while the process runs fills up and blocks a
@@ -151,6 +157,8 @@ def _collect(proc: subprocess.Popen) -> tuple[int, str, str]:
 
 def stop_process(proc: subprocess.Popen, timeout: float = 10.0) -> tuple[int, str, str]:
     """
+    Stop a process and return ``(returncode, out, err)``.
+
     SIGINT (as Ctrl-C), then SIGTERM, then kill; ``(returncode, out, err)``.
     A process that already ended is just collected.
     """

@@ -2,6 +2,8 @@
 # SPDX-License-Identifier: Apache-2.0
 
 """
+What ROS's parameter tools see of both nodes.
+
 What ROS's parameter tools see of both nodes, through the parameter
 services the ``ros2 param`` command line uses (these always run; the same
 with the real command line is in test_ros2_cli.py):
@@ -20,11 +22,11 @@ import json
 import math
 
 import pytest
-import yaml
 from rcl_interfaces.msg import ParameterType
-from std_srvs.srv import Trigger
-
 from rostest_util import ParamClient
+from std_srvs.srv import Trigger
+import yaml
+
 from zshaper_ros.core.params import PLANT, SHAPER
 from zshaper_ros.ros.plant_node import PlantNode
 from zshaper_ros.ros.shaper_node import ShaperNode
@@ -52,7 +54,7 @@ def running(ros, kind, ns, params_file=None, overrides=()):
 
 def dump(client) -> dict:
     """All parameters at once, as ``ros2 param dump`` reads them."""
-    names = client.list()
+    names = client.list_parameters()
     values = client.get(names)
     assert set(values) == set(names)
     return {n: (list(v) if isinstance(v, (list, tuple)) or hasattr(v, 'tolist') else v)
@@ -68,7 +70,7 @@ def describe(ros, ns):
 
 
 def int_in_range(p):
-    """An integer inside the parameter's range (None if there is none)."""
+    """Return an integer inside the parameter's range (None if there is none)."""
     lo, hi = p.range
     k = math.ceil(lo) if p.default < 1 else int(p.default)
     k = min(max(k, math.ceil(lo)), math.floor(hi))
@@ -99,11 +101,11 @@ def test_integer_literals_are_the_doubles_they_mean(ros, kind):
         for p in doubles:
             k = int_in_range(p)
             if k is None:  # no integer in range (vtol): refused for the range, not the type
-                r = client.set({p.name: 0})[0]
+                r = client.set_parameters({p.name: 0})[0]
                 assert not r.successful and 'type' not in r.reason.lower(), r.reason
                 assert 'range' in r.reason.lower() or '[' in r.reason, r.reason
                 continue
-            r = client.set({p.name: k})[0]
+            r = client.set_parameters({p.name: k})[0]
             assert r.successful, (p.name, r.reason)
             got = client.get([p.name])[p.name]
             assert isinstance(got, float) and got == float(k), p.name
@@ -120,8 +122,8 @@ def test_integer_literals_are_the_doubles_they_mean(ros, kind):
             assert all(isinstance(v, float) for v in got['extra_zeta'])
             d = describe(ros, f'/np_int_{kind}')
             assert d['rate_hz'] == 1000.0 and len(d['modes']) == 3
-            assert client.set({'extra_zeta': []})[0].successful   # [] of any type
-            assert client.set({'extra_omega_n': []})[0].successful
+            assert client.set_parameters({'extra_zeta': []})[0].successful   # [] of any type
+            assert client.set_parameters({'extra_omega_n': []})[0].successful
             assert len(describe(ros, f'/np_int_{kind}')['modes']) == 1
 
 
@@ -133,7 +135,7 @@ def test_strings_and_bools_for_numbers_are_refused_with_a_reason(ros, kind):
             if p.type not in ('double', 'integer') or p.read_only:
                 continue
             for bad in ('30', True):
-                r = client.set({p.name: bad})[0]
+                r = client.set_parameters({p.name: bad})[0]
                 assert not r.successful and 'type' in r.reason.lower(), (p.name, bad, r.reason)
                 a = client.set_atomically({p.name: bad})
                 assert not a.successful and a.reason, (p.name, bad)
@@ -162,7 +164,7 @@ def test_parameters_file_with_integer_literals(ros, tmp_path):
                       'extra_omega_n', 'extra_zeta'])
         assert got['omega_n'] == 30.0 and got['rate_hz'] == 1000.0
         assert all(isinstance(got[n], float) for n in ('omega_n', 'rate_hz', 'zeta',
-                                                        'catch_up', 'diagnostics_period'))
+                                                       'catch_up', 'diagnostics_period'))
         assert list(got['extra_omega_n']) == [60.0] and list(got['extra_zeta']) == []
         assert shaper.plan.config['rate_hz'] == 1000.0 and len(shaper.plan.shaper.modes) == 2
         assert shaper.schedule.catch_up_ticks == 1000
@@ -181,6 +183,8 @@ def test_parameters_file_with_integer_literals(ros, tmp_path):
 
 def test_all_parameters_saved_and_given_back_reproduce_the_design(ros, tmp_path):
     """
+    Check that all parameters saved and given back reproduce the design.
+
     Save every parameter (GetParameters of all names), start a node from
     that file, and load it into a third through SetParameters (what ``ros2
     param dump``, ``--params-file`` and ``ros2 param load`` do).
@@ -214,11 +218,11 @@ def test_all_parameters_saved_and_given_back_reproduce_the_design(ros, tmp_path)
         ros.remove(b)
     c, cc = start(ros, 'shaper', '/np_rt_c')
     try:
-        names = sorted(set(saved) & set(cc.list()))   # a dump's order
+        names = sorted(set(saved) & set(cc.list_parameters()))   # a dump's order
         described = cc.describe(names)
         for n in names:   # one at a time, in order, as ros2 param load sets them
             if not described[n].read_only:
-                r = cc.set({n: saved[n]})[0]
+                r = cc.set_parameters({n: saved[n]})[0]
                 assert r.successful, (n, r.reason)
         assert describe(ros, '/np_rt_c') == want
     finally:

@@ -14,20 +14,20 @@ answers every new time with one command, as a shaper with use_sim_time does.
 import math
 import os
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 import numpy as np
+from plant_rig import (DT_NS, Encoder, expected, make_plant, move, RATE, Responder,  # noqa: F401
+                       run_lockstep, values_of)
 import pytest
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rostest_util import (ClockPublisher, Collector, ParamClient, start_executable, stop_process,
+                          TEST_DEPTH)
 from std_srvs.srv import Trigger
 
-from rostest_util import (TEST_DEPTH, ClockPublisher, Collector, ParamClient, start_executable,
-                          stop_process)
-from zshaper_ros.ros.ros_common import reliable_qos
-from zshaper_ros.ros.messages import MESSAGE_TYPES, MessageEncoder
 from zshaper_ros.core.plant import SpringParams, TwoMassPlant
-from plant_rig import (DT_NS, Encoder, expected, make_plant, move, RATE, Responder,  # noqa: F401
-                       run_lockstep, values_of)
+from zshaper_ros.ros.messages import MESSAGE_TYPES, MessageEncoder
+from zshaper_ros.ros.ros_common import reliable_qos
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -55,7 +55,7 @@ def test_live_stiffness_change_through_set_parameters(ros):
     cmd = move(2, 200)
 
     def change():
-        res = params.set({'stiffness': 1068.0, 'damping': 1.5})
+        res = params.set_parameters({'stiffness': 1068.0, 'damping': 1.5})
         assert all(r.successful for r in res), [r.reason for r in res]
 
     try:
@@ -134,7 +134,8 @@ def test_every_message_type_passes_through(ros, type_name):
     cmd = move(enc.n_channels, 40, type_name)
     clock = ClockPublisher(ros)
     payload = Collector(ros, plant.adapter.msg_class, f'{ns}/payload')
-    pub = ros.node.create_publisher(plant.adapter.msg_class, f'{ns}/command', reliable_qos(TEST_DEPTH))
+    pub = ros.node.create_publisher(plant.adapter.msg_class, f'{ns}/command',
+                                    reliable_qos(TEST_DEPTH))
     try:
         ros.wait_for_subscribers(pub)
         clock.publish()
@@ -177,7 +178,7 @@ def test_parameters_descriptors_ranges_and_reset(ros):
             'message_type': 'std_msgs/msg/Float64MultiArray'}
         for bad in ({'stiffness': -1.0}, {'mass': 0.0}, {'damping': -0.1},
                     {'message_type': 'sensor_msgs/msg/JointState'}):
-            res = params.set(bad)
+            res = params.set_parameters(bad)
             assert not res[0].successful and res[0].reason, bad
         assert plant.plant.params == SpringParams()
         # ~/reset: payload at rest at the base
@@ -229,6 +230,8 @@ def _clock_ns(msg):
 
 def test_simulated_clock_runs_idle_then_waits_then_times_out(ros):
     """
+    Check that the simulated clock runs idle, then waits, then times out.
+
     Before any command the clock advances by whole periods (nothing is
     published on payload); once commands flow it waits for them, repeating
     the current time (a lost /clock cannot stall the loop); without commands
@@ -255,7 +258,7 @@ def test_simulated_clock_runs_idle_then_waits_then_times_out(ros):
             return [_clock_ns(m) for m in clocks.messages].count(now)
         ros.spin_until(lambda: repeats() >= 3, 10, 'the time repeated while waiting')
         assert max(_clock_ns(m) for m in clocks.messages) == now and plant.steps == 2
-        assert all(r.successful for r in params.set({'lockstep_timeout': 0.05}))
+        assert all(r.successful for r in params.set_parameters({'lockstep_timeout': 0.05}))
         ros.spin_until(lambda: len(payload) >= 4, 10, 'payloads with the held command')
         assert plant.sim.now_ns > now
         resp.close(ros)
@@ -271,13 +274,16 @@ def test_simulated_clock_runs_idle_then_waits_then_times_out(ros):
 
 def test_real_time_mode_on_the_wall_clock(ros):
     """
+    Check the real-time mode on the wall clock.
+
     Default mode, no sim time: integrates on its own timer, publishes
     nothing before the first command, then one payload per tick.
     """
     ns = '/wall'
     plant = make_plant(ros, ns, rate_hz=200.0)
     payload = Collector(ros, plant.adapter.msg_class, f'{ns}/payload')
-    pub = ros.node.create_publisher(plant.adapter.msg_class, f'{ns}/command', reliable_qos(TEST_DEPTH))
+    pub = ros.node.create_publisher(plant.adapter.msg_class, f'{ns}/command',
+                                    reliable_qos(TEST_DEPTH))
     enc = Encoder('std_msgs/msg/Float64MultiArray')
     try:
         ros.wait_for_subscribers(pub)
@@ -318,6 +324,8 @@ def test_joint_appearing_later_joins_at_rest(ros):
 
 def test_a_change_refused_after_validation_changes_nothing(ros):
     """
+    Check that a change refused after validation changes nothing.
+
     The plant validates in its on-set callback and applies only after the
     set: when a later on-set callback refuses the change, nothing moved.
     """

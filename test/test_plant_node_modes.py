@@ -2,16 +2,18 @@
 # SPDX-License-Identifier: Apache-2.0
 
 """
+plant_node's extra modes and measurement noise, through real topics.
+
 plant_node's extra modes and measurement noise, through real topics and
 the parameter services: the node publishes what the pure model
 (zshaper_ros.core.plant, itself checked against an independent simulation)
 computes for the same commands, modes and noise seed.
 """
 import numpy as np
-
-from rostest_util import ParamClient
 from plant_rig import Encoder, make_plant, move, run_lockstep, values_of
-from zshaper_ros.core.plant import MeasurementNoise, SpringParams, TwoMassPlant, extra_modes
+from rostest_util import ParamClient
+
+from zshaper_ros.core.plant import extra_modes, MeasurementNoise, SpringParams, TwoMassPlant
 
 RATE = 500.0
 F64 = 'std_msgs/msg/Float64MultiArray'
@@ -43,7 +45,7 @@ def test_extra_mode_parameters_are_validated_and_change_live(ros):
             'extra_frequency_hz': [], 'extra_gain': [], 'noise_std': 0.0, 'noise_seed': 0}
         bad = params.set_atomically({'extra_frequency_hz': [5.0, 7.0], 'extra_zeta': [0.1]})
         assert not bad.successful and 'extra_zeta' in bad.reason
-        bad = params.set({'extra_frequency_hz': [-1.0]})[0]
+        bad = params.set_parameters({'extra_frequency_hz': [-1.0]})[0]
         assert not bad.successful
         ok = params.set_atomically({'extra_frequency_hz': [5.0], 'extra_gain': [0.5],
                                     'noise_std': 0.01})

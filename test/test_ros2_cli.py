@@ -2,6 +2,8 @@
 # SPDX-License-Identifier: Apache-2.0
 
 """
+The nodes as the real ``ros2`` command line sees them.
+
 The nodes as the real ``ros2`` command line sees them (skipped where no
 ``ros2`` is on PATH or in this environment's bin directory).
 
@@ -19,16 +21,16 @@ so nothing outlives the test) and reads the design through the node's
 """
 import json
 import os
+from pathlib import Path
 import shutil
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
-import yaml
-from std_srvs.srv import Trigger
-
 from rostest_util import ParamClient, start_executable, stop_process
+from std_srvs.srv import Trigger
+import yaml
+
 from zshaper_ros.core.params import PLANT, SHAPER
 
 ROS2 = shutil.which('ros2') or (str(Path(sys.executable).parent / 'ros2')
@@ -56,7 +58,7 @@ class Node:
         self.ros, self.ns, self.fqn = ros, ns, f'{ns}/{name}'
         self.proc = start_executable(executable, ros_args=['-r', f'__ns:={ns}', *ros_args])
         self.params = ParamClient(ros, self.fqn)
-        self.params.list()   # waits until the parameter services answer
+        self.params.list_parameters()   # waits until the parameter services answer
 
     def describe(self) -> dict:
         client = self.ros.node.create_client(Trigger, f'{self.fqn}/describe')

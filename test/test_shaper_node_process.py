@@ -2,6 +2,8 @@
 # SPDX-License-Identifier: Apache-2.0
 
 """
+The shaper node as ``ros2 run`` starts it, as a separate process.
+
 The shaper node as ``ros2 run`` starts it: the installed executable
 ``shaper_node --ros-args --params-file config/shaper.yaml -r input:=...
 -r output:=...``, a separate process, driven over real topics with a
@@ -16,16 +18,16 @@ import math
 import os
 import signal
 
+from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 import pytest
-from diagnostic_msgs.msg import DiagnosticArray
+from reference import superposed
+from rostest_util import (ClockPublisher, Collector, ParamClient, start_executable, stop_process,
+                          TEST_DEPTH)
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from rostest_util import (TEST_DEPTH, ClockPublisher, Collector, ParamClient, start_executable,
-                          stop_process)
 from zshaper_ros.ros.ros_common import reliable_qos
-from reference import superposed
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 PARAMS = os.path.join(HERE, '..', 'config', 'shaper.yaml')
@@ -33,6 +35,8 @@ PARAMS = os.path.join(HERE, '..', 'config', 'shaper.yaml')
 
 def start(ns, extra=()):
     """
+    Start the executable in namespace ``ns``.
+
     The executable in namespace ``ns``; every test uses its own, so a new
     process is not confused with the stale discovery data of a stopped one.
     """
@@ -43,6 +47,8 @@ def start(ns, extra=()):
 
 
 class Remote:
+    """A shaper_node process in its own namespace, with the test's clock and topics."""
+
     def __init__(self, ros, ns, extra=()):
         self.ros, self.ns = ros, ns
         self.proc = start(ns, extra)
@@ -66,6 +72,8 @@ class Remote:
 
     def send(self, values):
         """
+        Publish until the node's diagnostics count it.
+
         Publish until the node's diagnostics count it (a repeat is harmless:
         the same value is held).
         """
@@ -116,7 +124,7 @@ def test_installed_executable_shapes_retunes_and_stops_cleanly(ros):
         r.send(u[0])
         for i in range(N):
             if i == 40:
-                res = r.params.set({'omega_n': 2 * math.pi * 6.0, 'humps': 1})
+                res = r.params.set_parameters({'omega_n': 2 * math.pi * 6.0, 'humps': 1})
                 assert all(x.successful for x in res)
                 applied.append((i, r.taps()))
             if i in (5, 60):
@@ -125,7 +133,7 @@ def test_installed_executable_shapes_retunes_and_stops_cleanly(ros):
         y = np.array([list(m.data) for m in r.out.messages])
         np.testing.assert_allclose(y, superposed(u, u[0], h0, applied), atol=1e-12)
         np.testing.assert_allclose(y[-1], u[-1], atol=1e-12)
-        refused = r.params.set({'rate_hz': 3.0})[0]
+        refused = r.params.set_parameters({'rate_hz': 3.0})[0]
         assert not refused.successful and 'too low' in refused.reason
     finally:
         code, out, err = r.close()
@@ -147,6 +155,8 @@ def test_sigterm_stops_cleanly_and_bad_configuration_exits_nonzero(ros):
 
 def test_installed_executable_follows_a_remapped_modes_topic(ros):
     """
+    Check that the installed executable follows a remapped modes topic.
+
     ``-r modes:=...``: a scheduled mode retunes the process bumplessly (the
     superposition, switched at the first tick its design was ready for); a
     bad message is rejected with its reason and changes nothing.

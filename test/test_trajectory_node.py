@@ -2,6 +2,8 @@
 # SPDX-License-Identifier: Apache-2.0
 
 """
+The shaper node's trajectory streams over real topics.
+
 The shaper node's trajectory streams over real topics: in-process with a
 test-published /clock (so "now" at receipt is exact), and the installed
 executable as ``ros2 run`` starts it, its output remapped to a controller's
@@ -15,17 +17,17 @@ import math
 import os
 import sys
 
-import numpy as np
-import pytest
 from builtin_interfaces.msg import Duration, Time
 from diagnostic_msgs.msg import DiagnosticArray
+import numpy as np
+import pytest
 from rcl_interfaces.msg import ParameterType
 from rclpy.parameter import Parameter
-from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
-
-from rostest_util import (ClockPublisher, Collector, ParamClient, RosHarness, reliable_qos,
+from rostest_util import (ClockPublisher, Collector, ParamClient, reliable_qos, RosHarness,
                           start_executable, stop_process)
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from trajectory_reference import Curve, curves_of, shaped
+
 from zshaper_ros.core.design import design
 from zshaper_ros.ros.shaper_node import ShaperNode
 
@@ -72,6 +74,8 @@ def arrays(msg):
 
 
 class Rig:
+    """An in-process shaper node on JointTrajectory, with its topics and parameter client."""
+
     def __init__(self, ros, ns, params=None):
         self.ros, self.ns = ros, ns
         overrides = [Parameter('use_sim_time', value=True),
@@ -142,13 +146,13 @@ def test_a_stamp_is_kept_and_trajectory_dt_spaces_the_points(ros):
     d = rig.params.describe(['trajectory_dt'])['trajectory_dt']
     assert d.type == ParameterType.PARAMETER_DOUBLE and not d.read_only
     assert 's' in d.description and d.floating_point_range
-    assert rig.params.set({'trajectory_dt': 0.004})[0].successful
+    assert rig.params.set_parameters({'trajectory_dt': 0.004})[0].successful
     start = ros.clock.now_ns + 500_000_000
     out = rig.send(msg_of(T1, P1, V1, stamp_ns=start))
     assert out.header.stamp.sec * 10 ** 9 + out.header.stamp.nanosec == start
     T = arrays(out)[0]
     assert T[0] == 0.0 and np.max(np.diff(T)) <= 0.004 + 1e-12
-    assert not rig.params.set({'trajectory_dt': 0.0})[0].successful
+    assert not rig.params.set_parameters({'trajectory_dt': 0.0})[0].successful
 
 
 def test_a_trajectory_arriving_while_the_last_executes_continues_it(ros):
@@ -182,7 +186,7 @@ def test_a_trajectory_arriving_while_the_last_executes_continues_it(ros):
 def test_retuning_applies_to_the_next_trajectory(ros):
     rig = Rig(ros, '/t_traj_retune', {'shaper': 'zv'})
     a = rig.send(msg_of(T1, P1, V1))
-    assert rig.params.set({'shaper': 'ei', 'humps': 3})[0].successful
+    assert rig.params.set_parameters({'shaper': 'ei', 'humps': 3})[0].successful
     ros.spin_for(0.1)
     assert len(rig.out) == 1                  # a retune publishes nothing by itself
     ros.clock.advance_until(5_000_000_000, lambda: rig.node.get_clock().now().nanoseconds
@@ -192,7 +196,7 @@ def test_retuning_applies_to_the_next_trajectory(ros):
     assert arrays(b)[0][-1] == pytest.approx(1.0 + design('ei', 2 * math.pi * 4, humps=3)
                                              .duration)
     # disabled: the input's curve itself, sampled, no longer
-    assert rig.params.set({'enabled': False})[0].successful
+    assert rig.params.set_parameters({'enabled': False})[0].successful
     ros.clock.advance_until(5_000_000_000, lambda: rig.node.get_clock().now().nanoseconds
                             == ros.clock.now_ns)
     c = rig.send(msg_of(T1, P1, V1))
@@ -203,26 +207,26 @@ def test_retuning_applies_to_the_next_trajectory(ros):
 
 
 BAD = [
-    ('joints differ', dict(names=('shoulder', 'wrist')), 'do not match the expected joints'),
-    ('no joints', dict(names=()), 'no joint names'),
-    ('repeated joint', dict(names=('shoulder', 'shoulder')), 'repeated joint names'),
-    ('no points', dict(t=[], P=[]), 'no points'),
-    ('time not increasing', dict(t=[0.0, 0.5, 0.5, 1.0]), 'not strictly increasing'),
-    ('positions size', dict(P=[[0, 0], [1], [1, 1], [1, 1]]), 'positions for 2 joint names'),
-    ('velocities size', dict(V=[[0, 0], [1, 1, 1], [0, 0], [0, 0]]), 'velocities for 2'),
-    ('nan', dict(P=[[0, 0], [math.nan, 1], [1, 1], [1, 1]]), 'must be finite'),
-    ('inf', dict(V=[[0, 0], [math.inf, 1], [0, 0], [0, 0]]), 'must be finite'),
-    ('moving at the end', dict(V=[[0, 0], [1, 1], [1, 1], [0.5, 0]]), 'is not zero'),
-    ('effort', dict(effort=[[0, 0]] * 4), 'effort is given'),
-    ('ends in the past', dict(stamp_ns=1_000_000_000), 'in the past'),
+    ('joints differ', {'names': ('shoulder', 'wrist')}, 'do not match the expected joints'),
+    ('no joints', {'names': ()}, 'no joint names'),
+    ('repeated joint', {'names': ('shoulder', 'shoulder')}, 'repeated joint names'),
+    ('no points', {'t': [], 'P': []}, 'no points'),
+    ('time not increasing', {'t': [0.0, 0.5, 0.5, 1.0]}, 'not strictly increasing'),
+    ('positions size', {'P': [[0, 0], [1], [1, 1], [1, 1]]}, 'positions for 2 joint names'),
+    ('velocities size', {'V': [[0, 0], [1, 1, 1], [0, 0], [0, 0]]}, 'velocities for 2'),
+    ('nan', {'P': [[0, 0], [math.nan, 1], [1, 1], [1, 1]]}, 'must be finite'),
+    ('inf', {'V': [[0, 0], [math.inf, 1], [0, 0], [0, 0]]}, 'must be finite'),
+    ('moving at the end', {'V': [[0, 0], [1, 1], [1, 1], [0.5, 0]]}, 'is not zero'),
+    ('effort', {'effort': [[0, 0]] * 4}, 'effort is given'),
+    ('ends in the past', {'stamp_ns': 1_000_000_000}, 'in the past'),
 ]
 
 
 def test_bad_trajectories_are_refused_with_the_reason_and_the_stream_goes_on(ros):
     rig = Rig(ros, '/t_traj_bad', {'trajectory_joints': ['elbow', 'shoulder']})
     diag = Collector(ros, DiagnosticArray, '/diagnostics')
-    base = dict(t=[0.0, 0.3, 0.6, 1.0], P=[[0, 0], [0.1, 0.1], [0.5, 0.5], [1, 1]],
-                V=[[0, 0], [1, 1], [1, 1], [0, 0]])
+    base = {'t': [0.0, 0.3, 0.6, 1.0], 'P': [[0, 0], [0.1, 0.1], [0.5, 0.5], [1, 1]],
+            'V': [[0, 0], [1, 1], [1, 1], [0, 0]]}
     for k, (label, change, reason) in enumerate(BAD, start=1):
         kw = {**base, **change}
         t, P, V = kw.pop('t'), kw.pop('P'), kw.pop('V')
@@ -248,6 +252,8 @@ def test_bad_trajectories_are_refused_with_the_reason_and_the_stream_goes_on(ros
 
 def test_the_executable_sits_between_a_planner_and_a_controller(ros):
     """
+    Check that the executable sits between a planner and a controller.
+
     ``ros2 run zshaper_ros shaper_node`` with the trajectory stream,
     input from a planner's topic, output remapped to the controller's.
     """
@@ -285,6 +291,8 @@ def test_the_executable_sits_between_a_planner_and_a_controller(ros):
 
 def test_a_trajectory_stream_next_to_a_setpoint_stream(ros):
     """
+    Check a trajectory stream next to a setpoint stream in one node.
+
     Named streams of both kinds in one node: the setpoint stream ticks,
     the trajectory stream publishes once per trajectory, a retune reaches
     both, /diagnostics reports both.
@@ -312,7 +320,7 @@ def test_a_trajectory_stream_next_to_a_setpoint_stream(ros):
     arm_pub.publish(msg_of(T1, P1, V1))
     ros.spin_until(lambda: len(arm_out) == 1, 10.0, 'the shaped trajectory')
     params = ParamClient(ros, f'{ns}/zshaper')
-    assert params.set({'humps': 1})[0].successful
+    assert params.set_parameters({'humps': 1})[0].successful
     ros.clock.advance_until(5_000_000_000, lambda: node.get_clock().now().nanoseconds
                             == ros.clock.now_ns)
     arm_pub.publish(msg_of(T1, P1, V1))
@@ -330,7 +338,8 @@ def test_a_moving_last_point_is_taken_when_allowed(ros):
     moving = msg_of([0.0, 0.5], [[0, 0], [0.2, 0.1]], [[0, 0], [0.5, 0.2]])
     rig.send(moving, accepted=False)
     assert 'is not zero' in rig.stream.last_reason
-    assert rig.params.set({'allow_nonzero_velocity_at_trajectory_end': True})[0].successful
+    results = rig.params.set_parameters({'allow_nonzero_velocity_at_trajectory_end': True})
+    assert results[0].successful
     out = rig.send(moving)
     T, P, _, _ = arrays(out)
     np.testing.assert_array_equal(P[-1], [0.2, 0.1])     # held there after the end
@@ -339,6 +348,8 @@ def test_a_moving_last_point_is_taken_when_allowed(ros):
 @pytest.mark.parametrize('thread', [True, False], ids=['thread', 'timer'])
 def test_modes_taken_shape_the_next_trajectory(ros, thread):
     """
+    Check that modes taken shape the next trajectory.
+
     A trajectory arriving after a ``modes`` message is shaped with those
     modes, not the design before them: on the system clock (the tick thread)
     and under use_sim_time with /clock standing still (no tick comes: the
