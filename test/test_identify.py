@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""Identification core and the plant's extra modes, on simulated data.
+"""
+Identification core and the plant's extra modes, on simulated data.
 
 The data come from the plant model (exact discretization) driven by the
 excitation, with seeded measurement noise; the expectations are the modes the
@@ -26,8 +27,10 @@ RATE = 500.0
 
 
 def plant_for(modes):
-    """A plant whose primary mode is modes[0] = (f, zeta) and whose extra
-    modes are modes[1:] = (f, zeta, gain)."""
+    """
+    A plant whose primary mode is modes[0] = (f, zeta) and whose extra
+    modes are modes[1:] = (f, zeta, gain).
+    """
     (f0, z0), *extra = modes
     w = 2 * math.pi * f0
     params = SpringParams(1.0, w * w, 2 * z0 * w)
@@ -36,8 +39,10 @@ def plant_for(modes):
 
 
 def record(modes, offsets, noise=1e-3, seed=0, lead_s=0.5, tail_s=2.0):
-    """Command and noisy payload samples as the CLI records them in
-    lockstep: command k at t_k, the payload it leads to at t_{k+1}."""
+    """
+    Command and noisy payload samples as the CLI records them in
+    lockstep: command k at t_k, the payload it leads to at t_{k+1}.
+    """
     u = np.concatenate((np.zeros(int(lead_s * RATE)), offsets, np.zeros(int(tail_s * RATE))))
     plant = plant_for(modes)
     plant.reset([0.0])
@@ -252,8 +257,10 @@ def test_band_widens_to_three_sigma():
 
 
 def test_recommended_shaper_leaves_at_most_the_target_on_the_true_plant():
-    """Identify from a noisy chirp, design what is recommended and evaluate
-    its residual vibration (eq. 1) at the plant's true modes."""
+    """
+    Identify from a noisy chirp, design what is recommended and evaluate
+    its residual vibration (eq. 1) at the plant's true modes.
+    """
     rng = np.random.default_rng(31)
     modes = random_modes(rng, 2)
     t, u, tr, y = record(modes, ident.chirp(20.0, RATE, 1.0, 30.0, 0.01), noise=1e-3, seed=3)
@@ -319,9 +326,11 @@ def resonant_noise(n, std, seed, f_hz, pole=0.995):
 @pytest.mark.parametrize('kind,seed', [('low-pass', 1), ('low-pass', 2), ('resonant', 1),
                                        ('resonant', 2), ('resonant', 3)])
 def test_coloured_noise_adds_no_mode(kind, seed):
-    """Noise with most of its power below the band (drift), or in a peak of
+    """
+    Noise with most of its power below the band (drift), or in a peak of
     its own between the modes, is no mode: an evidence that took the
-    residual as white would buy modes to explain it."""
+    residual as white would buy modes to explain it.
+    """
     t, u, tr, y = record(TWO_MODES, ident.chirp(20.0, RATE, 1.0, 30.0, 0.01), noise=1e-4,
                          seed=seed)
     if kind == 'low-pass':
@@ -336,8 +345,10 @@ def test_coloured_noise_adds_no_mode(kind, seed):
 @pytest.mark.slow
 @pytest.mark.parametrize('cutoff_hz', [40.0, 80.0])
 def test_unmodelled_sensor_dynamics_add_no_mode(cutoff_hz):
-    """A first-order sensor filter the model does not have: a structured
-    misfit at every frequency, which no extra mode may absorb."""
+    """
+    A first-order sensor filter the model does not have: a structured
+    misfit at every frequency, which no extra mode may absorb.
+    """
     t, u, tr, y = record(TWO_MODES, ident.chirp(20.0, RATE, 1.0, 30.0, 0.01), noise=1e-4)
     a = math.exp(-2 * math.pi * cutoff_hz / RATE)
     y = signal.lfilter([1 - a], [1.0, -a], y - y[0]) + y[0]
@@ -350,8 +361,10 @@ def test_unmodelled_sensor_dynamics_add_no_mode(cutoff_hz):
 @pytest.mark.slow
 @pytest.mark.parametrize('delay', [0.02, 0.055, 0.1])
 def test_known_delay_is_estimated_and_the_modes_hold(delay):
-    """A response delayed by a known time: the fitted delay is it (plus the
-    plant's one period of hold), and the modes are where they were."""
+    """
+    A response delayed by a known time: the fitted delay is it (plus the
+    plant's one period of hold), and the modes are where they were.
+    """
     t, u, tr, y = record(TWO_MODES, ident.chirp(20.0, RATE, 1.0, 30.0, 0.01), noise=1e-4)
     found = ident.identify(t, u, tr + delay, y, rate_hz=RATE, f_min=1.0, f_max=30.0)
     assert found.delay_s == pytest.approx(delay + 1 / RATE, abs=2e-4)
@@ -359,9 +372,11 @@ def test_known_delay_is_estimated_and_the_modes_hold(delay):
 
 
 def test_lockstep_answers_go_on_the_plant_period():
-    """Answers read a tick early (the clock message not yet taken), several
+    """
+    Answers read a tick early (the clock message not yet taken), several
     at one clock time, are put back one period apart, each at its own tick;
-    lost ticks move the rest by whole periods."""
+    lost ticks move the rest by whole periods.
+    """
     period = 0.002
     rng = np.random.default_rng(4)
     true = 3.0 + period * np.arange(3000)
@@ -375,8 +390,10 @@ def test_lockstep_answers_go_on_the_plant_period():
 
 
 def test_loop_timing_recovers_a_known_delay_and_jitter():
-    """Commands sent on one clock, applied at the plant's ticks after a
-    random delay: the median delay and its spread come back."""
+    """
+    Commands sent on one clock, applied at the plant's ticks after a
+    random delay: the median delay and its spread come back.
+    """
     rng = np.random.default_rng(5)
     n = 5000
     sent = 0.002 * np.arange(n)
@@ -396,8 +413,10 @@ def test_loop_timing_recovers_a_known_delay_and_jitter():
 
 
 def test_unstamped_answers_take_the_stamp_of_what_was_applied_with_them():
-    """Answers and applied messages come in pairs, the first few answers
-    missed: each answer gets the stamp of its own tick."""
+    """
+    Answers and applied messages come in pairs, the first few answers
+    missed: each answer gets the stamp of its own tick.
+    """
     rng = np.random.default_rng(7)
     stamps = 10.0 + 0.002 * np.arange(400)
     applied_arrival = 50.0 + 0.002 * np.arange(400) + rng.uniform(0.0, 5e-4, 400)

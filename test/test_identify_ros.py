@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""``zshaper identify`` through the real nodes.
+"""
+``zshaper identify`` through the real nodes.
 
 A plant node (simulation mode, two modes at seeded random frequencies and
 dampings, measurement noise) and a shaper node run in this process; the
@@ -45,16 +46,20 @@ def zshaper(*args) -> subprocess.Popen:
 
 
 def finish(ros, proc, timeout=120.0):
-    """Spin the in-process nodes until the command line exits; its
-    (returncode, stdout, stderr)."""
+    """
+    Spin the in-process nodes until the command line exits; its
+    (returncode, stdout, stderr).
+    """
     ros.spin_until(lambda: proc.poll() is not None, timeout, 'zshaper identify to finish')
     out, err = proc.communicate()
     return proc.returncode, out, err
 
 
 def mode_amplitudes(x, dt, modes):
-    """Amplitudes at the first sample of the free oscillations of ``modes``
-    ((omega, zeta) pairs) in ``x``, fitted together (with an offset)."""
+    """
+    Amplitudes at the first sample of the free oscillations of ``modes``
+    ((omega, zeta) pairs) in ``x``, fitted together (with an offset).
+    """
     t = dt * np.arange(len(x))
     cols = [np.ones_like(t)]
     for w, z in modes:
@@ -295,8 +300,10 @@ def identify_against(plant_args, identify_args, relay_seed=None, timeout=240.0):
 @pytest.mark.slow
 @pytest.mark.ros
 def test_lockstep_unstamped_answers_are_timed_by_the_plant_period():
-    """The default type has no stamp: the answers go on the plant's period,
-    not on their racing arrival, and the modes come out exact."""
+    """
+    The default type has no stamp: the answers go on the plant's period,
+    not on their racing arrival, and the modes come out exact.
+    """
     args, truth = two_mode_plant(31)
     result = identify_against(args + ['-p', 'simulate_clock:=true'],
                               ['--command-topic', 'command', '--response-topic', 'payload',
@@ -311,8 +318,10 @@ def test_lockstep_unstamped_answers_are_timed_by_the_plant_period():
 @pytest.mark.slow
 @pytest.mark.ros
 def test_real_time_plant_answers_from_the_start_no_hold_needed():
-    """On the wall clock the plant publishes from the start, so identify
-    reads the hold itself; the default run reports its time base and jitter."""
+    """
+    On the wall clock the plant publishes from the start, so identify
+    reads the hold itself; the default run reports its time base and jitter.
+    """
     args, truth = two_mode_plant(32)
     result = identify_against(args, ['--command-topic', 'command', '--response-topic',
                                      'payload', '--duration', '15'])
@@ -325,8 +334,10 @@ def test_real_time_plant_answers_from_the_start_no_hold_needed():
 @pytest.mark.ros
 @pytest.mark.parametrize('seed', [33, 34])
 def test_real_time_through_a_delaying_relay_on_the_applied_stamps(seed):
-    """Commands 0-2 ms late with stalls, noisy answers: on what the plant
-    says it applied, stamped, the modes hold and the loop delay is measured."""
+    """
+    Commands 0-2 ms late with stalls, noisy answers: on what the plant
+    says it applied, stamped, the modes hold and the loop delay is measured.
+    """
     args, truth = two_mode_plant(seed)
     result = identify_against(args + ['-r', '__ns:=/plant', '-p', f'message_type:={JS}'],
                               ['--command-topic', 'command', '--response-topic', 'payload',

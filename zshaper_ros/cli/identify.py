@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""``zshaper identify``: excite a robot over ROS, measure its response,
+"""
+``zshaper identify``: excite a robot over ROS, measure its response,
 identify every mode and recommend (or apply) the shaper.
 
 ::
@@ -150,8 +151,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 # samples on disk
 
 def write_samples(path: str, samples: dict, meta: dict) -> None:
-    """Raw samples as CSV: a ``# key=value ...`` line, then rows
-    ``stream,time_s,value`` (stream ``command`` or ``response``)."""
+    """
+    Raw samples as CSV: a ``# key=value ...`` line, then rows
+    ``stream,time_s,value`` (stream ``command`` or ``response``).
+    """
     with open(path, 'w', newline='') as f:
         f.write('# zshaper identify samples: '
                 + ' '.join(f'{k}={v}' for k, v in meta.items()) + '\n')
@@ -164,8 +167,10 @@ def write_samples(path: str, samples: dict, meta: dict) -> None:
 
 
 def read_samples(path: str) -> tuple[dict, dict]:
-    """``(samples, meta)`` of a file :func:`write_samples` wrote; also reads
-    a plain ``time_s,command,response`` table.  ValueError if neither."""
+    """
+    ``(samples, meta)`` of a file :func:`write_samples` wrote; also reads
+    a plain ``time_s,command,response`` table.  ValueError if neither.
+    """
     meta: dict = {}
     cmd_t, cmd, rsp_t, rsp = [], [], [], []
     try:
@@ -216,9 +221,11 @@ def read_samples(path: str) -> tuple[dict, dict]:
 def make_reader(type_name: str, channel: int = 0, joint: Optional[str] = None,
                 field: Optional[str] = None, axis: str = 'x'
                 ) -> tuple[type, Callable, str]:
-    """``(message class, read, field)``: ``read(msg)`` is ``(stamp_ns or None,
+    """
+    ``(message class, read, field)``: ``read(msg)`` is ``(stamp_ns or None,
     value)``, the value NaN when the message lacks it (a missing joint,
-    a short array); ValueError for an unsupported type or field."""
+    a short array); ValueError for an unsupported type or field.
+    """
     name = normalize_type_name(type_name)
     if name == 'std_msgs/msg/Float64MultiArray':
         from std_msgs.msg import Float64MultiArray as cls
@@ -400,8 +407,10 @@ def _param_msg(name, value):
 
 
 def apply_parameters(node, executor, target: str, params: dict, timeout: float = 10.0):
-    """Set ``params`` on node ``target`` in one SetParametersAtomically
-    call (doubles as doubles, integers as integers); returns its result."""
+    """
+    Set ``params`` on node ``target`` in one SetParametersAtomically
+    call (doubles as doubles, integers as integers); returns its result.
+    """
     from rcl_interfaces.srv import SetParametersAtomically
     from ..ros.ros_common import call_service
     target = target if target.startswith('/') else '/' + target
@@ -599,9 +608,11 @@ class _Run:
         self.cmd_v.append(float(values[self.ch]))
 
     def excite(self, progress: Callable[[float, int], None]) -> None:
-        """Publish every sample at its time; raise IdentifyError on a
+        """
+        Publish every sample at its time; raise IdentifyError on a
         response timeout, KeyboardInterrupt when interrupted (the caller
-        returns the command to the hold)."""
+        returns the command to the hold).
+        """
         a = self.args
         n = len(self.offsets)
         state = {'t0': None, 'k': -1}
@@ -654,8 +665,10 @@ class _Run:
                 self.node.destroy_timer(timer)
 
     def return_to_start(self) -> None:
-        """Ramp from the last command back to the hold (node time, at most
-        about a second of wall time), then publish the hold itself."""
+        """
+        Ramp from the last command back to the hold (node time, at most
+        about a second of wall time), then publish the hold itself.
+        """
         if self.hold is None or self.encoder is None:
             return
         last = self.cmd_v[-1] - self.hold[self.ch] if self.cmd_v else 0.0

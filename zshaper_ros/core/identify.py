@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""Modal identification and shaper recommendation (pure numpy/scipy, no ROS).
+"""
+Modal identification and shaper recommendation (pure numpy/scipy, no ROS).
 
 The pieces of ``zshaper identify``, usable on their own: the excitation
 (:func:`chirp`, :func:`step`, :func:`ramp`), the measurement's time base
@@ -53,11 +54,13 @@ def _check(name: str, value, lo: float = 0.0, strict: bool = True) -> float:
 
 def chirp(duration: float, rate_hz: float, f_min: float, f_max: float, amplitude: float,
           method: str = 'logarithmic', ramp_s: Optional[float] = None) -> np.ndarray:
-    """Chirp offsets at ``rate_hz`` for ``duration`` s: the instantaneous
+    """
+    Chirp offsets at ``rate_hz`` for ``duration`` s: the instantaneous
     frequency sweeps ``f_min`` -> ``f_max`` Hz (``linear`` or
     ``logarithmic``), the envelope ramps from 0 to ``amplitude`` and back
     over ``ramp_s`` at each end (default: 10 % of the duration, at most 2 s),
-    so the first and last samples are 0 and ``|u| <= amplitude``."""
+    so the first and last samples are 0 and ``|u| <= amplitude``.
+    """
     duration, rate_hz = _check('duration', duration), _check('rate_hz', rate_hz)
     f_min, f_max = _check('f_min', f_min), _check('f_max', f_max)
     amplitude = _check('amplitude', amplitude)
@@ -87,8 +90,10 @@ def _chirp_phase(t, f0, f1, T, method):
 
 
 def step(duration: float, rate_hz: float, amplitude: float, rise_s: float = 0.0) -> np.ndarray:
-    """Step offsets: 0 -> ``amplitude`` along a raised cosine of ``rise_s``
-    (0: at the first tick), then held until ``duration`` s."""
+    """
+    Step offsets: 0 -> ``amplitude`` along a raised cosine of ``rise_s``
+    (0: at the first tick), then held until ``duration`` s.
+    """
     duration, rate_hz = _check('duration', duration), _check('rate_hz', rate_hz)
     amplitude = float(amplitude)
     if not math.isfinite(amplitude) or amplitude == 0:
@@ -104,8 +109,10 @@ def step(duration: float, rate_hz: float, amplitude: float, rise_s: float = 0.0)
 
 
 def ramp(start: float, stop: float, duration: float, rate_hz: float) -> np.ndarray:
-    """A raised-cosine move from ``start`` to ``stop`` over ``duration`` s
-    (both ends included; a single sample if the duration is 0)."""
+    """
+    A raised-cosine move from ``start`` to ``stop`` over ``duration`` s
+    (both ends included; a single sample if the duration is 0).
+    """
     n = max(1, int(round(max(0.0, duration) * rate_hz)) + 1)
     if n == 1:
         return np.array([float(stop)])
@@ -116,7 +123,8 @@ def ramp(start: float, stop: float, duration: float, rate_hz: float) -> np.ndarr
 # measurement
 
 def measured(t, grid, factor: float = 2.5) -> np.ndarray:
-    """Return which grid points lie between two samples closer than ``factor`` median intervals.
+    """
+    Return which grid points lie between two samples closer than ``factor`` median intervals.
 
     Interpolation over a stall of the samples is no measurement of what
     happened in it (an oscillation interpolated linearly over 20 ms is
@@ -135,11 +143,13 @@ def measured(t, grid, factor: float = 2.5) -> np.ndarray:
 
 def resample(t, x, rate_hz: float, start: Optional[float] = None,
              stop: Optional[float] = None) -> tuple[np.ndarray, np.ndarray, int]:
-    """``(grid, values, dropped)``: samples ``x`` at times ``t`` (s)
+    """
+    ``(grid, values, dropped)``: samples ``x`` at times ``t`` (s)
     interpolated linearly onto a uniform grid at ``rate_hz`` from ``start``
     to ``stop`` (default: the first and last finite sample).  Samples whose
     time or value is not finite are dropped (``dropped`` counts them), as are
-    repeated times (the later kept)."""
+    repeated times (the later kept).
+    """
     t = np.asarray(t, dtype=float).ravel()
     x = np.asarray(x, dtype=float).ravel()
     if t.shape != x.shape:
@@ -167,8 +177,10 @@ def resample(t, x, rate_hz: float, start: Optional[float] = None,
 
 @dataclass
 class FRF:
-    """A transfer-function estimate: frequencies (Hz), complex ``H`` and the
-    magnitude-squared coherence."""
+    """
+    A transfer-function estimate: frequencies (Hz), complex ``H`` and the
+    magnitude-squared coherence.
+    """
 
     frequency_hz: np.ndarray
     H: np.ndarray
@@ -176,10 +188,12 @@ class FRF:
 
 
 def frf_estimate(u, y, rate_hz: float, segment_s: Optional[float] = None) -> FRF:
-    """``H1 = P_uy / P_uu`` and the coherence of ``u`` (excitation) and ``y``
+    """
+    ``H1 = P_uy / P_uu`` and the coherence of ``u`` (excitation) and ``y``
     (response), both at ``rate_hz``: Welch averages of Hann-windowed
     segments of ``segment_s`` (default: an eighth of the record, at least
-    1 s), half overlapping."""
+    1 s), half overlapping.
+    """
     u, y = np.asarray(u, float), np.asarray(y, float)
     n = len(u)
     seg = int(round((segment_s or max(1.0, n / rate_hz / 8.0)) * rate_hz))
@@ -204,8 +218,10 @@ def _den(s: np.ndarray, w: float, z: float) -> np.ndarray:
 
 
 def _frf_columns(s: np.ndarray, omegas, zetas, tau: float, order: int = 0) -> np.ndarray:
-    """Complex columns of the model's linear coefficients at ``s = j 2 pi f``:
-    d0 .. d_order, then (b_i, c_i) per mode, all delayed by tau."""
+    """
+    Complex columns of the model's linear coefficients at ``s = j 2 pi f``:
+    d0 .. d_order, then (b_i, c_i) per mode, all delayed by tau.
+    """
     cols = [s ** j for j in range(order + 1)]
     for w, z in zip(omegas, zetas):
         d = _den(s, w, z)
@@ -214,8 +230,10 @@ def _frf_columns(s: np.ndarray, omegas, zetas, tau: float, order: int = 0) -> np
 
 
 def model_frf(frequency_hz, params: dict) -> np.ndarray:
-    """The fitted model's complex FRF at ``frequency_hz`` (``params`` as in
-    :attr:`Identification.model`)."""
+    """
+    The fitted model's complex FRF at ``frequency_hz`` (``params`` as in
+    :attr:`Identification.model`).
+    """
     s = 2j * np.pi * np.asarray(frequency_hz, float)
     cols = _frf_columns(s, params['omegas'], params['zetas'], params['tau'], params['order'])
     return cols @ np.asarray(params['coefficients'], float)
@@ -236,13 +254,15 @@ def _shift(u: np.ndarray, dt: float, tau: float) -> np.ndarray:
 
 
 def _mode_columns(u: np.ndarray, dt: float, w: float, z: float) -> tuple[np.ndarray, np.ndarray]:
-    """Responses of ``w^2/den`` and ``w s/den`` to ``u`` under a first-order
+    """
+    Responses of ``w^2/den`` and ``w s/den`` to ``u`` under a first-order
     hold, exact, from rest at ``u[0]``.
 
     Both share the pole ``p``: with ``x' = p x + u`` and ``u`` linear between
     samples, ``x[k+1] = a x[k] + b0 u[k] + b1 u[k+1]``, ``a = exp(p dt)``,
     ``b1 = -1/p + (a - 1) / (p^2 dt)``, ``b0 = (a - 1)/p - b1``; each
-    response is ``2 Re(r x)`` with ``r`` its residue at ``p``."""
+    response is ``2 Re(r x)`` with ``r`` its residue at ``p``.
+    """
     p = complex(-z * w, w * math.sqrt(max(0.0, 1.0 - z * z)))
     a = complex(np.exp(p * dt))
     b1 = -1.0 / p + (a - 1.0) / (p * p * dt)
@@ -259,8 +279,10 @@ def _mode_columns(u: np.ndarray, dt: float, w: float, z: float) -> tuple[np.ndar
 
 def _time_columns(u: np.ndarray, dt: float, omegas, zetas, tau: float,
                   order: int = 0) -> np.ndarray:
-    """Columns of the time-domain model: an offset, the delayed excitation
-    and its first ``order`` derivatives, two per mode."""
+    """
+    Columns of the time-domain model: an offset, the delayed excitation
+    and its first ``order`` derivatives, two per mode.
+    """
     us = _shift(u, dt, tau)
     cols = [np.ones_like(us), us]
     for _ in range(order):
@@ -271,8 +293,10 @@ def _time_columns(u: np.ndarray, dt: float, omegas, zetas, tau: float,
 
 
 def _project(A: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Least-squares coefficients and residual of ``y ~ A c`` (columns
-    scaled for conditioning)."""
+    """
+    Least-squares coefficients and residual of ``y ~ A c`` (columns
+    scaled for conditioning).
+    """
     scale = np.sqrt(np.einsum('ij,ij->j', A, A))
     scale[scale == 0] = 1.0
     As = A / scale
@@ -325,9 +349,11 @@ ZETA_MAX = 0.9
 
 
 def _to_free(omegas, zetas, tau) -> np.ndarray:
-    """Unbounded coordinates of (omegas, zetas, tau): log omega,
+    """
+    Unbounded coordinates of (omegas, zetas, tau): log omega,
     sqrt(zeta), tau (so that MINPACK's Levenberg-Marquardt, which takes no
-    bounds, keeps omega > 0 and zeta >= 0)."""
+    bounds, keeps omega > 0 and zeta >= 0).
+    """
     return _pack(np.log(omegas), np.sqrt(np.clip(zetas, 0.0, ZETA_MAX)), tau)
 
 
@@ -338,8 +364,10 @@ def _from_free(x: np.ndarray, k: int, tau_lo: float, tau_hi: float):
 
 
 def _minimize(residual, omegas, zetas, tau, tau_lo, tau_hi, max_nfev):
-    """Levenberg-Marquardt on the free coordinates; returns (omegas, zetas,
-    tau, converged)."""
+    """
+    Levenberg-Marquardt on the free coordinates; returns (omegas, zetas,
+    tau, converged).
+    """
     k = len(omegas)
 
     def res(x):
@@ -351,8 +379,10 @@ def _minimize(residual, omegas, zetas, tau, tau_lo, tau_hi, max_nfev):
 
 
 def _jacobian(residual, omegas, zetas, tau, r0) -> np.ndarray:
-    """Forward-difference Jacobian of ``residual`` in (omega_i, zeta_i, tau)
-    (columns in :func:`_pack` order), for the covariance."""
+    """
+    Forward-difference Jacobian of ``residual`` in (omega_i, zeta_i, tau)
+    (columns in :func:`_pack` order), for the covariance.
+    """
     x = _pack(omegas, zetas, tau)
     k = len(omegas)
     cols = []
@@ -397,7 +427,8 @@ class _Problem:
         return c, r
 
     def grid_search(self, omegas, zetas, taus) -> tuple[float, float, float]:
-        """Return the (w, zeta) of one more mode and the delay among ``taus`` that fit best.
+        """
+        Return the (w, zeta) of one more mode and the delay among ``taus`` that fit best.
 
         Given the modes so far, every (w, zeta, tau) of a grid is scored at
         once: a delay multiplies the data by ``exp(s tau)`` instead of the
@@ -455,7 +486,8 @@ class _Problem:
         return self.project(A)
 
     def project(self, A):
-        """Return the coefficients and residual of ``y ~ A c`` over the measured points.
+        """
+        Return the coefficients and residual of ``y ~ A c`` over the measured points.
 
         Grid points inside a gap of the response (a stall: no sample within
         2.5 of its intervals) are interpolation, not measurement: they take no
@@ -469,8 +501,10 @@ class _Problem:
         return c, out
 
     def fit_time(self, omegas, zetas, tau, max_nfev: int = 60) -> _Fit:
-        """Output-error refinement from (omegas, zetas, tau); ``converged``
-        is False when ``max_nfev`` evaluations did not suffice."""
+        """
+        Output-error refinement from (omegas, zetas, tau); ``converged``
+        is False when ``max_nfev`` evaluations did not suffice.
+        """
         def res(w, z, t):
             return self.time_residual(w, z, t)[1]
         w, z, t, converged = _minimize(res, omegas, zetas, tau, -0.05, self.tau_max, max_nfev)
@@ -481,7 +515,8 @@ class _Problem:
         return fit
 
     def evidence(self, fit: _Fit) -> np.ndarray:
-        """Return each mode's evidence in ``fit``: what it explains against the noise around it.
+        """
+        Return each mode's evidence in ``fit``: what it explains against the noise around it.
 
         The energy mode ``i`` explains is the rise of the residual sum of
         squares when its two columns are dropped (the rest re-projected).
@@ -521,9 +556,11 @@ class _Problem:
 
 
 def matrix_pencil(x, dt: float, order: int) -> np.ndarray:
-    """Continuous-time poles ``s`` (1/s) of the damped exponentials in
+    """
+    Continuous-time poles ``s`` (1/s) of the damped exponentials in
     ``x`` (samples ``dt`` apart), by the matrix-pencil method keeping
-    ``order`` singular values; also returns what is not a mode (real poles)."""
+    ``order`` singular values; also returns what is not a mode (real poles).
+    """
     x = np.asarray(x, float)
     n = len(x)
     L = max(order + 1, n // 3)
@@ -536,9 +573,11 @@ def matrix_pencil(x, dt: float, order: int) -> np.ndarray:
 
 
 def _pencil_candidates(u, y, rate_hz, f_min, f_max, max_modes) -> list[tuple[float, float]]:
-    """(w, zeta) of the oscillations in the longest stretch where the
+    """
+    (w, zeta) of the oscillations in the longest stretch where the
     command holds still after it has moved (a step's free decay), strongest
-    first."""
+    first.
+    """
     du = np.abs(np.diff(u))
     scale = max(float(np.ptp(u)), 1e-300)
     still = np.concatenate(([False], du <= 1e-9 * scale))
@@ -581,9 +620,11 @@ def _pencil_candidates(u, y, rate_hz, f_min, f_max, max_modes) -> list[tuple[flo
 
 @dataclass
 class ModeEstimate:
-    """One identified mode: natural frequency, damping and their standard
+    """
+    One identified mode: natural frequency, damping and their standard
     deviations; ``peak_gain`` is the mode term's |H| at its frequency,
-    ``coherence`` the FRF coherence there."""
+    ``coherence`` the FRF coherence there.
+    """
 
     omega_n: float
     zeta: float
@@ -615,11 +656,13 @@ class NoModeIdentified(ValueError):
 
 @dataclass
 class Identification:
-    """What :func:`identify` found.  ``modes`` sorted by frequency (empty
+    """
+    What :func:`identify` found.  ``modes`` sorted by frequency (empty
     when ``reason`` says why nothing was identified); ``fit_percent`` is
     100 (1 - |residual| / |y - mean y|) of the time-domain fit;
     ``model`` the fitted model (for :func:`model_frf`); ``frf`` the
-    estimate; ``candidates`` the mode counts tried with their BIC."""
+    estimate; ``candidates`` the mode counts tried with their BIC.
+    """
 
     modes: list[ModeEstimate]
     method: str
@@ -656,7 +699,8 @@ def identify(t_command, command, t_response, response, rate_hz: Optional[float] 
              method: str = 'chirp', f_min: float = 1.0, f_max: float = 30.0,
              max_modes: int = 4, coherence_min: float = 0.5,
              measures: str = 'position') -> Identification:
-    """Identify the modes from an excitation (``command`` at times
+    """
+    Identify the modes from an excitation (``command`` at times
     ``t_command``, s) and the response it caused (``response`` at
     ``t_response``).  ``method`` is ``chirp`` or ``step`` (how the modes are
     first found); ``f_min``..``f_max`` (Hz) the excited band; ``rate_hz``
@@ -670,7 +714,8 @@ def identify(t_command, command, t_response, response, rate_hz: Optional[float] 
     (:func:`resample`; dropped samples are counted in ``dropped``).  See the
     module docstring for the model and the choice of the mode count.
     Returns an :class:`Identification` (with no modes and a ``reason`` when
-    nothing is identified); ValueError for unusable input."""
+    nothing is identified); ValueError for unusable input.
+    """
     if method not in ('chirp', 'step'):
         raise ValueError(f'method must be chirp or step, got {method!r}')
     orders = {'position': 0, 'velocity': 1, 'acceleration': 2}
@@ -811,7 +856,8 @@ EVIDENCE_STRONG = 30.0
 
 
 def _unsupported(fit: _Fit, evidence, f_min: float, f_max: float) -> set:
-    """Return the indices of the modes of ``fit`` that the data do not support.
+    """
+    Return the indices of the modes of ``fit`` that the data do not support.
 
     A mode is unsupported when it lies outside the excited band, is damped
     past a resonance (zeta >= 0.85), explains less than ``EVIDENCE_MIN``
@@ -883,9 +929,11 @@ CANDIDATES: tuple[tuple[str, int, int, float], ...] = (
 
 @dataclass
 class Candidate:
-    """One shaper considered: its node parameters, duration (s), the worst
+    """
+    One shaper considered: its node parameters, duration (s), the worst
     residual vibration over every mode's band and damping range, and per
-    mode."""
+    mode.
+    """
 
     parameters: dict
     duration_s: float
@@ -909,9 +957,11 @@ class Candidate:
 
 @dataclass
 class Recommendation:
-    """The recommended node parameters (None when no mode was given or no
+    """
+    The recommended node parameters (None when no mode was given or no
     candidate meets the target: then ``best`` is the closest), the
-    alternatives (every candidate, by duration) and the bands used."""
+    alternatives (every candidate, by duration) and the bands used.
+    """
 
     recommended: Optional[dict]
     alternatives: list[Candidate]
@@ -941,8 +991,10 @@ def _bands(modes: Sequence[ModeEstimate], band: float, sigmas: float) -> list[di
 
 def worst_residual(amplitudes, times, bands: Sequence[dict], points: int = 161,
                    zeta_points: int = 5) -> list[float]:
-    """Worst residual vibration of an impulse train over each band (omega
-    and zeta ranges as :func:`recommend` builds them)."""
+    """
+    Worst residual vibration of an impulse train over each band (omega
+    and zeta ranges as :func:`recommend` builds them).
+    """
     out = []
     for b in bands:
         w = np.linspace(b['omega_lo'], b['omega_hi'], points)
@@ -956,7 +1008,8 @@ def worst_residual(amplitudes, times, bands: Sequence[dict], points: int = 161,
 def recommend(modes: Sequence[ModeEstimate], vtol: float = 0.05, band: float = 0.10,
               sigmas: float = 3.0,
               candidates: Sequence[tuple[str, int, int, float]] = CANDIDATES) -> Recommendation:
-    """The shortest candidate shaper for all ``modes`` whose residual
+    """
+    The shortest candidate shaper for all ``modes`` whose residual
     vibration stays at or below ``vtol`` over every mode's band
     ``+-max(band, sigmas * omega_std / omega_n)`` and damping range
     ``zeta +- sigmas * zeta_std`` (see :class:`Recommendation`).
@@ -1014,7 +1067,8 @@ def report(ident: Identification, rec: Recommendation) -> dict:
 # the time base (see doc/identify.md)
 
 def lockstep_times(arrival, period: float) -> tuple[np.ndarray, int]:
-    """Return the times of a lockstep plant's unstamped answers, and how many ticks were lost.
+    """
+    Return the times of a lockstep plant's unstamped answers, and how many ticks were lost.
 
     A plant in lockstep publishes one answer per tick of its own clock, so
     the n-th answer is one period after the one before; its arrival on the
@@ -1053,7 +1107,8 @@ def lockstep_times(arrival, period: float) -> tuple[np.ndarray, int]:
 
 
 def interval_jitter(times, period: Optional[float] = None) -> float:
-    """Return the jitter (s) of a nominally periodic series: the robust spread of its intervals.
+    """
+    Return the jitter (s) of a nominally periodic series: the robust spread of its intervals.
 
     1.4826 times the median absolute deviation of the intervals from their
     median (or from ``period``), over sqrt 2 (an interval is the difference
@@ -1068,7 +1123,8 @@ def interval_jitter(times, period: Optional[float] = None) -> float:
 
 
 def loop_timing(command_t, command_v, applied_t, applied_v) -> dict:
-    """Return the loop's delay and jitter from what was sent and what the plant applied.
+    """
+    Return the loop's delay and jitter from what was sent and what the plant applied.
 
     Each command value sent once (a chirp's samples are distinct) is looked
     up among the applied ones: the delay of that command is the stamp of
@@ -1105,7 +1161,8 @@ def loop_timing(command_t, command_v, applied_t, applied_v) -> dict:
 
 
 def pair_stamps(arrival, applied_arrival, applied_stamp, window: float) -> np.ndarray:
-    """Return a stamp for each unstamped answer: that of the applied message of its tick.
+    """
+    Return a stamp for each unstamped answer: that of the applied message of its tick.
 
     A plant publishing its answer and what it applied in the same tick sends
     them in pairs: the n-th answer goes with the (n + L)-th applied message,

@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""The nodes' parameters as data (pure, no ROS).
+"""
+The nodes' parameters as data (pure, no ROS).
 
 One table per node, :data:`SHAPER` and :data:`PLANT` (and :data:`STREAM`, the
 read-only parameters of each named stream of the shaper node): name, type,
@@ -113,8 +114,10 @@ class Param:
         return '; '.join(parts)
 
     def check(self, value) -> Any:
-        """``value`` in this parameter's type (an integer for a double is the
-        double it means), or ValueError naming the parameter and the reason."""
+        """
+        ``value`` in this parameter's type (an integer for a double is the
+        double it means), or ValueError naming the parameter and the reason.
+        """
         t = self.type
         if t == 'double':
             if self.range is not None:

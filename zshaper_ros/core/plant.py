@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""The simulated plant: a base following the command, a payload on a spring
+"""
+The simulated plant: a base following the command, a payload on a spring
 (pure numpy/scipy, no ROS).
 
 The paper's Fig. 12 two-mass model, one copy per channel: the base position
@@ -66,8 +67,10 @@ PARAMETER_RANGES: dict[str, tuple[float, float]] = {
 
 
 def check_parameter(name: str, value) -> float:
-    """``value`` as a float if it is finite and inside ``PARAMETER_RANGES[name]``,
-    else ValueError naming the parameter and its range."""
+    """
+    ``value`` as a float if it is finite and inside ``PARAMETER_RANGES[name]``,
+    else ValueError naming the parameter and its range.
+    """
     lo, hi = PARAMETER_RANGES[name]
     try:
         v = float(value)
@@ -80,8 +83,10 @@ def check_parameter(name: str, value) -> float:
 
 @dataclass(frozen=True)
 class SpringParams:
-    """Mass (kg), stiffness (N/m) and damping (N s/m) of the payload's spring,
-    validated on construction."""
+    """
+    Mass (kg), stiffness (N/m) and damping (N s/m) of the payload's spring,
+    validated on construction.
+    """
 
     mass: float = 1.0
     stiffness: float = 632.0
@@ -108,8 +113,10 @@ class SpringParams:
 
 @lru_cache(maxsize=64)
 def mode_transition(omega_n: float, zeta: float, dt: float) -> np.ndarray:
-    """``expm(A dt)`` of the free oscillator ``e'' = -omega_n^2 e - 2 zeta
-    omega_n e'`` (2 x 2, read-only): one exact step of a mode's deviation."""
+    """
+    ``expm(A dt)`` of the free oscillator ``e'' = -omega_n^2 e - 2 zeta
+    omega_n e'`` (2 x 2, read-only): one exact step of a mode's deviation.
+    """
     if not (math.isfinite(dt) and dt > 0.0):
         raise ValueError(f'dt must be a finite number > 0, got {dt!r}')
     A = np.array([[0.0, 1.0], [-omega_n ** 2, -2.0 * zeta * omega_n]])
@@ -120,9 +127,11 @@ def mode_transition(omega_n: float, zeta: float, dt: float) -> np.ndarray:
 
 @dataclass(frozen=True)
 class ExtraMode:
-    """A further mode of the payload: frequency (Hz), damping ratio and gain
+    """
+    A further mode of the payload: frequency (Hz), damping ratio and gain
     (its deviation's response to the base acceleration, the primary mode's
-    being 1), validated on construction."""
+    being 1), validated on construction.
+    """
 
     frequency_hz: float
     zeta: float = 0.0
@@ -138,10 +147,12 @@ class ExtraMode:
 
 
 def extra_modes(frequency_hz, zeta=(), gain=()) -> tuple[ExtraMode, ...]:
-    """Extra modes from parallel arrays (the plant node's parameters).
+    """
+    Extra modes from parallel arrays (the plant node's parameters).
 
     ``zeta`` and ``gain`` are empty (undamped, gain 1) or have one entry per
-    frequency; ValueError naming the array otherwise."""
+    frequency; ValueError naming the array otherwise.
+    """
     f, z, g = list(frequency_hz or []), list(zeta or []), list(gain or [])
     for name, arr in (('extra_zeta', z), ('extra_gain', g)):
         if arr and len(arr) != len(f):
@@ -153,8 +164,10 @@ def extra_modes(frequency_hz, zeta=(), gain=()) -> tuple[ExtraMode, ...]:
 
 
 class MeasurementNoise:
-    """Gaussian noise of standard deviation ``std`` added to a measurement,
-    reproducible from ``seed``."""
+    """
+    Gaussian noise of standard deviation ``std`` added to a measurement,
+    reproducible from ``seed``.
+    """
 
     def __init__(self, std: float = 0.0, seed: int = 0):
         self.std = check_parameter('noise_std', std)
@@ -170,7 +183,8 @@ class MeasurementNoise:
 
 @lru_cache(maxsize=64)
 def discretize(params: SpringParams, dt: float) -> np.ndarray:
-    """Exact one-step map of the payload's motion relative to the base.
+    """
+    Exact one-step map of the payload's motion relative to the base.
 
     While the base moves linearly (first-order hold), ``x2 = x1`` is a
     particular solution: the spring and the damper stay unloaded and
@@ -214,7 +228,8 @@ def pose_transition(params: SpringParams, slope: float, position, dt: float) -> 
 
 
 class TwoMassPlant:
-    """Channels of base + spring payload, advanced exactly tick by tick.
+    """
+    Channels of base + spring payload, advanced exactly tick by tick.
 
     The state is empty until :meth:`reset` (or the first :meth:`step`, which
     starts every channel at rest at its first command: no jump from zero).
@@ -239,9 +254,11 @@ class TwoMassPlant:
         self.stiffness_slope = 0.0
 
     def set_extra_modes(self, modes: Sequence[ExtraMode]) -> None:
-        """Replace the extra modes.  The first ones, as many as both lists
+        """
+        Replace the extra modes.  The first ones, as many as both lists
         have, keep their motion; added modes start at rest (a removed mode's
-        deviation leaves the payload at once)."""
+        deviation leaves the payload at once).
+        """
         modes = tuple(modes)
         n, m = self.n_channels, min(len(modes), len(self.extra))
         pos, vel = np.zeros((len(modes), n)), np.zeros((len(modes), n))
@@ -262,8 +279,10 @@ class TwoMassPlant:
         return len(self.base)
 
     def set_params(self, **changes) -> SpringParams:
-        """Change mass/stiffness/damping; the state (positions, velocities)
-        is kept, so the motion continues smoothly with the new spring."""
+        """
+        Change mass/stiffness/damping; the state (positions, velocities)
+        is kept, so the motion continues smoothly with the new spring.
+        """
         p = self.params
         self.params = SpringParams(**{**p.__dict__, **changes})
         return self.params
@@ -287,7 +306,8 @@ class TwoMassPlant:
         self.base_rate, self.extra_position, self.extra_velocity = rate, xp, xv
 
     def step(self, command, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        """Advance ``dt`` seconds with the base moving linearly to ``command``.
+        """
+        Advance ``dt`` seconds with the base moving linearly to ``command``.
 
         Returns copies of the payload positions and velocities at the end.
         """
@@ -319,9 +339,11 @@ class TwoMassPlant:
         return self.payload_position.copy(), self.payload_velocity.copy()
 
     def simulate(self, commands, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        """Step through ``commands`` (ticks x channels, or a 1-D sequence of
+        """
+        Step through ``commands`` (ticks x channels, or a 1-D sequence of
         one channel); returns positions and velocities after each step, with
-        the same shape."""
+        the same shape.
+        """
         cmd = np.asarray(commands, dtype=float)
         flat = cmd.ndim == 1
         cmd = cmd.reshape(len(cmd), -1)
@@ -332,7 +354,8 @@ class TwoMassPlant:
 
 
 class SimClock:
-    """Simulated time for the plant's simulation mode: whole controller
+    """
+    Simulated time for the plant's simulation mode: whole controller
     periods counted from a base time, in integer nanoseconds (no drift).
 
     Changing the rate starts the count again from the current time.
@@ -364,7 +387,8 @@ class SimClock:
 
 
 def residual_amplitude(position, final: float) -> float:
-    """Amplitude of the residual vibration in a window of payload positions:
+    """
+    Amplitude of the residual vibration in a window of payload positions:
     the largest deviation from the ``final`` rest position.
 
     Over a window of at least one period, sampled at the controller rate,
@@ -378,7 +402,8 @@ def residual_amplitude(position, final: float) -> float:
 
 
 def mode_amplitude(deviation, dt: float, omega_n: float, zeta: float = 0.0) -> float:
-    """Amplitude, at the first sample, of the free oscillation of a mode
+    """
+    Amplitude, at the first sample, of the free oscillation of a mode
     (``omega_n`` rad/s, ``zeta``) in ``deviation`` (samples ``dt`` apart).
 
     Least squares of ``deviation[i] = exp(-s t_i) (a cos(wd t_i) + b sin(wd t_i))``

@@ -1,7 +1,8 @@
 # Copyright 2026 The zshaper_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 
-"""``plant_node``: the simulated two-mass spring plant as a ROS 2 node.
+"""
+``plant_node``: the simulated two-mass spring plant as a ROS 2 node.
 
 For every channel of ``command`` a base follows the commanded position and a
 payload hangs on a spring (:mod:`zshaper_ros.core.plant` does the physics);
@@ -21,7 +22,6 @@ How it works: doc/design.md, "The plant".
 """
 from __future__ import annotations
 
-import time
 from typing import Optional
 
 import numpy as np
@@ -29,15 +29,14 @@ from rclpy.node import Node
 from rcl_interfaces.msg import SetParametersResult
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from .messages import BadMessage, PayloadView, apply_update, make_adapter
 from ..core.params import FOLLOW_JOINT_TRAJECTORY_TYPE, PLANT, table_by_name
-from ..core.plant import MeasurementNoise, SimClock, SpringParams, TwoMassPlant, extra_modes
+from ..core.plant import MeasurementNoise, SpringParams, TwoMassPlant, extra_modes
+from .plant_clock import LockstepClock
 from .ros_common import declare_table, reliable_qos, run, stamp, status, steady_clock
-from ..core.schedule import LockstepWatchdog
 
 __all__ = ['PlantNode', 'main']
 
@@ -67,11 +66,9 @@ class PlantNode(Node):
         self.noise = MeasurementNoise(p['noise_std'], p['noise_seed'])
         self.rate_hz = float(p['rate_hz'])
         self.simulate = bool(p['simulate_clock'])
-        #: simulated time (advanced only in simulation mode)
-        self.sim = SimClock(self.rate_hz)
-        #: when the simulated clock moves without a command (simulation mode)
-        self.watchdog = LockstepWatchdog(p['idle_period'], p['lockstep_timeout'],
-                                         time.monotonic())
+        self.clock = LockstepClock(self, self.rate_hz, p['idle_period'], p['lockstep_timeout'],
+                                   self.simulate, self._step)
+        self.sim, self.watchdog = self.clock.sim, self.clock.watchdog
         #: node-clock time of the last real-time tick (None before the first)
         self.last_tick_ns: Optional[int] = None
 
@@ -89,14 +86,12 @@ class PlantNode(Node):
         self.applied_pub = self.create_publisher(JointState, 'applied', reliable_qos())
         self.sub = self.create_subscription(self.adapter.msg_class, 'command',
                                             self._on_command, reliable_qos())
-        self.clock_pub = (self.create_publisher(ClockMsg, '/clock', reliable_qos(10))
-                          if self.simulate else None)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self._steady = steady_clock()
         self.timer = None
         self._restart_timer()
         if self.simulate:
-            self._publish_clock()
+            self.clock.publish()
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', reliable_qos(10))
         self.diag_timer = self.create_timer(1.0, self._publish_diagnostics,
                                             clock=steady_clock())
@@ -110,8 +105,10 @@ class PlantNode(Node):
 
     # -- parameters -------------------------------------------------------
     def _validate(self, params) -> SetParametersResult:
-        """Check a change (each value against the table, the spring as a
-        whole); it is applied after the set, by :meth:`_apply`."""
+        """
+        Check a change (each value against the table, the spring as a
+        whole); it is applied after the set, by :meth:`_apply`.
+        """
         try:
             changes = {q.name: _TABLE[q.name].check(q.value) for q in params
                        if q.name in _TABLE}
@@ -150,13 +147,16 @@ class PlantNode(Node):
             self._restart_timer()
 
     def _restart_timer(self) -> None:
-        """The one timer of the mode: the lockstep watchdog's check on the
+        """
+        The one timer of the mode: the lockstep watchdog's check on the
         steady clock (simulation), or the integration at ``rate_hz`` on the
-        node clock (real time)."""
+        node clock (real time).
+        """
         if self.timer is not None:
             self.destroy_timer(self.timer)
         if self.simulate:
-            self.timer = self.create_timer(self.watchdog.check_period(), self._on_idle,
+            self.timer = self.create_timer(self.watchdog.check_period(),
+                                           lambda: self.clock.on_idle(self.have_command),
                                            clock=self._steady)
         else:
             self.timer = self.create_timer(1.0 / self.rate_hz, self._on_timer)
@@ -167,10 +167,10 @@ class PlantNode(Node):
         accepted = self._accept(msg)
         if not self.simulate:
             return
-        if accepted and self.adapter.stamped and self._is_stale(msg.header.stamp):
+        if accepted and self.adapter.stamped and self.clock.is_stale(msg.header.stamp):
             return                        # answers a tick already simulated
         if self.have_command:
-            self._advance()
+            self.clock.advance(self.have_command)
 
     def _accept(self, msg) -> bool:
         try:
@@ -185,10 +185,6 @@ class PlantNode(Node):
         self.view.update(msg)
         self.have_command = len(self.view.positions) > 0
         return True
-
-    def _is_stale(self, t: Time) -> bool:
-        ns = t.sec * 1_000_000_000 + t.nanosec
-        return 0 < ns < self.sim.now_ns
 
     # -- integration ----------------------------------------------------------
     def _step(self, dt: float, when: Time) -> None:
@@ -221,40 +217,18 @@ class PlantNode(Node):
         self._step((now - last) * 1e-9, stamp(now))
 
     def _rest(self, when: Time) -> None:
-        """Real time, before the first command: a payload at rest at 0 (array types).
-
-        A robot's state topic publishes from the start; so does the plant,
-        one channel at rest at 0, for the message types whose layout needs
-        no command to be known (a JointState needs the joints' names).
-        """
+        """Publish a payload at rest at 0 before the first command, as a robot's state does."""
+        # only for the array types: a JointState's layout needs the joints' names
         if self.message_type not in ('std_msgs/msg/Float64MultiArray', 'std_msgs/msg/Float64'):
             return
         self.pub.publish(self.view.out.msg_class(data=[0.0] if 'Multi' in self.message_type
                                                  else 0.0))
 
-    def _advance(self) -> None:
-        """Simulation mode: one period on, then publish payload and /clock."""
-        now_ns, dt = self.sim.advance()
-        if self.have_command:
-            self._step(dt, stamp(now_ns))
-        self.watchdog.advanced(time.monotonic())
-        self._publish_clock()
-
-    def _publish_clock(self) -> None:
-        self.clock_pub.publish(ClockMsg(clock=stamp(self.sim.now_ns)))
-        self.watchdog.published(time.monotonic())
-
-    def _on_idle(self) -> None:
-        """Simulation mode: what the lockstep watchdog says is due."""
-        due = self.watchdog.due(time.monotonic(), self.have_command)
-        if due == LockstepWatchdog.ADVANCE:
-            self._advance()
-        elif due == LockstepWatchdog.PUBLISH:
-            self._publish_clock()
-
     def diagnostics(self) -> DiagnosticStatus:
-        """The node's status: WARN while commands are being rejected (a
-        query: it changes nothing)."""
+        """
+        The node's status: WARN while commands are being rejected (a
+        query: it changes nothing).
+        """
         fresh = self.rejected - self._rejected_reported
         p = self.plant.params
         values = {'rejected': self.rejected, 'steps': self.steps,
