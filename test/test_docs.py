@@ -56,18 +56,18 @@ def test_nodes_declare_their_table(ros, make, table):
     for p in table:
         value = node.get_parameter(p.name).value   # every one has a value
         d = node.describe_parameter(p.name)
-        assert d.type == ROS_TYPE[p.type] and d.read_only == p.read_only, p.name
+        assert d.type == ROS_TYPE[p.kind] and d.read_only == p.read_only, p.name
         if p.is_array:
             assert list(value) == list(p.default), p.name
         else:
             assert value == p.default and type(value) is type(p.default), p.name
         assert p.description in d.description and p.unit in d.description, p.name
-        if p.range is not None and p.type == 'double':
+        if p.limits is not None and p.kind == 'double':
             r = d.floating_point_range[0]
-            assert (r.from_value, r.to_value) == tuple(map(float, p.range)), p.name
-        elif p.range is not None and p.type == 'integer':
+            assert (r.from_value, r.to_value) == tuple(map(float, p.limits)), p.name
+        elif p.limits is not None and p.kind == 'integer':
             r = d.integer_range[0]
-            assert (r.from_value, r.to_value) == tuple(p.range), p.name
+            assert (r.from_value, r.to_value) == tuple(p.limits), p.name
         for choice in p.allowed or ():
             assert choice in d.additional_constraints, p.name
 
@@ -82,15 +82,15 @@ def test_readme_tables_are_the_parameter_tables(heading, table):
         unit, limits, default, meaning = rows[p.name]
         assert unit.replace('·', ' ') == p.unit, p.name
         assert ('read-only' in limits) == p.read_only, p.name
-        if p.range is not None:
-            assert numbers(limits) == pytest.approx(list(p.range), rel=1e-12), (p.name, limits)
+        if p.limits is not None:
+            assert numbers(limits) == pytest.approx(list(p.limits), rel=1e-12), (p.name, limits)
         if p.name == 'shaper':
             assert all(f'`{c}`' in limits for c in p.allowed)
-        if p.type == 'bool':
+        if p.kind == 'bool':
             assert default == str(p.default).lower(), p.name
-        elif p.type in ('double', 'integer'):
+        elif p.kind in ('double', 'integer'):
             assert math.isclose(float(default.split()[0]), p.default, rel_tol=1e-3), p.name
-        elif p.type == 'string':
+        elif p.kind == 'string':
             assert default.strip('`') == p.default, p.name
         else:  # arrays: empty by default
             assert default == '`[]`' and not p.default, p.name

@@ -71,7 +71,7 @@ def describe(ros, ns):
 
 def int_in_range(p):
     """Return an integer inside the parameter's range (None if there is none)."""
-    lo, hi = p.range
+    lo, hi = p.limits
     k = math.ceil(lo) if p.default < 1 else int(p.default)
     k = min(max(k, math.ceil(lo)), math.floor(hi))
     return k if lo <= k <= hi else None
@@ -96,7 +96,7 @@ def test_get_parameters_of_all_names_answers_every_one(ros, kind, tmp_path):
 @pytest.mark.parametrize('kind', list(NODES))
 def test_integer_literals_are_the_doubles_they_mean(ros, kind):
     with running(ros, kind, f'/np_int_{kind}') as (node, client):
-        doubles = [p for p in NODES[kind][1] if p.type == 'double' and not p.read_only]
+        doubles = [p for p in NODES[kind][1] if p.kind == 'double' and not p.read_only]
         assert doubles
         for p in doubles:
             k = int_in_range(p)
@@ -132,7 +132,7 @@ def test_strings_and_bools_for_numbers_are_refused_with_a_reason(ros, kind):
     with running(ros, kind, f'/np_bad_{kind}') as (node, client):
         before = dump(client)
         for p in NODES[kind][1]:
-            if p.type not in ('double', 'integer') or p.read_only:
+            if p.kind not in ('double', 'integer') or p.read_only:
                 continue
             for bad in ('30', True):
                 r = client.set_parameters({p.name: bad})[0]
@@ -140,11 +140,11 @@ def test_strings_and_bools_for_numbers_are_refused_with_a_reason(ros, kind):
                 a = client.set_atomically({p.name: bad})
                 assert not a.successful and a.reason, (p.name, bad)
             d = client.describe([p.name])[p.name]
-            want = (ParameterType.PARAMETER_DOUBLE if p.type == 'double'
+            want = (ParameterType.PARAMETER_DOUBLE if p.kind == 'double'
                     else ParameterType.PARAMETER_INTEGER)
             assert d.type == want, p.name
-            bounds = d.floating_point_range if p.type == 'double' else d.integer_range
-            assert (bounds[0].from_value, bounds[0].to_value) == tuple(p.range), p.name
+            bounds = d.floating_point_range if p.kind == 'double' else d.integer_range
+            assert (bounds[0].from_value, bounds[0].to_value) == tuple(p.limits), p.name
         assert dump(client) == before
 
 
@@ -168,7 +168,7 @@ def test_parameters_file_with_integer_literals(ros, tmp_path):
         assert list(got['extra_omega_n']) == [60.0] and list(got['extra_zeta']) == []
         assert shaper.plan.config['rate_hz'] == 1000.0 and len(shaper.plan.shaper.modes) == 2
         assert shaper.schedule.catch_up_ticks == 1000
-        doubles = [p.name for p in PLANT if p.type == 'double']
+        doubles = [p.name for p in PLANT if p.kind == 'double']
         got = pc.get(doubles)
         given = {'mass': 2.0, 'stiffness': 700.0, 'damping': 1.0, 'rate_hz': 1000.0,
                  'idle_period': 1.0, 'lockstep_timeout': 3.0}

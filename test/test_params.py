@@ -30,7 +30,7 @@ def _outside(lo, hi):
 @pytest.mark.parametrize('name', ['omega_n', 'zeta', 'vtol'])
 def test_design_core_and_table_accept_the_same_double_range(name):
     p = BY_NAME[name]
-    lo, hi = p.range
+    lo, hi = p.limits
     for edge in (lo, hi):
         design('ei', **{name: edge})                  # the core takes both edges
         assert p.check(edge) == edge
@@ -44,7 +44,7 @@ def test_design_core_and_table_accept_the_same_double_range(name):
 @pytest.mark.parametrize('name', ['humps', 'derivatives'])
 def test_design_core_and_table_accept_the_same_count_range(name):
     p = BY_NAME[name]
-    lo, hi = p.range
+    lo, hi = p.limits
     for edge in (lo, hi):
         design('ei' if name == 'humps' else 'zvd', omega_n=100.0, **{name: edge})
     for bad in (lo - 1, hi + 1):
@@ -55,12 +55,12 @@ def test_design_core_and_table_accept_the_same_count_range(name):
 
 
 def test_the_ranges_are_the_limits():
-    assert BY_NAME['omega_n'].range == limits.OMEGA_N == BY_NAME['extra_omega_n'].range
-    assert BY_NAME['zeta'].range == limits.ZETA == BY_NAME['extra_zeta'].range
-    assert BY_NAME['rate_hz'].range == limits.RATE_HZ == table_by_name(PLANT)['rate_hz'].range
+    assert BY_NAME['omega_n'].limits == limits.OMEGA_N == BY_NAME['extra_omega_n'].limits
+    assert BY_NAME['zeta'].limits == limits.ZETA == BY_NAME['extra_zeta'].limits
+    assert BY_NAME['rate_hz'].limits == limits.RATE_HZ == table_by_name(PLANT)['rate_hz'].limits
     for p in PLANT:
         if p.name in ('mass', 'stiffness', 'damping', 'rate_hz'):
-            lo, hi = p.range
+            lo, hi = p.limits
             assert check_parameter(p.name, lo) == lo and check_parameter(p.name, hi) == hi
             for bad in _outside(lo, hi):
                 with pytest.raises(ValueError, match=p.name):

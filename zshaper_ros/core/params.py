@@ -22,8 +22,8 @@ range applies to each entry.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+import math
 from typing import Any, Callable, Optional, Sequence, Union
 
 from . import limits
@@ -76,11 +76,11 @@ class Param:
     """One parameter of a node."""
 
     name: str
-    type: str
+    kind: str
     default: Any
     description: str
     unit: str = ''
-    range: Optional[tuple] = None
+    limits: Optional[tuple] = None
     #: allowed strings: a sequence, or a function returning one (loaded lazily)
     choices: Union[Sequence[str], Callable[[], Sequence[str]], None] = None
     read_only: bool = False
@@ -90,44 +90,46 @@ class Param:
 
     @property
     def allowed(self) -> Optional[tuple[str, ...]]:
-        """The allowed strings (None: any)."""
+        """Return the allowed strings (None: any)."""
         c = self.choices() if callable(self.choices) else self.choices
         return tuple(c) if c is not None else None
 
     @property
     def is_array(self) -> bool:
-        return self.type.endswith('_array')
+        return self.kind.endswith('_array')
 
     def text(self) -> str:
-        """The descriptor's description: meaning, then unit."""
+        """Return the descriptor's description: meaning, then unit."""
         return f'{self.description}, {self.unit}' if self.unit else self.description
 
     def constraint_text(self) -> str:
-        """What a descriptor's ``additional_constraints`` says."""
+        """Return what a descriptor's ``additional_constraints`` says."""
         parts = []
         if self.allowed is not None:
             parts.append('one of: ' + ', '.join(self.allowed))
-        if self.is_array and self.range is not None:
-            parts.append(f'each in [{self.range[0]:g}, {self.range[1]:g}]')
+        if self.is_array and self.limits is not None:
+            parts.append(f'each in [{self.limits[0]:g}, {self.limits[1]:g}]')
         if self.constraints:
             parts.append(self.constraints)
         return '; '.join(parts)
 
     def check(self, value) -> Any:
         """
-        ``value`` in this parameter's type (an integer for a double is the
-        double it means), or ValueError naming the parameter and the reason.
+        Return ``value`` in this parameter's type.
+
+        An integer for a double is the double it means; ValueError names the
+        parameter and the reason otherwise.
         """
-        t = self.type
+        t = self.kind
         if t == 'double':
-            if self.range is not None:
-                return limits.check_float(self.name, value, self.range)
+            if self.limits is not None:
+                return limits.check_float(self.name, value, self.limits)
             v = float(value)
             if isinstance(value, bool) or not math.isfinite(v):
                 raise ValueError(f'{self.name} must be a finite number, got {value!r}')
             return v
         if t == 'integer':
-            bounds = self.range if self.range is not None else (-2 ** 62, 2 ** 62)
+            bounds = self.limits if self.limits is not None else (-2 ** 62, 2 ** 62)
             return limits.check_int(self.name, value, bounds)
         if t == 'bool':
             if not isinstance(value, bool):
@@ -138,13 +140,13 @@ class Param:
                 raise ValueError(f'{self.name} must be a string, got {value!r}')
             if self.allowed is not None and value not in self.allowed:
                 raise ValueError(f"{self.name} must be one of {', '.join(self.allowed)}, "
-                                 f"got {value!r}")
+                                 f'got {value!r}')
             return value
         values = list(value or [])
         if t == 'double_array':
-            if self.range is None:
+            if self.limits is None:
                 return [float(v) for v in values]
-            return [limits.check_float(f'{self.name} entries', v, self.range) for v in values]
+            return [limits.check_float(f'{self.name} entries', v, self.limits) for v in values]
         if t == 'string_array':
             if not all(isinstance(v, str) for v in values):
                 raise ValueError(f'{self.name} must be a list of strings, got {value!r}')
@@ -153,7 +155,7 @@ class Param:
 
 
 def defaults(table: Sequence[Param]) -> dict:
-    """name -> default of every parameter of ``table``."""
+    """Return name -> default of every parameter of ``table``."""
     return {p.name: (list(p.default) if p.is_array else p.default) for p in table}
 
 
@@ -198,24 +200,24 @@ SHAPER: tuple[Param, ...] = (
     Param('diagnostics_period', 'double', 1.0, 'period of /diagnostics (steady clock, also '
           'under sim time)', 's', (0.01, 3600.0), read_only=True),
     Param('input_timeout', 'double', 1.0, "a stream's /diagnostics status warns (input "
-          "stale) once its latest input is older than this on the node clock; the output "
-          "holds that input meanwhile (0: never warn)", 's', (0.0, 3600.0), read_only=True),
-    Param('executor', 'string', 'single_threaded', "executor that spins the node when it "
+          'stale) once its latest input is older than this on the node clock; the output '
+          'holds that input meanwhile (0: never warn)', 's', (0.0, 3600.0), read_only=True),
+    Param('executor', 'string', 'single_threaded', 'executor that spins the node when it '
           "runs as its executable: single_threaded (rclpy.spin) or events (rclpy's "
-          "EventsExecutor, experimental in Jazzy; the tick thread takes the inputs under "
-          "either)",
+          'EventsExecutor, experimental in Jazzy; the tick thread takes the inputs under '
+          'either)',
           choices=('single_threaded', 'events'), read_only=True),
     Param('tick_thread', 'bool', True, "tick from a thread of the node's own, sleeping to "
-          "deadlines on the steady clock (precise periods, no executor wake-up per tick); "
-          "false, or under use_sim_time: an rclpy timer on the node clock", read_only=True),
+          'deadlines on the steady clock (precise periods, no executor wake-up per tick); '
+          'false, or under use_sim_time: an rclpy timer on the node clock', read_only=True),
     Param('trajectory_dt', 'double', 0.01, 'spacing of the points of a shaped joint '
           'trajectory (streams of trajectory_msgs/msg/JointTrajectory); applies from the next '
           'trajectory', 's', (1e-4, 10.0)),
-    Param('trajectory_joints', 'string_array', (), "joints a trajectory must name (any "
+    Param('trajectory_joints', 'string_array', (), 'joints a trajectory must name (any '
           "order), as the controller's joints; empty: any"),
-    Param('allow_nonzero_velocity_at_trajectory_end', 'bool', False, "accept a trajectory "
+    Param('allow_nonzero_velocity_at_trajectory_end', 'bool', False, 'accept a trajectory '
           "whose last point still moves, as the controller's parameter of that name does "
-          "(streaming senders such as MoveIt Servo need it)"),
+          '(streaming senders such as MoveIt Servo need it)'),
     Param('action_timeout', 'double', 3.0, 'streams of control_msgs/action/'
           'FollowJointTrajectory: how long a goal waits for the controller (its action '
           'server, then its answer) before it is aborted', 's', (0.01, 3600.0)),
@@ -269,15 +271,15 @@ PLANT: tuple[Param, ...] = (
           '(0: wait for the goal tolerance however long)', 's', (0.0, 3600.0)),
     Param('action_monitor_rate', 'double', 20.0, 'simulated controller: rate of the action '
           'feedback', 'Hz', (0.1, 10000.0)),
-    Param('extra_frequency_hz', 'double_array', (), "natural frequencies of further payload "
+    Param('extra_frequency_hz', 'double_array', (), 'natural frequencies of further payload '
           "modes (the payload is the base plus every mode's deviation)", 'Hz',
           PLANT_RANGES['extra_frequency_hz']),
     Param('extra_zeta', 'double_array', (), 'damping ratios of the further modes: empty '
           '(all undamped) or one per extra_frequency_hz entry', '',
           PLANT_RANGES['extra_zeta']),
-    Param('extra_gain', 'double_array', (), "gains of the further modes (their response to "
+    Param('extra_gain', 'double_array', (), 'gains of the further modes (their response to '
           "the base acceleration; the primary mode's is 1): empty (all 1) or one per "
-          "extra_frequency_hz entry", '', PLANT_RANGES['extra_gain']),
+          'extra_frequency_hz entry', '', PLANT_RANGES['extra_gain']),
     Param('noise_std', 'double', 0.0, 'standard deviation of the Gaussian measurement noise '
           'added to the published payload position', 'payload units',
           PLANT_RANGES['noise_std']),

@@ -2,8 +2,9 @@
 # SPDX-License-Identifier: Apache-2.0
 
 """
-The simulated plant: a base following the command, a payload on a spring
-(pure numpy/scipy, no ROS).
+The simulated plant: a base following the command, a payload on a spring.
+
+Pure numpy/scipy, no ROS.
 
 The paper's Fig. 12 two-mass model, one copy per channel: the base position
 ``x1`` follows the commanded position (a position-controlled actuator), the
@@ -35,9 +36,9 @@ in a recorded window.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from functools import lru_cache
+import math
 from typing import Sequence
 
 import numpy as np
@@ -68,8 +69,9 @@ PARAMETER_RANGES: dict[str, tuple[float, float]] = {
 
 def check_parameter(name: str, value) -> float:
     """
-    ``value`` as a float if it is finite and inside ``PARAMETER_RANGES[name]``,
-    else ValueError naming the parameter and its range.
+    Return ``value`` as a float if finite and inside ``PARAMETER_RANGES[name]``.
+
+    Otherwise ValueError names the parameter and its range.
     """
     lo, hi = PARAMETER_RANGES[name]
     try:
@@ -83,10 +85,7 @@ def check_parameter(name: str, value) -> float:
 
 @dataclass(frozen=True)
 class SpringParams:
-    """
-    Mass (kg), stiffness (N/m) and damping (N s/m) of the payload's spring,
-    validated on construction.
-    """
+    """Mass (kg), stiffness (N/m) and damping (N s/m) of the payload's spring, validated."""
 
     mass: float = 1.0
     stiffness: float = 632.0
@@ -114,8 +113,9 @@ class SpringParams:
 @lru_cache(maxsize=64)
 def mode_transition(omega_n: float, zeta: float, dt: float) -> np.ndarray:
     """
-    ``expm(A dt)`` of the free oscillator ``e'' = -omega_n^2 e - 2 zeta
-    omega_n e'`` (2 x 2, read-only): one exact step of a mode's deviation.
+    Return one exact step of a mode's deviation, ``expm(A dt)`` (2 x 2, read-only).
+
+    ``A`` is the free oscillator ``e'' = -omega_n^2 e - 2 zeta omega_n e'``.
     """
     if not (math.isfinite(dt) and dt > 0.0):
         raise ValueError(f'dt must be a finite number > 0, got {dt!r}')
@@ -128,9 +128,10 @@ def mode_transition(omega_n: float, zeta: float, dt: float) -> np.ndarray:
 @dataclass(frozen=True)
 class ExtraMode:
     """
-    A further mode of the payload: frequency (Hz), damping ratio and gain
-    (its deviation's response to the base acceleration, the primary mode's
-    being 1), validated on construction.
+    A further mode of the payload, validated on construction.
+
+    Frequency (Hz), damping ratio and gain (its deviation's response to the
+    base acceleration, the primary mode's being 1).
     """
 
     frequency_hz: float
@@ -164,10 +165,7 @@ def extra_modes(frequency_hz, zeta=(), gain=()) -> tuple[ExtraMode, ...]:
 
 
 class MeasurementNoise:
-    """
-    Gaussian noise of standard deviation ``std`` added to a measurement,
-    reproducible from ``seed``.
-    """
+    """Gaussian noise of standard deviation ``std`` added to a measurement, seeded."""
 
     def __init__(self, std: float = 0.0, seed: int = 0):
         self.std = check_parameter('noise_std', std)
@@ -255,9 +253,10 @@ class TwoMassPlant:
 
     def set_extra_modes(self, modes: Sequence[ExtraMode]) -> None:
         """
-        Replace the extra modes.  The first ones, as many as both lists
-        have, keep their motion; added modes start at rest (a removed mode's
-        deviation leaves the payload at once).
+        Replace the extra modes.
+
+        The first ones, as many as both lists have, keep their motion; added
+        modes start at rest (a removed mode's deviation leaves the payload at once).
         """
         modes = tuple(modes)
         n, m = self.n_channels, min(len(modes), len(self.extra))
@@ -267,7 +266,7 @@ class TwoMassPlant:
 
     @property
     def payload_position(self) -> np.ndarray:
-        """The payload: primary position plus every extra mode's deviation."""
+        """Return the payload: primary position plus every extra mode's deviation."""
         return self.position + self.extra_position.sum(axis=0) if self.extra else self.position
 
     @property
@@ -280,8 +279,10 @@ class TwoMassPlant:
 
     def set_params(self, **changes) -> SpringParams:
         """
-        Change mass/stiffness/damping; the state (positions, velocities)
-        is kept, so the motion continues smoothly with the new spring.
+        Change mass, stiffness or damping, keeping the state.
+
+        The positions and velocities are kept, so the motion continues
+        smoothly with the new spring.
         """
         p = self.params
         self.params = SpringParams(**{**p.__dict__, **changes})
@@ -340,9 +341,10 @@ class TwoMassPlant:
 
     def simulate(self, commands, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """
-        Step through ``commands`` (ticks x channels, or a 1-D sequence of
-        one channel); returns positions and velocities after each step, with
-        the same shape.
+        Step through ``commands`` and return positions and velocities after each step.
+
+        ``commands`` is ticks x channels, or a 1-D sequence of one channel;
+        the results have the same shape.
         """
         cmd = np.asarray(commands, dtype=float)
         flat = cmd.ndim == 1
@@ -355,8 +357,10 @@ class TwoMassPlant:
 
 class SimClock:
     """
-    Simulated time for the plant's simulation mode: whole controller
-    periods counted from a base time, in integer nanoseconds (no drift).
+    Simulated time for the plant's simulation mode, in whole periods.
+
+    Whole controller periods counted from a base time, in integer
+    nanoseconds (no drift).
 
     Changing the rate starts the count again from the current time.
     """
@@ -388,8 +392,9 @@ class SimClock:
 
 def residual_amplitude(position, final: float) -> float:
     """
-    Amplitude of the residual vibration in a window of payload positions:
-    the largest deviation from the ``final`` rest position.
+    Return the largest deviation from the ``final`` rest position in a window.
+
+    The amplitude of the residual vibration in a window of payload positions.
 
     Over a window of at least one period, sampled at the controller rate,
     this misses the true amplitude by at most a factor cos(omega dt / 2)
@@ -403,8 +408,10 @@ def residual_amplitude(position, final: float) -> float:
 
 def mode_amplitude(deviation, dt: float, omega_n: float, zeta: float = 0.0) -> float:
     """
-    Amplitude, at the first sample, of the free oscillation of a mode
-    (``omega_n`` rad/s, ``zeta``) in ``deviation`` (samples ``dt`` apart).
+    Return the amplitude at the first sample of a mode's free oscillation.
+
+    The mode is (``omega_n`` rad/s, ``zeta``), in ``deviation`` (samples
+    ``dt`` apart).
 
     Least squares of ``deviation[i] = exp(-s t_i) (a cos(wd t_i) + b sin(wd t_i))``
     with ``t_i = i dt``, ``s = zeta omega_n``, ``wd = omega_n sqrt(1 - zeta^2)``;

@@ -540,6 +540,28 @@ class PayloadView:
         values[self._out_index] = np.concatenate((position, velocity))
         return self.out.encode(values, stamp)
 
+    def applied(self, held: np.ndarray, stamp):
+        """Return the command applied at a tick as a stamped JointState (``applied``)."""
+        names = self.cmd.channel_names if self.joint_state else ()
+        joints = [n[:-len(_POSITION)] for n in names if n.endswith(_POSITION)] or \
+            [f'channel_{i}' for i in range(len(held))]
+        msg = JointStateAdapter.msg_class(name=joints, position=[float(v) for v in held])
+        msg.header.stamp = stamp
+        return msg
+
+    def at_rest(self):
+        """
+        Return a payload at rest at 0, or None where the layout needs a command.
+
+        A robot's state topic publishes from the start; the array types can
+        too, a JointState cannot before it knows the joints' names.
+        """
+        if self.cmd.type_name == 'std_msgs/msg/Float64MultiArray':
+            return self.out.msg_class(data=[0.0])
+        if self.cmd.type_name == 'std_msgs/msg/Float64':
+            return self.out.msg_class(data=0.0)
+        return None
+
 
 # --------------------------------------------------------------------------
 # joint trajectories (shaped whole, no adapter)

@@ -24,19 +24,18 @@ from __future__ import annotations
 
 from typing import Optional
 
-import numpy as np
-from rclpy.node import Node
-from rcl_interfaces.msg import SetParametersResult
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from sensor_msgs.msg import JointState
+import numpy as np
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
 from std_srvs.srv import Trigger
 
-from .messages import BadMessage, PayloadView, apply_update, make_adapter
-from ..core.params import FOLLOW_JOINT_TRAJECTORY_TYPE, PLANT, table_by_name
-from ..core.plant import MeasurementNoise, SpringParams, TwoMassPlant, extra_modes
+from .messages import apply_update, BadMessage, JointStateAdapter, make_adapter, PayloadView
 from .plant_clock import LockstepClock
 from .ros_common import declare_table, reliable_qos, run, stamp, status, steady_clock
+from ..core.params import FOLLOW_JOINT_TRAJECTORY_TYPE, PLANT, table_by_name
+from ..core.plant import extra_modes, MeasurementNoise, SpringParams, TwoMassPlant
 
 __all__ = ['PlantNode', 'main']
 
@@ -83,7 +82,8 @@ class PlantNode(Node):
         self.pub = self.create_publisher(self.adapter.msg_class, 'payload', reliable_qos())
         #: what the plant applied at each tick, stamped (as a robot's
         #: controller state): for identification on a time base of its own
-        self.applied_pub = self.create_publisher(JointState, 'applied', reliable_qos())
+        self.applied_pub = self.create_publisher(JointStateAdapter.msg_class, 'applied',
+                                                 reliable_qos())
         self.sub = self.create_subscription(self.adapter.msg_class, 'command',
                                             self._on_command, reliable_qos())
         self.create_service(Trigger, '~/reset', self._on_reset)
@@ -99,15 +99,16 @@ class PlantNode(Node):
         self.add_post_set_parameters_callback(self._apply)
         sp = self.plant.params
         self.get_logger().info(
-            f"plant: {self.message_type}, m={sp.mass:g} kg, k={sp.stiffness:g} N/m, "
-            f"c={sp.damping:g} N s/m ({sp.frequency_hz:.3f} Hz), {self.rate_hz:g} Hz, "
+            f'plant: {self.message_type}, m={sp.mass:g} kg, k={sp.stiffness:g} N/m, '
+            f'c={sp.damping:g} N s/m ({sp.frequency_hz:.3f} Hz), {self.rate_hz:g} Hz, '
             f"{'simulated clock' if self.simulate else 'real time'}")
 
     # -- parameters -------------------------------------------------------
     def _validate(self, params) -> SetParametersResult:
         """
-        Check a change (each value against the table, the spring as a
-        whole); it is applied after the set, by :meth:`_apply`.
+        Check a change: each value against the table, the spring as a whole.
+
+        It is applied after the set, by :meth:`_apply`.
         """
         try:
             changes = {q.name: _TABLE[q.name].check(q.value) for q in params
@@ -148,9 +149,10 @@ class PlantNode(Node):
 
     def _restart_timer(self) -> None:
         """
-        The one timer of the mode: the lockstep watchdog's check on the
-        steady clock (simulation), or the integration at ``rate_hz`` on the
-        node clock (real time).
+        Start the one timer of the mode again.
+
+        The lockstep watchdog's check on the steady clock (simulation), or the
+        integration at ``rate_hz`` on the node clock (real time).
         """
         if self.timer is not None:
             self.destroy_timer(self.timer)
@@ -193,17 +195,7 @@ class PlantNode(Node):
         pos = self.noise(pos)
         self.steps += 1
         self.pub.publish(self.view.encode(pos, vel, when))
-        self._publish_applied(when)
-
-    def _publish_applied(self, when: Time) -> None:
-        """Publish the command applied at this tick (``applied``, JointState, stamped)."""
-        held = self.held[self.view.positions]
-        names = self.adapter.channel_names if self.view.joint_state else ()
-        names = [n[:-len('.position')] for n in names if n.endswith('.position')] or \
-            [f'channel_{i}' for i in range(len(held))]
-        msg = JointState(name=names, position=[float(v) for v in held])
-        msg.header.stamp = when
-        self.applied_pub.publish(msg)
+        self.applied_pub.publish(self.view.applied(self.held[self.view.positions], when))
 
     def _on_timer(self) -> None:
         """Real-time mode: integrate the elapsed node-clock time."""
@@ -211,23 +203,16 @@ class PlantNode(Node):
         last, self.last_tick_ns = self.last_tick_ns, now
         if last is None or now <= last:
             return
-        if not self.have_command:
-            self._rest(stamp(now))
-            return
-        self._step((now - last) * 1e-9, stamp(now))
-
-    def _rest(self, when: Time) -> None:
-        """Publish a payload at rest at 0 before the first command, as a robot's state does."""
-        # only for the array types: a JointState's layout needs the joints' names
-        if self.message_type not in ('std_msgs/msg/Float64MultiArray', 'std_msgs/msg/Float64'):
-            return
-        self.pub.publish(self.view.out.msg_class(data=[0.0] if 'Multi' in self.message_type
-                                                 else 0.0))
+        if self.have_command:
+            self._step((now - last) * 1e-9, stamp(now))
+        elif (rest := self.view.at_rest()) is not None:   # a robot's state, from the start
+            self.pub.publish(rest)
 
     def diagnostics(self) -> DiagnosticStatus:
         """
-        The node's status: WARN while commands are being rejected (a
-        query: it changes nothing).
+        Return the node's status: WARN while commands are being rejected.
+
+        A query: it changes nothing.
         """
         fresh = self.rejected - self._rejected_reported
         p = self.plant.params

@@ -51,15 +51,15 @@ def descriptor(spec: Param, read_only: Optional[bool] = None) -> ParameterDescri
     It holds the type, the description with unit, the inclusive range, the
     allowed values and the read-only flag.
     """
-    d = ParameterDescriptor(description=spec.text(), type=_ROS_TYPES[spec.type].value,
+    d = ParameterDescriptor(description=spec.text(), type=_ROS_TYPES[spec.kind].value,
                             read_only=spec.read_only if read_only is None else read_only,
                             additional_constraints=spec.constraint_text())
-    if spec.range is not None and spec.type == 'double':
+    if spec.limits is not None and spec.kind == 'double':
         d.floating_point_range = [FloatingPointRange(
-            from_value=float(spec.range[0]), to_value=float(spec.range[1]), step=0.0)]
-    elif spec.range is not None and spec.type == 'integer':
-        d.integer_range = [IntegerRange(from_value=int(spec.range[0]),
-                                        to_value=int(spec.range[1]), step=1)]
+            from_value=float(spec.limits[0]), to_value=float(spec.limits[1]), step=0.0)]
+    elif spec.limits is not None and spec.kind == 'integer':
+        d.integer_range = [IntegerRange(from_value=int(spec.limits[0]),
+                                        to_value=int(spec.limits[1]), step=1)]
     return d
 
 
@@ -75,7 +75,7 @@ def coerce(param: Parameter, spec: Optional[Param]) -> Parameter:
     """
     if spec is None:
         return param
-    want = _ROS_TYPES[spec.type]
+    want = _ROS_TYPES[spec.kind]
     have = param.type_
     if have == want:
         return param
@@ -107,7 +107,7 @@ def declare(node, spec: Param, name: Optional[str] = None, default: Any = None):
         overrides[name] = coerce(overrides[name], spec)
     if not spec.is_array:
         return node.declare_parameter(name, value, descriptor(spec)).value
-    if name in overrides and overrides[name].type_ == _ROS_TYPES[spec.type]:
+    if name in overrides and overrides[name].type_ == _ROS_TYPES[spec.kind]:
         value = overrides[name].value
     value = list(value or [])
     if value:
@@ -116,9 +116,9 @@ def declare(node, spec: Param, name: Optional[str] = None, default: Any = None):
     # rclpy infers a type from a value and cannot type [] (it takes a byte
     # array): declare the type, set the typed empty array, then make it
     # read-only if it is
-    node.declare_parameter(name, _ROS_TYPES[spec.type], descriptor(spec, read_only=False),
+    node.declare_parameter(name, _ROS_TYPES[spec.kind], descriptor(spec, read_only=False),
                            ignore_override=True)
-    result = node.set_parameters([Parameter(name, _ROS_TYPES[spec.type], [])])[0]
+    result = node.set_parameters([Parameter(name, _ROS_TYPES[spec.kind], [])])[0]
     if not result.successful:  # pragma: no cover - an empty array is always valid here
         raise ValueError(f'{name}: {result.reason}')
     if spec.read_only:
