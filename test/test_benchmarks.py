@@ -19,6 +19,9 @@ import sys
 import numpy as np
 import pytest
 
+#: every test here starts processes or runs for many seconds
+pytestmark = pytest.mark.slow
+
 REPO = os.path.abspath(os.path.join(os.path.dirname(__file__), '..'))
 
 

@@ -18,6 +18,9 @@ import sys
 
 import pytest
 
+#: every test here starts processes or runs for many seconds
+pytestmark = pytest.mark.slow
+
 ROOT = Path(__file__).resolve().parents[1]
 SOURCES = ['package.xml', 'setup.py', 'setup.cfg', 'resource', 'zshaper_ros', 'config']
 COLCON = Path(sys.executable).with_name('colcon')

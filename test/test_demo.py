@@ -25,6 +25,9 @@ from zshaper_ros.core.analysis import taps_vibration
 from zshaper_ros.core.plant import SpringParams, TwoMassPlant
 from zshaper_ros.ros.loopback import ensure_loopback_env
 
+#: every test here starts processes or runs for many seconds
+pytestmark = pytest.mark.slow
+
 
 def margin(k, rate_hz, mass=1.0):
     """(w dt)^2 for the mode of stiffness k."""

@@ -20,6 +20,9 @@ import pytest
 from rostest_util import executable_path
 from zshaper_ros.core.mode_map import load_map
 
+#: every test here starts processes or runs for many seconds
+pytestmark = pytest.mark.slow
+
 
 @pytest.mark.slow
 @pytest.mark.ros

@@ -21,6 +21,9 @@ import pytest
 
 from rostest_util import executable_path
 
+#: every test here starts processes or runs for many seconds
+pytestmark = pytest.mark.slow
+
 pytest.importorskip('control_msgs.action', reason='control_msgs is not installed '
                     '(ros-jazzy-control-msgs)')
 

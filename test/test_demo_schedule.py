@@ -26,6 +26,9 @@ from zshaper_ros.cli.demo_schedule import format_table, run_schedule, ScheduleCo
 from zshaper_ros.core.analysis import residual_vibration
 from zshaper_ros.core.design import design
 
+#: every test here starts processes or runs for many seconds
+pytestmark = pytest.mark.slow
+
 RATE = 250.0
 
 

@@ -20,6 +20,9 @@ import subprocess
 import pytest
 from rostest_util import executable_path
 
+#: every test here starts processes or runs for many seconds
+pytestmark = pytest.mark.slow
+
 
 @pytest.fixture(scope='module')
 def result(tmp_path_factory):

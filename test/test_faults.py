@@ -58,6 +58,9 @@ from std_srvs.srv import Trigger
 
 from zshaper_ros.ros.ros_common import reliable_qos
 
+#: every test here starts processes or runs for many seconds
+pytestmark = pytest.mark.slow
+
 POINT = 'geometry_msgs/msg/PointStamped'
 
 

@@ -7,6 +7,9 @@ import pathlib
 from ament_flake8.main import main_with_errors
 import pytest
 
+#: every test here starts processes or runs for many seconds
+pytestmark = pytest.mark.slow
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 PATHS = [str(ROOT / p) for p in ('zshaper_ros', 'test', 'benchmarks', 'setup.py')]
 

@@ -24,6 +24,9 @@ import yaml
 from zshaper_ros.core.mode_map import load_map
 from zshaper_ros.ros.plant_node import PlantNode
 
+#: every test here starts processes or runs for many seconds
+pytestmark = pytest.mark.slow
+
 JS = 'sensor_msgs/msg/JointState'
 
 

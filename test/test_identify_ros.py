@@ -35,6 +35,9 @@ from zshaper_ros.core.plant import SpringParams, TwoMassPlant, extra_modes
 from zshaper_ros.ros.plant_node import PlantNode
 from zshaper_ros.ros.shaper_node import ShaperNode
 
+#: every test here starts processes or runs for many seconds
+pytestmark = pytest.mark.slow
+
 RATE = 500.0
 JS = 'sensor_msgs/msg/JointState'
 

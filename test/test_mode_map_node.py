@@ -27,6 +27,9 @@ from zshaper_ros.core.mode_map import MODE_MAP
 from zshaper_ros.ros.mode_map_node import ModeMapNode
 from zshaper_ros.ros.shaper_node import ShaperNode
 
+#: every test here starts processes or runs for many seconds
+pytestmark = pytest.mark.slow
+
 ROS2 = shutil.which('ros2') or (str(Path(sys.executable).parent / 'ros2')
                                 if (Path(sys.executable).parent / 'ros2').exists() else None)
 

@@ -35,7 +35,8 @@ from zshaper_ros.core.params import PLANT, SHAPER
 
 ROS2 = shutil.which('ros2') or (str(Path(sys.executable).parent / 'ros2')
                                 if (Path(sys.executable).parent / 'ros2').exists() else None)
-pytestmark = pytest.mark.skipif(ROS2 is None, reason='the ros2 command line is not installed')
+pytestmark = [pytest.mark.slow,
+              pytest.mark.skipif(ROS2 is None, reason='the ros2 command line is not installed')]
 #: declared by every rclpy node
 ROS_OWN = {'use_sim_time', 'start_type_description_service'}
 

@@ -29,6 +29,9 @@ from std_srvs.srv import Trigger
 
 from zshaper_ros.ros.ros_common import reliable_qos
 
+#: every test here starts processes or runs for many seconds
+pytestmark = pytest.mark.slow
+
 HERE = os.path.dirname(os.path.abspath(__file__))
 PARAMS = os.path.join(HERE, '..', 'config', 'shaper.yaml')
 

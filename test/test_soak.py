@@ -8,6 +8,10 @@ benchmarks/soak.py at 1 kHz, 32 channels, moving inputs: memory stays bounded an
 output is finite.  No timing assertion: the figures it prints are for the record.
 """
 from benchmarks import soak
+import pytest
+
+#: a 30 s run of the installed node
+pytestmark = pytest.mark.slow
 
 
 def test_soak_30_s_bounded_memory_finite_output():
