@@ -17,8 +17,8 @@ band).  The method is described in doc/identify.md and doc/design.md
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
+import math
 from typing import Optional, Sequence
 
 import numpy as np
@@ -47,8 +47,8 @@ def _raised_cosine(x: np.ndarray) -> np.ndarray:
 def _check(name: str, value, lo: float = 0.0, strict: bool = True) -> float:
     v = float(value)
     if not math.isfinite(v) or (v <= lo if strict else v < lo):
-        raise ValueError(f"{name} must be a finite number {'>' if strict else '>='} {lo:g}, "
-                         f"got {value!r}")
+        raise ValueError(f'{name} must be a finite number {">" if strict else ">="} {lo:g}, '
+                         f'got {value!r}')
     return v
 
 
@@ -548,9 +548,10 @@ class _Problem:
 
     def baseline(self) -> _Fit:
         """No mode: the polynomial baseline alone (the delay fitted)."""
-        sol = optimize.minimize_scalar(lambda t: float(np.sum(self.time_residual([], [], t)[1] ** 2)),
-                                       bounds=(-0.05, self.tau_max), method='bounded',
-                                       options={'xatol': 1e-5})
+        sol = optimize.minimize_scalar(
+            lambda t: float(np.sum(self.time_residual([], [], t)[1] ** 2)),
+            bounds=(-0.05, self.tau_max), method='bounded',
+            options={'xatol': 1e-5})
         c, r = self.time_residual([], [], sol.x)
         return _Fit([], [], sol.x, r @ r, c, len(self.y), None, n_linear=len(c))
 
@@ -1050,10 +1051,11 @@ def recommend(modes: Sequence[ModeEstimate], vtol: float = 0.05, band: float = 0
         return Recommendation(dict(passing[0].parameters), rows, bands, vtol, passing[0])
     closest = min(rows, key=lambda c: c.worst_residual)
     return Recommendation(None, rows, bands, vtol, closest,
-                          reason=f"no candidate keeps the residual vibration within "
-                          f"{100 * vtol:g} % over the bands (closest: {closest.as_dict()['type']}, "
-                          f"{100 * closest.worst_residual:.1f} %); widen --vtol or "
-                          f"narrow --band")
+                          reason=f'no candidate keeps the residual vibration within '
+                          f'{100 * vtol:g} % over the bands (closest: '
+                          f'{closest.as_dict()["type"]}, '
+                          f'{100 * closest.worst_residual:.1f} %); widen --vtol or '
+                          f'narrow --band')
 
 
 def report(ident: Identification, rec: Recommendation) -> dict:
