@@ -79,8 +79,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     t.add_argument('--command-type', default=DEFAULT_TYPE, metavar='TYPE',
                    help='message type of the command (default: %(default)s)')
     t.add_argument('--response-type', metavar='TYPE',
-                   help=f"message type of the response: one of {', '.join(RESPONSE_TYPES)} "
-                   "(default: the command type)")
+                   help=f'message type of the response: one of {", ".join(RESPONSE_TYPES)} '
+                   '(default: the command type)')
     t.add_argument('--channel', type=int, default=0, metavar='I',
                    help='channel excited and measured (Float64MultiArray data[I]; default 0)')
     t.add_argument('--joint', metavar='NAME', help='JointState joint excited and measured')
@@ -101,7 +101,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "excitation's time base, and the loop's delay and jitter")
     e = p.add_argument_group('excitation')
     e.add_argument('--method', choices=('chirp', 'step'), default=None,
-                   help="chirp (transfer function) or step (free decay); default chirp (with "
+                   help='chirp (transfer function) or step (free decay); default chirp (with '
                    "--from: the file's)")
     e.add_argument('--sweep', choices=('logarithmic', 'linear'), default='logarithmic',
                    help='chirp sweep (default: %(default)s)')
@@ -138,7 +138,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     o.add_argument('--apply', metavar='NODE', help='set the recommended parameters on this '
                    'shaper node (one SetParametersAtomically call)')
     o.add_argument('--json', action='store_true', help='print one JSON object')
-    o.add_argument('--plot', metavar='FILE.png', help="draw the FRF and the recommended "
+    o.add_argument('--plot', metavar='FILE.png', help='draw the FRF and the recommended '
                    "shaper's sensitivity (needs matplotlib)")
     o.add_argument('--save', metavar='FILE.csv', help='write the raw samples')
     o.add_argument('--from', dest='from_file', metavar='FILE.csv',
@@ -267,8 +267,8 @@ def make_reader(type_name: str, channel: int = 0, joint: Optional[str] = None,
         def read(msg):
             return _stamp_ns(msg), float(getattr(getattr(msg, field), axis))
         return cls, read, field
-    raise ValueError(f"--response-type must be one of {', '.join(RESPONSE_TYPES)}, "
-                     f"got {type_name!r}")
+    raise ValueError(f'--response-type must be one of {", ".join(RESPONSE_TYPES)}, '
+                     f'got {type_name!r}')
 
 
 def _stamp_ns(msg) -> Optional[int]:
@@ -288,9 +288,9 @@ def format_report(found: ident.Identification, rec: ident.Recommendation,
                   f_min: float, f_max: float) -> str:
     """The readable table of an identification and its recommendation."""
     n = len(found.modes)
-    lines = [f"{'identified' if n else 'found'} {n} mode{'s' if n != 1 else ''} from "
-             f"{found.duration_s:.1f} s of {found.method} response, {f_min:g}-{f_max:g} Hz at "
-             f"{found.rate_hz:g} Hz ({found.samples} samples; dropped "
+    lines = [f'{"identified" if n else "found"} {n} mode{"s" if n != 1 else ""} from '
+             f'{found.duration_s:.1f} s of {found.method} response, {f_min:g}-{f_max:g} Hz at '
+             f'{found.rate_hz:g} Hz ({found.samples} samples; dropped '
              f"{found.dropped['response']} response, {found.dropped['command']} command)",
              f'coherence {found.coherence_mean:.3f} (band mean), fit {found.fit_percent:.1f} %, '
              f'delay {1e3 * found.delay_s:.2f} ms, noise {found.noise_std:.3g}']
@@ -309,14 +309,14 @@ def format_report(found: ident.Identification, rec: ident.Recommendation,
         lines.append('')
         bands = ', '.join(f"±{100 * b['relative']:.1f} %" for b in rec.bands)
         lines.append(f"shapers over each mode's band ({bands}) and zeta ± 3 sigma, "
-                     f"target {100 * rec.vtol:g} %:")
+                     f'target {100 * rec.vtol:g} %:')
         lines.append('  type              duration (ms)  worst residual (%)')
         for c in rec.alternatives:
             d = c.as_dict()
             mark = ' <- recommended' if rec.recommended and c.parameters == rec.recommended \
                 else ''
-            lines.append(f"  {d['type']:16s}  {1e3 * c.duration_s:13.1f}  "
-                         f"{100 * c.worst_residual:18.2f}{mark}")
+            lines.append(f'  {d["type"]:16s}  {1e3 * c.duration_s:13.1f}  '
+                         f'{100 * c.worst_residual:18.2f}{mark}')
     lines.append('')
     if rec.recommended:
         p = rec.recommended
@@ -594,7 +594,7 @@ class _Run:
             if self.interrupted:
                 raise KeyboardInterrupt
             if time.monotonic() > end:
-                raise IdentifyError(f"no message on {self.args.response_topic} within "
+                raise IdentifyError(f'no message on {self.args.response_topic} within '
                                     f"{self.args.timeout:g} s (waiting for {what.split(' (')[0]})")
             self.executor.spin_once(timeout_sec=0.02)
 
@@ -634,8 +634,10 @@ class _Run:
             # on sim time wakes up later and costs the lockstep a wait)
             from rosgraph_msgs.msg import Clock
             from ..ros.ros_common import reliable_qos
-            timer = self.node.create_subscription(Clock, '/clock', lambda m: tick(m.clock.sec * 1_000_000_000 + m.clock.nanosec),
-                                                  reliable_qos(10))
+            timer = self.node.create_subscription(
+                Clock, '/clock',
+                lambda m: tick(m.clock.sec * 1_000_000_000 + m.clock.nanosec),
+                reliable_qos(10))
         else:
             timer = self.node.create_timer(period, tick)
         started = time.monotonic()
