@@ -20,8 +20,8 @@ from scipy import signal
 from zshaper_ros.core import identify as ident
 from zshaper_ros.core.analysis import residual_vibration
 from zshaper_ros.core.design import design_modes
-from zshaper_ros.core.plant import (ExtraMode, MeasurementNoise, SpringParams, TwoMassPlant,
-                               extra_modes)
+from zshaper_ros.core.plant import (extra_modes, ExtraMode, MeasurementNoise, SpringParams,
+                                    TwoMassPlant)
 
 RATE = 500.0
 
@@ -84,7 +84,8 @@ def test_extra_modes_match_an_independent_linear_simulation():
 
 def test_no_extra_modes_is_the_plant_as_before_bit_for_bit():
     u = np.sin(np.linspace(0, 20, 3000))[:, None] * [1.0, -0.5]
-    a, b = TwoMassPlant(SpringParams(1.0, 632.0, 1.0)), TwoMassPlant(SpringParams(1.0, 632.0, 1.0), ())
+    a = TwoMassPlant(SpringParams(1.0, 632.0, 1.0))
+    b = TwoMassPlant(SpringParams(1.0, 632.0, 1.0), ())
     pa, _ = a.simulate(u, 0.002)
     b.set_extra_modes([ExtraMode(7.0, 0.01, 0.5)])
     b.set_extra_modes([])
@@ -92,9 +93,9 @@ def test_no_extra_modes_is_the_plant_as_before_bit_for_bit():
     assert np.array_equal(pa, pb)
 
 
-@pytest.mark.parametrize('bad', [dict(frequency_hz=0.0), dict(frequency_hz=math.nan),
-                                 dict(frequency_hz=5.0, zeta=1.5),
-                                 dict(frequency_hz=5.0, gain=math.inf)])
+@pytest.mark.parametrize('bad', [{'frequency_hz': 0.0}, {'frequency_hz': math.nan},
+                                 {'frequency_hz': 5.0, 'zeta': 1.5},
+                                 {'frequency_hz': 5.0, 'gain': math.inf}])
 def test_extra_mode_rejects_bad_values(bad):
     with pytest.raises(ValueError, match='extra_'):
         ExtraMode(**bad)
@@ -108,7 +109,8 @@ def test_extra_mode_arrays_must_be_parallel():
 
 def test_noise_is_reproducible_from_its_seed():
     x = np.zeros(1000)
-    a, b, c = MeasurementNoise(0.01, 3)(x), MeasurementNoise(0.01, 3)(x), MeasurementNoise(0.01, 4)(x)
+    a, b = MeasurementNoise(0.01, 3)(x), MeasurementNoise(0.01, 3)(x)
+    c = MeasurementNoise(0.01, 4)(x)
     assert np.array_equal(a, b) and not np.array_equal(a, c)
     assert 0.008 < np.std(a) < 0.012
     assert np.array_equal(MeasurementNoise(0.0, 1)(x + 1), x + 1)
