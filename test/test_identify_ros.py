@@ -25,13 +25,13 @@ import subprocess
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter
+from rostest_util import (Collector, executable_path, ParamClient, reliable_qos,
+                          start_executable, stop_process)
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from rostest_util import (Collector, ParamClient, executable_path, reliable_qos,
-                          start_executable, stop_process)
-from zshaper_ros.core.plant import SpringParams, TwoMassPlant, extra_modes
+from zshaper_ros.core.plant import extra_modes, SpringParams, TwoMassPlant
 from zshaper_ros.ros.plant_node import PlantNode
 from zshaper_ros.ros.shaper_node import ShaperNode
 
