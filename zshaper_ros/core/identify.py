@@ -55,6 +55,8 @@ def _check(name: str, value, lo: float = 0.0, strict: bool = True) -> float:
 def chirp(duration: float, rate_hz: float, f_min: float, f_max: float, amplitude: float,
           method: str = 'logarithmic', ramp_s: Optional[float] = None) -> np.ndarray:
     """
+    Return chirp offsets sweeping ``f_min`` -> ``f_max`` Hz.
+
     Chirp offsets at ``rate_hz`` for ``duration`` s: the instantaneous
     frequency sweeps ``f_min`` -> ``f_max`` Hz (``linear`` or
     ``logarithmic``), the envelope ramps from 0 to ``amplitude`` and back
@@ -91,6 +93,8 @@ def _chirp_phase(t, f0, f1, T, method):
 
 def step(duration: float, rate_hz: float, amplitude: float, rise_s: float = 0.0) -> np.ndarray:
     """
+    Return step offsets rising to ``amplitude``.
+
     Step offsets: 0 -> ``amplitude`` along a raised cosine of ``rise_s``
     (0: at the first tick), then held until ``duration`` s.
     """
@@ -110,6 +114,8 @@ def step(duration: float, rate_hz: float, amplitude: float, rise_s: float = 0.0)
 
 def ramp(start: float, stop: float, duration: float, rate_hz: float) -> np.ndarray:
     """
+    Return a raised-cosine move from ``start`` to ``stop``.
+
     A raised-cosine move from ``start`` to ``stop`` over ``duration`` s
     (both ends included; a single sample if the duration is 0).
     """
@@ -144,6 +150,8 @@ def measured(t, grid, factor: float = 2.5) -> np.ndarray:
 def resample(t, x, rate_hz: float, start: Optional[float] = None,
              stop: Optional[float] = None) -> tuple[np.ndarray, np.ndarray, int]:
     """
+    Resample ``x`` at times ``t`` onto a uniform grid.
+
     ``(grid, values, dropped)``: samples ``x`` at times ``t`` (s)
     interpolated linearly onto a uniform grid at ``rate_hz`` from ``start``
     to ``stop`` (default: the first and last finite sample).  Samples whose
@@ -178,6 +186,8 @@ def resample(t, x, rate_hz: float, start: Optional[float] = None,
 @dataclass
 class FRF:
     """
+    A transfer-function estimate.
+
     A transfer-function estimate: frequencies (Hz), complex ``H`` and the
     magnitude-squared coherence.
     """
@@ -189,6 +199,8 @@ class FRF:
 
 def frf_estimate(u, y, rate_hz: float, segment_s: Optional[float] = None) -> FRF:
     """
+    Estimate the transfer function ``H1`` of ``u`` to ``y`` and its coherence.
+
     ``H1 = P_uy / P_uu`` and the coherence of ``u`` (excitation) and ``y``
     (response), both at ``rate_hz``: Welch averages of Hann-windowed
     segments of ``segment_s`` (default: an eighth of the record, at least
@@ -219,6 +231,8 @@ def _den(s: np.ndarray, w: float, z: float) -> np.ndarray:
 
 def _frf_columns(s: np.ndarray, omegas, zetas, tau: float, order: int = 0) -> np.ndarray:
     """
+    Return the complex columns of the model's linear coefficients.
+
     Complex columns of the model's linear coefficients at ``s = j 2 pi f``:
     d0 .. d_order, then (b_i, c_i) per mode, all delayed by tau.
     """
@@ -231,6 +245,8 @@ def _frf_columns(s: np.ndarray, omegas, zetas, tau: float, order: int = 0) -> np
 
 def model_frf(frequency_hz, params: dict) -> np.ndarray:
     """
+    Return the fitted model's complex FRF at ``frequency_hz``.
+
     The fitted model's complex FRF at ``frequency_hz`` (``params`` as in
     :attr:`Identification.model`).
     """
@@ -255,6 +271,8 @@ def _shift(u: np.ndarray, dt: float, tau: float) -> np.ndarray:
 
 def _mode_columns(u: np.ndarray, dt: float, w: float, z: float) -> tuple[np.ndarray, np.ndarray]:
     """
+    Return the responses of ``w^2/den`` and ``w s/den`` to ``u``.
+
     Responses of ``w^2/den`` and ``w s/den`` to ``u`` under a first-order
     hold, exact, from rest at ``u[0]``.
 
@@ -280,6 +298,8 @@ def _mode_columns(u: np.ndarray, dt: float, w: float, z: float) -> tuple[np.ndar
 def _time_columns(u: np.ndarray, dt: float, omegas, zetas, tau: float,
                   order: int = 0) -> np.ndarray:
     """
+    Return the columns of the time-domain model.
+
     Columns of the time-domain model: an offset, the delayed excitation
     and its first ``order`` derivatives, two per mode.
     """
@@ -294,6 +314,8 @@ def _time_columns(u: np.ndarray, dt: float, omegas, zetas, tau: float,
 
 def _project(A: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """
+    Return the least-squares coefficients and residual of ``y ~ A c``.
+
     Least-squares coefficients and residual of ``y ~ A c`` (columns
     scaled for conditioning).
     """
@@ -350,6 +372,8 @@ ZETA_MAX = 0.9
 
 def _to_free(omegas, zetas, tau) -> np.ndarray:
     """
+    Map (omegas, zetas, tau) to unbounded coordinates.
+
     Unbounded coordinates of (omegas, zetas, tau): log omega,
     sqrt(zeta), tau (so that MINPACK's Levenberg-Marquardt, which takes no
     bounds, keeps omega > 0 and zeta >= 0).
@@ -365,6 +389,8 @@ def _from_free(x: np.ndarray, k: int, tau_lo: float, tau_hi: float):
 
 def _minimize(residual, omegas, zetas, tau, tau_lo, tau_hi, max_nfev):
     """
+    Run Levenberg-Marquardt on the free coordinates.
+
     Levenberg-Marquardt on the free coordinates; returns (omegas, zetas,
     tau, converged).
     """
@@ -380,6 +406,8 @@ def _minimize(residual, omegas, zetas, tau, tau_lo, tau_hi, max_nfev):
 
 def _jacobian(residual, omegas, zetas, tau, r0) -> np.ndarray:
     """
+    Return the forward-difference Jacobian of ``residual``.
+
     Forward-difference Jacobian of ``residual`` in (omega_i, zeta_i, tau)
     (columns in :func:`_pack` order), for the covariance.
     """
@@ -502,6 +530,8 @@ class _Problem:
 
     def fit_time(self, omegas, zetas, tau, max_nfev: int = 60) -> _Fit:
         """
+        Refine the fit by output error.
+
         Output-error refinement from (omegas, zetas, tau); ``converged``
         is False when ``max_nfev`` evaluations did not suffice.
         """
@@ -558,6 +588,8 @@ class _Problem:
 
 def matrix_pencil(x, dt: float, order: int) -> np.ndarray:
     """
+    Return the continuous-time poles of the damped exponentials in ``x``.
+
     Continuous-time poles ``s`` (1/s) of the damped exponentials in
     ``x`` (samples ``dt`` apart), by the matrix-pencil method keeping
     ``order`` singular values; also returns what is not a mode (real poles).
@@ -575,6 +607,8 @@ def matrix_pencil(x, dt: float, order: int) -> np.ndarray:
 
 def _pencil_candidates(u, y, rate_hz, f_min, f_max, max_modes) -> list[tuple[float, float]]:
     """
+    Return (w, zeta) of the oscillations in a free decay.
+
     (w, zeta) of the oscillations in the longest stretch where the
     command holds still after it has moved (a step's free decay), strongest
     first.
@@ -622,6 +656,8 @@ def _pencil_candidates(u, y, rate_hz, f_min, f_max, max_modes) -> list[tuple[flo
 @dataclass
 class ModeEstimate:
     """
+    One identified mode.
+
     One identified mode: natural frequency, damping and their standard
     deviations; ``peak_gain`` is the mode term's |H| at its frequency,
     ``coherence`` the FRF coherence there.
@@ -658,6 +694,8 @@ class NoModeIdentified(ValueError):
 @dataclass
 class Identification:
     """
+    What :func:`identify` found.
+
     What :func:`identify` found.  ``modes`` sorted by frequency (empty
     when ``reason`` says why nothing was identified); ``fit_percent`` is
     100 (1 - |residual| / |y - mean y|) of the time-domain fit;
@@ -701,6 +739,8 @@ def identify(t_command, command, t_response, response, rate_hz: Optional[float] 
              max_modes: int = 4, coherence_min: float = 0.5,
              measures: str = 'position') -> Identification:
     """
+    Identify the modes from an excitation and the response it caused.
+
     Identify the modes from an excitation (``command`` at times
     ``t_command``, s) and the response it caused (``response`` at
     ``t_response``).  ``method`` is ``chirp`` or ``step`` (how the modes are
@@ -931,6 +971,8 @@ CANDIDATES: tuple[tuple[str, int, int, float], ...] = (
 @dataclass
 class Candidate:
     """
+    One shaper considered.
+
     One shaper considered: its node parameters, duration (s), the worst
     residual vibration over every mode's band and damping range, and per
     mode.
@@ -959,6 +1001,8 @@ class Candidate:
 @dataclass
 class Recommendation:
     """
+    The recommended node parameters and the alternatives.
+
     The recommended node parameters (None when no mode was given or no
     candidate meets the target: then ``best`` is the closest), the
     alternatives (every candidate, by duration) and the bands used.
@@ -993,6 +1037,8 @@ def _bands(modes: Sequence[ModeEstimate], band: float, sigmas: float) -> list[di
 def worst_residual(amplitudes, times, bands: Sequence[dict], points: int = 161,
                    zeta_points: int = 5) -> list[float]:
     """
+    Return the worst residual vibration of an impulse train over each band.
+
     Worst residual vibration of an impulse train over each band (omega
     and zeta ranges as :func:`recommend` builds them).
     """
@@ -1010,6 +1056,8 @@ def recommend(modes: Sequence[ModeEstimate], vtol: float = 0.05, band: float = 0
               sigmas: float = 3.0,
               candidates: Sequence[tuple[str, int, int, float]] = CANDIDATES) -> Recommendation:
     """
+    Recommend the shortest candidate shaper that meets ``vtol``.
+
     The shortest candidate shaper for all ``modes`` whose residual
     vibration stays at or below ``vtol`` over every mode's band
     ``+-max(band, sigmas * omega_std / omega_n)`` and damping range
@@ -1059,7 +1107,7 @@ def recommend(modes: Sequence[ModeEstimate], vtol: float = 0.05, band: float = 0
 
 
 def report(ident: Identification, rec: Recommendation) -> dict:
-    """The one JSON object of ``zshaper identify --json``."""
+    """Return the one JSON object of ``zshaper identify --json``."""
     out = ident.as_dict()
     out.update(rec.as_dict())
     return out
