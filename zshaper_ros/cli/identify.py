@@ -2,6 +2,8 @@
 # SPDX-License-Identifier: Apache-2.0
 
 """
+The ``zshaper identify`` command.
+
 ``zshaper identify``: excite a robot over ROS, measure its response,
 identify every mode and recommend (or apply) the shaper.
 
@@ -72,7 +74,7 @@ class IdentifyError(Exception):
 # command line
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    """The options of ``zshaper identify``."""
+    """Add the options of ``zshaper identify`` to ``p``."""
     t = p.add_argument_group('topics')
     t.add_argument('--command-topic', metavar='T', help='topic the excitation is published on')
     t.add_argument('--response-topic', metavar='T', help='topic the response is measured on')
@@ -152,6 +154,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def write_samples(path: str, samples: dict, meta: dict) -> None:
     """
+    Write raw samples as CSV.
+
     Raw samples as CSV: a ``# key=value ...`` line, then rows
     ``stream,time_s,value`` (stream ``command`` or ``response``).
     """
@@ -168,6 +172,8 @@ def write_samples(path: str, samples: dict, meta: dict) -> None:
 
 def read_samples(path: str) -> tuple[dict, dict]:
     """
+    Read the samples and metadata of a recorded file.
+
     ``(samples, meta)`` of a file :func:`write_samples` wrote; also reads
     a plain ``time_s,command,response`` table.  ValueError if neither.
     """
@@ -222,6 +228,8 @@ def make_reader(type_name: str, channel: int = 0, joint: Optional[str] = None,
                 field: Optional[str] = None, axis: str = 'x'
                 ) -> tuple[type, Callable, str]:
     """
+    Return the message class, reader and field of a response type.
+
     ``(message class, read, field)``: ``read(msg)`` is ``(stamp_ns or None,
     value)``, the value NaN when the message lacks it (a missing joint,
     a short array); ValueError for an unsupported type or field.
@@ -286,7 +294,7 @@ def _pm(x: float, s: float, digits: int) -> str:
 
 def format_report(found: ident.Identification, rec: ident.Recommendation,
                   f_min: float, f_max: float) -> str:
-    """The readable table of an identification and its recommendation."""
+    """Return the readable table of an identification and its recommendation."""
     n = len(found.modes)
     lines = [f'{"identified" if n else "found"} {n} mode{"s" if n != 1 else ""} from '
              f'{found.duration_s:.1f} s of {found.method} response, {f_min:g}-{f_max:g} Hz at '
@@ -408,6 +416,8 @@ def _param_msg(name, value):
 
 def apply_parameters(node, executor, target: str, params: dict, timeout: float = 10.0):
     """
+    Set ``params`` on node ``target`` in one atomic call.
+
     Set ``params`` on node ``target`` in one SetParametersAtomically
     call (doubles as doubles, integers as integers); returns its result.
     """
@@ -609,6 +619,8 @@ class _Run:
 
     def excite(self, progress: Callable[[float, int], None]) -> None:
         """
+        Publish every sample at its time.
+
         Publish every sample at its time; raise IdentifyError on a
         response timeout, KeyboardInterrupt when interrupted (the caller
         returns the command to the hold).
@@ -668,6 +680,8 @@ class _Run:
 
     def return_to_start(self) -> None:
         """
+        Ramp from the last command back to the hold.
+
         Ramp from the last command back to the hold (node time, at most
         about a second of wall time), then publish the hold itself.
         """
