@@ -28,6 +28,8 @@ RATE = 500.0
 
 def plant_for(modes):
     """
+    Return a plant with the given primary and extra modes.
+
     A plant whose primary mode is modes[0] = (f, zeta) and whose extra
     modes are modes[1:] = (f, zeta, gain).
     """
@@ -40,6 +42,8 @@ def plant_for(modes):
 
 def record(modes, offsets, noise=1e-3, seed=0, lead_s=0.5, tail_s=2.0):
     """
+    Record command and noisy payload samples in lockstep.
+
     Command and noisy payload samples as the CLI records them in
     lockstep: command k at t_k, the payload it leads to at t_{k+1}.
     """
@@ -260,6 +264,8 @@ def test_band_widens_to_three_sigma():
 
 def test_recommended_shaper_leaves_at_most_the_target_on_the_true_plant():
     """
+    Check that the recommended shaper leaves at most the target on the true plant.
+
     Identify from a noisy chirp, design what is recommended and evaluate
     its residual vibration (eq. 1) at the plant's true modes.
     """
@@ -329,6 +335,8 @@ def resonant_noise(n, std, seed, f_hz, pole=0.995):
                                        ('resonant', 2), ('resonant', 3)])
 def test_coloured_noise_adds_no_mode(kind, seed):
     """
+    Check that coloured noise adds no mode.
+
     Noise with most of its power below the band (drift), or in a peak of
     its own between the modes, is no mode: an evidence that took the
     residual as white would buy modes to explain it.
@@ -348,6 +356,8 @@ def test_coloured_noise_adds_no_mode(kind, seed):
 @pytest.mark.parametrize('cutoff_hz', [40.0, 80.0])
 def test_unmodelled_sensor_dynamics_add_no_mode(cutoff_hz):
     """
+    Check that an unmodelled sensor filter adds no mode.
+
     A first-order sensor filter the model does not have: a structured
     misfit at every frequency, which no extra mode may absorb.
     """
@@ -364,6 +374,8 @@ def test_unmodelled_sensor_dynamics_add_no_mode(cutoff_hz):
 @pytest.mark.parametrize('delay', [0.02, 0.055, 0.1])
 def test_known_delay_is_estimated_and_the_modes_hold(delay):
     """
+    Check that a known delay is estimated and the modes hold.
+
     A response delayed by a known time: the fitted delay is it (plus the
     plant's one period of hold), and the modes are where they were.
     """
@@ -375,6 +387,8 @@ def test_known_delay_is_estimated_and_the_modes_hold(delay):
 
 def test_lockstep_answers_go_on_the_plant_period():
     """
+    Check that early and lost answers are put back on their ticks.
+
     Answers read a tick early (the clock message not yet taken), several
     at one clock time, are put back one period apart, each at its own tick;
     lost ticks move the rest by whole periods.
@@ -393,6 +407,8 @@ def test_lockstep_answers_go_on_the_plant_period():
 
 def test_loop_timing_recovers_a_known_delay_and_jitter():
     """
+    Check that the command delay and its spread are measured.
+
     Commands sent on one clock, applied at the plant's ticks after a
     random delay: the median delay and its spread come back.
     """
@@ -416,6 +432,8 @@ def test_loop_timing_recovers_a_known_delay_and_jitter():
 
 def test_unstamped_answers_take_the_stamp_of_what_was_applied_with_them():
     """
+    Check that unstamped answers take the stamp of what was applied with them.
+
     Answers and applied messages come in pairs, the first few answers
     missed: each answer gets the stamp of its own tick.
     """
