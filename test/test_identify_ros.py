@@ -47,6 +47,8 @@ def zshaper(*args) -> subprocess.Popen:
 
 def finish(ros, proc, timeout=120.0):
     """
+    Spin the in-process nodes until the command line exits.
+
     Spin the in-process nodes until the command line exits; its
     (returncode, stdout, stderr).
     """
@@ -57,6 +59,8 @@ def finish(ros, proc, timeout=120.0):
 
 def mode_amplitudes(x, dt, modes):
     """
+    Fit the free-oscillation amplitudes of ``modes`` in ``x``.
+
     Amplitudes at the first sample of the free oscillations of ``modes``
     ((omega, zeta) pairs) in ``x``, fitted together (with an offset).
     """
@@ -301,6 +305,8 @@ def identify_against(plant_args, identify_args, relay_seed=None, timeout=240.0):
 @pytest.mark.ros
 def test_lockstep_unstamped_answers_are_timed_by_the_plant_period():
     """
+    Check that unstamped answers go on the plant's period.
+
     The default type has no stamp: the answers go on the plant's period,
     not on their racing arrival, and the modes come out exact.
     """
@@ -319,6 +325,8 @@ def test_lockstep_unstamped_answers_are_timed_by_the_plant_period():
 @pytest.mark.ros
 def test_real_time_plant_answers_from_the_start_no_hold_needed():
     """
+    Check that a real-time plant answers from the start, no hold needed.
+
     On the wall clock the plant publishes from the start, so identify
     reads the hold itself; the default run reports its time base and jitter.
     """
@@ -335,6 +343,8 @@ def test_real_time_plant_answers_from_the_start_no_hold_needed():
 @pytest.mark.parametrize('seed', [33, 34])
 def test_real_time_through_a_delaying_relay_on_the_applied_stamps(seed):
     """
+    Check that the modes hold on the applied stamps through a delaying relay.
+
     Commands 0-2 ms late with stalls, noisy answers: on what the plant
     says it applied, stamped, the modes hold and the loop delay is measured.
     """
