@@ -20,14 +20,16 @@ from scipy import signal
 from zshaper_ros.core import identify as ident
 from zshaper_ros.core.analysis import residual_vibration
 from zshaper_ros.core.design import design_modes
-from zshaper_ros.core.plant import (ExtraMode, MeasurementNoise, SpringParams, TwoMassPlant,
-                               extra_modes)
+from zshaper_ros.core.plant import (extra_modes, ExtraMode, MeasurementNoise, SpringParams,
+                                    TwoMassPlant)
 
 RATE = 500.0
 
 
 def plant_for(modes):
     """
+    Return a plant with the given primary and extra modes.
+
     A plant whose primary mode is modes[0] = (f, zeta) and whose extra
     modes are modes[1:] = (f, zeta, gain).
     """
@@ -40,6 +42,8 @@ def plant_for(modes):
 
 def record(modes, offsets, noise=1e-3, seed=0, lead_s=0.5, tail_s=2.0):
     """
+    Record command and noisy payload samples in lockstep.
+
     Command and noisy payload samples as the CLI records them in
     lockstep: command k at t_k, the payload it leads to at t_{k+1}.
     """
@@ -84,7 +88,8 @@ def test_extra_modes_match_an_independent_linear_simulation():
 
 def test_no_extra_modes_is_the_plant_as_before_bit_for_bit():
     u = np.sin(np.linspace(0, 20, 3000))[:, None] * [1.0, -0.5]
-    a, b = TwoMassPlant(SpringParams(1.0, 632.0, 1.0)), TwoMassPlant(SpringParams(1.0, 632.0, 1.0), ())
+    a = TwoMassPlant(SpringParams(1.0, 632.0, 1.0))
+    b = TwoMassPlant(SpringParams(1.0, 632.0, 1.0), ())
     pa, _ = a.simulate(u, 0.002)
     b.set_extra_modes([ExtraMode(7.0, 0.01, 0.5)])
     b.set_extra_modes([])
@@ -92,9 +97,9 @@ def test_no_extra_modes_is_the_plant_as_before_bit_for_bit():
     assert np.array_equal(pa, pb)
 
 
-@pytest.mark.parametrize('bad', [dict(frequency_hz=0.0), dict(frequency_hz=math.nan),
-                                 dict(frequency_hz=5.0, zeta=1.5),
-                                 dict(frequency_hz=5.0, gain=math.inf)])
+@pytest.mark.parametrize('bad', [{'frequency_hz': 0.0}, {'frequency_hz': math.nan},
+                                 {'frequency_hz': 5.0, 'zeta': 1.5},
+                                 {'frequency_hz': 5.0, 'gain': math.inf}])
 def test_extra_mode_rejects_bad_values(bad):
     with pytest.raises(ValueError, match='extra_'):
         ExtraMode(**bad)
@@ -108,7 +113,8 @@ def test_extra_mode_arrays_must_be_parallel():
 
 def test_noise_is_reproducible_from_its_seed():
     x = np.zeros(1000)
-    a, b, c = MeasurementNoise(0.01, 3)(x), MeasurementNoise(0.01, 3)(x), MeasurementNoise(0.01, 4)(x)
+    a, b = MeasurementNoise(0.01, 3)(x), MeasurementNoise(0.01, 3)(x)
+    c = MeasurementNoise(0.01, 4)(x)
     assert np.array_equal(a, b) and not np.array_equal(a, c)
     assert 0.008 < np.std(a) < 0.012
     assert np.array_equal(MeasurementNoise(0.0, 1)(x + 1), x + 1)
@@ -258,6 +264,8 @@ def test_band_widens_to_three_sigma():
 
 def test_recommended_shaper_leaves_at_most_the_target_on_the_true_plant():
     """
+    Check that the recommended shaper leaves at most the target on the true plant.
+
     Identify from a noisy chirp, design what is recommended and evaluate
     its residual vibration (eq. 1) at the plant's true modes.
     """
@@ -327,6 +335,8 @@ def resonant_noise(n, std, seed, f_hz, pole=0.995):
                                        ('resonant', 2), ('resonant', 3)])
 def test_coloured_noise_adds_no_mode(kind, seed):
     """
+    Check that coloured noise adds no mode.
+
     Noise with most of its power below the band (drift), or in a peak of
     its own between the modes, is no mode: an evidence that took the
     residual as white would buy modes to explain it.
@@ -346,6 +356,8 @@ def test_coloured_noise_adds_no_mode(kind, seed):
 @pytest.mark.parametrize('cutoff_hz', [40.0, 80.0])
 def test_unmodelled_sensor_dynamics_add_no_mode(cutoff_hz):
     """
+    Check that an unmodelled sensor filter adds no mode.
+
     A first-order sensor filter the model does not have: a structured
     misfit at every frequency, which no extra mode may absorb.
     """
@@ -362,6 +374,8 @@ def test_unmodelled_sensor_dynamics_add_no_mode(cutoff_hz):
 @pytest.mark.parametrize('delay', [0.02, 0.055, 0.1])
 def test_known_delay_is_estimated_and_the_modes_hold(delay):
     """
+    Check that a known delay is estimated and the modes hold.
+
     A response delayed by a known time: the fitted delay is it (plus the
     plant's one period of hold), and the modes are where they were.
     """
@@ -373,6 +387,8 @@ def test_known_delay_is_estimated_and_the_modes_hold(delay):
 
 def test_lockstep_answers_go_on_the_plant_period():
     """
+    Check that early and lost answers are put back on their ticks.
+
     Answers read a tick early (the clock message not yet taken), several
     at one clock time, are put back one period apart, each at its own tick;
     lost ticks move the rest by whole periods.
@@ -391,6 +407,8 @@ def test_lockstep_answers_go_on_the_plant_period():
 
 def test_loop_timing_recovers_a_known_delay_and_jitter():
     """
+    Check that the command delay and its spread are measured.
+
     Commands sent on one clock, applied at the plant's ticks after a
     random delay: the median delay and its spread come back.
     """
@@ -414,6 +432,8 @@ def test_loop_timing_recovers_a_known_delay_and_jitter():
 
 def test_unstamped_answers_take_the_stamp_of_what_was_applied_with_them():
     """
+    Check that unstamped answers take the stamp of what was applied with them.
+
     Answers and applied messages come in pairs, the first few answers
     missed: each answer gets the stamp of its own tick.
     """
