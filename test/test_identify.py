@@ -182,6 +182,7 @@ def random_modes(rng, count):
     return modes
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('seed,count', [(11, 1), (12, 1), (13, 1), (21, 2), (22, 2), (23, 2)])
 def test_chirp_identifies_random_modes(seed, count):
     rng = np.random.default_rng(seed)
@@ -193,6 +194,7 @@ def test_chirp_identifies_random_modes(seed, count):
     assert_modes_match(found.modes, modes)
 
 
+@pytest.mark.slow
 def test_undamped_mode_is_identified():
     modes = [(6.3, 0.0)]
     t, u, tr, y = record(modes, ident.chirp(20.0, RATE, 1.0, 30.0, 0.01), noise=1e-3)
@@ -262,6 +264,7 @@ def test_band_widens_to_three_sigma():
     assert rec.bands[0]['relative'] == pytest.approx(0.3)
 
 
+@pytest.mark.slow
 def test_recommended_shaper_leaves_at_most_the_target_on_the_true_plant():
     """
     Check that the recommended shaper leaves at most the target on the true plant.

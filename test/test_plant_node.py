@@ -194,6 +194,7 @@ def test_parameters_descriptors_ranges_and_reset(ros):
         ros.remove(plant)
 
 
+@pytest.mark.slow
 def test_plant_node_as_ros2_run_starts_it(ros):
     """The installed entry point with a params file and remapped topics."""
     ns = '/proc'

@@ -240,6 +240,7 @@ def test_a_kind_measured_too_slow_is_tried_on_the_callers_thread_now_and_then():
         bg.close()
 
 
+@pytest.mark.slow
 def test_a_refused_parameter_rate_answers_at_once_with_a_bracket():
     """
     Check that a refused parameter rate answers at once with a bracket.

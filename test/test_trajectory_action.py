@@ -290,6 +290,7 @@ def test_a_new_goal_preempts_the_old_one_which_ends_as_jtc_ends_it_without_a_jum
     assert outcome(ros, second)[0] == GoalStatus.STATUS_SUCCEEDED
 
 
+@pytest.mark.slow
 def test_end_to_end_through_the_simulated_controller(ros):
     # on its own clock: exact periods, so the undamped payload settles as
     # the shaper promises whatever the machine's load (in real time a late
@@ -364,6 +365,7 @@ def test_a_cancel_while_waiting_for_the_controller_ends_the_goal_with_nothing_fo
     assert s.published == 0 and s.core.executing_until_ns is None
 
 
+@pytest.mark.slow
 def test_preemption_through_the_simulated_controller(ros):
     # both on the controller's clock: the proxy knows the first still executes
     ctrl_node, action = plant(ros, {'simulate_clock': True})

@@ -250,6 +250,7 @@ def test_bad_trajectories_are_refused_with_the_reason_and_the_stream_goes_on(ros
     assert good.points
 
 
+@pytest.mark.slow
 def test_the_executable_sits_between_a_planner_and_a_controller(ros):
     """
     Check that the executable sits between a planner and a controller.
