@@ -33,7 +33,7 @@ from typing import Callable, Optional
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
-from .rigs import format_rows, LockstepRig
+from .rigs import format_rows, LockstepRig, progress_lines
 from ..core.mode_map import Interpolator, load_map
 from ..core.params import SHAPER_DEFAULTS as SHAPER
 from ..core.plant import pose_stiffness, SpringParams
@@ -315,12 +315,7 @@ def run(args) -> int:
     if args.map_fast:
         config.identify_duration_s, config.identify_tail_s = 3.0, 0.5
         config.identify_poses, config.moves = (0.0, 1.0), (1.0, 0.5)
-    quiet = args.quiet
-
-    def progress(text):
-        if not quiet:
-            sys.stderr.write(text + '\n')
-            sys.stderr.flush()
+    progress = progress_lines(args.quiet)
 
     t0 = time.monotonic()
     result = run_map_demo(config, progress)

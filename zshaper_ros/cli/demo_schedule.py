@@ -18,14 +18,13 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 import json
 import math
-import sys
 import time
 from typing import Callable, Optional
 
 import numpy as np
 from std_msgs.msg import Float64MultiArray
 
-from .rigs import format_rows, LockstepRig
+from .rigs import format_rows, LockstepRig, progress_lines
 from ..core.analysis import taps_vibration
 from ..core.params import SHAPER_DEFAULTS as SHAPER
 from ..core.plant import SpringParams
@@ -213,12 +212,7 @@ def run(args) -> int:
                             vtol=args.vtol, derivatives=args.derivatives, zeta=args.zeta,
                             rate_hz=args.rate_hz, mass=args.mass, distance=args.distance,
                             window_s=args.window, message_type=args.message_type)
-    quiet = args.quiet
-
-    def progress(text):
-        if not quiet:
-            sys.stderr.write(text + '\n')
-            sys.stderr.flush()
+    progress = progress_lines(args.quiet)
 
     t0 = time.monotonic()
     rows = run_schedule(config, progress)

@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, fields
 import json
 import math
+import sys
 import time
 from typing import Optional
 
@@ -311,3 +312,14 @@ def format_rows(title: str, columns, rows, footer=()) -> str:
                      for h, spec, _ in columns)
     lines = ['  '.join(f'{cell(r, key):{spec}}' for _, spec, key in columns) for r in rows]
     return '\n'.join([title, head, '-' * len(head), *lines, *footer])
+
+
+def progress_lines(quiet: bool):
+    """Return a function printing each progress line to stderr (a no-op when ``quiet``)."""
+    if quiet:
+        return lambda text: None
+
+    def show(text: str) -> None:
+        sys.stderr.write(text + '\n')
+        sys.stderr.flush()
+    return show
