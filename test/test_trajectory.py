@@ -78,6 +78,21 @@ def test_linear_input_gets_points_around_its_kinks_and_stays_within_tolerance():
     assert worst <= 1e-4 * np.ptp(P)
 
 
+def test_a_smooth_input_gets_no_points_beyond_the_spacing():
+    # quintic segments through samples of one quintic are that quintic: no
+    # derivative jumps inside, so nothing to refine between the ends
+    shaper = SHAPERS['zv']
+    t = np.linspace(0.0, 2.0, 41)
+    s = t / 2.0
+    P = 10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5
+    V = (30 * s ** 2 - 60 * s ** 3 + 30 * s ** 4) / 2.0
+    A = (60 * s - 180 * s ** 2 + 120 * s ** 3) / 4.0
+    out = shape_trajectory(make_trajectory(['j'], to_ns(t), P[:, None], V[:, None],
+                                           A[:, None]), shaper)
+    uniform = int(np.ceil((t[-1] + shaper.duration) / 0.01)) + 1
+    assert out.n_points == uniform
+
+
 @pytest.mark.parametrize('name', sorted(SHAPERS))
 def test_duration_grows_by_the_shaper_and_the_ends_are_the_inputs(name):
     shaper = SHAPERS[name]

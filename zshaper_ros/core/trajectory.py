@@ -19,6 +19,7 @@ stamps) and float seconds inside.
 """
 from __future__ import annotations
 
+import array
 from dataclasses import dataclass
 import math
 from typing import Optional, Sequence
@@ -93,6 +94,19 @@ class Trajectory:
                           self.has_velocities, self.has_accelerations)
 
 
+def _rows(values, n_joints: int) -> np.ndarray:
+    """
+    Stack equally long rows into an array of float64.
+
+    Rows that are all ``array.array('d')`` (what a message's float64[]
+    fields are) are joined as bytes, about thirty times faster than numpy
+    reading them one by one.
+    """
+    if all(type(v) is array.array and v.typecode == 'd' for v in values):
+        return np.frombuffer(b''.join(values), dtype=np.float64).reshape(-1, n_joints)
+    return np.array(values, dtype=float)
+
+
 def _field(name: str, values, n_points: int, n_joints: int, required: bool):
     """(array points x joints with zeros where absent, mask of points that have it)."""
     out = np.zeros((n_points, n_joints))
@@ -114,8 +128,9 @@ def _field(name: str, values, n_points: int, n_joints: int, required: bool):
     has = sizes == n_joints
     if not has.any():
         return out, has
+    present = values if has.all() else [v for v, h in zip(values, has) if h]
     try:
-        rows = np.array([v for v, h in zip(values, has) if h], dtype=float)
+        rows = _rows(present, n_joints)
     except (TypeError, ValueError):
         raise TrajectoryError(f'{name} are not numbers') from None
     finite = np.isfinite(rows).all(axis=1)
@@ -235,6 +250,8 @@ def _derivative_coeffs() -> np.ndarray:
 _DERIV = _derivative_coeffs()
 _ORDER = np.arange(6, dtype=float)
 _CHUNK = 2048
+#: q - r, clipped at 0 (where q < r, _DERIV is 0): the power of s in d^r/ds^r s^q
+_LAG = np.maximum(np.arange(6)[None, :] - np.arange(6)[:, None], 0)
 
 
 class _Signal:
@@ -351,10 +368,10 @@ class _Signal:
             seg = np.clip(seg, 0, len(k) - 2)
             c = self.coeffs[seg]                                   # (m, 6, J)
             s = x[ii] - k[seg]
-            powers = s[:, None] ** np.arange(6)[None, :]           # (m, 6)
-            for r in range(6):
-                w = _DERIV[r, r:][None, :] * powers[:, : 6 - r]
-                out[ii, r] = np.einsum('mq,mqj->mj', w, c[:, r:, :])
+            powers = s[:, None] ** _ORDER[None, :]                 # (m, 6)
+            # W[m, r, q] = d^r/ds^r of s^q at s[m]: one product for every order
+            W = _DERIV[None] * powers[:, _LAG]
+            out[ii] = np.matmul(W, c)
         return out
 
     def jumps(self) -> tuple[np.ndarray, np.ndarray]:

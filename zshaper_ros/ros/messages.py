@@ -582,12 +582,16 @@ def trajectory_from_msg(msg, joints: Optional[Sequence[str]] = None,
     last point.  BadMessage with the reason otherwise.
     """
     from ..core.trajectory import TrajectoryError, make_trajectory
-    points = msg.points
+    times, P, V, A, E = [], [], [], [], []
+    for p in msg.points:          # one pass: each field access is a Python call
+        d = p.time_from_start
+        times.append(d.sec * 1_000_000_000 + d.nanosec)
+        P.append(p.positions)
+        V.append(p.velocities)
+        A.append(p.accelerations)
+        E.append(p.effort)
     try:
-        traj = make_trajectory(msg.joint_names, [time_ns(p.time_from_start) for p in points],
-                               [p.positions for p in points], [p.velocities for p in points],
-                               [p.accelerations for p in points], [p.effort for p in points],
-                               joints, allow_end_velocity)
+        traj = make_trajectory(msg.joint_names, times, P, V, A, E, joints, allow_end_velocity)
     except TrajectoryError as exc:
         raise BadMessage(str(exc)) from None
     return traj, time_ns(msg.header.stamp)
