@@ -174,7 +174,9 @@ def test_stiffness_change_in_the_middle_of_a_move_is_exact():
     """
     ensure_loopback_env()
     cfg = DemoConfig(stiffness=(632.0,))
-    plant = {'stiffness': 632.0, 'rate_hz': cfg.rate_hz}
+    # a loaded machine may stall the shaper for a second: the plant must not
+    # step on without its command, or the record is off by one step
+    plant = {'stiffness': 632.0, 'rate_hz': cfg.rate_hz, 'lockstep_timeout': 60.0}
     with LockstepRig(cfg.shaper_params(), plant, cfg.message_type, namespace='/mid') as rig:
         seen = []                      # the plant's step count when the change lands
 
