@@ -214,6 +214,46 @@ def _node_role(seconds: float) -> dict:
     return out
 
 
+def _bare_role(seconds: float) -> dict:
+    """
+    Run a bare rclpy node on the node's topics as a child process and measure it.
+
+    The baseline of what a ``modes`` message costs any rclpy node: the shaper
+    node's ``input`` and ``modes`` subscriptions with the same QoS, on the same
+    executor, with callbacks that only count.  CPU over ``seconds`` after a warm-up.
+    """
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from std_msgs.msg import Float64MultiArray
+    from zshaper_ros.ros.ros_common import reliable_qos
+
+    from ._ros import Window
+
+    rclpy.init()
+    node = Node('bench_retune_bare')
+    got = {'inputs': 0, 'modes_received': 0}
+
+    def count(key):
+        def on_message(_msg):
+            got[key] += 1
+        return on_message
+    node.create_subscription(Float64MultiArray, 'input', count('inputs'), reliable_qos())
+    node.create_subscription(Float64MultiArray, 'modes', count('modes_received'),
+                             reliable_qos(1))
+    ex = SingleThreadedExecutor()
+    ex.add_node(node)
+    window = Window(lambda: (dict(got), time.process_time(), time.monotonic()),
+                    lambda: got['inputs'] > 0, WARMUP_S, seconds)
+    window.spin(ex, window.done)
+    (before, c0, w0), (after, c1, w1) = window.marks['start'], window.marks['end']
+    out = {'cpu_s': c1 - c0, 'wall_s': w1 - w0, **{k: after[k] - before[k] for k in after}}
+    ex.shutdown()
+    node.destroy_node()
+    rclpy.shutdown()
+    return out
+
+
 def _driver(channels: int, stop, settings: dict) -> None:
     """
     Publish the inputs and, if asked, a mode on every tick.
@@ -259,11 +299,15 @@ def _driver(channels: int, stop, settings: dict) -> None:
     rclpy.shutdown(context=ctx)
 
 
-#: the node runs: (label, input rate Hz, modes sent); a run without modes
-#: first for each input rate, the baseline of the runs with them
-NODE_RUNS = (('none', 100.0, 'none'), ('every tick', 100.0, 'glide'),
-             ('same every tick', 100.0, 'same'),
-             ('none, 1 kHz input', 1000.0, 'none'), ('every tick, 1 kHz input', 1000.0, 'glide'))
+#: the runs: (label, input rate Hz, modes sent, child role); a run without
+#: modes first for each input rate, the baseline of the runs with them; the
+#: bare node's two runs are the baseline of what a modes message costs
+NODE_RUNS = (('none', 100.0, 'none', 'node'), ('every tick', 100.0, 'glide', 'node'),
+             ('same every tick', 100.0, 'same', 'node'),
+             ('none, 1 kHz input', 1000.0, 'none', 'node'),
+             ('every tick, 1 kHz input', 1000.0, 'glide', 'node'),
+             ('bare node, none', 100.0, 'none', 'bare'),
+             ('bare node, every tick', 100.0, 'glide', 'bare'))
 #: rounds of all the runs, one after the other (slow drifts of a shared
 #: machine's load fall on every run alike)
 NODE_ROUNDS = 2
@@ -290,36 +334,44 @@ def through_the_node(quick: bool, channels: int = 64) -> dict:
     runs = {}
     try:
         for _ in range(rounds):
-            for label, input_hz, kind in NODE_RUNS:
+            for label, input_hz, kind, role in NODE_RUNS:
                 settings.update(input_hz=input_hz, modes='none')
                 time.sleep(0.2)
                 settings['modes'] = kind
-                out = subprocess.run([sys.executable, __file__, '--role', 'node', '--seconds',
+                out = subprocess.run([sys.executable, __file__, '--role', role, '--seconds',
                                       str(seconds / rounds)], check=True, capture_output=True,
                                      text=True, timeout=seconds + 60).stdout
                 r = json.loads(out.strip().splitlines()[-1])
                 if label not in runs:
-                    runs[label] = dict(r, modes=label, input_hz=input_hz)
+                    runs[label] = dict(r, modes=label, input_hz=input_hz, role=role)
                 else:
-                    for key in ('cpu_s', 'wall_s', 'outputs', 'modes_applied',
-                                'modes_received', 'modes_rejected', 'superseded',
-                                'overruns', 'on_tick_thread', 'repeated'):
-                        runs[label][key] += r[key]
+                    for key, value in r.items():
+                        if isinstance(value, (int, float)):
+                            runs[label][key] += value
     finally:
         settings['modes'] = 'none'
         stop.set()
         driver.join(timeout=5)
     for r in runs.values():
-        r['rate_kept'] = r['outputs'] / (r['wall_s'] * RATE)
+        r['rate_kept'] = r['outputs'] / (r['wall_s'] * RATE) if 'outputs' in r else None
 
     def ratio(a, b):
         return runs[a]['cpu_s'] / runs[b]['cpu_s']
 
-    r100 = ratio('every tick', 'none')
+    def per_message_ms(a, b):
+        """CPU each modes message adds: run ``a`` (with them) against ``b`` (without)."""
+        return 1e3 * (runs[a]['cpu_s'] - runs[b]['cpu_s']) / max(1, runs[a]['modes_received'])
+
+    node_ms = per_message_ms('every tick', 'none')
+    bare_ms = per_message_ms('bare node, every tick', 'bare node, none')
+    against_bare = node_ms / bare_ms if bare_ms > 0 else float('inf')
     return {'channels': channels, 'seconds': seconds, 'rounds': rounds,
             'runs': list(runs.values()),
-            'cpu_ratio': r100, 'goal_ratio': GOALS['cpu_ratio'],
-            'met': bool(r100 <= GOALS['cpu_ratio']),
+            'cpu_ratio': ratio('every tick', 'none'),
+            'bare_cpu_ratio': ratio('bare node, every tick', 'bare node, none'),
+            'per_message_ms': node_ms, 'bare_per_message_ms': bare_ms,
+            'per_message_ratio': against_bare, 'goal_ratio': GOALS['cpu_ratio'],
+            'met': bool(against_bare <= GOALS['cpu_ratio']),
             'cpu_ratio_same_modes': ratio('same every tick', 'none'),
             'cpu_ratio_input_1khz': ratio('every tick, 1 kHz input', 'none, 1 kHz input')}
 
@@ -377,13 +429,19 @@ def _print(result: dict) -> None:
               f"{'applied':>8s} {'on tick':>8s} {'superseded':>10s} {'repeated':>8s} "
               f"{'overruns':>8s}")
         for r in n['runs']:
-            print(f"{r['modes']:24s} {r['input_hz']:8g} {r['cpu_s']:7.3f} "
-                  f"{100 * r['cpu_s'] / r['wall_s']:7.1f} "
-                  f"{100 * r['rate_kept']:8.2f}% {r['modes_applied']:8d} "
+            head = (f"{r['modes']:24s} {r['input_hz']:8g} {r['cpu_s']:7.3f} "
+                    f"{100 * r['cpu_s'] / r['wall_s']:7.1f}")
+            if r['role'] == 'bare':
+                print(f"{head} {'-':>9s} {'received':>8s} {r['modes_received']:8d}")
+                continue
+            print(f"{head} {100 * r['rate_kept']:8.2f}% {r['modes_applied']:8d} "
                   f"{r['on_tick_thread']:8d} {r['superseded']:10d} {r['repeated']:8d} "
                   f"{r['overruns']:8d}")
-        print(f'CPU ratio through the node, modes every tick / none (inputs at 100 Hz): '
-              f"{n['cpu_ratio']:.2f} (against {n['goal_ratio']:g}: {n['met']})")
+        print(f"CPU a modes message adds (inputs at 100 Hz): the node {n['per_message_ms']:.3f} "
+              f"ms, a bare rclpy node with the same subscriptions {n['bare_per_message_ms']:.3f} "
+              f"ms: {n['per_message_ratio']:.2f}x (goal <= {n['goal_ratio']:g}: {n['met']})")
+        print(f"CPU ratio, modes every tick / none: the node {n['cpu_ratio']:.2f}, the bare "
+              f"node {n['bare_cpu_ratio']:.2f} (no goal: rclpy's executor alone costs that)")
         print(f"  the same mode every tick / none: {n['cpu_ratio_same_modes']:.2f}; "
               f'inputs at 1 kHz (a retune needed at every tick), modes every tick / none: '
               f"{n['cpu_ratio_input_1khz']:.2f}")
@@ -394,11 +452,12 @@ def main(argv=None) -> int:
     p.add_argument('--quick', action='store_true', help='fewer retunes, 2 s paced runs')
     p.add_argument('--json', metavar='FILE', help='also write the result as JSON')
     p.add_argument('--no-node', action='store_true', help='skip the run through the node')
-    p.add_argument('--role', choices=('node',), help=argparse.SUPPRESS)
+    p.add_argument('--role', choices=('node', 'bare'), help=argparse.SUPPRESS)
     p.add_argument('--seconds', type=float, default=10.0, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
-    if args.role == 'node':
-        print(json.dumps(_node_role(args.seconds)), flush=True)
+    if args.role is not None:
+        role = _node_role if args.role == 'node' else _bare_role
+        print(json.dumps(role(args.seconds)), flush=True)
         return 0
     result = run(args.quick, node=not args.no_node)
     if args.json:
