@@ -87,9 +87,13 @@ def test_every_core_module_is_found():
         m.name for m in pkgutil.iter_modules([str(PACKAGE / 'ros')])}
 
 
-@pytest.mark.parametrize('name', CORE_MODULES)
-def test_core_module_imports_no_ros_and_no_matplotlib(name):
-    assert forbidden_loaded_after(f'import zshaper_ros.core.{name}') == []
+def test_core_modules_import_no_ros_and_no_matplotlib():
+    # every core module in one fresh interpreter; one each only to name the culprits
+    bad = forbidden_loaded_after('\n'.join(f'import zshaper_ros.core.{n}' for n in CORE_MODULES))
+    if bad:
+        culprits = {n: found for n in CORE_MODULES
+                    if (found := forbidden_loaded_after(f'import zshaper_ros.core.{n}'))}
+        pytest.fail(f'the core loads {bad}: {culprits}')
 
 
 def test_core_modules_import_nothing_from_the_shell():
