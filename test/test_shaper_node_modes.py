@@ -248,3 +248,23 @@ def test_a_modes_message_during_a_parameter_redesign_is_neither_lost_nor_rolled_
         assert d['modes_topic']['received'] == 2 and d['modes_topic']['rejected'] == 0
     finally:
         rig.close()
+
+
+def test_a_parameter_set_then_modes_at_the_same_parameters_design_nothing_new(ros):
+    """Check that a parameter re-design and a ``modes`` retune share one design cache."""
+    rig = ModesRig(ros, '/m_cache')
+    cache = rig.node.shaping.modes.cache
+    try:
+        rig.send(arr([0.0]))
+        rig.tick()
+        assert rig.node.set_parameters([Parameter('zeta', value=0.0371)])[0].successful
+        made, hits = len(cache), cache.hits
+        rig.schedule([(W * 4.0, 0.0371)])            # the parameters' own mode ...
+        rig.schedule([(W * 4.6, 0.0371)])            # ... and another omega_n at its damping
+        rig.tick()
+        assert rig.in_force() == [(W * 4.6, 0.0371)]
+        assert len(cache) == made and cache.hits == hits + 2
+        np.testing.assert_allclose(rig.describe()['taps'], realized([(W * 4.6, 0.0371)]),
+                                   atol=1e-12)
+    finally:
+        rig.close()

@@ -17,7 +17,7 @@ import math
 import time
 from typing import Optional, Sequence
 
-from .retune import BackgroundRetuner, Family, Outcome, parse_modes, Retuner
+from .retune import BackgroundRetuner, DesignCache, Family, Outcome, parse_modes, Retuner
 
 __all__ = ['ModeScheduler', 'Snapshot', 'INLINE_SHARE', 'IDLE_RETUNE_S', 'HERE', 'LATER',
            'THREAD']
@@ -55,8 +55,9 @@ class ModeScheduler:
     retuner's own thread synchronizes itself).
     """
 
-    def __init__(self, family: Family, parameter_modes: Sequence[tuple[float, float]]) -> None:
-        self.retuner = BackgroundRetuner(family)
+    def __init__(self, family: Family, parameter_modes: Sequence[tuple[float, float]],
+                 cache: Optional[DesignCache] = None) -> None:
+        self.retuner = BackgroundRetuner(family, cache)
         self.source = 'parameters'
         self.in_force = [tuple(m) for m in parameter_modes]
         #: the newest valid modes taken (waiting, being retuned or in force);
@@ -198,6 +199,11 @@ class ModeScheduler:
     def snapshot(self) -> Snapshot:
         """Return what a parameter re-design plans from (take it under the lock)."""
         return Snapshot(self.source, self.newest, self.sequence)
+
+    @property
+    def cache(self) -> DesignCache:
+        """Return the normalized designs of every retune and parameter re-design."""
+        return self.retuner.cache
 
     def design(self, family: Family, modes: Modes):
         """Return ``(shaper, taps)`` of ``modes`` in ``family``, with the shared design cache."""

@@ -30,7 +30,8 @@ from typing import Iterable, Sequence
 import numpy as np
 
 from .damped_ei import EIConstraints, is_valid, move_with_damping
-from .design import (convolve, design, ei_hump_ratios, identity, Mode, Shaper, Zero)
+from .design import (convolve, design, ei_hump_ratios, half_period, identity, Mode, Shaper,
+                     Zero)
 from .realize import check_length, MAX_TAPS, Promise, realize_from, Taps, Warm
 
 __all__ = ['Retuner', 'BackgroundRetuner', 'Outcome', 'DesignCache', 'Family', 'parse_modes',
@@ -108,10 +109,11 @@ class _Normalized:
     is where a continuation starts.
     """
 
-    __slots__ = ('shaper', 'seed', '_promise')
+    __slots__ = ('shaper', 'seed', 'continued', '_promise')
 
-    def __init__(self, shaper: Shaper, seed: np.ndarray | None = None) -> None:
-        self.shaper, self.seed, self._promise = shaper, seed, None
+    def __init__(self, shaper: Shaper, seed: np.ndarray | None = None,
+                 continued: bool = False) -> None:
+        self.shaper, self.seed, self.continued, self._promise = shaper, seed, continued, None
 
     @property
     def promise(self) -> Promise:
@@ -133,6 +135,7 @@ class DesignCache:
         # continuation seeds by family (type, V, humps, derivatives): sorted zetas
         self._seeds: dict[tuple, list[float]] = {}
         self.hits = self.misses = self.continued = 0
+        self._lock = threading.Lock()
 
     def __len__(self) -> int:
         return len(self._items)
@@ -141,27 +144,46 @@ class DesignCache:
         """Whether that normalized design is made (a retune needs no design)."""
         return (shaper, float(zeta), float(vtol), int(humps), int(derivatives)) in self._items
 
-    def get(self, shaper: str, zeta: float, vtol: float, humps: int,
-            derivatives: int) -> _Normalized:
+    def get(self, shaper: str, zeta: float, vtol: float, humps: int, derivatives: int,
+            continued: bool = True) -> _Normalized:
+        """
+        Return that normalized design, made (designed or continued) if missing.
+
+        ``continued`` False: a design made from scratch, the same bits
+        whatever the cache holds (one continued before is replaced).
+        Thread-safe: the bookkeeping is under a lock of the cache, the design
+        is made outside it (a caller whose design is cached never waits for
+        another's design).
+        """
         key = (shaper, float(zeta), float(vtol), int(humps), int(derivatives))
-        hit = self._items.get(key)
-        if hit is not None:
-            self._items.move_to_end(key)
-            self.hits += 1
-            return hit
-        self.misses += 1
-        made = None
-        if shaper == 'ei' and zeta > 0.0:
-            made = self._continue(key)
+        with self._lock:
+            hit = self._items.get(key)
+            if hit is not None and (continued or not hit.continued):
+                self._items.move_to_end(key)
+                self.hits += 1
+                return hit
+            self.misses += 1
+            near = (self._near(key) if continued and shaper == 'ei' and zeta > 0.0
+                    and hit is None else ())
+        made = self._continue(key, near) if near else None
         if made is None:
             made = self._from_scratch(key)
-        self._items[key] = made
-        if made.seed is not None:
-            bisect.insort(self._seeds.setdefault((key[0],) + key[2:], []), key[1])
-        while len(self._items) > self.size:
-            old, gone = self._items.popitem(last=False)
-            if gone.seed is not None:
-                self._seeds[(old[0],) + old[2:]].remove(old[1])
+        with self._lock:
+            was = self._items.get(key)
+            if was is not None and (continued or not was.continued):
+                return was                   # made meanwhile by another thread
+            self.continued += made.continued
+            had, has = was is not None and was.seed is not None, made.seed is not None
+            if has and not had:
+                bisect.insort(self._seeds.setdefault((key[0],) + key[2:], []), key[1])
+            elif had and not has:
+                self._seeds[(key[0],) + key[2:]].remove(key[1])
+            self._items[key] = made
+            self._items.move_to_end(key)
+            while len(self._items) > self.size:
+                old, gone = self._items.popitem(last=False)
+                if gone.seed is not None:
+                    self._seeds[(old[0],) + old[2:]].remove(old[1])
         return made
 
     def _from_scratch(self, key) -> _Normalized:
@@ -176,27 +198,34 @@ class DesignCache:
             seed = x
         return _Normalized(s, seed)
 
-    def _continue(self, key) -> _Normalized | None:
-        """Newton from the nearest cached damping ratio of the same EI."""
+    def _near(self, key) -> list[tuple[float, np.ndarray]]:
+        """
+        Return the (zeta, seed) of the nearest cached damping ratios of the same EI.
+
+        At most two, nearest first, within :data:`CONTINUATION_REACH`
+        (the caller holds the lock).
+        """
         shaper, zeta, vtol, humps, derivatives = key
         zetas = self._seeds.get((shaper,) + key[2:], [])
         i = bisect.bisect_left(zetas, zeta)
         near = sorted(zetas[max(0, i - 2):i + 2], key=lambda z: abs(z - zeta))[:2]
-        if not near or abs(near[0] - zeta) > CONTINUATION_REACH:
-            return None
-        if len(near) == 2 and abs(near[1] - zeta) > CONTINUATION_REACH:
-            near = near[:1]
+        near = [z for z in near if abs(z - zeta) <= CONTINUATION_REACH]
+        return [(z, self._items[(shaper, z) + key[2:]].seed) for z in near]
+
+    def _continue(self, key, near) -> _Normalized | None:
+        """Newton from the nearest cached damping ratios ``near`` of the same EI."""
+        shaper, zeta, vtol, humps, derivatives = key
         problem = EIConstraints(humps, zeta, vtol)
         # each near solution moved to this damping by the placement map ...
         moved = []
-        for z_near in near:
-            A0, t0, z0, h0 = problem.unpack(self._items[(shaper, z_near) + key[2:]].seed)
+        for z_near, seed in near:
+            A0, t0, z0, h0 = problem.unpack(seed)
             moved.append(problem.pack(*move_with_damping(A0, t0, z_near, zeta), z0, h0))
         y = moved[0]
         if len(moved) == 2:
             # ... misses by about a constant times the distance moved: the
             # line through the two cancels that (a miss of second order)
-            y = y + (y - moved[1]) * ((zeta - near[0]) / (near[0] - near[1]))
+            y = y + (y - moved[1]) * ((zeta - near[0][0]) / (near[0][0] - near[1][0]))
         with np.errstate(all='ignore'):
             x, _ = problem.newton(y, CONTINUATION_BUDGET)
             if x is None:
@@ -209,8 +238,7 @@ class DesignCache:
         A = np.where(np.abs(A) < 1e-15, 0.0, A)
         spec = {'shaper': 'ei', 'omega_n': 1.0, 'zeta': zeta, 'vtol': vtol, 'humps': humps}
         s = Shaper(A, t, tuple(Zero(r, zeta) for r in z), (Mode(1.0, zeta),), spec, 'refined')
-        self.continued += 1
-        return _Normalized(s, x)
+        return _Normalized(s, x, continued=True)
 
 
 def _peaks(humps: int, vtol: float) -> np.ndarray:
@@ -225,14 +253,20 @@ def _scaled(norm: Shaper, omega_n: float) -> Shaper:
     Return the normalized design rescaled to ``omega_n``.
 
     The amplitudes stay the same, the times are divided by omega_n, the
-    zeros and the mode multiplied by it.
+    zeros and the mode multiplied by it.  A train on the half-period grid
+    (every method but "refined") gets the times :func:`design` gives it
+    at ``omega_n``, to the bit.
     """
     zeros = tuple(Zero(z.omega * omega_n, z.zeta, z.multiplicity) for z in norm.zeros)
     modes = tuple(Mode(m.omega_n * omega_n, m.zeta) for m in norm.modes)
     spec = dict(norm.spec)
     if 'omega_n' in spec:
         spec['omega_n'] = omega_n
-    return Shaper(norm.amplitudes, norm.times / omega_n, zeros, modes, spec, norm.method)
+    if norm.method == 'refined':
+        times = norm.times / omega_n
+    else:
+        times = half_period(omega_n, norm.modes[0].zeta) * np.arange(len(norm.times), dtype=float)
+    return Shaper(norm.amplitudes, times, zeros, modes, spec, norm.method)
 
 
 # --------------------------------------------------------------------------
@@ -251,9 +285,13 @@ class Retuner:
     """
 
     def __init__(self, family: Family, cache: DesignCache | None = None,
-                 taps_cache: int = 64, max_taps: int = MAX_TAPS) -> None:
+                 taps_cache: int = 64, max_taps: int = MAX_TAPS,
+                 continued: bool = True) -> None:
         self.family = family
         self.designs = cache if cache is not None else DesignCache()
+        #: False: every design as made from scratch (a parameter plan: the
+        #: same bits whatever the cache holds), never continued
+        self.continued = continued
         self.max_taps = int(max_taps)
         self._warm: dict[int, Warm | None] = {}
         self._taps: OrderedDict[tuple, tuple[Shaper, Taps]] = OrderedDict()
@@ -267,7 +305,8 @@ class Retuner:
             return s, (s,), Promise.of(s)
         parts, norms = [], []
         for w, z in modes:
-            norm = self.designs.get(f.shaper, z, f.vtol, f.humps, f.derivatives)
+            norm = self.designs.get(f.shaper, z, f.vtol, f.humps, f.derivatives,
+                                    self.continued)
             parts.append(_scaled(norm.shaper, w))
             norms.append(norm)
         if len(parts) == 1:
@@ -282,14 +321,15 @@ class Retuner:
         return result, tuple(parts), Promise.of(result, parts=tuple(parts))
 
     def retune(self, modes: Sequence[tuple[float, float]],
-               name_lowest_rate: bool = False) -> tuple[Shaper, Taps]:
+               search_limit: int | None = 0) -> tuple[Shaper, Taps]:
         """
         Return the design and its taps for ``modes`` at the family's rate.
 
         ValueError (:class:`zshaper_ros.core.realize.RateTooLowError` for a rate
-        too low) with the reason if they cannot be realized; the lowest rate
-        that works is searched for only with ``name_lowest_rate`` (it takes
-        many realizations).
+        too low) with the reason if they cannot be realized.  ``search_limit``
+        is :func:`zshaper_ros.core.realize.realize_from`'s: 0 (a retune's)
+        names the problem only, None searches for the lowest rate that works
+        (it takes many realizations).
         """
         modes = tuple((float(w), float(z)) for w, z in modes)
         rate = float(self.family.rate_hz)
@@ -301,7 +341,7 @@ class Retuner:
         check_length(shaper, rate, self.max_taps)
         # a refusal names the lowest rate only when asked (many realizations)
         taps, warm = realize_from(shaper, rate, self._warm.get(len(modes)), promise,
-                                  search_limit=None if name_lowest_rate else 0)
+                                  search_limit=search_limit)
         self._warm[len(modes)] = warm
         self._taps[modes] = (shaper, taps)
         while len(self._taps) > self._taps_size:

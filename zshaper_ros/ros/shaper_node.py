@@ -32,7 +32,7 @@ from .shaping import MODE_PARAMETERS, Shaping
 from .streams import make_stream
 from .ticks import tick_source, TickSource
 from ..core.params import DESIGN_PARAMETERS, SHAPER, STREAM, table_by_name
-from ..core.plan import design_json, plan_design
+from ..core.plan import design_json
 
 __all__ = ['ShaperNode', 'MODE_PARAMETERS', 'main']
 
@@ -45,7 +45,7 @@ class ShaperNode(Node):
     def __init__(self, node_name: str = 'zshaper', **kwargs) -> None:
         super().__init__(node_name, **kwargs)
         self._params = rc.declare_table(self, SHAPER)
-        self.shaping = Shaping(self, plan_design(self._params), self._params['catch_up'])
+        self.shaping = Shaping(self, self._params, self._params['catch_up'])
         self._pending = None
         qos = rc.reliable_qos(self._params['qos_depth'])
         self.shaping.streams = [make_stream(self, self.shaping, *spec, qos)

@@ -19,8 +19,8 @@ import numpy as np
 from .ros_common import stamp
 from ..core.limits import OMEGA_N, ZETA
 from ..core.modes import ModeScheduler
-from ..core.plan import Plan, plan_design, with_design
-from ..core.retune import Family
+from ..core.plan import family, parameter_modes, Plan, plan_design, with_design
+from ..core.retune import DesignCache
 from ..core.schedule import TickSchedule
 
 __all__ = ['Shaping', 'family', 'parameter_modes', 'MODE_PARAMETERS']
@@ -29,29 +29,18 @@ __all__ = ['Shaping', 'family', 'parameter_modes', 'MODE_PARAMETERS']
 MODE_PARAMETERS = ('omega_n', 'zeta', 'extra_omega_n', 'extra_zeta')
 
 
-def family(config: dict) -> Family:
-    """Return the retune family of a design's parameters."""
-    return Family(config['shaper'], float(config['vtol']), int(config['humps']),
-                  int(config['derivatives']), float(config['rate_hz']))
-
-
-def parameter_modes(config: dict) -> list[tuple[float, float]]:
-    """Return the (omega_n, zeta) pairs the parameters name."""
-    extra_w, extra_z = list(config['extra_omega_n']), list(config['extra_zeta'])
-    return [(float(config['omega_n']), float(config['zeta']))] + [
-        (float(w), float(z)) for w, z in zip(extra_w, extra_z or [0.0] * len(extra_w))]
-
-
 class Shaping:
     """The design in force, the streams, the schedule and the modes, under :attr:`lock`."""
 
-    def __init__(self, node, plan: Plan, catch_up_s: float) -> None:
+    def __init__(self, node, config: dict, catch_up_s: float) -> None:
         self.lock = threading.Lock()
         self.node = node
-        self.plan = self.param_plan = plan
+        # one design cache for the parameters' designs and the modes' retunes
+        cache = DesignCache()
+        self.plan = self.param_plan = plan = plan_design(config, cache)
         self.streams = []
         self.schedule = TickSchedule(plan.config['rate_hz'], catch_up_s)
-        self.modes = ModeScheduler(family(plan.config), parameter_modes(plan.config))
+        self.modes = ModeScheduler(family(plan.config), parameter_modes(plan.config), cache)
         #: whether the node's thread calls the ticks (a retune may then be made there)
         self.thread_ticks = False
         self._stamped = None     # whether any stream's output is stamped (at the first tick)
@@ -148,7 +137,7 @@ class Shaping:
         config = dict(param_plan.config, **changed)
         if config == param_plan.config:
             return (param_plan, param_plan, 'parameters', None, start, True) if back else None
-        new = plan_design(config)
+        new = plan_design(config, self.modes.cache)
         if start.source == 'scheduled' and not back:
             # the scheduled modes stay in force, designed in the new family
             shaper, taps = self.modes.design(family(new.config), start.newest)
