@@ -11,6 +11,8 @@ thing with impulses at t_k = k / rate.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 __all__ = ['residual_vibration', 'uniform_vibration', 'product_vibration', 'taps_vibration',
@@ -99,7 +101,7 @@ def product_vibration(trains, omega0: float, step: float, count: int,
         return np.zeros(0)
     A = np.concatenate([a for a, _ in trains]) if len(trains) > 1 else trains[0][0]
     t = np.concatenate([tt for _, tt in trains]) if len(trains) > 1 else trains[0][1]
-    c = complex(zeta, np.sqrt(1.0 - zeta * zeta))
+    c = complex(zeta, math.sqrt(1.0 - zeta * zeta))
     block = min(int(count), 64)
     n_blocks = -(-int(count) // block)
     powers = np.empty((block, len(t)), complex)                  # exp(c m step t)
@@ -112,7 +114,7 @@ def product_vibration(trains, omega0: float, step: float, count: int,
         weights[1:] = np.exp((c * (block * step)) * t)
         weights.cumprod(axis=0, out=weights)
     decay = zeta != 0.0
-    w = omega0 + np.arange(count) * step if decay else None
+    zw = -zeta * (omega0 + np.arange(count) * step) if decay else None
     out = None
     lo = 0
     for _, tt in trains:
@@ -120,7 +122,7 @@ def product_vibration(trains, omega0: float, step: float, count: int,
         S = (powers[:, lo:hi] @ weights[:, lo:hi].T).T.ravel()[:count]
         V = np.abs(S)
         if decay:
-            V *= np.exp(-zeta * w * tt[-1])
+            V *= np.exp(zw * tt[-1])
         out = V if out is None else out * V
         lo = hi
     return out

@@ -19,6 +19,7 @@ between them; ``humps`` their count; ``zeta`` always a damping ratio.
 """
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -49,22 +50,15 @@ class EIConstraints:
 
     def __init__(self, humps: int, zeta: float, vtol: float):
         self.humps, self.zeta, self.vtol = humps, zeta, vtol
-        n_impulses = self.n_impulses = humps + 2
         self.c = complex(zeta, math.sqrt(1.0 - zeta ** 2))
-        #: which zeros and humps are unknowns (the centred one is pinned at 1)
-        self.free_zeros = np.array([k for k in range(humps + 1) if 2 * k != humps], dtype=int)
-        self.free_humps = np.array([k for k in range(humps) if 2 * k + 1 != humps], dtype=int)
-        n_free_zeros = len(self.free_zeros)
-        self.n_train = 2 * n_impulses - 1              # amplitudes and t_1..t_n
-        self.size = self.n_train + n_free_zeros + len(self.free_humps)
-        self.x_zeros = slice(self.n_train, self.n_train + n_free_zeros)   # 1 / zero ratio
-        self.x_humps = slice(self.n_train + n_free_zeros, self.size)      # hump ratio
-        first_hump_row = 3 + 2 * humps
-        self.rows_zeros = (1 + 2 * self.free_zeros, 2 + 2 * self.free_zeros,
-                           np.arange(self.x_zeros.start, self.x_zeros.stop))
-        self.rows_humps = (first_hump_row + 2 * self.free_humps,
-                           first_hump_row + 1 + 2 * self.free_humps,
-                           np.arange(self.x_humps.start, self.size))
+        self.__dict__.update(_layout(humps))
+
+    # the layout of the unknowns and rows (:func:`_layout`), for the type checkers
+    n_impulses: int
+    n_train: int
+    size: int
+    free_zeros: np.ndarray
+    free_humps: np.ndarray
 
     def pack(self, amplitudes, times, zero_ratios, hump_ratios) -> np.ndarray:
         """Return the unknowns as one vector (``times[0]`` is 0, not an unknown)."""
@@ -81,10 +75,16 @@ class EIConstraints:
 
     def system(self, x: np.ndarray, jacobian: bool = True):
         """Residuals r(x) and Jacobian dr/dx (None unless ``jacobian``)."""
-        A, t, zeros, peaks = self.unpack(x)
         N, c, n_train, nz = self.n_impulses, self.c, self.n_train, self.humps + 1
-        w = np.concatenate((zeros, peaks))
-        cu = c * (t - t[-1])
+        # :meth:`unpack`, straight into the frequencies (zeros, then humps)
+        A = x[:N]
+        w = np.ones(nz + self.humps)
+        w[self._w_free] = np.concatenate((1.0 / x[self.x_zeros], x[self.x_humps]))
+        zeros, peaks = w[:nz], w[nz:]
+        u = np.empty(N)
+        u[0] = 0.0 - x[n_train - 1]
+        u[1:] = x[N:n_train] - x[n_train - 1]
+        cu = c * u
         E = np.exp(np.multiply.outer(w, cu))
         EA = E * A
         EAu = EA * cu
@@ -134,13 +134,16 @@ class EIConstraints:
         J[rows_slope, cols] = (S1h * S1h.conj() + Shc * S2h).real[fh]
         return r, J
 
-    def newton(self, x: np.ndarray, budget: int, tol: float = 1e-13):
+    def newton(self, x: np.ndarray, budget: int, tol: float = 1e-13, chord: bool = False):
         """
         Run damped Newton iterations from ``x`` within ``budget`` evaluations.
 
         Newton iterations from ``x``, halving steps that do not reduce the
         residual, using at most ``budget`` evaluations of :meth:`system`.
-        Returns (solution or None, evaluations used).
+        ``chord``: keep the Jacobian while full steps shrink the residual
+        tenfold (a start close to the solution: each step then costs a
+        residual, not a Jacobian).  Returns (solution or None, evaluations
+        used).
         """
         r, J = self.system(x)
         used = 1
@@ -161,10 +164,36 @@ class EIConstraints:
                     break
             else:
                 return None, used
+            fast = lam == 1.0 and norm2 <= 0.1 * norm
             x, r, norm = trial, r2, norm2
-            if norm >= tol:                  # another step: its Jacobian
+            if norm >= tol and not (chord and fast):   # another step: its Jacobian
                 _, J = self.system(x)
         return x, used
+
+
+@functools.lru_cache(maxsize=None)
+def _layout(humps: int) -> dict:
+    """Return where the unknowns and equations of ``humps`` humps sit (read only)."""
+    n_impulses = humps + 2
+    #: which zeros and humps are unknowns (the centred one is pinned at 1)
+    free_zeros = np.array([k for k in range(humps + 1) if 2 * k != humps], dtype=int)
+    free_humps = np.array([k for k in range(humps) if 2 * k + 1 != humps], dtype=int)
+    n_free_zeros = len(free_zeros)
+    n_train = 2 * n_impulses - 1              # amplitudes and t_1..t_n
+    size = n_train + n_free_zeros + len(free_humps)
+    x_zeros = slice(n_train, n_train + n_free_zeros)   # 1 / zero ratio
+    x_humps = slice(n_train + n_free_zeros, size)      # hump ratio
+    first_hump_row = 3 + 2 * humps
+    for a in (free_zeros, free_humps):
+        a.flags.writeable = False
+    return {'n_impulses': n_impulses, 'free_zeros': free_zeros, 'free_humps': free_humps,
+            'n_train': n_train, 'size': size, 'x_zeros': x_zeros, 'x_humps': x_humps,
+            'rows_zeros': (1 + 2 * free_zeros, 2 + 2 * free_zeros,
+                           np.arange(x_zeros.start, x_zeros.stop)),
+            'rows_humps': (first_hump_row + 2 * free_humps, first_hump_row + 1 + 2 * free_humps,
+                           np.arange(x_humps.start, size)),
+            # where the free zeros and humps sit among the frequencies of system()
+            '_w_free': np.concatenate((free_zeros, humps + 1 + free_humps))}
 
 
 def move_with_damping(amplitudes: np.ndarray, times: np.ndarray, zeta_from: float,
@@ -266,11 +295,11 @@ def is_valid(amplitudes, times, zero_ratios, hump_ratios, zeta: float, vtol: flo
     """
     A, t = np.asarray(amplitudes, float), np.asarray(times, float)
     zeros, peaks = np.asarray(zero_ratios, float), np.asarray(hump_ratios, float)
-    if np.any(A < -1e-14) or np.any(np.diff(t) <= 0.0):
+    if A.min() < -1e-14 or (t[1:] <= t[:-1]).any():
         return False
     interleaved = np.empty(len(zeros) + len(peaks))
     interleaved[0::2], interleaved[1::2] = zeros, peaks
-    if interleaved[0] <= 0.0 or np.any(np.diff(interleaved) <= 0.0):
+    if interleaved[0] <= 0.0 or (interleaved[1:] <= interleaved[:-1]).any():
         return False
     count = 64 * (len(zeros) - 1) + 1          # the grid from the first zero to the last
     V = uniform_vibration(A, t, zeros[0], (zeros[-1] - zeros[0]) / (count - 1), count, zeta)

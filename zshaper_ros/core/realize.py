@@ -361,11 +361,11 @@ def _equality_solve(M, r, C, b):
             lam = _solve(C @ Y, C @ z - b)
             x = z - Y @ lam
         miss = b - C @ x
-        if np.abs(miss).max() > 1e-15:   # meet the equalities to rounding
+        if max(miss.max(), -miss.min()) > 1e-15:   # meet the equalities to rounding
             x = x + C.T @ _solve(C @ C.T, miss)
     except (LinAlgError, np.linalg.LinAlgError):
         return None
-    if not np.isfinite(x).all():
+    if not math.isfinite(x.sum()):    # a NaN or an infinity (the taps are at most 1)
         return None
     return x, lam
 
@@ -383,7 +383,7 @@ def _nonneg_qp(M, r, C, b, free=None):
     """
     n = len(r)
     free = np.ones(n, bool) if free is None or len(free) != n else free.copy()
-    tol = 1e-9 * max(1.0, float(np.abs(r).max()))
+    tol = 1e-9 * max(1.0, float(max(r.max(), -r.min())))
     for _ in range(2 * n + 4):
         idx = free.nonzero()[0]
         if len(idx) == 0:
@@ -395,16 +395,16 @@ def _nonneg_qp(M, r, C, b, free=None):
         if sol is None:
             return None
         xf, lam = sol
-        negative = xf < -1e-13 * max(1.0, float(xf.max()))   # beyond rounding
-        if negative.any():
-            free[idx[negative]] = False
+        low = -1e-13 * max(1.0, float(xf.max()))   # beyond rounding
+        if xf.min() < low:
+            free[idx[xf < low]] = False
             continue
         xf = np.maximum(xf, 0.0)
+        if len(idx) == n:          # nothing bound: optimal
+            return xf, free
         x = np.zeros(n)
         x[idx] = xf
         bound = (~free).nonzero()[0]
-        if len(bound) == 0:
-            return x, free
         mu = M[bound] @ x - r[bound] + C[:, bound].T @ lam
         j = int(np.argmin(mu))
         if mu[j] >= -tol:
@@ -448,9 +448,12 @@ def _project(shaper: Shaper, rate_hz: float, warm: Warm | None = None):
     best, best_warm = h0, None
     for widen in range(3):
         S = _support(k, widen)
-        x0 = np.zeros(len(S))
-        inside = S < len(h0)
-        x0[inside] = h0[S[inside]]
+        if S[-1] < len(h0):      # (ascending) every tick of the support has a split tap
+            x0 = h0[S]
+        else:
+            x0 = np.zeros(len(S))
+            inside = S < len(h0)
+            x0[inside] = h0[S[inside]]
         t = S * dt
         t_ref = float(t[-1])
         C, b = _constraints(shaper, t, t_ref)

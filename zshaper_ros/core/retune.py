@@ -227,7 +227,7 @@ class DesignCache:
             # line through the two cancels that (a miss of second order)
             y = y + (y - moved[1]) * ((zeta - near[0][0]) / (near[0][0] - near[1][0]))
         with np.errstate(all='ignore'):
-            x, _ = problem.newton(y, CONTINUATION_BUDGET)
+            x, _ = problem.newton(y, CONTINUATION_BUDGET, chord=True)
             if x is None:
                 return None
             A, t, z, h = problem.unpack(x)
