@@ -2,7 +2,7 @@
 # SPDX-License-Identifier: Apache-2.0
 
 """
-Damped EI: the z-domain placement refined to the exact time-domain EI (pure numpy, no ROS).
+Damped EI: the z-domain placement refined to the exact time-domain EI (numpy, scipy; no ROS).
 
 :func:`refine` starts from the z-domain placement (close but not exact for a
 damped mode) and solves the time-domain EI constraints (:class:`EIConstraints`)
@@ -23,6 +23,7 @@ import functools
 import math
 
 import numpy as np
+from scipy.linalg.lapack import dgesv as _gesv
 
 from .analysis import uniform_vibration
 
@@ -147,10 +148,11 @@ class EIConstraints:
         """
         r, J = self.system(x)
         used = 1
-        norm = float(np.linalg.norm(r))
+        norm = math.sqrt(r @ r)        # numpy's norm, without its checks
+        solve = _solve if chord else np.linalg.solve
         while norm >= tol:
             try:
-                dx = np.linalg.solve(J, -r)
+                dx = solve(J, -r)
             except np.linalg.LinAlgError:
                 return None, used
             for lam in (1.0, 0.5, 0.25, 0.125):
@@ -159,7 +161,7 @@ class EIConstraints:
                 trial = x + lam * dx
                 r2, _ = self.system(trial, jacobian=False)
                 used += 1
-                norm2 = float(np.linalg.norm(r2))
+                norm2 = math.sqrt(r2 @ r2)
                 if norm2 < norm:
                     break
             else:
@@ -169,6 +171,14 @@ class EIConstraints:
             if norm >= tol and not (chord and fast):   # another step: its Jacobian
                 _, J = self.system(x)
         return x, used
+
+
+def _solve(J: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Solve J x = r by LAPACK's gesv without numpy's checks (LinAlgError if singular)."""
+    _, _, x, info = _gesv(J, r)
+    if info != 0 or not math.isfinite(x.sum()):
+        raise np.linalg.LinAlgError(f'singular matrix (gesv info {info})')
+    return x
 
 
 @functools.lru_cache(maxsize=None)
