@@ -58,6 +58,7 @@ _SCAN_CHUNK = 256    # grid points of the first step of the outward band scan (d
 _DIRECT_KKT = 64     # projections up to this many unknowns solve the KKT system directly
 _SYRK_TAPS = 32    # fits of at least this many taps form F'F by syrk
 _DIRECT_TARGETS = 16  # fit targets of trains up to this many impulses by their exponentials
+_SHORT_TRAIN = 16    # trains up to this many impulses are split in Python floats
 #: Longest tap sequence a realization may have (the streams' ring buffer rows).
 MAX_TAPS = 1 << 20
 
@@ -153,6 +154,34 @@ def _split(shaper: Shaper, rate_hz: float) -> tuple[np.ndarray, np.ndarray]:
     k, f = _positions(shaper, rate_hz)
     A = shaper.amplitudes
     return _dense(np.concatenate((k, k + 1)), np.concatenate((A * (1 - f), A * f))), k
+
+
+def _split_parts(shaper: Shaper, rate_hz: float) -> tuple[dict, list]:
+    """
+    Return :func:`_split` of a short train as {tick: tap} and the ticks below the impulses.
+
+    The same numbers (each tick's parts added in the same order), in
+    Python floats: numpy's overhead is most of the cost of a few impulses.
+    """
+    pos = (shaper.times * rate_hz).tolist()
+    ks = [math.floor(p + 1e-9) for p in pos]   # as in _positions
+    fs = [min(max(p - k, 0.0), 1.0) for p, k in zip(pos, ks)]
+    amps = shaper.amplitudes.tolist()
+    parts: dict[int, float] = {}
+    for a, f, k in zip(amps, fs, ks):
+        parts[k] = parts.get(k, 0.0) + a * (1 - f)
+    for a, f, k in zip(amps, fs, ks):
+        parts[k + 1] = parts.get(k + 1, 0.0) + a * f
+    return parts, ks
+
+
+def _support_ticks(ks: list, widen: int) -> list:
+    """Return :func:`_support` of the ticks ``ks`` as a list."""
+    offsets = range(-widen, 2 + widen)
+    span = 2 + 2 * widen
+    if ks[0] >= widen and all(b - a >= span for a, b in zip(ks, ks[1:])):
+        return [k + d for k in ks for d in offsets]
+    return sorted({k + d for k in ks for d in offsets if k + d >= 0})
 
 
 def _mode_rows(s: np.ndarray, t: np.ndarray, t_ref: float) -> np.ndarray:
@@ -440,17 +469,25 @@ def _project(shaper: Shaper, rate_hz: float, warm: Warm | None = None):
     the support has the same size); where that fails, by the null space of
     the equalities and bounded least squares (scipy nnls).
     """
-    h0, k = _split(shaper, rate_hz)
     if not shaper.zeros:
-        return h0, None
+        return _split(shaper, rate_hz)[0], None
+    short = len(shaper.times) <= _SHORT_TRAIN
+    if short:
+        parts, ks = _split_parts(shaper, rate_hz)
+        h0 = None                 # made only if no projection succeeds
+        floor = 1e-2 * max(parts.values())
+    else:
+        h0, k = _split(shaper, rate_hz)
+        floor = 1e-2 * float(h0.max())
     dt = 1.0 / rate_hz
-    floor = 1e-2 * float(h0.max())
     best, best_warm = h0, None
     for widen in range(3):
-        S = _support(k, widen)
-        if S[-1] < len(h0):      # (ascending) every tick of the support has a split tap
-            x0 = h0[S]
+        if short:
+            ticks = _support_ticks(ks, widen)
+            S = np.array(ticks)
+            x0 = np.array([parts.get(j, 0.0) for j in ticks])
         else:
+            S = _support(k, widen)
             x0 = np.zeros(len(S))
             inside = S < len(h0)
             x0[inside] = h0[S[inside]]
@@ -481,7 +518,7 @@ def _project(shaper: Shaper, rate_hz: float, warm: Warm | None = None):
         best, best_warm = h, Warm(widen, free)
         if np.abs(C @ x - b).max() <= 1e-3 * RESIDUAL_BOUND:
             return h, best_warm
-    return best, best_warm
+    return (best if best is not None else _split(shaper, rate_hz)[0]), best_warm
 
 
 # --------------------------------------------------------------------------
