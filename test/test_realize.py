@@ -291,3 +291,27 @@ def test_normal_equations_by_syrk_are_the_stacked_rows_sums():
         np.testing.assert_allclose(M, F.T @ F, rtol=1e-12, atol=1e-12 * np.abs(M).max())
         np.testing.assert_allclose(r, F.T @ y, rtol=1e-12, atol=1e-12 * np.abs(r).max())
         np.testing.assert_array_equal(M, M.T)
+
+
+def test_a_short_train_realizes_the_taps_of_the_general_path(monkeypatch):
+    """
+    Check that the Python-float path for short trains makes the numpy path's taps.
+
+    Trains of a few impulses are split and supported in Python floats; the
+    taps must be the very numbers the general (array) path makes: impulses on
+    ticks, impulses closer than the support's span (overlapping supports),
+    several modes.
+    """
+    import zshaper_ros.core.realize as realization
+    cases = [(design('zv', 2 * math.pi * 4.0), 1000.0),          # the second impulse on a tick
+             (design('zv', 2 * math.pi * 4.0), 100.0),
+             (design('zvd', 2 * math.pi * 30.0, 0.1, derivatives=2), 250.0),
+             (design('ei', 2 * math.pi * 40.0, humps=3), 250.0),  # impulses 3 ticks apart
+             (design('ei', 2 * math.pi * 54.0, 0.1, humps=3), 200.0),   # a wider support
+             (design('ei', 2 * math.pi * 60.0, 0.05, humps=2), 300.0),
+             (design('ei', 2 * math.pi * 4.3, 0.05, humps=2), 1000.0),
+             (design_modes('zv', [2 * math.pi * 4.0, 2 * math.pi * 9.0]), 500.0)]
+    made = [realize(s, rate).taps for s, rate in cases]
+    monkeypatch.setattr(realization, '_SHORT_TRAIN', 0)
+    for (s, rate), h in zip(cases, made):
+        np.testing.assert_array_equal(realize(s, rate).taps, h)
