@@ -298,6 +298,7 @@ def test_executable_error_is_one_line_status_2():
     assert 'Traceback' not in p.stderr
 
 
+@pytest.mark.slow   # the quick loop has test_core_modules' stricter check of the same command
 def test_design_imports_neither_rclpy_nor_matplotlib():
     code = ('import sys; from zshaper_ros.cli.main import main; '
             "rc = main(['design', '--frequency', '4', '--rate-hz', '100', '--json']); "

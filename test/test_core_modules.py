@@ -87,9 +87,49 @@ def test_every_core_module_is_found():
         m.name for m in pkgutil.iter_modules([str(PACKAGE / 'ros')])}
 
 
+def loads_of_each(modules: list) -> dict:
+    """
+    Return, for each module (dotted name), the top-level packages importing it loads.
+
+    One fresh interpreter imports the modules one after the other, the
+    package's own modules dropped before each (so each runs its imports
+    again); what a module adds to ``sys.modules`` is what it loads.  A
+    package shows at the first module that loads it (one interpreter instead
+    of one per module: numpy and scipy load once).
+    """
+    probe = ('import importlib, json, sys\n'
+             'out = {}\n'
+             f'for name in {list(modules)!r}:\n'
+             '    for m in [m for m in sys.modules if m.split(".")[0] == "zshaper_ros"]:\n'
+             '        del sys.modules[m]\n'
+             '    before = {m.split(".")[0] for m in sys.modules}\n'
+             '    importlib.import_module(name)\n'
+             '    out[name] = sorted({m.split(".")[0] for m in sys.modules} - before)\n'
+             'print(json.dumps(out))')
+    res = subprocess.run([sys.executable, '-c', probe], capture_output=True, text=True,
+                         timeout=120)
+    assert res.returncode == 0, res.stderr
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+@pytest.fixture(scope='module')
+def core_loads():
+    return loads_of_each([f'zshaper_ros.core.{name}' for name in CORE_MODULES])
+
+
 @pytest.mark.parametrize('name', CORE_MODULES)
-def test_core_module_imports_no_ros_and_no_matplotlib(name):
-    assert forbidden_loaded_after(f'import zshaper_ros.core.{name}') == []
+def test_core_module_imports_no_ros_and_no_matplotlib(name, core_loads):
+    loaded = core_loads[f'zshaper_ros.core.{name}']
+    assert 'zshaper_ros' in loaded                   # imported afresh
+    assert [m for m in loaded if is_forbidden(m)] == []
+
+
+def test_the_core_check_sees_a_forbidden_import():
+    # the check itself: a module loading a ROS message package after the core is caught
+    loads = loads_of_each(['zshaper_ros.core.plan', 'zshaper_ros.core.design', 'std_msgs.msg'])
+    assert not any(is_forbidden(m) for m in loads['zshaper_ros.core.design'])
+    assert 'zshaper_ros' in loads['zshaper_ros.core.design']
+    assert 'std_msgs' in loads['std_msgs.msg'] and is_forbidden('std_msgs')
 
 
 def test_core_modules_import_nothing_from_the_shell():
