@@ -96,11 +96,15 @@ def product_vibration(trains, omega0: float, step: float, count: int,
     (V of a product is the product of the parts' V), with the tables of all
     trains made at once.
     """
-    trains = [(np.asarray(A, dtype=float), np.asarray(t, dtype=float)) for A, t in trains]
     if count <= 0:
         return np.zeros(0)
-    A = np.concatenate([a for a, _ in trains]) if len(trains) > 1 else trains[0][0]
-    t = np.concatenate([tt for _, tt in trains]) if len(trains) > 1 else trains[0][1]
+    if len(trains) == 1:
+        A, t = (np.asarray(x, dtype=float) for x in trains[0])
+        trains = ((A, t),)
+    else:
+        trains = [(np.asarray(A, dtype=float), np.asarray(t, dtype=float)) for A, t in trains]
+        A = np.concatenate([a for a, _ in trains])
+        t = np.concatenate([tt for _, tt in trains])
     c = complex(zeta, math.sqrt(1.0 - zeta * zeta))
     block = min(int(count), 64)
     n_blocks = -(-int(count) // block)
@@ -119,7 +123,10 @@ def product_vibration(trains, omega0: float, step: float, count: int,
     lo = 0
     for _, tt in trains:
         hi = lo + len(tt)
-        S = (powers[:, lo:hi] @ weights[:, lo:hi].T).T.ravel()[:count]
+        if len(trains) == 1:
+            S = (powers @ weights.T).T.ravel()[:count]
+        else:
+            S = (powers[:, lo:hi] @ weights[:, lo:hi].T).T.ravel()[:count]
         V = np.abs(S)
         if decay:
             V *= np.exp(zw * tt[-1])

@@ -653,7 +653,9 @@ def shortfall(taps: Taps, promise: Promise | None = None) -> str | None:
     """
     h = taps.taps
     nyquist = 0.5 * taps.rate_hz
-    top = max([z.frequency_hz for z in taps.shaper.zeros] + [_highest_mode_hz(taps.shaper)])
+    # the highest frequency_hz of the zeros and modes (the division keeps the order)
+    top = max([z.omega for z in taps.shaper.zeros] + [m.omega_n for m in taps.shaper.modes]
+              + [0.0]) / (2.0 * math.pi)
     if top >= nyquist:
         return (f'{top:.4g} Hz is at or above the Nyquist frequency {nyquist:.4g} Hz, '
                 f'where only its alias would be cancelled')

@@ -22,6 +22,7 @@ from __future__ import annotations
 import bisect
 from collections import OrderedDict
 from dataclasses import dataclass, replace
+import functools
 import math
 import threading
 import time
@@ -248,6 +249,14 @@ def _peaks(humps: int, vtol: float) -> np.ndarray:
     return h
 
 
+@functools.lru_cache(maxsize=64)
+def _grid(n: int) -> np.ndarray:
+    """Return 0, 1, ..., n - 1 as floats (read only)."""
+    g = np.arange(n, dtype=float)
+    g.flags.writeable = False
+    return g
+
+
 def _scaled(norm: Shaper, omega_n: float) -> Shaper:
     """
     Return the normalized design rescaled to ``omega_n``.
@@ -265,7 +274,7 @@ def _scaled(norm: Shaper, omega_n: float) -> Shaper:
     if norm.method == 'refined':
         times = norm.times / omega_n
     else:
-        times = half_period(omega_n, norm.modes[0].zeta) * np.arange(len(norm.times), dtype=float)
+        times = half_period(omega_n, norm.modes[0].zeta) * _grid(len(norm.times))
     return Shaper(norm.amplitudes, times, zeros, modes, spec, norm.method)
 
 
