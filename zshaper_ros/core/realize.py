@@ -53,6 +53,7 @@ _BAND_STEP = 2e-3   # grid step of the band check, as a fraction of omega_n
 _BAND_SPAN = 4.0    # the band check looks at (0, 4] omega_n
 _SUM_TOL = 1e-12
 _FIT_RATIOS = np.linspace(0.25, 1.75, 41)  # where the taps follow the design
+_FIT_GRID = (float(_FIT_RATIOS[0]), float(_FIT_RATIOS[1] - _FIT_RATIOS[0]), len(_FIT_RATIOS))
 _PRIOR_WEIGHT = 0.1  # pull toward the split taps, relative to the fit
 _SCAN_CHUNK = 256    # grid points of the first step of the outward band scan (doubling)
 _DIRECT_KKT = 64     # projections up to this many unknowns solve the KKT system directly
@@ -246,8 +247,7 @@ def _complex_fit(shaper: Shaper, t: np.ndarray, t_ref: float):
     """
     # the ratios are a uniform grid: row m is row 0 times (row 1 / row 0)^m,
     # one cumulative product instead of an exponential per ratio and tap
-    r0, dr = float(_FIT_RATIOS[0]), float(_FIT_RATIOS[1] - _FIT_RATIOS[0])
-    count = len(_FIT_RATIOS)
+    r0, dr, count = _FIT_GRID
     for mode in shaper.modes:
         s = mode.omega_n * complex(-mode.zeta, math.sqrt(1.0 - mode.zeta ** 2))
         Ft = _uniform_rows(s * r0, s * dr, count, t, t_ref)
