@@ -194,16 +194,19 @@ def _layout(humps: int) -> dict:
     x_zeros = slice(n_train, n_train + n_free_zeros)   # 1 / zero ratio
     x_humps = slice(n_train + n_free_zeros, size)      # hump ratio
     first_hump_row = 3 + 2 * humps
-    for a in (free_zeros, free_humps):
-        a.flags.writeable = False
-    return {'n_impulses': n_impulses, 'free_zeros': free_zeros, 'free_humps': free_humps,
-            'n_train': n_train, 'size': size, 'x_zeros': x_zeros, 'x_humps': x_humps,
-            'rows_zeros': (1 + 2 * free_zeros, 2 + 2 * free_zeros,
-                           np.arange(x_zeros.start, x_zeros.stop)),
-            'rows_humps': (first_hump_row + 2 * free_humps, first_hump_row + 1 + 2 * free_humps,
-                           np.arange(x_humps.start, size)),
-            # where the free zeros and humps sit among the frequencies of system()
-            '_w_free': np.concatenate((free_zeros, humps + 1 + free_humps))}
+    layout = {'n_impulses': n_impulses, 'free_zeros': free_zeros, 'free_humps': free_humps,
+              'n_train': n_train, 'size': size, 'x_zeros': x_zeros, 'x_humps': x_humps,
+              'rows_zeros': (1 + 2 * free_zeros, 2 + 2 * free_zeros,
+                             np.arange(x_zeros.start, x_zeros.stop)),
+              'rows_humps': (first_hump_row + 2 * free_humps,
+                             first_hump_row + 1 + 2 * free_humps, np.arange(x_humps.start, size)),
+              # where the free zeros and humps sit among the frequencies of system()
+              '_w_free': np.concatenate((free_zeros, humps + 1 + free_humps))}
+    for v in layout.values():        # shared by every instance: read only
+        for a in (v if isinstance(v, tuple) else (v,)):
+            if isinstance(a, np.ndarray):
+                a.flags.writeable = False
+    return layout
 
 
 def move_with_damping(amplitudes: np.ndarray, times: np.ndarray, zeta_from: float,
