@@ -11,6 +11,8 @@ thing with impulses at t_k = k / rate.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 __all__ = ['residual_vibration', 'uniform_vibration', 'product_vibration', 'taps_vibration',
@@ -94,12 +96,16 @@ def product_vibration(trains, omega0: float, step: float, count: int,
     (V of a product is the product of the parts' V), with the tables of all
     trains made at once.
     """
-    trains = [(np.asarray(A, dtype=float), np.asarray(t, dtype=float)) for A, t in trains]
     if count <= 0:
         return np.zeros(0)
-    A = np.concatenate([a for a, _ in trains]) if len(trains) > 1 else trains[0][0]
-    t = np.concatenate([tt for _, tt in trains]) if len(trains) > 1 else trains[0][1]
-    c = complex(zeta, np.sqrt(1.0 - zeta * zeta))
+    if len(trains) == 1:
+        A, t = (np.asarray(x, dtype=float) for x in trains[0])
+        trains = ((A, t),)
+    else:
+        trains = [(np.asarray(A, dtype=float), np.asarray(t, dtype=float)) for A, t in trains]
+        A = np.concatenate([a for a, _ in trains])
+        t = np.concatenate([tt for _, tt in trains])
+    c = complex(zeta, math.sqrt(1.0 - zeta * zeta))
     block = min(int(count), 64)
     n_blocks = -(-int(count) // block)
     powers = np.empty((block, len(t)), complex)                  # exp(c m step t)
@@ -112,15 +118,18 @@ def product_vibration(trains, omega0: float, step: float, count: int,
         weights[1:] = np.exp((c * (block * step)) * t)
         weights.cumprod(axis=0, out=weights)
     decay = zeta != 0.0
-    w = omega0 + np.arange(count) * step if decay else None
+    zw = -zeta * (omega0 + np.arange(count) * step) if decay else None
     out = None
     lo = 0
     for _, tt in trains:
         hi = lo + len(tt)
-        S = (powers[:, lo:hi] @ weights[:, lo:hi].T).T.ravel()[:count]
+        if len(trains) == 1:
+            S = (powers @ weights.T).T.ravel()[:count]
+        else:
+            S = (powers[:, lo:hi] @ weights[:, lo:hi].T).T.ravel()[:count]
         V = np.abs(S)
         if decay:
-            V *= np.exp(-zeta * w * tt[-1])
+            V *= np.exp(zw * tt[-1])
         out = V if out is None else out * V
         lo = hi
     return out

@@ -53,11 +53,13 @@ _BAND_STEP = 2e-3   # grid step of the band check, as a fraction of omega_n
 _BAND_SPAN = 4.0    # the band check looks at (0, 4] omega_n
 _SUM_TOL = 1e-12
 _FIT_RATIOS = np.linspace(0.25, 1.75, 41)  # where the taps follow the design
+_FIT_GRID = (float(_FIT_RATIOS[0]), float(_FIT_RATIOS[1] - _FIT_RATIOS[0]), len(_FIT_RATIOS))
 _PRIOR_WEIGHT = 0.1  # pull toward the split taps, relative to the fit
 _SCAN_CHUNK = 256    # grid points of the first step of the outward band scan (doubling)
 _DIRECT_KKT = 64     # projections up to this many unknowns solve the KKT system directly
 _SYRK_TAPS = 32    # fits of at least this many taps form F'F by syrk
 _DIRECT_TARGETS = 16  # fit targets of trains up to this many impulses by their exponentials
+_SHORT_TRAIN = 16    # trains up to this many impulses are split in Python floats
 #: Longest tap sequence a realization may have (the streams' ring buffer rows).
 MAX_TAPS = 1 << 20
 
@@ -155,6 +157,34 @@ def _split(shaper: Shaper, rate_hz: float) -> tuple[np.ndarray, np.ndarray]:
     return _dense(np.concatenate((k, k + 1)), np.concatenate((A * (1 - f), A * f))), k
 
 
+def _split_parts(shaper: Shaper, rate_hz: float) -> tuple[dict, list]:
+    """
+    Return :func:`_split` of a short train as {tick: tap} and the ticks below the impulses.
+
+    The same numbers (each tick's parts added in the same order), in
+    Python floats: numpy's overhead is most of the cost of a few impulses.
+    """
+    pos = (shaper.times * rate_hz).tolist()
+    ks = [math.floor(p + 1e-9) for p in pos]   # as in _positions
+    fs = [min(max(p - k, 0.0), 1.0) for p, k in zip(pos, ks)]
+    amps = shaper.amplitudes.tolist()
+    parts: dict[int, float] = {}
+    for a, f, k in zip(amps, fs, ks):
+        parts[k] = parts.get(k, 0.0) + a * (1 - f)
+    for a, f, k in zip(amps, fs, ks):
+        parts[k + 1] = parts.get(k + 1, 0.0) + a * f
+    return parts, ks
+
+
+def _support_ticks(ks: list, widen: int) -> list:
+    """Return :func:`_support` of the ticks ``ks`` as a list."""
+    offsets = range(-widen, 2 + widen)
+    span = 2 + 2 * widen
+    if ks[0] >= widen and all(b - a >= span for a, b in zip(ks, ks[1:])):
+        return [k + d for k in ks for d in offsets]
+    return sorted({k + d for k in ks for d in offsets if k + d >= 0})
+
+
 def _mode_rows(s: np.ndarray, t: np.ndarray, t_ref: float) -> np.ndarray:
     """
     Return exp(-s t + Re(s) t_ref), one row per pole in ``s``.
@@ -217,8 +247,7 @@ def _complex_fit(shaper: Shaper, t: np.ndarray, t_ref: float):
     """
     # the ratios are a uniform grid: row m is row 0 times (row 1 / row 0)^m,
     # one cumulative product instead of an exponential per ratio and tap
-    r0, dr = float(_FIT_RATIOS[0]), float(_FIT_RATIOS[1] - _FIT_RATIOS[0])
-    count = len(_FIT_RATIOS)
+    r0, dr, count = _FIT_GRID
     for mode in shaper.modes:
         s = mode.omega_n * complex(-mode.zeta, math.sqrt(1.0 - mode.zeta ** 2))
         Ft = _uniform_rows(s * r0, s * dr, count, t, t_ref)
@@ -361,11 +390,11 @@ def _equality_solve(M, r, C, b):
             lam = _solve(C @ Y, C @ z - b)
             x = z - Y @ lam
         miss = b - C @ x
-        if np.abs(miss).max() > 1e-15:   # meet the equalities to rounding
+        if max(miss.max(), -miss.min()) > 1e-15:   # meet the equalities to rounding
             x = x + C.T @ _solve(C @ C.T, miss)
     except (LinAlgError, np.linalg.LinAlgError):
         return None
-    if not np.isfinite(x).all():
+    if not math.isfinite(x.sum()):    # a NaN or an infinity (the taps are at most 1)
         return None
     return x, lam
 
@@ -383,7 +412,7 @@ def _nonneg_qp(M, r, C, b, free=None):
     """
     n = len(r)
     free = np.ones(n, bool) if free is None or len(free) != n else free.copy()
-    tol = 1e-9 * max(1.0, float(np.abs(r).max()))
+    tol = 1e-9 * max(1.0, float(max(r.max(), -r.min())))
     for _ in range(2 * n + 4):
         idx = free.nonzero()[0]
         if len(idx) == 0:
@@ -395,16 +424,16 @@ def _nonneg_qp(M, r, C, b, free=None):
         if sol is None:
             return None
         xf, lam = sol
-        negative = xf < -1e-13 * max(1.0, float(xf.max()))   # beyond rounding
-        if negative.any():
-            free[idx[negative]] = False
+        low = -1e-13 * max(1.0, float(xf.max()))   # beyond rounding
+        if xf.min() < low:
+            free[idx[xf < low]] = False
             continue
         xf = np.maximum(xf, 0.0)
+        if len(idx) == n:          # nothing bound: optimal
+            return xf, free
         x = np.zeros(n)
         x[idx] = xf
         bound = (~free).nonzero()[0]
-        if len(bound) == 0:
-            return x, free
         mu = M[bound] @ x - r[bound] + C[:, bound].T @ lam
         j = int(np.argmin(mu))
         if mu[j] >= -tol:
@@ -440,17 +469,28 @@ def _project(shaper: Shaper, rate_hz: float, warm: Warm | None = None):
     the support has the same size); where that fails, by the null space of
     the equalities and bounded least squares (scipy nnls).
     """
-    h0, k = _split(shaper, rate_hz)
     if not shaper.zeros:
-        return h0, None
+        return _split(shaper, rate_hz)[0], None
+    short = len(shaper.times) <= _SHORT_TRAIN
+    if short:
+        parts, ks = _split_parts(shaper, rate_hz)
+        h0 = None                 # made only if no projection succeeds
+        floor = 1e-2 * max(parts.values())
+    else:
+        h0, k = _split(shaper, rate_hz)
+        floor = 1e-2 * float(h0.max())
     dt = 1.0 / rate_hz
-    floor = 1e-2 * float(h0.max())
     best, best_warm = h0, None
     for widen in range(3):
-        S = _support(k, widen)
-        x0 = np.zeros(len(S))
-        inside = S < len(h0)
-        x0[inside] = h0[S[inside]]
+        if short:
+            ticks = _support_ticks(ks, widen)
+            S = np.array(ticks)
+            x0 = np.array([parts.get(j, 0.0) for j in ticks])
+        else:
+            S = _support(k, widen)
+            x0 = np.zeros(len(S))
+            inside = S < len(h0)
+            x0[inside] = h0[S[inside]]
         t = S * dt
         t_ref = float(t[-1])
         C, b = _constraints(shaper, t, t_ref)
@@ -478,7 +518,7 @@ def _project(shaper: Shaper, rate_hz: float, warm: Warm | None = None):
         best, best_warm = h, Warm(widen, free)
         if np.abs(C @ x - b).max() <= 1e-3 * RESIDUAL_BOUND:
             return h, best_warm
-    return best, best_warm
+    return (best if best is not None else _split(shaper, rate_hz)[0]), best_warm
 
 
 # --------------------------------------------------------------------------
@@ -613,7 +653,9 @@ def shortfall(taps: Taps, promise: Promise | None = None) -> str | None:
     """
     h = taps.taps
     nyquist = 0.5 * taps.rate_hz
-    top = max([z.frequency_hz for z in taps.shaper.zeros] + [_highest_mode_hz(taps.shaper)])
+    # the highest frequency_hz of the zeros and modes (the division keeps the order)
+    top = max([z.omega for z in taps.shaper.zeros] + [m.omega_n for m in taps.shaper.modes]
+              + [0.0]) / (2.0 * math.pi)
     if top >= nyquist:
         return (f'{top:.4g} Hz is at or above the Nyquist frequency {nyquist:.4g} Hz, '
                 f'where only its alias would be cancelled')
