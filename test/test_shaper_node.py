@@ -268,6 +268,9 @@ def test_reset_forgets_and_next_input_initializes(ros, thread):
         for _ in range(3):
             rig.tick()
         assert ros.call(rig.reset_client, Trigger.Request()).success
+        # an output of the tick thread may still be on its way: all of them in first
+        sent = rig.node.streams[0].published
+        ros.spin_until(lambda: len(rig.outs['default']) >= sent, what='outputs sent')
         n = len(rig.outs['default'])
         rig.tick(expect_output=False)
         assert len(rig.outs['default']) == n  # nothing before the next first input
