@@ -22,7 +22,7 @@ import math
 from typing import Optional, Sequence
 
 import numpy as np
-from scipy import linalg, ndimage, optimize, signal
+from scipy import fft, linalg, ndimage, optimize, signal
 
 from .analysis import residual_vibration
 from .design import design_modes
@@ -330,7 +330,7 @@ def _project(A: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         c = np.linalg.solve(G + 1e-13 * np.eye(len(G)), As.T @ y)
     except np.linalg.LinAlgError:
         c, *_ = np.linalg.lstsq(As, y, rcond=None)
-    c = c / scale
+    c = c / (scale[:, None] if c.ndim > 1 else scale)
     return c, y - A @ c
 
 
@@ -387,20 +387,32 @@ def _from_free(x: np.ndarray, k: int, tau_lo: float, tau_hi: float):
             float(np.clip(t, tau_lo, tau_hi)))
 
 
-def _minimize(residual, omegas, zetas, tau, tau_lo, tau_hi, max_nfev):
+def _minimize(residual, omegas, zetas, tau, tau_lo, tau_hi, max_nfev, jacobian=None):
     """
     Run Levenberg-Marquardt on the free coordinates.
 
     Levenberg-Marquardt on the free coordinates; returns (omegas, zetas,
-    tau, converged).
+    tau, converged).  ``jacobian(omegas, zetas, tau)``, if given, is the
+    residual's in those (columns in :func:`_pack` order); else forward
+    differences.
     """
     k = len(omegas)
 
     def res(x):
         return residual(*_from_free(x, k, tau_lo, tau_hi))
+
+    def jac(x):
+        a, b, t = _unpack(x, k)
+        J = jacobian(*_from_free(x, k, tau_lo, tau_hi)).copy()
+        # the chain rule through _from_free (0 where it clips)
+        J[:, 0:2 * k:2] *= np.where(np.abs(a - np.clip(a, -5.0, 15.0)) > 0, 0.0, np.exp(a))
+        J[:, 1:2 * k:2] *= np.where(b * b < ZETA_MAX, 2.0 * b, 0.0)
+        J[:, 2 * k] *= float(tau_lo < t < tau_hi)
+        return J
     x0 = _to_free(omegas, zetas, tau)
-    sol = optimize.least_squares(res, x0, method='lm', x_scale='jac', diff_step=1e-7,
-                                 max_nfev=max_nfev, ftol=1e-9, xtol=1e-7)
+    sol = optimize.least_squares(res, x0, jac=jac if jacobian else '2-point', method='lm',
+                                 x_scale='jac', diff_step=1e-7, max_nfev=max_nfev, ftol=1e-9,
+                                 xtol=1e-7)
     return (*_from_free(sol.x, k, tau_lo, tau_hi), sol.status > 0)
 
 
@@ -444,6 +456,7 @@ class _Problem:
         self.tau_max = 0.5
         self.seg_s = max(1.0, len(u) / rate_hz / 8.0)
         self.taus = np.arange(0.0, self.tau_max, 1.0 / (8.0 * f_max))
+        self.y_norm = float(np.linalg.norm(y - np.mean(y))) or 1.0
 
     # -- frequency domain ---------------------------------------------------
     def frf_residual(self, omegas, zetas, tau):
@@ -500,18 +513,77 @@ class _Problem:
         i, j = np.unravel_index(int(np.argmin(rss)), rss.shape)
         return float(ws[i]), float(zs[i]), float(taus[j])
 
+    def frf_jacobian(self, omegas, zetas, tau) -> np.ndarray:
+        """Return the Jacobian of the FRF residual in (omega_i, zeta_i, tau) (as time_jacobian)."""
+        A = _frf_columns(self.s, omegas, zetas, tau, self.order) * self.weight[:, None]
+        Ar = np.vstack((A.real, A.imag))
+        c, _ = _project(Ar, np.concatenate(((self.H * self.weight).real,
+                                            (self.H * self.weight).imag)))
+        s, k, j0 = self.s, len(omegas), self.order + 1
+        lag = np.exp(-s * tau) * self.weight
+        D = np.empty((len(s), 2 * k + 1), complex)
+        for i, (w, z) in enumerate(zip(omegas, zetas)):
+            b, cc = c[j0 + 2 * i], c[j0 + 2 * i + 1]
+            d = _den(s, w, z)
+            dd_w, dd_z = 2.0 * z * s + 2.0 * w, 2.0 * w * s
+            num = b * w * w + cc * w * s
+            D[:, 2 * i] = lag * ((2.0 * b * w + cc * s) / d - num * dd_w / (d * d))
+            D[:, 2 * i + 1] = lag * (-num * dd_z / (d * d))
+        D[:, 2 * k] = -s * (A @ c)
+        return -_project(Ar, np.vstack((D.real, D.imag)))[1]
+
     def fit_frf(self, omegas, zetas, tau):
         """Refine on the FRF; returns (omegas, zetas, tau, rss)."""
         def res(w, z, t):
             return self.frf_residual(w, z, t)[1]
-        w, z, t, _ = _minimize(res, omegas, zetas, tau, -0.05, self.tau_max, 200)
+        w, z, t, _ = _minimize(res, omegas, zetas, tau, -0.05, self.tau_max, 200,
+                               self.frf_jacobian)
         r = res(w, z, t)
         return w, z, t, float(r @ r)
 
     # -- time domain -----------------------------------------------------------
+    def columns(self, omegas, zetas, tau):
+        """Return the time-domain model's columns (see :func:`_time_columns`)."""
+        return self._columns(omegas, zetas, tau)[0]
+
+    def _columns(self, omegas, zetas, tau):
+        """Return the columns and the delayed excitation the modes see."""
+        return (_time_columns(self.u, self.dt, omegas, zetas, tau, self.order),
+                _shift(self.u, self.dt, tau))
+
     def time_residual(self, omegas, zetas, tau):
-        A = _time_columns(self.u, self.dt, omegas, zetas, tau, self.order)
-        return self.project(A)
+        A, um = self._columns(omegas, zetas, tau)
+        c, r = self.project(A)
+        self._last = (_pack(omegas, zetas, tau).tobytes(), A, um, c)
+        return c, r
+
+    def time_jacobian(self, omegas, zetas, tau) -> np.ndarray:
+        """
+        Return the Jacobian of the time residual in (omega_i, zeta_i, tau).
+
+        Kaufman's variable projection: ``-P (dA/dx) c`` with ``P`` the
+        projector off the columns, ``c`` their coefficients; each mode's
+        derivative needs its own columns only.
+        """
+        key = _pack(omegas, zetas, tau).tobytes()
+        if getattr(self, '_last', (None,))[0] != key:
+            self.time_residual(omegas, zetas, tau)
+        _, A, um, c = self._last
+        k, j0 = len(omegas), 2 + self.order
+        D = np.empty((len(self.y), 2 * k + 1))
+        for i, (w, z) in enumerate(zip(omegas, zetas)):
+            ci = c[j0 + 2 * i:j0 + 2 * i + 2]
+            m0 = A[:, j0 + 2 * i:j0 + 2 * i + 2] @ ci
+            for j, (dw, dz) in enumerate(((1e-6 * w, 0.0), (0.0, 1e-6 * max(z, 1e-2)))):
+                m1 = np.column_stack(_mode_columns(um, self.dt, w + dw, z + dz)) @ ci
+                D[:, 2 * i + j] = (m1 - m0) / (dw + dz)
+        h = 1e-6 * max(abs(tau), 1e-2)
+        D[:, 2 * k] = (self.columns(omegas, zetas, tau + h) @ c - A @ c) / h
+        if self.mask is None:
+            return -_project(A, D)[1]
+        J = np.zeros_like(D)
+        J[self.mask] = -_project(A[self.mask], D[self.mask])[1]
+        return J
 
     def project(self, A):
         """
@@ -537,10 +609,11 @@ class _Problem:
         """
         def res(w, z, t):
             return self.time_residual(w, z, t)[1]
-        w, z, t, converged = _minimize(res, omegas, zetas, tau, -0.05, self.tau_max, max_nfev)
+        w, z, t, converged = _minimize(res, omegas, zetas, tau, -0.05, self.tau_max, max_nfev,
+                                       self.time_jacobian)
         c, r = self.time_residual(w, z, t)
         fit = _Fit(w, z, t, r @ r, c, len(self.y), None, n_linear=len(c))
-        fit.converged = converged
+        fit.converged, fit.y_norm = converged, self.y_norm
         fit.residual_fn = res
         return fit
 
@@ -556,7 +629,7 @@ class _Problem:
         coloured noise and a structured misfit count where they are.  The
         evidence is that energy over four such variances (1 for noise).
         """
-        A = _time_columns(self.u, self.dt, fit.omegas, fit.zetas, fit.tau, self.order)
+        A = self.columns(fit.omegas, fit.zetas, fit.tau)
         _, r = self.project(A)
         rss = float(r @ r)
         seg = max(16, min(len(r), int(round(self.seg_s * self.rate_hz))))
@@ -583,7 +656,73 @@ class _Problem:
             bounds=(-0.05, self.tau_max), method='bounded',
             options={'xatol': 1e-5})
         c, r = self.time_residual([], [], sol.x)
-        return _Fit([], [], sol.x, r @ r, c, len(self.y), None, n_linear=len(c))
+        fit = _Fit([], [], sol.x, r @ r, c, len(self.y), None, n_linear=len(c))
+        fit.y_norm = self.y_norm
+        return fit
+
+
+#: the time-domain fits run at about this many times f_max (see _Decimated)
+DECIMATED_RATE = 4.0
+
+
+def _decimation(rate_hz: float, f_max: float) -> int:
+    """Return the decimation factor of the time-domain fits for ``f_max``."""
+    return max(1, int(rate_hz // (DECIMATED_RATE * f_max)))
+
+
+class _Decimated(_Problem):
+    """
+    The record low-passed and decimated by ``q``, for the candidates' time-domain fits.
+
+    The same zero-phase FIR low-pass is applied to the excitation and the
+    response, so the plant relates them as before.  The delay shifts the
+    excitation through its spectrum (exact for a band-limited signal), and
+    the modes' input is corrected so that their first-order hold at this
+    rate acts as the one at the full rate.  The filter's reach at the
+    record's end and around stalls is masked out.
+    """
+
+    def __init__(self, prob: _Problem, q: int):
+        taps = signal.firwin(32 * q + 1, 0.8 / q)
+        half = len(taps) // 2
+
+        def low(x):
+            x = np.concatenate((np.full(half, x[0]), x, np.full(half, x[-1])))
+            return signal.fftconvolve(x, taps, mode='valid')[::q]
+        super().__init__(low(prob.u), low(prob.y), prob.rate_hz / q, prob.f_min, prob.f_max,
+                         prob.frf, prob.order)
+        self.q, self.tau_max, self.taus, self.seg_s = q, prob.tau_max, prob.taus, prob.seg_s
+        bad = np.zeros(len(prob.y), bool) if prob.mask is None else ~prob.mask
+        bad[-half:] = True
+        bad = ndimage.maximum_filter1d(bad.astype(np.uint8), 2 * half + 1) > 0
+        self.mask = ~bad[::q][:len(self.y)]
+        u, n = self.u, len(self.u)
+        # padded so that a delay in (-0.05, tau_max) wraps only held values
+        pad = int(math.ceil((self.tau_max + 0.1) * self.rate_hz)) + 4
+        back = u[-1] + (u[0] - u[-1]) * _raised_cosine(np.linspace(0.0, 1.0, pad))
+        ext = np.concatenate((np.full(pad, u[0]), u, np.full(pad, u[-1]), back,
+                              np.full(pad, u[0])))
+        m = fft.next_fast_len(len(ext), real=True)
+        ext = np.concatenate((ext, np.full(m - len(ext), u[0])))
+        f = np.fft.rfftfreq(m, self.dt)
+        self._spectrum, self._jw, self._m, self._span = (
+            fft.rfft(ext), 2j * np.pi * f, m, slice(pad, pad + n))
+        self._hold = (np.sinc(f / prob.rate_hz) / np.sinc(f / self.rate_hz)) ** 2
+
+    def _columns(self, omegas, zetas, tau):
+        """Return the columns as :func:`_time_columns` does, the delay exact."""
+        shifted = self._spectrum * np.exp(-self._jw * tau)
+
+        def back(x):
+            return fft.irfft(x, self._m)[self._span]
+        us = back(shifted)
+        cols = [np.ones_like(us), us]
+        for j in range(1, self.order + 1):
+            cols.append(back(shifted * self._jw ** j))
+        um = back(shifted * self._hold)
+        for w, z in zip(omegas, zetas):
+            cols.extend(_mode_columns(um, self.dt, w, z))
+        return np.column_stack(cols), um
 
 
 def matrix_pencil(x, dt: float, order: int) -> np.ndarray:
@@ -796,14 +935,17 @@ def identify(t_command, command, t_response, response, rate_hz: Optional[float] 
         prob.mask = mask
     band_coh = frf.coherence[prob.band]
     coherence_mean = float(band_coh.mean()) if band_coh.size else 0.0
-    base = prob.baseline()
-    ny = float(np.linalg.norm(y - y.mean())) or 1.0
+    # the candidates are fitted on the decimated record, the chosen one at the full rate
+    q = _decimation(rate_hz, f_max)
+    fast = _Decimated(prob, q) if q > 1 else prob
+    base = fast.baseline()
 
     def result(fit: _Fit, modes, reason=''):
         return Identification(
             modes=modes, method=method, rate_hz=rate_hz, samples=len(y),
             duration_s=len(y) / rate_hz, dropped=dropped, coherence_mean=coherence_mean,
-            fit_percent=100.0 * (1.0 - math.sqrt(fit.rss) / ny), delay_s=fit.tau, frf=frf,
+            fit_percent=100.0 * (1.0 - math.sqrt(fit.rss) / fit.y_norm), delay_s=fit.tau,
+            frf=frf,
             model={'omegas': fit.omegas.tolist(), 'zetas': fit.zetas.tolist(), 'tau': fit.tau,
                    'coefficients': fit.coefficients[1:].tolist(), 'order': prob.order},
             noise_std=math.sqrt(fit.rss / max(1, fit.n - fit.n_params)),
@@ -824,36 +966,37 @@ def identify(t_command, command, t_response, response, rate_hz: Optional[float] 
     # 1. modes added one at a time on the FRF (cheap), each set refitted
     #    jointly; 2. each set refined in the time domain; 3. the count is the
     #    largest whose every mode stands on its own evidence
-    sets = []
-    omegas, zetas, tau = [], [], 0.0
-    # a mode or two beyond the count asked for, to prune back from
-    for k in range(1, int(max_modes) + 3):
-        if method == 'chirp':
-            # each new mode also picks the delay from a grid (its phase
-            # wraps, and a fit with a mode missing may have bent it)
-            w, z, tau_grid = prob.grid_search(omegas, zetas, prob.taus)
-            if w is None:
-                break
-            starts = [tau_grid] if k == 1 else [tau_grid, tau]
-            omegas, zetas, tau = min((prob.fit_frf(omegas + [w], zetas + [z], t0)
-                                      for t0 in starts), key=lambda x: x[3])[:3]
-            omegas, zetas = list(omegas), list(zetas)
-            taus = [tau]
-        else:
-            fresh = [(w, z) for w, z in pencil
-                     if all(abs(w / w0 - 1) > 0.02 for w0 in omegas)]
-            if not fresh:
-                break
-            omegas, zetas = omegas + [fresh[0][0]], zetas + [fresh[0][1]]
-            taus = np.concatenate(([tau], prob.taus[::4]))
-        sets.append((list(omegas), list(zetas), taus))
+    def candidate_sets():
+        # one set per mode count, made only when the previous did not settle it
+        omegas, zetas, tau = [], [], 0.0
+        # a mode or two beyond the count asked for, to prune back from
+        for k in range(1, int(max_modes) + 3):
+            if method == 'chirp':
+                # each new mode also picks the delay from a grid (its phase
+                # wraps, and a fit with a mode missing may have bent it)
+                w, z, tau_grid = prob.grid_search(omegas, zetas, prob.taus)
+                if w is None:
+                    return
+                starts = [tau_grid] if k == 1 else [tau_grid, tau]
+                omegas, zetas, tau = min((prob.fit_frf(omegas + [w], zetas + [z], t0)
+                                          for t0 in starts), key=lambda x: x[3])[:3]
+                omegas, zetas = list(omegas), list(zetas)
+                taus = [tau]
+            else:
+                fresh = [(w, z) for w, z in pencil
+                         if all(abs(w / w0 - 1) > 0.02 for w0 in omegas)]
+                if not fresh:
+                    return
+                omegas, zetas = omegas + [fresh[0][0]], zetas + [fresh[0][1]]
+                taus = np.concatenate(([tau], prob.taus[::4]))
+            yield list(omegas), list(zetas), taus
     best, best_evidence = base, []
     previous = base
 
     def consider(omegas, zetas, starts):
-        rss = [float(np.sum(prob.time_residual(omegas, zetas, t)[1] ** 2)) for t in starts]
-        fit = prob.fit_time(omegas, zetas, float(starts[int(np.argmin(rss))]))
-        evidence = prob.evidence(fit)
+        rss = [float(np.sum(fast.time_residual(omegas, zetas, t)[1] ** 2)) for t in starts]
+        fit = fast.fit_time(omegas, zetas, float(starts[int(np.argmin(rss))]))
+        evidence = fast.evidence(fit)
         bad = _unsupported(fit, evidence, f_min, f_max)
         entry = {'modes': fit.k, 'bic': fit.bic, 'rss': fit.rss,
                  'frequency_hz': (fit.omegas / (2 * np.pi)).tolist(),
@@ -862,7 +1005,7 @@ def identify(t_command, command, t_response, response, rate_hz: Optional[float] 
         tried.append(entry)
         return fit, evidence, bad
 
-    for omegas, zetas, taus in sets:
+    for omegas, zetas, taus in candidate_sets():
         starts = list(taus) + ([previous.tau] if previous.k else [])
         fit, evidence, bad = consider(omegas, zetas, starts)
         previous = fit
@@ -874,15 +1017,17 @@ def identify(t_command, command, t_response, response, rate_hz: Optional[float] 
                                           [fit.tau])
         # every mode of the fit must stand on its own (see _unsupported); of
         # the fits that pass, the one that explains most
-        if not bad and fit.k <= max_modes and fit.rss < best.rss:
+        same = bool(best.k) and fit.k == best.k and np.allclose(
+            np.sort(fit.omegas), np.sort(best.omegas), rtol=0.01)
+        if not bad and fit.k <= max_modes and fit.rss < best.rss and not same:
             best, best_evidence = fit, evidence
-        elif best.k and len(omegas) > best.k + 1 and fit.k == best.k and np.allclose(
-                np.sort(fit.omegas), np.sort(best.omegas), rtol=0.01):
+        elif same and len(omegas) > best.k + 1:
             break   # two modes more came back to the same modes: the count is settled
-    if best.k and not best.converged:  # finish it
+    if best.k and (fast is not prob or not best.converged):  # finish it at the full rate
         polished = prob.fit_time(best.omegas, best.zetas, best.tau, max_nfev=400)
         evidence = prob.evidence(polished)
-        if polished.rss <= best.rss and not _unsupported(polished, evidence, f_min, f_max):
+        if (fast is not prob or polished.rss <= best.rss) and not _unsupported(
+                polished, evidence, f_min, f_max):
             best, best_evidence = polished, evidence
     if best.k == 0:
         return result(base, [], 'no mode: no fit with a mode explains the response better '
