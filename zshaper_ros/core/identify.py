@@ -405,7 +405,7 @@ def _minimize(residual, omegas, zetas, tau, tau_lo, tau_hi, max_nfev, jacobian=N
         a, b, t = _unpack(x, k)
         J = jacobian(*_from_free(x, k, tau_lo, tau_hi)).copy()
         # the chain rule through _from_free (0 where it clips)
-        J[:, 0:2 * k:2] *= np.where(np.abs(a - np.clip(a, -5.0, 15.0)) > 0, 0.0, np.exp(a))
+        J[:, 0:2 * k:2] *= np.where((a < -5.0) | (a > 15.0), 0.0, np.exp(np.clip(a, -5.0, 15.0)))
         J[:, 1:2 * k:2] *= np.where(b * b < ZETA_MAX, 2.0 * b, 0.0)
         J[:, 2 * k] *= float(tau_lo < t < tau_hi)
         return J
@@ -1017,11 +1017,11 @@ def identify(t_command, command, t_response, response, rate_hz: Optional[float] 
                                           [fit.tau])
         # every mode of the fit must stand on its own (see _unsupported); of
         # the fits that pass, the one that explains most
-        same = bool(best.k) and fit.k == best.k and np.allclose(
-            np.sort(fit.omegas), np.sort(best.omegas), rtol=0.01)
-        if not bad and fit.k <= max_modes and fit.rss < best.rss and not same:
+        # (an improvement by rounding only is none: the count would never settle)
+        if not bad and fit.k <= max_modes and fit.rss < best.rss * (1.0 - 1e-6):
             best, best_evidence = fit, evidence
-        elif same and len(omegas) > best.k + 1:
+        elif best.k and len(omegas) > best.k + 1 and fit.k == best.k and np.allclose(
+                np.sort(fit.omegas), np.sort(best.omegas), rtol=0.01):
             break   # two modes more came back to the same modes: the count is settled
     if best.k and (fast is not prob or not best.converged):  # finish it at the full rate
         polished = prob.fit_time(best.omegas, best.zetas, best.tau, max_nfev=400)
