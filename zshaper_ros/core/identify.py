@@ -543,7 +543,7 @@ class _Problem:
 
     # -- time domain -----------------------------------------------------------
     def columns(self, omegas, zetas, tau):
-        """Return the time-domain model's columns (see :func:`_time_columns`)."""
+        """Return the model's time-domain columns: see :func:`_time_columns`."""
         return self._columns(omegas, zetas, tau)[0]
 
     def _columns(self, omegas, zetas, tau):
