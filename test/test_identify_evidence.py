@@ -47,7 +47,8 @@ TARGET = 300.0
 
 @pytest.mark.parametrize('rate,f_max,strong,weak', [
     (500.0, 30.0, (8.0, 0.04), (20.0, 0.05)),          # decimated by 4
-    (2000.0, 150.0, (37.0, 0.03), (112.0, 0.05)),      # decimated by 3
+    pytest.param(2000.0, 150.0, (37.0, 0.03), (112.0, 0.05),      # decimated by 3
+                 marks=pytest.mark.slow),
 ])
 def test_evidence_is_the_energy_a_mode_explains_over_the_noise(rate, f_max, strong, weak):
     """
@@ -102,6 +103,7 @@ def test_white_noise_adds_no_mode(seed):
     assert any(c['modes'] > 1 and c['rejected'] for c in found.candidates)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('cut', [False, True])
 def test_decimated_candidates_are_the_full_rate_fit(cut):
     """
