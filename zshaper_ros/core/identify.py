@@ -387,14 +387,15 @@ def _from_free(x: np.ndarray, k: int, tau_lo: float, tau_hi: float):
             float(np.clip(t, tau_lo, tau_hi)))
 
 
-def _minimize(residual, omegas, zetas, tau, tau_lo, tau_hi, max_nfev, jacobian=None):
+def _minimize(residual, omegas, zetas, tau, tau_lo, tau_hi, max_nfev, jacobian=None,
+              ftol=1e-9):
     """
     Run Levenberg-Marquardt on the free coordinates.
 
     Levenberg-Marquardt on the free coordinates; returns (omegas, zetas,
     tau, converged).  ``jacobian(omegas, zetas, tau)``, if given, is the
     residual's in those (columns in :func:`_pack` order); else forward
-    differences.
+    differences.  ``ftol``: the relative reduction of the cost that stops it.
     """
     k = len(omegas)
 
@@ -411,8 +412,8 @@ def _minimize(residual, omegas, zetas, tau, tau_lo, tau_hi, max_nfev, jacobian=N
         return J
     x0 = _to_free(omegas, zetas, tau)
     sol = optimize.least_squares(res, x0, jac=jac if jacobian else '2-point', method='lm',
-                                 x_scale='jac', diff_step=1e-7, max_nfev=max_nfev, ftol=1e-9,
-                                 xtol=1e-7)
+                                 x_scale='jac', diff_step=1e-7, max_nfev=max_nfev, ftol=ftol,
+                                 xtol=min(1e-7, ftol))
     return (*_from_free(sol.x, k, tau_lo, tau_hi), sol.status > 0)
 
 
@@ -600,7 +601,7 @@ class _Problem:
         out[self.mask] = r
         return c, out
 
-    def fit_time(self, omegas, zetas, tau, max_nfev: int = 60) -> _Fit:
+    def fit_time(self, omegas, zetas, tau, max_nfev: int = 60, ftol: float = 1e-9) -> _Fit:
         """
         Refine the fit by output error.
 
@@ -610,7 +611,7 @@ class _Problem:
         def res(w, z, t):
             return self.time_residual(w, z, t)[1]
         w, z, t, converged = _minimize(res, omegas, zetas, tau, -0.05, self.tau_max, max_nfev,
-                                       self.time_jacobian)
+                                       self.time_jacobian, ftol)
         c, r = self.time_residual(w, z, t)
         fit = _Fit(w, z, t, r @ r, c, len(self.y), None, n_linear=len(c))
         fit.converged, fit.y_norm = converged, self.y_norm
@@ -995,7 +996,8 @@ def identify(t_command, command, t_response, response, rate_hz: Optional[float] 
 
     def consider(omegas, zetas, starts):
         rss = [float(np.sum(fast.time_residual(omegas, zetas, t)[1] ** 2)) for t in starts]
-        fit = fast.fit_time(omegas, zetas, float(starts[int(np.argmin(rss))]))
+        # (to the precision the count needs: the chosen set is finished below)
+        fit = fast.fit_time(omegas, zetas, float(starts[int(np.argmin(rss))]), ftol=1e-6)
         evidence = fast.evidence(fit)
         bad = _unsupported(fit, evidence, f_min, f_max)
         entry = {'modes': fit.k, 'bic': fit.bic, 'rss': fit.rss,
@@ -1018,12 +1020,12 @@ def identify(t_command, command, t_response, response, rate_hz: Optional[float] 
         # every mode of the fit must stand on its own (see _unsupported); of
         # the fits that pass, the one that explains most
         # (an improvement by rounding only is none: the count would never settle)
-        if not bad and fit.k <= max_modes and fit.rss < best.rss * (1.0 - 1e-6):
+        if not bad and fit.k <= max_modes and fit.rss < best.rss * (1.0 - 1e-5):
             best, best_evidence = fit, evidence
         elif best.k and len(omegas) > best.k + 1 and fit.k == best.k and np.allclose(
                 np.sort(fit.omegas), np.sort(best.omegas), rtol=0.01):
             break   # two modes more came back to the same modes: the count is settled
-    if best.k and (fast is not prob or not best.converged):  # finish it at the full rate
+    if best.k:  # finish it, at the full rate and tolerance
         polished = prob.fit_time(best.omegas, best.zetas, best.tau, max_nfev=400)
         evidence = prob.evidence(polished)
         if (fast is not prob or polished.rss <= best.rss) and not _unsupported(
