@@ -1028,8 +1028,15 @@ def identify(t_command, command, t_response, response, rate_hz: Optional[float] 
     if best.k:  # finish it, at the full rate and tolerance
         polished = prob.fit_time(best.omegas, best.zetas, best.tau, max_nfev=400)
         evidence = prob.evidence(polished)
-        if (fast is not prob or polished.rss <= best.rss) and not _unsupported(
-                polished, evidence, f_min, f_max):
+        bad = _unsupported(polished, evidence, f_min, f_max)
+        while fast is not prob and bad and len(bad) < polished.k:
+            # a mode the full rate does not support is pruned there too
+            keep = [i for i in range(polished.k) if i not in bad]
+            polished = prob.fit_time(polished.omegas[keep], polished.zetas[keep],
+                                     polished.tau, max_nfev=400)
+            evidence = prob.evidence(polished)
+            bad = _unsupported(polished, evidence, f_min, f_max)
+        if (fast is not prob or polished.rss <= best.rss) and not bad:
             best, best_evidence = polished, evidence
     if best.k == 0:
         return result(base, [], 'no mode: no fit with a mode explains the response better '
