@@ -64,8 +64,8 @@ def test_evidence_is_the_energy_a_mode_explains_over_the_noise(rate, f_max, stro
     sigma = 1e-4
     f_min = 1.0 if rate < 1000 else 10.0
     t, u = chirp_record(rate, 10.0, f_min, f_max)
-    base = [np.ones_like(u), u, mode_response(u, t, *strong), mode_response(u, t, *strong,
-                                                                             kind='ws')]
+    base = [np.ones_like(u), u, mode_response(u, t, *strong),
+            mode_response(u, t, *strong, kind='ws')]
     unit = mode_response(u, t, *weak, gain=1.0)
     gain = math.sqrt(TARGET * 4 * sigma ** 2 / explained(unit, base))
     y = base[2] + gain * unit + sigma * np.random.default_rng(3).standard_normal(len(u))

@@ -967,6 +967,7 @@ def identify(t_command, command, t_response, response, rate_hz: Optional[float] 
     # 1. modes added one at a time on the FRF (cheap), each set refitted
     #    jointly; 2. each set refined in the time domain; 3. the count is the
     #    largest whose every mode stands on its own evidence
+
     def candidate_sets():
         # one set per mode count, made only when the previous did not settle it
         omegas, zetas, tau = [], [], 0.0
