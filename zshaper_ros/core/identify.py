@@ -9,8 +9,9 @@ The pieces of ``zshaper identify``, usable on their own: the excitation
 (:func:`resample`, :func:`lockstep_times`, :func:`pair_stamps`,
 :func:`interval_jitter`, :func:`loop_timing`), the identification
 (:func:`identify`: FRF, candidate mode sets on it, output-error refinement on
-the samples, the mode count by per-mode evidence against the residual's own
-spectrum, with pruning) and the recommendation (:func:`recommend`: the
+the samples decimated to about 4 f_max, the mode count by per-mode evidence
+against the residual's own spectrum, with pruning, the chosen set refitted at
+the full rate) and the recommendation (:func:`recommend`: the
 shortest shaper of the design library within ``vtol`` over every mode's
 band).  The method is described in doc/identify.md and doc/design.md
 (Identification).
