@@ -96,6 +96,7 @@ def test_core_modules_import_no_ros_and_no_matplotlib():
         pytest.fail(f'the core loads {bad}: {culprits}')
 
 
+@pytest.mark.slow
 def test_the_import_check_sees_a_ros_message_package():
     assert 'std_msgs' in forbidden_loaded_after('import zshaper_ros.core.plan\nimport std_msgs.msg')
 

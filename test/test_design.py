@@ -258,7 +258,8 @@ def test_undamped_ei_humps_all_equal_the_tolerance(humps, vtol):
     assert s.duration == pytest.approx((humps + 1) * math.pi / w, rel=1e-14)
 
 
-@pytest.mark.parametrize('humps', [1, 2, 3, 4])
+@pytest.mark.parametrize('humps', [1, 2, pytest.param(3, marks=pytest.mark.slow),
+                                   pytest.param(4, marks=pytest.mark.slow)])
 @pytest.mark.parametrize('vtol', [0.01, 0.05, 0.1, 0.2])
 def test_undamped_closed_form_equals_a_numeric_equal_ripple_solve(humps, vtol):
     """

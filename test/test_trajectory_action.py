@@ -204,6 +204,7 @@ def test_a_controller_that_rejects_aborts_the_goal_with_the_reason(ros):
     assert node.streams[0].core.executing_until_ns is None
 
 
+@pytest.mark.slow        # waits out real time
 def test_an_absent_controller_aborts_the_goal_after_the_timeout_and_blocks_nothing(ros):
     node, inp, out = proxy(ros, {'action_timeout': 1.5, 'streams': ['arm', 'gripper'],
                                  'arm.message_type': TYPE, 'arm.input': 'arm_in',

@@ -56,6 +56,7 @@ def controller(ros, params=None):
     return node, ns
 
 
+@pytest.mark.slow        # waits out real time
 def test_a_goal_is_executed_with_the_interpolation_and_succeeds(ros):
     node, ns = controller(ros)
     payload = Collector(ros, JointState, f'{ns}/payload')
