@@ -98,7 +98,8 @@ def test_core_modules_import_no_ros_and_no_matplotlib():
 
 @pytest.mark.slow
 def test_the_import_check_sees_a_ros_message_package():
-    assert 'std_msgs' in forbidden_loaded_after('import zshaper_ros.core.plan\nimport std_msgs.msg')
+    found = forbidden_loaded_after('import zshaper_ros.core.plan\nimport std_msgs.msg')
+    assert 'std_msgs' in found
 
 
 def test_core_modules_import_nothing_from_the_shell():
