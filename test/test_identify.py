@@ -406,6 +406,13 @@ def test_lockstep_answers_go_on_the_plant_period():
     wrong = np.abs(times - true) > 1e-9
     assert wrong.sum() <= 12                               # only next to the loss
     assert np.all(np.diff(times) > 0)
+    # stalls (150 answers read 9 ticks late, at the start and later on) move nothing
+    for at in (0, 2000):
+        stalled = arrival.copy()
+        stalled[at:at + 150] = true[at:at + 150] + 9 * period
+        times, lost = ident.lockstep_times(stalled, period)
+        assert lost == 7
+        assert (np.abs(times - true) > 1e-9).sum() <= 12
 
 
 def test_loop_timing_recovers_a_known_delay_and_jitter():

@@ -1279,9 +1279,10 @@ def lockstep_times(arrival, period: float) -> tuple[np.ndarray, int]:
     A plant in lockstep publishes one answer per tick of its own clock, so
     the n-th answer is one period after the one before; its arrival on the
     simulated clock races the clock message and may read a tick early.  The
-    answers are put on the period's grid from the upper decile of their
-    arrivals' offsets; a run of arrivals later than 2.5 periods (answers
-    lost) moves the rest by whole periods.
+    answers are put on the period's grid at the later tick of the two
+    adjacent offsets most of the first answers read (a stall that delays a
+    few of them moves nothing); arrivals later than 2.5 periods from there
+    on (answers lost) move the rest by whole periods.
     """
     a = np.asarray(arrival, float)
     period = _check('period', period)
@@ -1291,14 +1292,21 @@ def lockstep_times(arrival, period: float) -> tuple[np.ndarray, int]:
     off = a - n * period
     # an answer is read when the clock shows its tick or, the /clock message
     # not yet taken, the one before: its tick is the later of the two
-    t0 = float(np.percentile(off[:min(a.size, 1000)], 90))
+    head = off[:min(a.size, 1000)]
+    ticks = np.round((head - head[0]) / period).astype(np.int64)
+    values, counts = np.unique(ticks, return_counts=True)
+    count = dict(zip(values.tolist(), counts.tolist()))
+    m = int(values[np.argmax(counts)])
+    tick = m if count.get(m - 1, 0) >= count.get(m + 1, 0) else m + 1
+    t0 = float(head[0] + tick * period)
     drift = off - t0
     raw = drift / period
     # (the upper decile, as the anchor: most answers may read a tick early)
     smooth = ndimage.percentile_filter(raw, 90, size=101, mode='nearest')
     shift = np.where(np.abs(smooth) > 2.5, np.round(smooth), 0.0)
-    # whole periods lost stay lost: the shift only grows
-    shift = np.maximum.accumulate(shift)
+    # whole periods lost stay lost to the end; a run read late (a stall) is
+    # back on its ticks once the answers after it are
+    shift = np.minimum.accumulate(shift[::-1])[::-1]
     # each step where it is closest to the raw offsets
     for i in np.flatnonzero(np.diff(shift)) + 1:
         lo, hi = max(0, i - 60), min(a.size, i + 60)
