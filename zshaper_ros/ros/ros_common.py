@@ -31,8 +31,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from .messages import stamp
 from ..core.params import Param
 
-__all__ = ['descriptor', 'coerce', 'declare', 'declare_table', 'reliable_qos', 'stamp',
-           'status', 'steady_clock', 'call_service', 'shutdown_context', 'run', 'LEVELS']
+__all__ = ['descriptor', 'coerce', 'declare', 'declare_table', 'count_rejection', 'reliable_qos',
+           'stamp', 'status', 'steady_clock', 'call_service', 'shutdown_context', 'run', 'LEVELS']
 
 
 _ROS_TYPES = {
@@ -140,6 +140,15 @@ def declare_table(node, table: Iterable[Param]) -> dict:
     node.add_pre_set_parameters_callback(
         lambda params: [coerce(p, specs.get(p.name)) for p in params])
     return values
+
+
+def count_rejection(stream, what: str, exc: Exception) -> None:
+    """Count a stream's refused input, keep the reason and warn (throttled)."""
+    stream.rejected += 1
+    stream.last_reason = str(exc)
+    stream.node.get_logger().warning(
+        f'stream {stream.name}: rejected {what} ({exc}); {stream.rejected} so far',
+        throttle_duration_sec=1.0)
 
 
 def reliable_qos(depth: int = 10) -> QoSProfile:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from .messages import (BadMessage, make_adapter, normalize_type_name, trajectory_from_msg,
                        trajectory_to_msg, TRAJECTORY_TYPE)
+from .ros_common import count_rejection
 from ..core.design import identity
 from ..core.params import FOLLOW_JOINT_TRAJECTORY_TYPE
 from ..core.schedule import InputWatch
@@ -39,11 +40,7 @@ class StreamBase:
 
     def reject(self, what: str, exc: Exception) -> None:
         """Count a refused message, keep its reason and warn (throttled)."""
-        self.rejected += 1
-        self.last_reason = str(exc)
-        self.node.get_logger().warning(
-            f'stream {self.name}: rejected {what} ({exc}); {self.rejected} so far',
-            throttle_duration_sec=1.0)
+        count_rejection(self, what, exc)
 
     def tick(self, k: int, stamp) -> None:
         """Advance ``k`` ticks (lock held)."""

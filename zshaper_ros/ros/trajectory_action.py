@@ -28,7 +28,7 @@ from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.task import Future
 
 from .messages import BadMessage, stamp, time_ns, trajectory_from_msg
-from .ros_common import steady_clock
+from .ros_common import count_rejection, steady_clock
 from ..core import jtc
 from ..core.params import FOLLOW_JOINT_TRAJECTORY_TYPE
 from ..core.schedule import InputWatch
@@ -178,11 +178,7 @@ class TrajectoryActionProxy:
     # -- the goal callback: validate and shape ---------------------------------
     def reject(self, what: str, exc: Exception) -> None:
         """Count a refused goal, keep the reason and warn (throttled)."""
-        self.rejected += 1
-        self.last_reason = str(exc)
-        self.node.get_logger().warning(
-            f'stream {self.name}: rejected {what} ({exc}); {self.rejected} so far',
-            throttle_duration_sec=1.0)
+        count_rejection(self, what, exc)
 
     def _tolerances(self, goal, traj) -> None:
         """Raise GoalError for tolerances joint_trajectory_controller refuses."""
