@@ -277,7 +277,9 @@ def test_plant_killed_and_restarted_mid_move(ros):
                 plant.send_signal(signal.SIGKILL)
                 plant.wait(timeout=10)
                 phase, killed_at = 'dead', len(sh.out)
-            elif phase == 'dead' and t > 1.2:
+            elif phase == 'dead' and t > 1.2 and sh.out.messages[-1].point.x >= 0.3:
+                # (the recorder may lag the shaper on a loaded machine: the
+                # restart waits for a command far enough from zero to tell)
                 ros.spin_for(0.05)   # whatever the old plant had in flight
                 payload.clear()
                 restart_x = sh.out.messages[-1].point.x
