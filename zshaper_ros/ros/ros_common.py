@@ -283,7 +283,11 @@ def run(make_node: Callable[[], Any], args=None) -> int:
     except RuntimeError:
         # (rclpy's RCLError is one) a signal shut the context down while the
         # executor was building its wait set (or, for the EventsExecutor, while
-        # pybind11 was converting a call's arguments): the same clean stop
+        # pybind11 was converting a call's arguments): the same clean stop.
+        # The shutdown may still be under way when the error surfaces.
+        deadline = time.monotonic() + 1.0
+        while rclpy.ok() and time.monotonic() < deadline:
+            time.sleep(0.01)
         if rclpy.ok():
             raise
     except (ValueError, InvalidParameterValueException,
