@@ -315,3 +315,55 @@ def test_a_short_train_realizes_the_taps_of_the_general_path(monkeypatch):
     monkeypatch.setattr(realization, '_SHORT_TRAIN', 0)
     for (s, rate), h in zip(cases, made):
         np.testing.assert_array_equal(realize(s, rate).taps, h)
+
+
+def test_the_projection_solves_its_problem_at_any_size():
+    """
+    Check the active-set solve against the optimality conditions of its problem.
+
+    min x'Mx/2 - r'x subject to C x = b, x >= 0 (strictly convex: one
+    solution).  The conditions, checked independently of the solver: x
+    feasible, and multipliers (least squares on the free taps) that make the
+    gradient vanish on the free taps and nonnegative on the bound ones.  A
+    short train (the KKT system solved directly), a three-mode train (over
+    a hundred taps: a Cholesky factor), each from no start and from a start
+    that binds the wrong taps.
+    """
+    from zshaper_ros.core import realize as R
+
+    w = 2 * math.pi
+    three = design_modes('ei', [4 * w, 11 * w, 23 * w], [0.02, 0.05, 0.1], vtol=0.05, humps=2)
+    for sh, rate in ((design('ei', 4.3 * w, humps=2), 1000.0), (three, 1000.0)):
+        h0, k = R._split(sh, rate)
+        S = R._support(k, 0)
+        t = S / rate
+        x0 = np.where(S < len(h0), h0[np.minimum(S, len(h0) - 1)], 0.0)
+        C, b = R._constraints(sh, t, float(t[-1]))
+        M, r = R._normal_equations(sh, t, float(t[-1]))
+        M += np.diag(np.full(len(S), 0.01))
+        # the unconstrained optimum made negative at every third tap: an active set
+        r = M @ (x0 - 0.1 * x0.max() * (np.arange(len(S)) % 3 == 0))
+        assert (len(S) > R._DIRECT_KKT) == (sh is three)
+        wrong = np.ones(len(S), bool)
+        wrong[::7] = False
+        for start in (None, wrong):
+            x, free = R._nonneg_qp(M, r, C, b, start)
+            assert x.min() >= 0.0 and not x[~free].any()
+            np.testing.assert_allclose(C @ x, b, atol=1e-12)
+            g = M @ x - r
+            lam = np.linalg.lstsq(C[:, free].T, -g[free], rcond=None)[0]
+            scale = np.abs(g).max() + np.abs(r).max()
+            np.testing.assert_allclose(g[free] + C[:, free].T @ lam, 0.0, atol=1e-9 * scale)
+            assert np.all(g[~free] + C[:, ~free].T @ lam >= -1e-9 * scale)
+            assert (~free).any(), 'the problem must bind some taps'
+
+
+def test_a_warm_start_binds_the_same_positions_or_the_same_ticks():
+    """Check that a warm start binds the same positions (same size) or the same ticks."""
+    from zshaper_ros.core.realize import _free_but, Warm
+
+    warm = Warm(0, np.array([3, 4, 9, 10, 20, 21]), np.array([1, 0, 1, 1, 1, 0], bool))
+    np.testing.assert_array_equal(_free_but(np.array([4, 5, 10, 11, 21, 22]), warm), warm.free)
+    np.testing.assert_array_equal(_free_but(np.array([4, 5, 6, 9, 10, 11, 21]), warm),
+                                  [0, 1, 1, 1, 1, 1, 0])
+    assert _free_but(np.array([4, 5]), Warm(0, np.array([4, 5, 6]), np.ones(3, bool))) is None

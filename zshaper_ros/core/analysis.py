@@ -16,7 +16,35 @@ import math
 import numpy as np
 
 __all__ = ['residual_vibration', 'uniform_vibration', 'product_vibration', 'taps_vibration',
-           'sensitivity', 'insensitivity', 'insensitivity_band']
+           'sensitivity', 'insensitivity', 'insensitivity_band', 'geometric_rows']
+
+_DOUBLING = 2048   # tables from this many entries up are filled by doubling
+
+
+def geometric_rows(first, ratio, count: int) -> np.ndarray:
+    """
+    Return the complex table whose row m is ``first * ratio**m``, m < ``count``.
+
+    ``ratio`` is an array, ``first`` an array of its length or a scalar.
+    Large tables are filled by doubling (rows n..2n-1 are rows 0..n-1 times
+    ratio^n): a few vectorized products instead of numpy's scalar running
+    product, with log2(count) roundings per entry instead of count.
+    """
+    rows = np.empty((count, len(ratio)), complex)
+    rows[0] = first
+    if count * len(ratio) < _DOUBLING:
+        if count > 1:
+            rows[1:] = ratio
+            rows.cumprod(axis=0, out=rows)
+        return rows
+    n, p = 1, ratio
+    while n < count:
+        m = min(n, count - n)
+        np.multiply(rows[:m], p, out=rows[n:n + m])
+        n += m
+        if n < count:
+            p = p * p
+    return rows
 
 
 def residual_vibration(amplitudes, times, omega, zeta: float = 0.0) -> np.ndarray:
@@ -108,15 +136,9 @@ def product_vibration(trains, omega0: float, step: float, count: int,
     c = complex(zeta, math.sqrt(1.0 - zeta * zeta))
     block = min(int(count), 64)
     n_blocks = -(-int(count) // block)
-    powers = np.empty((block, len(t)), complex)                  # exp(c m step t)
-    powers[0] = 1.0
-    powers[1:] = np.exp((c * step) * t)
-    powers.cumprod(axis=0, out=powers)
-    weights = np.empty((n_blocks, len(t)), complex)              # A exp(c w_b t)
-    weights[0] = A * np.exp((c * omega0) * t)
-    if n_blocks > 1:
-        weights[1:] = np.exp((c * (block * step)) * t)
-        weights.cumprod(axis=0, out=weights)
+    powers = geometric_rows(1.0, np.exp((c * step) * t), block)       # exp(c m step t)
+    weights = geometric_rows(A * np.exp((c * omega0) * t),              # A exp(c w_b t)
+                             np.exp((c * (block * step)) * t), n_blocks)
     decay = zeta != 0.0
     zw = -zeta * (omega0 + np.arange(count) * step) if decay else None
     out = None

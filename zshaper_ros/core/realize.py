@@ -23,12 +23,12 @@ from functools import cached_property
 import math
 
 import numpy as np
-from scipy.linalg import cho_factor, cho_solve, LinAlgError
+from scipy.linalg import LinAlgError
 from scipy.linalg.blas import dsyrk as _syrk
-from scipy.linalg.lapack import dgesv as _gesv
+from scipy.linalg.lapack import dgesv as _gesv, dpotrf as _potrf, dpotrs as _potrs
 from scipy.optimize import nnls
 
-from .analysis import product_vibration, residual_vibration, uniform_vibration
+from .analysis import geometric_rows, product_vibration, residual_vibration, uniform_vibration
 from .design import check_positive_finite, Mode, Shaper
 
 __all__ = [
@@ -230,12 +230,8 @@ def _uniform_rows(s0: complex, ds: complex, count: int, t: np.ndarray,
     Row m is row 0 times (row 1 / row 0)^m: one running product instead of
     an exponential per pole and time.
     """
-    rows = np.empty((count, len(t)), complex)
-    rows[0] = np.exp(-s0 * t + s0.real * t_ref)
-    if count > 1:
-        rows[1:] = np.exp(-ds * t + ds.real * t_ref)
-        rows.cumprod(axis=0, out=rows)
-    return rows
+    return geometric_rows(np.exp(-s0 * t + s0.real * t_ref), np.exp(-ds * t + ds.real * t_ref),
+                          count)
 
 
 def _complex_fit(shaper: Shaper, t: np.ndarray, t_ref: float):
@@ -290,8 +286,9 @@ def _normal_equations(shaper: Shaper, t: np.ndarray,
         return FF, yF
     X = np.concatenate([p for Ft, _ in parts for p in (Ft.real, Ft.imag)])
     y = np.concatenate([p for _, yt in parts for p in (yt.real, yt.imag)])
-    FF = _syrk(1.0, X, trans=1)            # its upper triangle
-    FF += np.triu(FF, 1).T
+    FF = _syrk(1.0, X, trans=1)            # its upper triangle (the lower is zero)
+    FF += FF.T
+    FF.flat[::len(FF) + 1] *= 0.5          # the diagonal was doubled (exactly)
     return FF, X.T @ y
 
 
@@ -384,9 +381,11 @@ def _equality_solve(M, r, C, b):
             sol = _solve(K, np.concatenate((r, b)))
             x, lam = sol[:n], sol[n:]
         else:
-            cf = cho_factor(M, check_finite=False)
-            Y = cho_solve(cf, C.T, check_finite=False)
-            z = cho_solve(cf, r, check_finite=False)
+            U, info = _potrf(M, lower=0, clean=0)    # LAPACK, without scipy's checks
+            if info != 0:
+                raise LinAlgError(f'not positive definite (potrf info {info})')
+            YZ, info = _potrs(U, np.column_stack((C.T, r)), lower=0)
+            Y, z = YZ[:, :-1], YZ[:, -1]
             lam = _solve(C @ Y, C @ z - b)
             x = z - Y @ lam
         miss = b - C @ x
@@ -411,11 +410,14 @@ def _nonneg_qp(M, r, C, b, free=None):
     (degenerate, or no convergence: the caller falls back).
     """
     n = len(r)
-    free = np.ones(n, bool) if free is None or len(free) != n else free.copy()
+    if free is None or len(free) != n or np.count_nonzero(free) < len(b):
+        free = np.ones(n, bool)          # (fewer free taps than equalities: no start)
+    else:
+        free = free.copy()
     tol = 1e-9 * max(1.0, float(max(r.max(), -r.min())))
     for _ in range(2 * n + 4):
         idx = free.nonzero()[0]
-        if len(idx) == 0:
+        if len(idx) < len(b):            # the equalities cannot hold on so few taps
             return None
         if len(idx) == n:
             sol = _equality_solve(M, r, C, b)
@@ -442,16 +444,36 @@ def _nonneg_qp(M, r, C, b, free=None):
     return None
 
 
+def _free_but(S: np.ndarray, warm: 'Warm') -> np.ndarray | None:
+    """
+    Return where the active set on the support ``S`` starts, from ``warm``.
+
+    A support of the same size keeps the same positions bound (the
+    impulses moved a little along it); another, the same ticks.  None: all free.
+    """
+    if len(S) == len(warm.free):
+        return warm.free
+    if warm.free.all():
+        return None
+    bound = warm.ticks[~warm.free]
+    i = np.searchsorted(S, bound)
+    i = i[i < len(S)]
+    free = np.ones(len(S), bool)
+    free[i[S[i] == bound[:len(i)]]] = False
+    return free
+
+
 @dataclass(frozen=True)
 class Warm:
     """
     Where the last realization's projection ended: the next one's start.
 
-    It holds the support widening and which taps were free, where the next
-    active set starts.
+    It holds the support widening, its ticks and which were free (not
+    bound at zero): where the next active set starts (:func:`_free_but`).
     """
 
     widen: int
+    ticks: np.ndarray
     free: np.ndarray
 
 
@@ -498,7 +520,9 @@ def _project(shaper: Shaper, rate_hz: float, warm: Warm | None = None):
         M, r = _normal_equations(shaper, t, t_ref)
         M.flat[::len(M) + 1] += d * d
         r += d * (d * x0)
-        start = warm.free if warm is not None and warm.widen == widen else None
+        start = None
+        if warm is not None and warm.widen == widen:
+            start = _free_but(S, warm)
         sol = _nonneg_qp(M, r, C, b, start)
         if sol is not None:
             x, free = sol
@@ -515,7 +539,7 @@ def _project(shaper: Shaper, rate_hz: float, warm: Warm | None = None):
         x[x < 1e-14 * x.max()] = 0.0  # rounding dust would only lengthen the taps
         h = _dense(S, x)
         h = h / h.sum()
-        best, best_warm = h, Warm(widen, free)
+        best, best_warm = h, Warm(widen, S, free)
         if np.abs(C @ x - b).max() <= 1e-3 * RESIDUAL_BOUND:
             return h, best_warm
     return (best if best is not None else _split(shaper, rate_hz)[0]), best_warm
