@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 from dataclasses import asdict, dataclass
-import json
 import math
 import sys
 import time
@@ -29,7 +28,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from .rigs import format_rows, LockstepRig, MoveRecord, TableRow
+from .rigs import format_rows, LockstepRig, MoveRecord, print_result, TableRow
 from ..core.analysis import taps_vibration
 from ..core.design import SHAPER_NAMES
 from ..core.params import PLANT_DEFAULTS as PLANT, SHAPER_DEFAULTS as SHAPER
@@ -324,23 +323,18 @@ def run(args) -> int:
     if args.plot:
         from .plotting import plot_demo  # matplotlib, the optional extra
         plot_demo(rows, design, config, title, args.plot)
-    if args.json:
-        out = {'title': title, 'config': {**asdict(config), 'stiffness': list(config.stiffness),
-                                          'window_s': config.window()},
-               'rows': [r.as_dict() for r in rows],
-               'max_shaped_percent': max(r.shaped_percent for r in rows),
-               'design': {**{k: design.get(k) for k in ('shaper', 'spec', 'duration',
-                                                        'taps_duration', 'zero_frequencies_hz',
-                                                        'insensitivity')},
-                          'mean_delay_s': design.get('delay_s')},
-               'simulated_s': simulated, 'wall_s': wall}
-        print(json.dumps(out))
-    else:
-        print(format_table(rows, title))
-        print(f"(residual: amplitude of the payload's oscillation when the command reached "
-              f'the target, the mode fitted over {config.window():.3g} s; unshaped in % of '
-              f'the move, shaped in % of the unshaped; delay: how much later the shaped '
-              f'command arrives)')
-        if args.plot:
-            print(f'picture: {args.plot}')
+    print_result(args, {'title': title,
+                        'config': {**asdict(config), 'stiffness': list(config.stiffness),
+                                   'window_s': config.window()},
+                        'rows': [r.as_dict() for r in rows],
+                        'max_shaped_percent': max(r.shaped_percent for r in rows),
+                        'design': {**{k: design.get(k) for k in (
+                            'shaper', 'spec', 'duration', 'taps_duration', 'zero_frequencies_hz',
+                            'insensitivity')}, 'mean_delay_s': design.get('delay_s')},
+                        'simulated_s': simulated, 'wall_s': wall},
+                 format_table(rows, title),
+                 "(residual: amplitude of the payload's oscillation when the command reached "
+                 f'the target, the mode fitted over {config.window():.3g} s; unshaped in % of '
+                 'the move, shaped in % of the unshaped; delay: how much later the shaped '
+                 'command arrives)')
     return 0

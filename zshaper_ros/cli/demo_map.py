@@ -33,7 +33,8 @@ from typing import Callable, Optional
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
-from .rigs import format_rows, LockstepRig, progress_lines
+from .rigs import format_rows, LockstepRig, print_result, progress_lines
+from ..core.design import check_positive_finite
 from ..core.mode_map import Interpolator, load_map
 from ..core.params import SHAPER_DEFAULTS as SHAPER
 from ..core.plant import pose_stiffness, SpringParams
@@ -93,9 +94,7 @@ class MapDemoConfig:
         if not self.moves:
             raise ValueError('give at least one move')
         for name in ('move_s', 'identify_duration_s'):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ValueError(f'{name} must be a finite number > 0, got {v!r}')
+            check_positive_finite(name, getattr(self, name))
 
 
 def _zshaper(*args) -> list[str]:
@@ -322,17 +321,13 @@ def run(args) -> int:
     wall = time.monotonic() - t0
     if args.plot:
         plot_map_demo(result, config, args.plot)
-    if args.json:
-        print(json.dumps({'config': asdict(config), 'wall_s': wall, 'map': result['map'],
-                          'modes_published': result['modes_published'],
-                          'rows': [{k: v for k, v in r.items() if k != 'records'}
-                                   for r in result['rows']]}))
-    else:
-        print(format_table(result, config))
-        print('(residual: amplitude of the payload oscillation at the plant mode at the '
-              f'target, fitted over {config.window():.3g} s from when the command arrived, in '
-              '% of the move, which is what an unshaped step leaves; unshaped: the ramp alone; '
-              'map: the mode the map interpolates at the target)')
-        if args.plot:
-            print(f'picture: {args.plot}')
+    print_result(args, {'config': asdict(config), 'wall_s': wall, 'map': result['map'],
+                        'modes_published': result['modes_published'],
+                        'rows': [{k: v for k, v in r.items() if k != 'records'}
+                                 for r in result['rows']]},
+                 format_table(result, config),
+                 '(residual: amplitude of the payload oscillation at the plant mode at the '
+                 f'target, fitted over {config.window():.3g} s from when the command arrived, '
+                 'in % of the move, which is what an unshaped step leaves; unshaped: the ramp '
+                 'alone; map: the mode the map interpolates at the target)')
     return 0

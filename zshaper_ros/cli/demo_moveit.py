@@ -19,14 +19,13 @@ the time shaping added; ``--plot`` draws the payloads.
 from __future__ import annotations
 
 from dataclasses import dataclass
-import json
 import sys
 import time
 
 import numpy as np
 
 from .demo_trajectory import planner_trajectory
-from .rigs import format_rows, NodeRig, TableRow
+from .rigs import format_rows, NodeRig, print_result, TableRow
 from ..core import jtc
 from ..core.analysis import residual_vibration
 from ..core.params import FOLLOW_JOINT_TRAJECTORY_TYPE, SHAPER_DEFAULTS
@@ -209,14 +208,10 @@ def run(args, config, title: str, progress) -> int:
              'client -> proxy -> simulated controller')
     if args.plot:
         plot(rows, info, records, traj, title, args.plot)
-    if args.json:
-        print(json.dumps({'title': title, 'rows': [r.as_dict() for r in rows], **info}))
-    else:
-        print(format_table(rows, info, title))
-        print(f"(plant mode {info['plant_frequency_hz']:.3f} Hz; residual: the mode fitted over "
-              f"{info['window_s']:.3g} s once the executed trajectory ended; the "
-              "controller's default goal tolerance is its stopped_velocity_tolerance on the "
-              "payload; promised: the shaper's sensitivity at the plant's mode)")
-        if args.plot:
-            print(f'picture: {args.plot}')
+    print_result(args, {'title': title, 'rows': [r.as_dict() for r in rows], **info},
+                 format_table(rows, info, title),
+                 f"(plant mode {info['plant_frequency_hz']:.3f} Hz; residual: the mode fitted "
+                 f"over {info['window_s']:.3g} s once the executed trajectory ended; the "
+                 "controller's default goal tolerance is its stopped_velocity_tolerance on the "
+                 "payload; promised: the shaper's sensitivity at the plant's mode)")
     return 0

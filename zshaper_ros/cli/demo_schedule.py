@@ -16,7 +16,6 @@ demos") describes the three moves.  :func:`run_schedule` returns the rows;
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-import json
 import math
 import time
 from typing import Callable, Optional
@@ -24,8 +23,9 @@ from typing import Callable, Optional
 import numpy as np
 from std_msgs.msg import Float64MultiArray
 
-from .rigs import format_rows, LockstepRig, progress_lines
+from .rigs import format_rows, LockstepRig, print_result, progress_lines
 from ..core.analysis import taps_vibration
+from ..core.design import check_positive_finite
 from ..core.params import SHAPER_DEFAULTS as SHAPER
 from ..core.plant import SpringParams
 from ..ros.loopback import ensure_loopback_env
@@ -75,9 +75,7 @@ class ScheduleConfig:
         if int(self.points) < 1:
             raise ValueError(f'points must be >= 1, got {self.points!r}')
         for name in ('start_hz', 'end_hz'):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0.0):
-                raise ValueError(f'{name} must be a finite number > 0, got {v!r}')
+            check_positive_finite(name, getattr(self, name))
         if not (math.isfinite(self.distance) and self.distance != 0.0):
             raise ValueError(f'distance must be a finite nonzero number, got {self.distance!r}')
 
@@ -219,15 +217,10 @@ def run(args) -> int:
     wall = time.monotonic() - t0
     if args.plot:
         plot_schedule(rows, config, args.plot)
-    if args.json:
-        print(json.dumps({'config': asdict(config), 'wall_s': wall,
-                          'rows': [{k: v for k, v in r.items() if k != 'records'}
-                                   for r in rows]}))
-    else:
-        print(format_table(rows, config))
-        print("(residual: amplitude of the payload's oscillation when the command reached "
-              f'the target, the mode fitted over {config.window():.3g} s, in % of the '
-              "unshaped move's; (taps): what the taps in force predict at the plant's mode)")
-        if args.plot:
-            print(f'picture: {args.plot}')
+    print_result(args, {'config': asdict(config), 'wall_s': wall,
+                        'rows': [{k: v for k, v in r.items() if k != 'records'} for r in rows]},
+                 format_table(rows, config),
+                 "(residual: amplitude of the payload's oscillation when the command reached "
+                 f'the target, the mode fitted over {config.window():.3g} s, in % of the '
+                 "unshaped move's; (taps): what the taps in force predict at the plant's mode)")
     return 0

@@ -16,7 +16,6 @@ and the measurement.
 from __future__ import annotations
 
 from dataclasses import dataclass
-import json
 import math
 import sys
 import time
@@ -27,7 +26,7 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from .rigs import format_rows, NodeRig, TableRow
+from .rigs import format_rows, NodeRig, print_result, TableRow
 from ..core.analysis import residual_vibration
 from ..core.plant import mode_amplitude, SpringParams
 from ..core.trajectory import interpolate, make_trajectory, to_ns
@@ -235,15 +234,12 @@ def run(args, config, title: str, progress) -> int:
     if args.plot:
         from .plotting import plot_trajectory_demo  # matplotlib, the optional extra
         plot_trajectory_demo(rows, info, raw, shaped, title, args.plot)
-    if args.json:
-        print(json.dumps({'title': title, 'rows': [r.as_dict() for r in rows], 'design': info,
-                          'max_shaped_percent': max(r.shaped_percent for r in rows)}))
-    else:
-        print(format_table(rows, title))
-        print(f"(plant mode {info['plant_frequency_hz']:.3f} Hz; residual: the mode fitted over "
-              f"{info['window_s']:.3g} s once the command stopped; the shaped trajectory has "
-              f"{info['shaped_points']} points and ends {info['duration_s']:.3f} s later; "
-              "promised: the shaper's sensitivity at the plant's mode)")
-        if args.plot:
-            print(f'picture: {args.plot}')
+    print_result(args, {'title': title, 'rows': [r.as_dict() for r in rows], 'design': info,
+                        'max_shaped_percent': max(r.shaped_percent for r in rows)},
+                 format_table(rows, title),
+                 f"(plant mode {info['plant_frequency_hz']:.3f} Hz; residual: the mode fitted "
+                 f"over {info['window_s']:.3g} s once the command stopped; the shaped "
+                 f"trajectory has {info['shaped_points']} points and ends "
+                 f"{info['duration_s']:.3f} s later; promised: the shaper's sensitivity at the "
+                 "plant's mode)")
     return 0

@@ -314,6 +314,22 @@ def format_rows(title: str, columns, rows, footer=()) -> str:
     return '\n'.join([title, head, '-' * len(head), *lines, *footer])
 
 
+def print_result(args, payload: dict, table: str, note: str) -> None:
+    """
+    Print a demo's result: ``payload`` as JSON with ``--json``, else the table.
+
+    Without ``--json``: ``table``, then ``note`` (what the columns mean),
+    then the picture's path when ``--plot`` drew one.
+    """
+    if args.json:
+        print(json.dumps(payload))
+        return
+    print(table)
+    print(note)
+    if args.plot:
+        print(f'picture: {args.plot}')
+
+
 def progress_lines(quiet: bool):
     """Return a function printing each progress line to stderr (a no-op when ``quiet``)."""
     if quiet:
