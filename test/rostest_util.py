@@ -18,6 +18,7 @@ test/conftest.py also calls :func:`zshaper_ros.ros.loopback.ensure_loopback_env`
 * :class:`ClockPublisher` - publishes ``/clock`` so nodes with
   ``use_sim_time`` tick exactly when the test says.
 * :class:`Collector` - a subscription that keeps every message.
+* :func:`run_zshaper_demo` - ``zshaper demo`` as the command line runs it.
 * :func:`start_executable` / :func:`stop_process` - run an installed entry
   point (``shaper_node``, ``plant_node``) as ``ros2 run`` does, stop it with
   SIGINT (falling back to SIGTERM, then kill) and return its exit code.
@@ -36,6 +37,7 @@ Example (``ros`` is the module-scoped harness fixture of test/conftest.py)::
 """
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import signal
@@ -118,6 +120,25 @@ def executable_path(name: str) -> str:
         raise FileNotFoundError(f'executable {name!r} not found next to {sys.executable} '
                                 'or on PATH (is the package installed?)')
     return found
+
+
+def run_zshaper_demo(option: str, png) -> tuple[dict, Any]:
+    """
+    Run ``zshaper demo OPTION --stiffness 800 --json --quiet`` as the command line does.
+
+    With matplotlib installed the picture is drawn to ``png``; return the
+    demo's JSON and ``png`` (None without matplotlib).
+    """
+    cmd = [executable_path('zshaper'), 'demo', option, '--stiffness', '800', '--json',
+           '--quiet']
+    try:
+        import matplotlib  # noqa: F401  (the optional extra)
+        cmd += ['--plot', str(png)]
+    except ImportError:
+        png = None
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=os.environ)
+    assert proc.returncode == 0, proc.stderr
+    return json.loads(proc.stdout), png
 
 
 def start_executable(name: str, ros_args: Iterable[str] = (), args: Iterable[str] = (),

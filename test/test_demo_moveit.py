@@ -13,13 +13,9 @@ ratio is V up to the controller-rate sampling and the interpolation
 tolerance.  The undamped unshaped payload never comes within the stopped
 velocity tolerance, so MoveIt's client times out; the shaped one succeeds.
 """
-import json
-import os
-import subprocess
-
 import pytest
 
-from rostest_util import executable_path
+from rostest_util import run_zshaper_demo
 
 #: every test here starts processes or runs for many seconds
 pytestmark = pytest.mark.slow
@@ -30,17 +26,7 @@ pytest.importorskip('control_msgs.action', reason='control_msgs is not installed
 
 @pytest.fixture(scope='module')
 def result(tmp_path_factory):
-    png = tmp_path_factory.mktemp('demo') / 'moveit.png'
-    cmd = [executable_path('zshaper'), 'demo', '--moveit', '--stiffness', '800', '--json',
-           '--quiet']
-    try:
-        import matplotlib  # noqa: F401  (the optional extra)
-        cmd += ['--plot', str(png)]
-    except ImportError:
-        png = None
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=os.environ)
-    assert proc.returncode == 0, proc.stderr
-    return json.loads(proc.stdout), png
+    return run_zshaper_demo('--moveit', tmp_path_factory.mktemp('demo') / 'moveit.png')
 
 
 @pytest.mark.slow

@@ -13,12 +13,8 @@ residual's phasor by sum A_i exp(-s t_i)); the plant samples the command at
 its rate (first-order hold, a factor common to both), so the measured ratio
 is V up to that sampling and the 1e-4 interpolation tolerance.
 """
-import json
-import os
-import subprocess
-
 import pytest
-from rostest_util import executable_path
+from rostest_util import run_zshaper_demo
 
 #: every test here starts processes or runs for many seconds
 pytestmark = pytest.mark.slow
@@ -26,17 +22,7 @@ pytestmark = pytest.mark.slow
 
 @pytest.fixture(scope='module')
 def result(tmp_path_factory):
-    png = tmp_path_factory.mktemp('demo') / 'trajectory.png'
-    cmd = [executable_path('zshaper'), 'demo', '--trajectory', '--stiffness', '800', '--json',
-           '--quiet']
-    try:
-        import matplotlib  # noqa: F401  (the optional extra)
-        cmd += ['--plot', str(png)]
-    except ImportError:
-        png = None
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=os.environ)
-    assert proc.returncode == 0, proc.stderr
-    return json.loads(proc.stdout), png
+    return run_zshaper_demo('--trajectory', tmp_path_factory.mktemp('demo') / 'trajectory.png')
 
 
 def test_each_joint_keeps_what_the_sensitivity_curve_promises(result):
