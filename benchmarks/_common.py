@@ -9,6 +9,7 @@ tables.
 """
 from __future__ import annotations
 
+import argparse
 import itertools
 import json
 import os
@@ -126,3 +127,17 @@ def percentiles(values, qs=(50, 99)) -> dict:
 
 def ratio(a: float, b: float) -> float:
     return float(a) / float(b) if b else float('nan')
+
+
+def quick_main(doc: str, run, argv=None) -> int:
+    """
+    Parse ``[--quick]`` and call ``run(quick)``; return 0.
+
+    The ``main`` of a benchmark whose only option is ``--quick``; ``doc``'s first
+    line (the module docstring's summary) describes it.
+    """
+    ap = argparse.ArgumentParser(description=doc.strip().splitlines()[0])
+    ap.add_argument('--quick', action='store_true', help='fewer repetitions')
+    args = ap.parse_args(argv)
+    run(args.quick)
+    return 0

@@ -18,10 +18,11 @@ repeats; medians next to it.  Compare ratios rather than absolute figures.
 """
 from __future__ import annotations
 
-import argparse
 import statistics
 import sys
 import time
+
+from . import _common
 
 GOAL_MS = 20.0
 
@@ -124,11 +125,7 @@ def _print(r: dict) -> None:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument('--quick', action='store_true', help='fewer repetitions')
-    args = ap.parse_args(argv)
-    run(args.quick)
-    return 0
+    return _common.quick_main(__doc__, run, argv)
 
 
 if __name__ == '__main__':

@@ -13,7 +13,6 @@ doc/design.md ("benchmarks/bench_design.py") describes what is measured and how.
 """
 from __future__ import annotations
 
-import argparse
 import math
 import os
 import statistics
@@ -25,6 +24,11 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..'
 
 from timedomain_ei import ei_timedomain, placement_seed, zvd_timedomain  # noqa: E402
 from zshaper_ros.core.design import design  # noqa: E402
+
+try:
+    from . import _common  # noqa: E402
+except ImportError:     # run as a script: benchmarks/ is on sys.path
+    import _common  # noqa: E402
 
 UNDAMPED_GOAL_S = 1e-4
 DAMPED_GOAL_S = 5e-3
@@ -128,11 +132,7 @@ def run(quick: bool = False) -> dict:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
-    ap.add_argument('--quick', action='store_true', help='fewer repetitions')
-    args = ap.parse_args(argv)
-    run(args.quick)
-    return 0
+    return _common.quick_main(__doc__, run, argv)
 
 
 if __name__ == '__main__':

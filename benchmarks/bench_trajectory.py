@@ -10,7 +10,6 @@ doc/design.md ("benchmarks/bench_trajectory.py") describes what is measured and 
 """
 from __future__ import annotations
 
-import argparse
 import math
 import statistics
 import sys
@@ -19,6 +18,11 @@ import time
 import numpy as np
 from zshaper_ros.core.design import design, design_modes
 from zshaper_ros.core.trajectory import interpolate, make_trajectory, to_ns, TrajectoryShaper
+
+try:
+    from . import _common
+except ImportError:     # run as a script: benchmarks/ is on sys.path
+    import _common
 
 GOAL_S = 0.020
 N_POINTS, N_JOINTS, DURATION = 1000, 7, 10.0
@@ -125,11 +129,7 @@ def _print(result: dict) -> None:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
-    ap.add_argument('--quick', action='store_true', help='fewer repetitions')
-    args = ap.parse_args(argv)
-    run(args.quick)
-    return 0
+    return _common.quick_main(__doc__, run, argv)
 
 
 if __name__ == '__main__':
