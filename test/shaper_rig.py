@@ -96,6 +96,12 @@ class Rig:
     def close(self):
         self.ros.remove(self.node)
 
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
 
 def arr(values):
     return Float64MultiArray(data=[float(v) for v in values])

@@ -38,8 +38,7 @@ SOURCES = pytest.mark.parametrize('thread', [False, True], ids=['timer', 'thread
 
 
 def test_step_and_ramp_sample_for_sample(ros):
-    rig = Rig(ros, '/t_step')
-    try:
+    with Rig(ros, '/t_step') as rig:
         assert len(rig.outs['default']) == 0  # nothing before the first input
         d = rig.describe()
         for key in ('amplitudes', 'times', 'duration', 'zero_frequencies_hz', 'taps'):
@@ -51,15 +50,12 @@ def test_step_and_ramp_sample_for_sample(ros):
         y, _ = drive(rig, u)
         np.testing.assert_allclose(y, fir(h, u, u[0]), atol=1e-12)
         np.testing.assert_allclose(y[-1], u[-1], atol=1e-12)
-    finally:
-        rig.close()
 
 
 def test_describe_is_the_cli_json_of_the_same_design(ros):
     import subprocess
     from rostest_util import executable_path
-    rig = Rig(ros, '/t_cli', params={'omega_n': 30.0, 'zeta': 0.02, 'humps': 3})
-    try:
+    with Rig(ros, '/t_cli', params={'omega_n': 30.0, 'zeta': 0.02, 'humps': 3}) as rig:
         d = rig.describe()
         cli = subprocess.run([executable_path('zshaper'), 'design', '--shaper', 'ei',
                               '--omega-n', '30.0', '--zeta', '0.02', '--humps', '3',
@@ -71,13 +67,10 @@ def test_describe_is_the_cli_json_of_the_same_design(ros):
                                             'zeta': 0.02}]
         assert d.pop('modes_topic')['received'] == 0
         assert d == json.loads(cli)
-    finally:
-        rig.close()
 
 
 def test_retune_and_enable_mid_motion_is_the_superposition(ros):
-    rig = Rig(ros, '/t_retune')
-    try:
+    with Rig(ros, '/t_retune') as rig:
         h0 = rig.taps()
         u = step_ramp(len(h0) + 80)
         changes = {12: {'omega_n': 2 * math.pi * 5.0}, 20: {'enabled': False},
@@ -88,27 +81,21 @@ def test_retune_and_enable_mid_motion_is_the_superposition(ros):
         assert np.max(np.abs(np.diff(y, axis=0))) <= np.max(np.abs(np.diff(u, axis=0))) + 1e-12
         np.testing.assert_allclose(y[-1], u[-1], atol=1e-12)
         assert rig.node.streams[0].core.frozen_segments == 0
-    finally:
-        rig.close()
 
 
 def test_rate_change_retimes_and_retunes_bumplessly(ros):
-    rig = Rig(ros, '/t_rate')
-    try:
+    with Rig(ros, '/t_rate') as rig:
         h0 = rig.taps()
         u = step_ramp(len(h0) + 40)
         y, applied = drive(rig, u, {15: {'rate_hz': RATE / 2}})
         assert len(applied[0][1]) < len(h0)  # the same design has fewer taps at half the rate
         np.testing.assert_allclose(y, superposed(u, u[0], h0, applied), atol=1e-12)
         assert rig.node.overruns == 0  # one tick per new period: the timer was retimed
-    finally:
-        rig.close()
 
 
 @SOURCES
 def test_atomic_set_is_one_redesign(ros, thread):
-    rig = Rig(ros, f'/t_atomic_{thread:d}', thread=thread)
-    try:
+    with Rig(ros, f'/t_atomic_{thread:d}', thread=thread) as rig:
         segs = []
         u = step_ramp(30)
         rig.send(arr(u[0]))
@@ -122,8 +109,6 @@ def test_atomic_set_is_one_redesign(ros, thread):
         assert segs == [1]  # one freeze for three values
         d = rig.describe()
         assert d['spec']['omega_n'] == 20.0 and d['spec']['humps'] == 3
-    finally:
-        rig.close()
 
 
 REFUSED = [
@@ -138,8 +123,7 @@ REFUSED = [
 
 @SOURCES
 def test_refused_values_change_nothing_and_ranges_are_described(ros, thread):
-    rig = Rig(ros, f'/t_refuse_{thread:d}', thread=thread)
-    try:
+    with Rig(ros, f'/t_refuse_{thread:d}', thread=thread) as rig:
         before = rig.describe()
         for values, why in REFUSED:
             r = rig.params.set_atomically(values)
@@ -167,8 +151,6 @@ def test_refused_values_change_nothing_and_ranges_are_described(ros, thread):
                    'extra_zeta': Parameter.Type.DOUBLE_ARRAY})
         assert cleared.successful, cleared.reason
         assert rig.describe() == before
-    finally:
-        rig.close()
 
 
 def _late_callback(ros, ns, params, late):
@@ -224,8 +206,7 @@ def test_jittered_callbacks_publish_one_output_per_tick(ros):
     ones on time, so 1 us early on that timeline: still exactly one output
     per tick, no overrun, sample for sample.
     """
-    rig = Rig(ros, '/t_jitter')
-    try:
+    with Rig(ros, '/t_jitter') as rig:
         h = rig.taps()
         rig.send(arr([0.0]))
         rig.tick(period_ns=PERIOD_NS + 1_000)
@@ -237,15 +218,12 @@ def test_jittered_callbacks_publish_one_output_per_tick(ros):
         assert len(y) == 6 and rig.node.overruns == 0 and rig.node.ticks == 6
         held = np.array([0.0] + [1.0] * 5)[:, None]
         np.testing.assert_allclose(y, fir(h, held, [0.0])[:, 0], atol=1e-12)
-    finally:
-        rig.close()
 
 
 @SOURCES
 def test_diagnostics_is_a_query_and_publishing_marks_rejections_reported(ros, thread):
-    rig = Rig(ros, f'/t_diagq_{thread:d}', params={'diagnostics_period': 3600.0},
-              thread=thread)
-    try:
+    with Rig(ros, f'/t_diagq_{thread:d}', params={'diagnostics_period': 3600.0},
+             thread=thread) as rig:
         rig.send(arr([0.0]))
         rig.send(arr([math.nan]), accepted=False)
         stream = lambda m: [x for x in m.status if 'stream' in x.name][0]  # noqa: E731
@@ -254,14 +232,11 @@ def test_diagnostics_is_a_query_and_publishing_marks_rejections_reported(ros, th
         assert stream(first).message == stream(again).message
         rig.node.publish_diagnostics()
         assert stream(rig.node.diagnostics()).level == DiagnosticStatus.OK
-    finally:
-        rig.close()
 
 
 @SOURCES
 def test_reset_forgets_and_next_input_initializes(ros, thread):
-    rig = Rig(ros, f'/t_reset_{thread:d}', thread=thread)
-    try:
+    with Rig(ros, f'/t_reset_{thread:d}', thread=thread) as rig:
         rig.send(arr([0.0, 0.0]))
         rig.tick()
         rig.send(arr([1.0, 1.0]))
@@ -277,8 +252,6 @@ def test_reset_forgets_and_next_input_initializes(ros, thread):
         rig.send(arr([5.0, 6.0, 7.0]))  # a new length is fine after a reset
         rig.tick()
         assert list(rig.outs['default'].messages[-1].data) == [5.0, 6.0, 7.0]
-    finally:
-        rig.close()
 
 
 def test_bad_input_rejected_counted_and_shaping_goes_on(ros):
@@ -363,8 +336,7 @@ def pose(x, yaw, sign=1.0):
 
 
 def test_every_message_type_end_to_end(ros):
-    rig = Rig(ros, '/t_types', streams=STREAMS)
-    try:
+    with Rig(ros, '/t_types', streams=STREAMS) as rig:
         assert rig.params.get(['j.message_type'])['j.message_type'] == 'sensor_msgs/msg/JointState'
         h = rig.taps()
         first = {
@@ -422,13 +394,10 @@ def test_every_message_type_end_to_end(ros):
         assert o.z == pytest.approx(math.sin(0.5)) and o.w == pytest.approx(math.cos(0.5))
         assert out['q'][-1].header.frame_id == 'odom'
         np.testing.assert_allclose([m.pose.position.x for m in out['q']], step, atol=1e-12)
-    finally:
-        rig.close()
 
 
 def test_bad_joint_state_and_quaternion_rejected(ros):
-    rig = Rig(ros, '/t_badtypes', streams={k: STREAMS[k] for k in ('j', 'q')})
-    try:
+    with Rig(ros, '/t_badtypes', streams={k: STREAMS[k] for k in ('j', 'q')}) as rig:
         rig.send(JointState(name=['a'], position=[1.0]), 'j')
         rig.send(pose(0.0, 0.0), 'q')
         rig.tick()
@@ -444,8 +413,6 @@ def test_bad_joint_state_and_quaternion_rejected(ros):
         assert rig.by_name['j'].rejected == 2 and rig.by_name['q'].rejected == 2
         assert list(rig.outs['j'].messages[-1].position) == [1.0]
         assert rig.outs['q'].messages[-1].pose.position.x == 0.0
-    finally:
-        rig.close()
 
 
 # --------------------------------------------------------------------------
@@ -642,9 +609,8 @@ def test_joint_state_fields_of_the_same_joints_go_to_their_own_channels(ros, thr
     positions are held where they were, never overwritten by them.
     """
     js = 'sensor_msgs/msg/JointState'
-    rig = Rig(ros, f'/t_js_fields_{thread:d}', params={'message_type': js},
-              streams={'default': (js, 'input', 'output')}, thread=thread)
-    try:
+    with Rig(ros, f'/t_js_fields_{thread:d}', params={'message_type': js},
+             streams={'default': (js, 'input', 'output')}, thread=thread) as rig:
         rig.send(JointState(name=['a', 'b'], position=[1.0, 2.0]))
         rig.tick()
         rig.send(JointState(name=['a', 'b'], velocity=[-5.0, -7.0]))
@@ -657,5 +623,3 @@ def test_joint_state_fields_of_the_same_joints_go_to_their_own_channels(ros, thr
         np.testing.assert_allclose(last.velocity, [-5.0, -7.0], atol=1e-12)
         status = rig.node.diagnostics().status[1]
         assert {kv.key: kv.value for kv in status.values}['channels'] == '4'
-    finally:
-        rig.close()

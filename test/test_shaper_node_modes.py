@@ -37,8 +37,7 @@ def realized(modes, rate=RATE, humps=2, vtol=0.05):
 
 
 def test_each_modes_message_retunes_bumplessly_from_the_next_tick(ros):
-    rig = ModesRig(ros, '/m_bumpless')
-    try:
+    with ModesRig(ros, '/m_bumpless') as rig:
         h0 = rig.taps()
         assert rig.describe()['design_source'] == 'parameters'
         u = step_ramp(len(h0) + 120, ramp_ticks=60)
@@ -65,14 +64,11 @@ def test_each_modes_message_retunes_bumplessly_from_the_next_tick(ros):
         np.testing.assert_allclose(y, superposed(u, u[0], h0, applied), atol=1e-12)
         assert np.max(np.abs(np.diff(y, axis=0))) <= np.max(np.abs(np.diff(u, axis=0))) + 1e-12
         assert rig.node.modes_applied == len(schedule)
-    finally:
-        rig.close()
 
 
 @SOURCES
 def test_a_change_of_the_mode_parameters_makes_them_the_design_again(ros, thread):
-    rig = ModesRig(ros, f'/m_params_{thread:d}', thread=thread)
-    try:
+    with ModesRig(ros, f'/m_params_{thread:d}', thread=thread) as rig:
         rig.send(arr([0.0]))
         rig.tick()
         rig.schedule([(W * 5.0, 0.0)])
@@ -97,8 +93,6 @@ def test_a_change_of_the_mode_parameters_makes_them_the_design_again(ros, thread
         assert all(r.successful for r in rig.params.set_parameters({'omega_n': 30.0}))
         d = rig.describe()
         assert d['design_source'] == 'parameters' and d['spec']['omega_n'] == 30.0
-    finally:
-        rig.close()
 
 
 BAD = [([float('nan'), 0.0], 'omega_n'),
@@ -113,9 +107,8 @@ BAD = [([float('nan'), 0.0], 'omega_n'),
 
 @SOURCES
 def test_a_bad_modes_message_is_rejected_with_a_reason_and_changes_nothing(ros, thread):
-    rig = ModesRig(ros, f'/m_bad_{thread:d}', params={'diagnostics_period': 3600.0},
-                   thread=thread)
-    try:
+    with ModesRig(ros, f'/m_bad_{thread:d}', params={'diagnostics_period': 3600.0},
+                  thread=thread) as rig:
         rig.send(arr([1.0]))
         rig.tick()
         rig.schedule([(W * 5.0, 0.0)])
@@ -139,8 +132,6 @@ def test_a_bad_modes_message_is_rejected_with_a_reason_and_changes_nothing(ros, 
         rig.schedule([(W * 5.5, 0.0)])
         rig.tick()
         assert rig.describe()['modes_in_force'][0]['omega_n'] == pytest.approx(W * 5.5)
-    finally:
-        rig.close()
 
 
 @SOURCES
@@ -152,8 +143,7 @@ def test_a_message_naming_the_newest_modes_again_changes_nothing(ros, thread):
     as repeated: no retune, no segment in flight; the parameters' own modes
     sent while the parameters are the design make them scheduled.
     """
-    rig = ModesRig(ros, f'/m_repeat_{thread:d}', thread=thread)
-    try:
+    with ModesRig(ros, f'/m_repeat_{thread:d}', thread=thread) as rig:
         rig.send(arr([0.0]))
         rig.tick()
         (w, z), = rig.in_force()
@@ -170,8 +160,6 @@ def test_a_message_naming_the_newest_modes_again_changes_nothing(ros, thread):
         d = rig.describe()
         assert d['modes_topic']['repeated'] == 3 and rig.node.modes_applied == applied
         assert d['taps'] == taps and d['modes_topic']['received'] == 5
-    finally:
-        rig.close()
 
 
 def test_on_the_tick_thread_modes_are_applied_and_a_bad_one_rejected(ros):
@@ -219,9 +207,8 @@ def test_a_modes_message_during_a_parameter_redesign_is_neither_lost_nor_rolled_
     newest: it is retuned in the new family and put in force, not dropped
     and not replaced by the modes the re-design started from.
     """
-    rig = ModesRig(ros, f'/m_race_{thread:d}', thread=thread)
-    node = rig.node
-    try:
+    with ModesRig(ros, f'/m_race_{thread:d}', thread=thread) as rig:
+        node = rig.node
         rig.send(arr([0.0]))
         rig.tick()
         rig.schedule([(W * 5.0, 0.0)])
@@ -246,15 +233,12 @@ def test_a_modes_message_during_a_parameter_redesign_is_neither_lost_nor_rolled_
         assert rig.in_force() == late
         np.testing.assert_allclose(d['taps'], realized(late, humps=3), atol=1e-9)
         assert d['modes_topic']['received'] == 2 and d['modes_topic']['rejected'] == 0
-    finally:
-        rig.close()
 
 
 def test_a_parameter_set_then_modes_at_the_same_parameters_design_nothing_new(ros):
     """Check that a parameter re-design and a ``modes`` retune share one design cache."""
-    rig = ModesRig(ros, '/m_cache')
-    cache = rig.node.shaping.modes.cache
-    try:
+    with ModesRig(ros, '/m_cache') as rig:
+        cache = rig.node.shaping.modes.cache
         rig.send(arr([0.0]))
         rig.tick()
         assert rig.node.set_parameters([Parameter('zeta', value=0.0371)])[0].successful
@@ -266,5 +250,3 @@ def test_a_parameter_set_then_modes_at_the_same_parameters_design_nothing_new(ro
         assert len(cache) == made and cache.hits == hits + 2
         np.testing.assert_allclose(rig.describe()['taps'], realized([(W * 4.6, 0.0371)]),
                                    atol=1e-12)
-    finally:
-        rig.close()
