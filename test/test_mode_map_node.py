@@ -8,6 +8,7 @@ The map is an affine field of the pose over three points, so the modes the
 node must publish inside the triangle are known without the node's code:
 omega and zeta are the same affine functions of the pose.
 """
+from contextlib import contextmanager
 import math
 from pathlib import Path
 import shutil
@@ -71,16 +72,30 @@ def map_file(tmp_path):
     return write_map(tmp_path / 'map.yaml')
 
 
-def test_node_publishes_the_interpolated_modes_and_refuses_messages_without_the_pose(
-        ros, map_file):
-    ns = '/mm_in'
+@contextmanager
+def map_node(ros, ns, map_file, **params):
+    """
+    Run a ModeMapNode in ``ns`` on ``map_file`` (and ``params``); yield it, connected.
+
+    Yield the node, a collector of its ``modes`` and a publisher on its
+    ``joint_states``; the node is removed on the way out.
+    """
     node = ros.add(ModeMapNode(namespace=ns, context=ros.context, parameter_overrides=[
-        Parameter('map_file', value=str(map_file)), Parameter('max_rate_hz', value=1000.0)]))
+        Parameter('map_file', value=str(map_file)),
+        *(Parameter(k, value=v) for k, v in params.items())]))
     try:
         modes = Collector(ros, Float64MultiArray, f'{ns}/modes')
         pub = ros.node.create_publisher(JointState, f'{ns}/joint_states', reliable_qos(10))
         ros.wait_for_subscribers(pub)
         ros.wait_for_publishers(f'{ns}/modes')
+        yield node, modes, pub
+    finally:
+        ros.remove(node)
+
+
+def test_node_publishes_the_interpolated_modes_and_refuses_messages_without_the_pose(
+        ros, map_file):
+    with map_node(ros, '/mm_in', map_file, max_rate_hz=1000.0) as (node, modes, pub):
         # any order, other joints ignored
         pub.publish(js(wrist=5.0, elbow=0.25, gripper=1.0, shoulder=0.5))
         ros.spin_until(lambda: len(modes) == 1, 10, 'the first modes')
@@ -113,8 +128,6 @@ def test_node_publishes_the_interpolated_modes_and_refuses_messages_without_the_
         assert pc.get(['max_rate_hz'])['max_rate_hz'] == 20.0
         assert not pc.set_parameters({'min_change': -1.0})[0].successful
         assert not pc.set_parameters({'map_file': '/elsewhere.yaml'})[0].successful
-    finally:
-        ros.remove(node)
 
 
 def test_modes_reach_the_shaper_node(ros, map_file):
@@ -209,14 +222,7 @@ def test_executable_publishes_and_ros2_param_sees_its_table(ros, map_file, tmp_p
 
 
 def test_a_pose_held_back_by_the_rate_limit_is_published_when_due(ros, map_file):
-    ns = '/mm_flush'
-    node = ros.add(ModeMapNode(namespace=ns, context=ros.context, parameter_overrides=[
-        Parameter('map_file', value=str(map_file)), Parameter('max_rate_hz', value=2.0)]))
-    try:
-        modes = Collector(ros, Float64MultiArray, f'{ns}/modes')
-        pub = ros.node.create_publisher(JointState, f'{ns}/joint_states', reliable_qos(10))
-        ros.wait_for_subscribers(pub)
-        ros.wait_for_publishers(f'{ns}/modes')
+    with map_node(ros, '/mm_flush', map_file, max_rate_hz=2.0) as (node, modes, pub):
         pub.publish(js(shoulder=0.1, elbow=0.1))
         ros.spin_until(lambda: len(modes) == 1, 10, 'the first modes')
         pub.publish(js(shoulder=0.2, elbow=0.3))      # within 0.5 s: held back
@@ -225,5 +231,3 @@ def test_a_pose_held_back_by_the_rate_limit_is_published_when_due(ros, map_file)
         ros.spin_until(lambda: len(modes) == 2, 10, 'the held-back pose, with no new message')
         assert modes.messages[1].data.tolist() == pytest.approx(expected(0.2, 0.3), rel=1e-12)
         assert node.received == 2
-    finally:
-        ros.remove(node)
