@@ -116,6 +116,16 @@ def run_python(args: list[str], timeout: float, env: dict | None = None) -> str:
     return proc.stdout
 
 
+def stop_child(proc: subprocess.Popen, timeout: float) -> None:
+    """Stop a benchmark's child process: SIGTERM, then kill it if not gone within ``timeout`` s."""
+    proc.terminate()
+    try:
+        proc.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
 def percentiles(values, qs=(50, 99)) -> dict:
     """p50/p99/max (and count) of ``values``; NaN where there are none."""
     v = np.asarray(values, dtype=float)

@@ -130,11 +130,7 @@ def cpu_percent(cmd: list[str], seconds: float, env: dict, warmup: float = 2.0) 
         ex.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
-        proc.terminate()
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        _common.stop_child(proc, 10)
     return {'cpu_percent': 100.0 * cpu / wall, 'rate_hz': sent / wall, 'wall_s': wall}
 
 

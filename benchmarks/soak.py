@@ -25,6 +25,12 @@ import sys
 import tempfile
 import time
 
+if __package__ in (None, ''):  # run as a script
+    sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..'))
+    __package__ = 'benchmarks'  # noqa: A001
+
+from benchmarks import _common  # noqa: E402
+
 REPO = os.path.abspath(os.path.join(os.path.dirname(os.path.abspath(__file__)), '..'))
 _MARK = 'ZSHAPER_SOAK_ON_LOOPBACK'
 NAMESPACE = '/soak'
@@ -178,12 +184,7 @@ def soak(minutes: float = DEFAULT_MINUTES, rate_hz: float = 1000.0, channels: in
         ex.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
-        proc.terminate()
-        try:
-            proc.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        _common.stop_child(proc, 15)
         log.close()
     rss.setdefault('start', rss['end'])
     result = {
