@@ -27,13 +27,20 @@ except ImportError:           # the tests that need them are skipped
     FollowJointTrajectory = JointTolerance = None
 
 __all__ = ['FJT', 'SKIP_REASON', 'needs_control_msgs', 'goal_of', 'tolerance', 'send',
-           'outcome', 'unique', 'ScriptedController', 'client_for', 'arrays']
+           'outcome', 'unique', 'ScriptedController', 'client_for', 'arrays', 'NAMES', 'T1',
+           'P1', 'V1']
 
 FJT = FollowJointTrajectory
 SKIP_REASON = 'control_msgs is not installed (ros-jazzy-control-msgs)'
 #: mark a test module (``pytestmark = needs_control_msgs``) or test
 needs_control_msgs = pytest.mark.skipif(FJT is None, reason=SKIP_REASON)
 _names = itertools.count()
+
+#: the goal the trajectory tests send: two joints, four points (times, positions, velocities)
+NAMES = ('shoulder', 'elbow')
+T1 = np.array([0.0, 0.25, 0.6, 1.0])
+P1 = np.array([[0.0, 1.0], [0.2, 0.8], [0.7, 0.3], [1.0, 0.0]])
+V1 = np.array([[0.0, 0.0], [1.2, -1.0], [1.0, -1.3], [0.0, 0.0]])
 
 
 def unique(prefix: str) -> str:

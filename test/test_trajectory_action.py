@@ -14,8 +14,8 @@ from __future__ import annotations
 import math
 
 from action_msgs.msg import GoalStatus
-from action_util import (arrays, client_for, FJT, goal_of, outcome, ScriptedController, send,
-                         SKIP_REASON, tolerance, unique)
+from action_util import (arrays, client_for, FJT, goal_of, NAMES, outcome, P1,
+                         ScriptedController, send, SKIP_REASON, T1, tolerance, unique, V1)
 from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 import pytest
@@ -33,10 +33,6 @@ from zshaper_ros.ros.shaper_node import ShaperNode
 if FJT is None:
     pytest.skip(SKIP_REASON, allow_module_level=True)
 
-NAMES = ('shoulder', 'elbow')
-T1 = np.array([0.0, 0.25, 0.6, 1.0])
-P1 = np.array([[0.0, 1.0], [0.2, 0.8], [0.7, 0.3], [1.0, 0.0]])
-V1 = np.array([[0.0, 0.0], [1.2, -1.0], [1.0, -1.3], [0.0, 0.0]])
 #: the node's default design: 2-hump EI (V = 5 %) for 4 Hz
 H = design('ei', 2 * math.pi * 4.0, humps=2, vtol=0.05)
 

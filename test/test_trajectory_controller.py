@@ -15,8 +15,8 @@ from __future__ import annotations
 import math
 
 from action_msgs.msg import GoalStatus
-from action_util import (client_for, FJT, goal_of, outcome, send, SKIP_REASON, tolerance,
-                         unique)
+from action_util import (client_for, FJT, goal_of, NAMES, outcome, P1, send, SKIP_REASON, T1,
+                         tolerance, unique, V1)
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter
@@ -29,11 +29,6 @@ from zshaper_ros.ros.plant_node import PlantNode
 
 if FJT is None:
     pytest.skip(SKIP_REASON, allow_module_level=True)
-
-NAMES = ('shoulder', 'elbow')
-T1 = np.array([0.0, 0.25, 0.6, 1.0])
-P1 = np.array([[0.0, 1.0], [0.2, 0.8], [0.7, 0.3], [1.0, 0.0]])
-V1 = np.array([[0.0, 0.0], [1.2, -1.0], [1.0, -1.3], [0.0, 0.0]])
 
 
 _STARTED = []
