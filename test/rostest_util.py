@@ -18,7 +18,8 @@ test/conftest.py also calls :func:`zshaper_ros.ros.loopback.ensure_loopback_env`
 * :class:`ClockPublisher` - publishes ``/clock`` so nodes with
   ``use_sim_time`` tick exactly when the test says.
 * :class:`Collector` - a subscription that keeps every message.
-* :func:`run_zshaper_demo` - ``zshaper demo`` as the command line runs it.
+* :func:`run_zshaper_demo` - ``zshaper demo`` as the command line runs it;
+  :func:`check_demo_rows` and :func:`check_picture` check what it printed and drew.
 * :func:`start_executable` / :func:`stop_process` - run an installed entry
   point (``shaper_node``, ``plant_node``) as ``ros2 run`` does, stop it with
   SIGINT (falling back to SIGTERM, then kill) and return its exit code.
@@ -47,6 +48,7 @@ import tempfile
 import time
 from typing import Any, Callable, Iterable, Optional
 
+import pytest
 from rosgraph_msgs.msg import Clock
 
 from zshaper_ros.ros.harness import param_msg, ParamClient, RosHarness
@@ -139,6 +141,27 @@ def run_zshaper_demo(option: str, png) -> tuple[dict, Any]:
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=os.environ)
     assert proc.returncode == 0, proc.stderr
     return json.loads(proc.stdout), png
+
+
+def check_demo_rows(rows: list, promised: str, rel: float) -> None:
+    """
+    Check a shaping demo's six joint rows against the sensitivity curve.
+
+    Every move excites the mode (unshaped residual above 0.05 % of the move)
+    and the shaped residual, in % of the unshaped one, is the ``promised``
+    column (the shaper's sensitivity at the plant's mode) within ``rel``.
+    """
+    assert len(rows) == 6
+    for r in rows:
+        assert r['unshaped_percent'] > 0.05                  # the move excites the mode
+        assert r['shaped_percent'] == pytest.approx(r[promised], rel=rel), r
+
+
+def check_picture(png) -> None:
+    """Check that the demo drew its picture at ``png`` (skip without matplotlib: None)."""
+    if png is None:
+        pytest.skip('matplotlib is not installed')
+    assert png.stat().st_size > 10_000
 
 
 def start_executable(name: str, ros_args: Iterable[str] = (), args: Iterable[str] = (),

@@ -15,7 +15,7 @@ velocity tolerance, so MoveIt's client times out; the shaped one succeeds.
 """
 import pytest
 
-from rostest_util import run_zshaper_demo
+from rostest_util import check_demo_rows, check_picture, run_zshaper_demo
 
 #: every test here starts processes or runs for many seconds
 pytestmark = pytest.mark.slow
@@ -33,10 +33,7 @@ def result(tmp_path_factory):
 @pytest.mark.ros
 def test_each_joint_keeps_what_the_sensitivity_curve_promises(result):
     out, _ = result
-    assert len(out['rows']) == 6
-    for r in out['rows']:
-        assert r['unshaped_percent'] > 0.05                  # the move excites the mode
-        assert r['shaped_percent'] == pytest.approx(r['promised_percent'], rel=0.03), r
+    check_demo_rows(out['rows'], 'promised_percent', rel=0.03)
     assert out['unshaped_result'].startswith('TIMED_OUT')
     assert out['shaped_result'] == 'SUCCEEDED SUCCESSFUL'
     assert out['added_s'] == pytest.approx(0.375, abs=0.002)   # 2-hump EI: 1.5 periods
@@ -45,7 +42,4 @@ def test_each_joint_keeps_what_the_sensitivity_curve_promises(result):
 @pytest.mark.slow
 @pytest.mark.ros
 def test_the_picture_is_drawn(result):
-    _, png = result
-    if png is None:
-        pytest.skip('matplotlib is not installed')
-    assert png.stat().st_size > 10_000
+    check_picture(result[1])

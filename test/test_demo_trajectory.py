@@ -14,7 +14,7 @@ its rate (first-order hold, a factor common to both), so the measured ratio
 is V up to that sampling and the 1e-4 interpolation tolerance.
 """
 import pytest
-from rostest_util import run_zshaper_demo
+from rostest_util import check_demo_rows, check_picture, run_zshaper_demo
 
 #: every test here starts processes or runs for many seconds
 pytestmark = pytest.mark.slow
@@ -27,16 +27,10 @@ def result(tmp_path_factory):
 
 def test_each_joint_keeps_what_the_sensitivity_curve_promises(result):
     out, _ = result
-    assert len(out['rows']) == 6
-    for r in out['rows']:
-        assert r['unshaped_percent'] > 0.05                  # the move excites the mode
-        assert r['shaped_percent'] == pytest.approx(r['predicted_percent'], rel=0.02), r
+    check_demo_rows(out['rows'], 'predicted_percent', rel=0.02)
     assert out['design']['shaped_end_s'] == pytest.approx(
         out['design']['raw_end_s'] + out['design']['duration_s'], abs=1e-9)
 
 
 def test_the_picture_is_drawn(result):
-    _, png = result
-    if png is None:
-        pytest.skip('matplotlib is not installed')
-    assert png.stat().st_size > 10_000
+    check_picture(result[1])
