@@ -72,6 +72,11 @@ class DemoConfig:
                 'derivatives': int(self.derivatives), 'rate_hz': float(self.rate_hz),
                 'enabled': bool(enabled)}
 
+    def plant_params(self) -> dict:
+        """Return the plant node's parameters: the first stiffness of the sweep."""
+        return {'mass': float(self.mass), 'stiffness': float(self.stiffness[0]),
+                'damping': float(self.damping), 'rate_hz': float(self.rate_hz)}
+
     def window(self) -> float:
         """
         Return the residual window in seconds.
@@ -284,8 +289,7 @@ def run_demo(config: DemoConfig, progress: Callable[[str], None] = lambda s: Non
     """Validate, start the rig, sweep, stop; returns rows and the design."""
     config.validate()
     ensure_loopback_env()
-    plant = {'mass': float(config.mass), 'stiffness': float(config.stiffness[0]),
-             'damping': float(config.damping), 'rate_hz': float(config.rate_hz)}
+    plant = config.plant_params()
     progress('starting the shaper and plant nodes ...')
     with LockstepRig(config.shaper_params(), plant, config.message_type) as rig:
         rig.start(0.0)

@@ -24,7 +24,7 @@ import time
 
 import numpy as np
 
-from .demo_trajectory import planner_trajectory
+from .demo_trajectory import COLUMNS as TRAJECTORY_COLUMNS, planner_trajectory
 from .rigs import format_rows, NodeRig, print_result, TableRow
 from ..core import jtc
 from ..core.analysis import residual_vibration
@@ -150,11 +150,8 @@ def run_moveit_demo(shaper: dict, plant: dict, progress=lambda s: None):
     return rows, info, records, traj
 
 
-COLUMNS = (('joint', '<8', 'joint'), ('move', '7.3f', 'move'),
-           ('unshaped % of move', '18.3f', 'unshaped_percent'),
-           ('shaped % of move', '16.4f', 'shaped_of_move_percent'),
-           ('shaped % of unshaped', '20.3f', 'shaped_percent'),
-           ('promised %', '10.3f', 'promised_percent'))
+#: The trajectory demo's table, the promise in its own field.
+COLUMNS = (*TRAJECTORY_COLUMNS[:-1], ('promised %', '10.3f', 'promised_percent'))
 
 
 def format_table(rows, info: dict, title: str) -> str:
@@ -196,8 +193,7 @@ def plot(rows, info: dict, records: dict, traj, title: str, path) -> None:
 def run(args, config, title: str, progress) -> int:
     """``zshaper demo --moveit`` (``config``: the demo's DemoConfig)."""
     shaper = dict(config.shaper_params())
-    plant = {'mass': float(config.mass), 'stiffness': float(config.stiffness[0]),
-             'damping': float(config.damping), 'rate_hz': float(config.rate_hz)}
+    plant = config.plant_params()
     t0 = time.monotonic()
     rows, info, records, traj = run_moveit_demo(shaper, plant, progress)
     info['wall_s'] = time.monotonic() - t0

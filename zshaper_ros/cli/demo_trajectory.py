@@ -222,8 +222,7 @@ def run(args, config, title: str, progress) -> int:
     """``zshaper demo --trajectory`` (``config``: the demo's DemoConfig)."""
     shaper = {k: v for k, v in config.shaper_params().items() if k != 'rate_hz'}
     shaper['rate_hz'] = float(config.rate_hz)
-    plant = {'mass': float(config.mass), 'stiffness': float(config.stiffness[0]),
-             'damping': float(config.damping), 'rate_hz': float(config.rate_hz)}
+    plant = config.plant_params()
     t0 = time.monotonic()
     rows, info, raw, shaped = run_trajectory_demo(shaper, plant, progress=progress)
     info['wall_s'] = time.monotonic() - t0
