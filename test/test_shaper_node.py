@@ -14,6 +14,7 @@ bumpless retuning").
 """
 import json
 import math
+import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PointStamped, PoseStamped, Twist, TwistStamped
@@ -623,3 +624,31 @@ def test_joint_state_fields_of_the_same_joints_go_to_their_own_channels(ros, thr
         np.testing.assert_allclose(last.velocity, [-5.0, -7.0], atol=1e-12)
         status = rig.node.diagnostics().status[1]
         assert {kv.key: kv.value for kv in status.values}['channels'] == '4'
+
+
+def test_a_tick_kept_waiting_for_the_lock_stays_on_the_tick_grid(ros):
+    """
+    Check that a tick thread's call kept waiting is stamped at its deadline.
+
+    The test holds the node's lock for 1.5 to 2 periods, a dozen times, so
+    that the tick thread's call waits for it and the next call follows at
+    once: both are ticks of the same timeline, stamped on its grid (no clock
+    reset, every stamp a whole number of periods from the first).
+    """
+    pt = 'geometry_msgs/msg/PointStamped'
+    with Rig(ros, '/t_lock_wait', params={'message_type': pt},
+             streams={'default': (pt, 'input', 'output')}, thread=True) as rig:
+        rig.send(PointStamped())
+        rig.tick(3)
+        shaping = rig.node.shaping
+        for i in range(12):
+            with shaping.lock:        # the release falls at another phase of the period each time
+                time.sleep((1.5 + i / 24) / RATE)
+            rig.tick(2)
+        assert shaping.schedule.clock_resets == 0
+        stamps = np.array([m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
+                           for m in rig.outs['default'].messages], dtype=np.int64)
+        offsets = stamps - stamps[0]
+        np.testing.assert_array_less(np.abs(offsets - np.round(offsets / PERIOD_NS) * PERIOD_NS),
+                                     2)     # the node rounds each tick's time to the ns
+        assert np.all(np.diff(stamps) > 0)
