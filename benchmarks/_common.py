@@ -9,6 +9,7 @@ tables.
 """
 from __future__ import annotations
 
+import argparse
 import itertools
 import json
 import os
@@ -115,6 +116,16 @@ def run_python(args: list[str], timeout: float, env: dict | None = None) -> str:
     return proc.stdout
 
 
+def stop_child(proc: subprocess.Popen, timeout: float) -> None:
+    """Stop a benchmark's child process: SIGTERM, then kill it if not gone within ``timeout`` s."""
+    proc.terminate()
+    try:
+        proc.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
 def percentiles(values, qs=(50, 99)) -> dict:
     """p50/p99/max (and count) of ``values``; NaN where there are none."""
     v = np.asarray(values, dtype=float)
@@ -126,3 +137,17 @@ def percentiles(values, qs=(50, 99)) -> dict:
 
 def ratio(a: float, b: float) -> float:
     return float(a) / float(b) if b else float('nan')
+
+
+def quick_main(doc: str, run, argv=None) -> int:
+    """
+    Parse ``[--quick]`` and call ``run(quick)``; return 0.
+
+    The ``main`` of a benchmark whose only option is ``--quick``; ``doc``'s first
+    line (the module docstring's summary) describes it.
+    """
+    ap = argparse.ArgumentParser(description=doc.strip().splitlines()[0])
+    ap.add_argument('--quick', action='store_true', help='fewer repetitions')
+    args = ap.parse_args(argv)
+    run(args.quick)
+    return 0

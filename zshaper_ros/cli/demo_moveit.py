@@ -19,14 +19,13 @@ the time shaping added; ``--plot`` draws the payloads.
 from __future__ import annotations
 
 from dataclasses import dataclass
-import json
 import sys
 import time
 
 import numpy as np
 
-from .demo_trajectory import planner_trajectory
-from .rigs import format_rows, NodeRig, TableRow
+from .demo_trajectory import COLUMNS as TRAJECTORY_COLUMNS, planner_trajectory
+from .rigs import format_rows, NodeRig, print_result, TableRow
 from ..core import jtc
 from ..core.analysis import residual_vibration
 from ..core.params import FOLLOW_JOINT_TRAJECTORY_TYPE, SHAPER_DEFAULTS
@@ -151,11 +150,8 @@ def run_moveit_demo(shaper: dict, plant: dict, progress=lambda s: None):
     return rows, info, records, traj
 
 
-COLUMNS = (('joint', '<8', 'joint'), ('move', '7.3f', 'move'),
-           ('unshaped % of move', '18.3f', 'unshaped_percent'),
-           ('shaped % of move', '16.4f', 'shaped_of_move_percent'),
-           ('shaped % of unshaped', '20.3f', 'shaped_percent'),
-           ('promised %', '10.3f', 'promised_percent'))
+#: The trajectory demo's table, the promise in its own field.
+COLUMNS = (*TRAJECTORY_COLUMNS[:-1], ('promised %', '10.3f', 'promised_percent'))
 
 
 def format_table(rows, info: dict, title: str) -> str:
@@ -197,8 +193,7 @@ def plot(rows, info: dict, records: dict, traj, title: str, path) -> None:
 def run(args, config, title: str, progress) -> int:
     """``zshaper demo --moveit`` (``config``: the demo's DemoConfig)."""
     shaper = dict(config.shaper_params())
-    plant = {'mass': float(config.mass), 'stiffness': float(config.stiffness[0]),
-             'damping': float(config.damping), 'rate_hz': float(config.rate_hz)}
+    plant = config.plant_params()
     t0 = time.monotonic()
     rows, info, records, traj = run_moveit_demo(shaper, plant, progress)
     info['wall_s'] = time.monotonic() - t0
@@ -209,14 +204,10 @@ def run(args, config, title: str, progress) -> int:
              'client -> proxy -> simulated controller')
     if args.plot:
         plot(rows, info, records, traj, title, args.plot)
-    if args.json:
-        print(json.dumps({'title': title, 'rows': [r.as_dict() for r in rows], **info}))
-    else:
-        print(format_table(rows, info, title))
-        print(f"(plant mode {info['plant_frequency_hz']:.3f} Hz; residual: the mode fitted over "
-              f"{info['window_s']:.3g} s once the executed trajectory ended; the "
-              "controller's default goal tolerance is its stopped_velocity_tolerance on the "
-              "payload; promised: the shaper's sensitivity at the plant's mode)")
-        if args.plot:
-            print(f'picture: {args.plot}')
+    print_result(args, {'title': title, 'rows': [r.as_dict() for r in rows], **info},
+                 format_table(rows, info, title),
+                 f"(plant mode {info['plant_frequency_hz']:.3f} Hz; residual: the mode fitted "
+                 f"over {info['window_s']:.3g} s once the executed trajectory ended; the "
+                 "controller's default goal tolerance is its stopped_velocity_tolerance on the "
+                 "payload; promised: the shaper's sensitivity at the plant's mode)")
     return 0
