@@ -199,10 +199,12 @@ def test_uncorrelated_response_recommends_nothing(ros):
     finally:
         ros.node.destroy_timer(timer)
         ros.node.destroy_publisher(pub)
-    assert code == 1 and 'no mode identified' in err, err
+    # noise may leave a mode or two, but never one evidenced enough to shape
+    assert code == 1, err
+    assert 'no mode identified' in err or 'every mode found is weakly evidenced' in err, err
     assert len(err.strip().splitlines()) == 1
     result = json.loads(out)
-    assert result['modes'] == [] and result['recommended'] is None
+    assert result['recommended'] is None and all(m['weak'] for m in result['modes'])
 
 
 def test_nan_samples_are_dropped_and_counted_offline(tmp_path):

@@ -25,6 +25,7 @@ from rcl_interfaces.msg import ParameterType
 from rclpy.parameter import Parameter
 from rostest_util import (ClockPublisher, Collector, ParamClient, reliable_qos, RosHarness,
                           start_executable, stop_process)
+from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from trajectory_reference import Curve, curves_of, shaped
 
@@ -270,7 +271,12 @@ def test_the_executable_sits_between_a_planner_and_a_controller(ros):
         ros.wait_for_subscribers(pub, timeout=30)
         ros.wait_for_publishers('/arm_controller/joint_trajectory', timeout=30)
         msg = msg_of(T1, P1, V1)
+        reset = ros.node.create_client(Trigger, f'{ns}/zshaper/reset')
         for attempt in range(20):        # the first message may precede discovery's end
+            if attempt:
+                # the node may have taken the last one (its output lost to discovery): from
+                # rest again, or this one would replace it mid-motion
+                ros.call(reset, Trigger.Request())
             pub.publish(msg)
             try:
                 ros.spin_until(lambda: len(out) > 0, 1.0, 'the shaped trajectory')
