@@ -158,6 +158,7 @@ def _png_size(path):
     return struct.unpack('>II', data[16:24])
 
 
+@pytest.mark.slow        # matplotlib draws two pictures: a second or two
 @pytest.mark.parametrize('extra', [[], ['--rate-hz', '100']])
 def test_plot_writes_a_png(tmp_path, capsys, extra):
     pytest.importorskip('matplotlib')

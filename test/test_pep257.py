@@ -7,6 +7,9 @@ import pathlib
 from ament_pep257.main import main
 import pytest
 
+#: a lint of every file, as test_flake8's: the full suite's, not the quick loop's
+pytestmark = pytest.mark.slow
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 PATHS = [str(ROOT / p) for p in ('zshaper_ros', 'test', 'benchmarks', 'setup.py')]
 

@@ -114,6 +114,7 @@ def test_a_single_point_is_held():
     assert out.times_ns[0] == to_ns(0.5)
 
 
+@pytest.mark.slow        # 25 random trajectories against the reference
 @settings(max_examples=25, deadline=None)
 @given(seed=st.integers(0, 10_000), fields=st.sampled_from(['p', 'pv', 'pva']),
        n_points=st.integers(2, 7), dt=st.sampled_from([0.004, 0.01, 0.03]))
