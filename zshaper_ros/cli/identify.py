@@ -2,10 +2,7 @@
 # SPDX-License-Identifier: Apache-2.0
 
 """
-The ``zshaper identify`` command.
-
-``zshaper identify``: excite a robot over ROS, measure its response,
-identify every mode and recommend (or apply) the shaper.
+The ``zshaper identify`` command: excite a robot, measure it, identify every mode, recommend.
 
 ::
 
@@ -16,26 +13,9 @@ identify every mode and recommend (or apply) the shaper.
         [--save FILE.csv]
     zshaper identify --from FILE.csv [...]
 
-The excitation (:mod:`zshaper_ros.core.identify`) is published at ``--rate-hz`` on
-the node clock (``--use-sim-time`` follows ``/clock``, e.g. a plant node in
-simulation mode) around the hold position: the one given, or the first
-response (same message type as the command, or a single position).  The
-sample published is a function of time, not of the callback count.  On
-completion, on Ctrl-C / SIGTERM and on a response timeout the command goes
-back to the hold position (a raised-cosine ramp, then the hold itself).
-
-Responses: ``std_msgs/msg/Float64MultiArray`` (``data[--channel]``),
-``std_msgs/msg/Float64``, ``sensor_msgs/msg/JointState`` (``--field`` position,
-velocity or effort of ``--joint``), ``sensor_msgs/msg/Imu`` (``--field``
-linear_acceleration or angular_velocity, ``--axis``).  Samples are timed by
-their header stamp where the type has one (and it is set), else by the
-receipt time on the node clock (on a simulated clock, at least one period
-after the latest command: a lockstep plant's answer to it); NaN samples are kept in ``--save`` and
-dropped (and counted) by the identification.
-
-Failures (no response within ``--timeout``, nothing identified, a refused
-``--apply``) are one line on stderr and a non-zero exit status: 1 for a
-failure, 2 for a bad command line, 130 when interrupted.
+The excitation is :mod:`zshaper_ros.core.identify`'s, published on the node clock around the
+hold position.  The response types, the time bases, the return to the hold and the exit
+statuses are in doc/identify.md.
 """
 from __future__ import annotations
 

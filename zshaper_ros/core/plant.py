@@ -2,37 +2,15 @@
 # SPDX-License-Identifier: Apache-2.0
 
 """
-The simulated plant: a base following the command, a payload on a spring.
+The simulated plant: a base following the command, a payload on a spring (pure numpy/scipy).
 
-Pure numpy/scipy, no ROS.
-
-The paper's Fig. 12 two-mass model, one copy per channel: the base position
-``x1`` follows the commanded position (a position-controlled actuator), the
-payload ``x2`` of mass ``m`` hangs on a spring ``k`` with an optional damper
-``c``::
-
-    m x2'' = k (x1 - x2) + c (x1' - x2')
-
-Between two ticks the base moves linearly from its position to the new
-command (a first-order hold), so its velocity, which the damper sees, is well
-defined.  The step is exact, never Euler: under a linear base motion the
-payload's deviation from the base moves freely, so one step is the matrix
-exponential of the free two-mass dynamics (:func:`discretize`).  All
-channels share one set of parameters and advance together (vectorized).
-
-Further modes (:class:`ExtraMode`, for identification and several-mode
-tests): each adds its own deviation ``e_i`` from the base,
-``e_i'' + 2 zeta_i w_i e_i' + w_i^2 e_i = -g_i x1''`` (the primary mode is
-the case ``g = 1``), and the payload is the base plus every mode's
-deviation.  Under the first-order hold ``x1''`` is an impulse at each tick
-(the base velocity changes), so each mode's velocity jumps by ``-g_i`` times
-the change and then moves freely: exact with its own matrix exponential.
-:class:`MeasurementNoise` is seeded Gaussian noise for the published payload.
-
-:class:`SimClock` is the time base of the simulation mode (integer
-nanoseconds, one controller period per step, no float drift);
-:func:`mode_amplitude` and :func:`residual_amplitude` measure residual vibration
-in a recorded window.
+The paper's Fig. 12 two-mass model, one copy per channel: the base ``x1`` follows the commanded
+position, the payload ``x2`` of mass ``m`` hangs on a spring ``k`` with an optional damper ``c``,
+``m x2'' = k (x1 - x2) + c (x1' - x2')``.  Between ticks the base moves linearly to the new
+command (a first-order hold); each step is exact, a matrix exponential (:func:`discretize`).
+:class:`ExtraMode` adds further modes, :class:`MeasurementNoise` seeded noise, :class:`SimClock`
+the simulation mode's time base; :func:`mode_amplitude` and :func:`residual_amplitude` measure
+residual vibration in a recorded window.  doc/design.md, "The plant", has the equations.
 """
 from __future__ import annotations
 
