@@ -12,7 +12,6 @@ callbacks and the services all go through it.  doc/design.md, "The ROS shell".
 from __future__ import annotations
 
 import threading
-import time
 from typing import Optional
 
 import numpy as np
@@ -83,14 +82,9 @@ class Shaping:
     # -- the ticks ----------------------------------------------------------------
     def tick(self, late_ns: int = 0, deadline_ns: Optional[int] = None) -> None:
         """One call of the tick source: retunes where due, then the outputs."""
-        # The time this call stands for, read before the lock: its deadline on the node clock
-        # (a thread's call kept waiting for the lock, or by a retune, is still its deadline's
-        # tick; its late_ns was measured before that wait, so clock - late_ns would be later).
-        clock_ns = self.node.get_clock().now().nanoseconds
-        if deadline_ns is not None:
-            now_ns = clock_ns - (time.monotonic_ns() - deadline_ns)
-        else:
-            now_ns = clock_ns - late_ns
+        # the deadline this call stands for on the node clock, read before the lock: a call
+        # kept waiting for it (or by a retune) is still its deadline's tick
+        now_ns = self.node.get_clock().now().nanoseconds - late_ns
         with self.lock:
             period = self._period()
             fresh, self.fresh = self.fresh, False
