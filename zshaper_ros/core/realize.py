@@ -58,7 +58,6 @@ _PRIOR_WEIGHT = 0.1  # pull toward the split taps, relative to the fit
 _SCAN_CHUNK = 256    # grid points of the first step of the outward band scan (doubling)
 _DIRECT_KKT = 64     # projections up to this many unknowns solve the KKT system directly
 _SYRK_TAPS = 32    # fits of at least this many taps form F'F by syrk
-_DIRECT_TARGETS = 16  # fit targets of trains up to this many impulses by their exponentials
 _SHORT_TRAIN = 16    # trains up to this many impulses are split in Python floats
 #: Longest tap sequence a realization may have (the streams' ring buffer rows).
 MAX_TAPS = 1 << 20
@@ -241,17 +240,20 @@ def _complex_fit(shaper: Shaper, t: np.ndarray, t_ref: float):
     The fit makes the taps' response at 0.25-1.75 omega_n equal to the
     continuous shaper's (both at the reference time ``t_ref``).
     """
-    # the ratios are a uniform grid: row m is row 0 times (row 1 / row 0)^m,
-    # one cumulative product instead of an exponential per ratio and tap
+    # the ratios are a uniform grid: row m is row 0 times (row 1 / row 0)^m, a running
+    # product instead of an exponential per entry; for a short train one table holds the
+    # taps and the impulses (fewer calls), a long one's taps are a table of their own
     r0, dr, count = _FIT_GRID
+    n, A = len(t), shaper.amplitudes
+    short = len(A) <= _SHORT_TRAIN
+    T = np.concatenate((t, shaper.times)) if short else t
     for mode in shaper.modes:
         s = mode.omega_n * complex(-mode.zeta, math.sqrt(1.0 - mode.zeta ** 2))
-        Ft = _uniform_rows(s * r0, s * dr, count, t, t_ref)
-        if len(shaper.times) > _DIRECT_TARGETS:   # long trains (several modes): running products
-            yt = _uniform_rows(s * r0, s * dr, count, shaper.times, t_ref) @ shaper.amplitudes
+        G = _uniform_rows(s * r0, s * dr, count, T, t_ref)
+        if short:
+            yield G[:, :n], G[:, n:] @ A
         else:
-            yt = _mode_rows(s * _FIT_RATIOS, shaper.times, t_ref) @ shaper.amplitudes
-        yield Ft, yt
+            yield G, _uniform_rows(s * r0, s * dr, count, shaper.times, t_ref) @ A
 
 
 def _fit_rows(shaper: Shaper, t: np.ndarray, t_ref: float) -> tuple[np.ndarray, np.ndarray]:
@@ -389,7 +391,7 @@ def _equality_solve(M, r, C, b):
             lam = _solve(C @ Y, C @ z - b)
             x = z - Y @ lam
         miss = b - C @ x
-        if max(miss.max(), -miss.min()) > 1e-15:   # meet the equalities to rounding
+        if abs(miss).max() > 1e-15:   # meet the equalities to rounding
             x = x + C.T @ _solve(C @ C.T, miss)
     except (LinAlgError, np.linalg.LinAlgError):
         return None
@@ -414,7 +416,7 @@ def _nonneg_qp(M, r, C, b, free=None):
         free = np.ones(n, bool)          # (fewer free taps than equalities: no start)
     else:
         free = free.copy()
-    tol = 1e-9 * max(1.0, float(max(r.max(), -r.min())))
+    tol = 1e-9 * max(1.0, float(abs(r).max()))
     for _ in range(2 * n + 4):
         idx = free.nonzero()[0]
         if len(idx) < len(b):            # the equalities cannot hold on so few taps
@@ -422,7 +424,8 @@ def _nonneg_qp(M, r, C, b, free=None):
         if len(idx) == n:
             sol = _equality_solve(M, r, C, b)
         else:
-            sol = _equality_solve(M[idx][:, idx], r[idx], C[:, idx], b)
+            # (take: a third of fancy indexing's cost on these small arrays)
+            sol = _equality_solve(M.take(idx, 0).take(idx, 1), r.take(idx), C.take(idx, 1), b)
         if sol is None:
             return None
         xf, lam = sol
@@ -436,8 +439,8 @@ def _nonneg_qp(M, r, C, b, free=None):
         x = np.zeros(n)
         x[idx] = xf
         bound = (~free).nonzero()[0]
-        mu = M[bound] @ x - r[bound] + C[:, bound].T @ lam
-        j = int(np.argmin(mu))
+        mu = M.take(bound, 0) @ x - r.take(bound) + C.take(bound, 1).T @ lam
+        j = int(mu.argmin())
         if mu[j] >= -tol:
             return x, free
         free[bound[j]] = True
