@@ -214,6 +214,58 @@ def test_property_any_retune_sequence_is_the_superposition(h0, hs, gaps, seed):
     np.testing.assert_allclose(y, superposed(u, u[0], h0, changes), atol=1e-9)
 
 
+@settings(max_examples=80, deadline=None)
+@given(h0=taps_st, h1=taps_st, value=st.floats(-1e6, 1e6), seed=st.integers(0, 2 ** 31))
+def test_property_a_held_input_comes_out_exactly(h0, h1, value, seed):
+    """
+    Check that a held input comes out exactly, not to rounding, for taps summing to 1.
+
+    The taps are normalized in floating point, so their sum is 1 only to rounding; the
+    first input, and a retune's settling back to the plain FIR, must give the held
+    value to the bit.
+    """
+    rng = np.random.default_rng(seed)
+    x = np.array([value, 1.0 + rng.random(), -3.0 * rng.random()])
+    s = ShaperStream(h0)
+    s.set_input(x)
+    for _ in range(len(h0) + 2):
+        assert s.tick().tolist() == x.tolist()
+    s.retune(h1)
+    s.set_input(x + 1.0)
+    for _ in range(2 * (len(h0) + len(h1)) + 2):       # the frozen taps end, the FIR resumes
+        y = s.tick()
+    assert y.tolist() == (x + 1.0).tolist()
+
+
+gain_taps_st = st.tuples(taps_st, st.sampled_from([1.0, 1.0, 0.5, 3.0])).map(
+    lambda t: t[0] * t[1])
+
+
+@settings(max_examples=80, deadline=None)
+@given(h0=gain_taps_st, hs=st.lists(gain_taps_st, max_size=4),
+       retune_at=st.lists(st.integers(1, 50), min_size=4, max_size=4),
+       steps_at=st.lists(st.integers(1, 59), max_size=5), seed=st.integers(0, 2 ** 31))
+def test_property_steps_and_holds_through_retunes_are_the_superposition(
+        h0, hs, retune_at, steps_at, seed):
+    """
+    Check inputs that step now and then and hold between, with retunes, taps of any gain.
+
+    Held inputs let the stream skip the FIR once its whole history is one value: a step
+    during a retune's settling, or taps whose gain is not 1, must not fool it.
+    """
+    rng = np.random.default_rng(seed)
+    u = np.zeros((60, 2))
+    u[0] = rng.normal(size=2)
+    for n in range(1, 60):
+        u[n] = u[n - 1] + (rng.normal(size=2) if n in steps_at else 0.0)
+    ticks = sorted(set(retune_at))[:len(hs)]
+    changes = [(int(n), h) for n, h in zip(ticks, hs)]
+    s = ShaperStream(h0)
+    s.set_input(u[0])
+    y = run(s, u, changes)
+    np.testing.assert_allclose(y, superposed(u, u[0], h0, changes), atol=1e-9)
+
+
 def _ramp_taps(n_changes, rate=200.0):
     """
     Return realized 2-hump EI taps for a mode gliding from 4 to 6 Hz.

@@ -48,12 +48,25 @@ def apply_update(held: np.ndarray, index: Optional[np.ndarray], values: np.ndarr
     return held
 
 
+#: Farther back than any history: the tick of no input change yet.
+_SETTLED = 1 << 62
+#: Taps whose sum is this close to 1 are a shaper's: their gain is exactly 1.
+UNIT_GAIN_TOL = 1e-12
+
+
+def _gain(values: np.ndarray) -> float:
+    """Return the taps' sum, or exactly 1 where it is 1 up to rounding (a shaper's taps)."""
+    total = float(values.sum())
+    return 1.0 if abs(total - 1.0) <= UNIT_GAIN_TOL else total
+
+
 class SparseTaps:
     """
     The nonzero taps of a controller-rate FIR.
 
     ``taps[k]`` applies to the input k ticks ago.  ``length`` is the dense
-    length (ring buffer size).
+    length (ring buffer size), ``total`` the gain (exactly 1 for a shaper's
+    taps: doc/design.md, "Streaming and bumpless retuning").
     """
 
     __slots__ = ('indices', 'values', 'length', 'total', '_steps')
@@ -67,7 +80,7 @@ class SparseTaps:
             if len(idx) and np.isfinite(vals).all():
                 self.indices, self.values = idx, vals.copy()
                 self.length = int(idx[-1]) + 1
-                self.total = float(vals.sum())
+                self.total = _gain(vals)
                 return
         dense = np.asarray(getattr(taps, 'taps', taps), dtype=np.float64).ravel()
         if dense.size == 0 or not np.isfinite(dense).all():
@@ -78,7 +91,7 @@ class SparseTaps:
         self.indices = np.flatnonzero(dense).astype(np.intp)
         self.values = dense[self.indices].copy()
         self.length = int(dense.size)
-        self.total = float(self.values.sum())
+        self.total = _gain(self.values)
 
     @classmethod
     def identity(cls) -> 'SparseTaps':
@@ -334,6 +347,7 @@ class ShaperStream:
         self._mixed_until = 0             # last tick earlier taps may still add to
         self._level_on = False            # the direct form adds a (nonzero) level
         self._changed = False             # set_input since the last tick
+        self._moved = -_SETTLED           # the last tick whose input differed from the one before
 
     @property
     def initialized(self) -> bool:
@@ -420,7 +434,17 @@ class ShaperStream:
         n0, n = self._n + 1, self._n + k
         self._n = n
         if not self._scattered:
-            history.write(n0, n, self._held)
+            held = self._held
+            if self._changed:
+                self._changed = False
+                # (equal bytes are equal values: the cheapest exact test of 64 floats)
+                if held.tobytes() != history.ring[(n0 - 1) % history.cap].tobytes():
+                    self._moved = n0
+            history.write(n0, n, held)
+            if n - self._moved >= self._taps.length - 1 and not self._level_on:
+                # the whole history is the held input: the output is exactly it (the
+                # FIR would be it to rounding), at no cost
+                return self._settled(held)
             out = history.output(self._taps, n, self._out)
             if self._level_on:
                 out += self._pending.level
@@ -432,6 +456,8 @@ class ShaperStream:
         if changed:
             self._changed = False
             delta = np.subtract(held, ring[(n0 - 1) % history.cap], out=self._delta)
+            if delta.any():
+                self._moved = n0
         if k == 1:
             ring[n % history.cap] = held
         else:
@@ -453,6 +479,14 @@ class ShaperStream:
         if n >= self._mixed_until and n >= pending.until_direct:
             return self._to_direct(n, out)
         return self._shown if out is self._out else out
+
+    def _settled(self, held: np.ndarray) -> np.ndarray:
+        """Return the output of a history that is all ``held``: it times the taps' gain."""
+        if self._taps.total == 1.0:
+            np.copyto(self._out, held)
+        else:
+            np.multiply(held, self._taps.total, out=self._out)
+        return self._shown
 
     def _to_direct(self, n: int, out: np.ndarray) -> np.ndarray:
         """
