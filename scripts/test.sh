@@ -8,6 +8,8 @@ set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 bash "$here/scripts/bootstrap.sh"
 cd "$here"
+# bytecode caches (pytest's rewritten asserts too) spare the quick loop seconds of compiling
+unset PYTHONDONTWRITEBYTECODE
 paths=()
 for arg in "$@"; do
   case "$arg" in

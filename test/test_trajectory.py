@@ -38,7 +38,9 @@ SHAPERS = {
 # exactness
 
 
-@pytest.mark.parametrize('fields', ['p', 'pv', 'pva'])
+# the quick loop runs every shaper with all three fields; fewer fields in the full suite
+@pytest.mark.parametrize('fields', [pytest.param('p', marks=pytest.mark.slow),
+                                    pytest.param('pv', marks=pytest.mark.slow), 'pva'])
 @pytest.mark.parametrize('name', sorted(SHAPERS))
 def test_samples_are_the_shaped_curve_and_the_quintic_follows_it(fields, name):
     shaper = SHAPERS[name]

@@ -127,7 +127,9 @@ CHAINS = {
 }
 
 
-@pytest.mark.parametrize('name', sorted(CHAINS))
+# the quick loop runs the chain that goes both ways; the others run in the full suite
+@pytest.mark.parametrize('name', [
+    pytest.param(n, marks=() if n == 'both_ways' else pytest.mark.slow) for n in sorted(CHAINS)])
 @pytest.mark.parametrize('bridge', [False, True], ids=['at_once', 'bridged'])
 def test_a_chain_of_replacements_is_the_superposition_point_by_point(name, bridge):
     designs = CHAINS[name]
