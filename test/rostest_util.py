@@ -114,6 +114,12 @@ class Collector:
         self.messages.clear()
 
 
+def publisher_event_handlers(node) -> int:
+    """Count the QoS-event handlers of ``node``'s publishers among the waitables its executor visits."""
+    return sum(str(getattr(w, 'event_type', '')).startswith('rcl_publisher_event_type')
+               for w in node.waitables)
+
+
 def executable_path(name: str) -> str:
     """Return an installed entry point's path: next to this interpreter (a venv) or on PATH."""
     here = os.path.dirname(os.path.abspath(sys.executable))

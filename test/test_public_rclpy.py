@@ -43,3 +43,11 @@ def test_the_one_private_attribute_is_the_parameter_overrides():
     found = [(p.name, m.group(0)) for p in _sources()
              for m in private.finditer(p.read_text())]
     assert found == [('ros_common.py', 'node._parameter_overrides')], found
+
+
+def test_the_nodes_publishers_are_made_by_the_one_helper():
+    """Every publisher of the shell comes from ``ros_common.create_publisher`` (no event handlers)."""
+    made = re.compile(r'\b(node|self|self\.node)\.create_publisher\(')
+    found = [p.name for p in sorted((PACKAGE / 'ros').glob('*.py'))
+             for line in p.read_text().splitlines() if made.search(line)]
+    assert found == ['ros_common.py'], found

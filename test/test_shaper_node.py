@@ -23,7 +23,7 @@ import pytest
 from rcl_interfaces.msg import ParameterType
 from rclpy.parameter import Parameter
 from reference import fir, superposed
-from rostest_util import Collector, ParamClient, TEST_DEPTH
+from rostest_util import Collector, ParamClient, publisher_event_handlers, TEST_DEPTH
 from sensor_msgs.msg import JointState
 from shaper_rig import arr, data, drive, PERIOD_NS, RATE, Rig, step_ramp, system_time_node
 from std_msgs.msg import Float64, Float64MultiArray
@@ -334,6 +334,26 @@ def pose(x, yaw, sign=1.0):
     m.pose.orientation.z = sign * math.sin(yaw / 2)
     m.pose.orientation.w = sign * math.cos(yaw / 2)
     return m
+
+
+def test_the_publishers_add_no_event_handlers_to_the_executors_wake_ups(ros):
+    """
+    Check that the nodes' publishers carry no QoS-event handlers, each a cost of every wake-up.
+
+    A plain rclpy node has those of its parameter-events publisher; the shaper node with
+    two streams and the plant node (publishers of their own: outputs, diagnostics, the
+    clock) have no more.
+    """
+    from plant_rig import make_plant
+    from rclpy.node import Node
+    bare = ros.add(Node('t_events_bare', context=ros.context))
+    shaper = system_time_node(ros, '/t_events', streams=['a', 'b'])
+    plant = make_plant(ros, '/t_events_plant')
+    own = publisher_event_handlers(bare)
+    assert own > 0                    # what rclpy gives a publisher by default
+    assert len(list(shaper.publishers)) >= 3 and len(list(plant.publishers)) >= 3
+    assert publisher_event_handlers(shaper) == own
+    assert publisher_event_handlers(plant) == own
 
 
 def test_every_message_type_end_to_end(ros):

@@ -24,7 +24,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from .ros_common import declare_table, reliable_qos, run, status, steady_clock
+from .ros_common import create_publisher, declare_table, reliable_qos, run, status, steady_clock
 from ..core.mode_map import load_map, MapError, MODE_MAP, PoseScheduler
 from ..core.params import table_by_name
 
@@ -56,12 +56,12 @@ class ModeMapNode(Node):
         self._lacking_reported = 0
         self.reason = ''
         self.published = 0          # modes messages
-        self.pub = self.create_publisher(Float64MultiArray, 'modes', reliable_qos(1))
+        self.pub = create_publisher(self, Float64MultiArray, 'modes', reliable_qos(1))
         self.sub = self.create_subscription(JointState, 'joint_states', self._on_joint_states,
                                             reliable_qos(JOINT_STATES_DEPTH))
         self._flush_timer = None
         self._restart_flush_timer()
-        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', reliable_qos(10))
+        self.diag_pub = create_publisher(self, DiagnosticArray, '/diagnostics', reliable_qos(10))
         self.diag_timer = self.create_timer(p['diagnostics_period'], self.publish_diagnostics,
                                             clock=steady_clock())
         self.add_on_set_parameters_callback(self._validate)

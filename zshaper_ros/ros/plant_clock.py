@@ -16,7 +16,7 @@ from typing import Callable
 from builtin_interfaces.msg import Time
 from rosgraph_msgs.msg import Clock as ClockMsg
 
-from .ros_common import reliable_qos, stamp
+from .ros_common import create_publisher, reliable_qos, stamp
 from ..core.plant import SimClock
 from ..core.schedule import LockstepWatchdog
 
@@ -33,7 +33,7 @@ class LockstepClock:
         #: when the simulated clock moves without a command
         self.watchdog = LockstepWatchdog(idle_period, lockstep_timeout, time.monotonic())
         self._step = step      # integrate one period and publish: step(dt, stamp)
-        self.pub = node.create_publisher(ClockMsg, '/clock', reliable_qos(10)) \
+        self.pub = create_publisher(node, ClockMsg, '/clock', reliable_qos(10)) \
             if simulate else None
 
     def is_stale(self, t: Time) -> bool:

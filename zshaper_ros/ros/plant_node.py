@@ -33,7 +33,8 @@ from std_srvs.srv import Trigger
 
 from .messages import apply_update, BadMessage, JointStateAdapter, make_adapter, PayloadView
 from .plant_clock import LockstepClock
-from .ros_common import declare_table, reliable_qos, run, stamp, status, steady_clock
+from .ros_common import (create_publisher, declare_table, reliable_qos, run, stamp, status,
+                         steady_clock)
 from ..core.params import FOLLOW_JOINT_TRAJECTORY_TYPE, PLANT, table_by_name
 from ..core.plant import extra_modes, MeasurementNoise, SpringParams, TwoMassPlant
 
@@ -79,11 +80,11 @@ class PlantNode(Node):
         self.steps = 0                   # integration steps done
         self._pending: dict = {}         # validated changes, applied after the set
 
-        self.pub = self.create_publisher(self.adapter.msg_class, 'payload', reliable_qos())
+        self.pub = create_publisher(self, self.adapter.msg_class, 'payload', reliable_qos())
         #: what the plant applied at each tick, stamped (as a robot's
         #: controller state): for identification on a time base of its own
-        self.applied_pub = self.create_publisher(JointStateAdapter.msg_class, 'applied',
-                                                 reliable_qos())
+        self.applied_pub = create_publisher(self, JointStateAdapter.msg_class, 'applied',
+                                            reliable_qos())
         self.sub = self.create_subscription(self.adapter.msg_class, 'command',
                                             self._on_command, reliable_qos())
         self.create_service(Trigger, '~/reset', self._on_reset)
@@ -92,7 +93,7 @@ class PlantNode(Node):
         self._restart_timer()
         if self.simulate:
             self.clock.publish()
-        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', reliable_qos(10))
+        self.diag_pub = create_publisher(self, DiagnosticArray, '/diagnostics', reliable_qos(10))
         self.diag_timer = self.create_timer(1.0, self._publish_diagnostics,
                                             clock=steady_clock())
         self.add_on_set_parameters_callback(self._validate)

@@ -25,6 +25,7 @@ from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 import rclpy
 from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -159,6 +160,18 @@ def reliable_qos(depth: int = 10) -> QoSProfile:
 
 LEVELS = {'ok': DiagnosticStatus.OK, 'warn': DiagnosticStatus.WARN,
           'error': DiagnosticStatus.ERROR, 'stale': DiagnosticStatus.STALE}
+
+
+def create_publisher(node, msg_type, topic: str, qos):
+    """
+    Create a publisher without rclpy's default QoS-event handlers.
+
+    Each handler is a waitable the executor visits at every wake-up (doc/design.md, "The ROS
+    shell"); a subscriber with incompatible QoS or type reports it on its side.
+    """
+    return node.create_publisher(msg_type, topic, qos,
+                                 event_callbacks=PublisherEventCallbacks(
+                                     use_default_callbacks=False))
 
 
 def status(name: str, hardware_id: str, level: str, message: str,

@@ -60,7 +60,7 @@ class ShaperNode(Node):
             JumpThreshold(min_forward=None, min_backward=Duration(nanoseconds=-1),
                           on_clock_change=False),
             post_callback=lambda jump: self.shaping.tick())
-        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._diag_pub = rc.create_publisher(self, DiagnosticArray, '/diagnostics', 10)
         self.create_timer(self._params['diagnostics_period'], self.publish_diagnostics,
                           clock=rc.steady_clock())
         self.create_service(Trigger, '~/describe', self._on_describe)

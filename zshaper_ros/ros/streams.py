@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from .messages import (BadMessage, make_adapter, normalize_type_name, trajectory_from_msg,
                        trajectory_to_msg, TRAJECTORY_TYPE)
-from .ros_common import count_rejection
+from .ros_common import count_rejection, create_publisher
 from ..core.design import identity
 from ..core.params import FOLLOW_JOINT_TRAJECTORY_TYPE
 from ..core.schedule import InputWatch
@@ -65,7 +65,7 @@ class SetpointStream(StreamBase):
         self.stamped = self.adapter.stamped
         self.core = ShaperStream(shaping.plan.effective)
         cls = self.adapter.msg_class
-        self.pub = node.create_publisher(cls, output_topic, qos)
+        self.pub = create_publisher(node, cls, output_topic, qos)
         self.sub = node.create_subscription(cls, input_topic, self.on_input, qos)
 
     def on_input(self, msg) -> None:
@@ -115,7 +115,7 @@ class TrajectoryStream(StreamBase):
         self.type_name = TRAJECTORY_TYPE
         self.core = TrajectoryShaper(node.get_parameter('trajectory_dt').value)
         self.replaced = 0
-        self.pub = node.create_publisher(JointTrajectory, output_topic, qos)
+        self.pub = create_publisher(node, JointTrajectory, output_topic, qos)
         self.sub = node.create_subscription(JointTrajectory, input_topic, self.on_input, qos)
 
     def shaper(self, plan=None):

@@ -30,7 +30,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import Trigger
 
 from .messages import BadMessage, stamp, time_ns, trajectory_from_msg
-from .ros_common import reliable_qos, status, steady_clock
+from .ros_common import create_publisher, reliable_qos, status, steady_clock
 from .trajectory_action import load_action_type
 from ..core import jtc
 from ..core.params import PLANT, table_by_name
@@ -105,10 +105,10 @@ class TrajectoryController:
                                    goal_callback=self._on_goal,
                                    handle_accepted_callback=self._on_accepted,
                                    cancel_callback=self._on_cancel, callback_group=group)
-        self.pub = node.create_publisher(JointState, 'payload', reliable_qos())
+        self.pub = create_publisher(node, JointState, 'payload', reliable_qos())
         steady = steady_clock()
         if self.simulate:
-            self.clock_pub = node.create_publisher(ClockMsg, '/clock', reliable_qos(10))
+            self.clock_pub = create_publisher(node, ClockMsg, '/clock', reliable_qos(10))
             self.clock_pub.publish(ClockMsg(clock=stamp(self.sim.now_ns)))
             self.timer = node.create_timer(1.0 / self.rate_hz, self._advance, clock=steady)
         else:
@@ -117,7 +117,7 @@ class TrajectoryController:
             self._start(self.joints, np.zeros(len(self.joints)))
         self.feedback_timer = node.create_timer(1.0 / float(params['action_monitor_rate']),
                                                 self._send_feedback, clock=steady)
-        self.diag_pub = node.create_publisher(DiagnosticArray, '/diagnostics', reliable_qos(10))
+        self.diag_pub = create_publisher(node, DiagnosticArray, '/diagnostics', reliable_qos(10))
         self.diag_timer = node.create_timer(1.0, self._publish_diagnostics, clock=steady)
         node.create_service(Trigger, '~/reset', self._on_reset)
         node.add_on_set_parameters_callback(self._validate)
