@@ -6,7 +6,8 @@ The retune cases of bench_retune.py in two checkouts of the package, finely inte
 
 Run:  .venv/bin/python benchmarks/compare_retune.py BEFORE AFTER [--passes N]
 
-BEFORE and AFTER are checkouts of the repository (e.g. ``git worktree add /tmp/before main``).
+BEFORE and AFTER are checkouts of the repository (e.g. ``git worktree add /tmp/before main``),
+of the layered layout or of the flat one before it.
 Both packages load into one process (copied under other names); blocks of retunes (50 of
 the omega case, 5 of the others) alternate between them, so that a shared machine's load
 falls on both alike, where runs one after the other differ by tens of percent.  Prints the
@@ -46,12 +47,20 @@ def cases() -> dict:
             'three': (three, 5)}
 
 
+def _module(package: str, name: str):
+    """Return the module ``name`` of ``package``: in ``core`` (the layered layout) or on top (older)."""
+    try:
+        return importlib.import_module(f'{package}.core.{name}')
+    except ModuleNotFoundError:
+        return importlib.import_module(f'{package}.{name}')
+
+
 class Run:
     """One retune sequence in one package: a Retuner and a stream of 6 channels."""
 
     def __init__(self, package: str, first) -> None:
-        retune = importlib.import_module(f'{package}.core.retune')
-        self.stream_mod = importlib.import_module(f'{package}.core.stream')
+        retune = _module(package, 'retune')
+        self.stream_mod = _module(package, 'stream')
         self.retuner = retune.Retuner(retune.Family('ei', 0.05, 2, 1, RATE))
         _, taps = self.retuner.retune(first)
         self.stream = self.stream_mod.ShaperStream(self.stream_mod.SparseTaps(taps))
