@@ -364,10 +364,10 @@ def test_shaper_killed_and_restarted_starts_from_the_first_new_input(ros):
                 sh.send(Float64MultiArray(data=list(u[i])))
             drive_ticks(ros, clock, sh.out, period)
         y = values(sh.out)
-        # the first output is the first input (to the rounding of taps summing to 1)
-        np.testing.assert_allclose(y[0], u[0], rtol=0, atol=1e-14)
+        # the first output is the first input, and the last the held one: exactly
+        assert y[0].tolist() == u[0].tolist()
         np.testing.assert_allclose(y, fir(h, u, u[0]), atol=1e-12)
-        np.testing.assert_allclose(y[-1], u[-1], atol=1e-12)
+        assert y[-1].tolist() == u[-1].tolist()
     finally:
         ros.node.destroy_publisher(clock.pub)
         code, log = sh.close()
@@ -414,7 +414,7 @@ def test_input_gone_holds_the_last_value_and_diagnostics_warn_after_input_timeou
         y = values(sh.out)[:, 0]
         settled = y[3 + int(math.ceil(duration * rate)) + 1:]
         assert len(settled) > timeout_s * rate
-        np.testing.assert_allclose(settled, 2.5, rtol=0, atol=1e-14)   # held
+        assert settled.tolist() == [2.5] * len(settled)   # held, exactly
     finally:
         ros.node.destroy_publisher(clock.pub)
         code, log = sh.close()
