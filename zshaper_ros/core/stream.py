@@ -49,7 +49,7 @@ def apply_update(held: np.ndarray, index: Optional[np.ndarray], values: np.ndarr
 
 
 #: Farther back than any history: the tick of no input change yet.
-_SETTLED = 1 << 62
+_LONG_AGO = 1 << 62
 #: Taps whose sum is this close to 1 are a shaper's: their gain is exactly 1.
 UNIT_GAIN_TOL = 1e-12
 
@@ -347,7 +347,7 @@ class ShaperStream:
         self._mixed_until = 0             # last tick earlier taps may still add to
         self._level_on = False            # the direct form adds a (nonzero) level
         self._changed = False             # set_input since the last tick
-        self._moved = -_SETTLED           # the last tick whose input differed from the one before
+        self._moved = -_LONG_AGO          # the last tick whose input differed from the one before
 
     @property
     def initialized(self) -> bool:
