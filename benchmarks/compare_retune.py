@@ -48,7 +48,7 @@ def cases() -> dict:
 
 
 def _module(package: str, name: str):
-    """Return the module ``name`` of ``package``: in ``core`` (the layered layout) or on top (older)."""
+    """Return the module ``name`` of ``package``, in ``core`` (layered) or on top (older)."""
     try:
         return importlib.import_module(f'{package}.core.{name}')
     except ModuleNotFoundError:

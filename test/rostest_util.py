@@ -115,7 +115,7 @@ class Collector:
 
 
 def publisher_event_handlers(node) -> int:
-    """Count the QoS-event handlers of ``node``'s publishers among the waitables its executor visits."""
+    """Count the QoS-event handlers of ``node``'s publishers among its waitables."""
     return sum(str(getattr(w, 'event_type', '')).startswith('rcl_publisher_event_type')
                for w in node.waitables)
 

@@ -46,7 +46,7 @@ def test_the_one_private_attribute_is_the_parameter_overrides():
 
 
 def test_the_nodes_publishers_are_made_by_the_one_helper():
-    """Every publisher of the shell comes from ``ros_common.create_publisher`` (no event handlers)."""
+    """Check that every publisher of the shell comes from ``ros_common.create_publisher``."""
     made = re.compile(r'\b(node|self|self\.node)\.create_publisher\(')
     found = [p.name for p in sorted((PACKAGE / 'ros').glob('*.py'))
              for line in p.read_text().splitlines() if made.search(line)]
