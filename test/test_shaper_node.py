@@ -19,8 +19,10 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PointStamped, PoseStamped, Twist, TwistStamped
 import numpy as np
+from plant_rig import make_plant
 import pytest
 from rcl_interfaces.msg import ParameterType
+from rclpy.node import Node
 from rclpy.parameter import Parameter
 from reference import fir, superposed
 from rostest_util import Collector, ParamClient, publisher_event_handlers, TEST_DEPTH
@@ -344,8 +346,6 @@ def test_the_publishers_add_no_event_handlers_to_the_executors_wake_ups(ros):
     two streams and the plant node (publishers of their own: outputs, diagnostics, the
     clock) have no more.
     """
-    from plant_rig import make_plant
-    from rclpy.node import Node
     bare = ros.add(Node('t_events_bare', context=ros.context))
     shaper = system_time_node(ros, '/t_events', streams=['a', 'b'])
     plant = make_plant(ros, '/t_events_plant')
