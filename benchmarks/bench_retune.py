@@ -46,8 +46,8 @@ def _retune_times(modes_seq, channels: int = 6, gap_s: float = 0.0) -> list[floa
     """
     Time each retune (design + realization + switch) along ``modes_seq``.
 
-    Seconds of each retune (design + realization + switch) along
-    ``modes_seq`` (wall, and CPU of this thread), ``gap_s`` of sleep before each.
+    Returns the wall and the thread's CPU seconds of each, with ``gap_s``
+    of sleep before each.
     """
     retuner = Retuner(Family('ei', 0.05, 2, 1, RATE))
     shaper, taps = retuner.retune(modes_seq[0])
@@ -301,16 +301,17 @@ def _driver(channels: int, stop, settings: dict) -> None:
 
 #: the runs: (label, input rate Hz, modes sent, child role); a run without
 #: modes first for each input rate, the baseline of the runs with them; the
-#: bare node's two runs are the baseline of what a modes message costs
+#: bare node's two runs are the baseline of what a modes message costs, made
+#: right after the node's two (the four of the goal's ratio close in time)
 NODE_RUNS = (('none', 100.0, 'none', 'node'), ('every tick', 100.0, 'glide', 'node'),
+             ('bare node, none', 100.0, 'none', 'bare'),
+             ('bare node, every tick', 100.0, 'glide', 'bare'),
              ('same every tick', 100.0, 'same', 'node'),
              ('none, 1 kHz input', 1000.0, 'none', 'node'),
-             ('every tick, 1 kHz input', 1000.0, 'glide', 'node'),
-             ('bare node, none', 100.0, 'none', 'bare'),
-             ('bare node, every tick', 100.0, 'glide', 'bare'))
-#: rounds of all the runs, one after the other (slow drifts of a shared
-#: machine's load fall on every run alike)
-NODE_ROUNDS = 2
+             ('every tick, 1 kHz input', 1000.0, 'glide', 'node'))
+#: rounds of all the runs, one after the other (the machine's speed drifts
+#: over seconds: it falls on every run alike, the more rounds the better)
+NODE_ROUNDS = 4
 
 
 def through_the_node(quick: bool, channels: int = 64) -> dict:
