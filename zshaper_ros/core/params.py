@@ -7,18 +7,14 @@ The nodes' parameters as data (pure, no ROS).
 One table per node, :data:`SHAPER` and :data:`PLANT` (and :data:`STREAM`, the
 read-only parameters of each named stream of the shaper node): name, type,
 default, unit, range, read-only flag and description of every parameter.
-Everything else reads them: the nodes declare their ROS parameter
-descriptors from them (:func:`zshaper_ros.ros.ros_common.declare_table`), the
-shaper's planner validates with :meth:`Param.check`
-(:func:`zshaper_ros.core.plan.plan_design`), the command line and the demo take
-their defaults from them, and the tests compare the README's tables with
-them.  The ranges themselves come from :mod:`zshaper_ros.core.limits` (shared with
-the design core's own argument checks) and
-:data:`zshaper_ros.core.plant.PARAMETER_RANGES`.
+The nodes declare their ROS parameter descriptors from them, the planner
+validates with :meth:`Param.check`, the command line and the demo take their
+defaults from them, and the tests compare the README's tables with them.  The
+ranges come from :mod:`zshaper_ros.core.limits` (shared with the design core's
+argument checks) and :data:`zshaper_ros.core.plant.PARAMETER_RANGES`.
 
-Types are ROS's: ``string``, ``double``, ``integer``, ``bool``,
-``double_array``, ``string_array``.  Ranges are inclusive; for an array the
-range applies to each entry.
+Types are ROS's (``string``, ``double``, ``integer``, ``bool``, ``double_array``,
+``string_array``).  Ranges are inclusive; an array's applies to each entry.
 """
 from __future__ import annotations
 

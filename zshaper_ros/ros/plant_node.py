@@ -5,20 +5,16 @@
 ``plant_node``: the simulated two-mass spring plant as a ROS 2 node.
 
 For every channel of ``command`` a base follows the commanded position and a
-payload hangs on a spring (:mod:`zshaper_ros.core.plant` does the physics);
-the payload is published on ``payload`` in the same message type
-(``message_type``; JointState: :class:`zshaper_ros.ros.messages.PayloadView`).
+payload hangs on a spring (:mod:`zshaper_ros.core.plant` does the physics); the
+payload is published on ``payload`` in the same message type (``message_type``).
 Parameters: the table :data:`zshaper_ros.core.params.PLANT`, validated in the
-on-set callback and applied after the set.  Time base (``simulate_clock``):
-a timer at ``rate_hz`` on the node clock, or the plant is the clock, one period
-per command, in lockstep with a shaper under ``use_sim_time``
-(:class:`zshaper_ros.core.schedule.LockstepWatchdog`).  Bad commands are
-rejected, counted (``/diagnostics``) and logged; ``~/reset`` puts every
-payload at rest.  ``stiffness_slope`` makes each channel's spring depend on
-its commanded position (:func:`zshaper_ros.core.plant.pose_stiffness`); with
-``message_type`` ``control_msgs/action/FollowJointTrajectory`` the node is a
-simulated trajectory controller (:mod:`zshaper_ros.ros.trajectory_controller`).
-How it works: doc/design.md, "The plant".
+on-set callback and applied after the set.  Time base (``simulate_clock``): a
+timer at ``rate_hz`` on the node clock, or the plant is the clock, one period per
+command, in lockstep with a shaper under ``use_sim_time``.  Bad commands are
+rejected, counted (``/diagnostics``) and logged; ``~/reset`` puts every payload at
+rest.  With ``message_type`` ``control_msgs/action/FollowJointTrajectory`` the
+node is a simulated trajectory controller
+(:mod:`zshaper_ros.ros.trajectory_controller`).  doc/design.md, "The plant".
 """
 from __future__ import annotations
 
