@@ -142,6 +142,8 @@ class Window:
             while time.monotonic() - t_begin < warmup or not ready():
                 time.sleep(0.02)
                 if time.monotonic() - t_begin > warmup + 60.0:
+                    self.started.set_result(False)   # no marks: the child reports it
+                    self.done.set_result(False)
                     return
             self.marks['start'] = snapshot()
             if on_start is not None:
@@ -154,8 +156,13 @@ class Window:
         threading.Thread(target=run, daemon=True).start()
 
     def spin(self, ex, future) -> None:
-        # spin_until_future_complete is given a timeout (without one the
-        # EventsExecutor of Jazzy's wheels did not return)
+        # the SingleThreadedExecutor spins without a timeout, as rclpy.spin does
+        # (a timeout adds a timer to every wait); the EventsExecutor of Jazzy's
+        # wheels needs one to return
+        from rclpy.executors import SingleThreadedExecutor
+        if isinstance(ex, SingleThreadedExecutor):
+            ex.spin_until_future_complete(future)
+            return
         while not future.done() and time.monotonic() < self.limit:
             ex.spin_until_future_complete(future, timeout_sec=1.0)
 

@@ -17,6 +17,7 @@ doc/design.md ("benchmarks/bench_node.py") describes what is measured and how.
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import statistics
@@ -35,8 +36,12 @@ RATES = (250.0, 500.0, 1000.0)
 CHANNELS = (1, 8, 64, 256)
 TYPES = ('Float64MultiArray', 'JointState')
 INPUT_HZ = 100.0
-ROLES = (('bare', 'bare', 'single'), ('shaper', 'shaper', 'single'),
-         ('shaper events', 'shaper', 'events'), ('bare again', 'bare', 'single'))
+#: (label, child role, executor, shaper parameters)
+ROLES = (('bare', 'bare', 'single', {}), ('shaper', 'shaper', 'single', {}),
+         ('shaper events', 'shaper', 'events', {}), ('bare again', 'bare', 'single', {}))
+#: with --timer: the shaper ticking from an rclpy timer on its executor (no goal: the
+#: thread's trade-off, doc/design.md "The ROS shell")
+TIMER_ROLE = ('shaper timer', 'shaper', 'single', {'tick_thread': False})
 GOAL_CPU, GOAL_EVENTS_CPU = 1.2, 0.7
 #: rounds of all the roles per cell (each role's window split among them)
 ROUNDS = 2
@@ -94,14 +99,14 @@ def measure_cell(rate: float, channels: int, type_key: str, seconds: float, warm
     out = {'rate_hz': rate, 'channels': channels, 'type': type_key, 'roles': {},
            'rounds': rounds}
     window = seconds / rounds
-    runs = {label: [] for label, _, _ in roles}
+    runs = {label: [] for label, *_ in roles}
     try:
         time.sleep(0.5)
         for k in range(rounds):
-            for label, role, executor in roles:
+            for label, role, executor, params in roles:
                 args = ['--role', role, '--type', type_name, '--rate', str(rate),
                         '--seconds', str(window), '--warmup', str(warmup),
-                        '--executor', executor]
+                        '--executor', executor, '--params', json.dumps(params)]
                 if profile_dir:
                     args += ['--profile', os.path.join(
                         profile_dir, f"{label.replace(' ', '_')}_{rate:g}_{channels}_{type_key}"
@@ -247,13 +252,15 @@ def print_summary(summary: dict, width: int) -> None:
 
 
 def run(quick: bool = False, rates=None, channels=None, types=None, seconds=None,
-        warmup=None, profile_dir=None, rounds=None) -> dict:
+        warmup=None, profile_dir=None, rounds=None, timer: bool = False) -> dict:
     """
     Run the grid of cells and print a row per role and cell as it goes.
 
     The grid (``quick``: one tiny cell, short windows, one round); prints
-    a row per role and cell as it goes.
+    a row per role and cell as it goes.  ``timer``: the shaper ticking from
+    a timer too (:data:`TIMER_ROLE`).
     """
+    roles = ROLES[:3] + (TIMER_ROLE,) + ROLES[3:] if timer else ROLES
     rates = rates or ((250.0,) if quick else RATES)
     channels = channels or ((1,) if quick else CHANNELS)
     types = types or (('Float64MultiArray',) if quick else TYPES)
@@ -269,7 +276,7 @@ def run(quick: bool = False, rates=None, channels=None, types=None, seconds=None
     for t in types:
         for r in rates:
             for c in channels:
-                cell = measure_cell(float(r), int(c), t, seconds, warmup,
+                cell = measure_cell(float(r), int(c), t, seconds, warmup, roles=roles,
                                     profile_dir=profile_dir, rounds=rounds)
                 print_cell(cell)
                 cells.append(cell)
@@ -288,13 +295,15 @@ def main(argv=None) -> int:
     p.add_argument('--seconds', type=float)
     p.add_argument('--rounds', type=int, help=f'rounds of the roles per cell (default {ROUNDS})')
     p.add_argument('--profile', metavar='DIR', help='cProfile every measured window into DIR')
+    p.add_argument('--timer', action='store_true',
+                   help='also the shaper ticking from an rclpy timer (tick_thread: false)')
     p.add_argument('--json', metavar='FILE')
     a = p.parse_args(argv)
     _common.reexec_on_loopback('benchmarks.bench_node', argv)
     if a.profile:
         os.makedirs(a.profile, exist_ok=True)
     res = run(a.quick, a.rates, a.channels, a.types, a.seconds, profile_dir=a.profile,
-              rounds=a.rounds)
+              rounds=a.rounds, timer=a.timer)
     _common.write_json(a.json, res)
     return 0
 
