@@ -194,6 +194,21 @@ def test_node_grid_quick_cell(tmp_path):
                                               'events_p99'}
 
 
+def test_node_grid_timer_role(tmp_path):
+    """``--timer`` adds the shaper ticking from an rclpy timer: its thread never ticks."""
+    out = tmp_path / 'node.json'
+    proc = subprocess.run([sys.executable, '-m', 'benchmarks.bench_node', '--quick', '--timer',
+                           '--json', str(out)], cwd=REPO, capture_output=True, text=True,
+                          timeout=240)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    (cell,) = json.loads(out.read_text())['cells']
+    roles = cell['roles']
+    assert set(roles) == {'bare', 'shaper', 'shaper events', 'shaper timer', 'bare again'}
+    assert roles['shaper timer']['published'] > 0
+    assert roles['shaper']['tick_late_us']['calls'] > 0       # the default: its thread ticks
+    assert roles['shaper timer']['tick_late_us']['calls'] == 0
+
+
 def _cell(bare_again: float, shaper: float, events_cpu: float) -> dict:
     def role(p99, cpu):
         return {'ratio': {'p99': p99, 'cpu_per_msg': cpu}, 'period_ms': {'p99': p99}}
