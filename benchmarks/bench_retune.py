@@ -366,6 +366,7 @@ def through_the_node(quick: bool, channels: int = 64) -> dict:
     node_ms = per_message_ms('every tick', 'none')
     bare_ms = per_message_ms('bare node, every tick', 'bare node, none')
     against_bare = node_ms / bare_ms if bare_ms > 0 else float('inf')
+    same_ms = per_message_ms('same every tick', 'none')     # nothing to retune
     return {'channels': channels, 'seconds': seconds, 'rounds': rounds,
             'runs': list(runs.values()),
             'cpu_ratio': ratio('every tick', 'none'),
@@ -373,6 +374,8 @@ def through_the_node(quick: bool, channels: int = 64) -> dict:
             'per_message_ms': node_ms, 'bare_per_message_ms': bare_ms,
             'per_message_ratio': against_bare, 'goal_ratio': GOALS['cpu_ratio'],
             'met': bool(against_bare <= GOALS['cpu_ratio']),
+            'same_per_message_ms': same_ms,
+            'same_per_message_ratio': same_ms / bare_ms if bare_ms > 0 else float('inf'),
             'cpu_ratio_same_modes': ratio('same every tick', 'none'),
             'cpu_ratio_input_1khz': ratio('every tick, 1 kHz input', 'none, 1 kHz input')}
 
@@ -441,6 +444,9 @@ def _print(result: dict) -> None:
         print(f"CPU a modes message adds (inputs at 100 Hz): the node {n['per_message_ms']:.3f} "
               f"ms, a bare rclpy node with the same subscriptions {n['bare_per_message_ms']:.3f} "
               f"ms: {n['per_message_ratio']:.2f}x (goal <= {n['goal_ratio']:g}: {n['met']})")
+        print(f"  the same mode in every message (nothing to retune): the node "
+              f"{n['same_per_message_ms']:.3f} ms, {n['same_per_message_ratio']:.2f}x the bare "
+              f"node's (no goal)")
         print(f"CPU ratio, modes every tick / none: the node {n['cpu_ratio']:.2f}, the bare "
               f"node {n['bare_cpu_ratio']:.2f} (no goal: rclpy's executor alone costs that)")
         print(f"  the same mode every tick / none: {n['cpu_ratio_same_modes']:.2f}; "

@@ -209,6 +209,33 @@ def test_node_grid_timer_role(tmp_path):
     assert roles['shaper timer']['tick_late_us']['calls'] == 0
 
 
+def test_retune_quick(tmp_path):
+    """
+    ``retune --quick``: every case, the paced stream and the node part are in its JSON.
+
+    The node part's runs all ran (each its own process), the bare node's two
+    among them, and the ratios are taken from them (values not asserted).
+    """
+    data, stdout = run_benchmarks(tmp_path, 'retune', timeout=600)
+    assert [r['case'] for r in data['rows']] == ['omega', 'zeta', 'three']
+    for r in data['rows']:
+        assert r['retunes'] > 0 and 0 < r['min_ms'] <= r['median_ms'] <= r['max_ms']
+    assert data['every_tick']['goal_ratio'] == 1.5
+    node = data['node']
+    runs = {r['modes']: r for r in node['runs']}
+    assert set(runs) == {'none', 'every tick', 'bare node, none', 'bare node, every tick',
+                         'same every tick', 'none, 1 kHz input', 'every tick, 1 kHz input'}
+    assert runs['bare node, every tick']['modes_received'] > 0
+    assert runs['same every tick']['repeated'] > 0 and runs['every tick']['modes_applied'] > 0
+    bare = (runs['bare node, every tick']['cpu_s'] - runs['bare node, none']['cpu_s']) / \
+        runs['bare node, every tick']['modes_received']
+    same = (runs['same every tick']['cpu_s'] - runs['none']['cpu_s']) / \
+        runs['same every tick']['modes_received']
+    assert math.isclose(node['bare_per_message_ms'], 1e3 * bare)
+    assert math.isclose(node['same_per_message_ratio'], same / bare)
+    assert 'nothing to retune' in stdout
+
+
 def _cell(bare_again: float, shaper: float, events_cpu: float) -> dict:
     def role(p99, cpu):
         return {'ratio': {'p99': p99, 'cpu_per_msg': cpu}, 'period_ms': {'p99': p99}}
