@@ -444,7 +444,7 @@ def _print(result: dict) -> None:
         print(f"CPU a modes message adds (inputs at 100 Hz): the node {n['per_message_ms']:.3f} "
               f"ms, a bare rclpy node with the same subscriptions {n['bare_per_message_ms']:.3f} "
               f"ms: {n['per_message_ratio']:.2f}x (goal <= {n['goal_ratio']:g}: {n['met']})")
-        print(f"  the same mode in every message (nothing to retune): the node "
+        print('  the same mode in every message (nothing to retune): the node '
               f"{n['same_per_message_ms']:.3f} ms, {n['same_per_message_ratio']:.2f}x the bare "
               f"node's (no goal)")
         print(f"CPU ratio, modes every tick / none: the node {n['cpu_ratio']:.2f}, the bare "
