@@ -7,7 +7,7 @@ Cost of retunes at 1 kHz.
 Design + realization + switch, and a stream of 64 channels retuned on every tick against
 the same stream without retunes.
 
-Run:  .venv/bin/python benchmarks/bench_retune.py [--quick] [--json FILE]
+Run:  .venv/bin/python benchmarks/bench_retune.py [--quick] [--executor events] [--json FILE]
 (or ``python -m benchmarks retune``).
 
 Cases (each retune goes through :class:`zshaper_ros.core.retune.Retuner` and
@@ -36,6 +36,8 @@ importlib.import_module('zshaper_ros')   # first: its BLAS thread setting preced
 import numpy as np  # noqa: E402
 from zshaper_ros.core.retune import Family, Retuner  # noqa: E402
 from zshaper_ros.core.stream import ShaperStream, SparseTaps  # noqa: E402
+
+from . import _common  # noqa: E402
 
 RATE = 1000.0
 W = 2.0 * math.pi
@@ -173,23 +175,25 @@ def every_tick(quick: bool, channels: int = 64) -> dict:
 WARMUP_S = 1.0
 
 
-def _node_role(seconds: float) -> dict:
+def _node_role(seconds: float, executor: str = 'single') -> dict:
     """
     Run the shaper node at 1 kHz as a child process and measure it.
 
-    Child process: the shaper node at 1 kHz; CPU and outputs over ``seconds``
-    after a warm-up, and what its modes topic saw.
+    Child process: the shaper node at 1 kHz on ``executor`` (``single`` or
+    ``events``, as its ``executor`` parameter names them); CPU and outputs
+    over ``seconds`` after a warm-up, and what its modes topic saw.
     """
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
     from zshaper_ros.ros.shaper_node import ShaperNode
 
-    from ._ros import Window
+    from ._ros import make_executor, Window
 
     rclpy.init()
-    node = ShaperNode(parameter_overrides=[Parameter('rate_hz', value=RATE)])
-    ex = SingleThreadedExecutor()
+    node = ShaperNode(parameter_overrides=[
+        Parameter('rate_hz', value=RATE),
+        Parameter('executor', value='single_threaded' if executor == 'single' else executor)])
+    ex = make_executor(executor)
     ex.add_node(node)
 
     def outputs():
@@ -207,6 +211,7 @@ def _node_role(seconds: float) -> dict:
     marks = window.marks
     (before, c0, w0), (after, c1, w1) = marks['start'], marks['end']
     out = {'cpu_s': c1 - c0, 'wall_s': w1 - w0, 'tick_source': node.tick_source,
+           'spun_by': type(ex).__name__,
            **{k: after[k] - before[k] for k in after}}
     ex.shutdown()
     node.destroy_node()
@@ -214,7 +219,7 @@ def _node_role(seconds: float) -> dict:
     return out
 
 
-def _bare_role(seconds: float) -> dict:
+def _bare_role(seconds: float, executor: str = 'single') -> dict:
     """
     Run a bare rclpy node on the node's topics as a child process and measure it.
 
@@ -223,12 +228,11 @@ def _bare_role(seconds: float) -> dict:
     executor, with callbacks that only count.  CPU over ``seconds`` after a warm-up.
     """
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
     from std_msgs.msg import Float64MultiArray
     from zshaper_ros.ros.ros_common import reliable_qos
 
-    from ._ros import Window
+    from ._ros import make_executor, Window
 
     rclpy.init()
     node = Node('bench_retune_bare')
@@ -241,13 +245,14 @@ def _bare_role(seconds: float) -> dict:
     node.create_subscription(Float64MultiArray, 'input', count('inputs'), reliable_qos())
     node.create_subscription(Float64MultiArray, 'modes', count('modes_received'),
                              reliable_qos(1))
-    ex = SingleThreadedExecutor()
+    ex = make_executor(executor)
     ex.add_node(node)
     window = Window(lambda: (dict(got), time.process_time(), time.monotonic()),
                     lambda: got['inputs'] > 0, WARMUP_S, seconds)
     window.spin(ex, window.done)
     (before, c0, w0), (after, c1, w1) = window.marks['start'], window.marks['end']
-    out = {'cpu_s': c1 - c0, 'wall_s': w1 - w0, **{k: after[k] - before[k] for k in after}}
+    out = {'cpu_s': c1 - c0, 'wall_s': w1 - w0, 'spun_by': type(ex).__name__,
+           **{k: after[k] - before[k] for k in after}}
     ex.shutdown()
     node.destroy_node()
     rclpy.shutdown()
@@ -314,13 +319,14 @@ NODE_RUNS = (('none', 100.0, 'none', 'node'), ('every tick', 100.0, 'glide', 'no
 NODE_ROUNDS = 4
 
 
-def through_the_node(quick: bool, channels: int = 64) -> dict:
+def through_the_node(quick: bool, channels: int = 64, executor: str = 'single') -> dict:
     """
     Measure the shaper node with a modes message on every tick against without.
 
     Inputs at 100 Hz and at 1 kHz: :data:`NODE_ROUNDS` rounds of
-    :data:`NODE_RUNS`, each run a node process of its own; CPU and outputs
-    summed over the rounds.
+    :data:`NODE_RUNS`, each run a node process of its own, the shaper node
+    and the bare node both on ``executor``; CPU and outputs summed over the
+    rounds.
     """
     import subprocess
     import threading
@@ -340,7 +346,8 @@ def through_the_node(quick: bool, channels: int = 64) -> dict:
                 time.sleep(0.2)
                 settings['modes'] = kind
                 out = subprocess.run([sys.executable, __file__, '--role', role, '--seconds',
-                                      str(seconds / rounds)], check=True, capture_output=True,
+                                      str(seconds / rounds), '--executor', executor],
+                                     check=True, capture_output=True,
                                      text=True, timeout=seconds + 60).stdout
                 r = json.loads(out.strip().splitlines()[-1])
                 if label not in runs:
@@ -367,7 +374,7 @@ def through_the_node(quick: bool, channels: int = 64) -> dict:
     bare_ms = per_message_ms('bare node, every tick', 'bare node, none')
     against_bare = node_ms / bare_ms if bare_ms > 0 else float('inf')
     same_ms = per_message_ms('same every tick', 'none')     # nothing to retune
-    return {'channels': channels, 'seconds': seconds, 'rounds': rounds,
+    return {'channels': channels, 'seconds': seconds, 'rounds': rounds, 'executor': executor,
             'runs': list(runs.values()),
             'cpu_ratio': ratio('every tick', 'none'),
             'bare_cpu_ratio': ratio('bare node, every tick', 'bare node, none'),
@@ -380,13 +387,13 @@ def through_the_node(quick: bool, channels: int = 64) -> dict:
             'cpu_ratio_input_1khz': ratio('every tick, 1 kHz input', 'none, 1 kHz input')}
 
 
-def run(quick: bool = False, node: bool = True) -> dict:
+def run(quick: bool = False, node: bool = True, executor: str = 'single') -> dict:
     """
     Run all cases, print them as tables and return a JSON-ready dict.
 
     All cases, printed as tables; a JSON-ready dict with ``rows`` (the retune cases),
     ``every_tick`` (the paced stream runs) and ``node`` (through the shaper
-    node; None when ``node`` is false or ROS is missing).
+    node on ``executor``; None when ``node`` is false or ROS is missing).
     """
     result = {'rows': retune_cases(quick), 'apart': apart(quick),
               'every_tick': every_tick(quick), 'node': None}
@@ -396,9 +403,13 @@ def run(quick: bool = False, node: bool = True) -> dict:
         except ImportError:
             rclpy = None
         if rclpy is not None:
-            result['node'] = through_the_node(quick)
+            result['node'] = through_the_node(quick, executor=executor)
     _print(result)
     return result
+
+
+#: the node part's executors, as printed
+_EXECUTORS = {'single': 'SingleThreadedExecutor', 'events': 'EventsExecutor'}
 
 
 def _print(result: dict) -> None:
@@ -428,7 +439,8 @@ def _print(result: dict) -> None:
     n = result.get('node')
     if n:
         print(f"\nthe shaper node at 1 kHz, {n['channels']} channels, {n['seconds']:g} s per "
-              f"run in {n['rounds']} round(s), modes messages at 1 kHz or none:")
+              f"run in {n['rounds']} round(s), modes messages at 1 kHz or none "
+              f"({_EXECUTORS[n['executor']]}, the bare node too):")
         print(f"{'modes':24s} {'input Hz':>8s} {'CPU s':>7s} {'% core':>7s} {'rate kept':>9s} "
               f"{'applied':>8s} {'on tick':>8s} {'superseded':>10s} {'repeated':>8s} "
               f"{'overruns':>8s}")
@@ -459,14 +471,19 @@ def main(argv=None) -> int:
     p.add_argument('--quick', action='store_true', help='fewer retunes, 2 s paced runs')
     p.add_argument('--json', metavar='FILE', help='also write the result as JSON')
     p.add_argument('--no-node', action='store_true', help='skip the run through the node')
+    p.add_argument('--executor', choices=tuple(_EXECUTORS), default='single',
+                   help='executor of the node part, for the shaper and the bare node alike '
+                        '(default single: SingleThreadedExecutor, what rclpy.spin uses)')
     p.add_argument('--role', choices=('node', 'bare'), help=argparse.SUPPRESS)
     p.add_argument('--seconds', type=float, default=10.0, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.role is not None:
         role = _node_role if args.role == 'node' else _bare_role
-        print(json.dumps(role(args.seconds)), flush=True)
+        print(json.dumps(role(args.seconds, args.executor)), flush=True)
         return 0
-    result = run(args.quick, node=not args.no_node)
+    if not args.no_node:
+        _common.reexec_on_loopback('benchmarks.bench_retune', argv)
+    result = run(args.quick, node=not args.no_node, executor=args.executor)
     if args.json:
         with open(args.json, 'w') as f:
             json.dump(result, f, indent=2)

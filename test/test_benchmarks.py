@@ -233,7 +233,30 @@ def test_retune_quick(tmp_path):
         runs['same every tick']['modes_received']
     assert math.isclose(node['bare_per_message_ms'], 1e3 * bare)
     assert math.isclose(node['same_per_message_ratio'], same / bare)
+    assert node['executor'] == 'single'
+    assert {r['spun_by'] for r in node['runs']} == {'SingleThreadedExecutor'}
+    assert '(SingleThreadedExecutor, the bare node too)' in stdout
     assert 'nothing to retune' in stdout
+
+
+def test_retune_node_part_on_the_events_executor(tmp_path):
+    """
+    ``bench_retune.py --executor events``: the shaper and the bare node spin the EventsExecutor.
+
+    Every run of the node part ran and the shaper node shaped on it.
+    """
+    out = tmp_path / 'retune.json'
+    proc = subprocess.run([sys.executable, os.path.join('benchmarks', 'bench_retune.py'),
+                           '--quick', '--executor', 'events', '--json', str(out)], cwd=REPO,
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    node = json.loads(out.read_text())['node']
+    assert node['executor'] == 'events'
+    assert {r['spun_by'] for r in node['runs']} == {'EventsExecutor'}
+    runs = {r['modes']: r for r in node['runs']}
+    assert len(runs) == 7 and runs['bare node, every tick']['modes_received'] > 0
+    assert runs['every tick']['outputs'] > 0 and runs['every tick']['modes_applied'] > 0
+    assert '(EventsExecutor, the bare node too)' in proc.stdout
 
 
 def _cell(bare_again: float, shaper: float, events_cpu: float) -> dict:
