@@ -34,6 +34,7 @@ if __package__ in (None, ''):  # run as a script
 importlib.import_module('zshaper_ros')   # first: its BLAS thread setting precedes numpy
 
 import numpy as np  # noqa: E402
+from zshaper_ros.core.modes import IDLE_RETUNE_S  # noqa: E402
 from zshaper_ros.core.retune import Family, Retuner  # noqa: E402
 from zshaper_ros.core.stream import ShaperStream, SparseTaps  # noqa: E402
 
@@ -200,7 +201,8 @@ def _node_role(seconds: float, executor: str = 'single') -> dict:
         return sum(s.published for s in node.streams)
 
     def counts():
-        return {'outputs': outputs(), 'modes_applied': node.modes_applied,
+        return {'outputs': outputs(), 'inputs': sum(s.received for s in node.streams),
+                'modes_applied': node.modes_applied,
                 'modes_received': node.modes_received, 'modes_rejected': node.modes_rejected,
                 'repeated': node.modes_repeated, 'superseded': node.modes_superseded,
                 'overruns': node.overruns, 'on_tick_thread': node.modes_retuned_on_tick}
@@ -362,7 +364,21 @@ def through_the_node(quick: bool, channels: int = 64, executor: str = 'single') 
         driver.join(timeout=5)
     for r in runs.values():
         r['rate_kept'] = r['outputs'] / (r['wall_s'] * RATE) if 'outputs' in r else None
+    out = {'channels': channels, 'seconds': seconds, 'rounds': rounds, 'executor': executor,
+           'runs': list(runs.values()), **node_figures(runs, rounds)}
+    if executor != 'single':
+        out['met'] = None    # the goal is judged on the default executor (doc/design.md)
+    return out
 
+
+def node_figures(runs: dict, rounds: int) -> dict:
+    """
+    Return the node part's figures and whether its goal is met, from its runs by label.
+
+    The goal (doc/design.md, "benchmarks/bench_retune.py") is on what the shell
+    adds: a message naming nothing new costs the node at most 1.5x what it
+    costs the bare node, and new modes are retuned once per input.
+    """
     def ratio(a, b):
         return runs[a]['cpu_s'] / runs[b]['cpu_s']
 
@@ -374,15 +390,23 @@ def through_the_node(quick: bool, channels: int = 64, executor: str = 'single') 
     bare_ms = per_message_ms('bare node, every tick', 'bare node, none')
     against_bare = node_ms / bare_ms if bare_ms > 0 else float('inf')
     same_ms = per_message_ms('same every tick', 'none')     # nothing to retune
-    return {'channels': channels, 'seconds': seconds, 'rounds': rounds, 'executor': executor,
-            'runs': list(runs.values()),
-            'cpu_ratio': ratio('every tick', 'none'),
+    same_ratio = same_ms / bare_ms if bare_ms > 0 else float('inf')
+    glide = runs['every tick']
+    # the policy's bound: one retune per input, one per IDLE_RETUNE_S without
+    # inputs, and one per round for an input taken just before its window
+    most = glide['inputs'] + rounds + glide['wall_s'] / IDLE_RETUNE_S
+    applied = glide['modes_applied']
+    return {'cpu_ratio': ratio('every tick', 'none'),
             'bare_cpu_ratio': ratio('bare node, every tick', 'bare node, none'),
             'per_message_ms': node_ms, 'bare_per_message_ms': bare_ms,
-            'per_message_ratio': against_bare, 'goal_ratio': GOALS['cpu_ratio'],
-            'met': bool(against_bare <= GOALS['cpu_ratio']),
-            'same_per_message_ms': same_ms,
-            'same_per_message_ratio': same_ms / bare_ms if bare_ms > 0 else float('inf'),
+            'per_message_ratio': against_bare,
+            'same_per_message_ms': same_ms, 'same_per_message_ratio': same_ratio,
+            'goal_ratio': GOALS['cpu_ratio'],
+            'retunes': applied, 'inputs': glide['inputs'], 'most_retunes': most,
+            # what the retunes add to the node, each (their own cost, cold after the
+            # 10 ms between inputs: the `apart` case)
+            'cpu_per_retune_ms': (node_ms - same_ms) * glide['modes_received'] / max(1, applied),
+            'met': bool(same_ratio <= GOALS['cpu_ratio'] and applied <= most),
             'cpu_ratio_same_modes': ratio('same every tick', 'none'),
             'cpu_ratio_input_1khz': ratio('every tick, 1 kHz input', 'none, 1 kHz input')}
 
@@ -453,12 +477,17 @@ def _print(result: dict) -> None:
             print(f"{head} {100 * r['rate_kept']:8.2f}% {r['modes_applied']:8d} "
                   f"{r['on_tick_thread']:8d} {r['superseded']:10d} {r['repeated']:8d} "
                   f"{r['overruns']:8d}")
-        print(f"CPU a modes message adds (inputs at 100 Hz): the node {n['per_message_ms']:.3f} "
-              f"ms, a bare rclpy node with the same subscriptions {n['bare_per_message_ms']:.3f} "
-              f"ms: {n['per_message_ratio']:.2f}x (goal <= {n['goal_ratio']:g}: {n['met']})")
-        print('  the same mode in every message (nothing to retune): the node '
-              f"{n['same_per_message_ms']:.3f} ms, {n['same_per_message_ratio']:.2f}x the bare "
-              f"node's (no goal)")
+        print('CPU a modes message adds (inputs at 100 Hz), the same mode in every message '
+              f"(nothing to retune): the node {n['same_per_message_ms']:.3f} ms, a bare rclpy "
+              f"node with the same subscriptions {n['bare_per_message_ms']:.3f} ms: "
+              f"{n['same_per_message_ratio']:.2f}x (goal <= {n['goal_ratio']:g}), "
+              f"and with a new mode in every message {n['retunes']} retunes for "
+              f"{n['inputs']} inputs (goal: one per input, at most {n['most_retunes']:.0f}): "
+              f"{'judged on the default executor only' if n['met'] is None else n['met']}")
+        print(f"  a new mode in every message: the node {n['per_message_ms']:.3f} ms, "
+              f"{n['per_message_ratio']:.2f}x the bare node's; each retune adds "
+              f"{n['cpu_per_retune_ms']:.3f} ms (no goal: the retunes' own cost, cold, as in "
+              f"'apart')")
         print(f"CPU ratio, modes every tick / none: the node {n['cpu_ratio']:.2f}, the bare "
               f"node {n['bare_cpu_ratio']:.2f} (no goal: rclpy's executor alone costs that)")
         print(f"  the same mode every tick / none: {n['cpu_ratio_same_modes']:.2f}; "

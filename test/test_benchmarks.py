@@ -233,6 +233,14 @@ def test_retune_quick(tmp_path):
         runs['same every tick']['modes_received']
     assert math.isclose(node['bare_per_message_ms'], 1e3 * bare)
     assert math.isclose(node['same_per_message_ratio'], same / bare)
+    glide = runs['every tick']
+    assert node['retunes'] == glide['modes_applied'] and node['inputs'] == glide['inputs'] > 0
+    # judged on what the shell adds (a message naming nothing new) and on the policy
+    # of one retune per input, not on the retunes' own cost
+    assert node['met'] == (node['same_per_message_ratio'] <= node['goal_ratio']
+                           and node['retunes'] <= node['most_retunes'])
+    assert node['most_retunes'] < 2 * node['inputs']
+    assert glide['inputs'] <= 1.2 * glide['input_hz'] * glide['wall_s'] + 10  # not the outputs
     assert node['executor'] == 'single'
     assert {r['spun_by'] for r in node['runs']} == {'SingleThreadedExecutor'}
     assert '(SingleThreadedExecutor, the bare node too)' in stdout
@@ -251,12 +259,46 @@ def test_retune_node_part_on_the_events_executor(tmp_path):
                           capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     node = json.loads(out.read_text())['node']
-    assert node['executor'] == 'events'
+    assert node['executor'] == 'events' and node['met'] is None
     assert {r['spun_by'] for r in node['runs']} == {'EventsExecutor'}
     runs = {r['modes']: r for r in node['runs']}
     assert len(runs) == 7 and runs['bare node, every tick']['modes_received'] > 0
     assert runs['every tick']['outputs'] > 0 and runs['every tick']['modes_applied'] > 0
     assert '(EventsExecutor, the bare node too)' in proc.stdout
+
+
+def _node_runs(same_s: float, glide_s: float, applied: int, inputs: int = 1000) -> dict:
+    """Return the node part's runs by label: 10 s each, 10 000 messages where there are any."""
+    def run(cpu_s, received=0, applied=0, inputs=inputs):
+        return {'cpu_s': cpu_s, 'wall_s': 10.0, 'modes_received': received,
+                'modes_applied': applied, 'inputs': inputs}
+    return {'none': run(2.0), 'every tick': run(glide_s, 10000, applied),
+            'bare node, none': run(1.0), 'bare node, every tick': run(4.0, 10000),
+            'same every tick': run(same_s, 10000), 'none, 1 kHz input': run(5.0),
+            'every tick, 1 kHz input': run(9.0, 10000, 5000)}
+
+
+def test_modes_goal_is_on_what_the_shell_adds():
+    """
+    Judge the node part on a message naming nothing new and on one retune per input.
+
+    The bare node's message costs 0.3 ms.  The node's, with nothing to retune,
+    0.39 ms (1.3x: met) or 0.48 ms (1.6x: missed); the retunes the new modes
+    cause, their own cost, are not judged here (their ratio is reported);
+    more retunes than inputs (plus the idle ones, plus one a round) miss.
+    """
+    from benchmarks.bench_retune import node_figures
+
+    f = node_figures(_node_runs(same_s=5.9, glide_s=8.0, applied=1000), rounds=4)
+    assert f['bare_per_message_ms'] == pytest.approx(0.3)
+    assert f['same_per_message_ratio'] == pytest.approx(1.3)
+    assert f['per_message_ratio'] == pytest.approx(2.0)       # reported, not judged
+    assert f['cpu_per_retune_ms'] == pytest.approx(2.1)       # (0.6 - 0.39) ms x 10 messages
+    assert f['most_retunes'] == pytest.approx(1000 + 4 + 100)
+    assert f['met']
+    assert not node_figures(_node_runs(same_s=6.8, glide_s=8.0, applied=1000), rounds=4)['met']
+    assert node_figures(_node_runs(same_s=5.9, glide_s=8.0, applied=1104), rounds=4)['met']
+    assert not node_figures(_node_runs(same_s=5.9, glide_s=8.0, applied=1105), rounds=4)['met']
 
 
 def _cell(bare_again: float, shaper: float, events_cpu: float) -> dict:
