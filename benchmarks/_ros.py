@@ -51,6 +51,11 @@ def make_message(type_name: str, channels: int, k: int):
     return Float64MultiArray(data=values)
 
 
+def executor_parameter(kind: str) -> str:
+    """Return the nodes' ``executor`` parameter for the benchmarks' ``single`` or ``events``."""
+    return 'single_threaded' if kind == 'single' else kind
+
+
 def make_executor(kind: str, context=None):
     """
     Make the executor named ``single`` or ``events``.
@@ -59,7 +64,7 @@ def make_executor(kind: str, context=None):
     the nodes' own ``executor`` parameter selects them.
     """
     from zshaper_ros.ros.ros_common import make_executor as make
-    return make('single_threaded' if kind == 'single' else kind, context=context)
+    return make(executor_parameter(kind), context=context)
 
 
 # --------------------------------------------------------------------------
@@ -185,7 +190,7 @@ def child(argv=None) -> int:
     if a.role == 'shaper':
         # the shaper node's own read-only parameter selects its executor
         params = {**json.loads(a.params),
-                  'executor': 'single_threaded' if a.executor == 'single' else a.executor}
+                  'executor': executor_parameter(a.executor)}
         node, count = shaper_node(a.type, a.rate, params)
         ex = make_executor(node.get_parameter('executor').value)
     else:

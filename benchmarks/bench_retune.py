@@ -188,12 +188,12 @@ def _node_role(seconds: float, executor: str = 'single') -> dict:
     from rclpy.parameter import Parameter
     from zshaper_ros.ros.shaper_node import ShaperNode
 
-    from ._ros import make_executor, Window
+    from ._ros import executor_parameter, make_executor, Window
 
     rclpy.init()
     node = ShaperNode(parameter_overrides=[
         Parameter('rate_hz', value=RATE),
-        Parameter('executor', value='single_threaded' if executor == 'single' else executor)])
+        Parameter('executor', value=executor_parameter(executor))])
     ex = make_executor(executor)
     ex.add_node(node)
 
